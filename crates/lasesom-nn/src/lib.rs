@@ -1,0 +1,1 @@
+//! Burn-free f64 inference of lasesom's MLPs (work in progress).
