@@ -1,0 +1,155 @@
+//! Damped Newton minimisation with a banded Hessian, Levenberg–Marquardt style
+//! diagonal shifts when the Hessian is indefinite, and an Armijo backtracking
+//! line search, so the energy decreases monotonically.
+
+use crate::banded::BandedSym;
+use serde::{Deserialize, Serialize};
+
+/// An energy to minimise over increments `u` of its current state.
+pub trait Problem {
+    /// Number of degrees of freedom.
+    fn ndof(&self) -> usize;
+    /// Half-bandwidth of the Hessian.
+    fn half_bandwidth(&self) -> usize;
+    /// Energy at increment `u` (joules).
+    fn energy(&self, u: &[f64]) -> f64;
+    /// Gradient and Hessian at `u = 0`, fixed degrees of freedom included (the
+    /// solver masks them).
+    fn assemble(&self, g: &mut [f64], h: &mut BandedSym);
+    /// Whether degree of freedom `i` is held fixed.
+    fn is_fixed(&self, i: usize) -> bool;
+    /// Factor converting gradient entry `i` into a residual force in newtons
+    /// (1 for positions; `1 / length` for rotations).
+    fn residual_scale(&self, i: usize) -> f64;
+    /// Largest step fraction allowed for direction `p` (a trust cap).
+    fn step_cap(&self, p: &[f64]) -> f64 {
+        let _ = p;
+        1.0
+    }
+    /// Applies the increment `u` to the state.
+    fn commit(&mut self, u: &[f64]);
+}
+
+/// Solver settings.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct NewtonOptions {
+    /// Residual force tolerance in newtons (max over free degrees of freedom).
+    pub tol: f64,
+    /// Iteration limit.
+    pub max_iter: usize,
+    /// Keep the energy after every accepted step.
+    pub record_energy: bool,
+}
+
+impl Default for NewtonOptions {
+    fn default() -> Self {
+        Self { tol: 1e-7, max_iter: 60, record_energy: false }
+    }
+}
+
+/// What a Newton solve ended with.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NewtonResult {
+    /// Residual below tolerance.
+    pub converged: bool,
+    /// Newton iterations taken.
+    pub iterations: usize,
+    /// Final residual force (N).
+    pub residual: f64,
+    /// Whether the unmodified Hessian was positive definite at the end (a stable equilibrium).
+    pub stable: bool,
+    /// Energy before the first and after every accepted step (when recorded).
+    pub energy_history: Vec<f64>,
+}
+
+fn residual_of<P: Problem>(p: &P, g: &[f64]) -> f64 {
+    g.iter().enumerate().filter(|(i, _)| !p.is_fixed(*i)).map(|(i, v)| (v * p.residual_scale(i)).abs()).fold(0.0, f64::max)
+}
+
+/// Minimises the energy of `prob` from its current state.
+pub fn minimize<P: Problem>(prob: &mut P, opt: &NewtonOptions) -> NewtonResult {
+    let n = prob.ndof();
+    let b = prob.half_bandwidth();
+    let mut g = vec![0.0; n];
+    let mut h = BandedSym::zeros(n, b);
+    let zero = vec![0.0; n];
+    let mut res = NewtonResult::default();
+    let mut e0 = prob.energy(&zero);
+    if opt.record_energy {
+        res.energy_history.push(e0);
+    }
+    let mut mu_prev = 0.0f64;
+    for it in 0..=opt.max_iter {
+        g.iter_mut().for_each(|v| *v = 0.0);
+        h.clear();
+        prob.assemble(&mut g, &mut h);
+        for i in 0..n {
+            if prob.is_fixed(i) {
+                g[i] = 0.0;
+                h.fix(i);
+            }
+        }
+        res.residual = residual_of(prob, &g);
+        res.iterations = it;
+        if res.residual < opt.tol {
+            res.converged = true;
+            res.stable = h.cholesky(None).is_some();
+            return res;
+        }
+        if it == opt.max_iter {
+            break;
+        }
+        let diag: Vec<f64> = h.diag().iter().map(|d| d.abs().max(1e-12)).collect();
+        let mut mu = if mu_prev > 0.0 { mu_prev * 0.1 } else { 0.0 };
+        if mu < 1e-8 {
+            mu = 0.0;
+        }
+        let mut accepted = false;
+        for _attempt in 0..40 {
+            let shift: Vec<f64> = diag.iter().map(|d| mu * d).collect();
+            let Some(ch) = h.cholesky(if mu > 0.0 { Some(&shift) } else { None }) else {
+                mu = if mu == 0.0 { 1e-6 } else { mu * 8.0 };
+                continue;
+            };
+            let mut p: Vec<f64> = g.iter().map(|v| -v).collect();
+            ch.solve(&mut p);
+            let cap = prob.step_cap(&p).min(1.0);
+            let slope: f64 = g.iter().zip(&p).map(|(a, b)| a * b).sum::<f64>() * cap;
+            let mut alpha = cap;
+            let mut u = vec![0.0; n];
+            let mut ok = false;
+            for _ls in 0..30 {
+                for i in 0..n {
+                    u[i] = alpha * p[i];
+                }
+                let e = prob.energy(&u);
+                let armijo = e <= e0 + 1e-4 * (alpha / cap) * slope;
+                // Near the minimum the decrease drops below round-off: accept a
+                // full step that does not raise the energy beyond it.
+                let roundoff = alpha == cap && e <= e0 + 1e-14 * e0.abs().max(1e-12);
+                if e.is_finite() && (armijo || roundoff) {
+                    prob.commit(&u);
+                    e0 = e;
+                    ok = true;
+                    break;
+                }
+                alpha *= 0.5;
+            }
+            if ok {
+                accepted = true;
+                mu_prev = mu;
+                break;
+            }
+            mu = if mu == 0.0 { 1e-4 } else { mu * 8.0 };
+        }
+        if opt.record_energy {
+            res.energy_history.push(e0);
+        }
+        if !accepted {
+            break;
+        }
+    }
+    res.converged = false;
+    res
+}
