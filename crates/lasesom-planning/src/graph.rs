@@ -1,0 +1,698 @@
+//! The undirected kNN graph over a data set's codes, its connected components and
+//! shortest paths (the paper's S_low).
+//!
+//! The graph is scikit-learn's `kneighbors_graph(Z, k, mode="distance")`
+//! symmetrised as `G.maximum(G.T)`: `i — j` is an edge when `j` is among the `k`
+//! nearest neighbours of `i` or `i` among those of `j`. It is stored in CSR form
+//! (rows sorted by neighbour index). Edge weights are either the Euclidean latent
+//! distance or, with a decoder, the manifold length of the straight latent segment
+//! (Riemannian edge costs, Chen et al. 2019).
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use lasesom_core::{Decoder, Mat};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{param, PlanningError, Result};
+use crate::knn::{KnnIndex, Neighbors};
+
+/// How edges are weighted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeKind {
+    /// Euclidean distance between the two codes.
+    #[default]
+    Euclidean,
+    /// Length in data space of the decoded straight segment between the codes:
+    /// `Σ_s ‖g(z(t_{s+1})) − g(z(t_s))‖` over `segment_samples` equal sub-steps.
+    Riemannian,
+}
+
+/// An undirected weighted graph in CSR form.
+///
+/// # Shapes
+/// `offsets` has `n + 1` entries; row `i`'s neighbours are
+/// `targets[offsets[i]..offsets[i+1]]` (sorted ascending) with weights at the same
+/// positions in `weights`. Every edge is stored in both rows with the same weight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KnnGraph {
+    /// The `k` the graph was built with (0 for graphs built from an edge list).
+    pub k: usize,
+    /// How the weights were computed.
+    pub edge_kind: EdgeKind,
+    /// Row offsets, `n + 1` entries.
+    pub offsets: Vec<usize>,
+    /// Column indices.
+    pub targets: Vec<u32>,
+    /// Edge weights (≥ 0).
+    pub weights: Vec<f64>,
+}
+
+/// A shortest path between two nodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GraphPath {
+    /// Nodes from source to target (inclusive).
+    pub nodes: Vec<usize>,
+    /// Sum of edge weights along the path.
+    pub cost: f64,
+    /// Nodes settled (popped with their final distance) before the search stopped.
+    pub settled: usize,
+}
+
+/// Connected components (union-find).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Components {
+    /// Component id of each node, `0..count`, numbered by their smallest node.
+    pub labels: Vec<u32>,
+    /// Number of components.
+    pub count: usize,
+    /// Size of each component.
+    pub sizes: Vec<usize>,
+}
+
+/// Single-source shortest distances and predecessors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShortestPathTree {
+    /// Distance from the source (`f64::INFINITY` where unreachable).
+    pub dist: Vec<f64>,
+    /// Predecessor on a shortest path (`u32::MAX` for the source and unreachable nodes).
+    pub pred: Vec<u32>,
+}
+
+/// Union-find with path halving and union by size.
+#[derive(Clone, Debug)]
+pub struct UnionFind {
+    parent: Vec<u32>,
+    size: Vec<u32>,
+}
+
+impl UnionFind {
+    /// `n` singleton sets.
+    pub fn new(n: usize) -> Self {
+        Self { parent: (0..n as u32).collect(), size: vec![1; n] }
+    }
+
+    /// Representative of `x`'s set.
+    pub fn find(&mut self, mut x: u32) -> u32 {
+        while self.parent[x as usize] != x {
+            let p = self.parent[x as usize];
+            self.parent[x as usize] = self.parent[p as usize];
+            x = self.parent[x as usize];
+        }
+        x
+    }
+
+    /// Merges the sets of `a` and `b`; true when they were different.
+    pub fn union(&mut self, a: u32, b: u32) -> bool {
+        let (mut ra, mut rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return false;
+        }
+        if self.size[ra as usize] < self.size[rb as usize] {
+            std::mem::swap(&mut ra, &mut rb);
+        }
+        self.parent[rb as usize] = ra;
+        self.size[ra as usize] += self.size[rb as usize];
+        true
+    }
+}
+
+#[derive(Clone, Copy, PartialEq)]
+struct HeapItem {
+    key: f64,
+    node: u32,
+}
+impl Eq for HeapItem {}
+impl Ord for HeapItem {
+    fn cmp(&self, o: &Self) -> Ordering {
+        // min-heap on key, then on node
+        o.key.total_cmp(&self.key).then_with(|| o.node.cmp(&self.node))
+    }
+}
+impl PartialOrd for HeapItem {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+/// Options for [`KnnGraph::build`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GraphConfig {
+    /// Neighbours per node before symmetrisation.
+    pub k: usize,
+    /// Edge weights.
+    pub edge_kind: EdgeKind,
+    /// Sub-steps per edge for [`EdgeKind::Riemannian`] (≥ 1; the segment is decoded
+    /// at `segment_samples + 1` points).
+    pub segment_samples: usize,
+}
+
+impl Default for GraphConfig {
+    /// k = 12 (the paper's best k), Euclidean weights, 8 sub-steps.
+    fn default() -> Self {
+        Self { k: 12, edge_kind: EdgeKind::Euclidean, segment_samples: 8 }
+    }
+}
+
+const EDGE_BATCH: usize = 2048;
+
+impl KnnGraph {
+    /// Builds the symmetrised kNN graph of the rows of `codes`.
+    ///
+    /// # Shapes
+    /// `codes` is `n × k_latent`; a decoder (needed for Riemannian weights) must
+    /// take `k_latent`-wide codes.
+    ///
+    /// # Errors
+    /// [`PlanningError::Param`] when `k` is 0 or `k ≥ n`, when Riemannian weights
+    /// are asked for without a decoder or with `segment_samples = 0`;
+    /// [`PlanningError::Dim`] when the decoder's latent width differs; the errors of
+    /// [`KnnIndex::new`].
+    pub fn build(codes: &Mat, cfg: &GraphConfig, decoder: Option<&dyn Decoder>) -> Result<Self> {
+        let index = KnnIndex::new(codes)?;
+        let nb = index.query_self(cfg.k)?;
+        Self::from_neighbors(codes, &nb, cfg, decoder)
+    }
+
+    /// Builds the graph from precomputed self-neighbours (see [`KnnIndex::query_self`]).
+    ///
+    /// # Errors
+    /// As [`KnnGraph::build`].
+    pub fn from_neighbors(codes: &Mat, nb: &Neighbors, cfg: &GraphConfig, decoder: Option<&dyn Decoder>) -> Result<Self> {
+        let n = codes.rows;
+        if nb.len() != n {
+            return Err(PlanningError::Dim { what: "neighbour lists (one per code)".into(), expected: n, got: nb.len() });
+        }
+        if cfg.edge_kind == EdgeKind::Riemannian {
+            let dec = decoder.ok_or_else(|| param("edge_kind", "Riemannian edge costs need a decoder"))?;
+            if dec.latent_dim() != codes.cols {
+                return Err(PlanningError::Dim { what: "decoder latent dimension".into(), expected: codes.cols, got: dec.latent_dim() });
+            }
+            if cfg.segment_samples == 0 {
+                return Err(param("segment_samples", "must be at least 1"));
+            }
+        }
+        let k = nb.k;
+        // degrees before de-duplication: own k plus incoming
+        let mut deg = vec![k; n];
+        for &j in &nb.indices {
+            deg[j as usize] += 1;
+        }
+        let mut off = vec![0usize; n + 1];
+        for i in 0..n {
+            off[i + 1] = off[i] + deg[i];
+        }
+        let mut fill = off[..n].to_vec();
+        let mut ent: Vec<(u32, f64)> = vec![(0, 0.0); off[n]];
+        for i in 0..n {
+            let (ii, dd) = nb.row(i);
+            for (&j, &d) in ii.iter().zip(dd) {
+                ent[fill[i]] = (j, d);
+                fill[i] += 1;
+                let ju = j as usize;
+                ent[fill[ju]] = (i as u32, d);
+                fill[ju] += 1;
+            }
+        }
+        drop(fill);
+        // sort and de-duplicate each row in parallel
+        let mut rows: Vec<&mut [(u32, f64)]> = Vec::with_capacity(n);
+        let mut rest = ent.as_mut_slice();
+        for i in 0..n {
+            let (a, b) = std::mem::take(&mut rest).split_at_mut(deg[i]);
+            rows.push(a);
+            rest = b;
+        }
+        let kept: Vec<usize> = rows
+            .par_iter_mut()
+            .with_min_len(1024)
+            .map(|r| {
+                r.sort_unstable_by_key(|e| e.0);
+                let mut w = 0;
+                for s in 0..r.len() {
+                    if w == 0 || r[s].0 != r[w - 1].0 {
+                        r[w] = r[s];
+                        w += 1;
+                    }
+                }
+                w
+            })
+            .collect();
+        drop(rows);
+        let mut offsets = vec![0usize; n + 1];
+        for i in 0..n {
+            offsets[i + 1] = offsets[i] + kept[i];
+        }
+        let m = offsets[n];
+        let mut targets = Vec::with_capacity(m);
+        let mut weights = Vec::with_capacity(m);
+        for i in 0..n {
+            for &(j, d) in &ent[off[i]..off[i] + kept[i]] {
+                targets.push(j);
+                weights.push(d);
+            }
+        }
+        drop(ent);
+        let mut g = KnnGraph { k, edge_kind: EdgeKind::Euclidean, offsets, targets, weights };
+        if cfg.edge_kind == EdgeKind::Riemannian {
+            g.set_riemannian_weights(codes, decoder.expect("checked"), cfg.segment_samples);
+        }
+        Ok(g)
+    }
+
+    /// A graph from an undirected edge list (duplicates keep the smaller weight).
+    ///
+    /// # Errors
+    /// [`PlanningError::Index`] for an endpoint ≥ `n`, [`PlanningError::Param`] for a
+    /// negative or non-finite weight.
+    pub fn from_edges(n: usize, edges: &[(usize, usize, f64)]) -> Result<Self> {
+        let mut rows: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
+        for &(a, b, w) in edges {
+            for x in [a, b] {
+                if x >= n {
+                    return Err(PlanningError::Index { what: "graph nodes".into(), index: x, len: n });
+                }
+            }
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(param("edge weight", format!("must be finite and >= 0, got {w}")));
+            }
+            rows[a].push((b as u32, w));
+            if a != b {
+                rows[b].push((a as u32, w));
+            }
+        }
+        let mut offsets = vec![0];
+        let (mut targets, mut weights) = (Vec::new(), Vec::new());
+        for r in &mut rows {
+            r.sort_by(|x, y| x.0.cmp(&y.0).then(x.1.total_cmp(&y.1)));
+            r.dedup_by_key(|e| e.0);
+            for &(j, w) in r.iter() {
+                targets.push(j);
+                weights.push(w);
+            }
+            offsets.push(targets.len());
+        }
+        Ok(KnnGraph { k: 0, edge_kind: EdgeKind::Euclidean, offsets, targets, weights })
+    }
+
+    /// Replaces every weight with the decoded length of its straight latent segment.
+    fn set_riemannian_weights(&mut self, codes: &Mat, dec: &dyn Decoder, samples: usize) {
+        let n = self.num_nodes();
+        let kd = codes.cols;
+        // one weight per undirected edge i < j
+        let edges: Vec<(u32, u32)> = (0..n)
+            .flat_map(|i| {
+                let r = self.offsets[i]..self.offsets[i + 1];
+                self.targets[r].iter().filter(move |&&j| j as usize > i).map(move |&j| (i as u32, j))
+            })
+            .collect();
+        let ends = dec.decode(codes); // n × D, shared by all edges
+        let dd = ends.cols;
+        let lens: Vec<f64> = edges
+            .par_chunks(EDGE_BATCH)
+            .flat_map_iter(|chunk| {
+                let inner = samples - 1;
+                let mut z = Mat::zeros(chunk.len() * inner, kd);
+                for (e, &(a, b)) in chunk.iter().enumerate() {
+                    let (za, zb) = (codes.row(a as usize), codes.row(b as usize));
+                    for s in 1..samples {
+                        let t = s as f64 / samples as f64;
+                        let row = z.row_mut(e * inner + s - 1);
+                        for c in 0..kd {
+                            row[c] = za[c] + t * (zb[c] - za[c]);
+                        }
+                    }
+                }
+                let x = if inner > 0 { dec.decode(&z) } else { Mat::zeros(0, dd) };
+                chunk
+                    .iter()
+                    .enumerate()
+                    .map(|(e, &(a, b))| {
+                        let pt = |s: usize| -> &[f64] {
+                            if s == 0 {
+                                ends.row(a as usize)
+                            } else if s == samples {
+                                ends.row(b as usize)
+                            } else {
+                                x.row(e * inner + s - 1)
+                            }
+                        };
+                        (0..samples).map(|s| euclid(pt(s), pt(s + 1))).sum::<f64>()
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        for (&(a, b), &l) in edges.iter().zip(&lens) {
+            let (a, b) = (a as usize, b as usize);
+            let pa = self.offsets[a] + self.targets[self.offsets[a]..self.offsets[a + 1]].binary_search(&(b as u32)).expect("edge");
+            let pb = self.offsets[b] + self.targets[self.offsets[b]..self.offsets[b + 1]].binary_search(&(a as u32)).expect("edge");
+            self.weights[pa] = l;
+            self.weights[pb] = l;
+        }
+        self.edge_kind = EdgeKind::Riemannian;
+    }
+
+    /// Number of nodes.
+    pub fn num_nodes(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    /// Number of undirected edges (self-loops count once).
+    pub fn num_edges(&self) -> usize {
+        let loops = (0..self.num_nodes()).filter(|&i| self.neighbors(i).0.contains(&(i as u32))).count();
+        (self.targets.len() - loops) / 2 + loops
+    }
+
+    /// Neighbours of node `i` and the edge weights.
+    pub fn neighbors(&self, i: usize) -> (&[u32], &[f64]) {
+        let r = self.offsets[i]..self.offsets[i + 1];
+        (&self.targets[r.clone()], &self.weights[r])
+    }
+
+    /// Connected components by union-find.
+    pub fn components(&self) -> Components {
+        let n = self.num_nodes();
+        let mut uf = UnionFind::new(n);
+        for i in 0..n {
+            for &j in self.neighbors(i).0 {
+                if (j as usize) > i {
+                    uf.union(i as u32, j);
+                }
+            }
+        }
+        components_of(&mut uf, n)
+    }
+
+    fn check_node(&self, what: &str, i: usize) -> Result<()> {
+        if i >= self.num_nodes() {
+            return Err(PlanningError::Index { what: format!("graph nodes ({what})"), index: i, len: self.num_nodes() });
+        }
+        Ok(())
+    }
+
+    /// Dijkstra from `source`, stopping as soon as `target` is settled.
+    ///
+    /// # Errors
+    /// [`PlanningError::Index`] for a node out of range;
+    /// [`PlanningError::Disconnected`] (with `connecting_k: None`, `max_k: k`) when
+    /// the target is unreachable — [`crate::planning`] fills in the k that connects.
+    pub fn shortest_path(&self, source: usize, target: usize) -> Result<GraphPath> {
+        self.search(source, target, |_| 0.0)
+    }
+
+    /// A* from `source` to `target` with a heuristic `h(node)` that never
+    /// overestimates the remaining cost and is consistent (`h(u) ≤ w(u,v) + h(v)`);
+    /// with `h = 0` this is Dijkstra.
+    ///
+    /// # Errors
+    /// As [`KnnGraph::shortest_path`].
+    pub fn astar(&self, source: usize, target: usize, h: impl Fn(usize) -> f64) -> Result<GraphPath> {
+        self.search(source, target, h)
+    }
+
+    /// A* with the Euclidean distance to the target's code as heuristic (admissible
+    /// and consistent for [`EdgeKind::Euclidean`] weights, by the triangle inequality).
+    ///
+    /// # Errors
+    /// [`PlanningError::Param`] when the weights are not Euclidean or the code count
+    /// differs from the node count; otherwise as [`KnnGraph::shortest_path`].
+    pub fn astar_euclidean(&self, codes: &Mat, source: usize, target: usize) -> Result<GraphPath> {
+        if self.edge_kind != EdgeKind::Euclidean {
+            return Err(param("astar_euclidean", "the Euclidean heuristic is only admissible for Euclidean edge weights"));
+        }
+        if codes.rows != self.num_nodes() {
+            return Err(PlanningError::Dim { what: "codes (one per graph node)".into(), expected: self.num_nodes(), got: codes.rows });
+        }
+        self.check_node("target", target)?;
+        let zt = codes.row(target);
+        self.search(source, target, |v| euclid(codes.row(v), zt))
+    }
+
+    fn search(&self, source: usize, target: usize, h: impl Fn(usize) -> f64) -> Result<GraphPath> {
+        self.check_node("source", source)?;
+        self.check_node("target", target)?;
+        let n = self.num_nodes();
+        let mut dist = vec![f64::INFINITY; n];
+        let mut pred = vec![u32::MAX; n];
+        let mut done = vec![false; n];
+        let mut heap = BinaryHeap::with_capacity(1024);
+        dist[source] = 0.0;
+        heap.push(HeapItem { key: h(source), node: source as u32 });
+        let mut settled = 0;
+        while let Some(HeapItem { node, .. }) = heap.pop() {
+            let u = node as usize;
+            if done[u] {
+                continue;
+            }
+            done[u] = true;
+            settled += 1;
+            if u == target {
+                let mut nodes = vec![target];
+                let mut v = target;
+                while pred[v] != u32::MAX {
+                    v = pred[v] as usize;
+                    nodes.push(v);
+                }
+                nodes.reverse();
+                return Ok(GraphPath { nodes, cost: dist[target], settled });
+            }
+            let du = dist[u];
+            let (ts, ws) = self.neighbors(u);
+            for (&v, &w) in ts.iter().zip(ws) {
+                let vu = v as usize;
+                let nd = du + w;
+                if nd < dist[vu] && !done[vu] {
+                    dist[vu] = nd;
+                    pred[vu] = node;
+                    heap.push(HeapItem { key: nd + h(vu), node: v });
+                }
+            }
+        }
+        Err(PlanningError::Disconnected {
+            start: source,
+            target,
+            k: self.k,
+            components: self.components().count,
+            connecting_k: None,
+            max_k: self.k,
+        })
+    }
+
+    /// Dijkstra from `source` to every node (no early exit), as scipy's `dijkstra`.
+    ///
+    /// # Errors
+    /// [`PlanningError::Index`] for a source out of range.
+    pub fn shortest_path_tree(&self, source: usize) -> Result<ShortestPathTree> {
+        self.check_node("source", source)?;
+        let n = self.num_nodes();
+        let mut dist = vec![f64::INFINITY; n];
+        let mut pred = vec![u32::MAX; n];
+        let mut done = vec![false; n];
+        let mut heap = BinaryHeap::with_capacity(1024);
+        dist[source] = 0.0;
+        heap.push(HeapItem { key: 0.0, node: source as u32 });
+        while let Some(HeapItem { key, node }) = heap.pop() {
+            let u = node as usize;
+            if done[u] {
+                continue;
+            }
+            done[u] = true;
+            let (ts, ws) = self.neighbors(u);
+            for (&v, &w) in ts.iter().zip(ws) {
+                let nd = key + w;
+                if nd < dist[v as usize] {
+                    dist[v as usize] = nd;
+                    pred[v as usize] = node;
+                    heap.push(HeapItem { key: nd, node: v });
+                }
+            }
+        }
+        Ok(ShortestPathTree { dist, pred })
+    }
+}
+
+fn components_of(uf: &mut UnionFind, n: usize) -> Components {
+    let mut id = vec![u32::MAX; n];
+    let mut labels = vec![0u32; n];
+    let mut sizes = Vec::new();
+    for i in 0..n {
+        let r = uf.find(i as u32) as usize;
+        if id[r] == u32::MAX {
+            id[r] = sizes.len() as u32;
+            sizes.push(0);
+        }
+        labels[i] = id[r];
+        sizes[id[r] as usize] += 1;
+    }
+    Components { labels, count: sizes.len(), sizes }
+}
+
+pub(crate) fn euclid(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}
+
+/// The smallest `k ≤ max_k` whose symmetrised kNN graph over `codes` connects nodes
+/// `a` and `b`, or `None`.
+///
+/// One kNN query with `max_k` neighbours; edges of rank 1, 2, … are merged into a
+/// union-find one rank at a time (the rank-≤k edges are exactly the k-graph's).
+///
+/// # Errors
+/// [`PlanningError::Index`] for nodes out of range; the errors of [`KnnIndex`].
+pub fn smallest_connecting_k(codes: &Mat, a: usize, b: usize, max_k: usize) -> Result<Option<usize>> {
+    let n = codes.rows;
+    for x in [a, b] {
+        if x >= n {
+            return Err(PlanningError::Index { what: "codes".into(), index: x, len: n });
+        }
+    }
+    if a == b {
+        return Ok(Some(1));
+    }
+    let kmax = max_k.min(n - 1);
+    if kmax == 0 {
+        return Ok(None);
+    }
+    let nb = KnnIndex::new(codes)?.query_self(kmax)?;
+    let mut uf = UnionFind::new(n);
+    for r in 0..kmax {
+        for i in 0..n {
+            uf.union(i as u32, nb.indices[i * kmax + r]);
+        }
+        if uf.find(a as u32) == uf.find(b as u32) {
+            return Ok(Some(r + 1));
+        }
+    }
+    Ok(None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn floyd_warshall(g: &KnnGraph) -> Vec<Vec<f64>> {
+        let n = g.num_nodes();
+        let mut d = vec![vec![f64::INFINITY; n]; n];
+        for i in 0..n {
+            d[i][i] = 0.0;
+            let (ts, ws) = g.neighbors(i);
+            for (&j, &w) in ts.iter().zip(ws) {
+                d[i][j as usize] = d[i][j as usize].min(w);
+            }
+        }
+        for m in 0..n {
+            for i in 0..n {
+                for j in 0..n {
+                    let c = d[i][m] + d[m][j];
+                    if c < d[i][j] {
+                        d[i][j] = c;
+                    }
+                }
+            }
+        }
+        d
+    }
+
+    fn path_cost(g: &KnnGraph, p: &[usize]) -> f64 {
+        p.windows(2)
+            .map(|w| {
+                let (ts, ws) = g.neighbors(w[0]);
+                ws[ts.iter().position(|&t| t as usize == w[1]).expect("path uses an edge")]
+            })
+            .sum()
+    }
+
+    #[test]
+    fn dijkstra_and_astar_match_floyd_warshall() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..20 {
+            let n = 5 + trial * 2;
+            let pts = Mat::new(n, 2, (0..2 * n).map(|_| rng.random::<f64>()).collect()).unwrap();
+            let k = 1 + trial % 3;
+            let g = KnnGraph::build(&pts, &GraphConfig { k, ..Default::default() }, None).unwrap();
+            let fw = floyd_warshall(&g);
+            for s in 0..n {
+                let tree = g.shortest_path_tree(s).unwrap();
+                for t in 0..n {
+                    assert!((tree.dist[t] - fw[s][t]).abs() < 1e-12 || tree.dist[t] == fw[s][t]);
+                    match g.shortest_path(s, t) {
+                        Ok(p) => {
+                            assert!((p.cost - fw[s][t]).abs() < 1e-12, "trial {trial} {s}->{t}");
+                            assert_eq!((p.nodes[0], *p.nodes.last().unwrap()), (s, t));
+                            assert!((path_cost(&g, &p.nodes) - p.cost).abs() < 1e-12);
+                            let a = g.astar_euclidean(&pts, s, t).unwrap();
+                            assert!((a.cost - fw[s][t]).abs() < 1e-12);
+                            assert!(a.settled <= p.settled);
+                        }
+                        Err(PlanningError::Disconnected { .. }) => assert!(fw[s][t].is_infinite()),
+                        Err(e) => panic!("{e}"),
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn graph_is_the_symmetrised_knn_graph() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let n = 200;
+        let pts = Mat::new(n, 3, (0..3 * n).map(|_| rng.random::<f64>()).collect()).unwrap();
+        let g = KnnGraph::build(&pts, &GraphConfig { k: 4, ..Default::default() }, None).unwrap();
+        let nb = KnnIndex::new(&pts).unwrap().query_self(4).unwrap();
+        let mut want = std::collections::BTreeSet::new();
+        for i in 0..n {
+            for &j in nb.row(i).0 {
+                want.insert((i.min(j as usize), i.max(j as usize)));
+            }
+        }
+        let mut got = std::collections::BTreeSet::new();
+        for i in 0..n {
+            let (ts, ws) = g.neighbors(i);
+            for (&j, &w) in ts.iter().zip(ws) {
+                assert!((w - euclid(pts.row(i), pts.row(j as usize))).abs() < 1e-15);
+                got.insert((i.min(j as usize), i.max(j as usize)));
+            }
+        }
+        assert_eq!(got, want);
+        assert_eq!(g.num_edges(), want.len());
+    }
+
+    #[test]
+    fn disconnected_clusters_report_the_connecting_k() {
+        // two clusters of 5 points far apart: k ≤ 4 keeps them apart, k = 5 joins them
+        let mut rows = Vec::new();
+        for c in 0..2 {
+            for i in 0..5 {
+                rows.push(vec![c as f64 * 100.0 + i as f64 * 0.1, 0.0]);
+            }
+        }
+        let pts = Mat::from_rows(&rows);
+        let g = KnnGraph::build(&pts, &GraphConfig { k: 3, ..Default::default() }, None).unwrap();
+        assert_eq!(g.components().count, 2);
+        assert_eq!(g.components().sizes, vec![5, 5]);
+        assert!(matches!(g.shortest_path(0, 9), Err(PlanningError::Disconnected { .. })));
+        assert_eq!(smallest_connecting_k(&pts, 0, 9, 9).unwrap(), Some(5));
+        assert_eq!(smallest_connecting_k(&pts, 0, 9, 4).unwrap(), None);
+        // oracle: the first k whose graph has a path
+        for (a, b) in [(0, 3), (2, 7), (4, 5)] {
+            let first = (1..10).find(|&k| {
+                let g = KnnGraph::build(&pts, &GraphConfig { k, ..Default::default() }, None).unwrap();
+                g.shortest_path(a, b).is_ok()
+            });
+            assert_eq!(smallest_connecting_k(&pts, a, b, 9).unwrap(), first);
+        }
+    }
+
+    #[test]
+    fn from_edges_checks_input() {
+        assert!(KnnGraph::from_edges(3, &[(0, 3, 1.0)]).is_err());
+        assert!(KnnGraph::from_edges(3, &[(0, 1, -1.0)]).is_err());
+        let g = KnnGraph::from_edges(3, &[(0, 1, 2.0), (1, 0, 1.0), (1, 2, 1.0)]).unwrap();
+        assert_eq!(g.shortest_path(0, 2).unwrap().cost, 2.0);
+        assert!(g.shortest_path(0, 3).is_err());
+    }
+}

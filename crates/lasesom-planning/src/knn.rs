@@ -1,0 +1,601 @@
+//! Exact k-nearest-neighbour search in latent (or feature) space.
+//!
+//! [`KnnIndex`] picks a backend from the data's size and dimension:
+//! * a `kiddo` immutable KD-tree for `d ≤ 16` (codes are zero-padded to the next
+//!   supported tree width 2, 3, 4, 6, 8, 12 or 16, which leaves distances unchanged);
+//! * brute force otherwise: a direct scan for small problems, and for large ones a
+//!   blocked single-precision matrix product (`gemm`, AVX-512 where the CPU has it)
+//!   that proposes `k + 8` candidates per query, which are then re-ranked with exact
+//!   `f64` distances. A certificate (the `(k+8)`-th proposal's lower bound exceeds the
+//!   exact k-th distance) proves the result exact; rows that fail it are rescanned
+//!   exactly, so every backend returns the same neighbours.
+//!
+//! Neighbours come nearest first; points at equal distance are ordered by index
+//! (scikit-learn's convention for brute force).
+
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
+use kiddo::SquaredEuclidean;
+use lasesom_core::Mat;
+use rayon::prelude::*;
+use std::num::NonZero;
+
+use crate::error::{check_finite, param, PlanningError, Result};
+
+const BUCKET: usize = 32;
+
+/// Neighbours of a batch of queries.
+///
+/// # Shapes
+/// `indices` and `distances` are row-major `queries × k`: row `i` holds the `k`
+/// nearest points of query `i`, nearest first (ties by index). Distances are
+/// Euclidean (not squared).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Neighbors {
+    /// Neighbours per query.
+    pub k: usize,
+    /// Point indices, `queries × k`.
+    pub indices: Vec<u32>,
+    /// Euclidean distances, `queries × k`.
+    pub distances: Vec<f64>,
+}
+
+impl Neighbors {
+    /// Number of queries.
+    pub fn len(&self) -> usize {
+        self.indices.len().checked_div(self.k).unwrap_or(0)
+    }
+
+    /// True when there are no queries.
+    pub fn is_empty(&self) -> bool {
+        self.indices.is_empty()
+    }
+
+    /// Indices and distances of query `i`'s neighbours.
+    pub fn row(&self, i: usize) -> (&[u32], &[f64]) {
+        let r = i * self.k..(i + 1) * self.k;
+        (&self.indices[r.clone()], &self.distances[r])
+    }
+}
+
+/// Which search structure a [`KnnIndex`] uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KnnBackend {
+    /// KD-tree for `d ≤ 16` and at least 128 points, brute force otherwise.
+    #[default]
+    Auto,
+    /// Always the KD-tree (fails for `d > 16`).
+    KdTree,
+    /// Always brute force.
+    Brute,
+}
+
+macro_rules! kd_variants {
+    ($($v:ident = $k:literal),*) => {
+        enum KdAny { $($v(Box<ImmutableKdTree<f64, u32, $k, BUCKET>>)),* }
+
+        impl KdAny {
+            fn build(points: &[f64], n: usize, d: usize) -> Option<Self> {
+                $(if d <= $k { return Some(KdAny::$v(Box::new(build_tree::<$k>(points, n, d)))); })*
+                None
+            }
+
+            fn query(&self, q: &[f64], qty: usize) -> Vec<(f64, u32)> {
+                match self { $(KdAny::$v(t) => query_tree::<$k>(t, q, qty)),* }
+            }
+
+            fn within(&self, q: &[f64], r2: f64, n: usize) -> Vec<(f64, u32)> {
+                match self { $(KdAny::$v(t) => within_tree::<$k>(t, q, r2, n)),* }
+            }
+        }
+    };
+}
+
+kd_variants!(D2 = 2, D3 = 3, D4 = 4, D6 = 6, D8 = 8, D12 = 12, D16 = 16);
+
+fn pad<const K: usize>(q: &[f64]) -> [f64; K] {
+    let mut a = [0.0; K];
+    a[..q.len()].copy_from_slice(q);
+    a
+}
+
+fn build_tree<const K: usize>(points: &[f64], n: usize, d: usize) -> ImmutableKdTree<f64, u32, K, BUCKET> {
+    let padded: Vec<[f64; K]> = (0..n).map(|i| pad::<K>(&points[i * d..(i + 1) * d])).collect();
+    ImmutableKdTree::new_from_slice(&padded)
+}
+
+fn query_tree<const K: usize>(t: &ImmutableKdTree<f64, u32, K, BUCKET>, q: &[f64], qty: usize) -> Vec<(f64, u32)> {
+    let qq = pad::<K>(q);
+    t.nearest_n::<SquaredEuclidean>(&qq, NonZero::new(qty).expect("qty >= 1"))
+        .into_iter()
+        .map(|nb| (nb.distance, nb.item))
+        .collect()
+}
+
+fn within_tree<const K: usize>(t: &ImmutableKdTree<f64, u32, K, BUCKET>, q: &[f64], r2: f64, n: usize) -> Vec<(f64, u32)> {
+    let qq = pad::<K>(q);
+    t.nearest_n_within::<SquaredEuclidean>(&qq, r2, NonZero::new(n.max(1)).expect("n >= 1"), true)
+        .into_iter()
+        .map(|nb| (nb.distance, nb.item))
+        .collect()
+}
+
+enum Backend {
+    Kd(KdAny),
+    Brute,
+}
+
+/// An exact nearest-neighbour index over `n` points in `R^d`.
+///
+/// # Example
+/// ```
+/// use lasesom_core::Mat;
+/// use lasesom_planning::KnnIndex;
+/// let pts = Mat::from_rows(&[vec![0.0, 0.0], vec![1.0, 0.0], vec![3.0, 0.0]]);
+/// let index = KnnIndex::new(&pts).unwrap();
+/// let nb = index.query(&Mat::from_rows(&[vec![0.9, 0.0]]), 2).unwrap();
+/// assert_eq!(nb.row(0).0, &[1, 0]);
+/// ```
+pub struct KnnIndex {
+    n: usize,
+    dim: usize,
+    points: Vec<f64>,
+    backend: Backend,
+}
+
+impl std::fmt::Debug for KnnIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("KnnIndex")
+            .field("n", &self.n)
+            .field("dim", &self.dim)
+            .field("backend", &match self.backend {
+                Backend::Kd(_) => "kd-tree",
+                Backend::Brute => "brute",
+            })
+            .finish()
+    }
+}
+
+impl KnnIndex {
+    /// Builds an index over the rows of `points` with the automatic backend.
+    ///
+    /// # Shapes
+    /// `points` is `n × d`.
+    ///
+    /// # Errors
+    /// [`PlanningError::Empty`] for no points or zero columns,
+    /// [`PlanningError::NonFinite`] for NaN/inf, [`PlanningError::Param`] for more
+    /// than `u32::MAX` points.
+    pub fn new(points: &Mat) -> Result<Self> {
+        Self::with_backend(points, KnnBackend::Auto)
+    }
+
+    /// Builds an index with a chosen backend.
+    ///
+    /// # Errors
+    /// As [`KnnIndex::new`]; also [`PlanningError::Param`] when the KD-tree is asked
+    /// for `d > 16`.
+    pub fn with_backend(points: &Mat, backend: KnnBackend) -> Result<Self> {
+        let (n, d) = (points.rows, points.cols);
+        if n == 0 || d == 0 {
+            return Err(PlanningError::Empty(format!("kNN points ({n} × {d})")));
+        }
+        if points.data.len() != n * d {
+            return Err(PlanningError::Dim { what: "kNN points data length".into(), expected: n * d, got: points.data.len() });
+        }
+        if n > u32::MAX as usize {
+            return Err(param("points", format!("{n} points exceed the u32 index range")));
+        }
+        check_finite("kNN points", &points.data)?;
+        let use_kd = match backend {
+            KnnBackend::Auto => d <= 16 && n >= 128,
+            KnnBackend::KdTree => {
+                if d > 16 {
+                    return Err(param("backend", format!("the KD-tree supports d <= 16, the points have d = {d}")));
+                }
+                true
+            }
+            KnnBackend::Brute => false,
+        };
+        let backend = if use_kd {
+            Backend::Kd(KdAny::build(&points.data, n, d).expect("d <= 16"))
+        } else {
+            Backend::Brute
+        };
+        Ok(Self { n, dim: d, points: points.data.clone(), backend })
+    }
+
+    /// Number of indexed points.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Always false: an index holds at least one point.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Dimension of the points.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The `k` nearest indexed points of each query row.
+    ///
+    /// # Shapes
+    /// `queries` is `m × d`; the result holds `m × k` neighbours.
+    ///
+    /// # Errors
+    /// [`PlanningError::Dim`] when the query width differs from the index's,
+    /// [`PlanningError::Param`] when `k` is 0 or exceeds the number of points,
+    /// [`PlanningError::NonFinite`] for NaN/inf queries.
+    pub fn query(&self, queries: &Mat, k: usize) -> Result<Neighbors> {
+        if queries.cols != self.dim {
+            return Err(PlanningError::Dim { what: "kNN query width".into(), expected: self.dim, got: queries.cols });
+        }
+        if k == 0 || k > self.n {
+            return Err(param("k", format!("must be in 1..={} (the number of indexed points), got {k}", self.n)));
+        }
+        check_finite("kNN queries", &queries.data)?;
+        Ok(self.search(&queries.data, queries.rows, k, false))
+    }
+
+    /// The `k` nearest other points of every indexed point (each point excluded from
+    /// its own list), as scikit-learn's `kneighbors(None)`.
+    ///
+    /// # Shapes
+    /// The result holds `n × k` neighbours.
+    ///
+    /// # Errors
+    /// [`PlanningError::Param`] when `k` is 0 or `k ≥ n`.
+    pub fn query_self(&self, k: usize) -> Result<Neighbors> {
+        if k == 0 || k >= self.n {
+            return Err(param("k", format!("must be in 1..={} (points minus one), got {k}", self.n.saturating_sub(1))));
+        }
+        Ok(self.search(&self.points, self.n, k, true))
+    }
+
+    fn search(&self, queries: &[f64], m: usize, k: usize, exclude_self: bool) -> Neighbors {
+        let (indices, d2) = match &self.backend {
+            Backend::Kd(tree) => self.search_kd(tree, queries, m, k, exclude_self),
+            Backend::Brute => {
+                if self.dim >= 12 && self.n * m >= 1 << 22 && self.n >= k + 64 {
+                    brute_gemm(&self.points, self.n, self.dim, queries, m, k, exclude_self)
+                } else {
+                    brute_direct(&self.points, self.n, self.dim, queries, m, k, exclude_self)
+                }
+            }
+        };
+        Neighbors { k, indices, distances: d2.into_iter().map(f64::sqrt).collect() }
+    }
+
+    fn search_kd(&self, tree: &KdAny, queries: &[f64], m: usize, k: usize, excl: bool) -> (Vec<u32>, Vec<f64>) {
+        let d = self.dim;
+        let mut idx = vec![0u32; m * k];
+        let mut dist = vec![0.0f64; m * k];
+        let extra = usize::from(excl);
+        idx.par_chunks_mut(k)
+            .zip(dist.par_chunks_mut(k))
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, (ir, dr))| {
+                let q = &queries[i * d..(i + 1) * d];
+                let qty = (k + extra + 1).min(self.n);
+                let mut res = tree.query(q, qty);
+                finish_row(&mut res, i, k, excl);
+                // a tie across the k-th place: fetch every point at that distance
+                if res.len() > k && res[k].0 == res[k - 1].0 {
+                    res = tree.within(q, res[k - 1].0, self.n);
+                    finish_row(&mut res, i, k, excl);
+                }
+                for (j, &(dd, ii)) in res.iter().take(k).enumerate() {
+                    ir[j] = ii;
+                    dr[j] = dd;
+                }
+            });
+        (idx, dist)
+    }
+}
+
+/// Sorts by (distance, index) and removes the query itself when `excl`.
+fn finish_row(res: &mut Vec<(f64, u32)>, i: usize, k: usize, excl: bool) {
+    res.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    if excl {
+        if let Some(p) = res.iter().position(|&(_, j)| j as usize == i) {
+            res.remove(p);
+        } else if res.len() > k {
+            // more than `qty` duplicates of the query: drop one of them
+            res.pop();
+        }
+    }
+}
+
+#[inline]
+fn sq_dist(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        let t = x - y;
+        s += t * t;
+    }
+    s
+}
+
+/// A bounded list of the smallest `(value, index)` pairs, sorted ascending.
+struct TopK<T: Copy + PartialOrd> {
+    cap: usize,
+    items: Vec<(T, u32)>,
+}
+
+impl<T: Copy + PartialOrd> TopK<T> {
+    fn new(cap: usize) -> Self {
+        Self { cap, items: Vec::with_capacity(cap + 1) }
+    }
+
+    /// Worst kept value once full (candidates must be strictly smaller).
+    #[inline]
+    fn bound(&self, inf: T) -> T {
+        if self.items.len() < self.cap {
+            inf
+        } else {
+            self.items[self.cap - 1].0
+        }
+    }
+
+    /// Inserts assuming indices arrive in increasing order (equal values keep the
+    /// earlier index first).
+    #[inline]
+    fn push(&mut self, v: T, j: u32) {
+        let mut pos = self.items.len();
+        while pos > 0 && self.items[pos - 1].0 > v {
+            pos -= 1;
+        }
+        if pos >= self.cap {
+            return;
+        }
+        self.items.insert(pos, (v, j));
+        self.items.truncate(self.cap);
+    }
+}
+
+fn brute_direct(points: &[f64], n: usize, d: usize, queries: &[f64], m: usize, k: usize, excl: bool) -> (Vec<u32>, Vec<f64>) {
+    let mut idx = vec![0u32; m * k];
+    let mut dist = vec![0.0f64; m * k];
+    idx.par_chunks_mut(k)
+        .zip(dist.par_chunks_mut(k))
+        .enumerate()
+        .with_min_len(16)
+        .for_each(|(i, (ir, dr))| {
+            let q = &queries[i * d..(i + 1) * d];
+            let top = exact_scan(points, n, d, q, k, if excl { Some(i) } else { None });
+            for (j, &(dd, ii)) in top.items.iter().enumerate() {
+                ir[j] = ii;
+                dr[j] = dd;
+            }
+        });
+    (idx, dist)
+}
+
+fn exact_scan(points: &[f64], n: usize, d: usize, q: &[f64], k: usize, skip: Option<usize>) -> TopK<f64> {
+    let mut top = TopK::new(k);
+    let mut bound = f64::INFINITY;
+    for j in 0..n {
+        if Some(j) == skip {
+            continue;
+        }
+        let dd = sq_dist(q, &points[j * d..(j + 1) * d]);
+        if dd < bound || top.items.len() < k {
+            top.push(dd, j as u32);
+            bound = top.bound(f64::INFINITY);
+        }
+    }
+    top
+}
+
+const EXTRA_CANDIDATES: usize = 8;
+const BLOCK_Q: usize = 256;
+const BLOCK_P: usize = 1024;
+
+/// Brute force via single-precision matrix products plus exact `f64` re-ranking.
+fn brute_gemm(points: &[f64], n: usize, d: usize, queries: &[f64], m: usize, k: usize, excl: bool) -> (Vec<u32>, Vec<f64>) {
+    // centre (distances are translation invariant; smaller norms, smaller f32 error)
+    let mut mean = vec![0.0f64; d];
+    for row in points.chunks_exact(d) {
+        for (a, &x) in mean.iter_mut().zip(row) {
+            *a += x;
+        }
+    }
+    mean.iter_mut().for_each(|a| *a /= n as f64);
+    let to32 = |src: &[f64]| -> (Vec<f32>, Vec<f32>) {
+        let rows = src.len() / d;
+        let mut out = vec![0.0f32; src.len()];
+        let mut norms = vec![0.0f32; rows];
+        out.par_chunks_mut(d).zip(norms.par_iter_mut()).zip(src.par_chunks(d)).for_each(|((o, nn), s)| {
+            let mut acc = 0.0f64;
+            for ((o, &x), &mu) in o.iter_mut().zip(s).zip(&mean) {
+                *o = (x - mu) as f32;
+                acc += f64::from(*o) * f64::from(*o);
+            }
+            *nn = acc as f32;
+        });
+        (out, norms)
+    };
+    let (p32, pn) = to32(points);
+    let (q32, qn) = to32(queries);
+    let pmax = pn.iter().fold(0.0f32, |a, &b| a.max(b)).sqrt() as f64;
+    let avail = n - usize::from(excl);
+    let cap = (k + EXTRA_CANDIDATES).min(avail);
+    let unit = (d as f64 + 8.0) * f64::from(f32::EPSILON) * 2.0;
+
+    let mut idx = vec![0u32; m * k];
+    let mut dist = vec![0.0f64; m * k];
+    idx.par_chunks_mut(BLOCK_Q * k)
+        .zip(dist.par_chunks_mut(BLOCK_Q * k))
+        .enumerate()
+        .for_each(|(b, (ib, db))| {
+            let q0 = b * BLOCK_Q;
+            let bq = ib.len() / k;
+            let mut dots = vec![0.0f32; bq * BLOCK_P];
+            let mut tops: Vec<TopK<f32>> = (0..bq).map(|_| TopK::new(cap)).collect();
+            let mut bounds = vec![f32::INFINITY; bq];
+            let mut p0 = 0;
+            while p0 < n {
+                let bp = BLOCK_P.min(n - p0);
+                // dots[r][c] = q_r · p_c
+                unsafe {
+                    gemm::gemm(
+                        bq,
+                        bp,
+                        d,
+                        dots.as_mut_ptr(),
+                        1,
+                        bp as isize,
+                        false,
+                        q32.as_ptr().add(q0 * d),
+                        1,
+                        d as isize,
+                        p32.as_ptr().add(p0 * d),
+                        d as isize,
+                        1,
+                        0.0f32,
+                        1.0f32,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::None,
+                    );
+                }
+                for r in 0..bq {
+                    let qi = q0 + r;
+                    let row = &dots[r * bp..(r + 1) * bp];
+                    let pnb = &pn[p0..p0 + bp];
+                    let qnr = qn[qi];
+                    let mut bound = bounds[r];
+                    for (c, (&dt, &pc)) in row.iter().zip(pnb).enumerate() {
+                        let a = qnr + pc - 2.0 * dt;
+                        if a < bound {
+                            let j = p0 + c;
+                            if excl && j == qi {
+                                continue;
+                            }
+                            tops[r].push(a, j as u32);
+                            bound = tops[r].bound(f32::INFINITY);
+                        }
+                    }
+                    bounds[r] = bound;
+                }
+                p0 += bp;
+            }
+            for r in 0..bq {
+                let qi = q0 + r;
+                let q = &queries[qi * d..(qi + 1) * d];
+                let mut exact: Vec<(f64, u32)> =
+                    tops[r].items.iter().map(|&(_, j)| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j)).collect();
+                exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let certified = if cap >= avail {
+                    true
+                } else {
+                    let worst_approx = f64::from(tops[r].items[cap - 1].0);
+                    let qnorm = f64::from(qn[qi]).sqrt();
+                    let eps = unit * (qnorm + pmax) * (qnorm + pmax) + 1e-300;
+                    worst_approx - eps > exact[k - 1].0
+                };
+                let chosen: Vec<(f64, u32)> = if certified {
+                    exact.truncate(k);
+                    exact
+                } else {
+                    exact_scan(points, n, d, q, k, if excl { Some(qi) } else { None }).items
+                };
+                for (j, &(dd, ii)) in chosen.iter().enumerate() {
+                    ib[r * k + j] = ii;
+                    db[r * k + j] = dd;
+                }
+            }
+        });
+    (idx, dist)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random(n: usize, d: usize, seed: u64) -> Mat {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Mat::new(n, d, (0..n * d).map(|_| rng.random::<f64>()).collect()).unwrap()
+    }
+
+    /// The obvious oracle: all distances, sorted by (distance, index).
+    fn linear_scan(p: &Mat, q: &[f64], k: usize, skip: Option<usize>) -> Vec<(u32, f64)> {
+        let mut all: Vec<(f64, u32)> =
+            (0..p.rows).filter(|&j| Some(j) != skip).map(|j| (sq_dist(q, p.row(j)), j as u32)).collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        all.into_iter().take(k).map(|(d, j)| (j, d.sqrt())).collect()
+    }
+
+    fn check(index: &KnnIndex, p: &Mat, q: &Mat, k: usize) {
+        let nb = index.query(q, k).unwrap();
+        for i in 0..q.rows {
+            let want = linear_scan(p, q.row(i), k, None);
+            let (ii, dd) = nb.row(i);
+            assert_eq!(ii, want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(), "query {i}");
+            for (a, b) in dd.iter().zip(&want) {
+                assert!((a - b.1).abs() <= 1e-12 * (1.0 + b.1));
+            }
+        }
+        let nb = index.query_self(k).unwrap();
+        for i in 0..p.rows {
+            let want = linear_scan(p, p.row(i), k, Some(i));
+            assert_eq!(nb.row(i).0, want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(), "self {i}");
+        }
+    }
+
+    #[test]
+    fn kd_tree_matches_linear_scan() {
+        for &d in &[1, 2, 3, 4, 5, 7, 13] {
+            let p = random(700, d, d as u64);
+            let q = random(50, d, 100 + d as u64);
+            let index = KnnIndex::with_backend(&p, KnnBackend::KdTree).unwrap();
+            check(&index, &p, &q, 12);
+        }
+    }
+
+    #[test]
+    fn brute_and_gemm_match_linear_scan() {
+        // 2100 × 2100 > 2^22 pairs and d ≥ 12: the gemm path runs
+        let p = random(2100, 40, 7);
+        let index = KnnIndex::with_backend(&p, KnnBackend::Brute).unwrap();
+        let nb = index.query_self(12).unwrap();
+        for i in (0..p.rows).step_by(37) {
+            let want = linear_scan(&p, p.row(i), 12, Some(i));
+            assert_eq!(nb.row(i).0, want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(), "gemm self {i}");
+        }
+        let p = random(300, 5, 8);
+        let q = random(20, 5, 9);
+        check(&KnnIndex::with_backend(&p, KnnBackend::Brute).unwrap(), &p, &q, 7);
+    }
+
+    #[test]
+    fn ties_are_ordered_by_index() {
+        // a 1-D grid: many equal distances
+        let p = Mat::new(400, 1, (0..400).map(|i| f64::from(i % 20)).collect()).unwrap();
+        let q = Mat::from_rows(&[vec![5.0], vec![5.5]]);
+        for b in [KnnBackend::KdTree, KnnBackend::Brute] {
+            let index = KnnIndex::with_backend(&p, b).unwrap();
+            check(&index, &p, &q, 30);
+        }
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        let p = random(10, 2, 1);
+        let index = KnnIndex::new(&p).unwrap();
+        assert!(matches!(index.query(&random(1, 3, 2), 1), Err(PlanningError::Dim { .. })));
+        assert!(matches!(index.query(&random(1, 2, 2), 11), Err(PlanningError::Param { .. })));
+        assert!(matches!(index.query_self(10), Err(PlanningError::Param { .. })));
+        let mut bad = p.clone();
+        bad.data[3] = f64::NAN;
+        assert!(matches!(KnnIndex::new(&bad), Err(PlanningError::NonFinite(_))));
+        assert!(KnnIndex::with_backend(&random(10, 17, 1), KnnBackend::KdTree).is_err());
+    }
+}
