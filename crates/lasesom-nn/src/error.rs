@@ -1,0 +1,53 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong when building, loading or calling a network.
+#[derive(Debug, thiserror::Error)]
+pub enum NnError {
+    /// A layer's parameters are inconsistent (sizes, non-finite values, eps ≤ 0, …).
+    #[error("{at}: {what}")]
+    Layer {
+        /// Which layer, e.g. `layer 3 (BatchNorm)` or `Linear layer`.
+        at: String,
+        /// What is wrong with it.
+        what: String,
+    },
+    /// The network as a whole is inconsistent (zero input width, output width not as declared, …).
+    #[error("MLP: {0}")]
+    Network(String),
+    /// The output (or input) affine map of a decoder/encoder does not fit the network.
+    #[error("{which} affine map: {what}")]
+    Affine {
+        /// `output` or `input`.
+        which: &'static str,
+        /// What is wrong with it.
+        what: String,
+    },
+    /// A batch has the wrong number of columns (or shapes the wrong number of points).
+    #[error("{what}: expected {expected}, got {got}")]
+    Dim {
+        /// What was being checked.
+        what: String,
+        /// Expected size.
+        expected: usize,
+        /// Actual size.
+        got: usize,
+    },
+    /// The weight file could not be opened or read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The weight file was read but its content does not fit (missing key, wrong shape or dtype).
+    #[error("{}: {what}", path.display())]
+    Weights {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        what: String,
+    },
+}

@@ -1,0 +1,199 @@
+//! Loading PyTorch `state_dict`s saved as `.npz` (e.g. by the anchors'
+//! `decoder_weights_npz`), and the anchors' two fixed reference decoders.
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use npyz::npz::NpzArchive;
+use npyz::{DType, Order, TypeChar};
+
+use crate::{Layer, Mlp, NnError};
+
+/// One module of a PyTorch `nn.Sequential`, in order; module `i` reads the keys
+/// `{prefix}{i}.weight`, `{prefix}{i}.bias` (and for `BatchNorm1d` also
+/// `{prefix}{i}.running_mean`, `{prefix}{i}.running_var`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TorchModule {
+    /// `nn.Linear` (weight `[out, in]`), or a kernel-1 `nn.Conv1d` (weight
+    /// `[out, in, 1]`), which is the same map applied per point.
+    Linear,
+    /// `nn.BatchNorm1d` in eval mode with this `eps`.
+    BatchNorm1d {
+        /// The module's `eps` (PyTorch default `1e-5`; it is not in the state_dict).
+        eps: f64,
+    },
+    /// `nn.ReLU`.
+    Relu,
+    /// `nn.Sigmoid`.
+    Sigmoid,
+    /// `nn.Tanh`.
+    Tanh,
+    /// `nn.LeakyReLU(slope)`.
+    LeakyRelu(f64),
+    /// `nn.Identity` (or any parameter-free module that is the identity in eval mode, e.g. `nn.Dropout`).
+    Identity,
+}
+
+/// PyTorch's default BatchNorm `eps`, used by the anchors' decoders.
+pub const TORCH_BN_EPS: f64 = 1e-5;
+
+struct Npz {
+    path: PathBuf,
+    archive: NpzArchive<BufReader<File>>,
+}
+
+impl Npz {
+    fn open(path: &Path) -> Result<Self, NnError> {
+        let archive = NpzArchive::open(path).map_err(|source| NnError::Io { path: path.to_path_buf(), source })?;
+        Ok(Self { path: path.to_path_buf(), archive })
+    }
+
+    fn err(&self, what: String) -> NnError {
+        NnError::Weights { path: self.path.clone(), what }
+    }
+
+    /// Reads a float array (`f4` or `f8`, C order) as `f64` with its shape.
+    fn array(&mut self, name: &str) -> Result<(Vec<usize>, Vec<f64>), NnError> {
+        let names: Vec<String> = self.archive.array_names().map(str::to_string).collect();
+        let path = self.path.clone();
+        let io = |source| NnError::Io { path: path.clone(), source };
+        let err = |what: String| NnError::Weights { path: path.clone(), what };
+        let npy = match self.archive.by_name(name).map_err(io)? {
+            Some(npy) => npy,
+            None => {
+                return Err(err(format!("missing array '{name}' (the file has: {})", names.join(", "))));
+            }
+        };
+        let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
+        if npy.order() == Order::Fortran && shape.iter().filter(|&&s| s > 1).count() > 1 {
+            return Err(err(format!("array '{name}' is stored in Fortran order; save it C-contiguous")));
+        }
+        let data = match npy.dtype() {
+            DType::Plain(ts) if ts.type_char() == TypeChar::Float && ts.size_field() == 4 => {
+                npy.into_vec::<f32>().map_err(io)?.into_iter().map(f64::from).collect()
+            }
+            DType::Plain(ts) if ts.type_char() == TypeChar::Float && ts.size_field() == 8 => {
+                npy.into_vec::<f64>().map_err(io)?
+            }
+            other => {
+                return Err(err(format!(
+                    "array '{name}' has dtype {}, expected float32 or float64",
+                    other.descr()
+                )))
+            }
+        };
+        Ok((shape, data))
+    }
+
+    /// A 1-D array of length `len`.
+    fn vector(&mut self, name: &str, len: Option<usize>) -> Result<Vec<f64>, NnError> {
+        let (shape, data) = self.array(name)?;
+        if shape.len() != 1 || len.is_some_and(|l| l != shape[0]) {
+            let want = len.map_or("a vector".to_string(), |l| format!("[{l}]"));
+            return Err(self.err(format!("array '{name}' has shape {shape:?}, expected {want}")));
+        }
+        Ok(data)
+    }
+}
+
+/// Rebuilds an `nn.Sequential` MLP from a PyTorch `state_dict` saved as `.npz`.
+///
+/// `prefix` is prepended to the module indices (`""` for a bare `Sequential`,
+/// `"net."` for a module holding it as `self.net`). Each module's parameters are
+/// checked against the previous module's width.
+///
+/// # Errors
+/// [`NnError::Io`] when the file cannot be opened or read; [`NnError::Weights`]
+/// (naming the file) for a missing key, a wrong shape or dtype;
+/// [`NnError::Layer`] when the values are inconsistent (non-finite, widths do not chain).
+pub fn mlp_from_torch_npz(path: impl AsRef<Path>, prefix: &str, modules: &[TorchModule]) -> Result<Mlp, NnError> {
+    let mut npz = Npz::open(path.as_ref())?;
+    let mut layers = Vec::with_capacity(modules.len());
+    let mut width: Option<usize> = None;
+    for (i, m) in modules.iter().enumerate() {
+        let key = |p: &str| format!("{prefix}{i}.{p}");
+        let layer = match *m {
+            TorchModule::Linear => {
+                let (shape, w) = npz.array(&key("weight"))?;
+                let ok = shape.len() == 2 || (shape.len() == 3 && shape[2] == 1);
+                if !ok {
+                    return Err(npz.err(format!(
+                        "array '{}' has shape {shape:?}, expected [out, in] (Linear) or [out, in, 1] (Conv1d)",
+                        key("weight")
+                    )));
+                }
+                let (out, inp) = (shape[0], shape[1]);
+                if let Some(wd) = width.filter(|&wd| wd != inp) {
+                    return Err(npz.err(format!(
+                        "module {i} (Linear) takes width {inp}, but the previous module outputs {wd}"
+                    )));
+                }
+                let b = npz.vector(&key("bias"), Some(out))?;
+                width = Some(out);
+                Layer::linear_from_vec(out, inp, w, b).map_err(|e| npz.err(format!("module {i}: {e}")))?
+            }
+            TorchModule::BatchNorm1d { eps } => {
+                let gamma = npz.vector(&key("weight"), width)?;
+                let c = gamma.len();
+                let beta = npz.vector(&key("bias"), Some(c))?;
+                let mean = npz.vector(&key("running_mean"), Some(c))?;
+                let var = npz.vector(&key("running_var"), Some(c))?;
+                width = Some(c);
+                Layer::batch_norm(gamma, beta, mean, var, eps).map_err(|e| npz.err(format!("module {i}: {e}")))?
+            }
+            TorchModule::Relu => Layer::Relu,
+            TorchModule::Sigmoid => Layer::Sigmoid,
+            TorchModule::Tanh => Layer::Tanh,
+            TorchModule::LeakyRelu(s) => Layer::LeakyRelu(s),
+            TorchModule::Identity => Layer::Identity,
+        };
+        layers.push(layer);
+    }
+    Mlp::from_layers(layers).map_err(|e| npz.err(e.to_string()))
+}
+
+/// The anchors' fixed marker decoder `4 → 24`
+/// (`common.marker_ae()[1]`: Linear(4, 8), BatchNorm1d(8), Sigmoid, Linear(8, 24),
+/// Sigmoid; eval mode, eps `1e-5`), from `tests/fixtures/anchors/marker_decoder.npz`.
+///
+/// # Errors
+/// As [`mlp_from_torch_npz`].
+pub fn anchor_marker_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
+    use TorchModule::*;
+    mlp_from_torch_npz(path, "", &[Linear, BatchNorm1d { eps: TORCH_BN_EPS }, Sigmoid, Linear, Sigmoid])
+}
+
+/// The anchors' fixed PointNet decoder `64 → 1536` (`common.pointnet_ae()[1].net`:
+/// Linear(64, 256), BatchNorm1d(256), Sigmoid, Linear(256, 512), BatchNorm1d(512),
+/// Sigmoid, Linear(512, 1536), Sigmoid; eval mode, eps `1e-5`), from
+/// `tests/fixtures/anchors/pointnet_decoder.npz`. Output `j = 3p + c` is
+/// coordinate `c` of point `p` (PyTorch's `view(-1, 512, 3)`).
+///
+/// # Errors
+/// As [`mlp_from_torch_npz`].
+pub fn anchor_pointnet_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
+    use TorchModule::*;
+    let bn = BatchNorm1d { eps: TORCH_BN_EPS };
+    mlp_from_torch_npz(path, "net.", &[Linear, bn, Sigmoid, Linear, bn, Sigmoid, Linear, Sigmoid])
+}
+
+/// Reads one float array (`f4`/`f8`) from an `.npz` file as `f64`, with its shape
+/// (a small helper for tests, benches and fixture checks).
+///
+/// # Errors
+/// [`NnError::Io`] / [`NnError::Weights`] as for [`mlp_from_torch_npz`].
+pub fn read_npz_array(path: impl AsRef<Path>, name: &str) -> Result<NpzArray, NnError> {
+    let mut npz = Npz::open(path.as_ref())?;
+    let (shape, data) = npz.array(name)?;
+    Ok(NpzArray { shape, data })
+}
+
+/// A float array read by [`read_npz_array`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct NpzArray {
+    /// Its shape (C order).
+    pub shape: Vec<usize>,
+    /// Its values, row-major, converted to `f64`.
+    pub data: Vec<f64>,
+}
