@@ -301,8 +301,9 @@ fn read_binary(
         *pos = end;
         Ok(r)
     };
-    // Skip the elements before the vertices.
-    for el in &elements[..vi] {
+    // Skip the elements before the vertices (an element without properties
+    // occupies no bytes, whatever its count).
+    for el in elements[..vi].iter().filter(|e| !e.props.is_empty()) {
         for k in 0..el.count {
             let what = || format!("element '{}' {k} of {}", el.name, el.count);
             for p in &el.props {
@@ -319,7 +320,7 @@ fn read_binary(
                                 format!("negative list length in {}", what()),
                             ));
                         }
-                        let n = (n as usize).checked_mul(item.size()).unwrap_or(usize::MAX);
+                        let n = (n as usize).saturating_mul(item.size());
                         take(&mut pos, n, &what)?;
                     }
                 }
@@ -339,10 +340,10 @@ fn read_binary(
                 rec += ty.size();
             }
         }
-        let need = el.count.checked_mul(rec).unwrap_or(usize::MAX);
+        let need = el.count.saturating_mul(rec);
         let have = body.len() - pos;
         if need > have {
-            let done = if rec == 0 { 0 } else { have / rec };
+            let done = have.checked_div(rec).unwrap_or(0);
             return Err(truncated(
                 path,
                 format!("header announces {} vertices of {rec} bytes ({need} bytes) but the file ends after vertex {done} ({have} bytes)", el.count),
@@ -389,7 +390,7 @@ fn read_binary(
                     if n < 0.0 {
                         return Err(ply_err(path, format!("negative list length in {}", what())));
                     }
-                    let n = (n as usize).checked_mul(item.size()).unwrap_or(usize::MAX);
+                    let n = (n as usize).saturating_mul(item.size());
                     take(&mut pos, n, &what)?;
                 }
             }
@@ -416,7 +417,7 @@ fn read_ascii(
             .and_then(|s| s.parse::<usize>().ok())
             .ok_or_else(|| ply_err(path, format!("invalid list length '{}' in {what}", text(t))))
     };
-    for el in &elements[..vi] {
+    for el in elements[..vi].iter().filter(|e| !e.props.is_empty()) {
         for k in 0..el.count {
             let what = format!("element '{}' {k} of {}", el.name, el.count);
             for p in &el.props {

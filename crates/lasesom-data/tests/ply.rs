@@ -206,6 +206,17 @@ fn truncated_files() {
             p.display()
         )
     );
+    // Elements without properties take no space, whatever their count.
+    for fmt in ["ascii", "binary_little_endian"] {
+        let mut b = format!("ply\nformat {fmt} 1.0\nelement nothing 18446744073709551615\nelement vertex 1\nproperty uchar x\nproperty uchar y\nproperty uchar z\nend_header\n").into_bytes();
+        b.extend_from_slice(if fmt == "ascii" {
+            b"1 2 3\n"
+        } else {
+            &[1, 2, 3]
+        });
+        let p = write(t.path(), "nothing.ply", &b);
+        assert_eq!(ply::read_ply(&p).unwrap(), vec![[1.0, 2.0, 3.0]]);
+    }
     // A huge vertex count must not allocate, just report truncation.
     let p = write(t.path(), "huge.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 18446744073709551615\nproperty float x\nproperty float y\nproperty float z\nend_header\n");
     assert!(matches!(
@@ -285,7 +296,7 @@ fn malformed_headers_and_values() {
         assert!(msg.starts_with(&format!("{}: ", p.display())), "{msg}");
         assert!(msg.contains(needle), "expected '{needle}' in '{msg}'");
     }
-    let p = write(t.path(), "nan.ply", format!("ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n4 nan 6\n").as_bytes());
+    let p = write(t.path(), "nan.ply", "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n4 nan 6\n".as_bytes());
     assert_eq!(
         ply::read_ply(&p).unwrap_err().to_string(),
         format!("{}: non-finite value NaN at index [1, 1]", p.display())
