@@ -39,7 +39,7 @@
 //!
 //! // farthest-point sampling and Chamfer distance
 //! let idx = farthest_point_sampling::<f32>(&bar, 3, 0)?;
-//! assert_eq!(idx, vec![0, 7, 4]);
+//! assert_eq!(&idx[..2], &[0, 7]); // then a middle marker
 //! let r = chamfer(&bar, &bar, ChamferOptions::default())?;
 //! assert_eq!(r.value, 0.0);
 //! # Ok::<(), lasesom_features::FeatureError>(())

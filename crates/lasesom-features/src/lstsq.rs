@@ -109,6 +109,10 @@ pub(crate) fn pinv(a: &[f64], q: usize, m: usize, ridge: f64) -> Result<Vec<f64>
     Ok(out)
 }
 
+/// Smallest accepted Cholesky pivot relative to the largest diagonal entry of the Gram
+/// matrix: about `cond(A) ≤ 1e4`; worse-conditioned designs go to the SVD.
+const GRAM_PIVOT_TOL: f64 = 1e-8;
+
 /// In-place Cholesky of the `n × n` row-major SPD matrix `g` (lower triangle).
 /// Returns false when a pivot is not positive or below `tol · max diagonal`.
 fn cholesky(g: &mut [f64], n: usize) -> bool {
@@ -116,7 +120,7 @@ fn cholesky(g: &mut [f64], n: usize) -> bool {
     if maxd <= 0.0 || !maxd.is_finite() {
         return false;
     }
-    let tol = 1e-10 * maxd;
+    let tol = GRAM_PIVOT_TOL * maxd;
     for j in 0..n {
         let mut d = g[j * n + j];
         for k in 0..j {
