@@ -24,6 +24,20 @@ pub(crate) fn parent_dir(path: &Path) -> PathBuf {
 /// [`DataError::NotADirectory`] when it is a file, [`DataError::NotAFile`] when
 /// `path` is an existing folder, [`DataError::Io`] for any other failure.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Like [`write_atomic`], but the content is streamed by `write` into a
+/// buffered writer on the temporary file, so large outputs need not be built
+/// in memory first. When `write` fails, the temporary file is deleted, `path`
+/// is left as it was, and the error is returned as [`DataError::Io`].
+///
+/// # Errors
+/// As [`write_atomic`], plus the error returned by `write`.
+pub fn write_atomic_with<F>(path: &Path, write: F) -> Result<(), DataError>
+where
+    F: FnOnce(&mut dyn Write) -> std::io::Result<()>,
+{
     let dir = parent_dir(path);
     match fs::metadata(&dir) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -46,8 +60,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
         .suffix(".tmp")
         .tempfile_in(&dir)
         .map_err(|e| DataError::io(path, "create a temporary file for", e))?;
-    tmp.write_all(bytes)
-        .map_err(|e| DataError::io(path, "write", e))?;
+    {
+        let mut buf = std::io::BufWriter::new(tmp.as_file_mut());
+        write(&mut buf).map_err(|e| DataError::io(path, "write", e))?;
+        buf.flush().map_err(|e| DataError::io(path, "write", e))?;
+    }
     tmp.as_file()
         .sync_all()
         .map_err(|e| DataError::io(path, "sync", e))?;

@@ -80,6 +80,6 @@ mod error;
 pub mod npy;
 pub mod ply;
 
-pub use atomic::write_atomic;
+pub use atomic::{write_atomic, write_atomic_with};
 pub use dataset::{files, frame_file_names, natural_cmp, Dataset, Trajectory};
 pub use error::DataError;

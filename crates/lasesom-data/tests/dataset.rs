@@ -5,7 +5,8 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use lasesom_core::ShapeKind;
-use lasesom_data::{npy, ply, write_atomic, DataError, Dataset, Trajectory};
+
+use lasesom_data::{npy, ply, write_atomic, write_atomic_with, DataError, Dataset, Trajectory};
 
 /// `p` shapes of `q` markers with distinct, exactly representable coordinates.
 fn markers(p: usize, q: usize) -> Vec<f64> {
@@ -728,9 +729,21 @@ fn atomic_write_replaces_and_leaves_no_temp_file_on_error() {
         err.to_string(),
         format!("{}: is a folder, expected a file", d.display())
     );
-    // The rename itself fails (a folder appears in the way of an npy writer
-    // that already created its temporary file is hard to stage; a missing
-    // parent is the other early failure).
+    // Failing after the temporary file exists and holds data: it is removed
+    // and the previous content stays.
+    let err = write_atomic_with(&p, |w| {
+        w.write_all(&[7u8; 100_000])?;
+        Err(std::io::Error::other("disk on fire"))
+    })
+    .unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        format!("{}: cannot write: disk on fire", p.display())
+    );
+    assert_eq!(fs::read(&p).unwrap(), b"second");
+    write_atomic_with(&p, |w| w.write_all(b"third")).unwrap();
+    assert_eq!(fs::read(&p).unwrap(), b"third");
+    // A missing parent folder.
     let err = npy::write_f64(&t.path().join("missing/a.npy"), &[1], &[1.0]).unwrap_err();
     assert_eq!(
         err.to_string(),
