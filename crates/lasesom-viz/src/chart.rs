@@ -27,13 +27,23 @@ pub struct Series {
 impl Series {
     /// A series from a name and points.
     pub fn new(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self { name: name.into(), points }
+        Self {
+            name: name.into(),
+            points,
+        }
     }
 
     /// A series `y[i]` against `x = start + i` (e.g. losses per epoch from 1).
     pub fn from_values(name: impl Into<String>, start: f64, ys: &[f64]) -> Self {
-        let points = ys.iter().enumerate().map(|(i, &y)| (start + i as f64, y)).collect();
-        Self { name: name.into(), points }
+        let points = ys
+            .iter()
+            .enumerate()
+            .map(|(i, &y)| (start + i as f64, y))
+            .collect();
+        Self {
+            name: name.into(),
+            points,
+        }
     }
 }
 
@@ -64,7 +74,10 @@ pub struct LineChart {
 /// [`VizError`].
 pub fn line_chart(path: impl AsRef<Path>, chart: &LineChart) -> Result<FigureInfo, VizError> {
     let path = path.as_ref();
-    validate(chart).map_err(|reason| VizError::InvalidInput { path: path.to_path_buf(), reason })?;
+    validate(chart).map_err(|reason| VizError::InvalidInput {
+        path: path.to_path_buf(),
+        reason,
+    })?;
     render(path, CHART_SIZE, &LineFigure(chart))
 }
 
@@ -84,7 +97,11 @@ pub fn loss_curves(
     let chart = LineChart {
         title: title.to_string(),
         x_label: "epoch".into(),
-        y_label: if log_y { "loss (log scale)".into() } else { "loss".into() },
+        y_label: if log_y {
+            "loss (log scale)".into()
+        } else {
+            "loss".into()
+        },
         series: series.to_vec(),
         y_range: None,
         log_y,
@@ -100,8 +117,16 @@ fn validate(c: &LineChart) -> Result<(), String> {
         if s.points.is_empty() {
             return Err(format!("series '{}' has no points", s.name));
         }
-        if let Some((i, p)) = s.points.iter().enumerate().find(|(_, p)| !p.0.is_finite() || !p.1.is_finite()) {
-            return Err(format!("series '{}' point {i} is not finite: ({}, {})", s.name, p.0, p.1));
+        if let Some((i, p)) = s
+            .points
+            .iter()
+            .enumerate()
+            .find(|(_, p)| !p.0.is_finite() || !p.1.is_finite())
+        {
+            return Err(format!(
+                "series '{}' point {i} is not finite: ({}, {})",
+                s.name, p.0, p.1
+            ));
         }
         if c.log_y {
             if let Some((i, p)) = s.points.iter().enumerate().find(|(_, p)| p.1 <= 0.0) {
@@ -117,7 +142,9 @@ fn validate(c: &LineChart) -> Result<(), String> {
             return Err(format!("y_range ({lo}, {hi}) must be finite with lo < hi"));
         }
         if c.log_y && lo <= 0.0 {
-            return Err(format!("y_range ({lo}, {hi}) must be positive on a log axis"));
+            return Err(format!(
+                "y_range ({lo}, {hi}) must be positive on a log axis"
+            ));
         }
     }
     Ok(())
@@ -133,7 +160,10 @@ impl Figure for LineFigure<'_> {
             .series
             .iter()
             .enumerate()
-            .map(|(i, s)| LegendEntry { label: s.name.clone(), swatch: Swatch::Line(style::category(i)) })
+            .map(|(i, s)| LegendEntry {
+                label: s.name.clone(),
+                swatch: Swatch::Line(style::category(i)),
+            })
             .collect();
         let lw = style::legend_width(&body, &entries, 360);
         let (plot, legend) = body.split_horizontally(body.dim_in_pixel().0 - lw);
@@ -144,7 +174,11 @@ impl Figure for LineFigure<'_> {
         let (xlo, xhi) = style::padded(xmin, xmax, 0.02);
         let (ymin, ymax) = min_max(all().map(|p| p.1));
         let mut builder = ChartBuilder::on(&plot);
-        builder.margin_left(10).margin_right(20).margin_top(10).margin_bottom(10);
+        builder
+            .margin_left(10)
+            .margin_right(20)
+            .margin_top(10)
+            .margin_bottom(10);
         builder.x_label_area_size(60).y_label_area_size(90);
         if c.log_y {
             let (lo, hi) = c.y_range.unwrap_or_else(|| style::padded_log(ymin, ymax));
@@ -194,7 +228,10 @@ where
 {
     for (i, s) in c.series.iter().enumerate() {
         let col = style::category(i);
-        chart.draw_series(LineSeries::new(s.points.iter().copied(), col.stroke_width(3)))?;
+        chart.draw_series(LineSeries::new(
+            s.points.iter().copied(),
+            col.stroke_width(3),
+        ))?;
         if s.points.len() <= 60 {
             chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 4, col.filled())))?;
         }
@@ -204,5 +241,7 @@ where
 
 /// Minimum and maximum of finite values (the caller guarantees at least one).
 pub(crate) fn min_max(it: impl Iterator<Item = f64>) -> (f64, f64) {
-    it.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)))
+    it.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    })
 }

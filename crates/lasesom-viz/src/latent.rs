@@ -54,15 +54,25 @@ pub struct LatentMap {
 /// finite, or the trace / a path is empty; output errors as in [`VizError`].
 pub fn latent_map(path: impl AsRef<Path>, map: &LatentMap) -> Result<FigureInfo, VizError> {
     let path = path.as_ref();
-    let dim = validate(map).map_err(|reason| VizError::InvalidInput { path: path.to_path_buf(), reason })?;
-    let size = if dim == 2 { LATENT_SIZE_2D } else { LATENT_SIZE_3D };
+    let dim = validate(map).map_err(|reason| VizError::InvalidInput {
+        path: path.to_path_buf(),
+        reason,
+    })?;
+    let size = if dim == 2 {
+        LATENT_SIZE_2D
+    } else {
+        LATENT_SIZE_3D
+    };
     render(path, size, &MapFigure { map, dim })
 }
 
 fn check_codes(what: &str, pts: &[Vec<f64>], dim: usize) -> Result<(), String> {
     for (i, p) in pts.iter().enumerate() {
         if p.len() != dim {
-            return Err(format!("{what} {i} has dimension {}, expected {dim}", p.len()));
+            return Err(format!(
+                "{what} {i} has dimension {}, expected {dim}",
+                p.len()
+            ));
         }
         if let Some(v) = p.iter().find(|v| !v.is_finite()) {
             return Err(format!("{what} {i} has a non-finite coordinate {v}"));
@@ -73,7 +83,9 @@ fn check_codes(what: &str, pts: &[Vec<f64>], dim: usize) -> Result<(), String> {
 
 fn check_labels(what: &str, labels: &[usize], n_classes: usize) -> Result<(), String> {
     if let Some((i, &l)) = labels.iter().enumerate().find(|(_, &l)| l >= n_classes) {
-        return Err(format!("{what} {i} is {l} but there are only {n_classes} class names"));
+        return Err(format!(
+            "{what} {i} is {l} but there are only {n_classes} class names"
+        ));
     }
     Ok(())
 }
@@ -82,11 +94,17 @@ fn validate(m: &LatentMap) -> Result<usize, String> {
     let first = m.points.first().ok_or("no latent points to draw")?;
     let dim = first.len();
     if dim != 2 && dim != 3 {
-        return Err(format!("latent codes must be 2-D or 3-D (project them first), got {dim}-D"));
+        return Err(format!(
+            "latent codes must be 2-D or 3-D (project them first), got {dim}-D"
+        ));
     }
     check_codes("point", &m.points, dim)?;
     if m.labels.len() != m.points.len() {
-        return Err(format!("{} labels for {} points", m.labels.len(), m.points.len()));
+        return Err(format!(
+            "{} labels for {} points",
+            m.labels.len(),
+            m.points.len()
+        ));
     }
     check_labels("label of point", &m.labels, m.class_names.len())?;
     match (&m.trace, &m.trace_labels) {
@@ -98,7 +116,11 @@ fn validate(m: &LatentMap) -> Result<usize, String> {
             check_codes("trace point", t, dim)?;
             if let Some(tl) = tl {
                 if tl.len() != t.len() {
-                    return Err(format!("{} trace labels for {} trace points", tl.len(), t.len()));
+                    return Err(format!(
+                        "{} trace labels for {} trace points",
+                        tl.len(),
+                        t.len()
+                    ));
                 }
                 check_labels("label of trace point", tl, m.class_names.len())?;
             }
@@ -136,21 +158,40 @@ impl Figure for MapFigure<'_> {
             .iter()
             .enumerate()
             .filter(|(i, _)| present[*i] > 0)
-            .map(|(i, n)| LegendEntry { label: n.clone(), swatch: Swatch::Dot(style::category(i)) })
+            .map(|(i, n)| LegendEntry {
+                label: n.clone(),
+                swatch: Swatch::Dot(style::category(i)),
+            })
             .collect();
         if m.trace.is_some() {
-            entries.push(LegendEntry { label: "trace".into(), swatch: Swatch::Line(TRACE) });
-            entries.push(LegendEntry { label: "trace start".into(), swatch: Swatch::Triangle(TRACE) });
-            entries.push(LegendEntry { label: "trace end".into(), swatch: Swatch::EndSquare(TRACE) });
+            entries.push(LegendEntry {
+                label: "trace".into(),
+                swatch: Swatch::Line(TRACE),
+            });
+            entries.push(LegendEntry {
+                label: "trace start".into(),
+                swatch: Swatch::Triangle(TRACE),
+            });
+            entries.push(LegendEntry {
+                label: "trace end".into(),
+                swatch: Swatch::EndSquare(TRACE),
+            });
         }
         for (i, (name, _)) in m.paths.iter().enumerate() {
-            entries.push(LegendEntry { label: name.clone(), swatch: Swatch::Line(style::path_colour(i)) });
+            entries.push(LegendEntry {
+                label: name.clone(),
+                swatch: Swatch::Line(style::path_colour(i)),
+            });
         }
         let lw = style::legend_width(&body, &entries, 340);
         let (plots, legend) = body.split_horizontally(body.dim_in_pixel().0 - lw);
         style::draw_legend(&legend, &entries, 50)?;
 
-        let pairs: &[(usize, usize)] = if self.dim == 2 { &[(0, 1)] } else { &[(0, 1), (0, 2), (1, 2)] };
+        let pairs: &[(usize, usize)] = if self.dim == 2 {
+            &[(0, 1)]
+        } else {
+            &[(0, 1), (0, 2), (1, 2)]
+        };
         let panels = plots.split_evenly((1, pairs.len()));
         for (panel, &(a, b)) in panels.iter().zip(pairs) {
             self.panel(panel, a, b)?;
@@ -162,10 +203,18 @@ impl Figure for MapFigure<'_> {
 impl MapFigure<'_> {
     fn all_codes(&self) -> impl Iterator<Item = &Vec<f64>> {
         let m = self.map;
-        m.points.iter().chain(m.trace.iter().flatten()).chain(m.paths.iter().flat_map(|p| p.1.iter()))
+        m.points
+            .iter()
+            .chain(m.trace.iter().flatten())
+            .chain(m.paths.iter().flat_map(|p| p.1.iter()))
     }
 
-    fn panel<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>, a: usize, b: usize) -> DrawResult {
+    fn panel<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+        a: usize,
+        b: usize,
+    ) -> DrawResult {
         let m = self.map;
         let (x0, x1) = min_max(self.all_codes().map(|p| p[a]));
         let (y0, y1) = min_max(self.all_codes().map(|p| p[b]));
@@ -187,13 +236,19 @@ impl MapFigure<'_> {
             .x_labels(8)
             .y_labels(8)
             .max_light_lines(4)
-        .light_line_style(RGBColor(242, 242, 242))
+            .light_line_style(RGBColor(242, 242, 242))
             .bold_line_style(RGBColor(222, 222, 222))
             .axis_style(RGBColor(80, 80, 80))
             .draw()?;
 
         // Scatter, class by class; small points for big data sets.
-        let r = if m.points.len() > 3000 { 2 } else if m.points.len() > 500 { 3 } else { 4 };
+        let r = if m.points.len() > 3000 {
+            2
+        } else if m.points.len() > 500 {
+            3
+        } else {
+            4
+        };
         for class in 0..m.class_names.len() {
             let col = style::category(class).mix(0.6);
             chart.draw_series(

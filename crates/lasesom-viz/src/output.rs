@@ -45,10 +45,16 @@ impl Format {
     /// # Errors
     /// [`VizError::UnsupportedFormat`] for any other extension.
     pub fn from_path(path: &Path) -> Result<Self, VizError> {
-        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase) {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+        {
             Some(e) if e == "png" => Ok(Format::Png),
             Some(e) if e == "svg" => Ok(Format::Svg),
-            _ => Err(VizError::UnsupportedFormat { path: path.to_path_buf() }),
+            _ => Err(VizError::UnsupportedFormat {
+                path: path.to_path_buf(),
+            }),
         }
     }
 }
@@ -84,13 +90,19 @@ fn fonts_ready() -> bool {
 /// it is not itself a folder.
 pub(crate) fn check_target(path: &Path) -> Result<Format, VizError> {
     let format = Format::from_path(path)?;
-    let bad = |reason: String| VizError::BadPath { path: path.to_path_buf(), reason };
+    let bad = |reason: String| VizError::BadPath {
+        path: path.to_path_buf(),
+        reason,
+    };
     if path.is_dir() {
         return Err(bad("it is a directory".into()));
     }
     let dir = parent_dir(path);
     if !dir.is_dir() {
-        return Err(bad(format!("the directory {} does not exist", dir.display())));
+        return Err(bad(format!(
+            "the directory {} does not exist",
+            dir.display()
+        )));
     }
     Ok(format)
 }
@@ -104,12 +116,21 @@ fn parent_dir(path: &Path) -> PathBuf {
 
 /// Renders `fig` at `size` into the format chosen by `path`'s extension and
 /// replaces `path` atomically (temporary file in the same folder, then rename).
-pub(crate) fn render(path: &Path, size: (u32, u32), fig: &impl Figure) -> Result<FigureInfo, VizError> {
+pub(crate) fn render(
+    path: &Path,
+    size: (u32, u32),
+    fig: &impl Figure,
+) -> Result<FigureInfo, VizError> {
     let format = check_target(path)?;
     if !fonts_ready() {
-        return Err(VizError::Font { path: path.to_path_buf() });
+        return Err(VizError::Font {
+            path: path.to_path_buf(),
+        });
     }
-    let draw_err = |m: String| VizError::Draw { path: path.to_path_buf(), message: m };
+    let draw_err = |m: String| VizError::Draw {
+        path: path.to_path_buf(),
+        message: m,
+    };
     let (w, h) = size;
     let bytes = match format {
         Format::Png => {
@@ -138,11 +159,18 @@ pub(crate) fn render(path: &Path, size: (u32, u32), fig: &impl Figure) -> Result
         }
     };
     write_atomic(path, &bytes)?;
-    Ok(FigureInfo { path: path.to_path_buf(), width: w, height: h })
+    Ok(FigureInfo {
+        path: path.to_path_buf(),
+        width: w,
+        height: h,
+    })
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VizError> {
-    let io = |source: std::io::Error| VizError::Io { path: path.to_path_buf(), source };
+    let io = |source: std::io::Error| VizError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     let mut tmp = tempfile::Builder::new()
         .prefix(".lasesom-viz-")
         .suffix(".tmp")
@@ -154,7 +182,9 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VizError> {
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644)).map_err(io)?;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))
+            .map_err(io)?;
     }
     tmp.persist(path).map_err(|e| io(e.error))?;
     Ok(())

@@ -33,7 +33,10 @@ pub struct View {
 
 impl Default for View {
     fn default() -> Self {
-        Self { azimuth_deg: -60.0, elevation_deg: 30.0 }
+        Self {
+            azimuth_deg: -60.0,
+            elevation_deg: 30.0,
+        }
     }
 }
 
@@ -54,7 +57,11 @@ pub struct ShapeStyle {
 impl ShapeStyle {
     /// The default view, centred shapes.
     pub fn new(kind: ShapeKind) -> Self {
-        Self { kind, view: View::default(), center_each: true }
+        Self {
+            kind,
+            view: View::default(),
+            center_each: true,
+        }
     }
 }
 
@@ -112,9 +119,15 @@ pub struct SemanticDim {
 /// [`VizError::InvalidInput`] when there is no row, a row has no shape, a
 /// shape has no point or a coordinate is not finite; output errors as in
 /// [`VizError`].
-pub fn shape_sequences(path: impl AsRef<Path>, seq: &ShapeSequences) -> Result<FigureInfo, VizError> {
+pub fn shape_sequences(
+    path: impl AsRef<Path>,
+    seq: &ShapeSequences,
+) -> Result<FigureInfo, VizError> {
     let path = path.as_ref();
-    let invalid = |reason: String| VizError::InvalidInput { path: path.to_path_buf(), reason };
+    let invalid = |reason: String| VizError::InvalidInput {
+        path: path.to_path_buf(),
+        reason,
+    };
     if seq.rows.is_empty() {
         return Err(invalid("no rows to draw".into()));
     }
@@ -123,7 +136,8 @@ pub fn shape_sequences(path: impl AsRef<Path>, seq: &ShapeSequences) -> Result<F
             return Err(invalid(format!("row {r} ('{}') has no shapes", row.label)));
         }
         for (i, s) in row.shapes.iter().enumerate() {
-            check_shape(s).map_err(|e| invalid(format!("row {r} ('{}') shape {i}: {e}", row.label)))?;
+            check_shape(s)
+                .map_err(|e| invalid(format!("row {r} ('{}') shape {i}: {e}", row.label)))?;
         }
     }
     let fig = GridFigure::new(&seq.title, &seq.rows, seq.style, Colouring::Sequence);
@@ -147,7 +161,10 @@ pub fn contact_sheet(
     style: impl Into<ShapeStyle>,
 ) -> Result<FigureInfo, VizError> {
     let path = path.as_ref();
-    let invalid = |reason: String| VizError::InvalidInput { path: path.to_path_buf(), reason };
+    let invalid = |reason: String| VizError::InvalidInput {
+        path: path.to_path_buf(),
+        reason,
+    };
     if classes.is_empty() {
         return Err(invalid("no classes to draw".into()));
     }
@@ -155,16 +172,24 @@ pub fn contact_sheet(
         .iter()
         .map(|(name, shapes)| ShapeRow {
             label: name.clone(),
-            subtitle: format!("{} sample{}", shapes.len(), if shapes.len() == 1 { "" } else { "s" }),
+            subtitle: format!(
+                "{} sample{}",
+                shapes.len(),
+                if shapes.len() == 1 { "" } else { "s" }
+            ),
             shapes: shapes.clone(),
         })
         .collect();
     for (r, row) in rows.iter().enumerate() {
         if row.shapes.is_empty() {
-            return Err(invalid(format!("class {r} ('{}') has no shapes", row.label)));
+            return Err(invalid(format!(
+                "class {r} ('{}') has no shapes",
+                row.label
+            )));
         }
         for (i, s) in row.shapes.iter().enumerate() {
-            check_shape(s).map_err(|e| invalid(format!("class {r} ('{}') shape {i}: {e}", row.label)))?;
+            check_shape(s)
+                .map_err(|e| invalid(format!("class {r} ('{}') shape {i}: {e}", row.label)))?;
         }
     }
     let fig = GridFigure::new(title, &rows, style.into(), Colouring::PerRow);
@@ -189,16 +214,27 @@ pub fn semantic_grid(
     style: impl Into<ShapeStyle>,
 ) -> Result<FigureInfo, VizError> {
     let path = path.as_ref();
-    let invalid = |reason: String| VizError::InvalidInput { path: path.to_path_buf(), reason };
+    let invalid = |reason: String| VizError::InvalidInput {
+        path: path.to_path_buf(),
+        reason,
+    };
     if dims.is_empty() {
         return Err(invalid("no latent dimensions to draw".into()));
     }
     for (d, dim) in dims.iter().enumerate() {
-        check_shape(&dim.raw).map_err(|e| invalid(format!("dimension {d} ('{}') raw shape: {e}", dim.label)))?;
-        for (what, list) in [("increasing", &dim.increasing), ("decreasing", &dim.decreasing)] {
+        check_shape(&dim.raw)
+            .map_err(|e| invalid(format!("dimension {d} ('{}') raw shape: {e}", dim.label)))?;
+        for (what, list) in [
+            ("increasing", &dim.increasing),
+            ("decreasing", &dim.decreasing),
+        ] {
             for (i, s) in list.iter().enumerate() {
-                check_shape(s)
-                    .map_err(|e| invalid(format!("dimension {d} ('{}') {what} shape {i}: {e}", dim.label)))?;
+                check_shape(s).map_err(|e| {
+                    invalid(format!(
+                        "dimension {d} ('{}') {what} shape {i}: {e}",
+                        dim.label
+                    ))
+                })?;
             }
         }
     }
@@ -211,7 +247,11 @@ fn check_shape(s: &[Point]) -> Result<(), String> {
     if s.is_empty() {
         return Err("no points".into());
     }
-    if let Some((i, p)) = s.iter().enumerate().find(|(_, p)| p.iter().any(|v| !v.is_finite())) {
+    if let Some((i, p)) = s
+        .iter()
+        .enumerate()
+        .find(|(_, p)| p.iter().any(|v| !v.is_finite()))
+    {
         return Err(format!("point {i} is not finite: {p:?}"));
     }
     Ok(())
@@ -239,7 +279,10 @@ struct Projector {
 
 impl Projector {
     fn new(view: View) -> Self {
-        let (a, e) = (view.azimuth_deg.to_radians(), view.elevation_deg.to_radians());
+        let (a, e) = (
+            view.azimuth_deg.to_radians(),
+            view.elevation_deg.to_radians(),
+        );
         Self {
             right: [-a.sin(), a.cos(), 0.0],
             up: [-e.sin() * a.cos(), -e.sin() * a.sin(), e.cos()],
@@ -249,7 +292,12 @@ impl Projector {
 
     fn project(&self, p: &Point) -> Proj {
         let dot = |w: &[f64; 3]| w[0] * p[0] + w[1] * p[1] + w[2] * p[2];
-        Proj { u: dot(&self.right), v: dot(&self.up), depth: dot(&self.toward), z: p[2] }
+        Proj {
+            u: dot(&self.right),
+            v: dot(&self.up),
+            depth: dot(&self.toward),
+            z: p[2],
+        }
     }
 }
 
@@ -265,7 +313,9 @@ fn centroid(s: &[Point]) -> Point {
 }
 
 fn shifted(s: &[Point], c: Point) -> Vec<Point> {
-    s.iter().map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]]).collect()
+    s.iter()
+        .map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]])
+        .collect()
 }
 
 /// Bounds of all projected points of a figure: the common scale.
@@ -322,7 +372,12 @@ impl Bounds {
         let s = (iw / (self.u1 - self.u0)).min(ih / (self.v1 - self.v0));
         let (uc, vc) = (0.5 * (self.u0 + self.u1), 0.5 * (self.v0 + self.v1));
         let (xc, yc) = (w as f64 / 2.0, h as f64 / 2.0);
-        move |p| ((xc + s * (p.u - uc)).round() as i32, (yc - s * (p.v - vc)).round() as i32)
+        move |p| {
+            (
+                (xc + s * (p.u - uc)).round() as i32,
+                (yc - s * (p.v - vc)).round() as i32,
+            )
+        }
     }
 
     fn height01(&self, z: f64) -> f64 {
@@ -383,16 +438,29 @@ enum ShapeColour {
 }
 
 /// Draws the projected x, y, z axes as a small triad centred at `c`.
-fn draw_triad<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, proj: &Projector, c: (i32, i32)) -> DrawResult {
+fn draw_triad<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    proj: &Projector,
+    c: (i32, i32),
+) -> DrawResult {
     let len = 32.0;
     let style = style::text(15.0).pos(Pos::new(HPos::Center, VPos::Center));
     for (k, name) in ["x", "y", "z"].iter().enumerate() {
         let mut e = [0.0; 3];
         e[k] = 1.0;
         let p = proj.project(&e);
-        let tip = (c.0 + (len * p.u).round() as i32, c.1 - (len * p.v).round() as i32);
-        let lab = (c.0 + (1.45 * len * p.u).round() as i32, c.1 - (1.45 * len * p.v).round() as i32);
-        area.draw(&PathElement::new(vec![c, tip], RGBColor(90, 90, 90).stroke_width(2)))?;
+        let tip = (
+            c.0 + (len * p.u).round() as i32,
+            c.1 - (len * p.v).round() as i32,
+        );
+        let lab = (
+            c.0 + (1.45 * len * p.u).round() as i32,
+            c.1 - (1.45 * len * p.v).round() as i32,
+        );
+        area.draw(&PathElement::new(
+            vec![c, tip],
+            RGBColor(90, 90, 90).stroke_width(2),
+        ))?;
         area.draw_text(name, &style, lab)?;
     }
     Ok(())
@@ -413,11 +481,22 @@ fn draw_ramp<DB: DrawingBackend>(
         let t = i as f64 / (steps - 1) as f64;
         let x0 = x + i * width / steps;
         let x1 = x + (i + 1) * width / steps;
-        area.draw(&Rectangle::new([(x0, y - 7), (x1, y + 7)], style::viridis(lo + (hi - lo) * t).filled()))?;
+        area.draw(&Rectangle::new(
+            [(x0, y - 7), (x1, y + 7)],
+            style::viridis(lo + (hi - lo) * t).filled(),
+        ))?;
     }
     let st = style::text(15.0).color(&style::TEXT_DIM);
-    area.draw_text(left, &st.pos(Pos::new(HPos::Right, VPos::Center)), (x - 8, y))?;
-    area.draw_text(right, &st.pos(Pos::new(HPos::Left, VPos::Center)), (x + width + 8, y))?;
+    area.draw_text(
+        left,
+        &st.pos(Pos::new(HPos::Right, VPos::Center)),
+        (x - 8, y),
+    )?;
+    area.draw_text(
+        right,
+        &st.pos(Pos::new(HPos::Left, VPos::Center)),
+        (x + width + 8, y),
+    )?;
     Ok(())
 }
 
@@ -458,7 +537,11 @@ impl<'a> GridFigure<'a> {
                 r.shapes
                     .iter()
                     .map(|s| {
-                        let s = if style.center_each { shifted(s, centroid(s)) } else { s.clone() };
+                        let s = if style.center_each {
+                            shifted(s, centroid(s))
+                        } else {
+                            s.clone()
+                        };
                         s.iter().map(|p| projector.project(p)).collect()
                     })
                     .collect()
@@ -466,12 +549,28 @@ impl<'a> GridFigure<'a> {
             .collect();
         let bounds = Bounds::of(proj.iter().flatten().flatten());
         let cols = rows.iter().map(|r| r.shapes.len()).max().unwrap_or(1);
-        let longest = rows.iter().map(|r| r.label.chars().count().max(r.subtitle.chars().count())).max().unwrap_or(0);
+        let longest = rows
+            .iter()
+            .map(|r| r.label.chars().count().max(r.subtitle.chars().count()))
+            .max()
+            .unwrap_or(0);
         let label_w = (longest as u32 * 10 + 40).clamp(140, 300);
         let cell_w = ((2300 - label_w) / cols as u32).clamp(90, 230);
         let aspect = bounds.aspect().clamp(0.35, 1.2);
         let cell_h = ((cell_w as f64 * aspect) as u32 + 16).max(80);
-        Self { title, rows, style, colouring, proj, bounds, projector, cols, label_w, cell_w, cell_h }
+        Self {
+            title,
+            rows,
+            style,
+            colouring,
+            proj,
+            bounds,
+            projector,
+            cols,
+            label_w,
+            cell_w,
+            cell_h,
+        }
     }
 
     fn size(&self) -> (u32, u32) {
@@ -487,8 +586,12 @@ impl Figure for GridFigure<'_> {
         let (w, _) = body.dim_in_pixel();
         let big = self.cell_w >= 150;
         let label_style = style::bold(18.0).pos(Pos::new(HPos::Left, VPos::Center));
-        let sub_style = style::text(15.0).color(&style::TEXT_DIM).pos(Pos::new(HPos::Left, VPos::Center));
-        let idx_style = style::text(12.0).color(&RGBColor(150, 150, 150)).pos(Pos::new(HPos::Left, VPos::Top));
+        let sub_style = style::text(15.0)
+            .color(&style::TEXT_DIM)
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        let idx_style = style::text(12.0)
+            .color(&RGBColor(150, 150, 150))
+            .pos(Pos::new(HPos::Left, VPos::Top));
         let max_chars = (self.label_w as usize / 10).max(8);
         // Centre the grid horizontally when the figure is wider than it.
         let grid_w = self.label_w + self.cols as u32 * self.cell_w;
@@ -496,24 +599,43 @@ impl Figure for GridFigure<'_> {
         for (r, row) in self.rows.iter().enumerate() {
             let y = (r as u32 * self.cell_h) as i32;
             let yc = y + self.cell_h as i32 / 2;
-            body.draw_text(&style::fit(&row.label, max_chars), &label_style, (x0 + 10, yc - 11))?;
-            body.draw_text(&style::fit(&row.subtitle, max_chars + 4), &sub_style, (x0 + 10, yc + 13))?;
+            body.draw_text(
+                &style::fit(&row.label, max_chars),
+                &label_style,
+                (x0 + 10, yc - 11),
+            )?;
+            body.draw_text(
+                &style::fit(&row.subtitle, max_chars + 4),
+                &sub_style,
+                (x0 + 10, yc + 13),
+            )?;
             let n = row.shapes.len();
             for (j, pts) in self.proj[r].iter().enumerate() {
                 let cx = x0 + self.label_w as i32 + (j as u32 * self.cell_w) as i32;
-                let cell = body.clone().shrink((cx + 3, y + 3), (self.cell_w - 6, self.cell_h - 6));
+                let cell = body
+                    .clone()
+                    .shrink((cx + 3, y + 3), (self.cell_w - 6, self.cell_h - 6));
                 let (cw, ch) = cell.dim_in_pixel();
                 cell.fill(&RGBColor(250, 250, 250))?;
-                cell.draw(&Rectangle::new([(0, 0), (cw as i32 - 1, ch as i32 - 1)], RGBColor(225, 225, 225)))?;
+                cell.draw(&Rectangle::new(
+                    [(0, 0), (cw as i32 - 1, ch as i32 - 1)],
+                    RGBColor(225, 225, 225),
+                ))?;
                 if self.colouring == Colouring::Sequence {
                     cell.draw_text(&format!("{}", j + 1), &idx_style, (4, 3))?;
                 }
                 let map = self.bounds.mapper(cw as i32, ch as i32, 8);
                 let colour = match (self.style.kind, self.colouring) {
                     (ShapeKind::Cloud, _) => ShapeColour::ByHeight,
-                    (ShapeKind::Markers, Colouring::PerRow) => ShapeColour::Solid(style::category(r)),
+                    (ShapeKind::Markers, Colouring::PerRow) => {
+                        ShapeColour::Solid(style::category(r))
+                    }
                     (ShapeKind::Markers, Colouring::Sequence) => {
-                        let t = if n > 1 { j as f64 / (n - 1) as f64 } else { 0.0 };
+                        let t = if n > 1 {
+                            j as f64 / (n - 1) as f64
+                        } else {
+                            0.0
+                        };
                         ShapeColour::Solid(style::viridis(0.85 * t))
                     }
                 };
@@ -524,11 +646,21 @@ impl Figure for GridFigure<'_> {
         let (_, bh) = body.dim_in_pixel();
         let fy = bh as i32 - FOOTER_H as i32 / 2;
         draw_triad(&body, &self.projector, (x0 + 45, fy))?;
-        let note = style::text(15.0).color(&style::TEXT_DIM).pos(Pos::new(HPos::Left, VPos::Center));
+        let note = style::text(15.0)
+            .color(&style::TEXT_DIM)
+            .pos(Pos::new(HPos::Left, VPos::Center));
         body.draw_text("same scale in all panels", &note, (x0 + 100, fy))?;
         let rx = x0 + 100 + 260;
         match (self.style.kind, self.colouring) {
-            (ShapeKind::Cloud, _) => draw_ramp(&body, (rx + 90, fy), 200, 0.05, 0.95, "height z: low", "high")?,
+            (ShapeKind::Cloud, _) => draw_ramp(
+                &body,
+                (rx + 90, fy),
+                200,
+                0.05,
+                0.95,
+                "height z: low",
+                "high",
+            )?,
             (ShapeKind::Markers, Colouring::Sequence) => {
                 draw_ramp(&body, (rx + 50, fy), 200, 0.0, 0.85, "first", "last")?
             }
@@ -573,8 +705,14 @@ impl<'a> SemanticFigure<'a> {
         let panels: Vec<SemanticPanel> = dims
             .iter()
             .map(|d| {
-                let c = if style.center_each { centroid(&d.raw) } else { [0.0; 3] };
-                let pr = |s: &Shape| -> Vec<Proj> { shifted(s, c).iter().map(|p| projector.project(p)).collect() };
+                let c = if style.center_each {
+                    centroid(&d.raw)
+                } else {
+                    [0.0; 3]
+                };
+                let pr = |s: &Shape| -> Vec<Proj> {
+                    shifted(s, c).iter().map(|p| projector.project(p)).collect()
+                };
                 SemanticPanel {
                     raw: pr(&d.raw),
                     inc: d.increasing.iter().map(pr).collect(),
@@ -582,16 +720,30 @@ impl<'a> SemanticFigure<'a> {
                 }
             })
             .collect();
-        let bounds = Bounds::of(
-            panels.iter().flat_map(|p| p.raw.iter().chain(p.inc.iter().flatten()).chain(p.dec.iter().flatten())),
-        );
+        let bounds = Bounds::of(panels.iter().flat_map(|p| {
+            p.raw
+                .iter()
+                .chain(p.inc.iter().flatten())
+                .chain(p.dec.iter().flatten())
+        }));
         let n = dims.len();
         let rows = n.div_ceil(4);
         let cols = n.div_ceil(rows);
         let cell_w = (1700 / cols as u32).clamp(260, 440);
         let aspect = bounds.aspect().clamp(0.5, 1.1);
         let cell_h = (cell_w as f64 * aspect) as u32 + 40;
-        Self { title, dims, style, panels, bounds, projector, rows, cols, cell_w, cell_h }
+        Self {
+            title,
+            dims,
+            style,
+            panels,
+            bounds,
+            projector,
+            rows,
+            cols,
+            cell_w,
+            cell_h,
+        }
     }
 
     fn size(&self) -> (u32, u32) {
@@ -608,16 +760,29 @@ impl Figure for SemanticFigure<'_> {
 
         // Legend strip.
         let entries = [
-            LegendEntry { label: "raw shape".into(), swatch: Swatch::Line(RAW) },
-            LegendEntry { label: "increasing (pale: near raw)".into(), swatch: Swatch::Line(INC) },
-            LegendEntry { label: "decreasing (pale: near raw)".into(), swatch: Swatch::Line(DEC) },
+            LegendEntry {
+                label: "raw shape".into(),
+                swatch: Swatch::Line(RAW),
+            },
+            LegendEntry {
+                label: "increasing (pale: near raw)".into(),
+                swatch: Swatch::Line(INC),
+            },
+            LegendEntry {
+                label: "decreasing (pale: near raw)".into(),
+                swatch: Swatch::Line(DEC),
+            },
         ];
         let lst = style::text(17.0).pos(Pos::new(HPos::Left, VPos::Center));
         let mut x = (w as i32 - 820).max(20) / 2;
         for e in &entries {
             style::draw_swatch(&body, e.swatch, (x + 16, LEGEND_H as i32 / 2))?;
             body.draw_text(&e.label, &lst, (x + 40, LEGEND_H as i32 / 2))?;
-            x += 60 + body.estimate_text_size(&e.label, &style::text(17.0)).map(|s| s.0 as i32).unwrap_or(200);
+            x += 60
+                + body
+                    .estimate_text_size(&e.label, &style::text(17.0))
+                    .map(|s| s.0 as i32)
+                    .unwrap_or(200);
         }
 
         let grid_w = self.cols as u32 * self.cell_w;
@@ -628,11 +793,20 @@ impl Figure for SemanticFigure<'_> {
             let (r, c) = (i / self.cols, i % self.cols);
             let cx = x0 + (c as u32 * self.cell_w) as i32;
             let cy = (LEGEND_H + r as u32 * self.cell_h) as i32;
-            body.draw_text(&style::fit(&dim.label, 40), &head, (cx + self.cell_w as i32 / 2, cy + 18))?;
-            let cell = body.clone().shrink((cx + 4, cy + 36), (self.cell_w - 8, self.cell_h - 40));
+            body.draw_text(
+                &style::fit(&dim.label, 40),
+                &head,
+                (cx + self.cell_w as i32 / 2, cy + 18),
+            )?;
+            let cell = body
+                .clone()
+                .shrink((cx + 4, cy + 36), (self.cell_w - 8, self.cell_h - 40));
             let (cw, ch) = cell.dim_in_pixel();
             cell.fill(&RGBColor(250, 250, 250))?;
-            cell.draw(&Rectangle::new([(0, 0), (cw as i32 - 1, ch as i32 - 1)], RGBColor(225, 225, 225)))?;
+            cell.draw(&Rectangle::new(
+                [(0, 0), (cw as i32 - 1, ch as i32 - 1)],
+                RGBColor(225, 225, 225),
+            ))?;
             let map = self.bounds.mapper(cw as i32, ch as i32, 10);
             for (list, col) in [(&panel.dec, DEC), (&panel.inc, INC)] {
                 let n = list.len();
@@ -640,14 +814,32 @@ impl Figure for SemanticFigure<'_> {
                     // Pale near the raw shape, strong at the far end.
                     let fade = 0.75 * (1.0 - (k + 1) as f64 / n as f64);
                     let colour = ShapeColour::Solid(style::lighten(col, fade));
-                    draw_shape(&cell, pts, &map, self.style.kind, colour, &self.bounds, false)?;
+                    draw_shape(
+                        &cell,
+                        pts,
+                        &map,
+                        self.style.kind,
+                        colour,
+                        &self.bounds,
+                        false,
+                    )?;
                 }
             }
-            draw_shape(&cell, &panel.raw, &map, self.style.kind, ShapeColour::Solid(RAW), &self.bounds, big)?;
+            draw_shape(
+                &cell,
+                &panel.raw,
+                &map,
+                self.style.kind,
+                ShapeColour::Solid(RAW),
+                &self.bounds,
+                big,
+            )?;
         }
         let fy = bh as i32 - FOOTER_H as i32 / 2;
         draw_triad(&body, &self.projector, (x0 + 45, fy))?;
-        let note = style::text(15.0).color(&style::TEXT_DIM).pos(Pos::new(HPos::Left, VPos::Center));
+        let note = style::text(15.0)
+            .color(&style::TEXT_DIM)
+            .pos(Pos::new(HPos::Left, VPos::Center));
         body.draw_text("same scale in all panels", &note, (x0 + 100, fy))?;
         Ok(())
     }
@@ -659,7 +851,10 @@ mod tests {
 
     #[test]
     fn projection_is_orthonormal_and_z_points_up() {
-        let p = Projector::new(View { azimuth_deg: -37.0, elevation_deg: 21.0 });
+        let p = Projector::new(View {
+            azimuth_deg: -37.0,
+            elevation_deg: 21.0,
+        });
         let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
         for (a, b, want) in [
             (p.right, p.right, 1.0),
@@ -675,7 +870,10 @@ mod tests {
         let z = p.project(&[0.0, 0.0, 1.0]);
         assert!(z.u.abs() < 1e-12 && z.v > 0.0);
         // Top view: x right, y up.
-        let top = Projector::new(View { azimuth_deg: -90.0, elevation_deg: 90.0 });
+        let top = Projector::new(View {
+            azimuth_deg: -90.0,
+            elevation_deg: 90.0,
+        });
         let x = top.project(&[1.0, 0.0, 0.0]);
         let y = top.project(&[0.0, 1.0, 0.0]);
         assert!((x.u - 1.0).abs() < 1e-12 && x.v.abs() < 1e-12);
@@ -684,7 +882,20 @@ mod tests {
 
     #[test]
     fn mapper_uses_one_scale_and_centres() {
-        let pts = [Proj { u: 0.0, v: 0.0, depth: 0.0, z: 0.0 }, Proj { u: 2.0, v: 1.0, depth: 0.0, z: 1.0 }];
+        let pts = [
+            Proj {
+                u: 0.0,
+                v: 0.0,
+                depth: 0.0,
+                z: 0.0,
+            },
+            Proj {
+                u: 2.0,
+                v: 1.0,
+                depth: 0.0,
+                z: 1.0,
+            },
+        ];
         let b = Bounds::of(pts.iter());
         let m = b.mapper(220, 120, 10);
         // Scale = min(200/2, 100/1) = 100 px per unit; centre (1, 0.5) -> (110, 60).

@@ -73,7 +73,11 @@ pub(crate) fn viridis(t: f64) -> RGBColor {
         (170.0, 220.0, 50.0),
         (253.0, 231.0, 37.0),
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let x = t * (V.len() - 1) as f64;
     let i = (x.floor() as usize).min(V.len() - 2);
     let f = x - i as f64;
@@ -93,8 +97,6 @@ pub(crate) fn lighten(c: RGBColor, amount: f64) -> RGBColor {
 pub(crate) const TEXT: RGBColor = RGBColor(30, 30, 30);
 /// Secondary text colour.
 pub(crate) const TEXT_DIM: RGBColor = RGBColor(90, 90, 90);
-/// Grid and frame colour.
-pub(crate) const FRAME: RGBColor = RGBColor(200, 200, 200);
 
 /// Regular text of `size` pixels.
 pub(crate) fn text(size: f64) -> TextStyle<'static> {
@@ -162,7 +164,11 @@ pub(crate) fn legend_width<DB: DrawingBackend>(
     let style = text(18.0);
     let widest = entries
         .iter()
-        .map(|e| area.estimate_text_size(&fit(&e.label, 40), &style).map(|s| s.0).unwrap_or(100))
+        .map(|e| {
+            area.estimate_text_size(&fit(&e.label, 40), &style)
+                .map(|s| s.0)
+                .unwrap_or(100)
+        })
         .max()
         .unwrap_or(0);
     (widest + 70).clamp(120, max)
@@ -199,12 +205,18 @@ pub(crate) fn draw_swatch<DB: DrawingBackend>(
     let (x, y) = c;
     match swatch {
         Swatch::Line(col) => {
-            area.draw(&PathElement::new(vec![(x - 14, y), (x + 14, y)], col.stroke_width(3)))?;
+            area.draw(&PathElement::new(
+                vec![(x - 14, y), (x + 14, y)],
+                col.stroke_width(3),
+            ))?;
             area.draw(&Circle::new((x, y), 4, col.filled()))?;
         }
         Swatch::Dot(col) => area.draw(&Circle::new((x, y), 6, col.filled()))?,
         Swatch::Square(col) => {
-            area.draw(&Rectangle::new([(x - 8, y - 8), (x + 8, y + 8)], col.filled()))?;
+            area.draw(&Rectangle::new(
+                [(x - 8, y - 8), (x + 8, y + 8)],
+                col.filled(),
+            ))?;
         }
         Swatch::Triangle(col) => draw_triangle(area, (x, y), 9, col)?,
         Swatch::EndSquare(col) => draw_end_square(area, (x, y), 7, col)?,
@@ -236,15 +248,25 @@ pub(crate) fn draw_end_square<DB: DrawingBackend>(
     col: RGBColor,
 ) -> DrawResult {
     let (x, y) = c;
-    area.draw(&Rectangle::new([(x - r, y - r), (x + r, y + r)], col.filled()))?;
-    area.draw(&Rectangle::new([(x - r, y - r), (x + r, y + r)], BLACK.stroke_width(2)))?;
+    area.draw(&Rectangle::new(
+        [(x - r, y - r), (x + r, y + r)],
+        col.filled(),
+    ))?;
+    area.draw(&Rectangle::new(
+        [(x - r, y - r), (x + r, y + r)],
+        BLACK.stroke_width(2),
+    ))?;
     Ok(())
 }
 
 /// Formats a tick value compactly: `0.25`, `1200`, `1e-3`, `2.5e-5`.
 pub(crate) fn tick(v: f64) -> String {
     if v == 0.0 || !v.is_finite() {
-        return if v.is_finite() { "0".into() } else { format!("{v}") };
+        return if v.is_finite() {
+            "0".into()
+        } else {
+            format!("{v}")
+        };
     }
     let a = v.abs();
     if !(1e-3..1e5).contains(&a) {
@@ -279,6 +301,10 @@ pub(crate) fn padded(lo: f64, hi: f64, frac: f64) -> (f64, f64) {
 /// `lo..hi` for a log axis, widened by a small factor; both must be positive.
 pub(crate) fn padded_log(lo: f64, hi: f64) -> (f64, f64) {
     let (a, b) = (lo.log10(), hi.log10());
-    let (a, b) = if b - a < 1e-9 { (a - 0.3, b + 0.3) } else { (a - 0.04 * (b - a), b + 0.04 * (b - a)) };
+    let (a, b) = if b - a < 1e-9 {
+        (a - 0.3, b + 0.3)
+    } else {
+        (a - 0.04 * (b - a), b + 0.04 * (b - a))
+    };
     (10f64.powf(a), 10f64.powf(b))
 }
