@@ -46,13 +46,14 @@ pub struct RodParams {
 }
 
 impl Default for RodParams {
-    /// A polyurethane foam bar: 0.5 m × 25 mm × 25 mm, E = 0.8 MPa, ν = 0.3, 35 kg/m³.
+    /// A polyurethane foam bar: 0.5 m long, 20 mm thick (vertical at rest, markers on
+    /// top) × 30 mm wide, E = 0.8 MPa, ν = 0.3, 35 kg/m³.
     fn default() -> Self {
         Self {
             length: 0.5,
             segments: 40,
-            thickness: 0.025,
-            width: 0.025,
+            thickness: 0.020,
+            width: 0.030,
             youngs_modulus: 0.8e6,
             poisson_ratio: 0.3,
             density: 35.0,
