@@ -1,1 +1,306 @@
-fn main() {}
+//! Decoder-derivative benchmarks on the anchors' group-4 workload (JSON lines).
+//!
+//! * PointNet decoder 64 → 1536 (the anchors' fixed decoder): full Jacobian for
+//!   one z (`z0` of `jacobian_fixture.npz`) and for the batch of 32 (`Z`);
+//!   the same into reused buffers; VJP (pullback) for 256 codes; decode throughput.
+//! * Marker decoder 4 → 24: Jacobian for one z and for 32; decode throughput.
+//!
+//! Each row runs in a rayon pool of 1 and of 2 threads (the anchors' standard
+//! setting is 2 threads). Torch rows are **not** rerun here (torch is not
+//! installed): where the anchors' `results.jsonl` has the same workload
+//! (`$LASESOM_ANCHOR_RESULTS`, default `/work/shared/anchors/results/results.jsonl`),
+//! the torch median at the same thread count is printed with the ratio
+//! `torch_median / ours_median` (> 1: we are faster).
+//!
+//! Run: `cargo bench -p lasesom-nn` (add `-- --quick` for fewer repetitions).
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use lasesom_core::{Decoder, Mat};
+use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, MlpDecoder};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+
+const FIX: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/anchors/");
+
+struct Stats {
+    median_s: f64,
+    min_s: f64,
+    runs: usize,
+}
+
+fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> Stats {
+    black_box(f());
+    let mut t: Vec<f64> = (0..repeats)
+        .map(|_| {
+            let t0 = Instant::now();
+            black_box(f());
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    Stats {
+        median_s: t[t.len() / 2],
+        min_s: t[0],
+        runs: t.len(),
+    }
+}
+
+fn loadavg() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
+        .unwrap_or(f64::NAN)
+}
+
+/// The anchors' torch rows: (case, method, threads) → median seconds.
+fn torch_rows() -> Vec<(String, String, u64, f64)> {
+    let path = std::env::var("LASESOM_ANCHOR_RESULTS")
+        .unwrap_or_else(|_| "/work/shared/anchors/results/results.jsonl".to_string());
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        eprintln!("note: {path} not readable; torch comparison columns left empty");
+        return Vec::new();
+    };
+    text.lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|r| r["bench"] == "jacobian")
+        .filter_map(|r| {
+            Some((
+                r["case"].as_str()?.to_string(),
+                r["method"].as_str()?.to_string(),
+                r["threads"].as_u64()?,
+                r["median_s"].as_f64()?,
+            ))
+        })
+        .collect()
+}
+
+fn torch_ref(
+    rows: &[(String, String, u64, f64)],
+    case: &str,
+    method: &str,
+    threads: usize,
+) -> Value {
+    match rows
+        .iter()
+        .find(|(c, m, t, _)| c == case && m == method && *t == threads as u64)
+    {
+        Some((_, _, _, s)) => json!(s),
+        None => Value::Null,
+    }
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let reps = |n: usize| if quick { n.div_ceil(3).max(3) } else { n };
+    let torch = torch_rows();
+
+    let pn = MlpDecoder::new(
+        anchor_pointnet_decoder(format!("{FIX}pointnet_decoder.npz")).unwrap(),
+        None,
+    )
+    .unwrap();
+    let mk = MlpDecoder::new(
+        anchor_marker_decoder(format!("{FIX}marker_decoder.npz")).unwrap(),
+        None,
+    )
+    .unwrap();
+    let fx = format!("{FIX}jacobian_fixture.npz");
+    let z0 = Mat::new(1, 64, read_npz_array(&fx, "z0").unwrap().data).unwrap();
+    let zb = Mat::new(32, 64, read_npz_array(&fx, "Z").unwrap().data).unwrap();
+    let j0_ref = read_npz_array(&fx, "J0").unwrap().data;
+    let jz_ref = read_npz_array(&fx, "JZ_first2").unwrap().data;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let z256 = Mat {
+        rows: 256,
+        cols: 64,
+        data: (0..256 * 64).map(|_| rng.random::<f64>()).collect(),
+    };
+    let v256 = Mat {
+        rows: 256,
+        cols: 1536,
+        data: (0..256 * 1536).map(|_| rng.random::<f64>() - 0.5).collect(),
+    };
+    let zm1 = Mat {
+        rows: 1,
+        cols: 4,
+        data: (0..4).map(|_| rng.random::<f64>()).collect(),
+    };
+    let zm32 = Mat {
+        rows: 32,
+        cols: 4,
+        data: (0..32 * 4).map(|_| rng.random::<f64>()).collect(),
+    };
+    let zm8000 = Mat {
+        rows: 8000,
+        cols: 4,
+        data: (0..8000 * 4).map(|_| rng.random::<f64>()).collect(),
+    };
+
+    const ONE: &str = "PointNet decoder 64->1536, one z";
+    const B32: &str = "PointNet decoder 64->1536, batch of 32 z";
+
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let emit = |case: &str,
+                        method: &str,
+                        st: &Stats,
+                        extra: Value,
+                        torch_jacfwd: Value,
+                        torch_closed: Value| {
+                let mut r = json!({
+                    "bench": "jacobian", "impl": "lasesom-nn (f64)", "case": case, "method": method,
+                    "median_s": st.median_s, "min_s": st.min_s, "runs": st.runs,
+                    "threads": threads, "loadavg_1m": loadavg(),
+                });
+                let o = r.as_object_mut().unwrap();
+                if let Value::Object(e) = extra {
+                    o.extend(e);
+                }
+                for (name, t) in [
+                    ("torch_forward_mode", torch_jacfwd),
+                    ("torch_closed_form", torch_closed),
+                ] {
+                    if let Some(ts) = t.as_f64() {
+                        o.insert(format!("{name}_median_s"), json!(ts));
+                        o.insert(format!("speedup_vs_{name}"), json!(ts / st.median_s));
+                    }
+                }
+                println!("{r}");
+            };
+
+            // --- PointNet Jacobian, one z
+            let mut j = Vec::new();
+            let st = bench(reps(41), || {
+                j = pn.jacobian(&z0);
+            });
+            emit(
+                ONE,
+                "forward-mode closed form (Mlp::jacobian)",
+                &st,
+                json!({"max_abs_diff_vs_fixture_f32": max_abs_diff(&j[0].data, &j0_ref)}),
+                torch_ref(&torch, ONE, "torch.func.jacfwd", threads),
+                torch_ref(&torch, ONE, "closed-form chain rule (batch 1)", threads),
+            );
+            let cache = pn.mlp().forward_with_cache(&z0);
+            let mut buf = Vec::new();
+            let st = bench(reps(41), || pn.jacobian_into(&cache, &mut buf));
+            emit(
+                ONE,
+                "jacobian_into, reused buffer, cached forward",
+                &st,
+                json!({}),
+                torch_ref(&torch, ONE, "torch.func.jacfwd", threads),
+                torch_ref(&torch, ONE, "closed-form chain rule (batch 1)", threads),
+            );
+
+            // --- PointNet Jacobian, batch of 32
+            let mut jb = Vec::new();
+            let st = bench(reps(15), || {
+                jb = pn.jacobian(&zb);
+            });
+            let diff = max_abs_diff(&jb[0].data, &jz_ref[..1536 * 64])
+                .max(max_abs_diff(&jb[1].data, &jz_ref[1536 * 64..]));
+            emit(
+                B32,
+                "forward-mode closed form (Mlp::jacobian)",
+                &st,
+                json!({"max_abs_diff_vs_fixture_f32_first2": diff}),
+                torch_ref(&torch, B32, "torch.func.vmap(jacfwd)", threads),
+                torch_ref(
+                    &torch,
+                    B32,
+                    "closed-form chain rule (batched einsum)",
+                    threads,
+                ),
+            );
+            let cache = pn.mlp().forward_with_cache(&zb);
+            let mut buf = Vec::new();
+            let st = bench(reps(15), || pn.jacobian_into(&cache, &mut buf));
+            emit(
+                B32,
+                "jacobian_into, reused buffers, cached forward",
+                &st,
+                json!({}),
+                torch_ref(&torch, B32, "torch.func.vmap(jacfwd)", threads),
+                torch_ref(
+                    &torch,
+                    B32,
+                    "closed-form chain rule (batched einsum)",
+                    threads,
+                ),
+            );
+
+            // --- PointNet VJP, 256 codes
+            let st = bench(reps(21), || pn.pullback(&z256, &v256));
+            emit(
+                "PointNet decoder 64->1536, 256 codes",
+                "pullback J^T v (forward with cache + one backward sweep)",
+                &st,
+                json!({}),
+                Value::Null,
+                Value::Null,
+            );
+            let cache = pn.mlp().forward_with_cache(&z256);
+            let st = bench(reps(21), || pn.mlp().vjp(&cache, &v256));
+            emit(
+                "PointNet decoder 64->1536, 256 codes",
+                "vjp only (cached forward)",
+                &st,
+                json!({}),
+                Value::Null,
+                Value::Null,
+            );
+
+            // --- decode throughput
+            let st = bench(reps(21), || pn.decode(&z256));
+            emit(
+                "PointNet decoder 64->1536, 256 codes",
+                "decode",
+                &st,
+                json!({"codes_per_s": 256.0 / st.median_s}),
+                Value::Null,
+                Value::Null,
+            );
+            let st = bench(reps(21), || mk.decode(&zm8000));
+            emit(
+                "marker decoder 4->24, 8000 codes",
+                "decode",
+                &st,
+                json!({"codes_per_s": 8000.0 / st.median_s}),
+                Value::Null,
+                Value::Null,
+            );
+
+            // --- marker Jacobian
+            let st = bench(reps(201), || mk.jacobian(&zm1));
+            emit(
+                "marker decoder 4->24, one z",
+                "forward-mode closed form (Mlp::jacobian)",
+                &st,
+                json!({}),
+                Value::Null,
+                Value::Null,
+            );
+            let st = bench(reps(101), || mk.jacobian(&zm32));
+            emit(
+                "marker decoder 4->24, batch of 32 z",
+                "forward-mode closed form (Mlp::jacobian)",
+                &st,
+                json!({}),
+                Value::Null,
+                Value::Null,
+            );
+        });
+    }
+}

@@ -38,7 +38,10 @@ impl TryFrom<DecoderSpec> for MlpDecoder {
 
 impl From<MlpDecoder> for DecoderSpec {
     fn from(d: MlpDecoder) -> Self {
-        DecoderSpec { mlp: d.mlp, output_affine: d.output_affine }
+        DecoderSpec {
+            mlp: d.mlp,
+            output_affine: d.output_affine,
+        }
     }
 }
 
@@ -63,7 +66,9 @@ impl MlpDecoder {
 
     /// The output affine map `(scale, offset)`, if any.
     pub fn output_affine(&self) -> Option<(&[f64], &[f64])> {
-        self.output_affine.as_ref().map(|(s, o)| (s.as_slice(), o.as_slice()))
+        self.output_affine
+            .as_ref()
+            .map(|(s, o)| (s.as_slice(), o.as_slice()))
     }
 
     fn apply_affine(&self, y: &mut Mat) {
@@ -131,13 +136,24 @@ impl MlpDecoder {
     }
 }
 
-pub(crate) fn check_affine(which: &'static str, scale: &[f64], offset: &[f64], dim: usize) -> Result<(), NnError> {
+pub(crate) fn check_affine(
+    which: &'static str,
+    scale: &[f64],
+    offset: &[f64],
+    dim: usize,
+) -> Result<(), NnError> {
     for (name, v) in [("scale", scale), ("offset", offset)] {
         if v.len() != dim {
-            return Err(NnError::Affine { which, what: format!("{name} has length {}, expected {dim}", v.len()) });
+            return Err(NnError::Affine {
+                which,
+                what: format!("{name} has length {}, expected {dim}", v.len()),
+            });
         }
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            return Err(NnError::Affine { which, what: format!("{name}[{i}] is not finite ({})", v[i]) });
+            return Err(NnError::Affine {
+                which,
+                what: format!("{name}[{i}] is not finite ({})", v[i]),
+            });
         }
     }
     Ok(())

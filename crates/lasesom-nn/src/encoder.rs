@@ -43,7 +43,10 @@ impl TryFrom<MlpEncoderSpec> for MlpEncoder {
 
 impl From<MlpEncoder> for MlpEncoderSpec {
     fn from(e: MlpEncoder) -> Self {
-        MlpEncoderSpec { mlp: e.mlp, input_affine: e.input_affine }
+        MlpEncoderSpec {
+            mlp: e.mlp,
+            input_affine: e.input_affine,
+        }
     }
 }
 
@@ -103,11 +106,18 @@ impl Encoder for MlpEncoder {
         let mut data = Vec::with_capacity(shapes.len() * 3 * q);
         for (i, s) in shapes.iter().enumerate() {
             if s.len() != q {
-                return Err(format!("shape {i} has {} markers, the encoder expects {q}", s.len()));
+                return Err(format!(
+                    "shape {i} has {} markers, the encoder expects {q}",
+                    s.len()
+                ));
             }
             data.extend(flatten(s));
         }
-        let x = Mat { rows: shapes.len(), cols: 3 * q, data };
+        let x = Mat {
+            rows: shapes.len(),
+            cols: 3 * q,
+            data,
+        };
         self.encode_flat(&x).map_err(|e| e.to_string())
     }
 }
@@ -144,7 +154,11 @@ impl TryFrom<PointNetSpec> for PointNetEncoder {
 
 impl From<PointNetEncoder> for PointNetSpec {
     fn from(e: PointNetEncoder) -> Self {
-        PointNetSpec { point_mlp: e.point_mlp, points: e.points, input_affine: e.input_affine }
+        PointNetSpec {
+            point_mlp: e.point_mlp,
+            points: e.points,
+            input_affine: e.input_affine,
+        }
     }
 }
 
@@ -154,7 +168,11 @@ impl PointNetEncoder {
     /// # Errors
     /// [`NnError::Network`] when the network's input width is not 3 or `points == 0`;
     /// [`NnError::Affine`] when the affine map does not have 3 finite entries.
-    pub fn new(point_mlp: Mlp, points: usize, input_affine: Option<(Vec<f64>, Vec<f64>)>) -> Result<Self, NnError> {
+    pub fn new(
+        point_mlp: Mlp,
+        points: usize,
+        input_affine: Option<(Vec<f64>, Vec<f64>)>,
+    ) -> Result<Self, NnError> {
         if point_mlp.input_dim() != 3 {
             return Err(NnError::Network(format!(
                 "PointNet per-point network must take 3 inputs, takes {}",
@@ -162,12 +180,18 @@ impl PointNetEncoder {
             )));
         }
         if points == 0 {
-            return Err(NnError::Network("PointNet cloud size must be positive".into()));
+            return Err(NnError::Network(
+                "PointNet cloud size must be positive".into(),
+            ));
         }
         if let Some((s, o)) = &input_affine {
             check_affine("input", s, o, 3)?;
         }
-        Ok(Self { point_mlp, points, input_affine })
+        Ok(Self {
+            point_mlp,
+            points,
+            input_affine,
+        })
     }
 
     /// The per-point network.
@@ -184,9 +208,17 @@ impl PointNetEncoder {
     /// [`NnError::Dim`] for an empty cloud.
     pub fn encode_cloud(&self, cloud: &[Point]) -> Result<Vec<f64>, NnError> {
         if cloud.is_empty() {
-            return Err(NnError::Dim { what: "PointNet cloud points (at least)".into(), expected: 1, got: 0 });
+            return Err(NnError::Dim {
+                what: "PointNet cloud points (at least)".into(),
+                expected: 1,
+                got: 0,
+            });
         }
-        let mut x = Mat { rows: cloud.len(), cols: 3, data: flatten(cloud) };
+        let mut x = Mat {
+            rows: cloud.len(),
+            cols: 3,
+            data: flatten(cloud),
+        };
         apply_affine_rows(&mut x.data, &self.input_affine);
         let f = self.point_mlp.forward(&x);
         let k = f.cols;
@@ -210,16 +242,26 @@ impl Encoder for PointNetEncoder {
     }
 
     fn encode(&self, shapes: &[Shape]) -> Result<Mat, String> {
-        if let Some((i, s)) = shapes.iter().enumerate().find(|(_, s)| s.len() != self.points) {
+        if let Some((i, s)) = shapes
+            .iter()
+            .enumerate()
+            .find(|(_, s)| s.len() != self.points)
+        {
             return Err(format!(
                 "cloud {i} has {} points, the PointNet encoder expects {} (subsample with FPS first)",
                 s.len(),
                 self.points
             ));
         }
-        let codes: Vec<Vec<f64>> =
-            shapes.par_iter().map(|s| self.encode_cloud(s).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+        let codes: Vec<Vec<f64>> = shapes
+            .par_iter()
+            .map(|s| self.encode_cloud(s).map_err(|e| e.to_string()))
+            .collect::<Result<_, _>>()?;
         let k = self.latent_dim();
-        Ok(Mat { rows: codes.len(), cols: k, data: codes.concat() })
+        Ok(Mat {
+            rows: codes.len(),
+            cols: k,
+            data: codes.concat(),
+        })
     }
 }

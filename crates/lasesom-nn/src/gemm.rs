@@ -16,17 +16,33 @@ pub(crate) struct View<'a> {
 impl<'a> View<'a> {
     /// A row-major `rows × cols` view.
     pub fn row_major(data: &'a [f64], rows: usize, cols: usize) -> Self {
-        Self { data, rows, cols, rs: cols, cs: 1 }
+        Self {
+            data,
+            rows,
+            cols,
+            rs: cols,
+            cs: 1,
+        }
     }
 
     /// The transpose of a row-major `rows × cols` matrix, seen as `cols × rows`.
     pub fn transposed(data: &'a [f64], rows: usize, cols: usize) -> Self {
-        Self { data, rows: cols, cols: rows, rs: 1, cs: cols }
+        Self {
+            data,
+            rows: cols,
+            cols: rows,
+            rs: 1,
+            cs: cols,
+        }
     }
 
     /// Rows `start..start + len` of this view.
     fn rows_slice(self, start: usize, len: usize) -> Self {
-        Self { data: &self.data[start * self.rs..], rows: len, ..self }
+        Self {
+            data: &self.data[start * self.rs..],
+            rows: len,
+            ..self
+        }
     }
 
     fn check(&self) {
@@ -96,11 +112,13 @@ pub(crate) fn gemm_par(a: View<'_>, b: View<'_>, beta: f64, c: &mut [f64], paral
     // a few chunks per thread for load balance, rows a multiple of 8 (kernel height)
     let chunks = (threads * 2).min(m / 16).max(1);
     let rows_per = m.div_ceil(chunks).div_ceil(8) * 8;
-    c.par_chunks_mut(rows_per * n).enumerate().for_each(|(ci, cc)| {
-        let start = ci * rows_per;
-        let len = cc.len() / n;
-        gemm(a.rows_slice(start, len), b, beta, cc);
-    });
+    c.par_chunks_mut(rows_per * n)
+        .enumerate()
+        .for_each(|(ci, cc)| {
+            let start = ci * rows_per;
+            let len = cc.len() / n;
+            gemm(a.rows_slice(start, len), b, beta, cc);
+        });
 }
 
 #[cfg(test)]
@@ -124,8 +142,12 @@ mod tests {
     #[test]
     fn gemm_matches_naive_with_transposes_and_split() {
         let (m, k, n) = (300, 130, 70);
-        let a: Vec<f64> = (0..m * k).map(|i| ((i * 37 % 101) as f64 - 50.0) / 17.0).collect();
-        let b: Vec<f64> = (0..k * n).map(|i| ((i * 53 % 89) as f64 - 44.0) / 13.0).collect();
+        let a: Vec<f64> = (0..m * k)
+            .map(|i| ((i * 37 % 101) as f64 - 50.0) / 17.0)
+            .collect();
+        let b: Vec<f64> = (0..k * n)
+            .map(|i| ((i * 53 % 89) as f64 - 44.0) / 13.0)
+            .collect();
         let av = View::row_major(&a, m, k);
         let bt = View::transposed(&b, n, k); // b seen as n×k row-major, transposed: k×n
         let want = naive(av, bt);
@@ -139,6 +161,9 @@ mod tests {
         // beta = 1 accumulates
         let mut c3 = vec![2.0; m * n];
         gemm(av, bt, 1.0, &mut c3);
-        assert!(c3.iter().zip(&want).all(|(x, w)| (x - w - 2.0).abs() < 1e-10));
+        assert!(c3
+            .iter()
+            .zip(&want)
+            .all(|(x, w)| (x - w - 2.0).abs() < 1e-10));
     }
 }

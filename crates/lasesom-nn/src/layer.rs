@@ -65,14 +65,30 @@ impl Layer {
     ///
     /// # Errors
     /// [`NnError::Layer`] when `w.len() != out * in`, `b.len() != out` or a value is not finite.
-    pub fn linear_from_vec(out: usize, inp: usize, w: Vec<f64>, b: Vec<f64>) -> Result<Self, NnError> {
+    pub fn linear_from_vec(
+        out: usize,
+        inp: usize,
+        w: Vec<f64>,
+        b: Vec<f64>,
+    ) -> Result<Self, NnError> {
         if w.len() != out * inp {
             return Err(layer_err(
                 "Linear layer",
-                format!("weights have {} values, expected out × in = {out} × {inp} = {}", w.len(), out * inp),
+                format!(
+                    "weights have {} values, expected out × in = {out} × {inp} = {}",
+                    w.len(),
+                    out * inp
+                ),
             ));
         }
-        Self::linear(Mat { rows: out, cols: inp, data: w }, b)
+        Self::linear(
+            Mat {
+                rows: out,
+                cols: inp,
+                data: w,
+            },
+            b,
+        )
     }
 
     /// As [`Layer::linear_from_vec`], from `f32` values (e.g. a burn or PyTorch checkpoint).
@@ -95,7 +111,13 @@ impl Layer {
         running_var: Vec<f64>,
         eps: f64,
     ) -> Result<Self, NnError> {
-        let layer = Layer::BatchNorm { gamma, beta, running_mean, running_var, eps };
+        let layer = Layer::BatchNorm {
+            gamma,
+            beta,
+            running_mean,
+            running_var,
+            eps,
+        };
         layer.validate("BatchNorm layer", None)?;
         Ok(layer)
     }
@@ -111,7 +133,13 @@ impl Layer {
         running_var: &[f32],
         eps: f64,
     ) -> Result<Self, NnError> {
-        Self::batch_norm(to_f64(gamma), to_f64(beta), to_f64(running_mean), to_f64(running_var), eps)
+        Self::batch_norm(
+            to_f64(gamma),
+            to_f64(beta),
+            to_f64(running_mean),
+            to_f64(running_var),
+            eps,
+        )
     }
 
     /// A short name of the layer kind, used in error messages.
@@ -149,13 +177,18 @@ impl Layer {
         let err = |what: String| Err(layer_err(at, what));
         if let (Some(need), Some(have)) = (self.in_width(), width) {
             if need != have {
-                return err(format!("expects input width {need}, but the previous layer outputs {have}"));
+                return err(format!(
+                    "expects input width {need}, but the previous layer outputs {have}"
+                ));
             }
         }
         match self {
             Layer::Linear { w, b } => {
                 if w.rows == 0 || w.cols == 0 {
-                    return err(format!("weights are {} × {}; both sizes must be positive", w.rows, w.cols));
+                    return err(format!(
+                        "weights are {} × {}; both sizes must be positive",
+                        w.rows, w.cols
+                    ));
                 }
                 if w.data.len() != w.rows * w.cols {
                     return err(format!(
@@ -166,17 +199,31 @@ impl Layer {
                     ));
                 }
                 if b.len() != w.rows {
-                    return err(format!("bias has length {}, expected out = {}", b.len(), w.rows));
+                    return err(format!(
+                        "bias has length {}, expected out = {}",
+                        b.len(),
+                        w.rows
+                    ));
                 }
                 finite(at, "weights", &w.data)?;
                 finite(at, "bias", b)?;
             }
-            Layer::BatchNorm { gamma, beta, running_mean, running_var, eps } => {
+            Layer::BatchNorm {
+                gamma,
+                beta,
+                running_mean,
+                running_var,
+                eps,
+            } => {
                 let c = gamma.len();
                 if c == 0 {
                     return err("has zero channels".into());
                 }
-                for (name, v) in [("beta", beta), ("running_mean", running_mean), ("running_var", running_var)] {
+                for (name, v) in [
+                    ("beta", beta),
+                    ("running_mean", running_mean),
+                    ("running_var", running_var),
+                ] {
                     if v.len() != c {
                         return err(format!("{name} has length {}, but gamma has {c}", v.len()));
                     }
@@ -184,13 +231,19 @@ impl Layer {
                 if !(eps.is_finite() && *eps > 0.0) {
                     return err(format!("eps must be positive and finite, got {eps}"));
                 }
-                for (name, v) in
-                    [("gamma", gamma), ("beta", beta), ("running_mean", running_mean), ("running_var", running_var)]
-                {
+                for (name, v) in [
+                    ("gamma", gamma),
+                    ("beta", beta),
+                    ("running_mean", running_mean),
+                    ("running_var", running_var),
+                ] {
                     finite(at, name, v)?;
                 }
                 if let Some(i) = running_var.iter().position(|v| v + eps <= 0.0) {
-                    return err(format!("running_var[{i}] + eps = {} is not positive", running_var[i] + eps));
+                    return err(format!(
+                        "running_var[{i}] + eps = {} is not positive",
+                        running_var[i] + eps
+                    ));
                 }
             }
             Layer::LeakyRelu(s) => {
@@ -205,12 +258,18 @@ impl Layer {
 }
 
 pub(crate) fn layer_err(at: &str, what: String) -> NnError {
-    NnError::Layer { at: at.to_string(), what }
+    NnError::Layer {
+        at: at.to_string(),
+        what,
+    }
 }
 
 fn finite(at: &str, name: &str, v: &[f64]) -> Result<(), NnError> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(layer_err(at, format!("{name}[{i}] is not finite ({})", v[i]))),
+        Some(i) => Err(layer_err(
+            at,
+            format!("{name}[{i}] is not finite ({})", v[i]),
+        )),
         None => Ok(()),
     }
 }

@@ -64,6 +64,6 @@ pub use error::NnError;
 pub use layer::Layer;
 pub use mlp::{ForwardCache, Mlp};
 pub use npz::{
-    anchor_marker_decoder, anchor_pointnet_decoder, mlp_from_torch_npz, read_npz_array, NpzArray, TorchModule,
-    TORCH_BN_EPS,
+    anchor_marker_decoder, anchor_pointnet_decoder, mlp_from_torch_npz, read_npz_array, NpzArray,
+    TorchModule, TORCH_BN_EPS,
 };

@@ -36,7 +36,9 @@ pub struct Mlp {
 
 impl PartialEq for Mlp {
     fn eq(&self, other: &Self) -> bool {
-        self.input_dim == other.input_dim && self.output_dim == other.output_dim && self.layers == other.layers
+        self.input_dim == other.input_dim
+            && self.output_dim == other.output_dim
+            && self.layers == other.layers
     }
 }
 
@@ -64,7 +66,11 @@ impl TryFrom<MlpSpec> for Mlp {
 
 impl From<Mlp> for MlpSpec {
     fn from(m: Mlp) -> Self {
-        MlpSpec { input_dim: m.input_dim, output_dim: m.output_dim, layers: m.layers }
+        MlpSpec {
+            input_dim: m.input_dim,
+            output_dim: m.output_dim,
+            layers: m.layers,
+        }
     }
 }
 
@@ -72,7 +78,12 @@ impl From<Mlp> for MlpSpec {
 #[derive(Clone, Debug)]
 enum Op {
     /// `y = x Wᵀ + b`, `W` row-major `out × inp`.
-    Dense { w: Vec<f64>, b: Vec<f64>, out: usize, inp: usize },
+    Dense {
+        w: Vec<f64>,
+        b: Vec<f64>,
+        out: usize,
+        inp: usize,
+    },
     /// `y = s ⊙ x + t`.
     Diag { s: Vec<f64>, t: Vec<f64> },
     /// Pointwise nonlinearity; its derivative goes to cache slot `slot`.
@@ -91,8 +102,12 @@ impl ActFn {
     /// `v ← f(v)`.
     fn apply(self, v: &mut [f64]) {
         match self {
-            ActFn::Relu => v.iter_mut().for_each(|x| *x = if *x > 0.0 { *x } else { 0.0 }),
-            ActFn::Leaky(s) => v.iter_mut().for_each(|x| *x = if *x > 0.0 { *x } else { s * *x }),
+            ActFn::Relu => v
+                .iter_mut()
+                .for_each(|x| *x = if *x > 0.0 { *x } else { 0.0 }),
+            ActFn::Leaky(s) => v
+                .iter_mut()
+                .for_each(|x| *x = if *x > 0.0 { *x } else { s * *x }),
             ActFn::Tanh => v.iter_mut().for_each(|x| *x = x.tanh()),
             ActFn::Sigmoid => v.iter_mut().for_each(|x| *x = sigmoid_and_deriv(*x).0),
         }
@@ -175,6 +190,8 @@ impl ForwardCache {
 
 /// Minimum work (≈ multiply-adds) in one parallel row block.
 const PAR_BLOCK_WORK: usize = 1 << 18;
+/// Minimum rows in one parallel row block.
+const PAR_MIN_ROWS: usize = 16;
 
 impl Mlp {
     /// Builds a network taking rows of width `input_dim` through `layers`.
@@ -211,7 +228,9 @@ impl Mlp {
     /// [`NnError::Network`] when no layer fixes the input width; otherwise as [`Mlp::new`].
     pub fn from_layers(layers: Vec<Layer>) -> Result<Self, NnError> {
         let input_dim = layers.iter().find_map(Layer::in_width).ok_or_else(|| {
-            NnError::Network("cannot infer the input width: no Linear or BatchNorm layer; use Mlp::new".into())
+            NnError::Network(
+                "cannot infer the input width: no Linear or BatchNorm layer; use Mlp::new".into(),
+            )
         })?;
         Self::new(input_dim, layers)
     }
@@ -220,16 +239,48 @@ impl Mlp {
         let mut plan: Vec<Op> = Vec::new();
         for l in &self.layers {
             let op = match l {
-                Layer::Linear { w, b } => Op::Dense { w: w.data.clone(), b: b.clone(), out: w.rows, inp: w.cols },
-                Layer::BatchNorm { gamma, beta, running_mean, running_var, eps } => {
-                    let s: Vec<f64> = gamma.iter().zip(running_var).map(|(g, v)| g / (v + eps).sqrt()).collect();
-                    let t = beta.iter().zip(running_mean).zip(&s).map(|((b, m), s)| b - m * s).collect();
+                Layer::Linear { w, b } => Op::Dense {
+                    w: w.data.clone(),
+                    b: b.clone(),
+                    out: w.rows,
+                    inp: w.cols,
+                },
+                Layer::BatchNorm {
+                    gamma,
+                    beta,
+                    running_mean,
+                    running_var,
+                    eps,
+                } => {
+                    let s: Vec<f64> = gamma
+                        .iter()
+                        .zip(running_var)
+                        .map(|(g, v)| g / (v + eps).sqrt())
+                        .collect();
+                    let t = beta
+                        .iter()
+                        .zip(running_mean)
+                        .zip(&s)
+                        .map(|((b, m), s)| b - m * s)
+                        .collect();
                     Op::Diag { s, t }
                 }
-                Layer::Relu => Op::Act { f: ActFn::Relu, slot: 0 },
-                Layer::Sigmoid => Op::Act { f: ActFn::Sigmoid, slot: 0 },
-                Layer::Tanh => Op::Act { f: ActFn::Tanh, slot: 0 },
-                Layer::LeakyRelu(s) => Op::Act { f: ActFn::Leaky(*s), slot: 0 },
+                Layer::Relu => Op::Act {
+                    f: ActFn::Relu,
+                    slot: 0,
+                },
+                Layer::Sigmoid => Op::Act {
+                    f: ActFn::Sigmoid,
+                    slot: 0,
+                },
+                Layer::Tanh => Op::Act {
+                    f: ActFn::Tanh,
+                    slot: 0,
+                },
+                Layer::LeakyRelu(s) => Op::Act {
+                    f: ActFn::Leaky(*s),
+                    slot: 0,
+                },
                 Layer::Identity => continue,
             };
             match (plan.last_mut(), op) {
@@ -248,8 +299,18 @@ impl Mlp {
                     }
                 }
                 // BatchNorm then Linear: W diag(s0), b + W t0
-                (Some(last @ Op::Diag { .. }), Op::Dense { mut w, mut b, out, inp }) => {
-                    let Op::Diag { s: s0, t: t0 } = last else { unreachable!() };
+                (
+                    Some(last @ Op::Diag { .. }),
+                    Op::Dense {
+                        mut w,
+                        mut b,
+                        out,
+                        inp,
+                    },
+                ) => {
+                    let Op::Diag { s: s0, t: t0 } = last else {
+                        unreachable!()
+                    };
                     for (i, row) in w.chunks_exact_mut(inp).enumerate() {
                         b[i] += row.iter().zip(t0.iter()).map(|(x, t)| x * t).sum::<f64>();
                         row.iter_mut().zip(s0.iter()).for_each(|(x, s)| *x *= s);
@@ -314,10 +375,18 @@ impl Mlp {
     /// [`NnError::Dim`] otherwise.
     pub fn check_input(&self, z: &Mat) -> Result<(), NnError> {
         if z.cols != self.input_dim {
-            return Err(NnError::Dim { what: "MLP input columns".into(), expected: self.input_dim, got: z.cols });
+            return Err(NnError::Dim {
+                what: "MLP input columns".into(),
+                expected: self.input_dim,
+                got: z.cols,
+            });
         }
         if z.data.len() != z.rows * z.cols {
-            return Err(NnError::Dim { what: "MLP input storage length".into(), expected: z.rows * z.cols, got: z.data.len() });
+            return Err(NnError::Dim {
+                what: "MLP input storage length".into(),
+                expected: z.rows * z.cols,
+                got: z.data.len(),
+            });
         }
         Ok(())
     }
@@ -338,13 +407,22 @@ impl Mlp {
         if threads < 2 {
             return n.max(1);
         }
-        let min_rows = (PAR_BLOCK_WORK / self.work_per_row).max(1);
+        // at least PAR_MIN_ROWS rows per block: each weight loaded from memory is then
+        // reused for several rows (a block of 1–3 rows is a memory-bound GEMV that
+        // streams every weight matrix once per block)
+        let min_rows = (PAR_BLOCK_WORK / self.work_per_row).max(PAR_MIN_ROWS);
         let blocks = (n / min_rows).clamp(1, 2 * threads);
         n.div_ceil(blocks).max(1)
     }
 
     /// Forward pass of `rows` rows `x` into `out`; fills the derivative slots when given.
-    fn forward_rows(&self, x: &[f64], rows: usize, out: &mut [f64], mut derivs: Option<&mut Vec<&mut [f64]>>) {
+    fn forward_rows(
+        &self,
+        x: &[f64],
+        rows: usize,
+        out: &mut [f64],
+        mut derivs: Option<&mut Vec<&mut [f64]>>,
+    ) {
         let mut buf: Option<Vec<f64>> = None;
         let mut width = self.input_dim;
         for op in &self.plan {
@@ -355,7 +433,12 @@ impl Mlp {
                     for _ in 0..rows {
                         next.extend_from_slice(b);
                     }
-                    gemm(View::row_major(src, rows, *inp), View::transposed(w, *o, *inp), 1.0, &mut next);
+                    gemm(
+                        View::row_major(src, rows, *inp),
+                        View::transposed(w, *o, *inp),
+                        1.0,
+                        &mut next,
+                    );
                     buf = Some(next);
                     width = *o;
                 }
@@ -398,7 +481,11 @@ impl Mlp {
                 .zip(z.data.par_chunks(rp * k))
                 .for_each(|(o, x)| self.forward_rows(x, x.len() / k, o, None));
         }
-        Mat { rows: n, cols: d, data: out }
+        Mat {
+            rows: n,
+            cols: d,
+            data: out,
+        }
     }
 
     /// Evaluates the network and keeps what the derivative sweeps need.
@@ -425,24 +512,43 @@ impl Mlp {
                     per[c].push(s);
                 }
             }
-            out.par_chunks_mut(rp * d).zip(z.data.par_chunks(rp * k)).zip(per.into_par_iter()).for_each(
-                |((o, x), mut ds)| self.forward_rows(x, x.len() / k, o, Some(&mut ds)),
-            );
+            out.par_chunks_mut(rp * d)
+                .zip(z.data.par_chunks(rp * k))
+                .zip(per.into_par_iter())
+                .for_each(|((o, x), mut ds)| self.forward_rows(x, x.len() / k, o, Some(&mut ds)));
         }
-        ForwardCache { rows: n, derivs, output: Mat { rows: n, cols: d, data: out } }
+        ForwardCache {
+            rows: n,
+            derivs,
+            output: Mat {
+                rows: n,
+                cols: d,
+                data: out,
+            },
+        }
     }
 
     fn assert_cache(&self, cache: &ForwardCache) {
         assert!(
             cache.output.cols == self.output_dim
                 && cache.derivs.len() == self.act_widths.len()
-                && cache.derivs.iter().zip(&self.act_widths).all(|(v, w)| v.len() == cache.rows * w),
+                && cache
+                    .derivs
+                    .iter()
+                    .zip(&self.act_widths)
+                    .all(|(v, w)| v.len() == cache.rows * w),
             "lasesom-nn: the ForwardCache was made by a different network"
         );
     }
 
     /// Derivative slot `slot` of rows `start..start + rows`.
-    fn deriv_rows<'c>(&self, cache: &'c ForwardCache, slot: usize, start: usize, rows: usize) -> &'c [f64] {
+    fn deriv_rows<'c>(
+        &self,
+        cache: &'c ForwardCache,
+        slot: usize,
+        start: usize,
+        rows: usize,
+    ) -> &'c [f64] {
         let w = self.act_widths[slot];
         &cache.derivs[slot][start * w..(start + rows) * w]
     }
@@ -458,7 +564,10 @@ impl Mlp {
     pub fn vjp(&self, cache: &ForwardCache, v: &Mat) -> Mat {
         self.assert_cache(cache);
         self.assert_batch(v, self.output_dim, "cotangent");
-        assert_eq!(v.rows, cache.rows, "lasesom-nn: cotangent rows must match the cache");
+        assert_eq!(
+            v.rows, cache.rows,
+            "lasesom-nn: cotangent rows must match the cache"
+        );
         let (n, k, d) = (v.rows, self.input_dim, self.output_dim);
         let mut out = vec![0.0; n * k];
         let run = |start: usize, vv: &[f64], o: &mut [f64]| {
@@ -466,9 +575,16 @@ impl Mlp {
             let mut g = vv.to_vec();
             for op in self.plan.iter().rev() {
                 match op {
-                    Op::Dense { w, out: wo, inp, .. } => {
+                    Op::Dense {
+                        w, out: wo, inp, ..
+                    } => {
                         let mut next = vec![0.0; rows * inp];
-                        gemm(View::row_major(&g, rows, *wo), View::row_major(w, *wo, *inp), 0.0, &mut next);
+                        gemm(
+                            View::row_major(&g, rows, *wo),
+                            View::row_major(w, *wo, *inp),
+                            0.0,
+                            &mut next,
+                        );
                         g = next;
                     }
                     Op::Diag { s, .. } => scale_cols(&mut g, s),
@@ -489,7 +605,11 @@ impl Mlp {
                 .enumerate()
                 .for_each(|(c, (o, vv))| run(c * rp, vv, o));
         }
-        Mat { rows: n, cols: k, data: out }
+        Mat {
+            rows: n,
+            cols: k,
+            data: out,
+        }
     }
 
     /// Pushes one tangent per row forward: row `i` of the result is `J(z_i) t_i`.
@@ -502,7 +622,10 @@ impl Mlp {
     pub fn jvp_cached(&self, cache: &ForwardCache, t: &Mat) -> Mat {
         self.assert_cache(cache);
         self.assert_batch(t, self.input_dim, "tangent");
-        assert_eq!(t.rows, cache.rows, "lasesom-nn: tangent rows must match the cache");
+        assert_eq!(
+            t.rows, cache.rows,
+            "lasesom-nn: tangent rows must match the cache"
+        );
         let (n, k, d) = (t.rows, self.input_dim, self.output_dim);
         let mut out = vec![0.0; n * d];
         let run = |start: usize, tt: &[f64], o: &mut [f64]| {
@@ -510,9 +633,16 @@ impl Mlp {
             let mut u = tt.to_vec();
             for op in &self.plan {
                 match op {
-                    Op::Dense { w, out: wo, inp, .. } => {
+                    Op::Dense {
+                        w, out: wo, inp, ..
+                    } => {
                         let mut next = vec![0.0; rows * wo];
-                        gemm(View::row_major(&u, rows, *inp), View::transposed(w, *wo, *inp), 0.0, &mut next);
+                        gemm(
+                            View::row_major(&u, rows, *inp),
+                            View::transposed(w, *wo, *inp),
+                            0.0,
+                            &mut next,
+                        );
                         u = next;
                     }
                     Op::Diag { s, .. } => scale_cols(&mut u, s),
@@ -533,7 +663,11 @@ impl Mlp {
                 .enumerate()
                 .for_each(|(c, (o, tt))| run(c * rp, tt, o));
         }
-        Mat { rows: n, cols: d, data: out }
+        Mat {
+            rows: n,
+            cols: d,
+            data: out,
+        }
     }
 
     /// As [`Mlp::jvp_cached`], running the forward pass first.
@@ -550,14 +684,24 @@ impl Mlp {
     /// Propagates the tangent block of row `i` (identity when `init` is `None`,
     /// else the `input_dim × m` matrix `init`) and writes `J(z_i)·init` (`D × m`)
     /// into `out`.
-    fn block_row(&self, cache: &ForwardCache, i: usize, init: Option<&Mat>, out: &mut [f64], par: bool) {
+    fn block_row(
+        &self,
+        cache: &ForwardCache,
+        i: usize,
+        init: Option<&Mat>,
+        out: &mut [f64],
+        par: bool,
+    ) {
         enum State {
             Identity,
             Scratch(Vec<f64>),
             Out,
         }
         let m = init.map_or(self.input_dim, |t| t.cols);
-        let last_dense = self.plan.iter().rposition(|op| matches!(op, Op::Dense { .. }));
+        let last_dense = self
+            .plan
+            .iter()
+            .rposition(|op| matches!(op, Op::Dense { .. }));
         let mut state = match init {
             None => State::Identity,
             Some(t) => State::Scratch(t.data.clone()),
@@ -565,7 +709,9 @@ impl Mlp {
         let mut width = self.input_dim;
         for (idx, op) in self.plan.iter().enumerate() {
             let factors: &[f64] = match op {
-                Op::Dense { w, out: wo, inp, .. } => {
+                Op::Dense {
+                    w, out: wo, inp, ..
+                } => {
                     let mut scratch = Vec::new();
                     let is_last = Some(idx) == last_dense;
                     let target: &mut [f64] = if is_last {
@@ -576,12 +722,20 @@ impl Mlp {
                     };
                     match &state {
                         State::Identity => target.copy_from_slice(w),
-                        State::Scratch(a) => {
-                            gemm_par(View::row_major(w, *wo, *inp), View::row_major(a, *inp, m), 0.0, target, par)
-                        }
+                        State::Scratch(a) => gemm_par(
+                            View::row_major(w, *wo, *inp),
+                            View::row_major(a, *inp, m),
+                            0.0,
+                            target,
+                            par,
+                        ),
                         State::Out => unreachable!("only the last Linear writes to the output"),
                     }
-                    state = if is_last { State::Out } else { State::Scratch(scratch) };
+                    state = if is_last {
+                        State::Out
+                    } else {
+                        State::Scratch(scratch)
+                    };
                     width = *wo;
                     continue;
                 }
@@ -654,7 +808,9 @@ impl Mlp {
         if n == 1 {
             self.block_row(cache, 0, None, &mut out[0].data, inner_par);
         } else {
-            out.par_iter_mut().enumerate().for_each(|(i, j)| self.block_row(cache, i, None, &mut j.data, inner_par));
+            out.par_iter_mut()
+                .enumerate()
+                .for_each(|(i, j)| self.block_row(cache, i, None, &mut j.data, inner_par));
         }
     }
 
@@ -670,7 +826,11 @@ impl Mlp {
     /// cache belongs to another network.
     pub fn jvp_block(&self, cache: &ForwardCache, tangents: &[Mat]) -> Vec<Mat> {
         self.assert_cache(cache);
-        assert_eq!(tangents.len(), cache.rows, "lasesom-nn: one tangent block per row");
+        assert_eq!(
+            tangents.len(),
+            cache.rows,
+            "lasesom-nn: one tangent block per row"
+        );
         for t in tangents {
             assert!(
                 t.rows == self.input_dim && t.data.len() == t.rows * t.cols,

@@ -45,34 +45,57 @@ struct Npz {
 
 impl Npz {
     fn open(path: &Path) -> Result<Self, NnError> {
-        let archive = NpzArchive::open(path).map_err(|source| NnError::Io { path: path.to_path_buf(), source })?;
-        Ok(Self { path: path.to_path_buf(), archive })
+        let archive = NpzArchive::open(path).map_err(|source| NnError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            archive,
+        })
     }
 
     fn err(&self, what: String) -> NnError {
-        NnError::Weights { path: self.path.clone(), what }
+        NnError::Weights {
+            path: self.path.clone(),
+            what,
+        }
     }
 
     /// Reads a float array (`f4` or `f8`, C order) as `f64` with its shape.
     fn array(&mut self, name: &str) -> Result<(Vec<usize>, Vec<f64>), NnError> {
         let names: Vec<String> = self.archive.array_names().map(str::to_string).collect();
         let path = self.path.clone();
-        let io = |source| NnError::Io { path: path.clone(), source };
-        let err = |what: String| NnError::Weights { path: path.clone(), what };
+        let io = |source| NnError::Io {
+            path: path.clone(),
+            source,
+        };
+        let err = |what: String| NnError::Weights {
+            path: path.clone(),
+            what,
+        };
         let npy = match self.archive.by_name(name).map_err(io)? {
             Some(npy) => npy,
             None => {
-                return Err(err(format!("missing array '{name}' (the file has: {})", names.join(", "))));
+                return Err(err(format!(
+                    "missing array '{name}' (the file has: {})",
+                    names.join(", ")
+                )));
             }
         };
         let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
         if npy.order() == Order::Fortran && shape.iter().filter(|&&s| s > 1).count() > 1 {
-            return Err(err(format!("array '{name}' is stored in Fortran order; save it C-contiguous")));
+            return Err(err(format!(
+                "array '{name}' is stored in Fortran order; save it C-contiguous"
+            )));
         }
         let data = match npy.dtype() {
-            DType::Plain(ts) if ts.type_char() == TypeChar::Float && ts.size_field() == 4 => {
-                npy.into_vec::<f32>().map_err(io)?.into_iter().map(f64::from).collect()
-            }
+            DType::Plain(ts) if ts.type_char() == TypeChar::Float && ts.size_field() == 4 => npy
+                .into_vec::<f32>()
+                .map_err(io)?
+                .into_iter()
+                .map(f64::from)
+                .collect(),
             DType::Plain(ts) if ts.type_char() == TypeChar::Float && ts.size_field() == 8 => {
                 npy.into_vec::<f64>().map_err(io)?
             }
@@ -91,7 +114,9 @@ impl Npz {
         let (shape, data) = self.array(name)?;
         if shape.len() != 1 || len.is_some_and(|l| l != shape[0]) {
             let want = len.map_or("a vector".to_string(), |l| format!("[{l}]"));
-            return Err(self.err(format!("array '{name}' has shape {shape:?}, expected {want}")));
+            return Err(self.err(format!(
+                "array '{name}' has shape {shape:?}, expected {want}"
+            )));
         }
         Ok(data)
     }
@@ -107,7 +132,11 @@ impl Npz {
 /// [`NnError::Io`] when the file cannot be opened or read; [`NnError::Weights`]
 /// (naming the file) for a missing key, a wrong shape or dtype;
 /// [`NnError::Layer`] when the values are inconsistent (non-finite, widths do not chain).
-pub fn mlp_from_torch_npz(path: impl AsRef<Path>, prefix: &str, modules: &[TorchModule]) -> Result<Mlp, NnError> {
+pub fn mlp_from_torch_npz(
+    path: impl AsRef<Path>,
+    prefix: &str,
+    modules: &[TorchModule],
+) -> Result<Mlp, NnError> {
     let mut npz = Npz::open(path.as_ref())?;
     let mut layers = Vec::with_capacity(modules.len());
     let mut width: Option<usize> = None;
@@ -131,7 +160,8 @@ pub fn mlp_from_torch_npz(path: impl AsRef<Path>, prefix: &str, modules: &[Torch
                 }
                 let b = npz.vector(&key("bias"), Some(out))?;
                 width = Some(out);
-                Layer::linear_from_vec(out, inp, w, b).map_err(|e| npz.err(format!("module {i}: {e}")))?
+                Layer::linear_from_vec(out, inp, w, b)
+                    .map_err(|e| npz.err(format!("module {i}: {e}")))?
             }
             TorchModule::BatchNorm1d { eps } => {
                 let gamma = npz.vector(&key("weight"), width)?;
@@ -140,7 +170,8 @@ pub fn mlp_from_torch_npz(path: impl AsRef<Path>, prefix: &str, modules: &[Torch
                 let mean = npz.vector(&key("running_mean"), Some(c))?;
                 let var = npz.vector(&key("running_var"), Some(c))?;
                 width = Some(c);
-                Layer::batch_norm(gamma, beta, mean, var, eps).map_err(|e| npz.err(format!("module {i}: {e}")))?
+                Layer::batch_norm(gamma, beta, mean, var, eps)
+                    .map_err(|e| npz.err(format!("module {i}: {e}")))?
             }
             TorchModule::Relu => Layer::Relu,
             TorchModule::Sigmoid => Layer::Sigmoid,
@@ -161,7 +192,17 @@ pub fn mlp_from_torch_npz(path: impl AsRef<Path>, prefix: &str, modules: &[Torch
 /// As [`mlp_from_torch_npz`].
 pub fn anchor_marker_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
     use TorchModule::*;
-    mlp_from_torch_npz(path, "", &[Linear, BatchNorm1d { eps: TORCH_BN_EPS }, Sigmoid, Linear, Sigmoid])
+    mlp_from_torch_npz(
+        path,
+        "",
+        &[
+            Linear,
+            BatchNorm1d { eps: TORCH_BN_EPS },
+            Sigmoid,
+            Linear,
+            Sigmoid,
+        ],
+    )
 }
 
 /// The anchors' fixed PointNet decoder `64 → 1536` (`common.pointnet_ae()[1].net`:
@@ -175,7 +216,11 @@ pub fn anchor_marker_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
 pub fn anchor_pointnet_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
     use TorchModule::*;
     let bn = BatchNorm1d { eps: TORCH_BN_EPS };
-    mlp_from_torch_npz(path, "net.", &[Linear, bn, Sigmoid, Linear, bn, Sigmoid, Linear, Sigmoid])
+    mlp_from_torch_npz(
+        path,
+        "net.",
+        &[Linear, bn, Sigmoid, Linear, bn, Sigmoid, Linear, Sigmoid],
+    )
 }
 
 /// Reads one float array (`f4`/`f8`) from an `.npz` file as `f64`, with its shape

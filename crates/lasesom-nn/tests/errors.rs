@@ -2,8 +2,8 @@
 
 use lasesom_core::Mat;
 use lasesom_nn::{
-    anchor_pointnet_decoder, mlp_from_torch_npz, read_npz_array, Layer, Mlp, MlpDecoder, MlpEncoder, NnError,
-    PointNetEncoder, TorchModule,
+    anchor_pointnet_decoder, mlp_from_torch_npz, read_npz_array, Layer, Mlp, MlpDecoder,
+    MlpEncoder, NnError, PointNetEncoder, TorchModule,
 };
 
 const FIX: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/anchors/");
@@ -14,14 +14,43 @@ fn msg<T: std::fmt::Debug>(r: Result<T, NnError>) -> String {
 
 #[test]
 fn layer_constructors_validate() {
-    assert!(msg(Layer::linear_from_vec(2, 3, vec![0.0; 5], vec![0.0; 2])).contains("expected out × in = 2 × 3 = 6"));
-    assert!(msg(Layer::linear(Mat::zeros(2, 3), vec![0.0; 3])).contains("bias has length 3, expected out = 2"));
-    assert!(msg(Layer::linear(Mat::new(1, 1, vec![f64::NAN]).unwrap(), vec![0.0])).contains("weights[0] is not finite"));
+    assert!(
+        msg(Layer::linear_from_vec(2, 3, vec![0.0; 5], vec![0.0; 2]))
+            .contains("expected out × in = 2 × 3 = 6")
+    );
+    assert!(msg(Layer::linear(Mat::zeros(2, 3), vec![0.0; 3]))
+        .contains("bias has length 3, expected out = 2"));
+    assert!(msg(Layer::linear(
+        Mat::new(1, 1, vec![f64::NAN]).unwrap(),
+        vec![0.0]
+    ))
+    .contains("weights[0] is not finite"));
     assert!(msg(Layer::linear(Mat::zeros(0, 3), vec![])).contains("both sizes must be positive"));
     let v = vec![1.0; 3];
-    assert!(msg(Layer::batch_norm(v.clone(), v.clone(), v.clone(), vec![1.0; 2], 1e-5)).contains("running_var has length 2"));
-    assert!(msg(Layer::batch_norm(v.clone(), v.clone(), v.clone(), v.clone(), 0.0)).contains("eps must be positive"));
-    assert!(msg(Layer::batch_norm(v.clone(), v.clone(), v.clone(), vec![-1.0; 3], 1e-5)).contains("running_var[0] + eps"));
+    assert!(msg(Layer::batch_norm(
+        v.clone(),
+        v.clone(),
+        v.clone(),
+        vec![1.0; 2],
+        1e-5
+    ))
+    .contains("running_var has length 2"));
+    assert!(msg(Layer::batch_norm(
+        v.clone(),
+        v.clone(),
+        v.clone(),
+        v.clone(),
+        0.0
+    ))
+    .contains("eps must be positive"));
+    assert!(msg(Layer::batch_norm(
+        v.clone(),
+        v.clone(),
+        v.clone(),
+        vec![-1.0; 3],
+        1e-5
+    ))
+    .contains("running_var[0] + eps"));
     assert!(Layer::linear_from_f32(1, 2, &[1.0, 2.0], &[0.5]).is_ok());
 }
 
@@ -30,7 +59,11 @@ fn mlp_checks_widths_and_names_the_layer() {
     let l1 = Layer::linear(Mat::zeros(4, 3), vec![0.0; 4]).unwrap();
     let l2 = Layer::linear(Mat::zeros(2, 5), vec![0.0; 2]).unwrap();
     let e = msg(Mlp::new(3, vec![l1.clone(), Layer::Relu, l2]));
-    assert!(e.contains("layer 2 (Linear)") && e.contains("expects input width 5, but the previous layer outputs 4"), "{e}");
+    assert!(
+        e.contains("layer 2 (Linear)")
+            && e.contains("expects input width 5, but the previous layer outputs 4"),
+        "{e}"
+    );
     let e = msg(Mlp::new(2, vec![l1.clone()]));
     assert!(e.contains("layer 0 (Linear)"), "{e}");
     assert!(msg(Mlp::new(0, vec![])).contains("input_dim must be positive"));
@@ -44,34 +77,84 @@ fn mlp_checks_widths_and_names_the_layer() {
 
 #[test]
 fn affine_maps_are_checked() {
-    let mlp = Mlp::new(3, vec![Layer::linear(Mat::zeros(6, 3), vec![0.0; 6]).unwrap()]).unwrap();
-    let e = msg(MlpDecoder::new(mlp.clone(), Some((vec![1.0; 5], vec![0.0; 6]))));
-    assert!(e.contains("output affine map: scale has length 5, expected 6"), "{e}");
-    let e = msg(MlpDecoder::new(mlp.clone(), Some((vec![1.0; 6], vec![f64::NAN; 6]))));
+    let mlp = Mlp::new(
+        3,
+        vec![Layer::linear(Mat::zeros(6, 3), vec![0.0; 6]).unwrap()],
+    )
+    .unwrap();
+    let e = msg(MlpDecoder::new(
+        mlp.clone(),
+        Some((vec![1.0; 5], vec![0.0; 6])),
+    ));
+    assert!(
+        e.contains("output affine map: scale has length 5, expected 6"),
+        "{e}"
+    );
+    let e = msg(MlpDecoder::new(
+        mlp.clone(),
+        Some((vec![1.0; 6], vec![f64::NAN; 6])),
+    ));
     assert!(e.contains("offset[0] is not finite"), "{e}");
-    assert!(msg(MlpEncoder::new(Mlp::new(4, vec![Layer::Relu]).unwrap(), None)).contains("not a multiple of 3"));
-    assert!(msg(MlpEncoder::new(mlp.clone(), Some((vec![1.0; 2], vec![0.0; 2])))).contains("input affine map"));
-    assert!(msg(PointNetEncoder::new(Mlp::new(4, vec![Layer::Relu]).unwrap(), 8, None)).contains("must take 3 inputs"));
+    assert!(msg(MlpEncoder::new(
+        Mlp::new(4, vec![Layer::Relu]).unwrap(),
+        None
+    ))
+    .contains("not a multiple of 3"));
+    assert!(msg(MlpEncoder::new(
+        mlp.clone(),
+        Some((vec![1.0; 2], vec![0.0; 2]))
+    ))
+    .contains("input affine map"));
+    assert!(msg(PointNetEncoder::new(
+        Mlp::new(4, vec![Layer::Relu]).unwrap(),
+        8,
+        None
+    ))
+    .contains("must take 3 inputs"));
     assert!(msg(PointNetEncoder::new(mlp, 0, None)).contains("cloud size must be positive"));
 }
 
 #[test]
 fn npz_loader_errors_name_the_file_and_the_problem() {
-    let e = msg(anchor_pointnet_decoder("/nonexistent/dir/pointnet_decoder.npz"));
+    let e = msg(anchor_pointnet_decoder(
+        "/nonexistent/dir/pointnet_decoder.npz",
+    ));
     assert!(e.contains("/nonexistent/dir/pointnet_decoder.npz"), "{e}");
     // marker file read with the PointNet layout: missing key, listing what is there
     let marker = format!("{FIX}marker_decoder.npz");
     let e = msg(anchor_pointnet_decoder(&marker));
-    assert!(e.contains("marker_decoder.npz") && e.contains("missing array 'net.0.weight'") && e.contains("0.weight"), "{e}");
+    assert!(
+        e.contains("marker_decoder.npz")
+            && e.contains("missing array 'net.0.weight'")
+            && e.contains("0.weight"),
+        "{e}"
+    );
     // a BatchNorm where the file has a Linear: shape mismatch
-    let e = msg(mlp_from_torch_npz(&marker, "", &[TorchModule::BatchNorm1d { eps: 1e-5 }]));
-    assert!(e.contains("array '0.weight' has shape [8, 4], expected a vector"), "{e}");
+    let e = msg(mlp_from_torch_npz(
+        &marker,
+        "",
+        &[TorchModule::BatchNorm1d { eps: 1e-5 }],
+    ));
+    assert!(
+        e.contains("array '0.weight' has shape [8, 4], expected a vector"),
+        "{e}"
+    );
     // widths that do not chain (the marker file's module 3 is 8 → 24; skip module 1's width change)
-    let e = msg(mlp_from_torch_npz(&marker, "", &[TorchModule::Linear, TorchModule::Linear]));
-    assert!(e.contains("missing array '1.bias'") || e.contains("1.weight"), "{e}");
+    let e = msg(mlp_from_torch_npz(
+        &marker,
+        "",
+        &[TorchModule::Linear, TorchModule::Linear],
+    ));
+    assert!(
+        e.contains("missing array '1.bias'") || e.contains("1.weight"),
+        "{e}"
+    );
     // not a zip at all
     let e = msg(anchor_pointnet_decoder(format!("{FIX}fps_cloud.npy")));
     assert!(e.contains("fps_cloud.npy"), "{e}");
     let e = msg(read_npz_array(format!("{FIX}jacobian_fixture.npz"), "nope"));
-    assert!(e.contains("missing array 'nope'") && e.contains("J0"), "{e}");
+    assert!(
+        e.contains("missing array 'nope'") && e.contains("J0"),
+        "{e}"
+    );
 }

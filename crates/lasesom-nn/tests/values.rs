@@ -4,8 +4,8 @@
 
 use lasesom_core::{Decoder, Encoder, Mat};
 use lasesom_nn::{
-    anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, Layer, Mlp, MlpDecoder, MlpEncoder,
-    PointNetEncoder,
+    anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, Layer, Mlp, MlpDecoder,
+    MlpEncoder, PointNetEncoder,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -21,12 +21,20 @@ fn rand_vec(rng: &mut ChaCha8Rng, n: usize, lo: f64, hi: f64) -> Vec<f64> {
 }
 
 fn rand_mat(rng: &mut ChaCha8Rng, rows: usize, cols: usize, lo: f64, hi: f64) -> Mat {
-    Mat { rows, cols, data: rand_vec(rng, rows * cols, lo, hi) }
+    Mat {
+        rows,
+        cols,
+        data: rand_vec(rng, rows * cols, lo, hi),
+    }
 }
 
 fn linear(rng: &mut ChaCha8Rng, out: usize, inp: usize) -> Layer {
     let s = 1.5 / (inp as f64).sqrt();
-    Layer::linear(rand_mat(rng, out, inp, -s, s), rand_vec(rng, out, -0.3, 0.3)).unwrap()
+    Layer::linear(
+        rand_mat(rng, out, inp, -s, s),
+        rand_vec(rng, out, -0.3, 0.3),
+    )
+    .unwrap()
 }
 
 fn bn(rng: &mut ChaCha8Rng, c: usize) -> Layer {
@@ -67,11 +75,19 @@ fn naive_forward(mlp: &Mlp, z: &[f64]) -> Vec<f64> {
     let mut x = z.to_vec();
     for l in mlp.layers() {
         x = match l {
-            Layer::Linear { w, b } => {
-                (0..w.rows).map(|i| b[i] + (0..w.cols).map(|j| w.get(i, j) * x[j]).sum::<f64>()).collect()
-            }
-            Layer::BatchNorm { gamma, beta, running_mean, running_var, eps } => (0..x.len())
-                .map(|i| gamma[i] * (x[i] - running_mean[i]) / (running_var[i] + eps).sqrt() + beta[i])
+            Layer::Linear { w, b } => (0..w.rows)
+                .map(|i| b[i] + (0..w.cols).map(|j| w.get(i, j) * x[j]).sum::<f64>())
+                .collect(),
+            Layer::BatchNorm {
+                gamma,
+                beta,
+                running_mean,
+                running_var,
+                eps,
+            } => (0..x.len())
+                .map(|i| {
+                    gamma[i] * (x[i] - running_mean[i]) / (running_var[i] + eps).sqrt() + beta[i]
+                })
                 .collect(),
             Layer::Relu => x.iter().map(|v| v.max(0.0)).collect(),
             Layer::Sigmoid => x.iter().map(|v| 1.0 / (1.0 + (-v).exp())).collect(),
@@ -107,7 +123,10 @@ fn max_abs(v: &[f64]) -> f64 {
 /// max |a − b| / max |b|.
 fn rel_err(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len());
-    let diff = a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    let diff = a
+        .iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
     diff / max_abs(b).max(1e-300)
 }
 
@@ -128,7 +147,11 @@ fn forward_matches_naive_evaluator() {
         assert_eq!((y.rows, y.cols), (5, mlp.output_dim()));
         for i in 0..5 {
             let want = naive_forward(&mlp, z.row(i));
-            assert!(rel_err(y.row(i), &want) < 1e-13, "row {i}: {}", rel_err(y.row(i), &want));
+            assert!(
+                rel_err(y.row(i), &want) < 1e-13,
+                "row {i}: {}",
+                rel_err(y.row(i), &want)
+            );
         }
         // forward_with_cache gives the same output bit for bit
         assert_eq!(mlp.forward_with_cache(&z).output(), &y);
@@ -138,7 +161,11 @@ fn forward_matches_naive_evaluator() {
 #[test]
 fn jacobian_matches_central_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    for (name, mlp) in [("mixed", mixed_net(8)), ("marker", marker()), ("pointnet", pointnet())] {
+    for (name, mlp) in [
+        ("mixed", mixed_net(8)),
+        ("marker", marker()),
+        ("pointnet", pointnet()),
+    ] {
         let z = rand_mat(&mut rng, 3, mlp.input_dim(), -1.0, 1.0);
         let j = mlp.jacobian(&z);
         assert_eq!(j.len(), 3);
@@ -165,12 +192,18 @@ fn vjp_and_jvp_match_the_jacobian() {
         let u = mlp.jvp(&z, &t);
         assert_eq!(mlp.jvp_cached(&cache, &t), u);
         let m = 3;
-        let blocks: Vec<Mat> = (0..n).map(|_| rand_mat(&mut rng, k, m, -1.0, 1.0)).collect();
+        let blocks: Vec<Mat> = (0..n)
+            .map(|_| rand_mat(&mut rng, k, m, -1.0, 1.0))
+            .collect();
         let jb = mlp.jvp_block(&cache, &blocks);
         for i in 0..n {
-            let vt_j: Vec<f64> = (0..k).map(|c| (0..d).map(|r| v.get(i, r) * j[i].get(r, c)).sum()).collect();
+            let vt_j: Vec<f64> = (0..k)
+                .map(|c| (0..d).map(|r| v.get(i, r) * j[i].get(r, c)).sum())
+                .collect();
             assert!(rel_err(g.row(i), &vt_j) < 1e-12, "vjp row {i}");
-            let j_t: Vec<f64> = (0..d).map(|r| (0..k).map(|c| j[i].get(r, c) * t.get(i, c)).sum()).collect();
+            let j_t: Vec<f64> = (0..d)
+                .map(|r| (0..k).map(|c| j[i].get(r, c) * t.get(i, c)).sum())
+                .collect();
             assert!(rel_err(u.row(i), &j_t) < 1e-12, "jvp row {i}");
             let jt = j[i].matmul(&blocks[i]);
             assert!(rel_err(&jb[i].data, &jt.data) < 1e-12, "jvp_block row {i}");
@@ -182,7 +215,7 @@ fn vjp_and_jvp_match_the_jacobian() {
 fn batch_rows_are_independent() {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     // big enough batches to take the parallel block path in every method
-    for (mlp, n) in [(mixed_net(10), 3000), (pointnet(), 9)] {
+    for (mlp, n) in [(mixed_net(10), 3000), (pointnet(), 40)] {
         let (k, d) = (mlp.input_dim(), mlp.output_dim());
         let z = rand_mat(&mut rng, n, k, -1.0, 1.0);
         let v = rand_mat(&mut rng, n, d, -1.0, 1.0);
@@ -191,9 +224,17 @@ fn batch_rows_are_independent() {
         let cache = mlp.forward_with_cache(&z);
         let g = mlp.vjp(&cache, &v);
         let u = mlp.jvp_cached(&cache, &t);
-        let j = if n < 100 { mlp.jacobian(&z) } else { Vec::new() };
+        let j = if n < 100 {
+            mlp.jacobian(&z)
+        } else {
+            Vec::new()
+        };
         for i in (0..n).step_by(n / 7) {
-            let one = |m: &Mat, w: usize| Mat { rows: 1, cols: w, data: m.row(i).to_vec() };
+            let one = |m: &Mat, w: usize| Mat {
+                rows: 1,
+                cols: w,
+                data: m.row(i).to_vec(),
+            };
             let (zi, vi, ti) = (one(&z, k), one(&v, d), one(&t, k));
             let ci = mlp.forward_with_cache(&zi);
             assert!(rel_err(y.row(i), mlp.forward(&zi).row(0)) < 1e-14);
@@ -213,16 +254,22 @@ fn pointnet_jacobian_matches_anchor_fixture() {
     let j0 = read_npz_array(&path, "J0").unwrap();
     let zs = read_npz_array(&path, "Z").unwrap();
     let jz = read_npz_array(&path, "JZ_first2").unwrap();
-    assert_eq!((z0.shape.clone(), j0.shape.clone()), (vec![64], vec![1536, 64]));
-    assert_eq!((zs.shape.clone(), jz.shape.clone()), (vec![32, 64], vec![2, 1536, 64]));
+    assert_eq!(
+        (z0.shape.clone(), j0.shape.clone()),
+        (vec![64], vec![1536, 64])
+    );
+    assert_eq!(
+        (zs.shape.clone(), jz.shape.clone()),
+        (vec![32, 64], vec![2, 1536, 64])
+    );
     let dec = MlpDecoder::new(pointnet(), None).unwrap();
     let j = dec.jacobian(&Mat::new(1, 64, z0.data).unwrap());
     let e0 = rel_err(&j[0].data, &j0.data);
     assert!(e0 < 1e-5, "J0 rel err {e0:e}");
     let jb = dec.jacobian(&Mat::new(32, 64, zs.data).unwrap());
     assert_eq!(jb.len(), 32);
-    for i in 0..2 {
-        let e = rel_err(&jb[i].data, &jz.data[i * 1536 * 64..(i + 1) * 1536 * 64]);
+    for (i, (ji, want)) in jb.iter().zip(jz.data.chunks_exact(1536 * 64)).enumerate() {
+        let e = rel_err(&ji.data, want);
         assert!(e < 1e-5, "JZ[{i}] rel err {e:e}");
     }
 }
@@ -251,8 +298,10 @@ fn decoder_affine_map_and_fused_pullback() {
         }
     }
     let g = dec.pullback(&z, &v);
-    for i in 0..6 {
-        let want: Vec<f64> = (0..k).map(|c| (0..d).map(|r| v.get(i, r) * j[i].get(r, c)).sum()).collect();
+    for (i, ji) in j.iter().enumerate() {
+        let want: Vec<f64> = (0..k)
+            .map(|c| (0..d).map(|r| v.get(i, r) * ji.get(r, c)).sum())
+            .collect();
         assert!(rel_err(g.row(i), &want) < 1e-12);
     }
     // decode_and_pullback: cotangent of ½‖x − x*‖² computed from the decoded batch
@@ -260,12 +309,30 @@ fn decoder_affine_map_and_fused_pullback() {
     let mut calls = 0;
     let (x2, g2) = dec.decode_and_pullback(&z, &mut |xb: &Mat| {
         calls += 1;
-        let data = xb.data.iter().zip(&target.data).map(|(a, b)| a - b).collect();
-        Mat { rows: xb.rows, cols: xb.cols, data }
+        let data = xb
+            .data
+            .iter()
+            .zip(&target.data)
+            .map(|(a, b)| a - b)
+            .collect();
+        Mat {
+            rows: xb.rows,
+            cols: xb.cols,
+            data,
+        }
     });
     assert_eq!(calls, 1);
     assert_eq!(x2, x);
-    let resid = Mat { rows: 6, cols: d, data: x.data.iter().zip(&target.data).map(|(a, b)| a - b).collect() };
+    let resid = Mat {
+        rows: 6,
+        cols: d,
+        data: x
+            .data
+            .iter()
+            .zip(&target.data)
+            .map(|(a, b)| a - b)
+            .collect(),
+    };
     assert!(rel_err(&g2.data, &dec.pullback(&z, &resid).data) < 1e-14);
 }
 
@@ -276,12 +343,19 @@ fn elementwise_only_networks_have_diagonal_jacobians() {
     let j = mlp.jacobian(&z);
     for r in 0..3 {
         for c in 0..3 {
-            let want = if r == c { 1.0 - z.get(0, r).tanh().powi(2) } else { 0.0 };
+            let want = if r == c {
+                1.0 - z.get(0, r).tanh().powi(2)
+            } else {
+                0.0
+            };
             assert!((j[0].get(r, c) - want).abs() < 1e-15);
         }
     }
     let id = Mlp::new(2, vec![Layer::Identity]).unwrap();
-    assert_eq!(id.jacobian(&Mat::from_rows(&[vec![3.0, 4.0]]))[0].data, vec![1.0, 0.0, 0.0, 1.0]);
+    assert_eq!(
+        id.jacobian(&Mat::from_rows(&[vec![3.0, 4.0]]))[0].data,
+        vec![1.0, 0.0, 0.0, 1.0]
+    );
     // sigmoid far in the tails: derivative is tiny but exact, never NaN
     let s = Mlp::new(1, vec![Layer::Sigmoid]).unwrap();
     let j = s.jacobian(&Mat::from_rows(&[vec![-800.0], vec![40.0]]));
@@ -314,7 +388,9 @@ fn serde_round_trip_keeps_the_function() {
     assert_eq!(back.jacobian(&z), dec.jacobian(&z));
     // a tampered file is rejected with a clear error, not accepted or a panic
     let bad = json.replacen("\"output_dim\":4", "\"output_dim\":5", 1);
-    let err = serde_json::from_str::<MlpDecoder>(&bad).unwrap_err().to_string();
+    let err = serde_json::from_str::<MlpDecoder>(&bad)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("output_dim 5"), "{err}");
 }
 
@@ -323,25 +399,51 @@ fn marker_encoder_and_pointnet_encoder_values() {
     let mut rng = ChaCha8Rng::seed_from_u64(13);
     // marker encoder 6 → 3 on 2 markers, with an input normalisation
     let mlp = Mlp::new(6, vec![linear(&mut rng, 3, 6), Layer::Relu]).unwrap();
-    let (s, o) = (rand_vec(&mut rng, 6, 0.5, 2.0), rand_vec(&mut rng, 6, -1.0, 1.0));
+    let (s, o) = (
+        rand_vec(&mut rng, 6, 0.5, 2.0),
+        rand_vec(&mut rng, 6, -1.0, 1.0),
+    );
     let enc = MlpEncoder::new(mlp.clone(), Some((s.clone(), o.clone()))).unwrap();
     assert_eq!((enc.points_per_shape(), enc.latent_dim()), (2, 3));
     let shape = vec![[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]];
-    let flat: Vec<f64> = shape.iter().flatten().zip(&s).zip(&o).map(|((x, s), o)| x * s + o).collect();
+    let flat: Vec<f64> = shape
+        .iter()
+        .flatten()
+        .zip(&s)
+        .zip(&o)
+        .map(|((x, s), o)| x * s + o)
+        .collect();
     let code = enc.encode(std::slice::from_ref(&shape)).unwrap();
     assert!(rel_err(code.row(0), &naive_forward(&mlp, &flat)) < 1e-14);
-    assert!(enc.encode(&[vec![[0.0; 3]]]).unwrap_err().contains("1 markers"));
+    assert!(enc
+        .encode(&[vec![[0.0; 3]]])
+        .unwrap_err()
+        .contains("1 markers"));
 
     // PointNet: max over points of the per-point network
-    let pm = Mlp::new(3, vec![linear(&mut rng, 8, 3), bn(&mut rng, 8), Layer::Relu, linear(&mut rng, 5, 8)]).unwrap();
+    let pm = Mlp::new(
+        3,
+        vec![
+            linear(&mut rng, 8, 3),
+            bn(&mut rng, 8),
+            Layer::Relu,
+            linear(&mut rng, 5, 8),
+        ],
+    )
+    .unwrap();
     let pn = PointNetEncoder::new(pm.clone(), 4, None).unwrap();
-    let cloud: Vec<[f64; 3]> = (0..4).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+    let cloud: Vec<[f64; 3]> = (0..4)
+        .map(|_| [rng.random(), rng.random(), rng.random()])
+        .collect();
     let code = pn.encode(std::slice::from_ref(&cloud)).unwrap();
     let feats: Vec<Vec<f64>> = cloud.iter().map(|p| naive_forward(&pm, p)).collect();
     for c in 0..5 {
         let want = feats.iter().map(|f| f[c]).fold(f64::NEG_INFINITY, f64::max);
         assert!((code.get(0, c) - want).abs() < 1e-14);
     }
-    assert!(pn.encode(&[cloud[..3].to_vec()]).unwrap_err().contains("3 points"));
+    assert!(pn
+        .encode(&[cloud[..3].to_vec()])
+        .unwrap_err()
+        .contains("3 points"));
     assert!(pn.encode_cloud(&[]).is_err());
 }
