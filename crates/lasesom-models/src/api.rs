@@ -1,0 +1,343 @@
+//! The library entry point of `lasesom-train`: [`train`].
+
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use burn::prelude::*;
+use lasesom_core::{flatten, Decoder, Mat, Shape, ShapeKind};
+use lasesom_data::Dataset;
+use lasesom_features::FourierConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::chamfer::chamfer_f64;
+use crate::checkpoint::{self, CHECK_CODES, DECODED, LATENT, MODEL_JSON, PCA_JSON, REPORT, TRAIN_LOG, TRAIN_STATE};
+use crate::config::{FeatureKind, LatentSize, LayerSpec, ModelKind, TrainConfig};
+use crate::features::{fit_normaliser, FeatureSpec};
+use crate::model::{Architecture, LatentModel, ModelMeta, FORMAT};
+use crate::nets::{MarkerAe, PointNetAe};
+use crate::train::{self, AeData, AeNet, Progress, TrainState};
+use crate::{ModelError, Pca, PcaConfig};
+
+/// Reconstruction error in data space (metres).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reconstruction {
+    /// `"mse_m2"`: mean over shapes and coordinates of the squared error (m²), or
+    /// `"chamfer_m2"`: Chamfer distance (sum of squared nearest distances both
+    /// ways, m²) averaged over shapes, against the FPS clouds.
+    pub metric: String,
+    /// Over all shapes.
+    pub all: f64,
+    /// Over the training split.
+    pub train: f64,
+    /// Over the validation split (if any).
+    pub val: Option<f64>,
+    /// For `mse_m2`: `sqrt(all)`, the RMS coordinate error in metres.
+    pub rms_m: Option<f64>,
+}
+
+/// What [`train`] returns; also written to `report.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Model kind.
+    pub kind: ModelKind,
+    /// Latent dimension.
+    pub latent_dim: usize,
+    /// Feature dimension.
+    pub input_dim: usize,
+    /// Shapes in the data set.
+    pub n_samples: usize,
+    /// Training shapes.
+    pub n_train: usize,
+    /// Validation shapes.
+    pub n_val: usize,
+    /// Completed epochs (0 for PCA).
+    pub epochs_done: usize,
+    /// True when the stop flag ended training (the checkpoint can be resumed).
+    pub interrupted: bool,
+    /// Training loss of the last completed epoch (normalised units).
+    pub final_train_loss: Option<f64>,
+    /// Validation loss of the last completed epoch (normalised units).
+    pub final_val_loss: Option<f64>,
+    /// PCA explained-variance ratios.
+    pub explained_variance_ratio: Option<Vec<f64>>,
+    /// Their sum.
+    pub explained_variance_ratio_sum: Option<f64>,
+    /// Reconstruction error in metres.
+    pub reconstruction: Reconstruction,
+    /// Wall time of this call in seconds.
+    pub seconds: f64,
+}
+
+/// Fits or trains the model `cfg` describes on `data` and writes the checkpoint
+/// folder `out` (created if needed; see [`crate::checkpoint`] for its files).
+///
+/// PCA fits on all shapes (as in the paper); the autoencoders hold out
+/// `cfg.optim.val_fraction` of the shapes (seeded) for validation. `progress`
+/// receives [`Progress`] events; `stop` is checked before every batch: when set,
+/// the current state is saved (resumable with `cfg.resume = Some(out)`) and the
+/// report says `interrupted: true`.
+///
+/// # Errors
+/// [`ModelError::InvalidConfig`] for inconsistent settings (e.g. PCA on clouds,
+/// `auto:F` for an autoencoder, a resume checkpoint of another kind),
+/// [`ModelError::InvalidData`] for unusable data, [`ModelError::Diverged`] for a
+/// non-finite loss, [`ModelError::Checkpoint`] for unreadable or unwritable files.
+pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn FnMut(&Progress), stop: &AtomicBool) -> Result<TrainReport, ModelError> {
+    let t0 = Instant::now();
+    if data.shapes.is_empty() {
+        return Err(ModelError::InvalidData(format!("data set {} has no shapes", data.dir.display())));
+    }
+    std::fs::create_dir_all(out).map_err(|e| ModelError::io(out, e))?;
+    let spec = feature_spec(cfg, data)?;
+    let x = spec.extract(&data.shapes)?;
+    let targets = target_shapes(&spec, &data.shapes, &x);
+    let mut meta = ModelMeta {
+        format: FORMAT.into(),
+        kind: cfg.model,
+        features: spec.clone(),
+        normaliser: None,
+        architecture: Architecture::Pca { whiten: cfg.whiten },
+        input_dim: spec.dim(),
+        latent_dim: 0,
+        train: cfg.clone(),
+        seed: cfg.optim.seed,
+        data_fingerprint: data.fingerprint(),
+        n_samples: data.shapes.len(),
+        versions: ModelMeta::current_versions(),
+    };
+    match cfg.model {
+        ModelKind::Pca => {
+            let latent = cfg.latent.unwrap_or(LatentSize::Auto(0.95));
+            let pca = Pca::fit(&x, &PcaConfig { latent, whiten: cfg.whiten })?;
+            meta.latent_dim = pca.n_components();
+            let evr = pca.explained_variance_ratio.clone();
+            checkpoint::write_json(out, PCA_JSON, &pca)?;
+            checkpoint::write_json(out, MODEL_JSON, &meta)?;
+            let model = LatentModel::from_pca(meta, pca)?;
+            let all: Vec<usize> = (0..x.rows).collect();
+            let (latent, rec) = finish(&model, &x, &targets, &all, &[], out)?;
+            let report = TrainReport {
+                kind: cfg.model,
+                latent_dim: model.meta().latent_dim,
+                input_dim: x.cols,
+                n_samples: x.rows,
+                n_train: x.rows,
+                n_val: 0,
+                epochs_done: 0,
+                interrupted: false,
+                final_train_loss: None,
+                final_val_loss: None,
+                explained_variance_ratio_sum: Some(evr.iter().sum()),
+                explained_variance_ratio: Some(evr),
+                reconstruction: rec,
+                seconds: t0.elapsed().as_secs_f64(),
+            };
+            drop(latent);
+            checkpoint::write_json(out, REPORT, &report)?;
+            Ok(report)
+        }
+        ModelKind::MarkerAe | ModelKind::PointnetAe => {
+            cfg.optim.validate()?;
+            let k = match cfg.latent {
+                None => None,
+                Some(LatentSize::Fixed(k)) => Some(k),
+                Some(LatentSize::Auto(_)) => {
+                    return Err(ModelError::InvalidConfig(format!("latent size auto:F is for PCA only; give a fixed size for {}", cfg.model)))
+                }
+            };
+            let norm = fit_normaliser(&spec, &x)?;
+            let xn = norm.transform(&x).map_err(crate::features::feat)?;
+            meta.normaliser = Some(norm);
+            let ae = AeData::new(xn.data.iter().map(|&v| v as f32).collect(), x.cols, cfg.optim.val_fraction, cfg.optim.seed)?;
+            let device = Device::default().autodiff();
+            if cfg.model == ModelKind::MarkerAe {
+                let mut arch = cfg.marker_ae.clone();
+                set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
+                check_layers(&arch.encoder, &arch.decoder_hidden)?;
+                meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
+                meta.architecture = Architecture::MarkerAe(arch.clone());
+                let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
+                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0, |m, net| LatentModel::from_marker_ae(m, &net.valid()))
+            } else {
+                let mut arch = cfg.pointnet_ae.clone();
+                set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
+                check_layers(&arch.point_layers, &arch.decoder_hidden)?;
+                meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
+                meta.architecture = Architecture::PointnetAe(arch.clone());
+                let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
+                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0, |m, net| LatentModel::from_pointnet_ae(m, &net.valid()))
+            }
+        }
+    }
+}
+
+fn feature_spec(cfg: &TrainConfig, data: &Dataset) -> Result<FeatureSpec, ModelError> {
+    match (cfg.model, data.kind) {
+        (ModelKind::PointnetAe, ShapeKind::Cloud) => Ok(FeatureSpec::Cloud { n_points: cfg.pointnet_ae.n_points }),
+        (ModelKind::PointnetAe, ShapeKind::Markers) => Err(ModelError::InvalidConfig(format!(
+            "pointnet-ae needs point clouds; {} holds ordered markers (use pca or marker-ae)",
+            data.dir.display()
+        ))),
+        (m, ShapeKind::Cloud) => Err(ModelError::InvalidConfig(format!(
+            "{m} needs ordered markers; {} holds unordered point clouds (use pointnet-ae)",
+            data.dir.display()
+        ))),
+        (_, ShapeKind::Markers) => {
+            let q = data.shapes[0].len();
+            match cfg.features {
+                FeatureKind::Markers => Ok(FeatureSpec::Markers { q }),
+                FeatureKind::Fourier => {
+                    let f = FourierConfig::new(cfg.harmonics);
+                    f.validate().map_err(|e| ModelError::InvalidConfig(e.to_string()))?;
+                    FeatureSpec::fit_fourier(&data.shapes, f)
+                }
+            }
+        }
+    }
+}
+
+/// The shapes reconstruction errors are measured against: the markers, or the FPS clouds.
+fn target_shapes(spec: &FeatureSpec, shapes: &[Shape], x: &Mat) -> Vec<Vec<f64>> {
+    match spec {
+        FeatureSpec::Cloud { .. } => (0..x.rows).map(|r| x.row(r).to_vec()).collect(),
+        _ => shapes.iter().map(|s| flatten(s)).collect(),
+    }
+}
+
+fn set_latent(layers: &mut [LayerSpec], k: Option<usize>, what: &str) -> Result<(), ModelError> {
+    let last = layers.last_mut().ok_or_else(|| ModelError::InvalidConfig(format!("{what} has no layers")))?;
+    if let Some(k) = k {
+        last.width = k;
+    }
+    Ok(())
+}
+
+fn check_layers(enc: &[LayerSpec], dec: &[LayerSpec]) -> Result<(), ModelError> {
+    if let Some(l) = enc.iter().chain(dec).find(|l| l.width == 0) {
+        return Err(ModelError::InvalidConfig(format!("layer width 0 in {l:?}")));
+    }
+    Ok(())
+}
+
+/// Reconstruction errors of `model` on `rows`, in metres.
+fn recon_error(model: &LatentModel, x: &Mat, targets: &[Vec<f64>], rows: &[usize]) -> Result<Option<(f64, String)>, ModelError> {
+    if rows.is_empty() {
+        return Ok(None);
+    }
+    let sub = Mat::from_rows(&rows.iter().map(|&r| x.row(r).to_vec()).collect::<Vec<_>>());
+    let dec = model.decode(&model.encode_features(&sub)?);
+    use rayon::prelude::*;
+    let cloud = model.shape_kind() == ShapeKind::Cloud;
+    let per: Vec<f64> = rows
+        .par_iter()
+        .enumerate()
+        .map(|(i, &r)| {
+            let t = &targets[r];
+            let d = dec.row(i);
+            if cloud {
+                let a: Vec<[f64; 3]> = d.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+                let b: Vec<[f64; 3]> = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+                chamfer_f64(&a, &b)
+            } else {
+                d.iter().zip(t).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / t.len() as f64
+            }
+        })
+        .collect();
+    let metric = if cloud { "chamfer_m2" } else { "mse_m2" };
+    Ok(Some((per.iter().sum::<f64>() / per.len() as f64, metric.to_string())))
+}
+
+/// Writes `latent.npy` and computes the reconstruction errors.
+fn finish(model: &LatentModel, x: &Mat, targets: &[Vec<f64>], train: &[usize], val: &[usize], out: &Path) -> Result<(Mat, Reconstruction), ModelError> {
+    let z = model.encode_features(x)?;
+    checkpoint::write_npy(out, LATENT, &[z.rows, z.cols], &z.data)?;
+    let all: Vec<usize> = (0..x.rows).collect();
+    let (a, metric) = recon_error(model, x, targets, &all)?.expect("non-empty data");
+    let t = recon_error(model, x, targets, train)?.map(|v| v.0).unwrap_or(a);
+    let v = recon_error(model, x, targets, val)?.map(|v| v.0);
+    let rms_m = (metric == "mse_m2").then(|| a.sqrt());
+    Ok((z, Reconstruction { metric, all: a, train: t, val: v, rms_m }))
+}
+
+/// Shared AE path: resume, fit with per-epoch checkpoints, final artefacts.
+#[allow(clippy::too_many_arguments)]
+fn run_ae<M: AeNet + Clone>(
+    cfg: &TrainConfig,
+    meta: ModelMeta,
+    fresh: M,
+    ae: &AeData,
+    x: &Mat,
+    targets: &[Vec<f64>],
+    out: &Path,
+    progress: &mut dyn FnMut(&Progress),
+    stop: &AtomicBool,
+    t0: Instant,
+    to_model: impl Fn(ModelMeta, &M) -> Result<LatentModel, ModelError>,
+) -> Result<TrainReport, ModelError> {
+    let (net, optim, state) = match &cfg.resume {
+        Some(dir) => {
+            let old: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
+            let path = dir.join(MODEL_JSON);
+            if old.kind != meta.kind {
+                return Err(ModelError::ckpt(path, format!("holds a {} model, cannot resume {}", old.kind, meta.kind)));
+            }
+            if old.architecture != meta.architecture || old.features != meta.features {
+                return Err(ModelError::ckpt(path, "architecture or feature settings differ from this run's; resume with the same --features, --harmonics and --latent"));
+            }
+            if old.data_fingerprint != meta.data_fingerprint {
+                return Err(ModelError::ckpt(path, format!("was trained on other data (fingerprint {} vs {})", old.data_fingerprint, meta.data_fingerprint)));
+            }
+            if old.seed != meta.seed {
+                return Err(ModelError::ckpt(path, format!("was trained with seed {}, this run has seed {}", old.seed, meta.seed)));
+            }
+            let net = checkpoint::load_weights(fresh, dir)?;
+            let optim = checkpoint::load_optimizer(dir)?;
+            let state: TrainState = checkpoint::read_json(dir, TRAIN_STATE)?;
+            (net, optim, state)
+        }
+        None => (fresh, train::adam(), TrainState::default()),
+    };
+    checkpoint::write_json(out, MODEL_JSON, &meta)?;
+    let mut save = |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| -> Result<(), ModelError> {
+        checkpoint::save_weights(m, Some(o), out)?;
+        checkpoint::write_json(out, TRAIN_STATE, s)?;
+        checkpoint::write_bytes(out, TRAIN_LOG, train::log_csv(&s.history).as_bytes())
+    };
+    let fit = train::fit(net, optim, state, ae, &cfg.optim, progress, stop, &mut save)?;
+    save(&fit.model, &fit.optim, &fit.state)?;
+    checkpoint::save_safetensors(&fit.model.valid(), out)?;
+    let model = to_model(meta, &fit.model)?;
+    // a few codes and the raw network output for scripts/check_safetensors.py
+    let (latent, rec) = finish(&model, x, targets, &ae.train, &ae.val, out)?;
+    write_check_files(&model, &latent, out)?;
+    let last = fit.state.history.last();
+    let report = TrainReport {
+        kind: cfg.model,
+        latent_dim: model.meta().latent_dim,
+        input_dim: x.cols,
+        n_samples: x.rows,
+        n_train: ae.train.len(),
+        n_val: ae.val.len(),
+        epochs_done: fit.state.epochs_done,
+        interrupted: fit.interrupted,
+        final_train_loss: last.map(|l| l.train_loss),
+        final_val_loss: last.and_then(|l| l.val_loss),
+        explained_variance_ratio: None,
+        explained_variance_ratio_sum: None,
+        reconstruction: rec,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    checkpoint::write_json(out, REPORT, &report)?;
+    Ok(report)
+}
+
+/// `check_codes.npy` (first ≤ 16 codes) and `decoded.npy` (the network's raw
+/// output for them, normalised feature space, before de-normalisation).
+fn write_check_files(model: &LatentModel, latent: &Mat, out: &Path) -> Result<(), ModelError> {
+    let n = latent.rows.min(16);
+    let codes = Mat::new(n, latent.cols, latent.data[..n * latent.cols].to_vec()).expect("sub-matrix");
+    checkpoint::write_npy(out, CHECK_CODES, &[codes.rows, codes.cols], &codes.data)?;
+    let raw = model.decode_normalised(&codes);
+    checkpoint::write_npy(out, DECODED, &[raw.rows, raw.cols], &raw.data)
+}

@@ -1,0 +1,63 @@
+//! The error type of this crate.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong while fitting, training, saving or loading a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A configuration value is out of range or inconsistent.
+    #[error("invalid configuration: {0}")]
+    InvalidConfig(String),
+    /// The data cannot be used (too few samples, non-finite values, wrong kind …).
+    #[error("invalid data: {0}")]
+    InvalidData(String),
+    /// Two sizes disagree.
+    #[error("dimension mismatch: {what}: expected {expected}, got {got}")]
+    Dimension {
+        /// What was checked.
+        what: String,
+        /// Expected size.
+        expected: usize,
+        /// Actual size.
+        got: usize,
+    },
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A checkpoint file is missing, malformed or does not fit the model.
+    #[error("checkpoint {}: {msg}", path.display())]
+    Checkpoint {
+        /// The offending file.
+        path: PathBuf,
+        /// What is wrong with it.
+        msg: String,
+    },
+    /// The training loss became NaN or infinite.
+    #[error("training diverged: the loss is {value} at epoch {epoch}, batch {batch}; lower the learning rate (--lr) or check the data for extreme values")]
+    Diverged {
+        /// 1-based epoch.
+        epoch: usize,
+        /// 0-based batch within the epoch.
+        batch: usize,
+        /// The non-finite loss value.
+        value: f64,
+    },
+    /// Feature extraction failed.
+    #[error("features: {0}")]
+    Features(String),
+}
+
+impl ModelError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Self::Io { path: path.into(), source }
+    }
+
+    pub(crate) fn ckpt(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
+        Self::Checkpoint { path: path.into(), msg: msg.into() }
+    }
+}

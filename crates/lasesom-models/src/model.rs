@@ -1,0 +1,396 @@
+//! The loaded model: [`LatentModel`] encodes shapes and decodes codes to shapes in
+//! metres, with exact derivatives, without burn at inference time.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use lasesom_core::{Decoder, Encoder, Mat, Shape, ShapeKind};
+use lasesom_features::MinMaxNormalizer;
+use lasesom_nn::{Layer, Mlp};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{self, MODEL_JSON, PCA_JSON};
+use crate::config::{MarkerAeConfig, ModelKind, PointNetAeConfig, TrainConfig};
+use crate::features::FeatureSpec;
+use crate::nets::{export_layers, MarkerAe, PointNetAe};
+use crate::{ModelError, Pca};
+
+/// Version tag of `model.json`.
+pub const FORMAT: &str = "lasesom-model/1";
+
+/// The network or linear map behind a model, as stored in `model.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Architecture {
+    /// PCA (parameters in `pca.json`).
+    Pca {
+        /// Whitened codes.
+        whiten: bool,
+    },
+    /// Marker autoencoder (weights in `weights.bpk`).
+    MarkerAe(MarkerAeConfig),
+    /// PointNet autoencoder (weights in `weights.bpk`).
+    PointnetAe(PointNetAeConfig),
+}
+
+/// Contents of `model.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelMeta {
+    /// [`FORMAT`].
+    pub format: String,
+    /// The model kind.
+    pub kind: ModelKind,
+    /// Feature settings (markers / Fourier harmonics and decode parameters / FPS size).
+    pub features: FeatureSpec,
+    /// Input normaliser of the autoencoders (min and range per feature).
+    pub normaliser: Option<MinMaxNormalizer>,
+    /// Architecture (with the latent size applied).
+    pub architecture: Architecture,
+    /// Feature (input) dimension.
+    pub input_dim: usize,
+    /// Latent dimension `k`.
+    pub latent_dim: usize,
+    /// The training configuration as given.
+    pub train: TrainConfig,
+    /// Seed of split, shuffles and initialisation.
+    pub seed: u64,
+    /// [`lasesom_data::Dataset::fingerprint`] of the training data.
+    pub data_fingerprint: String,
+    /// Number of shapes in the training data.
+    pub n_samples: usize,
+    /// Crate versions (`lasesom-models`, `burn`).
+    pub versions: BTreeMap<String, String>,
+}
+
+impl ModelMeta {
+    /// Versions recorded in `model.json`.
+    pub fn current_versions() -> BTreeMap<String, String> {
+        let mut v = BTreeMap::new();
+        v.insert("lasesom-models".into(), env!("CARGO_PKG_VERSION").into());
+        v.insert("burn".into(), "0.22.1".into());
+        v
+    }
+}
+
+enum EncoderImpl {
+    Pca(Pca),
+    Mlp(Mlp),
+    /// Per-point layers, max-pooled over the points.
+    PointNet(Mlp),
+}
+
+/// A trained latent model loaded from (or just written to) a checkpoint folder.
+///
+/// Implements [`Encoder`] (shapes → codes, running the same feature pipeline as in
+/// training) and [`Decoder`] (codes → flattened shapes in metres, with pullbacks
+/// and Jacobians in closed form through [`lasesom_nn::Mlp`]). For PCA the decoder
+/// is one affine map: its Jacobian is exact and constant.
+pub struct LatentModel {
+    meta: ModelMeta,
+    dir: Option<PathBuf>,
+    encoder: EncoderImpl,
+    decoder: Mlp,
+    /// The autoencoder's decoder network alone (normalised feature space).
+    net_decoder: Option<Mlp>,
+}
+
+impl std::fmt::Debug for LatentModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LatentModel").field("kind", &self.meta.kind).field("latent_dim", &self.meta.latent_dim).field("dir", &self.dir).finish()
+    }
+}
+
+fn nn_err(what: &str) -> impl Fn(lasesom_nn::NnError) -> ModelError + '_ {
+    move |e| ModelError::InvalidData(format!("{what}: {e}"))
+}
+
+/// The layers mapping normalised network outputs (feature space, `[0,1]`) to metres:
+/// de-normalisation (a per-feature affine map, expressed as an eval-mode batch norm
+/// with unit variance) followed by the feature → metres map.
+fn output_layers(spec: &FeatureSpec, norm: Option<&MinMaxNormalizer>) -> Result<Vec<Layer>, ModelError> {
+    let mut layers = Vec::new();
+    if let Some(n) = norm {
+        let d = n.dim();
+        layers.push(
+            Layer::batch_norm(n.range.clone(), n.min.clone(), vec![0.0; d], vec![1.0; d], f64::MIN_POSITIVE)
+                .map_err(nn_err("de-normalisation"))?,
+        );
+    }
+    if let Some(e) = spec.to_metres() {
+        let rows = e.rows;
+        layers.push(Layer::linear(e, vec![0.0; rows]).map_err(nn_err("feature to metres map"))?);
+    }
+    Ok(layers)
+}
+
+impl LatentModel {
+    /// Builds a PCA model from its parts.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidData`] when the parts disagree in size.
+    pub fn from_pca(meta: ModelMeta, pca: Pca) -> Result<Self, ModelError> {
+        let (k, d) = (pca.n_components(), pca.n_features());
+        if d != meta.features.dim() {
+            return Err(ModelError::Dimension { what: "PCA features vs feature spec".into(), expected: meta.features.dim(), got: d });
+        }
+        // x_metres = E (Pᵀ y + μ) = (E Pᵀ) y + E μ
+        let p = pca.scaled_components(); // k × d
+        let (w, b) = match meta.features.to_metres() {
+            Some(e) => {
+                let w = e.matmul(&p.transpose()); // D × k
+                let b = e.matmul(&Mat::new(d, 1, pca.mean.clone()).expect("mean length")).data;
+                (w, b)
+            }
+            None => (p.transpose(), pca.mean.clone()),
+        };
+        let decoder = Mlp::new(k, vec![Layer::linear(w, b).map_err(nn_err("PCA decoder"))?]).map_err(nn_err("PCA decoder"))?;
+        Ok(Self { meta, dir: None, encoder: EncoderImpl::Pca(pca), decoder, net_decoder: None })
+    }
+
+    /// Builds a marker-AE model from a trained burn network.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidData`] for non-finite weights or inconsistent sizes.
+    pub fn from_marker_ae(meta: ModelMeta, net: &MarkerAe) -> Result<Self, ModelError> {
+        let d = meta.input_dim;
+        let enc = Mlp::new(d, export_layers(&net.encoder)?).map_err(nn_err("marker encoder"))?;
+        let mut dec_layers = export_layers(&net.decoder)?;
+        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("marker decoder"))?;
+        dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
+        let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("marker decoder"))?;
+        Ok(Self { meta, dir: None, encoder: EncoderImpl::Mlp(enc), decoder, net_decoder: Some(net_decoder) })
+    }
+
+    /// Builds a PointNet-AE model from a trained burn network.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidData`] for non-finite weights or inconsistent sizes.
+    pub fn from_pointnet_ae(meta: ModelMeta, net: &PointNetAe) -> Result<Self, ModelError> {
+        let enc = Mlp::new(3, export_layers(&net.point_layers)?).map_err(nn_err("PointNet encoder"))?;
+        let mut dec_layers = export_layers(&net.decoder)?;
+        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("PointNet decoder"))?;
+        dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
+        let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("PointNet decoder"))?;
+        Ok(Self { meta, dir: None, encoder: EncoderImpl::PointNet(enc), decoder, net_decoder: Some(net_decoder) })
+    }
+
+    /// Loads a checkpoint folder written by [`crate::train`].
+    ///
+    /// # Errors
+    /// [`ModelError::Checkpoint`] naming the missing or malformed file, or the
+    /// tensor of `weights.bpk` that does not fit `model.json`.
+    pub fn load(dir: &Path) -> Result<Self, ModelError> {
+        let meta: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
+        let path = dir.join(MODEL_JSON);
+        if meta.format != FORMAT {
+            return Err(ModelError::ckpt(&path, format!("format {:?} is not {FORMAT:?}", meta.format)));
+        }
+        if meta.input_dim != meta.features.dim() {
+            return Err(ModelError::ckpt(&path, format!("input_dim {} disagrees with the features ({} values)", meta.input_dim, meta.features.dim())));
+        }
+        let device = burn::prelude::Device::default();
+        let mut m = match (&meta.kind, &meta.architecture) {
+            (ModelKind::Pca, Architecture::Pca { .. }) => {
+                let pca: Pca = checkpoint::read_json(dir, PCA_JSON)?;
+                if pca.n_components() != meta.latent_dim || pca.n_features() != meta.input_dim {
+                    return Err(ModelError::ckpt(
+                        dir.join(PCA_JSON),
+                        format!(
+                            "{} components of {} features, model.json says {} of {}",
+                            pca.n_components(),
+                            pca.n_features(),
+                            meta.latent_dim,
+                            meta.input_dim
+                        ),
+                    ));
+                }
+                Self::from_pca(meta, pca)?
+            }
+            (ModelKind::MarkerAe, Architecture::MarkerAe(cfg)) => {
+                let net = checkpoint::load_weights(MarkerAe::new(cfg, meta.input_dim, &device, 0), dir)?;
+                Self::from_marker_ae(meta, &net)?
+            }
+            (ModelKind::PointnetAe, Architecture::PointnetAe(cfg)) => {
+                let net = checkpoint::load_weights(PointNetAe::new(cfg, &device, 0), dir)?;
+                Self::from_pointnet_ae(meta, &net)?
+            }
+            (k, _) => return Err(ModelError::ckpt(&path, format!("kind {k} does not match its architecture entry"))),
+        };
+        m.dir = Some(dir.to_path_buf());
+        Ok(m)
+    }
+
+    /// As [`LatentModel::load`], and checks the kind.
+    ///
+    /// # Errors
+    /// As [`LatentModel::load`]; [`ModelError::Checkpoint`] naming `model.json` when
+    /// the checkpoint holds another kind of model.
+    pub fn load_kind(dir: &Path, kind: ModelKind) -> Result<Self, ModelError> {
+        let meta: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
+        if meta.kind != kind {
+            return Err(ModelError::ckpt(dir.join(MODEL_JSON), format!("holds a {} model, expected {kind}", meta.kind)));
+        }
+        Self::load(dir)
+    }
+
+    /// `model.json`'s contents.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// The folder the model was loaded from.
+    pub fn dir(&self) -> Option<&Path> {
+        self.dir.as_deref()
+    }
+
+    /// Model kind.
+    pub fn kind(&self) -> ModelKind {
+        self.meta.kind
+    }
+
+    /// Shape kind the model encodes and decodes.
+    pub fn shape_kind(&self) -> ShapeKind {
+        self.meta.features.shape_kind()
+    }
+
+    /// Points of a decoded shape (markers `q`, or the cloud size).
+    pub fn output_points(&self) -> usize {
+        self.meta.features.output_points()
+    }
+
+    /// The decoder as an `f64` network (codes → metres).
+    pub fn decoder_mlp(&self) -> &Mlp {
+        &self.decoder
+    }
+
+    /// The decoder network alone (autoencoders: its raw output in normalised
+    /// feature space, as `scripts/check_safetensors.py` compares it; PCA: the
+    /// reconstructed features).
+    pub fn decode_normalised(&self, z: &Mat) -> Mat {
+        match (&self.net_decoder, &self.encoder) {
+            (Some(m), _) => m.forward(z),
+            (None, EncoderImpl::Pca(p)) => p.inverse_transform(z).expect("code width"),
+            (None, _) => unreachable!("autoencoders keep their decoder network"),
+        }
+    }
+
+    /// The PCA, for PCA models.
+    pub fn pca(&self) -> Option<&Pca> {
+        match &self.encoder {
+            EncoderImpl::Pca(p) => Some(p),
+            _ => None,
+        }
+    }
+
+    /// Checks that this model handles `kind` shapes of `points` points.
+    ///
+    /// # Errors
+    /// [`ModelError::Checkpoint`] naming `model.json` and both sides.
+    pub fn check_compatible(&self, kind: ShapeKind, points: usize) -> Result<(), ModelError> {
+        let path = self.dir.as_deref().unwrap_or(Path::new(".")).join(MODEL_JSON);
+        if kind != self.shape_kind() {
+            return Err(ModelError::ckpt(path, format!("the model handles {:?} shapes, the data are {kind:?}", self.shape_kind())));
+        }
+        let ok = match self.shape_kind() {
+            ShapeKind::Markers => points == self.output_points(),
+            ShapeKind::Cloud => points >= self.output_points(),
+        };
+        if !ok {
+            return Err(ModelError::ckpt(path, format!("the model needs {} points per shape, the data have {points}", self.output_points())));
+        }
+        Ok(())
+    }
+
+    /// Encodes feature rows (`p × input_dim`, metres) to codes.
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] for a wrong width.
+    pub fn encode_features(&self, x: &Mat) -> Result<Mat, ModelError> {
+        if x.cols != self.meta.input_dim {
+            return Err(ModelError::Dimension { what: "feature columns".into(), expected: self.meta.input_dim, got: x.cols });
+        }
+        let norm = |x: &Mat| -> Result<Mat, ModelError> {
+            match &self.meta.normaliser {
+                Some(n) => n.transform(x).map_err(crate::features::feat),
+                None => Ok(x.clone()),
+            }
+        };
+        match &self.encoder {
+            EncoderImpl::Pca(p) => p.transform(x),
+            EncoderImpl::Mlp(m) => Ok(m.forward(&norm(x)?)),
+            EncoderImpl::PointNet(m) => {
+                let x = norm(x)?;
+                let n = x.cols / 3;
+                let k = m.output_dim();
+                let rows: Vec<Vec<f64>> = (0..x.rows)
+                    .into_par_iter()
+                    .map(|r| {
+                        let pts = Mat::new(n, 3, x.row(r).to_vec()).expect("3n values");
+                        let h = m.forward(&pts);
+                        (0..k).map(|c| (0..n).map(|i| h.get(i, c)).fold(f64::NEG_INFINITY, f64::max)).collect()
+                    })
+                    .collect();
+                Ok(Mat::from_rows(&rows))
+            }
+        }
+    }
+
+    /// Encodes shapes (metres) to codes.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidData`] for shapes of the wrong size; feature errors.
+    pub fn encode_shapes(&self, shapes: &[Shape]) -> Result<Mat, ModelError> {
+        let x = self.meta.features.extract(shapes)?;
+        self.encode_features(&x)
+    }
+
+    /// Decodes codes to shapes in metres.
+    ///
+    /// # Errors
+    /// [`ModelError::Dimension`] for a wrong width.
+    pub fn decode_shapes(&self, z: &Mat) -> Result<Vec<Shape>, ModelError> {
+        if z.cols != self.meta.latent_dim {
+            return Err(ModelError::Dimension { what: "code columns".into(), expected: self.meta.latent_dim, got: z.cols });
+        }
+        let x = self.decoder.forward(z);
+        Ok((0..x.rows).map(|r| lasesom_core::unflatten(x.row(r)).expect("multiple of 3")).collect())
+    }
+}
+
+impl Encoder for LatentModel {
+    fn latent_dim(&self) -> usize {
+        self.meta.latent_dim
+    }
+    fn points_per_shape(&self) -> usize {
+        self.output_points()
+    }
+    fn encode(&self, shapes: &[Shape]) -> Result<Mat, String> {
+        self.encode_shapes(shapes).map_err(|e| e.to_string())
+    }
+}
+
+impl Decoder for LatentModel {
+    fn latent_dim(&self) -> usize {
+        self.meta.latent_dim
+    }
+    fn output_dim(&self) -> usize {
+        self.decoder.output_dim()
+    }
+    fn decode(&self, z: &Mat) -> Mat {
+        self.decoder.forward(z)
+    }
+    fn pullback(&self, z: &Mat, v: &Mat) -> Mat {
+        let cache = self.decoder.forward_with_cache(z);
+        self.decoder.vjp(&cache, v)
+    }
+    fn jacobian(&self, z: &Mat) -> Vec<Mat> {
+        self.decoder.jacobian(z)
+    }
+    fn decode_and_pullback(&self, z: &Mat, cotangent: &mut dyn FnMut(&Mat) -> Mat) -> (Mat, Mat) {
+        let cache = self.decoder.forward_with_cache(z);
+        let v = cotangent(cache.output());
+        let g = self.decoder.vjp(&cache, &v);
+        (cache.into_output(), g)
+    }
+}
