@@ -99,6 +99,36 @@ impl Layer {
         Self::linear_from_vec(out, inp, to_f64(w), to_f64(b))
     }
 
+    /// A `Linear` layer from weights stored `in × out` row-major (burn's `Linear`
+    /// layout, `y = x W + b`), transposed here to the `out × in` layout.
+    ///
+    /// # Errors
+    /// As [`Layer::linear_from_vec`].
+    pub fn linear_from_in_out_f32(
+        inp: usize,
+        out: usize,
+        w: &[f32],
+        b: &[f32],
+    ) -> Result<Self, NnError> {
+        if w.len() != out * inp {
+            return Err(layer_err(
+                "Linear layer",
+                format!(
+                    "weights have {} values, expected in × out = {inp} × {out} = {}",
+                    w.len(),
+                    out * inp
+                ),
+            ));
+        }
+        let mut t = vec![0.0; out * inp];
+        for i in 0..inp {
+            for o in 0..out {
+                t[o * inp + i] = f64::from(w[i * out + o]);
+            }
+        }
+        Self::linear_from_vec(out, inp, t, to_f64(b))
+    }
+
     /// An eval-mode `BatchNorm` layer.
     ///
     /// # Errors

@@ -52,6 +52,19 @@ fn layer_constructors_validate() {
     ))
     .contains("running_var[0] + eps"));
     assert!(Layer::linear_from_f32(1, 2, &[1.0, 2.0], &[0.5]).is_ok());
+    assert!(
+        msg(Layer::linear_from_in_out_f32(2, 3, &[0.0; 5], &[0.0; 3])).contains("in × out = 2 × 3")
+    );
+    // burn layout [in, out] is transposed to [out, in]
+    let l =
+        Layer::linear_from_in_out_f32(2, 3, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], &[0.0; 3]).unwrap();
+    let Layer::Linear { w, .. } = l else {
+        panic!("not linear")
+    };
+    assert_eq!(
+        (w.rows, w.cols, w.data),
+        (3, 2, vec![1.0, 4.0, 2.0, 5.0, 3.0, 6.0])
+    );
 }
 
 #[test]
