@@ -171,3 +171,90 @@ fn npz_loader_errors_name_the_file_and_the_problem() {
         "{e}"
     );
 }
+
+/// Writes a small PointNet-encoder-like state_dict (Conv1d weights `[out, in, 1]`,
+/// float64) plus an integer array, to check the loader's general path.
+fn write_conv_npz(path: &std::path::Path) {
+    use npyz::WriterBuilder;
+    let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
+    let mut put = |name: &str, shape: &[u64], vals: Vec<f64>| {
+        let mut w = npz
+            .array::<f64>(name, Default::default())
+            .unwrap()
+            .default_dtype()
+            .shape(shape)
+            .begin_nd()
+            .unwrap();
+        w.extend(vals).unwrap();
+        w.finish().unwrap();
+    };
+    put(
+        "net.0.weight",
+        &[4, 3, 1],
+        (0..12).map(|i| (i as f64 - 6.0) / 5.0).collect(),
+    );
+    put("net.0.bias", &[4], vec![0.1, -0.2, 0.3, 0.0]);
+    put("net.1.weight", &[4], vec![1.0, 2.0, 0.5, 1.5]);
+    put("net.1.bias", &[4], vec![0.0, 0.1, -0.1, 0.2]);
+    put("net.1.running_mean", &[4], vec![0.05, -0.05, 0.1, 0.0]);
+    put("net.1.running_var", &[4], vec![1.0, 0.5, 2.0, 0.25]);
+    put(
+        "net.3.weight",
+        &[2, 4, 1],
+        vec![0.3, -0.1, 0.2, 0.5, -0.4, 0.6, 0.1, -0.2],
+    );
+    put("net.3.bias", &[2], vec![0.01, -0.02]);
+    let mut w = npz
+        .array::<i64>("count", Default::default())
+        .unwrap()
+        .default_dtype()
+        .shape(&[1])
+        .begin_nd()
+        .unwrap();
+    w.extend([3i64]).unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn conv1d_state_dict_loads_as_per_point_linear() {
+    use lasesom_core::Encoder;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("pn_encoder.npz");
+    write_conv_npz(&path);
+    use TorchModule::*;
+    let mods = [Linear, BatchNorm1d { eps: 1e-5 }, Relu, Linear];
+    let mlp = mlp_from_torch_npz(&path, "net.", &mods).unwrap();
+    assert_eq!((mlp.input_dim(), mlp.output_dim()), (3, 2));
+    let enc = PointNetEncoder::new(mlp, 2, None).unwrap();
+    let cloud = vec![[0.5, -1.0, 2.0], [1.0, 0.0, -0.5]];
+    let code = enc.encode(std::slice::from_ref(&cloud)).unwrap();
+    // by hand, torch semantics
+    let w0: Vec<f64> = (0..12).map(|i| (i as f64 - 6.0) / 5.0).collect();
+    let (b0, g, be) = (
+        [0.1, -0.2, 0.3, 0.0],
+        [1.0, 2.0, 0.5, 1.5],
+        [0.0, 0.1, -0.1, 0.2],
+    );
+    let (mu, var) = ([0.05, -0.05, 0.1, 0.0], [1.0, 0.5, 2.0, 0.25]);
+    let w3 = [0.3, -0.1, 0.2, 0.5, -0.4, 0.6, 0.1, -0.2];
+    let feat = |p: &[f64; 3]| -> Vec<f64> {
+        let h: Vec<f64> = (0..4)
+            .map(|o| {
+                let x = b0[o] + (0..3).map(|i| w0[o * 3 + i] * p[i]).sum::<f64>();
+                (g[o] * (x - mu[o]) / (var[o] + 1e-5f64).sqrt() + be[o]).max(0.0)
+            })
+            .collect();
+        (0..2)
+            .map(|o| [0.01, -0.02][o] + (0..4).map(|i| w3[o * 4 + i] * h[i]).sum::<f64>())
+            .collect()
+    };
+    let (f0, f1) = (feat(&cloud[0]), feat(&cloud[1]));
+    for c in 0..2 {
+        assert!((code.get(0, c) - f0[c].max(f1[c])).abs() < 1e-14);
+    }
+    let e = msg(read_npz_array(&path, "count"));
+    assert!(
+        e.contains("pn_encoder.npz") && e.contains("expected float32 or float64"),
+        "{e}"
+    );
+}
