@@ -114,7 +114,9 @@ pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn F
             let evr = pca.explained_variance_ratio.clone();
             checkpoint::write_json(out, PCA_JSON, &pca)?;
             checkpoint::write_json(out, MODEL_JSON, &meta)?;
-            let model = LatentModel::from_pca(meta, pca)?;
+            drop((meta, pca));
+            // use exactly what was persisted (JSON floats), so that the folder reproduces latent.npy
+            let model = LatentModel::load(out)?;
             let all: Vec<usize> = (0..x.rows).collect();
             let (latent, rec) = finish(&model, &x, &targets, &all, &[], out)?;
             let report = TrainReport {
@@ -158,7 +160,7 @@ pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn F
                 meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
                 meta.architecture = Architecture::MarkerAe(arch.clone());
                 let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
-                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0, |m, net| LatentModel::from_marker_ae(m, &net.valid()))
+                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0)
             } else {
                 let mut arch = cfg.pointnet_ae.clone();
                 set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
@@ -166,7 +168,7 @@ pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn F
                 meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
                 meta.architecture = Architecture::PointnetAe(arch.clone());
                 let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
-                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0, |m, net| LatentModel::from_pointnet_ae(m, &net.valid()))
+                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0)
             }
         }
     }
@@ -273,7 +275,6 @@ fn run_ae<M: AeNet + Clone>(
     progress: &mut dyn FnMut(&Progress),
     stop: &AtomicBool,
     t0: Instant,
-    to_model: impl Fn(ModelMeta, &M) -> Result<LatentModel, ModelError>,
 ) -> Result<TrainReport, ModelError> {
     let (net, optim, state) = match &cfg.resume {
         Some(dir) => {
@@ -307,7 +308,9 @@ fn run_ae<M: AeNet + Clone>(
     let fit = train::fit(net, optim, state, ae, &cfg.optim, progress, stop, &mut save)?;
     save(&fit.model, &fit.optim, &fit.state)?;
     checkpoint::save_safetensors(&fit.model.valid(), out)?;
-    let model = to_model(meta, &fit.model)?;
+    drop(meta);
+    // rebuild from the files just written, so that the folder reproduces latent.npy exactly
+    let model = LatentModel::load(out)?;
     // a few codes and the raw network output for scripts/check_safetensors.py
     let (latent, rec) = finish(&model, x, targets, &ae.train, &ae.val, out)?;
     write_check_files(&model, &latent, out)?;

@@ -82,9 +82,12 @@ pub(crate) fn module_bytes<M: Module>(m: &M, dir: &Path) -> Result<Vec<u8>, Mode
     Ok(b.to_vec())
 }
 
-/// Saves weights (burnpack) and Adam state atomically.
+/// Saves weights (burnpack) and Adam state atomically. The module is saved
+/// through `valid()`, which synchronises batch-norm running statistics (a plain
+/// visit would read a stale value); parameter ids are kept, so the Adam state
+/// still matches on resume.
 pub(crate) fn save_weights<M: Module>(m: &M, optim: Option<&burn::optim::ModuleOptimizer>, dir: &Path) -> Result<(), ModelError> {
-    write_bytes(dir, WEIGHTS, &module_bytes(m, dir)?)?;
+    write_bytes(dir, WEIGHTS, &module_bytes(&m.valid(), dir)?)?;
     if let Some(o) = optim {
         let b = o.into_bytes().map_err(|e| ModelError::ckpt(dir.join(OPTIMIZER), e.to_string()))?;
         write_bytes(dir, OPTIMIZER, &b)?;
