@@ -1,0 +1,329 @@
+//! Anchor group 5 (`/work/shared/anchors/bench_geodesic.py`): discrete geodesics
+//! through the anchors' fixed random decoders, side by side with the torch loop and
+//! stochman. Prints one JSON line per row.
+//!
+//! Workloads (same as the Python script):
+//! * decoders `tests/fixtures/anchors/{marker,pointnet}_decoder.npz` (marker 4 → 24,
+//!   PointNet 64 → 1536, eval mode) through `lasesom_nn` as `f64` MLPs;
+//! * endpoints `torch.Generator().manual_seed(2)`, `z_a = torch.rand(D)`,
+//!   `z_b = torch.rand(D)`, reproduced exactly in `benches/data/*_endpoints.npy`
+//!   (2 × k, rows z_a, z_b) by this snippet (MT19937 `init_genrand(2)` = torch's CPU
+//!   generator; a float is `(u32 & (2²⁴−1))·2⁻²⁴`; checked: the straight-line
+//!   energies agree with the anchor's `energy_straight_line` to 6 digits):
+//!   ```python
+//!   import numpy as np
+//!   def endpoints(D):
+//!       u = np.random.RandomState(2).randint(0, 2**32, size=2*D, dtype=np.uint64)  # = mt19937(2)
+//!       z = (u & np.uint64(2**24 - 1)).astype(np.float64) * 2.0**-24
+//!       return np.stack([z[:D], z[D:]])
+//!   np.save("marker_endpoints.npy", endpoints(4)); np.save("pointnet_endpoints.npy", endpoints(64))
+//!   ```
+//! * `N = 10, 50` interior points, straight-line start.
+//!
+//! Rows: one energy+gradient evaluation; the paper's gradient descent (Armijo,
+//! no preconditioner) for exactly 2,000 iterations (the per-iteration anchor "B
+//! fixed-2000"); L-BFGS + Laplacian preconditioner (the default) to convergence,
+//! with the iterations needed to reach the E/E_line that torch Adam / SGD /
+//! stochman reached in 2,000 iterations; L-BFGS without the preconditioner; a batch
+//! of 16 pairs through `solve_geodesics`. `E/E_line` is scale-free, so the paper's
+//! `½·(1/δt)` factor (absent from the Python energy) cancels.
+//!
+//! Env: `GEO_REPEATS` (timed runs per row, default 5), `GEO_GD_ITERS` (default
+//! 2000), `RAYON_NUM_THREADS` (the anchors use 2 threads).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use lasesom_core::Decoder;
+use lasesom_geometry::metric::straight_line;
+use lasesom_geometry::{
+    curve_measures, energy_gradient, solve_geodesic, solve_geodesics, Geodesic, GeodesicConfig,
+    GeodesicProblem, Init, Method, Preconditioner,
+};
+use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, MlpDecoder};
+
+/// One anchor row set (`/work/shared/anchors/results/results.jsonl`, quiet pass,
+/// 2 threads, 2,000 iterations, straight-line start).
+struct Anchor {
+    dec: &'static str,
+    n: usize,
+    /// torch Adam lr 1e-3 on E/E_line: seconds per iteration and final E/E_line.
+    adam_spi: f64,
+    adam_ratio: f64,
+    /// torch SGD lr 1e-2/(N+1).
+    sgd_spi: f64,
+    sgd_ratio: f64,
+    /// stochman `geodesic_minimizing_energy` on E/E_line.
+    stoch_ratio: f64,
+}
+
+const ANCHORS: [Anchor; 4] = [
+    Anchor {
+        dec: "marker",
+        n: 10,
+        adam_spi: 0.609e-3,
+        adam_ratio: 0.9999498180435714,
+        sgd_spi: 0.391e-3,
+        sgd_ratio: 0.9999496173157457,
+        stoch_ratio: 1.170995819441574,
+    },
+    Anchor {
+        dec: "marker",
+        n: 50,
+        adam_spi: 0.638e-3,
+        adam_ratio: 0.9999633945703911,
+        sgd_spi: 0.403e-3,
+        sgd_ratio: 0.9999602924153395,
+        stoch_ratio: 1.1523826644750976,
+    },
+    Anchor {
+        dec: "pointnet",
+        n: 10,
+        adam_spi: 1.794e-3,
+        adam_ratio: 0.9998042596216307,
+        sgd_spi: 1.800e-3,
+        sgd_ratio: 0.9998829487916342,
+        stoch_ratio: 1.1620936240498025,
+    },
+    Anchor {
+        dec: "pointnet",
+        n: 50,
+        adam_spi: 3.491e-3,
+        adam_ratio: 0.9999288961211943,
+        sgd_spi: 3.407e-3,
+        sgd_ratio: 0.9999908891965875,
+        stoch_ratio: 2.4127330607882707,
+    },
+];
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn load_endpoints(name: &str) -> (Vec<f64>, Vec<f64>) {
+    let path = root()
+        .join("benches/data")
+        .join(format!("{name}_endpoints.npy"));
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let shape = npy.shape().to_vec();
+    let data: Vec<f64> = npy
+        .into_vec()
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(shape.len(), 2, "{}: expected 2 × k", path.display());
+    let k = shape[1] as usize;
+    (data[..k].to_vec(), data[k..].to_vec())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn loadavg() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
+        .unwrap_or(f64::NAN)
+}
+
+/// Warm-up once, then `repeats` timed runs; returns (median s, min s, last result).
+fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
+    let mut out = f();
+    let mut times = Vec::new();
+    for _ in 0..repeats {
+        let t = Instant::now();
+        out = f();
+        times.push(t.elapsed().as_secs_f64());
+    }
+    let mn = times.iter().cloned().fold(f64::INFINITY, f64::min);
+    (median(times), mn, out)
+}
+
+/// Slack on "reached the same E/E_line": the torch ratios were evaluated in
+/// float32 (the straight-line energies differ from our f64 ones by ≈5e-6
+/// relative; the ratios, whose errors correlate, agree with our converged optima
+/// to ≈5e-9), so a ratio within 1e-8 of the torch figure counts as reached.
+const REACH_SLACK: f64 = 1e-8;
+
+/// First iteration whose energy ratio is ≤ `target + REACH_SLACK` (0 = the
+/// straight line already is).
+fn iters_to_reach(g: &Geodesic, e_line: f64, target: f64) -> Option<usize> {
+    g.energy_history
+        .iter()
+        .position(|&e| e / e_line <= target + REACH_SLACK)
+}
+
+fn threads() -> usize {
+    rayon::current_num_threads()
+}
+
+fn emit(v: serde_json::Value) {
+    println!("{v}");
+}
+
+fn main() {
+    let repeats: usize = std::env::var("GEO_REPEATS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5);
+    let gd_iters: usize = std::env::var("GEO_GD_ITERS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2000);
+    let fixtures = root().join("../../tests/fixtures/anchors");
+    let marker = MlpDecoder::new(
+        anchor_marker_decoder(fixtures.join("marker_decoder.npz")).expect("marker decoder"),
+        None,
+    )
+    .expect("marker decoder");
+    let pointnet = MlpDecoder::new(
+        anchor_pointnet_decoder(fixtures.join("pointnet_decoder.npz")).expect("pointnet decoder"),
+        None,
+    )
+    .expect("pointnet decoder");
+    let decs: [(&str, &str, &MlpDecoder); 2] = [
+        ("marker", "marker 4->24", &marker),
+        ("pointnet", "PointNet 64->1536", &pointnet),
+    ];
+
+    for (key, label, dec) in decs {
+        let (za, zb) = load_endpoints(key);
+        assert_eq!(za.len(), dec.latent_dim());
+        for n in [10usize, 50] {
+            let anchor = ANCHORS
+                .iter()
+                .find(|a| a.dec == key && a.n == n)
+                .expect("anchor row");
+            let case = format!("{label}, N={n} interior");
+            let line = straight_line(&za, &zb, n + 1);
+            let lm = curve_measures(dec, &line).expect("line measures");
+            let base = serde_json::json!({
+                "bench": "geodesic", "case": case, "threads": threads(), "loadavg_1m": loadavg(),
+                "energy_straight_line": lm.energy, "length_straight_line": lm.length,
+            });
+            let row = |extra: serde_json::Value| {
+                let mut b = base.clone();
+                b.as_object_mut()
+                    .unwrap()
+                    .extend(extra.as_object().unwrap().clone());
+                b.as_object_mut()
+                    .unwrap()
+                    .insert("loadavg_1m".into(), loadavg().into());
+                emit(b);
+            };
+
+            // 1. one energy + gradient evaluation (decode + pull-back of n codes)
+            let inner = 200usize.max(2000 / n);
+            let (med, mn, eg) = bench(repeats, || {
+                let mut e = 0.0;
+                for _ in 0..inner {
+                    e += energy_gradient(dec, &line).unwrap().energy;
+                }
+                e
+            });
+            row(
+                serde_json::json!({"method": "one energy+gradient evaluation (decode + pullback)", "median_s": med / inner as f64, "min_s": mn / inner as f64,
+                "check": eg / inner as f64 / lm.energy,
+                "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_vs_torch_adam_iteration": anchor.adam_spi / (med / inner as f64)}),
+            );
+
+            // 2. the paper's gradient descent (Armijo), exactly gd_iters iterations
+            let gd = GeodesicConfig {
+                n_interior: n,
+                method: Method::GradientDescent,
+                preconditioner: Preconditioner::None,
+                grad_tol_rel: 0.0,
+                grad_tol_abs: None,
+                energy_window: 0,
+                max_iterations: gd_iters,
+                ..GeodesicConfig::default()
+            };
+            let (med, mn, g) = bench(repeats, || {
+                solve_geodesic(dec, &za, &zb, &Init::Linear, &gd).unwrap()
+            });
+            let spi = med / g.iterations.max(1) as f64;
+            row(
+                serde_json::json!({"method": format!("GD fixed-{gd_iters}: paper gradient descent + Armijo, no preconditioner"), "median_s": med, "min_s": mn,
+                "iterations": g.iterations, "evaluations": g.evaluations, "reason": g.reason, "s_per_iteration": spi, "s_per_evaluation": med / g.evaluations as f64,
+                "energy_ratio": g.energy / lm.energy, "length_ratio": g.length / lm.length, "grad_rel": g.grad_rel,
+                "torch_sgd_s_per_iteration": anchor.sgd_spi, "speedup_per_iteration_vs_torch_sgd": anchor.sgd_spi / spi,
+                "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_per_iteration_vs_torch_adam": anchor.adam_spi / spi,
+                "torch_sgd_energy_ratio": anchor.sgd_ratio}),
+            );
+
+            // 3. L-BFGS (+ Laplacian preconditioner: the default) to convergence, and without it
+            for (pre, tol) in [
+                (Preconditioner::Laplacian, 1e-6),
+                (Preconditioner::None, 1e-6),
+                (Preconditioner::Laplacian, 1e-9),
+            ] {
+                let cfg = GeodesicConfig {
+                    n_interior: n,
+                    preconditioner: pre,
+                    grad_tol_rel: tol,
+                    max_iterations: 5000,
+                    ..GeodesicConfig::default()
+                };
+                let (med, mn, g) = bench(repeats, || {
+                    solve_geodesic(dec, &za, &zb, &Init::Linear, &cfg).unwrap()
+                });
+                let it_adam = iters_to_reach(&g, lm.energy, anchor.adam_ratio);
+                let it_sgd = iters_to_reach(&g, lm.energy, anchor.sgd_ratio);
+                let it_stoch = iters_to_reach(&g, lm.energy, anchor.stoch_ratio);
+                let spi = med / g.iterations.max(1) as f64;
+                let torch_total = anchor.adam_spi * 2000.0;
+                row(
+                    serde_json::json!({"method": format!("L-BFGS m=8, preconditioner {pre:?}, grad_tol_rel {tol:e}"), "median_s": med, "min_s": mn,
+                    "iterations": g.iterations, "evaluations": g.evaluations, "reason": g.reason, "s_per_iteration": spi, "s_per_evaluation": med / g.evaluations as f64,
+                    "energy_ratio": g.energy / lm.energy, "length_ratio": g.length / lm.length, "grad_rel": g.grad_rel,
+                    "iterations_to_torch_adam_ratio": it_adam, "torch_adam_energy_ratio": anchor.adam_ratio,
+                    "iterations_to_torch_sgd_ratio": it_sgd, "torch_sgd_energy_ratio": anchor.sgd_ratio,
+                    "iterations_to_stochman_ratio": it_stoch, "stochman_energy_ratio": anchor.stoch_ratio, "stochman_iterations": 2000,
+                    "torch_adam_2000_it_s": torch_total, "speedup_total_vs_torch_adam_2000": torch_total / med,
+                    "speedup_per_iteration_vs_torch_adam": anchor.adam_spi / spi}),
+                );
+            }
+
+            // 4. batch: 16 endpoint pairs (the anchor pair and 15 seeded variations)
+            if n == 10 {
+                let problems: Vec<GeodesicProblem> = (0..16)
+                    .map(|i| {
+                        let t = i as f64 / 16.0;
+                        let start: Vec<f64> = za
+                            .iter()
+                            .zip(&zb)
+                            .map(|(a, b)| a + 0.2 * t * (b - a))
+                            .collect();
+                        let end: Vec<f64> = zb
+                            .iter()
+                            .enumerate()
+                            .map(|(j, b)| b - 0.1 * t * ((j % 3) as f64 - 1.0))
+                            .collect();
+                        GeodesicProblem {
+                            start,
+                            end,
+                            init: Init::Linear,
+                        }
+                    })
+                    .collect();
+                let cfg = GeodesicConfig {
+                    n_interior: n,
+                    ..GeodesicConfig::default()
+                };
+                let (med_b, _, res) = bench(repeats, || solve_geodesics(dec, &problems, &cfg));
+                let (med_s, _, _) = bench(repeats, || {
+                    problems
+                        .iter()
+                        .map(|p| solve_geodesic(dec, &p.start, &p.end, &p.init, &cfg).unwrap())
+                        .collect::<Vec<_>>()
+                });
+                let its: usize = res.iter().map(|r| r.as_ref().unwrap().iterations).sum();
+                row(
+                    serde_json::json!({"method": "batch of 16 pairs, solve_geodesics (rayon) vs sequential, L-BFGS default", "median_s": med_b, "sequential_s": med_s,
+                    "parallel_speedup": med_s / med_b, "total_iterations": its}),
+                );
+            }
+        }
+    }
+}
