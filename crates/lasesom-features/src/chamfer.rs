@@ -144,7 +144,6 @@ pub fn chamfer_batch(a: &[Shape], b: &[Shape], opts: ChamferOptions) -> Result<V
 
 /// Columns of `B` held in cache at once by the brute force.
 const TILE: usize = 2048;
-const LANES: usize = 8;
 
 struct Soa {
     x: Vec<f64>,
@@ -159,40 +158,34 @@ impl Soa {
 }
 
 /// One row (point `a`) against a tile of `B`: updates the column minima in place and
-/// returns the row minimum within the tile (value, index within tile).
+/// returns the row minimum within the tile (value, index within tile). Portable
+/// version; the SIMD versions below compute bit-identical distances (no FMA).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn row_tile(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
-    let n = bx.len();
-    let (by, bz, cbest, cidx) = (&by[..n], &bz[..n], &mut cbest[..n], &mut cidx[..n]);
-    let mut best = [f64::INFINITY; LANES];
-    let mut bidx = [0.0f64; LANES];
-    let chunks = n / LANES;
-    for c in 0..chunks {
-        let o = c * LANES;
-        for l in 0..LANES {
-            let j = o + l;
-            let dx = ax - bx[j];
-            let dy = ay - by[j];
-            let dz = az - bz[j];
-            let d = dx * dx + dy * dy + dz * dz;
-            let m = d < best[l];
-            best[l] = if m { d } else { best[l] };
-            bidx[l] = if m { j as f64 } else { bidx[l] };
-            let mc = d < cbest[j];
-            cbest[j] = if mc { d } else { cbest[j] };
-            cidx[j] = if mc { ai } else { cidx[j] };
-        }
-    }
+    tail(0, f64::INFINITY, usize::MAX, ax, ay, az, ai, bx, by, bz, cbest, cidx)
+}
+
+/// Reduces per-lane (best, index) pairs: smallest value, ties to the lowest index.
+#[inline(always)]
+fn reduce_lanes(best: &[f64], bidx: &[f64]) -> (f64, usize) {
     let mut rb = f64::INFINITY;
     let mut ri = usize::MAX;
-    for l in 0..LANES {
-        let j = bidx[l] as usize;
-        if best[l] < rb || (best[l] == rb && j < ri) {
-            rb = best[l];
+    for (&b, &i) in best.iter().zip(bidx) {
+        let j = i as usize;
+        if b < rb || (b == rb && j < ri) {
+            rb = b;
             ri = j;
         }
     }
-    for j in chunks * LANES..n {
+    (rb, ri)
+}
+
+/// Scalar tail of the SIMD kernels (from `start`), merged into the row result.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn tail(start: usize, mut rb: f64, mut ri: usize, ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
+    for j in start..bx.len() {
         let dx = ax - bx[j];
         let dy = ay - by[j];
         let dz = az - bz[j];
@@ -209,39 +202,132 @@ fn row_tile(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f6
     (rb, ri)
 }
 
+/// AVX-512 version of [`row_tile`]: 8 lanes, masked stores for the column minima.
+///
+/// # Safety
+/// The CPU must support AVX-512F; all slices must have the length of `bx`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn row_tile_avx512(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
+    use std::arch::x86_64::*;
+    let n = bx.len();
+    assert!(by.len() == n && bz.len() == n && cbest.len() == n && cidx.len() == n);
+    let body = n / 8 * 8;
+    let (vax, vay, vaz, vai) = (_mm512_set1_pd(ax), _mm512_set1_pd(ay), _mm512_set1_pd(az), _mm512_set1_pd(ai));
+    let mut best = _mm512_set1_pd(f64::INFINITY);
+    let mut bidx = _mm512_setzero_pd();
+    let mut jv = _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+    let step = _mm512_set1_pd(8.0);
+    let mut o = 0;
+    while o < body {
+        // SAFETY: o + 8 <= body <= n for every slice.
+        let dx = _mm512_sub_pd(vax, _mm512_loadu_pd(bx.as_ptr().add(o)));
+        let dy = _mm512_sub_pd(vay, _mm512_loadu_pd(by.as_ptr().add(o)));
+        let dz = _mm512_sub_pd(vaz, _mm512_loadu_pd(bz.as_ptr().add(o)));
+        let d = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+        let m = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, best);
+        best = _mm512_mask_blend_pd(m, best, d);
+        bidx = _mm512_mask_blend_pd(m, bidx, jv);
+        let c = _mm512_loadu_pd(cbest.as_ptr().add(o));
+        let mc = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, c);
+        _mm512_mask_storeu_pd(cbest.as_mut_ptr().add(o), mc, d);
+        _mm512_mask_storeu_pd(cidx.as_mut_ptr().add(o), mc, vai);
+        jv = _mm512_add_pd(jv, step);
+        o += 8;
+    }
+    let mut bb = [0.0f64; 8];
+    let mut bi = [0.0f64; 8];
+    _mm512_storeu_pd(bb.as_mut_ptr(), best);
+    _mm512_storeu_pd(bi.as_mut_ptr(), bidx);
+    let (rb, ri) = reduce_lanes(&bb, &bi);
+    tail(body, rb, ri, ax, ay, az, ai, bx, by, bz, cbest, cidx)
+}
+
+/// AVX2 version of [`row_tile`]: 4 lanes.
+///
+/// # Safety
+/// The CPU must support AVX2; all slices must have the length of `bx`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn row_tile_avx2(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
-    row_tile(ax, ay, az, ai, bx, by, bz, cbest, cidx)
+    use std::arch::x86_64::*;
+    let n = bx.len();
+    assert!(by.len() == n && bz.len() == n && cbest.len() == n && cidx.len() == n);
+    let body = n / 4 * 4;
+    let (vax, vay, vaz, vai) = (_mm256_set1_pd(ax), _mm256_set1_pd(ay), _mm256_set1_pd(az), _mm256_set1_pd(ai));
+    let mut best = _mm256_set1_pd(f64::INFINITY);
+    let mut bidx = _mm256_setzero_pd();
+    let mut jv = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
+    let step = _mm256_set1_pd(4.0);
+    let mut o = 0;
+    while o < body {
+        // SAFETY: o + 4 <= body <= n for every slice.
+        let dx = _mm256_sub_pd(vax, _mm256_loadu_pd(bx.as_ptr().add(o)));
+        let dy = _mm256_sub_pd(vay, _mm256_loadu_pd(by.as_ptr().add(o)));
+        let dz = _mm256_sub_pd(vaz, _mm256_loadu_pd(bz.as_ptr().add(o)));
+        let d = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+        let m = _mm256_cmp_pd::<_CMP_LT_OQ>(d, best);
+        best = _mm256_blendv_pd(best, d, m);
+        bidx = _mm256_blendv_pd(bidx, jv, m);
+        let c = _mm256_loadu_pd(cbest.as_ptr().add(o));
+        let mc = _mm256_cmp_pd::<_CMP_LT_OQ>(d, c);
+        _mm256_storeu_pd(cbest.as_mut_ptr().add(o), _mm256_blendv_pd(c, d, mc));
+        let ci = _mm256_loadu_pd(cidx.as_ptr().add(o));
+        _mm256_storeu_pd(cidx.as_mut_ptr().add(o), _mm256_blendv_pd(ci, vai, mc));
+        jv = _mm256_add_pd(jv, step);
+        o += 4;
+    }
+    let mut bb = [0.0f64; 4];
+    let mut bi = [0.0f64; 4];
+    _mm256_storeu_pd(bb.as_mut_ptr(), best);
+    _mm256_storeu_pd(bi.as_mut_ptr(), bidx);
+    let (rb, ri) = reduce_lanes(&bb, &bi);
+    tail(body, rb, ri, ax, ay, az, ai, bx, by, bz, cbest, cidx)
+}
+
+#[derive(Clone, Copy)]
+enum Simd {
+    Base,
+    Avx2,
+    Avx512,
 }
 
 #[allow(clippy::too_many_arguments)]
-fn row_tile_dispatch(avx2: bool, ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: only called when the CPU reports AVX2.
-        return unsafe { row_tile_avx2(ax, ay, az, ai, bx, by, bz, cbest, cidx) };
+fn row_tile_dispatch(simd: Simd, ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
+    match simd {
+        // SAFETY: `detect_simd` only returns these when the CPU reports the feature.
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => unsafe { row_tile_avx512(ax, ay, az, ai, bx, by, bz, cbest, cidx) },
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => unsafe { row_tile_avx2(ax, ay, az, ai, bx, by, bz, cbest, cidx) },
+        _ => row_tile(ax, ay, az, ai, bx, by, bz, cbest, cidx),
     }
-    let _ = avx2;
-    row_tile(ax, ay, az, ai, bx, by, bz, cbest, cidx)
 }
 
-fn has_avx2() -> bool {
+/// The widest SIMD level the CPU supports (the kernel has no FMA, so every level
+/// computes bit-identical distances).
+fn detect_simd() -> Simd {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx2")
+        if std::is_x86_feature_detected!("avx512f") {
+            return Simd::Avx512;
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            return Simd::Avx2;
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    Simd::Base
 }
 
 /// Exact brute force both ways; ties to the lowest index. Returns (a→b, b→a, Σa, Σb).
 fn brute_force(a: &[Point], b: &[Point]) -> (Vec<usize>, Vec<usize>, f64, f64) {
+    brute_force_with(detect_simd(), a, b)
+}
+
+fn brute_force_with(simd: Simd, a: &[Point], b: &[Point]) -> (Vec<usize>, Vec<usize>, f64, f64) {
     let sb = Soa::new(b);
-    let avx2 = has_avx2();
     let mut cbest = vec![f64::INFINITY; b.len()];
     let mut cidx = vec![0.0f64; b.len()];
     let mut rbest = vec![f64::INFINITY; a.len()];
@@ -250,7 +336,7 @@ fn brute_force(a: &[Point], b: &[Point]) -> (Vec<usize>, Vec<usize>, f64, f64) {
     while t0 < b.len() {
         let t1 = (t0 + TILE).min(b.len());
         for (i, p) in a.iter().enumerate() {
-            let (v, j) = row_tile_dispatch(avx2, p[0], p[1], p[2], i as f64, &sb.x[t0..t1], &sb.y[t0..t1], &sb.z[t0..t1], &mut cbest[t0..t1], &mut cidx[t0..t1]);
+            let (v, j) = row_tile_dispatch(simd, p[0], p[1], p[2], i as f64, &sb.x[t0..t1], &sb.y[t0..t1], &sb.z[t0..t1], &mut cbest[t0..t1], &mut cidx[t0..t1]);
             // strict: earlier tiles hold lower indices
             if v < rbest[i] {
                 rbest[i] = v;
@@ -266,18 +352,86 @@ fn brute_force(a: &[Point], b: &[Point]) -> (Vec<usize>, Vec<usize>, f64, f64) {
 
 type Tree = ImmutableKdTree<f64, u32, 3, 32>;
 
+/// Spreads the low 10 bits of `v` to every third bit.
+fn spread3(v: u32) -> u32 {
+    let mut x = v & 0x3ff;
+    x = (x | (x << 16)) & 0x030000ff;
+    x = (x | (x << 8)) & 0x0300f00f;
+    x = (x | (x << 4)) & 0x030c30c3;
+    (x | (x << 2)) & 0x09249249
+}
+
+/// Query order along a Morton (Z-order) curve: neighbouring queries then walk the
+/// same tree nodes, which keeps them in cache.
+fn morton_order(q: &[Point]) -> Vec<u32> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in q {
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+        }
+    }
+    let scale: Vec<f64> = (0..3).map(|c| if hi[c] > lo[c] { 1023.0 / (hi[c] - lo[c]) } else { 0.0 }).collect();
+    let mut keyed: Vec<(u32, u32)> = q
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let k = |c: usize| ((p[c] - lo[c]) * scale[c]) as u32;
+            (spread3(k(0)) | (spread3(k(1)) << 1) | (spread3(k(2)) << 2), i as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
 fn nn_all(tree: &Tree, q: &[Point], parallel: bool) -> (Vec<usize>, f64) {
-    let one = |p: &Point| {
-        let r = tree.nearest_one::<SquaredEuclidean>(p);
-        (r.item as usize, r.distance)
+    let order = morton_order(q);
+    let one = |&i: &u32| {
+        let r = tree.nearest_one::<SquaredEuclidean>(&q[i as usize]);
+        (r.item, r.distance)
     };
-    let pairs: Vec<(usize, f64)> = if parallel { q.par_iter().with_min_len(2048).map(one).collect() } else { q.iter().map(one).collect() };
-    let s = pairs.iter().map(|p| p.1).sum();
-    (pairs.into_iter().map(|p| p.0).collect(), s)
+    let pairs: Vec<(u32, f64)> = if parallel { order.par_iter().with_min_len(4096).map(one).collect() } else { order.iter().map(one).collect() };
+    let mut idx = vec![0usize; q.len()];
+    let mut s = 0.0;
+    for (&i, &(j, d)) in order.iter().zip(&pairs) {
+        idx[i as usize] = j as usize;
+        s += d;
+    }
+    (idx, s)
 }
 
 fn kd_chamfer(a: &[Point], b: &[Point], parallel: bool) -> (Vec<usize>, Vec<usize>, f64, f64) {
     let (ta, tb) = if parallel { rayon::join(|| Tree::new_from_slice(a), || Tree::new_from_slice(b)) } else { (Tree::new_from_slice(a), Tree::new_from_slice(b)) };
     let ((ab, sa), (ba, sb)) = if parallel { rayon::join(|| nn_all(&tb, a, true), || nn_all(&ta, b, true)) } else { (nn_all(&tb, a, false), nn_all(&ta, b, false)) };
     (ab, ba, sa, sb)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_simd_level_gives_identical_results() {
+        let mut x = 0.123_f64;
+        let mut next = || {
+            x = (x * 3.7 + 0.31).fract();
+            x
+        };
+        let a: Vec<Point> = (0..301).map(|_| [next(), next(), next()]).collect();
+        let mut b: Vec<Point> = (0..2600).map(|_| [next(), next(), next()]).collect();
+        b[2100] = a[7]; // exact zero distance across a tile boundary
+        b[5] = a[7];
+        let base = brute_force_with(Simd::Base, &a, &b);
+        assert_eq!(base.0[7], 5, "ties to the lowest index");
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                assert_eq!(brute_force_with(Simd::Avx2, &a, &b), base);
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                assert_eq!(brute_force_with(Simd::Avx512, &a, &b), base);
+            }
+        }
+    }
 }

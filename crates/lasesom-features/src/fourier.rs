@@ -254,15 +254,11 @@ impl FourierConfig {
         let nf = 3 * m;
         let p = shapes.len();
         let mut coeffs = Mat::zeros(p, nf);
-        let mut params = Mat::zeros(p, q);
-        match self.param {
+        let params = match self.param {
             Parametrisation::Uniform => {
                 let ls = uniform_params(q, self.is_closed());
                 let a = self.design_matrix(&ls);
                 let pi = pinv(&a.data, q, m, self.ridge)?; // m × q
-                for r in 0..p {
-                    params.row_mut(r).copy_from_slice(&ls);
-                }
                 const CH: usize = 256;
                 coeffs.data.par_chunks_mut(CH * nf).enumerate().for_each(|(ci, rows)| {
                     for (k, row) in rows.chunks_exact_mut(nf).enumerate() {
@@ -281,8 +277,10 @@ impl FourierConfig {
                         }
                     }
                 });
+                BatchParams::Shared(ls)
             }
             Parametrisation::ChordLength => {
+                let mut params = Mat::zeros(p, q);
                 const CH: usize = 64;
                 coeffs.data.par_chunks_mut(CH * nf).zip(params.data.par_chunks_mut(CH * q)).enumerate().try_for_each(|(ci, (crows, prows))| {
                     let mut a = Vec::new();
@@ -296,8 +294,9 @@ impl FourierConfig {
                     }
                     Ok::<(), FeatureError>(())
                 })?;
+                BatchParams::PerShape(params)
             }
-        }
+        };
         Ok(FourierBatch { config: *self, coeffs, params })
     }
 
@@ -442,13 +441,34 @@ pub struct FourierBatch {
     pub config: FourierConfig,
     /// One coefficient row per shape (`p × 3m`): the feature matrix.
     pub coeffs: Mat,
-    /// Marker parameters used per shape (`p × q`).
-    pub params: Mat,
+    /// Marker parameters used in the fits.
+    pub params: BatchParams,
+}
+
+/// The marker parameters of a batch fit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BatchParams {
+    /// One parameter vector (`q`) shared by all shapes ([`Parametrisation::Uniform`]).
+    Shared(Vec<f64>),
+    /// One row per shape (`p × q`, [`Parametrisation::ChordLength`]).
+    PerShape(Mat),
 }
 
 impl FourierBatch {
+    /// The parameters `l_j` of shape `s` (`q`).
+    ///
+    /// # Panics
+    /// If `s` is out of range for a per-shape batch.
+    pub fn params(&self, s: usize) -> &[f64] {
+        match &self.params {
+            BatchParams::Shared(v) => v,
+            BatchParams::PerShape(m) => m.row(s),
+        }
+    }
+
     /// The series of shape `s` at its own marker parameters (`q × 3`).
     pub fn reconstruct_markers(&self, s: usize) -> Shape {
-        self.config.reconstruct(self.coeffs.row(s), self.params.row(s)).expect("row length matches config")
+        self.config.reconstruct(self.coeffs.row(s), self.params(s)).expect("row length matches config")
     }
 }

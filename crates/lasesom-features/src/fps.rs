@@ -41,6 +41,14 @@ pub trait FpsFloat:
     const ZERO: Self;
     /// Rounds an `f64` coordinate to this type (round to nearest, like numpy `astype`).
     fn from_f64(v: f64) -> Self;
+
+    /// Updates the distances of one leaf, `d_i ← min(d_i, ‖x_i − c‖²)`, and returns
+    /// the largest `d_i` with its first position. The default is portable; `f32` and
+    /// `f64` use AVX2 when the CPU has it (same operations, no FMA: identical results).
+    #[inline(always)]
+    fn update_leaf(xs: &[Self], ys: &[Self], zs: &[Self], d: &mut [Self], c: [Self; 3]) -> (Self, usize) {
+        update_leaf_portable(xs, ys, zs, d, c)
+    }
 }
 
 impl FpsFloat for f32 {
@@ -50,6 +58,15 @@ impl FpsFloat for f32 {
     fn from_f64(v: f64) -> Self {
         v as f32
     }
+    #[inline]
+    fn update_leaf(xs: &[Self], ys: &[Self], zs: &[Self], d: &mut [Self], c: [Self; 3]) -> (Self, usize) {
+        #[cfg(target_arch = "x86_64")]
+        if simd::has_avx2() {
+            // SAFETY: AVX2 is available (checked above).
+            return unsafe { simd::leaf_f32_avx2(xs, ys, zs, d, c) };
+        }
+        update_leaf_portable(xs, ys, zs, d, c)
+    }
 }
 
 impl FpsFloat for f64 {
@@ -58,6 +75,152 @@ impl FpsFloat for f64 {
     #[inline(always)]
     fn from_f64(v: f64) -> Self {
         v
+    }
+    #[inline]
+    fn update_leaf(xs: &[Self], ys: &[Self], zs: &[Self], d: &mut [Self], c: [Self; 3]) -> (Self, usize) {
+        #[cfg(target_arch = "x86_64")]
+        if simd::has_avx2() {
+            // SAFETY: AVX2 is available (checked above).
+            return unsafe { simd::leaf_f64_avx2(xs, ys, zs, d, c) };
+        }
+        update_leaf_portable(xs, ys, zs, d, c)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+    use std::sync::atomic::{AtomicU8, Ordering};
+
+    static AVX2: AtomicU8 = AtomicU8::new(0); // 0 unknown, 1 no, 2 yes
+
+    #[inline(always)]
+    pub(super) fn has_avx2() -> bool {
+        match AVX2.load(Ordering::Relaxed) {
+            2 => true,
+            1 => false,
+            _ => {
+                let yes = std::is_x86_feature_detected!("avx2");
+                AVX2.store(if yes { 2 } else { 1 }, Ordering::Relaxed);
+                yes
+            }
+        }
+    }
+
+    /// Forces the portable kernel (tests compare both paths).
+    #[cfg(test)]
+    pub(super) fn set_avx2(on: bool) {
+        AVX2.store(if on && std::is_x86_feature_detected!("avx2") { 2 } else { 1 }, Ordering::Relaxed);
+    }
+
+    /// First position of the largest lane value (ties: lowest position).
+    #[inline(always)]
+    fn reduce<T: Copy + PartialOrd>(best: &[T], pos: &[i32]) -> (T, usize) {
+        let mut m = best[0];
+        let mut a = pos[0];
+        for (&b, &p) in best.iter().zip(pos).skip(1) {
+            if b > m || (b == m && p < a) {
+                m = b;
+                a = p;
+            }
+        }
+        (m, a as usize)
+    }
+
+    /// # Safety
+    /// AVX2 must be available; all slices must have the length of `d` (≥ 1).
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn leaf_f32_avx2(xs: &[f32], ys: &[f32], zs: &[f32], d: &mut [f32], c: [f32; 3]) -> (f32, usize) {
+        let n = d.len();
+        assert!(xs.len() == n && ys.len() == n && zs.len() == n && n > 0);
+        let body = n / 8 * 8;
+        let (cx, cy, cz) = (_mm256_set1_ps(c[0]), _mm256_set1_ps(c[1]), _mm256_set1_ps(c[2]));
+        let mut best = _mm256_set1_ps(-1.0);
+        let mut bpos = _mm256_set1_epi32(i32::MAX);
+        let mut pos = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let eight = _mm256_set1_epi32(8);
+        let mut o = 0;
+        while o < body {
+            // SAFETY: o + 8 <= n.
+            let dx = _mm256_sub_ps(_mm256_loadu_ps(xs.as_ptr().add(o)), cx);
+            let dy = _mm256_sub_ps(_mm256_loadu_ps(ys.as_ptr().add(o)), cy);
+            let dz = _mm256_sub_ps(_mm256_loadu_ps(zs.as_ptr().add(o)), cz);
+            let dd = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+            let old = _mm256_loadu_ps(d.as_ptr().add(o));
+            // d = dd < old ? dd : old
+            let nd = _mm256_blendv_ps(old, dd, _mm256_cmp_ps::<_CMP_LT_OQ>(dd, old));
+            _mm256_storeu_ps(d.as_mut_ptr().add(o), nd);
+            let gt = _mm256_cmp_ps::<_CMP_GT_OQ>(nd, best);
+            best = _mm256_blendv_ps(best, nd, gt);
+            bpos = _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(bpos), _mm256_castsi256_ps(pos), gt));
+            pos = _mm256_add_epi32(pos, eight);
+            o += 8;
+        }
+        let mut bb = [0f32; 8];
+        let mut bp = [0i32; 8];
+        _mm256_storeu_ps(bb.as_mut_ptr(), best);
+        _mm256_storeu_si256(bp.as_mut_ptr() as *mut __m256i, bpos);
+        let (mut m, mut a) = if body > 0 { reduce(&bb, &bp) } else { (-1.0, usize::MAX) };
+        for i in body..n {
+            let (dx, dy, dz) = (xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
+            let dd = dx * dx + dy * dy + dz * dz;
+            if dd < d[i] {
+                d[i] = dd;
+            }
+            if d[i] > m {
+                m = d[i];
+                a = i;
+            }
+        }
+        (m, a)
+    }
+
+    /// # Safety
+    /// AVX2 must be available; all slices must have the length of `d` (≥ 1).
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn leaf_f64_avx2(xs: &[f64], ys: &[f64], zs: &[f64], d: &mut [f64], c: [f64; 3]) -> (f64, usize) {
+        let n = d.len();
+        assert!(xs.len() == n && ys.len() == n && zs.len() == n && n > 0);
+        let body = n / 4 * 4;
+        let (cx, cy, cz) = (_mm256_set1_pd(c[0]), _mm256_set1_pd(c[1]), _mm256_set1_pd(c[2]));
+        let mut best = _mm256_set1_pd(-1.0);
+        let mut bpos = _mm256_set1_pd(f64::MAX);
+        let mut pos = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
+        let four = _mm256_set1_pd(4.0);
+        let mut o = 0;
+        while o < body {
+            // SAFETY: o + 4 <= n.
+            let dx = _mm256_sub_pd(_mm256_loadu_pd(xs.as_ptr().add(o)), cx);
+            let dy = _mm256_sub_pd(_mm256_loadu_pd(ys.as_ptr().add(o)), cy);
+            let dz = _mm256_sub_pd(_mm256_loadu_pd(zs.as_ptr().add(o)), cz);
+            let dd = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+            let old = _mm256_loadu_pd(d.as_ptr().add(o));
+            let nd = _mm256_blendv_pd(old, dd, _mm256_cmp_pd::<_CMP_LT_OQ>(dd, old));
+            _mm256_storeu_pd(d.as_mut_ptr().add(o), nd);
+            let gt = _mm256_cmp_pd::<_CMP_GT_OQ>(nd, best);
+            best = _mm256_blendv_pd(best, nd, gt);
+            bpos = _mm256_blendv_pd(bpos, pos, gt);
+            pos = _mm256_add_pd(pos, four);
+            o += 4;
+        }
+        let mut bb = [0f64; 4];
+        let mut bpf = [0f64; 4];
+        _mm256_storeu_pd(bb.as_mut_ptr(), best);
+        _mm256_storeu_pd(bpf.as_mut_ptr(), bpos);
+        let bp: [i32; 4] = [bpf[0] as i32, bpf[1] as i32, bpf[2] as i32, bpf[3] as i32];
+        let (mut m, mut a) = if body > 0 { reduce(&bb, &bp) } else { (-1.0, usize::MAX) };
+        for i in body..n {
+            let (dx, dy, dz) = (xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
+            let dd = dx * dx + dy * dy + dz * dz;
+            if dd < d[i] {
+                d[i] = dd;
+            }
+            if d[i] > m {
+                m = d[i];
+                a = i;
+            }
+        }
+        (m, a)
     }
 }
 
@@ -163,60 +326,68 @@ impl<T: FpsFloat> FpsTree<T> {
     /// [`FeatureError::Empty`] for an empty cloud, [`FeatureError::NonFinite`] for NaN/Inf,
     /// [`FeatureError::SizeMismatch`] for clouds of `2³²` points or more.
     pub fn new(points: &[Point]) -> Result<Self> {
+        Self::with_leaf_size(points, LEAF)
+    }
+
+    /// As [`FpsTree::new`] with leaves of at most `leaf` points (default 48; any size
+    /// gives the same samples, only the speed changes).
+    ///
+    /// # Errors
+    /// As [`FpsTree::new`]; [`FeatureError::InvalidConfig`] for `leaf = 0`.
+    pub fn with_leaf_size(points: &[Point], leaf: usize) -> Result<Self> {
+        if leaf == 0 {
+            return Err(FeatureError::InvalidConfig("FPS leaf size must be ≥ 1".into()));
+        }
         check_cloud("farthest-point sampling cloud", points)?;
         let n = points.len();
         if n > u32::MAX as usize {
             return Err(FeatureError::SizeMismatch { what: "FPS cloud size (< 2^32)".into(), expected: u32::MAX as usize, got: n });
         }
-        let pts: Vec<[T; 3]> = points.iter().map(|p| [T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2])]).collect();
+        let mut items: Vec<Item<T>> = points.iter().enumerate().map(|(i, p)| Item { c: [T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2])], i: i as u32 }).collect();
         let mut depth = 0usize;
-        while (n >> depth) > LEAF {
+        while (n >> depth) > leaf {
             depth += 1;
         }
+        split(&mut items, depth);
         let first_leaf = (1usize << depth) - 1;
         let n_nodes = 2 * first_leaf + 1;
         let dummy = Node { lo: [T::ZERO; 3], hi: [T::ZERO; 3], maxd: T::INFINITY, arg: 0, begin: 0, end: 0 };
         let mut nodes = vec![dummy; n_nodes];
-        let mut perm: Vec<u32> = (0..n as u32).collect();
-        // split recursively, balanced halves along the widest axis
-        let mut stack = vec![(0usize, 0usize, n)];
-        while let Some((node, b, e)) = stack.pop() {
-            let (lo, hi) = bbox(&pts, &perm[b..e]);
+        nodes[0].end = n as u32;
+        for node in 0..first_leaf {
+            let (b, e) = (nodes[node].begin, nodes[node].end);
+            let mid = b + (e - b) / 2;
+            nodes[2 * node + 1].begin = b;
+            nodes[2 * node + 1].end = mid;
+            nodes[2 * node + 2].begin = mid;
+            nodes[2 * node + 2].end = e;
+        }
+        for node in (0..n_nodes).rev() {
+            let (lo, hi) = if node >= first_leaf {
+                bbox(&items[nodes[node].begin as usize..nodes[node].end as usize])
+            } else {
+                let (l, r) = (&nodes[2 * node + 1], &nodes[2 * node + 2]);
+                let mut lo = l.lo;
+                let mut hi = l.hi;
+                for a in 0..3 {
+                    if r.lo[a] < lo[a] {
+                        lo[a] = r.lo[a];
+                    }
+                    if r.hi[a] > hi[a] {
+                        hi[a] = r.hi[a];
+                    }
+                }
+                (lo, hi)
+            };
             nodes[node].lo = lo;
             nodes[node].hi = hi;
-            nodes[node].begin = b as u32;
-            nodes[node].end = e as u32;
-            if node >= first_leaf {
-                perm[b..e].sort_unstable();
-                continue;
-            }
-            let mut axis = 0;
-            let mut w = hi[0] - lo[0];
-            for a in 1..3 {
-                let wa = hi[a] - lo[a];
-                if wa > w {
-                    w = wa;
-                    axis = a;
-                }
-            }
-            let mid = b + (e - b) / 2;
-            if e - b > 1 {
-                perm[b..e].select_nth_unstable_by(mid - b, |&i, &j| {
-                    pts[i as usize][axis].partial_cmp(&pts[j as usize][axis]).unwrap_or(std::cmp::Ordering::Equal)
-                });
-            }
-            stack.push((2 * node + 1, b, mid));
-            stack.push((2 * node + 2, mid, e));
         }
-        let mut xs = Vec::with_capacity(n);
-        let mut ys = Vec::with_capacity(n);
-        let mut zs = Vec::with_capacity(n);
+        let xs = items.iter().map(|it| it.c[0]).collect();
+        let ys = items.iter().map(|it| it.c[1]).collect();
+        let zs = items.iter().map(|it| it.c[2]).collect();
+        let perm: Vec<u32> = items.iter().map(|it| it.i).collect();
         let mut pos = vec![0u32; n];
         for (p, &i) in perm.iter().enumerate() {
-            let q = pts[i as usize];
-            xs.push(q[0]);
-            ys.push(q[1]);
-            zs.push(q[2]);
             pos[i as usize] = p as u32;
         }
         Ok(Self { xs, ys, zs, orig: perm, pos, nodes, first_leaf })
@@ -274,7 +445,7 @@ impl<T: FpsFloat> FpsTree<T> {
         }
         if node >= self.first_leaf {
             let (b, e) = (nd.begin as usize, nd.end as usize);
-            let (m, a) = update_leaf(&self.xs[b..e], &self.ys[b..e], &self.zs[b..e], &mut d[b..e], c);
+            let (m, a) = T::update_leaf(&self.xs[b..e], &self.ys[b..e], &self.zs[b..e], &mut d[b..e], c);
             nodes[node].maxd = m;
             nodes[node].arg = self.orig[b + a];
             return;
@@ -290,23 +461,55 @@ impl<T: FpsFloat> FpsTree<T> {
     }
 }
 
-fn bbox<T: FpsFloat>(pts: &[[T; 3]], idx: &[u32]) -> ([T; 3], [T; 3]) {
-    let mut lo = [T::INFINITY; 3];
-    let mut hi = [T::ZERO; 3];
-    let mut first = true;
-    for &i in idx {
-        let p = pts[i as usize];
+#[derive(Clone, Copy)]
+struct Item<T> {
+    c: [T; 3],
+    i: u32,
+}
+
+/// Bounding box of a non-empty run of points.
+fn bbox<T: FpsFloat>(items: &[Item<T>]) -> ([T; 3], [T; 3]) {
+    let mut lo = items[0].c;
+    let mut hi = items[0].c;
+    for it in &items[1..] {
         for a in 0..3 {
-            if first || p[a] < lo[a] {
-                lo[a] = p[a];
+            if it.c[a] < lo[a] {
+                lo[a] = it.c[a];
             }
-            if first || p[a] > hi[a] {
-                hi[a] = p[a];
+            if it.c[a] > hi[a] {
+                hi[a] = it.c[a];
             }
         }
-        first = false;
     }
     (lo, hi)
+}
+
+/// Recursive balanced split (halves along the widest axis of the bounding box), in
+/// parallel for large runs; leaves end sorted by original index.
+fn split<T: FpsFloat>(items: &mut [Item<T>], depth: usize) {
+    if depth == 0 {
+        items.sort_unstable_by_key(|it| it.i);
+        return;
+    }
+    let (lo, hi) = bbox(items);
+    let mut axis = 0;
+    let mut w = hi[0] - lo[0];
+    for a in 1..3 {
+        let wa = hi[a] - lo[a];
+        if wa > w {
+            w = wa;
+            axis = a;
+        }
+    }
+    let mid = items.len() / 2;
+    items.select_nth_unstable_by(mid, |x, y| x.c[axis].partial_cmp(&y.c[axis]).unwrap_or(std::cmp::Ordering::Equal));
+    let (l, r) = items.split_at_mut(mid);
+    if l.len() > 8192 {
+        rayon::join(|| split(l, depth - 1), || split(r, depth - 1));
+    } else {
+        split(l, depth - 1);
+        split(r, depth - 1);
+    }
 }
 
 /// Squared distance from `c` to the box, with the same rounded operations as the point
@@ -326,7 +529,7 @@ fn box_dist2<T: FpsFloat>(lo: &[T; 3], hi: &[T; 3], c: &[T; 3]) -> T {
 
 /// Updates the distances of one leaf and returns (max, position of its first occurrence).
 #[inline(always)]
-fn update_leaf<T: FpsFloat>(xs: &[T], ys: &[T], zs: &[T], d: &mut [T], c: [T; 3]) -> (T, usize) {
+fn update_leaf_portable<T: FpsFloat>(xs: &[T], ys: &[T], zs: &[T], d: &mut [T], c: [T; 3]) -> (T, usize) {
     let n = d.len();
     let (xs, ys, zs) = (&xs[..n], &ys[..n], &zs[..n]);
     for i in 0..n {
@@ -382,4 +585,36 @@ pub fn gather(points: &[Point], indices: &[usize]) -> Result<Vec<Point>> {
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(n: usize) -> Vec<Point> {
+        let mut x = 0.377_f64;
+        let mut next = || {
+            x = (x * 5.3 + 0.17).fract();
+            (x * 64.0).floor() / 64.0 // coarse grid: many exact distance ties
+        };
+        (0..n).map(|_| [next(), next(), next()]).collect()
+    }
+
+    #[test]
+    fn simd_and_portable_kernels_agree_on_tie_heavy_clouds() {
+        let pts = cloud(5000);
+        let want32 = farthest_point_sampling_naive::<f32>(&pts, 900, 3).unwrap();
+        let want64 = farthest_point_sampling_naive::<f64>(&pts, 900, 3).unwrap();
+        for avx2 in [false, true] {
+            #[cfg(target_arch = "x86_64")]
+            simd::set_avx2(avx2);
+            for leaf in [1usize, 5, 48, 200] {
+                assert_eq!(FpsTree::<f32>::with_leaf_size(&pts, leaf).unwrap().sample(900, 3).unwrap(), want32, "f32 avx2={avx2} leaf={leaf}");
+                assert_eq!(FpsTree::<f64>::with_leaf_size(&pts, leaf).unwrap().sample(900, 3).unwrap(), want64, "f64 avx2={avx2} leaf={leaf}");
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        simd::set_avx2(true);
+        assert!(FpsTree::<f32>::with_leaf_size(&pts, 0).is_err());
+    }
 }

@@ -111,7 +111,7 @@ pub fn r2_per_shape(cfg: &FourierConfig, shapes: &[Shape], dense: Option<&[Shape
             let y = &shapes[s];
             let fit = r2_unchecked(y, &batch.reconstruct_markers(s));
             // leave one marker out
-            let ls = batch.params.row(s);
+            let ls = batch.params(s);
             let mut pred = Vec::with_capacity(q);
             let mut sub = Vec::with_capacity(q - 1);
             let mut sub_l = Vec::with_capacity(q - 1);

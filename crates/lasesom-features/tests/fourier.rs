@@ -70,7 +70,7 @@ fn fit_equals_dense_least_squares_solve() {
                 assert!(err < 1e-9, "{periodic:?} {param:?} q={q} N={n} shape {s}: {err:e}");
                 let err_b = batch.coeffs.row(s).iter().zip(&want).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) / scale;
                 assert!(err_b < 1e-9, "batch {periodic:?} {param:?} q={q} N={n}: {err_b:e}");
-                assert_eq!(batch.params.row(s), &fit.params[..]);
+                assert_eq!(batch.params(s), &fit.params[..]);
             }
         }
     }
