@@ -10,7 +10,8 @@
 //! installed): where the anchors' `results.jsonl` has the same workload
 //! (`$LASESOM_ANCHOR_RESULTS`, default `/work/shared/anchors/results/results.jsonl`),
 //! the torch median at the same thread count is printed with the ratio
-//! `torch_median / ours_median` (> 1: we are faster).
+//! `torch_median / ours_median` (> 1: we are faster), also by our minimum and,
+//! for 1-thread rows, by our CPU time per run (load-independent; see `process_cpu_s`).
 //!
 //! Run: `cargo bench -p lasesom-nn` (add `-- --quick` for fewer repetitions).
 
@@ -29,10 +30,33 @@ struct Stats {
     median_s: f64,
     min_s: f64,
     runs: usize,
+    /// CPU time of all the process's threads per run (from /proc schedstat).
+    cpu_per_run_s: f64,
+}
+
+/// Seconds on CPU of all threads of this process (`/proc/self/task/*/schedstat`).
+///
+/// On a shared, oversubscribed box the wall time of a run includes the time other
+/// jobs held the cores; the CPU time of a 1-thread run does not, so it estimates
+/// the quiet-box wall time (for 2-thread runs it also counts rayon's spinning).
+fn process_cpu_s() -> f64 {
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return f64::NAN;
+    };
+    dir.filter_map(Result::ok)
+        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
+        .filter_map(|s| {
+            s.split_whitespace()
+                .next()
+                .and_then(|x| x.parse::<f64>().ok())
+        })
+        .sum::<f64>()
+        * 1e-9
 }
 
 fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> Stats {
     black_box(f());
+    let cpu0 = process_cpu_s();
     let mut t: Vec<f64> = (0..repeats)
         .map(|_| {
             let t0 = Instant::now();
@@ -40,11 +64,13 @@ fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> Stats {
             t0.elapsed().as_secs_f64()
         })
         .collect();
+    let cpu_per_run_s = (process_cpu_s() - cpu0) / repeats as f64;
     t.sort_by(f64::total_cmp);
     Stats {
         median_s: t[t.len() / 2],
         min_s: t[0],
         runs: t.len(),
+        cpu_per_run_s,
     }
 }
 
@@ -146,11 +172,22 @@ fn main() {
     const ONE: &str = "PointNet decoder 64->1536, one z";
     const B32: &str = "PointNet decoder 64->1536, batch of 32 z";
 
-    for threads in [1usize, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
+    // both pools live for the whole run: a pool's threads exiting mid-measurement
+    // would make the schedstat CPU sums jump
+    let pools: Vec<(usize, rayon::ThreadPool)> = [1usize, 2]
+        .into_iter()
+        .map(|t| {
+            (
+                t,
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build()
+                    .unwrap(),
+            )
+        })
+        .collect();
+    for (threads, pool) in &pools {
+        let threads = *threads;
         pool.install(|| {
             let emit = |case: &str,
                         method: &str,
@@ -161,6 +198,7 @@ fn main() {
                 let mut r = json!({
                     "bench": "jacobian", "impl": "lasesom-nn (f64)", "case": case, "method": method,
                     "median_s": st.median_s, "min_s": st.min_s, "runs": st.runs,
+                    "cpu_per_run_s": st.cpu_per_run_s,
                     "threads": threads, "loadavg_1m": loadavg(),
                 });
                 let o = r.as_object_mut().unwrap();
@@ -174,6 +212,14 @@ fn main() {
                     if let Some(ts) = t.as_f64() {
                         o.insert(format!("{name}_median_s"), json!(ts));
                         o.insert(format!("speedup_vs_{name}"), json!(ts / st.median_s));
+                        o.insert(format!("speedup_vs_{name}_by_min"), json!(ts / st.min_s));
+                        if threads == 1 {
+                            // CPU time of a 1-thread run ≈ its wall time on a quiet box
+                            o.insert(
+                                format!("speedup_vs_{name}_by_cpu"),
+                                json!(ts / st.cpu_per_run_s),
+                            );
+                        }
                     }
                 }
                 println!("{r}");

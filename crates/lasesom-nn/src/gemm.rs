@@ -1,4 +1,5 @@
-//! Safe wrappers around `matrixmultiply::dgemm` (AVX2/AVX-512 f64 kernels) and
+//! Safe wrappers around the `gemm` crate's f64 GEMM (runtime-dispatched AVX2 /
+//! AVX-512 kernels, single-threaded here: we parallelise with rayon) and
 //! the row-parallel split used when one product is big and the batch is small.
 
 use rayon::prelude::*;
@@ -77,22 +78,28 @@ pub(crate) fn gemm(a: View<'_>, b: View<'_>, beta: f64, c: &mut [f64]) {
     // SAFETY: the bounds of A and B were checked above (every index
     // i*rs + j*cs with i < rows, j < cols lies inside the slice); C is a distinct,
     // exclusively borrowed row-major m×n slice of exactly m*n elements.
+    // gemm computes dst ← alpha·dst + beta·lhs·rhs (dst read only when read_dst).
     unsafe {
-        matrixmultiply::dgemm(
+        gemm::gemm(
             m,
-            k,
             n,
-            1.0,
-            a.data.as_ptr(),
-            a.rs as isize,
-            a.cs as isize,
-            b.data.as_ptr(),
-            b.rs as isize,
-            b.cs as isize,
-            beta,
+            k,
             c.as_mut_ptr(),
-            n as isize,
             1,
+            n as isize,
+            beta != 0.0,
+            a.data.as_ptr(),
+            a.cs as isize,
+            a.rs as isize,
+            b.data.as_ptr(),
+            b.cs as isize,
+            b.rs as isize,
+            beta,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
         );
     }
 }

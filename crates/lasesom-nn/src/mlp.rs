@@ -20,7 +20,7 @@ use crate::NnError;
 ///
 /// All batched methods treat rows independently and split big batches into row
 /// blocks processed in parallel with rayon; each block's products are GEMMs
-/// (`matrixmultiply`, AVX2/AVX-512 kernels).
+/// (the `gemm` crate, AVX2/AVX-512 kernels).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(try_from = "MlpSpec", into = "MlpSpec")]
 pub struct Mlp {
