@@ -40,9 +40,17 @@ fn vote(neigh: &[u32], labels: &[usize], counts: &mut [u32]) -> usize {
 
 fn check_labels(points: &Mat, labels: &[usize]) -> Result<usize> {
     if labels.len() != points.rows {
-        return Err(PlanningError::Dim { what: "labels (one per point)".into(), expected: points.rows, got: labels.len() });
+        return Err(PlanningError::Dim {
+            what: "labels (one per point)".into(),
+            expected: points.rows,
+            got: labels.len(),
+        });
     }
-    labels.iter().max().map(|m| m + 1).ok_or_else(|| PlanningError::Empty("labels".into()))
+    labels
+        .iter()
+        .max()
+        .map(|m| m + 1)
+        .ok_or_else(|| PlanningError::Empty("labels".into()))
 }
 
 impl KnnClassifier {
@@ -58,9 +66,20 @@ impl KnnClassifier {
     pub fn fit(points: &Mat, labels: &[usize], k: usize) -> Result<Self> {
         let n_classes = check_labels(points, labels)?;
         if k == 0 || k > points.rows {
-            return Err(param("k", format!("must be in 1..={} (the number of labelled points), got {k}", points.rows)));
+            return Err(param(
+                "k",
+                format!(
+                    "must be in 1..={} (the number of labelled points), got {k}",
+                    points.rows
+                ),
+            ));
         }
-        Ok(Self { index: KnnIndex::new(points)?, labels: labels.to_vec(), n_classes, k })
+        Ok(Self {
+            index: KnnIndex::new(points)?,
+            labels: labels.to_vec(),
+            n_classes,
+            k,
+        })
     }
 
     /// Number of neighbours that vote.
@@ -92,7 +111,9 @@ impl KnnClassifier {
 
     fn vote_all(&self, nb: &Neighbors, k: usize) -> Vec<usize> {
         let mut counts = vec![0u32; self.n_classes];
-        (0..nb.len()).map(|i| vote(&nb.row(i).0[..k], &self.labels, &mut counts)).collect()
+        (0..nb.len())
+            .map(|i| vote(&nb.row(i).0[..k], &self.labels, &mut counts))
+            .collect()
     }
 }
 
@@ -112,7 +133,12 @@ pub struct CvConfig {
 impl Default for CvConfig {
     /// 5 folds, k = 1..=30, no shuffle (the paper's Fig 7d setting), seed 0.
     fn default() -> Self {
-        Self { folds: 5, k_values: (1..=30).collect(), shuffle: false, seed: 0 }
+        Self {
+            folds: 5,
+            k_values: (1..=30).collect(),
+            shuffle: false,
+            seed: 0,
+        }
     }
 }
 
@@ -154,12 +180,22 @@ pub struct SpaceComparison {
 /// # Errors
 /// [`PlanningError::CrossValidation`] when `folds < 2` or there are fewer samples
 /// than folds.
-pub fn stratified_folds(labels: &[usize], folds: usize, shuffle: bool, seed: u64) -> Result<Vec<usize>> {
+pub fn stratified_folds(
+    labels: &[usize],
+    folds: usize,
+    shuffle: bool,
+    seed: u64,
+) -> Result<Vec<usize>> {
     if folds < 2 {
-        return Err(PlanningError::CrossValidation(format!("need at least 2 folds, got {folds}")));
+        return Err(PlanningError::CrossValidation(format!(
+            "need at least 2 folds, got {folds}"
+        )));
     }
     if labels.len() < folds {
-        return Err(PlanningError::CrossValidation(format!("{} samples cannot fill {folds} folds", labels.len())));
+        return Err(PlanningError::CrossValidation(format!(
+            "{} samples cannot fill {folds} folds",
+            labels.len()
+        )));
     }
     // classes are numbered in order of first appearance (as scikit-learn does)
     let mut code = std::collections::HashMap::new();
@@ -179,11 +215,17 @@ pub fn stratified_folds(labels: &[usize], folds: usize, shuffle: bool, seed: u64
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = vec![0usize; labels.len()];
     for c in 0..nc {
-        let mut fold_of: Vec<usize> = (0..folds).flat_map(|f| std::iter::repeat_n(f, allocation[f][c])).collect();
+        let mut fold_of: Vec<usize> = (0..folds)
+            .flat_map(|f| std::iter::repeat_n(f, allocation[f][c]))
+            .collect();
         if shuffle {
             fold_of.shuffle(&mut rng);
         }
-        let members = labels.iter().enumerate().filter(|&(_, &l)| enc(l) == c).map(|(i, _)| i);
+        let members = labels
+            .iter()
+            .enumerate()
+            .filter(|&(_, &l)| enc(l) == c)
+            .map(|(i, _)| i);
         for (i, f) in members.zip(fold_of) {
             out[i] = f;
         }
@@ -201,12 +243,24 @@ pub fn stratified_folds(labels: &[usize], folds: usize, shuffle: bool, seed: u64
 /// [`PlanningError::Dim`] for length mismatches, [`PlanningError::CrossValidation`]
 /// for an empty fold or a k larger than a training set,
 /// [`PlanningError::Param`] for an empty `k_values` or k = 0.
-pub fn cross_validate(points: &Mat, labels: &[usize], folds: &[usize], k_values: &[usize]) -> Result<CvReport> {
+pub fn cross_validate(
+    points: &Mat,
+    labels: &[usize],
+    folds: &[usize],
+    k_values: &[usize],
+) -> Result<CvReport> {
     let n_classes = check_labels(points, labels)?;
     if folds.len() != points.rows {
-        return Err(PlanningError::Dim { what: "fold assignment (one per point)".into(), expected: points.rows, got: folds.len() });
+        return Err(PlanningError::Dim {
+            what: "fold assignment (one per point)".into(),
+            expected: points.rows,
+            got: folds.len(),
+        });
     }
-    let kmax = *k_values.iter().max().ok_or_else(|| param("k_values", "is empty"))?;
+    let kmax = *k_values
+        .iter()
+        .max()
+        .ok_or_else(|| param("k_values", "is empty"))?;
     if k_values.contains(&0) {
         return Err(param("k_values", "k = 0 is not a classifier"));
     }
@@ -215,9 +269,12 @@ pub fn cross_validate(points: &Mat, labels: &[usize], folds: &[usize], k_values:
     let mut fold_scores = vec![vec![0.0; nf]; k_values.len()];
     let mut counts = vec![0u32; n_classes];
     for f in 0..nf {
-        let (test, train): (Vec<usize>, Vec<usize>) = (0..points.rows).partition(|&i| folds[i] == f);
+        let (test, train): (Vec<usize>, Vec<usize>) =
+            (0..points.rows).partition(|&i| folds[i] == f);
         if test.is_empty() {
-            return Err(PlanningError::CrossValidation(format!("fold {f} has no samples")));
+            return Err(PlanningError::CrossValidation(format!(
+                "fold {f} has no samples"
+            )));
         }
         if train.len() < kmax {
             return Err(PlanningError::CrossValidation(format!(
@@ -242,7 +299,10 @@ pub fn cross_validate(points: &Mat, labels: &[usize], folds: &[usize], k_values:
             fold_scores[ki][f] = correct as f64 / test.len() as f64;
         }
     }
-    let mean: Vec<f64> = fold_scores.iter().map(|s| s.iter().sum::<f64>() / nf as f64).collect();
+    let mean: Vec<f64> = fold_scores
+        .iter()
+        .map(|s| s.iter().sum::<f64>() / nf as f64)
+        .collect();
     let std: Vec<f64> = fold_scores
         .iter()
         .zip(&mean)
@@ -254,7 +314,15 @@ pub fn cross_validate(points: &Mat, labels: &[usize], folds: &[usize], k_values:
             best = i;
         }
     }
-    Ok(CvReport { k_values: k_values.to_vec(), folds: nf, fold_scores, best_k: k_values[best], best_accuracy: mean[best], mean, std })
+    Ok(CvReport {
+        k_values: k_values.to_vec(),
+        folds: nf,
+        fold_scores,
+        best_k: k_values[best],
+        best_accuracy: mean[best],
+        mean,
+        std,
+    })
 }
 
 /// Stratified cross-validation with folds drawn from `cfg`.
@@ -275,9 +343,18 @@ pub fn cross_validate_with(points: &Mat, labels: &[usize], cfg: &CvConfig) -> Re
 /// # Errors
 /// [`PlanningError::Dim`] when the row counts differ; otherwise as
 /// [`cross_validate_with`].
-pub fn compare_spaces(features: &Mat, codes: &Mat, labels: &[usize], cfg: &CvConfig) -> Result<SpaceComparison> {
+pub fn compare_spaces(
+    features: &Mat,
+    codes: &Mat,
+    labels: &[usize],
+    cfg: &CvConfig,
+) -> Result<SpaceComparison> {
     if features.rows != codes.rows {
-        return Err(PlanningError::Dim { what: "codes (one per feature row)".into(), expected: features.rows, got: codes.rows });
+        return Err(PlanningError::Dim {
+            what: "codes (one per feature row)".into(),
+            expected: features.rows,
+            got: codes.rows,
+        });
     }
     let folds = stratified_folds(labels, cfg.folds, cfg.shuffle, cfg.seed)?;
     Ok(SpaceComparison {
@@ -306,10 +383,16 @@ mod tests {
             let f = stratified_folds(&labels, 5, shuffle, 3).unwrap();
             let mut sizes = [0usize; 5];
             f.iter().for_each(|&x| sizes[x] += 1);
-            assert!(sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1, "{sizes:?}");
+            assert!(
+                sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1,
+                "{sizes:?}"
+            );
             for c in 0..4 {
                 let mut per = [0usize; 5];
-                f.iter().zip(&labels).filter(|(_, &l)| l == c).for_each(|(&x, _)| per[x] += 1);
+                f.iter()
+                    .zip(&labels)
+                    .filter(|(_, &l)| l == c)
+                    .for_each(|(&x, _)| per[x] += 1);
                 assert!(per.iter().max().unwrap() - per.iter().min().unwrap() <= 1);
             }
         }
@@ -318,9 +401,20 @@ mod tests {
 
     #[test]
     fn classifier_separates_two_clusters() {
-        let pts = Mat::from_rows(&[vec![0.0], vec![0.1], vec![0.2], vec![5.0], vec![5.1], vec![5.2]]);
+        let pts = Mat::from_rows(&[
+            vec![0.0],
+            vec![0.1],
+            vec![0.2],
+            vec![5.0],
+            vec![5.1],
+            vec![5.2],
+        ]);
         let clf = KnnClassifier::fit(&pts, &[0, 0, 0, 1, 1, 1], 3).unwrap();
-        assert_eq!(clf.predict(&Mat::from_rows(&[vec![0.05], vec![4.0], vec![2.6]])).unwrap(), vec![0, 1, 1]);
+        assert_eq!(
+            clf.predict(&Mat::from_rows(&[vec![0.05], vec![4.0], vec![2.6]]))
+                .unwrap(),
+            vec![0, 1, 1]
+        );
         assert!(KnnClassifier::fit(&pts, &[0, 1], 3).is_err());
     }
 }

@@ -83,5 +83,8 @@ pub(crate) fn check_finite(what: &str, v: &[f64]) -> Result<()> {
 }
 
 pub(crate) fn param(name: &str, problem: impl Into<String>) -> PlanningError {
-    PlanningError::Param { name: name.to_string(), problem: problem.into() }
+    PlanningError::Param {
+        name: name.to_string(),
+        problem: problem.into(),
+    }
 }

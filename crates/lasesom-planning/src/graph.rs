@@ -91,7 +91,10 @@ pub struct UnionFind {
 impl UnionFind {
     /// `n` singleton sets.
     pub fn new(n: usize) -> Self {
-        Self { parent: (0..n as u32).collect(), size: vec![1; n] }
+        Self {
+            parent: (0..n as u32).collect(),
+            size: vec![1; n],
+        }
     }
 
     /// Representative of `x`'s set.
@@ -128,7 +131,9 @@ impl Eq for HeapItem {}
 impl Ord for HeapItem {
     fn cmp(&self, o: &Self) -> Ordering {
         // min-heap on key, then on node
-        o.key.total_cmp(&self.key).then_with(|| o.node.cmp(&self.node))
+        o.key
+            .total_cmp(&self.key)
+            .then_with(|| o.node.cmp(&self.node))
     }
 }
 impl PartialOrd for HeapItem {
@@ -152,7 +157,11 @@ pub struct GraphConfig {
 impl Default for GraphConfig {
     /// k = 12 (the paper's best k), Euclidean weights, 8 sub-steps.
     fn default() -> Self {
-        Self { k: 12, edge_kind: EdgeKind::Euclidean, segment_samples: 8 }
+        Self {
+            k: 12,
+            edge_kind: EdgeKind::Euclidean,
+            segment_samples: 8,
+        }
     }
 }
 
@@ -180,82 +189,119 @@ impl KnnGraph {
     ///
     /// # Errors
     /// As [`KnnGraph::build`].
-    pub fn from_neighbors(codes: &Mat, nb: &Neighbors, cfg: &GraphConfig, decoder: Option<&dyn Decoder>) -> Result<Self> {
+    pub fn from_neighbors(
+        codes: &Mat,
+        nb: &Neighbors,
+        cfg: &GraphConfig,
+        decoder: Option<&dyn Decoder>,
+    ) -> Result<Self> {
         let n = codes.rows;
         if nb.len() != n {
-            return Err(PlanningError::Dim { what: "neighbour lists (one per code)".into(), expected: n, got: nb.len() });
+            return Err(PlanningError::Dim {
+                what: "neighbour lists (one per code)".into(),
+                expected: n,
+                got: nb.len(),
+            });
         }
         if cfg.edge_kind == EdgeKind::Riemannian {
-            let dec = decoder.ok_or_else(|| param("edge_kind", "Riemannian edge costs need a decoder"))?;
+            let dec = decoder
+                .ok_or_else(|| param("edge_kind", "Riemannian edge costs need a decoder"))?;
             if dec.latent_dim() != codes.cols {
-                return Err(PlanningError::Dim { what: "decoder latent dimension".into(), expected: codes.cols, got: dec.latent_dim() });
+                return Err(PlanningError::Dim {
+                    what: "decoder latent dimension".into(),
+                    expected: codes.cols,
+                    got: dec.latent_dim(),
+                });
             }
             if cfg.segment_samples == 0 {
                 return Err(param("segment_samples", "must be at least 1"));
             }
         }
         let k = nb.k;
-        // degrees before de-duplication: own k plus incoming
-        let mut deg = vec![k; n];
+        // transpose by counting sort: incoming[j] = the i with j in knn(i), ascending
+        let mut in_off = vec![0usize; n + 1];
         for &j in &nb.indices {
-            deg[j as usize] += 1;
+            in_off[j as usize + 1] += 1;
         }
-        let mut off = vec![0usize; n + 1];
         for i in 0..n {
-            off[i + 1] = off[i] + deg[i];
+            in_off[i + 1] += in_off[i];
         }
-        let mut fill = off[..n].to_vec();
-        let mut ent: Vec<(u32, f64)> = vec![(0, 0.0); off[n]];
+        let mut fill = in_off[..n].to_vec();
+        let mut in_src = vec![0u32; n * k];
+        let mut in_w = vec![0.0f64; n * k];
         for i in 0..n {
             let (ii, dd) = nb.row(i);
             for (&j, &d) in ii.iter().zip(dd) {
-                ent[fill[i]] = (j, d);
-                fill[i] += 1;
-                let ju = j as usize;
-                ent[fill[ju]] = (i as u32, d);
-                fill[ju] += 1;
+                let p = &mut fill[j as usize];
+                in_src[*p] = i as u32;
+                in_w[*p] = d;
+                *p += 1;
             }
         }
         drop(fill);
-        // sort and de-duplicate each row in parallel
-        let mut rows: Vec<&mut [(u32, f64)]> = Vec::with_capacity(n);
-        let mut rest = ent.as_mut_slice();
-        for i in 0..n {
-            let (a, b) = std::mem::take(&mut rest).split_at_mut(deg[i]);
-            rows.push(a);
-            rest = b;
-        }
-        let kept: Vec<usize> = rows
-            .par_iter_mut()
-            .with_min_len(1024)
-            .map(|r| {
-                r.sort_unstable_by_key(|e| e.0);
-                let mut w = 0;
-                for s in 0..r.len() {
-                    if w == 0 || r[s].0 != r[w - 1].0 {
-                        r[w] = r[s];
-                        w += 1;
+        // row i = own list ∪ incoming, merged in index order (G.maximum(G.T))
+        const CHUNK: usize = 4096;
+        let parts: Vec<(Vec<u32>, Vec<f64>, Vec<usize>)> = (0..n.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let rows = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let mut t = Vec::with_capacity(rows.len() * (2 * k + 2));
+                let mut w = Vec::with_capacity(rows.len() * (2 * k + 2));
+                let mut cnt = Vec::with_capacity(rows.len());
+                let mut own: Vec<(u32, f64)> = Vec::with_capacity(k);
+                for i in rows {
+                    let (ii, dd) = nb.row(i);
+                    own.clear();
+                    own.extend(ii.iter().copied().zip(dd.iter().copied()));
+                    own.sort_unstable_by_key(|e| e.0);
+                    let inc = in_off[i]..in_off[i + 1];
+                    let (is, iw) = (&in_src[inc.clone()], &in_w[inc]);
+                    let before = t.len();
+                    let (mut a, mut b) = (0, 0);
+                    while a < own.len() || b < is.len() {
+                        let take_own = b >= is.len() || (a < own.len() && own[a].0 <= is[b]);
+                        let (j, d) = if take_own {
+                            let e = own[a];
+                            a += 1;
+                            if b < is.len() && is[b] == e.0 {
+                                b += 1; // mutual edge: same distance both ways
+                            }
+                            e
+                        } else {
+                            b += 1;
+                            (is[b - 1], iw[b - 1])
+                        };
+                        if t.len() > before && *t.last().expect("non-empty") == j {
+                            continue; // duplicate neighbour (only with duplicate points)
+                        }
+                        t.push(j);
+                        w.push(d);
                     }
+                    cnt.push(t.len() - before);
                 }
-                w
+                (t, w, cnt)
             })
             .collect();
-        drop(rows);
-        let mut offsets = vec![0usize; n + 1];
-        for i in 0..n {
-            offsets[i + 1] = offsets[i] + kept[i];
-        }
-        let m = offsets[n];
+        drop((in_src, in_w));
+        let m: usize = parts.iter().map(|p| p.0.len()).sum();
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0usize);
         let mut targets = Vec::with_capacity(m);
         let mut weights = Vec::with_capacity(m);
-        for i in 0..n {
-            for &(j, d) in &ent[off[i]..off[i] + kept[i]] {
-                targets.push(j);
-                weights.push(d);
+        for (t, w, cnt) in parts {
+            for c in cnt {
+                offsets.push(offsets.last().expect("non-empty") + c);
             }
+            targets.extend_from_slice(&t);
+            weights.extend_from_slice(&w);
         }
-        drop(ent);
-        let mut g = KnnGraph { k, edge_kind: EdgeKind::Euclidean, offsets, targets, weights };
+        let mut g = KnnGraph {
+            k,
+            edge_kind: EdgeKind::Euclidean,
+            offsets,
+            targets,
+            weights,
+        };
         if cfg.edge_kind == EdgeKind::Riemannian {
             g.set_riemannian_weights(codes, decoder.expect("checked"), cfg.segment_samples);
         }
@@ -272,11 +318,18 @@ impl KnnGraph {
         for &(a, b, w) in edges {
             for x in [a, b] {
                 if x >= n {
-                    return Err(PlanningError::Index { what: "graph nodes".into(), index: x, len: n });
+                    return Err(PlanningError::Index {
+                        what: "graph nodes".into(),
+                        index: x,
+                        len: n,
+                    });
                 }
             }
             if !(w.is_finite() && w >= 0.0) {
-                return Err(param("edge weight", format!("must be finite and >= 0, got {w}")));
+                return Err(param(
+                    "edge weight",
+                    format!("must be finite and >= 0, got {w}"),
+                ));
             }
             rows[a].push((b as u32, w));
             if a != b {
@@ -294,7 +347,13 @@ impl KnnGraph {
             }
             offsets.push(targets.len());
         }
-        Ok(KnnGraph { k: 0, edge_kind: EdgeKind::Euclidean, offsets, targets, weights })
+        Ok(KnnGraph {
+            k: 0,
+            edge_kind: EdgeKind::Euclidean,
+            offsets,
+            targets,
+            weights,
+        })
     }
 
     /// Replaces every weight with the decoded length of its straight latent segment.
@@ -305,7 +364,10 @@ impl KnnGraph {
         let edges: Vec<(u32, u32)> = (0..n)
             .flat_map(|i| {
                 let r = self.offsets[i]..self.offsets[i + 1];
-                self.targets[r].iter().filter(move |&&j| j as usize > i).map(move |&j| (i as u32, j))
+                self.targets[r]
+                    .iter()
+                    .filter(move |&&j| j as usize > i)
+                    .map(move |&j| (i as u32, j))
             })
             .collect();
         let ends = dec.decode(codes); // n × D, shared by all edges
@@ -325,7 +387,11 @@ impl KnnGraph {
                         }
                     }
                 }
-                let x = if inner > 0 { dec.decode(&z) } else { Mat::zeros(0, dd) };
+                let x = if inner > 0 {
+                    dec.decode(&z)
+                } else {
+                    Mat::zeros(0, dd)
+                };
                 chunk
                     .iter()
                     .enumerate()
@@ -346,8 +412,14 @@ impl KnnGraph {
             .collect();
         for (&(a, b), &l) in edges.iter().zip(&lens) {
             let (a, b) = (a as usize, b as usize);
-            let pa = self.offsets[a] + self.targets[self.offsets[a]..self.offsets[a + 1]].binary_search(&(b as u32)).expect("edge");
-            let pb = self.offsets[b] + self.targets[self.offsets[b]..self.offsets[b + 1]].binary_search(&(a as u32)).expect("edge");
+            let pa = self.offsets[a]
+                + self.targets[self.offsets[a]..self.offsets[a + 1]]
+                    .binary_search(&(b as u32))
+                    .expect("edge");
+            let pb = self.offsets[b]
+                + self.targets[self.offsets[b]..self.offsets[b + 1]]
+                    .binary_search(&(a as u32))
+                    .expect("edge");
             self.weights[pa] = l;
             self.weights[pb] = l;
         }
@@ -361,7 +433,9 @@ impl KnnGraph {
 
     /// Number of undirected edges (self-loops count once).
     pub fn num_edges(&self) -> usize {
-        let loops = (0..self.num_nodes()).filter(|&i| self.neighbors(i).0.contains(&(i as u32))).count();
+        let loops = (0..self.num_nodes())
+            .filter(|&i| self.neighbors(i).0.contains(&(i as u32)))
+            .count();
         (self.targets.len() - loops) / 2 + loops
     }
 
@@ -387,7 +461,11 @@ impl KnnGraph {
 
     fn check_node(&self, what: &str, i: usize) -> Result<()> {
         if i >= self.num_nodes() {
-            return Err(PlanningError::Index { what: format!("graph nodes ({what})"), index: i, len: self.num_nodes() });
+            return Err(PlanningError::Index {
+                what: format!("graph nodes ({what})"),
+                index: i,
+                len: self.num_nodes(),
+            });
         }
         Ok(())
     }
@@ -408,7 +486,12 @@ impl KnnGraph {
     ///
     /// # Errors
     /// As [`KnnGraph::shortest_path`].
-    pub fn astar(&self, source: usize, target: usize, h: impl Fn(usize) -> f64) -> Result<GraphPath> {
+    pub fn astar(
+        &self,
+        source: usize,
+        target: usize,
+        h: impl Fn(usize) -> f64,
+    ) -> Result<GraphPath> {
         self.search(source, target, h)
     }
 
@@ -420,10 +503,17 @@ impl KnnGraph {
     /// differs from the node count; otherwise as [`KnnGraph::shortest_path`].
     pub fn astar_euclidean(&self, codes: &Mat, source: usize, target: usize) -> Result<GraphPath> {
         if self.edge_kind != EdgeKind::Euclidean {
-            return Err(param("astar_euclidean", "the Euclidean heuristic is only admissible for Euclidean edge weights"));
+            return Err(param(
+                "astar_euclidean",
+                "the Euclidean heuristic is only admissible for Euclidean edge weights",
+            ));
         }
         if codes.rows != self.num_nodes() {
-            return Err(PlanningError::Dim { what: "codes (one per graph node)".into(), expected: self.num_nodes(), got: codes.rows });
+            return Err(PlanningError::Dim {
+                what: "codes (one per graph node)".into(),
+                expected: self.num_nodes(),
+                got: codes.rows,
+            });
         }
         self.check_node("target", target)?;
         let zt = codes.row(target);
@@ -439,7 +529,10 @@ impl KnnGraph {
         let mut done = vec![false; n];
         let mut heap = BinaryHeap::with_capacity(1024);
         dist[source] = 0.0;
-        heap.push(HeapItem { key: h(source), node: source as u32 });
+        heap.push(HeapItem {
+            key: h(source),
+            node: source as u32,
+        });
         let mut settled = 0;
         while let Some(HeapItem { node, .. }) = heap.pop() {
             let u = node as usize;
@@ -456,7 +549,11 @@ impl KnnGraph {
                     nodes.push(v);
                 }
                 nodes.reverse();
-                return Ok(GraphPath { nodes, cost: dist[target], settled });
+                return Ok(GraphPath {
+                    nodes,
+                    cost: dist[target],
+                    settled,
+                });
             }
             let du = dist[u];
             let (ts, ws) = self.neighbors(u);
@@ -466,13 +563,117 @@ impl KnnGraph {
                 if nd < dist[vu] && !done[vu] {
                     dist[vu] = nd;
                     pred[vu] = node;
-                    heap.push(HeapItem { key: nd + h(vu), node: v });
+                    heap.push(HeapItem {
+                        key: nd + h(vu),
+                        node: v,
+                    });
                 }
             }
         }
         Err(PlanningError::Disconnected {
             start: source,
             target,
+            k: self.k,
+            components: self.components().count,
+            connecting_k: None,
+            max_k: self.k,
+        })
+    }
+
+    /// Dijkstra between two node sets through virtual endpoints: the path starts at
+    /// a virtual source joined to each `(node, weight)` of `sources` and ends at a
+    /// virtual target joined to each of `targets` (how a code that is not a data
+    /// point enters the graph: through its nearest data codes). Stops as soon as the
+    /// virtual target is settled.
+    ///
+    /// Returns the data nodes of the path (without the virtual endpoints) and its
+    /// total cost including both virtual edges.
+    ///
+    /// # Errors
+    /// [`PlanningError::Index`] for a node out of range, [`PlanningError::Empty`] for
+    /// an empty set, [`PlanningError::Disconnected`] (`start`/`target` = the first
+    /// node of each set) when no path exists.
+    pub fn shortest_path_between(
+        &self,
+        sources: &[(usize, f64)],
+        targets: &[(usize, f64)],
+    ) -> Result<GraphPath> {
+        if sources.is_empty() || targets.is_empty() {
+            return Err(PlanningError::Empty(
+                "source or target set of the graph search".into(),
+            ));
+        }
+        for &(v, w) in sources.iter().chain(targets) {
+            self.check_node("endpoint set", v)?;
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(param(
+                    "endpoint edge weight",
+                    format!("must be finite and >= 0, got {w}"),
+                ));
+            }
+        }
+        let n = self.num_nodes();
+        let virt = n as u32; // the virtual target
+        let mut exit = vec![f64::INFINITY; n];
+        for &(v, w) in targets {
+            exit[v] = exit[v].min(w);
+        }
+        let mut dist = vec![f64::INFINITY; n + 1];
+        let mut pred = vec![u32::MAX; n + 1];
+        let mut done = vec![false; n + 1];
+        let mut heap = BinaryHeap::with_capacity(1024);
+        for &(v, w) in sources {
+            if w < dist[v] {
+                dist[v] = w;
+                heap.push(HeapItem {
+                    key: w,
+                    node: v as u32,
+                });
+            }
+        }
+        let mut settled = 0;
+        while let Some(HeapItem { node, key }) = heap.pop() {
+            let u = node as usize;
+            if done[u] {
+                continue;
+            }
+            done[u] = true;
+            settled += 1;
+            if node == virt {
+                let mut nodes = Vec::new();
+                let mut v = pred[n];
+                while v != u32::MAX {
+                    nodes.push(v as usize);
+                    v = pred[v as usize];
+                }
+                nodes.reverse();
+                return Ok(GraphPath {
+                    nodes,
+                    cost: key,
+                    settled,
+                });
+            }
+            if exit[u].is_finite() && key + exit[u] < dist[n] {
+                dist[n] = key + exit[u];
+                pred[n] = node;
+                heap.push(HeapItem {
+                    key: dist[n],
+                    node: virt,
+                });
+            }
+            let (ts, ws) = self.neighbors(u);
+            for (&v, &w) in ts.iter().zip(ws) {
+                let nd = key + w;
+                if nd < dist[v as usize] {
+                    dist[v as usize] = nd;
+                    pred[v as usize] = node;
+                    heap.push(HeapItem { key: nd, node: v });
+                }
+            }
+        }
+        Err(PlanningError::Disconnected {
+            start: sources[0].0,
+            target: targets[0].0,
             k: self.k,
             components: self.components().count,
             connecting_k: None,
@@ -492,7 +693,10 @@ impl KnnGraph {
         let mut done = vec![false; n];
         let mut heap = BinaryHeap::with_capacity(1024);
         dist[source] = 0.0;
-        heap.push(HeapItem { key: 0.0, node: source as u32 });
+        heap.push(HeapItem {
+            key: 0.0,
+            node: source as u32,
+        });
         while let Some(HeapItem { key, node }) = heap.pop() {
             let u = node as usize;
             if done[u] {
@@ -526,11 +730,19 @@ fn components_of(uf: &mut UnionFind, n: usize) -> Components {
         labels[i] = id[r];
         sizes[id[r] as usize] += 1;
     }
-    Components { labels, count: sizes.len(), sizes }
+    Components {
+        labels,
+        count: sizes.len(),
+        sizes,
+    }
 }
 
 pub(crate) fn euclid(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// The smallest `k ≤ max_k` whose symmetrised kNN graph over `codes` connects nodes
@@ -541,11 +753,20 @@ pub(crate) fn euclid(a: &[f64], b: &[f64]) -> f64 {
 ///
 /// # Errors
 /// [`PlanningError::Index`] for nodes out of range; the errors of [`KnnIndex`].
-pub fn smallest_connecting_k(codes: &Mat, a: usize, b: usize, max_k: usize) -> Result<Option<usize>> {
+pub fn smallest_connecting_k(
+    codes: &Mat,
+    a: usize,
+    b: usize,
+    max_k: usize,
+) -> Result<Option<usize>> {
     let n = codes.rows;
     for x in [a, b] {
         if x >= n {
-            return Err(PlanningError::Index { what: "codes".into(), index: x, len: n });
+            return Err(PlanningError::Index {
+                what: "codes".into(),
+                index: x,
+                len: n,
+            });
         }
     }
     if a == b {
@@ -601,7 +822,10 @@ mod tests {
         p.windows(2)
             .map(|w| {
                 let (ts, ws) = g.neighbors(w[0]);
-                ws[ts.iter().position(|&t| t as usize == w[1]).expect("path uses an edge")]
+                ws[ts
+                    .iter()
+                    .position(|&t| t as usize == w[1])
+                    .expect("path uses an edge")]
             })
             .sum()
     }
@@ -613,7 +837,15 @@ mod tests {
             let n = 5 + trial * 2;
             let pts = Mat::new(n, 2, (0..2 * n).map(|_| rng.random::<f64>()).collect()).unwrap();
             let k = 1 + trial % 3;
-            let g = KnnGraph::build(&pts, &GraphConfig { k, ..Default::default() }, None).unwrap();
+            let g = KnnGraph::build(
+                &pts,
+                &GraphConfig {
+                    k,
+                    ..Default::default()
+                },
+                None,
+            )
+            .unwrap();
             let fw = floyd_warshall(&g);
             for s in 0..n {
                 let tree = g.shortest_path_tree(s).unwrap();
@@ -641,7 +873,15 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let n = 200;
         let pts = Mat::new(n, 3, (0..3 * n).map(|_| rng.random::<f64>()).collect()).unwrap();
-        let g = KnnGraph::build(&pts, &GraphConfig { k: 4, ..Default::default() }, None).unwrap();
+        let g = KnnGraph::build(
+            &pts,
+            &GraphConfig {
+                k: 4,
+                ..Default::default()
+            },
+            None,
+        )
+        .unwrap();
         let nb = KnnIndex::new(&pts).unwrap().query_self(4).unwrap();
         let mut want = std::collections::BTreeSet::new();
         for i in 0..n {
@@ -671,20 +911,68 @@ mod tests {
             }
         }
         let pts = Mat::from_rows(&rows);
-        let g = KnnGraph::build(&pts, &GraphConfig { k: 3, ..Default::default() }, None).unwrap();
+        let g = KnnGraph::build(
+            &pts,
+            &GraphConfig {
+                k: 3,
+                ..Default::default()
+            },
+            None,
+        )
+        .unwrap();
         assert_eq!(g.components().count, 2);
         assert_eq!(g.components().sizes, vec![5, 5]);
-        assert!(matches!(g.shortest_path(0, 9), Err(PlanningError::Disconnected { .. })));
+        assert!(matches!(
+            g.shortest_path(0, 9),
+            Err(PlanningError::Disconnected { .. })
+        ));
         assert_eq!(smallest_connecting_k(&pts, 0, 9, 9).unwrap(), Some(5));
         assert_eq!(smallest_connecting_k(&pts, 0, 9, 4).unwrap(), None);
         // oracle: the first k whose graph has a path
         for (a, b) in [(0, 3), (2, 7), (4, 5)] {
             let first = (1..10).find(|&k| {
-                let g = KnnGraph::build(&pts, &GraphConfig { k, ..Default::default() }, None).unwrap();
+                let g = KnnGraph::build(
+                    &pts,
+                    &GraphConfig {
+                        k,
+                        ..Default::default()
+                    },
+                    None,
+                )
+                .unwrap();
                 g.shortest_path(a, b).is_ok()
             });
             assert_eq!(smallest_connecting_k(&pts, a, b, 9).unwrap(), first);
         }
+    }
+
+    #[test]
+    fn set_search_matches_single_pair_search() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let n = 60;
+        let pts = Mat::new(n, 2, (0..2 * n).map(|_| rng.random::<f64>()).collect()).unwrap();
+        let g = KnnGraph::build(
+            &pts,
+            &GraphConfig {
+                k: 4,
+                ..Default::default()
+            },
+            None,
+        )
+        .unwrap();
+        let fw = floyd_warshall(&g);
+        let (src, dst) = ([(0, 0.5), (7, 0.1), (9, 0.3)], [(30, 0.2), (41, 0.0)]);
+        let p = g.shortest_path_between(&src, &dst).unwrap();
+        let want = src
+            .iter()
+            .flat_map(|&(s, ws)| dst.iter().map(move |&(t, wt)| (s, t, ws + wt)))
+            .map(|(s, t, w)| w + fw[s][t])
+            .fold(f64::INFINITY, f64::min);
+        assert!((p.cost - want).abs() < 1e-12);
+        let (s0, t0) = (p.nodes[0], *p.nodes.last().unwrap());
+        let ws = src.iter().find(|e| e.0 == s0).unwrap().1;
+        let wt = dst.iter().find(|e| e.0 == t0).unwrap().1;
+        assert!((path_cost(&g, &p.nodes) + ws + wt - p.cost).abs() < 1e-12);
     }
 
     #[test]

@@ -99,12 +99,22 @@ fn pad<const K: usize>(q: &[f64]) -> [f64; K] {
     a
 }
 
-fn build_tree<const K: usize>(points: &[f64], n: usize, d: usize) -> ImmutableKdTree<f64, u32, K, BUCKET> {
-    let padded: Vec<[f64; K]> = (0..n).map(|i| pad::<K>(&points[i * d..(i + 1) * d])).collect();
+fn build_tree<const K: usize>(
+    points: &[f64],
+    n: usize,
+    d: usize,
+) -> ImmutableKdTree<f64, u32, K, BUCKET> {
+    let padded: Vec<[f64; K]> = (0..n)
+        .map(|i| pad::<K>(&points[i * d..(i + 1) * d]))
+        .collect();
     ImmutableKdTree::new_from_slice(&padded)
 }
 
-fn query_tree<const K: usize>(t: &ImmutableKdTree<f64, u32, K, BUCKET>, q: &[f64], qty: usize) -> Vec<(f64, u32)> {
+fn query_tree<const K: usize>(
+    t: &ImmutableKdTree<f64, u32, K, BUCKET>,
+    q: &[f64],
+    qty: usize,
+) -> Vec<(f64, u32)> {
     let qq = pad::<K>(q);
     t.nearest_n::<SquaredEuclidean>(&qq, NonZero::new(qty).expect("qty >= 1"))
         .into_iter()
@@ -112,7 +122,12 @@ fn query_tree<const K: usize>(t: &ImmutableKdTree<f64, u32, K, BUCKET>, q: &[f64
         .collect()
 }
 
-fn within_tree<const K: usize>(t: &ImmutableKdTree<f64, u32, K, BUCKET>, q: &[f64], r2: f64, n: usize) -> Vec<(f64, u32)> {
+fn within_tree<const K: usize>(
+    t: &ImmutableKdTree<f64, u32, K, BUCKET>,
+    q: &[f64],
+    r2: f64,
+    n: usize,
+) -> Vec<(f64, u32)> {
     let qq = pad::<K>(q);
     t.nearest_n_within::<SquaredEuclidean>(&qq, r2, NonZero::new(n.max(1)).expect("n >= 1"), true)
         .into_iter()
@@ -148,10 +163,13 @@ impl std::fmt::Debug for KnnIndex {
         f.debug_struct("KnnIndex")
             .field("n", &self.n)
             .field("dim", &self.dim)
-            .field("backend", &match self.backend {
-                Backend::Kd(_) => "kd-tree",
-                Backend::Brute => "brute",
-            })
+            .field(
+                "backend",
+                &match self.backend {
+                    Backend::Kd(_) => "kd-tree",
+                    Backend::Brute => "brute",
+                },
+            )
             .finish()
     }
 }
@@ -181,17 +199,27 @@ impl KnnIndex {
             return Err(PlanningError::Empty(format!("kNN points ({n} × {d})")));
         }
         if points.data.len() != n * d {
-            return Err(PlanningError::Dim { what: "kNN points data length".into(), expected: n * d, got: points.data.len() });
+            return Err(PlanningError::Dim {
+                what: "kNN points data length".into(),
+                expected: n * d,
+                got: points.data.len(),
+            });
         }
         if n > u32::MAX as usize {
-            return Err(param("points", format!("{n} points exceed the u32 index range")));
+            return Err(param(
+                "points",
+                format!("{n} points exceed the u32 index range"),
+            ));
         }
         check_finite("kNN points", &points.data)?;
         let use_kd = match backend {
             KnnBackend::Auto => d <= 16 && n >= 128,
             KnnBackend::KdTree => {
                 if d > 16 {
-                    return Err(param("backend", format!("the KD-tree supports d <= 16, the points have d = {d}")));
+                    return Err(param(
+                        "backend",
+                        format!("the KD-tree supports d <= 16, the points have d = {d}"),
+                    ));
                 }
                 true
             }
@@ -202,7 +230,12 @@ impl KnnIndex {
         } else {
             Backend::Brute
         };
-        Ok(Self { n, dim: d, points: points.data.clone(), backend })
+        Ok(Self {
+            n,
+            dim: d,
+            points: points.data.clone(),
+            backend,
+        })
     }
 
     /// Number of indexed points.
@@ -231,10 +264,20 @@ impl KnnIndex {
     /// [`PlanningError::NonFinite`] for NaN/inf queries.
     pub fn query(&self, queries: &Mat, k: usize) -> Result<Neighbors> {
         if queries.cols != self.dim {
-            return Err(PlanningError::Dim { what: "kNN query width".into(), expected: self.dim, got: queries.cols });
+            return Err(PlanningError::Dim {
+                what: "kNN query width".into(),
+                expected: self.dim,
+                got: queries.cols,
+            });
         }
         if k == 0 || k > self.n {
-            return Err(param("k", format!("must be in 1..={} (the number of indexed points), got {k}", self.n)));
+            return Err(param(
+                "k",
+                format!(
+                    "must be in 1..={} (the number of indexed points), got {k}",
+                    self.n
+                ),
+            ));
         }
         check_finite("kNN queries", &queries.data)?;
         Ok(self.search(&queries.data, queries.rows, k, false))
@@ -250,7 +293,13 @@ impl KnnIndex {
     /// [`PlanningError::Param`] when `k` is 0 or `k ≥ n`.
     pub fn query_self(&self, k: usize) -> Result<Neighbors> {
         if k == 0 || k >= self.n {
-            return Err(param("k", format!("must be in 1..={} (points minus one), got {k}", self.n.saturating_sub(1))));
+            return Err(param(
+                "k",
+                format!(
+                    "must be in 1..={} (points minus one), got {k}",
+                    self.n.saturating_sub(1)
+                ),
+            ));
         }
         Ok(self.search(&self.points, self.n, k, true))
     }
@@ -266,19 +315,35 @@ impl KnnIndex {
                 }
             }
         };
-        Neighbors { k, indices, distances: d2.into_iter().map(f64::sqrt).collect() }
+        Neighbors {
+            k,
+            indices,
+            distances: d2.into_iter().map(f64::sqrt).collect(),
+        }
     }
 
-    fn search_kd(&self, tree: &KdAny, queries: &[f64], m: usize, k: usize, excl: bool) -> (Vec<u32>, Vec<f64>) {
+    fn search_kd(
+        &self,
+        tree: &KdAny,
+        queries: &[f64],
+        m: usize,
+        k: usize,
+        excl: bool,
+    ) -> (Vec<u32>, Vec<f64>) {
         let d = self.dim;
-        let mut idx = vec![0u32; m * k];
-        let mut dist = vec![0.0f64; m * k];
         let extra = usize::from(excl);
-        idx.par_chunks_mut(k)
-            .zip(dist.par_chunks_mut(k))
-            .enumerate()
+        // visit queries in a spatially coherent order: consecutive queries walk the
+        // same part of the tree, which keeps it in cache (≈2–3× on large batches)
+        let order = spatial_order(queries, m, d);
+        let mut idx_o = vec![0u32; m * k];
+        let mut dist_o = vec![0.0f64; m * k];
+        idx_o
+            .par_chunks_mut(k)
+            .zip(dist_o.par_chunks_mut(k))
+            .zip(order.par_iter())
             .with_min_len(256)
-            .for_each(|(i, (ir, dr))| {
+            .for_each(|((ir, dr), &qi)| {
+                let i = qi as usize;
                 let q = &queries[i * d..(i + 1) * d];
                 let qty = (k + extra + 1).min(self.n);
                 let mut res = tree.query(q, qty);
@@ -293,8 +358,52 @@ impl KnnIndex {
                     dr[j] = dd;
                 }
             });
+        let mut idx = vec![0u32; m * k];
+        let mut dist = vec![0.0f64; m * k];
+        for (r, &qi) in order.iter().enumerate() {
+            let (src, dst) = (r * k..(r + 1) * k, qi as usize * k..(qi as usize + 1) * k);
+            idx[dst.clone()].copy_from_slice(&idx_o[src.clone()]);
+            dist[dst].copy_from_slice(&dist_o[src]);
+        }
         (idx, dist)
     }
+}
+
+/// A permutation of the rows of `x` (`m × d`) in which nearby positions are nearby
+/// in space: recursive median splits along the widest coordinate.
+fn spatial_order(x: &[f64], m: usize, d: usize) -> Vec<u32> {
+    fn split(x: &[f64], d: usize, ids: &mut [u32]) {
+        if ids.len() <= 32 {
+            return;
+        }
+        let mut best = (0, f64::NEG_INFINITY);
+        for c in 0..d {
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for &i in ids.iter().step_by((ids.len() / 64).max(1)) {
+                let v = x[i as usize * d + c];
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+            if hi - lo > best.1 {
+                best = (c, hi - lo);
+            }
+        }
+        let c = best.0;
+        let mid = ids.len() / 2;
+        ids.select_nth_unstable_by(mid, |&a, &b| {
+            x[a as usize * d + c].total_cmp(&x[b as usize * d + c])
+        });
+        let (l, r) = ids.split_at_mut(mid);
+        if l.len() > 8192 {
+            rayon::join(|| split(x, d, l), || split(x, d, r));
+        } else {
+            split(x, d, l);
+            split(x, d, r);
+        }
+    }
+    let mut ids: Vec<u32> = (0..m as u32).collect();
+    split(x, d, &mut ids);
+    ids
 }
 
 /// Sorts by (distance, index) and removes the query itself when `excl`.
@@ -328,7 +437,10 @@ struct TopK<T: Copy + PartialOrd> {
 
 impl<T: Copy + PartialOrd> TopK<T> {
     fn new(cap: usize) -> Self {
-        Self { cap, items: Vec::with_capacity(cap + 1) }
+        Self {
+            cap,
+            items: Vec::with_capacity(cap + 1),
+        }
     }
 
     /// Worst kept value once full (candidates must be strictly smaller).
@@ -357,7 +469,15 @@ impl<T: Copy + PartialOrd> TopK<T> {
     }
 }
 
-fn brute_direct(points: &[f64], n: usize, d: usize, queries: &[f64], m: usize, k: usize, excl: bool) -> (Vec<u32>, Vec<f64>) {
+fn brute_direct(
+    points: &[f64],
+    n: usize,
+    d: usize,
+    queries: &[f64],
+    m: usize,
+    k: usize,
+    excl: bool,
+) -> (Vec<u32>, Vec<f64>) {
     let mut idx = vec![0u32; m * k];
     let mut dist = vec![0.0f64; m * k];
     idx.par_chunks_mut(k)
@@ -375,7 +495,14 @@ fn brute_direct(points: &[f64], n: usize, d: usize, queries: &[f64], m: usize, k
     (idx, dist)
 }
 
-fn exact_scan(points: &[f64], n: usize, d: usize, q: &[f64], k: usize, skip: Option<usize>) -> TopK<f64> {
+fn exact_scan(
+    points: &[f64],
+    n: usize,
+    d: usize,
+    q: &[f64],
+    k: usize,
+    skip: Option<usize>,
+) -> TopK<f64> {
     let mut top = TopK::new(k);
     let mut bound = f64::INFINITY;
     for j in 0..n {
@@ -396,7 +523,15 @@ const BLOCK_Q: usize = 256;
 const BLOCK_P: usize = 1024;
 
 /// Brute force via single-precision matrix products plus exact `f64` re-ranking.
-fn brute_gemm(points: &[f64], n: usize, d: usize, queries: &[f64], m: usize, k: usize, excl: bool) -> (Vec<u32>, Vec<f64>) {
+fn brute_gemm(
+    points: &[f64],
+    n: usize,
+    d: usize,
+    queries: &[f64],
+    m: usize,
+    k: usize,
+    excl: bool,
+) -> (Vec<u32>, Vec<f64>) {
     // centre (distances are translation invariant; smaller norms, smaller f32 error)
     let mut mean = vec![0.0f64; d];
     for row in points.chunks_exact(d) {
@@ -409,14 +544,17 @@ fn brute_gemm(points: &[f64], n: usize, d: usize, queries: &[f64], m: usize, k: 
         let rows = src.len() / d;
         let mut out = vec![0.0f32; src.len()];
         let mut norms = vec![0.0f32; rows];
-        out.par_chunks_mut(d).zip(norms.par_iter_mut()).zip(src.par_chunks(d)).for_each(|((o, nn), s)| {
-            let mut acc = 0.0f64;
-            for ((o, &x), &mu) in o.iter_mut().zip(s).zip(&mean) {
-                *o = (x - mu) as f32;
-                acc += f64::from(*o) * f64::from(*o);
-            }
-            *nn = acc as f32;
-        });
+        out.par_chunks_mut(d)
+            .zip(norms.par_iter_mut())
+            .zip(src.par_chunks(d))
+            .for_each(|((o, nn), s)| {
+                let mut acc = 0.0f64;
+                for ((o, &x), &mu) in o.iter_mut().zip(s).zip(&mean) {
+                    *o = (x - mu) as f32;
+                    acc += f64::from(*o) * f64::from(*o);
+                }
+                *nn = acc as f32;
+            });
         (out, norms)
     };
     let (p32, pn) = to32(points);
@@ -488,8 +626,11 @@ fn brute_gemm(points: &[f64], n: usize, d: usize, queries: &[f64], m: usize, k: 
             for r in 0..bq {
                 let qi = q0 + r;
                 let q = &queries[qi * d..(qi + 1) * d];
-                let mut exact: Vec<(f64, u32)> =
-                    tops[r].items.iter().map(|&(_, j)| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j)).collect();
+                let mut exact: Vec<(f64, u32)> = tops[r]
+                    .items
+                    .iter()
+                    .map(|&(_, j)| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j))
+                    .collect();
                 exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 let certified = if cap >= avail {
                     true
@@ -527,10 +668,15 @@ mod tests {
 
     /// The obvious oracle: all distances, sorted by (distance, index).
     fn linear_scan(p: &Mat, q: &[f64], k: usize, skip: Option<usize>) -> Vec<(u32, f64)> {
-        let mut all: Vec<(f64, u32)> =
-            (0..p.rows).filter(|&j| Some(j) != skip).map(|j| (sq_dist(q, p.row(j)), j as u32)).collect();
+        let mut all: Vec<(f64, u32)> = (0..p.rows)
+            .filter(|&j| Some(j) != skip)
+            .map(|j| (sq_dist(q, p.row(j)), j as u32))
+            .collect();
         all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        all.into_iter().take(k).map(|(d, j)| (j, d.sqrt())).collect()
+        all.into_iter()
+            .take(k)
+            .map(|(d, j)| (j, d.sqrt()))
+            .collect()
     }
 
     fn check(index: &KnnIndex, p: &Mat, q: &Mat, k: usize) {
@@ -538,7 +684,11 @@ mod tests {
         for i in 0..q.rows {
             let want = linear_scan(p, q.row(i), k, None);
             let (ii, dd) = nb.row(i);
-            assert_eq!(ii, want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(), "query {i}");
+            assert_eq!(
+                ii,
+                want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(),
+                "query {i}"
+            );
             for (a, b) in dd.iter().zip(&want) {
                 assert!((a - b.1).abs() <= 1e-12 * (1.0 + b.1));
             }
@@ -546,7 +696,11 @@ mod tests {
         let nb = index.query_self(k).unwrap();
         for i in 0..p.rows {
             let want = linear_scan(p, p.row(i), k, Some(i));
-            assert_eq!(nb.row(i).0, want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(), "self {i}");
+            assert_eq!(
+                nb.row(i).0,
+                want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(),
+                "self {i}"
+            );
         }
     }
 
@@ -568,11 +722,20 @@ mod tests {
         let nb = index.query_self(12).unwrap();
         for i in (0..p.rows).step_by(37) {
             let want = linear_scan(&p, p.row(i), 12, Some(i));
-            assert_eq!(nb.row(i).0, want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(), "gemm self {i}");
+            assert_eq!(
+                nb.row(i).0,
+                want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(),
+                "gemm self {i}"
+            );
         }
         let p = random(300, 5, 8);
         let q = random(20, 5, 9);
-        check(&KnnIndex::with_backend(&p, KnnBackend::Brute).unwrap(), &p, &q, 7);
+        check(
+            &KnnIndex::with_backend(&p, KnnBackend::Brute).unwrap(),
+            &p,
+            &q,
+            7,
+        );
     }
 
     #[test]
@@ -590,12 +753,24 @@ mod tests {
     fn bad_input_is_an_error() {
         let p = random(10, 2, 1);
         let index = KnnIndex::new(&p).unwrap();
-        assert!(matches!(index.query(&random(1, 3, 2), 1), Err(PlanningError::Dim { .. })));
-        assert!(matches!(index.query(&random(1, 2, 2), 11), Err(PlanningError::Param { .. })));
-        assert!(matches!(index.query_self(10), Err(PlanningError::Param { .. })));
+        assert!(matches!(
+            index.query(&random(1, 3, 2), 1),
+            Err(PlanningError::Dim { .. })
+        ));
+        assert!(matches!(
+            index.query(&random(1, 2, 2), 11),
+            Err(PlanningError::Param { .. })
+        ));
+        assert!(matches!(
+            index.query_self(10),
+            Err(PlanningError::Param { .. })
+        ));
         let mut bad = p.clone();
         bad.data[3] = f64::NAN;
-        assert!(matches!(KnnIndex::new(&bad), Err(PlanningError::NonFinite(_))));
+        assert!(matches!(
+            KnnIndex::new(&bad),
+            Err(PlanningError::NonFinite(_))
+        ));
         assert!(KnnIndex::with_backend(&random(10, 17, 1), KnnBackend::KdTree).is_err());
     }
 }
