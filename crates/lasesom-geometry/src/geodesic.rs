@@ -62,8 +62,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::metric::{
-    check_codes, decoded_measures, dist, latent_length, reparametrize_equal_spacing,
-    resample_polyline, straight_line, EnergyProblem, Eval,
+    check_codes, cotangent_block, decoded_measures, dist, latent_length,
+    reparametrize_equal_spacing, resample_polyline, straight_line, EnergyProblem, Eval,
 };
 use crate::GeometryError;
 
@@ -159,6 +159,9 @@ pub struct GeodesicConfig {
     /// Reparametrise the result to equal manifold spacing
     /// ([`crate::reparametrize_equal_spacing`], 3 sweeps) before returning.
     pub reparametrize: bool,
+    /// [`solve_geodesics`]: pairs advanced in lock-step with one shared decoder
+    /// batch per round (1: every pair on its own).
+    pub batch_pairs: usize,
 }
 
 impl Default for GeodesicConfig {
@@ -178,6 +181,7 @@ impl Default for GeodesicConfig {
             wolfe_c2: 0.9,
             max_line_search: 40,
             reparametrize: false,
+            batch_pairs: 16,
         }
     }
 }
@@ -335,76 +339,435 @@ fn axpy(x: &[f64], alpha: f64, d: &[f64]) -> Vec<f64> {
     x.iter().zip(d).map(|(a, b)| a + alpha * b).collect()
 }
 
-struct Solver<'a, D: Decoder + ?Sized> {
-    prob: EnergyProblem<'a, D>,
-    cfg: &'a GeodesicConfig,
-    lap: Option<Laplacian>,
-    evaluations: usize,
+/// An in-progress line search.
+struct Search {
+    /// Search direction.
+    d: Vec<f64>,
+    /// `∇Eᵀd` at the current iterate (< 0).
+    dg0: f64,
+    alpha: f64,
+    lo: f64,
+    hi: f64,
+    trials: usize,
+    /// Best point seen that satisfies Armijo but not the curvature condition.
+    best: Option<(Vec<f64>, Eval)>,
+    /// The trial point waiting for its evaluation.
+    xt: Vec<f64>,
+    /// The L-BFGS memory was already dropped once in this iteration.
+    tried_reset: bool,
 }
 
-impl<D: Decoder + ?Sized> Solver<'_, D> {
-    fn eval(&mut self, x: &[f64]) -> Eval {
-        self.evaluations += 1;
-        self.prob.eval(x)
+enum Phase {
+    /// Waiting for the evaluation of the initial curve.
+    Start,
+    /// Waiting for a line-search trial.
+    Search(Search),
+    /// Finished.
+    Done(Termination),
+}
+
+/// One geodesic solve as a state machine: it asks for energy+gradient
+/// evaluations ([`Run::pending`]) and consumes them ([`Run::feed`]), so that a
+/// single solve and a lock-step batch of solves (one decode for all pairs) share
+/// the same logic.
+struct Run<'c> {
+    cfg: &'c GeodesicConfig,
+    k: usize,
+    n: usize,
+    start: Vec<f64>,
+    end: Vec<f64>,
+    curve: Mat,
+    energy_line: f64,
+    length_line: f64,
+    pre: Option<Laplacian>,
+    rule: Laplacian,
+    ell: f64,
+    e_ref: f64,
+    dt: f64,
+    gamma: f64,
+    gd_alpha: f64,
+    x: Vec<f64>,
+    f: Option<Eval>,
+    mem: VecDeque<(Vec<f64>, Vec<f64>, f64)>,
+    it: usize,
+    evaluations: usize,
+    energy_history: Vec<f64>,
+    length_history: Vec<f64>,
+    phase: Phase,
+    t0: Instant,
+    elapsed_s: f64,
+}
+
+impl<'c> Run<'c> {
+    /// Validates the input and builds the initial curve; decodes the straight line
+    /// once (for `E_ref` and the reported line measures).
+    fn new<D: Decoder + ?Sized>(
+        dec: &D,
+        start: &[f64],
+        end: &[f64],
+        init: &Init,
+        cfg: &'c GeodesicConfig,
+    ) -> Result<Self, GeometryError> {
+        let t0 = Instant::now();
+        cfg.validate()?;
+        let k = dec.latent_dim();
+        if start.len() != end.len() {
+            return Err(GeometryError::Dim {
+                what: "end point length (= start length)".into(),
+                expected: start.len(),
+                got: end.len(),
+            });
+        }
+        let ends = Mat {
+            rows: 2,
+            cols: start.len(),
+            data: start.iter().chain(end).copied().collect(),
+        };
+        check_codes(dec, &ends, "endpoints")?;
+        let n = cfg.n_interior;
+        let segments = n + 1;
+        let line = straight_line(start, end, segments);
+        let mut curve = match init {
+            Init::Linear => line.clone(),
+            Init::Path(p) => {
+                check_codes(dec, p, "initial path")?;
+                if p.rows < 2 {
+                    return Err(GeometryError::TooFew {
+                        what: "initial path points".into(),
+                        min: 2,
+                        got: p.rows,
+                    });
+                }
+                let tol = 1e-9 * (1.0 + dist(start, end));
+                for (which, row, want) in
+                    [("first", p.row(0), start), ("last", p.row(p.rows - 1), end)]
+                {
+                    if dist(row, want) > tol {
+                        return Err(GeometryError::EndpointMismatch {
+                            which: which.into(),
+                            expected: want.to_vec(),
+                            got: row.to_vec(),
+                        });
+                    }
+                }
+                if p.rows == n + 2 {
+                    p.clone()
+                } else {
+                    resample_polyline(p, n + 2)?
+                }
+            }
+        };
+        curve.row_mut(0).copy_from_slice(start);
+        curve.row_mut(n + 1).copy_from_slice(end);
+        let line_dec = decoded_measures(&dec.decode(&line));
+        if !line_dec.energy.is_finite() {
+            return Err(GeometryError::DecoderNonFinite {
+                what: "straight line between the endpoints".into(),
+            });
+        }
+        let mut ell = dist(start, end);
+        if ell == 0.0 {
+            ell = latent_length(&curve);
+        }
+        let x = curve.data[k..(n + 1) * k].to_vec();
+        Ok(Self {
+            cfg,
+            k,
+            n,
+            start: start.to_vec(),
+            end: end.to_vec(),
+            curve,
+            energy_line: line_dec.energy,
+            length_line: line_dec.length,
+            pre: (cfg.preconditioner == Preconditioner::Laplacian).then(|| Laplacian::new(n)),
+            rule: Laplacian::new(n),
+            ell,
+            e_ref: line_dec.energy,
+            dt: 1.0 / segments as f64,
+            gamma: 0.0,
+            gd_alpha: 0.0,
+            x,
+            f: None,
+            mem: VecDeque::new(),
+            it: 0,
+            evaluations: 0,
+            energy_history: Vec::new(),
+            length_history: Vec::new(),
+            phase: Phase::Start,
+            t0,
+            elapsed_s: 0.0,
+        })
+    }
+
+    /// The point whose evaluation is needed next, or `None` when finished.
+    fn pending(&self) -> Option<&[f64]> {
+        match &self.phase {
+            Phase::Start => Some(&self.x),
+            Phase::Search(s) => Some(&s.xt),
+            Phase::Done(_) => None,
+        }
     }
 
     fn precondition(&self, v: &mut [f64]) {
-        if let Some(l) = &self.lap {
-            l.solve(v, self.prob.k);
+        if let Some(l) = &self.pre {
+            l.solve(v, self.k);
         }
     }
 
-    fn armijo_ok(&self, f0: &Eval, ft: &Eval, alpha: f64, dg0: f64) -> bool {
-        ft.energy.is_finite()
-            && ft.grad.iter().all(|v| v.is_finite())
-            && ft.energy <= f0.energy + self.cfg.armijo_c1 * alpha * dg0
+    /// `ρ`: flat-model Newton step relative to `ℓ` (module docs).
+    fn grad_rel(&self, g: &[f64]) -> f64 {
+        let mut d = g.to_vec();
+        self.rule.solve(&mut d, self.k);
+        let mx = d
+            .chunks_exact(self.k)
+            .map(|c| dot(c, c))
+            .fold(0.0, f64::max)
+            .sqrt();
+        self.dt * self.ell / (2.0 * self.e_ref) * mx
     }
 
-    /// Armijo backtracking from `alpha`; returns the accepted step.
-    fn backtrack(
-        &mut self,
-        x: &[f64],
-        f: &Eval,
-        d: &[f64],
-        mut alpha: f64,
-    ) -> Option<(f64, Vec<f64>, Eval)> {
-        let dg0 = dot(&f.grad, d);
-        for _ in 0..self.cfg.max_line_search {
-            let xt = axpy(x, alpha, d);
-            let ft = self.eval(&xt);
-            if self.armijo_ok(f, &ft, alpha, dg0) {
-                return Some((alpha, xt, ft));
-            }
-            alpha *= 0.5;
-        }
-        None
+    fn finish(&mut self, reason: Termination) {
+        self.phase = Phase::Done(reason);
+        self.elapsed_s = self.t0.elapsed().as_secs_f64();
     }
 
-    /// Weak-Wolfe line search (Armijo + curvature) from `alpha = 1`.
-    fn wolfe(&mut self, x: &[f64], f: &Eval, d: &[f64]) -> Option<(Vec<f64>, Eval)> {
-        let dg0 = dot(&f.grad, d);
-        let (mut lo, mut hi, mut alpha) = (0.0f64, f64::INFINITY, 1.0f64);
-        let mut best: Option<(Vec<f64>, Eval)> = None;
-        for _ in 0..self.cfg.max_line_search {
-            let xt = axpy(x, alpha, d);
-            let ft = self.eval(&xt);
-            if !self.armijo_ok(f, &ft, alpha, dg0) {
-                hi = alpha;
-            } else if dot(&ft.grad, d) < self.cfg.wolfe_c2 * dg0 {
-                lo = alpha;
-                if best.as_ref().is_none_or(|b| ft.energy <= b.1.energy) {
-                    best = Some((xt, ft));
+    /// Consumes the evaluation of [`Self::pending`].
+    fn feed(&mut self, e: Eval) -> Result<(), GeometryError> {
+        self.evaluations += 1;
+        match std::mem::replace(&mut self.phase, Phase::Start) {
+            Phase::Start => {
+                if !e.energy.is_finite() || e.grad.iter().any(|v| !v.is_finite()) {
+                    return Err(GeometryError::DecoderNonFinite {
+                        what: "initial curve".into(),
+                    });
                 }
-            } else {
-                return Some((xt, ft));
+                if self.e_ref <= 0.0 {
+                    self.e_ref = e.energy;
+                }
+                // flat-decoder curvature a² = 2 E_ref / ℓ²: Hessian (a²/δt) T, λ_max(T) < 4
+                let e_ref = self.e_ref;
+                self.gamma = match self.cfg.preconditioner {
+                    Preconditioner::Laplacian => self.dt * self.ell * self.ell / (2.0 * e_ref),
+                    Preconditioner::None => self.dt * self.ell * self.ell / (8.0 * e_ref),
+                };
+                self.gd_alpha = self.gamma / 1.5;
+                self.energy_history.push(e.energy);
+                self.length_history.push(e.length);
+                self.f = Some(e);
+                self.begin_iteration(false);
             }
-            alpha = if hi.is_finite() {
-                0.5 * (lo + hi)
-            } else {
-                2.0 * alpha
-            };
+            Phase::Search(s) => self.line_search(s, e),
+            Phase::Done(r) => self.phase = Phase::Done(r),
         }
-        best
+        Ok(())
+    }
+
+    /// Termination tests, then the next search direction and first trial.
+    fn begin_iteration(&mut self, tried_reset: bool) {
+        let cfg = self.cfg;
+        let f = self.f.as_ref().expect("evaluated");
+        if !(self.e_ref > 0.0 && self.e_ref.is_finite() && self.ell > 0.0) {
+            return self.finish(Termination::Degenerate);
+        }
+        let g2 = dot(&f.grad, &f.grad);
+        if cfg.grad_tol_abs.is_some_and(|eps| g2 < eps) {
+            return self.finish(Termination::GradientAbsolute);
+        }
+        if self.grad_rel(&f.grad) < cfg.grad_tol_rel {
+            return self.finish(Termination::GradientRelative);
+        }
+        let (w, it) = (cfg.energy_window, self.it);
+        if w > 0
+            && it >= w
+            && self.energy_history[it - w] - f.energy <= cfg.energy_rel_tol * f.energy.abs()
+        {
+            return self.finish(Termination::EnergyChange);
+        }
+        if it >= cfg.max_iterations {
+            return self.finish(Termination::MaxIterations);
+        }
+        if cfg
+            .time_limit_s
+            .is_some_and(|t| self.t0.elapsed().as_secs_f64() >= t)
+        {
+            return self.finish(Termination::TimeLimit);
+        }
+        let (d, alpha) = match cfg.method {
+            Method::GradientDescent => {
+                let mut d: Vec<f64> = f.grad.iter().map(|v| -v).collect();
+                self.precondition(&mut d);
+                (d, self.gd_alpha * 1.5)
+            }
+            Method::Lbfgs => {
+                let mut d = self.lbfgs_direction(&f.grad);
+                if dot(&d, &f.grad) >= 0.0 {
+                    self.mem.clear();
+                    d = self.lbfgs_direction(&f.grad);
+                }
+                (d, 1.0)
+            }
+        };
+        let dg0 = dot(&f.grad, &d);
+        if dg0 >= 0.0 || dg0.is_nan() {
+            // zero (or non-finite) gradient direction: nothing left to decrease
+            return self.finish(Termination::NoDescent);
+        }
+        let xt = axpy(&self.x, alpha, &d);
+        self.phase = Phase::Search(Search {
+            d,
+            dg0,
+            alpha,
+            lo: 0.0,
+            hi: f64::INFINITY,
+            trials: 0,
+            best: None,
+            xt,
+            tried_reset,
+        });
+    }
+
+    /// Two-loop recursion: `−H ∇E` with `H₀ = γ P⁻¹`.
+    fn lbfgs_direction(&self, g: &[f64]) -> Vec<f64> {
+        let mut q = g.to_vec();
+        let mut alphas = vec![0.0; self.mem.len()];
+        for (i, (s, y, rho)) in self.mem.iter().enumerate().rev() {
+            let a = rho * dot(s, &q);
+            alphas[i] = a;
+            for (qj, yj) in q.iter_mut().zip(y) {
+                *qj -= a * yj;
+            }
+        }
+        self.precondition(&mut q);
+        for v in &mut q {
+            *v *= self.gamma;
+        }
+        for (i, (s, y, rho)) in self.mem.iter().enumerate() {
+            let b = rho * dot(y, &q);
+            for (qj, sj) in q.iter_mut().zip(s) {
+                *qj += (alphas[i] - b) * sj;
+            }
+        }
+        for v in &mut q {
+            *v = -*v;
+        }
+        q
+    }
+
+    /// One line-search step with the evaluation `ft` of the trial `s.xt`:
+    /// Armijo backtracking (gradient descent) or weak Wolfe (L-BFGS).
+    fn line_search(&mut self, mut s: Search, ft: Eval) {
+        let cfg = self.cfg;
+        let f = self.f.as_ref().expect("evaluated");
+        s.trials += 1;
+        let armijo = ft.energy.is_finite()
+            && ft.grad.iter().all(|v| v.is_finite())
+            && ft.energy <= f.energy + cfg.armijo_c1 * s.alpha * s.dg0;
+        match cfg.method {
+            Method::GradientDescent => {
+                if armijo {
+                    self.gd_alpha = s.alpha;
+                    return self.accept(s.xt, ft);
+                }
+                s.alpha *= 0.5;
+            }
+            Method::Lbfgs => {
+                if !armijo {
+                    s.hi = s.alpha;
+                } else if dot(&ft.grad, &s.d) < cfg.wolfe_c2 * s.dg0 {
+                    s.lo = s.alpha;
+                    if s.best.as_ref().is_none_or(|b| ft.energy <= b.1.energy) {
+                        s.best = Some((std::mem::take(&mut s.xt), ft));
+                    }
+                } else {
+                    return self.accept(s.xt, ft);
+                }
+                s.alpha = if s.hi.is_finite() {
+                    0.5 * (s.lo + s.hi)
+                } else {
+                    2.0 * s.alpha
+                };
+            }
+        }
+        if s.trials >= cfg.max_line_search {
+            if let Some((xb, fb)) = s.best {
+                return self.accept(xb, fb);
+            }
+            if cfg.method == Method::Lbfgs && !s.tried_reset && !self.mem.is_empty() {
+                self.mem.clear();
+                return self.begin_iteration(true);
+            }
+            return self.finish(Termination::NoDescent);
+        }
+        s.xt = axpy(&self.x, s.alpha, &s.d);
+        self.phase = Phase::Search(s);
+    }
+
+    fn accept(&mut self, xt: Vec<f64>, ft: Eval) {
+        let f = self.f.take().expect("evaluated");
+        if self.cfg.method == Method::Lbfgs {
+            let s: Vec<f64> = xt.iter().zip(&self.x).map(|(a, b)| a - b).collect();
+            let y: Vec<f64> = ft.grad.iter().zip(&f.grad).map(|(a, b)| a - b).collect();
+            let sy = dot(&s, &y);
+            let yy = dot(&y, &y);
+            if sy > 1e-10 * dot(&s, &s).sqrt() * yy.sqrt() {
+                let mut py = y.clone();
+                self.precondition(&mut py);
+                self.gamma = sy / dot(&y, &py);
+                if self.mem.len() == self.cfg.lbfgs_memory {
+                    self.mem.pop_front();
+                }
+                self.mem.push_back((s, y, 1.0 / sy));
+            }
+        }
+        self.x = xt;
+        self.it += 1;
+        self.energy_history.push(ft.energy);
+        self.length_history.push(ft.length);
+        self.f = Some(ft);
+        self.begin_iteration(false);
+    }
+
+    /// The result (after the optional reparametrisation).
+    fn into_geodesic<D: Decoder + ?Sized>(mut self, dec: &D) -> Result<Geodesic, GeometryError> {
+        let reason = match self.phase {
+            Phase::Done(r) => r,
+            _ => unreachable!("into_geodesic before the run finished"),
+        };
+        let f = self.f.take().expect("evaluated");
+        let (k, n) = (self.k, self.n);
+        self.curve.data[k..(n + 1) * k].copy_from_slice(&self.x);
+        let degenerate = reason == Termination::Degenerate;
+        let grad_rel = if degenerate {
+            0.0
+        } else {
+            self.grad_rel(&f.grad)
+        };
+        let (mut energy, mut length) = (f.energy, f.length);
+        if self.cfg.reparametrize {
+            self.curve = reparametrize_equal_spacing(dec, &self.curve, 3)?;
+            let d = decoded_measures(&dec.decode(&self.curve));
+            energy = d.energy;
+            length = d.length;
+        }
+        Ok(Geodesic {
+            path: self.curve,
+            energy,
+            length,
+            energy_line: self.energy_line,
+            length_line: self.length_line,
+            energy_history: self.energy_history,
+            length_history: self.length_history,
+            iterations: self.it,
+            reason,
+            evaluations: self.evaluations,
+            grad_sq_sum: dot(&f.grad, &f.grad),
+            grad_rel,
+            elapsed_s: if self.cfg.reparametrize {
+                self.t0.elapsed().as_secs_f64()
+            } else {
+                self.elapsed_s
+            },
+        })
     }
 }
 
@@ -427,260 +790,25 @@ pub fn solve_geodesic<D: Decoder + ?Sized>(
     init: &Init,
     cfg: &GeodesicConfig,
 ) -> Result<Geodesic, GeometryError> {
-    let t0 = Instant::now();
-    cfg.validate()?;
-    let k = dec.latent_dim();
-    if start.len() != end.len() {
-        return Err(GeometryError::Dim {
-            what: "end point length (= start length)".into(),
-            expected: start.len(),
-            got: end.len(),
-        });
+    let mut run = Run::new(dec, start, end, init, cfg)?;
+    let prob = EnergyProblem::new(dec, start, end, cfg.n_interior);
+    while let Some(x) = run.pending() {
+        let e = prob.eval(x);
+        run.feed(e)?;
     }
-    let ends = Mat {
-        rows: 2,
-        cols: start.len(),
-        data: start.iter().chain(end).copied().collect(),
-    };
-    check_codes(dec, &ends, "endpoints")?;
-    let n = cfg.n_interior;
-    let segments = n + 1;
-    let line = straight_line(start, end, segments);
-    let mut curve = match init {
-        Init::Linear => line.clone(),
-        Init::Path(p) => {
-            check_codes(dec, p, "initial path")?;
-            if p.rows < 2 {
-                return Err(GeometryError::TooFew {
-                    what: "initial path points".into(),
-                    min: 2,
-                    got: p.rows,
-                });
-            }
-            let tol = 1e-9 * (1.0 + dist(start, end));
-            for (which, row, want) in [("first", p.row(0), start), ("last", p.row(p.rows - 1), end)]
-            {
-                if dist(row, want) > tol {
-                    return Err(GeometryError::EndpointMismatch {
-                        which: which.into(),
-                        expected: want.to_vec(),
-                        got: row.to_vec(),
-                    });
-                }
-            }
-            if p.rows == n + 2 {
-                p.clone()
-            } else {
-                resample_polyline(p, n + 2)?
-            }
-        }
-    };
-    curve.row_mut(0).copy_from_slice(start);
-    curve.row_mut(n + 1).copy_from_slice(end);
-
-    let line_dec = decoded_measures(&dec.decode(&line));
-    if !line_dec.energy.is_finite() {
-        return Err(GeometryError::DecoderNonFinite {
-            what: "straight line between the endpoints".into(),
-        });
-    }
-    let prob = EnergyProblem::new(dec, start, end, n);
-    let mut solver = Solver {
-        prob,
-        cfg,
-        lap: (cfg.preconditioner == Preconditioner::Laplacian).then(|| Laplacian::new(n)),
-        evaluations: 0,
-    };
-    let mut x = curve.data[k..(n + 1) * k].to_vec();
-    let mut f = solver.eval(&x);
-    if !f.energy.is_finite() || f.grad.iter().any(|v| !v.is_finite()) {
-        return Err(GeometryError::DecoderNonFinite {
-            what: "initial curve".into(),
-        });
-    }
-
-    // scales of the stopping rule and of the first step
-    let mut ell = dist(start, end);
-    if ell == 0.0 {
-        ell = latent_length(&curve);
-    }
-    let e_ref = if line_dec.energy > 0.0 {
-        line_dec.energy
-    } else {
-        f.energy
-    };
-    let dt = 1.0 / segments as f64;
-    let lap_rule = Laplacian::new(n);
-    let grad_rel = |g: &[f64]| {
-        let mut d = g.to_vec();
-        lap_rule.solve(&mut d, k);
-        let mx = d
-            .chunks_exact(k)
-            .map(|c| dot(c, c))
-            .fold(0.0, f64::max)
-            .sqrt();
-        dt * ell / (2.0 * e_ref) * mx
-    };
-    // flat-decoder curvature a² = 2 E_ref / ℓ²: Hessian (a²/δt) T, λ_max(T) < 4
-    let gamma0 = match cfg.preconditioner {
-        Preconditioner::Laplacian => dt * ell * ell / (2.0 * e_ref),
-        Preconditioner::None => dt * ell * ell / (8.0 * e_ref),
-    };
-
-    let mut energy_history = vec![f.energy];
-    let mut length_history = vec![f.length];
-    let mut mem: VecDeque<(Vec<f64>, Vec<f64>, f64)> = VecDeque::new();
-    let mut gamma = gamma0;
-    let mut gd_alpha = gamma0 / 1.5;
-    let mut it = 0usize;
-    let degenerate = e_ref <= 0.0 || ell <= 0.0 || !e_ref.is_finite();
-    let reason = loop {
-        if degenerate {
-            break Termination::Degenerate;
-        }
-        let g2 = dot(&f.grad, &f.grad);
-        if let Some(eps) = cfg.grad_tol_abs {
-            if g2 < eps {
-                break Termination::GradientAbsolute;
-            }
-        }
-        if grad_rel(&f.grad) < cfg.grad_tol_rel {
-            break Termination::GradientRelative;
-        }
-        let w = cfg.energy_window;
-        if w > 0
-            && it >= w
-            && energy_history[it - w] - f.energy <= cfg.energy_rel_tol * f.energy.abs()
-        {
-            break Termination::EnergyChange;
-        }
-        if it >= cfg.max_iterations {
-            break Termination::MaxIterations;
-        }
-        if cfg
-            .time_limit_s
-            .is_some_and(|t| t0.elapsed().as_secs_f64() >= t)
-        {
-            break Termination::TimeLimit;
-        }
-        let step = match cfg.method {
-            Method::GradientDescent => {
-                let mut d: Vec<f64> = f.grad.iter().map(|v| -v).collect();
-                solver.precondition(&mut d);
-                solver
-                    .backtrack(&x, &f, &d, gd_alpha * 1.5)
-                    .map(|(a, xt, ft)| {
-                        gd_alpha = a;
-                        (xt, ft)
-                    })
-            }
-            Method::Lbfgs => {
-                let mut tried_reset = false;
-                loop {
-                    let d = lbfgs_direction(&solver, &mem, &f.grad, gamma);
-                    let d = if dot(&d, &f.grad) < 0.0 {
-                        d
-                    } else {
-                        mem.clear();
-                        lbfgs_direction(&solver, &mem, &f.grad, gamma)
-                    };
-                    match solver.wolfe(&x, &f, &d) {
-                        Some(s) => break Some(s),
-                        None if !tried_reset && !mem.is_empty() => {
-                            mem.clear();
-                            tried_reset = true;
-                        }
-                        None => break None,
-                    }
-                }
-            }
-        };
-        let Some((xt, ft)) = step else {
-            break Termination::NoDescent;
-        };
-        if cfg.method == Method::Lbfgs {
-            let s: Vec<f64> = xt.iter().zip(&x).map(|(a, b)| a - b).collect();
-            let y: Vec<f64> = ft.grad.iter().zip(&f.grad).map(|(a, b)| a - b).collect();
-            let sy = dot(&s, &y);
-            let yy = dot(&y, &y);
-            if sy > 1e-10 * dot(&s, &s).sqrt() * yy.sqrt() {
-                let mut py = y.clone();
-                solver.precondition(&mut py);
-                gamma = sy / dot(&y, &py);
-                if mem.len() == cfg.lbfgs_memory {
-                    mem.pop_front();
-                }
-                mem.push_back((s, y, 1.0 / sy));
-            }
-        }
-        x = xt;
-        f = ft;
-        it += 1;
-        energy_history.push(f.energy);
-        length_history.push(f.length);
-    };
-
-    curve.data[k..(n + 1) * k].copy_from_slice(&x);
-    let g2 = dot(&f.grad, &f.grad);
-    let (mut energy, mut length) = (f.energy, f.length);
-    if cfg.reparametrize {
-        curve = reparametrize_equal_spacing(dec, &curve, 3)?;
-        let d = decoded_measures(&dec.decode(&curve));
-        energy = d.energy;
-        length = d.length;
-    }
-    Ok(Geodesic {
-        path: curve,
-        energy,
-        length,
-        energy_line: line_dec.energy,
-        length_line: line_dec.length,
-        energy_history,
-        length_history,
-        iterations: it,
-        reason,
-        evaluations: solver.evaluations,
-        grad_sq_sum: g2,
-        grad_rel: if degenerate { 0.0 } else { grad_rel(&f.grad) },
-        elapsed_s: t0.elapsed().as_secs_f64(),
-    })
+    run.into_geodesic(dec)
 }
 
-/// Two-loop recursion: `−H ∇E` with `H₀ = γ P⁻¹`.
-fn lbfgs_direction<D: Decoder + ?Sized>(
-    solver: &Solver<'_, D>,
-    mem: &VecDeque<(Vec<f64>, Vec<f64>, f64)>,
-    g: &[f64],
-    gamma: f64,
-) -> Vec<f64> {
-    let mut q = g.to_vec();
-    let mut alphas = vec![0.0; mem.len()];
-    for (i, (s, y, rho)) in mem.iter().enumerate().rev() {
-        let a = rho * dot(s, &q);
-        alphas[i] = a;
-        for (qj, yj) in q.iter_mut().zip(y) {
-            *qj -= a * yj;
-        }
-    }
-    solver.precondition(&mut q);
-    for v in &mut q {
-        *v *= gamma;
-    }
-    for (i, (s, y, rho)) in mem.iter().enumerate() {
-        let b = rho * dot(y, &q);
-        for (qj, sj) in q.iter_mut().zip(s) {
-            *qj += (alphas[i] - b) * sj;
-        }
-    }
-    for v in &mut q {
-        *v = -*v;
-    }
-    q
-}
-
-/// Solves many geodesics in parallel (rayon, one pair per task; the decoder is
-/// shared, it is `Sync`). Results are in the order of `problems`; one bad pair
-/// gives an `Err` in its slot without affecting the others.
+/// Solves many geodesics. Pairs are grouped in chunks of
+/// [`GeodesicConfig::batch_pairs`] that advance in **lock-step**: every round,
+/// the pending evaluations of all unfinished pairs of a chunk go through the
+/// decoder as **one** batch (one `decode_and_pullback` of up to
+/// `batch_pairs · n_interior` codes: big GEMMs instead of many small ones);
+/// chunks run in parallel on rayon threads (the decoder is `Sync`). Each pair
+/// follows exactly the iterations of [`solve_geodesic`] (same results, up to the
+/// decoder's rounding when a row's value depends on the batch size). Results are
+/// in the order of `problems`; a bad pair gives an `Err` in its slot without
+/// affecting the others.
 ///
 /// # Errors
 /// Per problem, as [`solve_geodesic`].
@@ -689,9 +817,89 @@ pub fn solve_geodesics<D: Decoder + ?Sized>(
     problems: &[GeodesicProblem],
     cfg: &GeodesicConfig,
 ) -> Vec<Result<Geodesic, GeometryError>> {
-    problems
-        .par_iter()
-        .map(|p| solve_geodesic(dec, &p.start, &p.end, &p.init, cfg))
+    let chunk = cfg.batch_pairs.max(1);
+    let chunks: Vec<Vec<Result<Geodesic, GeometryError>>> = problems
+        .par_chunks(chunk)
+        .map(|c| solve_lockstep(dec, c, cfg))
+        .collect();
+    chunks.into_iter().flatten().collect()
+}
+
+/// Lock-step solve of a few pairs with shared decoder batches.
+fn solve_lockstep<D: Decoder + ?Sized>(
+    dec: &D,
+    problems: &[GeodesicProblem],
+    cfg: &GeodesicConfig,
+) -> Vec<Result<Geodesic, GeometryError>> {
+    let mut out: Vec<Option<Result<Geodesic, GeometryError>>> =
+        (0..problems.len()).map(|_| None).collect();
+    let mut runs: Vec<(usize, Run<'_>)> = Vec::new();
+    for (i, p) in problems.iter().enumerate() {
+        match Run::new(dec, &p.start, &p.end, &p.init, cfg) {
+            Ok(r) => runs.push((i, r)),
+            Err(e) => out[i] = Some(Err(e)),
+        }
+    }
+    if !runs.is_empty() {
+        // decoded endpoints of every pair, in one decode
+        let k = dec.latent_dim();
+        let mut ends = Mat::zeros(2 * runs.len(), k);
+        for (j, (_, r)) in runs.iter().enumerate() {
+            ends.row_mut(2 * j).copy_from_slice(&r.start);
+            ends.row_mut(2 * j + 1).copy_from_slice(&r.end);
+        }
+        let g_ends = dec.decode(&ends);
+        let n = cfg.n_interior;
+        loop {
+            let active: Vec<usize> = (0..runs.len())
+                .filter(|&j| runs[j].1.pending().is_some())
+                .collect();
+            if active.is_empty() {
+                break;
+            }
+            let mut z = Mat::zeros(active.len() * n, k);
+            for (b, &j) in active.iter().enumerate() {
+                z.data[b * n * k..(b + 1) * n * k]
+                    .copy_from_slice(runs[j].1.pending().expect("active"));
+            }
+            let mut el = vec![(0.0, 0.0); active.len()];
+            let mut cot = |y: &Mat| -> Mat {
+                let dim = y.cols;
+                let mut v = Mat::zeros(y.rows, dim);
+                for (b, &j) in active.iter().enumerate() {
+                    let block = b * n * dim..(b + 1) * n * dim;
+                    el[b] = cotangent_block(
+                        g_ends.row(2 * j),
+                        g_ends.row(2 * j + 1),
+                        &y.data[block.clone()],
+                        n,
+                        dim,
+                        &mut v.data[block],
+                    );
+                }
+                v
+            };
+            let (_y, g) = dec.decode_and_pullback(&z, &mut cot);
+            for (b, &j) in active.iter().enumerate() {
+                let e = Eval {
+                    energy: el[b].0,
+                    length: el[b].1,
+                    grad: g.data[b * n * k..(b + 1) * n * k].to_vec(),
+                };
+                if let Err(err) = runs[j].1.feed(e) {
+                    runs[j].1.finish(Termination::NoDescent);
+                    out[runs[j].0] = Some(Err(err));
+                }
+            }
+        }
+        for (i, r) in runs {
+            if out[i].is_none() {
+                out[i] = Some(r.into_geodesic(dec));
+            }
+        }
+    }
+    out.into_iter()
+        .map(|r| r.expect("every problem has a result"))
         .collect()
 }
 

@@ -305,36 +305,10 @@ impl<'a, D: Decoder + ?Sized> EnergyProblem<'a, D> {
     /// row-major): one decode and one pull-back.
     pub fn eval(&self, x: &[f64]) -> Eval {
         let n = self.n;
-        let inv_dt = (n + 1) as f64;
-        let (gs, ge) = (&self.g_start, &self.g_end);
-        let mut energy = 0.0;
-        let mut length = 0.0;
+        let mut el = (0.0, 0.0);
         let mut cot = |y: &Mat| -> Mat {
-            let dim = y.cols;
-            let mut v = Mat::zeros(n, dim);
-            for s in 0..=n {
-                let a: &[f64] = if s == 0 { gs } else { y.row(s - 1) };
-                let b: &[f64] = if s == n { ge } else { y.row(s) };
-                let mut d2 = 0.0;
-                if s < n {
-                    let vb = &mut v.data[s * dim..(s + 1) * dim];
-                    for ((o, &bj), &aj) in vb.iter_mut().zip(b).zip(a) {
-                        let d = bj - aj;
-                        d2 += d * d;
-                        *o += inv_dt * d;
-                    }
-                } else {
-                    d2 = b.iter().zip(a).map(|(bj, aj)| (bj - aj) * (bj - aj)).sum();
-                }
-                if s > 0 {
-                    let va = &mut v.data[(s - 1) * dim..s * dim];
-                    for ((o, &bj), &aj) in va.iter_mut().zip(b).zip(a) {
-                        *o -= inv_dt * (bj - aj);
-                    }
-                }
-                energy += 0.5 * inv_dt * d2;
-                length += d2.sqrt();
-            }
+            let mut v = Mat::zeros(n, y.cols);
+            el = cotangent_block(&self.g_start, &self.g_end, &y.data, n, y.cols, &mut v.data);
             v
         };
         let z = Mat {
@@ -344,11 +318,57 @@ impl<'a, D: Decoder + ?Sized> EnergyProblem<'a, D> {
         };
         let (_y, g) = self.dec.decode_and_pullback(&z, &mut cot);
         Eval {
-            energy,
-            length,
+            energy: el.0,
+            length: el.1,
             grad: g.data,
         }
     }
+}
+
+/// For one curve with decoded endpoints `gs`, `ge` and decoded interior points
+/// `y` (`n × dim`): writes `∂E/∂g_i = (1/δt)(2g_i − g_{i−1} − g_{i+1})` into `v`
+/// (`n × dim`, overwritten) and returns `(E, L)`.
+pub(crate) fn cotangent_block(
+    gs: &[f64],
+    ge: &[f64],
+    y: &[f64],
+    n: usize,
+    dim: usize,
+    v: &mut [f64],
+) -> (f64, f64) {
+    let inv_dt = (n + 1) as f64;
+    v.fill(0.0);
+    let (mut energy, mut length) = (0.0, 0.0);
+    for s in 0..=n {
+        let a: &[f64] = if s == 0 {
+            gs
+        } else {
+            &y[(s - 1) * dim..s * dim]
+        };
+        let b: &[f64] = if s == n {
+            ge
+        } else {
+            &y[s * dim..(s + 1) * dim]
+        };
+        let mut d2 = 0.0;
+        if s < n {
+            for ((o, &bj), &aj) in v[s * dim..(s + 1) * dim].iter_mut().zip(b).zip(a) {
+                let d = bj - aj;
+                d2 += d * d;
+                *o += inv_dt * d;
+            }
+        } else {
+            d2 = b.iter().zip(a).map(|(bj, aj)| (bj - aj) * (bj - aj)).sum();
+        }
+        if s > 0 {
+            for ((o, &bj), &aj) in v[(s - 1) * dim..s * dim].iter_mut().zip(b).zip(a) {
+                *o -= inv_dt * (bj - aj);
+            }
+        }
+        energy += 0.5 * inv_dt * d2;
+        length += d2.sqrt();
+    }
+    (energy, length)
 }
 
 /// The discrete energy of a curve and its gradient with respect to every

@@ -759,7 +759,7 @@ fn bad_input_gives_errors() {
 fn batch_equals_sequential() {
     let dec = bump();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let problems: Vec<GeodesicProblem> = (0..12)
+    let mut problems: Vec<GeodesicProblem> = (0..12)
         .map(|i| {
             let start = vec![rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
             let end = vec![rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
@@ -770,26 +770,61 @@ fn batch_equals_sequential() {
             };
             GeodesicProblem { start, end, init }
         })
-        .chain(std::iter::once(GeodesicProblem {
+        .collect();
+    // a bad pair in the middle only spoils its own slot
+    problems.insert(
+        6,
+        GeodesicProblem {
             start: vec![0.0],
             end: vec![1.0],
             init: Init::Linear,
-        }))
-        .collect();
-    let cfg = GeodesicConfig {
+        },
+    );
+    let base = GeodesicConfig {
         n_interior: 15,
         ..GeodesicConfig::default()
     };
-    let batch = solve_geodesics(&dec, &problems, &cfg);
-    assert_eq!(batch.len(), 13);
-    for (p, r) in problems.iter().zip(&batch).take(12) {
-        let s = solve_geodesic(&dec, &p.start, &p.end, &p.init, &cfg).unwrap();
-        let r = r.as_ref().unwrap();
-        assert_eq!(r.path, s.path);
-        assert_eq!(r.energy_history, s.energy_history);
-        assert!(r.length <= r.length_line + 1e-12);
+    let sequential: Vec<_> = problems
+        .iter()
+        .map(|p| solve_geodesic(&dec, &p.start, &p.end, &p.init, &base))
+        .collect();
+    for (method, batch_pairs) in [
+        (Method::Lbfgs, 1),
+        (Method::Lbfgs, 5),
+        (Method::Lbfgs, 16),
+        (Method::GradientDescent, 4),
+    ] {
+        let cfg = GeodesicConfig {
+            method,
+            batch_pairs,
+            max_iterations: 20_000,
+            ..base.clone()
+        };
+        let sequential: Vec<_> = if method == Method::Lbfgs {
+            sequential.clone()
+        } else {
+            problems
+                .iter()
+                .map(|p| solve_geodesic(&dec, &p.start, &p.end, &p.init, &cfg))
+                .collect()
+        };
+        let batch = solve_geodesics(&dec, &problems, &cfg);
+        assert_eq!(batch.len(), 13);
+        for (i, (s, r)) in sequential.iter().zip(&batch).enumerate() {
+            if i == 6 {
+                assert!(matches!(r, Err(GeometryError::Dim { .. })), "{r:?}");
+                continue;
+            }
+            let (s, r) = (s.as_ref().unwrap(), r.as_ref().unwrap());
+            assert_eq!(r.path, s.path, "pair {i}, batch_pairs {batch_pairs}");
+            assert_eq!(r.energy_history, s.energy_history);
+            assert_eq!(
+                (r.iterations, r.evaluations, r.reason),
+                (s.iterations, s.evaluations, s.reason)
+            );
+            assert!(r.length <= r.length_line + 1e-12);
+        }
     }
-    assert!(batch[12].is_err());
 }
 
 #[test]
