@@ -308,6 +308,31 @@ fn main() {
                 Value::Null,
             );
 
+            // --- one geodesic energy-gradient evaluation: decode N codes, cotangent
+            // from the decoded batch, one pullback (reuses the forward cache)
+            for n in [10usize, 50] {
+                let z = Mat {
+                    rows: n,
+                    cols: 64,
+                    data: z256.data[..n * 64].to_vec(),
+                };
+                let st = bench(reps(41), || {
+                    pn.decode_and_pullback(&z, &mut |x: &Mat| {
+                        let mut v = x.clone();
+                        v.data.iter_mut().for_each(|e| *e *= 2.0);
+                        v
+                    })
+                });
+                emit(
+                    &format!("PointNet decoder 64->1536, {n} codes"),
+                    "decode_and_pullback (one fused forward + backward)",
+                    &st,
+                    json!({}),
+                    Value::Null,
+                    Value::Null,
+                );
+            }
+
             // --- decode throughput
             let st = bench(reps(21), || pn.decode(&z256));
             emit(

@@ -2,8 +2,6 @@
 //! AVX-512 kernels, single-threaded here: we parallelise with rayon) and
 //! the row-parallel split used when one product is big and the batch is small.
 
-use rayon::prelude::*;
-
 /// A borrowed strided `rows × cols` view: entry `(i, j)` is `data[i * rs + j * cs]`.
 #[derive(Clone, Copy)]
 pub(crate) struct View<'a> {
@@ -37,15 +35,6 @@ impl<'a> View<'a> {
         }
     }
 
-    /// Rows `start..start + len` of this view.
-    fn rows_slice(self, start: usize, len: usize) -> Self {
-        Self {
-            data: &self.data[start * self.rs..],
-            rows: len,
-            ..self
-        }
-    }
-
     fn check(&self) {
         if self.rows > 0 && self.cols > 0 {
             let last = (self.rows - 1) * self.rs + (self.cols - 1) * self.cs;
@@ -59,6 +48,10 @@ impl<'a> View<'a> {
 /// # Panics
 /// If the dimensions disagree or a view reaches outside its slice (internal bug).
 pub(crate) fn gemm(a: View<'_>, b: View<'_>, beta: f64, c: &mut [f64]) {
+    gemm_with(a, b, beta, c, gemm::Parallelism::None);
+}
+
+fn gemm_with(a: View<'_>, b: View<'_>, beta: f64, c: &mut [f64], par: gemm::Parallelism) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     assert_eq!(b.rows, k, "gemm: inner dimensions");
     assert_eq!(c.len(), m * n, "gemm: output size");
@@ -99,7 +92,7 @@ pub(crate) fn gemm(a: View<'_>, b: View<'_>, beta: f64, c: &mut [f64]) {
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            par,
         );
     }
 }
@@ -107,25 +100,18 @@ pub(crate) fn gemm(a: View<'_>, b: View<'_>, beta: f64, c: &mut [f64]) {
 /// Multiply-adds below which a product is not worth splitting across threads.
 const PAR_MIN_FMA: usize = 1 << 21;
 
-/// As [`gemm`], but splits the rows of `A`/`C` across rayon threads when
-/// `parallel` is set and the product is big enough to pay for it.
+/// As [`gemm`], but lets the `gemm` crate split the product across the current
+/// rayon pool when `parallel` is set and the product is big enough to pay for it
+/// (it splits along the output columns too, which is what helps a small batch:
+/// each thread then streams only part of the weight matrix).
 pub(crate) fn gemm_par(a: View<'_>, b: View<'_>, beta: f64, c: &mut [f64], parallel: bool) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let threads = rayon::current_num_threads();
-    if !parallel || threads < 2 || m * k * n < PAR_MIN_FMA || m < 32 {
+    if !parallel || threads < 2 || m * k * n < PAR_MIN_FMA {
         gemm(a, b, beta, c);
-        return;
+    } else {
+        gemm_with(a, b, beta, c, gemm::Parallelism::Rayon(threads));
     }
-    // a few chunks per thread for load balance, rows a multiple of 8 (kernel height)
-    let chunks = (threads * 2).min(m / 16).max(1);
-    let rows_per = m.div_ceil(chunks).div_ceil(8) * 8;
-    c.par_chunks_mut(rows_per * n)
-        .enumerate()
-        .for_each(|(ci, cc)| {
-            let start = ci * rows_per;
-            let len = cc.len() / n;
-            gemm(a.rows_slice(start, len), b, beta, cc);
-        });
 }
 
 #[cfg(test)]

@@ -5,7 +5,7 @@ use lasesom_core::Mat;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::gemm::{gemm, gemm_par, View};
+use crate::gemm::{gemm_par, View};
 use crate::layer::Layer;
 use crate::NnError;
 
@@ -416,12 +416,14 @@ impl Mlp {
     }
 
     /// Forward pass of `rows` rows `x` into `out`; fills the derivative slots when given.
+    /// `par`: let big products use the whole rayon pool (a batch run as one block).
     fn forward_rows(
         &self,
         x: &[f64],
         rows: usize,
         out: &mut [f64],
         mut derivs: Option<&mut Vec<&mut [f64]>>,
+        par: bool,
     ) {
         let mut buf: Option<Vec<f64>> = None;
         let mut width = self.input_dim;
@@ -433,11 +435,12 @@ impl Mlp {
                     for _ in 0..rows {
                         next.extend_from_slice(b);
                     }
-                    gemm(
+                    gemm_par(
                         View::row_major(src, rows, *inp),
                         View::transposed(w, *o, *inp),
                         1.0,
                         &mut next,
+                        par,
                     );
                     buf = Some(next);
                     width = *o;
@@ -475,11 +478,11 @@ impl Mlp {
         let mut out = vec![0.0; n * d];
         let rp = self.rows_per_block(n);
         if rp >= n {
-            self.forward_rows(&z.data, n, &mut out, None);
+            self.forward_rows(&z.data, n, &mut out, None, true);
         } else {
             out.par_chunks_mut(rp * d)
                 .zip(z.data.par_chunks(rp * k))
-                .for_each(|(o, x)| self.forward_rows(x, x.len() / k, o, None));
+                .for_each(|(o, x)| self.forward_rows(x, x.len() / k, o, None, false));
         }
         Mat {
             rows: n,
@@ -503,7 +506,7 @@ impl Mlp {
         let rp = self.rows_per_block(n);
         if rp >= n {
             let mut ds: Vec<&mut [f64]> = derivs.iter_mut().map(Vec::as_mut_slice).collect();
-            self.forward_rows(&z.data, n, &mut out, Some(&mut ds));
+            self.forward_rows(&z.data, n, &mut out, Some(&mut ds), true);
         } else {
             let blocks = n.div_ceil(rp);
             let mut per: Vec<Vec<&mut [f64]>> = (0..blocks).map(|_| Vec::new()).collect();
@@ -515,7 +518,9 @@ impl Mlp {
             out.par_chunks_mut(rp * d)
                 .zip(z.data.par_chunks(rp * k))
                 .zip(per.into_par_iter())
-                .for_each(|((o, x), mut ds)| self.forward_rows(x, x.len() / k, o, Some(&mut ds)));
+                .for_each(|((o, x), mut ds)| {
+                    self.forward_rows(x, x.len() / k, o, Some(&mut ds), false)
+                });
         }
         ForwardCache {
             rows: n,
@@ -570,7 +575,7 @@ impl Mlp {
         );
         let (n, k, d) = (v.rows, self.input_dim, self.output_dim);
         let mut out = vec![0.0; n * k];
-        let run = |start: usize, vv: &[f64], o: &mut [f64]| {
+        let run = |start: usize, vv: &[f64], o: &mut [f64], par: bool| {
             let rows = vv.len() / d;
             let mut g = vv.to_vec();
             for op in self.plan.iter().rev() {
@@ -579,11 +584,12 @@ impl Mlp {
                         w, out: wo, inp, ..
                     } => {
                         let mut next = vec![0.0; rows * inp];
-                        gemm(
+                        gemm_par(
                             View::row_major(&g, rows, *wo),
                             View::row_major(w, *wo, *inp),
                             0.0,
                             &mut next,
+                            par,
                         );
                         g = next;
                     }
@@ -598,12 +604,12 @@ impl Mlp {
         };
         let rp = self.rows_per_block(n);
         if rp >= n {
-            run(0, &v.data, &mut out);
+            run(0, &v.data, &mut out, true);
         } else {
             out.par_chunks_mut(rp * k)
                 .zip(v.data.par_chunks(rp * d))
                 .enumerate()
-                .for_each(|(c, (o, vv))| run(c * rp, vv, o));
+                .for_each(|(c, (o, vv))| run(c * rp, vv, o, false));
         }
         Mat {
             rows: n,
@@ -628,7 +634,7 @@ impl Mlp {
         );
         let (n, k, d) = (t.rows, self.input_dim, self.output_dim);
         let mut out = vec![0.0; n * d];
-        let run = |start: usize, tt: &[f64], o: &mut [f64]| {
+        let run = |start: usize, tt: &[f64], o: &mut [f64], par: bool| {
             let rows = tt.len() / k;
             let mut u = tt.to_vec();
             for op in &self.plan {
@@ -637,11 +643,12 @@ impl Mlp {
                         w, out: wo, inp, ..
                     } => {
                         let mut next = vec![0.0; rows * wo];
-                        gemm(
+                        gemm_par(
                             View::row_major(&u, rows, *inp),
                             View::transposed(w, *wo, *inp),
                             0.0,
                             &mut next,
+                            par,
                         );
                         u = next;
                     }
@@ -656,12 +663,12 @@ impl Mlp {
         };
         let rp = self.rows_per_block(n);
         if rp >= n {
-            run(0, &t.data, &mut out);
+            run(0, &t.data, &mut out, true);
         } else {
             out.par_chunks_mut(rp * d)
                 .zip(t.data.par_chunks(rp * k))
                 .enumerate()
-                .for_each(|(c, (o, tt))| run(c * rp, tt, o));
+                .for_each(|(c, (o, tt))| run(c * rp, tt, o, false));
         }
         Mat {
             rows: n,
