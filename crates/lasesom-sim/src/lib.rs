@@ -1,12 +1,60 @@
-//! Physically based data for lasesom (work in progress).
-#![allow(missing_docs)]
+//! Physically based data for lasesom: an elastic foam bar held by two grippers and
+//! tracked by motion-capture markers, its continuous manipulation at 30 FPS, and a
+//! foam sheet seen by a depth camera (the paper's Table I data, which is not public).
+//!
+//! * [`rod`] — a discretised geometrically exact rod (positions + one quaternion
+//!   frame per edge: stretching, shearing, bending, twisting), gravity, clamped ends.
+//!   Equilibria by [`newton::minimize`]: damped Newton on a banded Hessian (exact
+//!   second derivatives from [`jet`]s), Levenberg–Marquardt shifts where it is
+//!   indefinite, Armijo backtracking, so the energy never rises; the residual force
+//!   and stability (positive definite Hessian) are reported.
+//! * [`bar`] — gripper states and the seven bar classes ([`bar::BAR_CLASSES`]),
+//!   [`bar::generate_bar`]: per class, continuation chains inside the class's gripper
+//!   box; every sample checked (residual, stability, self-contact, length within 1 %,
+//!   buckling mode), else re-drawn and counted in a [`GenerationReport`].
+//! * [`trajectory`] — [`trajectory::generate_trajectories`]: keyframed episodes through
+//!   several classes at 30 FPS, labelled by the gripper state.
+//! * [`sheet`] + [`camera`] — a mass-spring sheet with isometric quadratic bending,
+//!   nine classes ([`sheet::SHEET_CLASSES`]) and a ray-cast depth camera:
+//!   [`sheet::generate_sheet`].
+//! * [`export`] — conversion to [`lasesom_data::Dataset`] for saving.
+//!
+//! Everything random is seeded per chain / episode from `(seed, index)`, so results
+//! are identical for any number of rayon threads.
+//!
+//! # Example
+//! ```
+//! use lasesom_sim::bar::{generate_bar, BarConfig, BAR_CLASSES};
+//!
+//! // two samples of each of the seven classes
+//! let cfg = BarConfig { counts: vec![2; 7], samples_per_chain: 2, ..BarConfig::default() };
+//! let set = generate_bar(&cfg, &|_| {}).unwrap();
+//! assert_eq!(set.shapes.len(), 14);
+//! assert_eq!(set.shapes[0].len(), 8); // 8 markers
+//! assert_eq!(set.classes[set.labels[13]], BAR_CLASSES[6]);
+//! assert!(set.report.max_residual < cfg.newton.tol);
+//! let ds = set.to_dataset(None); // lasesom_data::Dataset, ready to save
+//! assert_eq!(ds.shapes.len(), 14);
+//! ```
+#![warn(missing_docs)]
+// `!(x > 0.0)` is deliberate: it also rejects NaN. Index loops are clearer in the
+// banded and mesh kernels.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 pub mod banded;
 pub mod bar;
+pub mod camera;
+pub mod export;
 pub mod geom;
 pub mod jet;
 pub mod newton;
 pub mod rod;
+pub mod sheet;
 pub mod trajectory;
+
+pub use bar::{generate_bar, BarConfig, BarSet, BAR_CLASSES, BAR_DEFAULT_COUNTS};
+pub use camera::CameraConfig;
+pub use sheet::{generate_sheet, SheetConfig, SheetSet, SHEET_CLASSES};
+pub use trajectory::{generate_trajectories, TrajectoryConfig, TrajectorySet};
 
 use serde::{Deserialize, Serialize};
 

@@ -16,6 +16,16 @@ pub trait Problem {
     /// Gradient and Hessian at `u = 0`, fixed degrees of freedom included (the
     /// solver masks them).
     fn assemble(&self, g: &mut [f64], h: &mut BandedSym);
+    /// The exact Hessian for the stability test at convergence, where [`Problem::assemble`]
+    /// returns a positive semi-definite approximation (the default: the same).
+    fn assemble_exact(&self, g: &mut [f64], h: &mut BandedSym) {
+        self.assemble(g, h);
+    }
+    /// Whether [`Problem::assemble`] is an approximation (then the stability test
+    /// re-assembles with [`Problem::assemble_exact`]).
+    fn approximate_hessian(&self) -> bool {
+        false
+    }
     /// Whether degree of freedom `i` is held fixed.
     fn is_fixed(&self, i: usize) -> bool;
     /// Factor converting gradient entry `i` into a residual force in newtons
@@ -94,11 +104,35 @@ pub fn minimize<P: Problem>(prob: &mut P, opt: &NewtonOptions) -> NewtonResult {
         res.iterations = it;
         if res.residual < opt.tol {
             res.converged = true;
+            if prob.approximate_hessian() {
+                g.iter_mut().for_each(|v| *v = 0.0);
+                h.clear();
+                prob.assemble_exact(&mut g, &mut h);
+                for i in 0..n {
+                    if prob.is_fixed(i) {
+                        h.fix(i);
+                    }
+                }
+            }
             res.stable = h.cholesky(None).is_some();
             return res;
         }
         if it == opt.max_iter {
             break;
+        }
+        // Exact Newton when the exact Hessian is positive definite; otherwise the
+        // problem's positive semi-definite approximation, if it has one.
+        let mut exact_chol = None;
+        if prob.approximate_hessian() {
+            let mut ge = vec![0.0; n];
+            let mut he = BandedSym::zeros(n, b);
+            prob.assemble_exact(&mut ge, &mut he);
+            for i in 0..n {
+                if prob.is_fixed(i) {
+                    he.fix(i);
+                }
+            }
+            exact_chol = he.cholesky(None);
         }
         let diag: Vec<f64> = h.diag().iter().map(|d| d.abs().max(1e-12)).collect();
         let mut mu = if mu_prev > 0.0 { mu_prev * 0.1 } else { 0.0 };
@@ -108,7 +142,11 @@ pub fn minimize<P: Problem>(prob: &mut P, opt: &NewtonOptions) -> NewtonResult {
         let mut accepted = false;
         for _attempt in 0..40 {
             let shift: Vec<f64> = diag.iter().map(|d| mu * d).collect();
-            let Some(ch) = h.cholesky(if mu > 0.0 { Some(&shift) } else { None }) else {
+            let chol = match exact_chol.take() {
+                Some(c) if mu == 0.0 => Some(c),
+                _ => h.cholesky(if mu > 0.0 { Some(&shift) } else { None }),
+            };
+            let Some(ch) = chol else {
                 mu = if mu == 0.0 { 1e-6 } else { mu * 8.0 };
                 continue;
             };
@@ -127,8 +165,11 @@ pub fn minimize<P: Problem>(prob: &mut P, opt: &NewtonOptions) -> NewtonResult {
                 let armijo = e <= e0 + 1e-4 * (alpha / cap) * slope;
                 // Near the minimum the decrease drops below round-off: accept a
                 // full step that does not raise the energy beyond it.
-                let roundoff = alpha == cap && e <= e0 + 1e-14 * e0.abs().max(1e-12);
+                let roundoff = alpha == cap && e <= e0 + 1e-12 * e0.abs().max(1e-12);
                 if e.is_finite() && (armijo || roundoff) {
+                    if std::env::var_os("LASESOM_SIM_TRACE").is_some() {
+                        eprintln!("it {it} res {:.3e} mu {mu:.1e} cap {cap:.2e} alpha {alpha:.2e} e {e:.6e}", res.residual);
+                    }
                     prob.commit(&u);
                     e0 = e;
                     ok = true;

@@ -67,3 +67,68 @@ fn explore_traj() {
     for &l in &set.labels { hist[l] += 1; }
     println!("labels {hist:?}");
 }
+
+#[test]
+#[ignore]
+fn explore_sheet() {
+    use lasesom_sim::sheet::*;
+    let mut cfg = SheetConfig::default();
+    cfg.counts = vec![10; 9];
+    cfg.frames_per_chain = 5;
+    let t = std::time::Instant::now();
+    let set = generate_sheet(&cfg, &|_| {}).unwrap();
+    println!("{:?} {:?}", t.elapsed(), set.report);
+    for c in 0..9 {
+        let idx: Vec<usize> = (0..set.labels.len()).filter(|&i| set.labels[i] == c).collect();
+        let npts: Vec<usize> = idx.iter().map(|&i| set.clouds[i].len()).collect();
+        let m = &set.meshes[idx[0]];
+        let zc = m[9 * 13 + 6][2];
+        let zmax = m.iter().map(|p| p[2]).fold(f64::MIN, f64::max);
+        let zmin = m.iter().map(|p| p[2]).fold(f64::MAX, f64::min);
+        println!("{} pts {:?} zc {:.3} zmin {:.3} zmax {:.3} grip {:?}", SHEET_CLASSES[c], npts, zc, zmin, zmax, set.grip[idx[0]]);
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_sheet_trace() {
+    use lasesom_sim::sheet::*;
+    let cfg = SheetConfig::default();
+    let mut sh = Sheet::new(&cfg);
+    let regs = default_sheet_regions();
+    for k in [1usize, 5] {
+        let r = regs[k];
+        let mut from = SheetGrip { kind: r.kind, compression: 0.0, tilt: 0.0, fold: 0.0, pull: 0.0 };
+        sh.set_grip(&from);
+        let to = SheetGrip { kind: r.kind, compression: r.compression[1], tilt: r.tilt[1], fold: r.fold[1], pull: r.pull[1] };
+        for step in 0..4 {
+            let t = (step + 1) as f64 / 4.0;
+            let g = SheetGrip { kind: r.kind, compression: to.compression * t, tilt: to.tilt * t, fold: to.fold * t, pull: to.pull * t };
+            let res = continue_sheet(&mut sh, &from, &g, &cfg.newton);
+            eprintln!("class {k} step {step}: {:?}", res.map(|(r, i)| (r.converged, r.iterations, i)));
+            from = g;
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_bending_ratio() {
+    use lasesom_sim::sheet::*;
+    for nodes in [[19usize, 13usize], [37, 25], [25, 13], [13, 13]] {
+        for axis in 0..2 {
+            let cfg = SheetConfig { nodes, ..SheetConfig::default() };
+            let mut sheet = Sheet::new(&cfg);
+            let r = 0.2;
+            let rest = sheet.rest.clone();
+            for (x, p) in sheet.x.iter_mut().zip(&rest) {
+                let u = p[axis];
+                let t = u / r;
+                *x = if axis == 0 { [r * t.sin(), p[1], r * (1.0 - t.cos())] } else { [p[0], r * t.sin(), r * (1.0 - t.cos())] };
+            }
+            let d = cfg.youngs_modulus * cfg.thickness.powi(3) / (12.0 * (1.0 - cfg.poisson_ratio.powi(2)));
+            let expect = 0.5 * d / (r * r) * cfg.size[0] * cfg.size[1];
+            println!("nodes {nodes:?} axis {axis}: ratio {}", sheet.bending_energy() / expect);
+        }
+    }
+}

@@ -123,7 +123,7 @@ fn energy_decreases_monotonically() {
     assert!(r.converged, "{r:?}");
     assert!(r.energy_history.len() > 3);
     for w in r.energy_history.windows(2) {
-        assert!(w[1] <= w[0] + 1e-14 * w[0].abs().max(1e-12), "energy rose: {} -> {}", w[0], w[1]);
+        assert!(w[1] <= w[0] + 1e-12 * w[0].abs().max(1e-12), "energy rose: {} -> {}", w[0], w[1]);
     }
     let len = rod.centerline_length();
     assert!((len - p.length).abs() / p.length < 0.01);

@@ -1,0 +1,225 @@
+//! A pinhole depth camera above the sheet: ray casting against the triangulated
+//! sheet with a z-buffer (only the visible side), dropout at grazing incidence,
+//! gripper jaws removed, Gaussian noise.
+//!
+//! The default intrinsics mimic an Azure Kinect NFOV depth image binned 4 × 4
+//! (160 × 144 pixels, focal length ≈ 126 px); with the camera 0.52–0.64 m above the
+//! sheet a flat 0.3 × 0.2 m sheet gives about 2,000–3,000 points after the jaws are
+//! removed, fewer when it is bent or folded (foreshortened) away from the camera.
+
+use crate::geom::{self, Quat};
+use crate::SimError;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+/// A gripper jaw holding part of the sheet.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Jaw {
+    /// Held nodes.
+    pub nodes: Vec<usize>,
+    /// The jaw origin on the flat sheet at rest.
+    pub origin: [f64; 3],
+    /// The jaw origin now.
+    pub position: [f64; 3],
+    /// The jaw orientation now (relative to rest).
+    pub rotation: Quat,
+    /// Bounding box of the held nodes in jaw coordinates (`[low, high]`).
+    pub extent: [[f64; 3]; 2],
+}
+
+impl Jaw {
+    /// Where the jaw holds a point that was at `rest` on the flat sheet.
+    pub fn hold(&self, rest: [f64; 3]) -> [f64; 3] {
+        geom::add(self.position, geom::qrot(self.rotation, geom::sub(rest, self.origin)))
+    }
+
+    /// Whether `p` lies in the jaw's box: the held region grown by `margin` in the
+    /// sheet plane and by `depth` either side of it.
+    pub fn contains(&self, p: [f64; 3], margin: f64, depth: f64) -> bool {
+        let l = geom::qrot(geom::qconj(self.rotation), geom::sub(p, self.position));
+        let [lo, hi] = self.extent;
+        (0..2).all(|k| l[k] >= lo[k] - margin && l[k] <= hi[k] + margin) && l[2].abs() <= depth
+    }
+}
+
+/// Depth camera settings.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct CameraConfig {
+    /// Image width (px).
+    pub width: usize,
+    /// Image height (px).
+    pub height: usize,
+    /// Focal length (px).
+    pub focal_px: f64,
+    /// Range of the camera height above the sheet centre (m).
+    pub height_range: [f64; 2],
+    /// Largest lateral offset of the camera per axis (m).
+    pub lateral_jitter: f64,
+    /// Largest offset of the aim point per axis (m).
+    pub aim_jitter: f64,
+    /// Pixels whose ray meets the surface more obliquely than this are dropped (rad).
+    pub max_incidence: f64,
+    /// Gaussian noise per coordinate (m).
+    pub noise_std: f64,
+    /// Margin around the held region removed with the jaws (m).
+    pub jaw_margin: f64,
+    /// Half-depth of the jaw boxes normal to the sheet (m).
+    pub jaw_depth: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            width: 160,
+            height: 144,
+            focal_px: 126.0,
+            height_range: [0.52, 0.64],
+            lateral_jitter: 0.05,
+            aim_jitter: 0.02,
+            max_incidence: 80f64.to_radians(),
+            noise_std: 0.0015,
+            jaw_margin: 0.008,
+            jaw_depth: 0.03,
+        }
+    }
+}
+
+/// A camera pose: centre and orthonormal axes (`x` right, `y` down, `z` forward).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraPose {
+    /// Optical centre (m).
+    pub center: [f64; 3],
+    /// Image x axis.
+    pub x_axis: [f64; 3],
+    /// Image y axis.
+    pub y_axis: [f64; 3],
+    /// Viewing direction.
+    pub z_axis: [f64; 3],
+}
+
+impl CameraConfig {
+    /// Checks the settings.
+    ///
+    /// # Errors
+    /// [`SimError::Config`] naming the bad field.
+    pub fn validate(&self) -> Result<(), SimError> {
+        if self.width == 0 || self.height == 0 || !(self.focal_px > 0.0) {
+            return Err(SimError::Config("camera.width, height and focal_px must be positive".into()));
+        }
+        if !(self.height_range[0] > 0.0 && self.height_range[0] <= self.height_range[1]) {
+            return Err(SimError::Config(format!("camera.height_range must be positive and ordered, got {:?}", self.height_range)));
+        }
+        if !(self.noise_std >= 0.0 && self.lateral_jitter >= 0.0 && self.aim_jitter >= 0.0 && self.jaw_margin >= 0.0 && self.jaw_depth >= 0.0) {
+            return Err(SimError::Config("camera noise, jitters and jaw sizes must be non-negative".into()));
+        }
+        Ok(())
+    }
+
+    /// A random camera above the origin looking down at a jittered aim point.
+    pub fn sample_pose(&self, rng: &mut ChaCha8Rng) -> CameraPose {
+        let j = |r: f64, rng: &mut ChaCha8Rng| if r > 0.0 { rng.random_range(-r..=r) } else { 0.0 };
+        let h = if self.height_range[1] > self.height_range[0] { rng.random_range(self.height_range[0]..=self.height_range[1]) } else { self.height_range[0] };
+        let center = [j(self.lateral_jitter, rng), j(self.lateral_jitter, rng), h];
+        let aim = [j(self.aim_jitter, rng), j(self.aim_jitter, rng), 0.0];
+        let z = geom::sub(aim, center);
+        let z = geom::scale(z, 1.0 / geom::norm(z));
+        let x = geom::cross(z, [0.0, 1.0, 0.0]);
+        let x = geom::scale(x, 1.0 / geom::norm(x));
+        let y = geom::cross(z, x);
+        CameraPose { center, x_axis: x, y_axis: y, z_axis: z }
+    }
+}
+
+/// Ray–triangle intersection (Möller–Trumbore): the ray parameter, if hit.
+fn ray_triangle(o: [f64; 3], d: [f64; 3], a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> Option<f64> {
+    let e1 = geom::sub(b, a);
+    let e2 = geom::sub(c, a);
+    let p = geom::cross(d, e2);
+    let det = geom::dot(e1, p);
+    if det.abs() < 1e-14 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = geom::sub(o, a);
+    let u = geom::dot(s, p) * inv;
+    if !(-1e-12..=1.0 + 1e-12).contains(&u) {
+        return None;
+    }
+    let q = geom::cross(s, e1);
+    let v = geom::dot(d, q) * inv;
+    if v < -1e-12 || u + v > 1.0 + 1e-12 {
+        return None;
+    }
+    let t = geom::dot(e2, q) * inv;
+    (t > 0.0).then_some(t)
+}
+
+/// Renders the visible side of a triangle mesh as a depth camera would and returns
+/// the back-projected points in the world frame, without the jaw regions, with noise.
+///
+/// # Shapes
+/// `x`: mesh nodes (`n × 3`); `faces`: triangles; the result is `m × 3`, `m` varying.
+pub fn render_depth(x: &[[f64; 3]], faces: &[[usize; 3]], jaws: &[Jaw], cam: &CameraPose, cfg: &CameraConfig, thickness: f64, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+    let (w, h) = (cfg.width, cfg.height);
+    let (cx, cy) = (0.5 * w as f64, 0.5 * h as f64);
+    let f = cfg.focal_px;
+    let mut depth = vec![f64::INFINITY; w * h];
+    let mut tri = vec![usize::MAX; w * h];
+    let project = |p: [f64; 3]| -> Option<(f64, f64)> {
+        let r = geom::sub(p, cam.center);
+        let z = geom::dot(r, cam.z_axis);
+        (z > 1e-6).then(|| (cx + f * geom::dot(r, cam.x_axis) / z, cy + f * geom::dot(r, cam.y_axis) / z))
+    };
+    let ray = |u: usize, v: usize| -> [f64; 3] {
+        let a = (u as f64 + 0.5 - cx) / f;
+        let b = (v as f64 + 0.5 - cy) / f;
+        let d = geom::add(geom::add(geom::scale(cam.x_axis, a), geom::scale(cam.y_axis, b)), cam.z_axis);
+        geom::scale(d, 1.0 / geom::norm(d))
+    };
+    for (ti, t) in faces.iter().enumerate() {
+        let (Some(p0), Some(p1), Some(p2)) = (project(x[t[0]]), project(x[t[1]]), project(x[t[2]])) else { continue };
+        let umin = p0.0.min(p1.0).min(p2.0).floor().max(0.0) as usize;
+        let umax = (p0.0.max(p1.0).max(p2.0).ceil().min(w as f64 - 1.0)).max(0.0) as usize;
+        let vmin = p0.1.min(p1.1).min(p2.1).floor().max(0.0) as usize;
+        let vmax = (p0.1.max(p1.1).max(p2.1).ceil().min(h as f64 - 1.0)).max(0.0) as usize;
+        for v in vmin..=vmax {
+            for u in umin..=umax {
+                let d = ray(u, v);
+                if let Some(s) = ray_triangle(cam.center, d, x[t[0]], x[t[1]], x[t[2]]) {
+                    let k = v * w + u;
+                    if s < depth[k] {
+                        depth[k] = s;
+                        tri[k] = ti;
+                    }
+                }
+            }
+        }
+    }
+    let noise = Normal::new(0.0, 1.0).expect("unit normal");
+    let cos_max = cfg.max_incidence.cos();
+    let mut out = Vec::new();
+    for v in 0..h {
+        for u in 0..w {
+            let k = v * w + u;
+            if tri[k] == usize::MAX {
+                continue;
+            }
+            let d = ray(u, v);
+            let t = faces[tri[k]];
+            let nrm = geom::cross(geom::sub(x[t[1]], x[t[0]]), geom::sub(x[t[2]], x[t[0]]));
+            let cosi = geom::dot(nrm, d).abs() / geom::norm(nrm);
+            if cosi < cos_max {
+                continue;
+            }
+            let p = geom::add(cam.center, geom::scale(d, depth[k]));
+            if jaws.iter().any(|j| j.contains(p, cfg.jaw_margin, cfg.jaw_depth + 0.5 * thickness)) {
+                continue;
+            }
+            out.push(std::array::from_fn(|c| p[c] + cfg.noise_std * noise.sample(rng)));
+        }
+    }
+    out
+}
