@@ -1,1 +1,164 @@
-fn main() {}
+//! `lasesom-train`: fit latent models, simulate data sets, run the demo.
+//!
+//! Thin binary: parse, validate into a typed config, call the library.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use lasesom_cli::{data_dir_default, demo, simulate, train};
+use lasesom_models::{FeatureKind, LatentSize, ModelKind};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Parser, Debug)]
+#[command(name = "lasesom-train", version, about = "Train LaSeSOM latent models (PCA, marker AE, PointNet AE); simulate data sets; run the demo")]
+#[command(args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    train: TrainArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct TrainArgs {
+    /// Data-set folder (default: the bundled foam-bar set for pca/marker-ae, the
+    /// bundled foam-sheet set for pointnet-ae).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Model to fit.
+    #[arg(long, default_value = "pca", value_parser = parse_model)]
+    model: ModelKind,
+    /// Features of marker shapes.
+    #[arg(long, default_value = "fourier", value_parser = parse_features)]
+    features: FeatureKind,
+    /// Fourier harmonics N (3·(N+1) coefficients with the forth-and-back scheme).
+    #[arg(long, default_value_t = 3)]
+    harmonics: usize,
+    /// Latent size: K, or auto:F (PCA: fewest components explaining F of the variance).
+    #[arg(long, value_parser = parse_latent)]
+    latent: Option<LatentSize>,
+    /// Epochs (autoencoders).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Mini-batch size (autoencoders).
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Adam learning rate (autoencoders).
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Fraction held out for validation.
+    #[arg(long, default_value_t = 0.1)]
+    val_fraction: f64,
+    /// Seed of the split, shuffles and initialisation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Continue training from this checkpoint folder.
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Checkpoint folder to write.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate the physically based data sets (foam bar + trajectories, foam sheet).
+    Simulate {
+        /// Which data sets.
+        #[arg(long, value_enum, default_value = "all")]
+        set: simulate::SimSet,
+        /// Parent folder; `bar/` and `sheet/` are written inside.
+        #[arg(long, default_value = "datasets")]
+        out: PathBuf,
+        /// Master seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Fraction of Table I's bar counts (1.0 = 8,248 shapes).
+        #[arg(long, default_value_t = 1.0)]
+        bar_scale: f64,
+        /// Trajectory frames in total.
+        #[arg(long, default_value_t = 1300)]
+        traj_frames: usize,
+        /// Sheet frames per class.
+        #[arg(long, default_value_t = 250)]
+        sheet_per_class: usize,
+        /// Replace existing data-set folders.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Run the whole LaSeSOM pipeline on the bundled data and write a report.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "runs/demo")]
+        out: PathBuf,
+        /// Fewer samples and epochs (about 3 minutes).
+        #[arg(long)]
+        quick: bool,
+        /// Seed of every random choice.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Folder holding the bundled `bar/` and `sheet/` data sets.
+        #[arg(long)]
+        datasets: Option<PathBuf>,
+    },
+}
+
+fn parse_model(s: &str) -> Result<ModelKind, String> {
+    s.parse().map_err(|e: lasesom_models::ModelError| e.to_string())
+}
+fn parse_features(s: &str) -> Result<FeatureKind, String> {
+    s.parse().map_err(|e: lasesom_models::ModelError| e.to_string())
+}
+fn parse_latent(s: &str) -> Result<LatentSize, String> {
+    s.parse().map_err(|e: lasesom_models::ModelError| e.to_string())
+}
+
+fn stop_flag() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    // A second Ctrl-C while saving is ignored: the checkpoint writes are atomic anyway.
+    let _ = ctrlc::set_handler(move || {
+        if !s.swap(true, Ordering::SeqCst) {
+            eprintln!("\ninterrupt: finishing the current batch and saving a resumable checkpoint…");
+        }
+    });
+    stop
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Some(Command::Simulate { set, out, seed, bar_scale, traj_frames, sheet_per_class, force }) => {
+            simulate::run(&simulate::SimulateConfig { set, out, seed, bar_scale, traj_frames, sheet_per_class, force })
+        }
+        Some(Command::Demo { out, quick, seed, datasets }) => {
+            let datasets = datasets.unwrap_or_else(data_dir_default);
+            demo::run(&demo::DemoConfig::new(out, datasets, quick, seed), stop_flag())
+        }
+        None => {
+            let a = cli.train;
+            let data = a.data.unwrap_or_else(|| data_dir_default().join(if a.model == ModelKind::PointnetAe { "sheet" } else { "bar" }));
+            let out = a.out.ok_or_else(|| anyhow::anyhow!("--out DIR is required (the checkpoint folder to write)"))?;
+            let config = train::build_config(a.model, a.features, a.harmonics, a.latent, a.epochs, a.batch, a.lr, a.seed, a.val_fraction, a.resume)?;
+            let job = train::TrainJob { data, out, config };
+            let report = train::run(&job, stop_flag())?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            if report.interrupted {
+                eprintln!("training interrupted after epoch {}; resume with --resume {}", report.epochs_done, job.out.display());
+            }
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

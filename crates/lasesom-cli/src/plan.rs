@@ -1,0 +1,646 @@
+//! `lasesom-plan` subcommands: `plan` (Algorithm 3), `semantic` (Algorithm 2),
+//! `trace` (semantic deformation trace) and `classify` (kNN cross-validation).
+//!
+//! Every command loads a `lasesom-train` checkpoint and a data set, checks that they
+//! fit together, encodes the data set, calls `lasesom-planning`, and writes `.npy`
+//! arrays, a JSON report (with the seed and the config) and figures.
+
+use crate::output::{prepare_out_dir, write_json};
+use anyhow::{bail, Context, Result};
+use lasesom_core::{Decoder, Mat, Shape, ShapeKind};
+use lasesom_data::{npy, Dataset};
+use lasesom_models::LatentModel;
+use lasesom_planning::{
+    compare_spaces, plan as plan_paths, semantic_trace, semantic_traversal, CvConfig, EdgeKind, Endpoint, PlanConfig, PlanReport, Refine, SemanticConfig, SemanticTraversal, SpaceComparison,
+    TraceReport,
+};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// A checkpoint with the data set it is used on, and the data set's codes.
+pub struct Loaded {
+    /// The model.
+    pub model: LatentModel,
+    /// Its checkpoint folder.
+    pub model_dir: PathBuf,
+    /// The data set.
+    pub data: Dataset,
+    /// Codes of every data-set shape (`p × k`).
+    pub codes: Mat,
+}
+
+/// Loads a checkpoint and a data set and encodes the data set.
+///
+/// # Errors
+/// Unreadable checkpoint or data set, or a data set the model cannot handle (other
+/// shape kind, other number of markers, clouds smaller than the FPS size).
+pub fn load(model_dir: &Path, data_dir: &Path) -> Result<Loaded> {
+    let model = LatentModel::load(model_dir).with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
+    let data = Dataset::load(data_dir).with_context(|| format!("cannot load data set {}", data_dir.display()))?;
+    let points = data.shapes.iter().map(Vec::len).min().unwrap_or(0);
+    model
+        .check_compatible(data.kind, points)
+        .with_context(|| format!("model {} does not fit data set {}", model_dir.display(), data_dir.display()))?;
+    let codes = model.encode_shapes(&data.shapes).with_context(|| format!("encoding data set {}", data_dir.display()))?;
+    Ok(Loaded { model, model_dir: model_dir.to_path_buf(), data, codes })
+}
+
+/// The default data set of a model: the bundled bar set for marker models, the
+/// bundled sheet set for cloud models.
+pub fn default_data_for(model_dir: &Path) -> Result<PathBuf> {
+    let model = LatentModel::load(model_dir).with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
+    Ok(crate::data_dir_default().join(match model.shape_kind() {
+        ShapeKind::Markers => "bar",
+        ShapeKind::Cloud => "sheet",
+    }))
+}
+
+/// Parses a start/target: a data-set index, or a shape file (`.npy` of `q × 3`
+/// markers or `n × 3` cloud points, or a `.ply` cloud) that is encoded.
+///
+/// # Errors
+/// Index out of range, unreadable file, or a shape the model cannot encode.
+pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
+    if let Ok(i) = spec.parse::<usize>() {
+        if i >= l.data.len() {
+            bail!("--{which} {i}: index out of range, data set {} has {} shapes (0..{})", l.data.dir.display(), l.data.len(), l.data.len().saturating_sub(1));
+        }
+        return Ok(Endpoint::Index(i));
+    }
+    let path = Path::new(spec);
+    if !path.exists() {
+        bail!("--{which} {spec}: neither a data-set index nor an existing shape file");
+    }
+    let shape = read_shape_file(path)?;
+    l.model.check_compatible(l.data.kind, shape.len()).with_context(|| format!("--{which} {}: shape does not fit the model", path.display()))?;
+    let z = l.model.encode_shapes(&[shape]).with_context(|| format!("encoding {}", path.display()))?;
+    Ok(Endpoint::Code(z.row(0).to_vec()))
+}
+
+/// Reads one shape: `.npy` (n, 3) float, or `.ply`.
+///
+/// # Errors
+/// A message naming the file and the problem.
+pub fn read_shape_file(path: &Path) -> Result<Shape> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    match ext.as_str() {
+        "ply" => Ok(lasesom_data::ply::read_ply(path)?),
+        "npy" => {
+            let a = npy::read_f64(path)?;
+            let n = match a.shape.as_slice() {
+                [n, 3] => *n,
+                [1, n, 3] => *n,
+                s => bail!("{}: expected a (points, 3) array, got shape {s:?}", path.display()),
+            };
+            if n == 0 {
+                bail!("{}: the shape has no points", path.display());
+            }
+            Ok(a.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+        }
+        _ => bail!("{}: unknown shape file type (expected .npy or .ply)", path.display()),
+    }
+}
+
+fn code_of(l: &Loaded, e: &Endpoint) -> Vec<f64> {
+    match e {
+        Endpoint::Index(i) => l.codes.row(*i).to_vec(),
+        Endpoint::Code(c) => c.clone(),
+    }
+}
+
+/// Writes an `n × (points·3)` matrix of decoded shapes as `(n, points, 3)`.
+///
+/// # Errors
+/// When the file cannot be written.
+pub fn write_shapes_npy(path: &Path, decoded: &Mat) -> Result<()> {
+    npy::write_f64(path, &[decoded.rows, decoded.cols / 3, 3], &decoded.data)?;
+    Ok(())
+}
+
+/// Writes a matrix as a 2-D `.npy`.
+///
+/// # Errors
+/// When the file cannot be written.
+pub fn write_mat_npy(path: &Path, m: &Mat) -> Result<()> {
+    npy::write_f64(path, &[m.rows, m.cols], &m.data)?;
+    Ok(())
+}
+
+fn rows_to_shapes(m: &Mat) -> Vec<Shape> {
+    (0..m.rows).map(|i| m.row(i).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()).collect()
+}
+
+/// Picks `count` evenly spaced rows (first and last included).
+fn pick_rows(m: &Mat, count: usize) -> Vec<Shape> {
+    let shapes = rows_to_shapes(m);
+    if shapes.len() <= count {
+        return shapes;
+    }
+    (0..count).map(|j| shapes[(j * (shapes.len() - 1)) / (count - 1).max(1)].clone()).collect()
+}
+
+/// Settings of `lasesom-plan plan`.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlanJob {
+    /// Checkpoint folder.
+    pub model: PathBuf,
+    /// Data-set folder.
+    pub data: PathBuf,
+    /// Start: index or shape file.
+    pub from: String,
+    /// Target: index or shape file.
+    pub to: String,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Planning settings.
+    pub config: PlanConfig,
+}
+
+/// What `plan.json` holds.
+#[derive(Serialize)]
+struct PlanFile<'a> {
+    tool: &'static str,
+    version: &'static str,
+    model: &'a Path,
+    data: &'a Path,
+    data_fingerprint: String,
+    model_kind: String,
+    from: &'a str,
+    to: &'a str,
+    class_names: Option<&'a [String]>,
+    seed: u64,
+    report: &'a PlanReport,
+}
+
+/// Runs Algorithm 3 and writes `plan.json`, per-method arrays and figures.
+///
+/// # Errors
+/// Bad inputs (see [`load`], [`endpoint`]), disconnected graph components (with the
+/// k that would connect them), or unwritable outputs.
+pub fn run_plan(job: &PlanJob) -> Result<PlanReport> {
+    let out = prepare_out_dir(&job.out)?;
+    let l = load(&job.model, &job.data)?;
+    plan_loaded(&l, &job.from, &job.to, &job.config, &out, job)
+}
+
+/// [`run_plan`] on an already loaded model and data set.
+///
+/// # Errors
+/// As [`run_plan`].
+pub fn plan_loaded(l: &Loaded, from: &str, to: &str, cfg: &PlanConfig, out: &Path, job: &PlanJob) -> Result<PlanReport> {
+    let start = endpoint(from, "from", l)?;
+    let target = endpoint(to, "to", l)?;
+    if code_of(l, &start) == code_of(l, &target) {
+        bail!("--from {from} and --to {to} encode to the same latent code: nothing to plan");
+    }
+    let pb = crate::progress::spinner("planning");
+    pb.set_message("kNN graph, shortest path, geodesics");
+    let report = plan_paths(&l.model, &l.codes, l.data.labels.as_deref(), l.data.kind, &start, &target, cfg).context("latent shape planning")?;
+    pb.finish_and_clear();
+    for m in &report.methods {
+        write_mat_npy(&out.join(format!("{}_codes.npy", m.method)), &m.codes)?;
+        write_shapes_npy(&out.join(format!("{}_shapes.npy", m.method)), &m.decoded)?;
+    }
+    write_json(
+        &out.join("plan.json"),
+        &PlanFile {
+            tool: "lasesom-plan plan",
+            version: env!("CARGO_PKG_VERSION"),
+            model: &job.model,
+            data: &job.data,
+            data_fingerprint: l.data.fingerprint(),
+            model_kind: l.model.kind().to_string(),
+            from,
+            to,
+            class_names: l.data.classes.as_deref(),
+            seed: cfg.seed,
+            report: &report,
+        },
+    )?;
+    draw_plan(l, &report, out)?;
+    Ok(report)
+}
+
+fn method_title(name: &str) -> &str {
+    match name {
+        "shortest-path" => "shortest path (S_high)",
+        "linear" => "linear (G_high before refinement)",
+        "geodesic" => "geodesic (Alg. 1 from the line)",
+        "graph-geodesic" => "geodesic from the graph path",
+        other => other,
+    }
+}
+
+fn draw_plan(l: &Loaded, report: &PlanReport, out: &Path) -> Result<()> {
+    let rows = report
+        .methods
+        .iter()
+        .map(|m| {
+            let f = match &m.feasibility {
+                lasesom_planning::Feasibility::Bar(b) => format!("length change max {:.1} %", 100.0 * b.length_change_max),
+                lasesom_planning::Feasibility::Cloud(c) => format!("extent change max {:.1} %", 100.0 * c.extent_change_max),
+            };
+            lasesom_viz::ShapeRow { label: method_title(&m.method).to_string(), subtitle: format!("arc length {:.3} m · {f}", m.manifold_length), shapes: pick_rows(&m.decoded, 8) }
+        })
+        .collect();
+    let seq = lasesom_viz::ShapeSequences {
+        title: format!("Latent shape planning ({}): decoded shape sequences", l.model.kind()),
+        rows,
+        style: lasesom_viz::ShapeStyle { center_each: false, ..lasesom_viz::ShapeStyle::new(l.data.kind) },
+    };
+    lasesom_viz::shape_sequences(out.join("plan_shapes.png"), &seq).context("drawing plan_shapes.png")?;
+    // latent map: data codes (PCA to 2-D when k > 2) with the planned paths
+    let pca = lasesom_planning::Pca3::fit(&l.codes).context("projecting codes")?;
+    let proj = pca.transform(&l.codes)?;
+    let to2 = |m: &Mat| -> Vec<Vec<f64>> { (0..m.rows).map(|i| m.row(i)[..2].to_vec()).collect() };
+    let mut paths = Vec::new();
+    for m in &report.methods {
+        paths.push((m.method.clone(), to2(&pca.transform(&m.codes)?)));
+    }
+    let map = lasesom_viz::LatentMap {
+        title: format!("Planned paths in the latent space ({}; first two principal axes of the codes)", l.model.kind()),
+        points: to2(&proj),
+        labels: l.data.labels.clone().unwrap_or_else(|| vec![0; l.codes.rows]),
+        class_names: l.data.classes.clone().unwrap_or_else(|| vec!["shapes".into()]),
+        trace: None,
+        trace_labels: None,
+        paths,
+    };
+    lasesom_viz::latent_map(out.join("plan_latent.png"), &map).context("drawing plan_latent.png")?;
+    Ok(())
+}
+
+/// Default planning settings for the command line.
+#[allow(clippy::too_many_arguments)]
+pub fn plan_config(steps: usize, k: usize, edge: EdgeKind, refine: Refine, seed: u64) -> Result<PlanConfig> {
+    if steps < 2 {
+        bail!("--steps must be at least 2, got {steps}");
+    }
+    if k == 0 {
+        bail!("--k must be at least 1");
+    }
+    Ok(PlanConfig { steps, k, edge, refine, seed, ..PlanConfig::default() })
+}
+
+/// Settings of `lasesom-plan semantic`.
+#[derive(Clone, Debug, Serialize)]
+pub struct SemanticJob {
+    /// Checkpoint folder.
+    pub model: PathBuf,
+    /// Data-set folder.
+    pub data: PathBuf,
+    /// The shape to start from: index or file (default: the data set's medoid-like
+    /// sample closest to the mean code).
+    pub from: Option<String>,
+    /// Step δ in latent units; `None`: 2 standard deviations of each dimension over `T` steps.
+    pub delta: Option<f64>,
+    /// Steps T per direction.
+    pub steps: usize,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Seed.
+    pub seed: u64,
+}
+
+#[derive(Serialize)]
+struct SemanticFile<'a> {
+    tool: &'static str,
+    version: &'static str,
+    model: &'a Path,
+    data: &'a Path,
+    from: String,
+    z0: Vec<f64>,
+    delta: f64,
+    config: &'a SemanticConfig,
+    refined: bool,
+    info: &'a [lasesom_planning::TraversalInfo],
+    shapes_npy_shape: [usize; 4],
+}
+
+/// Index of the sample whose code is closest to the mean code.
+pub fn central_index(codes: &Mat) -> usize {
+    let k = codes.cols;
+    let mut mean = vec![0.0; k];
+    for i in 0..codes.rows {
+        for (m, v) in mean.iter_mut().zip(codes.row(i)) {
+            *m += v / codes.rows as f64;
+        }
+    }
+    (0..codes.rows)
+        .map(|i| (i, codes.row(i).iter().zip(&mean).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(0, |(i, _)| i)
+}
+
+/// Default step δ: `T` steps span two standard deviations of the median
+/// per-dimension spread of the codes.
+pub fn default_delta(codes: &Mat, steps: usize) -> f64 {
+    let k = codes.cols;
+    let n = codes.rows as f64;
+    let mut stds: Vec<f64> = (0..k)
+        .map(|j| {
+            let m = (0..codes.rows).map(|i| codes.get(i, j)).sum::<f64>() / n;
+            ((0..codes.rows).map(|i| (codes.get(i, j) - m).powi(2)).sum::<f64>() / n).sqrt()
+        })
+        .collect();
+    stds.sort_by(f64::total_cmp);
+    let med = stds[k / 2].max(1e-12);
+    2.0 * med / steps.max(1) as f64
+}
+
+/// Runs Algorithm 2 for every latent dimension; writes `semantic_shapes.npy`
+/// `[dims, 2, T+1, points, 3]`, `semantic_codes.npy`, `semantic.json` and the figure.
+///
+/// # Errors
+/// Bad inputs or unwritable outputs.
+pub fn run_semantic(job: &SemanticJob) -> Result<SemanticTraversal> {
+    let out = prepare_out_dir(&job.out)?;
+    let l = load(&job.model, &job.data)?;
+    semantic_loaded(&l, job, &out)
+}
+
+/// [`run_semantic`] on a loaded model.
+///
+/// # Errors
+/// As [`run_semantic`].
+pub fn semantic_loaded(l: &Loaded, job: &SemanticJob, out: &Path) -> Result<SemanticTraversal> {
+    if job.steps == 0 {
+        bail!("--steps must be at least 1");
+    }
+    let from = job.from.clone().unwrap_or_else(|| central_index(&l.codes).to_string());
+    let z0 = code_of(l, &endpoint(&from, "from", l)?);
+    let delta = match job.delta {
+        Some(d) if d > 0.0 && d.is_finite() => d,
+        Some(d) => bail!("--delta must be positive and finite, got {d}"),
+        None => default_delta(&l.codes, job.steps),
+    };
+    let cfg = SemanticConfig { delta, steps: job.steps, seed: job.seed, ..SemanticConfig::default() };
+    let pb = crate::progress::spinner("semantic");
+    pb.set_message(format!("{} dimensions × 2 directions × {} steps", l.model.latent_dim(), job.steps));
+    let t = semantic_traversal(&l.model, &z0, &cfg).context("semantic feature analysis")?;
+    pb.finish_and_clear();
+    let [d, two, s, dd] = t.shapes_shape();
+    npy::write_f64(&out.join("semantic_shapes.npy"), &[d, two, s, dd / 3, 3], &t.shapes)?;
+    let cs = t.codes_shape();
+    npy::write_f64(&out.join("semantic_codes.npy"), &cs, &t.codes)?;
+    write_json(
+        &out.join("semantic.json"),
+        &SemanticFile {
+            tool: "lasesom-plan semantic",
+            version: env!("CARGO_PKG_VERSION"),
+            model: &job.model,
+            data: &job.data,
+            from,
+            z0: z0.clone(),
+            delta,
+            config: &cfg,
+            refined: t.refined,
+            info: &t.info,
+            shapes_npy_shape: [d, two, s, dd],
+        },
+    )?;
+    draw_semantic(l, &t, &out.join("semantic.png"))?;
+    Ok(t)
+}
+
+/// Draws the Fig. 6 analogue: one panel per latent dimension.
+///
+/// # Errors
+/// When the figure cannot be written.
+pub fn draw_semantic(l: &Loaded, t: &SemanticTraversal, path: &Path) -> Result<()> {
+    let [d, _, s, dd] = t.shapes_shape();
+    let shape_at = |dim: usize, dir: usize, step: usize| -> Shape {
+        let off = ((dim * 2 + dir) * s + step) * dd;
+        t.shapes[off..off + dd].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    };
+    let raw: Shape = t.raw.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let dims: Vec<lasesom_viz::SemanticDim> = (0..d)
+        .map(|i| lasesom_viz::SemanticDim {
+            label: format!("dim {}", t.dims[i]),
+            increasing: (1..s).map(|j| shape_at(i, 0, j)).collect(),
+            decreasing: (1..s).map(|j| shape_at(i, 1, j)).collect(),
+            raw: raw.clone(),
+        })
+        .collect();
+    let title = format!("Semantic feature analysis ({}, δ = {:.3g}, T = {})", l.model.kind(), t.delta, t.steps);
+    let style = lasesom_viz::ShapeStyle { center_each: false, ..lasesom_viz::ShapeStyle::new(l.data.kind) };
+    lasesom_viz::semantic_grid(path, &title, &dims, style).with_context(|| format!("drawing {}", path.display()))?;
+    Ok(())
+}
+
+/// Settings of `lasesom-plan trace`.
+#[derive(Clone, Debug, Serialize)]
+pub struct TraceJob {
+    /// Checkpoint folder.
+    pub model: PathBuf,
+    /// Data-set folder (its `traj_*.npy` are traced).
+    pub data: PathBuf,
+    /// kNN k.
+    pub k: usize,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+#[derive(Serialize)]
+struct TraceFile<'a> {
+    tool: &'static str,
+    version: &'static str,
+    model: &'a Path,
+    data: &'a Path,
+    k: usize,
+    frames: usize,
+    class_names: Option<&'a [String]>,
+    classes: &'a [usize],
+    segments: Vec<SegmentOut>,
+    agreement: Option<&'a lasesom_planning::Agreement>,
+    explained_variance_ratio_3d: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct SegmentOut {
+    class: usize,
+    name: String,
+    start: usize,
+    len: usize,
+}
+
+/// Encodes the data set's trajectory, classifies every frame and projects it to 3-D;
+/// writes `trace.json`, `trace_classes.npy`, `trace_projected.npy`,
+/// `data_projected.npy` and `trace.png` (Fig. 11a analogue).
+///
+/// # Errors
+/// No trajectory or labels in the data set, bad inputs, unwritable outputs.
+pub fn run_trace(job: &TraceJob) -> Result<TraceReport> {
+    let out = prepare_out_dir(&job.out)?;
+    let l = load(&job.model, &job.data)?;
+    trace_loaded(&l, job, &out)
+}
+
+/// [`run_trace`] on a loaded model.
+///
+/// # Errors
+/// As [`run_trace`].
+pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceReport> {
+    let traj = l.data.trajectory.as_ref().with_context(|| format!("data set {} has no trajectory (traj_shapes.npy)", l.data.dir.display()))?;
+    let labels = l.data.labels.as_ref().with_context(|| format!("data set {} has no labels.npy: cannot classify the trace", l.data.dir.display()))?;
+    let z = l.model.encode_shapes(&traj.shapes).context("encoding the trajectory")?;
+    let rep = semantic_trace(&z, &l.codes, labels, job.k, traj.labels.as_deref()).context("semantic deformation trace")?;
+    let names = l.data.classes.clone();
+    let name = |c: usize| names.as_ref().and_then(|n| n.get(c).cloned()).unwrap_or_else(|| c.to_string());
+    npy::write_i64(&out.join("trace_classes.npy"), &[rep.classes.len()], &rep.classes.iter().map(|&c| c as i64).collect::<Vec<_>>())?;
+    write_mat_npy(&out.join("trace_projected.npy"), &rep.projected)?;
+    write_mat_npy(&out.join("data_projected.npy"), &rep.data_projected)?;
+    write_mat_npy(&out.join("trace_codes.npy"), &z)?;
+    write_json(
+        &out.join("trace.json"),
+        &TraceFile {
+            tool: "lasesom-plan trace",
+            version: env!("CARGO_PKG_VERSION"),
+            model: &job.model,
+            data: &job.data,
+            k: job.k,
+            frames: rep.classes.len(),
+            class_names: l.data.classes.as_deref(),
+            classes: &rep.classes,
+            segments: rep.segments.iter().map(|s| SegmentOut { class: s.class, name: name(s.class), start: s.start, len: s.len }).collect(),
+            agreement: rep.agreement.as_ref(),
+            explained_variance_ratio_3d: rep.pca.explained_variance_ratio,
+        },
+    )?;
+    let to2 = |m: &Mat| -> Vec<Vec<f64>> { (0..m.rows).map(|i| m.row(i)[..2].to_vec()).collect() };
+    let map = lasesom_viz::LatentMap {
+        title: format!("Semantic deformation trace ({}): {} frames over the class regions", l.model.kind(), rep.classes.len()),
+        points: to2(&rep.data_projected),
+        labels: labels.clone(),
+        class_names: names.clone().unwrap_or_else(|| (0..l.data.num_classes().unwrap_or(1)).map(|c| c.to_string()).collect()),
+        trace: Some(to2(&rep.projected)),
+        trace_labels: Some(rep.classes.clone()),
+        paths: Vec::new(),
+    };
+    lasesom_viz::latent_map(out.join("trace.png"), &map).context("drawing trace.png")?;
+    Ok(rep)
+}
+
+/// Settings of `lasesom-plan classify`.
+#[derive(Clone, Debug, Serialize)]
+pub struct ClassifyJob {
+    /// Checkpoint folder.
+    pub model: PathBuf,
+    /// Data-set folder (needs labels).
+    pub data: PathBuf,
+    /// Folds.
+    pub folds: usize,
+    /// k values.
+    pub k_values: Vec<usize>,
+    /// Seed of the stratified folds.
+    pub seed: u64,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+#[derive(Serialize)]
+struct ClassifyFile<'a> {
+    tool: &'static str,
+    version: &'static str,
+    model: &'a Path,
+    data: &'a Path,
+    config: &'a CvConfig,
+    feature_space: &'a str,
+    comparison: &'a SpaceComparison,
+}
+
+/// Stratified k-fold kNN cross-validation over a range of k, in feature space and
+/// in latent space (Fig. 7d analogue); writes `classify.json` and `knn_accuracy.png`.
+///
+/// # Errors
+/// A data set without labels, bad inputs, unwritable outputs.
+pub fn run_classify(job: &ClassifyJob) -> Result<SpaceComparison> {
+    let out = prepare_out_dir(&job.out)?;
+    let l = load(&job.model, &job.data)?;
+    classify_loaded(&l, job, &out)
+}
+
+/// [`run_classify`] on a loaded model.
+///
+/// # Errors
+/// As [`run_classify`].
+pub fn classify_loaded(l: &Loaded, job: &ClassifyJob, out: &Path) -> Result<SpaceComparison> {
+    let labels = l.data.labels.as_ref().with_context(|| format!("data set {} has no labels.npy: nothing to classify against", l.data.dir.display()))?;
+    if job.folds < 2 {
+        bail!("--folds must be at least 2, got {}", job.folds);
+    }
+    if job.k_values.is_empty() || job.k_values.contains(&0) {
+        bail!("--k-values must list positive integers");
+    }
+    let features = l.model.meta().features.extract(&l.data.shapes).context("computing the feature matrix")?;
+    let cfg = CvConfig { folds: job.folds, k_values: job.k_values.clone(), shuffle: true, seed: job.seed };
+    let cmp = compare_spaces(&features, &l.codes, labels, &cfg).context("kNN cross-validation")?;
+    let space = format!("{} ({} dims)", feature_space_name(l), features.cols);
+    write_json(&out.join("classify.json"), &ClassifyFile { tool: "lasesom-plan classify", version: env!("CARGO_PKG_VERSION"), model: &job.model, data: &job.data, config: &cfg, feature_space: &space, comparison: &cmp })?;
+    draw_accuracy(&cmp, &space, &format!("latent space ({}, k = {})", l.model.kind(), l.model.latent_dim()), &out.join("knn_accuracy.png"))?;
+    Ok(cmp)
+}
+
+fn feature_space_name(l: &Loaded) -> String {
+    match &l.model.meta().features {
+        lasesom_models::FeatureSpec::Fourier { .. } => "Fourier coefficients".into(),
+        lasesom_models::FeatureSpec::Markers { .. } => "marker coordinates".into(),
+        lasesom_models::FeatureSpec::Cloud { n_points } => format!("FPS-{n_points} cloud coordinates"),
+    }
+}
+
+/// Accuracy vs k, feature vs latent space.
+///
+/// # Errors
+/// When the figure cannot be written.
+pub fn draw_accuracy(cmp: &SpaceComparison, feature: &str, latent: &str, path: &Path) -> Result<()> {
+    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::Series { name: name.into(), points: r.k_values.iter().zip(&r.mean).map(|(&k, &a)| (k as f64, a)).collect() };
+    let chart = lasesom_viz::LineChart {
+        title: "kNN cross-validated accuracy vs k".into(),
+        x_label: "k (neighbours)".into(),
+        y_label: "accuracy".into(),
+        series: vec![s(feature, &cmp.feature), s(latent, &cmp.latent)],
+        y_range: None,
+        log_y: false,
+    };
+    lasesom_viz::line_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
+    Ok(())
+}
+
+/// Parses `--k-values` like `1..30` or `1,3,5,12`.
+///
+/// # Errors
+/// A message naming the bad token.
+pub fn parse_k_values(s: &str) -> Result<Vec<usize>> {
+    if let Some((a, b)) = s.split_once("..") {
+        let a: usize = a.trim().parse().with_context(|| format!("--k-values {s}: bad start"))?;
+        let b: usize = b.trim().trim_start_matches('=').parse().with_context(|| format!("--k-values {s}: bad end"))?;
+        if a == 0 || b < a {
+            bail!("--k-values {s}: expected 1 <= start <= end");
+        }
+        return Ok((a..=b).collect());
+    }
+    s.split(',').map(|t| t.trim().parse::<usize>().with_context(|| format!("--k-values {s}: bad number {t:?}"))).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn k_values_parse() {
+        assert_eq!(parse_k_values("1..4").unwrap(), vec![1, 2, 3, 4]);
+        assert_eq!(parse_k_values("3, 5,12").unwrap(), vec![3, 5, 12]);
+        assert!(parse_k_values("4..1").is_err());
+        assert!(parse_k_values("a").is_err());
+    }
+
+    #[test]
+    fn central_index_and_delta() {
+        let m = Mat::from_rows(&[vec![0.0, 0.0], vec![1.0, 1.0], vec![2.0, 2.0]]);
+        assert_eq!(central_index(&m), 1);
+        // std of [0,1,2] is sqrt(2/3); δ = 2·std/T
+        let d = default_delta(&m, 4);
+        assert!((d - 2.0 * (2.0f64 / 3.0).sqrt() / 4.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,146 @@
+//! `lasesom-train` (no subcommand): fit PCA or train an autoencoder on a data set
+//! and write a checkpoint folder, plus its loss-curve figure.
+
+use crate::progress;
+use anyhow::{bail, Context, Result};
+use lasesom_data::Dataset;
+use lasesom_models::{train, EpochLog, FeatureKind, LatentSize, ModelKind, Progress, TrainConfig, TrainReport};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// Validated settings of one training run.
+#[derive(Clone, Debug)]
+pub struct TrainJob {
+    /// Data-set folder.
+    pub data: PathBuf,
+    /// Checkpoint folder to write.
+    pub out: PathBuf,
+    /// Model, features and hyper-parameters.
+    pub config: TrainConfig,
+}
+
+/// Builds the model configuration from command-line values.
+///
+/// # Errors
+/// Out-of-range values, with the flag named.
+#[allow(clippy::too_many_arguments)]
+pub fn build_config(
+    model: ModelKind,
+    features: FeatureKind,
+    harmonics: usize,
+    latent: Option<LatentSize>,
+    epochs: Option<usize>,
+    batch: Option<usize>,
+    lr: Option<f64>,
+    seed: u64,
+    val_fraction: f64,
+    resume: Option<PathBuf>,
+) -> Result<TrainConfig> {
+    let mut cfg = TrainConfig { model, features, harmonics, latent, resume, ..TrainConfig::default() };
+    if harmonics == 0 || harmonics > 64 {
+        bail!("--harmonics must be in 1..=64, got {harmonics}");
+    }
+    if let (Some(LatentSize::Auto(_)), ModelKind::MarkerAe | ModelKind::PointnetAe) = (latent, model) {
+        bail!("--latent auto:F chooses k by explained variance and only applies to --model pca; give an integer for autoencoders");
+    }
+    let defaults = match model {
+        ModelKind::PointnetAe => (60, 32, 1e-3),
+        _ => (300, 64, 5e-3),
+    };
+    cfg.optim.epochs = epochs.unwrap_or(defaults.0);
+    cfg.optim.batch = batch.unwrap_or(defaults.1);
+    cfg.optim.lr = lr.unwrap_or(defaults.2);
+    cfg.optim.seed = seed;
+    cfg.optim.val_fraction = val_fraction;
+    cfg.optim.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(cfg)
+}
+
+/// Loads a data set with a message naming the folder.
+pub fn load_dataset(dir: &Path) -> Result<Dataset> {
+    Dataset::load(dir).with_context(|| format!("cannot load data set {}", dir.display()))
+}
+
+/// Trains with a progress bar, honouring Ctrl-C (saves a resumable checkpoint),
+/// then draws the loss curves.
+///
+/// # Errors
+/// Data, configuration, training or output errors, with context.
+pub fn run(job: &TrainJob, stop: Arc<AtomicBool>) -> Result<TrainReport> {
+    let data = load_dataset(&job.data)?;
+    crate::output::prepare_out_dir(&job.out)?;
+    let report = train_with_progress(&job.config, &data, &job.out, &stop)?;
+    Ok(report)
+}
+
+/// Trains on an already loaded data set (used by `run` and the demo).
+///
+/// # Errors
+/// Training or output errors.
+pub fn train_with_progress(cfg: &TrainConfig, data: &Dataset, out: &Path, stop: &AtomicBool) -> Result<TrainReport> {
+    let label = cfg.model.to_string();
+    let mut pb: Option<indicatif::ProgressBar> = None;
+    let mut history: Vec<EpochLog> = Vec::new();
+    let mut cb = |p: &Progress| match p {
+        Progress::Started { start_epoch, epochs, batches_per_epoch } => {
+            let total = (*epochs + 1).saturating_sub(*start_epoch) * batches_per_epoch;
+            let b = progress::bar(total as u64, &label);
+            pb = Some(b);
+        }
+        Progress::Batch { loss, epoch, .. } => {
+            if let Some(b) = &pb {
+                b.inc(1);
+                b.set_message(format!("epoch {epoch} loss {loss:.4e}"));
+            }
+        }
+        Progress::Epoch(log) => history.push(log.clone()),
+    };
+    let report = train(cfg, data, out, &mut cb, stop).with_context(|| format!("training {} on {}", cfg.model, data.dir.display()))?;
+    if let Some(b) = pb {
+        b.finish();
+    }
+    // The full curve lives in train_log.csv (it also covers epochs done before a resume).
+    let history = read_train_log(&out.join("train_log.csv")).unwrap_or(history);
+    if !history.is_empty() {
+        draw_loss_curves(&history, &out.join("loss_curves.png"), &format!("{} training loss ({})", cfg.model, loss_name(cfg.model)))?;
+    }
+    Ok(report)
+}
+
+fn loss_name(kind: ModelKind) -> &'static str {
+    match kind {
+        ModelKind::PointnetAe => "Chamfer, normalised units",
+        _ => "MSE, normalised units",
+    }
+}
+
+/// Reads `train_log.csv` (`epoch,train_loss,val_loss,seconds`).
+pub fn read_train_log(path: &Path) -> Option<Vec<EpochLog>> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut out = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() < 4 {
+            continue;
+        }
+        out.push(EpochLog { epoch: f[0].parse().ok()?, train_loss: f[1].parse().ok()?, val_loss: f[2].parse().ok(), seconds: f[3].parse().ok()? });
+    }
+    Some(out)
+}
+
+/// Draws train/validation loss per epoch (Fig. 7b/c analogue).
+///
+/// # Errors
+/// When the figure cannot be written.
+pub fn draw_loss_curves(history: &[EpochLog], path: &Path, title: &str) -> Result<()> {
+    let train: Vec<(f64, f64)> = history.iter().map(|h| (h.epoch as f64, h.train_loss)).collect();
+    let val: Vec<(f64, f64)> = history.iter().filter_map(|h| h.val_loss.map(|v| (h.epoch as f64, v))).collect();
+    let mut series = vec![lasesom_viz::Series { name: "train".into(), points: train }];
+    if !val.is_empty() {
+        series.push(lasesom_viz::Series { name: "validation".into(), points: val });
+    }
+    let chart = lasesom_viz::LineChart { title: title.into(), x_label: "epoch".into(), y_label: "loss".into(), series, y_range: None, log_y: true };
+    lasesom_viz::line_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
+    Ok(())
+}
