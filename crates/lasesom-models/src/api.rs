@@ -11,7 +11,9 @@ use lasesom_features::FourierConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::chamfer::chamfer_f64;
-use crate::checkpoint::{self, CHECK_CODES, DECODED, LATENT, MODEL_JSON, PCA_JSON, REPORT, TRAIN_LOG, TRAIN_STATE};
+use crate::checkpoint::{
+    self, CHECK_CODES, DECODED, LATENT, MODEL_JSON, PCA_JSON, REPORT, TRAIN_LOG, TRAIN_STATE,
+};
 use crate::config::{FeatureKind, LatentSize, LayerSpec, ModelKind, TrainConfig};
 use crate::features::{fit_normaliser, FeatureSpec};
 use crate::model::{Architecture, LatentModel, ModelMeta, FORMAT};
@@ -83,10 +85,19 @@ pub struct TrainReport {
 /// `auto:F` for an autoencoder, a resume checkpoint of another kind),
 /// [`ModelError::InvalidData`] for unusable data, [`ModelError::Diverged`] for a
 /// non-finite loss, [`ModelError::Checkpoint`] for unreadable or unwritable files.
-pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn FnMut(&Progress), stop: &AtomicBool) -> Result<TrainReport, ModelError> {
+pub fn train(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    progress: &mut dyn FnMut(&Progress),
+    stop: &AtomicBool,
+) -> Result<TrainReport, ModelError> {
     let t0 = Instant::now();
     if data.shapes.is_empty() {
-        return Err(ModelError::InvalidData(format!("data set {} has no shapes", data.dir.display())));
+        return Err(ModelError::InvalidData(format!(
+            "data set {} has no shapes",
+            data.dir.display()
+        )));
     }
     std::fs::create_dir_all(out).map_err(|e| ModelError::io(out, e))?;
     let spec = feature_spec(cfg, data)?;
@@ -109,7 +120,13 @@ pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn F
     match cfg.model {
         ModelKind::Pca => {
             let latent = cfg.latent.unwrap_or(LatentSize::Auto(0.95));
-            let pca = Pca::fit(&x, &PcaConfig { latent, whiten: cfg.whiten })?;
+            let pca = Pca::fit(
+                &x,
+                &PcaConfig {
+                    latent,
+                    whiten: cfg.whiten,
+                },
+            )?;
             meta.latent_dim = pca.n_components();
             let evr = pca.explained_variance_ratio.clone();
             checkpoint::write_json(out, PCA_JSON, &pca)?;
@@ -145,13 +162,21 @@ pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn F
                 None => None,
                 Some(LatentSize::Fixed(k)) => Some(k),
                 Some(LatentSize::Auto(_)) => {
-                    return Err(ModelError::InvalidConfig(format!("latent size auto:F is for PCA only; give a fixed size for {}", cfg.model)))
+                    return Err(ModelError::InvalidConfig(format!(
+                        "latent size auto:F is for PCA only; give a fixed size for {}",
+                        cfg.model
+                    )))
                 }
             };
             let norm = fit_normaliser(&spec, &x)?;
             let xn = norm.transform(&x).map_err(crate::features::feat)?;
             meta.normaliser = Some(norm);
-            let ae = AeData::new(xn.data.iter().map(|&v| v as f32).collect(), x.cols, cfg.optim.val_fraction, cfg.optim.seed)?;
+            let ae = AeData::new(
+                xn.data.iter().map(|&v| v as f32).collect(),
+                x.cols,
+                cfg.optim.val_fraction,
+                cfg.optim.seed,
+            )?;
             let device = Device::default().autodiff();
             if cfg.model == ModelKind::MarkerAe {
                 let mut arch = cfg.marker_ae.clone();
@@ -176,7 +201,9 @@ pub fn train(cfg: &TrainConfig, data: &Dataset, out: &Path, progress: &mut dyn F
 
 fn feature_spec(cfg: &TrainConfig, data: &Dataset) -> Result<FeatureSpec, ModelError> {
     match (cfg.model, data.kind) {
-        (ModelKind::PointnetAe, ShapeKind::Cloud) => Ok(FeatureSpec::Cloud { n_points: cfg.pointnet_ae.n_points }),
+        (ModelKind::PointnetAe, ShapeKind::Cloud) => Ok(FeatureSpec::Cloud {
+            n_points: cfg.pointnet_ae.n_points,
+        }),
         (ModelKind::PointnetAe, ShapeKind::Markers) => Err(ModelError::InvalidConfig(format!(
             "pointnet-ae needs point clouds; {} holds ordered markers (use pca or marker-ae)",
             data.dir.display()
@@ -191,7 +218,8 @@ fn feature_spec(cfg: &TrainConfig, data: &Dataset) -> Result<FeatureSpec, ModelE
                 FeatureKind::Markers => Ok(FeatureSpec::Markers { q }),
                 FeatureKind::Fourier => {
                     let f = FourierConfig::new(cfg.harmonics);
-                    f.validate().map_err(|e| ModelError::InvalidConfig(e.to_string()))?;
+                    f.validate()
+                        .map_err(|e| ModelError::InvalidConfig(e.to_string()))?;
                     FeatureSpec::fit_fourier(&data.shapes, f)
                 }
             }
@@ -208,7 +236,9 @@ fn target_shapes(spec: &FeatureSpec, shapes: &[Shape], x: &Mat) -> Vec<Vec<f64>>
 }
 
 fn set_latent(layers: &mut [LayerSpec], k: Option<usize>, what: &str) -> Result<(), ModelError> {
-    let last = layers.last_mut().ok_or_else(|| ModelError::InvalidConfig(format!("{what} has no layers")))?;
+    let last = layers
+        .last_mut()
+        .ok_or_else(|| ModelError::InvalidConfig(format!("{what} has no layers")))?;
     if let Some(k) = k {
         last.width = k;
     }
@@ -223,7 +253,12 @@ fn check_layers(enc: &[LayerSpec], dec: &[LayerSpec]) -> Result<(), ModelError> 
 }
 
 /// Reconstruction errors of `model` on `rows`, in metres.
-fn recon_error(model: &LatentModel, x: &Mat, targets: &[Vec<f64>], rows: &[usize]) -> Result<Option<(f64, String)>, ModelError> {
+fn recon_error(
+    model: &LatentModel,
+    x: &Mat,
+    targets: &[Vec<f64>],
+    rows: &[usize],
+) -> Result<Option<(f64, String)>, ModelError> {
     if rows.is_empty() {
         return Ok(None);
     }
@@ -247,19 +282,40 @@ fn recon_error(model: &LatentModel, x: &Mat, targets: &[Vec<f64>], rows: &[usize
         })
         .collect();
     let metric = if cloud { "chamfer_m2" } else { "mse_m2" };
-    Ok(Some((per.iter().sum::<f64>() / per.len() as f64, metric.to_string())))
+    Ok(Some((
+        per.iter().sum::<f64>() / per.len() as f64,
+        metric.to_string(),
+    )))
 }
 
 /// Writes `latent.npy` and computes the reconstruction errors.
-fn finish(model: &LatentModel, x: &Mat, targets: &[Vec<f64>], train: &[usize], val: &[usize], out: &Path) -> Result<(Mat, Reconstruction), ModelError> {
+fn finish(
+    model: &LatentModel,
+    x: &Mat,
+    targets: &[Vec<f64>],
+    train: &[usize],
+    val: &[usize],
+    out: &Path,
+) -> Result<(Mat, Reconstruction), ModelError> {
     let z = model.encode_features(x)?;
     checkpoint::write_npy(out, LATENT, &[z.rows, z.cols], &z.data)?;
     let all: Vec<usize> = (0..x.rows).collect();
     let (a, metric) = recon_error(model, x, targets, &all)?.expect("non-empty data");
-    let t = recon_error(model, x, targets, train)?.map(|v| v.0).unwrap_or(a);
+    let t = recon_error(model, x, targets, train)?
+        .map(|v| v.0)
+        .unwrap_or(a);
     let v = recon_error(model, x, targets, val)?.map(|v| v.0);
     let rms_m = (metric == "mse_m2").then(|| a.sqrt());
-    Ok((z, Reconstruction { metric, all: a, train: t, val: v, rms_m }))
+    Ok((
+        z,
+        Reconstruction {
+            metric,
+            all: a,
+            train: t,
+            val: v,
+            rms_m,
+        },
+    ))
 }
 
 /// Shared AE path: resume, fit with per-epoch checkpoints, final artefacts.
@@ -281,16 +337,31 @@ fn run_ae<M: AeNet + Clone>(
             let old: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
             let path = dir.join(MODEL_JSON);
             if old.kind != meta.kind {
-                return Err(ModelError::ckpt(path, format!("holds a {} model, cannot resume {}", old.kind, meta.kind)));
+                return Err(ModelError::ckpt(
+                    path,
+                    format!("holds a {} model, cannot resume {}", old.kind, meta.kind),
+                ));
             }
             if old.architecture != meta.architecture || old.features != meta.features {
                 return Err(ModelError::ckpt(path, "architecture or feature settings differ from this run's; resume with the same --features, --harmonics and --latent"));
             }
             if old.data_fingerprint != meta.data_fingerprint {
-                return Err(ModelError::ckpt(path, format!("was trained on other data (fingerprint {} vs {})", old.data_fingerprint, meta.data_fingerprint)));
+                return Err(ModelError::ckpt(
+                    path,
+                    format!(
+                        "was trained on other data (fingerprint {} vs {})",
+                        old.data_fingerprint, meta.data_fingerprint
+                    ),
+                ));
             }
             if old.seed != meta.seed {
-                return Err(ModelError::ckpt(path, format!("was trained with seed {}, this run has seed {}", old.seed, meta.seed)));
+                return Err(ModelError::ckpt(
+                    path,
+                    format!(
+                        "was trained with seed {}, this run has seed {}",
+                        old.seed, meta.seed
+                    ),
+                ));
             }
             let net = checkpoint::load_weights(fresh, dir)?;
             let optim = checkpoint::load_optimizer(dir)?;
@@ -300,11 +371,12 @@ fn run_ae<M: AeNet + Clone>(
         None => (fresh, train::adam(), TrainState::default()),
     };
     checkpoint::write_json(out, MODEL_JSON, &meta)?;
-    let mut save = |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| -> Result<(), ModelError> {
-        checkpoint::save_weights(m, Some(o), out)?;
-        checkpoint::write_json(out, TRAIN_STATE, s)?;
-        checkpoint::write_bytes(out, TRAIN_LOG, train::log_csv(&s.history).as_bytes())
-    };
+    let mut save =
+        |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| -> Result<(), ModelError> {
+            checkpoint::save_weights(m, Some(o), out)?;
+            checkpoint::write_json(out, TRAIN_STATE, s)?;
+            checkpoint::write_bytes(out, TRAIN_LOG, train::log_csv(&s.history).as_bytes())
+        };
     let fit = train::fit(net, optim, state, ae, &cfg.optim, progress, stop, &mut save)?;
     save(&fit.model, &fit.optim, &fit.state)?;
     checkpoint::save_safetensors(&fit.model.valid(), out)?;
@@ -339,7 +411,8 @@ fn run_ae<M: AeNet + Clone>(
 /// output for them, normalised feature space, before de-normalisation).
 fn write_check_files(model: &LatentModel, latent: &Mat, out: &Path) -> Result<(), ModelError> {
     let n = latent.rows.min(16);
-    let codes = Mat::new(n, latent.cols, latent.data[..n * latent.cols].to_vec()).expect("sub-matrix");
+    let codes =
+        Mat::new(n, latent.cols, latent.data[..n * latent.cols].to_vec()).expect("sub-matrix");
     checkpoint::write_npy(out, CHECK_CODES, &[codes.rows, codes.cols], &codes.data)?;
     let raw = model.decode_normalised(&codes);
     checkpoint::write_npy(out, DECODED, &[raw.rows, raw.cols], &raw.data)

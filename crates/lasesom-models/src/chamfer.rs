@@ -59,7 +59,10 @@ pub fn nearest_pairs(pred: &[f32], target: &[f32], batch: usize) -> NearestPairs
             )
         })
         .collect();
-    let mut out = NearestPairs { pred_to_target: Vec::with_capacity(batch * n), target_to_pred: Vec::with_capacity(batch * m) };
+    let mut out = NearestPairs {
+        pred_to_target: Vec::with_capacity(batch * n),
+        target_to_pred: Vec::with_capacity(batch * m),
+    };
     for (a, b) in per {
         out.pred_to_target.extend(a);
         out.target_to_pred.extend(b);
@@ -75,14 +78,28 @@ pub fn nearest_pairs(pred: &[f32], target: &[f32], batch: usize) -> NearestPairs
 pub fn chamfer_gathered(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
     let [b, n, _] = pred.dims();
     let m = target.dims()[1];
-    let pv = pred.clone().into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 data");
-    let tv = target.clone().into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 data");
+    let pv = pred
+        .clone()
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("f32 data");
+    let tv = target
+        .clone()
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("f32 data");
     let pairs = nearest_pairs(&pv, &tv, b);
     let device = pred.device();
     let pf = pred.reshape([b * n, 3]);
     let tf = target.reshape([b * m, 3]);
     // the target side is constant: gather it on the host
-    let gathered_t: Vec<f32> = pairs.pred_to_target.iter().flat_map(|&j| tv[j as usize * 3..j as usize * 3 + 3].iter().copied()).collect();
+    let gathered_t: Vec<f32> = pairs
+        .pred_to_target
+        .iter()
+        .flat_map(|&j| tv[j as usize * 3..j as usize * 3 + 3].iter().copied())
+        .collect();
     let t1 = Tensor::<2>::from_data(TensorData::new(gathered_t, [b * n, 3]), &device);
     let idx = Tensor::<1, Int>::from_data(TensorData::new(pairs.target_to_pred, [b * m]), &device);
     let p2 = pf.clone().select(0, idx);
@@ -107,7 +124,9 @@ pub fn chamfer_matrix(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
 /// Chamfer distance of two clouds in `f64` (brute force), sum both ways.
 pub fn chamfer_f64(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     let nearest = |p: &[f64; 3], set: &[[f64; 3]]| {
-        set.iter().map(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).fold(f64::INFINITY, f64::min)
+        set.iter()
+            .map(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
+            .fold(f64::INFINITY, f64::min)
     };
     a.iter().map(|p| nearest(p, b)).sum::<f64>() + b.iter().map(|q| nearest(q, a)).sum::<f64>()
 }

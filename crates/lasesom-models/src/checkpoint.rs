@@ -56,29 +56,44 @@ pub(crate) fn write_bytes(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), Mo
 }
 
 /// Writes pretty JSON atomically.
-pub(crate) fn write_json<T: Serialize>(dir: &Path, name: &str, value: &T) -> Result<(), ModelError> {
-    let s = serde_json::to_string_pretty(value).map_err(|e| ModelError::ckpt(dir.join(name), e.to_string()))?;
+pub(crate) fn write_json<T: Serialize>(
+    dir: &Path,
+    name: &str,
+    value: &T,
+) -> Result<(), ModelError> {
+    let s = serde_json::to_string_pretty(value)
+        .map_err(|e| ModelError::ckpt(dir.join(name), e.to_string()))?;
     write_bytes(dir, name, s.as_bytes())
 }
 
 /// Reads and parses JSON, naming the file in every error.
 pub(crate) fn read_json<T: DeserializeOwned>(dir: &Path, name: &str) -> Result<T, ModelError> {
     let path = dir.join(name);
-    let s = std::fs::read_to_string(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    let s = std::fs::read_to_string(&path)
+        .map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
     serde_json::from_str(&s).map_err(|e| ModelError::ckpt(&path, format!("malformed: {e}")))
 }
 
 /// Writes an `f64` `.npy` atomically.
-pub(crate) fn write_npy(dir: &Path, name: &str, shape: &[usize], data: &[f64]) -> Result<(), ModelError> {
+pub(crate) fn write_npy(
+    dir: &Path,
+    name: &str,
+    shape: &[usize],
+    data: &[f64],
+) -> Result<(), ModelError> {
     let path = dir.join(name);
-    lasesom_data::npy::write_f64(&path, shape, data).map_err(|e| ModelError::ckpt(&path, e.to_string()))
+    lasesom_data::npy::write_f64(&path, shape, data)
+        .map_err(|e| ModelError::ckpt(&path, e.to_string()))
 }
 
 /// Serialises a module's weights to burnpack bytes.
 pub(crate) fn module_bytes<M: Module>(m: &M, dir: &Path) -> Result<Vec<u8>, ModelError> {
     let mut store = BurnpackStore::from_bytes(None).metadata("producer", "lasesom-models");
-    m.save_into(&mut store).map_err(|e| ModelError::ckpt(dir.join(WEIGHTS), e.to_string()))?;
-    let b = store.get_bytes().map_err(|e| ModelError::ckpt(dir.join(WEIGHTS), e.to_string()))?;
+    m.save_into(&mut store)
+        .map_err(|e| ModelError::ckpt(dir.join(WEIGHTS), e.to_string()))?;
+    let b = store
+        .get_bytes()
+        .map_err(|e| ModelError::ckpt(dir.join(WEIGHTS), e.to_string()))?;
     Ok(b.to_vec())
 }
 
@@ -86,10 +101,16 @@ pub(crate) fn module_bytes<M: Module>(m: &M, dir: &Path) -> Result<Vec<u8>, Mode
 /// through `valid()`, which synchronises batch-norm running statistics (a plain
 /// visit would read a stale value); parameter ids are kept, so the Adam state
 /// still matches on resume.
-pub(crate) fn save_weights<M: Module>(m: &M, optim: Option<&burn::optim::ModuleOptimizer>, dir: &Path) -> Result<(), ModelError> {
+pub(crate) fn save_weights<M: Module>(
+    m: &M,
+    optim: Option<&burn::optim::ModuleOptimizer>,
+    dir: &Path,
+) -> Result<(), ModelError> {
     write_bytes(dir, WEIGHTS, &module_bytes(&m.valid(), dir)?)?;
     if let Some(o) = optim {
-        let b = o.into_bytes().map_err(|e| ModelError::ckpt(dir.join(OPTIMIZER), e.to_string()))?;
+        let b = o
+            .into_bytes()
+            .map_err(|e| ModelError::ckpt(dir.join(OPTIMIZER), e.to_string()))?;
         write_bytes(dir, OPTIMIZER, &b)?;
     }
     Ok(())
@@ -99,8 +120,11 @@ pub(crate) fn save_weights<M: Module>(m: &M, optim: Option<&burn::optim::ModuleO
 pub(crate) fn save_safetensors<M: Module>(m: &M, dir: &Path) -> Result<(), ModelError> {
     let path = dir.join(SAFETENSORS);
     let mut store = SafetensorsStore::from_bytes(None).metadata("producer", "lasesom-models");
-    m.save_into(&mut store).map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
-    let b = store.get_bytes().map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
+    m.save_into(&mut store)
+        .map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
+    let b = store
+        .get_bytes()
+        .map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
     write_bytes(dir, SAFETENSORS, &b)
 }
 
@@ -111,17 +135,29 @@ pub(crate) fn save_safetensors<M: Module>(m: &M, dir: &Path) -> Result<(), Model
 /// [`ModelError::Checkpoint`] naming `weights.bpk` and the first mismatching tensor.
 pub(crate) fn load_weights<M: Module>(mut m: M, dir: &Path) -> Result<M, ModelError> {
     let path = dir.join(WEIGHTS);
-    let bytes = std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    let bytes =
+        std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
     let mut store = BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes)));
-    let res = m.load_from(&mut store).map_err(|e| ModelError::ckpt(&path, format!("not a burnpack file: {e}")))?;
+    let res = m
+        .load_from(&mut store)
+        .map_err(|e| ModelError::ckpt(&path, format!("not a burnpack file: {e}")))?;
     if let Some(e) = res.errors.first() {
-        return Err(ModelError::ckpt(&path, format!("does not fit the architecture in model.json: {e}")));
+        return Err(ModelError::ckpt(
+            &path,
+            format!("does not fit the architecture in model.json: {e}"),
+        ));
     }
     if let Some((p, _)) = res.missing.first() {
-        return Err(ModelError::ckpt(&path, format!("tensor {p} required by the architecture in model.json is missing")));
+        return Err(ModelError::ckpt(
+            &path,
+            format!("tensor {p} required by the architecture in model.json is missing"),
+        ));
     }
     if let Some(p) = res.unused.first() {
-        return Err(ModelError::ckpt(&path, format!("tensor {p} is not part of the architecture in model.json")));
+        return Err(ModelError::ckpt(
+            &path,
+            format!("tensor {p} is not part of the architecture in model.json"),
+        ));
     }
     Ok(m)
 }
@@ -129,6 +165,9 @@ pub(crate) fn load_weights<M: Module>(mut m: M, dir: &Path) -> Result<M, ModelEr
 /// Loads the Adam state saved next to the weights.
 pub(crate) fn load_optimizer(dir: &Path) -> Result<burn::optim::ModuleOptimizer, ModelError> {
     let path = dir.join(OPTIMIZER);
-    let bytes = std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
-    crate::train::adam().from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| ModelError::ckpt(&path, format!("malformed optimiser state: {e}")))
+    let bytes =
+        std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    crate::train::adam()
+        .from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| ModelError::ckpt(&path, format!("malformed optimiser state: {e}")))
 }

@@ -33,7 +33,11 @@ impl fmt::Display for LatentSize {
 impl FromStr for LatentSize {
     type Err = ModelError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let bad = || ModelError::InvalidConfig(format!("latent size {s:?}: expected a positive integer K or auto:F with 0 < F <= 1"));
+        let bad = || {
+            ModelError::InvalidConfig(format!(
+                "latent size {s:?}: expected a positive integer K or auto:F with 0 < F <= 1"
+            ))
+        };
         if let Some(f) = s.strip_prefix("auto:") {
             let v: f64 = f.trim().parse().map_err(|_| bad())?;
             if !(v > 0.0 && v <= 1.0) {
@@ -92,7 +96,9 @@ impl FromStr for ModelKind {
             "pca" => Ok(Self::Pca),
             "marker-ae" => Ok(Self::MarkerAe),
             "pointnet-ae" => Ok(Self::PointnetAe),
-            _ => Err(ModelError::InvalidConfig(format!("model {s:?}: expected pca, marker-ae or pointnet-ae"))),
+            _ => Err(ModelError::InvalidConfig(format!(
+                "model {s:?}: expected pca, marker-ae or pointnet-ae"
+            ))),
         }
     }
 }
@@ -122,7 +128,9 @@ impl FromStr for FeatureKind {
         match s {
             "fourier" => Ok(Self::Fourier),
             "markers" => Ok(Self::Markers),
-            _ => Err(ModelError::InvalidConfig(format!("features {s:?}: expected fourier or markers"))),
+            _ => Err(ModelError::InvalidConfig(format!(
+                "features {s:?}: expected fourier or markers"
+            ))),
         }
     }
 }
@@ -155,7 +163,11 @@ pub struct LayerSpec {
 impl LayerSpec {
     /// Shorthand constructor.
     pub const fn new(width: usize, batch_norm: bool, activation: Activation) -> Self {
-        Self { width, batch_norm, activation }
+        Self {
+            width,
+            batch_norm,
+            activation,
+        }
     }
 }
 
@@ -209,8 +221,15 @@ impl Default for PointNetAeConfig {
         use Activation::*;
         Self {
             n_points: 512,
-            point_layers: vec![LayerSpec::new(8, true, Relu), LayerSpec::new(32, true, Relu), LayerSpec::new(64, true, Relu)],
-            decoder_hidden: vec![LayerSpec::new(256, true, Sigmoid), LayerSpec::new(512, true, Sigmoid)],
+            point_layers: vec![
+                LayerSpec::new(8, true, Relu),
+                LayerSpec::new(32, true, Relu),
+                LayerSpec::new(64, true, Relu),
+            ],
+            decoder_hidden: vec![
+                LayerSpec::new(256, true, Sigmoid),
+                LayerSpec::new(512, true, Sigmoid),
+            ],
             output_batch_norm: false,
             output_activation: Sigmoid,
         }
@@ -234,7 +253,13 @@ pub struct OptimConfig {
 
 impl Default for OptimConfig {
     fn default() -> Self {
-        Self { epochs: 100, batch: 64, lr: 1e-3, val_fraction: 0.1, seed: 0 }
+        Self {
+            epochs: 100,
+            batch: 64,
+            lr: 1e-3,
+            val_fraction: 0.1,
+            seed: 0,
+        }
     }
 }
 
@@ -245,16 +270,27 @@ impl OptimConfig {
     /// [`ModelError::InvalidConfig`] naming the bad value.
     pub fn validate(&self) -> Result<(), ModelError> {
         if self.epochs == 0 {
-            return Err(ModelError::InvalidConfig("epochs must be at least 1".into()));
+            return Err(ModelError::InvalidConfig(
+                "epochs must be at least 1".into(),
+            ));
         }
         if self.batch < 2 {
-            return Err(ModelError::InvalidConfig(format!("batch size {} must be at least 2 (batch norm needs two samples)", self.batch)));
+            return Err(ModelError::InvalidConfig(format!(
+                "batch size {} must be at least 2 (batch norm needs two samples)",
+                self.batch
+            )));
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) {
-            return Err(ModelError::InvalidConfig(format!("learning rate {} must be positive and finite", self.lr)));
+            return Err(ModelError::InvalidConfig(format!(
+                "learning rate {} must be positive and finite",
+                self.lr
+            )));
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
-            return Err(ModelError::InvalidConfig(format!("validation fraction {} must be in [0, 1)", self.val_fraction)));
+            return Err(ModelError::InvalidConfig(format!(
+                "validation fraction {} must be in [0, 1)",
+                self.val_fraction
+            )));
         }
         Ok(())
     }
@@ -307,24 +343,43 @@ mod tests {
     #[test]
     fn latent_size_parses_and_round_trips() {
         assert_eq!("4".parse::<LatentSize>().unwrap(), LatentSize::Fixed(4));
-        assert_eq!("auto:0.95".parse::<LatentSize>().unwrap(), LatentSize::Auto(0.95));
+        assert_eq!(
+            "auto:0.95".parse::<LatentSize>().unwrap(),
+            LatentSize::Auto(0.95)
+        );
         for bad in ["0", "-1", "auto:0", "auto:1.5", "auto:x", "four", ""] {
             assert!(bad.parse::<LatentSize>().is_err(), "{bad}");
         }
         let j = serde_json::to_string(&LatentSize::Auto(0.9)).unwrap();
         assert_eq!(j, "\"auto:0.9\"");
-        assert_eq!(serde_json::from_str::<LatentSize>(&j).unwrap(), LatentSize::Auto(0.9));
-        assert_eq!("pointnet-ae".parse::<ModelKind>().unwrap(), ModelKind::PointnetAe);
+        assert_eq!(
+            serde_json::from_str::<LatentSize>(&j).unwrap(),
+            LatentSize::Auto(0.9)
+        );
+        assert_eq!(
+            "pointnet-ae".parse::<ModelKind>().unwrap(),
+            ModelKind::PointnetAe
+        );
         assert!("svm".parse::<ModelKind>().is_err());
     }
 
     #[test]
     fn defaults_are_table_ii() {
         let m = MarkerAeConfig::default();
-        let w: Vec<usize> = m.encoder.iter().chain(&m.decoder_hidden).map(|l| l.width).collect();
+        let w: Vec<usize> = m
+            .encoder
+            .iter()
+            .chain(&m.decoder_hidden)
+            .map(|l| l.width)
+            .collect();
         assert_eq!(w, vec![8, 4, 8]);
         let p = PointNetAeConfig::default();
-        let w: Vec<usize> = p.point_layers.iter().chain(&p.decoder_hidden).map(|l| l.width).collect();
+        let w: Vec<usize> = p
+            .point_layers
+            .iter()
+            .chain(&p.decoder_hidden)
+            .map(|l| l.width)
+            .collect();
         assert_eq!(w, vec![8, 32, 64, 256, 512]);
         assert_eq!(p.n_points * 3, 1536);
     }

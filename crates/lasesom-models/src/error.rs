@@ -54,10 +54,16 @@ pub enum ModelError {
 
 impl ModelError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+        Self::Io {
+            path: path.into(),
+            source,
+        }
     }
 
     pub(crate) fn ckpt(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
-        Self::Checkpoint { path: path.into(), msg: msg.into() }
+        Self::Checkpoint {
+            path: path.into(),
+            msg: msg.into(),
+        }
     }
 }

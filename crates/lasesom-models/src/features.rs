@@ -78,13 +78,21 @@ impl FeatureSpec {
     /// [`ModelError::Features`] when a Fourier parametrisation fails.
     pub fn fit_fourier(shapes: &[Shape], fourier: FourierConfig) -> Result<Self, ModelError> {
         let q = common_markers(shapes)?;
-        let params: Vec<Vec<f64>> = shapes.par_iter().map(|s| fourier.params(s)).collect::<Result<_, _>>().map_err(feat)?;
+        let params: Vec<Vec<f64>> = shapes
+            .par_iter()
+            .map(|s| fourier.params(s))
+            .collect::<Result<_, _>>()
+            .map_err(feat)?;
         let mut mean = vec![0.0; q];
         for p in &params {
             mean.iter_mut().zip(p).for_each(|(m, v)| *m += v);
         }
         mean.iter_mut().for_each(|m| *m /= params.len() as f64);
-        Ok(Self::Fourier { q, fourier, decode_params: mean })
+        Ok(Self::Fourier {
+            q,
+            fourier,
+            decode_params: mean,
+        })
     }
 
     /// Feature rows of `shapes` (`p × dim`), in metres.
@@ -136,7 +144,11 @@ impl FeatureSpec {
     /// evaluation matrix of the series at `decode_params` for Fourier features.
     pub fn to_metres(&self) -> Option<Mat> {
         match self {
-            Self::Fourier { fourier, decode_params, .. } => {
+            Self::Fourier {
+                fourier,
+                decode_params,
+                ..
+            } => {
                 let m = fourier.coeffs_per_axis();
                 let a = fourier.design_matrix(decode_params); // q × m
                 let q = decode_params.len();
@@ -175,21 +187,30 @@ pub fn fit_normaliser(spec: &FeatureSpec, x: &Mat) -> Result<MinMaxNormalizer, M
             }
             let range = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f64, f64::max);
             let range = if range > 0.0 { range } else { 1.0 };
-            Ok(MinMaxNormalizer { min: (0..3 * n_points).map(|c| lo[c % 3]).collect(), range: vec![range; 3 * n_points] })
+            Ok(MinMaxNormalizer {
+                min: (0..3 * n_points).map(|c| lo[c % 3]).collect(),
+                range: vec![range; 3 * n_points],
+            })
         }
         _ => Ok(per_col),
     }
 }
 
 fn common_markers(shapes: &[Shape]) -> Result<usize, ModelError> {
-    let q = shapes.first().map(Vec::len).ok_or_else(|| ModelError::InvalidData("the data set has no shapes".into()))?;
+    let q = shapes
+        .first()
+        .map(Vec::len)
+        .ok_or_else(|| ModelError::InvalidData("the data set has no shapes".into()))?;
     check_markers(shapes, q)?;
     Ok(q)
 }
 
 fn check_markers(shapes: &[Shape], q: usize) -> Result<(), ModelError> {
     if let Some((i, s)) = shapes.iter().enumerate().find(|(_, s)| s.len() != q) {
-        return Err(ModelError::InvalidData(format!("shape {i} has {} markers, the model expects {q}", s.len())));
+        return Err(ModelError::InvalidData(format!(
+            "shape {i} has {} markers, the model expects {q}",
+            s.len()
+        )));
     }
     Ok(())
 }
@@ -204,12 +225,22 @@ mod tests {
 
     #[test]
     fn fourier_to_metres_matches_series_evaluation() {
-        let bar: Shape = (0..8).map(|j| [j as f64 / 7.0, 0.1 * j as f64, (j as f64).sin() * 0.05]).collect();
-        let spec = FeatureSpec::fit_fourier(std::slice::from_ref(&bar), FourierConfig::new(3)).unwrap();
+        let bar: Shape = (0..8)
+            .map(|j| [j as f64 / 7.0, 0.1 * j as f64, (j as f64).sin() * 0.05])
+            .collect();
+        let spec =
+            FeatureSpec::fit_fourier(std::slice::from_ref(&bar), FourierConfig::new(3)).unwrap();
         let f = spec.extract(std::slice::from_ref(&bar)).unwrap();
         let e = spec.to_metres().unwrap();
         let x = Mat::new(1, f.cols, f.row(0).to_vec()).unwrap().matmul_t(&e);
-        let FeatureSpec::Fourier { fourier, decode_params, .. } = &spec else { unreachable!() };
+        let FeatureSpec::Fourier {
+            fourier,
+            decode_params,
+            ..
+        } = &spec
+        else {
+            unreachable!()
+        };
         let want = fourier.reconstruct(f.row(0), decode_params).unwrap();
         for (a, b) in x.data.iter().zip(flatten(&want)) {
             assert!((a - b).abs() < 1e-12);
@@ -219,7 +250,10 @@ mod tests {
     #[test]
     fn cloud_normaliser_is_isotropic() {
         let spec = FeatureSpec::Cloud { n_points: 2 };
-        let x = Mat::from_rows(&[vec![0.0, 0.0, 5.0, 2.0, 1.0, 5.0], vec![1.0, 0.5, 5.0, 0.0, 0.0, 5.0]]);
+        let x = Mat::from_rows(&[
+            vec![0.0, 0.0, 5.0, 2.0, 1.0, 5.0],
+            vec![1.0, 0.5, 5.0, 0.0, 0.0, 5.0],
+        ]);
         let n = fit_normaliser(&spec, &x).unwrap();
         assert_eq!(n.min, vec![0.0, 0.0, 5.0, 0.0, 0.0, 5.0]);
         assert_eq!(n.range, vec![2.0; 6]);

@@ -97,7 +97,11 @@ pub struct LatentModel {
 
 impl std::fmt::Debug for LatentModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LatentModel").field("kind", &self.meta.kind).field("latent_dim", &self.meta.latent_dim).field("dir", &self.dir).finish()
+        f.debug_struct("LatentModel")
+            .field("kind", &self.meta.kind)
+            .field("latent_dim", &self.meta.latent_dim)
+            .field("dir", &self.dir)
+            .finish()
     }
 }
 
@@ -108,13 +112,22 @@ fn nn_err(what: &str) -> impl Fn(lasesom_nn::NnError) -> ModelError + '_ {
 /// The layers mapping normalised network outputs (feature space, `[0,1]`) to metres:
 /// de-normalisation (a per-feature affine map, expressed as an eval-mode batch norm
 /// with unit variance) followed by the feature → metres map.
-fn output_layers(spec: &FeatureSpec, norm: Option<&MinMaxNormalizer>) -> Result<Vec<Layer>, ModelError> {
+fn output_layers(
+    spec: &FeatureSpec,
+    norm: Option<&MinMaxNormalizer>,
+) -> Result<Vec<Layer>, ModelError> {
     let mut layers = Vec::new();
     if let Some(n) = norm {
         let d = n.dim();
         layers.push(
-            Layer::batch_norm(n.range.clone(), n.min.clone(), vec![0.0; d], vec![1.0; d], f64::MIN_POSITIVE)
-                .map_err(nn_err("de-normalisation"))?,
+            Layer::batch_norm(
+                n.range.clone(),
+                n.min.clone(),
+                vec![0.0; d],
+                vec![1.0; d],
+                f64::MIN_POSITIVE,
+            )
+            .map_err(nn_err("de-normalisation"))?,
         );
     }
     if let Some(e) = spec.to_metres() {
@@ -132,20 +145,33 @@ impl LatentModel {
     pub fn from_pca(meta: ModelMeta, pca: Pca) -> Result<Self, ModelError> {
         let (k, d) = (pca.n_components(), pca.n_features());
         if d != meta.features.dim() {
-            return Err(ModelError::Dimension { what: "PCA features vs feature spec".into(), expected: meta.features.dim(), got: d });
+            return Err(ModelError::Dimension {
+                what: "PCA features vs feature spec".into(),
+                expected: meta.features.dim(),
+                got: d,
+            });
         }
         // x_metres = E (Pᵀ y + μ) = (E Pᵀ) y + E μ
         let p = pca.scaled_components(); // k × d
         let (w, b) = match meta.features.to_metres() {
             Some(e) => {
                 let w = e.matmul(&p.transpose()); // D × k
-                let b = e.matmul(&Mat::new(d, 1, pca.mean.clone()).expect("mean length")).data;
+                let b = e
+                    .matmul(&Mat::new(d, 1, pca.mean.clone()).expect("mean length"))
+                    .data;
                 (w, b)
             }
             None => (p.transpose(), pca.mean.clone()),
         };
-        let decoder = Mlp::new(k, vec![Layer::linear(w, b).map_err(nn_err("PCA decoder"))?]).map_err(nn_err("PCA decoder"))?;
-        Ok(Self { meta, dir: None, encoder: EncoderImpl::Pca(pca), decoder, net_decoder: None })
+        let decoder = Mlp::new(k, vec![Layer::linear(w, b).map_err(nn_err("PCA decoder"))?])
+            .map_err(nn_err("PCA decoder"))?;
+        Ok(Self {
+            meta,
+            dir: None,
+            encoder: EncoderImpl::Pca(pca),
+            decoder,
+            net_decoder: None,
+        })
     }
 
     /// Builds a marker-AE model from a trained burn network.
@@ -156,10 +182,17 @@ impl LatentModel {
         let d = meta.input_dim;
         let enc = Mlp::new(d, export_layers(&net.encoder)?).map_err(nn_err("marker encoder"))?;
         let mut dec_layers = export_layers(&net.decoder)?;
-        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("marker decoder"))?;
+        let net_decoder =
+            Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("marker decoder"))?;
         dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
         let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("marker decoder"))?;
-        Ok(Self { meta, dir: None, encoder: EncoderImpl::Mlp(enc), decoder, net_decoder: Some(net_decoder) })
+        Ok(Self {
+            meta,
+            dir: None,
+            encoder: EncoderImpl::Mlp(enc),
+            decoder,
+            net_decoder: Some(net_decoder),
+        })
     }
 
     /// Builds a PointNet-AE model from a trained burn network.
@@ -167,12 +200,20 @@ impl LatentModel {
     /// # Errors
     /// [`ModelError::InvalidData`] for non-finite weights or inconsistent sizes.
     pub fn from_pointnet_ae(meta: ModelMeta, net: &PointNetAe) -> Result<Self, ModelError> {
-        let enc = Mlp::new(3, export_layers(&net.point_layers)?).map_err(nn_err("PointNet encoder"))?;
+        let enc =
+            Mlp::new(3, export_layers(&net.point_layers)?).map_err(nn_err("PointNet encoder"))?;
         let mut dec_layers = export_layers(&net.decoder)?;
-        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("PointNet decoder"))?;
+        let net_decoder =
+            Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("PointNet decoder"))?;
         dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
         let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("PointNet decoder"))?;
-        Ok(Self { meta, dir: None, encoder: EncoderImpl::PointNet(enc), decoder, net_decoder: Some(net_decoder) })
+        Ok(Self {
+            meta,
+            dir: None,
+            encoder: EncoderImpl::PointNet(enc),
+            decoder,
+            net_decoder: Some(net_decoder),
+        })
     }
 
     /// Loads a checkpoint folder written by [`crate::train`].
@@ -184,10 +225,20 @@ impl LatentModel {
         let meta: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
         let path = dir.join(MODEL_JSON);
         if meta.format != FORMAT {
-            return Err(ModelError::ckpt(&path, format!("format {:?} is not {FORMAT:?}", meta.format)));
+            return Err(ModelError::ckpt(
+                &path,
+                format!("format {:?} is not {FORMAT:?}", meta.format),
+            ));
         }
         if meta.input_dim != meta.features.dim() {
-            return Err(ModelError::ckpt(&path, format!("input_dim {} disagrees with the features ({} values)", meta.input_dim, meta.features.dim())));
+            return Err(ModelError::ckpt(
+                &path,
+                format!(
+                    "input_dim {} disagrees with the features ({} values)",
+                    meta.input_dim,
+                    meta.features.dim()
+                ),
+            ));
         }
         let device = burn::prelude::Device::default();
         let mut m = match (&meta.kind, &meta.architecture) {
@@ -208,14 +259,20 @@ impl LatentModel {
                 Self::from_pca(meta, pca)?
             }
             (ModelKind::MarkerAe, Architecture::MarkerAe(cfg)) => {
-                let net = checkpoint::load_weights(MarkerAe::new(cfg, meta.input_dim, &device, 0), dir)?;
+                let net =
+                    checkpoint::load_weights(MarkerAe::new(cfg, meta.input_dim, &device, 0), dir)?;
                 Self::from_marker_ae(meta, &net)?
             }
             (ModelKind::PointnetAe, Architecture::PointnetAe(cfg)) => {
                 let net = checkpoint::load_weights(PointNetAe::new(cfg, &device, 0), dir)?;
                 Self::from_pointnet_ae(meta, &net)?
             }
-            (k, _) => return Err(ModelError::ckpt(&path, format!("kind {k} does not match its architecture entry"))),
+            (k, _) => {
+                return Err(ModelError::ckpt(
+                    &path,
+                    format!("kind {k} does not match its architecture entry"),
+                ))
+            }
         };
         m.dir = Some(dir.to_path_buf());
         Ok(m)
@@ -229,7 +286,10 @@ impl LatentModel {
     pub fn load_kind(dir: &Path, kind: ModelKind) -> Result<Self, ModelError> {
         let meta: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
         if meta.kind != kind {
-            return Err(ModelError::ckpt(dir.join(MODEL_JSON), format!("holds a {} model, expected {kind}", meta.kind)));
+            return Err(ModelError::ckpt(
+                dir.join(MODEL_JSON),
+                format!("holds a {} model, expected {kind}", meta.kind),
+            ));
         }
         Self::load(dir)
     }
@@ -288,16 +348,32 @@ impl LatentModel {
     /// # Errors
     /// [`ModelError::Checkpoint`] naming `model.json` and both sides.
     pub fn check_compatible(&self, kind: ShapeKind, points: usize) -> Result<(), ModelError> {
-        let path = self.dir.as_deref().unwrap_or(Path::new(".")).join(MODEL_JSON);
+        let path = self
+            .dir
+            .as_deref()
+            .unwrap_or(Path::new("."))
+            .join(MODEL_JSON);
         if kind != self.shape_kind() {
-            return Err(ModelError::ckpt(path, format!("the model handles {:?} shapes, the data are {kind:?}", self.shape_kind())));
+            return Err(ModelError::ckpt(
+                path,
+                format!(
+                    "the model handles {:?} shapes, the data are {kind:?}",
+                    self.shape_kind()
+                ),
+            ));
         }
         let ok = match self.shape_kind() {
             ShapeKind::Markers => points == self.output_points(),
             ShapeKind::Cloud => points >= self.output_points(),
         };
         if !ok {
-            return Err(ModelError::ckpt(path, format!("the model needs {} points per shape, the data have {points}", self.output_points())));
+            return Err(ModelError::ckpt(
+                path,
+                format!(
+                    "the model needs {} points per shape, the data have {points}",
+                    self.output_points()
+                ),
+            ));
         }
         Ok(())
     }
@@ -308,7 +384,11 @@ impl LatentModel {
     /// [`ModelError::Dimension`] for a wrong width.
     pub fn encode_features(&self, x: &Mat) -> Result<Mat, ModelError> {
         if x.cols != self.meta.input_dim {
-            return Err(ModelError::Dimension { what: "feature columns".into(), expected: self.meta.input_dim, got: x.cols });
+            return Err(ModelError::Dimension {
+                what: "feature columns".into(),
+                expected: self.meta.input_dim,
+                got: x.cols,
+            });
         }
         let norm = |x: &Mat| -> Result<Mat, ModelError> {
             match &self.meta.normaliser {
@@ -328,7 +408,13 @@ impl LatentModel {
                     .map(|r| {
                         let pts = Mat::new(n, 3, x.row(r).to_vec()).expect("3n values");
                         let h = m.forward(&pts);
-                        (0..k).map(|c| (0..n).map(|i| h.get(i, c)).fold(f64::NEG_INFINITY, f64::max)).collect()
+                        (0..k)
+                            .map(|c| {
+                                (0..n)
+                                    .map(|i| h.get(i, c))
+                                    .fold(f64::NEG_INFINITY, f64::max)
+                            })
+                            .collect()
                     })
                     .collect();
                 Ok(Mat::from_rows(&rows))
@@ -351,10 +437,16 @@ impl LatentModel {
     /// [`ModelError::Dimension`] for a wrong width.
     pub fn decode_shapes(&self, z: &Mat) -> Result<Vec<Shape>, ModelError> {
         if z.cols != self.meta.latent_dim {
-            return Err(ModelError::Dimension { what: "code columns".into(), expected: self.meta.latent_dim, got: z.cols });
+            return Err(ModelError::Dimension {
+                what: "code columns".into(),
+                expected: self.meta.latent_dim,
+                got: z.cols,
+            });
         }
         let x = self.decoder.forward(z);
-        Ok((0..x.rows).map(|r| lasesom_core::unflatten(x.row(r)).expect("multiple of 3")).collect())
+        Ok((0..x.rows)
+            .map(|r| lasesom_core::unflatten(x.row(r)).expect("multiple of 3"))
+            .collect())
     }
 }
 

@@ -32,13 +32,29 @@ impl Dense {
     /// `U(−1/√in, 1/√in)`; batch norm `γ = 1, β = 0`, running mean 0, variance 1.
     fn new(input: usize, spec: &LayerSpec, device: &Device, rng: &mut ChaCha8Rng) -> Self {
         let bound = 1.0 / (input as f64).sqrt();
-        let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound) as f32).collect() };
+        let mut draw = |n: usize| -> Vec<f32> {
+            (0..n)
+                .map(|_| rng.random_range(-bound..bound) as f32)
+                .collect()
+        };
         let mut linear = LinearConfig::new(input, spec.width).init(device);
         let w = draw(input * spec.width);
         let b = draw(spec.width);
-        linear.weight = Param::from_tensor(Tensor::<2>::from_data(TensorData::new(w, [input, spec.width]), device));
-        linear.bias = Some(Param::from_tensor(Tensor::<1>::from_data(TensorData::new(b, [spec.width]), device)));
-        Self { linear, norm: spec.batch_norm.then(|| BatchNormConfig::new(spec.width).init(device)), act: spec.activation }
+        linear.weight = Param::from_tensor(Tensor::<2>::from_data(
+            TensorData::new(w, [input, spec.width]),
+            device,
+        ));
+        linear.bias = Some(Param::from_tensor(Tensor::<1>::from_data(
+            TensorData::new(b, [spec.width]),
+            device,
+        )));
+        Self {
+            linear,
+            norm: spec
+                .batch_norm
+                .then(|| BatchNormConfig::new(spec.width).init(device)),
+            act: spec.activation,
+        }
     }
 
     /// Applies the layer to `[rows, in]`.
@@ -60,7 +76,12 @@ pub(crate) fn apply<const D: usize>(act: Activation, h: Tensor<D>) -> Tensor<D> 
     }
 }
 
-fn stack(input: usize, specs: &[LayerSpec], device: &Device, rng: &mut ChaCha8Rng) -> (Vec<Dense>, usize) {
+fn stack(
+    input: usize,
+    specs: &[LayerSpec],
+    device: &Device,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Dense>, usize) {
     let mut width = input;
     let layers = specs
         .iter()
@@ -96,7 +117,11 @@ impl MarkerAe {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (encoder, k) = stack(input, &cfg.encoder, device, &mut rng);
         let mut specs = cfg.decoder_hidden.clone();
-        specs.push(LayerSpec::new(input, cfg.output_batch_norm, cfg.output_activation));
+        specs.push(LayerSpec::new(
+            input,
+            cfg.output_batch_norm,
+            cfg.output_activation,
+        ));
         let (decoder, _) = stack(k, &specs, device, &mut rng);
         Self { encoder, decoder }
     }
@@ -134,9 +159,17 @@ impl PointNetAe {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (point_layers, k) = stack(3, &cfg.point_layers, device, &mut rng);
         let mut specs = cfg.decoder_hidden.clone();
-        specs.push(LayerSpec::new(3 * cfg.n_points, cfg.output_batch_norm, cfg.output_activation));
+        specs.push(LayerSpec::new(
+            3 * cfg.n_points,
+            cfg.output_batch_norm,
+            cfg.output_activation,
+        ));
         let (decoder, _) = stack(k, &specs, device, &mut rng);
-        Self { point_layers, decoder, n_points: cfg.n_points }
+        Self {
+            point_layers,
+            decoder,
+            n_points: cfg.n_points,
+        }
     }
 
     /// `[B, N, 3]` → `[B, k]`: per-point layers on `[B·N, C]`, then max over points.
@@ -170,7 +203,8 @@ impl PointNetAe {
 /// # Errors
 /// [`crate::ModelError::InvalidData`] when a weight is not finite.
 pub fn export_layers(layers: &[Dense]) -> Result<Vec<lasesom_nn::Layer>, crate::ModelError> {
-    let nn_err = |e: lasesom_nn::NnError| crate::ModelError::InvalidData(format!("exporting weights: {e}"));
+    let nn_err =
+        |e: lasesom_nn::NnError| crate::ModelError::InvalidData(format!("exporting weights: {e}"));
     let mut out = Vec::new();
     for l in layers {
         let w = tensor_values(l.linear.weight.val());
@@ -210,5 +244,8 @@ pub fn export_layers(layers: &[Dense]) -> Result<Vec<lasesom_nn::Layer>, crate::
 
 /// All values of a tensor as `f64`.
 pub(crate) fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
-    t.into_data().convert::<f64>().try_to_vec::<f64>().expect("float tensor data")
+    t.into_data()
+        .convert::<f64>()
+        .try_to_vec::<f64>()
+        .expect("float tensor data")
 }

@@ -48,7 +48,10 @@ pub struct PcaConfig {
 
 impl Default for PcaConfig {
     fn default() -> Self {
-        Self { latent: LatentSize::Fixed(4), whiten: false }
+        Self {
+            latent: LatentSize::Fixed(4),
+            whiten: false,
+        }
     }
 }
 
@@ -72,7 +75,9 @@ impl Pca {
     pub fn fit(x: &Mat, cfg: &PcaConfig) -> Result<Self, ModelError> {
         let (n, d) = (x.rows, x.cols);
         if n < 2 || d == 0 {
-            return Err(ModelError::InvalidData(format!("PCA needs at least 2 rows and 1 column, got {n} x {d}")));
+            return Err(ModelError::InvalidData(format!(
+                "PCA needs at least 2 rows and 1 column, got {n} x {d}"
+            )));
         }
         if let Some(i) = x.data.iter().position(|v| !v.is_finite()) {
             return Err(ModelError::InvalidData(format!(
@@ -89,14 +94,18 @@ impl Pca {
                 )))
             }
             LatentSize::Auto(f) if !(f > 0.0 && f <= 1.0) => {
-                return Err(ModelError::InvalidConfig(format!("PCA variance threshold {f} must be in (0, 1]")))
+                return Err(ModelError::InvalidConfig(format!(
+                    "PCA variance threshold {f} must be in (0, 1]"
+                )))
             }
             _ => {}
         }
         let cov = covariance(x);
         let total: f64 = (0..d).map(|i| cov.mean_free[i * d + i]).sum();
         if total <= 0.0 || !total.is_finite() {
-            return Err(ModelError::InvalidData("PCA input has zero total variance (all rows equal)".into()));
+            return Err(ModelError::InvalidData(
+                "PCA input has zero total variance (all rows equal)".into(),
+            ));
         }
         let (vals, vecs) = leading_eigenpairs(&cov.mean_free, d, cfg.latent, total, max_k);
         let k = vals.len();
@@ -147,21 +156,37 @@ impl Pca {
     pub fn transform(&self, x: &Mat) -> Result<Mat, ModelError> {
         let (k, d) = (self.n_components(), self.n_features());
         if x.cols != d {
-            return Err(ModelError::Dimension { what: "PCA transform input columns".into(), expected: d, got: x.cols });
+            return Err(ModelError::Dimension {
+                what: "PCA transform input columns".into(),
+                expected: d,
+                got: x.cols,
+            });
         }
-        let scale: Vec<f64> =
-            self.explained_variance.iter().map(|&v| if self.whiten { 1.0 / v.max(f64::MIN_POSITIVE).sqrt() } else { 1.0 }).collect();
-        let mut out = Mat::zeros(x.rows, k);
-        out.data.par_chunks_mut(k).zip(x.data.par_chunks(d)).for_each(|(o, row)| {
-            for c in 0..k {
-                let p = self.components.row(c);
-                let mut s = 0.0;
-                for j in 0..d {
-                    s += (row[j] - self.mean[j]) * p[j];
+        let scale: Vec<f64> = self
+            .explained_variance
+            .iter()
+            .map(|&v| {
+                if self.whiten {
+                    1.0 / v.max(f64::MIN_POSITIVE).sqrt()
+                } else {
+                    1.0
                 }
-                o[c] = s * scale[c];
-            }
-        });
+            })
+            .collect();
+        let mut out = Mat::zeros(x.rows, k);
+        out.data
+            .par_chunks_mut(k)
+            .zip(x.data.par_chunks(d))
+            .for_each(|(o, row)| {
+                for c in 0..k {
+                    let p = self.components.row(c);
+                    let mut s = 0.0;
+                    for j in 0..d {
+                        s += (row[j] - self.mean[j]) * p[j];
+                    }
+                    o[c] = s * scale[c];
+                }
+            });
         Ok(out)
     }
 
@@ -175,18 +200,25 @@ impl Pca {
     pub fn inverse_transform(&self, y: &Mat) -> Result<Mat, ModelError> {
         let (k, d) = (self.n_components(), self.n_features());
         if y.cols != k {
-            return Err(ModelError::Dimension { what: "PCA inverse input columns".into(), expected: k, got: y.cols });
+            return Err(ModelError::Dimension {
+                what: "PCA inverse input columns".into(),
+                expected: k,
+                got: y.cols,
+            });
         }
         let p = self.scaled_components();
         let mut out = Mat::zeros(y.rows, d);
-        out.data.par_chunks_mut(d).zip(y.data.par_chunks(k)).for_each(|(o, code)| {
-            o.copy_from_slice(&self.mean);
-            for (c, &yc) in code.iter().enumerate() {
-                for (oj, &pj) in o.iter_mut().zip(p.row(c)) {
-                    *oj += yc * pj;
+        out.data
+            .par_chunks_mut(d)
+            .zip(y.data.par_chunks(k))
+            .for_each(|(o, code)| {
+                o.copy_from_slice(&self.mean);
+                for (c, &yc) in code.iter().enumerate() {
+                    for (oj, &pj) in o.iter_mut().zip(p.row(c)) {
+                        *oj += yc * pj;
+                    }
                 }
-            }
-        });
+            });
         Ok(out)
     }
 
@@ -222,7 +254,10 @@ struct Covariance {
 fn covariance(x: &Mat) -> Covariance {
     let (n, d) = (x.rows, x.cols);
     let pilot: Vec<f64> = x.row(0).to_vec();
-    let blocks: Vec<(usize, usize)> = (0..d).step_by(COL_BLOCK).map(|s| (s, (s + COL_BLOCK).min(d))).collect();
+    let blocks: Vec<(usize, usize)> = (0..d)
+        .step_by(COL_BLOCK)
+        .map(|s| (s, (s + COL_BLOCK).min(d)))
+        .collect();
     let zero = || (vec![0.0f64; d * d], vec![0.0f64; d], Vec::<f64>::new());
     let (mut s, sum, _) = x
         .data
@@ -284,7 +319,13 @@ fn covariance(x: &Mat) -> Covariance {
 /// Leading eigenpairs of the symmetric `d × d` matrix `c`, in descending order,
 /// as many as `latent` asks for (for a threshold: the fewest whose sum reaches
 /// `f · total`).
-fn leading_eigenpairs(c: &[f64], d: usize, latent: LatentSize, total: f64, max_k: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+fn leading_eigenpairs(
+    c: &[f64],
+    d: usize,
+    latent: LatentSize,
+    total: f64,
+    max_k: usize,
+) -> (Vec<f64>, Vec<Vec<f64>>) {
     let pick = |vals: &[f64]| -> usize {
         match latent {
             LatentSize::Fixed(k) => k,
@@ -309,7 +350,8 @@ fn leading_eigenpairs(c: &[f64], d: usize, latent: LatentSize, total: f64, max_k
         loop {
             if let Some((vals, vecs)) = subspace_iteration(c, d, want) {
                 let k = pick(&vals);
-                let enough = matches!(latent, LatentSize::Fixed(_)) || k < vals.len() || vals.len() >= max_k;
+                let enough =
+                    matches!(latent, LatentSize::Fixed(_)) || k < vals.len() || vals.len() >= max_k;
                 if enough {
                     return (vals[..k].to_vec(), vecs[..k].to_vec());
                 }
@@ -327,7 +369,10 @@ fn leading_eigenpairs(c: &[f64], d: usize, latent: LatentSize, total: f64, max_k
     order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
     let vals: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i].max(0.0)).collect();
     let k = pick(&vals);
-    let vecs = order[..k].iter().map(|&i| eig.eigenvectors.column(i).iter().copied().collect()).collect();
+    let vecs = order[..k]
+        .iter()
+        .map(|&i| eig.eigenvectors.column(i).iter().copied().collect())
+        .collect();
     (vals[..k].to_vec(), vecs)
 }
 
@@ -337,7 +382,7 @@ fn leading_eigenpairs(c: &[f64], d: usize, latent: LatentSize, total: f64, max_k
 fn subspace_iteration(c: &[f64], d: usize, k: usize) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
     let l = (2 * k + 8).min(d);
     let cm = DMatrix::from_row_slice(d, d, c); // symmetric: row/column major agree
-    // deterministic start: a fixed pseudo-random block (SplitMix64)
+                                               // deterministic start: a fixed pseudo-random block (SplitMix64)
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut next = || {
         state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -364,10 +409,13 @@ fn subspace_iteration(c: &[f64], d: usize, k: usize) -> Option<(Vec<f64>, Vec<Ve
         let cv = &cq * &s;
         let lam: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i]).collect();
         let scale = lam[0].abs().max(f64::MIN_POSITIVE);
-        let converged = (0..k).all(|j| (cv.column(j) - v.column(j) * lam[j]).norm() <= 1e-10 * scale);
+        let converged =
+            (0..k).all(|j| (cv.column(j) - v.column(j) * lam[j]).norm() <= 1e-10 * scale);
         if converged {
             let vals = lam[..k].iter().map(|v| v.max(0.0)).collect();
-            let vecs = (0..k).map(|j| v.column(j).iter().copied().collect()).collect();
+            let vecs = (0..k)
+                .map(|j| v.column(j).iter().copied().collect())
+                .collect();
             return Some((vals, vecs));
         }
     }
@@ -383,7 +431,9 @@ mod tests {
     /// `n × d` data of exact rank `r` (plus a mean offset), with known variances.
     fn low_rank(n: usize, d: usize, r: usize, seed: u64) -> Mat {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let basis: Vec<Vec<f64>> = (0..r).map(|_| (0..d).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
+        let basis: Vec<Vec<f64>> = (0..r)
+            .map(|_| (0..d).map(|_| rng.random::<f64>() - 0.5).collect())
+            .collect();
         let mut x = Mat::zeros(n, d);
         for i in 0..n {
             let row = x.row_mut(i);
@@ -403,7 +453,9 @@ mod tests {
     /// Slow oracle: covariance by the textbook two-pass formula.
     fn naive_cov(x: &Mat) -> Vec<f64> {
         let (n, d) = (x.rows, x.cols);
-        let mean: Vec<f64> = (0..d).map(|j| (0..n).map(|i| x.get(i, j)).sum::<f64>() / n as f64).collect();
+        let mean: Vec<f64> = (0..d)
+            .map(|j| (0..n).map(|i| x.get(i, j)).sum::<f64>() / n as f64)
+            .collect();
         let mut c = vec![0.0; d * d];
         for i in 0..n {
             for a in 0..d {
@@ -430,14 +482,35 @@ mod tests {
     #[test]
     fn exact_on_known_rank_data() {
         let x = low_rank(500, 40, 3, 2);
-        let p = Pca::fit(&x, &PcaConfig { latent: LatentSize::Fixed(3), whiten: false }).unwrap();
+        let p = Pca::fit(
+            &x,
+            &PcaConfig {
+                latent: LatentSize::Fixed(3),
+                whiten: false,
+            },
+        )
+        .unwrap();
         let s: f64 = p.explained_variance_ratio.iter().sum();
-        assert!((s - 1.0).abs() < 1e-12, "rank-3 data: 3 components explain everything, got {s}");
+        assert!(
+            (s - 1.0).abs() < 1e-12,
+            "rank-3 data: 3 components explain everything, got {s}"
+        );
         let rec = p.inverse_transform(&p.transform(&x).unwrap()).unwrap();
-        let err = rec.data.iter().zip(&x.data).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let err = rec
+            .data
+            .iter()
+            .zip(&x.data)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
         assert!(err < 1e-10, "exact reconstruction, max error {err}");
         // auto:0.999999 picks exactly the rank
-        let p = Pca::fit(&x, &PcaConfig { latent: LatentSize::Auto(0.999_999), whiten: false }).unwrap();
+        let p = Pca::fit(
+            &x,
+            &PcaConfig {
+                latent: LatentSize::Auto(0.999_999),
+                whiten: false,
+            },
+        )
+        .unwrap();
         assert_eq!(p.n_components(), 3);
         // orthonormal components
         let g = p.components.matmul_t(&p.components);
@@ -452,7 +525,14 @@ mod tests {
     fn subspace_path_matches_full_eigen_path() {
         // d above FULL_EIGEN_MAX_D takes the subspace iteration; compare with a full solve
         let x = low_rank(600, 420, 6, 3);
-        let p = Pca::fit(&x, &PcaConfig { latent: LatentSize::Fixed(4), whiten: false }).unwrap();
+        let p = Pca::fit(
+            &x,
+            &PcaConfig {
+                latent: LatentSize::Fixed(4),
+                whiten: false,
+            },
+        )
+        .unwrap();
         let cov = naive_cov(&x);
         let eig = SymmetricEigen::new(DMatrix::from_row_slice(420, 420, &cov));
         let mut vals: Vec<f64> = eig.eigenvalues.iter().copied().collect();
@@ -460,7 +540,14 @@ mod tests {
         for (a, b) in p.explained_variance.iter().zip(&vals) {
             assert!((a - b).abs() <= 1e-10 * vals[0], "{a} vs {b}");
         }
-        let p = Pca::fit(&x, &PcaConfig { latent: LatentSize::Auto(0.95), whiten: false }).unwrap();
+        let p = Pca::fit(
+            &x,
+            &PcaConfig {
+                latent: LatentSize::Auto(0.95),
+                whiten: false,
+            },
+        )
+        .unwrap();
         let tot: f64 = vals.iter().sum();
         let mut acc = 0.0;
         let k = vals.iter().position(|v| {
@@ -473,18 +560,32 @@ mod tests {
     #[test]
     fn whitened_codes_have_identity_covariance() {
         let x = low_rank(400, 12, 5, 4);
-        let p = Pca::fit(&x, &PcaConfig { latent: LatentSize::Fixed(4), whiten: true }).unwrap();
+        let p = Pca::fit(
+            &x,
+            &PcaConfig {
+                latent: LatentSize::Fixed(4),
+                whiten: true,
+            },
+        )
+        .unwrap();
         let y = p.transform(&x).unwrap();
         let c = naive_cov(&y);
         for i in 0..4 {
             for j in 0..4 {
                 let want = if i == j { 1.0 } else { 0.0 };
-                assert!((c[i * 4 + j] - want).abs() < 1e-10, "cov[{i},{j}] = {}", c[i * 4 + j]);
+                assert!(
+                    (c[i * 4 + j] - want).abs() < 1e-10,
+                    "cov[{i},{j}] = {}",
+                    c[i * 4 + j]
+                );
             }
         }
         // whitened inverse still reconstructs the projection
         let rec = p.inverse_transform(&y).unwrap();
-        let p2 = Pca { whiten: false, ..p.clone() };
+        let p2 = Pca {
+            whiten: false,
+            ..p.clone()
+        };
         let rec2 = p2.inverse_transform(&p2.transform(&x).unwrap()).unwrap();
         for (a, b) in rec.data.iter().zip(&rec2.data) {
             assert!((a - b).abs() < 1e-10);
@@ -495,10 +596,24 @@ mod tests {
     fn reconstruction_error_equals_discarded_variance() {
         let mut x = low_rank(800, 10, 6, 5);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        x.data.iter_mut().for_each(|v| *v += 0.01 * (rng.random::<f64>() - 0.5));
-        let p = Pca::fit(&x, &PcaConfig { latent: LatentSize::Fixed(3), whiten: false }).unwrap();
+        x.data
+            .iter_mut()
+            .for_each(|v| *v += 0.01 * (rng.random::<f64>() - 0.5));
+        let p = Pca::fit(
+            &x,
+            &PcaConfig {
+                latent: LatentSize::Fixed(3),
+                whiten: false,
+            },
+        )
+        .unwrap();
         let rec = p.inverse_transform(&p.transform(&x).unwrap()).unwrap();
-        let sse: f64 = rec.data.iter().zip(&x.data).map(|(a, b)| (a - b) * (a - b)).sum();
+        let sse: f64 = rec
+            .data
+            .iter()
+            .zip(&x.data)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
         let per_row = sse / (x.rows as f64 - 1.0);
         let disc = p.discarded_variance();
         assert!((per_row - disc).abs() <= 1e-9 * disc, "{per_row} vs {disc}");
@@ -507,25 +622,61 @@ mod tests {
     #[test]
     fn bad_input_is_rejected() {
         let x = low_rank(10, 4, 2, 6);
-        assert!(matches!(Pca::fit(&x, &PcaConfig { latent: LatentSize::Fixed(5), whiten: false }), Err(ModelError::InvalidConfig(_))));
-        assert!(matches!(Pca::fit(&x, &PcaConfig { latent: LatentSize::Auto(1.5), whiten: false }), Err(ModelError::InvalidConfig(_))));
+        assert!(matches!(
+            Pca::fit(
+                &x,
+                &PcaConfig {
+                    latent: LatentSize::Fixed(5),
+                    whiten: false
+                }
+            ),
+            Err(ModelError::InvalidConfig(_))
+        ));
+        assert!(matches!(
+            Pca::fit(
+                &x,
+                &PcaConfig {
+                    latent: LatentSize::Auto(1.5),
+                    whiten: false
+                }
+            ),
+            Err(ModelError::InvalidConfig(_))
+        ));
         let mut y = x.clone();
         y.data[5] = f64::NAN;
         let e = Pca::fit(&y, &PcaConfig::default()).unwrap_err().to_string();
         assert!(e.contains("row 1, column 1"), "{e}");
         let flat = Mat::new(3, 2, vec![1.0; 6]).unwrap();
-        assert!(Pca::fit(&flat, &PcaConfig { latent: LatentSize::Fixed(1), whiten: false }).is_err());
-        let p = Pca::fit(&x, &PcaConfig { latent: LatentSize::Fixed(2), whiten: false }).unwrap();
-        assert!(matches!(p.transform(&Mat::zeros(1, 3)), Err(ModelError::Dimension { .. })));
+        assert!(Pca::fit(
+            &flat,
+            &PcaConfig {
+                latent: LatentSize::Fixed(1),
+                whiten: false
+            }
+        )
+        .is_err());
+        let p = Pca::fit(
+            &x,
+            &PcaConfig {
+                latent: LatentSize::Fixed(2),
+                whiten: false,
+            },
+        )
+        .unwrap();
+        assert!(matches!(
+            p.transform(&Mat::zeros(1, 3)),
+            Err(ModelError::Dimension { .. })
+        ));
     }
 
     #[test]
     fn matches_sklearn_on_anchor_workload() {
         // generated by scripts/gen_pca_bench_data.py; skipped when absent
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/bench-data");
-        let (Ok(json), Ok(bytes)) =
-            (std::fs::read_to_string(format!("{dir}/pca_sklearn.json")), std::fs::read(format!("{dir}/pca_small.npy")))
-        else {
+        let (Ok(json), Ok(bytes)) = (
+            std::fs::read_to_string(format!("{dir}/pca_sklearn.json")),
+            std::fs::read(format!("{dir}/pca_small.npy")),
+        ) else {
             eprintln!("skipped: {dir}/pca_small.npy or pca_sklearn.json absent");
             return;
         };
@@ -535,10 +686,18 @@ mod tests {
         let data: Vec<f64> = npy.into_vec().unwrap();
         let x = Mat::new(shape[0] as usize, shape[1] as usize, data).unwrap();
         let p = Pca::fit(&x, &PcaConfig::default()).unwrap();
-        for (a, b) in p.explained_variance_ratio.iter().zip(v["small"]["evr"].as_array().unwrap()) {
+        for (a, b) in p
+            .explained_variance_ratio
+            .iter()
+            .zip(v["small"]["evr"].as_array().unwrap())
+        {
             assert!((a - b.as_f64().unwrap()).abs() < 1e-6, "{a} vs {b}");
         }
-        for (a, b) in p.explained_variance.iter().zip(v["small"]["ev"].as_array().unwrap()) {
+        for (a, b) in p
+            .explained_variance
+            .iter()
+            .zip(v["small"]["ev"].as_array().unwrap())
+        {
             assert!((a - b.as_f64().unwrap()).abs() < 1e-9 * a, "{a} vs {b}");
         }
     }

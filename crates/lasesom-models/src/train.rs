@@ -148,9 +148,15 @@ impl AeData {
 /// chunk of a single row is dropped (batch norm needs two samples).
 pub fn epoch_batches(train: &[usize], batch: usize, seed: u64, epoch: usize) -> Vec<Vec<usize>> {
     let mut order = train.to_vec();
-    let s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(epoch as u64);
+    let s = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(epoch as u64);
     order.shuffle(&mut ChaCha8Rng::seed_from_u64(s));
-    order.chunks(batch).filter(|c| c.len() >= 2).map(<[usize]>::to_vec).collect()
+    order
+        .chunks(batch)
+        .filter(|c| c.len() >= 2)
+        .map(<[usize]>::to_vec)
+        .collect()
 }
 
 /// The optimiser used throughout: Adam with PyTorch's defaults (β = 0.9, 0.999, ε = 1e-8).
@@ -204,20 +210,33 @@ pub fn fit<M: AeNet>(
 ) -> Result<FitOutcome<M>, ModelError> {
     let device = Device::default().autodiff();
     let batches_per_epoch = epoch_batches(&data.train, cfg.batch, cfg.seed, 1).len();
-    progress(&Progress::Started { start_epoch: state.epochs_done + 1, epochs: cfg.epochs, batches_per_epoch });
+    progress(&Progress::Started {
+        start_epoch: state.epochs_done + 1,
+        epochs: cfg.epochs,
+        batches_per_epoch,
+    });
     while state.epochs_done < cfg.epochs {
         let epoch = state.epochs_done + 1;
         let t0 = Instant::now();
         let batches = epoch_batches(&data.train, cfg.batch, cfg.seed, epoch);
         for (bi, rows) in batches.iter().enumerate().skip(state.next_batch) {
             if stop.load(Ordering::Relaxed) {
-                return Ok(FitOutcome { model, optim, state, interrupted: true });
+                return Ok(FitOutcome {
+                    model,
+                    optim,
+                    state,
+                    interrupted: true,
+                });
             }
             let x = data.batch(rows, &device);
             let loss = model.loss(x);
             let value = loss.clone().into_scalar::<f32>() as f64;
             if !value.is_finite() {
-                return Err(ModelError::Diverged { epoch, batch: bi, value });
+                return Err(ModelError::Diverged {
+                    epoch,
+                    batch: bi,
+                    value,
+                });
             }
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(cfg.lr, model, grads);
@@ -225,12 +244,21 @@ pub fn fit<M: AeNet>(
             state.partial_loss_sum += value * rows.len() as f64;
             state.partial_samples += rows.len();
             state.steps += 1;
-            progress(&Progress::Batch { epoch, batch: bi + 1, batches: batches.len(), loss: value });
+            progress(&Progress::Batch {
+                epoch,
+                batch: bi + 1,
+                batches: batches.len(),
+                loss: value,
+            });
         }
         let val_loss = eval_loss(&model, data, &data.val);
         if let Some(v) = val_loss {
             if !v.is_finite() {
-                return Err(ModelError::Diverged { epoch, batch: batches.len(), value: v });
+                return Err(ModelError::Diverged {
+                    epoch,
+                    batch: batches.len(),
+                    value: v,
+                });
             }
         }
         let log = EpochLog {
@@ -247,7 +275,12 @@ pub fn fit<M: AeNet>(
         on_epoch(&model, &optim, &state)?;
         progress(&Progress::Epoch(log));
     }
-    Ok(FitOutcome { model, optim, state, interrupted: false })
+    Ok(FitOutcome {
+        model,
+        optim,
+        state,
+        interrupted: false,
+    })
 }
 
 /// `train_log.csv`: `epoch,train_loss,val_loss,seconds` (empty `val_loss` without a split).
@@ -255,7 +288,10 @@ pub fn log_csv(history: &[EpochLog]) -> String {
     let mut s = String::from("epoch,train_loss,val_loss,seconds\n");
     for h in history {
         let v = h.val_loss.map(|v| format!("{v:.9e}")).unwrap_or_default();
-        s.push_str(&format!("{},{:.9e},{},{:.4}\n", h.epoch, h.train_loss, v, h.seconds));
+        s.push_str(&format!(
+            "{},{:.9e},{},{:.4}\n",
+            h.epoch, h.train_loss, v, h.seconds
+        ));
     }
     s
 }

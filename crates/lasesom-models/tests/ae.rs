@@ -9,15 +9,17 @@ use lasesom_data::Dataset;
 use lasesom_models::chamfer::{chamfer_gathered, chamfer_matrix};
 use lasesom_models::nets::{export_layers, PointNetAe};
 use lasesom_models::{
-    train, Activation, FeatureKind, LatentModel, LatentSize, LayerSpec, MarkerAeConfig, ModelError, ModelKind, OptimConfig, PointNetAeConfig,
-    Progress, TrainConfig,
+    train, Activation, FeatureKind, LatentModel, LatentSize, LayerSpec, MarkerAeConfig, ModelError,
+    ModelKind, OptimConfig, PointNetAeConfig, Progress, TrainConfig,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn rand_tensor(shape: [usize; 3], seed: u64, device: &Device) -> Tensor<3> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let v: Vec<f32> = (0..shape.iter().product::<usize>()).map(|_| rng.random::<f32>()).collect();
+    let v: Vec<f32> = (0..shape.iter().product::<usize>())
+        .map(|_| rng.random::<f32>())
+        .collect();
     Tensor::from_data(TensorData::new(v, shape), device)
 }
 
@@ -48,16 +50,37 @@ fn chamfer_gathered_matches_matrix_form_value_and_gradient() {
 
 #[test]
 fn chamfer_fixture_value() {
-    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/anchors/chamfer_fixture.npz");
+    let p = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../tests/fixtures/anchors/chamfer_fixture.npz"
+    );
     let a = lasesom_data::npy::read_npz_f64(Path::new(p), "a").unwrap();
     let b = lasesom_data::npy::read_npz_f64(Path::new(p), "b").unwrap();
-    let want = lasesom_data::npy::read_npz_f64(Path::new(p), "value").unwrap().data[0];
-    let pts = |d: &[f64]| d.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>();
+    let want = lasesom_data::npy::read_npz_f64(Path::new(p), "value")
+        .unwrap()
+        .data[0];
+    let pts = |d: &[f64]| {
+        d.chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect::<Vec<_>>()
+    };
     let got = lasesom_models::chamfer::chamfer_f64(&pts(&a.data), &pts(&b.data));
     assert!((got - want).abs() < 1e-12 * want, "{got} vs {want}");
     let dev = Device::default();
-    let ta = Tensor::<3>::from_data(TensorData::new(a.data.iter().map(|&v| v as f32).collect::<Vec<_>>(), [1, 512, 3]), &dev);
-    let tb = Tensor::<3>::from_data(TensorData::new(b.data.iter().map(|&v| v as f32).collect::<Vec<_>>(), [1, 512, 3]), &dev);
+    let ta = Tensor::<3>::from_data(
+        TensorData::new(
+            a.data.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            [1, 512, 3],
+        ),
+        &dev,
+    );
+    let tb = Tensor::<3>::from_data(
+        TensorData::new(
+            b.data.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            [1, 512, 3],
+        ),
+        &dev,
+    );
     let g = values(chamfer_gathered(ta, tb))[0];
     assert!((g - want).abs() < 1e-5 * want, "{g} vs {want}");
 }
@@ -75,7 +98,10 @@ fn trained_bn_pointnet(cfg: &PointNetAeConfig) -> PointNetAe {
 fn small_pointnet() -> PointNetAeConfig {
     PointNetAeConfig {
         n_points: 16,
-        point_layers: vec![LayerSpec::new(8, true, Activation::Relu), LayerSpec::new(6, true, Activation::Relu)],
+        point_layers: vec![
+            LayerSpec::new(8, true, Activation::Relu),
+            LayerSpec::new(6, true, Activation::Relu),
+        ],
         decoder_hidden: vec![LayerSpec::new(20, true, Activation::Sigmoid)],
         output_batch_norm: false,
         output_activation: Activation::Sigmoid,
@@ -97,7 +123,9 @@ fn exported_networks_match_burn_eval_mode() {
     for b in 0..3 {
         let h = enc.forward(&Mat::new(512, 3, pv[b * 1536..(b + 1) * 1536].to_vec()).unwrap());
         for c in 0..64 {
-            z.data[b * 64 + c] = (0..512).map(|i| h.get(i, c)).fold(f64::NEG_INFINITY, f64::max);
+            z.data[b * 64 + c] = (0..512)
+                .map(|i| h.get(i, c))
+                .fold(f64::NEG_INFINITY, f64::max);
         }
     }
     for (a, b) in z.data.iter().zip(&z_burn) {
@@ -114,7 +142,10 @@ fn exported_networks_match_burn_eval_mode() {
 fn burn_jacobian(net: &PointNetAe, z: &[f64], d_out: usize) -> Vec<f64> {
     let ad = Device::default().autodiff();
     let k = z.len();
-    let zt = Tensor::<2>::from_data(TensorData::new(z.iter().map(|&v| v as f32).collect::<Vec<_>>(), [1, k]), &Device::default());
+    let zt = Tensor::<2>::from_data(
+        TensorData::new(z.iter().map(|&v| v as f32).collect::<Vec<_>>(), [1, k]),
+        &Device::default(),
+    );
     let zs = zt.repeat_dim(0, d_out).autodiff().require_grad();
     let y = net.decode_flat(zs.clone());
     let grads = (y * Tensor::<2>::eye(d_out, &ad)).sum().backward();
@@ -131,8 +162,15 @@ fn decoder_jacobian_matches_burn_reverse_mode_and_central_differences() {
     let j = &dec.jacobian(&Mat::new(1, 64, z.clone()).unwrap())[0];
     let jb = burn_jacobian(&net, &z, 1536);
     let scale = jb.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let err = j.data.iter().zip(&jb).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-    assert!(err < 1e-4 * scale, "vs burn reverse mode: max err {err}, max |J| {scale}");
+    let err = j
+        .data
+        .iter()
+        .zip(&jb)
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    assert!(
+        err < 1e-4 * scale,
+        "vs burn reverse mode: max err {err}, max |J| {scale}"
+    );
     // central differences in f64
     let h = 1e-5;
     let mut max_err = 0.0f64;
@@ -147,7 +185,10 @@ fn decoder_jacobian_matches_burn_reverse_mode_and_central_differences() {
             max_err = max_err.max((fd - j.get(r, c)).abs());
         }
     }
-    assert!(max_err < 1e-4 * scale, "vs central differences: {max_err} (max |J| {scale})");
+    assert!(
+        max_err < 1e-4 * scale,
+        "vs central differences: {max_err} (max |J| {scale})"
+    );
 }
 
 /// Arched / S-shaped / twisted bars of `q` markers, 0.5 m long.
@@ -155,12 +196,20 @@ fn bars(n: usize, q: usize, seed: u64) -> Vec<Shape> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
         .map(|_| {
-            let (a, b, c) = (rng.random_range(-0.1..0.1), rng.random_range(-0.06..0.06), rng.random_range(-0.05..0.05));
+            let (a, b, c) = (
+                rng.random_range(-0.1..0.1),
+                rng.random_range(-0.06..0.06),
+                rng.random_range(-0.05..0.05),
+            );
             (0..q)
                 .map(|j| {
                     let t = j as f64 / (q - 1) as f64;
                     let pi = std::f64::consts::PI;
-                    [0.5 * t, c * (pi * t).sin(), a * (pi * t).sin() + b * (2.0 * pi * t).sin()]
+                    [
+                        0.5 * t,
+                        c * (pi * t).sin(),
+                        a * (pi * t).sin() + b * (2.0 * pi * t).sin(),
+                    ]
                 })
                 .collect()
         })
@@ -171,13 +220,21 @@ fn marker_cfg(epochs: usize) -> TrainConfig {
     TrainConfig {
         model: ModelKind::MarkerAe,
         features: FeatureKind::Markers,
-        optim: OptimConfig { epochs, batch: 32, lr: 1e-2, val_fraction: 0.2, seed: 3 },
+        optim: OptimConfig {
+            epochs,
+            batch: 32,
+            lr: 1e-2,
+            val_fraction: 0.2,
+            seed: 3,
+        },
         ..TrainConfig::default()
     }
 }
 
 fn read_latent(dir: &Path) -> Vec<f64> {
-    lasesom_data::npy::read_f64(&dir.join("latent.npy")).unwrap().data
+    lasesom_data::npy::read_f64(&dir.join("latent.npy"))
+        .unwrap()
+        .data
 }
 
 #[test]
@@ -186,22 +243,71 @@ fn marker_ae_training_lowers_validation_loss_and_round_trips() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("m");
     let mut logs = Vec::new();
-    let rep = train(&marker_cfg(25), &data, &out, &mut |p| {
-        if let Progress::Epoch(l) = p {
-            logs.push(l.clone())
-        }
-    }, &AtomicBool::new(false))
+    let rep = train(
+        &marker_cfg(25),
+        &data,
+        &out,
+        &mut |p| {
+            if let Progress::Epoch(l) = p {
+                logs.push(l.clone())
+            }
+        },
+        &AtomicBool::new(false),
+    )
     .unwrap();
     assert_eq!(logs.len(), 25);
     let (first, last) = (logs[0].val_loss.unwrap(), logs[24].val_loss.unwrap());
-    assert!(last < first / 3.0, "validation MSE {first} -> {last}: expected at least a 3x drop");
+    assert!(
+        last < first / 3.0,
+        "validation MSE {first} -> {last}: expected at least a 3x drop"
+    );
     assert_eq!(rep.latent_dim, 4);
     assert_eq!(rep.reconstruction.metric, "mse_m2");
     let csv = std::fs::read_to_string(out.join("train_log.csv")).unwrap();
     assert_eq!(csv.lines().count(), 26);
-    for f in ["model.json", "weights.bpk", "optimizer.bpk", "weights.safetensors", "latent.npy", "report.json", "decoded.npy", "check_codes.npy"] {
+    for f in [
+        "model.json",
+        "weights.bpk",
+        "optimizer.bpk",
+        "weights.safetensors",
+        "latent.npy",
+        "report.json",
+        "decoded.npy",
+        "check_codes.npy",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // safetensors: burn names as scripts/check_safetensors.py expects them
+    let st = std::fs::read(out.join("weights.safetensors")).unwrap();
+    let n = u64::from_le_bytes(st[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&st[8..8 + n]).unwrap();
+    for key in [
+        "encoder.0.linear.weight",
+        "encoder.1.norm.running_var",
+        "decoder.0.norm.gamma",
+        "decoder.1.linear.bias",
+    ] {
+        assert!(header.get(key).is_some(), "{key} not in {header}");
+    }
+    assert_eq!(
+        header["encoder.0.linear.weight"]["shape"],
+        serde_json::json!([24, 8])
+    );
+    assert!(
+        header.get("decoder.1.norm.gamma").is_none(),
+        "the output layer has no batch norm"
+    );
+    // decoded.npy is the raw network output for check_codes.npy
+    let codes = lasesom_data::npy::read_f64(&out.join("check_codes.npy")).unwrap();
+    let raw = lasesom_data::npy::read_f64(&out.join("decoded.npy")).unwrap();
+    assert_eq!(
+        (codes.shape.clone(), raw.shape.clone()),
+        (vec![16, 4], vec![16, 24])
+    );
+    assert!(
+        raw.data.iter().all(|v| (0.0..=1.0).contains(v)),
+        "sigmoid outputs"
+    );
     // checkpoint round trip: the loaded model reproduces latent.npy and decodes identically twice
     let m = LatentModel::load(&out).unwrap();
     let z = m.encode(&data.shapes).unwrap();
@@ -210,9 +316,20 @@ fn marker_ae_training_lowers_validation_loss_and_round_trips() {
     assert_eq!(m.decode(&z).data, m2.decode(&z).data);
     // the reported error is the decoder's error in metres
     let x = m.decode(&z);
-    let mse: f64 = data.shapes.iter().enumerate().map(|(i, s)| {
-        lasesom_core::flatten(s).iter().zip(x.row(i)).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / 24.0
-    }).sum::<f64>() / 600.0;
+    let mse: f64 = data
+        .shapes
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            lasesom_core::flatten(s)
+                .iter()
+                .zip(x.row(i))
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                / 24.0
+        })
+        .sum::<f64>()
+        / 600.0;
     assert!((mse - rep.reconstruction.all).abs() < 1e-12 * mse.max(1e-30));
     // Jacobian of the metres decoder vs central differences, pullback vs Jᵀv
     let zc = Mat::new(2, 4, z.data[..8].to_vec()).unwrap();
@@ -228,7 +345,10 @@ fn marker_ae_training_lowers_validation_loss_and_round_trips() {
             for o in 0..24 {
                 let fd = (yp.get(r, o) - ym.get(r, o)) / (2.0 * h);
                 let jv = j[r].get(o, c);
-                assert!((fd - jv).abs() <= 1e-4 * jv.abs().max(1e-3), "J[{r}][{o},{c}] {jv} vs fd {fd}");
+                assert!(
+                    (fd - jv).abs() <= 1e-4 * jv.abs().max(1e-3),
+                    "J[{r}][{o},{c}] {jv} vs fd {fd}"
+                );
             }
         }
     }
@@ -241,7 +361,9 @@ fn marker_ae_training_lowers_validation_loss_and_round_trips() {
         }
     }
     // wrong kind and mismatching weights fail with the file named
-    let e = LatentModel::load_kind(&out, ModelKind::PointnetAe).unwrap_err().to_string();
+    let e = LatentModel::load_kind(&out, ModelKind::PointnetAe)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("model.json") && e.contains("marker-ae"), "{e}");
     let json = std::fs::read_to_string(out.join("model.json")).unwrap();
     let bad = tmp.path().join("bad");
@@ -264,14 +386,20 @@ fn same_seed_same_weights_and_exact_resume_after_interrupt() {
         let out = tmp.path().join(name);
         let stop = AtomicBool::new(false);
         let mut steps = 0;
-        let rep = train(cfg, &data, &out, &mut |p| {
-            if let Progress::Batch { .. } = p {
-                steps += 1;
-                if Some(steps) == stop_after {
-                    stop.store(true, Ordering::Relaxed);
+        let rep = train(
+            cfg,
+            &data,
+            &out,
+            &mut |p| {
+                if let Progress::Batch { .. } = p {
+                    steps += 1;
+                    if Some(steps) == stop_after {
+                        stop.store(true, Ordering::Relaxed);
+                    }
                 }
-            }
-        }, &stop)
+            },
+            &stop,
+        )
         .unwrap();
         (out, rep)
     };
@@ -284,16 +412,45 @@ fn same_seed_same_weights_and_exact_resume_after_interrupt() {
     let (c, rc) = run("c", &cfg, Some(11));
     assert!(rc.interrupted);
     assert_eq!(rc.epochs_done, 1);
-    let resume = TrainConfig { resume: Some(c.clone()), ..cfg.clone() };
+    let resume = TrainConfig {
+        resume: Some(c.clone()),
+        ..cfg.clone()
+    };
     let (_, rr) = run("c", &resume, None);
     assert_eq!(rr.epochs_done, 4);
-    assert_eq!(read_latent(&c), read_latent(&a), "resumed run equals the uninterrupted one");
-    let (la, lc) = (std::fs::read_to_string(a.join("train_log.csv")).unwrap(), std::fs::read_to_string(c.join("train_log.csv")).unwrap());
-    let strip = |s: &str| s.lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect::<Vec<_>>();
+    assert_eq!(
+        read_latent(&c),
+        read_latent(&a),
+        "resumed run equals the uninterrupted one"
+    );
+    let (la, lc) = (
+        std::fs::read_to_string(a.join("train_log.csv")).unwrap(),
+        std::fs::read_to_string(c.join("train_log.csv")).unwrap(),
+    );
+    let strip = |s: &str| {
+        s.lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect::<Vec<_>>()
+    };
     assert_eq!(strip(&la), strip(&lc), "same losses in the log");
     // resuming with another seed is refused, naming model.json
-    let bad = TrainConfig { resume: Some(c.clone()), optim: OptimConfig { seed: 9, ..cfg.optim.clone() }, ..cfg.clone() };
-    let e = train(&bad, &data, &tmp.path().join("d"), &mut |_| {}, &AtomicBool::new(false)).unwrap_err().to_string();
+    let bad = TrainConfig {
+        resume: Some(c.clone()),
+        optim: OptimConfig {
+            seed: 9,
+            ..cfg.optim.clone()
+        },
+        ..cfg.clone()
+    };
+    let e = train(
+        &bad,
+        &data,
+        &tmp.path().join("d"),
+        &mut |_| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("model.json") && e.contains("seed"), "{e}");
 }
 
@@ -301,9 +458,28 @@ fn same_seed_same_weights_and_exact_resume_after_interrupt() {
 fn diverging_training_stops_with_a_clear_error() {
     let data = Dataset::from_shapes(ShapeKind::Markers, bars(100, 8, 3));
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = TrainConfig { optim: OptimConfig { lr: 1e300, ..marker_cfg(3).optim }, ..marker_cfg(3) };
-    let cfg = TrainConfig { marker_ae: MarkerAeConfig { output_activation: Activation::Identity, ..MarkerAeConfig::default() }, ..cfg };
-    let e = train(&cfg, &data, tmp.path(), &mut |_| {}, &AtomicBool::new(false)).unwrap_err();
+    let cfg = TrainConfig {
+        optim: OptimConfig {
+            lr: 1e300,
+            ..marker_cfg(3).optim
+        },
+        ..marker_cfg(3)
+    };
+    let cfg = TrainConfig {
+        marker_ae: MarkerAeConfig {
+            output_activation: Activation::Identity,
+            ..MarkerAeConfig::default()
+        },
+        ..cfg
+    };
+    let e = train(
+        &cfg,
+        &data,
+        tmp.path(),
+        &mut |_| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap_err();
     assert!(matches!(e, ModelError::Diverged { .. }), "{e}");
     assert!(e.to_string().contains("learning rate"));
 }
@@ -313,11 +489,44 @@ fn bad_configurations_are_rejected() {
     let data = Dataset::from_shapes(ShapeKind::Markers, bars(50, 8, 4));
     let tmp = tempfile::tempdir().unwrap();
     let no = AtomicBool::new(false);
-    let e = train(&TrainConfig { model: ModelKind::PointnetAe, ..marker_cfg(1) }, &data, tmp.path(), &mut |_| {}, &no).unwrap_err();
+    let e = train(
+        &TrainConfig {
+            model: ModelKind::PointnetAe,
+            ..marker_cfg(1)
+        },
+        &data,
+        tmp.path(),
+        &mut |_| {},
+        &no,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("point clouds"), "{e}");
-    let e = train(&TrainConfig { latent: Some(LatentSize::Auto(0.9)), ..marker_cfg(1) }, &data, tmp.path(), &mut |_| {}, &no).unwrap_err();
+    let e = train(
+        &TrainConfig {
+            latent: Some(LatentSize::Auto(0.9)),
+            ..marker_cfg(1)
+        },
+        &data,
+        tmp.path(),
+        &mut |_| {},
+        &no,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("PCA only"), "{e}");
-    let e = train(&TrainConfig { optim: OptimConfig { batch: 1, ..marker_cfg(1).optim }, ..marker_cfg(1) }, &data, tmp.path(), &mut |_| {}, &no).unwrap_err();
+    let e = train(
+        &TrainConfig {
+            optim: OptimConfig {
+                batch: 1,
+                ..marker_cfg(1).optim
+            },
+            ..marker_cfg(1)
+        },
+        &data,
+        tmp.path(),
+        &mut |_| {},
+        &no,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("batch"), "{e}");
     let mut shapes = bars(10, 8, 5);
     shapes[3].pop();
@@ -330,8 +539,21 @@ fn bad_configurations_are_rejected() {
 fn pca_on_fourier_features_decodes_linearly_in_metres() {
     let data = Dataset::from_shapes(ShapeKind::Markers, bars(400, 8, 6));
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = TrainConfig { model: ModelKind::Pca, features: FeatureKind::Fourier, harmonics: 3, latent: Some(LatentSize::Auto(0.95)), ..TrainConfig::default() };
-    let rep = train(&cfg, &data, tmp.path(), &mut |_| {}, &AtomicBool::new(false)).unwrap();
+    let cfg = TrainConfig {
+        model: ModelKind::Pca,
+        features: FeatureKind::Fourier,
+        harmonics: 3,
+        latent: Some(LatentSize::Auto(0.95)),
+        ..TrainConfig::default()
+    };
+    let rep = train(
+        &cfg,
+        &data,
+        tmp.path(),
+        &mut |_| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap();
     let s = rep.explained_variance_ratio_sum.unwrap();
     assert!(s >= 0.95, "{s}");
     let m = LatentModel::load_kind(tmp.path(), ModelKind::Pca).unwrap();
@@ -344,11 +566,18 @@ fn pca_on_fourier_features_decodes_linearly_in_metres() {
     let zero = m.decode(&Mat::zeros(1, rep.latent_dim));
     let x = m.decode(&z);
     for o in 0..24 {
-        let lin: f64 = (0..rep.latent_dim).map(|c| j[0].get(o, c) * z.get(1, c)).sum::<f64>() + zero.data[o];
+        let lin: f64 = (0..rep.latent_dim)
+            .map(|c| j[0].get(o, c) * z.get(1, c))
+            .sum::<f64>()
+            + zero.data[o];
         assert!((lin - x.get(1, o)).abs() < 1e-12);
     }
     // the 3 generating parameters: small error in metres
-    assert!(rep.reconstruction.rms_m.unwrap() < 0.01, "{:?}", rep.reconstruction);
+    assert!(
+        rep.reconstruction.rms_m.unwrap() < 0.01,
+        "{:?}",
+        rep.reconstruction
+    );
 }
 
 #[test]
@@ -371,17 +600,34 @@ fn pointnet_ae_short_training_lowers_chamfer() {
     let cfg = TrainConfig {
         model: ModelKind::PointnetAe,
         pointnet_ae: small_pointnet(),
-        optim: OptimConfig { epochs: 15, batch: 16, lr: 1e-2, val_fraction: 0.25, seed: 1 },
+        optim: OptimConfig {
+            epochs: 15,
+            batch: 16,
+            lr: 1e-2,
+            val_fraction: 0.25,
+            seed: 1,
+        },
         ..TrainConfig::default()
     };
     let mut logs = Vec::new();
-    let rep = train(&cfg, &data, tmp.path(), &mut |p| {
-        if let Progress::Epoch(l) = p {
-            logs.push(l.val_loss.unwrap())
-        }
-    }, &AtomicBool::new(false))
+    let rep = train(
+        &cfg,
+        &data,
+        tmp.path(),
+        &mut |p| {
+            if let Progress::Epoch(l) = p {
+                logs.push(l.val_loss.unwrap())
+            }
+        },
+        &AtomicBool::new(false),
+    )
     .unwrap();
-    assert!(logs[14] < logs[0] / 2.0, "validation Chamfer {} -> {}", logs[0], logs[14]);
+    assert!(
+        logs[14] < logs[0] / 2.0,
+        "validation Chamfer {} -> {}",
+        logs[0],
+        logs[14]
+    );
     assert_eq!(rep.reconstruction.metric, "chamfer_m2");
     let m = LatentModel::load(tmp.path()).unwrap();
     assert_eq!(m.points_per_shape(), 16);
