@@ -28,8 +28,11 @@
 //! of 16 pairs through `solve_geodesics`. `E/E_line` is scale-free, so the paper's
 //! `½·(1/δt)` factor (absent from the Python energy) cancels.
 //!
-//! Env: `GEO_REPEATS` (timed runs per row, default 5), `GEO_GD_ITERS` (default
-//! 2000), `RAYON_NUM_THREADS` (the anchors use 2 threads).
+//! Env: `GEO_REPEATS` (timed runs per row, default 5), `GEO_GD_REPEATS` (timed
+//! runs of the 2,000-iteration gradient-descent rows, default 3), `GEO_GD_ITERS` (default
+//! 2000), `GEO_ONLY` (`marker` or `pointnet`), `RAYON_NUM_THREADS` (the anchors use 2
+//! threads). Each row has `cpu_s_per_run` (process CPU time, all threads): on a
+//! shared box compare it with the anchors' single-thread rows.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -129,15 +132,50 @@ fn loadavg() -> f64 {
 
 /// Warm-up once, then `repeats` timed runs; returns (median s, min s, last result).
 fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
-    let mut out = f();
+    let _ = f();
+    bench_cold(repeats, f)
+}
+
+/// Process CPU time (user + system, all threads) in seconds, from
+/// `/proc/self/stat` (clock ticks of 10 ms: only meaningful over many runs).
+fn cpu_time_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // fields after the parenthesised command name; utime, stime are fields 14, 15
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    if f.len() > 12 {
+        (f[11] + f[12]) / 100.0
+    } else {
+        f64::NAN
+    }
+}
+
+thread_local! {
+    /// CPU seconds per run of the last `bench_cold` call.
+    static LAST_CPU: std::cell::Cell<f64> = const { std::cell::Cell::new(f64::NAN) };
+}
+
+/// `repeats` timed runs without a warm-up (the caller warmed up).
+fn bench_cold<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
     let mut times = Vec::new();
-    for _ in 0..repeats {
+    let mut out = None;
+    let c0 = cpu_time_s();
+    for _ in 0..repeats.max(1) {
         let t = Instant::now();
-        out = f();
+        out = Some(f());
         times.push(t.elapsed().as_secs_f64());
     }
+    LAST_CPU.with(|c| c.set((cpu_time_s() - c0) / repeats.max(1) as f64));
     let mn = times.iter().cloned().fold(f64::INFINITY, f64::min);
-    (median(times), mn, out)
+    (median(times), mn, out.expect("at least one run"))
+}
+
+/// CPU seconds per run of the last benchmark.
+fn last_cpu() -> f64 {
+    LAST_CPU.with(|c| c.get())
 }
 
 /// Slack on "reached the same E/E_line": the torch ratios were evaluated in
@@ -167,6 +205,10 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(5);
+    let gd_repeats: usize = std::env::var("GEO_GD_REPEATS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
     let gd_iters: usize = std::env::var("GEO_GD_ITERS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -187,7 +229,11 @@ fn main() {
         ("pointnet", "PointNet 64->1536", &pointnet),
     ];
 
+    let only = std::env::var("GEO_ONLY").unwrap_or_default();
     for (key, label, dec) in decs {
+        if !only.is_empty() && only != key {
+            continue;
+        }
         let (za, zb) = load_endpoints(key);
         assert_eq!(za.len(), dec.latent_dim());
         for n in [10usize, 50] {
@@ -210,6 +256,9 @@ fn main() {
                 b.as_object_mut()
                     .unwrap()
                     .insert("loadavg_1m".into(), loadavg().into());
+                b.as_object_mut()
+                    .unwrap()
+                    .insert("cpu_s_per_run".into(), last_cpu().into());
                 emit(b);
             };
 
@@ -224,7 +273,7 @@ fn main() {
             });
             row(
                 serde_json::json!({"method": "one energy+gradient evaluation (decode + pullback)", "median_s": med / inner as f64, "min_s": mn / inner as f64,
-                "check": eg / inner as f64 / lm.energy,
+                "check": eg / inner as f64 / lm.energy, "cpu_s_per_evaluation": last_cpu() / inner as f64,
                 "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_vs_torch_adam_iteration": anchor.adam_spi / (med / inner as f64)}),
             );
 
@@ -239,7 +288,13 @@ fn main() {
                 max_iterations: gd_iters,
                 ..GeodesicConfig::default()
             };
-            let (med, mn, g) = bench(repeats, || {
+            // warm-up: 20 iterations (as the Python script), then timed full runs
+            let warm = GeodesicConfig {
+                max_iterations: 20,
+                ..gd.clone()
+            };
+            let _ = solve_geodesic(dec, &za, &zb, &Init::Linear, &warm).unwrap();
+            let (med, mn, g) = bench_cold(gd_repeats, || {
                 solve_geodesic(dec, &za, &zb, &Init::Linear, &gd).unwrap()
             });
             let spi = med / g.iterations.max(1) as f64;
@@ -311,7 +366,16 @@ fn main() {
                     n_interior: n,
                     ..GeodesicConfig::default()
                 };
-                let (med_b, _, res) = bench(repeats, || solve_geodesics(dec, &problems, &cfg));
+                let lockstep = GeodesicConfig {
+                    batch_pairs: 16,
+                    ..cfg.clone()
+                };
+                let per_pair = GeodesicConfig {
+                    batch_pairs: 1,
+                    ..cfg.clone()
+                };
+                let (med_l, _, res) = bench(repeats, || solve_geodesics(dec, &problems, &lockstep));
+                let (med_p, _, _) = bench(repeats, || solve_geodesics(dec, &problems, &per_pair));
                 let (med_s, _, _) = bench(repeats, || {
                     problems
                         .iter()
@@ -319,9 +383,12 @@ fn main() {
                         .collect::<Vec<_>>()
                 });
                 let its: usize = res.iter().map(|r| r.as_ref().unwrap().iterations).sum();
+                let evals: usize = res.iter().map(|r| r.as_ref().unwrap().evaluations).sum();
                 row(
-                    serde_json::json!({"method": "batch of 16 pairs, solve_geodesics (rayon) vs sequential, L-BFGS default", "median_s": med_b, "sequential_s": med_s,
-                    "parallel_speedup": med_s / med_b, "total_iterations": its}),
+                    serde_json::json!({"method": "batch of 16 pairs, L-BFGS default: solve_geodesics lock-step (one decode per round) vs rayon per pair vs sequential",
+                    "lockstep_s": med_l, "rayon_per_pair_s": med_p, "sequential_s": med_s,
+                    "lockstep_speedup_vs_sequential": med_s / med_l, "per_pair_speedup_vs_sequential": med_s / med_p,
+                    "total_iterations": its, "total_evaluations": evals, "lockstep_s_per_pair": med_l / 16.0}),
                 );
             }
         }

@@ -12,7 +12,9 @@
 //! * [`solve_geodesic`] / [`solve_geodesics`]: Algorithm 1 with a step-size rule
 //!   (gradient descent + Armijo) and a faster preconditioned L-BFGS, scale-free
 //!   stopping (see [`geodesic`] for the rule and its derivation), optional
-//!   reparametrisation to equal manifold spacing.
+//!   reparametrisation to equal manifold spacing. The batch solver advances
+//!   chunks of pairs in lock-step, one shared decoder batch per round, chunks on
+//!   rayon threads.
 //! * [`resample_polyline`]: turn a kNN-graph path into an initial curve.
 //!
 //! # Example
