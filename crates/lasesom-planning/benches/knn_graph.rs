@@ -7,7 +7,10 @@
 //! when a file is missing the bench uses seeded ChaCha uniform [0,1) data of the same
 //! distribution instead and says so in the `input` field.
 //!
-//! Usage: `cargo bench -p lasesom-planning --bench knn_graph [-- small|1m|64d|cv|all]`.
+//! Usage: `cargo bench -p lasesom-planning --bench knn_graph [-- small|1m|64d|cv|all]`
+//! (`probe` / `probe64`: phase timings of one 100k×4 / 20k×64 build, and raw gemm
+//! throughput). Every line also gives `cpu_s_median` (process user+system time of all
+//! threads), which is the robust figure when the box is shared.
 
 use std::time::Instant;
 
@@ -263,8 +266,63 @@ fn cpu_s() -> f64 {
     (t(11) + t(12)) / 100.0
 }
 
+fn probe_gemm() {
+    let (n, d) = (20_000usize, 64usize);
+    let a: Vec<f32> = (0..n * d)
+        .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
+        .collect();
+    let mut dots = vec![0.0f32; 256 * 1024];
+    let (c0, t0) = (cpu_s(), Instant::now());
+    for q0 in (0..n).step_by(256) {
+        for p0 in (0..n).step_by(1024) {
+            let bp = 1024.min(n - p0);
+            let bq = 256.min(n - q0);
+            unsafe {
+                gemm::gemm(
+                    bq,
+                    bp,
+                    d,
+                    dots.as_mut_ptr(),
+                    1,
+                    bp as isize,
+                    false,
+                    a.as_ptr().add(q0 * d),
+                    1,
+                    d as isize,
+                    a.as_ptr().add(p0 * d),
+                    d as isize,
+                    1,
+                    0.0f32,
+                    1.0f32,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+        }
+    }
+    println!(
+        "gemm only 20k x 20k x 64 (1 thread): {:.3}s cpu {:.2} ({:.1} GFLOP/s)",
+        t0.elapsed().as_secs_f64(),
+        cpu_s() - c0,
+        2.0 * (n * n * d) as f64 / t0.elapsed().as_secs_f64() / 1e9
+    );
+}
+
 fn probe() {
-    let (x, _) = load_uniform(100_000, 4);
+    if std::env::args().any(|a| a == "probe64") {
+        probe_gemm();
+    }
+    let (x, _) = if std::env::args().any(|a| a == "probe64") {
+        let (x, s) = load_uniform(100_000, 64);
+        (
+            Mat::new(20_000, 64, x.data[..20_000 * 64].to_vec()).unwrap(),
+            s,
+        )
+    } else {
+        load_uniform(100_000, 4)
+    };
     for _ in 0..2 {
         let (c0, t0) = (cpu_s(), Instant::now());
         let idx = KnnIndex::new(&x).unwrap();
@@ -287,7 +345,7 @@ fn probe() {
 }
 
 fn main() {
-    if std::env::args().any(|a| a == "probe") {
+    if std::env::args().any(|a| a == "probe" || a == "probe64") {
         probe();
         return;
     }

@@ -608,15 +608,27 @@ fn brute_gemm(
                     let pnb = &pn[p0..p0 + bp];
                     let qnr = qn[qi];
                     let mut bound = bounds[r];
-                    for (c, (&dt, &pc)) in row.iter().zip(pnb).enumerate() {
-                        let a = qnr + pc - 2.0 * dt;
-                        if a < bound {
-                            let j = p0 + c;
-                            if excl && j == qi {
-                                continue;
+                    // 16 lanes at a time: the chunk minimum (vectorised) rejects almost
+                    // every chunk once the list is full
+                    for (ci, (rc, pc)) in row.chunks(16).zip(pnb.chunks(16)).enumerate() {
+                        let b = bound - qnr;
+                        let mut hit = false;
+                        for (&dt, &pn) in rc.iter().zip(pc) {
+                            hit |= pn - 2.0 * dt < b;
+                        }
+                        if !hit {
+                            continue;
+                        }
+                        for (c, (&dt, &pn)) in rc.iter().zip(pc).enumerate() {
+                            let a = qnr + pn - 2.0 * dt;
+                            if a < bound {
+                                let j = p0 + ci * 16 + c;
+                                if excl && j == qi {
+                                    continue;
+                                }
+                                tops[r].push(a, j as u32);
+                                bound = tops[r].bound(f32::INFINITY);
                             }
-                            tops[r].push(a, j as u32);
-                            bound = tops[r].bound(f32::INFINITY);
                         }
                     }
                     bounds[r] = bound;

@@ -66,9 +66,9 @@ pub use graph::{
 };
 pub use knn::{KnnBackend, KnnIndex, Neighbors};
 pub use planning::{
-    decoder_is_affine, feasibility, plan, random_pairs, BarFeasibility, CloudFeasibility, Endpoint,
-    Feasibility, GraphSummary, MethodReport, OptimiserInfo, PlanConfig, PlanReport, Planner,
-    Refine,
+    decoder_is_affine, feasibility, plan, random_pairs, BarFeasibility, CloudFeasibility,
+    DriftComparison, Endpoint, Feasibility, GraphSummary, MethodReport, OptimiserInfo, PlanConfig,
+    PlanReport, Planner, Refine,
 };
 pub use semantic::{
     segments, semantic_trace, semantic_traversal, Agreement, Pca3, Segment, SemanticConfig,

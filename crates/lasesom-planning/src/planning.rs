@@ -856,3 +856,70 @@ pub fn plan<D: Decoder + ?Sized>(
 ) -> Result<PlanReport> {
     Planner::new(dec, codes, labels, kind, cfg)?.plan(start, target)
 }
+
+/// How often the geodesic drifts less than the straight line, over many plans.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DriftComparison {
+    /// Pairs planned successfully.
+    pub pairs: usize,
+    /// Pairs skipped (disconnected or optimiser errors), with the message.
+    pub skipped: Vec<(usize, usize, String)>,
+    /// Pairs where the geodesic's largest bar-length (cloud: extent) change is
+    /// strictly below the linear path's.
+    pub geodesic_below_linear: usize,
+    /// Pairs where they are equal (within 1e-12 relative).
+    pub ties: usize,
+    /// Mean of the geodesic's largest length (extent) change.
+    pub geodesic_mean_drift: f64,
+    /// Mean of the linear path's largest length (extent) change.
+    pub linear_mean_drift: f64,
+    /// Pairs where the geodesic's manifold length is not above the linear path's.
+    pub geodesic_not_longer: usize,
+}
+
+fn drift(f: &Feasibility) -> f64 {
+    match f {
+        Feasibility::Bar(b) => b.length_change_max,
+        Feasibility::Cloud(c) => c.extent_change_max,
+    }
+}
+
+impl<D: Decoder + ?Sized> Planner<'_, D> {
+    /// Plans every index pair and compares the geodesic's physical drift (bar
+    /// length change, or cloud extent change) with the linear path's — the
+    /// measurement behind "is the geodesic physically more plausible?".
+    pub fn compare_drift(&self, pairs: &[(usize, usize)]) -> DriftComparison {
+        let mut out = DriftComparison {
+            pairs: 0,
+            skipped: Vec::new(),
+            geodesic_below_linear: 0,
+            ties: 0,
+            geodesic_mean_drift: 0.0,
+            linear_mean_drift: 0.0,
+            geodesic_not_longer: 0,
+        };
+        for &(a, b) in pairs {
+            match self.plan(&Endpoint::Index(a), &Endpoint::Index(b)) {
+                Ok(rep) => {
+                    let (g, l) = (&rep.methods[2], &rep.methods[1]);
+                    let (dg, dl) = (drift(&g.feasibility), drift(&l.feasibility));
+                    out.pairs += 1;
+                    if (dg - dl).abs() <= 1e-12 * dl.abs().max(1e-300) {
+                        out.ties += 1;
+                    } else if dg < dl {
+                        out.geodesic_below_linear += 1;
+                    }
+                    out.geodesic_mean_drift += dg;
+                    out.linear_mean_drift += dl;
+                    out.geodesic_not_longer += usize::from(rep.geodesic_not_longer_than_linear);
+                }
+                Err(e) => out.skipped.push((a, b, e.to_string())),
+            }
+        }
+        if out.pairs > 0 {
+            out.geodesic_mean_drift /= out.pairs as f64;
+            out.linear_mean_drift /= out.pairs as f64;
+        }
+        out
+    }
+}

@@ -522,6 +522,76 @@ fn trace_classifies_projects_and_agrees() {
     assert!(semantic_trace(&trace, &data, &labels, 5, Some(&truth[..3])).is_err());
 }
 
+/// A bar whose middle marker bulges with the bump: its length depends on z.
+struct Bulging(BumpDecoder);
+
+impl Decoder for Bulging {
+    fn latent_dim(&self) -> usize {
+        2
+    }
+    fn output_dim(&self) -> usize {
+        9
+    }
+    fn decode(&self, z: &Mat) -> Mat {
+        let x = self.0.decode(z);
+        let mut out = Mat::zeros(z.rows, 9);
+        for i in 0..z.rows {
+            let (a, b, h) = (x.get(i, 0), x.get(i, 1), x.get(i, 2));
+            out.row_mut(i)
+                .copy_from_slice(&[a, b, 0.0, a + 0.5, b, h, a + 1.0, b, 0.0]);
+        }
+        out
+    }
+    fn pullback(&self, z: &Mat, v: &Mat) -> Mat {
+        let mut s = Mat::zeros(v.rows, 3);
+        for i in 0..v.rows {
+            let r = v.row(i);
+            s.row_mut(i)
+                .copy_from_slice(&[r[0] + r[3] + r[6], r[1] + r[4] + r[7], r[5]]);
+        }
+        self.0.pullback(z, &s)
+    }
+    fn jacobian(&self, z: &Mat) -> Vec<Mat> {
+        self.0
+            .jacobian(z)
+            .into_iter()
+            .map(|j| {
+                let (r0, r1, r2) = (j.row(0).to_vec(), j.row(1).to_vec(), j.row(2).to_vec());
+                let zero = vec![0.0; 2];
+                Mat::from_rows(&[
+                    r0.clone(),
+                    r1.clone(),
+                    zero.clone(),
+                    r0.clone(),
+                    r1.clone(),
+                    r2,
+                    r0,
+                    r1,
+                    zero,
+                ])
+            })
+            .collect()
+    }
+}
+
+#[test]
+fn drift_comparison_counts_every_pair() {
+    let (codes, labels) = grid(12, -2.0, 2.0);
+    let dec = Bulging(BumpDecoder::single(vec![0.0, 0.0], 1.0, 0.7));
+    let cfg = PlanConfig {
+        steps: 12,
+        k: 6,
+        ..PlanConfig::default()
+    };
+    let planner = Planner::new(&dec, &codes, Some(&labels), ShapeKind::Markers, &cfg).unwrap();
+    let pairs = random_pairs(codes.rows, 8, 3).unwrap();
+    let d = planner.compare_drift(&pairs);
+    assert_eq!(d.pairs + d.skipped.len(), 8);
+    assert!(d.geodesic_below_linear + d.ties <= d.pairs);
+    assert!(d.linear_mean_drift > 0.0 && d.geodesic_mean_drift >= 0.0);
+    assert!(d.geodesic_not_longer >= d.pairs - 1, "{d:?}");
+}
+
 #[test]
 fn random_pairs_are_seeded_and_distinct() {
     let a = random_pairs(50, 100, 7).unwrap();
