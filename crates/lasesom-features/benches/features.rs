@@ -37,14 +37,25 @@ fn data_dir() -> String {
 
 fn seeded_cloud(n: usize, seed: u64) -> Shape {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| [rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>()]).collect()
+    (0..n)
+        .map(|_| {
+            [
+                rng.random::<f64>(),
+                rng.random::<f64>(),
+                rng.random::<f64>(),
+            ]
+        })
+        .collect()
 }
 
 /// Loads `name` from the bench data folder or falls back to a seeded cloud.
 fn cloud_or_seeded(name: &str, n: usize, seed: u64) -> (Shape, &'static str) {
     match read_npy(&format!("{}/{name}", data_dir())) {
         Some((_, v)) => (pts(&v), "numpy default_rng (same input as the anchor)"),
-        None => (seeded_cloud(n, seed), "seeded ChaCha8 uniform cloud (numpy data not found)"),
+        None => (
+            seeded_cloud(n, seed),
+            "seeded ChaCha8 uniform cloud (numpy data not found)",
+        ),
     }
 }
 
@@ -63,12 +74,26 @@ fn bench<T>(runs: usize, mut f: impl FnMut() -> T) -> (Stats, T) {
         ts.push(t.elapsed().as_secs_f64());
     }
     ts.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let median = if runs % 2 == 1 { ts[runs / 2] } else { 0.5 * (ts[runs / 2 - 1] + ts[runs / 2]) };
-    (Stats { median, min: ts[0], runs }, out)
+    let median = if runs % 2 == 1 {
+        ts[runs / 2]
+    } else {
+        0.5 * (ts[runs / 2 - 1] + ts[runs / 2])
+    };
+    (
+        Stats {
+            median,
+            min: ts[0],
+            runs,
+        },
+        out,
+    )
 }
 
 fn emit(bench: &str, case: &str, method: &str, s: &Stats, extra: &str) {
-    let load = std::fs::read_to_string("/proc/loadavg").ok().and_then(|l| l.split_whitespace().next().map(str::to_string)).unwrap_or_else(|| "null".into());
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "null".into());
     println!(
         "{{\"bench\": \"{bench}\", \"case\": \"{case}\", \"method\": \"{method}\", \"median_s\": {:.6e}, \"min_s\": {:.6e}, \"runs\": {}, \"threads\": {}, \"loadavg_1m\": {load}{}{extra}}}",
         s.median,
@@ -84,57 +109,187 @@ fn fps_benches() {
     let cloud = pts(&v);
     let ref32: Vec<usize> = {
         let f = std::fs::File::open(format!("{FIX}/fps_ref_indices.npy")).unwrap();
-        npyz::NpyFile::new(std::io::BufReader::new(f)).unwrap().into_vec::<i64>().unwrap().into_iter().map(|x| x as usize).collect()
+        npyz::NpyFile::new(std::io::BufReader::new(f))
+            .unwrap()
+            .into_vec::<i64>()
+            .unwrap()
+            .into_iter()
+            .map(|x| x as usize)
+            .collect()
     };
-    let (s, idx) = bench(21, || farthest_point_sampling::<f32>(&cloud, 512, 0).unwrap());
-    emit("fps", "20000->512", "lasesom kd-tree FPS f32 (build+sample)", &s, &format!("\"same_as_fixture\": {}", idx == ref32));
-    let (s, _) = bench(21, || farthest_point_sampling::<f64>(&cloud, 512, 0).unwrap());
-    emit("fps", "20000->512", "lasesom kd-tree FPS f64 (build+sample)", &s, "");
-    let (s, idx) = bench(5, || farthest_point_sampling_naive::<f32>(&cloud, 512, 0).unwrap());
-    emit("fps", "20000->512", "lasesom naive O(N*k) f32", &s, &format!("\"same_as_fixture\": {}", idx == ref32));
+    let (s, idx) = bench(21, || {
+        farthest_point_sampling::<f32>(&cloud, 512, 0).unwrap()
+    });
+    emit(
+        "fps",
+        "20000->512",
+        "lasesom kd-tree FPS f32 (build+sample)",
+        &s,
+        &format!("\"same_as_fixture\": {}", idx == ref32),
+    );
+    let (s, _) = bench(21, || {
+        farthest_point_sampling::<f64>(&cloud, 512, 0).unwrap()
+    });
+    emit(
+        "fps",
+        "20000->512",
+        "lasesom kd-tree FPS f64 (build+sample)",
+        &s,
+        "",
+    );
+    let (s, idx) = bench(5, || {
+        farthest_point_sampling_naive::<f32>(&cloud, 512, 0).unwrap()
+    });
+    emit(
+        "fps",
+        "20000->512",
+        "lasesom naive O(N*k) f32",
+        &s,
+        &format!("\"same_as_fixture\": {}", idx == ref32),
+    );
 
     let (cloud, src) = cloud_or_seeded("fps_cloud_100k.npy", 100_000, 0);
-    let (s, idx) = bench(11, || farthest_point_sampling::<f32>(&cloud, 2048, 0).unwrap());
-    let (_, naive) = bench(1, || farthest_point_sampling_naive::<f32>(&cloud, 2048, 0).unwrap());
-    emit("fps", "100000->2048", "lasesom kd-tree FPS f32 (build+sample)", &s, &format!("\"same_as_naive\": {}, \"input\": \"{src}\"", idx == naive));
-    let (s, _) = bench(11, || farthest_point_sampling::<f64>(&cloud, 2048, 0).unwrap());
-    emit("fps", "100000->2048", "lasesom kd-tree FPS f64 (build+sample)", &s, &format!("\"input\": \"{src}\""));
+    let (s, idx) = bench(11, || {
+        farthest_point_sampling::<f32>(&cloud, 2048, 0).unwrap()
+    });
+    let (_, naive) = bench(1, || {
+        farthest_point_sampling_naive::<f32>(&cloud, 2048, 0).unwrap()
+    });
+    emit(
+        "fps",
+        "100000->2048",
+        "lasesom kd-tree FPS f32 (build+sample)",
+        &s,
+        &format!("\"same_as_naive\": {}, \"input\": \"{src}\"", idx == naive),
+    );
+    let (s, _) = bench(11, || {
+        farthest_point_sampling::<f64>(&cloud, 2048, 0).unwrap()
+    });
+    emit(
+        "fps",
+        "100000->2048",
+        "lasesom kd-tree FPS f64 (build+sample)",
+        &s,
+        &format!("\"input\": \"{src}\""),
+    );
 }
 
 fn chamfer_benches() {
     let dir = data_dir();
-    let (a, b, src): (Vec<Shape>, Vec<Shape>, &str) = match (read_npy(&format!("{dir}/chamfer_batch_a.npy")), read_npy(&format!("{dir}/chamfer_batch_b.npy"))) {
-        (Some((_, a)), Some((_, b))) => (a.chunks_exact(512 * 3).map(pts).collect(), b.chunks_exact(512 * 3).map(pts).collect(), "numpy default_rng(0) float32 values"),
-        _ => ((0..32).map(|i| seeded_cloud(512, i)).collect(), (0..32).map(|i| seeded_cloud(512, 100 + i)).collect(), "seeded ChaCha8 uniform clouds"),
+    let (a, b, src): (Vec<Shape>, Vec<Shape>, &str) = match (
+        read_npy(&format!("{dir}/chamfer_batch_a.npy")),
+        read_npy(&format!("{dir}/chamfer_batch_b.npy")),
+    ) {
+        (Some((_, a)), Some((_, b))) => (
+            a.chunks_exact(512 * 3).map(pts).collect(),
+            b.chunks_exact(512 * 3).map(pts).collect(),
+            "numpy default_rng(0) float32 values",
+        ),
+        _ => (
+            (0..32).map(|i| seeded_cloud(512, i)).collect(),
+            (0..32).map(|i| seeded_cloud(512, 100 + i)).collect(),
+            "seeded ChaCha8 uniform clouds",
+        ),
     };
-    for (method, name) in [(ChamferMethod::Auto, "lasesom chamfer_batch brute force f64 (auto)"), (ChamferMethod::KdTree, "lasesom chamfer_batch kd-tree f64")] {
-        let opts = ChamferOptions { method, reduction: Reduction::Sum };
+    for (method, name) in [
+        (
+            ChamferMethod::Auto,
+            "lasesom chamfer_batch brute force f64 (auto)",
+        ),
+        (ChamferMethod::KdTree, "lasesom chamfer_batch kd-tree f64"),
+    ] {
+        let opts = ChamferOptions {
+            method,
+            reduction: Reduction::Sum,
+        };
         let (s, r) = bench(21, || chamfer_batch(&a, &b, opts).unwrap());
         let total: f64 = r.iter().map(|x| x.value).sum();
-        emit("chamfer", "batch32 x 512v512", name, &s, &format!("\"sum_over_batch\": {total:.6}, \"input\": \"{src}\""));
+        emit(
+            "chamfer",
+            "batch32 x 512v512",
+            name,
+            &s,
+            &format!("\"sum_over_batch\": {total:.6}, \"input\": \"{src}\""),
+        );
     }
     let (a, src) = cloud_or_seeded("chamfer_100k_a.npy", 100_000, 1);
     let (b, _) = cloud_or_seeded("chamfer_100k_b.npy", 100_000, 2);
     let (s, r) = bench(7, || chamfer(&a, &b, ChamferOptions::default()).unwrap());
-    emit("chamfer", "1 x 100kv100k f64", "lasesom chamfer kd-trees (build both + query both, auto)", &s, &format!("\"value\": {:.6}, \"input\": \"{src}\"", r.value));
+    emit(
+        "chamfer",
+        "1 x 100kv100k f64",
+        "lasesom chamfer kd-trees (build both + query both, auto)",
+        &s,
+        &format!("\"value\": {:.6}, \"input\": \"{src}\"", r.value),
+    );
 }
 
 fn fourier_benches() {
     let data = read_npz(&format!("{FIX}/fourier_fixture.npz"), "curves");
     let curves: Vec<Shape> = data.chunks_exact(24).map(pts).collect();
     assert_eq!(curves.len(), 8248);
-    for (param, name) in [(Parametrisation::Uniform, "uniform t, one pinv per N, all shapes (closed, anchor convention)"), (Parametrisation::ChordLength, "chord-length t per curve, Gram-Cholesky per curve (closed, anchor convention)")] {
-        let (s, b) = bench(11, || (1..=10).map(|n| FourierConfig::closed(n, param).fit_batch(&curves).unwrap()).collect::<Vec<_>>());
-        emit("fourier", "8,248 curves x 8 pts x 3D, N=1..10 (all)", name, &s, &format!("\"n_features_N10\": {}", b[9].coeffs.cols));
+    for (param, name) in [
+        (
+            Parametrisation::Uniform,
+            "uniform t, one pinv per N, all shapes (closed, anchor convention)",
+        ),
+        (
+            Parametrisation::ChordLength,
+            "chord-length t per curve, Gram-Cholesky per curve (closed, anchor convention)",
+        ),
+    ] {
+        let (s, b) = bench(11, || {
+            (1..=10)
+                .map(|n| FourierConfig::closed(n, param).fit_batch(&curves).unwrap())
+                .collect::<Vec<_>>()
+        });
+        emit(
+            "fourier",
+            "8,248 curves x 8 pts x 3D, N=1..10 (all)",
+            name,
+            &s,
+            &format!("\"n_features_N10\": {}", b[9].coeffs.cols),
+        );
     }
-    for (param, name) in [(Parametrisation::Uniform, "uniform t, forth-and-back (default scheme for bars)"), (Parametrisation::ChordLength, "chord-length t, forth-and-back (default scheme for bars)")] {
-        let (s, _) = bench(11, || (1..=10).map(|n| FourierConfig { harmonics: n, param, periodic: Periodisation::ForthAndBack, ridge: 0.0 }.fit_batch(&curves).unwrap()).collect::<Vec<_>>());
-        emit("fourier", "8,248 curves x 8 pts x 3D, N=1..10 (all)", name, &s, "");
+    for (param, name) in [
+        (
+            Parametrisation::Uniform,
+            "uniform t, forth-and-back (default scheme for bars)",
+        ),
+        (
+            Parametrisation::ChordLength,
+            "chord-length t, forth-and-back (default scheme for bars)",
+        ),
+    ] {
+        let (s, _) = bench(11, || {
+            (1..=10)
+                .map(|n| {
+                    FourierConfig {
+                        harmonics: n,
+                        param,
+                        periodic: Periodisation::ForthAndBack,
+                        ridge: 0.0,
+                    }
+                    .fit_batch(&curves)
+                    .unwrap()
+                })
+                .collect::<Vec<_>>()
+        });
+        emit(
+            "fourier",
+            "8,248 curves x 8 pts x 3D, N=1..10 (all)",
+            name,
+            &s,
+            "",
+        );
     }
 }
 
 fn main() {
-    let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let filter: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     let on = |name: &str| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str()));
     if on("fps") {
         fps_benches();

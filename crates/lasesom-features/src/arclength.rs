@@ -54,12 +54,16 @@ pub fn polyline_length(points: &[Point], closed: bool) -> f64 {
 /// including a single marker).
 pub fn chord_length_params(points: &[Point], closed: bool) -> Result<Vec<f64>> {
     if points.is_empty() {
-        return Err(FeatureError::Empty { what: "chord_length_params".into() });
+        return Err(FeatureError::Empty {
+            what: "chord_length_params".into(),
+        });
     }
     check_finite("chord_length_params", points)?;
     let total = polyline_length(points, closed);
     if total <= 0.0 || !total.is_finite() {
-        return Err(FeatureError::DegenerateCurve { what: "chord_length_params".into() });
+        return Err(FeatureError::DegenerateCurve {
+            what: "chord_length_params".into(),
+        });
     }
     let mut l = cumulative_chord_length(points);
     for v in &mut l {
@@ -92,9 +96,20 @@ mod tests {
 
     #[test]
     fn open_and_closed_params_of_a_square() {
-        let sq = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
-        assert_eq!(chord_length_params(&sq, false).unwrap(), vec![0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]);
-        assert_eq!(chord_length_params(&sq, true).unwrap(), vec![0.0, 0.25, 0.5, 0.75]);
+        let sq = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ];
+        assert_eq!(
+            chord_length_params(&sq, false).unwrap(),
+            vec![0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]
+        );
+        assert_eq!(
+            chord_length_params(&sq, true).unwrap(),
+            vec![0.0, 0.25, 0.5, 0.75]
+        );
         assert_eq!(polyline_length(&sq, true), 4.0);
         assert_eq!(cumulative_chord_length(&sq), vec![0.0, 1.0, 2.0, 3.0]);
     }
@@ -102,7 +117,10 @@ mod tests {
     #[test]
     fn uneven_spacing_follows_length() {
         let pts = vec![[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 4.0, 0.0]];
-        assert_eq!(chord_length_params(&pts, false).unwrap(), vec![0.0, 3.0 / 7.0, 1.0]);
+        assert_eq!(
+            chord_length_params(&pts, false).unwrap(),
+            vec![0.0, 3.0 / 7.0, 1.0]
+        );
     }
 
     #[test]
@@ -110,11 +128,18 @@ mod tests {
         let same = vec![[1.0, 2.0, 3.0]; 4];
         let e = chord_length_params(&same, false).unwrap_err();
         assert!(e.to_string().contains("zero chord length"), "{e}");
-        assert!(matches!(chord_length_params(&[], false), Err(FeatureError::Empty { .. })));
+        assert!(matches!(
+            chord_length_params(&[], false),
+            Err(FeatureError::Empty { .. })
+        ));
         let bad = vec![[0.0, 0.0, 0.0], [f64::NAN, 0.0, 0.0]];
         assert_eq!(
             chord_length_params(&bad, false).unwrap_err(),
-            FeatureError::NonFinite { what: "chord_length_params".into(), index: 1, axis: 0 }
+            FeatureError::NonFinite {
+                what: "chord_length_params".into(),
+                index: 1,
+                axis: 0
+            }
         );
     }
 

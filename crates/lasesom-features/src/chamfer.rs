@@ -72,12 +72,24 @@ pub struct ChamferResult {
 }
 
 impl ChamferResult {
-    fn new(reduction: Reduction, a_to_b: Vec<usize>, b_to_a: Vec<usize>, sum_a: f64, sum_b: f64) -> Self {
+    fn new(
+        reduction: Reduction,
+        a_to_b: Vec<usize>,
+        b_to_a: Vec<usize>,
+        sum_a: f64,
+        sum_b: f64,
+    ) -> Self {
         let value = match reduction {
             Reduction::Sum => sum_a + sum_b,
             Reduction::Mean => sum_a / a_to_b.len() as f64 + sum_b / b_to_a.len() as f64,
         };
-        Self { value, sum_a_to_b: sum_a, sum_b_to_a: sum_b, a_to_b, b_to_a }
+        Self {
+            value,
+            sum_a_to_b: sum_a,
+            sum_b_to_a: sum_b,
+            a_to_b,
+            b_to_a,
+        }
     }
 }
 
@@ -112,7 +124,12 @@ fn use_brute(method: ChamferMethod, na: usize, nb: usize) -> bool {
     }
 }
 
-fn chamfer_unchecked(a: &[Point], b: &[Point], opts: ChamferOptions, parallel: bool) -> ChamferResult {
+fn chamfer_unchecked(
+    a: &[Point],
+    b: &[Point],
+    opts: ChamferOptions,
+    parallel: bool,
+) -> ChamferResult {
     let (ab, ba, sa, sb) = if use_brute(opts.method, a.len(), b.len()) {
         brute_force(a, b)
     } else {
@@ -131,7 +148,11 @@ fn chamfer_unchecked(a: &[Point], b: &[Point], opts: ChamferOptions, parallel: b
 /// of [`chamfer`], naming the pair index.
 pub fn chamfer_batch(a: &[Shape], b: &[Shape], opts: ChamferOptions) -> Result<Vec<ChamferResult>> {
     if a.len() != b.len() {
-        return Err(FeatureError::SizeMismatch { what: "chamfer_batch: number of clouds in B vs A".into(), expected: a.len(), got: b.len() });
+        return Err(FeatureError::SizeMismatch {
+            what: "chamfer_batch: number of clouds in B vs A".into(),
+            expected: a.len(),
+            got: b.len(),
+        });
     }
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         check_cloud(&format!("chamfer_batch: cloud A[{i}]"), x)?;
@@ -139,7 +160,10 @@ pub fn chamfer_batch(a: &[Shape], b: &[Shape], opts: ChamferOptions) -> Result<V
     }
     // a single pair parallelises inside; many pairs parallelise over pairs
     let inner = a.len() < 2;
-    Ok(a.par_iter().zip(b.par_iter()).map(|(x, y)| chamfer_unchecked(x, y, opts, inner)).collect())
+    Ok(a.par_iter()
+        .zip(b.par_iter())
+        .map(|(x, y)| chamfer_unchecked(x, y, opts, inner))
+        .collect())
 }
 
 /// Columns of `B` held in cache at once by the brute force.
@@ -153,7 +177,11 @@ struct Soa {
 
 impl Soa {
     fn new(p: &[Point]) -> Self {
-        Self { x: p.iter().map(|q| q[0]).collect(), y: p.iter().map(|q| q[1]).collect(), z: p.iter().map(|q| q[2]).collect() }
+        Self {
+            x: p.iter().map(|q| q[0]).collect(),
+            y: p.iter().map(|q| q[1]).collect(),
+            z: p.iter().map(|q| q[2]).collect(),
+        }
     }
 }
 
@@ -162,8 +190,31 @@ impl Soa {
 /// version; the SIMD versions below compute bit-identical distances (no FMA).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row_tile(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
-    tail(0, f64::INFINITY, usize::MAX, ax, ay, az, ai, bx, by, bz, cbest, cidx)
+fn row_tile(
+    ax: f64,
+    ay: f64,
+    az: f64,
+    ai: f64,
+    bx: &[f64],
+    by: &[f64],
+    bz: &[f64],
+    cbest: &mut [f64],
+    cidx: &mut [f64],
+) -> (f64, usize) {
+    tail(
+        0,
+        f64::INFINITY,
+        usize::MAX,
+        ax,
+        ay,
+        az,
+        ai,
+        bx,
+        by,
+        bz,
+        cbest,
+        cidx,
+    )
 }
 
 /// Reduces per-lane (best, index) pairs: smallest value, ties to the lowest index.
@@ -184,7 +235,20 @@ fn reduce_lanes(best: &[f64], bidx: &[f64]) -> (f64, usize) {
 /// Scalar tail of the SIMD kernels (from `start`), merged into the row result.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn tail(start: usize, mut rb: f64, mut ri: usize, ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
+fn tail(
+    start: usize,
+    mut rb: f64,
+    mut ri: usize,
+    ax: f64,
+    ay: f64,
+    az: f64,
+    ai: f64,
+    bx: &[f64],
+    by: &[f64],
+    bz: &[f64],
+    cbest: &mut [f64],
+    cidx: &mut [f64],
+) -> (f64, usize) {
     for j in start..bx.len() {
         let dx = ax - bx[j];
         let dy = ay - by[j];
@@ -202,48 +266,6 @@ fn tail(start: usize, mut rb: f64, mut ri: usize, ax: f64, ay: f64, az: f64, ai:
     (rb, ri)
 }
 
-/// AVX-512 version of [`row_tile`]: 8 lanes, masked stores for the column minima.
-///
-/// # Safety
-/// The CPU must support AVX-512F; all slices must have the length of `bx`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn row_tile_avx512(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
-    use std::arch::x86_64::*;
-    let n = bx.len();
-    assert!(by.len() == n && bz.len() == n && cbest.len() == n && cidx.len() == n);
-    let body = n / 8 * 8;
-    let (vax, vay, vaz, vai) = (_mm512_set1_pd(ax), _mm512_set1_pd(ay), _mm512_set1_pd(az), _mm512_set1_pd(ai));
-    let mut best = _mm512_set1_pd(f64::INFINITY);
-    let mut bidx = _mm512_setzero_pd();
-    let mut jv = _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-    let step = _mm512_set1_pd(8.0);
-    let mut o = 0;
-    while o < body {
-        // SAFETY: o + 8 <= body <= n for every slice.
-        let dx = _mm512_sub_pd(vax, _mm512_loadu_pd(bx.as_ptr().add(o)));
-        let dy = _mm512_sub_pd(vay, _mm512_loadu_pd(by.as_ptr().add(o)));
-        let dz = _mm512_sub_pd(vaz, _mm512_loadu_pd(bz.as_ptr().add(o)));
-        let d = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
-        let m = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, best);
-        best = _mm512_mask_blend_pd(m, best, d);
-        bidx = _mm512_mask_blend_pd(m, bidx, jv);
-        let c = _mm512_loadu_pd(cbest.as_ptr().add(o));
-        let mc = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, c);
-        _mm512_mask_storeu_pd(cbest.as_mut_ptr().add(o), mc, d);
-        _mm512_mask_storeu_pd(cidx.as_mut_ptr().add(o), mc, vai);
-        jv = _mm512_add_pd(jv, step);
-        o += 8;
-    }
-    let mut bb = [0.0f64; 8];
-    let mut bi = [0.0f64; 8];
-    _mm512_storeu_pd(bb.as_mut_ptr(), best);
-    _mm512_storeu_pd(bi.as_mut_ptr(), bidx);
-    let (rb, ri) = reduce_lanes(&bb, &bi);
-    tail(body, rb, ri, ax, ay, az, ai, bx, by, bz, cbest, cidx)
-}
-
 /// AVX2 version of [`row_tile`]: 4 lanes.
 ///
 /// # Safety
@@ -251,12 +273,27 @@ unsafe fn row_tile_avx512(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn row_tile_avx2(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
+unsafe fn row_tile_avx2(
+    ax: f64,
+    ay: f64,
+    az: f64,
+    ai: f64,
+    bx: &[f64],
+    by: &[f64],
+    bz: &[f64],
+    cbest: &mut [f64],
+    cidx: &mut [f64],
+) -> (f64, usize) {
     use std::arch::x86_64::*;
     let n = bx.len();
     assert!(by.len() == n && bz.len() == n && cbest.len() == n && cidx.len() == n);
     let body = n / 4 * 4;
-    let (vax, vay, vaz, vai) = (_mm256_set1_pd(ax), _mm256_set1_pd(ay), _mm256_set1_pd(az), _mm256_set1_pd(ai));
+    let (vax, vay, vaz, vai) = (
+        _mm256_set1_pd(ax),
+        _mm256_set1_pd(ay),
+        _mm256_set1_pd(az),
+        _mm256_set1_pd(ai),
+    );
     let mut best = _mm256_set1_pd(f64::INFINITY);
     let mut bidx = _mm256_setzero_pd();
     let mut jv = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
@@ -267,7 +304,10 @@ unsafe fn row_tile_avx2(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f6
         let dx = _mm256_sub_pd(vax, _mm256_loadu_pd(bx.as_ptr().add(o)));
         let dy = _mm256_sub_pd(vay, _mm256_loadu_pd(by.as_ptr().add(o)));
         let dz = _mm256_sub_pd(vaz, _mm256_loadu_pd(bz.as_ptr().add(o)));
-        let d = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+        let d = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+            _mm256_mul_pd(dz, dz),
+        );
         let m = _mm256_cmp_pd::<_CMP_LT_OQ>(d, best);
         best = _mm256_blendv_pd(best, d, m);
         bidx = _mm256_blendv_pd(bidx, jv, m);
@@ -291,15 +331,23 @@ unsafe fn row_tile_avx2(ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f6
 enum Simd {
     Base,
     Avx2,
-    Avx512,
 }
 
 #[allow(clippy::too_many_arguments)]
-fn row_tile_dispatch(simd: Simd, ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64], by: &[f64], bz: &[f64], cbest: &mut [f64], cidx: &mut [f64]) -> (f64, usize) {
+fn row_tile_dispatch(
+    simd: Simd,
+    ax: f64,
+    ay: f64,
+    az: f64,
+    ai: f64,
+    bx: &[f64],
+    by: &[f64],
+    bz: &[f64],
+    cbest: &mut [f64],
+    cidx: &mut [f64],
+) -> (f64, usize) {
     match simd {
         // SAFETY: `detect_simd` only returns these when the CPU reports the feature.
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => unsafe { row_tile_avx512(ax, ay, az, ai, bx, by, bz, cbest, cidx) },
         #[cfg(target_arch = "x86_64")]
         Simd::Avx2 => unsafe { row_tile_avx2(ax, ay, az, ai, bx, by, bz, cbest, cidx) },
         _ => row_tile(ax, ay, az, ai, bx, by, bz, cbest, cidx),
@@ -311,9 +359,6 @@ fn row_tile_dispatch(simd: Simd, ax: f64, ay: f64, az: f64, ai: f64, bx: &[f64],
 fn detect_simd() -> Simd {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") {
-            return Simd::Avx512;
-        }
         if std::is_x86_feature_detected!("avx2") {
             return Simd::Avx2;
         }
@@ -336,7 +381,18 @@ fn brute_force_with(simd: Simd, a: &[Point], b: &[Point]) -> (Vec<usize>, Vec<us
     while t0 < b.len() {
         let t1 = (t0 + TILE).min(b.len());
         for (i, p) in a.iter().enumerate() {
-            let (v, j) = row_tile_dispatch(simd, p[0], p[1], p[2], i as f64, &sb.x[t0..t1], &sb.y[t0..t1], &sb.z[t0..t1], &mut cbest[t0..t1], &mut cidx[t0..t1]);
+            let (v, j) = row_tile_dispatch(
+                simd,
+                p[0],
+                p[1],
+                p[2],
+                i as f64,
+                &sb.x[t0..t1],
+                &sb.y[t0..t1],
+                &sb.z[t0..t1],
+                &mut cbest[t0..t1],
+                &mut cidx[t0..t1],
+            );
             // strict: earlier tiles hold lower indices
             if v < rbest[i] {
                 rbest[i] = v;
@@ -372,13 +428,24 @@ fn morton_order(q: &[Point]) -> Vec<u32> {
             hi[c] = hi[c].max(p[c]);
         }
     }
-    let scale: Vec<f64> = (0..3).map(|c| if hi[c] > lo[c] { 1023.0 / (hi[c] - lo[c]) } else { 0.0 }).collect();
+    let scale: Vec<f64> = (0..3)
+        .map(|c| {
+            if hi[c] > lo[c] {
+                1023.0 / (hi[c] - lo[c])
+            } else {
+                0.0
+            }
+        })
+        .collect();
     let mut keyed: Vec<(u32, u32)> = q
         .iter()
         .enumerate()
         .map(|(i, p)| {
             let k = |c: usize| ((p[c] - lo[c]) * scale[c]) as u32;
-            (spread3(k(0)) | (spread3(k(1)) << 1) | (spread3(k(2)) << 2), i as u32)
+            (
+                spread3(k(0)) | (spread3(k(1)) << 1) | (spread3(k(2)) << 2),
+                i as u32,
+            )
         })
         .collect();
     keyed.sort_unstable();
@@ -391,7 +458,11 @@ fn nn_all(tree: &Tree, q: &[Point], parallel: bool) -> (Vec<usize>, f64) {
         let r = tree.nearest_one::<SquaredEuclidean>(&q[i as usize]);
         (r.item, r.distance)
     };
-    let pairs: Vec<(u32, f64)> = if parallel { order.par_iter().with_min_len(4096).map(one).collect() } else { order.iter().map(one).collect() };
+    let pairs: Vec<(u32, f64)> = if parallel {
+        order.par_iter().with_min_len(4096).map(one).collect()
+    } else {
+        order.iter().map(one).collect()
+    };
     let mut idx = vec![0usize; q.len()];
     let mut s = 0.0;
     for (&i, &(j, d)) in order.iter().zip(&pairs) {
@@ -402,8 +473,16 @@ fn nn_all(tree: &Tree, q: &[Point], parallel: bool) -> (Vec<usize>, f64) {
 }
 
 fn kd_chamfer(a: &[Point], b: &[Point], parallel: bool) -> (Vec<usize>, Vec<usize>, f64, f64) {
-    let (ta, tb) = if parallel { rayon::join(|| Tree::new_from_slice(a), || Tree::new_from_slice(b)) } else { (Tree::new_from_slice(a), Tree::new_from_slice(b)) };
-    let ((ab, sa), (ba, sb)) = if parallel { rayon::join(|| nn_all(&tb, a, true), || nn_all(&ta, b, true)) } else { (nn_all(&tb, a, false), nn_all(&ta, b, false)) };
+    let (ta, tb) = if parallel {
+        rayon::join(|| Tree::new_from_slice(a), || Tree::new_from_slice(b))
+    } else {
+        (Tree::new_from_slice(a), Tree::new_from_slice(b))
+    };
+    let ((ab, sa), (ba, sb)) = if parallel {
+        rayon::join(|| nn_all(&tb, a, true), || nn_all(&ta, b, true))
+    } else {
+        (nn_all(&tb, a, false), nn_all(&ta, b, false))
+    };
     (ab, ba, sa, sb)
 }
 
@@ -428,9 +507,6 @@ mod tests {
         {
             if std::is_x86_feature_detected!("avx2") {
                 assert_eq!(brute_force_with(Simd::Avx2, &a, &b), base);
-            }
-            if std::is_x86_feature_detected!("avx512f") {
-                assert_eq!(brute_force_with(Simd::Avx512, &a, &b), base);
             }
         }
     }

@@ -12,7 +12,9 @@ pub enum FeatureError {
         what: String,
     },
     /// Farthest-point sampling asked for more points than the cloud has.
-    #[error("farthest-point sampling: asked for {requested} points but the cloud has only {available}")]
+    #[error(
+        "farthest-point sampling: asked for {requested} points but the cloud has only {available}"
+    )]
     TooManySamples {
         /// Points asked for.
         requested: usize,
@@ -20,7 +22,9 @@ pub enum FeatureError {
         available: usize,
     },
     /// A start index outside the cloud.
-    #[error("farthest-point sampling: start index {start} is out of range for a cloud of {len} points")]
+    #[error(
+        "farthest-point sampling: start index {start} is out of range for a cloud of {len} points"
+    )]
     StartOutOfRange {
         /// The start index given.
         start: usize,
@@ -79,7 +83,11 @@ pub(crate) fn check_finite(what: &str, points: &[[f64; 3]]) -> Result<()> {
     for (i, p) in points.iter().enumerate() {
         for (axis, v) in p.iter().enumerate() {
             if !v.is_finite() {
-                return Err(FeatureError::NonFinite { what: what.to_string(), index: i, axis });
+                return Err(FeatureError::NonFinite {
+                    what: what.to_string(),
+                    index: i,
+                    axis,
+                });
             }
         }
     }
@@ -89,7 +97,9 @@ pub(crate) fn check_finite(what: &str, points: &[[f64; 3]]) -> Result<()> {
 /// Checks non-empty and finite.
 pub(crate) fn check_cloud(what: &str, points: &[[f64; 3]]) -> Result<()> {
     if points.is_empty() {
-        return Err(FeatureError::Empty { what: what.to_string() });
+        return Err(FeatureError::Empty {
+            what: what.to_string(),
+        });
     }
     check_finite(what, points)
 }

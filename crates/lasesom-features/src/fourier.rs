@@ -81,12 +81,22 @@ pub struct FourierConfig {
 impl FourierConfig {
     /// The default for bars: chord-length parameter, forth-and-back, no ridge.
     pub fn new(harmonics: usize) -> Self {
-        Self { harmonics, param: Parametrisation::ChordLength, periodic: Periodisation::ForthAndBack, ridge: 0.0 }
+        Self {
+            harmonics,
+            param: Parametrisation::ChordLength,
+            periodic: Periodisation::ForthAndBack,
+            ridge: 0.0,
+        }
     }
 
     /// The anchors' closed-curve convention (`bench_fourier.py`) with the given parameter.
     pub fn closed(harmonics: usize, param: Parametrisation) -> Self {
-        Self { harmonics, param, periodic: Periodisation::Closed, ridge: 0.0 }
+        Self {
+            harmonics,
+            param,
+            periodic: Periodisation::Closed,
+            ridge: 0.0,
+        }
     }
 
     /// The same settings with another number of harmonics.
@@ -101,10 +111,16 @@ impl FourierConfig {
     /// 10,000 harmonics.
     pub fn validate(&self) -> Result<()> {
         if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
-            return Err(FeatureError::InvalidConfig(format!("Fourier ridge must be finite and ≥ 0, got {}", self.ridge)));
+            return Err(FeatureError::InvalidConfig(format!(
+                "Fourier ridge must be finite and ≥ 0, got {}",
+                self.ridge
+            )));
         }
         if self.harmonics > 10_000 {
-            return Err(FeatureError::InvalidConfig(format!("Fourier harmonics must be ≤ 10000, got {}", self.harmonics)));
+            return Err(FeatureError::InvalidConfig(format!(
+                "Fourier harmonics must be ≤ 10000, got {}",
+                self.harmonics
+            )));
         }
         Ok(())
     }
@@ -206,17 +222,36 @@ impl FourierConfig {
     pub fn fit(&self, shape: &[Point]) -> Result<FourierFit> {
         self.validate()?;
         if shape.is_empty() {
-            return Err(FeatureError::Empty { what: "Fourier fit: shape".into() });
+            return Err(FeatureError::Empty {
+                what: "Fourier fit: shape".into(),
+            });
         }
         check_finite("Fourier fit: shape", shape)?;
         let params = self.params(shape)?;
         let mut coeffs = vec![0.0; self.n_features()];
-        self.fit_with_params(shape, &params, &mut coeffs, &mut Vec::new(), &mut Vec::new())?;
-        Ok(FourierFit { config: *self, coeffs, params })
+        self.fit_with_params(
+            shape,
+            &params,
+            &mut coeffs,
+            &mut Vec::new(),
+            &mut Vec::new(),
+        )?;
+        Ok(FourierFit {
+            config: *self,
+            coeffs,
+            params,
+        })
     }
 
     /// Least-squares fit at given parameters, written into `coeffs` (`3·m`).
-    pub(crate) fn fit_with_params(&self, shape: &[Point], params: &[f64], coeffs: &mut [f64], a: &mut Vec<f64>, scratch: &mut Vec<f64>) -> Result<()> {
+    pub(crate) fn fit_with_params(
+        &self,
+        shape: &[Point],
+        params: &[f64],
+        coeffs: &mut [f64],
+        a: &mut Vec<f64>,
+        scratch: &mut Vec<f64>,
+    ) -> Result<()> {
         let m = self.coeffs_per_axis();
         let q = shape.len();
         a.clear();
@@ -260,44 +295,62 @@ impl FourierConfig {
                 let a = self.design_matrix(&ls);
                 let pi = pinv(&a.data, q, m, self.ridge)?; // m × q
                 const CH: usize = 256;
-                coeffs.data.par_chunks_mut(CH * nf).enumerate().for_each(|(ci, rows)| {
-                    for (k, row) in rows.chunks_exact_mut(nf).enumerate() {
-                        let shape = &shapes[ci * CH + k];
-                        for i in 0..m {
-                            let w = &pi[i * q..(i + 1) * q];
-                            let (mut sx, mut sy, mut sz) = (0.0, 0.0, 0.0);
-                            for (wj, y) in w.iter().zip(shape) {
-                                sx += wj * y[0];
-                                sy += wj * y[1];
-                                sz += wj * y[2];
+                coeffs
+                    .data
+                    .par_chunks_mut(CH * nf)
+                    .enumerate()
+                    .for_each(|(ci, rows)| {
+                        for (k, row) in rows.chunks_exact_mut(nf).enumerate() {
+                            let shape = &shapes[ci * CH + k];
+                            for i in 0..m {
+                                let w = &pi[i * q..(i + 1) * q];
+                                let (mut sx, mut sy, mut sz) = (0.0, 0.0, 0.0);
+                                for (wj, y) in w.iter().zip(shape) {
+                                    sx += wj * y[0];
+                                    sy += wj * y[1];
+                                    sz += wj * y[2];
+                                }
+                                row[i] = sx;
+                                row[m + i] = sy;
+                                row[2 * m + i] = sz;
                             }
-                            row[i] = sx;
-                            row[m + i] = sy;
-                            row[2 * m + i] = sz;
                         }
-                    }
-                });
+                    });
                 BatchParams::Shared(ls)
             }
             Parametrisation::ChordLength => {
                 let mut params = Mat::zeros(p, q);
                 const CH: usize = 64;
-                coeffs.data.par_chunks_mut(CH * nf).zip(params.data.par_chunks_mut(CH * q)).enumerate().try_for_each(|(ci, (crows, prows))| {
-                    let mut a = Vec::new();
-                    let mut scratch = Vec::new();
-                    for (k, (crow, prow)) in crows.chunks_exact_mut(nf).zip(prows.chunks_exact_mut(q)).enumerate() {
-                        let s = ci * CH + k;
-                        let shape = &shapes[s];
-                        let ls = chord_length_params(shape, self.is_closed()).map_err(|e| rename(e, s))?;
-                        prow.copy_from_slice(&ls);
-                        self.fit_with_params(shape, &ls, crow, &mut a, &mut scratch)?;
-                    }
-                    Ok::<(), FeatureError>(())
-                })?;
+                coeffs
+                    .data
+                    .par_chunks_mut(CH * nf)
+                    .zip(params.data.par_chunks_mut(CH * q))
+                    .enumerate()
+                    .try_for_each(|(ci, (crows, prows))| {
+                        let mut a = Vec::new();
+                        let mut scratch = Vec::new();
+                        for (k, (crow, prow)) in crows
+                            .chunks_exact_mut(nf)
+                            .zip(prows.chunks_exact_mut(q))
+                            .enumerate()
+                        {
+                            let s = ci * CH + k;
+                            let shape = &shapes[s];
+                            let ls = chord_length_params(shape, self.is_closed())
+                                .map_err(|e| rename(e, s))?;
+                            prow.copy_from_slice(&ls);
+                            self.fit_with_params(shape, &ls, crow, &mut a, &mut scratch)?;
+                        }
+                        Ok::<(), FeatureError>(())
+                    })?;
                 BatchParams::PerShape(params)
             }
         };
-        Ok(FourierBatch { config: *self, coeffs, params })
+        Ok(FourierBatch {
+            config: *self,
+            coeffs,
+            params,
+        })
     }
 
     /// Evaluates the series with coefficient row `coeffs` (`3·m`) at `l`.
@@ -306,7 +359,11 @@ impl FourierConfig {
     /// If `coeffs.len() != 3·m` (a programming error).
     pub fn evaluate(&self, coeffs: &[f64], l: f64) -> Point {
         let m = self.coeffs_per_axis();
-        assert_eq!(coeffs.len(), 3 * m, "FourierConfig::evaluate: coefficient row length");
+        assert_eq!(
+            coeffs.len(),
+            3 * m,
+            "FourierConfig::evaluate: coefficient row length"
+        );
         let mut b = vec![0.0; m];
         self.basis_into(l, &mut b);
         eval_with_basis(coeffs, &b)
@@ -322,7 +379,11 @@ impl FourierConfig {
     pub fn reconstruct(&self, coeffs: &[f64], ls: &[f64]) -> Result<Shape> {
         let m = self.coeffs_per_axis();
         if coeffs.len() != 3 * m {
-            return Err(FeatureError::SizeMismatch { what: "Fourier coefficient row length (3·m)".into(), expected: 3 * m, got: coeffs.len() });
+            return Err(FeatureError::SizeMismatch {
+                what: "Fourier coefficient row length (3·m)".into(),
+                expected: 3 * m,
+                got: coeffs.len(),
+            });
         }
         let mut b = vec![0.0; m];
         Ok(ls
@@ -344,10 +405,21 @@ impl FourierConfig {
     pub fn reconstruct_batch(&self, coeffs: &Mat, ls: &[f64]) -> Result<Vec<Shape>> {
         let m = self.coeffs_per_axis();
         if coeffs.cols != 3 * m {
-            return Err(FeatureError::SizeMismatch { what: "Fourier coefficient matrix columns (3·m)".into(), expected: 3 * m, got: coeffs.cols });
+            return Err(FeatureError::SizeMismatch {
+                what: "Fourier coefficient matrix columns (3·m)".into(),
+                expected: 3 * m,
+                got: coeffs.cols,
+            });
         }
         let a = self.design_matrix(ls);
-        Ok((0..coeffs.rows).into_par_iter().map(|r| (0..ls.len()).map(|j| eval_with_basis(coeffs.row(r), a.row(j))).collect()).collect())
+        Ok((0..coeffs.rows)
+            .into_par_iter()
+            .map(|r| {
+                (0..ls.len())
+                    .map(|j| eval_with_basis(coeffs.row(r), a.row(j)))
+                    .collect()
+            })
+            .collect())
     }
 
     /// Expands a coefficient row to Eq. 2's layout: per axis `[a_0, a_1, b_1, …, a_N, b_N]`
@@ -357,7 +429,11 @@ impl FourierConfig {
     /// If `coeffs.len() != 3·m`.
     pub fn to_eq2_layout(&self, coeffs: &[f64]) -> Vec<f64> {
         let m = self.coeffs_per_axis();
-        assert_eq!(coeffs.len(), 3 * m, "FourierConfig::to_eq2_layout: coefficient row length");
+        assert_eq!(
+            coeffs.len(),
+            3 * m,
+            "FourierConfig::to_eq2_layout: coefficient row length"
+        );
         match self.periodic {
             Periodisation::Closed => coeffs.to_vec(),
             Periodisation::ForthAndBack => {
@@ -379,22 +455,38 @@ impl FourierConfig {
 
 fn rename(e: FeatureError, s: usize) -> FeatureError {
     match e {
-        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve { what: format!("shape {s}") },
-        FeatureError::NonFinite { index, axis, .. } => FeatureError::NonFinite { what: format!("shape {s}"), index, axis },
+        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve {
+            what: format!("shape {s}"),
+        },
+        FeatureError::NonFinite { index, axis, .. } => FeatureError::NonFinite {
+            what: format!("shape {s}"),
+            index,
+            axis,
+        },
         other => other,
     }
 }
 
 /// Checks a batch of shapes (non-empty, equal marker count, finite); returns `q`.
 pub(crate) fn validate_batch(what: &str, shapes: &[Shape]) -> Result<usize> {
-    let first = shapes.first().ok_or_else(|| FeatureError::Empty { what: format!("{what}: no shapes") })?;
+    let first = shapes.first().ok_or_else(|| FeatureError::Empty {
+        what: format!("{what}: no shapes"),
+    })?;
     let q = first.len();
     if q == 0 {
-        return Err(FeatureError::Empty { what: format!("{what}: shape 0") });
+        return Err(FeatureError::Empty {
+            what: format!("{what}: shape 0"),
+        });
     }
     for (s, sh) in shapes.iter().enumerate() {
         if sh.len() != q {
-            return Err(FeatureError::SizeMismatch { what: format!("{what}: markers in shape {s} (all shapes must have as many as shape 0)"), expected: q, got: sh.len() });
+            return Err(FeatureError::SizeMismatch {
+                what: format!(
+                    "{what}: markers in shape {s} (all shapes must have as many as shape 0)"
+                ),
+                expected: q,
+                got: sh.len(),
+            });
         }
         check_finite(&format!("{what}: shape {s}"), sh)?;
     }
@@ -406,7 +498,11 @@ fn eval_with_basis(coeffs: &[f64], b: &[f64]) -> Point {
     let m = b.len();
     let mut p = [0.0; 3];
     for (c, pc) in p.iter_mut().enumerate() {
-        *pc = coeffs[c * m..(c + 1) * m].iter().zip(b).map(|(x, y)| x * y).sum();
+        *pc = coeffs[c * m..(c + 1) * m]
+            .iter()
+            .zip(b)
+            .map(|(x, y)| x * y)
+            .sum();
     }
     p
 }
@@ -430,7 +526,9 @@ impl FourierFit {
 
     /// The series at the fitted markers' parameters (`q × 3`).
     pub fn reconstruct_markers(&self) -> Shape {
-        self.config.reconstruct(&self.coeffs, &self.params).expect("row length matches config")
+        self.config
+            .reconstruct(&self.coeffs, &self.params)
+            .expect("row length matches config")
     }
 }
 
@@ -469,6 +567,8 @@ impl FourierBatch {
 
     /// The series of shape `s` at its own marker parameters (`q × 3`).
     pub fn reconstruct_markers(&self, s: usize) -> Shape {
-        self.config.reconstruct(self.coeffs.row(s), self.params(s)).expect("row length matches config")
+        self.config
+            .reconstruct(self.coeffs.row(s), self.params(s))
+            .expect("row length matches config")
     }
 }

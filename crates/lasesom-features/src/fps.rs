@@ -33,7 +33,14 @@ use std::ops::{Add, Mul, Sub};
 
 /// Arithmetic type of FPS: `f32` or `f64`.
 pub trait FpsFloat:
-    Copy + PartialOrd + Send + Sync + 'static + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self>
+    Copy
+    + PartialOrd
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
 {
     /// `+∞`.
     const INFINITY: Self;
@@ -42,11 +49,20 @@ pub trait FpsFloat:
     /// Rounds an `f64` coordinate to this type (round to nearest, like numpy `astype`).
     fn from_f64(v: f64) -> Self;
 
+    /// An integer with the same order as the (finite) value, for fast median selection.
+    fn order_key(self) -> u64;
+
     /// Updates the distances of one leaf, `d_i ← min(d_i, ‖x_i − c‖²)`, and returns
     /// the largest `d_i` with its first position. The default is portable; `f32` and
     /// `f64` use AVX2 when the CPU has it (same operations, no FMA: identical results).
     #[inline(always)]
-    fn update_leaf(xs: &[Self], ys: &[Self], zs: &[Self], d: &mut [Self], c: [Self; 3]) -> (Self, usize) {
+    fn update_leaf(
+        xs: &[Self],
+        ys: &[Self],
+        zs: &[Self],
+        d: &mut [Self],
+        c: [Self; 3],
+    ) -> (Self, usize) {
         update_leaf_portable(xs, ys, zs, d, c)
     }
 }
@@ -58,8 +74,19 @@ impl FpsFloat for f32 {
     fn from_f64(v: f64) -> Self {
         v as f32
     }
+    #[inline(always)]
+    fn order_key(self) -> u64 {
+        let b = self.to_bits();
+        (if b >> 31 == 1 { !b } else { b | (1 << 31) }) as u64
+    }
     #[inline]
-    fn update_leaf(xs: &[Self], ys: &[Self], zs: &[Self], d: &mut [Self], c: [Self; 3]) -> (Self, usize) {
+    fn update_leaf(
+        xs: &[Self],
+        ys: &[Self],
+        zs: &[Self],
+        d: &mut [Self],
+        c: [Self; 3],
+    ) -> (Self, usize) {
         #[cfg(target_arch = "x86_64")]
         if simd::has_avx2() {
             // SAFETY: AVX2 is available (checked above).
@@ -76,8 +103,23 @@ impl FpsFloat for f64 {
     fn from_f64(v: f64) -> Self {
         v
     }
+    #[inline(always)]
+    fn order_key(self) -> u64 {
+        let b = self.to_bits();
+        if b >> 63 == 1 {
+            !b
+        } else {
+            b | (1 << 63)
+        }
+    }
     #[inline]
-    fn update_leaf(xs: &[Self], ys: &[Self], zs: &[Self], d: &mut [Self], c: [Self; 3]) -> (Self, usize) {
+    fn update_leaf(
+        xs: &[Self],
+        ys: &[Self],
+        zs: &[Self],
+        d: &mut [Self],
+        c: [Self; 3],
+    ) -> (Self, usize) {
         #[cfg(target_arch = "x86_64")]
         if simd::has_avx2() {
             // SAFETY: AVX2 is available (checked above).
@@ -110,7 +152,14 @@ mod simd {
     /// Forces the portable kernel (tests compare both paths).
     #[cfg(test)]
     pub(super) fn set_avx2(on: bool) {
-        AVX2.store(if on && std::is_x86_feature_detected!("avx2") { 2 } else { 1 }, Ordering::Relaxed);
+        AVX2.store(
+            if on && std::is_x86_feature_detected!("avx2") {
+                2
+            } else {
+                1
+            },
+            Ordering::Relaxed,
+        );
     }
 
     /// First position of the largest lane value (ties: lowest position).
@@ -130,11 +179,21 @@ mod simd {
     /// # Safety
     /// AVX2 must be available; all slices must have the length of `d` (≥ 1).
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn leaf_f32_avx2(xs: &[f32], ys: &[f32], zs: &[f32], d: &mut [f32], c: [f32; 3]) -> (f32, usize) {
+    pub(super) unsafe fn leaf_f32_avx2(
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        d: &mut [f32],
+        c: [f32; 3],
+    ) -> (f32, usize) {
         let n = d.len();
         assert!(xs.len() == n && ys.len() == n && zs.len() == n && n > 0);
         let body = n / 8 * 8;
-        let (cx, cy, cz) = (_mm256_set1_ps(c[0]), _mm256_set1_ps(c[1]), _mm256_set1_ps(c[2]));
+        let (cx, cy, cz) = (
+            _mm256_set1_ps(c[0]),
+            _mm256_set1_ps(c[1]),
+            _mm256_set1_ps(c[2]),
+        );
         let mut best = _mm256_set1_ps(-1.0);
         let mut bpos = _mm256_set1_epi32(i32::MAX);
         let mut pos = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
@@ -145,14 +204,21 @@ mod simd {
             let dx = _mm256_sub_ps(_mm256_loadu_ps(xs.as_ptr().add(o)), cx);
             let dy = _mm256_sub_ps(_mm256_loadu_ps(ys.as_ptr().add(o)), cy);
             let dz = _mm256_sub_ps(_mm256_loadu_ps(zs.as_ptr().add(o)), cz);
-            let dd = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+            let dd = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                _mm256_mul_ps(dz, dz),
+            );
             let old = _mm256_loadu_ps(d.as_ptr().add(o));
             // d = dd < old ? dd : old
             let nd = _mm256_blendv_ps(old, dd, _mm256_cmp_ps::<_CMP_LT_OQ>(dd, old));
             _mm256_storeu_ps(d.as_mut_ptr().add(o), nd);
             let gt = _mm256_cmp_ps::<_CMP_GT_OQ>(nd, best);
             best = _mm256_blendv_ps(best, nd, gt);
-            bpos = _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(bpos), _mm256_castsi256_ps(pos), gt));
+            bpos = _mm256_castps_si256(_mm256_blendv_ps(
+                _mm256_castsi256_ps(bpos),
+                _mm256_castsi256_ps(pos),
+                gt,
+            ));
             pos = _mm256_add_epi32(pos, eight);
             o += 8;
         }
@@ -160,7 +226,11 @@ mod simd {
         let mut bp = [0i32; 8];
         _mm256_storeu_ps(bb.as_mut_ptr(), best);
         _mm256_storeu_si256(bp.as_mut_ptr() as *mut __m256i, bpos);
-        let (mut m, mut a) = if body > 0 { reduce(&bb, &bp) } else { (-1.0, usize::MAX) };
+        let (mut m, mut a) = if body > 0 {
+            reduce(&bb, &bp)
+        } else {
+            (-1.0, usize::MAX)
+        };
         for i in body..n {
             let (dx, dy, dz) = (xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
             let dd = dx * dx + dy * dy + dz * dz;
@@ -178,11 +248,21 @@ mod simd {
     /// # Safety
     /// AVX2 must be available; all slices must have the length of `d` (≥ 1).
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn leaf_f64_avx2(xs: &[f64], ys: &[f64], zs: &[f64], d: &mut [f64], c: [f64; 3]) -> (f64, usize) {
+    pub(super) unsafe fn leaf_f64_avx2(
+        xs: &[f64],
+        ys: &[f64],
+        zs: &[f64],
+        d: &mut [f64],
+        c: [f64; 3],
+    ) -> (f64, usize) {
         let n = d.len();
         assert!(xs.len() == n && ys.len() == n && zs.len() == n && n > 0);
         let body = n / 4 * 4;
-        let (cx, cy, cz) = (_mm256_set1_pd(c[0]), _mm256_set1_pd(c[1]), _mm256_set1_pd(c[2]));
+        let (cx, cy, cz) = (
+            _mm256_set1_pd(c[0]),
+            _mm256_set1_pd(c[1]),
+            _mm256_set1_pd(c[2]),
+        );
         let mut best = _mm256_set1_pd(-1.0);
         let mut bpos = _mm256_set1_pd(f64::MAX);
         let mut pos = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
@@ -193,7 +273,10 @@ mod simd {
             let dx = _mm256_sub_pd(_mm256_loadu_pd(xs.as_ptr().add(o)), cx);
             let dy = _mm256_sub_pd(_mm256_loadu_pd(ys.as_ptr().add(o)), cy);
             let dz = _mm256_sub_pd(_mm256_loadu_pd(zs.as_ptr().add(o)), cz);
-            let dd = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+            let dd = _mm256_add_pd(
+                _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                _mm256_mul_pd(dz, dz),
+            );
             let old = _mm256_loadu_pd(d.as_ptr().add(o));
             let nd = _mm256_blendv_pd(old, dd, _mm256_cmp_pd::<_CMP_LT_OQ>(dd, old));
             _mm256_storeu_pd(d.as_mut_ptr().add(o), nd);
@@ -208,7 +291,11 @@ mod simd {
         _mm256_storeu_pd(bb.as_mut_ptr(), best);
         _mm256_storeu_pd(bpf.as_mut_ptr(), bpos);
         let bp: [i32; 4] = [bpf[0] as i32, bpf[1] as i32, bpf[2] as i32, bpf[3] as i32];
-        let (mut m, mut a) = if body > 0 { reduce(&bb, &bp) } else { (-1.0, usize::MAX) };
+        let (mut m, mut a) = if body > 0 {
+            reduce(&bb, &bp)
+        } else {
+            (-1.0, usize::MAX)
+        };
         for i in body..n {
             let (dx, dy, dz) = (xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
             let dd = dx * dx + dy * dy + dz * dz;
@@ -232,10 +319,16 @@ fn sq3<T: FpsFloat>(dx: T, dy: T, dz: T) -> T {
 fn validate(points: &[Point], k: usize, start: usize) -> Result<()> {
     check_cloud("farthest-point sampling cloud", points)?;
     if k > points.len() {
-        return Err(FeatureError::TooManySamples { requested: k, available: points.len() });
+        return Err(FeatureError::TooManySamples {
+            requested: k,
+            available: points.len(),
+        });
     }
     if start >= points.len() {
-        return Err(FeatureError::StartOutOfRange { start, len: points.len() });
+        return Err(FeatureError::StartOutOfRange {
+            start,
+            len: points.len(),
+        });
     }
     Ok(())
 }
@@ -249,12 +342,19 @@ fn validate(points: &[Point], k: usize, start: usize) -> Result<()> {
 /// [`FeatureError::Empty`] for an empty cloud, [`FeatureError::NonFinite`] for NaN/Inf,
 /// [`FeatureError::TooManySamples`] when `k > n`, [`FeatureError::StartOutOfRange`] when
 /// `start ≥ n`.
-pub fn farthest_point_sampling_naive<T: FpsFloat>(points: &[Point], k: usize, start: usize) -> Result<Vec<usize>> {
+pub fn farthest_point_sampling_naive<T: FpsFloat>(
+    points: &[Point],
+    k: usize,
+    start: usize,
+) -> Result<Vec<usize>> {
     validate(points, k, start)?;
     if k == 0 {
         return Ok(Vec::new());
     }
-    let pts: Vec<[T; 3]> = points.iter().map(|p| [T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2])]).collect();
+    let pts: Vec<[T; 3]> = points
+        .iter()
+        .map(|p| [T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2])])
+        .collect();
     let mut d = vec![T::INFINITY; pts.len()];
     let mut out = Vec::with_capacity(k);
     out.push(start);
@@ -288,10 +388,6 @@ const LEAF: usize = 48;
 struct Node<T> {
     lo: [T; 3],
     hi: [T; 3],
-    /// Largest `d_i` below this node.
-    maxd: T,
-    /// Original index of that point (lowest among ties).
-    arg: u32,
     /// Range of the node in the permuted point arrays.
     begin: u32,
     end: u32,
@@ -310,10 +406,11 @@ pub struct FpsTree<T: FpsFloat> {
     orig: Vec<u32>,
     /// Permuted position of each original index.
     pos: Vec<u32>,
-    /// Implicit complete binary tree: node `i` has children `2i+1`, `2i+2`.
-    nodes: Vec<Node<T>>,
-    /// Index of the first leaf (`nodes.len() = 2·first_leaf + 1`).
-    first_leaf: usize,
+    /// Leaf bounding boxes, structure of arrays.
+    lo: [Vec<T>; 3],
+    hi: [Vec<T>; 3],
+    /// Leaf `j` holds permuted points `start[j] .. start[j + 1]`.
+    start: Vec<u32>,
 }
 
 impl<T: FpsFloat> FpsTree<T> {
@@ -336,14 +433,27 @@ impl<T: FpsFloat> FpsTree<T> {
     /// As [`FpsTree::new`]; [`FeatureError::InvalidConfig`] for `leaf = 0`.
     pub fn with_leaf_size(points: &[Point], leaf: usize) -> Result<Self> {
         if leaf == 0 {
-            return Err(FeatureError::InvalidConfig("FPS leaf size must be ≥ 1".into()));
+            return Err(FeatureError::InvalidConfig(
+                "FPS leaf size must be ≥ 1".into(),
+            ));
         }
         check_cloud("farthest-point sampling cloud", points)?;
         let n = points.len();
         if n > u32::MAX as usize {
-            return Err(FeatureError::SizeMismatch { what: "FPS cloud size (< 2^32)".into(), expected: u32::MAX as usize, got: n });
+            return Err(FeatureError::SizeMismatch {
+                what: "FPS cloud size (< 2^32)".into(),
+                expected: u32::MAX as usize,
+                got: n,
+            });
         }
-        let mut items: Vec<Item<T>> = points.iter().enumerate().map(|(i, p)| Item { c: [T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2])], i: i as u32 }).collect();
+        let mut items: Vec<Item<T>> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Item {
+                c: [T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2])],
+                i: i as u32,
+            })
+            .collect();
         let mut depth = 0usize;
         while (n >> depth) > leaf {
             depth += 1;
@@ -351,7 +461,12 @@ impl<T: FpsFloat> FpsTree<T> {
         split(&mut items, depth);
         let first_leaf = (1usize << depth) - 1;
         let n_nodes = 2 * first_leaf + 1;
-        let dummy = Node { lo: [T::ZERO; 3], hi: [T::ZERO; 3], maxd: T::INFINITY, arg: 0, begin: 0, end: 0 };
+        let dummy = Node {
+            lo: [T::ZERO; 3],
+            hi: [T::ZERO; 3],
+            begin: 0,
+            end: 0,
+        };
         let mut nodes = vec![dummy; n_nodes];
         nodes[0].end = n as u32;
         for node in 0..first_leaf {
@@ -390,7 +505,21 @@ impl<T: FpsFloat> FpsTree<T> {
         for (p, &i) in perm.iter().enumerate() {
             pos[i as usize] = p as u32;
         }
-        Ok(Self { xs, ys, zs, orig: perm, pos, nodes, first_leaf })
+        let leaves = &nodes[first_leaf..];
+        let lo = [0, 1, 2].map(|a| leaves.iter().map(|nd| nd.lo[a]).collect());
+        let hi = [0, 1, 2].map(|a| leaves.iter().map(|nd| nd.hi[a]).collect());
+        let mut start: Vec<u32> = leaves.iter().map(|nd| nd.begin).collect();
+        start.push(n as u32);
+        Ok(Self {
+            xs,
+            ys,
+            zs,
+            orig: perm,
+            pos,
+            lo,
+            hi,
+            start,
+        })
     }
 
     /// Number of points in the cloud.
@@ -411,7 +540,10 @@ impl<T: FpsFloat> FpsTree<T> {
     pub fn sample(&self, k: usize, start: usize) -> Result<Vec<usize>> {
         let n = self.len();
         if k > n {
-            return Err(FeatureError::TooManySamples { requested: k, available: n });
+            return Err(FeatureError::TooManySamples {
+                requested: k,
+                available: n,
+            });
         }
         if start >= n {
             return Err(FeatureError::StartOutOfRange { start, len: n });
@@ -419,46 +551,104 @@ impl<T: FpsFloat> FpsTree<T> {
         if k == 0 {
             return Ok(Vec::new());
         }
-        let mut d = vec![T::INFINITY; n];
-        let mut nodes = self.nodes.clone();
-        for nd in nodes.iter_mut() {
-            nd.maxd = T::INFINITY;
-            nd.arg = 0;
+        #[cfg(target_arch = "x86_64")]
+        if simd::has_avx2() {
+            // SAFETY: AVX2 is available (checked above).
+            return Ok(unsafe { self.sample_avx2(k, start) });
         }
+        Ok(self.sample_impl(k, start))
+    }
+
+    /// [`FpsTree::sample_impl`] compiled for AVX2 (the same operations, wider lanes).
+    ///
+    /// # Safety
+    /// AVX2 must be available.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sample_avx2(&self, k: usize, start: usize) -> Vec<usize> {
+        self.sample_impl(k, start)
+    }
+
+    /// The sampling loop over the flat list of leaves (buckets): per pick, one
+    /// vectorised pass tests every leaf box against its largest `d_i`, the candidate
+    /// leaves are updated, and one pass finds the largest leaf maximum (lowest index).
+    #[inline(always)]
+    fn sample_impl(&self, k: usize, start: usize) -> Vec<usize> {
+        let n = self.len();
+        let nl = self.start.len() - 1;
+        let mut d = vec![T::INFINITY; n];
+        let mut maxd = vec![T::INFINITY; nl];
+        let mut arg = vec![0u32; nl];
+        let mut cand = vec![0u8; nl];
+        let (lx, ly, lz) = (&self.lo[0][..nl], &self.lo[1][..nl], &self.lo[2][..nl]);
+        let (hx, hy, hz) = (&self.hi[0][..nl], &self.hi[1][..nl], &self.hi[2][..nl]);
         let mut out = Vec::with_capacity(k);
         out.push(start);
         let mut last = start;
         for _ in 1..k {
             let p = self.pos[last] as usize;
             let c = [self.xs[p], self.ys[p], self.zs[p]];
-            self.update(&mut nodes, &mut d, 0, c);
-            last = nodes[0].arg as usize;
+            // squared distance from c to each leaf box (a lower bound, see module docs)
+            for j in 0..nl {
+                let gx = pos_part(lx[j] - c[0]) + pos_part(c[0] - hx[j]);
+                let gy = pos_part(ly[j] - c[1]) + pos_part(c[1] - hy[j]);
+                let gz = pos_part(lz[j] - c[2]) + pos_part(c[2] - hz[j]);
+                cand[j] = (sq3(gx, gy, gz) < maxd[j]) as u8;
+            }
+            for j in 0..nl {
+                if cand[j] != 0 {
+                    let (b, e) = (self.start[j] as usize, self.start[j + 1] as usize);
+                    let (m, a) = T::update_leaf(
+                        &self.xs[b..e],
+                        &self.ys[b..e],
+                        &self.zs[b..e],
+                        &mut d[b..e],
+                        c,
+                    );
+                    maxd[j] = m;
+                    arg[j] = self.orig[b + a];
+                }
+            }
+            last = argmax_leaves(&maxd, &arg) as usize;
             out.push(last);
         }
-        Ok(out)
+        out
     }
+}
 
-    fn update(&self, nodes: &mut [Node<T>], d: &mut [T], node: usize, c: [T; 3]) {
-        let nd = nodes[node];
-        if box_dist2(&nd.lo, &nd.hi, &c) >= nd.maxd {
-            return;
-        }
-        if node >= self.first_leaf {
-            let (b, e) = (nd.begin as usize, nd.end as usize);
-            let (m, a) = T::update_leaf(&self.xs[b..e], &self.ys[b..e], &self.zs[b..e], &mut d[b..e], c);
-            nodes[node].maxd = m;
-            nodes[node].arg = self.orig[b + a];
-            return;
-        }
-        let (l, r) = (2 * node + 1, 2 * node + 2);
-        self.update(nodes, d, l, c);
-        self.update(nodes, d, r, c);
-        let (nl, nr) = (nodes[l], nodes[r]);
-        let take_right = nr.maxd > nl.maxd || (nr.maxd == nl.maxd && nr.arg < nl.arg);
-        let best = if take_right { nr } else { nl };
-        nodes[node].maxd = best.maxd;
-        nodes[node].arg = best.arg;
+/// `max(a, 0)` as a select (exact).
+#[inline(always)]
+fn pos_part<T: FpsFloat>(a: T) -> T {
+    if a > T::ZERO {
+        a
+    } else {
+        T::ZERO
     }
+}
+
+/// The original index of the largest leaf maximum, lowest index among ties.
+#[inline(always)]
+fn argmax_leaves<T: FpsFloat>(maxd: &[T], arg: &[u32]) -> u32 {
+    const W: usize = 8;
+    let mut lane = [maxd[0]; W];
+    let body = maxd.len() / W * W;
+    for ch in maxd[..body].chunks_exact(W) {
+        for l in 0..W {
+            lane[l] = if ch[l] > lane[l] { ch[l] } else { lane[l] };
+        }
+    }
+    let mut g = lane[0];
+    for &v in lane.iter().skip(1).chain(&maxd[body..]) {
+        if v > g {
+            g = v;
+        }
+    }
+    let mut best = u32::MAX;
+    for (&m, &a) in maxd.iter().zip(arg) {
+        let cand = if m == g { a } else { u32::MAX };
+        best = best.min(cand);
+    }
+    best
 }
 
 #[derive(Clone, Copy)]
@@ -485,7 +675,7 @@ fn bbox<T: FpsFloat>(items: &[Item<T>]) -> ([T; 3], [T; 3]) {
 }
 
 /// Recursive balanced split (halves along the widest axis of the bounding box), in
-/// parallel for large runs; leaves end sorted by original index.
+/// parallel for very large runs; leaves end sorted by original index.
 fn split<T: FpsFloat>(items: &mut [Item<T>], depth: usize) {
     if depth == 0 {
         items.sort_unstable_by_key(|it| it.i);
@@ -502,9 +692,11 @@ fn split<T: FpsFloat>(items: &mut [Item<T>], depth: usize) {
         }
     }
     let mid = items.len() / 2;
-    items.select_nth_unstable_by(mid, |x, y| x.c[axis].partial_cmp(&y.c[axis]).unwrap_or(std::cmp::Ordering::Equal));
+    items.select_nth_unstable_by_key(mid, |it| it.c[axis].order_key());
     let (l, r) = items.split_at_mut(mid);
-    if l.len() > 8192 {
+    // threads only pay off for big clouds (on a shared 2-core box a join costs more
+    // than it saves below a few hundred thousand points)
+    if l.len() > 250_000 {
         rayon::join(|| split(l, depth - 1), || split(r, depth - 1));
     } else {
         split(l, depth - 1);
@@ -512,24 +704,15 @@ fn split<T: FpsFloat>(items: &mut [Item<T>], depth: usize) {
     }
 }
 
-/// Squared distance from `c` to the box, with the same rounded operations as the point
-/// distance (so it is a lower bound in floating point too, by monotone rounding).
-#[inline(always)]
-fn box_dist2<T: FpsFloat>(lo: &[T; 3], hi: &[T; 3], c: &[T; 3]) -> T {
-    let mut g = [T::ZERO; 3];
-    for a in 0..3 {
-        if c[a] < lo[a] {
-            g[a] = lo[a] - c[a];
-        } else if c[a] > hi[a] {
-            g[a] = c[a] - hi[a];
-        }
-    }
-    sq3(g[0], g[1], g[2])
-}
-
 /// Updates the distances of one leaf and returns (max, position of its first occurrence).
 #[inline(always)]
-fn update_leaf_portable<T: FpsFloat>(xs: &[T], ys: &[T], zs: &[T], d: &mut [T], c: [T; 3]) -> (T, usize) {
+fn update_leaf_portable<T: FpsFloat>(
+    xs: &[T],
+    ys: &[T],
+    zs: &[T],
+    d: &mut [T],
+    c: [T; 3],
+) -> (T, usize) {
     let n = d.len();
     let (xs, ys, zs) = (&xs[..n], &ys[..n], &zs[..n]);
     for i in 0..n {
@@ -565,7 +748,11 @@ fn update_leaf_portable<T: FpsFloat>(xs: &[T], ys: &[T], zs: &[T], d: &mut [T], 
 /// let cloud = vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.0, 0.0]];
 /// assert_eq!(farthest_point_sampling::<f64>(&cloud, 3, 0).unwrap(), vec![0, 2, 3]);
 /// ```
-pub fn farthest_point_sampling<T: FpsFloat>(points: &[Point], k: usize, start: usize) -> Result<Vec<usize>> {
+pub fn farthest_point_sampling<T: FpsFloat>(
+    points: &[Point],
+    k: usize,
+    start: usize,
+) -> Result<Vec<usize>> {
     validate(points, k, start)?;
     FpsTree::<T>::new(points)?.sample(k, start)
 }
@@ -578,11 +765,14 @@ pub fn gather(points: &[Point], indices: &[usize]) -> Result<Vec<Point>> {
     indices
         .iter()
         .map(|&i| {
-            points.get(i).copied().ok_or_else(|| FeatureError::SizeMismatch {
-                what: format!("gather: index {i} into a cloud"),
-                expected: points.len(),
-                got: i,
-            })
+            points
+                .get(i)
+                .copied()
+                .ok_or_else(|| FeatureError::SizeMismatch {
+                    what: format!("gather: index {i} into a cloud"),
+                    expected: points.len(),
+                    got: i,
+                })
         })
         .collect()
 }
@@ -609,12 +799,44 @@ mod tests {
             #[cfg(target_arch = "x86_64")]
             simd::set_avx2(avx2);
             for leaf in [1usize, 5, 48, 200] {
-                assert_eq!(FpsTree::<f32>::with_leaf_size(&pts, leaf).unwrap().sample(900, 3).unwrap(), want32, "f32 avx2={avx2} leaf={leaf}");
-                assert_eq!(FpsTree::<f64>::with_leaf_size(&pts, leaf).unwrap().sample(900, 3).unwrap(), want64, "f64 avx2={avx2} leaf={leaf}");
+                assert_eq!(
+                    FpsTree::<f32>::with_leaf_size(&pts, leaf)
+                        .unwrap()
+                        .sample(900, 3)
+                        .unwrap(),
+                    want32,
+                    "f32 avx2={avx2} leaf={leaf}"
+                );
+                assert_eq!(
+                    FpsTree::<f64>::with_leaf_size(&pts, leaf)
+                        .unwrap()
+                        .sample(900, 3)
+                        .unwrap(),
+                    want64,
+                    "f64 avx2={avx2} leaf={leaf}"
+                );
             }
         }
         #[cfg(target_arch = "x86_64")]
         simd::set_avx2(true);
         assert!(FpsTree::<f32>::with_leaf_size(&pts, 0).is_err());
+    }
+}
+
+#[cfg(test)]
+mod key_tests {
+    use super::FpsFloat;
+
+    #[test]
+    fn order_keys_follow_float_order() {
+        let v = [-3.5f64, -1e-300, -0.0, 0.0, 1e-300, 2.0, 7.25];
+        for w in v.windows(2) {
+            assert!(w[0].order_key() <= w[1].order_key(), "{w:?}");
+            assert!(
+                (w[0] as f32).order_key() <= (w[1] as f32).order_key(),
+                "{w:?}"
+            );
+        }
+        assert!((-1.0f32).order_key() < 1.0f32.order_key());
     }
 }

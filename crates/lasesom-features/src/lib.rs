@@ -56,9 +56,13 @@ mod lstsq;
 pub mod normalize;
 pub mod r2;
 
-pub use chamfer::{chamfer, chamfer_batch, ChamferMethod, ChamferOptions, ChamferResult, Reduction};
+pub use chamfer::{
+    chamfer, chamfer_batch, ChamferMethod, ChamferOptions, ChamferResult, Reduction,
+};
 pub use error::{FeatureError, Result};
-pub use fourier::{BatchParams, FourierBatch, FourierConfig, FourierFit, Parametrisation, Periodisation};
+pub use fourier::{
+    BatchParams, FourierBatch, FourierConfig, FourierFit, Parametrisation, Periodisation,
+};
 pub use fps::{farthest_point_sampling, farthest_point_sampling_naive, FpsFloat, FpsTree};
 pub use normalize::MinMaxNormalizer;
 pub use r2::{r2_curves, r2_per_shape, r2_score, R2Curve, ShapeR2};

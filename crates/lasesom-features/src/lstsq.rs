@@ -20,7 +20,9 @@ use crate::error::{FeatureError, Result};
 fn jacobi_svd(cols: &mut [Vec<f64>], v: &mut [Vec<f64>]) -> Result<()> {
     let c = cols.len();
     for (k, vk) in v.iter_mut().enumerate() {
-        vk.iter_mut().enumerate().for_each(|(i, x)| *x = if i == k { 1.0 } else { 0.0 });
+        vk.iter_mut()
+            .enumerate()
+            .for_each(|(i, x)| *x = if i == k { 1.0 } else { 0.0 });
     }
     let tol = f64::EPSILON * 4.0;
     for _sweep in 0..80 {
@@ -65,7 +67,9 @@ fn jacobi_svd(cols: &mut [Vec<f64>], v: &mut [Vec<f64>]) -> Result<()> {
             return Ok(());
         }
     }
-    Err(FeatureError::Numerical("Jacobi SVD of the Fourier design matrix did not converge in 80 sweeps".into()))
+    Err(FeatureError::Numerical(
+        "Jacobi SVD of the Fourier design matrix did not converge in 80 sweeps".into(),
+    ))
 }
 
 /// Pseudo-inverse of the `q × m` row-major matrix `a`, returned `m × q` row-major.
@@ -77,7 +81,10 @@ pub(crate) fn pinv(a: &[f64], q: usize, m: usize, ridge: f64) -> Result<Vec<f64>
     let mut cols: Vec<Vec<f64>> = (0..c).map(|j| (0..r).map(|i| at(i, j)).collect()).collect();
     let mut v: Vec<Vec<f64>> = vec![vec![0.0; c]; c];
     jacobi_svd(&mut cols, &mut v)?;
-    let sig: Vec<f64> = cols.iter().map(|b| b.iter().map(|x| x * x).sum::<f64>().sqrt()).collect();
+    let sig: Vec<f64> = cols
+        .iter()
+        .map(|b| b.iter().map(|x| x * x).sum::<f64>().sqrt())
+        .collect();
     let smax = sig.iter().cloned().fold(0.0f64, f64::max);
     let cut = f64::EPSILON * (q.max(m) as f64) * smax;
     // B = Σ σ_k u_k v_kᵀ, B⁺ = Σ w_k v_k u_kᵀ with u_k = b_k / σ_k
@@ -101,7 +108,11 @@ pub(crate) fn pinv(a: &[f64], q: usize, m: usize, ridge: f64) -> Result<Vec<f64>
         // A⁺ (m × q): tall: A⁺ = B⁺ = Σ f v_k b_kᵀ ; wide: A⁺ = (B⁺)ᵀ = Σ f b_k v_kᵀ
         for i in 0..m {
             for j in 0..q {
-                let x = if wide { cols[k][i] * v[k][j] } else { v[k][i] * cols[k][j] };
+                let x = if wide {
+                    cols[k][i] * v[k][j]
+                } else {
+                    v[k][i] * cols[k][j]
+                };
                 out[i * q + j] += f * x;
             }
         }
@@ -168,7 +179,15 @@ fn chol_solve(l: &[f64], n: usize, b: &mut [f64], r: usize) {
 ///
 /// `a` is `q × m` row-major, `y` is `q × 3`; the result is written `m × 3` row-major.
 /// `scratch` is reused between calls to avoid allocation.
-pub(crate) fn solve_small(a: &[f64], q: usize, m: usize, y: &[[f64; 3]], ridge: f64, out: &mut [f64], scratch: &mut Vec<f64>) -> Result<()> {
+pub(crate) fn solve_small(
+    a: &[f64],
+    q: usize,
+    m: usize,
+    y: &[[f64; 3]],
+    ridge: f64,
+    out: &mut [f64],
+    scratch: &mut Vec<f64>,
+) -> Result<()> {
     debug_assert_eq!(a.len(), q * m);
     debug_assert_eq!(out.len(), m * 3);
     let n = q.min(m);
@@ -256,8 +275,15 @@ mod tests {
     #[test]
     fn gram_path_equals_svd_path_over_and_underdetermined() {
         for &(q, m) in &[(8usize, 3usize), (8, 8), (5, 9), (3, 7)] {
-            let a: Vec<f64> = (0..q * m).map(|i| ((i * 7919 % 101) as f64 / 50.0 - 1.0) + if i % (m + 1) == 0 { 2.0 } else { 0.0 }).collect();
-            let y: Vec<[f64; 3]> = (0..q).map(|j| [j as f64, (j * j) as f64 * 0.1, 1.0 - j as f64]).collect();
+            let a: Vec<f64> = (0..q * m)
+                .map(|i| {
+                    ((i * 7919 % 101) as f64 / 50.0 - 1.0)
+                        + if i % (m + 1) == 0 { 2.0 } else { 0.0 }
+                })
+                .collect();
+            let y: Vec<[f64; 3]> = (0..q)
+                .map(|j| [j as f64, (j * j) as f64 * 0.1, 1.0 - j as f64])
+                .collect();
             let mut out = vec![0.0; m * 3];
             solve_small(&a, q, m, &y, 0.0, &mut out, &mut Vec::new()).unwrap();
             let want = dense_solve(&a, q, m, &y);
@@ -274,10 +300,12 @@ mod tests {
         let y = vec![[1.0, 2.0, 3.0], [1.0, 2.0, 3.0], [2.0, 4.0, 6.0]];
         let mut out = vec![0.0; 6];
         solve_small(&a, 3, 2, &y, 0.0, &mut out, &mut Vec::new()).unwrap();
-        assert!((out[0] - 1.0).abs() < 1e-12 && out[3].abs() < 1e-12, "{out:?}");
+        assert!(
+            (out[0] - 1.0).abs() < 1e-12 && out[3].abs() < 1e-12,
+            "{out:?}"
+        );
     }
 }
-
 
 #[cfg(test)]
 mod pinv_tests {
@@ -312,8 +340,16 @@ mod pinv_tests {
             };
             let apa = mul(&mul(&a, q, m, &p, q), q, q, &a, m);
             let pap = mul(&mul(&p, m, q, &a, m), m, m, &p, q);
-            let e1 = apa.iter().zip(&a).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-            let e2 = pap.iter().zip(&p).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            let e1 = apa
+                .iter()
+                .zip(&a)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            let e2 = pap
+                .iter()
+                .zip(&p)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
             assert!(e1 < 1e-13 && e2 < 1e-13, "N={n}: {e1:e} {e2:e}");
         }
     }

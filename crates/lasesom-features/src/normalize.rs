@@ -30,7 +30,9 @@ impl MinMaxNormalizer {
     /// for NaN/Inf (naming the row and column).
     pub fn fit(x: &Mat) -> Result<Self> {
         if x.rows == 0 || x.cols == 0 {
-            return Err(FeatureError::Empty { what: "MinMaxNormalizer::fit: feature matrix".into() });
+            return Err(FeatureError::Empty {
+                what: "MinMaxNormalizer::fit: feature matrix".into(),
+            });
         }
         check_mat("MinMaxNormalizer::fit", x)?;
         let mut min = x.row(0).to_vec();
@@ -41,7 +43,11 @@ impl MinMaxNormalizer {
                 max[c] = max[c].max(v);
             }
         }
-        let range = min.iter().zip(&max).map(|(lo, hi)| if hi - lo > 0.0 { hi - lo } else { 1.0 }).collect();
+        let range = min
+            .iter()
+            .zip(&max)
+            .map(|(lo, hi)| if hi - lo > 0.0 { hi - lo } else { 1.0 })
+            .collect();
         Ok(Self { min, range })
     }
 
@@ -52,7 +58,11 @@ impl MinMaxNormalizer {
 
     fn check_cols(&self, what: &str, x: &Mat) -> Result<()> {
         if x.cols != self.dim() {
-            return Err(FeatureError::SizeMismatch { what: format!("{what}: columns of the feature matrix"), expected: self.dim(), got: x.cols });
+            return Err(FeatureError::SizeMismatch {
+                what: format!("{what}: columns of the feature matrix"),
+                expected: self.dim(),
+                got: x.cols,
+            });
         }
         Ok(())
     }
@@ -92,7 +102,11 @@ impl MinMaxNormalizer {
 
     /// Normalises one row in place (length `d`; panics otherwise).
     pub fn transform_row(&self, row: &mut [f64]) {
-        assert_eq!(row.len(), self.dim(), "MinMaxNormalizer::transform_row: row length");
+        assert_eq!(
+            row.len(),
+            self.dim(),
+            "MinMaxNormalizer::transform_row: row length"
+        );
         for ((v, lo), r) in row.iter_mut().zip(&self.min).zip(&self.range) {
             *v = (*v - lo) / r;
         }
@@ -100,7 +114,11 @@ impl MinMaxNormalizer {
 
     /// De-normalises one row in place (length `d`; panics otherwise).
     pub fn inverse_row(&self, row: &mut [f64]) {
-        assert_eq!(row.len(), self.dim(), "MinMaxNormalizer::inverse_row: row length");
+        assert_eq!(
+            row.len(),
+            self.dim(),
+            "MinMaxNormalizer::inverse_row: row length"
+        );
         for ((v, lo), r) in row.iter_mut().zip(&self.min).zip(&self.range) {
             *v = lo + *v * r;
         }
@@ -109,7 +127,11 @@ impl MinMaxNormalizer {
 
 fn check_mat(what: &str, x: &Mat) -> Result<()> {
     if let Some(i) = x.data.iter().position(|v| !v.is_finite()) {
-        return Err(FeatureError::NonFinite { what: format!("{what}: feature matrix row {}", i / x.cols.max(1)), index: i / x.cols.max(1), axis: i % x.cols.max(1) });
+        return Err(FeatureError::NonFinite {
+            what: format!("{what}: feature matrix row {}", i / x.cols.max(1)),
+            index: i / x.cols.max(1),
+            axis: i % x.cols.max(1),
+        });
     }
     Ok(())
 }
@@ -120,7 +142,11 @@ mod tests {
 
     #[test]
     fn round_trip_and_unit_range() {
-        let x = Mat::from_rows(&[vec![1.0, -2.0, 5.0], vec![3.0, 2.0, 5.0], vec![2.0, 0.0, 5.0]]);
+        let x = Mat::from_rows(&[
+            vec![1.0, -2.0, 5.0],
+            vec![3.0, 2.0, 5.0],
+            vec![2.0, 0.0, 5.0],
+        ]);
         let n = MinMaxNormalizer::fit(&x).unwrap();
         assert_eq!(n.min, vec![1.0, -2.0, 5.0]);
         assert_eq!(n.range, vec![2.0, 4.0, 1.0]);
@@ -136,7 +162,10 @@ mod tests {
 
     #[test]
     fn errors_name_the_problem() {
-        assert!(MinMaxNormalizer::fit(&Mat::zeros(0, 3)).unwrap_err().to_string().contains("empty"));
+        assert!(MinMaxNormalizer::fit(&Mat::zeros(0, 3))
+            .unwrap_err()
+            .to_string()
+            .contains("empty"));
         let bad = Mat::from_rows(&[vec![1.0, 2.0], vec![f64::NAN, 0.0]]);
         let e = MinMaxNormalizer::fit(&bad).unwrap_err();
         assert!(e.to_string().contains("row 1"), "{e}");

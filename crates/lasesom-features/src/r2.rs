@@ -35,10 +35,16 @@ use serde::{Deserialize, Serialize};
 /// when empty.
 pub fn r2_score(y: &[Point], f: &[Point]) -> Result<f64> {
     if y.len() != f.len() {
-        return Err(FeatureError::SizeMismatch { what: "r2_score: predictions vs observations".into(), expected: y.len(), got: f.len() });
+        return Err(FeatureError::SizeMismatch {
+            what: "r2_score: predictions vs observations".into(),
+            expected: y.len(),
+            got: f.len(),
+        });
     }
     if y.is_empty() {
-        return Err(FeatureError::Empty { what: "r2_score".into() });
+        return Err(FeatureError::Empty {
+            what: "r2_score".into(),
+        });
     }
     Ok(r2_unchecked(y, f))
 }
@@ -87,18 +93,32 @@ pub struct ShapeR2 {
 /// The errors of [`FourierConfig::fit_batch`]; [`FeatureError::TooFewMarkers`] when
 /// `q < 2`; [`FeatureError::SizeMismatch`] when `dense` has another number of curves;
 /// [`FeatureError::DegenerateCurve`] / [`FeatureError::NonFinite`] for a bad dense curve.
-pub fn r2_per_shape(cfg: &FourierConfig, shapes: &[Shape], dense: Option<&[Shape]>) -> Result<ShapeR2> {
+pub fn r2_per_shape(
+    cfg: &FourierConfig,
+    shapes: &[Shape],
+    dense: Option<&[Shape]>,
+) -> Result<ShapeR2> {
     let q = validate_batch("r2_per_shape", shapes)?;
     if q < 2 {
-        return Err(FeatureError::TooFewMarkers { what: "leave-one-marker-out R²".into(), needed: 2, got: q });
+        return Err(FeatureError::TooFewMarkers {
+            what: "leave-one-marker-out R²".into(),
+            needed: 2,
+            got: q,
+        });
     }
     if let Some(d) = dense {
         if d.len() != shapes.len() {
-            return Err(FeatureError::SizeMismatch { what: "r2_per_shape: dense reference curves vs shapes".into(), expected: shapes.len(), got: d.len() });
+            return Err(FeatureError::SizeMismatch {
+                what: "r2_per_shape: dense reference curves vs shapes".into(),
+                expected: shapes.len(),
+                got: d.len(),
+            });
         }
         for (s, c) in d.iter().enumerate() {
             if c.is_empty() {
-                return Err(FeatureError::Empty { what: format!("r2_per_shape: dense curve {s}") });
+                return Err(FeatureError::Empty {
+                    what: format!("r2_per_shape: dense curve {s}"),
+                });
             }
             check_finite(&format!("r2_per_shape: dense curve {s}"), c)?;
         }
@@ -132,7 +152,9 @@ pub fn r2_per_shape(cfg: &FourierConfig, shapes: &[Shape], dense: Option<&[Shape
                 Some(d) => {
                     let c = &d[s];
                     let dl = chord_length_params(c, closed).map_err(|e| match e {
-                        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve { what: format!("r2_per_shape: dense curve {s}") },
+                        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve {
+                            what: format!("r2_per_shape: dense curve {s}"),
+                        },
                         other => other,
                     })?;
                     Some(r2_unchecked(c, &cfg.reconstruct(batch.coeffs.row(s), &dl)?))
@@ -142,7 +164,11 @@ pub fn r2_per_shape(cfg: &FourierConfig, shapes: &[Shape], dense: Option<&[Shape
             Ok((fit, holdout, dense_r2))
         })
         .collect();
-    let mut out = ShapeR2 { fit: Vec::new(), holdout: Vec::new(), dense: dense.map(|_| Vec::new()) };
+    let mut out = ShapeR2 {
+        fit: Vec::new(),
+        holdout: Vec::new(),
+        dense: dense.map(|_| Vec::new()),
+    };
     for r in rows {
         let (f, h, d) = r?;
         out.fit.push(f);
@@ -172,7 +198,9 @@ pub struct R2Curve {
 }
 
 fn nan_mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    let (s, n) = v
+        .filter(|x| x.is_finite())
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     if n == 0 {
         f64::NAN
     } else {
@@ -190,9 +218,19 @@ fn nan_mean(v: impl Iterator<Item = f64>) -> f64 {
 /// # Errors
 /// [`FeatureError::SizeMismatch`] when `labels` has another length; the errors of
 /// [`r2_per_shape`].
-pub fn r2_curves(base: &FourierConfig, harmonics: &[usize], shapes: &[Shape], labels: &[usize], dense: Option<&[Shape]>) -> Result<Vec<R2Curve>> {
+pub fn r2_curves(
+    base: &FourierConfig,
+    harmonics: &[usize],
+    shapes: &[Shape],
+    labels: &[usize],
+    dense: Option<&[Shape]>,
+) -> Result<Vec<R2Curve>> {
     if labels.len() != shapes.len() {
-        return Err(FeatureError::SizeMismatch { what: "r2_curves: labels vs shapes".into(), expected: shapes.len(), got: labels.len() });
+        return Err(FeatureError::SizeMismatch {
+            what: "r2_curves: labels vs shapes".into(),
+            expected: shapes.len(),
+            got: labels.len(),
+        });
     }
     let mut classes: Vec<usize> = labels.to_vec();
     classes.sort_unstable();
@@ -211,7 +249,13 @@ pub fn r2_curves(base: &FourierConfig, harmonics: &[usize], shapes: &[Shape], la
     for &n in harmonics {
         let r = r2_per_shape(&base.with_harmonics(n), shapes, dense)?;
         for cur in curves.iter_mut() {
-            let sel = || labels.iter().enumerate().filter(|(_, &l)| l == cur.class).map(|(i, _)| i);
+            let sel = || {
+                labels
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &l)| l == cur.class)
+                    .map(|(i, _)| i)
+            };
             cur.r2_fit.push(nan_mean(sel().map(|i| r.fit[i])));
             cur.r2_holdout.push(nan_mean(sel().map(|i| r.holdout[i])));
             if let (Some(v), Some(d)) = (cur.r2_dense.as_mut(), r.dense.as_ref()) {
