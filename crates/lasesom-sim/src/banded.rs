@@ -13,7 +13,11 @@ pub struct BandedSym {
 impl BandedSym {
     /// A zero matrix.
     pub fn zeros(n: usize, b: usize) -> Self {
-        Self { n, b, data: vec![0.0; n * (b + 1)] }
+        Self {
+            n,
+            b,
+            data: vec![0.0; n * (b + 1)],
+        }
     }
 
     /// Dimension.
@@ -48,7 +52,11 @@ impl BandedSym {
     #[inline]
     pub fn add_lower(&mut self, i: usize, j: usize, v: f64) {
         debug_assert!(i >= j);
-        assert!(i - j <= self.b, "banded entry ({i}, {j}) outside half-bandwidth {}", self.b);
+        assert!(
+            i - j <= self.b,
+            "banded entry ({i}, {j}) outside half-bandwidth {}",
+            self.b
+        );
         self.data[i * (self.b + 1) + (i - j)] += v;
     }
 

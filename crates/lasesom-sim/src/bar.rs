@@ -13,7 +13,15 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// Names of the bar classes; the index is the label (Table I order).
-pub const BAR_CLASSES: [&str; 7] = ["Line", "Arch Pos.", "Arch Neg.", "S Pos.", "S Neg.", "Helix Pos.", "Helix Neg."];
+pub const BAR_CLASSES: [&str; 7] = [
+    "Line",
+    "Arch Pos.",
+    "Arch Neg.",
+    "S Pos.",
+    "S Neg.",
+    "Helix Pos.",
+    "Helix Neg.",
+];
 
 /// Samples per class of the paper's data set #1 (Table I), in [`BAR_CLASSES`] order.
 pub const BAR_DEFAULT_COUNTS: [usize; 7] = [857, 1038, 1339, 1570, 1482, 1005, 957];
@@ -45,9 +53,24 @@ impl GripState {
         let r0 = rest_frame();
         let ta = self.arch_tilt + self.s_tilt;
         let tb = -self.arch_tilt + self.s_tilt;
-        let ra = qmul(qaxis([0.0, 1.0, 0.0], -ta), qmul(qaxis([1.0, 0.0, 0.0], -0.5 * self.twist), r0));
-        let rb = qmul(qaxis([0.0, 1.0, 0.0], -tb), qmul(qaxis([1.0, 0.0, 0.0], 0.5 * self.twist), r0));
-        (Pose { position: [-0.5 * d, 0.0, 0.0], rotation: ra }, Pose { position: [0.5 * d, 0.0, 0.0], rotation: rb })
+        let ra = qmul(
+            qaxis([0.0, 1.0, 0.0], -ta),
+            qmul(qaxis([1.0, 0.0, 0.0], -0.5 * self.twist), r0),
+        );
+        let rb = qmul(
+            qaxis([0.0, 1.0, 0.0], -tb),
+            qmul(qaxis([1.0, 0.0, 0.0], 0.5 * self.twist), r0),
+        );
+        (
+            Pose {
+                position: [-0.5 * d, 0.0, 0.0],
+                rotation: ra,
+            },
+            Pose {
+                position: [0.5 * d, 0.0, 0.0],
+                rotation: rb,
+            },
+        )
     }
 
     fn lerp(&self, o: &GripState, t: f64) -> GripState {
@@ -90,7 +113,11 @@ pub struct ClassThresholds {
 
 impl Default for ClassThresholds {
     fn default() -> Self {
-        Self { helix_twist: 0.55 * PI, s_tilt: 14.0 * DEG, arch_compression: 0.03 }
+        Self {
+            helix_twist: 0.55 * PI,
+            s_tilt: 14.0 * DEG,
+            arch_compression: 0.03,
+        }
     }
 }
 
@@ -136,10 +163,20 @@ pub struct GripRegion {
 
 impl GripRegion {
     fn lo(&self) -> [f64; 4] {
-        [self.compression[0], self.arch_tilt[0], self.s_tilt[0], self.twist[0]]
+        [
+            self.compression[0],
+            self.arch_tilt[0],
+            self.s_tilt[0],
+            self.twist[0],
+        ]
     }
     fn hi(&self) -> [f64; 4] {
-        [self.compression[1], self.arch_tilt[1], self.s_tilt[1], self.twist[1]]
+        [
+            self.compression[1],
+            self.arch_tilt[1],
+            self.s_tilt[1],
+            self.twist[1],
+        ]
     }
     /// A uniform random state in the box.
     pub fn sample_state(&self, rng: &mut ChaCha8Rng) -> GripState {
@@ -147,7 +184,13 @@ impl GripRegion {
     }
     fn sample(&self, rng: &mut ChaCha8Rng) -> GripState {
         let (lo, hi) = (self.lo(), self.hi());
-        let v: [f64; 4] = std::array::from_fn(|k| if hi[k] > lo[k] { rng.random_range(lo[k]..=hi[k]) } else { lo[k] });
+        let v: [f64; 4] = std::array::from_fn(|k| {
+            if hi[k] > lo[k] {
+                rng.random_range(lo[k]..=hi[k])
+            } else {
+                lo[k]
+            }
+        });
         from_arr(v)
     }
     /// A reflected random-walk step of relative size `step` (fraction of each range).
@@ -179,7 +222,12 @@ fn to_arr(s: &GripState) -> [f64; 4] {
     [s.compression, s.arch_tilt, s.s_tilt, s.twist]
 }
 fn from_arr(v: [f64; 4]) -> GripState {
-    GripState { compression: v[0], arch_tilt: v[1], s_tilt: v[2], twist: v[3] }
+    GripState {
+        compression: v[0],
+        arch_tilt: v[1],
+        s_tilt: v[2],
+        twist: v[3],
+    }
 }
 
 /// The default gripper-state box of each class (in [`BAR_CLASSES`] order). Each box
@@ -198,8 +246,18 @@ pub fn default_regions() -> Vec<GripRegion> {
         r([0.06, 0.35], [-15.0, -4.0], [-5.0, 5.0], tw),
         r([0.02, 0.12], [-2.0, 2.0], [20.0, 38.0], tw),
         r([0.02, 0.12], [-2.0, 2.0], [-38.0, -20.0], tw),
-        r([0.15, 0.40], [4.0, 12.0], [-5.0, 5.0], [0.75 * PI, 1.6 * PI]),
-        r([0.15, 0.40], [4.0, 12.0], [-5.0, 5.0], [-1.6 * PI, -0.75 * PI]),
+        r(
+            [0.15, 0.40],
+            [4.0, 12.0],
+            [-5.0, 5.0],
+            [0.75 * PI, 1.6 * PI],
+        ),
+        r(
+            [0.15, 0.40],
+            [4.0, 12.0],
+            [-5.0, 5.0],
+            [-1.6 * PI, -0.75 * PI],
+        ),
     ]
 }
 
@@ -264,7 +322,10 @@ impl BarConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         self.rod.validate().map_err(SimError::Config)?;
         if self.markers < 2 {
-            return Err(SimError::Config(format!("bar.markers must be at least 2, got {}", self.markers)));
+            return Err(SimError::Config(format!(
+                "bar.markers must be at least 2, got {}",
+                self.markers
+            )));
         }
         if self.counts.len() != BAR_CLASSES.len() || self.regions.len() != BAR_CLASSES.len() {
             return Err(SimError::Config(format!(
@@ -274,19 +335,30 @@ impl BarConfig {
                 self.regions.len()
             )));
         }
-        if !(self.noise_std >= 0.0) || !(self.rig_rotation >= 0.0) || !(self.rig_translation >= 0.0) {
-            return Err(SimError::Config("bar.noise_std, rig_rotation and rig_translation must be non-negative".into()));
+        if !(self.noise_std >= 0.0) || !(self.rig_rotation >= 0.0) || !(self.rig_translation >= 0.0)
+        {
+            return Err(SimError::Config(
+                "bar.noise_std, rig_rotation and rig_translation must be non-negative".into(),
+            ));
         }
         if self.samples_per_chain == 0 {
-            return Err(SimError::Config("bar.samples_per_chain must be positive".into()));
+            return Err(SimError::Config(
+                "bar.samples_per_chain must be positive".into(),
+            ));
         }
         if !(self.newton.tol > 0.0) {
-            return Err(SimError::Config(format!("bar.newton.tol must be positive, got {}", self.newton.tol)));
+            return Err(SimError::Config(format!(
+                "bar.newton.tol must be positive, got {}",
+                self.newton.tol
+            )));
         }
         for (k, r) in self.regions.iter().enumerate() {
             let (lo, hi) = (r.lo(), r.hi());
             if (0..4).any(|i| !(lo[i] <= hi[i])) {
-                return Err(SimError::Config(format!("bar.regions[{k}] ({}) has a low bound above its high bound", BAR_CLASSES[k])));
+                return Err(SimError::Config(format!(
+                    "bar.regions[{k}] ({}) has a low bound above its high bound",
+                    BAR_CLASSES[k]
+                )));
             }
             for corner in [lo, hi] {
                 let c = classify_grip(&from_arr(corner), &self.thresholds);
@@ -365,7 +437,9 @@ pub fn out_of_plane_rms(x: &[[f64; 3]]) -> f64 {
 /// consecutive edges, positive for a right-handed coil.
 pub fn handedness(x: &[[f64; 3]]) -> f64 {
     let e: Vec<[f64; 3]> = x.windows(2).map(|w| geom::sub(w[1], w[0])).collect();
-    e.windows(3).map(|w| geom::dot(geom::cross(w[0], w[1]), w[2])).sum()
+    e.windows(3)
+        .map(|w| geom::dot(geom::cross(w[0], w[1]), w[2]))
+        .sum()
 }
 
 /// Outcome of one continuation step.
@@ -380,7 +454,12 @@ pub struct StepStats {
 /// Moves the grippers from `from` to `to` in sub-steps, solving each equilibrium
 /// from the previous one; halves a sub-step that does not converge (up to 4 times).
 /// Returns `None` when it gives up (the rod is then in an unspecified state).
-pub fn continue_to(rod: &mut Rod, from: &GripState, to: &GripState, opt: &NewtonOptions) -> Option<StepStats> {
+pub fn continue_to(
+    rod: &mut Rod,
+    from: &GripState,
+    to: &GripState,
+    opt: &NewtonOptions,
+) -> Option<StepStats> {
     let mut stats = StepStats::default();
     let n = from.steps_to(to);
     let mut t0 = 0.0;
@@ -437,8 +516,15 @@ pub fn neutral_bar(params: &RodParams) -> Rod {
 /// buckling sense), then the compression, then the twist (so that helices grow out
 /// of a biased arch).
 pub fn ramp_from_straight(rod: &mut Rod, target: &GripState, opt: &NewtonOptions) -> Option<usize> {
-    let tilt = GripState { arch_tilt: target.arch_tilt, s_tilt: target.s_tilt, ..GripState::default() };
-    let comp = GripState { twist: 0.0, ..*target };
+    let tilt = GripState {
+        arch_tilt: target.arch_tilt,
+        s_tilt: target.s_tilt,
+        ..GripState::default()
+    };
+    let comp = GripState {
+        twist: 0.0,
+        ..*target
+    };
     let a = continue_to(rod, &GripState::default(), &tilt, opt)?;
     let b = continue_to(rod, &tilt, &comp, opt)?;
     let c = continue_to(rod, &comp, target, opt)?;
@@ -447,7 +533,11 @@ pub fn ramp_from_straight(rod: &mut Rod, target: &GripState, opt: &NewtonOptions
 
 /// Checks a solved bar against the physical criteria; `Ok` with the clearance ratio
 /// and relative length error.
-pub fn check_bar(rod: &Rod, r: &NewtonResult, class: Option<usize>) -> Result<(f64, f64), Rejection> {
+pub fn check_bar(
+    rod: &Rod,
+    r: &NewtonResult,
+    class: Option<usize>,
+) -> Result<(f64, f64), Rejection> {
     if !r.converged {
         return Err(Rejection::NotConverged);
     }
@@ -472,7 +562,16 @@ pub fn check_bar(rod: &Rod, r: &NewtonResult, class: Option<usize>) -> Result<(f
 
 /// Applies a random rigid pose (rotation up to `max_angle`, translation up to
 /// `max_shift` per axis) and Gaussian noise to clean markers.
-pub fn observe(markers: &[[f64; 3]], max_angle: f64, max_shift: f64, noise: f64, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+///
+/// # Shapes
+/// `markers` is `q × 3`; so is the result.
+pub fn observe(
+    markers: &[[f64; 3]],
+    max_angle: f64,
+    max_shift: f64,
+    noise: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<[f64; 3]> {
     let n = Normal::new(0.0, 1.0).expect("unit normal");
     let axis = loop {
         let v = [n.sample(rng), n.sample(rng), n.sample(rng)];
@@ -481,9 +580,19 @@ pub fn observe(markers: &[[f64; 3]], max_angle: f64, max_shift: f64, noise: f64,
             break geom::scale(v, 1.0 / l);
         }
     };
-    let ang = if max_angle > 0.0 { rng.random_range(0.0..=max_angle) } else { 0.0 };
+    let ang = if max_angle > 0.0 {
+        rng.random_range(0.0..=max_angle)
+    } else {
+        0.0
+    };
     let q = qaxis(axis, ang);
-    let t: [f64; 3] = std::array::from_fn(|_| if max_shift > 0.0 { rng.random_range(-max_shift..=max_shift) } else { 0.0 });
+    let t: [f64; 3] = std::array::from_fn(|_| {
+        if max_shift > 0.0 {
+            rng.random_range(-max_shift..=max_shift)
+        } else {
+            0.0
+        }
+    });
     markers
         .iter()
         .map(|m| {
@@ -539,7 +648,13 @@ pub(crate) fn record(rep: &mut GenerationReport, r: &NewtonResult, clearance: f6
 }
 
 /// Runs one chain of `n` samples of class `class`.
-fn run_chain(cfg: &BarConfig, class: usize, n: usize, seed: u64, progress: &(dyn Fn(u64) + Sync)) -> Result<(Vec<BarSample>, GenerationReport), SimError> {
+fn run_chain(
+    cfg: &BarConfig,
+    class: usize,
+    n: usize,
+    seed: u64,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<(Vec<BarSample>, GenerationReport), SimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let region = cfg.regions[class];
     let opt = cfg.newton.clone();
@@ -552,7 +667,11 @@ fn run_chain(cfg: &BarConfig, class: usize, n: usize, seed: u64, progress: &(dyn
     let mut started = false;
     while out.len() < n {
         rep.attempts += 1;
-        let (target, from_rod) = if started { (region.walk(&state, cfg.walk_step, &mut rng), rod.clone()) } else { (region.sample(&mut rng), neutral_bar(&cfg.rod)) };
+        let (target, from_rod) = if started {
+            (region.walk(&state, cfg.walk_step, &mut rng), rod.clone())
+        } else {
+            (region.sample(&mut rng), neutral_bar(&cfg.rod))
+        };
         let mut trial = from_rod;
         let res = if started {
             continue_to(&mut trial, &state, &target, &opt).map(|s| (s.last, s.iterations))
@@ -571,8 +690,19 @@ fn run_chain(cfg: &BarConfig, class: usize, n: usize, seed: u64, progress: &(dyn
                 let (r, _) = res.expect("checked");
                 record(&mut rep, &r, clear, len_err);
                 let clean = trial.markers(cfg.markers);
-                let observed = observe(&clean, cfg.rig_rotation, cfg.rig_translation, cfg.noise_std, &mut rng);
-                out.push(BarSample { observed, clean, grip: target, residual: r.residual });
+                let observed = observe(
+                    &clean,
+                    cfg.rig_rotation,
+                    cfg.rig_translation,
+                    cfg.noise_std,
+                    &mut rng,
+                );
+                out.push(BarSample {
+                    observed,
+                    clean,
+                    grip: target,
+                    residual: r.residual,
+                });
                 rod = trial;
                 state = target;
                 started = true;
@@ -624,7 +754,15 @@ pub fn generate_bar(cfg: &BarConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<
     }
     let results: Vec<Result<(Vec<BarSample>, GenerationReport), SimError>> = jobs
         .par_iter()
-        .map(|&(class, c, n)| run_chain(cfg, class, n, seed_for(cfg.seed, &[1, class as u64, c as u64]), progress))
+        .map(|&(class, c, n)| {
+            run_chain(
+                cfg,
+                class,
+                n,
+                seed_for(cfg.seed, &[1, class as u64, c as u64]),
+                progress,
+            )
+        })
         .collect();
     let mut set = BarSet {
         shapes: Vec::new(),

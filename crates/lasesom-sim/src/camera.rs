@@ -3,9 +3,10 @@
 //! gripper jaws removed, Gaussian noise.
 //!
 //! The default intrinsics mimic an Azure Kinect NFOV depth image binned 4 × 4
-//! (160 × 144 pixels, focal length ≈ 126 px); with the camera 0.52–0.64 m above the
-//! sheet a flat 0.3 × 0.2 m sheet gives about 2,000–3,000 points after the jaws are
-//! removed, fewer when it is bent or folded (foreshortened) away from the camera.
+//! (160 × 144 pixels, focal length ≈ 126 px); with the camera 0.52–0.60 m above the
+//! sheet a flat 0.3 × 0.2 m sheet gives about 2,100–2,800 points after the jaws are
+//! removed, fewer when it is bent (foreshortened) or held by the long edges (longer
+//! jaws), more when folded corners rise towards the camera.
 
 use crate::geom::{self, Quat};
 use crate::SimError;
@@ -32,7 +33,10 @@ pub struct Jaw {
 impl Jaw {
     /// Where the jaw holds a point that was at `rest` on the flat sheet.
     pub fn hold(&self, rest: [f64; 3]) -> [f64; 3] {
-        geom::add(self.position, geom::qrot(self.rotation, geom::sub(rest, self.origin)))
+        geom::add(
+            self.position,
+            geom::qrot(self.rotation, geom::sub(rest, self.origin)),
+        )
     }
 
     /// Whether `p` lies in the jaw's box: the held region grown by `margin` in the
@@ -76,12 +80,12 @@ impl Default for CameraConfig {
             width: 160,
             height: 144,
             focal_px: 126.0,
-            height_range: [0.52, 0.64],
+            height_range: [0.52, 0.60],
             lateral_jitter: 0.05,
             aim_jitter: 0.02,
             max_incidence: 80f64.to_radians(),
             noise_std: 0.0015,
-            jaw_margin: 0.008,
+            jaw_margin: 0.005,
             jaw_depth: 0.03,
         }
     }
@@ -107,21 +111,43 @@ impl CameraConfig {
     /// [`SimError::Config`] naming the bad field.
     pub fn validate(&self) -> Result<(), SimError> {
         if self.width == 0 || self.height == 0 || !(self.focal_px > 0.0) {
-            return Err(SimError::Config("camera.width, height and focal_px must be positive".into()));
+            return Err(SimError::Config(
+                "camera.width, height and focal_px must be positive".into(),
+            ));
         }
         if !(self.height_range[0] > 0.0 && self.height_range[0] <= self.height_range[1]) {
-            return Err(SimError::Config(format!("camera.height_range must be positive and ordered, got {:?}", self.height_range)));
+            return Err(SimError::Config(format!(
+                "camera.height_range must be positive and ordered, got {:?}",
+                self.height_range
+            )));
         }
-        if !(self.noise_std >= 0.0 && self.lateral_jitter >= 0.0 && self.aim_jitter >= 0.0 && self.jaw_margin >= 0.0 && self.jaw_depth >= 0.0) {
-            return Err(SimError::Config("camera noise, jitters and jaw sizes must be non-negative".into()));
+        if !(self.noise_std >= 0.0
+            && self.lateral_jitter >= 0.0
+            && self.aim_jitter >= 0.0
+            && self.jaw_margin >= 0.0
+            && self.jaw_depth >= 0.0)
+        {
+            return Err(SimError::Config(
+                "camera noise, jitters and jaw sizes must be non-negative".into(),
+            ));
         }
         Ok(())
     }
 
     /// A random camera above the origin looking down at a jittered aim point.
     pub fn sample_pose(&self, rng: &mut ChaCha8Rng) -> CameraPose {
-        let j = |r: f64, rng: &mut ChaCha8Rng| if r > 0.0 { rng.random_range(-r..=r) } else { 0.0 };
-        let h = if self.height_range[1] > self.height_range[0] { rng.random_range(self.height_range[0]..=self.height_range[1]) } else { self.height_range[0] };
+        let j = |r: f64, rng: &mut ChaCha8Rng| {
+            if r > 0.0 {
+                rng.random_range(-r..=r)
+            } else {
+                0.0
+            }
+        };
+        let h = if self.height_range[1] > self.height_range[0] {
+            rng.random_range(self.height_range[0]..=self.height_range[1])
+        } else {
+            self.height_range[0]
+        };
         let center = [j(self.lateral_jitter, rng), j(self.lateral_jitter, rng), h];
         let aim = [j(self.aim_jitter, rng), j(self.aim_jitter, rng), 0.0];
         let z = geom::sub(aim, center);
@@ -129,7 +155,12 @@ impl CameraConfig {
         let x = geom::cross(z, [0.0, 1.0, 0.0]);
         let x = geom::scale(x, 1.0 / geom::norm(x));
         let y = geom::cross(z, x);
-        CameraPose { center, x_axis: x, y_axis: y, z_axis: z }
+        CameraPose {
+            center,
+            x_axis: x,
+            y_axis: y,
+            z_axis: z,
+        }
     }
 }
 
@@ -162,7 +193,15 @@ fn ray_triangle(o: [f64; 3], d: [f64; 3], a: [f64; 3], b: [f64; 3], c: [f64; 3])
 ///
 /// # Shapes
 /// `x`: mesh nodes (`n × 3`); `faces`: triangles; the result is `m × 3`, `m` varying.
-pub fn render_depth(x: &[[f64; 3]], faces: &[[usize; 3]], jaws: &[Jaw], cam: &CameraPose, cfg: &CameraConfig, thickness: f64, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+pub fn render_depth(
+    x: &[[f64; 3]],
+    faces: &[[usize; 3]],
+    jaws: &[Jaw],
+    cam: &CameraPose,
+    cfg: &CameraConfig,
+    thickness: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<[f64; 3]> {
     let (w, h) = (cfg.width, cfg.height);
     let (cx, cy) = (0.5 * w as f64, 0.5 * h as f64);
     let f = cfg.focal_px;
@@ -171,16 +210,27 @@ pub fn render_depth(x: &[[f64; 3]], faces: &[[usize; 3]], jaws: &[Jaw], cam: &Ca
     let project = |p: [f64; 3]| -> Option<(f64, f64)> {
         let r = geom::sub(p, cam.center);
         let z = geom::dot(r, cam.z_axis);
-        (z > 1e-6).then(|| (cx + f * geom::dot(r, cam.x_axis) / z, cy + f * geom::dot(r, cam.y_axis) / z))
+        (z > 1e-6).then(|| {
+            (
+                cx + f * geom::dot(r, cam.x_axis) / z,
+                cy + f * geom::dot(r, cam.y_axis) / z,
+            )
+        })
     };
     let ray = |u: usize, v: usize| -> [f64; 3] {
         let a = (u as f64 + 0.5 - cx) / f;
         let b = (v as f64 + 0.5 - cy) / f;
-        let d = geom::add(geom::add(geom::scale(cam.x_axis, a), geom::scale(cam.y_axis, b)), cam.z_axis);
+        let d = geom::add(
+            geom::add(geom::scale(cam.x_axis, a), geom::scale(cam.y_axis, b)),
+            cam.z_axis,
+        );
         geom::scale(d, 1.0 / geom::norm(d))
     };
     for (ti, t) in faces.iter().enumerate() {
-        let (Some(p0), Some(p1), Some(p2)) = (project(x[t[0]]), project(x[t[1]]), project(x[t[2]])) else { continue };
+        let (Some(p0), Some(p1), Some(p2)) = (project(x[t[0]]), project(x[t[1]]), project(x[t[2]]))
+        else {
+            continue;
+        };
         let umin = p0.0.min(p1.0).min(p2.0).floor().max(0.0) as usize;
         let umax = (p0.0.max(p1.0).max(p2.0).ceil().min(w as f64 - 1.0)).max(0.0) as usize;
         let vmin = p0.1.min(p1.1).min(p2.1).floor().max(0.0) as usize;
@@ -215,10 +265,15 @@ pub fn render_depth(x: &[[f64; 3]], faces: &[[usize; 3]], jaws: &[Jaw], cam: &Ca
                 continue;
             }
             let p = geom::add(cam.center, geom::scale(d, depth[k]));
-            if jaws.iter().any(|j| j.contains(p, cfg.jaw_margin, cfg.jaw_depth + 0.5 * thickness)) {
+            if jaws
+                .iter()
+                .any(|j| j.contains(p, cfg.jaw_margin, cfg.jaw_depth + 0.5 * thickness))
+            {
                 continue;
             }
-            out.push(std::array::from_fn(|c| p[c] + cfg.noise_std * noise.sample(rng)));
+            out.push(std::array::from_fn(|c| {
+                p[c] + cfg.noise_std * noise.sample(rng)
+            }));
         }
     }
     out

@@ -26,7 +26,11 @@ impl BarSet {
 impl TrajectorySet {
     /// The observed frames with their labels and episode ids.
     pub fn to_trajectory(&self) -> Trajectory {
-        Trajectory { shapes: self.shapes.clone(), labels: Some(self.labels.clone()), episode: Some(self.episode.clone()) }
+        Trajectory {
+            shapes: self.shapes.clone(),
+            labels: Some(self.labels.clone()),
+            episode: Some(self.episode.clone()),
+        }
     }
 
     /// The trajectories alone as a marker data set with a trajectory (the frames are

@@ -21,7 +21,11 @@ pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 pub(crate) fn norm(a: [f64; 3]) -> f64 {
     dot(a, a).sqrt()
@@ -63,7 +67,11 @@ pub fn qexp(r: [f64; 3]) -> Quat {
 
 /// Rotation vector of a unit quaternion (inverse of [`qexp`], angle in `[0, π]`).
 pub fn qlog(q: Quat) -> [f64; 3] {
-    let q = if q[0] < 0.0 { [-q[0], -q[1], -q[2], -q[3]] } else { q };
+    let q = if q[0] < 0.0 {
+        [-q[0], -q[1], -q[2], -q[3]]
+    } else {
+        q
+    };
     let v = [q[1], q[2], q[3]];
     let s = norm(v);
     if s < 1e-12 {
@@ -118,9 +126,21 @@ pub(crate) fn qrot_c<T: Real>(q: Quat, v: [T; 3]) -> [T; 3] {
     // rotation matrix rows
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
     let m = [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ];
     [
         v[0] * m[0][0] + v[1] * m[0][1] + v[2] * m[0][2],
@@ -143,9 +163,14 @@ mod tests {
             assert!((a[k] - b[k]).abs() < 1e-14);
         }
         let r = qlog(q);
-        assert!((r[0] - 0.3).abs() < 1e-12 && (r[1] + 0.2).abs() < 1e-12 && (r[2] - 0.9).abs() < 1e-12);
+        assert!(
+            (r[0] - 0.3).abs() < 1e-12 && (r[1] + 0.2).abs() < 1e-12 && (r[2] - 0.9).abs() < 1e-12
+        );
         // rotating x about z by 90 degrees gives y
-        let y = qrot(qaxis([0.0, 0.0, 1.0], std::f64::consts::FRAC_PI_2), [1.0, 0.0, 0.0]);
+        let y = qrot(
+            qaxis([0.0, 0.0, 1.0], std::f64::consts::FRAC_PI_2),
+            [1.0, 0.0, 0.0],
+        );
         assert!((y[1] - 1.0).abs() < 1e-14 && y[0].abs() < 1e-14);
         let p = qmul(q, qconj(q));
         assert!((p[0] - 1.0).abs() < 1e-14);

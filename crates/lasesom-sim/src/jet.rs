@@ -54,7 +54,11 @@ impl<const N: usize> Jet<N> {
 
     /// `f(self)` given `f`, `f'`, `f''` at the value.
     fn chain(self, f: f64, df: f64, d2f: f64) -> Self {
-        let mut out = Self { v: f, g: [0.0; N], h: [[0.0; N]; N] };
+        let mut out = Self {
+            v: f,
+            g: [0.0; N],
+            h: [[0.0; N]; N],
+        };
         for i in 0..N {
             out.g[i] = df * self.g[i];
         }
@@ -75,7 +79,11 @@ impl<const N: usize> Jet<N> {
 
 impl<const N: usize> Real for Jet<N> {
     fn cst(v: f64) -> Self {
-        Self { v, g: [0.0; N], h: [[0.0; N]; N] }
+        Self {
+            v,
+            g: [0.0; N],
+            h: [[0.0; N]; N],
+        }
     }
     fn val(&self) -> f64 {
         self.v
@@ -120,7 +128,11 @@ impl<const N: usize> Neg for Jet<N> {
 impl<const N: usize> Mul for Jet<N> {
     type Output = Self;
     fn mul(self, o: Self) -> Self {
-        let mut out = Self { v: self.v * o.v, g: [0.0; N], h: [[0.0; N]; N] };
+        let mut out = Self {
+            v: self.v * o.v,
+            g: [0.0; N],
+            h: [[0.0; N]; N],
+        };
         for i in 0..N {
             out.g[i] = self.v * o.g[i] + o.v * self.g[i];
         }

@@ -123,7 +123,11 @@ impl GenerationReport {
 
     /// All re-drawn samples.
     pub fn redrawn_total(&self) -> u64 {
-        self.redrawn_not_converged + self.redrawn_unstable + self.redrawn_wrong_mode + self.redrawn_self_contact + self.redrawn_length
+        self.redrawn_not_converged
+            + self.redrawn_unstable
+            + self.redrawn_wrong_mode
+            + self.redrawn_self_contact
+            + self.redrawn_length
     }
 
     /// Adds another report's counts and worst values.

@@ -54,7 +54,11 @@ pub struct NewtonOptions {
 
 impl Default for NewtonOptions {
     fn default() -> Self {
-        Self { tol: 1e-7, max_iter: 60, record_energy: false }
+        Self {
+            tol: 1e-7,
+            max_iter: 60,
+            record_energy: false,
+        }
     }
 }
 
@@ -74,7 +78,11 @@ pub struct NewtonResult {
 }
 
 fn residual_of<P: Problem>(p: &P, g: &[f64]) -> f64 {
-    g.iter().enumerate().filter(|(i, _)| !p.is_fixed(*i)).map(|(i, v)| (v * p.residual_scale(i)).abs()).fold(0.0, f64::max)
+    g.iter()
+        .enumerate()
+        .filter(|(i, _)| !p.is_fixed(*i))
+        .map(|(i, v)| (v * p.residual_scale(i)).abs())
+        .fold(0.0, f64::max)
 }
 
 /// Minimises the energy of `prob` from its current state.

@@ -93,7 +93,14 @@ impl RodParams {
         let (big, small) = if h >= w { (h, w) } else { (w, h) };
         let r = small / big;
         let j = big * small.powi(3) * (1.0 / 3.0 - 0.21 * r * (1.0 - r.powi(4) / 12.0));
-        Stiffness { ea: e * a, ga: self.shear_correction * g * a, ei1, ei2, gj: g * j, line_mass: self.density * a }
+        Stiffness {
+            ea: e * a,
+            ga: self.shear_correction * g * a,
+            ei1,
+            ei2,
+            gj: g * j,
+            line_mass: self.density * a,
+        }
     }
 
     /// Checks the parameters.
@@ -114,13 +121,22 @@ impl RodParams {
             }
         }
         if !(self.density >= 0.0) {
-            return Err(format!("rod.density must be non-negative, got {}", self.density));
+            return Err(format!(
+                "rod.density must be non-negative, got {}",
+                self.density
+            ));
         }
         if !(self.poisson_ratio > -1.0 && self.poisson_ratio < 0.5) {
-            return Err(format!("rod.poisson_ratio must lie in (-1, 0.5), got {}", self.poisson_ratio));
+            return Err(format!(
+                "rod.poisson_ratio must lie in (-1, 0.5), got {}",
+                self.poisson_ratio
+            ));
         }
         if self.segments < 4 {
-            return Err(format!("rod.segments must be at least 4, got {}", self.segments));
+            return Err(format!(
+                "rod.segments must be at least 4, got {}",
+                self.segments
+            ));
         }
         Ok(())
     }
@@ -168,10 +184,15 @@ fn stretch_energy<T: Real>(dx: [T; 3], phi: [T; 3], qref: Quat, l0: f64, s: &Sti
     let u = [phi[0] * 0.5, phi[1] * 0.5, phi[2] * 0.5];
     let uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
     let uw = u[0] * w[0] + u[1] * w[1] + u[2] * w[2];
-    let c = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+    let c = [
+        u[1] * w[2] - u[2] * w[1],
+        u[2] * w[0] - u[0] * w[2],
+        u[0] * w[1] - u[1] * w[0],
+    ];
     let inv = (uu + 1.0).recip_generic();
     let a = (-uu + 1.0) * inv;
-    let gam: [T; 3] = std::array::from_fn(|k| ((w[k] * a) + (u[k] * uw * 2.0 - c[k] * 2.0) * inv) * (1.0 / l0));
+    let gam: [T; 3] =
+        std::array::from_fn(|k| ((w[k] * a) + (u[k] * uw * 2.0 - c[k] * 2.0) * inv) * (1.0 / l0));
     let g3 = gam[2] - 1.0;
     (gam[0] * gam[0] * s.ga + gam[1] * gam[1] * s.ga + g3 * g3 * s.ea) * (0.5 * l0)
 }
@@ -206,14 +227,29 @@ impl Rod {
         let n = params.segments;
         let l0 = params.length / n as f64;
         let t = geom::qcol(clamp_a.rotation, 2);
-        let x: Vec<[f64; 3]> = (0..=n).map(|i| geom::add(clamp_a.position, geom::scale(t, i as f64 * l0))).collect();
+        let x: Vec<[f64; 3]> = (0..=n)
+            .map(|i| geom::add(clamp_a.position, geom::scale(t, i as f64 * l0)))
+            .collect();
         let q = vec![clamp_a.rotation; n];
         let stiff = params.stiffness();
         let mut mass = vec![stiff.line_mass * l0; n + 1];
         mass[0] *= 0.5;
         mass[n] *= 0.5;
-        let clamp_b = clamped_b.then(|| Pose { position: x[n], rotation: clamp_a.rotation });
-        Self { params, stiff, l0, x, q, clamp_a, clamp_b, tip_force: [0.0; 3], mass }
+        let clamp_b = clamped_b.then(|| Pose {
+            position: x[n],
+            rotation: clamp_a.rotation,
+        });
+        Self {
+            params,
+            stiff,
+            l0,
+            x,
+            q,
+            clamp_a,
+            clamp_b,
+            tip_force: [0.0; 3],
+            mass,
+        }
     }
 
     /// Number of segments.
@@ -234,12 +270,18 @@ impl Rod {
         let da = geom::sub(a.position, self.clamp_a.position);
         let ra = geom::qlog(qmul(a.rotation, qconj(self.clamp_a.rotation)));
         let (db, rb) = match (b, self.clamp_b) {
-            (Some(b), Some(old)) => (geom::sub(b.position, old.position), geom::qlog(qmul(b.rotation, qconj(old.rotation)))),
+            (Some(b), Some(old)) => (
+                geom::sub(b.position, old.position),
+                geom::qlog(qmul(b.rotation, qconj(old.rotation))),
+            ),
             _ => (da, ra),
         };
         for i in 0..=n {
             let s = i as f64 / n as f64;
-            self.x[i] = geom::add(self.x[i], geom::add(geom::scale(da, 1.0 - s), geom::scale(db, s)));
+            self.x[i] = geom::add(
+                self.x[i],
+                geom::add(geom::scale(da, 1.0 - s), geom::scale(db, s)),
+            );
         }
         for j in 0..n {
             let s = (j as f64 + 0.5) / n as f64;
@@ -293,7 +335,10 @@ impl Rod {
         let t = (s / self.l0).clamp(0.0, n as f64);
         let i = (t.floor() as usize).min(n - 1);
         let f = t - i as f64;
-        let p = geom::add(geom::scale(self.x[i], 1.0 - f), geom::scale(self.x[i + 1], f));
+        let p = geom::add(
+            geom::scale(self.x[i], 1.0 - f),
+            geom::scale(self.x[i + 1], f),
+        );
         // frames live at edge midpoints (j + 0.5); the clamps at 0 and n
         let frame_at = |k: f64| -> [f64; 3] {
             let ka = (k - 0.5).floor();
@@ -341,11 +386,18 @@ impl Rod {
 
     /// `q` surface markers equally spaced in rest arc length from end to end, offset
     /// by half the thickness along the material normal `d1`.
+    ///
+    /// # Shapes
+    /// Returns `q × 3` (m).
     pub fn markers(&self, q: usize) -> Vec<[f64; 3]> {
         let l = self.params.length;
         (0..q)
             .map(|k| {
-                let s = if q == 1 { 0.5 * l } else { l * k as f64 / (q - 1) as f64 };
+                let s = if q == 1 {
+                    0.5 * l
+                } else {
+                    l * k as f64 / (q - 1) as f64
+                };
                 let (p, d1) = self.point_and_normal(s);
                 geom::add(p, geom::scale(d1, 0.5 * self.params.thickness))
             })
@@ -381,7 +433,11 @@ pub fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) 
     let c = geom::dot(d1, r);
     let b = geom::dot(d1, d2);
     let denom = a * e - b * b;
-    let mut s = if denom > 1e-300 { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
+    let mut s = if denom > 1e-300 {
+        ((b * f - c * e) / denom).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let mut t = (b * s + f) / e;
     if t < 0.0 {
         t = 0.0;
@@ -390,10 +446,19 @@ pub fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) 
         t = 1.0;
         s = ((b - c) / a).clamp(0.0, 1.0);
     }
-    geom::dist(geom::add(p0, geom::scale(d1, s)), geom::add(q0, geom::scale(d2, t)))
+    geom::dist(
+        geom::add(p0, geom::scale(d1, s)),
+        geom::add(q0, geom::scale(d2, t)),
+    )
 }
 
-fn scatter6(jet: &Jet<6>, map: &[(usize, f64); 9], nloc: &[usize; 6], g: &mut [f64], h: &mut BandedSym) {
+fn scatter6(
+    jet: &Jet<6>,
+    map: &[(usize, f64); 9],
+    nloc: &[usize; 6],
+    g: &mut [f64],
+    h: &mut BandedSym,
+) {
     // map: flattened list; nloc[k] = how many (global, sign) pairs local k has; pairs follow in order
     let mut starts = [0usize; 7];
     for k in 0..6 {
@@ -425,7 +490,8 @@ impl Problem for Rod {
     fn energy(&self, u: &[f64]) -> f64 {
         let n = self.segments();
         let s = &self.stiff;
-        let xi = |i: usize| -> [f64; 3] { geom::add(self.x[i], [u[6 * i], u[6 * i + 1], u[6 * i + 2]]) };
+        let xi =
+            |i: usize| -> [f64; 3] { geom::add(self.x[i], [u[6 * i], u[6 * i + 1], u[6 * i + 2]]) };
         let phi = |j: usize| -> [f64; 3] { [u[6 * j + 3], u[6 * j + 4], u[6 * j + 5]] };
         let mut e = 0.0;
         for j in 0..n {
@@ -553,7 +619,12 @@ impl Problem for Rod {
             }
         }
         for j in 0..n {
-            let p = [1.0, 0.5 * u[6 * j + 3], 0.5 * u[6 * j + 4], 0.5 * u[6 * j + 5]];
+            let p = [
+                1.0,
+                0.5 * u[6 * j + 3],
+                0.5 * u[6 * j + 4],
+                0.5 * u[6 * j + 5],
+            ];
             self.q[j] = qnormalize(qmul(self.q[j], p));
         }
     }

@@ -74,7 +74,13 @@ pub struct SheetGrip {
 
 impl SheetGrip {
     fn neutral(kind: GripKind) -> Self {
-        Self { kind, compression: 0.0, tilt: 0.0, fold: 0.0, pull: 0.0 }
+        Self {
+            kind,
+            compression: 0.0,
+            tilt: 0.0,
+            fold: 0.0,
+            pull: 0.0,
+        }
     }
     fn lerp(&self, o: &SheetGrip, t: f64) -> SheetGrip {
         SheetGrip {
@@ -111,17 +117,39 @@ pub struct SheetRegion {
 
 impl SheetRegion {
     fn lo(&self) -> [f64; 4] {
-        [self.compression[0], self.tilt[0], self.fold[0], self.pull[0]]
+        [
+            self.compression[0],
+            self.tilt[0],
+            self.fold[0],
+            self.pull[0],
+        ]
     }
     fn hi(&self) -> [f64; 4] {
-        [self.compression[1], self.tilt[1], self.fold[1], self.pull[1]]
+        [
+            self.compression[1],
+            self.tilt[1],
+            self.fold[1],
+            self.pull[1],
+        ]
     }
     fn make(&self, v: [f64; 4]) -> SheetGrip {
-        SheetGrip { kind: self.kind, compression: v[0], tilt: v[1], fold: v[2], pull: v[3] }
+        SheetGrip {
+            kind: self.kind,
+            compression: v[0],
+            tilt: v[1],
+            fold: v[2],
+            pull: v[3],
+        }
     }
     fn sample(&self, rng: &mut ChaCha8Rng) -> SheetGrip {
         let (lo, hi) = (self.lo(), self.hi());
-        self.make(std::array::from_fn(|k| if hi[k] > lo[k] { rng.random_range(lo[k]..=hi[k]) } else { lo[k] }))
+        self.make(std::array::from_fn(|k| {
+            if hi[k] > lo[k] {
+                rng.random_range(lo[k]..=hi[k])
+            } else {
+                lo[k]
+            }
+        }))
     }
     fn walk(&self, s: &SheetGrip, step: f64, rng: &mut ChaCha8Rng) -> SheetGrip {
         let (lo, hi) = (self.lo(), self.hi());
@@ -148,8 +176,20 @@ impl SheetRegion {
 
 /// Default class boxes, in [`SHEET_CLASSES`] order.
 pub fn default_sheet_regions() -> Vec<SheetRegion> {
-    let edge = |kind, c: [f64; 2], t: [f64; 2]| SheetRegion { kind, compression: c, tilt: [t[0] * DEG, t[1] * DEG], fold: [0.0, 0.0], pull: [0.0, 0.0] };
-    let fold = |kind, f: [f64; 2]| SheetRegion { kind, compression: [0.0, 0.0], tilt: [0.0, 0.0], fold: [f[0] * DEG, f[1] * DEG], pull: [0.03, 0.15] };
+    let edge = |kind, c: [f64; 2], t: [f64; 2]| SheetRegion {
+        kind,
+        compression: c,
+        tilt: [t[0] * DEG, t[1] * DEG],
+        fold: [0.0, 0.0],
+        pull: [0.0, 0.0],
+    };
+    let fold = |kind, f: [f64; 2]| SheetRegion {
+        kind,
+        compression: [0.0, 0.0],
+        tilt: [0.0, 0.0],
+        fold: [f[0] * DEG, f[1] * DEG],
+        pull: [0.03, 0.15],
+    };
     use GripKind::*;
     vec![
         edge(ShortEdges, [-0.004, 0.0], [-1.5, 1.5]),
@@ -217,7 +257,11 @@ impl Default for SheetConfig {
             walk_step: 0.12,
             regions: default_sheet_regions(),
             camera: CameraConfig::default(),
-            newton: NewtonOptions { tol: 1e-5, max_iter: 60, record_energy: false },
+            newton: NewtonOptions {
+                tol: 1e-5,
+                max_iter: 60,
+                record_energy: false,
+            },
             max_redraws: 30,
             seed: 3,
         }
@@ -235,23 +279,39 @@ impl SheetConfig {
             return e(format!("sheet.size must be positive, got {:?}", self.size));
         }
         if self.nodes[0] < 5 || self.nodes[1] < 5 {
-            return e(format!("sheet.nodes must be at least 5 × 5, got {:?}", self.nodes));
+            return e(format!(
+                "sheet.nodes must be at least 5 × 5, got {:?}",
+                self.nodes
+            ));
         }
         if !(self.thickness > 0.0 && self.youngs_modulus > 0.0 && self.density >= 0.0) {
-            return e("sheet.thickness and youngs_modulus must be positive, density non-negative".into());
+            return e(
+                "sheet.thickness and youngs_modulus must be positive, density non-negative".into(),
+            );
         }
         if !(self.poisson_ratio > -1.0 && self.poisson_ratio < 0.5) {
-            return e(format!("sheet.poisson_ratio must lie in (-1, 0.5), got {}", self.poisson_ratio));
+            return e(format!(
+                "sheet.poisson_ratio must lie in (-1, 0.5), got {}",
+                self.poisson_ratio
+            ));
         }
         if self.counts.len() != SHEET_CLASSES.len() || self.regions.len() != SHEET_CLASSES.len() {
-            return e(format!("sheet.counts and sheet.regions need {} entries, got {} and {}", SHEET_CLASSES.len(), self.counts.len(), self.regions.len()));
+            return e(format!(
+                "sheet.counts and sheet.regions need {} entries, got {} and {}",
+                SHEET_CLASSES.len(),
+                self.counts.len(),
+                self.regions.len()
+            ));
         }
         if self.frames_per_chain == 0 {
             return e("sheet.frames_per_chain must be positive".into());
         }
         for (k, r) in self.regions.iter().enumerate() {
             if (0..4).any(|i| !(r.lo()[i] <= r.hi()[i])) {
-                return e(format!("sheet.regions[{k}] ({}) has a low bound above its high bound", SHEET_CLASSES[k]));
+                return e(format!(
+                    "sheet.regions[{k}] ({}) has a low bound above its high bound",
+                    SHEET_CLASSES[k]
+                ));
             }
         }
         self.camera.validate()
@@ -311,7 +371,11 @@ impl Sheet {
         let [a, b] = cfg.size;
         let (hx, hy) = (a / (nx - 1) as f64, b / (ny - 1) as f64);
         let id = |i: usize, j: usize| i * ny + j;
-        let rest: Vec<[f64; 3]> = (0..nx).flat_map(|i| (0..ny).map(move |j| [-0.5 * a + i as f64 * hx, -0.5 * b + j as f64 * hy, 0.0])).collect();
+        let rest: Vec<[f64; 3]> = (0..nx)
+            .flat_map(|i| {
+                (0..ny).map(move |j| [-0.5 * a + i as f64 * hx, -0.5 * b + j as f64 * hy, 0.0])
+            })
+            .collect();
         let mut faces = Vec::new();
         let mut shear = Vec::new();
         for i in 0..nx - 1 {
@@ -330,7 +394,8 @@ impl Sheet {
         }
         let et = cfg.youngs_modulus * cfg.thickness;
         let mut springs = Vec::new();
-        let mut edge_tris: std::collections::BTreeMap<(usize, usize), Vec<usize>> = Default::default();
+        let mut edge_tris: std::collections::BTreeMap<(usize, usize), Vec<usize>> =
+            Default::default();
         for (f, t) in faces.iter().enumerate() {
             for k in 0..3 {
                 let (u, v) = (t[k], t[(k + 1) % 3]);
@@ -343,7 +408,8 @@ impl Sheet {
         // bending: D/2 Σ_e |Σ K_i x_i|² / A_e  (Hessian D Σ_e K Kᵀ / A_e ⊗ I3), A_e the
         // area of the edge's two triangles. With this weight a cylinder of radius R
         // gets D/(2R²) per unit area as the mesh is refined (tested).
-        let d = cfg.youngs_modulus * cfg.thickness.powi(3) / (12.0 * (1.0 - cfg.poisson_ratio * cfg.poisson_ratio));
+        let d = cfg.youngs_modulus * cfg.thickness.powi(3)
+            / (12.0 * (1.0 - cfg.poisson_ratio * cfg.poisson_ratio));
         let ndof = 3 * nx * ny;
         let bw = 3 * (2 * ny + 1) + 2;
         let mut bend = BandedSym::zeros(ndof, bw);
@@ -351,9 +417,20 @@ impl Sheet {
             if tris.len() != 2 {
                 continue;
             }
-            let opp = |f: usize| faces[f].iter().copied().find(|&w| w != u && w != v).expect("triangle vertex");
+            let opp = |f: usize| {
+                faces[f]
+                    .iter()
+                    .copied()
+                    .find(|&w| w != u && w != v)
+                    .expect("triangle vertex")
+            };
             let verts = [u, v, opp(tris[0]), opp(tris[1])];
-            let (k, area) = bend_stencil([rest[verts[0]], rest[verts[1]], rest[verts[2]], rest[verts[3]]]);
+            let (k, area) = bend_stencil([
+                rest[verts[0]],
+                rest[verts[1]],
+                rest[verts[2]],
+                rest[verts[3]],
+            ]);
             let w = d / area;
             for r in 0..4 {
                 for c in 0..4 {
@@ -368,7 +445,11 @@ impl Sheet {
         }
         let mut mass = vec![0.0; nx * ny];
         for t in &faces {
-            let ar = 0.5 * geom::norm(geom::cross(geom::sub(rest[t[1]], rest[t[0]]), geom::sub(rest[t[2]], rest[t[0]])));
+            let ar = 0.5
+                * geom::norm(geom::cross(
+                    geom::sub(rest[t[1]], rest[t[0]]),
+                    geom::sub(rest[t[2]], rest[t[0]]),
+                ));
             for &v in t {
                 mass[v] += cfg.density * cfg.thickness * ar / 3.0;
             }
@@ -401,7 +482,11 @@ impl Sheet {
         let (nx, ny) = (self.nx, self.ny);
         let [a, b] = self.size;
         let id = |i: usize, j: usize| i * ny + j;
-        let block = |is: &[usize], js: &[usize]| -> Vec<usize> { is.iter().flat_map(|&i| js.iter().map(move |&j| id(i, j))).collect() };
+        let block = |is: &[usize], js: &[usize]| -> Vec<usize> {
+            is.iter()
+                .flat_map(|&i| js.iter().map(move |&j| id(i, j)))
+                .collect()
+        };
         let all_j: Vec<usize> = (0..ny).collect();
         let all_i: Vec<usize> = (0..nx).collect();
         let rest = &self.rest;
@@ -415,13 +500,23 @@ impl Sheet {
                     hi[k] = hi[k].max(d[k]);
                 }
             }
-            Jaw { nodes, origin, position, rotation, extent: [lo, hi] }
+            Jaw {
+                nodes,
+                origin,
+                position,
+                rotation,
+                extent: [lo, hi],
+            }
         };
         match g.kind {
             GripKind::ShortEdges | GripKind::LongEdges => {
                 let short = g.kind == GripKind::ShortEdges;
                 let half = if short { 0.5 * a } else { 0.5 * b };
-                let (axis, dir) = if short { ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0]) } else { ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]) };
+                let (axis, dir) = if short {
+                    ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0])
+                } else {
+                    ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+                };
                 // jaw A at -half along dir, tilting so the sheet rises towards the middle
                 let sa = if short { -1.0 } else { 1.0 };
                 let ra = qaxis(axis, sa * g.tilt);
@@ -430,7 +525,11 @@ impl Sheet {
                 let o_b = geom::scale(dir, half);
                 let p_a = geom::scale(dir, -half * (1.0 - g.compression));
                 let p_b = geom::scale(dir, half * (1.0 - g.compression));
-                let (na, nb) = if short { (block(&[0, 1], &all_j), block(&[nx - 2, nx - 1], &all_j)) } else { (block(&all_i, &[0, 1]), block(&all_i, &[ny - 2, ny - 1])) };
+                let (na, nb) = if short {
+                    (block(&[0, 1], &all_j), block(&[nx - 2, nx - 1], &all_j))
+                } else {
+                    (block(&all_i, &[0, 1]), block(&all_i, &[ny - 2, ny - 1]))
+                };
                 [mk(na, o_a, p_a, ra), mk(nb, o_b, p_b, rb)]
             }
             GripKind::CornersOffDiagonal1 | GripKind::CornersOffDiagonal2 => {
@@ -439,7 +538,11 @@ impl Sheet {
                     let v = if d1 { [a, b, 0.0] } else { [a, -b, 0.0] };
                     geom::scale(v, 1.0 / geom::norm(v))
                 };
-                let corners = if d1 { [(0usize, ny - 1), (nx - 1, 0usize)] } else { [(0, 0), (nx - 1, ny - 1)] };
+                let corners = if d1 {
+                    [(0usize, ny - 1), (nx - 1, 0usize)]
+                } else {
+                    [(0, 0), (nx - 1, ny - 1)]
+                };
                 let mut out = Vec::new();
                 for &(ci, cj) in &corners {
                     let is = if ci == 0 { [0, 1] } else { [nx - 2, nx - 1] };
@@ -478,7 +581,10 @@ impl Sheet {
                 let w = da / (da + db + 1e-12);
                 let ia = inc(&old[0], &new[0], self.x[v]);
                 let ib = inc(&old[1], &new[1], self.x[v]);
-                self.x[v] = geom::add(self.x[v], geom::add(geom::scale(ia, 1.0 - w), geom::scale(ib, w)));
+                self.x[v] = geom::add(
+                    self.x[v],
+                    geom::add(geom::scale(ia, 1.0 - w), geom::scale(ib, w)),
+                );
             }
         }
         for jaw in &new {
@@ -532,7 +638,11 @@ impl Sheet {
             // K = kk [ n nᵀ + (1 - l0/l)(I - n nᵀ) ]
             // the transverse term is dropped under compression in the Newton
             // (projected, positive semi-definite) Hessian
-            let c = if psd { (1.0 - l0 / l).max(0.0) } else { 1.0 - l0 / l };
+            let c = if psd {
+                (1.0 - l0 / l).max(0.0)
+            } else {
+                1.0 - l0 / l
+            };
             let (hi, lo) = if i > j { (i, j) } else { (j, i) };
             for a in 0..3 {
                 for b in 0..3 {
@@ -566,7 +676,12 @@ impl Problem for Sheet {
         self.bend.bandwidth()
     }
     fn energy(&self, u: &[f64]) -> f64 {
-        let xs: Vec<f64> = self.x.iter().enumerate().flat_map(|(v, p)| (0..3).map(move |k| p[k] + u[3 * v + k])).collect();
+        let xs: Vec<f64> = self
+            .x
+            .iter()
+            .enumerate()
+            .flat_map(|(v, p)| (0..3).map(move |k| p[k] + u[3 * v + k]))
+            .collect();
         let at = |v: usize| [xs[3 * v], xs[3 * v + 1], xs[3 * v + 2]];
         let mut e = 0.0;
         for &(i, j, l0, k) in &self.springs {
@@ -614,7 +729,12 @@ impl Problem for Sheet {
 
 /// Moves the grippers from `from` to `to` in sub-steps (halving a failing one up
 /// to 4 times). `None` when it gives up.
-pub fn continue_sheet(sheet: &mut Sheet, from: &SheetGrip, to: &SheetGrip, opt: &NewtonOptions) -> Option<(NewtonResult, usize)> {
+pub fn continue_sheet(
+    sheet: &mut Sheet,
+    from: &SheetGrip,
+    to: &SheetGrip,
+    opt: &NewtonOptions,
+) -> Option<(NewtonResult, usize)> {
     let n = from.steps_to(to);
     let (mut t0, mut dt, mut halvings, mut its) = (0.0, 1.0 / n as f64, 0, 0);
     let mut last = NewtonResult::default();
@@ -689,7 +809,14 @@ pub struct SheetSet {
     pub report: GenerationReport,
 }
 
-fn run_sheet_chain(cfg: &SheetConfig, template: &Sheet, class: usize, n: usize, seed: u64, progress: &(dyn Fn(u64) + Sync)) -> Result<(Vec<SheetFrame>, GenerationReport), SimError> {
+fn run_sheet_chain(
+    cfg: &SheetConfig,
+    template: &Sheet,
+    class: usize,
+    n: usize,
+    seed: u64,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<(Vec<SheetFrame>, GenerationReport), SimError> {
     use crate::bar::Rejection;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let region = cfg.regions[class];
@@ -702,7 +829,19 @@ fn run_sheet_chain(cfg: &SheetConfig, template: &Sheet, class: usize, n: usize, 
     let (mut started, mut fails, mut restarts) = (false, 0usize, 0usize);
     while out.len() < n {
         rep.attempts += 1;
-        let (target, mut trial, from) = if started { (region.walk(&state, cfg.walk_step, &mut rng), sheet.clone(), state) } else { (region.sample(&mut rng), flat.clone(), SheetGrip::neutral(region.kind)) };
+        let (target, mut trial, from) = if started {
+            (
+                region.walk(&state, cfg.walk_step, &mut rng),
+                sheet.clone(),
+                state,
+            )
+        } else {
+            (
+                region.sample(&mut rng),
+                flat.clone(),
+                SheetGrip::neutral(region.kind),
+            )
+        };
         let res = continue_sheet(&mut trial, &from, &target, &cfg.newton);
         let verdict = match &res {
             None => Err(Rejection::NotConverged),
@@ -724,11 +863,26 @@ fn run_sheet_chain(cfg: &SheetConfig, template: &Sheet, class: usize, n: usize, 
                 let (r, _) = res.expect("checked");
                 rep.samples += 1;
                 rep.max_residual = rep.max_residual.max(r.residual);
-                rep.min_clearance = rep.min_clearance.min(trial.min_self_distance() / trial.thickness);
+                rep.min_clearance = rep
+                    .min_clearance
+                    .min(trial.min_self_distance() / trial.thickness);
                 let jaws = trial.jaws(&target);
                 let cam = cfg.camera.sample_pose(&mut rng);
-                let cloud = render_depth(&trial.x, &trial.faces, &jaws, &cam, &cfg.camera, trial.thickness, &mut rng);
-                out.push(SheetFrame { cloud, mesh: trial.x.clone(), grip: target, camera: cam });
+                let cloud = render_depth(
+                    &trial.x,
+                    &trial.faces,
+                    &jaws,
+                    &cam,
+                    &cfg.camera,
+                    trial.thickness,
+                    &mut rng,
+                );
+                out.push(SheetFrame {
+                    cloud,
+                    mesh: trial.x.clone(),
+                    grip: target,
+                    camera: cam,
+                });
                 sheet = trial;
                 state = target;
                 started = true;
@@ -762,17 +916,36 @@ fn run_sheet_chain(cfg: &SheetConfig, template: &Sheet, class: usize, n: usize, 
 ///
 /// # Errors
 /// [`SimError::Config`] for bad settings, [`SimError::Generation`] when a class keeps failing.
-pub fn generate_sheet(cfg: &SheetConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<SheetSet, SimError> {
+pub fn generate_sheet(
+    cfg: &SheetConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<SheetSet, SimError> {
     cfg.validate()?;
     let t0 = std::time::Instant::now();
     let template = Sheet::new(cfg);
     let mut jobs = Vec::new();
     for (class, &cnt) in cfg.counts.iter().enumerate() {
         for c in 0..cnt.div_ceil(cfg.frames_per_chain) {
-            jobs.push((class, c, cfg.frames_per_chain.min(cnt - c * cfg.frames_per_chain)));
+            jobs.push((
+                class,
+                c,
+                cfg.frames_per_chain.min(cnt - c * cfg.frames_per_chain),
+            ));
         }
     }
-    let results: Vec<_> = jobs.par_iter().map(|&(class, c, n)| run_sheet_chain(cfg, &template, class, n, seed_for(cfg.seed, &[3, class as u64, c as u64]), progress)).collect();
+    let results: Vec<_> = jobs
+        .par_iter()
+        .map(|&(class, c, n)| {
+            run_sheet_chain(
+                cfg,
+                &template,
+                class,
+                n,
+                seed_for(cfg.seed, &[3, class as u64, c as u64]),
+                progress,
+            )
+        })
+        .collect();
     let mut set = SheetSet {
         clouds: Vec::new(),
         labels: Vec::new(),

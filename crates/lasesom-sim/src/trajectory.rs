@@ -7,7 +7,10 @@
 //! each frame — the driving phase, not a classifier of the shape — so frames in
 //! the middle of a transition take the label of the region the grippers are in.
 
-use crate::bar::{check_bar, classify_grip, continue_to, count, neutral_bar, observe, ramp_from_straight, record, BarConfig, GripState, Rejection, BAR_CLASSES};
+use crate::bar::{
+    check_bar, classify_grip, continue_to, count, neutral_bar, observe, ramp_from_straight, record,
+    BarConfig, GripState, Rejection, BAR_CLASSES,
+};
 use crate::geom;
 use crate::newton::minimize;
 use crate::{seed_for, GenerationReport, SimError};
@@ -42,7 +45,13 @@ impl Default for TrajectoryConfig {
             frames: 1300,
             episodes: 5,
             fps: 30.0,
-            templates: vec![vec![0, 1, 4, 1, 0], vec![0, 1, 5, 1, 0], vec![0, 2, 3, 2, 0], vec![0, 1, 4, 1, 3, 1, 0], vec![0, 1, 6, 1, 0]],
+            templates: vec![
+                vec![0, 1, 4, 1, 0],
+                vec![0, 1, 5, 1, 0],
+                vec![0, 2, 3, 2, 0],
+                vec![0, 1, 4, 1, 3, 1, 0],
+                vec![0, 1, 6, 1, 0],
+            ],
             seed: 2,
         }
     }
@@ -122,12 +131,21 @@ fn schedule(keys: &[GripState], frames: usize, rng: &mut ChaCha8Rng) -> Vec<Grip
     out
 }
 
-fn run_episode(cfg: &TrajectoryConfig, template: &[usize], frames: usize, seed: u64, progress: &(dyn Fn(u64) + Sync)) -> Result<Episode, SimError> {
+fn run_episode(
+    cfg: &TrajectoryConfig,
+    template: &[usize],
+    frames: usize,
+    seed: u64,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Episode, SimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let bar = &cfg.bar;
     let mut rep = GenerationReport::new();
     for _try in 0..20 {
-        let keys: Vec<GripState> = template.iter().map(|&c| bar.regions[c].sample_state(&mut rng)).collect();
+        let keys: Vec<GripState> = template
+            .iter()
+            .map(|&c| bar.regions[c].sample_state(&mut rng))
+            .collect();
         let plan = schedule(&keys, frames, &mut rng);
         let mut rod = neutral_bar(&bar.rod);
         let Some(_) = ramp_from_straight(&mut rod, &plan[0], &bar.newton) else {
@@ -136,7 +154,12 @@ fn run_episode(cfg: &TrajectoryConfig, template: &[usize], frames: usize, seed: 
         };
         // one rig pose per episode: draw it by observing the origin without noise
         let pose_seed = rng.random::<u64>();
-        let mut ep = Episode { clean: Vec::new(), observed: Vec::new(), grip: Vec::new(), report: GenerationReport::new() };
+        let mut ep = Episode {
+            clean: Vec::new(),
+            observed: Vec::new(),
+            grip: Vec::new(),
+            report: GenerationReport::new(),
+        };
         let mut prev = plan[0];
         let mut failed = None;
         for s in &plan {
@@ -145,7 +168,11 @@ fn run_episode(cfg: &TrajectoryConfig, template: &[usize], frames: usize, seed: 
                 failed = Some(Rejection::NotConverged);
                 break;
             };
-            let r = if st.iterations == 0 && !st.last.converged { minimize(&mut rod, &bar.newton) } else { st.last };
+            let r = if st.iterations == 0 && !st.last.converged {
+                minimize(&mut rod, &bar.newton)
+            } else {
+                st.last
+            };
             rep.newton_iterations += st.iterations as u64;
             match check_bar(&rod, &r, None) {
                 Ok((clear, len_err)) => record(&mut rep, &r, clear, len_err),
@@ -156,7 +183,13 @@ fn run_episode(cfg: &TrajectoryConfig, template: &[usize], frames: usize, seed: 
             }
             let clean = rod.markers(bar.markers);
             let mut prng = ChaCha8Rng::seed_from_u64(pose_seed);
-            let posed = observe(&clean, bar.rig_rotation, bar.rig_translation, 0.0, &mut prng);
+            let posed = observe(
+                &clean,
+                bar.rig_rotation,
+                bar.rig_translation,
+                0.0,
+                &mut prng,
+            );
             let noisy = observe(&posed, 0.0, 0.0, bar.noise_std, &mut rng);
             ep.clean.push(clean);
             ep.observed.push(noisy);
@@ -176,7 +209,9 @@ fn run_episode(cfg: &TrajectoryConfig, template: &[usize], frames: usize, seed: 
             }
         }
     }
-    Err(SimError::Generation(format!("trajectory episode with template {template:?} failed 20 times; last report {rep:?}")))
+    Err(SimError::Generation(format!(
+        "trajectory episode with template {template:?} failed 20 times; last report {rep:?}"
+    )))
 }
 
 /// Generates the trajectory set: `episodes` episodes of about `frames / episodes`
@@ -189,16 +224,33 @@ fn run_episode(cfg: &TrajectoryConfig, template: &[usize], frames: usize, seed: 
 /// # Errors
 /// [`SimError::Config`] for bad settings, [`SimError::Generation`] when an episode
 /// keeps failing.
-pub fn generate_trajectories(cfg: &TrajectoryConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<TrajectorySet, SimError> {
+pub fn generate_trajectories(
+    cfg: &TrajectoryConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<TrajectorySet, SimError> {
     cfg.bar.validate()?;
     if cfg.episodes == 0 || cfg.frames < cfg.episodes {
-        return Err(SimError::Config(format!("trajectory needs episodes >= 1 and frames >= episodes, got {} frames, {} episodes", cfg.frames, cfg.episodes)));
+        return Err(SimError::Config(format!(
+            "trajectory needs episodes >= 1 and frames >= episodes, got {} frames, {} episodes",
+            cfg.frames, cfg.episodes
+        )));
     }
     if !(cfg.fps > 0.0) {
-        return Err(SimError::Config(format!("trajectory.fps must be positive, got {}", cfg.fps)));
+        return Err(SimError::Config(format!(
+            "trajectory.fps must be positive, got {}",
+            cfg.fps
+        )));
     }
-    if cfg.templates.is_empty() || cfg.templates.iter().any(|t| t.is_empty() || t.iter().any(|&c| c >= BAR_CLASSES.len())) {
-        return Err(SimError::Config(format!("trajectory.templates must be non-empty lists of class indices < {}", BAR_CLASSES.len())));
+    if cfg.templates.is_empty()
+        || cfg
+            .templates
+            .iter()
+            .any(|t| t.is_empty() || t.iter().any(|&c| c >= BAR_CLASSES.len()))
+    {
+        return Err(SimError::Config(format!(
+            "trajectory.templates must be non-empty lists of class indices < {}",
+            BAR_CLASSES.len()
+        )));
     }
     let t0 = std::time::Instant::now();
     let base = cfg.frames / cfg.episodes;
@@ -207,7 +259,13 @@ pub fn generate_trajectories(cfg: &TrajectoryConfig, progress: &(dyn Fn(u64) + S
         .into_par_iter()
         .map(|e| {
             let n = base + usize::from(e < extra);
-            run_episode(cfg, &cfg.templates[e % cfg.templates.len()], n, seed_for(cfg.seed, &[2, e as u64]), progress)
+            run_episode(
+                cfg,
+                &cfg.templates[e % cfg.templates.len()],
+                n,
+                seed_for(cfg.seed, &[2, e as u64]),
+                progress,
+            )
         })
         .collect();
     let mut set = TrajectorySet {
@@ -223,7 +281,13 @@ pub fn generate_trajectories(cfg: &TrajectoryConfig, progress: &(dyn Fn(u64) + S
     for (e, ep) in eps.into_iter().enumerate() {
         let ep = ep?;
         set.report.merge(&ep.report);
-        for (i, ((o, c), g)) in ep.observed.into_iter().zip(ep.clean).zip(ep.grip).enumerate() {
+        for (i, ((o, c), g)) in ep
+            .observed
+            .into_iter()
+            .zip(ep.clean)
+            .zip(ep.grip)
+            .enumerate()
+        {
             set.labels.push(classify_grip(&g, &cfg.bar.thresholds));
             set.shapes.push(o);
             set.clean.push(c);

@@ -2,15 +2,23 @@
 //! self-penetration, bar length, classes that differ, shapes of the modes,
 //! determinism across thread counts, the depth camera.
 
-use lasesom_sim::bar::{classify_grip, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet, BAR_CLASSES};
+#![allow(clippy::field_reassign_with_default)]
+
+use lasesom_sim::bar::{
+    classify_grip, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet, BAR_CLASSES,
+};
 use lasesom_sim::camera::{render_depth, CameraConfig, CameraPose};
-use lasesom_sim::sheet::{generate_sheet, Sheet, SheetConfig, SheetGrip, GripKind, SHEET_CLASSES};
+use lasesom_sim::sheet::{generate_sheet, GripKind, Sheet, SheetConfig, SheetGrip, SHEET_CLASSES};
 use lasesom_sim::trajectory::{generate_trajectories, TrajectoryConfig};
 use rand::SeedableRng;
 use std::sync::OnceLock;
 
 fn small_bar_cfg() -> BarConfig {
-    BarConfig { counts: vec![12; 7], samples_per_chain: 6, ..BarConfig::default() }
+    BarConfig {
+        counts: vec![12; 7],
+        samples_per_chain: 6,
+        ..BarConfig::default()
+    }
 }
 
 fn small_bar() -> &'static BarSet {
@@ -21,16 +29,25 @@ fn small_bar() -> &'static BarSet {
 fn centred(s: &[[f64; 3]]) -> Vec<[f64; 3]> {
     let n = s.len() as f64;
     let c: [f64; 3] = std::array::from_fn(|k| s.iter().map(|p| p[k]).sum::<f64>() / n);
-    s.iter().map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]]).collect()
+    s.iter()
+        .map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]])
+        .collect()
 }
 
 fn class_means(shapes: &[Vec<[f64; 3]>], labels: &[usize], k: usize) -> Vec<Vec<[f64; 3]>> {
     let q = shapes[0].len();
     (0..k)
         .map(|c| {
-            let members: Vec<Vec<[f64; 3]>> = shapes.iter().zip(labels).filter(|(_, &l)| l == c).map(|(s, _)| centred(s)).collect();
+            let members: Vec<Vec<[f64; 3]>> = shapes
+                .iter()
+                .zip(labels)
+                .filter(|(_, &l)| l == c)
+                .map(|(s, _)| centred(s))
+                .collect();
             let n = members.len() as f64;
-            (0..q).map(|i| std::array::from_fn(|d| members.iter().map(|m| m[i][d]).sum::<f64>() / n)).collect()
+            (0..q)
+                .map(|i| std::array::from_fn(|d| members.iter().map(|m| m[i][d]).sum::<f64>() / n))
+                .collect()
         })
         .collect()
 }
@@ -40,14 +57,31 @@ fn bar_samples_pass_the_physical_checks() {
     let cfg = small_bar_cfg();
     let set = small_bar();
     assert_eq!(set.shapes.len(), 84);
-    assert_eq!(set.classes, BAR_CLASSES.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+    assert_eq!(
+        set.classes,
+        BAR_CLASSES
+            .iter()
+            .map(|s| s.to_string())
+            .collect::<Vec<_>>()
+    );
     for c in 0..7 {
         assert_eq!(set.labels.iter().filter(|&&l| l == c).count(), 12);
     }
-    assert!(set.residuals.iter().all(|&r| r < cfg.newton.tol), "residual above tolerance");
+    assert!(
+        set.residuals.iter().all(|&r| r < cfg.newton.tol),
+        "residual above tolerance"
+    );
     assert!(set.report.max_residual < cfg.newton.tol);
-    assert!(set.report.min_clearance > 1.0, "self-penetration: clearance {}", set.report.min_clearance);
-    assert!(set.report.max_length_error < 0.01, "length drift {}", set.report.max_length_error);
+    assert!(
+        set.report.min_clearance > 1.0,
+        "self-penetration: clearance {}",
+        set.report.min_clearance
+    );
+    assert!(
+        set.report.max_length_error < 0.01,
+        "length drift {}",
+        set.report.max_length_error
+    );
     assert_eq!(set.report.samples, 84);
     assert_eq!(set.report.attempts, 84 + set.report.redrawn_total());
     // every sample's gripper state lies in its class
@@ -57,7 +91,10 @@ fn bar_samples_pass_the_physical_checks() {
     // markers sit on the surface: consecutive clean markers about L/(q-1) apart
     for s in &set.clean {
         for w in s.windows(2) {
-            let d = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2) + (w[1][2] - w[0][2]).powi(2)).sqrt();
+            let d = ((w[1][0] - w[0][0]).powi(2)
+                + (w[1][1] - w[0][1]).powi(2)
+                + (w[1][2] - w[0][2]).powi(2))
+            .sqrt();
             assert!(d < 0.5 / 7.0 * 1.15, "markers too far apart: {d}");
         }
     }
@@ -70,8 +107,19 @@ fn bar_class_means_differ_by_more_than_the_noise() {
     let noise = small_bar_cfg().noise_std;
     for a in 0..7 {
         for b in a + 1..7 {
-            let rms = (means[a].iter().zip(&means[b]).map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>()).sum::<f64>() / means[a].len() as f64).sqrt();
-            assert!(rms > noise, "{} and {} means only {rms} m apart", BAR_CLASSES[a], BAR_CLASSES[b]);
+            let rms = (means[a]
+                .iter()
+                .zip(&means[b])
+                .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>())
+                .sum::<f64>()
+                / means[a].len() as f64)
+                .sqrt();
+            assert!(
+                rms > noise,
+                "{} and {} means only {rms} m apart",
+                BAR_CLASSES[a],
+                BAR_CLASSES[b]
+            );
         }
     }
 }
@@ -83,28 +131,58 @@ fn bar_modes_have_their_shapes() {
     // S: the centred z profile changes sign (an inflection), in opposite senses
     let z = |c: usize| means[c].iter().map(|p| p[2]).collect::<Vec<f64>>();
     let (sp, sn) = (z(3), z(4));
-    assert!(sp[1] > 0.0 && sp[6] < 0.0 && sn[1] < 0.0 && sn[6] > 0.0, "S profiles {sp:?} {sn:?}");
+    assert!(
+        sp[1] > 0.0 && sp[6] < 0.0 && sn[1] < 0.0 && sn[6] > 0.0,
+        "S profiles {sp:?} {sn:?}"
+    );
     // arches: the middle above / below the ends
     let (ap, an) = (z(1), z(2));
     assert!(ap[3] - ap[0] > 0.02 && an[3] - an[0] < -0.02);
     // helices are out of plane, planar classes are not, chirality opposite
     for c in [5, 6] {
-        assert!(out_of_plane_rms(&means[c]) > 0.005, "{} mean is planar", BAR_CLASSES[c]);
+        assert!(
+            out_of_plane_rms(&means[c]) > 0.005,
+            "{} mean is planar",
+            BAR_CLASSES[c]
+        );
     }
     for c in [0, 1, 2, 3, 4] {
-        assert!(out_of_plane_rms(&means[c]) < 0.004, "{} mean is not planar", BAR_CLASSES[c]);
+        assert!(
+            out_of_plane_rms(&means[c]) < 0.004,
+            "{} mean is not planar",
+            BAR_CLASSES[c]
+        );
     }
     assert!(handedness(&means[5]) > 0.0 && handedness(&means[6]) < 0.0);
 }
 
 #[test]
 fn bar_generation_is_deterministic_across_thread_counts() {
-    let cfg = BarConfig { counts: vec![3, 0, 0, 2, 0, 0, 2], samples_per_chain: 2, ..BarConfig::default() };
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| generate_bar(&cfg, &|_| {}).unwrap());
-    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(|| generate_bar(&cfg, &|_| {}).unwrap());
+    let cfg = BarConfig {
+        counts: vec![3, 0, 0, 2, 0, 0, 2],
+        samples_per_chain: 2,
+        ..BarConfig::default()
+    };
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| generate_bar(&cfg, &|_| {}).unwrap());
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| generate_bar(&cfg, &|_| {}).unwrap());
     assert_eq!(one.shapes, two.shapes);
     assert_eq!(one.labels, two.labels);
-    let other = generate_bar(&BarConfig { seed: 99, ..cfg.clone() }, &|_| {}).unwrap();
+    let other = generate_bar(
+        &BarConfig {
+            seed: 99,
+            ..cfg.clone()
+        },
+        &|_| {},
+    )
+    .unwrap();
     assert_ne!(one.shapes, other.shapes);
 }
 
@@ -119,12 +197,19 @@ fn bad_bar_config_is_refused() {
     assert!(e.contains("Arch Pos.") && e.contains("Line"), "{e}");
     let mut cfg = BarConfig::default();
     cfg.rod.youngs_modulus = -1.0;
-    assert!(generate_bar(&cfg, &|_| {}).unwrap_err().to_string().contains("youngs_modulus"));
+    assert!(generate_bar(&cfg, &|_| {})
+        .unwrap_err()
+        .to_string()
+        .contains("youngs_modulus"));
 }
 
 #[test]
 fn trajectories_are_continuous_and_labelled_by_gripper_state() {
-    let cfg = TrajectoryConfig { frames: 300, episodes: 2, ..TrajectoryConfig::default() };
+    let cfg = TrajectoryConfig {
+        frames: 300,
+        episodes: 2,
+        ..TrajectoryConfig::default()
+    };
     let set = generate_trajectories(&cfg, &|_| {}).unwrap();
     assert_eq!(set.shapes.len(), 300);
     assert_eq!(set.episode.iter().filter(|&&e| e == 0).count(), 150);
@@ -133,7 +218,13 @@ fn trajectories_are_continuous_and_labelled_by_gripper_state() {
         assert_eq!(classify_grip(g, &cfg.bar.thresholds), l);
     }
     // template 0 visits line, arch pos. and S neg.
-    let ep0: Vec<usize> = set.labels.iter().zip(&set.episode).filter(|(_, &e)| e == 0).map(|(&l, _)| l).collect();
+    let ep0: Vec<usize> = set
+        .labels
+        .iter()
+        .zip(&set.episode)
+        .filter(|(_, &e)| e == 0)
+        .map(|(&l, _)| l)
+        .collect();
     for c in [0, 1, 4] {
         assert!(ep0.contains(&c), "episode 0 never in {}", BAR_CLASSES[c]);
     }
@@ -142,7 +233,13 @@ fn trajectories_are_continuous_and_labelled_by_gripper_state() {
     let mut jumps = 0;
     for i in 1..set.clean.len() {
         if set.episode[i] == set.episode[i - 1] {
-            let d = set.clean[i].iter().zip(&set.clean[i - 1]).map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()).fold(0.0, f64::max);
+            let d = set.clean[i]
+                .iter()
+                .zip(&set.clean[i - 1])
+                .map(|(a, b)| {
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+                })
+                .fold(0.0, f64::max);
             if d > 0.02 {
                 jumps += 1;
             }
@@ -171,57 +268,116 @@ fn flat_sheet_bending_energy_vanishes_and_cylinder_matches_plate_theory() {
     let got = sheet.bending_energy();
     // boundary edges carry no bending term: the interior covers (1 - 1/(nx-1)) of the length
     let ratio = got / expect;
-    assert!(ratio > 0.85 && ratio < 1.02, "cylinder bending energy ratio {ratio}");
+    assert!(
+        ratio > 0.85 && ratio < 1.02,
+        "cylinder bending energy ratio {ratio}"
+    );
 }
 
 #[test]
 fn depth_camera_sees_a_flat_sheet_as_expected() {
     let cfg = SheetConfig::default();
     let mut sheet = Sheet::new(&cfg);
-    sheet.set_grip(&SheetGrip { kind: GripKind::ShortEdges, compression: 0.0, tilt: 0.0, fold: 0.0, pull: 0.0 });
-    let cam_cfg = CameraConfig { noise_std: 0.0, ..CameraConfig::default() };
+    sheet.set_grip(&SheetGrip {
+        kind: GripKind::ShortEdges,
+        compression: 0.0,
+        tilt: 0.0,
+        fold: 0.0,
+        pull: 0.0,
+    });
+    let cam_cfg = CameraConfig {
+        noise_std: 0.0,
+        ..CameraConfig::default()
+    };
     let h = 0.6;
-    let cam = CameraPose { center: [0.0, 0.0, h], x_axis: [1.0, 0.0, 0.0], y_axis: [0.0, -1.0, 0.0], z_axis: [0.0, 0.0, -1.0] };
+    let cam = CameraPose {
+        center: [0.0, 0.0, h],
+        x_axis: [1.0, 0.0, 0.0],
+        y_axis: [0.0, -1.0, 0.0],
+        z_axis: [0.0, 0.0, -1.0],
+    };
     let jaws = sheet.jaws(&sheet.grip);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let pts = render_depth(&sheet.x, &sheet.faces, &jaws, &cam, &cam_cfg, cfg.thickness, &mut rng);
+    let pts = render_depth(
+        &sheet.x,
+        &sheet.faces,
+        &jaws,
+        &cam,
+        &cam_cfg,
+        cfg.thickness,
+        &mut rng,
+    );
     // points lie on the plane, inside the sheet, outside the jaws
     let jaw_x = 0.15 - 0.3 / 18.0 - cam_cfg.jaw_margin;
     for p in &pts {
-        assert!(p[2].abs() < 1e-9 && p[0].abs() <= jaw_x + 1e-9 && p[1].abs() <= 0.1 + 1e-9, "{p:?}");
+        assert!(
+            p[2].abs() < 1e-9 && p[0].abs() <= jaw_x + 1e-9 && p[1].abs() <= 0.1 + 1e-9,
+            "{p:?}"
+        );
     }
     // count: visible area × f² / h²
     let area = 2.0 * jaw_x * 0.2;
     let expect = area * cam_cfg.focal_px.powi(2) / (h * h);
     let n = pts.len() as f64;
-    assert!((n - expect).abs() / expect < 0.05, "{n} points, expected about {expect}");
+    assert!(
+        (n - expect).abs() / expect < 0.05,
+        "{n} points, expected about {expect}"
+    );
     // a second sheet layer below is hidden (z-buffer): duplicate the mesh 5 cm lower
     let mut x2 = sheet.x.clone();
     x2.extend(sheet.x.iter().map(|p| [p[0], p[1], p[2] - 0.05]));
     let nn = sheet.x.len();
     let mut f2 = sheet.faces.clone();
-    f2.extend(sheet.faces.iter().map(|t| [t[0] + nn, t[1] + nn, t[2] + nn]));
+    f2.extend(
+        sheet
+            .faces
+            .iter()
+            .map(|t| [t[0] + nn, t[1] + nn, t[2] + nn]),
+    );
     let pts2 = render_depth(&x2, &f2, &jaws, &cam, &cam_cfg, cfg.thickness, &mut rng);
-    assert!(pts2.iter().all(|p| p[2].abs() < 1e-9 || (p[0].abs() > jaw_x - 1e-9)), "hidden layer visible");
+    assert!(
+        pts2.iter()
+            .all(|p| p[2].abs() < 1e-9 || (p[0].abs() > jaw_x - 1e-9)),
+        "hidden layer visible"
+    );
 }
 
 #[test]
 fn sheet_frames_pass_the_checks_and_classes_differ() {
-    let cfg = SheetConfig { counts: vec![3; 9], frames_per_chain: 3, ..SheetConfig::default() };
+    let cfg = SheetConfig {
+        counts: vec![3; 9],
+        frames_per_chain: 3,
+        ..SheetConfig::default()
+    };
     let set = generate_sheet(&cfg, &|_| {}).unwrap();
     assert_eq!(set.clouds.len(), 27);
     assert_eq!(set.classes.len(), SHEET_CLASSES.len());
     assert!(set.report.max_residual < cfg.newton.tol);
     assert!(set.report.min_clearance > 1.0);
     for c in &set.clouds {
-        assert!(c.len() > 800 && c.len() < 4000, "cloud of {} points", c.len());
+        assert!(
+            c.len() > 800 && c.len() < 4000,
+            "cloud of {} points",
+            c.len()
+        );
     }
     // class means of the clean meshes (ordered nodes) differ by more than the noise
     let means = class_means(&set.meshes, &set.labels, 9);
     for a in 0..9 {
         for b in a + 1..9 {
-            let rms = (means[a].iter().zip(&means[b]).map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>()).sum::<f64>() / means[a].len() as f64).sqrt();
-            assert!(rms > cfg.camera.noise_std, "{} and {} differ by {rms}", SHEET_CLASSES[a], SHEET_CLASSES[b]);
+            let rms = (means[a]
+                .iter()
+                .zip(&means[b])
+                .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>())
+                .sum::<f64>()
+                / means[a].len() as f64)
+                .sqrt();
+            assert!(
+                rms > cfg.camera.noise_std,
+                "{} and {} differ by {rms}",
+                SHEET_CLASSES[a],
+                SHEET_CLASSES[b]
+            );
         }
     }
     let again = generate_sheet(&cfg, &|_| {}).unwrap();

@@ -1,6 +1,8 @@
 //! Analytic checks of the rod model: straight stays straight, Euler–Bernoulli
 //! cantilevers, clamped–clamped Euler buckling, monotone energy in the solver.
 
+#![allow(clippy::field_reassign_with_default)]
+
 use lasesom_sim::geom::{qaxis, qcol, qmul, QUAT_ID};
 use lasesom_sim::newton::{minimize, NewtonOptions, Problem};
 use lasesom_sim::rod::{Pose, Rod, RodParams};
@@ -10,11 +12,18 @@ use std::f64::consts::PI;
 fn horizontal() -> Pose {
     let q = qmul(qaxis([0.0, 1.0, 0.0], PI / 2.0), qaxis([0.0, 0.0, 1.0], PI));
     let _ = QUAT_ID;
-    Pose { position: [0.0; 3], rotation: q }
+    Pose {
+        position: [0.0; 3],
+        rotation: q,
+    }
 }
 
 fn tight() -> NewtonOptions {
-    NewtonOptions { tol: 1e-10, max_iter: 100, record_energy: true }
+    NewtonOptions {
+        tol: 1e-10,
+        max_iter: 100,
+        record_energy: true,
+    }
 }
 
 #[test]
@@ -37,7 +46,10 @@ fn straight_clamped_rod_stays_straight_without_load() {
     let r = minimize(&mut rod, &tight());
     assert!(r.converged && r.stable, "{r:?}");
     for (i, x) in rod.x.iter().enumerate() {
-        assert!(x[1].abs() < 1e-9 && x[2].abs() < 1e-9, "node {i} off the line: {x:?}");
+        assert!(
+            x[1].abs() < 1e-9 && x[2].abs() < 1e-9,
+            "node {i} off the line: {x:?}"
+        );
         assert!((x[0] - i as f64 * rod.l0).abs() < 1e-9);
     }
     assert!(rod.total_energy().abs() < 1e-15);
@@ -82,7 +94,13 @@ fn clamped_clamped_buckling_load_matches_euler() {
         let mut b = rod.clamp_b.unwrap();
         b.position[0] = p.length - delta;
         rod.move_grippers(rod.clamp_a, Some(b));
-        let r = minimize(&mut rod, &NewtonOptions { record_energy: false, ..tight() });
+        let r = minimize(
+            &mut rod,
+            &NewtonOptions {
+                record_energy: false,
+                ..tight()
+            },
+        );
         assert!(r.converged);
         let g = rod.gradient();
         let n = rod.segments();
@@ -100,7 +118,10 @@ fn clamped_clamped_buckling_load_matches_euler() {
     }
     let (_, load) = stable_at(lo);
     let euler = 4.0 * PI * PI * rod_ei(&p) / (p.length * p.length);
-    assert!(((load - euler) / euler).abs() < 0.05, "buckling load {load} vs 4π²EI/L² {euler}");
+    assert!(
+        ((load - euler) / euler).abs() < 0.05,
+        "buckling load {load} vs 4π²EI/L² {euler}"
+    );
 }
 
 fn rod_ei(p: &RodParams) -> f64 {
@@ -115,7 +136,10 @@ fn energy_decreases_monotonically() {
     // a large jump of the grippers: compression, pitch and twist at once
     let mut b = rod.clamp_b.unwrap();
     b.position[0] = 0.7 * p.length;
-    b.rotation = qmul(qaxis([1.0, 0.0, 0.0], 2.0), qmul(qaxis([0.0, 1.0, 0.0], 0.3), b.rotation));
+    b.rotation = qmul(
+        qaxis([1.0, 0.0, 0.0], 2.0),
+        qmul(qaxis([0.0, 1.0, 0.0], 0.3), b.rotation),
+    );
     let mut a = rod.clamp_a;
     a.rotation = qmul(qaxis([0.0, 1.0, 0.0], -0.3), a.rotation);
     rod.move_grippers(a, Some(b));
@@ -123,7 +147,12 @@ fn energy_decreases_monotonically() {
     assert!(r.converged, "{r:?}");
     assert!(r.energy_history.len() > 3);
     for w in r.energy_history.windows(2) {
-        assert!(w[1] <= w[0] + 1e-12 * w[0].abs().max(1e-12), "energy rose: {} -> {}", w[0], w[1]);
+        assert!(
+            w[1] <= w[0] + 1e-12 * w[0].abs().max(1e-12),
+            "energy rose: {} -> {}",
+            w[0],
+            w[1]
+        );
     }
     let len = rod.centerline_length();
     assert!((len - p.length).abs() / p.length < 0.01);
