@@ -44,6 +44,16 @@ pub struct Trajectory {
     pub episode: Option<Vec<usize>>,
 }
 
+/// Floating-point precision of saved cloud frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Precision {
+    /// float64 (exact round trip).
+    #[default]
+    F64,
+    /// float32 (half the size).
+    F32,
+}
+
 /// A data set: shapes of one kind, optional labels and class names, optional
 /// trajectory.
 #[derive(Clone, Debug, PartialEq)]
@@ -689,6 +699,17 @@ impl Dataset {
     /// [`DataError::NotADirectory`] when it is a file; [`DataError::NotFound`] when
     /// its parent does not exist; [`DataError::Io`] on write failures.
     pub fn save(&self, dir: &Path) -> Result<(), DataError> {
+        self.save_with(dir, Precision::F64)
+    }
+
+    /// [`Dataset::save`] with a choice of precision for cloud frames: `F32` halves
+    /// the size of a bundled cloud data set (depth-camera noise is ~1 mm, far above
+    /// f32 resolution), at the price of a fingerprint that differs from the
+    /// in-memory f64 data.
+    ///
+    /// # Errors
+    /// As [`Dataset::save`].
+    pub fn save_with(&self, dir: &Path, clouds: Precision) -> Result<(), DataError> {
         let mut named = self.clone();
         named.dir = dir.to_path_buf();
         named.frame_names = match self.kind {
@@ -729,7 +750,7 @@ impl Dataset {
             .tempdir_in(&parent)
             .map_err(|e| DataError::io(dir, "create a temporary folder for", e))?;
         // On any error below, `tmp` is dropped and the temporary folder removed.
-        self.write_into(tmp.path())?;
+        self.write_into(tmp.path(), clouds)?;
         sync_dir(tmp.path());
         if dir.is_dir() {
             // Known empty (checked above): replace it.
@@ -744,7 +765,7 @@ impl Dataset {
         Ok(())
     }
 
-    fn write_into(&self, out: &Path) -> Result<(), DataError> {
+    fn write_into(&self, out: &Path, clouds: Precision) -> Result<(), DataError> {
         let write = |name: &Path, bytes: Vec<u8>| -> Result<(), DataError> {
             use std::io::Write;
             let mut f = fs::File::create(name).map_err(|e| DataError::io(name, "create", e))?;
@@ -768,10 +789,15 @@ impl Dataset {
                 fs::create_dir(&fd).map_err(|e| DataError::io(&fd, "create folder", e))?;
                 for (s, name) in self.shapes.iter().zip(frame_file_names(self.shapes.len())) {
                     let p = fd.join(name);
-                    write(
-                        &p,
-                        npy::encode_f64(&p, &[s.len(), 3], &flat(std::slice::from_ref(s)))?,
-                    )?;
+                    let flat = flat(std::slice::from_ref(s));
+                    let bytes = match clouds {
+                        Precision::F64 => npy::encode_f64(&p, &[s.len(), 3], &flat)?,
+                        Precision::F32 => {
+                            let v: Vec<f32> = flat.iter().map(|&x| x as f32).collect();
+                            npy::encode_f32(&p, &[s.len(), 3], &v)?
+                        }
+                    };
+                    write(&p, bytes)?;
                 }
                 sync_dir(&fd);
             }

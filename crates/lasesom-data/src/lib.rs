@@ -81,5 +81,5 @@ pub mod npy;
 pub mod ply;
 
 pub use atomic::{write_atomic, write_atomic_with};
-pub use dataset::{files, frame_file_names, natural_cmp, Dataset, Trajectory};
+pub use dataset::{files, frame_file_names, natural_cmp, Dataset, Precision, Trajectory};
 pub use error::DataError;

@@ -745,6 +745,20 @@ pub fn write_f64(path: &Path, shape: &[usize], data: &[f64]) -> Result<(), DataE
     write_atomic(path, &encode_f64(path, shape, data)?)
 }
 
+/// Encodes an `f32` array as `.npy` bytes (little-endian, C order).
+///
+/// # Errors
+/// [`DataError::WriteShape`] when `data.len()` is not the product of `shape`.
+pub fn encode_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<Vec<u8>, DataError> {
+    check_len(path, shape, data.len())?;
+    let mut out = header("<f4", shape);
+    out.reserve(data.len() * 4);
+    for v in data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    Ok(out)
+}
+
 /// Writes an `f32` array as `.npy` (`<f4`, C order), atomically.
 ///
 /// # Shapes
