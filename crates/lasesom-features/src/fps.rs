@@ -14,14 +14,18 @@
 //!
 //! Two implementations return identical indices:
 //! * [`farthest_point_sampling_naive`]: the `O(N·k)` loop (the oracle);
-//! * [`farthest_point_sampling`]: a bucket/kd-tree FPS in the spirit of QuickFPS. The
-//!   cloud is split into a balanced kd-tree whose nodes carry a bounding box and the
-//!   largest `d_i` below them (with its lowest index). When a point `p` is chosen, a node
-//!   is skipped if the squared distance from `p` to its box is `≥` its largest `d_i`:
-//!   then no `d_i` below it can decrease. The box distance is computed in `T` with the
-//!   same rounded operations, and rounding is monotone, so the bound is also exact in
-//!   floating point: the skipped points would not have changed. The root then holds the
-//!   next pick. Work per pick shrinks with the sampling radius, so large `k` is cheap.
+//! * [`farthest_point_sampling`]: a bucket FPS in the spirit of QuickFPS. The cloud is
+//!   split by a balanced kd-tree (median of the widest axis) into buckets of at most
+//!   48 points, each with its bounding box and its largest `d_i` (with the lowest index).
+//!   When a point `p` is chosen, a bucket is skipped if the squared distance from `p` to
+//!   its box is `≥` its largest `d_i`: then none of its `d_i` can decrease. The box
+//!   distance is computed in `T` with the same rounded operations, and rounding is
+//!   monotone, so the bound holds in floating point too: the skipped points would not
+//!   have changed. The box test over all buckets, the bucket update and the final
+//!   arg-max are vectorised (AVX2 when available, chosen at run time, no FMA, so the
+//!   results are bit-identical to the portable code). Work per pick shrinks with the
+//!   sampling radius. Single-threaded (the tree build splits in parallel only above
+//!   250,000 points); [`FpsTree`] keeps the buckets for several `(k, start)` runs.
 //!
 //! When the cloud holds fewer distinct points than `k`, all remaining `d_i` become 0 and
 //! the lowest index with `d_i = 0` is picked again (already-chosen indices repeat), as
