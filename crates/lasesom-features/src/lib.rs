@@ -7,7 +7,7 @@
 //!   markers, leave-one-marker-out and on dense reference curves;
 //! * [`fps`]: exact farthest-point sampling (oracle loop and a fast kd-tree variant
 //!   returning the same indices), in `f32` or `f64` arithmetic;
-//! * [`chamfer`]: the Chamfer distance of Eq. 3 (sum or mean), brute force or kd-trees,
+//! * [`chamfer`](mod@chamfer): the Chamfer distance of Eq. 3 (sum or mean), brute force or kd-trees,
 //!   with nearest-neighbour indices both ways, single pairs and batches;
 //! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders.
 //!
