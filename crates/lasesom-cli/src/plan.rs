@@ -226,7 +226,7 @@ fn method_title(name: &str) -> &str {
         "shortest-path" => "shortest path (S_high)",
         "linear" => "linear (G_high before refinement)",
         "geodesic" => "geodesic (Alg. 1 from the line)",
-        "graph-geodesic" => "geodesic from the graph path",
+        "geodesic-from-graph" => "geodesic from the graph path",
         other => other,
     }
 }

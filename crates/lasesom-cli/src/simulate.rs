@@ -179,7 +179,7 @@ fn simulate_sheet(cfg: &SimulateConfig) -> Result<()> {
     let mut ds = Dataset::from_shapes(ShapeKind::Cloud, set.clouds.clone());
     ds.labels = Some(set.labels.clone());
     ds.classes = Some(set.classes.clone());
-    ds.save(&dir).with_context(|| format!("writing the sheet data set to {}", dir.display()))?;
+    ds.save_with(&dir, lasesom_data::Precision::F32).with_context(|| format!("writing the sheet data set to {}", dir.display()))?;
     write_json(&dir.join("simulation.json"), &SimRecord { tool: "lasesom-train simulate", version: env!("CARGO_PKG_VERSION"), seed: cfg.seed, config: &sheet_cfg, report: &set.report })?;
     let samples = samples_per_class(&set.clouds, &set.labels, &set.classes, 4);
     lasesom_viz::contact_sheet(dir.join("contact_sheet.png"), "Simulated foam sheet: depth-camera clouds per class", &samples, ShapeKind::Cloud).context("drawing the sheet contact sheet")?;
