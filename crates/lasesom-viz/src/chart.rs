@@ -121,10 +121,10 @@ fn validate(c: &LineChart) -> Result<(), String> {
             .points
             .iter()
             .enumerate()
-            .find(|(_, p)| !p.0.is_finite() || !p.1.is_finite())
+            .find(|(_, p)| !style::plottable(p.0) || !style::plottable(p.1))
         {
             return Err(format!(
-                "series '{}' point {i} is not finite: ({}, {})",
+                "series '{}' point {i} is not finite or beyond ±1e300: ({}, {})",
                 s.name, p.0, p.1
             ));
         }
@@ -138,7 +138,7 @@ fn validate(c: &LineChart) -> Result<(), String> {
         }
     }
     if let Some((lo, hi)) = c.y_range {
-        if !lo.is_finite() || !hi.is_finite() || lo >= hi {
+        if !style::plottable(lo) || !style::plottable(hi) || lo >= hi {
             return Err(format!("y_range ({lo}, {hi}) must be finite with lo < hi"));
         }
         if c.log_y && lo <= 0.0 {
@@ -181,12 +181,20 @@ impl Figure for LineFigure<'_> {
             .margin_bottom(10);
         builder.x_label_area_size(60).y_label_area_size(90);
         if c.log_y {
-            let (lo, hi) = c.y_range.unwrap_or_else(|| style::padded_log(ymin, ymax));
+            let (lo, hi) = match c.y_range {
+                // A user range narrower than the rounding error would hang the tick generator.
+                Some((a, b)) if b / a > 1.0 + 1e-9 => (a, b),
+                Some((a, b)) => style::padded_log(a, b),
+                None => style::padded_log(ymin, ymax),
+            };
             let mut chart = builder.build_cartesian_2d(xlo..xhi, (lo..hi).log_scale())?;
             mesh(&mut chart, c)?;
             lines(&mut chart, c)
         } else {
-            let (lo, hi) = c.y_range.unwrap_or_else(|| style::padded(ymin, ymax, 0.05));
+            let (lo, hi) = c.y_range.map_or_else(
+                || style::padded(ymin, ymax, 0.05),
+                |(a, b)| style::safe_range(a, b),
+            );
             let mut chart = builder.build_cartesian_2d(xlo..xhi, lo..hi)?;
             mesh(&mut chart, c)?;
             lines(&mut chart, c)

@@ -278,14 +278,14 @@ pub fn bar_chart(path: impl AsRef<Path>, bars: &BarChart) -> Result<FigureInfo, 
                 bars.categories.len()
             )));
         }
-        if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !style::plottable(**x)) {
             return Err(invalid(format!(
-                "series '{name}' value {i} is not finite: {x}"
+                "series '{name}' value {i} is not finite or beyond ±1e300: {x}"
             )));
         }
     }
     if let Some((lo, hi)) = bars.y_range {
-        if !lo.is_finite() || !hi.is_finite() || lo >= hi {
+        if !style::plottable(lo) || !style::plottable(hi) || lo >= hi {
             return Err(invalid(format!(
                 "y_range ({lo}, {hi}) must be finite with lo < hi"
             )));
@@ -313,15 +313,22 @@ impl Figure for BarFigure<'_> {
         let (plot, legend) = body.split_horizontally(body.dim_in_pixel().0 - lw);
         style::draw_legend(&legend, &entries, 40)?;
 
-        let (lo, hi) = b.y_range.unwrap_or_else(|| {
-            let (mn, mx) = crate::chart::min_max(b.series.iter().flat_map(|s| s.1.iter().copied()));
-            let (mn, mx) = (mn.min(0.0), mx.max(0.0));
-            let span = (mx - mn).max(1e-12);
-            (
-                if mn < 0.0 { mn - 0.05 * span } else { 0.0 },
-                mx + 0.08 * span,
-            )
-        });
+        let (lo, hi) = match b.y_range {
+            Some((a, b)) => style::safe_range(a, b),
+            None => {
+                let (mn, mx) =
+                    crate::chart::min_max(b.series.iter().flat_map(|s| s.1.iter().copied()));
+                let (mn, mx) = (mn.min(0.0), mx.max(0.0));
+                let span = mx - mn;
+                let lo = if mn < 0.0 { mn - 0.05 * span } else { 0.0 };
+                let hi = mx + 0.08 * span;
+                if lo.is_finite() && hi.is_finite() {
+                    style::safe_range(lo, hi)
+                } else {
+                    style::safe_range(mn, mx)
+                }
+            }
+        };
         let nc = b.categories.len();
         let mut chart = ChartBuilder::on(&plot)
             .margin_left(10)

@@ -74,8 +74,10 @@ fn check_codes(what: &str, pts: &[Vec<f64>], dim: usize) -> Result<(), String> {
                 p.len()
             ));
         }
-        if let Some(v) = p.iter().find(|v| !v.is_finite()) {
-            return Err(format!("{what} {i} has a non-finite coordinate {v}"));
+        if let Some(v) = p.iter().find(|v| !style::plottable(**v)) {
+            return Err(format!(
+                "{what} {i} has a coordinate that is not finite or beyond ±1e300: {v}"
+            ));
         }
     }
     Ok(())

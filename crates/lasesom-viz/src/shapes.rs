@@ -555,7 +555,7 @@ impl<'a> GridFigure<'a> {
             .max()
             .unwrap_or(0);
         let label_w = (longest as u32 * 10 + 40).clamp(140, 300);
-        let cell_w = ((2300 - label_w) / cols as u32).clamp(90, 230);
+        let cell_w = ((2000 - label_w) / cols as u32).clamp(90, 230);
         let aspect = bounds.aspect().clamp(0.35, 1.2);
         let cell_h = ((cell_w as f64 * aspect) as u32 + 16).max(80);
         Self {

@@ -286,15 +286,32 @@ pub(crate) fn tick(v: f64) -> String {
     s
 }
 
-/// `lo..hi` widened by `frac` of its span on both sides; a degenerate range
-/// becomes a unit-wide one around its value.
+/// `lo..hi` widened by `frac` of its span on both sides, then made safe for
+/// plotters with [`safe_range`].
 pub(crate) fn padded(lo: f64, hi: f64, frac: f64) -> (f64, f64) {
     let span = hi - lo;
-    if span <= f64::EPSILON * lo.abs().max(hi.abs()).max(1.0) {
-        let d = if lo == 0.0 { 0.5 } else { 0.1 * lo.abs() };
-        (lo - d, hi + d)
+    let (a, b) = (lo - frac * span, hi + frac * span);
+    if a.is_finite() && b.is_finite() {
+        safe_range(a, b)
     } else {
-        (lo - frac * span, hi + frac * span)
+        safe_range(lo, hi)
+    }
+}
+
+/// Widens `lo..hi` so that its span is at least `1e-10` of its magnitude (and
+/// not zero). The tick generator of plotters 0.3.7 never returns for a range
+/// whose span is near the rounding error of its end points, so every linear
+/// axis range goes through here.
+pub(crate) fn safe_range(lo: f64, hi: f64) -> (f64, f64) {
+    let mag = lo.abs().max(hi.abs());
+    let min_span = if mag > 0.0 { 1e-10 * mag } else { 1.0 };
+    if hi - lo >= min_span {
+        (lo, hi)
+    } else {
+        let m = 0.5 * lo + 0.5 * hi;
+        // A constant series: show a range of ±10 % around it (±0.5 around 0).
+        let d = if mag > 0.0 { 0.1 * mag } else { 0.5 };
+        (m - d, m + d)
     }
 }
 
@@ -307,4 +324,13 @@ pub(crate) fn padded_log(lo: f64, hi: f64) -> (f64, f64) {
         (a - 0.04 * (b - a), b + 0.04 * (b - a))
     };
     (10f64.powf(a), 10f64.powf(b))
+}
+
+/// Largest magnitude a plotted coordinate may have: beyond it the axis span
+/// overflows and the tick generator of plotters never returns.
+pub(crate) const LIMIT: f64 = 1e300;
+
+/// Finite and within [`LIMIT`].
+pub(crate) fn plottable(v: f64) -> bool {
+    v.is_finite() && v.abs() <= LIMIT
 }

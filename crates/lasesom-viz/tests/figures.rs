@@ -682,3 +682,95 @@ fn bad_output_paths_are_errors() {
     );
     no_temp_files(dir.path());
 }
+
+#[test]
+fn extreme_line_chart_values_do_not_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let huge = vec![Series::new("huge", vec![(-1e300, -1e300), (1e300, 1e300)])];
+    let chart = LineChart {
+        title: "Huge".into(),
+        series: huge,
+        ..Default::default()
+    };
+    check_png(
+        &line_chart(dir.path().join("h.png"), &chart).unwrap(),
+        Some(CHART_SIZE),
+    );
+    let tiny = [Series::new("tiny", vec![(0.0, 1e-300), (1e-300, 2e-300)])];
+    loss_curves(dir.path().join("t.png"), "Tiny", &tiny, true).unwrap();
+    loss_curves(dir.path().join("t2.svg"), "Tiny", &tiny, false).unwrap();
+    let offset = [Series::new(
+        "offset",
+        vec![(1e15, 1e200), (1e15 + 1.0, 1e200 * (1.0 + 1e-15))],
+    )];
+    loss_curves(dir.path().join("o.png"), "Offset", &offset, false).unwrap();
+    let narrow = LineChart {
+        title: "Narrow".into(),
+        series: tiny.to_vec(),
+        y_range: Some((1.0, 1.0 + 1e-15)),
+        log_y: true,
+        ..Default::default()
+    };
+    line_chart(dir.path().join("n.png"), &narrow).unwrap();
+    let narrow = LineChart {
+        log_y: false,
+        ..narrow
+    };
+    line_chart(dir.path().join("n2.png"), &narrow).unwrap();
+    // Beyond the limit: an error, not an endless tick loop.
+    let over = vec![Series::new("over", vec![(-1e308, 0.0), (1e308, 1.0)])];
+    let chart = LineChart {
+        title: "Over".into(),
+        series: over,
+        ..Default::default()
+    };
+    assert!(invalid(line_chart(dir.path().join("x.png"), &chart)).contains("1e300"));
+}
+
+#[test]
+fn extreme_latent_map_values_do_not_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = LatentMap {
+        title: "Huge map".into(),
+        points: vec![vec![-1e300, 0.0], vec![1e300, 1e-300]],
+        labels: vec![0, 0],
+        class_names: vec!["a".into()],
+        ..Default::default()
+    };
+    latent_map(dir.path().join("m.png"), &m).unwrap();
+    m.points[0][0] = -1e308;
+    invalid(latent_map(dir.path().join("o.png"), &m));
+}
+
+#[test]
+fn extreme_shapes_do_not_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = ShapeSequences {
+        title: "Huge shapes".into(),
+        rows: vec![ShapeRow {
+            label: "r".into(),
+            subtitle: String::new(),
+            shapes: vec![vec![[1e308, -1e308, 1e308], [-1e308, 1e308, 0.0]]],
+        }],
+        style: ShapeStyle {
+            center_each: false,
+            ..ShapeKind::Cloud.into()
+        },
+    };
+    shape_sequences(dir.path().join("s.png"), &seq).unwrap();
+}
+
+#[test]
+fn extreme_bars_do_not_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let bars = BarChart {
+        title: "Huge bars".into(),
+        categories: vec!["a".into(), "b".into()],
+        series: vec![("s".into(), vec![-1e300, 1e300])],
+        ..Default::default()
+    };
+    bar_chart(dir.path().join("b.png"), &bars).unwrap();
+    let mut over = bars;
+    over.series[0].1[0] = 1e308;
+    assert!(invalid(bar_chart(dir.path().join("o.png"), &over)).contains("1e300"));
+}
