@@ -18,7 +18,7 @@ use crate::output::{prepare_out_dir, write_atomic, write_json};
 use crate::plan::{self, ClassifyJob, Loaded, PlanJob, SemanticJob, TraceJob};
 use crate::simulate::{self, SimSet, SimulateConfig};
 use anyhow::{bail, Context, Result};
-use lasesom_core::{Decoder, Mat, ShapeKind};
+use lasesom_core::{Decoder, Mat};
 use lasesom_data::Dataset;
 use lasesom_features::fourier::FourierConfig;
 use lasesom_geometry::{solve_geodesics, GeodesicConfig, GeodesicProblem, Init};
@@ -692,6 +692,7 @@ fn copy(from: &Path, to: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use lasesom_core::ShapeKind;
 
     #[test]
     fn bar_length_of_a_polyline() {

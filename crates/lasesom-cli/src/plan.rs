@@ -422,7 +422,7 @@ pub fn draw_semantic(l: &Loaded, t: &SemanticTraversal, path: &Path) -> Result<(
             raw: raw.clone(),
         })
         .collect();
-    let title = format!("Semantic feature analysis ({}, δ = {:.3g}, T = {})", l.model.kind(), t.delta, t.steps);
+    let title = format!("Semantic feature analysis ({}, δ = {:.3e}, T = {})", l.model.kind(), t.delta, t.steps);
     let style = lasesom_viz::ShapeStyle { center_each: false, ..lasesom_viz::ShapeStyle::new(l.data.kind) };
     lasesom_viz::semantic_grid(path, &title, &dims, style).with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
