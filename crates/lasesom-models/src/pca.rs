@@ -1,7 +1,7 @@
 //! Principal component analysis by eigen-decomposition of the covariance matrix.
 //!
 //! The covariance `C = (X − μ)ᵀ(X − μ) / (n − 1)` is accumulated in one pass over
-//! the rows (blocked, symmetric, parallel over row chunks with rayon, each chunk
+//! the rows (blocked, symmetric, `gemm` kernels, parallel over row chunks with rayon, each chunk
 //! centred on a pilot row so that large means cost no precision), then the leading
 //! eigenpairs are found either by a full symmetric eigen-decomposition (small `d`)
 //! or by subspace iteration with Rayleigh–Ritz on `C` (large `d`, where only the
@@ -275,24 +275,31 @@ fn covariance(x: &Mat) -> Covariance {
             for (bi, &(i0, i1)) in blocks.iter().enumerate() {
                 for &(j0, j1) in &blocks[bi..] {
                     // acc[i0..i1, j0..j1] += buf[:, i0..i1]ᵀ buf[:, j0..j1]
-                    // SAFETY: all pointers stay inside `buf` (rows × d) and `acc`
-                    // (d × d) for the given strides and extents.
+                    // SAFETY: every index touched lies inside `buf` (rows × d) and
+                    // `acc` (d × d) for the given extents and strides; `acc` is
+                    // exclusively borrowed and distinct from `buf`.
+                    // gemm computes dst ← alpha·dst + beta·lhs·rhs.
                     unsafe {
-                        matrixmultiply::dgemm(
+                        gemm::gemm(
                             i1 - i0,
-                            rows,
                             j1 - j0,
-                            1.0,
-                            buf.as_ptr().add(i0),
-                            1,
-                            d as isize,
-                            buf.as_ptr().add(j0),
-                            d as isize,
-                            1,
-                            1.0,
+                            rows,
                             acc.as_mut_ptr().add(i0 * d + j0),
+                            1,
+                            d as isize,
+                            true,
+                            buf.as_ptr().add(i0),
                             d as isize,
                             1,
+                            buf.as_ptr().add(j0),
+                            1,
+                            d as isize,
+                            1.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            gemm::Parallelism::None,
                         );
                     }
                 }
