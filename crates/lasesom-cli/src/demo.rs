@@ -64,9 +64,9 @@ impl DemoConfig {
     /// The full or the quick demo.
     pub fn new(out: PathBuf, datasets: PathBuf, quick: bool, seed: u64) -> Self {
         if quick {
-            Self { out, datasets, quick, seed, bar_limit: Some(1400), sheet_per_class: Some(12), marker_epochs: 60, pointnet_epochs: 4, harmonics: 3, max_harmonics: 6, pairs: 30, steps: 12 }
+            Self { out, datasets, quick, seed, bar_limit: Some(2000), sheet_per_class: Some(20), marker_epochs: 120, pointnet_epochs: 12, harmonics: 3, max_harmonics: 6, pairs: 30, steps: 12 }
         } else {
-            Self { out, datasets, quick, seed, bar_limit: None, sheet_per_class: None, marker_epochs: 300, pointnet_epochs: 40, harmonics: 3, max_harmonics: 8, pairs: 100, steps: 20 }
+            Self { out, datasets, quick, seed, bar_limit: None, sheet_per_class: None, marker_epochs: 300, pointnet_epochs: 100, harmonics: 3, max_harmonics: 8, pairs: 100, steps: 20 }
         }
     }
 }
@@ -130,6 +130,7 @@ struct PlanRow {
     model: String,
     from: usize,
     to: usize,
+    k: usize,
     from_class: String,
     to_class: String,
     refined: bool,
@@ -221,7 +222,7 @@ fn train_model(cfg: TrainConfig, data: &Dataset, out: &Path, stop: &AtomicBool) 
 }
 
 fn class_name(ds: &Dataset, c: usize) -> String {
-    ds.class_name(c).map_or_else(|| c.to_string(), str::to_string)
+    ds.classes.as_ref().and_then(|names| names.get(c)).map_or_else(|| c.to_string(), Clone::clone)
 }
 
 /// The sample of class `c` nearest its class-mean code.
@@ -291,7 +292,24 @@ fn pair_stats(name: &str, l: &Loaded, count: usize, steps: usize, seed: u64, mar
     Ok(st)
 }
 
-fn plan_row(name: &str, l: &Loaded, from: usize, to: usize, r: &PlanReport) -> PlanRow {
+/// Plans; when start and target fall in different components of the kNN graph,
+/// replans once with the smallest k that connects them (reported in the row).
+fn plan_connected(l: &Loaded, job: &PlanJob, out: &Path) -> Result<(PlanReport, usize)> {
+    match plan::plan_loaded(l, &job.from, &job.to, &job.config, out, job) {
+        Ok(r) => Ok((r, job.config.k)),
+        Err(e) => match e.downcast_ref::<lasesom_planning::PlanningError>() {
+            Some(lasesom_planning::PlanningError::Disconnected { connecting_k: Some(k), .. }) => {
+                eprintln!("   k = {} leaves start and target disconnected; replanning with k = {k}", job.config.k);
+                let cfg = PlanConfig { k: *k, ..job.config.clone() };
+                let job = PlanJob { config: cfg.clone(), ..job.clone() };
+                Ok((plan::plan_loaded(l, &job.from, &job.to, &cfg, out, &job)?, *k))
+            }
+            _ => Err(e),
+        },
+    }
+}
+
+fn plan_row(name: &str, l: &Loaded, from: usize, to: usize, r: &PlanReport, k: usize) -> PlanRow {
     let labels = l.data.labels.as_ref();
     let cls = |i: usize| labels.map_or_else(|| "?".into(), |lb| class_name(&l.data, lb[i]));
     PlanRow {
@@ -299,6 +317,7 @@ fn plan_row(name: &str, l: &Loaded, from: usize, to: usize, r: &PlanReport) -> P
         model: l.model.kind().to_string(),
         from,
         to,
+        k,
         from_class: cls(from),
         to_class: cls(to),
         refined: r.refined,
@@ -512,9 +531,9 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
             let (a, b) = bar_pair(l)?;
             let job = PlanJob { model: l.model_dir.clone(), data: l.data.dir.clone(), from: a.to_string(), to: b.to_string(), out: out.join(format!("plan_{name}")), config: pc.clone() };
             let d = prepare_out_dir(&job.out)?;
-            let r = plan::plan_loaded(l, &job.from, &job.to, &pc, &d, &job)?;
+            let (r, k) = plan_connected(l, &job, &d)?;
             std::fs::copy(d.join("plan_shapes.png"), out.join(fig))?;
-            s.plans.push(plan_row(name, l, a, b, &r));
+            s.plans.push(plan_row(name, l, a, b, &r, k));
         }
         {
             let l = &l_pn;
@@ -524,9 +543,9 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
             let b = class_representative(l, target_cls).unwrap_or(l.data.len() - 1);
             let job = PlanJob { model: l.model_dir.clone(), data: l.data.dir.clone(), from: a.to_string(), to: b.to_string(), out: out.join("plan_sheet_pointnet-ae"), config: pc.clone() };
             let d = prepare_out_dir(&job.out)?;
-            let r = plan::plan_loaded(l, &job.from, &job.to, &pc, &d, &job)?;
+            let (r, k) = plan_connected(l, &job, &d)?;
             std::fs::copy(d.join("plan_shapes.png"), out.join("fig13_plan_sheet_pointnet_ae.png"))?;
-            s.plans.push(plan_row("sheet_pointnet-ae", l, a, b, &r));
+            s.plans.push(plan_row("sheet_pointnet-ae", l, a, b, &r, k));
         }
         s.pairs.push(pair_stats("marker-ae", &l_mae, cfg.pairs, cfg.steps, cfg.seed, true)?);
         s.pairs.push(pair_stats("pointnet-ae", &l_pn, (cfg.pairs / 5).max(5), cfg.steps, cfg.seed, false)?);
@@ -668,7 +687,7 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
             "bar_pca" => "fig12_plan_bar_pca.png",
             _ => "fig13_plan_sheet_pointnet_ae.png",
         };
-        let mut text = format!("{} → {} (samples {} → {}), model {}; refined by the geodesic optimiser: {}.\n\n| method | manifold arc length (m) | energy | largest step (m) | feasibility |\n|---|---|---|---|---|\n", p.from_class, p.to_class, p.from, p.to, p.model, p.refined);
+        let mut text = format!("{} → {} (samples {} → {}), model {}, kNN graph k = {}; refined by the geodesic optimiser: {}.\n\n| method | manifold arc length (m) | energy | largest step (m) | feasibility |\n|---|---|---|---|---|\n", p.from_class, p.to_class, p.from, p.to, p.model, p.k, p.refined);
         for (name, len, e, step, f) in &p.methods {
             let _ = writeln!(text, "| {name} | {len:.4} | {e:.4e} | {step:.4} | {f} |");
         }
