@@ -601,7 +601,7 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
     let _ = writeln!(w, "## The paper's claims beside ours\n");
     let _ = writeln!(w, "| paper | ours | verdict |\n|---|---|---|");
     let k4 = s.pca_evr_first4;
-    let _ = writeln!(w, "| PCA: k = 4 components explain ≥ 95 % of the variance of the Fourier coefficients | first 4 explain {}; k reaching 95 % = {} | {} |", pct(k4), s.pca_k95, if k4 >= 0.95 { "agrees" } else { "differs: our simulated bar has more independent modes (helix twist and rig pose noise); see the explained-variance figure" });
+    let _ = writeln!(w, "| PCA: k = 4 components explain ≥ 95 % of the variance of the Fourier coefficients | first 4 explain {}; k reaching 95 % = {} | {} |", pct(k4), s.pca_k95, if k4 >= 0.95 { "agrees" } else { "differs: every simulated sample has its own random rig pose (±5°, ±2 cm), which the paper's fixed motion-capture frame does not; that spreads variance over more components (see the explained-variance figure)" });
     for k in &s.knn {
         let _ = writeln!(
             w,
@@ -612,7 +612,11 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
             k.latent_accuracy_k12.map_or("n/a".into(), |a| format!("{a:.3}")),
             k.feature_best_k,
             k.feature_best_accuracy,
-            if (k.latent_best_k as i64 - 12).abs() <= 4 { "agrees" } else { "differs: the accuracy curve is flat around its maximum, so the arg-max k is noisy" }
+            match k.latent_accuracy_k12 {
+                Some(a) if (k.latent_best_k as i64 - 12).abs() <= 4 => format!("agrees (k = 12 is {:.3} below the best)", k.latent_best_accuracy - a),
+                Some(a) if k.latent_best_accuracy - a <= 0.01 => format!("agrees in effect: the curve is flat, k = 12 is only {:.3} below the best k", k.latent_best_accuracy - a),
+                _ => "differs: see the accuracy-vs-k figure".to_string(),
+            }
         );
     }
     for p in &s.plans {
