@@ -62,7 +62,10 @@ pub fn check_npy(data: &[u8]) {
             assert_eq!(a.data.len(), n, "value count is not the shape's product");
             // float32 is the smallest accepted float: 4 bytes a value
             assert!(a.data.len() <= (data.len() - h.data_offset) / 4);
-            assert!(a.data.iter().all(|v| v.is_finite()), "non-finite value accepted");
+            assert!(
+                a.data.iter().all(|v| v.is_finite()),
+                "non-finite value accepted"
+            );
             let bytes = npy::encode_f64(path, &a.shape, &a.data).expect("encode_f64");
             let back = npy::parse_f64(&bytes, path).expect("re-parsing our own f64 output");
             assert_eq!(&back, a, "f64 round trip changed the array");
@@ -72,7 +75,10 @@ pub fn check_npy(data: &[u8]) {
     let i = npy::parse_i64(data, path);
     match &i {
         Ok((shape, v)) => {
-            assert!(f.is_err(), "both float and integer parsers accepted the input");
+            assert!(
+                f.is_err(),
+                "both float and integer parsers accepted the input"
+            );
             let h = header.as_ref().expect("parse_i64 accepted a bad header");
             assert_eq!(&h.shape, shape, "shape differs from the header");
             let n = product(shape).expect("accepted a shape whose size overflows");
@@ -80,7 +86,11 @@ pub fn check_npy(data: &[u8]) {
             assert!(v.len() <= data.len() - h.data_offset);
             let bytes = npy::encode_i64(path, shape, v).expect("encode_i64");
             let back = npy::parse_i64(&bytes, path).expect("re-parsing our own i64 output");
-            assert_eq!(&back, &(shape.clone(), v.clone()), "i64 round trip changed the array");
+            assert_eq!(
+                &back,
+                &(shape.clone(), v.clone()),
+                "i64 round trip changed the array"
+            );
         }
         Err(e) => names_file(&e.to_string(), path),
     }
@@ -131,7 +141,10 @@ pub fn check_ply(data: &[u8]) {
                 pts.iter().flatten().all(|v| v.is_finite()),
                 "non-finite coordinate accepted"
             );
-            assert!(pts.len().saturating_mul(3) <= data.len(), "more points than bytes");
+            assert!(
+                pts.len().saturating_mul(3) <= data.len(),
+                "more points than bytes"
+            );
             let bin = ply::parse_ply(&ply_binary(&pts), path).expect("re-parsing binary PLY");
             assert_eq!(bin, pts, "binary round trip changed the points");
             let asc = ply::parse_ply(&ply_ascii(&pts), path).expect("re-parsing ASCII PLY");
@@ -196,7 +209,10 @@ fn check_valid_mlp(m: &Mlp) {
     let yc = cache.output();
     assert_eq!((yc.rows, yc.cols), (3, d));
     for (a, b) in y.data.iter().zip(&yc.data) {
-        assert!(same(*a, *b), "forward and forward_with_cache differ: {a} vs {b}");
+        assert!(
+            same(*a, *b),
+            "forward and forward_with_cache differ: {a} vs {b}"
+        );
     }
     let v = batch(3, d);
     let g = m.vjp(&cache, &v);
@@ -323,7 +339,10 @@ pub fn check_npz(data: &[u8]) {
                 if let (Ok(b), false) = (&nn, name.ends_with(".npy")) {
                     // lasesom-nn rejects Fortran order with several axes > 1,
                     // lasesom-data converts it; where both accept, they agree.
-                    assert_eq!(a.shape, b.shape, "the two npz readers disagree on the shape");
+                    assert_eq!(
+                        a.shape, b.shape,
+                        "the two npz readers disagree on the shape"
+                    );
                     for (x, y) in a.data.iter().zip(&b.data) {
                         assert!(same(*x, *y), "the two npz readers disagree: {x} vs {y}");
                     }
@@ -333,7 +352,10 @@ pub fn check_npz(data: &[u8]) {
         }
         match npy::read_npz_i64(path, name) {
             Ok((shape, v)) => {
-                assert!(f.is_err(), "both float and integer readers accepted the member");
+                assert!(
+                    f.is_err(),
+                    "both float and integer readers accepted the member"
+                );
                 let n = product(&shape).expect("accepted a shape whose size overflows");
                 assert_eq!(v.len(), n, "value count is not the shape's product");
             }

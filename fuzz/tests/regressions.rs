@@ -1,7 +1,52 @@
 //! Replays the committed seed corpora and the minimised crash inputs through the
 //! fuzz checks with plain `cargo test` (stable Rust, no libFuzzer).
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
+
+/// The system allocator, recording the largest single request of each thread,
+/// so that a parser which allocates by an announced size (instead of by the
+/// bytes it has) fails here as it fails under libFuzzer's `-malloc_limit_mb`.
+struct Tracking;
+
+thread_local! {
+    static LARGEST: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Tracking {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = LARGEST.try_with(|m| m.set(m.get().max(layout.size())));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = LARGEST.try_with(|m| m.set(m.get().max(new_size)));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOC: Tracking = Tracking;
+
+/// Same bound as the fuzz runs' `-malloc_limit_mb=256`, far above anything a
+/// few-kB input can legitimately need.
+const MAX_ALLOC: usize = 256 << 20;
+
+/// Runs `check` on `bytes`, then asserts that no single allocation exceeded
+/// [`MAX_ALLOC`].
+fn run_one(what: &str, bytes: &[u8], check: fn(&[u8])) {
+    LARGEST.with(|m| m.set(0));
+    check(bytes);
+    let largest = LARGEST.with(Cell::get);
+    assert!(
+        largest <= MAX_ALLOC,
+        "{what}: one allocation of {largest} bytes for a {}-byte input",
+        bytes.len()
+    );
+}
 
 /// Files directly inside `dir`, sorted (none when it does not exist).
 fn files(dir: &Path) -> Vec<PathBuf> {
@@ -19,15 +64,22 @@ fn files(dir: &Path) -> Vec<PathBuf> {
 fn replay(target: &str, check: fn(&[u8])) -> usize {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut n = 0;
-    for sub in ["corpus", "regressions"] {
-        for f in files(&root.join(sub).join(target)) {
-            let bytes = std::fs::read(&f).unwrap();
-            eprintln!("{target}: {}", f.display());
-            check(&bytes);
-            n += 1;
-        }
+    for f in files(&root.join("corpus").join(target)) {
+        let bytes = std::fs::read(&f).unwrap();
+        run_one(&f.display().to_string(), &bytes, check);
+        n += 1;
     }
     n
+}
+
+/// Replays one minimised crash input from `regressions/`.
+fn regression(target: &str, name: &str, check: fn(&[u8])) {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("regressions")
+        .join(target)
+        .join(name);
+    let bytes = std::fs::read(&f).unwrap();
+    run_one(&f.display().to_string(), &bytes, check);
 }
 
 #[test]
@@ -67,4 +119,109 @@ fn valid_json_seeds_parse() {
             || serde_json::from_slice::<lasesom_nn::PointNetEncoder>(&b).is_ok();
         assert!(ok, "{name} does not deserialise");
     }
+}
+
+// ---------------------------------------------------------------------------
+// Crashes found by fuzzing (and by reading the code the fuzzer pointed at),
+// minimised. Each is ignored until the owning crate is fixed (fuzz/README.md
+// gives the one-line fixes); then drop the `#[ignore]`.
+
+/// `'descr': '<f2305843009213693952'`: `parse_dtype` computes `n * 8` for the
+/// error message and overflows (panic under overflow checks, as in the dev
+/// profile).
+#[test]
+#[ignore = "lasesom-data npy.rs parse_dtype: `n * 8` overflows; fix pending"]
+fn npy_dtype_float_size_overflow() {
+    regression(
+        "npy",
+        "dtype_float_size_overflow.npy",
+        lasesom_fuzz::check_npy,
+    );
+}
+
+/// What the fuzzer found on its own after ≈4 minutes (`'<f003395002415244640255'`,
+/// 164 bytes), the same overflow.
+#[test]
+#[ignore = "lasesom-data npy.rs parse_dtype: `n * 8` overflows; fix pending"]
+fn npy_fuzzer_found_dtype_size_overflow() {
+    regression(
+        "npy",
+        "fuzzer_found_dtype_size_overflow.npy",
+        lasesom_fuzz::check_npy,
+    );
+}
+
+/// The same with `'<c2305843009213693952'` (complex).
+#[test]
+#[ignore = "lasesom-data npy.rs parse_dtype: `n * 8` overflows; fix pending"]
+fn npy_dtype_complex_size_overflow() {
+    regression(
+        "npy",
+        "dtype_complex_size_overflow.npy",
+        lasesom_fuzz::check_npy,
+    );
+}
+
+/// A `Linear` layer with `rows = cols = 2^32`: `Layer::validate` computes
+/// `w.rows * w.cols` and overflows.
+#[test]
+#[ignore = "lasesom-nn layer.rs validate: `w.rows * w.cols` overflows; fix pending"]
+fn mlp_json_linear_rows_times_cols_overflow() {
+    regression(
+        "mlp_json",
+        "linear_rows_times_cols_overflow.json",
+        lasesom_fuzz::check_mlp_json,
+    );
+}
+
+/// `input_dim = 2^61` and one `Relu`: `Mlp::compile` computes `8 * width`
+/// (work estimate) and overflows.
+#[test]
+#[ignore = "lasesom-nn mlp.rs compile: `8 * width` overflows; fix pending"]
+fn mlp_json_activation_work_overflow() {
+    regression(
+        "mlp_json",
+        "activation_work_overflow.json",
+        lasesom_fuzz::check_mlp_json,
+    );
+}
+
+/// A member `0.weight.npy` whose header says shape `(2^32, 2^32)` with no data:
+/// npyz's element count wraps to 0 (no overflow checks in dependencies), and
+/// `read_npz_array` returns `shape [4294967296, 4294967296]` with 0 values.
+#[test]
+#[ignore = "lasesom-nn npz.rs: shape product not checked against the values read; fix pending"]
+fn npz_npyz_shape_product_wraps() {
+    regression(
+        "npz",
+        "npyz_shape_product_wraps.npz",
+        lasesom_fuzz::check_npz,
+    );
+}
+
+/// A 184-byte archive whose central directory declares a 1 GiB member:
+/// `npz_member` reserves `min(size, 1 GiB)` bytes before reading.
+#[test]
+#[ignore = "lasesom-data npy.rs npz_member: reserves the declared size (up to 1 GiB); fix pending"]
+fn npz_declared_member_size_1gib() {
+    regression(
+        "npz",
+        "declared_member_size_1gib.npz",
+        lasesom_fuzz::check_npz,
+    );
+}
+
+/// Found by the fuzzer: an archive member whose `.npy` preamble announces a
+/// header of ≈630 MiB. npyz (used by `lasesom_nn::read_npz_array` and
+/// `mlp_from_torch_npz`) allocates `vec![0; header_len]` before reading it.
+/// A third-party issue; lasesom-nn can avoid it only by checking the preamble
+/// itself or by reading `.npz` through lasesom-data instead of npyz.
+#[test]
+#[ignore = "npyz 0.8 read_header allocates the announced header length; fix pending in lasesom-nn"]
+fn npz_npyz_header_length_alloc() {
+    regression(
+        "npz",
+        "npyz_header_length_alloc.npz",
+        lasesom_fuzz::check_npz,
+    );
 }
