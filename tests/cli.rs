@@ -21,20 +21,32 @@ fn repo() -> PathBuf {
 fn run(mut c: Command) -> Output {
     let out = c.output().expect("spawn binary");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked at"), "binary panicked:\n{stderr}");
+    assert!(
+        !stderr.contains("panicked at"),
+        "binary panicked:\n{stderr}"
+    );
     out
 }
 
 fn ok(c: Command) -> Output {
     let o = run(c);
-    assert!(o.status.success(), "command failed:\nstdout: {}\nstderr: {}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "command failed:\nstdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     o
 }
 
 fn fails(c: Command, needles: &[&str]) -> String {
     let o = run(c);
     let stderr = String::from_utf8_lossy(&o.stderr).to_string();
-    assert!(!o.status.success(), "command should have failed:\nstdout: {}\nstderr: {stderr}", String::from_utf8_lossy(&o.stdout));
+    assert!(
+        !o.status.success(),
+        "command should have failed:\nstdout: {}\nstderr: {stderr}",
+        String::from_utf8_lossy(&o.stdout)
+    );
     for n in needles {
         assert!(stderr.contains(n), "stderr should mention {n:?}:\n{stderr}");
     }
@@ -42,7 +54,10 @@ fn fails(c: Command, needles: &[&str]) -> String {
 }
 
 fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+    serde_json::from_str(
+        &std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .unwrap()
 }
 
 /// A small simulated bar set (shared by the tests of this file).
@@ -52,7 +67,19 @@ fn small_sim() -> &'static Path {
         let dir = std::env::temp_dir().join(format!("lasesom-e2e-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let mut c = train_bin();
-        c.args(["simulate", "--set", "bar", "--bar-scale", "0.06", "--traj-frames", "120", "--seed", "5", "--out"]).arg(&dir);
+        c.args([
+            "simulate",
+            "--set",
+            "bar",
+            "--bar-scale",
+            "0.06",
+            "--traj-frames",
+            "120",
+            "--seed",
+            "5",
+            "--out",
+        ])
+        .arg(&dir);
         ok(c);
         dir
     })
@@ -64,9 +91,28 @@ fn simulate_is_deterministic_and_loadable() {
     let b = std::env::temp_dir().join(format!("lasesom-e2e-det-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&b);
     let mut c = train_bin();
-    c.args(["simulate", "--set", "bar", "--bar-scale", "0.06", "--traj-frames", "120", "--seed", "5", "--out"]).arg(&b);
+    c.args([
+        "simulate",
+        "--set",
+        "bar",
+        "--bar-scale",
+        "0.06",
+        "--traj-frames",
+        "120",
+        "--seed",
+        "5",
+        "--out",
+    ])
+    .arg(&b);
     ok(c);
-    for f in ["shapes.npy", "labels.npy", "traj_shapes.npy", "traj_labels.npy", "traj_episode.npy", "classes.txt"] {
+    for f in [
+        "shapes.npy",
+        "labels.npy",
+        "traj_shapes.npy",
+        "traj_labels.npy",
+        "traj_episode.npy",
+        "classes.txt",
+    ] {
         let x = std::fs::read(a.join("bar").join(f)).unwrap();
         let y = std::fs::read(b.join("bar").join(f)).unwrap();
         assert!(x == y, "{f} differs between two runs with the same seed");
@@ -76,7 +122,15 @@ fn simulate_is_deterministic_and_loadable() {
     assert_eq!(ds.markers_per_shape(), Some(8));
     // bar length ~0.5 m: consecutive markers ~ 0.5/7 apart
     let s = &ds.shapes[0];
-    let len: f64 = s.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2) + (w[1][2] - w[0][2]).powi(2)).sqrt()).sum();
+    let len: f64 = s
+        .windows(2)
+        .map(|w| {
+            ((w[1][0] - w[0][0]).powi(2)
+                + (w[1][1] - w[0][1]).powi(2)
+                + (w[1][2] - w[0][2]).powi(2))
+            .sqrt()
+        })
+        .sum();
     assert!(len > 0.3 && len < 0.6, "polyline length {len}");
     assert!(a.join("bar/contact_sheet.png").is_file());
     let sim = json(&a.join("bar/simulation.json"));
@@ -90,66 +144,168 @@ fn pca_and_marker_ae_train_and_plan() {
     let base = small_sim().join("runs");
     // PCA on Fourier coefficients with k by explained variance
     let mut c = train_bin();
-    c.arg("--data").arg(&data).args(["--model", "pca", "--latent", "auto:0.95", "--out"]).arg(base.join("pca"));
+    c.arg("--data")
+        .arg(&data)
+        .args(["--model", "pca", "--latent", "auto:0.95", "--out"])
+        .arg(base.join("pca"));
     ok(c);
     let rep = json(&base.join("pca/report.json"));
-    let evr: Vec<f64> = rep["explained_variance_ratio"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-    assert!(evr.iter().sum::<f64>() >= 0.95, "auto:0.95 must reach 95 %: {evr:?}");
-    assert!(evr.windows(2).all(|w| w[0] >= w[1]), "ratios sorted: {evr:?}");
+    let evr: Vec<f64> = rep["explained_variance_ratio"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(
+        evr.iter().sum::<f64>() >= 0.95,
+        "auto:0.95 must reach 95 %: {evr:?}"
+    );
+    assert!(
+        evr.windows(2).all(|w| w[0] >= w[1]),
+        "ratios sorted: {evr:?}"
+    );
     assert!(base.join("pca/model.json").is_file() && base.join("pca/latent.npy").is_file());
 
     // marker AE, a short run: validation loss must fall
     let mut c = train_bin();
-    c.arg("--data").arg(&data).args(["--model", "marker-ae", "--features", "markers", "--epochs", "40", "--seed", "1", "--out"]).arg(base.join("mae"));
+    c.arg("--data")
+        .arg(&data)
+        .args([
+            "--model",
+            "marker-ae",
+            "--features",
+            "markers",
+            "--epochs",
+            "40",
+            "--seed",
+            "1",
+            "--out",
+        ])
+        .arg(base.join("mae"));
     ok(c);
     let log = std::fs::read_to_string(base.join("mae/train_log.csv")).unwrap();
-    let vals: Vec<f64> = log.lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse().unwrap()).collect();
+    let vals: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
     assert_eq!(vals.len(), 40);
-    assert!(vals[39] < 0.7 * vals[0], "validation loss should fall by 30 %: first {} last {}", vals[0], vals[39]);
+    assert!(
+        vals[39] < 0.7 * vals[0],
+        "validation loss should fall by 30 %: first {} last {}",
+        vals[0],
+        vals[39]
+    );
     assert!(base.join("mae/loss_curves.png").is_file());
 
     // planning between a Line and an S shape
-    let labels = lasesom_data::npy::read_i64(&data.join("labels.npy")).unwrap().1;
+    let labels = lasesom_data::npy::read_i64(&data.join("labels.npy"))
+        .unwrap()
+        .1;
     let from = labels.iter().position(|&l| l == 0).unwrap();
     let to = labels.iter().position(|&l| l == 3).unwrap();
     let mut c = plan_bin();
-    c.args(["plan", "--model"]).arg(base.join("mae")).arg("--data").arg(&data).args(["--from", &from.to_string(), "--to", &to.to_string(), "--steps", "10", "--out"]).arg(base.join("plan"));
+    c.args(["plan", "--model"])
+        .arg(base.join("mae"))
+        .arg("--data")
+        .arg(&data)
+        .args([
+            "--from",
+            &from.to_string(),
+            "--to",
+            &to.to_string(),
+            "--steps",
+            "10",
+            "--out",
+        ])
+        .arg(base.join("plan"));
     ok(c);
     let p = json(&base.join("plan/plan.json"));
     let methods = p["report"]["methods"].as_array().unwrap();
-    let get = |name: &str| methods.iter().find(|m| m["method"] == name).unwrap_or_else(|| panic!("method {name}"));
+    let get = |name: &str| {
+        methods
+            .iter()
+            .find(|m| m["method"] == name)
+            .unwrap_or_else(|| panic!("method {name}"))
+    };
     let (g, l) = (get("geodesic"), get("linear"));
-    assert!(g["manifold_length"].as_f64().unwrap() <= l["manifold_length"].as_f64().unwrap() * (1.0 + 1e-9));
+    assert!(
+        g["manifold_length"].as_f64().unwrap()
+            <= l["manifold_length"].as_f64().unwrap() * (1.0 + 1e-9)
+    );
     // every path starts and ends at the encoded endpoints
     let latent = lasesom_data::npy::read_f64(&base.join("plan/geodesic_codes.npy")).unwrap();
     let k = latent.shape[1];
-    let start: Vec<f64> = p["report"]["start"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let start: Vec<f64> = p["report"]["start"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
     assert_eq!(&latent.data[..k], &start[..]);
     assert!(base.join("plan/plan_shapes.png").is_file());
 
     // determinism of plan.json
     let mut c = plan_bin();
-    c.args(["plan", "--model"]).arg(base.join("mae")).arg("--data").arg(&data).args(["--from", &from.to_string(), "--to", &to.to_string(), "--steps", "10", "--out"]).arg(base.join("plan2"));
+    c.args(["plan", "--model"])
+        .arg(base.join("mae"))
+        .arg("--data")
+        .arg(&data)
+        .args([
+            "--from",
+            &from.to_string(),
+            "--to",
+            &to.to_string(),
+            "--steps",
+            "10",
+            "--out",
+        ])
+        .arg(base.join("plan2"));
     ok(c);
-    assert_eq!(std::fs::read(base.join("plan/geodesic_codes.npy")).unwrap(), std::fs::read(base.join("plan2/geodesic_codes.npy")).unwrap());
+    assert_eq!(
+        std::fs::read(base.join("plan/geodesic_codes.npy")).unwrap(),
+        std::fs::read(base.join("plan2/geodesic_codes.npy")).unwrap()
+    );
 
     // bad inputs: index out of range, start == target, data of the wrong kind
     let mut c = plan_bin();
-    c.args(["plan", "--model"]).arg(base.join("mae")).arg("--data").arg(&data).args(["--from", "0", "--to", "999999", "--out"]).arg(base.join("bad"));
+    c.args(["plan", "--model"])
+        .arg(base.join("mae"))
+        .arg("--data")
+        .arg(&data)
+        .args(["--from", "0", "--to", "999999", "--out"])
+        .arg(base.join("bad"));
     fails(c, &["999999", "out of range"]);
     let mut c = plan_bin();
-    c.args(["plan", "--model"]).arg(base.join("mae")).arg("--data").arg(&data).args(["--from", "3", "--to", "3", "--out"]).arg(base.join("bad"));
+    c.args(["plan", "--model"])
+        .arg(base.join("mae"))
+        .arg("--data")
+        .arg(&data)
+        .args(["--from", "3", "--to", "3", "--out"])
+        .arg(base.join("bad"));
     fails(c, &["same latent code"]);
 
     // classification and trace run and report values
     let mut c = plan_bin();
-    c.args(["classify", "--model"]).arg(base.join("pca")).arg("--data").arg(&data).args(["--k-values", "1..15", "--out"]).arg(base.join("cls"));
+    c.args(["classify", "--model"])
+        .arg(base.join("pca"))
+        .arg("--data")
+        .arg(&data)
+        .args(["--k-values", "1..15", "--out"])
+        .arg(base.join("cls"));
     ok(c);
     let cls = json(&base.join("cls/classify.json"));
-    let acc = cls["comparison"]["latent"]["best_accuracy"].as_f64().unwrap();
+    let acc = cls["comparison"]["latent"]["best_accuracy"]
+        .as_f64()
+        .unwrap();
     assert!(acc > 0.5, "7 classes: chance is 0.14, got {acc}");
     let mut c = plan_bin();
-    c.args(["trace", "--model"]).arg(base.join("pca")).arg("--data").arg(&data).args(["--out"]).arg(base.join("trace"));
+    c.args(["trace", "--model"])
+        .arg(base.join("pca"))
+        .arg("--data")
+        .arg(&data)
+        .args(["--out"])
+        .arg(base.join("trace"));
     ok(c);
     let t = json(&base.join("trace/trace.json"));
     assert_eq!(t["frames"].as_u64().unwrap(), 120);
@@ -160,18 +316,35 @@ fn bad_arguments_give_clear_errors() {
     let dir = std::env::temp_dir().join(format!("lasesom-e2e-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let mut c = train_bin();
-    c.args(["--data", "/nonexistent/lasesom", "--out"]).arg(dir.join("o"));
+    c.args(["--data", "/nonexistent/lasesom", "--out"])
+        .arg(dir.join("o"));
     fails(c, &["/nonexistent/lasesom"]);
     let file = dir.join("a_file");
     std::fs::write(&file, b"x").unwrap();
     let mut c = train_bin();
-    c.arg("--data").arg(small_sim().join("bar")).arg("--out").arg(&file);
+    c.arg("--data")
+        .arg(small_sim().join("bar"))
+        .arg("--out")
+        .arg(&file);
     fails(c, &["a_file", "not a folder"]);
     let mut c = train_bin();
-    c.arg("--data").arg(small_sim().join("bar")).args(["--model", "marker-ae", "--latent", "auto:0.9", "--out"]).arg(dir.join("o"));
+    c.arg("--data")
+        .arg(small_sim().join("bar"))
+        .args(["--model", "marker-ae", "--latent", "auto:0.9", "--out"])
+        .arg(dir.join("o"));
     fails(c, &["auto:F"]);
     let mut c = plan_bin();
-    c.args(["plan", "--model", "/nonexistent/model", "--from", "0", "--to", "1", "--out"]).arg(dir.join("o"));
+    c.args([
+        "plan",
+        "--model",
+        "/nonexistent/model",
+        "--from",
+        "0",
+        "--to",
+        "1",
+        "--out",
+    ])
+    .arg(dir.join("o"));
     fails(c, &["/nonexistent/model"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -182,22 +355,44 @@ fn demo_quick_on_bundled_data() {
     let out = std::env::temp_dir().join(format!("lasesom-e2e-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let mut c = train_bin();
-    c.args(["demo", "--quick", "--out"]).arg(&out).arg("--datasets").arg(repo().join("datasets"));
+    c.args(["demo", "--quick", "--out"])
+        .arg(&out)
+        .arg("--datasets")
+        .arg(repo().join("datasets"));
     ok(c);
     let s = json(&out.join("summary.json"));
-    assert!(s["pca_evr_first4"].as_f64().unwrap() > 0.9, "first 4 PCA components: {}", s["pca_evr_first4"]);
+    assert!(
+        s["pca_evr_first4"].as_f64().unwrap() > 0.9,
+        "first 4 PCA components: {}",
+        s["pca_evr_first4"]
+    );
     for k in s["knn"].as_array().unwrap() {
         let a = k["latent_best_accuracy"].as_f64().unwrap();
-        assert!(a > 0.5, "{}: kNN accuracy {a} should be well above chance", k["model"]);
+        assert!(
+            a > 0.5,
+            "{}: kNN accuracy {a} should be well above chance",
+            k["model"]
+        );
     }
     for p in s["pairs"].as_array().unwrap() {
-        assert_eq!(p["geodesic_not_longer"], p["pairs"], "geodesic ≤ linear for every pair ({})", p["model"]);
+        assert_eq!(
+            p["geodesic_not_longer"], p["pairs"],
+            "geodesic ≤ linear for every pair ({})",
+            p["model"]
+        );
     }
     for p in s["plans"].as_array().unwrap() {
         assert_eq!(p["geodesic_not_longer_than_linear"], true, "{}", p["name"]);
     }
     let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
-    for fig in ["fig6_semantic_pca.png", "fig7a_fourier_r2.png", "fig7d_knn_accuracy_pca.png", "fig11a_trace_marker-ae.png", "fig12_plan_bar_marker_ae.png", "fig13_plan_sheet_pointnet_ae.png"] {
+    for fig in [
+        "fig6_semantic_pca.png",
+        "fig7a_fourier_r2.png",
+        "fig7d_knn_accuracy_pca.png",
+        "fig11a_trace_marker-ae.png",
+        "fig12_plan_bar_marker_ae.png",
+        "fig13_plan_sheet_pointnet_ae.png",
+    ] {
         assert!(report.contains(fig), "REPORT.md should show {fig}");
         assert!(out.join(fig).is_file(), "{fig} missing");
     }

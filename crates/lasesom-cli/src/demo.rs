@@ -64,9 +64,35 @@ impl DemoConfig {
     /// The full or the quick demo.
     pub fn new(out: PathBuf, datasets: PathBuf, quick: bool, seed: u64) -> Self {
         if quick {
-            Self { out, datasets, quick, seed, bar_limit: Some(2000), sheet_per_class: Some(20), marker_epochs: 120, pointnet_epochs: 12, harmonics: 3, max_harmonics: 6, pairs: 30, steps: 12 }
+            Self {
+                out,
+                datasets,
+                quick,
+                seed,
+                bar_limit: Some(2000),
+                sheet_per_class: Some(20),
+                marker_epochs: 120,
+                pointnet_epochs: 12,
+                harmonics: 3,
+                max_harmonics: 6,
+                pairs: 30,
+                steps: 12,
+            }
         } else {
-            Self { out, datasets, quick, seed, bar_limit: None, sheet_per_class: None, marker_epochs: 300, pointnet_epochs: 100, harmonics: 3, max_harmonics: 8, pairs: 100, steps: 20 }
+            Self {
+                out,
+                datasets,
+                quick,
+                seed,
+                bar_limit: None,
+                sheet_per_class: None,
+                marker_epochs: 300,
+                pointnet_epochs: 100,
+                harmonics: 3,
+                max_harmonics: 8,
+                pairs: 100,
+                steps: 20,
+            }
         }
     }
 }
@@ -151,7 +177,11 @@ struct PairStats {
     failures: usize,
 }
 
-fn stage<T>(stages: &mut Vec<Stage>, name: &'static str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+fn stage<T>(
+    stages: &mut Vec<Stage>,
+    name: &'static str,
+    f: impl FnOnce() -> Result<T>,
+) -> Result<T> {
     eprintln!("── {name}");
     let t0 = Instant::now();
     let r = f().with_context(|| format!("demo stage `{name}`"))?;
@@ -172,7 +202,9 @@ fn subsample(ds: &Dataset, limit: usize) -> Dataset {
 }
 
 fn per_class(ds: &Dataset, per: usize) -> Dataset {
-    let Some(labels) = &ds.labels else { return subsample(ds, per) };
+    let Some(labels) = &ds.labels else {
+        return subsample(ds, per);
+    };
     let mut count = vec![0usize; ds.num_classes().unwrap_or(1)];
     let keep: Vec<usize> = (0..ds.len())
         .filter(|&i| {
@@ -187,19 +219,34 @@ fn per_class(ds: &Dataset, per: usize) -> Dataset {
 fn select(ds: &Dataset, keep: &[usize]) -> Dataset {
     let mut out = ds.clone();
     out.shapes = keep.iter().map(|&i| ds.shapes[i].clone()).collect();
-    out.labels = ds.labels.as_ref().map(|l| keep.iter().map(|&i| l[i]).collect());
-    out.frame_names = ds.frame_names.as_ref().map(|f| keep.iter().map(|&i| f[i].clone()).collect());
+    out.labels = ds
+        .labels
+        .as_ref()
+        .map(|l| keep.iter().map(|&i| l[i]).collect());
+    out.frame_names = ds
+        .frame_names
+        .as_ref()
+        .map(|f| keep.iter().map(|&i| f[i].clone()).collect());
     out
 }
 
 fn load_or_simulate(cfg: &DemoConfig, name: &str) -> Result<Dataset> {
     let dir = cfg.datasets.join(name);
     if dir.is_dir() {
-        return Dataset::load(&dir).with_context(|| format!("cannot load bundled data set {}", dir.display()));
+        return Dataset::load(&dir)
+            .with_context(|| format!("cannot load bundled data set {}", dir.display()));
     }
     let gen = cfg.out.join("data");
-    eprintln!("   {} is missing: simulating it into {}", dir.display(), gen.display());
-    let set = if name == "bar" { SimSet::Bar } else { SimSet::Sheet };
+    eprintln!(
+        "   {} is missing: simulating it into {}",
+        dir.display(),
+        gen.display()
+    );
+    let set = if name == "bar" {
+        SimSet::Bar
+    } else {
+        SimSet::Sheet
+    };
     let sim = SimulateConfig {
         set,
         out: gen.clone(),
@@ -210,19 +257,35 @@ fn load_or_simulate(cfg: &DemoConfig, name: &str) -> Result<Dataset> {
         force: true,
     };
     simulate::run(&sim)?;
-    Dataset::load(&gen.join(name)).with_context(|| format!("cannot load simulated data set {}", gen.join(name).display()))
+    Dataset::load(&gen.join(name)).with_context(|| {
+        format!(
+            "cannot load simulated data set {}",
+            gen.join(name).display()
+        )
+    })
 }
 
-fn train_model(cfg: TrainConfig, data: &Dataset, out: &Path, stop: &AtomicBool) -> Result<TrainReport> {
+fn train_model(
+    cfg: TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    stop: &AtomicBool,
+) -> Result<TrainReport> {
     let r = crate::train::train_with_progress(&cfg, data, out, stop)?;
     if r.interrupted {
-        bail!("interrupted: the checkpoint in {} can be resumed with --resume", out.display());
+        bail!(
+            "interrupted: the checkpoint in {} can be resumed with --resume",
+            out.display()
+        );
     }
     Ok(r)
 }
 
 fn class_name(ds: &Dataset, c: usize) -> String {
-    ds.classes.as_ref().and_then(|names| names.get(c)).map_or_else(|| c.to_string(), Clone::clone)
+    ds.classes
+        .as_ref()
+        .and_then(|names| names.get(c))
+        .map_or_else(|| c.to_string(), Clone::clone)
 }
 
 /// The sample of class `c` nearest its class-mean code.
@@ -240,30 +303,74 @@ fn class_representative(l: &Loaded, c: usize) -> Option<usize> {
         }
     }
     idx.into_iter().min_by(|&a, &b| {
-        let d = |i: usize| l.codes.row(i).iter().zip(&mean).map(|(x, y)| (x - y) * (x - y)).sum::<f64>();
+        let d = |i: usize| {
+            l.codes
+                .row(i)
+                .iter()
+                .zip(&mean)
+                .map(|(x, y)| (x - y) * (x - y))
+                .sum::<f64>()
+        };
         d(a).total_cmp(&d(b))
     })
 }
 
 fn bar_length(row: &[f64]) -> f64 {
-    row.chunks_exact(3).collect::<Vec<_>>().windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2) + (w[1][2] - w[0][2]).powi(2)).sqrt()).sum()
+    row.chunks_exact(3)
+        .collect::<Vec<_>>()
+        .windows(2)
+        .map(|w| {
+            ((w[1][0] - w[0][0]).powi(2)
+                + (w[1][1] - w[0][1]).powi(2)
+                + (w[1][2] - w[0][2]).powi(2))
+            .sqrt()
+        })
+        .sum()
 }
 
 /// Largest relative bar-length change along a decoded path, relative to its first shape.
 fn max_length_drift(dec: &dyn Decoder, path: &Mat) -> f64 {
     let x = dec.decode(path);
     let l0 = bar_length(x.row(0));
-    (0..x.rows).map(|i| (bar_length(x.row(i)) / l0 - 1.0).abs()).fold(0.0, f64::max)
+    (0..x.rows)
+        .map(|i| (bar_length(x.row(i)) / l0 - 1.0).abs())
+        .fold(0.0, f64::max)
 }
 
-fn pair_stats(name: &str, l: &Loaded, count: usize, steps: usize, seed: u64, markers: bool) -> Result<PairStats> {
+fn pair_stats(
+    name: &str,
+    l: &Loaded,
+    count: usize,
+    steps: usize,
+    seed: u64,
+    markers: bool,
+) -> Result<PairStats> {
     let pairs = random_pairs(l.codes.rows, count, seed)?;
-    let problems: Vec<GeodesicProblem> = pairs.iter().map(|&(a, b)| GeodesicProblem { start: l.codes.row(a).to_vec(), end: l.codes.row(b).to_vec(), init: Init::Linear }).collect();
-    let gcfg = GeodesicConfig { n_interior: steps - 1, ..GeodesicConfig::default() };
+    let problems: Vec<GeodesicProblem> = pairs
+        .iter()
+        .map(|&(a, b)| GeodesicProblem {
+            start: l.codes.row(a).to_vec(),
+            end: l.codes.row(b).to_vec(),
+            init: Init::Linear,
+        })
+        .collect();
+    let gcfg = GeodesicConfig {
+        n_interior: steps - 1,
+        ..GeodesicConfig::default()
+    };
     let pb = crate::progress::bar(problems.len() as u64, "geodesics");
     let res = solve_geodesics(&l.model, &problems, &gcfg);
     pb.finish_and_clear();
-    let mut st = PairStats { model: name.into(), pairs: problems.len(), geodesic_not_longer: 0, mean_length_ratio: 0.0, max_length_ratio: 0.0, drift_geodesic_below_linear: markers.then_some(0), mean_iterations: 0.0, failures: 0 };
+    let mut st = PairStats {
+        model: name.into(),
+        pairs: problems.len(),
+        geodesic_not_longer: 0,
+        mean_length_ratio: 0.0,
+        max_length_ratio: 0.0,
+        drift_geodesic_below_linear: markers.then_some(0),
+        mean_iterations: 0.0,
+        failures: 0,
+    };
     let mut ok = 0usize;
     for (r, p) in res.iter().zip(&problems) {
         let Ok(g) = r else {
@@ -298,11 +405,26 @@ fn plan_connected(l: &Loaded, job: &PlanJob, out: &Path) -> Result<(PlanReport, 
     match plan::plan_loaded(l, &job.from, &job.to, &job.config, out, job) {
         Ok(r) => Ok((r, job.config.k)),
         Err(e) => match e.downcast_ref::<lasesom_planning::PlanningError>() {
-            Some(lasesom_planning::PlanningError::Disconnected { connecting_k: Some(k), .. }) => {
-                eprintln!("   k = {} leaves start and target disconnected; replanning with k = {k}", job.config.k);
-                let cfg = PlanConfig { k: *k, ..job.config.clone() };
-                let job = PlanJob { config: cfg.clone(), ..job.clone() };
-                Ok((plan::plan_loaded(l, &job.from, &job.to, &cfg, out, &job)?, *k))
+            Some(lasesom_planning::PlanningError::Disconnected {
+                connecting_k: Some(k),
+                ..
+            }) => {
+                eprintln!(
+                    "   k = {} leaves start and target disconnected; replanning with k = {k}",
+                    job.config.k
+                );
+                let cfg = PlanConfig {
+                    k: *k,
+                    ..job.config.clone()
+                };
+                let job = PlanJob {
+                    config: cfg.clone(),
+                    ..job.clone()
+                };
+                Ok((
+                    plan::plan_loaded(l, &job.from, &job.to, &cfg, out, &job)?,
+                    *k,
+                ))
             }
             _ => Err(e),
         },
@@ -326,8 +448,16 @@ fn plan_row(name: &str, l: &Loaded, from: usize, to: usize, r: &PlanReport, k: u
             .iter()
             .map(|m| {
                 let f = match &m.feasibility {
-                    lasesom_planning::Feasibility::Bar(b) => format!("bar length change max {:.2} % / mean {:.2} %", 100.0 * b.length_change_max, 100.0 * b.length_change_mean),
-                    lasesom_planning::Feasibility::Cloud(c) => format!("extent change max {:.2} %, area change max {:.2} %", 100.0 * c.extent_change_max, 100.0 * c.area_change_max),
+                    lasesom_planning::Feasibility::Bar(b) => format!(
+                        "bar length change max {:.2} % / mean {:.2} %",
+                        100.0 * b.length_change_max,
+                        100.0 * b.length_change_mean
+                    ),
+                    lasesom_planning::Feasibility::Cloud(c) => format!(
+                        "extent change max {:.2} %, area change max {:.2} %",
+                        100.0 * c.extent_change_max,
+                        100.0 * c.area_change_max
+                    ),
                 };
                 (m.method.clone(), m.manifold_length, m.energy, m.max_step, f)
             })
@@ -346,7 +476,11 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
     let out = prepare_out_dir(&cfg.out)?;
     write_json(&out.join("demo_config.json"), cfg)?;
     let mut stages = Vec::new();
-    let mut s = Summary { seed: cfg.seed, quick: cfg.quick, ..Summary::default() };
+    let mut s = Summary {
+        seed: cfg.seed,
+        quick: cfg.quick,
+        ..Summary::default()
+    };
 
     // 1. data
     let (bar, sheet) = stage(&mut stages, "data", || {
@@ -370,26 +504,64 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
     let sheet_dir = out.join("data_sheet");
     for (ds, dir) in [(&bar, &bar_dir), (&sheet, &sheet_dir)] {
         if dir.exists() {
-            std::fs::remove_dir_all(dir).with_context(|| format!("cannot replace {}", dir.display()))?;
+            std::fs::remove_dir_all(dir)
+                .with_context(|| format!("cannot replace {}", dir.display()))?;
         }
-        ds.save(dir).with_context(|| format!("writing {}", dir.display()))?;
+        ds.save(dir)
+            .with_context(|| format!("writing {}", dir.display()))?;
     }
     let bar = Dataset::load(&bar_dir)?;
     let sheet = Dataset::load(&sheet_dir)?;
-    let labels = bar.labels.clone().context("the bar data set has no labels")?;
+    let labels = bar
+        .labels
+        .clone()
+        .context("the bar data set has no labels")?;
 
     // 2. Fourier R² per class (Fig. 7a)
     stage(&mut stages, "fourier-r2", || {
         let harmonics: Vec<usize> = (1..=cfg.max_harmonics).collect();
-        let curves = lasesom_features::r2::r2_curves(&FourierConfig::new(1), &harmonics, &bar.shapes, &labels, None)?;
+        let curves = lasesom_features::r2::r2_curves(
+            &FourierConfig::new(1),
+            &harmonics,
+            &bar.shapes,
+            &labels,
+            None,
+        )?;
         let mut series = Vec::new();
         for c in &curves {
             let name = class_name(&bar, c.class);
-            series.push(lasesom_viz::Series { name: format!("{name} (fit)"), points: c.harmonics.iter().zip(&c.r2_fit).map(|(&n, &r)| (n as f64, r)).collect() });
-            series.push(lasesom_viz::Series { name: format!("{name} (held-out marker)"), points: c.harmonics.iter().zip(&c.r2_holdout).map(|(&n, &r)| (n as f64, r)).collect() });
-            s.r2.push(R2Row { class: name, harmonics: c.harmonics.clone(), r2_fit: c.r2_fit.clone(), r2_holdout: c.r2_holdout.clone() });
+            series.push(lasesom_viz::Series {
+                name: format!("{name} (fit)"),
+                points: c
+                    .harmonics
+                    .iter()
+                    .zip(&c.r2_fit)
+                    .map(|(&n, &r)| (n as f64, r))
+                    .collect(),
+            });
+            series.push(lasesom_viz::Series {
+                name: format!("{name} (held-out marker)"),
+                points: c
+                    .harmonics
+                    .iter()
+                    .zip(&c.r2_holdout)
+                    .map(|(&n, &r)| (n as f64, r))
+                    .collect(),
+            });
+            s.r2.push(R2Row {
+                class: name,
+                harmonics: c.harmonics.clone(),
+                r2_fit: c.r2_fit.clone(),
+                r2_holdout: c.r2_holdout.clone(),
+            });
         }
-        let lo = s.r2.iter().flat_map(|r| r.r2_holdout.iter().chain(&r.r2_fit)).copied().filter(|v| v.is_finite()).fold(1.0, f64::min).max(0.0);
+        let lo =
+            s.r2.iter()
+                .flat_map(|r| r.r2_holdout.iter().chain(&r.r2_fit))
+                .copied()
+                .filter(|v| v.is_finite())
+                .fold(1.0, f64::min)
+                .max(0.0);
         lasesom_viz::line_chart(
             out.join("fig7a_fourier_r2.png"),
             &lasesom_viz::LineChart {
@@ -408,28 +580,58 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
     // 3. PCA on Fourier coefficients
     let pca_dir = out.join("models/pca");
     stage(&mut stages, "pca", || {
-        let tc = TrainConfig { model: ModelKind::Pca, features: FeatureKind::Fourier, harmonics: cfg.harmonics, latent: Some(LatentSize::Auto(0.95)), ..TrainConfig::default() };
+        let tc = TrainConfig {
+            model: ModelKind::Pca,
+            features: FeatureKind::Fourier,
+            harmonics: cfg.harmonics,
+            latent: Some(LatentSize::Auto(0.95)),
+            ..TrainConfig::default()
+        };
         let r = train_model(tc, &bar, &pca_dir, &stop)?;
         s.pca_k95 = r.latent_dim;
         // the whole spectrum for the figure and the k = 4 claim
-        let feats = lasesom_models::FeatureSpec::fit_fourier(&bar.shapes, FourierConfig::new(cfg.harmonics))?.extract(&bar.shapes)?;
-        let full = lasesom_models::Pca::fit(&feats, &lasesom_models::PcaConfig { latent: LatentSize::Fixed(feats.cols.min(12)), ..lasesom_models::PcaConfig::default() })?;
+        let feats = lasesom_models::FeatureSpec::fit_fourier(
+            &bar.shapes,
+            FourierConfig::new(cfg.harmonics),
+        )?
+        .extract(&bar.shapes)?;
+        let full = lasesom_models::Pca::fit(
+            &feats,
+            &lasesom_models::PcaConfig {
+                latent: LatentSize::Fixed(feats.cols.min(12)),
+                ..lasesom_models::PcaConfig::default()
+            },
+        )?;
         s.pca_evr = full.explained_variance_ratio.clone();
         s.pca_evr_first4 = s.pca_evr.iter().take(4).sum();
         let mut cum = 0.0;
-        let pts: Vec<(f64, f64)> = s.pca_evr.iter().enumerate().map(|(i, v)| {
-            cum += v;
-            ((i + 1) as f64, cum)
-        }).collect();
+        let pts: Vec<(f64, f64)> = s
+            .pca_evr
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                cum += v;
+                ((i + 1) as f64, cum)
+            })
+            .collect();
         lasesom_viz::line_chart(
             out.join("pca_explained_variance.png"),
             &lasesom_viz::LineChart {
-                title: format!("PCA on Fourier coefficients (N = {}): cumulative explained variance", cfg.harmonics),
+                title: format!(
+                    "PCA on Fourier coefficients (N = {}): cumulative explained variance",
+                    cfg.harmonics
+                ),
                 x_label: "components k".into(),
                 y_label: "explained variance".into(),
                 series: vec![
-                    lasesom_viz::Series { name: "cumulative".into(), points: pts },
-                    lasesom_viz::Series { name: "95 %".into(), points: vec![(1.0, 0.95), (s.pca_evr.len() as f64, 0.95)] },
+                    lasesom_viz::Series {
+                        name: "cumulative".into(),
+                        points: pts,
+                    },
+                    lasesom_viz::Series {
+                        name: "95 %".into(),
+                        points: vec![(1.0, 0.95), (s.pca_evr.len() as f64, 0.95)],
+                    },
                 ],
                 y_range: Some((0.0, 1.0)),
                 log_y: false,
@@ -443,13 +645,22 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
     let mae_dir = out.join("models/marker-ae");
     let pn_dir = out.join("models/pointnet-ae");
     stage(&mut stages, "marker-ae", || {
-        let mut tc = TrainConfig { model: ModelKind::MarkerAe, features: FeatureKind::Markers, latent: Some(LatentSize::Fixed(4)), ..TrainConfig::default() };
+        let mut tc = TrainConfig {
+            model: ModelKind::MarkerAe,
+            features: FeatureKind::Markers,
+            latent: Some(LatentSize::Fixed(4)),
+            ..TrainConfig::default()
+        };
         tc.optim.epochs = cfg.marker_epochs;
         tc.optim.batch = 64;
         tc.optim.lr = 5e-3;
         tc.optim.seed = cfg.seed;
         let r = train_model(tc, &bar, &mae_dir, &stop)?;
-        std::fs::copy(mae_dir.join("loss_curves.png"), out.join("fig7b_marker_ae_loss.png")).context("copying the marker AE loss curve")?;
+        std::fs::copy(
+            mae_dir.join("loss_curves.png"),
+            out.join("fig7b_marker_ae_loss.png"),
+        )
+        .context("copying the marker AE loss curve")?;
         s.marker_ae = Some(r);
         Ok(())
     })?;
@@ -457,13 +668,20 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
         bail!("interrupted");
     }
     stage(&mut stages, "pointnet-ae", || {
-        let mut tc = TrainConfig { model: ModelKind::PointnetAe, ..TrainConfig::default() };
+        let mut tc = TrainConfig {
+            model: ModelKind::PointnetAe,
+            ..TrainConfig::default()
+        };
         tc.optim.epochs = cfg.pointnet_epochs;
         tc.optim.batch = 32;
         tc.optim.lr = 1e-3;
         tc.optim.seed = cfg.seed;
         let r = train_model(tc, &sheet, &pn_dir, &stop)?;
-        std::fs::copy(pn_dir.join("loss_curves.png"), out.join("fig7c_pointnet_ae_loss.png")).context("copying the PointNet AE loss curve")?;
+        std::fs::copy(
+            pn_dir.join("loss_curves.png"),
+            out.join("fig7c_pointnet_ae_loss.png"),
+        )
+        .context("copying the PointNet AE loss curve")?;
         s.pointnet_ae = Some(r);
         Ok(())
     })?;
@@ -471,34 +689,75 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
     let l_pca = plan::load(&pca_dir, &bar_dir)?;
     let l_mae = plan::load(&mae_dir, &bar_dir)?;
     let l_pn = plan::load(&pn_dir, &sheet_dir)?;
-    let named: [(&str, &Loaded); 3] = [("pca", &l_pca), ("marker-ae", &l_mae), ("pointnet-ae", &l_pn)];
+    let named: [(&str, &Loaded); 3] = [
+        ("pca", &l_pca),
+        ("marker-ae", &l_mae),
+        ("pointnet-ae", &l_pn),
+    ];
 
     // 5. kNN CV (Fig. 7d)
     stage(&mut stages, "knn-cv", || {
         for (name, l) in named {
-            let job = ClassifyJob { model: l.model_dir.clone(), data: l.data.dir.clone(), folds: 5, k_values: (1..=30).collect(), seed: cfg.seed, out: out.join(format!("classify_{name}")) };
+            let job = ClassifyJob {
+                model: l.model_dir.clone(),
+                data: l.data.dir.clone(),
+                folds: 5,
+                k_values: (1..=30).collect(),
+                seed: cfg.seed,
+                out: out.join(format!("classify_{name}")),
+            };
             let d = prepare_out_dir(&job.out)?;
             let c = plan::classify_loaded(l, &job, &d)?;
-            let k12 = c.latent.k_values.iter().position(|&k| k == 12).map(|i| c.latent.mean[i]);
+            let k12 = c
+                .latent
+                .k_values
+                .iter()
+                .position(|&k| k == 12)
+                .map(|i| c.latent.mean[i]);
             let fs = match &l.model.meta().features {
                 lasesom_models::FeatureSpec::Fourier { .. } => "Fourier coefficients",
                 lasesom_models::FeatureSpec::Markers { .. } => "marker coordinates",
                 lasesom_models::FeatureSpec::Cloud { .. } => "FPS cloud coordinates",
             };
-            s.knn.push(KnnRow { model: name.into(), feature_space: fs.into(), feature_best_k: c.feature.best_k, feature_best_accuracy: c.feature.best_accuracy, latent_best_k: c.latent.best_k, latent_best_accuracy: c.latent.best_accuracy, latent_accuracy_k12: k12 });
+            s.knn.push(KnnRow {
+                model: name.into(),
+                feature_space: fs.into(),
+                feature_best_k: c.feature.best_k,
+                feature_best_accuracy: c.feature.best_accuracy,
+                latent_best_k: c.latent.best_k,
+                latent_best_accuracy: c.latent.best_accuracy,
+                latent_accuracy_k12: k12,
+            });
         }
-        std::fs::copy(out.join("classify_pca/knn_accuracy.png"), out.join("fig7d_knn_accuracy_pca.png"))?;
-        std::fs::copy(out.join("classify_marker-ae/knn_accuracy.png"), out.join("fig7d_knn_accuracy_marker_ae.png"))?;
+        std::fs::copy(
+            out.join("classify_pca/knn_accuracy.png"),
+            out.join("fig7d_knn_accuracy_pca.png"),
+        )?;
+        std::fs::copy(
+            out.join("classify_marker-ae/knn_accuracy.png"),
+            out.join("fig7d_knn_accuracy_marker_ae.png"),
+        )?;
         Ok(())
     })?;
 
     // 6. semantic feature analysis (Fig. 6)
     stage(&mut stages, "semantic", || {
         for (name, l) in named {
-            let job = SemanticJob { model: l.model_dir.clone(), data: l.data.dir.clone(), from: None, delta: None, steps: if cfg.quick { 4 } else { 6 }, out: out.join(format!("semantic_{name}")), seed: cfg.seed };
+            let job = SemanticJob {
+                model: l.model_dir.clone(),
+                data: l.data.dir.clone(),
+                from: None,
+                delta: None,
+                steps: if cfg.quick { 4 } else { 6 },
+                out: out.join(format!("semantic_{name}")),
+                seed: cfg.seed,
+            };
             let d = prepare_out_dir(&job.out)?;
             plan::semantic_loaded(l, &job, &d)?;
-            std::fs::copy(d.join("semantic.png"), out.join(format!("fig6_semantic_{name}.png")))?;
+            std::fs::copy(
+                d.join("semantic.png"),
+                out.join(format!("fig6_semantic_{name}.png")),
+            )?;
         }
         Ok(())
     })?;
@@ -509,27 +768,60 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
             if l.data.trajectory.is_none() {
                 continue;
             }
-            let job = TraceJob { model: l.model_dir.clone(), data: l.data.dir.clone(), k: 12, out: out.join(format!("trace_{name}")) };
+            let job = TraceJob {
+                model: l.model_dir.clone(),
+                data: l.data.dir.clone(),
+                k: 12,
+                out: out.join(format!("trace_{name}")),
+            };
             let d = prepare_out_dir(&job.out)?;
             let r = plan::trace_loaded(l, &job, &d)?;
-            std::fs::copy(d.join("trace.png"), out.join(format!("fig11a_trace_{name}.png")))?;
-            s.trace.push(TraceRow { model: name.into(), frames: r.classes.len(), segments: r.segments.len(), agreement: r.agreement.as_ref().map(|a| a.accuracy) });
+            std::fs::copy(
+                d.join("trace.png"),
+                out.join(format!("fig11a_trace_{name}.png")),
+            )?;
+            s.trace.push(TraceRow {
+                model: name.into(),
+                frames: r.classes.len(),
+                segments: r.segments.len(),
+                agreement: r.agreement.as_ref().map(|a| a.accuracy),
+            });
         }
         Ok(())
     })?;
 
     // 8. planning (Figs. 12, 13) and random-pair statistics
     stage(&mut stages, "planning", || {
-        let pc = PlanConfig { steps: cfg.steps, k: 12, seed: cfg.seed, ..PlanConfig::default() };
+        let pc = PlanConfig {
+            steps: cfg.steps,
+            k: 12,
+            seed: cfg.seed,
+            ..PlanConfig::default()
+        };
         let bar_pair = |l: &Loaded| -> Result<(usize, usize)> {
             let line = class_representative(l, 0).context("no Line shape in the bar data")?;
-            let s_cls = l.data.classes.as_ref().and_then(|c| c.iter().position(|n| n.starts_with("S "))).unwrap_or(3);
+            let s_cls = l
+                .data
+                .classes
+                .as_ref()
+                .and_then(|c| c.iter().position(|n| n.starts_with("S ")))
+                .unwrap_or(3);
             let s_shape = class_representative(l, s_cls).context("no S shape in the bar data")?;
             Ok((line, s_shape))
         };
-        for (name, l, fig) in [("bar_marker-ae", &l_mae, "fig12_plan_bar_marker_ae.png"), ("bar_pca", &l_pca, "fig12_plan_bar_pca.png")] {
+        for (name, l, fig) in [
+            ("bar_marker-ae", &l_mae, "fig12_plan_bar_marker_ae.png"),
+            ("bar_pca", &l_pca, "fig12_plan_bar_pca.png"),
+        ] {
             let (a, b) = bar_pair(l)?;
-            let job = PlanJob { model: l.model_dir.clone(), data: l.data.dir.clone(), from: a.to_string(), to: b.to_string(), out: out.join(format!("plan_{name}")), config: pc.clone() };
+            let job = PlanJob {
+                model: l.model_dir.clone(),
+                data: l.data.dir.clone(),
+                from: a.to_string(),
+                to: b.to_string(),
+                out: out.join(format!("plan_{name}")),
+                config: pc.clone(),
+            };
             let d = prepare_out_dir(&job.out)?;
             let (r, k) = plan_connected(l, &job, &d)?;
             std::fs::copy(d.join("plan_shapes.png"), out.join(fig))?;
@@ -539,20 +831,52 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
             let l = &l_pn;
             let n_cls = l.data.num_classes().unwrap_or(1);
             let a = class_representative(l, 0).unwrap_or(0);
-            let target_cls = l.data.classes.as_ref().and_then(|c| c.iter().position(|n| n.starts_with("Fold"))).unwrap_or(n_cls.saturating_sub(1));
+            let target_cls = l
+                .data
+                .classes
+                .as_ref()
+                .and_then(|c| c.iter().position(|n| n.starts_with("Fold")))
+                .unwrap_or(n_cls.saturating_sub(1));
             let b = class_representative(l, target_cls).unwrap_or(l.data.len() - 1);
-            let job = PlanJob { model: l.model_dir.clone(), data: l.data.dir.clone(), from: a.to_string(), to: b.to_string(), out: out.join("plan_sheet_pointnet-ae"), config: pc.clone() };
+            let job = PlanJob {
+                model: l.model_dir.clone(),
+                data: l.data.dir.clone(),
+                from: a.to_string(),
+                to: b.to_string(),
+                out: out.join("plan_sheet_pointnet-ae"),
+                config: pc.clone(),
+            };
             let d = prepare_out_dir(&job.out)?;
             let (r, k) = plan_connected(l, &job, &d)?;
-            std::fs::copy(d.join("plan_shapes.png"), out.join("fig13_plan_sheet_pointnet_ae.png"))?;
+            std::fs::copy(
+                d.join("plan_shapes.png"),
+                out.join("fig13_plan_sheet_pointnet_ae.png"),
+            )?;
             s.plans.push(plan_row("sheet_pointnet-ae", l, a, b, &r, k));
         }
-        s.pairs.push(pair_stats("marker-ae", &l_mae, cfg.pairs, cfg.steps, cfg.seed, true)?);
-        s.pairs.push(pair_stats("pointnet-ae", &l_pn, (cfg.pairs / 5).max(5), cfg.steps, cfg.seed, false)?);
+        s.pairs.push(pair_stats(
+            "marker-ae",
+            &l_mae,
+            cfg.pairs,
+            cfg.steps,
+            cfg.seed,
+            true,
+        )?);
+        s.pairs.push(pair_stats(
+            "pointnet-ae",
+            &l_pn,
+            (cfg.pairs / 5).max(5),
+            cfg.steps,
+            cfg.seed,
+            false,
+        )?);
         Ok(())
     })?;
 
-    s.stages = stages.iter().map(|st| (st.name.to_string(), st.seconds)).collect();
+    s.stages = stages
+        .iter()
+        .map(|st| (st.name.to_string(), st.seconds))
+        .collect();
     let total = t_all.elapsed().as_secs_f64();
     s.stages.push(("total".into(), total));
     write_json(&out.join("summary.json"), &s)?;
@@ -566,12 +890,29 @@ pub fn run(cfg: &DemoConfig, stop: Arc<AtomicBool>) -> Result<()> {
 fn summary_text(s: &Summary, total: f64) -> String {
     let mut t = String::new();
     let _ = writeln!(t, "LaSeSOM demo finished in {total:.0} s: {} bar shapes, {} sheet clouds, {} trajectory frames", s.bar_shapes, s.sheet_clouds, s.trajectory_frames);
-    let _ = writeln!(t, "  PCA: first 4 components explain {:.1} % (k at 95 %: {})", 100.0 * s.pca_evr_first4, s.pca_k95);
+    let _ = writeln!(
+        t,
+        "  PCA: first 4 components explain {:.1} % (k at 95 %: {})",
+        100.0 * s.pca_evr_first4,
+        s.pca_k95
+    );
     for k in &s.knn {
-        let _ = writeln!(t, "  kNN {}: feature space {:.3} (k = {}), latent space {:.3} (k = {})", k.model, k.feature_best_accuracy, k.feature_best_k, k.latent_best_accuracy, k.latent_best_k);
+        let _ = writeln!(
+            t,
+            "  kNN {}: feature space {:.3} (k = {}), latent space {:.3} (k = {})",
+            k.model,
+            k.feature_best_accuracy,
+            k.feature_best_k,
+            k.latent_best_accuracy,
+            k.latent_best_k
+        );
     }
     for p in &s.pairs {
-        let _ = writeln!(t, "  geodesic ≤ linear for {}/{} random pairs ({}), mean length ratio {:.4}", p.geodesic_not_longer, p.pairs, p.model, p.mean_length_ratio);
+        let _ = writeln!(
+            t,
+            "  geodesic ≤ linear for {}/{} random pairs ({}), mean length ratio {:.4}",
+            p.geodesic_not_longer, p.pairs, p.model, p.mean_length_ratio
+        );
     }
     t
 }
@@ -622,14 +963,21 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
     for p in &s.plans {
         let g = p.methods.iter().find(|m| m.0 == "geodesic").map(|m| m.1);
         let li = p.methods.iter().find(|m| m.0 == "linear").map(|m| m.1);
-        let sp = p.methods.iter().find(|m| m.0 == "shortest-path").map(|m| m.1);
+        let sp = p
+            .methods
+            .iter()
+            .find(|m| m.0 == "shortest-path")
+            .map(|m| m.1);
         let fmt = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{v:.4} m"));
         let verdict = if p.geodesic_not_longer_than_linear && p.linear_not_longer_than_graph {
             "agrees".to_string()
         } else if !p.refined {
             "linear decoder: the line is the geodesic (nothing to refine)".to_string()
         } else {
-            format!("differs: geodesic ≤ linear {}, linear ≤ shortest path {}", p.geodesic_not_longer_than_linear, p.linear_not_longer_than_graph)
+            format!(
+                "differs: geodesic ≤ linear {}, linear ≤ shortest path {}",
+                p.geodesic_not_longer_than_linear, p.linear_not_longer_than_graph
+            )
         };
         let _ = writeln!(w, "| geodesic shorter than linear and shortest path ({}: {} → {}) | geodesic {}, linear {}, shortest path {} | {} |", p.name, p.from_class, p.to_class, fmt(g), fmt(li), fmt(sp), verdict);
     }
@@ -647,7 +995,10 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
             if p.geodesic_not_longer + p.failures == p.pairs { "agrees" } else { "mostly agrees: see the worst ratio" }
         );
     }
-    if let (Some(line), Some(s_row)) = (s.r2.first(), s.r2.iter().find(|r| r.class.starts_with("S "))) {
+    if let (Some(line), Some(s_row)) = (
+        s.r2.first(),
+        s.r2.iter().find(|r| r.class.starts_with("S ")),
+    ) {
         let i = line.harmonics.iter().position(|&n| n == 2).unwrap_or(0);
         let h = s.r2.iter().find(|r| r.class.starts_with("Helix"));
         let _ = writeln!(
@@ -669,19 +1020,87 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
     let _ = writeln!(w, "## Figures in the paper's order\n");
     fig(w, "Fig. 6 analogue: semantic feature analysis (PCA)", "fig6_semantic_pca.png", "Each panel traverses one latent dimension from the central shape (raw shape in the third colour); the two colours are the increasing and decreasing directions.");
     fig(w, "Fig. 6 analogue: semantic feature analysis (marker AE)", "fig6_semantic_marker-ae.png", "The same for the marker autoencoder; traversals are geodesic updates of the straight latent steps (Alg. 2).");
-    fig(w, "Fig. 6 analogue: semantic feature analysis (PointNet AE)", "fig6_semantic_pointnet-ae.png", "The same for the PointNet autoencoder on the sheet clouds.");
-    let r2txt = s.r2.iter().map(|r| format!("{}: {}", r.class, r.r2_holdout.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", "))).collect::<Vec<_>>().join("; ");
+    fig(
+        w,
+        "Fig. 6 analogue: semantic feature analysis (PointNet AE)",
+        "fig6_semantic_pointnet-ae.png",
+        "The same for the PointNet autoencoder on the sheet clouds.",
+    );
+    let r2txt =
+        s.r2.iter()
+            .map(|r| {
+                format!(
+                    "{}: {}",
+                    r.class,
+                    r.r2_holdout
+                        .iter()
+                        .map(|v| format!("{v:.3}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("; ");
     fig(w, "Fig. 7a analogue: Fourier R² vs harmonics", "fig7a_fourier_r2.png", &format!("R² = 1 − Σ(y−f)²/Σ(y−ȳ)² at the markers (fit) and for each marker left out of the fit (held-out). With 8 markers the fit interpolates once the descriptor has as many coefficients as markers, so only the held-out curve measures the descriptor. Held-out R² for N = 1…: {r2txt}."));
-    fig(w, "PCA explained variance", "pca_explained_variance.png", &format!("Explained-variance ratios: {}.", s.pca_evr.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(", ")));
+    fig(
+        w,
+        "PCA explained variance",
+        "pca_explained_variance.png",
+        &format!(
+            "Explained-variance ratios: {}.",
+            s.pca_evr
+                .iter()
+                .map(|v| format!("{v:.4}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    );
     if let Some(r) = &s.marker_ae {
         fig(w, "Fig. 7b analogue: marker AE loss", "fig7b_marker_ae_loss.png", &format!("{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} (RMS {}).", r.epochs_done, r.final_train_loss.map_or("-".into(), |v| format!("{v:.3e}")), r.final_val_loss.map_or("-".into(), |v| format!("{v:.3e}")), r.reconstruction.metric, r.reconstruction.all, r.reconstruction.rms_m.map_or("-".into(), |v| format!("{:.2} mm", v * 1e3))));
     }
     if let Some(r) = &s.pointnet_ae {
-        fig(w, "Fig. 7c analogue: PointNet AE loss", "fig7c_pointnet_ae_loss.png", &format!("{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} m².", r.epochs_done, r.final_train_loss.map_or("-".into(), |v| format!("{v:.3e}")), r.final_val_loss.map_or("-".into(), |v| format!("{v:.3e}")), r.reconstruction.metric, r.reconstruction.all));
+        fig(
+            w,
+            "Fig. 7c analogue: PointNet AE loss",
+            "fig7c_pointnet_ae_loss.png",
+            &format!(
+                "{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} m².",
+                r.epochs_done,
+                r.final_train_loss
+                    .map_or("-".into(), |v| format!("{v:.3e}")),
+                r.final_val_loss.map_or("-".into(), |v| format!("{v:.3e}")),
+                r.reconstruction.metric,
+                r.reconstruction.all
+            ),
+        );
     }
-    let knn = s.knn.iter().map(|k| format!("{}: feature space {:.3} (k = {}), latent {:.3} (k = {})", k.model, k.feature_best_accuracy, k.feature_best_k, k.latent_best_accuracy, k.latent_best_k)).collect::<Vec<_>>().join("; ");
-    fig(w, "Fig. 7d analogue: kNN accuracy vs k (PCA)", "fig7d_knn_accuracy_pca.png", &format!("5-fold stratified cross-validation. {knn}."));
-    fig(w, "Fig. 7d analogue: kNN accuracy vs k (marker AE)", "fig7d_knn_accuracy_marker_ae.png", "The same with the marker autoencoder's codes against raw marker coordinates.");
+    let knn = s
+        .knn
+        .iter()
+        .map(|k| {
+            format!(
+                "{}: feature space {:.3} (k = {}), latent {:.3} (k = {})",
+                k.model,
+                k.feature_best_accuracy,
+                k.feature_best_k,
+                k.latent_best_accuracy,
+                k.latent_best_k
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
+    fig(
+        w,
+        "Fig. 7d analogue: kNN accuracy vs k (PCA)",
+        "fig7d_knn_accuracy_pca.png",
+        &format!("5-fold stratified cross-validation. {knn}."),
+    );
+    fig(
+        w,
+        "Fig. 7d analogue: kNN accuracy vs k (marker AE)",
+        "fig7d_knn_accuracy_marker_ae.png",
+        "The same with the marker autoencoder's codes against raw marker coordinates.",
+    );
     for t in &s.trace {
         fig(w, &format!("Fig. 11a analogue: semantic deformation trace ({})", t.model), &format!("fig11a_trace_{}.png", t.model), &format!("{} frames classified into {} segments; agreement with the trajectory's gripper-phase labels {}.", t.frames, t.segments, t.agreement.map_or("n/a".into(), pct)));
     }
@@ -695,7 +1114,16 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
         for (name, len, e, step, f) in &p.methods {
             let _ = writeln!(text, "| {name} | {len:.4} | {e:.4e} | {step:.4} | {f} |");
         }
-        fig(w, &format!("Fig. {} analogue: latent shape planning ({})", if p.name.starts_with("sheet") { 13 } else { 12 }, p.name), file, &text);
+        fig(
+            w,
+            &format!(
+                "Fig. {} analogue: latent shape planning ({})",
+                if p.name.starts_with("sheet") { 13 } else { 12 },
+                p.name
+            ),
+            file,
+            &text,
+        );
     }
     let _ = writeln!(w, "## Stage times\n\n| stage | seconds |\n|---|---|");
     for (n, t) in &s.stages {
@@ -708,7 +1136,8 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
 /// Copies with a clear message (used for figure aliases).
 #[allow(dead_code)]
 fn copy(from: &Path, to: &Path) -> Result<()> {
-    std::fs::copy(from, to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
+    std::fs::copy(from, to)
+        .with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
     Ok(())
 }
 
@@ -724,7 +1153,10 @@ mod tests {
 
     #[test]
     fn per_class_keeps_the_first_samples_of_each_class() {
-        let mut ds = Dataset::from_shapes(ShapeKind::Markers, (0..6).map(|i| vec![[i as f64, 0.0, 0.0]; 2]).collect());
+        let mut ds = Dataset::from_shapes(
+            ShapeKind::Markers,
+            (0..6).map(|i| vec![[i as f64, 0.0, 0.0]; 2]).collect(),
+        );
         ds.labels = Some(vec![0, 1, 0, 1, 0, 1]);
         ds.classes = Some(vec!["a".into(), "b".into()]);
         let s = per_class(&ds, 2);

@@ -11,7 +11,8 @@ use lasesom_core::{Decoder, Mat, Shape, ShapeKind};
 use lasesom_data::{npy, Dataset};
 use lasesom_models::LatentModel;
 use lasesom_planning::{
-    compare_spaces, plan as plan_paths, semantic_trace, semantic_traversal, CvConfig, EdgeKind, Endpoint, PlanConfig, PlanReport, Refine, SemanticConfig, SemanticTraversal, SpaceComparison,
+    compare_spaces, plan as plan_paths, semantic_trace, semantic_traversal, CvConfig, EdgeKind,
+    Endpoint, PlanConfig, PlanReport, Refine, SemanticConfig, SemanticTraversal, SpaceComparison,
     TraceReport,
 };
 use serde::Serialize;
@@ -35,20 +36,34 @@ pub struct Loaded {
 /// Unreadable checkpoint or data set, or a data set the model cannot handle (other
 /// shape kind, other number of markers, clouds smaller than the FPS size).
 pub fn load(model_dir: &Path, data_dir: &Path) -> Result<Loaded> {
-    let model = LatentModel::load(model_dir).with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
-    let data = Dataset::load(data_dir).with_context(|| format!("cannot load data set {}", data_dir.display()))?;
+    let model = LatentModel::load(model_dir)
+        .with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
+    let data = Dataset::load(data_dir)
+        .with_context(|| format!("cannot load data set {}", data_dir.display()))?;
     let points = data.shapes.iter().map(Vec::len).min().unwrap_or(0);
-    model
-        .check_compatible(data.kind, points)
-        .with_context(|| format!("model {} does not fit data set {}", model_dir.display(), data_dir.display()))?;
-    let codes = model.encode_shapes(&data.shapes).with_context(|| format!("encoding data set {}", data_dir.display()))?;
-    Ok(Loaded { model, model_dir: model_dir.to_path_buf(), data, codes })
+    model.check_compatible(data.kind, points).with_context(|| {
+        format!(
+            "model {} does not fit data set {}",
+            model_dir.display(),
+            data_dir.display()
+        )
+    })?;
+    let codes = model
+        .encode_shapes(&data.shapes)
+        .with_context(|| format!("encoding data set {}", data_dir.display()))?;
+    Ok(Loaded {
+        model,
+        model_dir: model_dir.to_path_buf(),
+        data,
+        codes,
+    })
 }
 
 /// The default data set of a model: the bundled bar set for marker models, the
 /// bundled sheet set for cloud models.
 pub fn default_data_for(model_dir: &Path) -> Result<PathBuf> {
-    let model = LatentModel::load(model_dir).with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
+    let model = LatentModel::load(model_dir)
+        .with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
     Ok(crate::data_dir_default().join(match model.shape_kind() {
         ShapeKind::Markers => "bar",
         ShapeKind::Cloud => "sheet",
@@ -63,7 +78,12 @@ pub fn default_data_for(model_dir: &Path) -> Result<PathBuf> {
 pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
     if let Ok(i) = spec.parse::<usize>() {
         if i >= l.data.len() {
-            bail!("--{which} {i}: index out of range, data set {} has {} shapes (0..{})", l.data.dir.display(), l.data.len(), l.data.len().saturating_sub(1));
+            bail!(
+                "--{which} {i}: index out of range, data set {} has {} shapes (0..{})",
+                l.data.dir.display(),
+                l.data.len(),
+                l.data.len().saturating_sub(1)
+            );
         }
         return Ok(Endpoint::Index(i));
     }
@@ -72,8 +92,13 @@ pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
         bail!("--{which} {spec}: neither a data-set index nor an existing shape file");
     }
     let shape = read_shape_file(path)?;
-    l.model.check_compatible(l.data.kind, shape.len()).with_context(|| format!("--{which} {}: shape does not fit the model", path.display()))?;
-    let z = l.model.encode_shapes(&[shape]).with_context(|| format!("encoding {}", path.display()))?;
+    l.model
+        .check_compatible(l.data.kind, shape.len())
+        .with_context(|| format!("--{which} {}: shape does not fit the model", path.display()))?;
+    let z = l
+        .model
+        .encode_shapes(&[shape])
+        .with_context(|| format!("encoding {}", path.display()))?;
     Ok(Endpoint::Code(z.row(0).to_vec()))
 }
 
@@ -82,7 +107,11 @@ pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
 /// # Errors
 /// A message naming the file and the problem.
 pub fn read_shape_file(path: &Path) -> Result<Shape> {
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     match ext.as_str() {
         "ply" => Ok(lasesom_data::ply::read_ply(path)?),
         "npy" => {
@@ -90,14 +119,20 @@ pub fn read_shape_file(path: &Path) -> Result<Shape> {
             let n = match a.shape.as_slice() {
                 [n, 3] => *n,
                 [1, n, 3] => *n,
-                s => bail!("{}: expected a (points, 3) array, got shape {s:?}", path.display()),
+                s => bail!(
+                    "{}: expected a (points, 3) array, got shape {s:?}",
+                    path.display()
+                ),
             };
             if n == 0 {
                 bail!("{}: the shape has no points", path.display());
             }
             Ok(a.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
         }
-        _ => bail!("{}: unknown shape file type (expected .npy or .ply)", path.display()),
+        _ => bail!(
+            "{}: unknown shape file type (expected .npy or .ply)",
+            path.display()
+        ),
     }
 }
 
@@ -127,7 +162,14 @@ pub fn write_mat_npy(path: &Path, m: &Mat) -> Result<()> {
 }
 
 fn rows_to_shapes(m: &Mat) -> Vec<Shape> {
-    (0..m.rows).map(|i| m.row(i).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()).collect()
+    (0..m.rows)
+        .map(|i| {
+            m.row(i)
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect()
+        })
+        .collect()
 }
 
 /// Picks `count` evenly spaced rows (first and last included).
@@ -136,7 +178,9 @@ fn pick_rows(m: &Mat, count: usize) -> Vec<Shape> {
     if shapes.len() <= count {
         return shapes;
     }
-    (0..count).map(|j| shapes[(j * (shapes.len() - 1)) / (count - 1).max(1)].clone()).collect()
+    (0..count)
+        .map(|j| shapes[(j * (shapes.len() - 1)) / (count - 1).max(1)].clone())
+        .collect()
 }
 
 /// Settings of `lasesom-plan plan`.
@@ -187,7 +231,14 @@ pub fn run_plan(job: &PlanJob) -> Result<PlanReport> {
 ///
 /// # Errors
 /// As [`run_plan`].
-pub fn plan_loaded(l: &Loaded, from: &str, to: &str, cfg: &PlanConfig, out: &Path, job: &PlanJob) -> Result<PlanReport> {
+pub fn plan_loaded(
+    l: &Loaded,
+    from: &str,
+    to: &str,
+    cfg: &PlanConfig,
+    out: &Path,
+    job: &PlanJob,
+) -> Result<PlanReport> {
     let start = endpoint(from, "from", l)?;
     let target = endpoint(to, "to", l)?;
     if code_of(l, &start) == code_of(l, &target) {
@@ -195,7 +246,16 @@ pub fn plan_loaded(l: &Loaded, from: &str, to: &str, cfg: &PlanConfig, out: &Pat
     }
     let pb = crate::progress::spinner("planning");
     pb.set_message("kNN graph, shortest path, geodesics");
-    let report = plan_paths(&l.model, &l.codes, l.data.labels.as_deref(), l.data.kind, &start, &target, cfg).context("latent shape planning")?;
+    let report = plan_paths(
+        &l.model,
+        &l.codes,
+        l.data.labels.as_deref(),
+        l.data.kind,
+        &start,
+        &target,
+        cfg,
+    )
+    .context("latent shape planning")?;
     pb.finish_and_clear();
     for m in &report.methods {
         write_mat_npy(&out.join(format!("{}_codes.npy", m.method)), &m.codes)?;
@@ -237,18 +297,33 @@ fn draw_plan(l: &Loaded, report: &PlanReport, out: &Path) -> Result<()> {
         .iter()
         .map(|m| {
             let f = match &m.feasibility {
-                lasesom_planning::Feasibility::Bar(b) => format!("length change max {:.1} %", 100.0 * b.length_change_max),
-                lasesom_planning::Feasibility::Cloud(c) => format!("extent change max {:.1} %", 100.0 * c.extent_change_max),
+                lasesom_planning::Feasibility::Bar(b) => {
+                    format!("length change max {:.1} %", 100.0 * b.length_change_max)
+                }
+                lasesom_planning::Feasibility::Cloud(c) => {
+                    format!("extent change max {:.1} %", 100.0 * c.extent_change_max)
+                }
             };
-            lasesom_viz::ShapeRow { label: method_title(&m.method).to_string(), subtitle: format!("arc length {:.3} m · {f}", m.manifold_length), shapes: pick_rows(&m.decoded, 8) }
+            lasesom_viz::ShapeRow {
+                label: method_title(&m.method).to_string(),
+                subtitle: format!("arc length {:.3} m · {f}", m.manifold_length),
+                shapes: pick_rows(&m.decoded, 8),
+            }
         })
         .collect();
     let seq = lasesom_viz::ShapeSequences {
-        title: format!("Latent shape planning ({}): decoded shape sequences", l.model.kind()),
+        title: format!(
+            "Latent shape planning ({}): decoded shape sequences",
+            l.model.kind()
+        ),
         rows,
-        style: lasesom_viz::ShapeStyle { center_each: false, ..lasesom_viz::ShapeStyle::new(l.data.kind) },
+        style: lasesom_viz::ShapeStyle {
+            center_each: false,
+            ..lasesom_viz::ShapeStyle::new(l.data.kind)
+        },
     };
-    lasesom_viz::shape_sequences(out.join("plan_shapes.png"), &seq).context("drawing plan_shapes.png")?;
+    lasesom_viz::shape_sequences(out.join("plan_shapes.png"), &seq)
+        .context("drawing plan_shapes.png")?;
     // latent map: data codes (PCA to 2-D when k > 2) with the planned paths
     let pca = lasesom_planning::Pca3::fit(&l.codes).context("projecting codes")?;
     let proj = pca.transform(&l.codes)?;
@@ -258,28 +333,53 @@ fn draw_plan(l: &Loaded, report: &PlanReport, out: &Path) -> Result<()> {
         paths.push((m.method.clone(), to2(&pca.transform(&m.codes)?)));
     }
     let map = lasesom_viz::LatentMap {
-        title: format!("Planned paths in the latent space ({}; first two principal axes of the codes)", l.model.kind()),
+        title: format!(
+            "Planned paths in the latent space ({}; first two principal axes of the codes)",
+            l.model.kind()
+        ),
         points: to2(&proj),
-        labels: l.data.labels.clone().unwrap_or_else(|| vec![0; l.codes.rows]),
-        class_names: l.data.classes.clone().unwrap_or_else(|| vec!["shapes".into()]),
+        labels: l
+            .data
+            .labels
+            .clone()
+            .unwrap_or_else(|| vec![0; l.codes.rows]),
+        class_names: l
+            .data
+            .classes
+            .clone()
+            .unwrap_or_else(|| vec!["shapes".into()]),
         trace: None,
         trace_labels: None,
         paths,
     };
-    lasesom_viz::latent_map(out.join("plan_latent.png"), &map).context("drawing plan_latent.png")?;
+    lasesom_viz::latent_map(out.join("plan_latent.png"), &map)
+        .context("drawing plan_latent.png")?;
     Ok(())
 }
 
 /// Default planning settings for the command line.
 #[allow(clippy::too_many_arguments)]
-pub fn plan_config(steps: usize, k: usize, edge: EdgeKind, refine: Refine, seed: u64) -> Result<PlanConfig> {
+pub fn plan_config(
+    steps: usize,
+    k: usize,
+    edge: EdgeKind,
+    refine: Refine,
+    seed: u64,
+) -> Result<PlanConfig> {
     if steps < 2 {
         bail!("--steps must be at least 2, got {steps}");
     }
     if k == 0 {
         bail!("--k must be at least 1");
     }
-    Ok(PlanConfig { steps, k, edge, refine, seed, ..PlanConfig::default() })
+    Ok(PlanConfig {
+        steps,
+        k,
+        edge,
+        refine,
+        seed,
+        ..PlanConfig::default()
+    })
 }
 
 /// Settings of `lasesom-plan semantic`.
@@ -327,7 +427,17 @@ pub fn central_index(codes: &Mat) -> usize {
         }
     }
     (0..codes.rows)
-        .map(|i| (i, codes.row(i).iter().zip(&mean).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()))
+        .map(|i| {
+            (
+                i,
+                codes
+                    .row(i)
+                    .iter()
+                    .zip(&mean)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>(),
+            )
+        })
         .min_by(|a, b| a.1.total_cmp(&b.1))
         .map_or(0, |(i, _)| i)
 }
@@ -340,7 +450,11 @@ pub fn default_delta(codes: &Mat, steps: usize) -> f64 {
     let mut stds: Vec<f64> = (0..k)
         .map(|j| {
             let m = (0..codes.rows).map(|i| codes.get(i, j)).sum::<f64>() / n;
-            ((0..codes.rows).map(|i| (codes.get(i, j) - m).powi(2)).sum::<f64>() / n).sqrt()
+            ((0..codes.rows)
+                .map(|i| (codes.get(i, j) - m).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt()
         })
         .collect();
     stds.sort_by(f64::total_cmp);
@@ -367,20 +481,36 @@ pub fn semantic_loaded(l: &Loaded, job: &SemanticJob, out: &Path) -> Result<Sema
     if job.steps == 0 {
         bail!("--steps must be at least 1");
     }
-    let from = job.from.clone().unwrap_or_else(|| central_index(&l.codes).to_string());
+    let from = job
+        .from
+        .clone()
+        .unwrap_or_else(|| central_index(&l.codes).to_string());
     let z0 = code_of(l, &endpoint(&from, "from", l)?);
     let delta = match job.delta {
         Some(d) if d > 0.0 && d.is_finite() => d,
         Some(d) => bail!("--delta must be positive and finite, got {d}"),
         None => default_delta(&l.codes, job.steps),
     };
-    let cfg = SemanticConfig { delta, steps: job.steps, seed: job.seed, ..SemanticConfig::default() };
+    let cfg = SemanticConfig {
+        delta,
+        steps: job.steps,
+        seed: job.seed,
+        ..SemanticConfig::default()
+    };
     let pb = crate::progress::spinner("semantic");
-    pb.set_message(format!("{} dimensions × 2 directions × {} steps", l.model.latent_dim(), job.steps));
+    pb.set_message(format!(
+        "{} dimensions × 2 directions × {} steps",
+        l.model.latent_dim(),
+        job.steps
+    ));
     let t = semantic_traversal(&l.model, &z0, &cfg).context("semantic feature analysis")?;
     pb.finish_and_clear();
     let [d, two, s, dd] = t.shapes_shape();
-    npy::write_f64(&out.join("semantic_shapes.npy"), &[d, two, s, dd / 3, 3], &t.shapes)?;
+    npy::write_f64(
+        &out.join("semantic_shapes.npy"),
+        &[d, two, s, dd / 3, 3],
+        &t.shapes,
+    )?;
     let cs = t.codes_shape();
     npy::write_f64(&out.join("semantic_codes.npy"), &cs, &t.codes)?;
     write_json(
@@ -411,7 +541,10 @@ pub fn draw_semantic(l: &Loaded, t: &SemanticTraversal, path: &Path) -> Result<(
     let [d, _, s, dd] = t.shapes_shape();
     let shape_at = |dim: usize, dir: usize, step: usize| -> Shape {
         let off = ((dim * 2 + dir) * s + step) * dd;
-        t.shapes[off..off + dd].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+        t.shapes[off..off + dd]
+            .chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect()
     };
     let raw: Shape = t.raw.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     let dims: Vec<lasesom_viz::SemanticDim> = (0..d)
@@ -422,9 +555,18 @@ pub fn draw_semantic(l: &Loaded, t: &SemanticTraversal, path: &Path) -> Result<(
             raw: raw.clone(),
         })
         .collect();
-    let title = format!("Semantic feature analysis ({}, δ = {:.3e}, T = {})", l.model.kind(), t.delta, t.steps);
-    let style = lasesom_viz::ShapeStyle { center_each: false, ..lasesom_viz::ShapeStyle::new(l.data.kind) };
-    lasesom_viz::semantic_grid(path, &title, &dims, style).with_context(|| format!("drawing {}", path.display()))?;
+    let title = format!(
+        "Semantic feature analysis ({}, δ = {:.3e}, T = {})",
+        l.model.kind(),
+        t.delta,
+        t.steps
+    );
+    let style = lasesom_viz::ShapeStyle {
+        center_each: false,
+        ..lasesom_viz::ShapeStyle::new(l.data.kind)
+    };
+    lasesom_viz::semantic_grid(path, &title, &dims, style)
+        .with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
 }
 
@@ -481,13 +623,36 @@ pub fn run_trace(job: &TraceJob) -> Result<TraceReport> {
 /// # Errors
 /// As [`run_trace`].
 pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceReport> {
-    let traj = l.data.trajectory.as_ref().with_context(|| format!("data set {} has no trajectory (traj_shapes.npy)", l.data.dir.display()))?;
-    let labels = l.data.labels.as_ref().with_context(|| format!("data set {} has no labels.npy: cannot classify the trace", l.data.dir.display()))?;
-    let z = l.model.encode_shapes(&traj.shapes).context("encoding the trajectory")?;
-    let rep = semantic_trace(&z, &l.codes, labels, job.k, traj.labels.as_deref()).context("semantic deformation trace")?;
+    let traj = l.data.trajectory.as_ref().with_context(|| {
+        format!(
+            "data set {} has no trajectory (traj_shapes.npy)",
+            l.data.dir.display()
+        )
+    })?;
+    let labels = l.data.labels.as_ref().with_context(|| {
+        format!(
+            "data set {} has no labels.npy: cannot classify the trace",
+            l.data.dir.display()
+        )
+    })?;
+    let z = l
+        .model
+        .encode_shapes(&traj.shapes)
+        .context("encoding the trajectory")?;
+    let rep = semantic_trace(&z, &l.codes, labels, job.k, traj.labels.as_deref())
+        .context("semantic deformation trace")?;
     let names = l.data.classes.clone();
-    let name = |c: usize| names.as_ref().and_then(|n| n.get(c).cloned()).unwrap_or_else(|| c.to_string());
-    npy::write_i64(&out.join("trace_classes.npy"), &[rep.classes.len()], &rep.classes.iter().map(|&c| c as i64).collect::<Vec<_>>())?;
+    let name = |c: usize| {
+        names
+            .as_ref()
+            .and_then(|n| n.get(c).cloned())
+            .unwrap_or_else(|| c.to_string())
+    };
+    npy::write_i64(
+        &out.join("trace_classes.npy"),
+        &[rep.classes.len()],
+        &rep.classes.iter().map(|&c| c as i64).collect::<Vec<_>>(),
+    )?;
     write_mat_npy(&out.join("trace_projected.npy"), &rep.projected)?;
     write_mat_npy(&out.join("data_projected.npy"), &rep.data_projected)?;
     write_mat_npy(&out.join("trace_codes.npy"), &z)?;
@@ -502,17 +667,34 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
             frames: rep.classes.len(),
             class_names: l.data.classes.as_deref(),
             classes: &rep.classes,
-            segments: rep.segments.iter().map(|s| SegmentOut { class: s.class, name: name(s.class), start: s.start, len: s.len }).collect(),
+            segments: rep
+                .segments
+                .iter()
+                .map(|s| SegmentOut {
+                    class: s.class,
+                    name: name(s.class),
+                    start: s.start,
+                    len: s.len,
+                })
+                .collect(),
             agreement: rep.agreement.as_ref(),
             explained_variance_ratio_3d: rep.pca.explained_variance_ratio,
         },
     )?;
     let to2 = |m: &Mat| -> Vec<Vec<f64>> { (0..m.rows).map(|i| m.row(i)[..2].to_vec()).collect() };
     let map = lasesom_viz::LatentMap {
-        title: format!("Semantic deformation trace ({}): {} frames over the class regions", l.model.kind(), rep.classes.len()),
+        title: format!(
+            "Semantic deformation trace ({}): {} frames over the class regions",
+            l.model.kind(),
+            rep.classes.len()
+        ),
         points: to2(&rep.data_projected),
         labels: labels.clone(),
-        class_names: names.clone().unwrap_or_else(|| (0..l.data.num_classes().unwrap_or(1)).map(|c| c.to_string()).collect()),
+        class_names: names.clone().unwrap_or_else(|| {
+            (0..l.data.num_classes().unwrap_or(1))
+                .map(|c| c.to_string())
+                .collect()
+        }),
         trace: Some(to2(&rep.projected)),
         trace_labels: Some(rep.classes.clone()),
         paths: Vec::new(),
@@ -565,19 +747,54 @@ pub fn run_classify(job: &ClassifyJob) -> Result<SpaceComparison> {
 /// # Errors
 /// As [`run_classify`].
 pub fn classify_loaded(l: &Loaded, job: &ClassifyJob, out: &Path) -> Result<SpaceComparison> {
-    let labels = l.data.labels.as_ref().with_context(|| format!("data set {} has no labels.npy: nothing to classify against", l.data.dir.display()))?;
+    let labels = l.data.labels.as_ref().with_context(|| {
+        format!(
+            "data set {} has no labels.npy: nothing to classify against",
+            l.data.dir.display()
+        )
+    })?;
     if job.folds < 2 {
         bail!("--folds must be at least 2, got {}", job.folds);
     }
     if job.k_values.is_empty() || job.k_values.contains(&0) {
         bail!("--k-values must list positive integers");
     }
-    let features = l.model.meta().features.extract(&l.data.shapes).context("computing the feature matrix")?;
-    let cfg = CvConfig { folds: job.folds, k_values: job.k_values.clone(), shuffle: true, seed: job.seed };
+    let features = l
+        .model
+        .meta()
+        .features
+        .extract(&l.data.shapes)
+        .context("computing the feature matrix")?;
+    let cfg = CvConfig {
+        folds: job.folds,
+        k_values: job.k_values.clone(),
+        shuffle: true,
+        seed: job.seed,
+    };
     let cmp = compare_spaces(&features, &l.codes, labels, &cfg).context("kNN cross-validation")?;
     let space = format!("{} ({} dims)", feature_space_name(l), features.cols);
-    write_json(&out.join("classify.json"), &ClassifyFile { tool: "lasesom-plan classify", version: env!("CARGO_PKG_VERSION"), model: &job.model, data: &job.data, config: &cfg, feature_space: &space, comparison: &cmp })?;
-    draw_accuracy(&cmp, &space, &format!("latent space ({}, k = {})", l.model.kind(), l.model.latent_dim()), &out.join("knn_accuracy.png"))?;
+    write_json(
+        &out.join("classify.json"),
+        &ClassifyFile {
+            tool: "lasesom-plan classify",
+            version: env!("CARGO_PKG_VERSION"),
+            model: &job.model,
+            data: &job.data,
+            config: &cfg,
+            feature_space: &space,
+            comparison: &cmp,
+        },
+    )?;
+    draw_accuracy(
+        &cmp,
+        &space,
+        &format!(
+            "latent space ({}, k = {})",
+            l.model.kind(),
+            l.model.latent_dim()
+        ),
+        &out.join("knn_accuracy.png"),
+    )?;
     Ok(cmp)
 }
 
@@ -585,7 +802,9 @@ fn feature_space_name(l: &Loaded) -> String {
     match &l.model.meta().features {
         lasesom_models::FeatureSpec::Fourier { .. } => "Fourier coefficients".into(),
         lasesom_models::FeatureSpec::Markers { .. } => "marker coordinates".into(),
-        lasesom_models::FeatureSpec::Cloud { n_points } => format!("FPS-{n_points} cloud coordinates"),
+        lasesom_models::FeatureSpec::Cloud { n_points } => {
+            format!("FPS-{n_points} cloud coordinates")
+        }
     }
 }
 
@@ -593,8 +812,21 @@ fn feature_space_name(l: &Loaded) -> String {
 ///
 /// # Errors
 /// When the figure cannot be written.
-pub fn draw_accuracy(cmp: &SpaceComparison, feature: &str, latent: &str, path: &Path) -> Result<()> {
-    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::Series { name: name.into(), points: r.k_values.iter().zip(&r.mean).map(|(&k, &a)| (k as f64, a)).collect() };
+pub fn draw_accuracy(
+    cmp: &SpaceComparison,
+    feature: &str,
+    latent: &str,
+    path: &Path,
+) -> Result<()> {
+    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::Series {
+        name: name.into(),
+        points: r
+            .k_values
+            .iter()
+            .zip(&r.mean)
+            .map(|(&k, &a)| (k as f64, a))
+            .collect(),
+    };
     let chart = lasesom_viz::LineChart {
         title: "kNN cross-validated accuracy vs k".into(),
         x_label: "k (neighbours)".into(),
@@ -613,14 +845,27 @@ pub fn draw_accuracy(cmp: &SpaceComparison, feature: &str, latent: &str, path: &
 /// A message naming the bad token.
 pub fn parse_k_values(s: &str) -> Result<Vec<usize>> {
     if let Some((a, b)) = s.split_once("..") {
-        let a: usize = a.trim().parse().with_context(|| format!("--k-values {s}: bad start"))?;
-        let b: usize = b.trim().trim_start_matches('=').parse().with_context(|| format!("--k-values {s}: bad end"))?;
+        let a: usize = a
+            .trim()
+            .parse()
+            .with_context(|| format!("--k-values {s}: bad start"))?;
+        let b: usize = b
+            .trim()
+            .trim_start_matches('=')
+            .parse()
+            .with_context(|| format!("--k-values {s}: bad end"))?;
         if a == 0 || b < a {
             bail!("--k-values {s}: expected 1 <= start <= end");
         }
         return Ok((a..=b).collect());
     }
-    s.split(',').map(|t| t.trim().parse::<usize>().with_context(|| format!("--k-values {s}: bad number {t:?}"))).collect()
+    s.split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<usize>()
+                .with_context(|| format!("--k-values {s}: bad number {t:?}"))
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -55,7 +55,10 @@ struct SimRecord<'a, C: Serialize, R: Serialize> {
 }
 
 fn bar_counts(scale: f64) -> Vec<usize> {
-    lasesom_sim::bar::BAR_DEFAULT_COUNTS.iter().map(|&c| ((c as f64 * scale).round() as usize).max(1)).collect()
+    lasesom_sim::bar::BAR_DEFAULT_COUNTS
+        .iter()
+        .map(|&c| ((c as f64 * scale).round() as usize).max(1))
+        .collect()
 }
 
 fn prepare_target(dir: &Path, force: bool) -> Result<()> {
@@ -63,26 +66,50 @@ fn prepare_target(dir: &Path, force: bool) -> Result<()> {
         if !dir.is_dir() {
             bail!("output path {} exists and is not a folder", dir.display());
         }
-        let non_empty = std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?.next().is_some();
+        let non_empty = std::fs::read_dir(dir)
+            .with_context(|| format!("cannot read {}", dir.display()))?
+            .next()
+            .is_some();
         if non_empty {
             if !force {
-                bail!("{} already holds a data set; pass --force to replace it", dir.display());
+                bail!(
+                    "{} already holds a data set; pass --force to replace it",
+                    dir.display()
+                );
             }
-            std::fs::remove_dir_all(dir).with_context(|| format!("cannot remove {}", dir.display()))?;
+            std::fs::remove_dir_all(dir)
+                .with_context(|| format!("cannot remove {}", dir.display()))?;
         }
     }
     Ok(())
 }
 
 /// Picks `per_class` samples of each class, evenly spread, for a contact sheet.
-pub fn samples_per_class(shapes: &[Shape], labels: &[usize], classes: &[String], per_class: usize) -> Vec<(String, Vec<Shape>)> {
+pub fn samples_per_class(
+    shapes: &[Shape],
+    labels: &[usize],
+    classes: &[String],
+    per_class: usize,
+) -> Vec<(String, Vec<Shape>)> {
     classes
         .iter()
         .enumerate()
         .map(|(c, name)| {
-            let idx: Vec<usize> = labels.iter().enumerate().filter(|(_, &l)| l == c).map(|(i, _)| i).collect();
+            let idx: Vec<usize> = labels
+                .iter()
+                .enumerate()
+                .filter(|(_, &l)| l == c)
+                .map(|(i, _)| i)
+                .collect();
             let step = (idx.len() / per_class.max(1)).max(1);
-            (name.clone(), idx.iter().step_by(step).take(per_class).map(|&i| shapes[i].clone()).collect())
+            (
+                name.clone(),
+                idx.iter()
+                    .step_by(step)
+                    .take(per_class)
+                    .map(|&i| shapes[i].clone())
+                    .collect(),
+            )
         })
         .filter(|(_, v): &(String, Vec<Shape>)| !v.is_empty())
         .collect()
@@ -113,7 +140,11 @@ pub fn run(cfg: &SimulateConfig) -> Result<()> {
 fn simulate_bar(cfg: &SimulateConfig) -> Result<()> {
     let dir = cfg.out.join("bar");
     prepare_target(&dir, cfg.force)?;
-    let bar_cfg = BarConfig { counts: bar_counts(cfg.bar_scale), seed: cfg.seed.wrapping_mul(3).wrapping_add(1), ..BarConfig::default() };
+    let bar_cfg = BarConfig {
+        counts: bar_counts(cfg.bar_scale),
+        seed: cfg.seed.wrapping_mul(3).wrapping_add(1),
+        ..BarConfig::default()
+    };
     let total: usize = bar_cfg.counts.iter().sum();
     let (pb, done) = counter("foam bar", total as u64);
     let bar = generate_bar(&bar_cfg, &|n| {
@@ -122,7 +153,11 @@ fn simulate_bar(cfg: &SimulateConfig) -> Result<()> {
     })
     .context("simulating the foam bar")?;
     pb.finish();
-    let traj_cfg = TrajectoryConfig { frames: cfg.traj_frames, seed: cfg.seed.wrapping_mul(3).wrapping_add(2), ..TrajectoryConfig::default() };
+    let traj_cfg = TrajectoryConfig {
+        frames: cfg.traj_frames,
+        seed: cfg.seed.wrapping_mul(3).wrapping_add(2),
+        ..TrajectoryConfig::default()
+    };
     let (pb, done) = counter("trajectories", traj_cfg.frames as u64);
     let traj = generate_trajectories(&traj_cfg, &|n| {
         let v = done.fetch_add(n, Ordering::Relaxed) + n;
@@ -134,8 +169,13 @@ fn simulate_bar(cfg: &SimulateConfig) -> Result<()> {
     let mut ds = Dataset::from_shapes(ShapeKind::Markers, bar.shapes.clone());
     ds.labels = Some(bar.labels.clone());
     ds.classes = Some(bar.classes.clone());
-    ds.trajectory = Some(Trajectory { shapes: traj.shapes.clone(), labels: Some(traj.labels.clone()), episode: Some(traj.episode.clone()) });
-    ds.save(&dir).with_context(|| format!("writing the bar data set to {}", dir.display()))?;
+    ds.trajectory = Some(Trajectory {
+        shapes: traj.shapes.clone(),
+        labels: Some(traj.labels.clone()),
+        episode: Some(traj.episode.clone()),
+    });
+    ds.save(&dir)
+        .with_context(|| format!("writing the bar data set to {}", dir.display()))?;
     #[derive(Serialize)]
     struct Both<'a> {
         bar: &'a BarConfig,
@@ -148,10 +188,28 @@ fn simulate_bar(cfg: &SimulateConfig) -> Result<()> {
     }
     write_json(
         &dir.join("simulation.json"),
-        &SimRecord { tool: "lasesom-train simulate", version: env!("CARGO_PKG_VERSION"), seed: cfg.seed, config: &Both { bar: &bar_cfg, trajectory: &traj_cfg }, report: &Reports { bar: &bar.report, trajectory: &traj.report } },
+        &SimRecord {
+            tool: "lasesom-train simulate",
+            version: env!("CARGO_PKG_VERSION"),
+            seed: cfg.seed,
+            config: &Both {
+                bar: &bar_cfg,
+                trajectory: &traj_cfg,
+            },
+            report: &Reports {
+                bar: &bar.report,
+                trajectory: &traj.report,
+            },
+        },
     )?;
     let sheet = samples_per_class(&bar.clean, &bar.labels, &bar.classes, 6);
-    lasesom_viz::contact_sheet(dir.join("contact_sheet.png"), "Simulated foam bar: samples per class (clean markers)", &sheet, ShapeKind::Markers).context("drawing the bar contact sheet")?;
+    lasesom_viz::contact_sheet(
+        dir.join("contact_sheet.png"),
+        "Simulated foam bar: samples per class (clean markers)",
+        &sheet,
+        ShapeKind::Markers,
+    )
+    .context("drawing the bar contact sheet")?;
     eprintln!(
         "foam bar: {} shapes in {:.1} s ({} re-drawn), {} trajectory frames in {:.1} s -> {}",
         bar.shapes.len(),
@@ -168,7 +226,11 @@ fn simulate_sheet(cfg: &SimulateConfig) -> Result<()> {
     let dir = cfg.out.join("sheet");
     prepare_target(&dir, cfg.force)?;
     let n_classes = lasesom_sim::sheet::SHEET_CLASSES.len();
-    let sheet_cfg = SheetConfig { counts: vec![cfg.sheet_per_class; n_classes], seed: cfg.seed.wrapping_mul(3).wrapping_add(3), ..SheetConfig::default() };
+    let sheet_cfg = SheetConfig {
+        counts: vec![cfg.sheet_per_class; n_classes],
+        seed: cfg.seed.wrapping_mul(3).wrapping_add(3),
+        ..SheetConfig::default()
+    };
     let (pb, done) = counter("foam sheet", (cfg.sheet_per_class * n_classes) as u64);
     let set = generate_sheet(&sheet_cfg, &|n| {
         let v = done.fetch_add(n, Ordering::Relaxed) + n;
@@ -179,10 +241,26 @@ fn simulate_sheet(cfg: &SimulateConfig) -> Result<()> {
     let mut ds = Dataset::from_shapes(ShapeKind::Cloud, set.clouds.clone());
     ds.labels = Some(set.labels.clone());
     ds.classes = Some(set.classes.clone());
-    ds.save_with(&dir, lasesom_data::Precision::F32).with_context(|| format!("writing the sheet data set to {}", dir.display()))?;
-    write_json(&dir.join("simulation.json"), &SimRecord { tool: "lasesom-train simulate", version: env!("CARGO_PKG_VERSION"), seed: cfg.seed, config: &sheet_cfg, report: &set.report })?;
+    ds.save_with(&dir, lasesom_data::Precision::F32)
+        .with_context(|| format!("writing the sheet data set to {}", dir.display()))?;
+    write_json(
+        &dir.join("simulation.json"),
+        &SimRecord {
+            tool: "lasesom-train simulate",
+            version: env!("CARGO_PKG_VERSION"),
+            seed: cfg.seed,
+            config: &sheet_cfg,
+            report: &set.report,
+        },
+    )?;
     let samples = samples_per_class(&set.clouds, &set.labels, &set.classes, 4);
-    lasesom_viz::contact_sheet(dir.join("contact_sheet.png"), "Simulated foam sheet: depth-camera clouds per class", &samples, ShapeKind::Cloud).context("drawing the sheet contact sheet")?;
+    lasesom_viz::contact_sheet(
+        dir.join("contact_sheet.png"),
+        "Simulated foam sheet: depth-camera clouds per class",
+        &samples,
+        ShapeKind::Cloud,
+    )
+    .context("drawing the sheet contact sheet")?;
     let sizes: Vec<usize> = set.clouds.iter().map(Vec::len).collect();
     eprintln!(
         "foam sheet: {} clouds ({}..{} points) in {:.1} s ({} re-drawn) -> {}",

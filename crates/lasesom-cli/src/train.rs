@@ -4,7 +4,9 @@
 use crate::progress;
 use anyhow::{bail, Context, Result};
 use lasesom_data::Dataset;
-use lasesom_models::{train, EpochLog, FeatureKind, LatentSize, ModelKind, Progress, TrainConfig, TrainReport};
+use lasesom_models::{
+    train, EpochLog, FeatureKind, LatentSize, ModelKind, Progress, TrainConfig, TrainReport,
+};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -37,11 +39,20 @@ pub fn build_config(
     val_fraction: f64,
     resume: Option<PathBuf>,
 ) -> Result<TrainConfig> {
-    let mut cfg = TrainConfig { model, features, harmonics, latent, resume, ..TrainConfig::default() };
+    let mut cfg = TrainConfig {
+        model,
+        features,
+        harmonics,
+        latent,
+        resume,
+        ..TrainConfig::default()
+    };
     if harmonics == 0 || harmonics > 64 {
         bail!("--harmonics must be in 1..=64, got {harmonics}");
     }
-    if let (Some(LatentSize::Auto(_)), ModelKind::MarkerAe | ModelKind::PointnetAe) = (latent, model) {
+    if let (Some(LatentSize::Auto(_)), ModelKind::MarkerAe | ModelKind::PointnetAe) =
+        (latent, model)
+    {
         bail!("--latent auto:F chooses k by explained variance and only applies to --model pca; give an integer for autoencoders");
     }
     let defaults = match model {
@@ -78,12 +89,21 @@ pub fn run(job: &TrainJob, stop: Arc<AtomicBool>) -> Result<TrainReport> {
 ///
 /// # Errors
 /// Training or output errors.
-pub fn train_with_progress(cfg: &TrainConfig, data: &Dataset, out: &Path, stop: &AtomicBool) -> Result<TrainReport> {
+pub fn train_with_progress(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    stop: &AtomicBool,
+) -> Result<TrainReport> {
     let label = cfg.model.to_string();
     let mut pb: Option<indicatif::ProgressBar> = None;
     let mut history: Vec<EpochLog> = Vec::new();
     let mut cb = |p: &Progress| match p {
-        Progress::Started { start_epoch, epochs, batches_per_epoch } => {
+        Progress::Started {
+            start_epoch,
+            epochs,
+            batches_per_epoch,
+        } => {
             let total = (*epochs + 1).saturating_sub(*start_epoch) * batches_per_epoch;
             let b = progress::bar(total as u64, &label);
             pb = Some(b);
@@ -96,14 +116,19 @@ pub fn train_with_progress(cfg: &TrainConfig, data: &Dataset, out: &Path, stop: 
         }
         Progress::Epoch(log) => history.push(log.clone()),
     };
-    let report = train(cfg, data, out, &mut cb, stop).with_context(|| format!("training {} on {}", cfg.model, data.dir.display()))?;
+    let report = train(cfg, data, out, &mut cb, stop)
+        .with_context(|| format!("training {} on {}", cfg.model, data.dir.display()))?;
     if let Some(b) = pb {
         b.finish();
     }
     // The full curve lives in train_log.csv (it also covers epochs done before a resume).
     let history = read_train_log(&out.join("train_log.csv")).unwrap_or(history);
     if !history.is_empty() {
-        draw_loss_curves(&history, &out.join("loss_curves.png"), &format!("{} training loss ({})", cfg.model, loss_name(cfg.model)))?;
+        draw_loss_curves(
+            &history,
+            &out.join("loss_curves.png"),
+            &format!("{} training loss ({})", cfg.model, loss_name(cfg.model)),
+        )?;
     }
     Ok(report)
 }
@@ -124,7 +149,12 @@ pub fn read_train_log(path: &Path) -> Option<Vec<EpochLog>> {
         if f.len() < 4 {
             continue;
         }
-        out.push(EpochLog { epoch: f[0].parse().ok()?, train_loss: f[1].parse().ok()?, val_loss: f[2].parse().ok(), seconds: f[3].parse().ok()? });
+        out.push(EpochLog {
+            epoch: f[0].parse().ok()?,
+            train_loss: f[1].parse().ok()?,
+            val_loss: f[2].parse().ok(),
+            seconds: f[3].parse().ok()?,
+        });
     }
     Some(out)
 }
@@ -134,13 +164,32 @@ pub fn read_train_log(path: &Path) -> Option<Vec<EpochLog>> {
 /// # Errors
 /// When the figure cannot be written.
 pub fn draw_loss_curves(history: &[EpochLog], path: &Path, title: &str) -> Result<()> {
-    let train: Vec<(f64, f64)> = history.iter().map(|h| (h.epoch as f64, h.train_loss)).collect();
-    let val: Vec<(f64, f64)> = history.iter().filter_map(|h| h.val_loss.map(|v| (h.epoch as f64, v))).collect();
-    let mut series = vec![lasesom_viz::Series { name: "train".into(), points: train }];
+    let train: Vec<(f64, f64)> = history
+        .iter()
+        .map(|h| (h.epoch as f64, h.train_loss))
+        .collect();
+    let val: Vec<(f64, f64)> = history
+        .iter()
+        .filter_map(|h| h.val_loss.map(|v| (h.epoch as f64, v)))
+        .collect();
+    let mut series = vec![lasesom_viz::Series {
+        name: "train".into(),
+        points: train,
+    }];
     if !val.is_empty() {
-        series.push(lasesom_viz::Series { name: "validation".into(), points: val });
+        series.push(lasesom_viz::Series {
+            name: "validation".into(),
+            points: val,
+        });
     }
-    let chart = lasesom_viz::LineChart { title: title.into(), x_label: "epoch".into(), y_label: "loss".into(), series, y_range: None, log_y: true };
+    let chart = lasesom_viz::LineChart {
+        title: title.into(),
+        x_label: "epoch".into(),
+        y_label: "loss".into(),
+        series,
+        y_range: None,
+        log_y: true,
+    };
     lasesom_viz::line_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
 }

@@ -71,7 +71,11 @@ pub struct Mat {
 impl Mat {
     /// A `rows × cols` matrix of zeros.
     pub fn zeros(rows: usize, cols: usize) -> Self {
-        Self { rows, cols, data: vec![0.0; rows * cols] }
+        Self {
+            rows,
+            cols,
+            data: vec![0.0; rows * cols],
+        }
     }
 
     /// Wraps row-major data.
@@ -80,7 +84,11 @@ impl Mat {
     /// [`CoreError::Dim`] when `data.len() != rows * cols`.
     pub fn new(rows: usize, cols: usize, data: Vec<f64>) -> Result<Self, CoreError> {
         if data.len() != rows * cols {
-            return Err(CoreError::Dim { what: "Mat data length".into(), expected: rows * cols, got: data.len() });
+            return Err(CoreError::Dim {
+                what: "Mat data length".into(),
+                expected: rows * cols,
+                got: data.len(),
+            });
         }
         Ok(Self { rows, cols, data })
     }
@@ -96,7 +104,11 @@ impl Mat {
             assert_eq!(r.len(), cols, "Mat::from_rows: ragged rows");
             data.extend_from_slice(r);
         }
-        Self { rows: rows.len(), cols, data }
+        Self {
+            rows: rows.len(),
+            cols,
+            data,
+        }
     }
 
     /// Row `i` as a slice.
@@ -233,8 +245,12 @@ pub fn flatten(shape: &[Point]) -> Vec<f64> {
 /// # Errors
 /// [`CoreError::Dim`] when the length is not a multiple of 3.
 pub fn unflatten(v: &[f64]) -> Result<Shape, CoreError> {
-    if v.len() % 3 != 0 {
-        return Err(CoreError::Dim { what: "flattened shape length (multiple of 3)".into(), expected: v.len() / 3 * 3, got: v.len() });
+    if !v.len().is_multiple_of(3) {
+        return Err(CoreError::Dim {
+            what: "flattened shape length (multiple of 3)".into(),
+            expected: v.len() / 3 * 3,
+            got: v.len(),
+        });
     }
     Ok(v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }

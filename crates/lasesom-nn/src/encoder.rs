@@ -57,7 +57,7 @@ impl MlpEncoder {
     /// [`NnError::Network`] when the input width is not a multiple of 3;
     /// [`NnError::Affine`] when the affine map does not have `3q` finite entries.
     pub fn new(mlp: Mlp, input_affine: Option<(Vec<f64>, Vec<f64>)>) -> Result<Self, NnError> {
-        if mlp.input_dim() % 3 != 0 {
+        if !mlp.input_dim().is_multiple_of(3) {
             return Err(NnError::Network(format!(
                 "marker encoder input width {} is not a multiple of 3",
                 mlp.input_dim()

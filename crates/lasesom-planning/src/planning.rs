@@ -350,7 +350,7 @@ pub fn feasibility(kind: ShapeKind, decoded: &Mat) -> Result<Feasibility> {
     if decoded.rows == 0 {
         return Err(PlanningError::Empty("decoded shapes".into()));
     }
-    if decoded.cols % 3 != 0 || decoded.cols == 0 {
+    if !decoded.cols.is_multiple_of(3) || decoded.cols == 0 {
         return Err(PlanningError::Dim {
             what: "decoded shape width (3 × points)".into(),
             expected: decoded.cols / 3 * 3 + 3,

@@ -11,7 +11,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(name = "lasesom-plan", version, about = "Plan deformations along geodesics of a learned latent shape space; semantic analysis; traces; classification")]
+#[command(
+    name = "lasesom-plan",
+    version,
+    about = "Plan deformations along geodesics of a learned latent shape space; semantic analysis; traces; classification"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -121,7 +125,15 @@ fn data_of(c: &Common) -> Result<PathBuf> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Plan { common, from, to, steps, k, edge, refine } => {
+        Command::Plan {
+            common,
+            from,
+            to,
+            steps,
+            k,
+            edge,
+            refine,
+        } => {
             let edge = match edge {
                 Edge::Euclidean => EdgeKind::Euclidean,
                 Edge::Riemannian => EdgeKind::Riemannian,
@@ -132,7 +144,14 @@ fn run(cli: Cli) -> Result<()> {
                 RefineArg::Never => Refine::Never,
             };
             let config = plan::plan_config(steps, k, edge, refine, common.seed)?;
-            let job = PlanJob { data: data_of(&common)?, model: common.model, from, to, out: common.out, config };
+            let job = PlanJob {
+                data: data_of(&common)?,
+                model: common.model,
+                from,
+                to,
+                out: common.out,
+                config,
+            };
             let r = plan::run_plan(&job)?;
             for m in &r.methods {
                 println!("{:<15} manifold length {:.4} m  energy {:.4e}  max step {:.4} m  classes visited {:?}", m.method, m.manifold_length, m.energy, m.max_step, m.classes_visited);
@@ -140,23 +159,64 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {}", job.out.join("plan.json").display());
             Ok(())
         }
-        Command::Semantic { common, from, delta, steps } => {
-            let job = SemanticJob { data: data_of(&common)?, model: common.model, from, delta, steps, out: common.out, seed: common.seed };
+        Command::Semantic {
+            common,
+            from,
+            delta,
+            steps,
+        } => {
+            let job = SemanticJob {
+                data: data_of(&common)?,
+                model: common.model,
+                from,
+                delta,
+                steps,
+                out: common.out,
+                seed: common.seed,
+            };
             let t = plan::run_semantic(&job)?;
-            println!("traversed {} dimensions (δ = {:.4}, T = {}, refined: {}) -> {}", t.dims.len(), t.delta, t.steps, t.refined, job.out.display());
+            println!(
+                "traversed {} dimensions (δ = {:.4}, T = {}, refined: {}) -> {}",
+                t.dims.len(),
+                t.delta,
+                t.steps,
+                t.refined,
+                job.out.display()
+            );
             Ok(())
         }
         Command::Trace { common, k } => {
-            let job = TraceJob { data: data_of(&common)?, model: common.model, k, out: common.out };
+            let job = TraceJob {
+                data: data_of(&common)?,
+                model: common.model,
+                k,
+                out: common.out,
+            };
             let r = plan::run_trace(&job)?;
             match &r.agreement {
-                Some(a) => println!("{} frames, {} segments, agreement with the trajectory labels {:.1} %", r.classes.len(), r.segments.len(), 100.0 * a.accuracy),
+                Some(a) => println!(
+                    "{} frames, {} segments, agreement with the trajectory labels {:.1} %",
+                    r.classes.len(),
+                    r.segments.len(),
+                    100.0 * a.accuracy
+                ),
                 None => println!("{} frames, {} segments", r.classes.len(), r.segments.len()),
             }
             Ok(())
         }
-        Command::Classify { common, folds, k_values } => {
-            let job = ClassifyJob { data: data_of(&common)?, model: common.model, folds, k_values: plan::parse_k_values(&k_values)?, seed: common.seed, out: common.out };
+        Command::Classify {
+            common,
+            folds,
+            k_values,
+        } => {
+            let job = ClassifyJob {
+                data: data_of(&common)?,
+                model: common.model,
+                folds,
+                k_values: plan::parse_k_values(&k_values)?,
+                seed: common.seed,
+                out: common.out,
+            };
             let c = plan::run_classify(&job)?;
             println!(
                 "feature space: best k {} accuracy {:.4}; latent space: best k {} accuracy {:.4}",

@@ -12,7 +12,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 #[derive(Parser, Debug)]
-#[command(name = "lasesom-train", version, about = "Train LaSeSOM latent models (PCA, marker AE, PointNet AE); simulate data sets; run the demo")]
+#[command(
+    name = "lasesom-train",
+    version,
+    about = "Train LaSeSOM latent models (PCA, marker AE, PointNet AE); simulate data sets; run the demo"
+)]
 #[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
@@ -106,13 +110,16 @@ enum Command {
 }
 
 fn parse_model(s: &str) -> Result<ModelKind, String> {
-    s.parse().map_err(|e: lasesom_models::ModelError| e.to_string())
+    s.parse()
+        .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 fn parse_features(s: &str) -> Result<FeatureKind, String> {
-    s.parse().map_err(|e: lasesom_models::ModelError| e.to_string())
+    s.parse()
+        .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 fn parse_latent(s: &str) -> Result<LatentSize, String> {
-    s.parse().map_err(|e: lasesom_models::ModelError| e.to_string())
+    s.parse()
+        .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 
 fn stop_flag() -> Arc<AtomicBool> {
@@ -121,7 +128,9 @@ fn stop_flag() -> Arc<AtomicBool> {
     // A second Ctrl-C while saving is ignored: the checkpoint writes are atomic anyway.
     let _ = ctrlc::set_handler(move || {
         if !s.swap(true, Ordering::SeqCst) {
-            eprintln!("\ninterrupt: finishing the current batch and saving a resumable checkpoint…");
+            eprintln!(
+                "\ninterrupt: finishing the current batch and saving a resumable checkpoint…"
+            );
         }
     });
     stop
@@ -129,23 +138,68 @@ fn stop_flag() -> Arc<AtomicBool> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Some(Command::Simulate { set, out, seed, bar_scale, traj_frames, sheet_per_class, force }) => {
-            simulate::run(&simulate::SimulateConfig { set, out, seed, bar_scale, traj_frames, sheet_per_class, force })
-        }
-        Some(Command::Demo { out, quick, seed, datasets }) => {
+        Some(Command::Simulate {
+            set,
+            out,
+            seed,
+            bar_scale,
+            traj_frames,
+            sheet_per_class,
+            force,
+        }) => simulate::run(&simulate::SimulateConfig {
+            set,
+            out,
+            seed,
+            bar_scale,
+            traj_frames,
+            sheet_per_class,
+            force,
+        }),
+        Some(Command::Demo {
+            out,
+            quick,
+            seed,
+            datasets,
+        }) => {
             let datasets = datasets.unwrap_or_else(data_dir_default);
-            demo::run(&demo::DemoConfig::new(out, datasets, quick, seed), stop_flag())
+            demo::run(
+                &demo::DemoConfig::new(out, datasets, quick, seed),
+                stop_flag(),
+            )
         }
         None => {
             let a = cli.train;
-            let data = a.data.unwrap_or_else(|| data_dir_default().join(if a.model == ModelKind::PointnetAe { "sheet" } else { "bar" }));
-            let out = a.out.ok_or_else(|| anyhow::anyhow!("--out DIR is required (the checkpoint folder to write)"))?;
-            let config = train::build_config(a.model, a.features, a.harmonics, a.latent, a.epochs, a.batch, a.lr, a.seed, a.val_fraction, a.resume)?;
+            let data = a.data.unwrap_or_else(|| {
+                data_dir_default().join(if a.model == ModelKind::PointnetAe {
+                    "sheet"
+                } else {
+                    "bar"
+                })
+            });
+            let out = a.out.ok_or_else(|| {
+                anyhow::anyhow!("--out DIR is required (the checkpoint folder to write)")
+            })?;
+            let config = train::build_config(
+                a.model,
+                a.features,
+                a.harmonics,
+                a.latent,
+                a.epochs,
+                a.batch,
+                a.lr,
+                a.seed,
+                a.val_fraction,
+                a.resume,
+            )?;
             let job = train::TrainJob { data, out, config };
             let report = train::run(&job, stop_flag())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             if report.interrupted {
-                eprintln!("training interrupted after epoch {}; resume with --resume {}", report.epochs_done, job.out.display());
+                eprintln!(
+                    "training interrupted after epoch {}; resume with --resume {}",
+                    report.epochs_done,
+                    job.out.display()
+                );
             }
             Ok(())
         }
