@@ -56,7 +56,7 @@ impl Default for PcaConfig {
 }
 
 /// Rows per chunk of the covariance accumulation.
-const CHUNK_ROWS: usize = 256;
+const CHUNK_ROWS: usize = 512;
 /// Column block of the symmetric block product.
 const COL_BLOCK: usize = 256;
 /// Up to this dimension the full symmetric eigen-decomposition is used.
@@ -258,59 +258,72 @@ fn covariance(x: &Mat) -> Covariance {
         .step_by(COL_BLOCK)
         .map(|s| (s, (s + COL_BLOCK).min(d)))
         .collect();
-    let zero = || (vec![0.0f64; d * d], vec![0.0f64; d], Vec::<f64>::new());
-    let (mut s, sum, _) = x
-        .data
-        .par_chunks(CHUNK_ROWS * d)
-        .fold(zero, |(mut acc, mut sum, mut buf), chunk| {
-            let rows = chunk.len() / d;
-            buf.clear();
-            buf.extend_from_slice(chunk);
-            for r in buf.chunks_exact_mut(d) {
-                for ((v, p), s) in r.iter_mut().zip(&pilot).zip(sum.iter_mut()) {
-                    *v -= p;
-                    *s += *v;
+    // one accumulator per thread (a rayon `fold` would allocate one per split: d² zeros each)
+    let threads = rayon::current_num_threads()
+        .max(1)
+        .min(n.div_ceil(CHUNK_ROWS));
+    let rows_per = n.div_ceil(threads);
+    let parts: Vec<(Vec<f64>, Vec<f64>)> = (0..threads)
+        .into_par_iter()
+        .map(|t| {
+            let (r0, r1) = ((t * rows_per).min(n), ((t + 1) * rows_per).min(n));
+            let mut acc = vec![0.0f64; d * d];
+            let mut sum = vec![0.0f64; d];
+            let mut buf = Vec::<f64>::with_capacity(CHUNK_ROWS * d);
+            for chunk in x.data[r0 * d..r1 * d].chunks(CHUNK_ROWS * d) {
+                let rows = chunk.len() / d;
+                buf.clear();
+                buf.extend_from_slice(chunk);
+                for r in buf.chunks_exact_mut(d) {
+                    for ((v, p), s) in r.iter_mut().zip(&pilot).zip(sum.iter_mut()) {
+                        *v -= p;
+                        *s += *v;
+                    }
                 }
-            }
-            for (bi, &(i0, i1)) in blocks.iter().enumerate() {
-                for &(j0, j1) in &blocks[bi..] {
-                    // acc[i0..i1, j0..j1] += buf[:, i0..i1]ᵀ buf[:, j0..j1]
-                    // SAFETY: every index touched lies inside `buf` (rows × d) and
-                    // `acc` (d × d) for the given extents and strides; `acc` is
-                    // exclusively borrowed and distinct from `buf`.
-                    // gemm computes dst ← alpha·dst + beta·lhs·rhs.
-                    unsafe {
-                        gemm::gemm(
-                            i1 - i0,
-                            j1 - j0,
-                            rows,
-                            acc.as_mut_ptr().add(i0 * d + j0),
-                            1,
-                            d as isize,
-                            true,
-                            buf.as_ptr().add(i0),
-                            d as isize,
-                            1,
-                            buf.as_ptr().add(j0),
-                            1,
-                            d as isize,
-                            1.0,
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            gemm::Parallelism::None,
-                        );
+                for (bi, &(i0, i1)) in blocks.iter().enumerate() {
+                    for &(j0, j1) in &blocks[bi..] {
+                        // acc[i0..i1, j0..j1] += buf[:, i0..i1]ᵀ buf[:, j0..j1]
+                        // SAFETY: every index touched lies inside `buf` (rows × d) and
+                        // `acc` (d × d) for the given extents and strides; `acc` is
+                        // exclusively borrowed and distinct from `buf`.
+                        // gemm computes dst ← alpha·dst + beta·lhs·rhs.
+                        unsafe {
+                            gemm::gemm(
+                                i1 - i0,
+                                j1 - j0,
+                                rows,
+                                acc.as_mut_ptr().add(i0 * d + j0),
+                                1,
+                                d as isize,
+                                true,
+                                buf.as_ptr().add(i0),
+                                d as isize,
+                                1,
+                                buf.as_ptr().add(j0),
+                                1,
+                                d as isize,
+                                1.0,
+                                1.0,
+                                false,
+                                false,
+                                false,
+                                gemm::Parallelism::None,
+                            );
+                        }
                     }
                 }
             }
-            (acc, sum, buf)
+            (acc, sum)
         })
-        .reduce(zero, |(mut a, mut s, _), (b, t, _)| {
+        .collect();
+    let (mut s, sum) = parts
+        .into_iter()
+        .reduce(|(mut a, mut s), (b, t)| {
             a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
             s.iter_mut().zip(&t).for_each(|(x, y)| *x += y);
-            (a, s, Vec::new())
-        });
+            (a, s)
+        })
+        .expect("at least one part");
     let nf = n as f64;
     let mean: Vec<f64> = pilot.iter().zip(&sum).map(|(p, s)| p + s / nf).collect();
     for i in 0..d {
