@@ -367,20 +367,17 @@ fn leading_eigenpairs(
         LatentSize::Auto(_) => 8.min(d),
     };
     if d > FULL_EIGEN_MAX_D && want <= d / 8 {
-        loop {
-            if let Some((vals, vecs)) = subspace_iteration(c, d, want) {
-                let k = pick(&vals);
-                let enough =
-                    matches!(latent, LatentSize::Fixed(_)) || k < vals.len() || vals.len() >= max_k;
-                if enough {
-                    return (vals[..k].to_vec(), vecs[..k].to_vec());
-                }
-                want = (want * 2).min(d).min(max_k);
-                if want > d / 4 {
-                    break; // a large fraction of the spectrum: the full solver is cheaper
-                }
-            } else {
-                break; // slow convergence: fall back to the full solver
+        // (a `None` means slow convergence: fall back to the full solver)
+        while let Some((vals, vecs)) = subspace_iteration(c, d, want) {
+            let k = pick(&vals);
+            let enough =
+                matches!(latent, LatentSize::Fixed(_)) || k < vals.len() || vals.len() >= max_k;
+            if enough {
+                return (vals[..k].to_vec(), vecs[..k].to_vec());
+            }
+            want = (want * 2).min(d).min(max_k);
+            if want > d / 4 {
+                break; // a large fraction of the spectrum: the full solver is cheaper
             }
         }
     }

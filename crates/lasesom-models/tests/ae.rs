@@ -1,4 +1,5 @@
 //! Autoencoders: Chamfer gradient, weight export, derivatives, training, checkpoints.
+#![allow(clippy::needless_range_loop)] // index loops mirror the maths of the checks
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
