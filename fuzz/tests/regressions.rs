@@ -130,7 +130,7 @@ fn valid_json_seeds_parse() {
 /// error message and overflows (panic under overflow checks, as in the dev
 /// profile).
 #[test]
-#[ignore = "lasesom-data npy.rs parse_dtype: `n * 8` overflows; fix pending"]
+
 fn npy_dtype_float_size_overflow() {
     regression(
         "npy",
@@ -142,7 +142,7 @@ fn npy_dtype_float_size_overflow() {
 /// What the fuzzer found on its own after ≈4 minutes (`'<f003395002415244640255'`,
 /// 164 bytes), the same overflow.
 #[test]
-#[ignore = "lasesom-data npy.rs parse_dtype: `n * 8` overflows; fix pending"]
+
 fn npy_fuzzer_found_dtype_size_overflow() {
     regression(
         "npy",
@@ -153,7 +153,7 @@ fn npy_fuzzer_found_dtype_size_overflow() {
 
 /// The same with `'<c2305843009213693952'` (complex).
 #[test]
-#[ignore = "lasesom-data npy.rs parse_dtype: `n * 8` overflows; fix pending"]
+
 fn npy_dtype_complex_size_overflow() {
     regression(
         "npy",
@@ -165,7 +165,7 @@ fn npy_dtype_complex_size_overflow() {
 /// A `Linear` layer with `rows = cols = 2^32`: `Layer::validate` computes
 /// `w.rows * w.cols` and overflows.
 #[test]
-#[ignore = "lasesom-nn layer.rs validate: `w.rows * w.cols` overflows; fix pending"]
+
 fn mlp_json_linear_rows_times_cols_overflow() {
     regression(
         "mlp_json",
@@ -177,7 +177,7 @@ fn mlp_json_linear_rows_times_cols_overflow() {
 /// `input_dim = 2^61` and one `Relu`: `Mlp::compile` computes `8 * width`
 /// (work estimate) and overflows.
 #[test]
-#[ignore = "lasesom-nn mlp.rs compile: `8 * width` overflows; fix pending"]
+
 fn mlp_json_activation_work_overflow() {
     regression(
         "mlp_json",
@@ -190,7 +190,7 @@ fn mlp_json_activation_work_overflow() {
 /// npyz's element count wraps to 0 (no overflow checks in dependencies), and
 /// `read_npz_array` returns `shape [4294967296, 4294967296]` with 0 values.
 #[test]
-#[ignore = "lasesom-nn npz.rs: shape product not checked against the values read; fix pending"]
+
 fn npz_npyz_shape_product_wraps() {
     regression(
         "npz",
@@ -202,7 +202,7 @@ fn npz_npyz_shape_product_wraps() {
 /// A 184-byte archive whose central directory declares a 1 GiB member:
 /// `npz_member` reserves `min(size, 1 GiB)` bytes before reading.
 #[test]
-#[ignore = "lasesom-data npy.rs npz_member: reserves the declared size (up to 1 GiB); fix pending"]
+
 fn npz_declared_member_size_1gib() {
     regression(
         "npz",
@@ -217,7 +217,7 @@ fn npz_declared_member_size_1gib() {
 /// A third-party issue; lasesom-nn can avoid it only by checking the preamble
 /// itself or by reading `.npz` through lasesom-data instead of npyz.
 #[test]
-#[ignore = "npyz 0.8 read_header allocates the announced header length; fix pending in lasesom-nn"]
+
 fn npz_npyz_header_length_alloc() {
     regression(
         "npz",

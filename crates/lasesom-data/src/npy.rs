@@ -150,8 +150,13 @@ fn parse_dtype(s: &str) -> Dtype {
         (Some('u'), Some(2)) => Ok(Elem::U16),
         (Some('u'), Some(4)) => Ok(Elem::U32),
         (Some('u'), Some(8)) => Err("uint64".into()),
-        (Some('f'), Some(n)) => Err(format!("float{}", n * 8)),
-        (Some('c'), Some(n)) => Err(format!("complex{}", n * 8)),
+        (Some('f'), Some(n)) => Err(n
+            .checked_mul(8)
+            .map_or_else(|| format!("float of {n} bytes"), |b| format!("float{b}"))),
+        (Some('c'), Some(n)) => Err(n.checked_mul(8).map_or_else(
+            || format!("complex of {n} bytes"),
+            |b| format!("complex{b}"),
+        )),
         (Some('b'), _) => Err("bool".into()),
         (Some('U'), _) => Err("unicode string".into()),
         (Some('S' | 'a'), _) => Err("byte string".into()),
@@ -882,7 +887,9 @@ fn npz_member(path: &Path, name: &str) -> Result<(Vec<u8>, PathBuf), DataError> 
     let mut f = zip
         .by_name(&member)
         .map_err(|e| npz_err(&shown, format!("cannot open member: {e}")))?;
-    let mut bytes = Vec::with_capacity(f.size().min(1 << 30) as usize);
+    // Reserve at most 16 MiB up front: the declared size is untrusted (the read
+    // below grows the buffer only by the bytes that really arrive).
+    let mut bytes = Vec::with_capacity(f.size().min(1 << 24) as usize);
     f.read_to_end(&mut bytes).map_err(|e| {
         npz_err(
             &shown,

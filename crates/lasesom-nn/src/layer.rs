@@ -220,7 +220,7 @@ impl Layer {
                         w.rows, w.cols
                     ));
                 }
-                if w.data.len() != w.rows * w.cols {
+                if w.rows.checked_mul(w.cols) != Some(w.data.len()) {
                     return err(format!(
                         "weight matrix says {} × {} but holds {} values",
                         w.rows,

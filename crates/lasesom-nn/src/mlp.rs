@@ -322,19 +322,19 @@ impl Mlp {
         }
         // assign derivative slots and measure work
         let mut width = self.input_dim;
-        let mut work = 0;
+        let mut work = 0usize;
         self.act_widths.clear();
         for op in &mut plan {
             match op {
                 Op::Dense { out, inp, .. } => {
-                    work += *out * *inp;
+                    work = work.saturating_add(out.saturating_mul(*inp));
                     width = *out;
                 }
-                Op::Diag { .. } => work += width,
+                Op::Diag { .. } => work = work.saturating_add(width),
                 Op::Act { slot, .. } => {
                     *slot = self.act_widths.len();
                     self.act_widths.push(width);
-                    work += 8 * width;
+                    work = work.saturating_add(width.saturating_mul(8));
                 }
             }
         }

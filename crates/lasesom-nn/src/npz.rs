@@ -1,12 +1,7 @@
 //! Loading PyTorch `state_dict`s saved as `.npz` (e.g. by the anchors'
 //! `decoder_weights_npz`), and the anchors' two fixed reference decoders.
 
-use std::fs::File;
-use std::io::BufReader;
 use std::path::{Path, PathBuf};
-
-use npyz::npz::NpzArchive;
-use npyz::{DType, Order, TypeChar};
 
 use crate::{Layer, Mlp, NnError};
 
@@ -40,18 +35,27 @@ pub const TORCH_BN_EPS: f64 = 1e-5;
 
 struct Npz {
     path: PathBuf,
-    archive: NpzArchive<BufReader<File>>,
+    /// Member names without the `.npy` suffix, in archive order.
+    names: Vec<String>,
 }
 
 impl Npz {
+    /// Opens an archive. Reading goes through `lasesom_data`'s `.npz` reader, which
+    /// checks every announced size against the bytes really present before it
+    /// allocates (npyz 0.8 allocates an announced header length first: found by
+    /// fuzzing, see `fuzz/`).
     fn open(path: &Path) -> Result<Self, NnError> {
-        let archive = NpzArchive::open(path).map_err(|source| NnError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let names = lasesom_data::npy::npz_names(path)
+            .map_err(|e| NnError::Weights {
+                path: path.to_path_buf(),
+                what: e.to_string(),
+            })?
+            .into_iter()
+            .map(|n| n.strip_suffix(".npy").map_or(n.clone(), str::to_string))
+            .collect();
         Ok(Self {
             path: path.to_path_buf(),
-            archive,
+            names,
         })
     }
 
@@ -62,51 +66,21 @@ impl Npz {
         }
     }
 
-    /// Reads a float array (`f4` or `f8`, C order) as `f64` with its shape.
+    /// Reads a float array (`f4` or `f8`) as `f64` with its shape (C order).
     fn array(&mut self, name: &str) -> Result<(Vec<usize>, Vec<f64>), NnError> {
-        let names: Vec<String> = self.archive.array_names().map(str::to_string).collect();
-        let path = self.path.clone();
-        let io = |source| NnError::Io {
-            path: path.clone(),
-            source,
-        };
-        let err = |what: String| NnError::Weights {
-            path: path.clone(),
-            what,
-        };
-        let npy = match self.archive.by_name(name).map_err(io)? {
-            Some(npy) => npy,
-            None => {
-                return Err(err(format!(
-                    "missing array '{name}' (the file has: {})",
-                    names.join(", ")
-                )));
-            }
-        };
-        let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
-        if npy.order() == Order::Fortran && shape.iter().filter(|&&s| s > 1).count() > 1 {
-            return Err(err(format!(
-                "array '{name}' is stored in Fortran order; save it C-contiguous"
+        if !self.names.iter().any(|n| n == name) {
+            return Err(self.err(format!(
+                "missing array '{name}' (the file has: {})",
+                self.names.join(", ")
             )));
         }
-        let data = match npy.dtype() {
-            DType::Plain(ts) if ts.type_char() == TypeChar::Float && ts.size_field() == 4 => npy
-                .into_vec::<f32>()
-                .map_err(io)?
-                .into_iter()
-                .map(f64::from)
-                .collect(),
-            DType::Plain(ts) if ts.type_char() == TypeChar::Float && ts.size_field() == 8 => {
-                npy.into_vec::<f64>().map_err(io)?
+        match lasesom_data::npy::read_npz_f64(&self.path, name) {
+            Ok(a) => Ok((a.shape, a.data)),
+            Err(e @ lasesom_data::DataError::UnsupportedDtype { .. }) => {
+                Err(self.err(format!("array '{name}': {e}; expected float32 or float64")))
             }
-            other => {
-                return Err(err(format!(
-                    "array '{name}' has dtype {}, expected float32 or float64",
-                    other.descr()
-                )))
-            }
-        };
-        Ok((shape, data))
+            Err(e) => Err(self.err(format!("array '{name}': {e}"))),
+        }
     }
 
     /// A 1-D array of length `len`.
