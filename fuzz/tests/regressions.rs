@@ -123,14 +123,13 @@ fn valid_json_seeds_parse() {
 
 // ---------------------------------------------------------------------------
 // Crashes found by fuzzing (and by reading the code the fuzzer pointed at),
-// minimised. Each is ignored until the owning crate is fixed (fuzz/README.md
-// gives the one-line fixes); then drop the `#[ignore]`.
+// minimised; all fixed in the owning crates (commit 2125318, see
+// fuzz/README.md). These keep them fixed.
 
 /// `'descr': '<f2305843009213693952'`: `parse_dtype` computes `n * 8` for the
 /// error message and overflows (panic under overflow checks, as in the dev
 /// profile).
 #[test]
-
 fn npy_dtype_float_size_overflow() {
     regression(
         "npy",
@@ -142,7 +141,6 @@ fn npy_dtype_float_size_overflow() {
 /// What the fuzzer found on its own after ≈4 minutes (`'<f003395002415244640255'`,
 /// 164 bytes), the same overflow.
 #[test]
-
 fn npy_fuzzer_found_dtype_size_overflow() {
     regression(
         "npy",
@@ -153,7 +151,6 @@ fn npy_fuzzer_found_dtype_size_overflow() {
 
 /// The same with `'<c2305843009213693952'` (complex).
 #[test]
-
 fn npy_dtype_complex_size_overflow() {
     regression(
         "npy",
@@ -165,7 +162,6 @@ fn npy_dtype_complex_size_overflow() {
 /// A `Linear` layer with `rows = cols = 2^32`: `Layer::validate` computes
 /// `w.rows * w.cols` and overflows.
 #[test]
-
 fn mlp_json_linear_rows_times_cols_overflow() {
     regression(
         "mlp_json",
@@ -177,7 +173,6 @@ fn mlp_json_linear_rows_times_cols_overflow() {
 /// `input_dim = 2^61` and one `Relu`: `Mlp::compile` computes `8 * width`
 /// (work estimate) and overflows.
 #[test]
-
 fn mlp_json_activation_work_overflow() {
     regression(
         "mlp_json",
@@ -190,7 +185,6 @@ fn mlp_json_activation_work_overflow() {
 /// npyz's element count wraps to 0 (no overflow checks in dependencies), and
 /// `read_npz_array` returns `shape [4294967296, 4294967296]` with 0 values.
 #[test]
-
 fn npz_npyz_shape_product_wraps() {
     regression(
         "npz",
@@ -202,7 +196,6 @@ fn npz_npyz_shape_product_wraps() {
 /// A 184-byte archive whose central directory declares a 1 GiB member:
 /// `npz_member` reserves `min(size, 1 GiB)` bytes before reading.
 #[test]
-
 fn npz_declared_member_size_1gib() {
     regression(
         "npz",
@@ -214,10 +207,9 @@ fn npz_declared_member_size_1gib() {
 /// Found by the fuzzer: an archive member whose `.npy` preamble announces a
 /// header of ≈630 MiB. npyz (used by `lasesom_nn::read_npz_array` and
 /// `mlp_from_torch_npz`) allocates `vec![0; header_len]` before reading it.
-/// A third-party issue; lasesom-nn can avoid it only by checking the preamble
-/// itself or by reading `.npz` through lasesom-data instead of npyz.
+/// A third-party issue; fixed by reading `.npz` in lasesom-nn through
+/// lasesom-data's parser, which checks the header length against the bytes.
 #[test]
-
 fn npz_npyz_header_length_alloc() {
     regression(
         "npz",
