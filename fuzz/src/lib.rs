@@ -284,7 +284,8 @@ pub fn check_mlp_json(data: &[u8]) {
 }
 
 /// The file the `.npz` check writes its input to: one per process, in
-/// `/dev/shm` when it exists (the readers only take paths).
+/// `/dev/shm` when it exists (the readers only take paths); removed again at
+/// the end of each check.
 fn npz_path() -> &'static Path {
     static PATH: OnceLock<PathBuf> = OnceLock::new();
     PATH.get_or_init(|| {
@@ -362,4 +363,6 @@ pub fn check_npz(data: &[u8]) {
             Err(e) => names_file(&e.to_string(), path),
         }
     }
+    // (not reached after a crash, which leaves the input for inspection)
+    let _ = std::fs::remove_file(path);
 }
