@@ -1133,14 +1133,6 @@ fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
     m
 }
 
-/// Copies with a clear message (used for figure aliases).
-#[allow(dead_code)]
-fn copy(from: &Path, to: &Path) -> Result<()> {
-    std::fs::copy(from, to)
-        .with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
