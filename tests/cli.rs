@@ -60,36 +60,8 @@ fn json(path: &Path) -> Value {
     .unwrap()
 }
 
-/// A small simulated bar set (shared by the tests of this file).
-fn small_sim() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("lasesom-e2e-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let mut c = train_bin();
-        c.args([
-            "simulate",
-            "--set",
-            "bar",
-            "--bar-scale",
-            "0.06",
-            "--traj-frames",
-            "120",
-            "--seed",
-            "5",
-            "--out",
-        ])
-        .arg(&dir);
-        ok(c);
-        dir
-    })
-}
-
-#[test]
-fn simulate_is_deterministic_and_loadable() {
-    let a = small_sim();
-    let b = std::env::temp_dir().join(format!("lasesom-e2e-det-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&b);
+/// Simulates the small bar set (seed 5) into `dir`.
+fn simulate_small(dir: &Path) {
     let mut c = train_bin();
     c.args([
         "simulate",
@@ -103,8 +75,27 @@ fn simulate_is_deterministic_and_loadable() {
         "5",
         "--out",
     ])
-    .arg(&b);
+    .arg(dir);
     ok(c);
+}
+
+/// A small simulated bar set (shared by the tests of this file).
+fn small_sim() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("lasesom-e2e-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        simulate_small(&dir);
+        dir
+    })
+}
+
+#[test]
+fn simulate_is_deterministic_and_loadable() {
+    let a = small_sim();
+    let b = std::env::temp_dir().join(format!("lasesom-e2e-det-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&b);
+    simulate_small(&b);
     for f in [
         "shapes.npy",
         "labels.npy",
