@@ -8,8 +8,8 @@
 //! distribution instead and says so in the `input` field.
 //!
 //! Usage: `cargo bench -p lasesom-planning --bench knn_graph [-- small|1m|64d|cv|all]`
-//! (`probe` / `probe64`: phase timings of one 100k×4 / 20k×64 build, and raw gemm
-//! throughput). Every line also gives `cpu_s_median` (process user+system time of all
+//! (`probe` / `probe64`: phase timings of one 100k×4 / 20k×64 build (`PROBE_N` rows),
+//! and raw gemm throughput). Every line also gives `cpu_s_median` (process user+system time of all
 //! threads), which is the robust figure when the box is shared.
 
 use std::time::Instant;
@@ -315,11 +315,13 @@ fn probe() {
         probe_gemm();
     }
     let (x, _) = if std::env::args().any(|a| a == "probe64") {
+        // PROBE_N rows of the 100k × 64 workload (default 20,000)
+        let m: usize = std::env::var("PROBE_N")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(20_000);
         let (x, s) = load_uniform(100_000, 64);
-        (
-            Mat::new(20_000, 64, x.data[..20_000 * 64].to_vec()).unwrap(),
-            s,
-        )
+        (Mat::new(m, 64, x.data[..m * 64].to_vec()).unwrap(), s)
     } else {
         load_uniform(100_000, 4)
     };

@@ -20,6 +20,8 @@ use rayon::prelude::*;
 use std::num::NonZero;
 
 use crate::error::{check_finite, param, PlanningError, Result};
+#[cfg(target_arch = "x86_64")]
+use crate::sym512;
 
 const BUCKET: usize = 32;
 
@@ -522,7 +524,31 @@ const EXTRA_CANDIDATES: usize = 8;
 const BLOCK_Q: usize = 256;
 const BLOCK_P: usize = 1024;
 
-/// Brute force via single-precision matrix products plus exact `f64` re-ranking.
+/// Which candidate generator [`brute_gemm`] uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Proposer {
+    /// Blocked `gemm` products, query block × point block.
+    Gemm,
+    /// The AVX-512 symmetric-half kernel (self queries only).
+    #[cfg(target_arch = "x86_64")]
+    Sym512,
+}
+
+/// The proposer for a search: the symmetric kernel for self queries on CPUs with
+/// AVX-512 when the per-thread lists fit in memory, `gemm` otherwise.
+fn proposer(n: usize, cap: usize, excl: bool) -> Proposer {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let lists_bytes = n * 4 * cap * 8 * rayon::current_num_threads();
+        if excl && sym512::available() && lists_bytes <= 1 << 30 {
+            return Proposer::Sym512;
+        }
+    }
+    let _ = (n, cap, excl);
+    Proposer::Gemm
+}
+
+/// Brute force via single-precision distance candidates plus exact `f64` re-ranking.
 fn brute_gemm(
     points: &[f64],
     n: usize,
@@ -531,6 +557,22 @@ fn brute_gemm(
     m: usize,
     k: usize,
     excl: bool,
+) -> (Vec<u32>, Vec<f64>) {
+    let avail = n - usize::from(excl);
+    let cap = (k + EXTRA_CANDIDATES).min(avail);
+    brute_with(points, n, d, queries, m, k, excl, proposer(n, cap, excl))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn brute_with(
+    points: &[f64],
+    n: usize,
+    d: usize,
+    queries: &[f64],
+    m: usize,
+    k: usize,
+    excl: bool,
+    how: Proposer,
 ) -> (Vec<u32>, Vec<f64>) {
     // centre (distances are translation invariant; smaller norms, smaller f32 error)
     let mut mean = vec![0.0f64; d];
@@ -558,20 +600,92 @@ fn brute_gemm(
         (out, norms)
     };
     let (p32, pn) = to32(points);
-    let (q32, qn) = to32(queries);
     let pmax = pn.iter().fold(0.0f32, |a, &b| a.max(b)).sqrt() as f64;
+    if !pmax.is_finite() {
+        // squared norms beyond the f32 range: exact f64 scan only
+        return brute_direct(points, n, d, queries, m, k, excl);
+    }
     let avail = n - usize::from(excl);
     let cap = (k + EXTRA_CANDIDATES).min(avail);
+    let (cand_v, cand_i, qn) = match how {
+        #[cfg(target_arch = "x86_64")]
+        Proposer::Sym512 => {
+            debug_assert!(excl && m == n);
+            let (v, i) = sym512::self_candidates(&p32, &pn, n, d, cap);
+            (v, i, pn.clone())
+        }
+        Proposer::Gemm => {
+            let (q32, qn) = to32(queries);
+            if qn.iter().any(|v| !v.is_finite()) {
+                return brute_direct(points, n, d, queries, m, k, excl);
+            }
+            let (v, i) = gemm_candidates(&p32, &pn, n, d, &q32, &qn, m, cap, excl);
+            (v, i, qn)
+        }
+    };
     let unit = (d as f64 + 8.0) * f64::from(f32::EPSILON) * 2.0;
-
     let mut idx = vec![0u32; m * k];
     let mut dist = vec![0.0f64; m * k];
-    idx.par_chunks_mut(BLOCK_Q * k)
-        .zip(dist.par_chunks_mut(BLOCK_Q * k))
+    idx.par_chunks_mut(k)
+        .zip(dist.par_chunks_mut(k))
         .enumerate()
-        .for_each(|(b, (ib, db))| {
+        .with_min_len(256)
+        .for_each(|(qi, (ir, dr))| {
+            let q = &queries[qi * d..(qi + 1) * d];
+            let (cv, ci) = (
+                &cand_v[qi * cap..(qi + 1) * cap],
+                &cand_i[qi * cap..(qi + 1) * cap],
+            );
+            let mut exact: Vec<(f64, u32)> = ci
+                .iter()
+                .map(|&j| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j))
+                .collect();
+            exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            // every point outside the candidates has an approximate distance >= the
+            // worst candidate's; it is provably farther than the exact k-th when that
+            // bound minus the f32 error bound still exceeds it
+            let certified = cap >= avail || {
+                let worst_approx = f64::from(cv[cap - 1]);
+                let qnorm = f64::from(qn[qi]).sqrt();
+                let eps = unit * (qnorm + pmax) * (qnorm + pmax) + 1e-300;
+                worst_approx - eps > exact[k - 1].0
+            };
+            let chosen: Vec<(f64, u32)> = if certified {
+                exact.truncate(k);
+                exact
+            } else {
+                exact_scan(points, n, d, q, k, if excl { Some(qi) } else { None }).items
+            };
+            for (j, &(dd, ii)) in chosen.iter().enumerate() {
+                ir[j] = ii;
+                dr[j] = dd;
+            }
+        });
+    (idx, dist)
+}
+
+/// For each query the `cap` smallest approximate squared distances (sorted) and
+/// their point indices, `m × cap`, by blocked `gemm` products.
+#[allow(clippy::too_many_arguments)]
+fn gemm_candidates(
+    p32: &[f32],
+    pn: &[f32],
+    n: usize,
+    d: usize,
+    q32: &[f32],
+    qn: &[f32],
+    m: usize,
+    cap: usize,
+    excl: bool,
+) -> (Vec<f32>, Vec<u32>) {
+    let mut vals = vec![0.0f32; m * cap];
+    let mut idx = vec![0u32; m * cap];
+    vals.par_chunks_mut(BLOCK_Q * cap)
+        .zip(idx.par_chunks_mut(BLOCK_Q * cap))
+        .enumerate()
+        .for_each(|(b, (vb, ib))| {
             let q0 = b * BLOCK_Q;
-            let bq = ib.len() / k;
+            let bq = ib.len() / cap;
             let mut dots = vec![0.0f32; bq * BLOCK_P];
             let mut tops: Vec<TopK<f32>> = (0..bq).map(|_| TopK::new(cap)).collect();
             let mut bounds = vec![f32::INFINITY; bq];
@@ -635,36 +749,14 @@ fn brute_gemm(
                 }
                 p0 += bp;
             }
-            for r in 0..bq {
-                let qi = q0 + r;
-                let q = &queries[qi * d..(qi + 1) * d];
-                let mut exact: Vec<(f64, u32)> = tops[r]
-                    .items
-                    .iter()
-                    .map(|&(_, j)| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j))
-                    .collect();
-                exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                let certified = if cap >= avail {
-                    true
-                } else {
-                    let worst_approx = f64::from(tops[r].items[cap - 1].0);
-                    let qnorm = f64::from(qn[qi]).sqrt();
-                    let eps = unit * (qnorm + pmax) * (qnorm + pmax) + 1e-300;
-                    worst_approx - eps > exact[k - 1].0
-                };
-                let chosen: Vec<(f64, u32)> = if certified {
-                    exact.truncate(k);
-                    exact
-                } else {
-                    exact_scan(points, n, d, q, k, if excl { Some(qi) } else { None }).items
-                };
-                for (j, &(dd, ii)) in chosen.iter().enumerate() {
-                    ib[r * k + j] = ii;
-                    db[r * k + j] = dd;
+            for (r, t) in tops.iter().enumerate() {
+                for (s, &(v, j)) in t.items.iter().enumerate() {
+                    vb[r * cap + s] = v;
+                    ib[r * cap + s] = j;
                 }
             }
         });
-    (idx, dist)
+    (vals, idx)
 }
 
 #[cfg(test)]
@@ -748,6 +840,81 @@ mod tests {
             &q,
             7,
         );
+    }
+
+    /// Every self-neighbour list of both proposers (and of the automatic choice)
+    /// equals the linear scan's, indices and distances.
+    fn check_brute_self(p: &Mat, k: usize) {
+        let (n, d) = (p.rows, p.cols);
+        let mut hows = vec![Proposer::Gemm];
+        #[cfg(target_arch = "x86_64")]
+        if sym512::available() {
+            hows.push(Proposer::Sym512);
+        }
+        for how in hows {
+            let (idx, dist) = brute_with(&p.data, n, d, &p.data, n, k, true, how);
+            for i in 0..n {
+                let want = linear_scan(p, p.row(i), k, Some(i));
+                assert_eq!(
+                    &idx[i * k..(i + 1) * k],
+                    want.iter().map(|w| w.0).collect::<Vec<_>>().as_slice(),
+                    "{how:?} n={n} d={d} row {i}"
+                );
+                for (a, b) in dist[i * k..(i + 1) * k].iter().zip(&want) {
+                    assert!(
+                        (a.sqrt() - b.1).abs() <= 1e-12 * (1.0 + b.1),
+                        "{how:?} row {i}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn brute_proposers_match_linear_scan() {
+        // sizes below, at and across the kernel's 384-point blocks and 12 × 32 tiles
+        for &(n, d, k, seed) in &[
+            (21, 13, 12, 1),
+            (97, 64, 12, 2),
+            (384, 20, 5, 3),
+            (1000, 64, 12, 4),
+            (1301, 17, 30, 5),
+        ] {
+            check_brute_self(&random(n, d, seed), k);
+        }
+        // k = n - 1: every other point, no certificate needed
+        check_brute_self(&random(40, 24, 6), 39);
+    }
+
+    #[test]
+    fn brute_proposers_handle_ties_and_duplicates() {
+        // a 16-d lattice {0,1,2}^16 sample, every point three times, shuffled:
+        // exact ties everywhere (the f32 certificate fails and rows are rescanned)
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let base: Vec<Vec<f64>> = (0..300)
+            .map(|_| {
+                (0..16)
+                    .map(|_| f64::from(rng.random_range(0..3u8)))
+                    .collect()
+            })
+            .collect();
+        let mut rows: Vec<Vec<f64>> = base
+            .iter()
+            .flat_map(|r| [r.clone(), r.clone(), r.clone()])
+            .collect();
+        for i in (1..rows.len()).rev() {
+            rows.swap(i, rng.random_range(0..=i));
+        }
+        check_brute_self(&Mat::from_rows(&rows), 12);
+        // all points equal: every neighbour is at distance 0, ordered by index
+        check_brute_self(&Mat::new(200, 33, vec![0.25; 200 * 33]).unwrap(), 12);
+        // far from the origin (f32 centring matters), small spread
+        let mut p = random(500, 40, 12);
+        p.data.iter_mut().for_each(|v| *v = 1e4 + 1e-3 * *v);
+        check_brute_self(&p, 12);
+        // squared norms beyond the f32 range: the exact scan takes over
+        p.data.iter_mut().for_each(|v| *v *= 1e25);
+        check_brute_self(&p, 12);
     }
 
     #[test]

@@ -54,6 +54,8 @@ pub mod graph;
 pub mod knn;
 pub mod planning;
 pub mod semantic;
+#[cfg(target_arch = "x86_64")]
+mod sym512;
 
 pub use classify::{
     compare_spaces, cross_validate, cross_validate_with, stratified_folds, CvConfig, CvReport,
