@@ -1,10 +1,51 @@
 //! [`MlpDecoder`]: an [`Mlp`] plus an optional output affine map, as a
 //! [`lasesom_core::Decoder`].
 
+use std::sync::{Arc, OnceLock};
+
 use lasesom_core::{Decoder, Mat};
 use serde::{Deserialize, Serialize};
 
+use crate::packed::PackedMlp;
 use crate::{ForwardCache, Mlp, NnError};
+
+/// The arithmetic of an [`MlpDecoder`]'s value and pullback evaluations
+/// ([`Decoder::decode`], [`Decoder::pullback`], [`Decoder::decode_and_pullback`]).
+///
+/// * [`Precision::F64`] (default): `f64` throughout — the accuracy-critical
+///   choice (the Jacobian tests hold it to finite differences and burn).
+/// * [`Precision::F32`]: weights, activations and derivatives in `f32`, with
+///   `f32` accumulation (inputs, outputs and the cotangent callback stay `f64`).
+///   About twice as fast on the anchors' PointNet decoder; relative error of the
+///   decoded values ≈1e-7 and of pullbacks ≈1e-6. Meant for the bulk iterations of
+///   an optimiser followed by an `f64` polish (see
+///   `lasesom_geometry::solve_geodesic_refined`).
+///
+/// [`Decoder::jacobian`] and [`MlpDecoder::jacobian_into`] are always `f64`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Precision {
+    /// Double precision (default).
+    #[default]
+    F64,
+    /// Single precision with single-precision accumulation.
+    F32,
+}
+
+/// Lazily packed weights, shared by clones of a decoder.
+#[derive(Default)]
+struct Packs {
+    f64: OnceLock<PackedMlp<f64>>,
+    f32: OnceLock<PackedMlp<f32>>,
+}
+
+impl std::fmt::Debug for Packs {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Packs")
+            .field("f64", &self.f64.get().is_some())
+            .field("f32", &self.f32.get().is_some())
+            .finish()
+    }
+}
 
 /// A decoder `g(z) = scale ⊙ mlp(z) + offset` (the affine map is optional).
 ///
@@ -16,23 +57,42 @@ use crate::{ForwardCache, Mlp, NnError};
 /// All derivatives are exact (closed form, `f64`): the Jacobian by forward-mode
 /// propagation ([`Mlp::jacobian`]), the pullback by one backward sweep
 /// ([`Mlp::vjp`]); [`Decoder::decode_and_pullback`] reuses the forward cache.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// # Fast path
+/// [`Decoder::decode`], [`Decoder::pullback`] and [`Decoder::decode_and_pullback`]
+/// run on a copy of the weights packed once (on first use, shared by clones) for
+/// register-tiled AVX-512 kernels that suit small batches (10–50 codes: a
+/// geodesic), in the decoder's [`Precision`] (`f64` by default; see
+/// [`MlpDecoder::with_precision`]). Buffers are reused between calls.
+#[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(try_from = "DecoderSpec", into = "DecoderSpec")]
 pub struct MlpDecoder {
     mlp: Mlp,
     output_affine: Option<(Vec<f64>, Vec<f64>)>,
+    precision: Precision,
+    packs: Arc<Packs>,
+}
+
+impl PartialEq for MlpDecoder {
+    fn eq(&self, other: &Self) -> bool {
+        self.mlp == other.mlp
+            && self.output_affine == other.output_affine
+            && self.precision == other.precision
+    }
 }
 
 #[derive(Clone, Serialize, Deserialize)]
 struct DecoderSpec {
     mlp: Mlp,
     output_affine: Option<(Vec<f64>, Vec<f64>)>,
+    #[serde(default)]
+    precision: Precision,
 }
 
 impl TryFrom<DecoderSpec> for MlpDecoder {
     type Error = NnError;
     fn try_from(s: DecoderSpec) -> Result<Self, NnError> {
-        MlpDecoder::new(s.mlp, s.output_affine)
+        Ok(MlpDecoder::new(s.mlp, s.output_affine)?.with_precision(s.precision))
     }
 }
 
@@ -41,6 +101,7 @@ impl From<MlpDecoder> for DecoderSpec {
         DecoderSpec {
             mlp: d.mlp,
             output_affine: d.output_affine,
+            precision: d.precision,
         }
     }
 }
@@ -56,7 +117,94 @@ impl MlpDecoder {
         if let Some((scale, offset)) = &output_affine {
             check_affine("output", scale, offset, mlp.output_dim())?;
         }
-        Ok(Self { mlp, output_affine })
+        Ok(Self {
+            mlp,
+            output_affine,
+            precision: Precision::F64,
+            packs: Arc::default(),
+        })
+    }
+
+    /// The same decoder evaluating values and pullbacks in `precision` (packed
+    /// weights are shared with `self`). The Jacobian stays `f64`.
+    ///
+    /// ```
+    /// use lasesom_core::{Decoder, Mat};
+    /// use lasesom_nn::{Layer, Mlp, MlpDecoder, Precision};
+    ///
+    /// let w = Mat::from_rows(&[vec![1.0, 2.0], vec![-1.0, 0.5], vec![0.3, 0.0]]);
+    /// let mlp = Mlp::new(2, vec![Layer::linear(w, vec![0.1; 3])?, Layer::Sigmoid])?;
+    /// let exact = MlpDecoder::new(mlp, None)?;
+    /// let fast = exact.clone().with_precision(Precision::F32);
+    /// let z = Mat::from_rows(&[vec![0.2, -0.4]]);
+    /// let (a, b) = (exact.decode(&z), fast.decode(&z));
+    /// assert!(a.data.iter().zip(&b.data).all(|(x, y)| (x - y).abs() < 1e-6));
+    /// # Ok::<(), lasesom_nn::NnError>(())
+    /// ```
+    pub fn with_precision(mut self, precision: Precision) -> Self {
+        self.precision = precision;
+        self
+    }
+
+    /// The precision of value and pullback evaluations.
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    fn packed_f64(&self) -> &PackedMlp<f64> {
+        self.packs.f64.get_or_init(|| self.mlp.pack())
+    }
+
+    fn packed_f32(&self) -> &PackedMlp<f32> {
+        self.packs.f32.get_or_init(|| self.mlp.pack())
+    }
+
+    /// Fast-path decode before the affine map.
+    fn forward_fast(&self, z: &Mat) -> Mat {
+        let mut y = Mat::zeros(z.rows, self.mlp.output_dim());
+        match self.precision {
+            Precision::F64 => self.packed_f64().forward(&z.data, z.rows, &mut y.data),
+            Precision::F32 => self.packed_f32().forward(&z.data, z.rows, &mut y.data),
+        }
+        y
+    }
+
+    /// Fast-path decode (affine map applied) and pullback of `cotangent(decoded)`.
+    fn decode_and_pullback_fast(
+        &self,
+        z: &Mat,
+        cotangent: &mut dyn FnMut(&Mat) -> Mat,
+    ) -> (Mat, Mat) {
+        let (n, d) = (z.rows, self.mlp.output_dim());
+        let mut y = Mat::zeros(n, d);
+        let mut g = Mat::zeros(n, self.mlp.input_dim());
+        let mut cot = |yraw: &[f64]| -> Vec<f64> {
+            y.data.copy_from_slice(yraw);
+            self.apply_affine(&mut y);
+            let v = cotangent(&y);
+            assert!(
+                v.rows == n && v.cols == d && v.data.len() == n * d,
+                "lasesom-nn: cotangent must be {n} × {d}, got {} × {}",
+                v.rows,
+                v.cols
+            );
+            match self.scale_cotangent(&v) {
+                Some(w) => w.data,
+                None => v.data,
+            }
+        };
+        let mut yraw = vec![0.0; n * d];
+        match self.precision {
+            Precision::F64 => {
+                self.packed_f64()
+                    .forward_and_pullback(&z.data, n, &mut yraw, &mut cot, &mut g.data)
+            }
+            Precision::F32 => {
+                self.packed_f32()
+                    .forward_and_pullback(&z.data, n, &mut yraw, &mut cot, &mut g.data)
+            }
+        }
+        (y, g)
     }
 
     /// The network.
@@ -69,6 +217,17 @@ impl MlpDecoder {
         self.output_affine
             .as_ref()
             .map(|(s, o)| (s.as_slice(), o.as_slice()))
+    }
+
+    fn check_batch(&self, z: &Mat) {
+        let k = self.mlp.input_dim();
+        assert!(
+            z.cols == k && z.data.len() == z.rows * k,
+            "lasesom-nn: forward input must be n × {k}, got {} × {} ({} values)",
+            z.rows,
+            z.cols,
+            z.data.len()
+        );
     }
 
     fn apply_affine(&self, y: &mut Mat) {
@@ -169,14 +328,15 @@ impl Decoder for MlpDecoder {
     }
 
     fn decode(&self, z: &Mat) -> Mat {
-        let mut y = self.mlp.forward(z);
+        self.check_batch(z);
+        let mut y = self.forward_fast(z);
         self.apply_affine(&mut y);
         y
     }
 
     fn pullback(&self, z: &Mat, v: &Mat) -> Mat {
-        let cache = self.mlp.forward_with_cache(z);
-        self.pullback_cached(&cache, v)
+        self.check_batch(z);
+        self.decode_and_pullback_fast(z, &mut |_| v.clone()).1
     }
 
     fn jacobian(&self, z: &Mat) -> Vec<Mat> {
@@ -187,9 +347,7 @@ impl Decoder for MlpDecoder {
     }
 
     fn decode_and_pullback(&self, z: &Mat, cotangent: &mut dyn FnMut(&Mat) -> Mat) -> (Mat, Mat) {
-        let (x, cache) = self.decode_with_cache(z);
-        let v = cotangent(&x);
-        let g = self.pullback_cached(&cache, &v);
-        (x, g)
+        self.check_batch(z);
+        self.decode_and_pullback_fast(z, cotangent)
     }
 }

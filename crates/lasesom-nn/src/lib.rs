@@ -57,8 +57,9 @@ mod gemm;
 mod layer;
 mod mlp;
 mod npz;
+mod packed;
 
-pub use decoder::MlpDecoder;
+pub use decoder::{MlpDecoder, Precision};
 pub use encoder::{MlpEncoder, PointNetEncoder};
 pub use error::NnError;
 pub use layer::Layer;

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::gemm::{gemm_par, View};
 use crate::layer::Layer;
+use crate::packed::{sigmoid_and_deriv, ActFn, POp, Packed, PackedMlp, Real};
 use crate::NnError;
 
 /// A feed-forward network: a list of [`Layer`]s applied in order to each row of a batch.
@@ -90,14 +91,6 @@ enum Op {
     Act { f: ActFn, slot: usize },
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum ActFn {
-    Relu,
-    Sigmoid,
-    Tanh,
-    Leaky(f64),
-}
-
 impl ActFn {
     /// `v ← f(v)`.
     fn apply(self, v: &mut [f64]) {
@@ -132,15 +125,6 @@ impl ActFn {
             }),
         }
     }
-}
-
-/// σ(x) and σ'(x), accurate for large |x| (no `1 − σ` cancellation).
-#[inline]
-fn sigmoid_and_deriv(x: f64) -> (f64, f64) {
-    let e = (-x.abs()).exp();
-    let r = 1.0 / (1.0 + e);
-    let y = if x >= 0.0 { r } else { e * r };
-    (y, e * r * r)
 }
 
 /// Multiplies each `m`-wide row `i` of `buf` by `f[i]`.
@@ -340,6 +324,31 @@ impl Mlp {
         }
         self.plan = plan;
         self.work_per_row = work.max(1);
+    }
+
+    /// The plan with weights packed for the small-batch kernels, in precision `T`.
+    pub(crate) fn pack<T: Real>(&self) -> PackedMlp<T> {
+        let conv = |v: &[f64]| v.iter().map(|&x| T::from_f64(x)).collect::<Vec<T>>();
+        let ops = self
+            .plan
+            .iter()
+            .map(|op| match op {
+                Op::Dense { w, b, out, inp } => {
+                    let (o, i) = (*out, *inp);
+                    POp::Dense {
+                        fwd: Packed::new(i, o, |k, j| w[j * i + k]),
+                        bwd: Packed::new(o, i, |k, j| w[k * i + j]),
+                        b: conv(b),
+                    }
+                }
+                Op::Diag { s, t } => POp::Diag {
+                    s: conv(s),
+                    t: conv(t),
+                },
+                Op::Act { f, slot } => POp::Act { f: *f, slot: *slot },
+            })
+            .collect();
+        PackedMlp::new(ops, self.input_dim, self.output_dim)
     }
 
     /// The layers as given at construction.

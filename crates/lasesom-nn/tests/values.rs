@@ -5,7 +5,7 @@
 use lasesom_core::{Decoder, Encoder, Mat};
 use lasesom_nn::{
     anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, Layer, Mlp, MlpDecoder,
-    MlpEncoder, PointNetEncoder,
+    MlpEncoder, PointNetEncoder, Precision,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -446,4 +446,75 @@ fn marker_encoder_and_pointnet_encoder_values() {
         .unwrap_err()
         .contains("3 points"));
     assert!(pn.encode_cloud(&[]).is_err());
+}
+
+/// The packed fast path (`decode`, `pullback`, `decode_and_pullback` of an
+/// `MlpDecoder`) against the general path (`Mlp::forward_with_cache` + `Mlp::vjp`,
+/// itself checked against the naive evaluator and finite differences above), on
+/// seeded batches of 1, 10, 13 and 52 rows: `f64` within 1e-12 relative (only
+/// the summation order differs), `f32` within 2e-5 relative (values) and 1e-4
+/// (pullbacks), for the mixed network (every layer kind, BatchNorms folded,
+/// output affine map) and the anchors' PointNet and marker decoders.
+#[test]
+fn packed_fast_path_matches_the_general_path() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mixed = mixed_net(5);
+    let nets = [(mixed, true), (pointnet(), false), (marker(), false)];
+    for (mlp, affine) in nets {
+        let (k, d) = (mlp.input_dim(), mlp.output_dim());
+        let aff = affine.then(|| {
+            (
+                rand_vec(&mut rng, d, 0.5, 2.0),
+                rand_vec(&mut rng, d, -1.0, 1.0),
+            )
+        });
+        let dec = MlpDecoder::new(mlp.clone(), aff.clone()).unwrap();
+        let dec32 = dec.clone().with_precision(Precision::F32);
+        assert_eq!(dec32.precision(), Precision::F32);
+        for n in [1usize, 10, 13, 52] {
+            let z = rand_mat(&mut rng, n, k, 0.0, 1.0);
+            let v = rand_mat(&mut rng, n, d, -1.0, 1.0);
+            // general path, with the affine map applied by hand
+            let cache = mlp.forward_with_cache(&z);
+            let mut want_y = cache.output().clone();
+            let mut vs = v.clone();
+            if let Some((scale, offset)) = &aff {
+                for (row, vrow) in want_y
+                    .data
+                    .chunks_exact_mut(d)
+                    .zip(vs.data.chunks_exact_mut(d))
+                {
+                    for j in 0..d {
+                        row[j] = row[j] * scale[j] + offset[j];
+                        vrow[j] *= scale[j];
+                    }
+                }
+            }
+            let want_g = mlp.vjp(&cache, &vs);
+            for (dd, tol_y, tol_g) in [(&dec, 1e-12, 1e-12), (&dec32, 2e-5, 1e-4)] {
+                let y = dd.decode(&z);
+                assert!(
+                    rel_err(&y.data, &want_y.data) < tol_y,
+                    "decode {:?} n={n}: {}",
+                    dd.precision(),
+                    rel_err(&y.data, &want_y.data)
+                );
+                let g = dd.pullback(&z, &v);
+                assert!(
+                    rel_err(&g.data, &want_g.data) < tol_g,
+                    "pullback {:?} n={n}: {}",
+                    dd.precision(),
+                    rel_err(&g.data, &want_g.data)
+                );
+                let mut seen = None;
+                let (y2, g2) = dd.decode_and_pullback(&z, &mut |yb: &Mat| {
+                    seen = Some(yb.clone());
+                    v.clone()
+                });
+                assert_eq!(seen.as_ref(), Some(&y2));
+                assert_eq!(y2, y);
+                assert_eq!(g2, g);
+            }
+        }
+    }
 }

@@ -1,0 +1,146 @@
+//! One geodesic-solver evaluation on the anchors' PointNet decoder (64 → 1536) and
+//! marker decoder (4 → 24): decode `n` codes and pull a cotangent back
+//! (`Decoder::decode_and_pullback`), `n = 10, 12, 50, 52`, for
+//! * `general f64`: the general path (`Mlp::forward_with_cache` + `Mlp::vjp`,
+//!   `gemm` crate, which packs the weights on every product);
+//! * `packed f64` / `packed f32`: `MlpDecoder` with [`Precision::F64`] / `F32`
+//!   (weights packed once, AVX-512 tiles, buffers reused).
+//!
+//! One JSON line per row: median / min wall seconds per evaluation, CPU seconds
+//! per evaluation (all threads, from `/proc/self/task/*/schedstat`), load average,
+//! rayon threads (`RAYON_NUM_THREADS`; the anchors use 2), and the torch figure of
+//! one iteration (1 forward of `N+2` codes + backward, workload B, quiet box, 2
+//! threads, from `/work/shared/anchors/results/results.jsonl`) with the ratio.
+//! Env: `EVAL_REPS` (evaluations per timed run, default 200), `EVAL_RUNS` (default 7).
+//!
+//! Run: `cargo bench -p lasesom-nn --bench eval`.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use lasesom_core::{Decoder, Mat};
+use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, MlpDecoder, Precision};
+use serde_json::json;
+
+const FIX: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/anchors/");
+
+fn process_cpu_s() -> f64 {
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return f64::NAN;
+    };
+    dir.filter_map(Result::ok)
+        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
+        .filter_map(|s| {
+            s.split_whitespace()
+                .next()
+                .and_then(|x| x.parse::<f64>().ok())
+        })
+        .sum::<f64>()
+        * 1e-9
+}
+
+fn loadavg() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
+        .unwrap_or(f64::NAN)
+}
+
+fn env(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+/// A curve-like batch: `n` codes on a line in `[0, 1]^k`.
+fn codes(n: usize, k: usize) -> Mat {
+    let mut z = Mat::zeros(n, k);
+    for i in 0..n {
+        for j in 0..k {
+            let t = (i + 1) as f64 / (n + 1) as f64;
+            z.data[i * k + j] = (0.1 + 0.8 * t) * ((j * 7 % 11) as f64 / 11.0) + 0.05;
+        }
+    }
+    z
+}
+
+fn main() {
+    let reps = env("EVAL_REPS", 200);
+    let runs = env("EVAL_RUNS", 7);
+    let pointnet = MlpDecoder::new(
+        anchor_pointnet_decoder(format!("{FIX}pointnet_decoder.npz")).expect("pointnet"),
+        None,
+    )
+    .expect("pointnet");
+    let marker = MlpDecoder::new(
+        anchor_marker_decoder(format!("{FIX}marker_decoder.npz")).expect("marker"),
+        None,
+    )
+    .expect("marker");
+    // torch workload B (Adam), seconds per iteration, 2 threads, quiet box
+    let torch = |dec: &str, n: usize| match (dec, n) {
+        ("pointnet", 10) => Some(1.794e-3),
+        ("pointnet", 50) => Some(3.491e-3),
+        ("marker", 10) => Some(0.609e-3),
+        ("marker", 50) => Some(0.638e-3),
+        _ => None,
+    };
+    for (name, dec) in [("pointnet", &pointnet), ("marker", &marker)] {
+        for n in [10usize, 12, 50, 52] {
+            let z = codes(n, dec.latent_dim());
+            let target = Mat::zeros(n, dec.output_dim());
+            let f64d = dec.clone();
+            let f32d = dec.clone().with_precision(Precision::F32);
+            let mlp = dec.mlp();
+            let general = || {
+                let c = mlp.forward_with_cache(&z);
+                let v = c.output().clone();
+                mlp.vjp(&c, &v)
+            };
+            let packed = |d: &MlpDecoder| {
+                d.decode_and_pullback(&z, &mut |y: &Mat| {
+                    let mut v = y.clone();
+                    v.data
+                        .iter_mut()
+                        .zip(&target.data)
+                        .for_each(|(a, b)| *a -= b);
+                    v
+                })
+                .1
+            };
+            let rows: [(&str, &dyn Fn() -> Mat); 3] = [
+                ("general f64 (forward_with_cache + vjp)", &general),
+                ("packed f64 (MlpDecoder::decode_and_pullback)", &|| {
+                    packed(&f64d)
+                }),
+                ("packed f32 (Precision::F32)", &|| packed(&f32d)),
+            ];
+            for (label, f) in rows {
+                black_box(f());
+                let mut times = Vec::new();
+                let c0 = process_cpu_s();
+                for _ in 0..runs {
+                    let t = Instant::now();
+                    for _ in 0..reps {
+                        black_box(f());
+                    }
+                    times.push(t.elapsed().as_secs_f64() / reps as f64);
+                }
+                let cpu = (process_cpu_s() - c0) / (runs * reps) as f64;
+                times.sort_by(|a, b| a.total_cmp(b));
+                let med = times[times.len() / 2];
+                let mut row = json!({
+                    "bench": "decode_and_pullback", "decoder": name, "n_codes": n, "method": label,
+                    "median_s": med, "min_s": times[0], "cpu_s": cpu, "runs": runs, "reps": reps,
+                    "threads": rayon::current_num_threads(), "loadavg_1m": loadavg(),
+                });
+                if let Some(t) = torch(name, n) {
+                    row["torch_s_per_iteration_n_plus_2_codes"] = json!(t);
+                    row["speedup_vs_torch_iteration"] = json!(t / med);
+                }
+                println!("{row}");
+            }
+        }
+    }
+}

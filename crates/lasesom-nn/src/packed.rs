@@ -1,0 +1,822 @@
+//! Small-batch evaluation of an [`Mlp`](crate::Mlp) with weights packed once, in
+//! `f64` or `f32` ([`PackedMlp`]): the hot path of the geodesic solver (decode a
+//! curve of 10–50 codes and pull a cotangent back, thousands of times).
+//!
+//! # Why
+//! A general GEMM (the `gemm` crate) packs its right-hand side on every call; for
+//! the PointNet decoder's `512 → 1536` layer that is a copy of the whole weight
+//! matrix per product, which dominates when the batch has only 10–50 rows. Here
+//! every `Linear` layer's weights are packed **once**, into column panels of
+//! `NR` columns (`NR` = two SIMD vectors), in the two layouts the two sweeps need:
+//! `Wᵀ` (forward, `y = x Wᵀ`) and `W` (pullback, `g_in = g_out W`). A
+//! register-tiled AVX-512 micro-kernel (`MR ≤ 12` rows × `NR` columns, 24
+//! accumulators, one broadcast per row and two vector loads per step of the
+//! contraction) streams a panel while the batch rows stay in L1; a portable
+//! kernel with the same arithmetic order covers CPUs without AVX-512. Products
+//! big enough to pay for it are split across the rayon pool by panels (output
+//! columns), so each thread streams only its share of the weights.
+//!
+//! # Precision
+//! `f64` packs evaluate the same function as [`Mlp::forward`](crate::Mlp::forward)
+//! (same `f64` operations; only the summation order of each dot product differs,
+//! ≈1e-16 relative). `f32` packs round the weights, activations and derivatives to
+//! `f32` and accumulate in `f32` (relative error ≈1e-7 per layer; the sigmoid uses
+//! a vectorised `exp` with relative error < 2e-7). Inputs and outputs are `f64`.
+
+use std::ops::{Add, AddAssign, Mul};
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+
+/// Pointwise nonlinearities (shared with [`crate::mlp`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum ActFn {
+    Relu,
+    Sigmoid,
+    Tanh,
+    Leaky(f64),
+}
+
+/// The scalar types a [`PackedMlp`] evaluates in.
+pub(crate) trait Real:
+    Copy
+    + Default
+    + Send
+    + Sync
+    + PartialOrd
+    + Add<Output = Self>
+    + Mul<Output = Self>
+    + AddAssign
+    + std::fmt::Debug
+    + 'static
+{
+    /// Columns per packed panel (two AVX-512 vectors).
+    const NR: usize;
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+    /// `v ← f(v)` and, when given, `d ← f'(v)` (pre-activation `v`).
+    fn activate(f: ActFn, v: &mut [Self], d: Option<&mut [Self]>);
+    /// `C[r][c] (+)= Σ_k A[r][k] · panel[k][c]` for `r < mr ≤ MR`, `c < nc ≤ NR`.
+    ///
+    /// # Safety
+    /// `a` points to `mr` rows of `p` values with row stride `lda`; `panel` to
+    /// `p · NR` values; `c` to `mr` rows of `nc` writable values with stride `ldc`.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tile(
+        mr: usize,
+        a: *const Self,
+        lda: usize,
+        panel: *const Self,
+        p: usize,
+        c: *mut Self,
+        ldc: usize,
+        nc: usize,
+        accumulate: bool,
+    );
+}
+
+/// Rows per register tile.
+pub(crate) const MR: usize = 12;
+
+/// The portable tile (same arithmetic order as the SIMD one: for each column,
+/// `acc = fma-free Σ_k a_k b_k` in increasing `k`).
+///
+/// # Safety
+/// As [`Real::tile`].
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_portable<T: Real>(
+    mr: usize,
+    a: *const T,
+    lda: usize,
+    panel: *const T,
+    p: usize,
+    c: *mut T,
+    ldc: usize,
+    nc: usize,
+    accumulate: bool,
+) {
+    let nr = T::NR;
+    let mut acc = vec![T::default(); nr];
+    for r in 0..mr {
+        acc.iter_mut().for_each(|x| *x = T::default());
+        for k in 0..p {
+            // SAFETY: r < mr rows of lda stride, k < p (caller's contract).
+            let av = unsafe { *a.add(r * lda + k) };
+            // SAFETY: the panel holds p · NR values.
+            let row = unsafe { std::slice::from_raw_parts(panel.add(k * nr), nr) };
+            for (x, &b) in acc.iter_mut().zip(row) {
+                *x += av * b;
+            }
+        }
+        for (j, &x) in acc.iter().enumerate().take(nc) {
+            // SAFETY: r < mr rows of ldc stride, j < nc writable columns.
+            unsafe {
+                let dst = c.add(r * ldc + j);
+                *dst = if accumulate { *dst + x } else { x };
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_avx512() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn has_avx512() -> bool {
+    false
+}
+
+/// Generates the AVX-512 tile for one scalar type: `MR` rows × 2 vectors.
+macro_rules! avx512_tile {
+    ($name:ident, $t:ty, $lanes:expr, $vec:ty, $mask:ty, $zero:ident, $set1:ident, $load:ident,
+     $fma:ident, $add:ident, $mload:ident, $mstore:ident) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn $name<const R: usize>(
+            a: *const $t,
+            lda: usize,
+            panel: *const $t,
+            p: usize,
+            c: *mut $t,
+            ldc: usize,
+            nc: usize,
+            accumulate: bool,
+        ) {
+            use std::arch::x86_64::*;
+            const L: usize = $lanes;
+            let mut acc: [[$vec; 2]; R] = [[$zero(); 2]; R];
+            for k in 0..p {
+                // SAFETY: the panel holds p · 2L values.
+                let (b0, b1) =
+                    unsafe { ($load(panel.add(k * 2 * L)), $load(panel.add(k * 2 * L + L))) };
+                for (r, acc_r) in acc.iter_mut().enumerate() {
+                    // SAFETY: r < R ≤ mr rows of stride lda, k < p.
+                    let av = $set1(unsafe { *a.add(r * lda + k) });
+                    acc_r[0] = $fma(av, b0, acc_r[0]);
+                    acc_r[1] = $fma(av, b1, acc_r[1]);
+                }
+            }
+            let m0: $mask = if nc >= L {
+                !0
+            } else {
+                ((1u32 << nc) - 1) as $mask
+            };
+            let m1: $mask = if nc >= 2 * L {
+                !0
+            } else if nc <= L {
+                0
+            } else {
+                ((1u32 << (nc - L)) - 1) as $mask
+            };
+            for (r, acc_r) in acc.iter().enumerate() {
+                // SAFETY: row r < mr of stride ldc has nc writable values; the masks
+                // restrict loads and stores to them.
+                unsafe {
+                    let dst = c.add(r * ldc);
+                    let (mut v0, mut v1) = (acc_r[0], acc_r[1]);
+                    if accumulate {
+                        v0 = $add(v0, $mload(m0, dst));
+                        v1 = $add(v1, $mload(m1, dst.add(L)));
+                    }
+                    $mstore(dst, m0, v0);
+                    $mstore(dst.add(L), m1, v1);
+                }
+            }
+        }
+    };
+}
+
+avx512_tile!(
+    tile_avx512_f32,
+    f32,
+    16,
+    __m512,
+    __mmask16,
+    _mm512_setzero_ps,
+    _mm512_set1_ps,
+    _mm512_loadu_ps,
+    _mm512_fmadd_ps,
+    _mm512_add_ps,
+    _mm512_maskz_loadu_ps,
+    _mm512_mask_storeu_ps
+);
+avx512_tile!(
+    tile_avx512_f64,
+    f64,
+    8,
+    __m512d,
+    __mmask8,
+    _mm512_setzero_pd,
+    _mm512_set1_pd,
+    _mm512_loadu_pd,
+    _mm512_fmadd_pd,
+    _mm512_add_pd,
+    _mm512_maskz_loadu_pd,
+    _mm512_mask_storeu_pd
+);
+
+/// Dispatches `mr ∈ 1..=MR` to the const-generic tile.
+macro_rules! dispatch_rows {
+    ($f:ident, $mr:expr, $($arg:expr),*) => {
+        match $mr {
+            1 => $f::<1>($($arg),*),
+            2 => $f::<2>($($arg),*),
+            3 => $f::<3>($($arg),*),
+            4 => $f::<4>($($arg),*),
+            5 => $f::<5>($($arg),*),
+            6 => $f::<6>($($arg),*),
+            7 => $f::<7>($($arg),*),
+            8 => $f::<8>($($arg),*),
+            9 => $f::<9>($($arg),*),
+            10 => $f::<10>($($arg),*),
+            11 => $f::<11>($($arg),*),
+            12 => $f::<12>($($arg),*),
+            _ => unreachable!("tile rows must be 1..=MR"),
+        }
+    };
+}
+
+impl Real for f64 {
+    const NR: usize = 16;
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+    fn activate(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
+        activate_f64(f, v, d)
+    }
+    unsafe fn tile(
+        mr: usize,
+        a: *const f64,
+        lda: usize,
+        panel: *const f64,
+        p: usize,
+        c: *mut f64,
+        ldc: usize,
+        nc: usize,
+        accumulate: bool,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx512() {
+            // SAFETY: AVX-512F is available; pointer contract forwarded.
+            unsafe {
+                dispatch_rows!(
+                    tile_avx512_f64,
+                    mr,
+                    a,
+                    lda,
+                    panel,
+                    p,
+                    c,
+                    ldc,
+                    nc,
+                    accumulate
+                )
+            };
+            return;
+        }
+        // SAFETY: pointer contract forwarded.
+        unsafe { tile_portable(mr, a, lda, panel, p, c, ldc, nc, accumulate) }
+    }
+}
+
+impl Real for f32 {
+    const NR: usize = 32;
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+    fn activate(f: ActFn, v: &mut [f32], d: Option<&mut [f32]>) {
+        activate_f32(f, v, d)
+    }
+    unsafe fn tile(
+        mr: usize,
+        a: *const f32,
+        lda: usize,
+        panel: *const f32,
+        p: usize,
+        c: *mut f32,
+        ldc: usize,
+        nc: usize,
+        accumulate: bool,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx512() {
+            // SAFETY: AVX-512F is available; pointer contract forwarded.
+            unsafe {
+                dispatch_rows!(
+                    tile_avx512_f32,
+                    mr,
+                    a,
+                    lda,
+                    panel,
+                    p,
+                    c,
+                    ldc,
+                    nc,
+                    accumulate
+                )
+            };
+            return;
+        }
+        // SAFETY: pointer contract forwarded.
+        unsafe { tile_portable(mr, a, lda, panel, p, c, ldc, nc, accumulate) }
+    }
+}
+
+/// σ(x) and σ'(x) in `f64`, accurate for large |x| (no `1 − σ` cancellation).
+#[inline]
+pub(crate) fn sigmoid_and_deriv(x: f64) -> (f64, f64) {
+    let e = (-x.abs()).exp();
+    let r = 1.0 / (1.0 + e);
+    let y = if x >= 0.0 { r } else { e * r };
+    (y, e * r * r)
+}
+
+fn activate_f64(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
+    match (f, d) {
+        (ActFn::Relu, None) => v
+            .iter_mut()
+            .for_each(|x| *x = if *x > 0.0 { *x } else { 0.0 }),
+        (ActFn::Leaky(s), None) => v
+            .iter_mut()
+            .for_each(|x| *x = if *x > 0.0 { *x } else { s * *x }),
+        (ActFn::Tanh, None) => v.iter_mut().for_each(|x| *x = x.tanh()),
+        (ActFn::Sigmoid, None) => v.iter_mut().for_each(|x| *x = sigmoid_and_deriv(*x).0),
+        (ActFn::Relu, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
+            (*x, *d) = if *x > 0.0 { (*x, 1.0) } else { (0.0, 0.0) };
+        }),
+        (ActFn::Leaky(s), Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
+            (*x, *d) = if *x > 0.0 { (*x, 1.0) } else { (s * *x, s) };
+        }),
+        (ActFn::Tanh, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
+            let y = x.tanh();
+            (*x, *d) = (y, 1.0 - y * y);
+        }),
+        (ActFn::Sigmoid, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
+            (*x, *d) = sigmoid_and_deriv(*x);
+        }),
+    }
+}
+
+/// `e^x` for `x ≤ 0` in `f32` (Cody–Waite reduction, degree-7 Taylor polynomial,
+/// exponent by bit assembly): relative error < 2e-7 for `x ≥ −87`, and ≤ 2⁻¹²⁵
+/// (instead of 0 or a subnormal) below. Written branch-free so that loops over it
+/// vectorise.
+#[inline(always)]
+fn exp_nonpos_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let x = x.max(-87.0);
+    let n = (x * LOG2E).round_ties_even();
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let mut p = 1.0 / 5040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    p * scale
+}
+
+#[inline(always)]
+fn sigmoid_f32(x: f32) -> (f32, f32) {
+    let e = exp_nonpos_f32(-x.abs());
+    let r = 1.0 / (1.0 + e);
+    let y = if x >= 0.0 { r } else { e * r };
+    (y, e * r * r)
+}
+
+fn sigmoid_slice_f32(v: &mut [f32], d: Option<&mut [f32]>) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: AVX-512F is available.
+        unsafe { sigmoid_slice_f32_avx512(v, d) };
+        return;
+    }
+    sigmoid_slice_f32_generic(v, d)
+}
+
+#[inline(always)]
+fn sigmoid_slice_f32_generic(v: &mut [f32], d: Option<&mut [f32]>) {
+    match d {
+        Some(d) => v
+            .iter_mut()
+            .zip(d)
+            .for_each(|(x, d)| (*x, *d) = sigmoid_f32(*x)),
+        None => v.iter_mut().for_each(|x| *x = sigmoid_f32(*x).0),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn sigmoid_slice_f32_avx512(v: &mut [f32], d: Option<&mut [f32]>) {
+    sigmoid_slice_f32_generic(v, d)
+}
+
+fn activate_f32(f: ActFn, v: &mut [f32], d: Option<&mut [f32]>) {
+    match (f, d) {
+        (ActFn::Sigmoid, d) => sigmoid_slice_f32(v, d),
+        (ActFn::Relu, None) => v
+            .iter_mut()
+            .for_each(|x| *x = if *x > 0.0 { *x } else { 0.0 }),
+        (ActFn::Leaky(s), None) => {
+            let s = s as f32;
+            v.iter_mut()
+                .for_each(|x| *x = if *x > 0.0 { *x } else { s * *x })
+        }
+        (ActFn::Tanh, None) => v.iter_mut().for_each(|x| *x = x.tanh()),
+        (ActFn::Relu, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
+            (*x, *d) = if *x > 0.0 { (*x, 1.0) } else { (0.0, 0.0) };
+        }),
+        (ActFn::Leaky(s), Some(d)) => {
+            let s = s as f32;
+            v.iter_mut().zip(d).for_each(|(x, d)| {
+                (*x, *d) = if *x > 0.0 { (*x, 1.0) } else { (s * *x, s) };
+            })
+        }
+        (ActFn::Tanh, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
+            let y = x.tanh();
+            (*x, *d) = (y, 1.0 - y * y);
+        }),
+    }
+}
+
+/// A `p × n` right-hand side packed into `⌈n / NR⌉` column panels, each `p × NR`
+/// contiguous (zero-padded past column `n`).
+#[derive(Clone, Debug)]
+pub(crate) struct Packed<T> {
+    data: Vec<T>,
+    p: usize,
+    n: usize,
+}
+
+impl<T: Real> Packed<T> {
+    /// Packs `B` with entries `get(k, j)`, `k < p`, `j < n`.
+    pub fn new(p: usize, n: usize, get: impl Fn(usize, usize) -> f64) -> Self {
+        let nr = T::NR;
+        let panels = n.div_ceil(nr);
+        let mut data = vec![T::default(); panels * p * nr];
+        for j in 0..panels {
+            for k in 0..p {
+                let row = &mut data[(j * p + k) * nr..(j * p + k + 1) * nr];
+                for (c, x) in row.iter_mut().enumerate() {
+                    let col = j * nr + c;
+                    if col < n {
+                        *x = T::from_f64(get(k, col));
+                    }
+                }
+            }
+        }
+        Self { data, p, n }
+    }
+
+    fn panels(&self) -> usize {
+        self.n.div_ceil(T::NR)
+    }
+}
+
+/// A raw pointer that may cross threads (writes go to disjoint column ranges).
+#[derive(Clone, Copy)]
+struct SendPtr<T>(*mut T);
+// SAFETY: only used to write disjoint column panels of one output from several
+// threads inside a scope that outlives the borrow it came from.
+unsafe impl<T> Send for SendPtr<T> {}
+// SAFETY: as above.
+unsafe impl<T> Sync for SendPtr<T> {}
+
+/// Multiply-adds below which a product runs on the calling thread only.
+const PAR_MIN_FMA: usize = 1 << 18;
+
+/// `C (+)= A · B` with `A` row-major `m × p`, `B` packed `p × n`, `C` row-major
+/// `m × n`; split across the rayon pool by panels when `parallel` and big enough.
+///
+/// # Panics
+/// If the slice lengths disagree with the shapes.
+pub(crate) fn gemm_packed<T: Real>(
+    a: &[T],
+    m: usize,
+    b: &Packed<T>,
+    c: &mut [T],
+    accumulate: bool,
+    parallel: bool,
+) {
+    let (p, n) = (b.p, b.n);
+    assert_eq!(a.len(), m * p, "gemm_packed: A is m × p");
+    assert_eq!(c.len(), m * n, "gemm_packed: C is m × n");
+    if m == 0 || n == 0 {
+        return;
+    }
+    let panels = b.panels();
+    let run = |j0: usize, j1: usize, cp: SendPtr<T>| {
+        for j in j0..j1 {
+            let nc = (n - j * T::NR).min(T::NR);
+            let panel = &b.data[j * p * T::NR..(j + 1) * p * T::NR];
+            let mut r = 0;
+            while r < m {
+                let mr = (m - r).min(MR);
+                // SAFETY: rows r..r+mr of A (stride p) are in bounds; the panel has
+                // p·NR values; C rows r..r+mr, columns j·NR..j·NR+nc are in bounds
+                // (stride n) and written by this task only.
+                unsafe {
+                    T::tile(
+                        mr,
+                        a.as_ptr().add(r * p),
+                        p,
+                        panel.as_ptr(),
+                        p,
+                        cp.0.add(r * n + j * T::NR),
+                        n,
+                        nc,
+                        accumulate,
+                    );
+                }
+                r += mr;
+            }
+        }
+    };
+    let threads = rayon::current_num_threads();
+    let cp = SendPtr(c.as_mut_ptr());
+    if !parallel || threads < 2 || panels < 2 || m * p * n < PAR_MIN_FMA {
+        run(0, panels, cp);
+    } else {
+        let tasks = threads.min(panels);
+        (0..tasks).into_par_iter().for_each(|t| {
+            run(t * panels / tasks, (t + 1) * panels / tasks, cp)
+        });
+    }
+}
+
+/// Compiled operation of a [`PackedMlp`].
+#[derive(Clone, Debug)]
+pub(crate) enum POp<T> {
+    /// `y = x Wᵀ + b`: `fwd` packs `Wᵀ` (`inp × out`), `bwd` packs `W` (`out × inp`).
+    Dense {
+        fwd: Packed<T>,
+        bwd: Packed<T>,
+        b: Vec<T>,
+    },
+    /// `y = s ⊙ x + t`.
+    Diag { s: Vec<T>, t: Vec<T> },
+    /// Pointwise nonlinearity with derivative slot `slot`.
+    Act { f: ActFn, slot: usize },
+}
+
+/// Reusable buffers of one evaluation.
+#[derive(Debug, Default)]
+struct Work<T> {
+    cur: Vec<T>,
+    next: Vec<T>,
+    derivs: Vec<Vec<T>>,
+}
+
+/// An MLP plan with packed weights in precision `T`, plus a pool of reusable
+/// workspaces (so repeated evaluations allocate nothing after the first).
+#[derive(Debug)]
+pub(crate) struct PackedMlp<T> {
+    ops: Vec<POp<T>>,
+    input_dim: usize,
+    output_dim: usize,
+    slots: usize,
+    pool: Mutex<Vec<Work<T>>>,
+}
+
+impl<T: Real> PackedMlp<T> {
+    pub fn new(ops: Vec<POp<T>>, input_dim: usize, output_dim: usize) -> Self {
+        let slots = ops.iter().filter(|o| matches!(o, POp::Act { .. })).count();
+        Self {
+            ops,
+            input_dim,
+            output_dim,
+            slots,
+            pool: Mutex::new(Vec::new()),
+        }
+    }
+
+    fn take_work(&self) -> Work<T> {
+        let w = self.pool.lock().ok().and_then(|mut p| p.pop());
+        w.unwrap_or_else(|| Work {
+            derivs: vec![Vec::new(); self.slots],
+            ..Work::default()
+        })
+    }
+
+    fn give_work(&self, w: Work<T>) {
+        if let Ok(mut p) = self.pool.lock() {
+            if p.len() < 4 {
+                p.push(w);
+            }
+        }
+    }
+
+    /// Forward pass of `m` rows; leaves the output in `w.cur` and, when
+    /// `keep_derivs`, the activation derivatives in `w.derivs`.
+    fn forward_work(&self, x: &[f64], m: usize, w: &mut Work<T>, keep_derivs: bool) {
+        w.cur.clear();
+        w.cur.extend(x.iter().map(|&v| T::from_f64(v)));
+        let mut width = self.input_dim;
+        for op in &self.ops {
+            match op {
+                POp::Dense { fwd, b, .. } => {
+                    let out = fwd.n;
+                    w.next.clear();
+                    for _ in 0..m {
+                        w.next.extend_from_slice(b);
+                    }
+                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, true);
+                    std::mem::swap(&mut w.cur, &mut w.next);
+                    width = out;
+                }
+                POp::Diag { s, t } => {
+                    for row in w.cur.chunks_exact_mut(width) {
+                        for ((y, &s), &t) in row.iter_mut().zip(s).zip(t) {
+                            *y = *y * s + t;
+                        }
+                    }
+                }
+                POp::Act { f, slot } => {
+                    if keep_derivs {
+                        let d = &mut w.derivs[*slot];
+                        d.clear();
+                        d.resize(w.cur.len(), T::default());
+                        T::activate(*f, &mut w.cur, Some(d));
+                    } else {
+                        T::activate(*f, &mut w.cur, None);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Decodes `m` rows `x` (`m × input_dim`) into `out` (`m × output_dim`).
+    pub fn forward(&self, x: &[f64], m: usize, out: &mut [f64]) {
+        debug_assert_eq!(x.len(), m * self.input_dim);
+        let mut w = self.take_work();
+        self.forward_work(x, m, &mut w, false);
+        out.iter_mut()
+            .zip(&w.cur)
+            .for_each(|(o, &v)| *o = v.to_f64());
+        self.give_work(w);
+    }
+
+    /// Decodes `x` into `y`, asks `cotangent` for `v` (`m × output_dim`, given
+    /// `y`), and returns the pullback `Jᵀ v` (`m × input_dim`) in `g`.
+    pub fn forward_and_pullback(
+        &self,
+        x: &[f64],
+        m: usize,
+        y: &mut [f64],
+        cotangent: &mut dyn FnMut(&[f64]) -> Vec<f64>,
+        g: &mut [f64],
+    ) {
+        let mut w = self.take_work();
+        self.forward_work(x, m, &mut w, true);
+        y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
+        let v = cotangent(y);
+        assert_eq!(
+            v.len(),
+            m * self.output_dim,
+            "lasesom-nn: cotangent must be n × output_dim"
+        );
+        w.cur.clear();
+        w.cur.extend(v.iter().map(|&x| T::from_f64(x)));
+        for op in self.ops.iter().rev() {
+            match op {
+                POp::Dense { bwd, .. } => {
+                    w.next.clear();
+                    w.next.resize(m * bwd.n, T::default());
+                    gemm_packed(&w.cur, m, bwd, &mut w.next, false, true);
+                    std::mem::swap(&mut w.cur, &mut w.next);
+                }
+                POp::Diag { s, .. } => {
+                    for row in w.cur.chunks_exact_mut(s.len()) {
+                        row.iter_mut().zip(s).for_each(|(x, &s)| *x = *x * s);
+                    }
+                }
+                POp::Act { slot, .. } => {
+                    w.cur
+                        .iter_mut()
+                        .zip(&w.derivs[*slot])
+                        .for_each(|(x, &d)| *x = *x * d);
+                }
+            }
+        }
+        g.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
+        self.give_work(w);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        }
+    }
+
+    fn naive(a: &[f64], m: usize, p: usize, b: &[f64], n: usize) -> Vec<f64> {
+        let mut c = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                c[i * n + j] = (0..p).map(|k| a[i * p + k] * b[k * n + j]).sum();
+            }
+        }
+        c
+    }
+
+    /// Packed GEMM (SIMD tile where available, portable tile, all row counts
+    /// 1..=MR+3, ragged last panel, overwrite and accumulate, serial and
+    /// parallel) against the naive triple loop: f64 within 1e-12 absolute
+    /// (entries O(1), p ≤ 300), f32 within 1e-4.
+    #[test]
+    fn packed_gemm_matches_naive() {
+        let mut r = lcg(7);
+        for &(m, p, n) in &[(1, 5, 3), (12, 64, 256), (15, 300, 70), (52, 130, 1536 / 8)] {
+            let a: Vec<f64> = (0..m * p).map(|_| r()).collect();
+            let b: Vec<f64> = (0..p * n).map(|_| r()).collect();
+            let c0: Vec<f64> = (0..m * n).map(|_| r()).collect();
+            let want = naive(&a, m, p, &b, n);
+            let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
+            for &par in &[false, true] {
+                let mut c = vec![9.0; m * n];
+                gemm_packed(&a, m, &pk, &mut c, false, par);
+                assert!(c.iter().zip(&want).all(|(x, w)| (x - w).abs() < 1e-12));
+                let mut c = c0.clone();
+                gemm_packed(&a, m, &pk, &mut c, true, par);
+                assert!(c
+                    .iter()
+                    .zip(&want)
+                    .zip(&c0)
+                    .all(|((x, w), z)| (x - w - z).abs() < 1e-12));
+            }
+            let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
+            let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
+            let mut c = vec![0f32; m * n];
+            gemm_packed(&a32, m, &pk32, &mut c, false, true);
+            assert!(c
+                .iter()
+                .zip(&want)
+                .all(|(x, w)| (f64::from(*x) - w).abs() < 1e-4));
+            // the portable tile, row block by row block
+            for mr in 1..=MR.min(m) {
+                let mut c1 = vec![0.0; mr * n];
+                for j in 0..pk.panels() {
+                    let nc = (n - j * 16).min(16);
+                    // SAFETY: mr ≤ m rows of a, panel j, mr rows × nc columns of c1.
+                    unsafe {
+                        tile_portable(
+                            mr,
+                            a.as_ptr(),
+                            p,
+                            pk.data[j * p * 16..].as_ptr(),
+                            p,
+                            c1.as_mut_ptr().add(j * 16),
+                            n,
+                            nc,
+                            false,
+                        )
+                    };
+                }
+                assert!(c1.iter().zip(&want).all(|(x, w)| (x - w).abs() < 1e-12));
+            }
+        }
+    }
+
+    /// The vectorised f32 sigmoid against the f64 one: relative error of σ and σ'
+    /// < 1e-6 on [−30, 30], exact limits far out.
+    #[test]
+    fn f32_sigmoid_matches_f64() {
+        let xs: Vec<f32> = (0..60001).map(|i| (i as f32 - 30000.0) * 1e-3).collect();
+        let mut v = xs.clone();
+        let mut d = vec![0f32; v.len()];
+        activate_f32(ActFn::Sigmoid, &mut v, Some(&mut d));
+        let mut worst: f64 = 0.0;
+        for ((&x, &y), &dy) in xs.iter().zip(&v).zip(&d) {
+            let (ye, de) = sigmoid_and_deriv(f64::from(x));
+            worst = worst
+                .max((f64::from(y) - ye).abs() / ye)
+                .max((f64::from(dy) - de).abs() / de);
+        }
+        assert!(worst < 1e-6, "worst relative error {worst}");
+        let mut far = vec![-200f32, 200.0, 0.0];
+        activate_f32(ActFn::Sigmoid, &mut far, None);
+        assert!(far[0] < 1e-37 && far[1] == 1.0 && far[2] == 0.5);
+    }
+}
