@@ -799,6 +799,89 @@ pub fn solve_geodesic<D: Decoder + ?Sized>(
     run.into_geodesic(dec)
 }
 
+/// A geodesic solved in two stages by [`solve_geodesic_refined`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefinedGeodesic {
+    /// The final stage (the `fine` decoder, started from the coarse path): its
+    /// path, energies, lengths and stopping reason are those of the `fine`
+    /// decoder; its counters cover the fine stage only.
+    pub geodesic: Geodesic,
+    /// The coarse stage (the `coarse` decoder from the requested start; energies
+    /// as the coarse decoder evaluates them).
+    pub coarse: Geodesic,
+    /// Wall-clock seconds of both stages.
+    pub elapsed_s: f64,
+}
+
+impl RefinedGeodesic {
+    /// Iterations of both stages.
+    pub fn iterations(&self) -> usize {
+        self.coarse.iterations + self.geodesic.iterations
+    }
+
+    /// Energy+gradient evaluations of both stages.
+    pub fn evaluations(&self) -> usize {
+        self.coarse.evaluations + self.geodesic.evaluations
+    }
+}
+
+/// Solves a geodesic with a cheap `coarse` decoder first and polishes it with an
+/// accurate `fine` one — typically the same network evaluated in `f32` and in
+/// `f64` (`lasesom_nn::MlpDecoder::with_precision`): most iterations then run at
+/// the fast precision, and the result is a converged solution **of the fine
+/// decoder** (its own stopping test, its energy).
+///
+/// Stage 1 runs `cfg` on `coarse` from `init`, with `grad_tol_rel` replaced by
+/// `coarse_grad_tol_rel` (a coarse decoder's rounding limits how far its own
+/// gradient test can go: with `f32` rounding, `1e-5` on the anchors' PointNet
+/// decoder). Stage 2 runs `cfg` unchanged on `fine` from the stage-1 path (a fresh
+/// L-BFGS memory). The fine stage's energies are monotone; the coarse stage's
+/// are monotone as the coarse decoder sees them.
+///
+/// # Errors
+/// As [`solve_geodesic`]; [`GeometryError::Dim`] when the two decoders have
+/// different latent widths; [`GeometryError::Config`] for a negative or
+/// non-finite `coarse_grad_tol_rel`.
+pub fn solve_geodesic_refined<C: Decoder + ?Sized, F: Decoder + ?Sized>(
+    coarse: &C,
+    fine: &F,
+    start: &[f64],
+    end: &[f64],
+    init: &Init,
+    cfg: &GeodesicConfig,
+    coarse_grad_tol_rel: f64,
+) -> Result<RefinedGeodesic, GeometryError> {
+    let t0 = Instant::now();
+    if coarse.latent_dim() != fine.latent_dim() {
+        return Err(GeometryError::Dim {
+            what: "coarse decoder latent width (= fine decoder's)".into(),
+            expected: fine.latent_dim(),
+            got: coarse.latent_dim(),
+        });
+    }
+    if !(coarse_grad_tol_rel.is_finite() && coarse_grad_tol_rel >= 0.0) {
+        return Err(GeometryError::Config(format!(
+            "coarse_grad_tol_rel must be finite and ≥ 0, got {coarse_grad_tol_rel}"
+        )));
+    }
+    let coarse_cfg = GeodesicConfig {
+        grad_tol_rel: coarse_grad_tol_rel,
+        reparametrize: false,
+        ..cfg.clone()
+    };
+    let c = solve_geodesic(coarse, start, end, init, &coarse_cfg)?;
+    let mut fine_cfg = cfg.clone();
+    if let Some(t) = cfg.time_limit_s {
+        fine_cfg.time_limit_s = Some((t - t0.elapsed().as_secs_f64()).max(0.0));
+    }
+    let g = solve_geodesic(fine, start, end, &Init::Path(c.path.clone()), &fine_cfg)?;
+    Ok(RefinedGeodesic {
+        geodesic: g,
+        coarse: c,
+        elapsed_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
 /// Solves many geodesics. Pairs are grouped in chunks of
 /// [`GeodesicConfig::batch_pairs`] that advance in **lock-step**: every round,
 /// the pending evaluations of all unfinished pairs of a chunk go through the

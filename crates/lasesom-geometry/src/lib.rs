@@ -43,8 +43,8 @@ pub mod metric;
 
 pub use error::GeometryError;
 pub use geodesic::{
-    solve_geodesic, solve_geodesics, Geodesic, GeodesicConfig, GeodesicProblem, Init, Method,
-    Preconditioner, Termination,
+    solve_geodesic, solve_geodesic_refined, solve_geodesics, Geodesic, GeodesicConfig,
+    GeodesicProblem, Init, Method, Preconditioner, RefinedGeodesic, Termination,
 };
 pub use metric::{
     curve_measures, energy_gradient, magnification, metric, reparametrize_equal_spacing,

@@ -161,3 +161,48 @@ fn geodesics_are_not_longer_than_the_line_for_100_random_pairs() {
         "the random decoder is curved enough for some pair to shorten by > 1e-4"
     );
 }
+
+/// Two-stage solve (`f32` coarse decoder to `grad_tol_rel` 1e-4, then the `f64`
+/// polish) on the anchors' PointNet decoder, N = 10, against the pure-`f64` solve
+/// from the same straight line: both stop on the `f64` decoder's scale-free
+/// gradient test (1e-6); energies agree to 1e-10 relative (measured 5e-12), paths
+/// to 1e-5 · ‖z_b − z_a‖ (max over points and coordinates; measured 8e-7); the
+/// coarse stage converges on its own test in ≤ 15 evaluations (measured 10).
+#[test]
+fn f32_coarse_stage_with_f64_polish_matches_the_f64_solve() {
+    use lasesom_geometry::solve_geodesic_refined;
+    use lasesom_nn::Precision;
+    let dec = pointnet();
+    let fast = dec.clone().with_precision(Precision::F32);
+    let (za, zb) = endpoints("pointnet");
+    let ell: f64 = za
+        .iter()
+        .zip(&zb)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt();
+    let cfg = GeodesicConfig {
+        n_interior: 10,
+        ..GeodesicConfig::default()
+    };
+    let exact = solve_geodesic(&dec, &za, &zb, &Init::Linear, &cfg).unwrap();
+    let r = solve_geodesic_refined(&fast, &dec, &za, &zb, &Init::Linear, &cfg, 1e-4).unwrap();
+    assert_eq!(exact.reason, Termination::GradientRelative);
+    assert_eq!(r.geodesic.reason, Termination::GradientRelative);
+    assert_eq!(r.coarse.reason, Termination::GradientRelative);
+    assert!(r.coarse.evaluations <= 15, "{}", r.coarse.evaluations);
+    let de = (r.geodesic.energy - exact.energy).abs() / exact.energy;
+    let dz = r
+        .geodesic
+        .path
+        .data
+        .iter()
+        .zip(&exact.path.data)
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+        / ell;
+    assert!(de < 1e-10, "energy {de:e}");
+    assert!(dz < 1e-5, "path {dz:e}");
+    assert_eq!(r.iterations(), r.coarse.iterations + r.geodesic.iterations);
+    // the f32 decoder's own energies are monotone along its run
+    assert!(r.coarse.energy_history.windows(2).all(|w| w[1] <= w[0]));
+}
