@@ -223,6 +223,16 @@ fn bench_pca() {
 }
 
 fn main() {
+    // As in `lasesom-train` (lasesom_cli::init_thread_pool): the main thread is
+    // worker 0 of the global pool, so burn-ndarray's rayon calls that do not
+    // split run inline instead of waking a sleeping worker each time.
+    // `BENCH_OUTSIDE_POOL=1` measures the old arrangement.
+    if std::env::var_os("BENCH_OUTSIDE_POOL").is_none() {
+        rayon::ThreadPoolBuilder::new()
+            .use_current_thread()
+            .build_global()
+            .expect("global pool");
+    }
     let which: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with("--"))

@@ -23,6 +23,9 @@ struct Cli {
     command: Option<Command>,
     #[command(flatten)]
     train: TrainArgs,
+    /// Worker threads (default: RAYON_NUM_THREADS, else one per core).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -208,6 +211,7 @@ fn run(cli: Cli) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    lasesom_cli::init_thread_pool(cli.threads);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
