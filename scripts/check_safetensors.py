@@ -1,9 +1,13 @@
 """Load a lasesom-models checkpoint into the equivalent PyTorch modules and check
 that the decoder reproduces the checkpoint's own decoder output.
 
-Usage: python scripts/check_safetensors.py CHECKPOINT_DIR [--tol 1e-5]
+Usage: python scripts/check_safetensors.py CHECKPOINT_DIR [--tol 1e-5] [--numpy]
 
-Needs numpy, torch and safetensors (`pip install numpy torch safetensors`).
+Needs numpy, torch and safetensors (`pip install numpy torch safetensors`). Without
+torch (or with --numpy) it falls back to a numpy-only check: it parses the
+safetensors file itself (8-byte little-endian header length, JSON header, raw
+little-endian tensors) and evaluates the same layers with numpy, so the exported
+file is still verified end to end, just not through torch.nn modules.
 Reads, from the checkpoint folder written by `lasesom-train` / `lasesom_models::train`:
 
 * model.json          the architecture (kind marker-ae or pointnet-ae, layer widths,
@@ -31,12 +35,72 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
-import torch.nn as nn
-from safetensors.torch import load_file
 
-ACT = {"relu": nn.ReLU, "sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "identity": nn.Identity}
+try:
+    import torch
+    import torch.nn as nn
+    from safetensors.torch import load_file
+
+    ACT = {"relu": nn.ReLU, "sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "identity": nn.Identity}
+except ImportError:  # numpy-only fallback below
+    torch = None
 BN_EPS = 1e-5  # burn's BatchNormConfig default, same as PyTorch's
+
+ST_DTYPES = {"F32": "<f4", "F64": "<f8", "F16": "<f2", "I64": "<i8", "I32": "<i4"}
+NP_ACT = {
+    "relu": lambda x: np.maximum(x, 0.0),
+    "sigmoid": lambda x: 1.0 / (1.0 + np.exp(-x)),
+    "tanh": np.tanh,
+    "identity": lambda x: x,
+}
+
+
+def load_safetensors_numpy(path):
+    """Parse a .safetensors file with numpy only: {name: float64 array}."""
+    raw = Path(path).read_bytes()
+    if len(raw) < 8:
+        raise SystemExit(f"{path}: {len(raw)} bytes, too short for a safetensors header")
+    n = int.from_bytes(raw[:8], "little")
+    if 8 + n > len(raw):
+        raise SystemExit(f"{path}: header length {n} runs past the end of the file ({len(raw)} bytes)")
+    header = json.loads(raw[8:8 + n])
+    body = raw[8 + n:]
+    out = {}
+    for name, info in header.items():
+        if name == "__metadata__":
+            continue
+        lo, hi = info["data_offsets"]
+        if info["dtype"] not in ST_DTYPES:
+            raise SystemExit(f"{path}: tensor {name} has dtype {info['dtype']}, not handled")
+        a = np.frombuffer(body[lo:hi], dtype=ST_DTYPES[info["dtype"]]).reshape(info["shape"])
+        out[name] = a.astype(np.float64)
+    return out
+
+
+def stack_numpy(sd, prefix, inp, specs):
+    """The same layers as `stack`, as a list of numpy functions (eval mode)."""
+    fns, width = [], inp
+    for i, s in enumerate(specs):
+        w = sd[f"{prefix}.{i}.linear.weight"]  # [in, out]: y = x @ w + b
+        if tuple(w.shape) != (width, s["width"]):
+            raise SystemExit(f"{prefix}.{i}.linear.weight has shape {tuple(w.shape)}, model.json implies {(width, s['width'])}")
+        b = sd.get(f"{prefix}.{i}.linear.bias", np.zeros(s["width"]))
+        bn = None
+        if s["batch_norm"]:
+            bn = tuple(sd[f"{prefix}.{i}.norm.{k}"] for k in ("gamma", "beta", "running_mean", "running_var"))
+        fns.append((w, b, bn, NP_ACT[s["activation"]]))
+        width = s["width"]
+
+    def run(x):
+        for w, b, bn, act in fns:
+            x = x @ w + b
+            if bn is not None:
+                g, be, m, v = bn
+                x = (x - m) / np.sqrt(v + BN_EPS) * g + be
+            x = act(x)
+        return x
+
+    return run, width
 
 
 def stack(sd, prefix, inp, specs, conv=False):
@@ -75,9 +139,11 @@ def main():
     tol = float(args[args.index("--tol") + 1]) if "--tol" in args else 1e-5
     meta = json.loads((ckpt / "model.json").read_text())
     arch = meta["architecture"]
-    sd = load_file(str(ckpt / "weights.safetensors"))
     d = meta["input_dim"]
     out_spec = {"width": d, "batch_norm": arch["output_batch_norm"], "activation": arch["output_activation"]}
+    if torch is None or "--numpy" in args:
+        return check_numpy(ckpt, meta, arch, d, out_spec, tol)
+    sd = load_file(str(ckpt / "weights.safetensors"))
     if arch["kind"] == "marker-ae":
         enc, k = stack(sd, "encoder", d, arch["encoder"])
     elif arch["kind"] == "pointnet-ae":
@@ -94,7 +160,27 @@ def main():
     with torch.no_grad():
         got = dec(z).numpy()
     err = float(np.abs(got - want).max())
-    print(json.dumps({"checkpoint": str(ckpt), "kind": arch["kind"], "codes": int(z.shape[0]),
+    print(json.dumps({"checkpoint": str(ckpt), "kind": arch["kind"], "via": "torch", "codes": int(z.shape[0]),
+                      "output_dim": int(got.shape[1]), "max_abs_diff": err, "tol": tol, "ok": err <= tol}))
+    sys.exit(0 if err <= tol else 1)
+
+
+def check_numpy(ckpt, meta, arch, d, out_spec, tol):
+    sd = load_safetensors_numpy(ckpt / "weights.safetensors")
+    if arch["kind"] == "marker-ae":
+        _, k = stack_numpy(sd, "encoder", d, arch["encoder"])
+    elif arch["kind"] == "pointnet-ae":
+        _, k = stack_numpy(sd, "point_layers", 3, arch["point_layers"])
+    else:
+        raise SystemExit(f"{ckpt / 'model.json'}: kind {arch['kind']!r} has no network weights (PCA)")
+    if k != meta["latent_dim"]:
+        raise SystemExit(f"latent width {k} disagrees with model.json latent_dim {meta['latent_dim']}")
+    dec, _ = stack_numpy(sd, "decoder", k, arch["decoder_hidden"] + [out_spec])
+    z = np.load(ckpt / "check_codes.npy").astype(np.float64)
+    want = np.load(ckpt / "decoded.npy")
+    got = dec(z)
+    err = float(np.abs(got - want).max())
+    print(json.dumps({"checkpoint": str(ckpt), "kind": arch["kind"], "via": "numpy", "codes": int(z.shape[0]),
                       "output_dim": int(got.shape[1]), "max_abs_diff": err, "tol": tol, "ok": err <= tol}))
     sys.exit(0 if err <= tol else 1)
 

@@ -238,6 +238,67 @@ fn read_latent(dir: &Path) -> Vec<f64> {
         .data
 }
 
+/// Runs `scripts/check_safetensors.py` (its numpy path when torch is missing) on
+/// a checkpoint: the exported safetensors decoder must reproduce `decoded.npy`.
+/// Skipped without a Python that has numpy (`$LASESOM_PYTHON`, else the
+/// project venv `/work/venv/bin/python`): tests must pass without Python.
+fn check_safetensors_script(ckpt: &Path) {
+    let python = std::env::var_os("LASESOM_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| "/work/venv/bin/python".into());
+    let has_numpy = std::process::Command::new(&python)
+        .args(["-c", "import numpy"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !has_numpy {
+        eprintln!("skipped: no numpy at {}", python.display());
+        return;
+    }
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../scripts/check_safetensors.py"
+    );
+    let out = std::process::Command::new(&python)
+        .arg(script)
+        .arg(ckpt)
+        .args(["--tol", "1e-9"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "check_safetensors.py failed: {stdout} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["ok"], true);
+    assert!(v["max_abs_diff"].as_f64().unwrap() < 1e-9, "{v}");
+    // and the script does notice a corrupted file: flip bytes of the first tensor
+    let bad = tempfile::tempdir().unwrap();
+    for f in [
+        "model.json",
+        "check_codes.npy",
+        "decoded.npy",
+        "weights.safetensors",
+    ] {
+        std::fs::copy(ckpt.join(f), bad.path().join(f)).unwrap();
+    }
+    let mut st = std::fs::read(bad.path().join("weights.safetensors")).unwrap();
+    let n = u64::from_le_bytes(st[..8].try_into().unwrap()) as usize;
+    let len = st.len();
+    for b in &mut st[8 + n..len] {
+        *b = b.wrapping_add(17);
+    }
+    std::fs::write(bad.path().join("weights.safetensors"), st).unwrap();
+    let out = std::process::Command::new(&python)
+        .arg(script)
+        .arg(bad.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "corrupted weights passed the check");
+}
+
 #[test]
 fn marker_ae_training_lowers_validation_loss_and_round_trips() {
     let data = Dataset::from_shapes(ShapeKind::Markers, bars(600, 8, 1));
@@ -298,6 +359,7 @@ fn marker_ae_training_lowers_validation_loss_and_round_trips() {
         header.get("decoder.1.norm.gamma").is_none(),
         "the output layer has no batch norm"
     );
+    check_safetensors_script(&out);
     // decoded.npy is the raw network output for check_codes.npy
     let codes = lasesom_data::npy::read_f64(&out.join("check_codes.npy")).unwrap();
     let raw = lasesom_data::npy::read_f64(&out.join("decoded.npy")).unwrap();
