@@ -5,7 +5,7 @@
 //! fit together, encodes the data set, calls `lasesom-planning`, and writes `.npy`
 //! arrays, a JSON report (with the seed and the config) and figures.
 
-use crate::output::{prepare_out_dir, write_json};
+use crate::output::{with_out_dir, write_json};
 use anyhow::{bail, Context, Result};
 use lasesom_core::{Decoder, Mat, Shape, ShapeKind};
 use lasesom_data::{npy, Dataset};
@@ -213,7 +213,30 @@ struct PlanFile<'a> {
     to: &'a str,
     class_names: Option<&'a [String]>,
     seed: u64,
-    report: &'a PlanReport,
+    /// The report without wall-clock times (those go to `timings.json`), so that
+    /// the same inputs and seed give a byte-identical `plan.json`.
+    report: serde_json::Value,
+}
+
+/// Moves every `elapsed_s` of `v` (the optimiser's seconds of each method) out:
+/// returns `{method: seconds}`.
+fn take_timings(v: &mut serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
+    let mut t = serde_json::Map::new();
+    if let Some(ms) = v.get_mut("methods").and_then(|m| m.as_array_mut()) {
+        for m in ms {
+            let name = m
+                .get("method")
+                .and_then(|n| n.as_str())
+                .unwrap_or("?")
+                .to_string();
+            if let Some(opt) = m.get_mut("optimiser").and_then(|o| o.as_object_mut()) {
+                if let Some(e) = opt.remove("elapsed_s") {
+                    t.insert(name, e);
+                }
+            }
+        }
+    }
+    t
 }
 
 /// Runs Algorithm 3 and writes `plan.json`, per-method arrays and figures.
@@ -222,9 +245,10 @@ struct PlanFile<'a> {
 /// Bad inputs (see [`load`], [`endpoint`]), disconnected graph components (with the
 /// k that would connect them), or unwritable outputs.
 pub fn run_plan(job: &PlanJob) -> Result<PlanReport> {
-    let out = prepare_out_dir(&job.out)?;
-    let l = load(&job.model, &job.data)?;
-    plan_loaded(&l, &job.from, &job.to, &job.config, &out, job)
+    with_out_dir(&job.out, |out| {
+        let l = load(&job.model, &job.data)?;
+        plan_loaded(&l, &job.from, &job.to, &job.config, out, job)
+    })
 }
 
 /// [`run_plan`] on an already loaded model and data set.
@@ -261,6 +285,12 @@ pub fn plan_loaded(
         write_mat_npy(&out.join(format!("{}_codes.npy", m.method)), &m.codes)?;
         write_shapes_npy(&out.join(format!("{}_shapes.npy", m.method)), &m.decoded)?;
     }
+    let mut report_json = serde_json::to_value(&report).context("serialising the plan report")?;
+    let timings = take_timings(&mut report_json);
+    write_json(
+        &out.join("timings.json"),
+        &serde_json::json!({ "optimiser_seconds": timings }),
+    )?;
     write_json(
         &out.join("plan.json"),
         &PlanFile {
@@ -274,7 +304,7 @@ pub fn plan_loaded(
             to,
             class_names: l.data.classes.as_deref(),
             seed: cfg.seed,
-            report: &report,
+            report: report_json,
         },
     )?;
     draw_plan(l, &report, out)?;
@@ -468,9 +498,10 @@ pub fn default_delta(codes: &Mat, steps: usize) -> f64 {
 /// # Errors
 /// Bad inputs or unwritable outputs.
 pub fn run_semantic(job: &SemanticJob) -> Result<SemanticTraversal> {
-    let out = prepare_out_dir(&job.out)?;
-    let l = load(&job.model, &job.data)?;
-    semantic_loaded(&l, job, &out)
+    with_out_dir(&job.out, |out| {
+        let l = load(&job.model, &job.data)?;
+        semantic_loaded(&l, job, out)
+    })
 }
 
 /// [`run_semantic`] on a loaded model.
@@ -613,9 +644,10 @@ struct SegmentOut {
 /// # Errors
 /// No trajectory or labels in the data set, bad inputs, unwritable outputs.
 pub fn run_trace(job: &TraceJob) -> Result<TraceReport> {
-    let out = prepare_out_dir(&job.out)?;
-    let l = load(&job.model, &job.data)?;
-    trace_loaded(&l, job, &out)
+    with_out_dir(&job.out, |out| {
+        let l = load(&job.model, &job.data)?;
+        trace_loaded(&l, job, out)
+    })
 }
 
 /// [`run_trace`] on a loaded model.
@@ -737,9 +769,10 @@ struct ClassifyFile<'a> {
 /// # Errors
 /// A data set without labels, bad inputs, unwritable outputs.
 pub fn run_classify(job: &ClassifyJob) -> Result<SpaceComparison> {
-    let out = prepare_out_dir(&job.out)?;
-    let l = load(&job.model, &job.data)?;
-    classify_loaded(&l, job, &out)
+    with_out_dir(&job.out, |out| {
+        let l = load(&job.model, &job.data)?;
+        classify_loaded(&l, job, out)
+    })
 }
 
 /// [`run_classify`] on a loaded model.

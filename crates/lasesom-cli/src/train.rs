@@ -59,6 +59,21 @@ pub fn build_config(
         ModelKind::PointnetAe => (60, 32, 1e-3),
         _ => (300, 64, 5e-3),
     };
+    if let Some(LatentSize::Fixed(0)) = latent {
+        bail!("--latent must be at least 1, got 0");
+    }
+    if epochs == Some(0) {
+        bail!("--epochs must be at least 1, got 0");
+    }
+    if let Some(b) = batch.filter(|&b| b < 2) {
+        bail!("--batch must be at least 2 (batch norm needs two samples), got {b}");
+    }
+    if let Some(r) = lr.filter(|r| !(*r > 0.0 && r.is_finite())) {
+        bail!("--lr must be positive and finite, got {r}");
+    }
+    if !(0.0..1.0).contains(&val_fraction) {
+        bail!("--val-fraction must be in [0, 1), got {val_fraction}");
+    }
     cfg.optim.epochs = epochs.unwrap_or(defaults.0);
     cfg.optim.batch = batch.unwrap_or(defaults.1);
     cfg.optim.lr = lr.unwrap_or(defaults.2);
@@ -79,10 +94,54 @@ pub fn load_dataset(dir: &Path) -> Result<Dataset> {
 /// # Errors
 /// Data, configuration, training or output errors, with context.
 pub fn run(job: &TrainJob, stop: Arc<AtomicBool>) -> Result<TrainReport> {
+    if job.out.exists() && !job.out.is_dir() {
+        bail!("output path {} exists and is not a folder", job.out.display());
+    }
     let data = load_dataset(&job.data)?;
-    crate::output::prepare_out_dir(&job.out)?;
-    let report = train_with_progress(&job.config, &data, &job.out, &stop)?;
-    Ok(report)
+    remove_stale_temporaries(&job.out);
+    // a failed run (bad settings, divergence) removes what it wrote: no checkpoint
+    // folder is left that looks like a finished or resumable run of these settings
+    crate::output::with_out_dir(&job.out, |out| {
+        train_with_progress(&job.config, &data, out, &stop)
+    })
+}
+
+/// Checkpoint files, whose temporary siblings (`.NAME.XXXXXX.tmp`, see
+/// [`lasesom_data::write_atomic`]) a killed run may have left behind.
+const CHECKPOINT_FILES: &[&str] = &[
+    "model.json",
+    "pca.json",
+    "weights.bpk",
+    "optimizer.bpk",
+    "resume.bin",
+    "train_state.json",
+    "train_log.csv",
+    "weights.safetensors",
+    "latent.npy",
+    "check_codes.npy",
+    "decoded.npy",
+    "report.json",
+    "loss_curves.png",
+];
+
+/// Removes temporary files of an earlier run of this folder that was killed in
+/// the middle of an atomic write (the finished files never are half-written; the
+/// temporaries are the only trace). Best effort.
+pub fn remove_stale_temporaries(dir: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let name = e.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let stale = name.ends_with(".tmp")
+            && CHECKPOINT_FILES
+                .iter()
+                .any(|f| name.starts_with(&format!(".{f}.")));
+        if stale && e.path().is_file() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 /// Trains on an already loaded data set (used by `run` and the demo).
@@ -104,6 +163,9 @@ pub fn train_with_progress(
             epochs,
             batches_per_epoch,
         } => {
+            if *start_epoch > 1 {
+                eprintln!("resuming at epoch {start_epoch} of {epochs}");
+            }
             let total = (*epochs + 1).saturating_sub(*start_epoch) * batches_per_epoch;
             let b = progress::bar(total as u64, &label);
             pb = Some(b);

@@ -12,12 +12,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::chamfer::chamfer_f64;
 use crate::checkpoint::{
-    self, CHECK_CODES, DECODED, LATENT, MODEL_JSON, PCA_JSON, REPORT, TRAIN_LOG, TRAIN_STATE,
+    self, ResumeRecord, CHECK_CODES, DECODED, LATENT, MODEL_JSON, OPTIMIZER, PCA_JSON, REPORT,
+    RESUME, TRAIN_LOG, TRAIN_STATE, WEIGHTS,
 };
 use crate::config::{FeatureKind, LatentSize, LayerSpec, ModelKind, TrainConfig};
 use crate::features::{fit_normaliser, FeatureSpec};
 use crate::model::{Architecture, LatentModel, ModelMeta, FORMAT};
-use crate::nets::{MarkerAe, PointNetAe};
+use crate::nets::{export_layers, MarkerAe, PointNetAe};
 use crate::train::{self, AeData, AeNet, Progress, TrainState};
 use crate::{ModelError, Pca, PcaConfig};
 
@@ -69,6 +70,28 @@ pub struct TrainReport {
     pub reconstruction: Reconstruction,
     /// Wall time of this call in seconds.
     pub seconds: f64,
+    /// FNV-1a-64 checksum (16 hex digits) of the parameter file as written at the
+    /// end of training (`weights.bpk`, or `pca.json` for PCA);
+    /// [`crate::LatentModel::load`] refuses a parameter file that no longer matches.
+    #[serde(default)]
+    pub weights_checksum: Option<String>,
+}
+
+/// `report.json` marks a finished run: a run writing into a folder withdraws it
+/// before its first write (after every check of its inputs passed).
+fn withdraw_report(out: &Path) -> Result<(), ModelError> {
+    match std::fs::remove_file(out.join(REPORT)) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(ModelError::io(out.join(REPORT), e)),
+    }
+}
+
+/// The checksum recorded in `report.json` for the file `dir/name`.
+pub(crate) fn file_checksum(dir: &Path, name: &str) -> Result<String, ModelError> {
+    let path = dir.join(name);
+    let b = std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    Ok(format!("{:016x}", checkpoint::fnv1a64(&b)))
 }
 
 /// Fits or trains the model `cfg` describes on `data` and writes the checkpoint
@@ -129,6 +152,7 @@ pub fn train(
             )?;
             meta.latent_dim = pca.n_components();
             let evr = pca.explained_variance_ratio.clone();
+            withdraw_report(out)?;
             checkpoint::write_json(out, PCA_JSON, &pca)?;
             checkpoint::write_json(out, MODEL_JSON, &meta)?;
             drop((meta, pca));
@@ -151,6 +175,7 @@ pub fn train(
                 explained_variance_ratio: Some(evr),
                 reconstruction: rec,
                 seconds: t0.elapsed().as_secs_f64(),
+                weights_checksum: Some(file_checksum(out, PCA_JSON)?),
             };
             drop(latent);
             checkpoint::write_json(out, REPORT, &report)?;
@@ -185,7 +210,12 @@ pub fn train(
                 meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
                 meta.architecture = Architecture::MarkerAe(arch.clone());
                 let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
-                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0)
+                let finite = |n: &MarkerAe| -> Result<(), ModelError> {
+                    let v = n.valid();
+                    export_layers(&v.encoder)?;
+                    export_layers(&v.decoder).map(drop)
+                };
+                run_ae(cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0)
             } else {
                 let mut arch = cfg.pointnet_ae.clone();
                 set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
@@ -193,7 +223,12 @@ pub fn train(
                 meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
                 meta.architecture = Architecture::PointnetAe(arch.clone());
                 let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
-                run_ae(cfg, meta, net, &ae, &x, &targets, out, progress, stop, t0)
+                let finite = |n: &PointNetAe| -> Result<(), ModelError> {
+                    let v = n.valid();
+                    export_layers(&v.point_layers)?;
+                    export_layers(&v.decoder).map(drop)
+                };
+                run_ae(cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0)
             }
         }
     }
@@ -324,6 +359,7 @@ fn run_ae<M: AeNet + Clone>(
     cfg: &TrainConfig,
     meta: ModelMeta,
     fresh: M,
+    finite: &dyn Fn(&M) -> Result<(), ModelError>,
     ae: &AeData,
     x: &Mat,
     targets: &[Vec<f64>],
@@ -363,18 +399,59 @@ fn run_ae<M: AeNet + Clone>(
                     ),
                 ));
             }
-            let net = checkpoint::load_weights(fresh, dir)?;
-            let optim = checkpoint::load_optimizer(dir)?;
-            let state: TrainState = checkpoint::read_json(dir, TRAIN_STATE)?;
-            (net, optim, state)
+            match checkpoint::read_resume(dir)? {
+                // the record of the last completed save, consistent by construction
+                Some(rec) => {
+                    let p = dir.join(RESUME);
+                    let net = checkpoint::load_weights_bytes(fresh, rec.weights, &p)?;
+                    let optim = checkpoint::load_optimizer_bytes(rec.optimizer, &p)?;
+                    let state: TrainState = serde_json::from_slice(&rec.state).map_err(|e| {
+                        ModelError::ckpt(&p, format!("malformed training state: {e}"))
+                    })?;
+                    (net, optim, state)
+                }
+                // checkpoints written before resume.bin existed
+                None => {
+                    let net = checkpoint::load_weights(fresh, dir)?;
+                    let optim = checkpoint::load_optimizer(dir)?;
+                    let state: TrainState = checkpoint::read_json(dir, TRAIN_STATE)?;
+                    (net, optim, state)
+                }
+            }
         }
         None => (fresh, train::adam(), TrainState::default()),
     };
+    withdraw_report(out)?;
     checkpoint::write_json(out, MODEL_JSON, &meta)?;
+    // resume.bin first (the commit), then the plain files derived from it, each
+    // atomic: a kill between two writes leaves complete files, at most one epoch
+    // apart, and --resume reads the consistent record
     let mut save =
         |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| -> Result<(), ModelError> {
-            checkpoint::save_weights(m, Some(o), out)?;
-            checkpoint::write_json(out, TRAIN_STATE, s)?;
+            // weights can overflow while the loss stays finite (saturated
+            // sigmoids): never commit such a checkpoint
+            finite(m).map_err(|e| ModelError::WeightsDiverged {
+                epoch: s.epochs_done,
+                detail: match e {
+                    ModelError::InvalidData(d) => d,
+                    e => e.to_string(),
+                },
+            })?;
+            let rec = ResumeRecord {
+                // through valid(), which synchronises batch-norm running statistics
+                // (parameter ids are kept, so the Adam state matches on resume)
+                weights: checkpoint::module_bytes(&m.valid(), out)?,
+                optimizer: o
+                    .into_bytes()
+                    .map_err(|e| ModelError::ckpt(out.join(OPTIMIZER), e.to_string()))?
+                    .to_vec(),
+                state: serde_json::to_vec_pretty(s)
+                    .map_err(|e| ModelError::ckpt(out.join(TRAIN_STATE), e.to_string()))?,
+            };
+            checkpoint::write_resume(out, &rec)?;
+            checkpoint::write_bytes(out, WEIGHTS, &rec.weights)?;
+            checkpoint::write_bytes(out, OPTIMIZER, &rec.optimizer)?;
+            checkpoint::write_bytes(out, TRAIN_STATE, &rec.state)?;
             checkpoint::write_bytes(out, TRAIN_LOG, train::log_csv(&s.history).as_bytes())
         };
     let fit = train::fit(net, optim, state, ae, &cfg.optim, progress, stop, &mut save)?;
@@ -402,6 +479,7 @@ fn run_ae<M: AeNet + Clone>(
         explained_variance_ratio_sum: None,
         reconstruction: rec,
         seconds: t0.elapsed().as_secs_f64(),
+        weights_checksum: Some(file_checksum(out, WEIGHTS)?),
     };
     checkpoint::write_json(out, REPORT, &report)?;
     Ok(report)

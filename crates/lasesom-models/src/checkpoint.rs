@@ -7,6 +7,7 @@
 //! | `weights.bpk` | burnpack weights incl. batch-norm running statistics (autoencoders) |
 //! | `optimizer.bpk` | Adam moments, keyed by parameter id (autoencoders, for resuming) |
 //! | `train_state.json` | [`crate::train::TrainState`]: epoch, position, loss history |
+//! | `resume.bin` | weights, Adam state and training state of one epoch in one file (what `--resume` reads; written first, so that a kill between the files above never mixes epochs) |
 //! | `train_log.csv` | `epoch,train_loss,val_loss,seconds` |
 //! | `weights.safetensors` | the same weights for other tools (burn names, burn layouts) |
 //! | `check_codes.npy`, `decoded.npy` | up to 16 codes and the network's raw decoder output, for `scripts/check_safetensors.py` |
@@ -36,6 +37,8 @@ pub const WEIGHTS: &str = "weights.bpk";
 pub const OPTIMIZER: &str = "optimizer.bpk";
 /// `train_state.json`.
 pub const TRAIN_STATE: &str = "train_state.json";
+/// `resume.bin`: the resume record (see [`write_resume`]).
+pub const RESUME: &str = "resume.bin";
 /// `train_log.csv`.
 pub const TRAIN_LOG: &str = "train_log.csv";
 /// `weights.safetensors`.
@@ -97,25 +100,6 @@ pub(crate) fn module_bytes<M: Module>(m: &M, dir: &Path) -> Result<Vec<u8>, Mode
     Ok(b.to_vec())
 }
 
-/// Saves weights (burnpack) and Adam state atomically. The module is saved
-/// through `valid()`, which synchronises batch-norm running statistics (a plain
-/// visit would read a stale value); parameter ids are kept, so the Adam state
-/// still matches on resume.
-pub(crate) fn save_weights<M: Module>(
-    m: &M,
-    optim: Option<&burn::optim::ModuleOptimizer>,
-    dir: &Path,
-) -> Result<(), ModelError> {
-    write_bytes(dir, WEIGHTS, &module_bytes(&m.valid(), dir)?)?;
-    if let Some(o) = optim {
-        let b = o
-            .into_bytes()
-            .map_err(|e| ModelError::ckpt(dir.join(OPTIMIZER), e.to_string()))?;
-        write_bytes(dir, OPTIMIZER, &b)?;
-    }
-    Ok(())
-}
-
 /// Saves weights as safetensors (burn parameter names and layouts).
 pub(crate) fn save_safetensors<M: Module>(m: &M, dir: &Path) -> Result<(), ModelError> {
     let path = dir.join(SAFETENSORS);
@@ -125,7 +109,44 @@ pub(crate) fn save_safetensors<M: Module>(m: &M, dir: &Path) -> Result<(), Model
     let b = store
         .get_bytes()
         .map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
+    let b = canonical_safetensors(&b).ok_or_else(|| {
+        ModelError::ckpt(&path, "the safetensors writer produced a malformed header")
+    })?;
     write_bytes(dir, SAFETENSORS, &b)
+}
+
+/// The same safetensors file with its JSON header's keys sorted (burn keeps the
+/// `__metadata__` entries in a hash map, whose order changes from process to
+/// process), padded with spaces to the original header length: the same
+/// weights give the same bytes.
+fn canonical_safetensors(b: &[u8]) -> Option<Vec<u8>> {
+    fn sorted(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(m) => {
+                let mut kv: Vec<(String, serde_json::Value)> =
+                    m.into_iter().map(|(k, v)| (k, sorted(v))).collect();
+                kv.sort_by(|a, b| a.0.cmp(&b.0));
+                serde_json::Value::Object(kv.into_iter().collect())
+            }
+            serde_json::Value::Array(a) => {
+                serde_json::Value::Array(a.into_iter().map(sorted).collect())
+            }
+            v => v,
+        }
+    }
+    let n = usize::try_from(u64::from_le_bytes(b.get(..8)?.try_into().ok()?)).ok()?;
+    let header = b.get(8..8usize.checked_add(n)?)?;
+    let v: serde_json::Value = serde_json::from_slice(header).ok()?;
+    let mut h = serde_json::to_vec(&sorted(v)).ok()?;
+    if h.len() > n {
+        return None;
+    }
+    h.resize(n, b' ');
+    let mut out = Vec::with_capacity(b.len());
+    out.extend_from_slice(&b[..8]);
+    out.extend_from_slice(&h);
+    out.extend_from_slice(&b[8 + n..]);
+    Some(out)
 }
 
 /// Loads `dir/weights.bpk` into `m` (built from `model.json`'s architecture);
@@ -133,11 +154,25 @@ pub(crate) fn save_safetensors<M: Module>(m: &M, dir: &Path) -> Result<(), Model
 ///
 /// # Errors
 /// [`ModelError::Checkpoint`] naming `weights.bpk` and the first mismatching tensor.
-pub(crate) fn load_weights<M: Module>(mut m: M, dir: &Path) -> Result<M, ModelError> {
+pub(crate) fn load_weights<M: Module>(m: M, dir: &Path) -> Result<M, ModelError> {
     let path = dir.join(WEIGHTS);
     let bytes =
         std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
-    let mut store = BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes)));
+    load_weights_bytes(m, bytes, &path)
+}
+
+/// As [`load_weights`], from burnpack bytes; `path` names the source in errors.
+pub(crate) fn load_weights_bytes<M: Module>(
+    mut m: M,
+    bytes: Vec<u8>,
+    path: &Path,
+) -> Result<M, ModelError> {
+    let path = path.to_path_buf();
+    // the store's own validation would report shape mismatches as a broken file;
+    // the checks below name the first tensor that does not fit
+    let mut store = BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes)))
+        .validate(false)
+        .allow_partial(true);
     let res = m
         .load_from(&mut store)
         .map_err(|e| ModelError::ckpt(&path, format!("not a burnpack file: {e}")))?;
@@ -167,7 +202,109 @@ pub(crate) fn load_optimizer(dir: &Path) -> Result<burn::optim::ModuleOptimizer,
     let path = dir.join(OPTIMIZER);
     let bytes =
         std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    load_optimizer_bytes(bytes, &path)
+}
+
+/// As [`load_optimizer`], from bytes; `path` names the source in errors.
+pub(crate) fn load_optimizer_bytes(
+    bytes: Vec<u8>,
+    path: &Path,
+) -> Result<burn::optim::ModuleOptimizer, ModelError> {
     crate::train::adam()
         .from_bytes(Bytes::from_bytes_vec(bytes))
-        .map_err(|e| ModelError::ckpt(&path, format!("malformed optimiser state: {e}")))
+        .map_err(|e| ModelError::ckpt(path, format!("malformed optimiser state: {e}")))
+}
+
+/// Magic line of `resume.bin`.
+const RESUME_MAGIC: &[u8] = b"lasesom-resume/1\n";
+
+/// The three parts of a resume record.
+pub(crate) struct ResumeRecord {
+    /// Burnpack weights.
+    pub weights: Vec<u8>,
+    /// Adam state bytes.
+    pub optimizer: Vec<u8>,
+    /// `train_state.json` text.
+    pub state: Vec<u8>,
+}
+
+/// Writes `dir/resume.bin` in one atomic write: the magic line, then for each of
+/// weights, optimiser and state a `u64` little-endian length and the bytes, then
+/// an FNV-1a-64 checksum of everything before it. Training state is committed
+/// by this single rename: a run killed at any moment leaves either the previous
+/// or the new record, never a mix of two epochs.
+pub(crate) fn write_resume(dir: &Path, rec: &ResumeRecord) -> Result<(), ModelError> {
+    let mut b = Vec::with_capacity(
+        RESUME_MAGIC.len() + 32 + rec.weights.len() + rec.optimizer.len() + rec.state.len(),
+    );
+    b.extend_from_slice(RESUME_MAGIC);
+    for part in [&rec.weights, &rec.optimizer, &rec.state] {
+        b.extend_from_slice(&(part.len() as u64).to_le_bytes());
+        b.extend_from_slice(part);
+    }
+    let sum = fnv1a64(&b);
+    b.extend_from_slice(&sum.to_le_bytes());
+    write_bytes(dir, RESUME, &b)
+}
+
+/// Reads `dir/resume.bin`; `Ok(None)` when there is none.
+///
+/// # Errors
+/// [`ModelError::Checkpoint`] naming `resume.bin` when it is truncated or corrupt.
+pub(crate) fn read_resume(dir: &Path) -> Result<Option<ResumeRecord>, ModelError> {
+    let path = dir.join(RESUME);
+    let b = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(ModelError::ckpt(&path, format!("cannot read: {e}"))),
+    };
+    let bad = |what: &str| ModelError::ckpt(&path, format!("corrupt resume record: {what}"));
+    if !b.starts_with(RESUME_MAGIC) {
+        return Err(bad("wrong magic line"));
+    }
+    if b.len() < RESUME_MAGIC.len() + 8 {
+        return Err(bad("truncated"));
+    }
+    let (body, tail) = b.split_at(b.len() - 8);
+    let sum = u64::from_le_bytes(tail.try_into().expect("8 bytes"));
+    if fnv1a64(body) != sum {
+        return Err(bad("checksum mismatch (truncated or modified)"));
+    }
+    let mut at = RESUME_MAGIC.len();
+    let mut parts = Vec::with_capacity(3);
+    for _ in 0..3 {
+        let len = body
+            .get(at..at + 8)
+            .map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
+            .ok_or_else(|| bad("truncated"))?;
+        at += 8;
+        let end = usize::try_from(len)
+            .ok()
+            .and_then(|l| at.checked_add(l))
+            .filter(|&e| e <= body.len())
+            .ok_or_else(|| bad("truncated"))?;
+        parts.push(body[at..end].to_vec());
+        at = end;
+    }
+    if at != body.len() {
+        return Err(bad("trailing bytes"));
+    }
+    let state = parts.pop().expect("3 parts");
+    let optimizer = parts.pop().expect("3 parts");
+    let weights = parts.pop().expect("3 parts");
+    Ok(Some(ResumeRecord {
+        weights,
+        optimizer,
+        state,
+    }))
+}
+
+/// FNV-1a, 64 bit: a corruption check (not a cryptographic digest).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
 }

@@ -47,6 +47,15 @@ pub enum ModelError {
         /// The non-finite loss value.
         value: f64,
     },
+    /// Training ran, but the weights (or batch-norm statistics) became NaN or
+    /// infinite: the loss can stay finite behind saturated sigmoids.
+    #[error("training diverged: the weights are not finite after epoch {epoch} ({detail}); lower the learning rate (--lr)")]
+    WeightsDiverged {
+        /// 1-based epoch after which the weights were checked.
+        epoch: usize,
+        /// The first offending layer or statistic.
+        detail: String,
+    },
     /// Feature extraction failed.
     #[error("features: {0}")]
     Features(String),

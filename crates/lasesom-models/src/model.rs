@@ -10,7 +10,7 @@ use lasesom_nn::{Layer, Mlp};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{self, MODEL_JSON, PCA_JSON};
+use crate::checkpoint::{self, MODEL_JSON, PCA_JSON, REPORT, WEIGHTS};
 use crate::config::{MarkerAeConfig, ModelKind, PointNetAeConfig, TrainConfig};
 use crate::features::FeatureSpec;
 use crate::nets::{export_layers, MarkerAe, PointNetAe};
@@ -137,6 +137,35 @@ fn output_layers(
     Ok(layers)
 }
 
+/// Compares `dir/name` with the checksum `report.json` recorded when training
+/// finished. A folder without `report.json` (training in progress or killed, or
+/// written by an older version) or without a recorded checksum is not checked.
+fn verify_checksum(dir: &Path, name: &str) -> Result<(), ModelError> {
+    let Ok(text) = std::fs::read_to_string(dir.join(REPORT)) else {
+        return Ok(());
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Ok(());
+    };
+    let Some(want) = v.get("weights_checksum").and_then(|c| c.as_str()) else {
+        return Ok(());
+    };
+    let path = dir.join(name);
+    if !path.is_file() {
+        return Ok(()); // the loader names the missing file
+    }
+    let got = crate::api::file_checksum(dir, name)?;
+    if got != want {
+        return Err(ModelError::ckpt(
+            &path,
+            format!(
+                "corrupt: its checksum {got} differs from {want}, recorded in report.json when training finished (the file was damaged or replaced; retrain or restore it)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 impl LatentModel {
     /// Builds a PCA model from its parts.
     ///
@@ -240,6 +269,12 @@ impl LatentModel {
                 ),
             ));
         }
+        let params = if meta.kind == ModelKind::Pca {
+            PCA_JSON
+        } else {
+            WEIGHTS
+        };
+        verify_checksum(dir, params)?;
         let device = burn::prelude::Device::default();
         let mut m = match (&meta.kind, &meta.architecture) {
             (ModelKind::Pca, Architecture::Pca { .. }) => {
