@@ -40,10 +40,10 @@ use std::time::Instant;
 use lasesom_core::Decoder;
 use lasesom_geometry::metric::straight_line;
 use lasesom_geometry::{
-    curve_measures, energy_gradient, solve_geodesic, solve_geodesics, Geodesic, GeodesicConfig,
-    GeodesicProblem, Init, Method, Preconditioner,
+    curve_measures, energy_gradient, solve_geodesic, solve_geodesic_refined, solve_geodesics,
+    Geodesic, GeodesicConfig, GeodesicProblem, Init, Method, Preconditioner,
 };
-use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, MlpDecoder};
+use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, MlpDecoder, Precision};
 
 /// One anchor row set (`/work/shared/anchors/results/results.jsonl`, quiet pass,
 /// 2 threads, 2,000 iterations, straight-line start).
@@ -260,57 +260,74 @@ fn main() {
                 emit(b);
             };
 
-            // 1. one energy + gradient evaluation (decode + pull-back of n codes)
-            let inner = 200usize.max(2000 / n);
-            let (med, mn, eg) = bench(repeats, || {
-                let mut e = 0.0;
-                for _ in 0..inner {
-                    e += energy_gradient(dec, &line).unwrap().energy;
-                }
-                e
-            });
-            row(
-                serde_json::json!({"method": "one energy+gradient evaluation (decode + pullback)", "median_s": med / inner as f64, "min_s": mn / inner as f64,
-                "check": eg / inner as f64 / lm.energy, "cpu_s_per_evaluation": last_cpu() / inner as f64,
-                "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_vs_torch_adam_iteration": anchor.adam_spi / (med / inner as f64)}),
-            );
+            let dec32 = dec.clone().with_precision(Precision::F32);
+            let torch_total = anchor.adam_spi * 2000.0;
+            for (prec, d) in [("f64", dec), ("f32", &dec32)] {
+                // 1. one energy + gradient evaluation (decode + pull-back of n codes,
+                //    plus the 2 endpoints: the same n + 2 codes as torch's forward)
+                let inner = 200usize.max(2000 / n);
+                let (med, mn, eg) = bench(repeats, || {
+                    let mut e = 0.0;
+                    for _ in 0..inner {
+                        e += energy_gradient(d, &line).unwrap().energy;
+                    }
+                    e
+                });
+                let spe = med / inner as f64;
+                row(
+                    serde_json::json!({"method": "one energy+gradient evaluation (decode n+2 codes + pullback n)", "precision": prec,
+                    "median_s": spe, "min_s": mn / inner as f64,
+                    "check": eg / inner as f64 / lm.energy, "cpu_s_per_evaluation": last_cpu() / inner as f64,
+                    "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_vs_torch_adam_iteration": anchor.adam_spi / spe,
+                    "speedup_min_vs_torch_adam_iteration": anchor.adam_spi / (mn / inner as f64),
+                    "speedup_cpu_vs_torch_adam_iteration": anchor.adam_spi / (last_cpu() / inner as f64)}),
+                );
 
-            // 2. the paper's gradient descent (Armijo), exactly gd_iters iterations
-            let gd = GeodesicConfig {
-                n_interior: n,
-                method: Method::GradientDescent,
-                preconditioner: Preconditioner::None,
-                grad_tol_rel: 0.0,
-                grad_tol_abs: None,
-                energy_window: 0,
-                max_iterations: gd_iters,
-                ..GeodesicConfig::default()
-            };
-            // warm-up: 20 iterations (as the Python script), then timed full runs
-            let warm = GeodesicConfig {
-                max_iterations: 20,
-                ..gd.clone()
-            };
-            let _ = solve_geodesic(dec, &za, &zb, &Init::Linear, &warm).unwrap();
-            let (med, mn, g) = bench_cold(gd_repeats, || {
-                solve_geodesic(dec, &za, &zb, &Init::Linear, &gd).unwrap()
-            });
-            let spi = med / g.iterations.max(1) as f64;
-            row(
-                serde_json::json!({"method": format!("GD fixed-{gd_iters}: paper gradient descent + Armijo, no preconditioner"), "median_s": med, "min_s": mn,
-                "iterations": g.iterations, "evaluations": g.evaluations, "reason": g.reason, "s_per_iteration": spi, "s_per_evaluation": med / g.evaluations as f64,
-                "energy_ratio": g.energy / lm.energy, "length_ratio": g.length / lm.length, "grad_rel": g.grad_rel,
-                "torch_sgd_s_per_iteration": anchor.sgd_spi, "speedup_per_iteration_vs_torch_sgd": anchor.sgd_spi / spi,
-                "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_per_iteration_vs_torch_adam": anchor.adam_spi / spi,
-                "torch_sgd_energy_ratio": anchor.sgd_ratio}),
-            );
+                // 2. the paper's gradient descent (Armijo), exactly gd_iters iterations
+                let gd = GeodesicConfig {
+                    n_interior: n,
+                    method: Method::GradientDescent,
+                    preconditioner: Preconditioner::None,
+                    grad_tol_rel: 0.0,
+                    grad_tol_abs: None,
+                    energy_window: 0,
+                    max_iterations: gd_iters,
+                    ..GeodesicConfig::default()
+                };
+                // warm-up: 20 iterations (as the Python script), then timed full runs
+                let warm = GeodesicConfig {
+                    max_iterations: 20,
+                    ..gd.clone()
+                };
+                let _ = solve_geodesic(d, &za, &zb, &Init::Linear, &warm).unwrap();
+                let (med, mn, g) = bench_cold(gd_repeats, || {
+                    solve_geodesic(d, &za, &zb, &Init::Linear, &gd).unwrap()
+                });
+                let spi = med / g.iterations.max(1) as f64;
+                let spe = med / g.evaluations as f64;
+                let cpu_spi = last_cpu() / g.iterations.max(1) as f64;
+                row(
+                    serde_json::json!({"method": format!("GD fixed-{gd_iters}: paper gradient descent + Armijo, no preconditioner"), "precision": prec,
+                    "median_s": med, "min_s": mn,
+                    "iterations": g.iterations, "evaluations": g.evaluations, "reason": g.reason, "s_per_iteration": spi, "s_per_evaluation": spe,
+                    "cpu_s_per_iteration": cpu_spi, "cpu_s_per_evaluation": last_cpu() / g.evaluations as f64,
+                    "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel,
+                    "torch_sgd_s_per_iteration": anchor.sgd_spi, "speedup_per_iteration_vs_torch_sgd": anchor.sgd_spi / spi,
+                    "speedup_per_evaluation_vs_torch_sgd_iteration": anchor.sgd_spi / spe,
+                    "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_per_iteration_vs_torch_adam": anchor.adam_spi / spi,
+                    "torch_sgd_energy_ratio": anchor.sgd_ratio}),
+                );
+            }
 
-            // 3. L-BFGS (+ Laplacian preconditioner: the default) to convergence, and without it
-            for (pre, tol) in [
-                (Preconditioner::Laplacian, 1e-6),
-                (Preconditioner::None, 1e-6),
-                (Preconditioner::Laplacian, 1e-9),
-            ] {
+            // 3. L-BFGS (+ Laplacian preconditioner: the default) to convergence, and
+            //    variants; f32 alone (coarse tolerance), f32 + f64 polish
+            let runs: [(&str, &MlpDecoder, Preconditioner, f64); 4] = [
+                ("f64", dec, Preconditioner::Laplacian, 1e-6),
+                ("f64", dec, Preconditioner::None, 1e-6),
+                ("f64", dec, Preconditioner::Laplacian, 1e-9),
+                ("f32", &dec32, Preconditioner::Laplacian, 1e-4),
+            ];
+            for (prec, d, pre, tol) in runs {
                 let cfg = GeodesicConfig {
                     n_interior: n,
                     preconditioner: pre,
@@ -319,22 +336,77 @@ fn main() {
                     ..GeodesicConfig::default()
                 };
                 let (med, mn, g) = bench(repeats, || {
-                    solve_geodesic(dec, &za, &zb, &Init::Linear, &cfg).unwrap()
+                    solve_geodesic(d, &za, &zb, &Init::Linear, &cfg).unwrap()
                 });
-                let it_adam = iters_to_reach(&g, lm.energy, anchor.adam_ratio);
-                let it_sgd = iters_to_reach(&g, lm.energy, anchor.sgd_ratio);
-                let it_stoch = iters_to_reach(&g, lm.energy, anchor.stoch_ratio);
+                let cpu = last_cpu();
+                let it_adam = iters_to_reach(&g, g.energy_line, anchor.adam_ratio);
+                let it_sgd = iters_to_reach(&g, g.energy_line, anchor.sgd_ratio);
+                let it_stoch = iters_to_reach(&g, g.energy_line, anchor.stoch_ratio);
                 let spi = med / g.iterations.max(1) as f64;
-                let torch_total = anchor.adam_spi * 2000.0;
+                // time to torch Adam's 2,000-iteration E/E_line: the same solve stopped
+                // after it_adam iterations (the iterates are deterministic)
+                let to_target = it_adam.map(|it| {
+                    let c = GeodesicConfig {
+                        max_iterations: it.max(1),
+                        ..cfg.clone()
+                    };
+                    let (m, _, gt) = bench(repeats, || {
+                        solve_geodesic(d, &za, &zb, &Init::Linear, &c).unwrap()
+                    });
+                    (m, gt.evaluations, last_cpu())
+                });
                 row(
-                    serde_json::json!({"method": format!("L-BFGS m=8, preconditioner {pre:?}, grad_tol_rel {tol:e}"), "median_s": med, "min_s": mn,
+                    serde_json::json!({"method": format!("L-BFGS m=8, preconditioner {pre:?}, grad_tol_rel {tol:e}"), "precision": prec,
+                    "median_s": med, "min_s": mn, "cpu_s": cpu,
                     "iterations": g.iterations, "evaluations": g.evaluations, "reason": g.reason, "s_per_iteration": spi, "s_per_evaluation": med / g.evaluations as f64,
-                    "energy_ratio": g.energy / lm.energy, "length_ratio": g.length / lm.length, "grad_rel": g.grad_rel,
+                    "cpu_s_per_iteration": cpu / g.iterations.max(1) as f64,
+                    "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel,
                     "iterations_to_torch_adam_ratio": it_adam, "torch_adam_energy_ratio": anchor.adam_ratio,
+                    "s_to_torch_adam_ratio": to_target.map(|t| t.0), "evaluations_to_torch_adam_ratio": to_target.map(|t| t.1),
+                    "cpu_s_to_torch_adam_ratio": to_target.map(|t| t.2),
+                    "speedup_time_to_torch_adam_ratio_vs_torch_2000": to_target.map(|t| torch_total / t.0),
                     "iterations_to_torch_sgd_ratio": it_sgd, "torch_sgd_energy_ratio": anchor.sgd_ratio,
                     "iterations_to_stochman_ratio": it_stoch, "stochman_energy_ratio": anchor.stoch_ratio, "stochman_iterations": 2000,
                     "torch_adam_2000_it_s": torch_total, "speedup_total_vs_torch_adam_2000": torch_total / med,
                     "speedup_per_iteration_vs_torch_adam": anchor.adam_spi / spi}),
+                );
+            }
+            {
+                let cfg = GeodesicConfig {
+                    n_interior: n,
+                    max_iterations: 5000,
+                    ..GeodesicConfig::default()
+                };
+                let (med, mn, r) = bench(repeats, || {
+                    solve_geodesic_refined(&dec32, dec, &za, &zb, &Init::Linear, &cfg, 1e-4)
+                        .unwrap()
+                });
+                let exact = solve_geodesic(dec, &za, &zb, &Init::Linear, &cfg).unwrap();
+                let ell = za
+                    .iter()
+                    .zip(&zb)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>()
+                    .sqrt();
+                let dz = r
+                    .geodesic
+                    .path
+                    .data
+                    .iter()
+                    .zip(&exact.path.data)
+                    .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+                    / ell;
+                let g = &r.geodesic;
+                row(
+                    serde_json::json!({"method": "L-BFGS default, f32 stage to grad_tol_rel 1e-4 then f64 polish to 1e-6 (solve_geodesic_refined)", "precision": "f32+f64",
+                    "median_s": med, "min_s": mn, "cpu_s": last_cpu(),
+                    "iterations_f32": r.coarse.iterations, "evaluations_f32": r.coarse.evaluations,
+                    "iterations_f64": g.iterations, "evaluations_f64": g.evaluations, "reason": g.reason,
+                    "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel,
+                    "energy_rel_diff_vs_pure_f64_solve": (g.energy - exact.energy).abs() / exact.energy,
+                    "path_max_diff_vs_pure_f64_solve_over_latent_distance": dz,
+                    "pure_f64_iterations": exact.iterations, "pure_f64_evaluations": exact.evaluations,
+                    "torch_adam_2000_it_s": torch_total, "speedup_total_vs_torch_adam_2000": torch_total / med}),
                 );
             }
 

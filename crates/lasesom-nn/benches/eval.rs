@@ -11,7 +11,8 @@
 //! rayon threads (`RAYON_NUM_THREADS`; the anchors use 2), and the torch figure of
 //! one iteration (1 forward of `N+2` codes + backward, workload B, quiet box, 2
 //! threads, from `/work/shared/anchors/results/results.jsonl`) with the ratio.
-//! Env: `EVAL_REPS` (evaluations per timed run, default 200), `EVAL_RUNS` (default 7).
+//! Env: `EVAL_REPS` (evaluations per timed run, default 200), `EVAL_RUNS` (default 7),
+//! `EVAL_ONLY` (`pointnet`, `pointnet:50`, …: rows whose `decoder:n` starts with it).
 //!
 //! Run: `cargo bench -p lasesom-nn --bench eval`.
 
@@ -86,8 +87,12 @@ fn main() {
         ("marker", 50) => Some(0.638e-3),
         _ => None,
     };
+    let only = std::env::var("EVAL_ONLY").unwrap_or_default();
     for (name, dec) in [("pointnet", &pointnet), ("marker", &marker)] {
         for n in [10usize, 12, 50, 52] {
+            if !only.is_empty() && !format!("{name}:{n}").starts_with(&only) {
+                continue;
+            }
             let z = codes(n, dec.latent_dim());
             let target = Mat::zeros(n, dec.output_dim());
             let f64d = dec.clone();

@@ -59,7 +59,8 @@ pub(crate) trait Real:
     /// `C[r][c] (+)= Σ_k A[r][k] · panel[k][c]` for `r < mr ≤ MR`, `c < nc ≤ NR`.
     ///
     /// # Safety
-    /// `a` points to `mr` rows of `p` values with row stride `lda`; `panel` to
+    /// `a` points to an `mr × p` block stored k-major (`A[r][k]` at `a[k · lda + r]`,
+    /// `lda ≥ mr`); `panel` to
     /// `p · NR` values; `c` to `mr` rows of `nc` writable values with stride `ldc`.
     #[allow(clippy::too_many_arguments)]
     unsafe fn tile(
@@ -100,8 +101,8 @@ unsafe fn tile_portable<T: Real>(
     for r in 0..mr {
         acc.iter_mut().for_each(|x| *x = T::default());
         for k in 0..p {
-            // SAFETY: r < mr rows of lda stride, k < p (caller's contract).
-            let av = unsafe { *a.add(r * lda + k) };
+            // SAFETY: r < mr ≤ lda, k < p (caller's contract).
+            let av = unsafe { *a.add(k * lda + r) };
             // SAFETY: the panel holds p · NR values.
             let row = unsafe { std::slice::from_raw_parts(panel.add(k * nr), nr) };
             for (x, &b) in acc.iter_mut().zip(row) {
@@ -153,8 +154,8 @@ macro_rules! avx512_tile {
                 let (b0, b1) =
                     unsafe { ($load(panel.add(k * 2 * L)), $load(panel.add(k * 2 * L + L))) };
                 for (r, acc_r) in acc.iter_mut().enumerate() {
-                    // SAFETY: r < R ≤ mr rows of stride lda, k < p.
-                    let av = $set1(unsafe { *a.add(r * lda + k) });
+                    // SAFETY: r < R ≤ lda, k < p (k-major block).
+                    let av = $set1(unsafe { *a.add(k * lda + r) });
                     acc_r[0] = $fma(av, b0, acc_r[0]);
                     acc_r[1] = $fma(av, b1, acc_r[1]);
                 }
@@ -496,6 +497,9 @@ unsafe impl<T> Send for SendPtr<T> {}
 // SAFETY: as above.
 unsafe impl<T> Sync for SendPtr<T> {}
 
+/// Contraction block (rows of a panel kept in L1: `KC · NR` values, 16 KiB).
+const KC: usize = 128;
+
 /// Multiply-adds below which a product runs on the calling thread only.
 const PAR_MIN_FMA: usize = 1 << 18;
 
@@ -519,30 +523,55 @@ pub(crate) fn gemm_packed<T: Real>(
         return;
     }
     let panels = b.panels();
+    // equal row blocks of at most MR rows (50 rows: 5 × 10, not 4 × 12 + 2),
+    // each copied k-major (A[r][k] at [k·mr + r]) so that a tile's broadcasts
+    // walk one stream with constant offsets
+    let mr_even = m.div_ceil(m.div_ceil(MR));
+    let mut ap = vec![T::default(); m * p];
+    let mut r0 = 0;
+    while r0 < m {
+        let mr = (m - r0).min(mr_even);
+        let blk = &mut ap[r0 * p..(r0 + mr) * p];
+        for r in 0..mr {
+            for (k, &x) in a[(r0 + r) * p..(r0 + r + 1) * p].iter().enumerate() {
+                blk[k * mr + r] = x;
+            }
+        }
+        r0 += mr;
+    }
+    let ap = &ap;
     let run = |j0: usize, j1: usize, cp: SendPtr<T>| {
         for j in j0..j1 {
             let nc = (n - j * T::NR).min(T::NR);
             let panel = &b.data[j * p * T::NR..(j + 1) * p * T::NR];
-            let mut r = 0;
-            while r < m {
-                let mr = (m - r).min(MR);
-                // SAFETY: rows r..r+mr of A (stride p) are in bounds; the panel has
-                // p·NR values; C rows r..r+mr, columns j·NR..j·NR+nc are in bounds
-                // (stride n) and written by this task only.
-                unsafe {
-                    T::tile(
-                        mr,
-                        a.as_ptr().add(r * p),
-                        p,
-                        panel.as_ptr(),
-                        p,
-                        cp.0.add(r * n + j * T::NR),
-                        n,
-                        nc,
-                        accumulate,
-                    );
+            // contraction blocks of KC: a block of the panel stays in L1 while
+            // every row block of A passes over it
+            let mut k0 = 0;
+            while k0 < p {
+                let kc = (p - k0).min(KC);
+                let mut r = 0;
+                while r < m {
+                    let mr = (m - r).min(mr_even);
+                    // SAFETY: the k-major block of rows r..r+mr starts at r·p and
+                    // holds p·mr values, k0..k0+kc of them from k0·mr on; the panel has p·NR values from row k0 on; C rows
+                    // r..r+mr, columns j·NR..j·NR+nc are in bounds (stride n) and
+                    // written by this task only.
+                    unsafe {
+                        T::tile(
+                            mr,
+                            ap.as_ptr().add(r * p + k0 * mr),
+                            mr,
+                            panel.as_ptr().add(k0 * T::NR),
+                            kc,
+                            cp.0.add(r * n + j * T::NR),
+                            n,
+                            nc,
+                            accumulate || k0 > 0,
+                        );
+                    }
+                    r += mr;
                 }
-                r += mr;
+                k0 += kc;
             }
         }
     };
@@ -552,9 +581,9 @@ pub(crate) fn gemm_packed<T: Real>(
         run(0, panels, cp);
     } else {
         let tasks = threads.min(panels);
-        (0..tasks).into_par_iter().for_each(|t| {
-            run(t * panels / tasks, (t + 1) * panels / tasks, cp)
-        });
+        (0..tasks)
+            .into_par_iter()
+            .for_each(|t| run(t * panels / tasks, (t + 1) * panels / tasks, cp));
     }
 }
 
@@ -777,14 +806,20 @@ mod tests {
             // the portable tile, row block by row block
             for mr in 1..=MR.min(m) {
                 let mut c1 = vec![0.0; mr * n];
+                let mut akm = vec![0.0; mr * p];
+                for r in 0..mr {
+                    for k in 0..p {
+                        akm[k * mr + r] = a[r * p + k];
+                    }
+                }
                 for j in 0..pk.panels() {
                     let nc = (n - j * 16).min(16);
                     // SAFETY: mr ≤ m rows of a, panel j, mr rows × nc columns of c1.
                     unsafe {
                         tile_portable(
                             mr,
-                            a.as_ptr(),
-                            p,
+                            akm.as_ptr(),
+                            mr,
                             pk.data[j * p * 16..].as_ptr(),
                             p,
                             c1.as_mut_ptr().add(j * 16),
