@@ -325,7 +325,11 @@ fn probe() {
     } else {
         load_uniform(100_000, 4)
     };
-    for _ in 0..2 {
+    let reps: usize = std::env::var("PROBE_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2);
+    for _ in 0..reps {
         let (c0, t0) = (cpu_s(), Instant::now());
         let idx = KnnIndex::new(&x).unwrap();
         let (c1, t1) = (cpu_s(), Instant::now());

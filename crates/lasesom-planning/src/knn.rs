@@ -20,6 +20,7 @@ use rayon::prelude::*;
 use std::num::NonZero;
 
 use crate::error::{check_finite, param, PlanningError, Result};
+use crate::kdtree::KdTree;
 #[cfg(target_arch = "x86_64")]
 use crate::sym512;
 
@@ -66,8 +67,11 @@ pub enum KnnBackend {
     /// KD-tree for `d ≤ 16` and at least 128 points, brute force otherwise.
     #[default]
     Auto,
-    /// Always the KD-tree (fails for `d > 16`).
+    /// Always the crate's own balanced KD-tree (fails for `d > 16`).
     KdTree,
+    /// The `kiddo` immutable KD-tree (fails for `d > 16`); same results, slower on
+    /// large self-queries (kept as an independent cross-check).
+    Kiddo,
     /// Always brute force.
     Brute,
 }
@@ -94,6 +98,38 @@ macro_rules! kd_variants {
 }
 
 kd_variants!(D2 = 2, D3 = 3, D4 = 4, D6 = 6, D8 = 8, D12 = 12, D16 = 16);
+
+macro_rules! tree_variants {
+    ($($v:ident = $k:literal),*) => {
+        enum TreeAny { $($v(Box<KdTree<$k>>)),* }
+
+        impl TreeAny {
+            fn build(points: &[f64], n: usize, d: usize) -> Option<Self> {
+                $(if d <= $k { return Some(TreeAny::$v(Box::new(KdTree::<$k>::new(points, n, d)))); })*
+                None
+            }
+
+            fn self_knn(&self, k: usize) -> (Vec<u32>, Vec<f64>) {
+                match self { $(TreeAny::$v(t) => t.self_knn(k)),* }
+            }
+
+            fn query(&self, q: &[f64], d: usize, order: &[u32], k: usize) -> (Vec<u32>, Vec<f64>) {
+                match self { $(TreeAny::$v(t) => t.query(q, d, order, k)),* }
+            }
+        }
+    };
+}
+
+tree_variants!(
+    T1 = 1,
+    T2 = 2,
+    T3 = 3,
+    T4 = 4,
+    T6 = 6,
+    T8 = 8,
+    T12 = 12,
+    T16 = 16
+);
 
 fn pad<const K: usize>(q: &[f64]) -> [f64; K] {
     let mut a = [0.0; K];
@@ -138,6 +174,7 @@ fn within_tree<const K: usize>(
 }
 
 enum Backend {
+    Tree(TreeAny),
     Kd(KdAny),
     Brute,
 }
@@ -168,7 +205,8 @@ impl std::fmt::Debug for KnnIndex {
             .field(
                 "backend",
                 &match self.backend {
-                    Backend::Kd(_) => "kd-tree",
+                    Backend::Tree(_) => "kd-tree",
+                    Backend::Kd(_) => "kiddo",
                     Backend::Brute => "brute",
                 },
             )
@@ -214,23 +252,21 @@ impl KnnIndex {
             ));
         }
         check_finite("kNN points", &points.data)?;
-        let use_kd = match backend {
-            KnnBackend::Auto => d <= 16 && n >= 128,
-            KnnBackend::KdTree => {
-                if d > 16 {
-                    return Err(param(
-                        "backend",
-                        format!("the KD-tree supports d <= 16, the points have d = {d}"),
-                    ));
-                }
-                true
+        if matches!(backend, KnnBackend::KdTree | KnnBackend::Kiddo) && d > 16 {
+            return Err(param(
+                "backend",
+                format!("the KD-trees support d <= 16, the points have d = {d}"),
+            ));
+        }
+        let backend = match backend {
+            KnnBackend::Auto if d <= 16 && n >= 128 => {
+                Backend::Tree(TreeAny::build(&points.data, n, d).expect("d <= 16"))
             }
-            KnnBackend::Brute => false,
-        };
-        let backend = if use_kd {
-            Backend::Kd(KdAny::build(&points.data, n, d).expect("d <= 16"))
-        } else {
-            Backend::Brute
+            KnnBackend::KdTree => {
+                Backend::Tree(TreeAny::build(&points.data, n, d).expect("d <= 16"))
+            }
+            KnnBackend::Kiddo => Backend::Kd(KdAny::build(&points.data, n, d).expect("d <= 16")),
+            KnnBackend::Auto | KnnBackend::Brute => Backend::Brute,
         };
         Ok(Self {
             n,
@@ -308,6 +344,14 @@ impl KnnIndex {
 
     fn search(&self, queries: &[f64], m: usize, k: usize, exclude_self: bool) -> Neighbors {
         let (indices, d2) = match &self.backend {
+            Backend::Tree(tree) => {
+                if exclude_self {
+                    tree.self_knn(k)
+                } else {
+                    let order = spatial_order(queries, m, self.dim);
+                    tree.query(queries, self.dim, &order, k)
+                }
+            }
             Backend::Kd(tree) => self.search_kd(tree, queries, m, k, exclude_self),
             Backend::Brute => {
                 if self.dim >= 12 && self.n * m >= 1 << 22 && self.n >= k + 64 {
@@ -813,8 +857,10 @@ mod tests {
         for &d in &[1, 2, 3, 4, 5, 7, 13] {
             let p = random(700, d, d as u64);
             let q = random(50, d, 100 + d as u64);
-            let index = KnnIndex::with_backend(&p, KnnBackend::KdTree).unwrap();
-            check(&index, &p, &q, 12);
+            for b in [KnnBackend::KdTree, KnnBackend::Kiddo] {
+                let index = KnnIndex::with_backend(&p, b).unwrap();
+                check(&index, &p, &q, 12);
+            }
         }
     }
 
@@ -918,11 +964,70 @@ mod tests {
     }
 
     #[test]
+    fn kd_tree_handles_lattices_duplicates_and_sizes() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for &d in &[1usize, 2, 3, 4, 5, 6, 8, 11, 16] {
+            // lattice {0..3}^d, every point twice, shuffled: ties at every rank
+            let base: Vec<Vec<f64>> = (0..250)
+                .map(|_| {
+                    (0..d)
+                        .map(|_| f64::from(rng.random_range(0..4u8)))
+                        .collect()
+                })
+                .collect();
+            let mut rows: Vec<Vec<f64>> =
+                base.iter().flat_map(|r| [r.clone(), r.clone()]).collect();
+            for i in (1..rows.len()).rev() {
+                rows.swap(i, rng.random_range(0..=i));
+            }
+            let p = Mat::from_rows(&rows);
+            let q = Mat::from_rows(
+                &(0..40)
+                    .map(|_| {
+                        (0..d)
+                            .map(|_| f64::from(rng.random_range(0..7u8)) * 0.5)
+                            .collect()
+                    })
+                    .collect::<Vec<_>>(),
+            );
+            for b in [KnnBackend::KdTree, KnnBackend::Kiddo] {
+                check(&KnnIndex::with_backend(&p, b).unwrap(), &p, &q, 12);
+            }
+        }
+        // sizes around the leaf and split boundaries, k up to n - 1
+        for &(n, k) in &[
+            (2usize, 1usize),
+            (17, 16),
+            (33, 5),
+            (64, 63),
+            (65, 12),
+            (1000, 40),
+        ] {
+            let p = random(n, 3, n as u64);
+            let q = random(9, 3, 7 + n as u64);
+            check(
+                &KnnIndex::with_backend(&p, KnnBackend::KdTree).unwrap(),
+                &p,
+                &q,
+                k,
+            );
+        }
+        // every point equal
+        let p = Mat::new(300, 4, vec![0.5; 1200]).unwrap();
+        check(
+            &KnnIndex::with_backend(&p, KnnBackend::KdTree).unwrap(),
+            &p,
+            &Mat::from_rows(&[vec![0.5; 4], vec![0.0; 4]]),
+            12,
+        );
+    }
+
+    #[test]
     fn ties_are_ordered_by_index() {
         // a 1-D grid: many equal distances
         let p = Mat::new(400, 1, (0..400).map(|i| f64::from(i % 20)).collect()).unwrap();
         let q = Mat::from_rows(&[vec![5.0], vec![5.5]]);
-        for b in [KnnBackend::KdTree, KnnBackend::Brute] {
+        for b in [KnnBackend::KdTree, KnnBackend::Kiddo, KnnBackend::Brute] {
             let index = KnnIndex::with_backend(&p, b).unwrap();
             check(&index, &p, &q, 30);
         }

@@ -51,6 +51,7 @@
 pub mod classify;
 pub mod error;
 pub mod graph;
+mod kdtree;
 pub mod knn;
 pub mod planning;
 pub mod semantic;
