@@ -7,6 +7,12 @@
 //! sheet a flat 0.3 × 0.2 m sheet gives about 2,100–2,800 points after the jaws are
 //! removed, fewer when it is bent (foreshortened) or held by the long edges (longer
 //! jaws), more when folded corners rise towards the camera.
+//!
+//! [`capture`] frames the shot as an operator would: when a cloud falls outside
+//! [`CameraConfig::point_range`] (default 1,500–3,000 points) the camera moves
+//! along its viewing axis (closer for a small, foreshortened sheet, farther for
+//! one that rises towards it) and takes the frame again, so the count still varies
+//! with the view but stays in the range.
 
 use crate::geom::{self, Quat};
 use crate::SimError;
@@ -72,6 +78,10 @@ pub struct CameraConfig {
     pub jaw_margin: f64,
     /// Half-depth of the jaw boxes normal to the sheet (m).
     pub jaw_depth: f64,
+    /// Wanted number of points per cloud `[low, high]`: [`capture`] re-frames the
+    /// shot (moves the camera along its axis) when a cloud falls outside it;
+    /// `None` keeps every first shot.
+    pub point_range: Option<[usize; 2]>,
 }
 
 impl Default for CameraConfig {
@@ -87,6 +97,7 @@ impl Default for CameraConfig {
             noise_std: 0.0015,
             jaw_margin: 0.005,
             jaw_depth: 0.03,
+            point_range: Some([1500, 3000]),
         }
     }
 }
@@ -130,6 +141,13 @@ impl CameraConfig {
             return Err(SimError::Config(
                 "camera noise, jitters and jaw sizes must be non-negative".into(),
             ));
+        }
+        if let Some([lo, hi]) = self.point_range {
+            if lo == 0 || lo >= hi {
+                return Err(SimError::Config(format!(
+                    "camera.point_range must be [low, high] with 0 < low < high, got [{lo}, {hi}]"
+                )));
+            }
         }
         Ok(())
     }
@@ -277,4 +295,84 @@ pub fn render_depth(
         }
     }
     out
+}
+
+/// One captured frame: the cloud and the pose it was taken from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Capture {
+    /// Back-projected visible points (`m × 3`).
+    pub cloud: Vec<[f64; 3]>,
+    /// The camera pose of the kept shot.
+    pub pose: CameraPose,
+    /// Shots taken (1 when the first one was in range).
+    pub shots: usize,
+}
+
+/// Most shots [`capture`] takes before keeping the one closest to the range.
+pub const MAX_SHOTS: usize = 6;
+
+/// Renders a frame from `pose` ([`render_depth`]) and, when the cloud size falls
+/// outside `cfg.point_range`, moves the camera along its viewing axis and shoots
+/// again: the point count of a surface scales like 1/distance², so the distance
+/// is scaled by √(n / n_target) with `n_target` 10 % inside the violated bound.
+/// Keeps the first shot in range, else (after [`MAX_SHOTS`]) the closest one;
+/// [`Capture::shots`] counts every shot taken.
+///
+/// # Shapes
+/// As [`render_depth`].
+pub fn capture(
+    x: &[[f64; 3]],
+    faces: &[[usize; 3]],
+    jaws: &[Jaw],
+    pose: CameraPose,
+    cfg: &CameraConfig,
+    thickness: f64,
+    rng: &mut ChaCha8Rng,
+) -> Capture {
+    let mut pose = pose;
+    let mut best: Option<(usize, Capture)> = None;
+    let mut taken = 1;
+    for shot in 1..=MAX_SHOTS {
+        taken = shot;
+        let cloud = render_depth(x, faces, jaws, &pose, cfg, thickness, rng);
+        let n = cloud.len();
+        let Some([lo, hi]) = cfg.point_range else {
+            return Capture {
+                cloud,
+                pose,
+                shots: shot,
+            };
+        };
+        let miss = if n < lo { lo - n } else { n.saturating_sub(hi) };
+        if best.as_ref().is_none_or(|(m, _)| miss < *m) {
+            best = Some((
+                miss,
+                Capture {
+                    cloud,
+                    pose,
+                    shots: shot,
+                },
+            ));
+        }
+        if miss == 0 || n == 0 {
+            break;
+        }
+        let target = if n < lo {
+            lo as f64 + 0.1 * (hi - lo) as f64
+        } else {
+            hi as f64 - 0.1 * (hi - lo) as f64
+        };
+        let scale = (n as f64 / target).sqrt();
+        // distance along the axis to the plane z = 0 the camera aims at
+        let d = if pose.z_axis[2] < -1e-9 {
+            -pose.center[2] / pose.z_axis[2]
+        } else {
+            geom::norm(pose.center)
+        };
+        // new distance d·scale: move forward (along the viewing axis) by d·(1 − scale)
+        pose.center = geom::add(pose.center, geom::scale(pose.z_axis, d * (1.0 - scale)));
+    }
+    let (_, mut c) = best.expect("at least one shot");
+    c.shots = taken;
+    c
 }

@@ -91,6 +91,10 @@ pub struct GenerationReport {
     pub chain_restarts: u64,
     /// Newton iterations in total.
     pub newton_iterations: u64,
+    /// Extra depth-camera shots taken to bring a cloud into the point range
+    /// (sheet only; see `camera::capture`).
+    #[serde(default)]
+    pub camera_reframes: u64,
     /// Largest residual force of an accepted sample (N).
     pub max_residual: f64,
     /// Smallest self-distance of an accepted sample, in units of the thickness.
@@ -114,6 +118,7 @@ impl GenerationReport {
             redrawn_length: 0,
             chain_restarts: 0,
             newton_iterations: 0,
+            camera_reframes: 0,
             max_residual: 0.0,
             min_clearance: f64::INFINITY,
             max_length_error: 0.0,
@@ -141,6 +146,7 @@ impl GenerationReport {
         self.redrawn_length += o.redrawn_length;
         self.chain_restarts += o.chain_restarts;
         self.newton_iterations += o.newton_iterations;
+        self.camera_reframes += o.camera_reframes;
         self.max_residual = self.max_residual.max(o.max_residual);
         self.min_clearance = self.min_clearance.min(o.min_clearance);
         self.max_length_error = self.max_length_error.max(o.max_length_error);

@@ -16,7 +16,7 @@
 //! * **Fold #2 Pos./Neg.** — the same about diagonal #2 (from (−a/2, b/2) to (a/2, −b/2)).
 
 use crate::banded::BandedSym;
-use crate::camera::{render_depth, CameraConfig, CameraPose, Jaw};
+use crate::camera::{capture, CameraConfig, CameraPose, Jaw};
 use crate::geom::{self, qaxis, qrot, Quat};
 use crate::newton::{minimize, NewtonOptions, NewtonResult, Problem};
 use crate::{seed_for, GenerationReport, SimError};
@@ -867,16 +867,17 @@ fn run_sheet_chain(
                     .min_clearance
                     .min(trial.min_self_distance() / trial.thickness);
                 let jaws = trial.jaws(&target);
-                let cam = cfg.camera.sample_pose(&mut rng);
-                let cloud = render_depth(
+                let shot = capture(
                     &trial.x,
                     &trial.faces,
                     &jaws,
-                    &cam,
+                    cfg.camera.sample_pose(&mut rng),
                     &cfg.camera,
                     trial.thickness,
                     &mut rng,
                 );
+                rep.camera_reframes += (shot.shots - 1) as u64;
+                let (cloud, cam) = (shot.cloud, shot.pose);
                 out.push(SheetFrame {
                     cloud,
                     mesh: trial.x.clone(),

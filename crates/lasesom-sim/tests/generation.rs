@@ -7,7 +7,7 @@
 use lasesom_sim::bar::{
     classify_grip, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet, BAR_CLASSES,
 };
-use lasesom_sim::camera::{render_depth, CameraConfig, CameraPose};
+use lasesom_sim::camera::{capture, render_depth, CameraConfig, CameraPose};
 use lasesom_sim::sheet::{generate_sheet, GripKind, Sheet, SheetConfig, SheetGrip, SHEET_CLASSES};
 use lasesom_sim::trajectory::{generate_trajectories, TrajectoryConfig};
 use rand::SeedableRng;
@@ -342,6 +342,109 @@ fn depth_camera_sees_a_flat_sheet_as_expected() {
     );
 }
 
+/// `capture` moves the camera along its axis until the flat sheet's cloud is in
+/// range: points scale like 1/distance², so from 0.6 m a range that needs twice
+/// the points is met after moving to about 0.6/√2 m, and a range above the first
+/// shot's count moves it away.
+#[test]
+fn capture_reframes_along_the_viewing_axis_into_the_point_range() {
+    let cfg = SheetConfig::default();
+    let mut sheet = Sheet::new(&cfg);
+    sheet.set_grip(&SheetGrip {
+        kind: GripKind::ShortEdges,
+        compression: 0.0,
+        tilt: 0.0,
+        fold: 0.0,
+        pull: 0.0,
+    });
+    let jaws = sheet.jaws(&sheet.grip);
+    let cam = CameraPose {
+        center: [0.0, 0.0, 0.6],
+        x_axis: [1.0, 0.0, 0.0],
+        y_axis: [0.0, -1.0, 0.0],
+        z_axis: [0.0, 0.0, -1.0],
+    };
+    let base = CameraConfig {
+        noise_std: 0.0,
+        point_range: None,
+        ..CameraConfig::default()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let first = capture(
+        &sheet.x,
+        &sheet.faces,
+        &jaws,
+        cam,
+        &base,
+        cfg.thickness,
+        &mut rng,
+    );
+    assert_eq!(first.shots, 1);
+    assert_eq!(first.pose, cam);
+    let n0 = first.cloud.len();
+    // in range at once: the first shot is kept
+    let keep = CameraConfig {
+        point_range: Some([n0 / 2, n0 * 2]),
+        ..base.clone()
+    };
+    let c = capture(
+        &sheet.x,
+        &sheet.faces,
+        &jaws,
+        cam,
+        &keep,
+        cfg.thickness,
+        &mut rng,
+    );
+    assert_eq!((c.shots, c.cloud.len()), (1, n0));
+    // twice the points wanted: closer, by about 1/√2
+    let more = CameraConfig {
+        point_range: Some([2 * n0, 3 * n0]),
+        ..base.clone()
+    };
+    let c = capture(
+        &sheet.x,
+        &sheet.faces,
+        &jaws,
+        cam,
+        &more,
+        cfg.thickness,
+        &mut rng,
+    );
+    let n = c.cloud.len();
+    assert!(n >= 2 * n0 && n <= 3 * n0, "{n} points from {n0}");
+    assert!(c.shots >= 2);
+    let h = c.pose.center[2];
+    let expect = 0.6 / (n as f64 / n0 as f64).sqrt();
+    assert!(
+        (h - expect).abs() / expect < 0.03,
+        "camera at {h}, expected about {expect}"
+    );
+    assert_eq!(&c.pose.center[..2], &[0.0, 0.0]);
+    // fewer wanted: farther
+    let fewer = CameraConfig {
+        point_range: Some([n0 / 4, n0 / 2]),
+        ..base.clone()
+    };
+    let c = capture(
+        &sheet.x,
+        &sheet.faces,
+        &jaws,
+        cam,
+        &fewer,
+        cfg.thickness,
+        &mut rng,
+    );
+    assert!(c.cloud.len() >= n0 / 4 && c.cloud.len() <= n0 / 2);
+    assert!(c.pose.center[2] > 0.6);
+    // a bad range is a configuration error
+    let bad = CameraConfig {
+        point_range: Some([3000, 1500]),
+        ..base
+    };
+    assert!(bad.validate().is_err());
+}
+
 #[test]
 fn sheet_frames_pass_the_checks_and_classes_differ() {
     let cfg = SheetConfig {
@@ -354,9 +457,12 @@ fn sheet_frames_pass_the_checks_and_classes_differ() {
     assert_eq!(set.classes.len(), SHEET_CLASSES.len());
     assert!(set.report.max_residual < cfg.newton.tol);
     assert!(set.report.min_clearance > 1.0);
+    // every cloud is framed into the configured point range (issue 3: 1,500–3,000)
+    let [lo, hi] = cfg.camera.point_range.unwrap();
+    assert_eq!([lo, hi], [1500, 3000]);
     for c in &set.clouds {
         assert!(
-            c.len() > 800 && c.len() < 4000,
+            c.len() >= lo && c.len() <= hi,
             "cloud of {} points",
             c.len()
         );
