@@ -20,13 +20,25 @@
 //!   ```
 //! * `N = 10, 50` interior points, straight-line start.
 //!
-//! Rows: one energy+gradient evaluation; the paper's gradient descent (Armijo,
-//! no preconditioner) for exactly 2,000 iterations (the per-iteration anchor "B
-//! fixed-2000"); L-BFGS + Laplacian preconditioner (the default) to convergence,
-//! with the iterations needed to reach the E/E_line that torch Adam / SGD /
-//! stochman reached in 2,000 iterations; L-BFGS without the preconditioner; a batch
-//! of 16 pairs through `solve_geodesics`. `E/E_line` is scale-free, so the paper's
-//! `½·(1/δt)` factor (absent from the Python energy) cancels.
+//! Rows, each for the `f64` decoder and (`"precision": "f32"`) the same decoder
+//! with `Precision::F32` (both through `lasesom_nn`'s packed small-batch kernels):
+//! * one energy+gradient evaluation (decode of the `N + 2` curve points, as torch's
+//!   forward, + pullback of the `N` interior ones) — the cost of one torch
+//!   iteration (1 forward + 1 backward), compared with torch Adam's s/iteration;
+//! * the paper's gradient descent (Armijo, no preconditioner) for exactly 2,000
+//!   iterations (the per-iteration anchor "B fixed-2000"); an iteration is ≈1.6
+//!   evaluations (Armijo backtracking), so both `s_per_iteration` and
+//!   `s_per_evaluation` are compared with torch SGD's s/iteration.
+//! Then L-BFGS + Laplacian preconditioner (the default) to convergence, with the
+//! iterations needed to reach the E/E_line that torch Adam / SGD / stochman reached
+//! in 2,000 iterations and the time to torch Adam's (the same solve stopped after
+//! that many iterations), vs torch's 2,000-iteration total; L-BFGS without the
+//! preconditioner; L-BFGS to 1e-9; L-BFGS on the `f32` decoder to 1e-4; the
+//! two-stage `solve_geodesic_refined` (f32 to 1e-4, f64 polish to 1e-6) with its
+//! deviation from the pure-f64 solve; a batch of 16 pairs through
+//! `solve_geodesics`. `E/E_line` is scale-free, so the paper's `½·(1/δt)` factor
+//! (absent from the Python energy) cancels. Results on a shared 2-core box:
+//! `benches/results/*.jsonl` (file names give threads and the load average).
 //!
 //! Env: `GEO_REPEATS` (timed runs per row, default 5), `GEO_GD_REPEATS` (timed
 //! runs of the 2,000-iteration gradient-descent rows, default 3), `GEO_GD_ITERS` (default

@@ -53,6 +53,18 @@
 //! exact Hessian of `E` for a flat decoder, up to the scalar `γ`. It removes the
 //! `O(n²)` conditioning of the discrete energy, so iteration counts stop growing
 //! with `n`; one tridiagonal solve costs `O(n k)`.
+//!
+//! # Precision
+//! The solver works in `f64` on whatever the decoder returns. A decoder that
+//! evaluates in `f32` (`lasesom_nn::MlpDecoder::with_precision(Precision::F32)`)
+//! halves the cost of an evaluation, but its rounding (≈1e-7 relative in the
+//! decoded points, hence ≈1e-5 in the differences `g(z_{i+1}) − g(z_i)` of a fine
+//! curve) stalls the gradient test near `ρ ≈ 1e-5` (the line search then fails
+//! or the energy-change test fires). [`solve_geodesic_refined`] therefore runs the
+//! `f32` decoder to a coarse tolerance (`1e-4`) and polishes with the `f64`
+//! decoder to the configured one; on the anchors' PointNet decoder the result
+//! matches the pure-`f64` solve to ≈1e-11 in energy and ≈1e-6 · ‖z_b − z_a‖ in
+//! the path (tested).
 
 use std::collections::VecDeque;
 use std::time::Instant;

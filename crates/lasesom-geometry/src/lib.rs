@@ -14,7 +14,8 @@
 //!   stopping (see [`geodesic`] for the rule and its derivation), optional
 //!   reparametrisation to equal manifold spacing. The batch solver advances
 //!   chunks of pairs in lock-step, one shared decoder batch per round, chunks on
-//!   rayon threads.
+//!   rayon threads. [`solve_geodesic_refined`]: most iterations on a cheap decoder
+//!   (e.g. the same network in `f32`), then a polish on the accurate one.
 //! * [`resample_polyline`]: turn a kNN-graph path into an initial curve.
 //!
 //! # Example

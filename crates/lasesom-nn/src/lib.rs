@@ -13,8 +13,13 @@
 //!   [`Mlp::jvp_block`]) and full Jacobians ([`Mlp::jacobian`]: `input_dim`
 //!   tangents pushed forward, `J = D_L W_L ⋯ D_1 W_1`), parallel over the batch.
 //! * [`MlpDecoder`]: an `Mlp` plus an optional output affine map (de-normalisation),
-//!   implementing [`lasesom_core::Decoder`] (with `decode_and_pullback` reusing
-//!   the forward cache).
+//!   implementing [`lasesom_core::Decoder`]. Its `decode`, `pullback` and
+//!   `decode_and_pullback` (the geodesic solver's hot path) run on weights packed
+//!   once for register-tiled AVX-512 small-batch kernels (portable fallback),
+//!   split over output columns across the rayon pool, with reused buffers; in
+//!   `f64` by default or in `f32` ([`Precision`], [`MlpDecoder::with_precision`]:
+//!   ≈2× faster, relative error ≈1e-7 in values and ≈1e-6 in pullbacks). The
+//!   Jacobian is always `f64`.
 //! * [`MlpEncoder`] (markers) and [`PointNetEncoder`] (per-point MLP + max-pool),
 //!   implementing [`lasesom_core::Encoder`].
 //! * Loaders of PyTorch `state_dict`s saved as `.npz` ([`mlp_from_torch_npz`]) and

@@ -723,8 +723,9 @@ impl<T: Real> PackedMlp<T> {
         for op in self.ops.iter().rev() {
             match op {
                 POp::Dense { bwd, .. } => {
-                    w.next.clear();
+                    // overwritten (accumulate = false): no need to zero it
                     w.next.resize(m * bwd.n, T::default());
+                    w.next.truncate(m * bwd.n);
                     gemm_packed(&w.cur, m, bwd, &mut w.next, false, true);
                     std::mem::swap(&mut w.cur, &mut w.next);
                 }
@@ -853,5 +854,41 @@ mod tests {
         let mut far = vec![-200f32, 200.0, 0.0];
         activate_f32(ActFn::Sigmoid, &mut far, None);
         assert!(far[0] < 1e-37 && far[1] == 1.0 && far[2] == 0.5);
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    /// Throughput of the packed GEMM on the PointNet decoder's big shapes
+    /// (diagnostic, not a test: `cargo test --release -p lasesom-nn -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn packed_gemm_throughput() {
+        for &(m, p, n) in &[
+            (50, 512, 1536),
+            (50, 1536, 512),
+            (10, 512, 1536),
+            (10, 1536, 512),
+        ] {
+            let a: Vec<f32> = (0..m * p).map(|i| (i % 7) as f32 * 0.1).collect();
+            let b = Packed::<f32>::new(p, n, |k, j| ((k + j) % 5) as f64 * 0.1);
+            let mut c = vec![0f32; m * n];
+            let reps = 200;
+            for par in [false, true] {
+                gemm_packed(&a, m, &b, &mut c, false, par);
+                let t = std::time::Instant::now();
+                for _ in 0..reps {
+                    gemm_packed(&a, m, &b, &mut c, false, par);
+                }
+                let dt = t.elapsed().as_secs_f64() / reps as f64;
+                eprintln!(
+                    "f32 m={m} p={p} n={n} par={par}: {:.1} us, {:.1} GFLOPS",
+                    dt * 1e6,
+                    2.0 * (m * p * n) as f64 / dt / 1e9
+                );
+            }
+        }
     }
 }
