@@ -29,6 +29,7 @@
 //!   iterations (the per-iteration anchor "B fixed-2000"); an iteration is ≈1.6
 //!   evaluations (Armijo backtracking), so both `s_per_iteration` and
 //!   `s_per_evaluation` are compared with torch SGD's s/iteration.
+//!
 //! Then L-BFGS + Laplacian preconditioner (the default) to convergence, with the
 //! iterations needed to reach the E/E_line that torch Adam / SGD / stochman reached
 //! in 2,000 iterations and the time to torch Adam's (the same solve stopped after
