@@ -515,6 +515,7 @@ pub(crate) fn gemm_packed<T: Real>(
     c: &mut [T],
     accumulate: bool,
     parallel: bool,
+    scratch: &mut Vec<T>,
 ) {
     let (p, n) = (b.p, b.n);
     assert_eq!(a.len(), m * p, "gemm_packed: A is m × p");
@@ -527,7 +528,9 @@ pub(crate) fn gemm_packed<T: Real>(
     // each copied k-major (A[r][k] at [k·mr + r]) so that a tile's broadcasts
     // walk one stream with constant offsets
     let mr_even = m.div_ceil(m.div_ceil(MR));
-    let mut ap = vec![T::default(); m * p];
+    scratch.resize(m * p, T::default());
+    scratch.truncate(m * p);
+    let ap = scratch;
     let mut r0 = 0;
     while r0 < m {
         let mr = (m - r0).min(mr_even);
@@ -539,7 +542,7 @@ pub(crate) fn gemm_packed<T: Real>(
         }
         r0 += mr;
     }
-    let ap = &ap;
+    let ap = &*ap;
     let run = |j0: usize, j1: usize, cp: SendPtr<T>| {
         for j in j0..j1 {
             let nc = (n - j * T::NR).min(T::NR);
@@ -587,6 +590,9 @@ pub(crate) fn gemm_packed<T: Real>(
     }
 }
 
+/// Workspaces holding more values than this are not kept for reuse.
+const POOL_MAX_VALUES: usize = 1 << 22;
+
 /// Compiled operation of a [`PackedMlp`].
 #[derive(Clone, Debug)]
 pub(crate) enum POp<T> {
@@ -607,6 +613,8 @@ pub(crate) enum POp<T> {
 struct Work<T> {
     cur: Vec<T>,
     next: Vec<T>,
+    /// k-major copy of the left-hand side of the current product.
+    apack: Vec<T>,
     derivs: Vec<Vec<T>>,
 }
 
@@ -642,6 +650,15 @@ impl<T: Real> PackedMlp<T> {
     }
 
     fn give_work(&self, w: Work<T>) {
+        // keep the buffers of small batches only (a decode of 10⁵ codes should
+        // not pin gigabytes)
+        let held = w.cur.capacity()
+            + w.next.capacity()
+            + w.apack.capacity()
+            + w.derivs.iter().map(Vec::capacity).sum::<usize>();
+        if held > POOL_MAX_VALUES {
+            return;
+        }
         if let Ok(mut p) = self.pool.lock() {
             if p.len() < 4 {
                 p.push(w);
@@ -663,7 +680,7 @@ impl<T: Real> PackedMlp<T> {
                     for _ in 0..m {
                         w.next.extend_from_slice(b);
                     }
-                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, true);
+                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, true, &mut w.apack);
                     std::mem::swap(&mut w.cur, &mut w.next);
                     width = out;
                 }
@@ -726,7 +743,7 @@ impl<T: Real> PackedMlp<T> {
                     // overwritten (accumulate = false): no need to zero it
                     w.next.resize(m * bwd.n, T::default());
                     w.next.truncate(m * bwd.n);
-                    gemm_packed(&w.cur, m, bwd, &mut w.next, false, true);
+                    gemm_packed(&w.cur, m, bwd, &mut w.next, false, true, &mut w.apack);
                     std::mem::swap(&mut w.cur, &mut w.next);
                 }
                 POp::Diag { s, .. } => {
@@ -786,10 +803,10 @@ mod tests {
             let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
             for &par in &[false, true] {
                 let mut c = vec![9.0; m * n];
-                gemm_packed(&a, m, &pk, &mut c, false, par);
+                gemm_packed(&a, m, &pk, &mut c, false, par, &mut Vec::new());
                 assert!(c.iter().zip(&want).all(|(x, w)| (x - w).abs() < 1e-12));
                 let mut c = c0.clone();
-                gemm_packed(&a, m, &pk, &mut c, true, par);
+                gemm_packed(&a, m, &pk, &mut c, true, par, &mut Vec::new());
                 assert!(c
                     .iter()
                     .zip(&want)
@@ -799,7 +816,7 @@ mod tests {
             let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
             let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
             let mut c = vec![0f32; m * n];
-            gemm_packed(&a32, m, &pk32, &mut c, false, true);
+            gemm_packed(&a32, m, &pk32, &mut c, false, true, &mut Vec::new());
             assert!(c
                 .iter()
                 .zip(&want)
@@ -876,11 +893,12 @@ mod timing {
             let b = Packed::<f32>::new(p, n, |k, j| ((k + j) % 5) as f64 * 0.1);
             let mut c = vec![0f32; m * n];
             let reps = 200;
+            let mut sc = Vec::new();
             for par in [false, true] {
-                gemm_packed(&a, m, &b, &mut c, false, par);
+                gemm_packed(&a, m, &b, &mut c, false, par, &mut sc);
                 let t = std::time::Instant::now();
                 for _ in 0..reps {
-                    gemm_packed(&a, m, &b, &mut c, false, par);
+                    gemm_packed(&a, m, &b, &mut c, false, par, &mut sc);
                 }
                 let dt = t.elapsed().as_secs_f64() / reps as f64;
                 eprintln!(
