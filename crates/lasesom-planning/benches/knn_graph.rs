@@ -8,7 +8,8 @@
 //! distribution instead and says so in the `input` field.
 //!
 //! Usage: `cargo bench -p lasesom-planning --bench knn_graph [-- small|1m|64d|cv|all]`
-//! (`probe` / `probe64`: phase timings of one 100k×4 / 20k×64 build (`PROBE_N` rows),
+//! (`probe` / `probe64`: phase timings of one 100k×4 (1M×4 with `PROBE_N=1000000`) /
+//! 20k×64 build (`PROBE_N` rows), `PROBE_REPS` times,
 //! and raw gemm throughput). Every line also gives `cpu_s_median` (process user+system time of all
 //! threads), which is the robust figure when the box is shared.
 
@@ -322,6 +323,8 @@ fn probe() {
             .unwrap_or(20_000);
         let (x, s) = load_uniform(100_000, 64);
         (Mat::new(m, 64, x.data[..m * 64].to_vec()).unwrap(), s)
+    } else if std::env::var("PROBE_N").is_ok_and(|v| v == "1000000") {
+        load_uniform(1_000_000, 4)
     } else {
         load_uniform(100_000, 4)
     };

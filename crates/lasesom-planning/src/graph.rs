@@ -218,83 +218,7 @@ impl KnnGraph {
             }
         }
         let k = nb.k;
-        // transpose by counting sort: incoming[j] = the i with j in knn(i), ascending
-        let mut in_off = vec![0usize; n + 1];
-        for &j in &nb.indices {
-            in_off[j as usize + 1] += 1;
-        }
-        for i in 0..n {
-            in_off[i + 1] += in_off[i];
-        }
-        let mut fill = in_off[..n].to_vec();
-        let mut in_src = vec![0u32; n * k];
-        let mut in_w = vec![0.0f64; n * k];
-        for i in 0..n {
-            let (ii, dd) = nb.row(i);
-            for (&j, &d) in ii.iter().zip(dd) {
-                let p = &mut fill[j as usize];
-                in_src[*p] = i as u32;
-                in_w[*p] = d;
-                *p += 1;
-            }
-        }
-        drop(fill);
-        // row i = own list ∪ incoming, merged in index order (G.maximum(G.T))
-        const CHUNK: usize = 4096;
-        let parts: Vec<(Vec<u32>, Vec<f64>, Vec<usize>)> = (0..n.div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|c| {
-                let rows = c * CHUNK..((c + 1) * CHUNK).min(n);
-                let mut t = Vec::with_capacity(rows.len() * (2 * k + 2));
-                let mut w = Vec::with_capacity(rows.len() * (2 * k + 2));
-                let mut cnt = Vec::with_capacity(rows.len());
-                let mut own: Vec<(u32, f64)> = Vec::with_capacity(k);
-                for i in rows {
-                    let (ii, dd) = nb.row(i);
-                    own.clear();
-                    own.extend(ii.iter().copied().zip(dd.iter().copied()));
-                    own.sort_unstable_by_key(|e| e.0);
-                    let inc = in_off[i]..in_off[i + 1];
-                    let (is, iw) = (&in_src[inc.clone()], &in_w[inc]);
-                    let before = t.len();
-                    let (mut a, mut b) = (0, 0);
-                    while a < own.len() || b < is.len() {
-                        let take_own = b >= is.len() || (a < own.len() && own[a].0 <= is[b]);
-                        let (j, d) = if take_own {
-                            let e = own[a];
-                            a += 1;
-                            if b < is.len() && is[b] == e.0 {
-                                b += 1; // mutual edge: same distance both ways
-                            }
-                            e
-                        } else {
-                            b += 1;
-                            (is[b - 1], iw[b - 1])
-                        };
-                        if t.len() > before && *t.last().expect("non-empty") == j {
-                            continue; // duplicate neighbour (only with duplicate points)
-                        }
-                        t.push(j);
-                        w.push(d);
-                    }
-                    cnt.push(t.len() - before);
-                }
-                (t, w, cnt)
-            })
-            .collect();
-        drop((in_src, in_w));
-        let m: usize = parts.iter().map(|p| p.0.len()).sum();
-        let mut offsets = Vec::with_capacity(n + 1);
-        offsets.push(0usize);
-        let mut targets = Vec::with_capacity(m);
-        let mut weights = Vec::with_capacity(m);
-        for (t, w, cnt) in parts {
-            for c in cnt {
-                offsets.push(offsets.last().expect("non-empty") + c);
-            }
-            targets.extend_from_slice(&t);
-            weights.extend_from_slice(&w);
-        }
+        let (offsets, targets, weights) = symmetrise(nb, n);
         let mut g = KnnGraph {
             k,
             edge_kind: EdgeKind::Euclidean,
@@ -789,6 +713,108 @@ pub fn smallest_connecting_k(
     Ok(None)
 }
 
+/// CSR of `G.maximum(G.T)` for the directed kNN lists `nb` (`n` rows): row `i` is
+/// its own list ∪ the rows that list `i`, sorted by neighbour, each edge with its
+/// distance (the same both ways). Each of `T` tasks owns a range of rows: it scans
+/// all lists for edges into its range (a counting-sort transpose, sources ascending),
+/// merges its rows, and the parts are copied into place in parallel.
+fn symmetrise(nb: &Neighbors, n: usize) -> (Vec<usize>, Vec<u32>, Vec<f64>) {
+    let k = nb.k;
+    let tasks = rayon::current_num_threads().clamp(1, n.div_ceil(1024));
+    let per = n.div_ceil(tasks);
+    let parts: Vec<(Vec<u32>, Vec<f64>, Vec<u32>)> = (0..tasks)
+        .into_par_iter()
+        .map(|c| {
+            let (lo, hi) = ((c * per).min(n), ((c + 1) * per).min(n));
+            let mut in_off = vec![0usize; hi - lo + 1];
+            for &j in &nb.indices {
+                let j = j as usize;
+                if j >= lo && j < hi {
+                    in_off[j - lo + 1] += 1;
+                }
+            }
+            for r in 0..hi - lo {
+                in_off[r + 1] += in_off[r];
+            }
+            let mut fill = in_off[..hi - lo].to_vec();
+            let mut in_src = vec![0u32; in_off[hi - lo]];
+            let mut in_w = vec![0.0f64; in_off[hi - lo]];
+            for (e, (&j, &d)) in nb.indices.iter().zip(&nb.distances).enumerate() {
+                let j = j as usize;
+                if j >= lo && j < hi {
+                    let p = &mut fill[j - lo];
+                    in_src[*p] = (e / k) as u32;
+                    in_w[*p] = d;
+                    *p += 1;
+                }
+            }
+            drop(fill);
+            // row i = own list ∪ incoming, merged in index order
+            let mut t = Vec::with_capacity((hi - lo) * (k + k / 2 + 2));
+            let mut w = Vec::with_capacity((hi - lo) * (k + k / 2 + 2));
+            let mut cnt = Vec::with_capacity(hi - lo);
+            let mut own: Vec<(u32, f64)> = Vec::with_capacity(k);
+            for i in lo..hi {
+                let (ii, dd) = nb.row(i);
+                own.clear();
+                own.extend(ii.iter().copied().zip(dd.iter().copied()));
+                own.sort_unstable_by_key(|e| e.0);
+                let inc = in_off[i - lo]..in_off[i - lo + 1];
+                let (is, iw) = (&in_src[inc.clone()], &in_w[inc]);
+                let before = t.len();
+                let (mut a, mut b) = (0, 0);
+                while a < own.len() || b < is.len() {
+                    let take_own = b >= is.len() || (a < own.len() && own[a].0 <= is[b]);
+                    let (j, d) = if take_own {
+                        let e = own[a];
+                        a += 1;
+                        if b < is.len() && is[b] == e.0 {
+                            b += 1; // mutual edge: same distance both ways
+                        }
+                        e
+                    } else {
+                        b += 1;
+                        (is[b - 1], iw[b - 1])
+                    };
+                    if t.len() > before && *t.last().expect("non-empty") == j {
+                        continue; // duplicate neighbour (only with duplicate points)
+                    }
+                    t.push(j);
+                    w.push(d);
+                }
+                cnt.push((t.len() - before) as u32);
+            }
+            (t, w, cnt)
+        })
+        .collect();
+    let mut offsets = Vec::with_capacity(n + 1);
+    offsets.push(0usize);
+    for p in &parts {
+        for &c in &p.2 {
+            offsets.push(offsets.last().expect("non-empty") + c as usize);
+        }
+    }
+    let m = offsets[n];
+    let mut targets = vec![0u32; m];
+    let mut weights = vec![0.0f64; m];
+    let mut slices = Vec::with_capacity(parts.len());
+    let (mut tr, mut wr) = (&mut targets[..], &mut weights[..]);
+    for p in &parts {
+        let (ta, tb) = tr.split_at_mut(p.0.len());
+        let (wa, wb) = wr.split_at_mut(p.1.len());
+        slices.push((ta, wa));
+        (tr, wr) = (tb, wb);
+    }
+    slices
+        .into_par_iter()
+        .zip(parts.par_iter())
+        .for_each(|((ts, ws), p)| {
+            ts.copy_from_slice(&p.0);
+            ws.copy_from_slice(&p.1);
+        });
+    (offsets, targets, weights)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -899,6 +925,61 @@ mod tests {
         }
         assert_eq!(got, want);
         assert_eq!(g.num_edges(), want.len());
+    }
+
+    #[test]
+    fn csr_equals_a_naive_maximum_of_g_and_its_transpose() {
+        // several row-range tasks (n > 1024 per task), lattice points with duplicates
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for &(n, d, k) in &[(5000usize, 2usize, 12usize), (3000, 4, 7)] {
+            let pts = Mat::new(
+                n,
+                d,
+                (0..n * d)
+                    .map(|_| f64::from(rng.random_range(0..30u8)))
+                    .collect(),
+            )
+            .unwrap();
+            let nb = KnnIndex::new(&pts).unwrap().query_self(k).unwrap();
+            let g = KnnGraph::from_neighbors(
+                &pts,
+                &nb,
+                &GraphConfig {
+                    k,
+                    ..Default::default()
+                },
+                None,
+            )
+            .unwrap();
+            // G.maximum(G.T) with a map: entry (i, j) = max of the directed weights
+            let mut m = std::collections::BTreeMap::<(u32, u32), f64>::new();
+            for i in 0..n {
+                let (ii, dd) = nb.row(i);
+                for (&j, &w) in ii.iter().zip(dd) {
+                    for key in [(i as u32, j), (j, i as u32)] {
+                        let e = m.entry(key).or_insert(w);
+                        *e = e.max(w);
+                    }
+                }
+            }
+            let mut offsets = vec![0usize];
+            let (mut targets, mut weights) = (Vec::new(), Vec::new());
+            let mut it = m.iter().peekable();
+            for i in 0..n as u32 {
+                while let Some((&(a, b), &w)) = it.peek() {
+                    if a != i {
+                        break;
+                    }
+                    targets.push(b);
+                    weights.push(w);
+                    it.next();
+                }
+                offsets.push(targets.len());
+            }
+            assert_eq!(g.offsets, offsets, "n={n}");
+            assert_eq!(g.targets, targets, "n={n}");
+            assert_eq!(g.weights, weights, "n={n}");
+        }
     }
 
     #[test]

@@ -108,19 +108,21 @@ impl<const D: usize> KdTree<D> {
         while n.div_ceil(1 << depth) > LEAF {
             depth += 1;
         }
-        let padded: Vec<[f64; D]> = (0..n)
+        // (point, index) records, permuted in place into leaf order
+        let mut recs: Vec<([f64; D], u32)> = (0..n)
+            .into_par_iter()
             .map(|i| {
                 let mut a = [0.0; D];
                 a[..d].copy_from_slice(&points[i * d..(i + 1) * d]);
-                a
+                (a, i as u32)
             })
             .collect();
-        let mut ids: Vec<u32> = (0..n as u32).collect();
         let internal = (1usize << depth) - 1;
         let mut split_dim = vec![0u8; internal];
         let mut split_val = vec![0.0f64; internal];
-        build_rec(&padded, &mut ids, &mut split_dim, &mut split_val, d);
-        let pts: Vec<[f64; D]> = ids.iter().map(|&i| padded[i as usize]).collect();
+        build_rec(&mut recs, &mut split_dim, &mut split_val, d);
+        let ids: Vec<u32> = recs.iter().map(|r| r.1).collect();
+        let pts: Vec<[f64; D]> = recs.into_iter().map(|r| r.0).collect();
         let leaves = 1usize << depth;
         let mut soa = vec![0.0f64; leaves * D * LEAF];
         leaf_runs(0, n, depth, &mut |l, lo, hi| {
@@ -310,11 +312,11 @@ fn leaf_runs(lo: usize, hi: usize, levels: u32, f: &mut impl FnMut(usize, usize,
     go(lo, hi, levels, 0, f);
 }
 
-/// Splits `ids` at the median of its widest coordinate, recursively, writing the
-/// splits in depth-first order (`dims.len() = 2^levels − 1`).
+/// Splits `recs` at the median of its widest coordinate (estimated from a sample;
+/// any choice keeps the search exact), recursively, writing the splits in
+/// depth-first order (`dims.len() = 2^levels − 1`).
 fn build_rec<const D: usize>(
-    pts: &[[f64; D]],
-    ids: &mut [u32],
+    recs: &mut [([f64; D], u32)],
     dims: &mut [u8],
     vals: &mut [f64],
     d: usize,
@@ -323,41 +325,30 @@ fn build_rec<const D: usize>(
         return;
     }
     let mut best = (0usize, f64::NEG_INFINITY);
+    let step = (recs.len() / 256).max(1);
     for c in 0..d {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for &i in ids.iter() {
-            let v = pts[i as usize][c];
-            lo = lo.min(v);
-            hi = hi.max(v);
+        for r in recs.iter().step_by(step) {
+            lo = lo.min(r.0[c]);
+            hi = hi.max(r.0[c]);
         }
         if hi - lo > best.1 {
             best = (c, hi - lo);
         }
     }
     let c = best.0;
-    let mid = ids.len() / 2;
-    if mid > 0 {
-        ids.select_nth_unstable_by(mid, |&a, &b| {
-            pts[a as usize][c].total_cmp(&pts[b as usize][c])
-        });
-    }
+    let mid = recs.len() / 2;
+    recs.select_nth_unstable_by(mid, |a, b| a.0[c].total_cmp(&b.0[c]));
     dims[0] = c as u8;
-    vals[0] = if ids.is_empty() {
-        0.0
-    } else {
-        pts[ids[mid.min(ids.len() - 1)] as usize][c]
-    };
+    vals[0] = recs[mid].0[c];
     let half = (dims.len() - 1) / 2;
     let (ld, rd) = dims[1..].split_at_mut(half);
     let (lv, rv) = vals[1..].split_at_mut(half);
-    let (li, ri) = ids.split_at_mut(mid);
-    if li.len() > 16_384 {
-        rayon::join(
-            || build_rec(pts, li, ld, lv, d),
-            || build_rec(pts, ri, rd, rv, d),
-        );
+    let (lr, rr) = recs.split_at_mut(mid);
+    if lr.len() > 16_384 {
+        rayon::join(|| build_rec(lr, ld, lv, d), || build_rec(rr, rd, rv, d));
     } else {
-        build_rec(pts, li, ld, lv, d);
-        build_rec(pts, ri, rd, rv, d);
+        build_rec(lr, ld, lv, d);
+        build_rec(rr, rd, rv, d);
     }
 }
