@@ -133,7 +133,10 @@ fn fails(mut c: Command, out: &Path, needles: &[&str]) -> String {
     let before = tree(out);
     let o = c.output().expect("spawn binary");
     let stderr = String::from_utf8_lossy(&o.stderr).to_string();
-    assert!(!stderr.contains("panicked at"), "binary panicked:\n{stderr}");
+    assert!(
+        !stderr.contains("panicked at"),
+        "binary panicked:\n{stderr}"
+    );
     assert!(
         !o.status.success(),
         "command should have failed:\nstdout: {}\nstderr: {stderr}",
@@ -277,7 +280,11 @@ fn fx() -> &'static Fx {
         };
         let mut jobs: Vec<Command> = Vec::new();
         let mut c = train_bin();
-        c.arg("--data").arg(&f.data).arg("--model=pca").arg("--out").arg(&f.pca);
+        c.arg("--data")
+            .arg(&f.data)
+            .arg("--model=pca")
+            .arg("--out")
+            .arg(&f.pca);
         jobs.push(c);
         for (out, k) in [(&f.mae, "3"), (&f.mae2, "2")] {
             let mut c = train_bin();
@@ -339,7 +346,11 @@ fn tmp() -> tempfile::TempDir {
 /// `lasesom-train --model pca` on `data`, writing `out`.
 fn train_pca(data: &Path, out: &Path) -> Command {
     let mut c = train_bin();
-    c.arg("--data").arg(data).arg("--model=pca").arg("--out").arg(out);
+    c.arg("--data")
+        .arg(data)
+        .arg("--model=pca")
+        .arg("--out")
+        .arg(out);
     c
 }
 
@@ -517,7 +528,11 @@ fn label_out_of_range() {
     bad_labels(
         &i64_npy(&l),
         CLASSES,
-        &["labels.npy", "label 9 at index 7 is out of range", "classes.txt"],
+        &[
+            "labels.npy",
+            "label 9 at index 7 is out of range",
+            "classes.txt",
+        ],
     );
 }
 
@@ -621,7 +636,11 @@ fn data_missing() {
     let t = tmp();
     let d = t.path().join("no_such_data");
     let out = t.path().join("out");
-    fails(train_pca(&d, &out), &out, &["no_such_data", "does not exist"]);
+    fails(
+        train_pca(&d, &out),
+        &out,
+        &["no_such_data", "does not exist"],
+    );
 }
 
 #[test]
@@ -630,7 +649,11 @@ fn data_is_a_file() {
     let d = t.path().join("shapes_file");
     std::fs::write(&d, good_npy()).unwrap();
     let out = t.path().join("out");
-    fails(train_pca(&d, &out), &out, &["shapes_file", "expected a folder"]);
+    fails(
+        train_pca(&d, &out),
+        &out,
+        &["shapes_file", "expected a folder"],
+    );
 }
 
 // ---------------------------------------------------------------- training flags and outputs
@@ -640,7 +663,11 @@ fn train_out_is_a_file() {
     let t = tmp();
     let out = t.path().join("out_file");
     std::fs::write(&out, b"keep me").unwrap();
-    fails(train_pca(&fx().data, &out), &out, &["out_file", "not a folder"]);
+    fails(
+        train_pca(&fx().data, &out),
+        &out,
+        &["out_file", "not a folder"],
+    );
 }
 
 #[test]
@@ -715,7 +742,10 @@ fn train_bad_harmonics() {
 
 #[test]
 fn train_zero_latent() {
-    train_flags(&["--latent", "0"], &["--latent", "expected a positive integer K"]);
+    train_flags(
+        &["--latent", "0"],
+        &["--latent", "expected a positive integer K"],
+    );
 }
 
 #[test]
@@ -778,7 +808,10 @@ fn resume_other_kind() {
     fails(
         resume_cmd(&fx().pca, &out, "3"),
         &out,
-        &["pca/model.json", "holds a pca model, cannot resume marker-ae"],
+        &[
+            "pca/model.json",
+            "holds a pca model, cannot resume marker-ae",
+        ],
     );
 }
 
@@ -842,7 +875,10 @@ fn checkpoint_wrong_kind() {
     bad_checkpoint(
         &fx().pca,
         |ck| edit_json(&ck.join("model.json"), |v| v["kind"] = "marker-ae".into()),
-        &["ck/model.json", "kind marker-ae does not match its architecture"],
+        &[
+            "ck/model.json",
+            "kind marker-ae does not match its architecture",
+        ],
     );
 }
 
@@ -935,7 +971,10 @@ fn pointnet_checkpoint_on_bar_data() {
     fails(
         classify(&fx().pn, &fx().data, &out),
         &out,
-        &["pn/model.json", "handles Cloud shapes, the data are Markers"],
+        &[
+            "pn/model.json",
+            "handles Cloud shapes, the data are Markers",
+        ],
     );
 }
 
@@ -946,7 +985,10 @@ fn marker_checkpoint_on_sheet_data() {
     fails(
         plan(&fx().mae, &repo().join("datasets/sheet"), "0", "1", &out),
         &out,
-        &["mae/model.json", "handles Markers shapes, the data are Cloud"],
+        &[
+            "mae/model.json",
+            "handles Markers shapes, the data are Cloud",
+        ],
     );
 }
 
@@ -996,7 +1038,11 @@ fn shape_file(t: &Path, name: &str, bytes: &[u8]) -> String {
 #[test]
 fn plan_shape_file_wrong_size() {
     let t = tmp();
-    let f = shape_file(t.path(), "bad5.npy", &f64_npy(&[5, 3], &good_shapes()[..15]));
+    let f = shape_file(
+        t.path(),
+        "bad5.npy",
+        &f64_npy(&[5, 3], &good_shapes()[..15]),
+    );
     let out = t.path().join("out");
     fails(
         plan(&fx().mae, &fx().data, &f, "4", &out),

@@ -90,10 +90,18 @@ fn report_without_time(dir: &Path) -> serde_json::Value {
 fn training_and_planning_are_byte_identical_across_runs() {
     let t = tempfile::tempdir().unwrap();
     let data = repo().join("datasets/bar");
-    let mae = ["--model=marker-ae", "--features=markers", "--epochs=4", "--seed=9"];
+    let mae = [
+        "--model=marker-ae",
+        "--features=markers",
+        "--epochs=4",
+        "--seed=9",
+    ];
     let pca = ["--model=pca", "--latent=auto:0.95"];
     for (name, args) in [("mae", &mae[..]), ("pca", &pca[..])] {
-        let (a, b) = (t.path().join(format!("{name}_a")), t.path().join(format!("{name}_b")));
+        let (a, b) = (
+            t.path().join(format!("{name}_a")),
+            t.path().join(format!("{name}_b")),
+        );
         train(&data, &a, args);
         train(&data, &b, args);
         // skipped: wall-clock fields (the per-epoch seconds in the log, state,
@@ -173,10 +181,16 @@ fn training_and_planning_are_byte_identical_across_runs() {
                 .args(["--seed", "5", "--out"])
                 .arg(out));
         };
-        let (a, b) = (t.path().join(format!("{sub}_a")), t.path().join(format!("{sub}_b")));
+        let (a, b) = (
+            t.path().join(format!("{sub}_a")),
+            t.path().join(format!("{sub}_b")),
+        );
         run(&a);
         run(&b);
         let compared = same_files(&a, &b, &[]);
-        assert!(compared.iter().any(|f| f.ends_with(".json")), "{compared:?}");
+        assert!(
+            compared.iter().any(|f| f.ends_with(".json")),
+            "{compared:?}"
+        );
     }
 }

@@ -239,11 +239,17 @@ fn sigkill_and_resume_reproduce_an_uninterrupted_run() {
         );
         prev = log;
     }
-    assert!(kills >= 3, "only {kills} kills: the run is too short to test");
+    assert!(
+        kills >= 3,
+        "only {kills} kills: the run is too short to test"
+    );
     assert!(!resumed_at.is_empty(), "no run resumed from a checkpoint");
     assert_eq!(check_folder(&run), 0, "temporaries left after completion");
     let log = log_lines(&run);
-    assert_eq!(log, ref_log, "loss history differs from the uninterrupted run");
+    assert_eq!(
+        log, ref_log,
+        "loss history differs from the uninterrupted run"
+    );
     // weights.bpk / optimizer.bpk / resume.bin also hold burn's parameter ids,
     // drawn from OS entropy in every process (burn_std::id::IdGenerator): their
     // tensors are compared through weights.safetensors, which has no ids
@@ -262,7 +268,5 @@ fn sigkill_and_resume_reproduce_an_uninterrupted_run() {
         serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
     assert_eq!(rep["epochs_done"], EPOCHS);
     assert_eq!(rep["interrupted"], false);
-    eprintln!(
-        "{kills} kills, resumed at epochs {resumed_at:?}; uninterrupted run {full:.1} s"
-    );
+    eprintln!("{kills} kills, resumed at epochs {resumed_at:?}; uninterrupted run {full:.1} s");
 }

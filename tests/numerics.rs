@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use lasesom_core::{Encoder, Mat};
+use lasesom_core::{Decoder, Encoder, Mat};
 use lasesom_geometry::{solve_geodesics, GeodesicConfig, GeodesicProblem, Init};
 use lasesom_models::LatentModel;
 
@@ -96,6 +96,10 @@ fn sweep(model: &LatentModel, codes: &Mat, n: usize, seed: u64) -> Sweep {
             );
         }
         assert!(g.path.data.iter().all(|v| v.is_finite()), "pair {i}: path");
+        assert!(
+            model.decode(&g.path).data.iter().all(|v| v.is_finite()),
+            "pair {i}: decoded path"
+        );
         assert!(g.length.is_finite() && g.energy.is_finite());
         assert!(g.energy <= g.energy_line, "pair {i}: worse than the line");
         assert!(g.length_history.iter().all(|l| l.is_finite()));
@@ -121,6 +125,7 @@ fn pca_geodesics_1000_pairs() {
     let m = LatentModel::load(&out).unwrap();
     let s = sweep(&m, &codes_of(&m, &data), 1000, 1);
     eprintln!("PCA: {s:?}");
+    assert_eq!((s.pairs, s.shorter_than_line), (1000, 1000));
 }
 
 #[test]
@@ -142,7 +147,10 @@ fn marker_ae_geodesics_1000_pairs() {
     let m = LatentModel::load(&out).unwrap();
     let s = sweep(&m, &codes_of(&m, &data), 1000, 2);
     eprintln!("marker AE: {s:?}");
-    assert!(s.iterations > 1000, "the optimiser must actually work: {s:?}");
+    assert!(
+        s.iterations > 1000,
+        "the optimiser must actually work: {s:?}"
+    );
     assert!(s.shorter_than_line > 900, "{s:?}");
 }
 
@@ -150,7 +158,11 @@ fn pointnet() -> (tempfile::TempDir, LatentModel, Mat) {
     let t = tempfile::tempdir().unwrap();
     let data = repo().join("datasets/sheet");
     let out = t.path().join("pn");
-    train(&["--model=pointnet-ae", "--epochs=2", "--seed=3"], &data, &out);
+    train(
+        &["--model=pointnet-ae", "--epochs=2", "--seed=3"],
+        &data,
+        &out,
+    );
     let m = LatentModel::load(&out).unwrap();
     let codes = codes_of(&m, &data);
     (t, m, codes)
@@ -161,14 +173,16 @@ fn pointnet_geodesics_100_pairs() {
     let (_t, m, codes) = pointnet();
     let s = sweep(&m, &codes, 100, 3);
     eprintln!("PointNet AE: {s:?}");
+    assert_eq!(s.pairs, 100);
 }
 
 #[test]
-#[ignore = "about a minute on 2 cores; run with --ignored"]
+#[ignore = "about 3 minutes on 2 busy cores (173 s measured); run with --ignored"]
 fn pointnet_geodesics_1000_pairs() {
     let (_t, m, codes) = pointnet();
     let s = sweep(&m, &codes, 1000, 4);
     eprintln!("PointNet AE: {s:?}");
+    assert_eq!(s.pairs, 1000);
 }
 
 /// A learning rate that overflows the weights: the loss becomes NaN in the first
@@ -181,11 +195,19 @@ fn divergence_stops_training_with_a_clear_message() {
     for (lr, needles) in [
         (
             "1e30",
-            &["training diverged", "the loss is NaN at epoch 1, batch ", "--lr"][..],
+            &[
+                "training diverged",
+                "the loss is NaN at epoch 1, batch ",
+                "--lr",
+            ][..],
         ),
         (
             "1e10",
-            &["training diverged", "weights are not finite after epoch 1", "--lr"][..],
+            &[
+                "training diverged",
+                "weights are not finite after epoch 1",
+                "--lr",
+            ][..],
         ),
     ] {
         let out = t.path().join(format!("div_{lr}"));
@@ -207,7 +229,10 @@ fn divergence_stops_training_with_a_clear_message() {
         assert_eq!(o.status.code(), Some(1), "{stderr}");
         assert!(!stderr.contains("panicked at"), "{stderr}");
         for n in needles {
-            assert!(stderr.contains(n), "--lr {lr}: stderr should mention {n:?}:\n{stderr}");
+            assert!(
+                stderr.contains(n),
+                "--lr {lr}: stderr should mention {n:?}:\n{stderr}"
+            );
         }
         assert!(
             !out.exists(),

@@ -95,7 +95,10 @@ pub fn load_dataset(dir: &Path) -> Result<Dataset> {
 /// Data, configuration, training or output errors, with context.
 pub fn run(job: &TrainJob, stop: Arc<AtomicBool>) -> Result<TrainReport> {
     if job.out.exists() && !job.out.is_dir() {
-        bail!("output path {} exists and is not a folder", job.out.display());
+        bail!(
+            "output path {} exists and is not a folder",
+            job.out.display()
+        );
     }
     let data = load_dataset(&job.data)?;
     remove_stale_temporaries(&job.out);

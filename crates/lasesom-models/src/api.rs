@@ -90,7 +90,8 @@ fn withdraw_report(out: &Path) -> Result<(), ModelError> {
 /// The checksum recorded in `report.json` for the file `dir/name`.
 pub(crate) fn file_checksum(dir: &Path, name: &str) -> Result<String, ModelError> {
     let path = dir.join(name);
-    let b = std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    let b =
+        std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
     Ok(format!("{:016x}", checkpoint::fnv1a64(&b)))
 }
 
@@ -215,7 +216,9 @@ pub fn train(
                     export_layers(&v.encoder)?;
                     export_layers(&v.decoder).map(drop)
                 };
-                run_ae(cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0)
+                run_ae(
+                    cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+                )
             } else {
                 let mut arch = cfg.pointnet_ae.clone();
                 set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
@@ -228,7 +231,9 @@ pub fn train(
                     export_layers(&v.point_layers)?;
                     export_layers(&v.decoder).map(drop)
                 };
-                run_ae(cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0)
+                run_ae(
+                    cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+                )
             }
         }
     }
