@@ -1,9 +1,10 @@
 //! Determinism: the same seed and inputs give byte-identical outputs across two
 //! runs of `lasesom-train` (PCA and marker AE: `pca.json` / `weights.safetensors`,
 //! codes, logs without the wall-clock column; the burnpack files hold burn's
-//! per-process random parameter ids and are not compared byte for byte) and of `lasesom-plan plan` / `semantic` / `classify`
-//! (every `.npy` and `plan.json`; wall-clock times live in `timings.json` and
-//! are the only files allowed to differ).
+//! per-process random parameter ids and are not compared byte for byte) and of
+//! `lasesom-plan plan` / `semantic` / `classify` / `trace` (every `.npy`, every
+//! JSON including `plan.json`, every figure; the optimiser's wall-clock times
+//! live in `timings.json`, the only file allowed to differ).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -170,6 +171,7 @@ fn training_and_planning_are_byte_identical_across_runs() {
     for (sub, extra) in [
         ("semantic", &["--steps", "4"][..]),
         ("classify", &["--k-values", "1..5", "--folds", "3"][..]),
+        ("trace", &["--k", "5"][..]),
     ] {
         let run = |out: &Path| {
             ok(Command::new(env!("CARGO_BIN_EXE_lasesom-plan"))

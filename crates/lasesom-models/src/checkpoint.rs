@@ -12,7 +12,7 @@
 //! | `weights.safetensors` | the same weights for other tools (burn names, burn layouts) |
 //! | `check_codes.npy`, `decoded.npy` | up to 16 codes and the network's raw decoder output, for `scripts/check_safetensors.py` |
 //! | `latent.npy` | `p × k` codes of the whole data set (float64) |
-//! | `report.json` | [`crate::TrainReport`] |
+//! | `report.json` | [`crate::TrainReport`], written last; its `weights_checksum` (FNV-1a-64 of `weights.bpk` or `pca.json`) is checked by [`crate::LatentModel::load`] |
 //!
 //! Every file is written to a temporary name in the same folder and renamed into
 //! place ([`lasesom_data::write_atomic`]).
