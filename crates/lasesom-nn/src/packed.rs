@@ -350,7 +350,7 @@ fn activate_f64(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
             .iter_mut()
             .for_each(|x| *x = if *x > 0.0 { *x } else { s * *x }),
         (ActFn::Tanh, None) => v.iter_mut().for_each(|x| *x = x.tanh()),
-        (ActFn::Sigmoid, None) => v.iter_mut().for_each(|x| *x = sigmoid_and_deriv(*x).0),
+        (ActFn::Sigmoid, d) => sigmoid_slice_f64(v, d),
         (ActFn::Relu, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
             (*x, *d) = if *x > 0.0 { (*x, 1.0) } else { (0.0, 0.0) };
         }),
@@ -361,10 +361,80 @@ fn activate_f64(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
             let y = x.tanh();
             (*x, *d) = (y, 1.0 - y * y);
         }),
-        (ActFn::Sigmoid, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
-            (*x, *d) = sigmoid_and_deriv(*x);
-        }),
     }
+}
+
+/// `e^x` for `x ≤ 0` in `f64` (Cody–Waite reduction with a two-part `ln 2`,
+/// degree-13 Taylor polynomial — truncation < 1e-17 on `|r| ≤ ln2/2` — and the
+/// exponent by bit assembly): within a few ulp of `f64::exp` for `x ≥ −708`,
+/// and ≈2⁻¹⁰²² (instead of a subnormal or 0) below. Branch-free, so loops over
+/// it vectorise.
+#[inline(always)]
+fn exp_nonpos_f64(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    let x = x.max(-708.0);
+    let n = (x * LOG2E).round_ties_even();
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    // 1/k! for k = 13 … 2
+    const C: [f64; 12] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+    ];
+    let mut p = C[0];
+    for &c in &C[1..] {
+        p = p * r + c;
+    }
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    let scale = f64::from_bits(((n as i64 + 1023) as u64) << 52);
+    p * scale
+}
+
+#[inline(always)]
+fn sigmoid_f64_fast(x: f64) -> (f64, f64) {
+    let e = exp_nonpos_f64(-x.abs());
+    let r = 1.0 / (1.0 + e);
+    let y = if x >= 0.0 { r } else { e * r };
+    (y, e * r * r)
+}
+
+#[inline(always)]
+fn sigmoid_slice_f64_generic(v: &mut [f64], d: Option<&mut [f64]>) {
+    match d {
+        Some(d) => v
+            .iter_mut()
+            .zip(d)
+            .for_each(|(x, d)| (*x, *d) = sigmoid_f64_fast(*x)),
+        None => v.iter_mut().for_each(|x| *x = sigmoid_f64_fast(*x).0),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn sigmoid_slice_f64_avx512(v: &mut [f64], d: Option<&mut [f64]>) {
+    sigmoid_slice_f64_generic(v, d)
+}
+
+fn sigmoid_slice_f64(v: &mut [f64], d: Option<&mut [f64]>) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: AVX-512F is available.
+        unsafe { sigmoid_slice_f64_avx512(v, d) };
+        return;
+    }
+    sigmoid_slice_f64_generic(v, d)
 }
 
 /// `e^x` for `x ≤ 0` in `f32` (Cody–Waite reduction, degree-7 Taylor polynomial,
@@ -850,6 +920,25 @@ mod tests {
                 assert!(c1.iter().zip(&want).all(|(x, w)| (x - w).abs() < 1e-12));
             }
         }
+    }
+
+    /// The vectorised f64 sigmoid against the scalar one (`f64::exp`): relative
+    /// error of σ and σ' < 1e-15 on [−40, 40], limits far out.
+    #[test]
+    fn f64_fast_sigmoid_matches_scalar() {
+        let xs: Vec<f64> = (0..80001).map(|i| (i as f64 - 40000.0) * 1e-3).collect();
+        let mut v = xs.clone();
+        let mut d = vec![0.0; v.len()];
+        activate_f64(ActFn::Sigmoid, &mut v, Some(&mut d));
+        let mut worst: f64 = 0.0;
+        for ((&x, &y), &dy) in xs.iter().zip(&v).zip(&d) {
+            let (ye, de) = sigmoid_and_deriv(x);
+            worst = worst.max((y - ye).abs() / ye).max((dy - de).abs() / de);
+        }
+        assert!(worst < 1e-15, "worst relative error {worst}");
+        let mut far = vec![-800.0, 800.0, 0.0];
+        activate_f64(ActFn::Sigmoid, &mut far, None);
+        assert!(far[0] < 1e-300 && far[1] == 1.0 && far[2] == 0.5);
     }
 
     /// The vectorised f32 sigmoid against the f64 one: relative error of σ and σ'
