@@ -80,6 +80,10 @@
 //! | `classify_without_labels` | data set without `labels.npy` | `has no labels.npy` |
 //! | `trace_without_trajectory` | data set without `traj_shapes.npy` | `has no trajectory` |
 //! | `semantic_bad_delta` | `--delta -1` | `--delta must be positive and finite` |
+//! | `simulate_bad_bar_scale` | `simulate --bar-scale 0` | `--bar-scale must be in (0, 10]` |
+//! | `simulate_bad_traj_frames` | `simulate --traj-frames 2` | `--traj-frames must be at least 5` |
+//! | `simulate_out_is_a_file` | `simulate --out FILE` | path, `not a folder` |
+//! | `simulate_existing_set` | `simulate` onto a folder holding `bar/` | `bar already holds a data set`, `--force` |
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -1207,4 +1211,60 @@ fn semantic_bad_delta() {
         .args(["--delta=-1", "--out"])
         .arg(&out);
     fails(c, &out, &["--delta must be positive and finite"]);
+}
+
+// ---------------------------------------------------------------- simulate
+
+fn simulate(out: &Path, extra: &[&str]) -> Command {
+    let mut c = train_bin();
+    c.args(["simulate", "--set", "bar", "--out"])
+        .arg(out)
+        .args(extra);
+    if !extra.contains(&"--bar-scale") {
+        c.args(["--bar-scale", "0.01"]);
+    }
+    c
+}
+
+#[test]
+fn simulate_bad_bar_scale() {
+    let t = tmp();
+    let out = t.path().join("sim");
+    fails(
+        simulate(&out, &["--bar-scale", "0"]),
+        &out,
+        &["--bar-scale must be in (0, 10]"],
+    );
+}
+
+#[test]
+fn simulate_bad_traj_frames() {
+    let t = tmp();
+    let out = t.path().join("sim");
+    fails(
+        simulate(&out, &["--traj-frames", "2"]),
+        &out,
+        &["--traj-frames must be at least 5", "got 2"],
+    );
+}
+
+#[test]
+fn simulate_out_is_a_file() {
+    let t = tmp();
+    let out = t.path().join("sim_file");
+    std::fs::write(&out, b"keep me").unwrap();
+    fails(simulate(&out, &[]), &out, &["sim_file", "not a folder"]);
+}
+
+#[test]
+fn simulate_existing_set() {
+    let t = tmp();
+    let out = t.path().join("sim");
+    std::fs::create_dir_all(out.join("bar")).unwrap();
+    std::fs::write(out.join("bar/mine.txt"), b"mine").unwrap();
+    fails(
+        simulate(&out, &["--traj-frames", "10"]),
+        &out,
+        &["bar already holds a data set", "--force"],
+    );
 }

@@ -127,14 +127,28 @@ pub fn run(cfg: &SimulateConfig) -> Result<()> {
     if !(cfg.bar_scale > 0.0 && cfg.bar_scale <= 10.0) {
         bail!("--bar-scale must be in (0, 10], got {}", cfg.bar_scale);
     }
-    crate::output::prepare_out_dir(&cfg.out)?;
-    if matches!(cfg.set, SimSet::Bar | SimSet::All) {
-        simulate_bar(cfg)?;
+    let bar = matches!(cfg.set, SimSet::Bar | SimSet::All);
+    let sheet = matches!(cfg.set, SimSet::Sheet | SimSet::All);
+    let episodes = TrajectoryConfig::default().episodes;
+    if bar && cfg.traj_frames < episodes {
+        bail!(
+            "--traj-frames must be at least {episodes} (one frame per episode), got {}",
+            cfg.traj_frames
+        );
     }
-    if matches!(cfg.set, SimSet::Sheet | SimSet::All) {
-        simulate_sheet(cfg)?;
+    if sheet && cfg.sheet_per_class == 0 {
+        bail!("--sheet-per-class must be at least 1, got 0");
     }
-    Ok(())
+    // a failed simulation removes the folders it created
+    crate::output::with_out_dir(&cfg.out, |_| {
+        if bar {
+            simulate_bar(cfg)?;
+        }
+        if sheet {
+            simulate_sheet(cfg)?;
+        }
+        Ok(())
+    })
 }
 
 fn simulate_bar(cfg: &SimulateConfig) -> Result<()> {
