@@ -660,6 +660,17 @@ pub(crate) fn gemm_packed<T: Real>(
     }
 }
 
+/// Runs `f` on a rayon worker: called from outside the pool, the sweep then
+/// enters the pool once and its parallel products run with the worker taking part
+/// (instead of the caller blocking and waking workers for every product).
+fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_thread_index().is_some() || rayon::current_num_threads() < 2 {
+        f()
+    } else {
+        rayon::scope(|_| f())
+    }
+}
+
 /// Workspaces holding more values than this are not kept for reuse.
 const POOL_MAX_VALUES: usize = 1 << 22;
 
@@ -779,7 +790,7 @@ impl<T: Real> PackedMlp<T> {
     pub fn forward(&self, x: &[f64], m: usize, out: &mut [f64]) {
         debug_assert_eq!(x.len(), m * self.input_dim);
         let mut w = self.take_work();
-        self.forward_work(x, m, &mut w, false);
+        in_pool(|| self.forward_work(x, m, &mut w, false));
         out.iter_mut()
             .zip(&w.cur)
             .for_each(|(o, &v)| *o = v.to_f64());
@@ -797,7 +808,7 @@ impl<T: Real> PackedMlp<T> {
         g: &mut [f64],
     ) {
         let mut w = self.take_work();
-        self.forward_work(x, m, &mut w, true);
+        in_pool(|| self.forward_work(x, m, &mut w, true));
         y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
         let v = cotangent(y);
         assert_eq!(
@@ -807,6 +818,14 @@ impl<T: Real> PackedMlp<T> {
         );
         w.cur.clear();
         w.cur.extend(v.iter().map(|&x| T::from_f64(x)));
+        in_pool(|| self.backward_work(m, &mut w));
+        g.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
+        self.give_work(w);
+    }
+
+    /// Pulls the cotangent in `w.cur` back through the layers (derivatives from
+    /// the forward sweep); leaves `Jᵀ v` in `w.cur`.
+    fn backward_work(&self, m: usize, w: &mut Work<T>) {
         for op in self.ops.iter().rev() {
             match op {
                 POp::Dense { bwd, .. } => {
@@ -829,8 +848,6 @@ impl<T: Real> PackedMlp<T> {
                 }
             }
         }
-        g.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
-        self.give_work(w);
     }
 }
 
