@@ -189,8 +189,8 @@ fn sigkill_and_resume_reproduce_an_uninterrupted_run() {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        // kill after 0.1 s + 5–20 % of a full run's time, up to 8 times
-        let delay = 0.1 + (0.05 + 0.15 * (next(&mut seed) % 1000) as f64 / 1000.0) * full;
+        // kill after 0.1 s + 3–12 % of a full run's time, up to 10 times
+        let delay = 0.1 + (0.03 + 0.09 * (next(&mut seed) % 1000) as f64 / 1000.0) * full;
         let deadline = Instant::now() + Duration::from_secs_f64(delay);
         let mut finished = None;
         while Instant::now() < deadline {
@@ -202,7 +202,7 @@ fn sigkill_and_resume_reproduce_an_uninterrupted_run() {
         }
         let status = match finished {
             Some(s) => s,
-            None if kills < 8 => {
+            None if kills < 10 => {
                 child.kill().unwrap(); // SIGKILL
                 kills += 1;
                 child.wait().unwrap()
