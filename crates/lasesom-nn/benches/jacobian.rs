@@ -5,6 +5,10 @@
 //!   the same into reused buffers; VJP (pullback) for 256 codes; decode throughput.
 //! * Marker decoder 4 → 24: Jacobian for one z and for 32; decode throughput.
 //!
+//! `decode`, `pullback` and `decode_and_pullback` go through `MlpDecoder`'s packed
+//! small-batch path (f64); `vjp only` is the general `Mlp::vjp`. The per-evaluation
+//! comparison of the general and packed paths in both precisions is `benches/eval.rs`.
+//!
 //! Each row runs in a rayon pool of 1 and of 2 threads (the anchors' standard
 //! setting is 2 threads). Torch rows are **not** rerun here (torch is not
 //! installed): where the anchors' `results.jsonl` has the same workload
@@ -291,7 +295,7 @@ fn main() {
             let st = bench(reps(21), || pn.pullback(&z256, &v256));
             emit(
                 "PointNet decoder 64->1536, 256 codes",
-                "pullback J^T v (forward with cache + one backward sweep)",
+                "pullback J^T v (MlpDecoder::pullback: packed f64 forward + backward)",
                 &st,
                 json!({}),
                 Value::Null,
@@ -325,7 +329,7 @@ fn main() {
                 });
                 emit(
                     &format!("PointNet decoder 64->1536, {n} codes"),
-                    "decode_and_pullback (one fused forward + backward)",
+                    "decode_and_pullback (packed f64 forward + backward)",
                     &st,
                     json!({}),
                     Value::Null,
@@ -337,7 +341,7 @@ fn main() {
             let st = bench(reps(21), || pn.decode(&z256));
             emit(
                 "PointNet decoder 64->1536, 256 codes",
-                "decode",
+                "decode (packed f64)",
                 &st,
                 json!({"codes_per_s": 256.0 / st.median_s}),
                 Value::Null,
@@ -346,7 +350,7 @@ fn main() {
             let st = bench(reps(21), || mk.decode(&zm8000));
             emit(
                 "marker decoder 4->24, 8000 codes",
-                "decode",
+                "decode (packed f64)",
                 &st,
                 json!({"codes_per_s": 8000.0 / st.median_s}),
                 Value::Null,

@@ -672,6 +672,9 @@ fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     }
 }
 
+/// Batches of at least this many rows are decoded in parallel row blocks.
+const ROW_SPLIT_MIN: usize = 256;
+
 /// Workspaces holding more values than this are not kept for reuse.
 const POOL_MAX_VALUES: usize = 1 << 22;
 
@@ -742,7 +745,7 @@ impl<T: Real> PackedMlp<T> {
             return;
         }
         if let Ok(mut p) = self.pool.lock() {
-            if p.len() < 4 {
+            if p.len() < 2 * rayon::current_num_threads().max(2) {
                 p.push(w);
             }
         }
@@ -750,7 +753,14 @@ impl<T: Real> PackedMlp<T> {
 
     /// Forward pass of `m` rows; leaves the output in `w.cur` and, when
     /// `keep_derivs`, the activation derivatives in `w.derivs`.
-    fn forward_work(&self, x: &[f64], m: usize, w: &mut Work<T>, keep_derivs: bool) {
+    fn forward_work(
+        &self,
+        x: &[f64],
+        m: usize,
+        w: &mut Work<T>,
+        keep_derivs: bool,
+        parallel: bool,
+    ) {
         w.cur.clear();
         w.cur.extend(x.iter().map(|&v| T::from_f64(v)));
         let mut width = self.input_dim;
@@ -762,7 +772,7 @@ impl<T: Real> PackedMlp<T> {
                     for _ in 0..m {
                         w.next.extend_from_slice(b);
                     }
-                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, true, &mut w.apack);
+                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, parallel, &mut w.apack);
                     std::mem::swap(&mut w.cur, &mut w.next);
                     width = out;
                 }
@@ -790,8 +800,24 @@ impl<T: Real> PackedMlp<T> {
     /// Decodes `m` rows `x` (`m × input_dim`) into `out` (`m × output_dim`).
     pub fn forward(&self, x: &[f64], m: usize, out: &mut [f64]) {
         debug_assert_eq!(x.len(), m * self.input_dim);
+        let threads = rayon::current_num_threads();
+        if threads > 1 && m >= ROW_SPLIT_MIN {
+            // a big batch: row blocks through the whole network on separate
+            // threads (narrow layers have too few panels to split)
+            let rows = m.div_ceil(2 * threads).max(ROW_SPLIT_MIN / 4);
+            let (k, d) = (self.input_dim, self.output_dim);
+            out.par_chunks_mut(rows * d)
+                .zip(x.par_chunks(rows * k))
+                .for_each(|(o, xb)| {
+                    let mut w = self.take_work();
+                    self.forward_work(xb, xb.len() / k, &mut w, false, false);
+                    o.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
+                    self.give_work(w);
+                });
+            return;
+        }
         let mut w = self.take_work();
-        in_pool(|| self.forward_work(x, m, &mut w, false));
+        in_pool(|| self.forward_work(x, m, &mut w, false, true));
         out.iter_mut()
             .zip(&w.cur)
             .for_each(|(o, &v)| *o = v.to_f64());
@@ -809,7 +835,7 @@ impl<T: Real> PackedMlp<T> {
         g: &mut [f64],
     ) {
         let mut w = self.take_work();
-        in_pool(|| self.forward_work(x, m, &mut w, true));
+        in_pool(|| self.forward_work(x, m, &mut w, true, true));
         y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
         let v = cotangent(y);
         assert_eq!(

@@ -451,7 +451,8 @@ fn marker_encoder_and_pointnet_encoder_values() {
 /// The packed fast path (`decode`, `pullback`, `decode_and_pullback` of an
 /// `MlpDecoder`) against the general path (`Mlp::forward_with_cache` + `Mlp::vjp`,
 /// itself checked against the naive evaluator and finite differences above), on
-/// seeded batches of 1, 10, 13 and 52 rows: `f64` within 1e-12 relative (only
+/// seeded batches of 1, 10, 13, 52 and 300 rows (≥ 256: decoded in parallel row
+/// blocks): `f64` within 1e-12 relative (only
 /// the summation order differs), `f32` within 2e-5 relative (values) and 1e-4
 /// (pullbacks), for the mixed network (every layer kind, BatchNorms folded,
 /// output affine map) and the anchors' PointNet and marker decoders.
@@ -471,7 +472,7 @@ fn packed_fast_path_matches_the_general_path() {
         let dec = MlpDecoder::new(mlp.clone(), aff.clone()).unwrap();
         let dec32 = dec.clone().with_precision(Precision::F32);
         assert_eq!(dec32.precision(), Precision::F32);
-        for n in [1usize, 10, 13, 52] {
+        for n in [1usize, 10, 13, 52, 300] {
             let z = rand_mat(&mut rng, n, k, 0.0, 1.0);
             let v = rand_mat(&mut rng, n, d, -1.0, 1.0);
             // general path, with the affine map applied by hand
