@@ -1,7 +1,9 @@
 //! Determinism: the same seed and inputs give byte-identical outputs across two
 //! runs of `lasesom-train` (PCA and marker AE: `pca.json` / `weights.safetensors`,
-//! codes, logs without the wall-clock column; the burnpack files hold burn's
-//! per-process random parameter ids and are not compared byte for byte) and of
+//! `weights.bpk` (parameter ids are drawn from the model seed, see
+//! `lasesom_models::nets`), codes, logs without the wall-clock column;
+//! `optimizer.bpk` is not compared byte for byte: burn writes the Adam moments in
+//! hash-map order, so the same tensors land at different offsets) and of
 //! `lasesom-plan plan` / `semantic` / `classify` / `trace` (every `.npy`, every
 //! JSON including `plan.json`, every figure; the optimiser's wall-clock times
 //! live in `timings.json`, the only file allowed to differ).
@@ -74,16 +76,12 @@ fn log_without_time(dir: &Path) -> Vec<String> {
         .collect()
 }
 
-/// `report.json` without the wall time and the checksum of `weights.bpk` (whose
-/// parameter ids differ, see above).
+/// `report.json` without the wall time.
 fn report_without_time(dir: &Path) -> serde_json::Value {
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     let o = v.as_object_mut().unwrap();
     o.remove("seconds");
-    if o["kind"] != "pca" {
-        o.remove("weights_checksum");
-    }
     v
 }
 
@@ -106,10 +104,8 @@ fn training_and_planning_are_byte_identical_across_runs() {
         train(&data, &a, args);
         train(&data, &b, args);
         // skipped: wall-clock fields (the per-epoch seconds in the log, state,
-        // resume record and report, and the loss figure drawn from them), and the
-        // burnpack files, which hold burn's parameter ids, drawn from OS entropy in
-        // every process (burn_std::id::IdGenerator); their tensors are compared
-        // through weights.safetensors, which has no ids
+        // resume record and report, and the loss figure drawn from them), and
+        // optimizer.bpk, whose tensors burn writes in hash-map order
         let compared = same_files(
             &a,
             &b,
@@ -119,14 +115,18 @@ fn training_and_planning_are_byte_identical_across_runs() {
                 "resume.bin",
                 "report.json",
                 "loss_curves.png",
-                "weights.bpk",
                 "optimizer.bpk",
             ],
         );
         assert!(compared.contains(&"latent.npy".to_string()), "{compared:?}");
         assert!(compared.contains(&"model.json".to_string()), "{compared:?}");
         if name == "mae" {
-            for f in ["weights.safetensors", "decoded.npy", "check_codes.npy"] {
+            for f in [
+                "weights.bpk",
+                "weights.safetensors",
+                "decoded.npy",
+                "check_codes.npy",
+            ] {
                 assert!(compared.contains(&f.to_string()), "{f}: {compared:?}");
             }
             assert_eq!(log_without_time(&a), log_without_time(&b));

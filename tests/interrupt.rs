@@ -17,12 +17,12 @@
 //!   `resume.bin` and the rewrite of `train_log.csv`).
 //!
 //! At the end: the log holds epochs `1..=E` once each with train/validation losses
-//! bit-identical to the reference run's, and `weights.safetensors` (every weight
-//! and batch-norm statistic), `latent.npy`, `check_codes.npy` and `decoded.npy`
-//! are byte-identical to the reference's. `weights.bpk`, `optimizer.bpk` and
-//! `resume.bin` are not compared byte for byte: besides the same tensors they
-//! store burn's parameter ids, which burn draws from OS entropy in every process
-//! (`burn_std::id::IdGenerator`), so even two uninterrupted runs differ there.
+//! bit-identical to the reference run's, and `weights.bpk`, `weights.safetensors`
+//! (every weight and batch-norm statistic), `latent.npy`, `check_codes.npy` and
+//! `decoded.npy` are byte-identical to the reference's (burn parameter ids are
+//! drawn from the model seed). `optimizer.bpk` and `resume.bin` are not compared
+//! byte for byte: burn writes the Adam moments in hash-map order, so even two
+//! uninterrupted runs place the same tensors at different offsets.
 //! This holds because a
 //! checkpoint is committed after each epoch as one atomic file (`resume.bin`:
 //! weights, Adam moments, epoch counter and loss history), the batch order is a
@@ -250,10 +250,11 @@ fn sigkill_and_resume_reproduce_an_uninterrupted_run() {
         log, ref_log,
         "loss history differs from the uninterrupted run"
     );
-    // weights.bpk / optimizer.bpk / resume.bin also hold burn's parameter ids,
-    // drawn from OS entropy in every process (burn_std::id::IdGenerator): their
-    // tensors are compared through weights.safetensors, which has no ids
+    // optimizer.bpk / resume.bin hold the Adam moments in burn's hash-map order
+    // (same tensors, other offsets): not compared byte for byte; weights.bpk is
+    // (parameter ids come from the model seed)
     for f in [
+        "weights.bpk",
         "latent.npy",
         "weights.safetensors",
         "decoded.npy",

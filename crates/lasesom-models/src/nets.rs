@@ -5,7 +5,7 @@
 //! the paper's 1×1 Conv1d, with a much cheaper backward pass on burn-ndarray) and
 //! max-pools over the points.
 
-use burn::module::Param;
+use burn::module::{Flag, ModuleMapper, Param, ParamId, RunningState};
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation;
@@ -13,6 +13,48 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{Activation, LayerSpec, MarkerAeConfig, PointNetAeConfig};
+
+/// Parameter ids drawn from the model seed instead of burn's process-random
+/// generator, so that two runs with the same seed write byte-identical burnpack
+/// files (the ids are stored in `weights.bpk` and key the Adam state in
+/// `optimizer.bpk`). Ids are `splitmix64(seed, n)` for the n-th parameter in
+/// module order; running statistics get theirs when they are built
+/// ([`RunningState::with_id`]: burn's mapper does not reassign those).
+struct SeededIds {
+    seed: u64,
+    n: u64,
+}
+
+impl SeededIds {
+    fn new(seed: u64) -> Self {
+        Self {
+            seed: seed ^ 0x1D5_0F_BA25,
+            n: 0,
+        }
+    }
+
+    fn next(&mut self) -> ParamId {
+        self.n += 1;
+        let mut z = self
+            .seed
+            .wrapping_add(self.n.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ParamId::from(z ^ (z >> 31))
+    }
+}
+
+impl ModuleMapper for SeededIds {
+    fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        param.id = self.next();
+        param
+    }
+
+    fn map_flag(&mut self, mut flag: Param<Flag>) -> Param<Flag> {
+        flag.id = self.next();
+        flag
+    }
+}
 
 /// One layer: `act(bn(W x + b))` on `[rows, in]` → `[rows, out]`.
 #[derive(Module, Debug)]
@@ -30,7 +72,13 @@ impl Dense {
     /// PyTorch's default initialisation, drawn from `rng` (so that it does not
     /// depend on burn's process-global generator): weights and bias
     /// `U(−1/√in, 1/√in)`; batch norm `γ = 1, β = 0`, running mean 0, variance 1.
-    fn new(input: usize, spec: &LayerSpec, device: &Device, rng: &mut ChaCha8Rng) -> Self {
+    fn new(
+        input: usize,
+        spec: &LayerSpec,
+        device: &Device,
+        rng: &mut ChaCha8Rng,
+        ids: &mut SeededIds,
+    ) -> Self {
         let bound = 1.0 / (input as f64).sqrt();
         let mut draw = |n: usize| -> Vec<f32> {
             (0..n)
@@ -48,11 +96,16 @@ impl Dense {
             TensorData::new(b, [spec.width]),
             device,
         )));
+        let norm = spec.batch_norm.then(|| {
+            let mut bn: BatchNorm = BatchNormConfig::new(spec.width).init(device);
+            bn.running_mean =
+                RunningState::with_id(ids.next(), Tensor::zeros([spec.width], device));
+            bn.running_var = RunningState::with_id(ids.next(), Tensor::ones([spec.width], device));
+            bn
+        });
         Self {
             linear,
-            norm: spec
-                .batch_norm
-                .then(|| BatchNormConfig::new(spec.width).init(device)),
+            norm,
             act: spec.activation,
         }
     }
@@ -81,12 +134,13 @@ fn stack(
     specs: &[LayerSpec],
     device: &Device,
     rng: &mut ChaCha8Rng,
+    ids: &mut SeededIds,
 ) -> (Vec<Dense>, usize) {
     let mut width = input;
     let layers = specs
         .iter()
         .map(|s| {
-            let l = Dense::new(width, s, device, rng);
+            let l = Dense::new(width, s, device, rng, ids);
             width = s.width;
             l
         })
@@ -115,15 +169,16 @@ impl MarkerAe {
     /// generator seeded with `seed`.
     pub fn new(cfg: &MarkerAeConfig, input: usize, device: &Device, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (encoder, k) = stack(input, &cfg.encoder, device, &mut rng);
+        let mut ids = SeededIds::new(seed);
+        let (encoder, k) = stack(input, &cfg.encoder, device, &mut rng, &mut ids);
         let mut specs = cfg.decoder_hidden.clone();
         specs.push(LayerSpec::new(
             input,
             cfg.output_batch_norm,
             cfg.output_activation,
         ));
-        let (decoder, _) = stack(k, &specs, device, &mut rng);
-        Self { encoder, decoder }
+        let (decoder, _) = stack(k, &specs, device, &mut rng, &mut ids);
+        Self { encoder, decoder }.map(&mut ids)
     }
 
     /// `[B, d]` → `[B, k]`.
@@ -157,19 +212,21 @@ impl PointNetAe {
     /// Builds the network with weights drawn from a generator seeded with `seed`.
     pub fn new(cfg: &PointNetAeConfig, device: &Device, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (point_layers, k) = stack(3, &cfg.point_layers, device, &mut rng);
+        let mut ids = SeededIds::new(seed);
+        let (point_layers, k) = stack(3, &cfg.point_layers, device, &mut rng, &mut ids);
         let mut specs = cfg.decoder_hidden.clone();
         specs.push(LayerSpec::new(
             3 * cfg.n_points,
             cfg.output_batch_norm,
             cfg.output_activation,
         ));
-        let (decoder, _) = stack(k, &specs, device, &mut rng);
+        let (decoder, _) = stack(k, &specs, device, &mut rng, &mut ids);
         Self {
             point_layers,
             decoder,
             n_points: cfg.n_points,
         }
+        .map(&mut ids)
     }
 
     /// `[B, N, 3]` → `[B, k]`: per-point layers on `[B·N, C]`, then max over points.
