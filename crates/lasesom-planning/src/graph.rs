@@ -614,26 +614,24 @@ impl KnnGraph {
         let n = self.num_nodes();
         let mut dist = vec![f64::INFINITY; n];
         let mut pred = vec![u32::MAX; n];
-        let mut done = vec![false; n];
-        let mut heap = BinaryHeap::with_capacity(1024);
+        // keys are non-negative finite f64, which order like their bit patterns: one
+        // integer comparison per heap step; an entry is stale when its key exceeds
+        // the node's distance (a node is pushed again only with a strictly smaller one)
+        let mut heap: BinaryHeap<std::cmp::Reverse<(u64, u32)>> = BinaryHeap::with_capacity(1024);
         dist[source] = 0.0;
-        heap.push(HeapItem {
-            key: 0.0,
-            node: source as u32,
-        });
-        while let Some(HeapItem { key, node }) = heap.pop() {
-            let u = node as usize;
-            if done[u] {
+        heap.push(std::cmp::Reverse((0.0f64.to_bits(), source as u32)));
+        while let Some(std::cmp::Reverse((kb, node))) = heap.pop() {
+            let (u, key) = (node as usize, f64::from_bits(kb));
+            if key > dist[u] {
                 continue;
             }
-            done[u] = true;
             let (ts, ws) = self.neighbors(u);
             for (&v, &w) in ts.iter().zip(ws) {
                 let nd = key + w;
                 if nd < dist[v as usize] {
                     dist[v as usize] = nd;
                     pred[v as usize] = node;
-                    heap.push(HeapItem { key: nd, node: v });
+                    heap.push(std::cmp::Reverse((nd.to_bits(), v)));
                 }
             }
         }

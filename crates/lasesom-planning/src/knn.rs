@@ -1,14 +1,20 @@
 //! Exact k-nearest-neighbour search in latent (or feature) space.
 //!
 //! [`KnnIndex`] picks a backend from the data's size and dimension:
-//! * a `kiddo` immutable KD-tree for `d ≤ 16` (codes are zero-padded to the next
-//!   supported tree width 2, 3, 4, 6, 8, 12 or 16, which leaves distances unchanged);
-//! * brute force otherwise: a direct scan for small problems, and for large ones a
-//!   blocked single-precision matrix product (`gemm`, AVX-512 where the CPU has it)
-//!   that proposes `k + 8` candidates per query, which are then re-ranked with exact
-//!   `f64` distances. A certificate (the `(k+8)`-th proposal's lower bound exceeds the
-//!   exact k-th distance) proves the result exact; rows that fail it are rescanned
-//!   exactly, so every backend returns the same neighbours.
+//! * for `d ≤ 16` the crate's own balanced KD-tree (`kdtree.rs`: points stored in
+//!   leaf order, coordinate-major leaves, exact monotone pruning; codes are
+//!   zero-padded to the next width 1, 2, 3, 4, 6, 8, 12 or 16, which leaves distances
+//!   unchanged). Self-queries run in leaf order, so consecutive queries share the
+//!   tree's cache lines. The `kiddo` immutable KD-tree stays available as
+//!   [`KnnBackend::Kiddo`] (an independent implementation with the same results);
+//! * brute force otherwise: a direct scan for small problems, and for large ones
+//!   single-precision candidate proposals — for self-queries on CPUs with AVX-512 a
+//!   hand-written kernel over the symmetric half of the distance matrix (each pair
+//!   computed once and offered to both rows, `sym512.rs`), otherwise blocked `gemm`
+//!   products — of `k + 8` candidates per query, re-ranked with exact `f64`
+//!   distances. A certificate (the `(k+8)`-th proposal minus a rigorous bound of the
+//!   `f32` error exceeds the exact k-th distance) proves the result exact; rows that
+//!   fail it are rescanned exactly, so every backend returns the same neighbours.
 //!
 //! Neighbours come nearest first; points at equal distance are ordered by index
 //! (scikit-learn's convention for brute force).

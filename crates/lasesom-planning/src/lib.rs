@@ -5,8 +5,9 @@
 //! [`lasesom_core::Encoder`]), so everything here is tested with the analytic
 //! decoders of [`lasesom_geometry::analytic`].
 //!
-//! * [`knn`]: exact k-nearest neighbours ([`KnnIndex`]: kiddo KD-tree for `d ≤ 16`,
-//!   brute force with an `f32` matrix-product pre-selection and exact `f64`
+//! * [`knn`]: exact k-nearest neighbours ([`KnnIndex`]: a balanced KD-tree for
+//!   `d ≤ 16` (kiddo as an alternative backend), brute force with an `f32`
+//!   pre-selection — an AVX-512 symmetric-half kernel or `gemm` — and exact `f64`
 //!   re-ranking above).
 //! * [`classify`]: [`KnnClassifier`] (uniform votes, scikit-learn tie rules),
 //!   [`stratified_folds`] (= scikit-learn's `StratifiedKFold`), [`cross_validate`]
