@@ -38,12 +38,17 @@ pub enum ModelError {
         msg: String,
     },
     /// The training loss became NaN or infinite.
-    #[error("training diverged: the loss is {value} at epoch {epoch}, batch {batch}; lower the learning rate (--lr) or check the data for extreme values")]
+    #[error("training diverged: the {} is {value} at epoch {epoch}, {}; lower the learning rate (--lr) or check the data for extreme values",
+        if batch.is_some() { "loss" } else { "validation loss" },
+        match batch { Some(b) => format!("batch {b} of {batches}"), None => format!("after its {batches} batches") })]
     Diverged {
         /// 1-based epoch.
         epoch: usize,
-        /// 0-based batch within the epoch.
-        batch: usize,
+        /// 1-based batch within the epoch; `None` for the validation loss at the
+        /// end of the epoch.
+        batch: Option<usize>,
+        /// Batches per epoch.
+        batches: usize,
         /// The non-finite loss value.
         value: f64,
     },

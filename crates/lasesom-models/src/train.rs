@@ -234,7 +234,8 @@ pub fn fit<M: AeNet>(
             if !value.is_finite() {
                 return Err(ModelError::Diverged {
                     epoch,
-                    batch: bi,
+                    batch: Some(bi + 1),
+                    batches: batches.len(),
                     value,
                 });
             }
@@ -256,7 +257,8 @@ pub fn fit<M: AeNet>(
             if !v.is_finite() {
                 return Err(ModelError::Diverged {
                     epoch,
-                    batch: batches.len(),
+                    batch: None,
+                    batches: batches.len(),
                     value: v,
                 });
             }
