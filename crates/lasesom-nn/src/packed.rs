@@ -661,19 +661,6 @@ pub(crate) fn gemm_packed<T: Real>(
     }
 }
 
-/// Runs `f` on a rayon worker: called from outside the pool, the sweep then
-/// enters the pool once and its parallel products run with the worker taking part
-/// (instead of the caller blocking and waking workers for every product).
-/// Entering costs a thread hand-off (µs), so `worth` says whether any product
-/// of the sweep is big enough to be split at all.
-fn in_pool<R: Send>(worth: bool, f: impl FnOnce() -> R + Send) -> R {
-    if !worth || rayon::current_thread_index().is_some() || rayon::current_num_threads() < 2 {
-        f()
-    } else {
-        rayon::scope(|_| f())
-    }
-}
-
 /// Batches of at least this many rows are decoded in parallel row blocks.
 const ROW_SPLIT_MIN: usize = 256;
 
@@ -726,16 +713,6 @@ impl<T: Real> PackedMlp<T> {
             slots,
             pool: Mutex::new(Vec::new()),
         }
-    }
-
-    /// Whether some product of a sweep over `m` rows is split across threads.
-    fn splits(&self, m: usize) -> bool {
-        self.ops.iter().any(|op| match op {
-            POp::Dense { fwd, .. } => {
-                fwd.panels() > 1 && m.saturating_mul(fwd.p).saturating_mul(fwd.n) >= PAR_MIN_FMA
-            }
-            _ => false,
-        })
     }
 
     fn take_work(&self) -> Work<T> {
@@ -829,9 +806,7 @@ impl<T: Real> PackedMlp<T> {
             return;
         }
         let mut w = self.take_work();
-        in_pool(self.splits(m), || {
-            self.forward_work(x, m, &mut w, false, true)
-        });
+        self.forward_work(x, m, &mut w, false, true);
         out.iter_mut()
             .zip(&w.cur)
             .for_each(|(o, &v)| *o = v.to_f64());
@@ -849,9 +824,7 @@ impl<T: Real> PackedMlp<T> {
         g: &mut [f64],
     ) {
         let mut w = self.take_work();
-        in_pool(self.splits(m), || {
-            self.forward_work(x, m, &mut w, true, true)
-        });
+        self.forward_work(x, m, &mut w, true, true);
         y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
         let v = cotangent(y);
         assert_eq!(
@@ -861,7 +834,7 @@ impl<T: Real> PackedMlp<T> {
         );
         w.cur.clear();
         w.cur.extend(v.iter().map(|&x| T::from_f64(x)));
-        in_pool(self.splits(m), || self.backward_work(m, &mut w));
+        self.backward_work(m, &mut w);
         g.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
         self.give_work(w);
     }
