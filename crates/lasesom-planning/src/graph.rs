@@ -614,13 +614,14 @@ impl KnnGraph {
         let n = self.num_nodes();
         let mut dist = vec![f64::INFINITY; n];
         let mut pred = vec![u32::MAX; n];
-        // keys are non-negative finite f64, which order like their bit patterns: one
-        // integer comparison per heap step; an entry is stale when its key exceeds
-        // the node's distance (a node is pushed again only with a strictly smaller one)
-        let mut heap: BinaryHeap<std::cmp::Reverse<(u64, u32)>> = BinaryHeap::with_capacity(1024);
+        // keys are non-negative finite f64, which order like their bit patterns, and
+        // Dijkstra pops them in non-decreasing order: a radix heap applies. An entry
+        // is stale when its key exceeds the node's distance (a node is pushed again
+        // only with a strictly smaller one).
+        let mut heap = RadixHeap::new();
         dist[source] = 0.0;
-        heap.push(std::cmp::Reverse((0.0f64.to_bits(), source as u32)));
-        while let Some(std::cmp::Reverse((kb, node))) = heap.pop() {
+        heap.push(0.0f64.to_bits(), source as u32);
+        while let Some((kb, node)) = heap.pop() {
             let (u, key) = (node as usize, f64::from_bits(kb));
             if key > dist[u] {
                 continue;
@@ -631,11 +632,59 @@ impl KnnGraph {
                 if nd < dist[v as usize] {
                     dist[v as usize] = nd;
                     pred[v as usize] = node;
-                    heap.push(std::cmp::Reverse((nd.to_bits(), v)));
+                    heap.push(nd.to_bits(), v);
                 }
             }
         }
         Ok(ShortestPathTree { dist, pred })
+    }
+}
+
+/// A monotone priority queue on `u64` keys (Ahuja et al.'s radix heap): bucket `b`
+/// holds keys whose highest bit differing from the last popped key is bit `b − 1`
+/// (bucket 0: equal to it). Pushed keys must be ≥ the last popped key.
+struct RadixHeap {
+    last: u64,
+    buckets: Vec<Vec<(u64, u32)>>,
+}
+
+impl RadixHeap {
+    fn new() -> Self {
+        Self {
+            last: 0,
+            buckets: (0..65).map(|_| Vec::new()).collect(),
+        }
+    }
+
+    #[inline]
+    fn slot(&self, x: u64) -> usize {
+        (64 - (x ^ self.last).leading_zeros()) as usize
+    }
+
+    #[inline]
+    fn push(&mut self, x: u64, v: u32) {
+        debug_assert!(x >= self.last, "radix heap keys must not decrease");
+        let b = self.slot(x);
+        self.buckets[b].push((x, v));
+    }
+
+    fn pop(&mut self) -> Option<(u64, u32)> {
+        if self.buckets[0].is_empty() {
+            let i = (1..65).find(|&i| !self.buckets[i].is_empty())?;
+            let items = std::mem::take(&mut self.buckets[i]);
+            self.last = items.iter().map(|e| e.0).min().expect("non-empty");
+            for &(x, v) in &items {
+                let b = self.slot(x);
+                self.buckets[b].push((x, v));
+            }
+            // keep the allocation for later refills
+            let mut items = items;
+            items.clear();
+            if self.buckets[i].is_empty() {
+                self.buckets[i] = items;
+            }
+        }
+        self.buckets[0].pop()
     }
 }
 
@@ -874,6 +923,15 @@ mod tests {
             for s in 0..n {
                 let tree = g.shortest_path_tree(s).unwrap();
                 for t in 0..n {
+                    // the predecessor edge realises the distance exactly
+                    let p = tree.pred[t];
+                    if t == s || tree.dist[t].is_infinite() {
+                        assert_eq!(p, u32::MAX);
+                    } else {
+                        let (ts, ws) = g.neighbors(p as usize);
+                        let w = ws[ts.binary_search(&(t as u32)).unwrap()];
+                        assert_eq!(tree.dist[p as usize] + w, tree.dist[t]);
+                    }
                     assert!((tree.dist[t] - fw[s][t]).abs() < 1e-12 || tree.dist[t] == fw[s][t]);
                     match g.shortest_path(s, t) {
                         Ok(p) => {
