@@ -1,13 +1,15 @@
 //! Self-kNN candidate search with an AVX-512 distance kernel over the symmetric half
 //! of the distance matrix (x86-64 only, chosen at run time).
 //!
-//! Every pair `i < j` is computed once, in `f32`, as `‖x_i‖² + ‖x_j‖² − 2 x_i·x_j`,
-//! and offered to both rows' candidate lists; the kernel keeps a `12 × 32` tile of
-//! dot products in registers and compares the tile's distances against each row's and
-//! each column's current worst kept candidate, so almost every pair is rejected by
-//! two vector compares. Each thread keeps its own lists for all rows (no locking);
-//! they are merged at the end. The caller re-ranks the candidates with exact `f64`
-//! distances and certifies the result (see `knn::rerank`).
+//! Every pair `i < j` from two different 384-point blocks is computed once, in `f32`,
+//! as `‖x_i‖² + ‖x_j‖² − 2 x_i·x_j`, and offered to both rows' candidate lists (pairs
+//! inside one block, under 1 % of the work at 100k points, are computed both ways).
+//! The kernel keeps a `12 × 32` tile of dot products in registers and compares the
+//! tile's distances against each row's and each column's current worst kept
+//! candidate, so almost every pair is rejected by two vector compares. Each thread
+//! keeps its own lists for all rows (no locking); they are merged at the end. The
+//! caller re-ranks the candidates with exact `f64` distances and certifies the
+//! result (see `knn::brute_with`).
 
 #![allow(unsafe_code)]
 
