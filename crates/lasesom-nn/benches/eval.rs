@@ -1,9 +1,9 @@
 //! One geodesic-solver evaluation on the anchors' PointNet decoder (64 → 1536) and
 //! marker decoder (4 → 24): decode `n` codes and pull a cotangent back
-//! (`Decoder::decode_and_pullback`), `n = 10, 12, 50, 52`, for
+//! (`Decoder::decode_and_pullback`), `n = 10, 12, 50, 52` (and 128, 256), for
 //! * `general f64`: the general path (`Mlp::forward_with_cache` + `Mlp::vjp`,
 //!   `gemm` crate, which packs the weights on every product);
-//! * `packed f64` / `packed f32`: `MlpDecoder` with [`Precision::F64`] / `F32`
+//! * `MlpDecoder f64` / `MlpDecoder f32`: `MlpDecoder` with [`Precision::F64`] / `F32`
 //!   (weights packed once, AVX-512 tiles, buffers reused).
 //!
 //! One JSON line per row: median / min wall seconds per evaluation, CPU seconds
@@ -89,7 +89,7 @@ fn main() {
     };
     let only = std::env::var("EVAL_ONLY").unwrap_or_default();
     for (name, dec) in [("pointnet", &pointnet), ("marker", &marker)] {
-        for n in [10usize, 12, 50, 52] {
+        for n in [10usize, 12, 50, 52, 128, 256] {
             if !only.is_empty() && !format!("{name}:{n}").starts_with(&only) {
                 continue;
             }
@@ -116,10 +116,11 @@ fn main() {
             };
             let rows: [(&str, &dyn Fn() -> Mat); 3] = [
                 ("general f64 (forward_with_cache + vjp)", &general),
-                ("packed f64 (MlpDecoder::decode_and_pullback)", &|| {
-                    packed(&f64d)
-                }),
-                ("packed f32 (Precision::F32)", &|| packed(&f32d)),
+                (
+                    "MlpDecoder f64 (packed; general path from 96 rows on wide nets)",
+                    &|| packed(&f64d),
+                ),
+                ("MlpDecoder f32 (Precision::F32, packed)", &|| packed(&f32d)),
             ];
             for (label, f) in rows {
                 black_box(f());

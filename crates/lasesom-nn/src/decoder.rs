@@ -31,6 +31,11 @@ pub enum Precision {
     F32,
 }
 
+/// Rows from which an `f64` evaluation of a wide network uses the general path.
+const GENERAL_MIN_ROWS: usize = 96;
+/// A network is wide when one `Linear` layer has at least this many weights.
+const GENERAL_MIN_WEIGHTS: usize = 1 << 16;
+
 /// Lazily packed weights, shared by clones of a decoder.
 #[derive(Default)]
 struct Packs {
@@ -63,7 +68,9 @@ impl std::fmt::Debug for Packs {
 /// run on a copy of the weights packed once (on first use, shared by clones) for
 /// register-tiled AVX-512 kernels that suit small batches (10–50 codes: a
 /// geodesic), in the decoder's [`Precision`] (`f64` by default; see
-/// [`MlpDecoder::with_precision`]). Buffers are reused between calls.
+/// [`MlpDecoder::with_precision`]). Buffers are reused between calls. In `f64`,
+/// batches of ≥ 96 rows through a network with a big layer (≥ 65,536 weights) take
+/// the general path instead (faster there).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(try_from = "DecoderSpec", into = "DecoderSpec")]
 pub struct MlpDecoder {
@@ -149,6 +156,19 @@ impl MlpDecoder {
     /// The precision of value and pullback evaluations.
     pub fn precision(&self) -> Precision {
         self.precision
+    }
+
+    /// `f64` batches of many rows through a wide network go through the general
+    /// path ([`Mlp::forward`], [`Mlp::vjp`]: the `gemm` crate, faster once a
+    /// product has ≳ 100 rows; measured crossover on the PointNet decoder
+    /// 50 < n < 128); small batches and `f32` use the packed kernels.
+    fn general_path(&self, rows: usize) -> bool {
+        self.precision == Precision::F64
+            && rows >= GENERAL_MIN_ROWS
+            && self.mlp.layers().iter().any(|l| match l {
+                crate::Layer::Linear { w, .. } => w.rows * w.cols >= GENERAL_MIN_WEIGHTS,
+                _ => false,
+            })
     }
 
     fn packed_f64(&self) -> &PackedMlp<f64> {
@@ -329,13 +349,21 @@ impl Decoder for MlpDecoder {
 
     fn decode(&self, z: &Mat) -> Mat {
         self.check_batch(z);
-        let mut y = self.forward_fast(z);
+        let mut y = if self.general_path(z.rows) {
+            self.mlp.forward(z)
+        } else {
+            self.forward_fast(z)
+        };
         self.apply_affine(&mut y);
         y
     }
 
     fn pullback(&self, z: &Mat, v: &Mat) -> Mat {
         self.check_batch(z);
+        if self.general_path(z.rows) {
+            let cache = self.mlp.forward_with_cache(z);
+            return self.pullback_cached(&cache, v);
+        }
         self.decode_and_pullback_fast(z, &mut |_| v.clone()).1
     }
 
@@ -348,6 +376,12 @@ impl Decoder for MlpDecoder {
 
     fn decode_and_pullback(&self, z: &Mat, cotangent: &mut dyn FnMut(&Mat) -> Mat) -> (Mat, Mat) {
         self.check_batch(z);
+        if self.general_path(z.rows) {
+            let (x, cache) = self.decode_with_cache(z);
+            let v = cotangent(&x);
+            let g = self.pullback_cached(&cache, &v);
+            return (x, g);
+        }
         self.decode_and_pullback_fast(z, cotangent)
     }
 }
