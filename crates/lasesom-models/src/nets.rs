@@ -28,7 +28,7 @@ struct SeededIds {
 impl SeededIds {
     fn new(seed: u64) -> Self {
         Self {
-            seed: seed ^ 0x1D5_0F_BA25,
+            seed: seed ^ 0x0001_D50F_BA25,
             n: 0,
         }
     }
