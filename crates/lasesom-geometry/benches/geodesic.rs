@@ -44,8 +44,10 @@
 //! Env: `GEO_REPEATS` (timed runs per row, default 5), `GEO_GD_REPEATS` (timed
 //! runs of the 2,000-iteration gradient-descent rows, default 3), `GEO_GD_ITERS` (default
 //! 2000), `GEO_ONLY` (`marker` or `pointnet`), `RAYON_NUM_THREADS` (the anchors use 2
-//! threads). Each row has `cpu_s_per_run` (process CPU time, all threads): on a
-//! shared box compare it with the anchors' single-thread rows.
+//! threads), `GEO_OUTSIDE_POOL=1` (main thread outside the rayon pool; by default
+//! it joins the pool as the binaries do). Each row has `cpu_s_per_run` (process
+//! CPU time, all threads): on a shared box compare it with the anchors'
+//! single-thread rows.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -212,6 +214,16 @@ fn emit(v: serde_json::Value) {
 }
 
 fn main() {
+    // As in the lasesom binaries (`lasesom_cli::init_thread_pool`): the main
+    // thread joins the global pool as worker 0, so a product that is split hands
+    // work to the other worker without waking the caller's own thread through
+    // an injection queue. `GEO_OUTSIDE_POOL=1` measures the main thread outside the pool.
+    if std::env::var_os("GEO_OUTSIDE_POOL").is_none() {
+        rayon::ThreadPoolBuilder::new()
+            .use_current_thread()
+            .build_global()
+            .expect("global pool");
+    }
     let repeats: usize = std::env::var("GEO_REPEATS")
         .ok()
         .and_then(|s| s.parse().ok())

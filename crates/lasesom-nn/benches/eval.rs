@@ -14,6 +14,9 @@
 //! Env: `EVAL_REPS` (evaluations per timed run, default 200), `EVAL_RUNS` (default 7),
 //! `EVAL_ONLY` (`pointnet`, `pointnet:50`, …: rows whose `decoder:n` starts with it).
 //!
+//! `EVAL_OUTSIDE_POOL=1` keeps the main thread outside the rayon pool (the
+//! arrangement before the binaries joined it).
+//!
 //! Run: `cargo bench -p lasesom-nn --bench eval`.
 
 use std::hint::black_box;
@@ -67,6 +70,16 @@ fn codes(n: usize, k: usize) -> Mat {
 }
 
 fn main() {
+    // As in the lasesom binaries (`lasesom_cli::init_thread_pool`): the main
+    // thread joins the global pool as worker 0, so a product that is split hands
+    // work to the other worker without waking the caller's own thread through
+    // an injection queue. `EVAL_OUTSIDE_POOL=1` measures the main thread outside the pool.
+    if std::env::var_os("EVAL_OUTSIDE_POOL").is_none() {
+        rayon::ThreadPoolBuilder::new()
+            .use_current_thread()
+            .build_global()
+            .expect("global pool");
+    }
     let reps = env("EVAL_REPS", 200);
     let runs = env("EVAL_RUNS", 7);
     let pointnet = MlpDecoder::new(
