@@ -274,10 +274,9 @@ fn flat_sheet_bending_energy_vanishes_and_cylinder_matches_plate_theory() {
     );
 }
 
-#[test]
-fn depth_camera_sees_a_flat_sheet_as_expected() {
-    let cfg = SheetConfig::default();
-    let mut sheet = Sheet::new(&cfg);
+/// The default sheet held flat by its short edges.
+fn flat_sheet(cfg: &SheetConfig) -> Sheet {
+    let mut sheet = Sheet::new(cfg);
     sheet.set_grip(&SheetGrip {
         kind: GripKind::ShortEdges,
         compression: 0.0,
@@ -285,17 +284,29 @@ fn depth_camera_sees_a_flat_sheet_as_expected() {
         fold: 0.0,
         pull: 0.0,
     });
+    sheet
+}
+
+/// A camera `h` above the origin looking straight down.
+fn camera_above(h: f64) -> CameraPose {
+    CameraPose {
+        center: [0.0, 0.0, h],
+        x_axis: [1.0, 0.0, 0.0],
+        y_axis: [0.0, -1.0, 0.0],
+        z_axis: [0.0, 0.0, -1.0],
+    }
+}
+
+#[test]
+fn depth_camera_sees_a_flat_sheet_as_expected() {
+    let cfg = SheetConfig::default();
+    let sheet = flat_sheet(&cfg);
     let cam_cfg = CameraConfig {
         noise_std: 0.0,
         ..CameraConfig::default()
     };
     let h = 0.6;
-    let cam = CameraPose {
-        center: [0.0, 0.0, h],
-        x_axis: [1.0, 0.0, 0.0],
-        y_axis: [0.0, -1.0, 0.0],
-        z_axis: [0.0, 0.0, -1.0],
-    };
+    let cam = camera_above(h);
     let jaws = sheet.jaws(&sheet.grip);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let pts = render_depth(
@@ -349,21 +360,9 @@ fn depth_camera_sees_a_flat_sheet_as_expected() {
 #[test]
 fn capture_reframes_along_the_viewing_axis_into_the_point_range() {
     let cfg = SheetConfig::default();
-    let mut sheet = Sheet::new(&cfg);
-    sheet.set_grip(&SheetGrip {
-        kind: GripKind::ShortEdges,
-        compression: 0.0,
-        tilt: 0.0,
-        fold: 0.0,
-        pull: 0.0,
-    });
+    let sheet = flat_sheet(&cfg);
     let jaws = sheet.jaws(&sheet.grip);
-    let cam = CameraPose {
-        center: [0.0, 0.0, 0.6],
-        x_axis: [1.0, 0.0, 0.0],
-        y_axis: [0.0, -1.0, 0.0],
-        z_axis: [0.0, 0.0, -1.0],
-    };
+    let cam = camera_above(0.6);
     let base = CameraConfig {
         noise_std: 0.0,
         point_range: None,
