@@ -330,29 +330,19 @@ pub fn capture(
     rng: &mut ChaCha8Rng,
 ) -> Capture {
     let mut pose = pose;
-    let mut best: Option<(usize, Capture)> = None;
-    let mut taken = 1;
-    for shot in 1..=MAX_SHOTS {
-        taken = shot;
+    let mut shots = 0;
+    // the shot closest to the range so far: (points missing or in excess, cloud, pose)
+    let mut best: Option<(usize, Vec<[f64; 3]>, CameraPose)> = None;
+    while shots < MAX_SHOTS {
+        shots += 1;
         let cloud = render_depth(x, faces, jaws, &pose, cfg, thickness, rng);
         let n = cloud.len();
         let Some([lo, hi]) = cfg.point_range else {
-            return Capture {
-                cloud,
-                pose,
-                shots: shot,
-            };
+            return Capture { cloud, pose, shots };
         };
         let miss = if n < lo { lo - n } else { n.saturating_sub(hi) };
-        if best.as_ref().is_none_or(|(m, _)| miss < *m) {
-            best = Some((
-                miss,
-                Capture {
-                    cloud,
-                    pose,
-                    shots: shot,
-                },
-            ));
+        if best.as_ref().is_none_or(|(m, ..)| miss < *m) {
+            best = Some((miss, cloud, pose));
         }
         if miss == 0 || n == 0 {
             break;
@@ -372,7 +362,6 @@ pub fn capture(
         // new distance d·scale: move forward (along the viewing axis) by d·(1 − scale)
         pose.center = geom::add(pose.center, geom::scale(pose.z_axis, d * (1.0 - scale)));
     }
-    let (_, mut c) = best.expect("at least one shot");
-    c.shots = taken;
-    c
+    let (_, cloud, pose) = best.expect("at least one shot");
+    Capture { cloud, pose, shots }
 }
