@@ -103,6 +103,17 @@ fn assert_endpoints(rep: &PlanReport) {
     }
 }
 
+/// `plan` without labels, for marker shapes.
+fn plan_unlabelled<D: Decoder>(
+    dec: &D,
+    codes: &Mat,
+    start: &Endpoint,
+    target: &Endpoint,
+    cfg: &PlanConfig,
+) -> Result<PlanReport> {
+    plan(dec, codes, None, ShapeKind::Markers, start, target, cfg)
+}
+
 #[test]
 fn flat_decoder_geodesic_is_the_straight_line_and_beats_the_graph() {
     let (codes, labels) = grid(15, 0.0, 1.0);
@@ -263,11 +274,9 @@ fn riemannian_edges_equal_segment_lengths() {
         edge: EdgeKind::Riemannian,
         ..PlanConfig::default()
     };
-    let rep = plan(
+    let rep = plan_unlabelled(
         &dec,
         &codes,
-        None,
-        ShapeKind::Markers,
         &Endpoint::Index(0),
         &Endpoint::Index(63),
         &cfg,
@@ -295,11 +304,9 @@ fn disconnected_endpoints_name_the_connecting_k() {
         k: 3,
         ..PlanConfig::default()
     };
-    let err = plan(
+    let err = plan_unlabelled(
         &dec,
         &codes,
-        None,
-        ShapeKind::Markers,
         &Endpoint::Index(0),
         &Endpoint::Index(11),
         &cfg,
@@ -324,11 +331,9 @@ fn disconnected_endpoints_name_the_connecting_k() {
         max_connect_k: 4,
         ..PlanConfig::default()
     };
-    let msg = plan(
+    let msg = plan_unlabelled(
         &dec,
         &codes,
-        None,
-        ShapeKind::Markers,
         &Endpoint::Index(0),
         &Endpoint::Index(11),
         &cfg,
@@ -338,11 +343,9 @@ fn disconnected_endpoints_name_the_connecting_k() {
     assert!(msg.contains("no k <= 4 connects them"), "{msg}");
     // bad endpoints are errors, not panics
     assert!(matches!(
-        plan(
+        plan_unlabelled(
             &dec,
             &codes,
-            None,
-            ShapeKind::Markers,
             &Endpoint::Index(12),
             &Endpoint::Index(0),
             &cfg
@@ -350,11 +353,9 @@ fn disconnected_endpoints_name_the_connecting_k() {
         Err(PlanningError::Index { .. })
     ));
     assert!(matches!(
-        plan(
+        plan_unlabelled(
             &dec,
             &codes,
-            None,
-            ShapeKind::Markers,
             &Endpoint::Code(vec![0.0; 3]),
             &Endpoint::Index(0),
             &cfg
