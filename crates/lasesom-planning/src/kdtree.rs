@@ -237,26 +237,7 @@ impl<const D: usize> KdTree<D> {
                 }
             });
         // back from leaf order to input order
-        let mut idx = vec![0u32; n * k];
-        let mut d2 = vec![0.0f64; n * k];
-        idx.par_chunks_mut(k)
-            .zip(d2.par_chunks_mut(k))
-            .zip(self.inverse().par_iter())
-            .for_each(|((ir, dr), &t)| {
-                let t = t as usize;
-                ir.copy_from_slice(&io[t * k..(t + 1) * k]);
-                dr.copy_from_slice(&d2o[t * k..(t + 1) * k]);
-            });
-        (idx, d2)
-    }
-
-    /// Stored position of each input index.
-    fn inverse(&self) -> Vec<u32> {
-        let mut inv = vec![0u32; self.n];
-        for (t, &i) in self.ids.iter().enumerate() {
-            inv[i as usize] = t as u32;
-        }
-        inv
+        to_input_order(&self.ids, k, &io, &d2o)
     }
 
     /// The `k` nearest points of each query row (`m × d` with `d ≤ D`), visited in
@@ -286,15 +267,34 @@ impl<const D: usize> KdTree<D> {
                     top.write(&mut ib[r * k..(r + 1) * k], &mut db[r * k..(r + 1) * k]);
                 }
             });
-        let mut idx = vec![0u32; m * k];
-        let mut d2 = vec![0.0f64; m * k];
-        for (r, &qi) in order.iter().enumerate() {
-            let (src, dst) = (r * k..(r + 1) * k, qi as usize * k..(qi as usize + 1) * k);
-            idx[dst.clone()].copy_from_slice(&io[src.clone()]);
-            d2[dst].copy_from_slice(&d2o[src]);
-        }
-        (idx, d2)
+        to_input_order(order, k, &io, &d2o)
     }
+}
+
+/// Rows of `k` results computed in a visit order (row `r` belongs to input row
+/// `order[r]`, `order` a permutation) put back in input order.
+pub(crate) fn to_input_order(
+    order: &[u32],
+    k: usize,
+    idx: &[u32],
+    d2: &[f64],
+) -> (Vec<u32>, Vec<f64>) {
+    let m = order.len();
+    let mut inv = vec![0u32; m];
+    for (r, &i) in order.iter().enumerate() {
+        inv[i as usize] = r as u32;
+    }
+    let mut io = vec![0u32; m * k];
+    let mut d2o = vec![0.0f64; m * k];
+    io.par_chunks_mut(k)
+        .zip(d2o.par_chunks_mut(k))
+        .zip(inv.par_iter())
+        .for_each(|((ir, dr), &r)| {
+            let r = r as usize;
+            ir.copy_from_slice(&idx[r * k..(r + 1) * k]);
+            dr.copy_from_slice(&d2[r * k..(r + 1) * k]);
+        });
+    (io, d2o)
 }
 
 /// Calls `f(leaf, lo, hi)` for every leaf run of a complete tree of `levels` over

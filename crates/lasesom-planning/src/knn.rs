@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use std::num::NonZero;
 
 use crate::error::{check_finite, param, PlanningError, Result};
-use crate::kdtree::KdTree;
+use crate::kdtree::{to_input_order, KdTree};
 #[cfg(target_arch = "x86_64")]
 use crate::sym512;
 
@@ -410,14 +410,7 @@ impl KnnIndex {
                     dr[j] = dd;
                 }
             });
-        let mut idx = vec![0u32; m * k];
-        let mut dist = vec![0.0f64; m * k];
-        for (r, &qi) in order.iter().enumerate() {
-            let (src, dst) = (r * k..(r + 1) * k, qi as usize * k..(qi as usize + 1) * k);
-            idx[dst.clone()].copy_from_slice(&idx_o[src.clone()]);
-            dist[dst].copy_from_slice(&dist_o[src]);
-        }
-        (idx, dist)
+        to_input_order(&order, k, &idx_o, &dist_o)
     }
 }
 
