@@ -93,7 +93,7 @@ enum Op {
 
 impl ActFn {
     /// `v ← f(v)`.
-    fn apply(self, v: &mut [f64]) {
+    pub(crate) fn apply(self, v: &mut [f64]) {
         match self {
             ActFn::Relu => v
                 .iter_mut()
@@ -107,7 +107,7 @@ impl ActFn {
     }
 
     /// `d ← f'(v)`, then `v ← f(v)`.
-    fn apply_with_deriv(self, v: &mut [f64], d: &mut [f64]) {
+    pub(crate) fn apply_with_deriv(self, v: &mut [f64], d: &mut [f64]) {
         debug_assert_eq!(v.len(), d.len());
         match self {
             ActFn::Relu => v.iter_mut().zip(d).for_each(|(x, d)| {

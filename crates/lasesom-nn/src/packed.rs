@@ -124,11 +124,6 @@ fn has_avx512() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
 }
 
-#[cfg(not(target_arch = "x86_64"))]
-fn has_avx512() -> bool {
-    false
-}
-
 /// Generates the AVX-512 tile for one scalar type: `MR` rows × 2 vectors.
 macro_rules! avx512_tile {
     ($name:ident, $t:ty, $lanes:expr, $vec:ty, $mask:ty, $zero:ident, $set1:ident, $load:ident,
@@ -240,6 +235,33 @@ macro_rules! dispatch_rows {
     };
 }
 
+/// [`Real::tile`] for `$t`: the AVX-512 tile `$avx` where the CPU has AVX-512F,
+/// else [`tile_portable`].
+macro_rules! real_tile {
+    ($t:ty, $avx:ident) => {
+        unsafe fn tile(
+            mr: usize,
+            a: *const $t,
+            lda: usize,
+            panel: *const $t,
+            p: usize,
+            c: *mut $t,
+            ldc: usize,
+            nc: usize,
+            accumulate: bool,
+        ) {
+            #[cfg(target_arch = "x86_64")]
+            if has_avx512() {
+                // SAFETY: AVX-512F is available; pointer contract forwarded.
+                unsafe { dispatch_rows!($avx, mr, a, lda, panel, p, c, ldc, nc, accumulate) };
+                return;
+            }
+            // SAFETY: pointer contract forwarded.
+            unsafe { tile_portable(mr, a, lda, panel, p, c, ldc, nc, accumulate) }
+        }
+    };
+}
+
 impl Real for f64 {
     const NR: usize = 16;
     fn from_f64(x: f64) -> Self {
@@ -251,39 +273,7 @@ impl Real for f64 {
     fn activate(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
         activate_f64(f, v, d)
     }
-    unsafe fn tile(
-        mr: usize,
-        a: *const f64,
-        lda: usize,
-        panel: *const f64,
-        p: usize,
-        c: *mut f64,
-        ldc: usize,
-        nc: usize,
-        accumulate: bool,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx512() {
-            // SAFETY: AVX-512F is available; pointer contract forwarded.
-            unsafe {
-                dispatch_rows!(
-                    tile_avx512_f64,
-                    mr,
-                    a,
-                    lda,
-                    panel,
-                    p,
-                    c,
-                    ldc,
-                    nc,
-                    accumulate
-                )
-            };
-            return;
-        }
-        // SAFETY: pointer contract forwarded.
-        unsafe { tile_portable(mr, a, lda, panel, p, c, ldc, nc, accumulate) }
-    }
+    real_tile!(f64, tile_avx512_f64);
 }
 
 impl Real for f32 {
@@ -297,39 +287,7 @@ impl Real for f32 {
     fn activate(f: ActFn, v: &mut [f32], d: Option<&mut [f32]>) {
         activate_f32(f, v, d)
     }
-    unsafe fn tile(
-        mr: usize,
-        a: *const f32,
-        lda: usize,
-        panel: *const f32,
-        p: usize,
-        c: *mut f32,
-        ldc: usize,
-        nc: usize,
-        accumulate: bool,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx512() {
-            // SAFETY: AVX-512F is available; pointer contract forwarded.
-            unsafe {
-                dispatch_rows!(
-                    tile_avx512_f32,
-                    mr,
-                    a,
-                    lda,
-                    panel,
-                    p,
-                    c,
-                    ldc,
-                    nc,
-                    accumulate
-                )
-            };
-            return;
-        }
-        // SAFETY: pointer contract forwarded.
-        unsafe { tile_portable(mr, a, lda, panel, p, c, ldc, nc, accumulate) }
-    }
+    real_tile!(f32, tile_avx512_f32);
 }
 
 /// σ(x) and σ'(x) in `f64`, accurate for large |x| (no `1 − σ` cancellation).
@@ -341,26 +299,13 @@ pub(crate) fn sigmoid_and_deriv(x: f64) -> (f64, f64) {
     (y, e * r * r)
 }
 
+/// `f64` activations: the vectorised sigmoid, the others as [`crate::Mlp`]
+/// evaluates them.
 fn activate_f64(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
     match (f, d) {
-        (ActFn::Relu, None) => v
-            .iter_mut()
-            .for_each(|x| *x = if *x > 0.0 { *x } else { 0.0 }),
-        (ActFn::Leaky(s), None) => v
-            .iter_mut()
-            .for_each(|x| *x = if *x > 0.0 { *x } else { s * *x }),
-        (ActFn::Tanh, None) => v.iter_mut().for_each(|x| *x = x.tanh()),
         (ActFn::Sigmoid, d) => sigmoid_slice_f64(v, d),
-        (ActFn::Relu, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
-            (*x, *d) = if *x > 0.0 { (*x, 1.0) } else { (0.0, 0.0) };
-        }),
-        (ActFn::Leaky(s), Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
-            (*x, *d) = if *x > 0.0 { (*x, 1.0) } else { (s * *x, s) };
-        }),
-        (ActFn::Tanh, Some(d)) => v.iter_mut().zip(d).for_each(|(x, d)| {
-            let y = x.tanh();
-            (*x, *d) = (y, 1.0 - y * y);
-        }),
+        (f, None) => f.apply(v),
+        (f, Some(d)) => f.apply_with_deriv(v, d),
     }
 }
 
@@ -600,7 +545,6 @@ pub(crate) fn gemm_packed<T: Real>(
     // walk one stream with constant offsets
     let mr_even = m.div_ceil(m.div_ceil(MR));
     scratch.resize(m * p, T::default());
-    scratch.truncate(m * p);
     let ap = scratch;
     let mut r0 = 0;
     while r0 < m {
@@ -847,7 +791,6 @@ impl<T: Real> PackedMlp<T> {
                 POp::Dense { bwd, .. } => {
                     // overwritten (accumulate = false): no need to zero it
                     w.next.resize(m * bwd.n, T::default());
-                    w.next.truncate(m * bwd.n);
                     gemm_packed(&w.cur, m, bwd, &mut w.next, false, true, &mut w.apack);
                     std::mem::swap(&mut w.cur, &mut w.next);
                 }
