@@ -582,8 +582,7 @@ enum Proposer {
 fn proposer(n: usize, cap: usize, excl: bool) -> Proposer {
     #[cfg(target_arch = "x86_64")]
     {
-        let lists_bytes = n * 4 * cap * 8 * rayon::current_num_threads();
-        if excl && sym512::available() && lists_bytes <= 1 << 30 {
+        if excl && sym512::available() && sym512::lists_bytes(n, cap) <= 1 << 30 {
             return Proposer::Sym512;
         }
     }
@@ -655,7 +654,7 @@ fn brute_with(
         Proposer::Sym512 => {
             debug_assert!(excl && m == n);
             let (v, i) = sym512::self_candidates(&p32, &pn, n, d, cap);
-            (v, i, pn.clone())
+            (v, i, None)
         }
         Proposer::Gemm => {
             let (q32, qn) = to32(queries);
@@ -663,9 +662,11 @@ fn brute_with(
                 return brute_direct(points, n, d, queries, m, k, excl);
             }
             let (v, i) = gemm_candidates(&p32, &pn, n, d, &q32, &qn, m, cap, excl);
-            (v, i, qn)
+            (v, i, Some(qn))
         }
     };
+    // query norms: the points' own for self queries
+    let qn: &[f32] = qn.as_deref().unwrap_or(&pn);
     let unit = (d as f64 + 8.0) * f64::from(f32::EPSILON) * 2.0;
     let mut idx = vec![0u32; m * k];
     let mut dist = vec![0.0f64; m * k];

@@ -30,6 +30,12 @@ pub(crate) fn available() -> bool {
     is_x86_feature_detected!("avx512f")
 }
 
+/// Approximate bytes of the candidate buffers [`self_candidates`] allocates for `n`
+/// points and `cap` candidates (one set per thread).
+pub(crate) fn lists_bytes(n: usize, cap: usize) -> usize {
+    n * BUF * cap * std::mem::size_of::<(f32, u32)>() * rayon::current_num_threads()
+}
+
 /// Candidate buffers of one thread: per (padded) row up to `BUF · cap` unsorted
 /// `(value, index)` pairs, all below `bound`. A full buffer is cut back to its `cap`
 /// smallest, whose largest becomes the new bound (amortised O(1) per insertion).
@@ -137,16 +143,14 @@ pub(crate) fn self_candidates(
             return None;
         }
         let mut l = Lists::new(np, cap);
-        {
-            loop {
-                let t = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&(bi, bj)) = tiles.get(t) else {
-                    break;
-                };
-                // SAFETY: `available()` was checked above; all offsets stay inside the
-                // padded arrays (blocks are multiples of MR and NR).
-                unsafe { block_pair(&p, &mut l, bi * BLOCK, bj * BLOCK) };
-            }
+        loop {
+            let t = next.fetch_add(1, Ordering::Relaxed);
+            let Some(&(bi, bj)) = tiles.get(t) else {
+                break;
+            };
+            // SAFETY: `available()` was checked above; all offsets stay inside the
+            // padded arrays (blocks are multiples of MR and NR).
+            unsafe { block_pair(&p, &mut l, bi * BLOCK, bj * BLOCK) };
         }
         Some(l)
     })
@@ -165,23 +169,26 @@ fn merge(lists: &[Lists], n: usize, cap: usize) -> (Vec<f32>, Vec<u32>) {
         .zip(idx.par_chunks_mut(cap))
         .enumerate()
         .with_min_len(1024)
-        .for_each(|(i, (vr, ir))| {
-            let mut all: Vec<(f32, u32)> = Vec::with_capacity(BUF * cap * lists.len());
-            for l in lists {
-                all.extend_from_slice(l.row(i));
-            }
-            assert!(all.len() >= cap, "every row sees n - 1 >= cap candidates");
-            let cmp = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-            if all.len() > cap {
-                all.select_nth_unstable_by(cap - 1, cmp);
-                all.truncate(cap);
-            }
-            all.sort_unstable_by(cmp);
-            for (t, &(v, j)) in all.iter().take(cap).enumerate() {
-                vr[t] = v;
-                ir[t] = j;
-            }
-        });
+        .for_each_init(
+            || Vec::with_capacity(BUF * cap * lists.len()),
+            |all: &mut Vec<(f32, u32)>, (i, (vr, ir))| {
+                all.clear();
+                for l in lists {
+                    all.extend_from_slice(l.row(i));
+                }
+                assert!(all.len() >= cap, "every row sees n - 1 >= cap candidates");
+                let cmp = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+                if all.len() > cap {
+                    all.select_nth_unstable_by(cap - 1, cmp);
+                    all.truncate(cap);
+                }
+                all.sort_unstable_by(cmp);
+                for (t, &(v, j)) in all.iter().take(cap).enumerate() {
+                    vr[t] = v;
+                    ir[t] = j;
+                }
+            },
+        );
     (vals, idx)
 }
 
