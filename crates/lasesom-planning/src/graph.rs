@@ -671,18 +671,17 @@ impl RadixHeap {
     fn pop(&mut self) -> Option<(u64, u32)> {
         if self.buckets[0].is_empty() {
             let i = (1..65).find(|&i| !self.buckets[i].is_empty())?;
-            let items = std::mem::take(&mut self.buckets[i]);
+            let mut items = std::mem::take(&mut self.buckets[i]);
             self.last = items.iter().map(|e| e.0).min().expect("non-empty");
             for &(x, v) in &items {
                 let b = self.slot(x);
                 self.buckets[b].push((x, v));
             }
-            // keep the allocation for later refills
-            let mut items = items;
+            // every item agrees with the new `last` above bit i − 1, so all went to
+            // lower buckets: give bucket i its allocation back for later refills
+            debug_assert!(self.buckets[i].is_empty());
             items.clear();
-            if self.buckets[i].is_empty() {
-                self.buckets[i] = items;
-            }
+            self.buckets[i] = items;
         }
         self.buckets[0].pop()
     }
