@@ -6,7 +6,7 @@ use std::sync::{Arc, OnceLock};
 use lasesom_core::{Decoder, Mat};
 use serde::{Deserialize, Serialize};
 
-use crate::packed::PackedMlp;
+use crate::packed::{PackedMlp, Real};
 use crate::{ForwardCache, Mlp, NnError};
 
 /// The arithmetic of an [`MlpDecoder`]'s value and pullback evaluations
@@ -195,34 +195,33 @@ impl MlpDecoder {
         z: &Mat,
         cotangent: &mut dyn FnMut(&Mat) -> Mat,
     ) -> (Mat, Mat) {
+        match self.precision {
+            Precision::F64 => self.decode_and_pullback_packed(self.packed_f64(), z, cotangent),
+            Precision::F32 => self.decode_and_pullback_packed(self.packed_f32(), z, cotangent),
+        }
+    }
+
+    fn decode_and_pullback_packed<T: Real>(
+        &self,
+        packed: &PackedMlp<T>,
+        z: &Mat,
+        cotangent: &mut dyn FnMut(&Mat) -> Mat,
+    ) -> (Mat, Mat) {
         let (n, d) = (z.rows, self.mlp.output_dim());
         let mut y = Mat::zeros(n, d);
+        let work = packed.forward_for_pullback(&z.data, n, &mut y.data);
+        self.apply_affine(&mut y);
+        let v = cotangent(&y);
+        assert!(
+            v.rows == n && v.cols == d && v.data.len() == n * d,
+            "lasesom-nn: cotangent must be {n} × {d}, got {} × {}",
+            v.rows,
+            v.cols
+        );
         let mut g = Mat::zeros(n, self.mlp.input_dim());
-        let mut cot = |yraw: &[f64]| -> Vec<f64> {
-            y.data.copy_from_slice(yraw);
-            self.apply_affine(&mut y);
-            let v = cotangent(&y);
-            assert!(
-                v.rows == n && v.cols == d && v.data.len() == n * d,
-                "lasesom-nn: cotangent must be {n} × {d}, got {} × {}",
-                v.rows,
-                v.cols
-            );
-            match self.scale_cotangent(&v) {
-                Some(w) => w.data,
-                None => v.data,
-            }
-        };
-        let mut yraw = vec![0.0; n * d];
-        match self.precision {
-            Precision::F64 => {
-                self.packed_f64()
-                    .forward_and_pullback(&z.data, n, &mut yraw, &mut cot, &mut g.data)
-            }
-            Precision::F32 => {
-                self.packed_f32()
-                    .forward_and_pullback(&z.data, n, &mut yraw, &mut cot, &mut g.data)
-            }
+        match self.scale_cotangent(&v) {
+            Some(w) => packed.pullback(work, n, &w.data, &mut g.data),
+            None => packed.pullback(work, n, &v.data, &mut g.data),
         }
         (y, g)
     }

@@ -628,7 +628,7 @@ pub(crate) enum POp<T> {
 
 /// Reusable buffers of one evaluation.
 #[derive(Debug, Default)]
-struct Work<T> {
+pub(crate) struct Work<T> {
     cur: Vec<T>,
     next: Vec<T>,
     /// k-major copy of the left-hand side of the current product.
@@ -757,20 +757,19 @@ impl<T: Real> PackedMlp<T> {
         self.give_work(w);
     }
 
-    /// Decodes `x` into `y`, asks `cotangent` for `v` (`m × output_dim`, given
-    /// `y`), and returns the pullback `Jᵀ v` (`m × input_dim`) in `g`.
-    pub fn forward_and_pullback(
-        &self,
-        x: &[f64],
-        m: usize,
-        y: &mut [f64],
-        cotangent: &mut dyn FnMut(&[f64]) -> Vec<f64>,
-        g: &mut [f64],
-    ) {
+    /// Forward sweep of `m` rows `x` (`m × input_dim`) that keeps the activation
+    /// derivatives: the decoded rows go to `y` (`m × output_dim`); the returned
+    /// workspace goes to [`PackedMlp::pullback`].
+    pub fn forward_for_pullback(&self, x: &[f64], m: usize, y: &mut [f64]) -> Work<T> {
         let mut w = self.take_work();
         self.forward_work(x, m, &mut w, true, true);
         y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
-        let v = cotangent(y);
+        w
+    }
+
+    /// The pullback `Jᵀ v` (`m × input_dim`, into `g`) of `v` (`m × output_dim`)
+    /// at the rows of the [`PackedMlp::forward_for_pullback`] that returned `w`.
+    pub fn pullback(&self, mut w: Work<T>, m: usize, v: &[f64], g: &mut [f64]) {
         assert_eq!(
             v.len(),
             m * self.output_dim,
