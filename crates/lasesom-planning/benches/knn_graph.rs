@@ -311,27 +311,30 @@ fn probe_gemm() {
     );
 }
 
+/// A `usize` from the environment variable `name`, or `default`.
+fn env_usize(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
 fn probe() {
-    if std::env::args().any(|a| a == "probe64") {
+    let probe64 = std::env::args().any(|a| a == "probe64");
+    if probe64 {
         probe_gemm();
     }
-    let (x, _) = if std::env::args().any(|a| a == "probe64") {
+    let (x, _) = if probe64 {
         // PROBE_N rows of the 100k × 64 workload (default 20,000)
-        let m: usize = std::env::var("PROBE_N")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(20_000);
+        let m = env_usize("PROBE_N", 20_000);
         let (x, s) = load_uniform(100_000, 64);
         (Mat::new(m, 64, x.data[..m * 64].to_vec()).unwrap(), s)
-    } else if std::env::var("PROBE_N").is_ok_and(|v| v == "1000000") {
+    } else if env_usize("PROBE_N", 100_000) == 1_000_000 {
         load_uniform(1_000_000, 4)
     } else {
         load_uniform(100_000, 4)
     };
-    let reps: usize = std::env::var("PROBE_REPS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(2);
+    let reps = env_usize("PROBE_REPS", 2);
     for _ in 0..reps {
         let (c0, t0) = (cpu_s(), Instant::now());
         let idx = KnnIndex::new(&x).unwrap();
