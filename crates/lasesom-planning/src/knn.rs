@@ -674,37 +674,42 @@ fn brute_with(
         .zip(dist.par_chunks_mut(k))
         .enumerate()
         .with_min_len(256)
-        .for_each(|(qi, (ir, dr))| {
-            let q = &queries[qi * d..(qi + 1) * d];
-            let (cv, ci) = (
-                &cand_v[qi * cap..(qi + 1) * cap],
-                &cand_i[qi * cap..(qi + 1) * cap],
-            );
-            let mut exact: Vec<(f64, u32)> = ci
-                .iter()
-                .map(|&j| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j))
-                .collect();
-            exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            // every point outside the candidates has an approximate distance >= the
-            // worst candidate's; it is provably farther than the exact k-th when that
-            // bound minus the f32 error bound still exceeds it
-            let certified = cap >= avail || {
-                let worst_approx = f64::from(cv[cap - 1]);
-                let qnorm = f64::from(qn[qi]).sqrt();
-                let eps = unit * (qnorm + pmax) * (qnorm + pmax) + 1e-300;
-                worst_approx - eps > exact[k - 1].0
-            };
-            let chosen: Vec<(f64, u32)> = if certified {
-                exact.truncate(k);
-                exact
-            } else {
-                exact_scan(points, n, d, q, k, if excl { Some(qi) } else { None }).items
-            };
-            for (j, &(dd, ii)) in chosen.iter().enumerate() {
-                ir[j] = ii;
-                dr[j] = dd;
-            }
-        });
+        .for_each_init(
+            || Vec::with_capacity(cap),
+            |exact: &mut Vec<(f64, u32)>, (qi, (ir, dr))| {
+                let q = &queries[qi * d..(qi + 1) * d];
+                let (cv, ci) = (
+                    &cand_v[qi * cap..(qi + 1) * cap],
+                    &cand_i[qi * cap..(qi + 1) * cap],
+                );
+                exact.clear();
+                exact.extend(
+                    ci.iter()
+                        .map(|&j| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j)),
+                );
+                exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                // every point outside the candidates has an approximate distance >= the
+                // worst candidate's; it is provably farther than the exact k-th when that
+                // bound minus the f32 error bound still exceeds it
+                let certified = cap >= avail || {
+                    let worst_approx = f64::from(cv[cap - 1]);
+                    let qnorm = f64::from(qn[qi]).sqrt();
+                    let eps = unit * (qnorm + pmax) * (qnorm + pmax) + 1e-300;
+                    worst_approx - eps > exact[k - 1].0
+                };
+                let rescanned;
+                let chosen: &[(f64, u32)] = if certified {
+                    &exact[..k]
+                } else {
+                    rescanned = exact_scan(points, n, d, q, k, if excl { Some(qi) } else { None });
+                    &rescanned.items
+                };
+                for (j, &(dd, ii)) in chosen.iter().enumerate() {
+                    ir[j] = ii;
+                    dr[j] = dd;
+                }
+            },
+        );
     (idx, dist)
 }
 
