@@ -707,6 +707,25 @@ fn bad_input_gives_errors() {
     assert!(matches!(r, Err(GeometryError::Dim { .. })), "{r:?}");
     let r = solve_geodesic(&dec, &[1.0, f64::NAN], &[1.0, 1.0], &Init::Linear, &cfg);
     assert!(matches!(r, Err(GeometryError::NonFinite { .. })), "{r:?}");
+    // the two-stage solve: decoders of different latent widths, a bad coarse tolerance
+    let wide = LinearDecoder::new(random_mat(4, 3, 9));
+    let (a, b) = ([1.0, 0.0], [1.0, 1.0]);
+    let r = solve_geodesic_refined(&wide, &dec, &a, &b, &Init::Linear, &cfg, 1e-4);
+    assert!(
+        matches!(
+            r,
+            Err(GeometryError::Dim {
+                expected: 2,
+                got: 3,
+                ..
+            })
+        ),
+        "{r:?}"
+    );
+    for tol in [-1e-4, f64::NAN, f64::INFINITY] {
+        let r = solve_geodesic_refined(&dec, &dec, &a, &b, &Init::Linear, &cfg, tol);
+        assert!(matches!(r, Err(GeometryError::Config(_))), "{tol}: {r:?}");
+    }
     let wrong = Mat::from_rows(&[vec![1.0, 0.1], vec![1.0, 1.0]]);
     let r = solve_geodesic(&dec, &[1.0, 0.0], &[1.0, 1.0], &Init::Path(wrong), &cfg);
     assert!(

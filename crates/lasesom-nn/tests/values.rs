@@ -386,6 +386,16 @@ fn serde_round_trip_keeps_the_function() {
     let z = Mat::from_rows(&[vec![0.1, 0.2, -0.3, 0.4, 0.5]]);
     assert_eq!(back.decode(&z), dec.decode(&z));
     assert_eq!(back.jacobian(&z), dec.jacobian(&z));
+    // the precision travels with the decoder; files without it read as f64
+    let dec32 = dec.clone().with_precision(Precision::F32);
+    let json32 = serde_json::to_string(&dec32).unwrap();
+    let back32: MlpDecoder = serde_json::from_str(&json32).unwrap();
+    assert_eq!(back32.precision(), Precision::F32);
+    assert_eq!(back32.decode(&z), dec32.decode(&z));
+    let old = json.replacen(",\"precision\":\"F64\"", "", 1);
+    assert_ne!(old, json);
+    let back_old: MlpDecoder = serde_json::from_str(&old).unwrap();
+    assert_eq!(back_old, dec);
     // a tampered file is rejected with a clear error, not accepted or a panic
     let bad = json.replacen("\"output_dim\":4", "\"output_dim\":5", 1);
     let err = serde_json::from_str::<MlpDecoder>(&bad)
@@ -452,7 +462,8 @@ fn marker_encoder_and_pointnet_encoder_values() {
 /// `MlpDecoder`) against the general path (`Mlp::forward_with_cache` + `Mlp::vjp`,
 /// itself checked against the naive evaluator and finite differences above), on
 /// seeded batches of 1, 10, 13, 52 and 300 rows (≥ 256: decoded in parallel row
-/// blocks): `f64` within 1e-12 relative (only
+/// blocks; the PointNet decoder's `f64` rows from 96 on take the general path
+/// itself, so there only `f32` covers the row blocks): `f64` within 1e-12 relative (only
 /// the summation order differs), `f32` within 2e-5 relative (values) and 1e-4
 /// (pullbacks), for the mixed network (every layer kind, BatchNorms folded,
 /// output affine map) and the anchors' PointNet and marker decoders.
