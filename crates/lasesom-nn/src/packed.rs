@@ -813,14 +813,10 @@ impl<T: Real> PackedMlp<T> {
 mod tests {
     use super::*;
 
-    fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        move || rng.random_range(-1.0..1.0)
     }
 
     fn naive(a: &[f64], m: usize, p: usize, b: &[f64], n: usize) -> Vec<f64> {
@@ -839,7 +835,7 @@ mod tests {
     /// (entries O(1), p ≤ 300), f32 within 1e-4.
     #[test]
     fn packed_gemm_matches_naive() {
-        let mut r = lcg(7);
+        let mut r = uniform(7);
         for &(m, p, n) in &[(1, 5, 3), (12, 64, 256), (15, 300, 70), (52, 130, 1536 / 8)] {
             let a: Vec<f64> = (0..m * p).map(|_| r()).collect();
             let b: Vec<f64> = (0..p * n).map(|_| r()).collect();
@@ -875,17 +871,18 @@ mod tests {
                         akm[k * mr + r] = a[r * p + k];
                     }
                 }
+                let nr = <f64 as Real>::NR;
                 for j in 0..pk.panels() {
-                    let nc = (n - j * 16).min(16);
+                    let nc = (n - j * nr).min(nr);
                     // SAFETY: mr ≤ m rows of a, panel j, mr rows × nc columns of c1.
                     unsafe {
                         tile_portable(
                             mr,
                             akm.as_ptr(),
                             mr,
-                            pk.data[j * p * 16..].as_ptr(),
+                            pk.data[j * p * nr..].as_ptr(),
                             p,
-                            c1.as_mut_ptr().add(j * 16),
+                            c1.as_mut_ptr().add(j * nr),
                             n,
                             nc,
                             false,
