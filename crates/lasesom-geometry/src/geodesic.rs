@@ -846,8 +846,9 @@ impl RefinedGeodesic {
 /// Stage 1 runs `cfg` on `coarse` from `init`, with `grad_tol_rel` replaced by
 /// `coarse_grad_tol_rel` (a coarse decoder's rounding limits how far its own
 /// gradient test can go: with `f32` rounding, `1e-5` on the anchors' PointNet
-/// decoder). Stage 2 runs `cfg` unchanged on `fine` from the stage-1 path (a fresh
-/// L-BFGS memory). The fine stage's energies are monotone; the coarse stage's
+/// decoder) and reparametrisation off. Stage 2 runs `cfg` on `fine` from the
+/// stage-1 path (a fresh L-BFGS memory; a `time_limit_s` covers both stages, so
+/// stage 2 gets what stage 1 left). The fine stage's energies are monotone; the coarse stage's
 /// are monotone as the coarse decoder sees them.
 ///
 /// # Errors
