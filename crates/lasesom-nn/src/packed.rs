@@ -43,7 +43,6 @@ pub(crate) trait Real:
     + Default
     + Send
     + Sync
-    + PartialOrd
     + Add<Output = Self>
     + Mul<Output = Self>
     + AddAssign
