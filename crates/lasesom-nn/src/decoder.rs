@@ -59,9 +59,10 @@ impl std::fmt::Debug for Packs {
 /// in metres; a fixed *linear* post-map (a PCA basis, say) is appended to the
 /// [`Mlp`] as one more [`Layer::Linear`](crate::Layer::Linear) instead.
 ///
-/// All derivatives are exact (closed form, `f64`): the Jacobian by forward-mode
-/// propagation ([`Mlp::jacobian`]), the pullback by one backward sweep
-/// ([`Mlp::vjp`]); [`Decoder::decode_and_pullback`] reuses the forward cache.
+/// All derivatives are exact (closed form, in the decoder's [`Precision`]; the
+/// Jacobian always `f64`): the Jacobian by forward-mode propagation
+/// ([`Mlp::jacobian`]), the pullback by one backward sweep (as [`Mlp::vjp`]);
+/// [`Decoder::decode_and_pullback`] reuses the forward sweep.
 ///
 /// # Fast path
 /// [`Decoder::decode`], [`Decoder::pullback`] and [`Decoder::decode_and_pullback`]
