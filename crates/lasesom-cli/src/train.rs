@@ -4,6 +4,7 @@
 use crate::progress;
 use anyhow::{bail, Context, Result};
 use lasesom_data::Dataset;
+use lasesom_models::checkpoint as ckpt;
 use lasesom_models::{
     train, EpochLog, FeatureKind, LatentSize, ModelKind, Progress, TrainConfig, TrainReport,
 };
@@ -94,17 +95,12 @@ pub fn load_dataset(dir: &Path) -> Result<Dataset> {
 /// # Errors
 /// Data, configuration, training or output errors, with context.
 pub fn run(job: &TrainJob, stop: Arc<AtomicBool>) -> Result<TrainReport> {
-    if job.out.exists() && !job.out.is_dir() {
-        bail!(
-            "output path {} exists and is not a folder",
-            job.out.display()
-        );
-    }
-    let data = load_dataset(&job.data)?;
-    remove_stale_temporaries(&job.out);
-    // a failed run (bad settings, divergence) removes what it wrote: no checkpoint
-    // folder is left that looks like a finished or resumable run of these settings
+    // a failed run (bad data or settings, divergence) removes what it wrote: no
+    // checkpoint folder is left that looks like a finished or resumable run of
+    // these settings
     crate::output::with_out_dir(&job.out, |out| {
+        let data = load_dataset(&job.data)?;
+        remove_stale_temporaries(out);
         train_with_progress(&job.config, &data, out, &stop)
     })
 }
@@ -112,20 +108,23 @@ pub fn run(job: &TrainJob, stop: Arc<AtomicBool>) -> Result<TrainReport> {
 /// Checkpoint files, whose temporary siblings (`.NAME.XXXXXX.tmp`, see
 /// [`lasesom_data::write_atomic`]) a killed run may have left behind.
 const CHECKPOINT_FILES: &[&str] = &[
-    "model.json",
-    "pca.json",
-    "weights.bpk",
-    "optimizer.bpk",
-    "resume.bin",
-    "train_state.json",
-    "train_log.csv",
-    "weights.safetensors",
-    "latent.npy",
-    "check_codes.npy",
-    "decoded.npy",
-    "report.json",
-    "loss_curves.png",
+    ckpt::MODEL_JSON,
+    ckpt::PCA_JSON,
+    ckpt::WEIGHTS,
+    ckpt::OPTIMIZER,
+    ckpt::RESUME,
+    ckpt::TRAIN_STATE,
+    ckpt::TRAIN_LOG,
+    ckpt::SAFETENSORS,
+    ckpt::LATENT,
+    ckpt::CHECK_CODES,
+    ckpt::DECODED,
+    ckpt::REPORT,
+    LOSS_CURVES,
 ];
+
+/// The loss-curve figure [`train_with_progress`] draws into the checkpoint folder.
+const LOSS_CURVES: &str = "loss_curves.png";
 
 /// Removes temporary files of an earlier run of this folder that was killed in
 /// the middle of an atomic write (the finished files never are half-written; the
@@ -187,11 +186,11 @@ pub fn train_with_progress(
         b.finish();
     }
     // The full curve lives in train_log.csv (it also covers epochs done before a resume).
-    let history = read_train_log(&out.join("train_log.csv")).unwrap_or(history);
+    let history = read_train_log(&out.join(ckpt::TRAIN_LOG)).unwrap_or(history);
     if !history.is_empty() {
         draw_loss_curves(
             &history,
-            &out.join("loss_curves.png"),
+            &out.join(LOSS_CURVES),
             &format!("{} training loss ({})", cfg.model, loss_name(cfg.model)),
         )?;
     }
