@@ -89,10 +89,12 @@ fn withdraw_report(out: &Path) -> Result<(), ModelError> {
 
 /// The checksum recorded in `report.json` for the file `dir/name`.
 pub(crate) fn file_checksum(dir: &Path, name: &str) -> Result<String, ModelError> {
-    let path = dir.join(name);
-    let b =
-        std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
-    Ok(format!("{:016x}", checkpoint::fnv1a64(&b)))
+    Ok(checksum_hex(&checkpoint::read_bytes(dir, name)?))
+}
+
+/// The checksum of `bytes` as `report.json` records it (16 hex digits).
+pub(crate) fn checksum_hex(bytes: &[u8]) -> String {
+    format!("{:016x}", checkpoint::fnv1a64(bytes))
 }
 
 /// Fits or trains the model `cfg` describes on `data` and writes the checkpoint
@@ -459,8 +461,13 @@ fn run_ae<M: AeNet + Clone>(
             checkpoint::write_bytes(out, TRAIN_STATE, &rec.state)?;
             checkpoint::write_bytes(out, TRAIN_LOG, train::log_csv(&s.history).as_bytes())
         };
+    let start_epochs = state.epochs_done;
     let fit = train::fit(net, optim, state, ae, &cfg.optim, progress, stop, &mut save)?;
-    save(&fit.model, &fit.optim, &fit.state)?;
+    // fit saved after each epoch it completed; what remains to save is a stopped
+    // partial epoch, or (no epoch run) the resumed state into this folder
+    if fit.interrupted || fit.state.epochs_done == start_epochs {
+        save(&fit.model, &fit.optim, &fit.state)?;
+    }
     checkpoint::save_safetensors(&fit.model.valid(), out)?;
     drop(meta);
     // rebuild from the files just written, so that the folder reproduces latent.npy exactly

@@ -74,7 +74,18 @@ pub(crate) fn read_json<T: DeserializeOwned>(dir: &Path, name: &str) -> Result<T
     let path = dir.join(name);
     let s = std::fs::read_to_string(&path)
         .map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
-    serde_json::from_str(&s).map_err(|e| ModelError::ckpt(&path, format!("malformed: {e}")))
+    parse_json(s.as_bytes(), &path)
+}
+
+/// Parses JSON read from `path` (named in the error).
+pub(crate) fn parse_json<T: DeserializeOwned>(bytes: &[u8], path: &Path) -> Result<T, ModelError> {
+    serde_json::from_slice(bytes).map_err(|e| ModelError::ckpt(path, format!("malformed: {e}")))
+}
+
+/// Reads `dir/name`, naming the file in the error.
+pub(crate) fn read_bytes(dir: &Path, name: &str) -> Result<Vec<u8>, ModelError> {
+    let path = dir.join(name);
+    std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))
 }
 
 /// Writes an `f64` `.npy` atomically.
@@ -155,10 +166,7 @@ fn canonical_safetensors(b: &[u8]) -> Option<Vec<u8>> {
 /// # Errors
 /// [`ModelError::Checkpoint`] naming `weights.bpk` and the first mismatching tensor.
 pub(crate) fn load_weights<M: Module>(m: M, dir: &Path) -> Result<M, ModelError> {
-    let path = dir.join(WEIGHTS);
-    let bytes =
-        std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
-    load_weights_bytes(m, bytes, &path)
+    load_weights_bytes(m, read_bytes(dir, WEIGHTS)?, &dir.join(WEIGHTS))
 }
 
 /// As [`load_weights`], from burnpack bytes; `path` names the source in errors.
@@ -199,10 +207,7 @@ pub(crate) fn load_weights_bytes<M: Module>(
 
 /// Loads the Adam state saved next to the weights.
 pub(crate) fn load_optimizer(dir: &Path) -> Result<burn::optim::ModuleOptimizer, ModelError> {
-    let path = dir.join(OPTIMIZER);
-    let bytes =
-        std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
-    load_optimizer_bytes(bytes, &path)
+    load_optimizer_bytes(read_bytes(dir, OPTIMIZER)?, &dir.join(OPTIMIZER))
 }
 
 /// As [`load_optimizer`], from bytes; `path` names the source in errors.

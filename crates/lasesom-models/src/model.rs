@@ -137,33 +137,31 @@ fn output_layers(
     Ok(layers)
 }
 
-/// Compares `dir/name` with the checksum `report.json` recorded when training
-/// finished. A folder without `report.json` (training in progress or killed, or
-/// written by an older version) or without a recorded checksum is not checked.
-fn verify_checksum(dir: &Path, name: &str) -> Result<(), ModelError> {
+/// Reads the parameter file `dir/name` and compares its bytes with the checksum
+/// `report.json` recorded when training finished. A folder without
+/// `report.json` (training in progress or killed, or written by an older
+/// version) or without a recorded checksum is not checked.
+fn read_verified(dir: &Path, name: &str) -> Result<Vec<u8>, ModelError> {
+    let bytes = checkpoint::read_bytes(dir, name)?;
     let Ok(text) = std::fs::read_to_string(dir.join(REPORT)) else {
-        return Ok(());
+        return Ok(bytes);
     };
     let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
-        return Ok(());
+        return Ok(bytes);
     };
     let Some(want) = v.get("weights_checksum").and_then(|c| c.as_str()) else {
-        return Ok(());
+        return Ok(bytes);
     };
-    let path = dir.join(name);
-    if !path.is_file() {
-        return Ok(()); // the loader names the missing file
-    }
-    let got = crate::api::file_checksum(dir, name)?;
+    let got = crate::api::checksum_hex(&bytes);
     if got != want {
         return Err(ModelError::ckpt(
-            &path,
+            dir.join(name),
             format!(
                 "corrupt: its checksum {got} differs from {want}, recorded in report.json when training finished (the file was damaged or replaced; retrain or restore it)"
             ),
         ));
     }
-    Ok(())
+    Ok(bytes)
 }
 
 impl LatentModel {
@@ -269,16 +267,12 @@ impl LatentModel {
                 ),
             ));
         }
-        let params = if meta.kind == ModelKind::Pca {
-            PCA_JSON
-        } else {
-            WEIGHTS
-        };
-        verify_checksum(dir, params)?;
         let device = burn::prelude::Device::default();
+        // each parameter file is read once: checksum, then parse
         let mut m = match (&meta.kind, &meta.architecture) {
             (ModelKind::Pca, Architecture::Pca { .. }) => {
-                let pca: Pca = checkpoint::read_json(dir, PCA_JSON)?;
+                let bytes = read_verified(dir, PCA_JSON)?;
+                let pca: Pca = checkpoint::parse_json(&bytes, &dir.join(PCA_JSON))?;
                 if pca.n_components() != meta.latent_dim || pca.n_features() != meta.input_dim {
                     return Err(ModelError::ckpt(
                         dir.join(PCA_JSON),
@@ -294,12 +288,19 @@ impl LatentModel {
                 Self::from_pca(meta, pca)?
             }
             (ModelKind::MarkerAe, Architecture::MarkerAe(cfg)) => {
-                let net =
-                    checkpoint::load_weights(MarkerAe::new(cfg, meta.input_dim, &device, 0), dir)?;
+                let net = checkpoint::load_weights_bytes(
+                    MarkerAe::new(cfg, meta.input_dim, &device, 0),
+                    read_verified(dir, WEIGHTS)?,
+                    &dir.join(WEIGHTS),
+                )?;
                 Self::from_marker_ae(meta, &net)?
             }
             (ModelKind::PointnetAe, Architecture::PointnetAe(cfg)) => {
-                let net = checkpoint::load_weights(PointNetAe::new(cfg, &device, 0), dir)?;
+                let net = checkpoint::load_weights_bytes(
+                    PointNetAe::new(cfg, &device, 0),
+                    read_verified(dir, WEIGHTS)?,
+                    &dir.join(WEIGHTS),
+                )?;
                 Self::from_pointnet_ae(meta, &net)?
             }
             (k, _) => {
