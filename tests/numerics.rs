@@ -147,11 +147,17 @@ fn marker_ae_geodesics_1000_pairs() {
     let m = LatentModel::load(&out).unwrap();
     let s = sweep(&m, &codes_of(&m, &data), 1000, 2);
     eprintln!("marker AE: {s:?}");
+    assert_optimiser_worked(&s);
+}
+
+/// On a curved decoder the optimiser must actually work: more than one iteration
+/// per pair on average, and more than 90 % of the geodesics shorter than the line.
+fn assert_optimiser_worked(s: &Sweep) {
     assert!(
-        s.iterations > 1000,
+        s.iterations > s.pairs,
         "the optimiser must actually work: {s:?}"
     );
-    assert!(s.shorter_than_line > 900, "{s:?}");
+    assert!(s.shorter_than_line * 10 > s.pairs * 9, "{s:?}");
 }
 
 fn pointnet() -> (tempfile::TempDir, LatentModel, Mat) {
@@ -173,7 +179,7 @@ fn pointnet_geodesics_100_pairs() {
     let (_t, m, codes) = pointnet();
     let s = sweep(&m, &codes, 100, 3);
     eprintln!("PointNet AE: {s:?}");
-    assert_eq!(s.pairs, 100);
+    assert_optimiser_worked(&s);
 }
 
 #[test]
@@ -182,7 +188,7 @@ fn pointnet_geodesics_1000_pairs() {
     let (_t, m, codes) = pointnet();
     let s = sweep(&m, &codes, 1000, 4);
     eprintln!("PointNet AE: {s:?}");
-    assert_eq!(s.pairs, 1000);
+    assert_optimiser_worked(&s);
 }
 
 /// A learning rate that overflows the weights: the loss becomes NaN in the first
