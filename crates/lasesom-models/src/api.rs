@@ -213,8 +213,7 @@ pub fn train(
                 meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
                 meta.architecture = Architecture::MarkerAe(arch.clone());
                 let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
-                let finite = |n: &MarkerAe| -> Result<(), ModelError> {
-                    let v = n.valid();
+                let finite = |v: &MarkerAe| -> Result<(), ModelError> {
                     export_layers(&v.encoder)?;
                     export_layers(&v.decoder).map(drop)
                 };
@@ -228,8 +227,7 @@ pub fn train(
                 meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
                 meta.architecture = Architecture::PointnetAe(arch.clone());
                 let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
-                let finite = |n: &PointNetAe| -> Result<(), ModelError> {
-                    let v = n.valid();
+                let finite = |v: &PointNetAe| -> Result<(), ModelError> {
                     export_layers(&v.point_layers)?;
                     export_layers(&v.decoder).map(drop)
                 };
@@ -361,6 +359,7 @@ fn finish(
 }
 
 /// Shared AE path: resume, fit with per-epoch checkpoints, final artefacts.
+/// `finite` checks the eval-mode (`valid()`) network before each save.
 #[allow(clippy::too_many_arguments)]
 fn run_ae<M: AeNet + Clone>(
     cfg: &TrainConfig,
@@ -435,9 +434,12 @@ fn run_ae<M: AeNet + Clone>(
     // apart, and --resume reads the consistent record
     let mut save =
         |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| -> Result<(), ModelError> {
+            // through valid(), which synchronises batch-norm running statistics
+            // (parameter ids are kept, so the Adam state matches on resume)
+            let v = m.valid();
             // weights can overflow while the loss stays finite (saturated
             // sigmoids): never commit such a checkpoint
-            finite(m).map_err(|e| ModelError::WeightsDiverged {
+            finite(&v).map_err(|e| ModelError::WeightsDiverged {
                 epoch: s.epochs_done,
                 detail: match e {
                     ModelError::InvalidData(d) => d,
@@ -445,9 +447,7 @@ fn run_ae<M: AeNet + Clone>(
                 },
             })?;
             let rec = ResumeRecord {
-                // through valid(), which synchronises batch-norm running statistics
-                // (parameter ids are kept, so the Adam state matches on resume)
-                weights: checkpoint::module_bytes(&m.valid(), out)?,
+                weights: checkpoint::module_bytes(&v, out)?,
                 optimizer: o
                     .into_bytes()
                     .map_err(|e| ModelError::ckpt(out.join(OPTIMIZER), e.to_string()))?
