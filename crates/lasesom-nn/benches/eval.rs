@@ -12,7 +12,8 @@
 //! one iteration (1 forward of `N+2` codes + backward, workload B, quiet box, 2
 //! threads, from `/work/shared/anchors/results/results.jsonl`) with the ratio.
 //! Env: `EVAL_REPS` (evaluations per timed run, default 200), `EVAL_RUNS` (default 7),
-//! `EVAL_ONLY` (`pointnet`, `pointnet:50`, …: rows whose `decoder:n` starts with it).
+//! `EVAL_ONLY` (`pointnet`, `pointnet:50`, …: rows whose `decoder:n` starts with it),
+//! `EVAL_METHOD` (rows whose method label contains it, e.g. `f32`).
 //!
 //! `EVAL_OUTSIDE_POOL=1` keeps the main thread outside the rayon pool (the
 //! arrangement before the binaries joined it).
@@ -101,6 +102,7 @@ fn main() {
         _ => None,
     };
     let only = std::env::var("EVAL_ONLY").unwrap_or_default();
+    let method = std::env::var("EVAL_METHOD").unwrap_or_default();
     for (name, dec) in [("pointnet", &pointnet), ("marker", &marker)] {
         for n in [10usize, 12, 50, 52, 128, 256] {
             if !only.is_empty() && !format!("{name}:{n}").starts_with(&only) {
@@ -136,6 +138,9 @@ fn main() {
                 ("MlpDecoder f32 (Precision::F32, packed)", &|| packed(&f32d)),
             ];
             for (label, f) in rows {
+                if !method.is_empty() && !label.contains(&method) {
+                    continue;
+                }
                 black_box(f());
                 let mut times = Vec::new();
                 let c0 = process_cpu_s();

@@ -12,9 +12,13 @@
 //! register-tiled AVX-512 micro-kernel (`MR ≤ 12` rows × `NR` columns, 24
 //! accumulators, one broadcast per row and two vector loads per step of the
 //! contraction) streams a panel while the batch rows stay in L1; a portable
-//! kernel with the same arithmetic order covers CPUs without AVX-512. Products
-//! big enough to pay for it are split across the rayon pool by panels (output
-//! columns), so each thread streams only its share of the weights.
+//! kernel with the same arithmetic order covers CPUs without AVX-512. The left-hand
+//! side is read in place (row-major, no copy). Batches of ≥ 24 rows through a big
+//! network go through it in one row block per thread (one fork-join per sweep,
+//! not one per product); smaller ones split each big enough product across the
+//! rayon pool by panels (output columns), so each thread streams only its share
+//! of the weights. Either way a row's value does not depend on the batch: every
+//! output is summed in the same order.
 //!
 //! # Precision
 //! `f64` packs evaluate the same function as [`Mlp::forward`](crate::Mlp::forward)
@@ -49,8 +53,11 @@ pub(crate) trait Real:
     + std::fmt::Debug
     + 'static
 {
-    /// Columns per packed panel (two AVX-512 vectors).
+    /// Columns per packed panel (`V` AVX-512 vectors).
     const NR: usize;
+    /// Most rows per register tile (`MR · V` accumulators; the dispatch covers
+    /// 1..=12).
+    const MR: usize;
     fn from_f64(x: f64) -> Self;
     fn to_f64(self) -> f64;
     /// `v ← f(v)` and, when given, `d ← f'(v)` (pre-activation `v`).
@@ -58,8 +65,8 @@ pub(crate) trait Real:
     /// `C[r][c] (+)= Σ_k A[r][k] · panel[k][c]` for `r < mr ≤ MR`, `c < nc ≤ NR`.
     ///
     /// # Safety
-    /// `a` points to an `mr × p` block stored k-major (`A[r][k]` at `a[k · lda + r]`,
-    /// `lda ≥ mr`); `panel` to
+    /// `a` points to an `mr × p` block stored row-major with row stride `lda`
+    /// (`A[r][k]` at `a[r · lda + k]`, `lda ≥ p`); `panel` to
     /// `p · NR` values; `c` to `mr` rows of `nc` writable values with stride `ldc`.
     #[allow(clippy::too_many_arguments)]
     unsafe fn tile(
@@ -75,8 +82,10 @@ pub(crate) trait Real:
     );
 }
 
-/// Rows per register tile.
-pub(crate) const MR: usize = 12;
+/// `f32` tiles: vectors per panel and most rows (measured on the PointNet
+/// shapes: 3 × 8, 4 × 6 and 2 × 14 tiles were no faster than 2 × 12).
+const F32_V: usize = 2;
+const F32_MR: usize = 12;
 
 /// The portable tile (same arithmetic order as the SIMD one: for each column,
 /// `acc = fma-free Σ_k a_k b_k` in increasing `k`).
@@ -100,8 +109,8 @@ unsafe fn tile_portable<T: Real>(
     for r in 0..mr {
         acc.iter_mut().for_each(|x| *x = T::default());
         for k in 0..p {
-            // SAFETY: r < mr ≤ lda, k < p (caller's contract).
-            let av = unsafe { *a.add(k * lda + r) };
+            // SAFETY: r < mr rows of stride lda, k < p ≤ lda (caller's contract).
+            let av = unsafe { *a.add(r * lda + k) };
             // SAFETY: the panel holds p · NR values.
             let row = unsafe { std::slice::from_raw_parts(panel.add(k * nr), nr) };
             for (x, &b) in acc.iter_mut().zip(row) {
@@ -123,10 +132,11 @@ fn has_avx512() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
 }
 
-/// Generates the AVX-512 tile for one scalar type: `MR` rows × 2 vectors.
+/// Generates the AVX-512 tile for one scalar type: `R ≤ MR` rows × `V` vectors
+/// (`NR = V · lanes` columns).
 macro_rules! avx512_tile {
-    ($name:ident, $t:ty, $lanes:expr, $vec:ty, $mask:ty, $zero:ident, $set1:ident, $load:ident,
-     $fma:ident, $add:ident, $mload:ident, $mstore:ident) => {
+    ($name:ident, $t:ty, $lanes:expr, $v:expr, $vec:ty, $mask:ty, $zero:ident, $set1:ident,
+     $load:ident, $fma:ident, $add:ident, $mload:ident, $mstore:ident) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx512f")]
         #[allow(clippy::too_many_arguments)]
@@ -142,42 +152,44 @@ macro_rules! avx512_tile {
         ) {
             use std::arch::x86_64::*;
             const L: usize = $lanes;
-            let mut acc: [[$vec; 2]; R] = [[$zero(); 2]; R];
+            const V: usize = $v;
+            let mut acc: [[$vec; V]; R] = [[$zero(); V]; R];
             for k in 0..p {
-                // SAFETY: the panel holds p · 2L values.
-                let (b0, b1) =
-                    unsafe { ($load(panel.add(k * 2 * L)), $load(panel.add(k * 2 * L + L))) };
+                let mut b: [$vec; V] = [$zero(); V];
+                for (v, bv) in b.iter_mut().enumerate() {
+                    // SAFETY: the panel holds p · V·L values.
+                    *bv = unsafe { $load(panel.add((k * V + v) * L)) };
+                }
                 for (r, acc_r) in acc.iter_mut().enumerate() {
-                    // SAFETY: r < R ≤ lda, k < p (k-major block).
-                    let av = $set1(unsafe { *a.add(k * lda + r) });
-                    acc_r[0] = $fma(av, b0, acc_r[0]);
-                    acc_r[1] = $fma(av, b1, acc_r[1]);
+                    // SAFETY: r < R rows of stride lda, k < p ≤ lda (row-major
+                    // block: R streams, each read in order)
+                    let av = $set1(unsafe { *a.add(r * lda + k) });
+                    for (x, &bv) in acc_r.iter_mut().zip(&b) {
+                        *x = $fma(av, bv, *x);
+                    }
                 }
             }
-            let m0: $mask = if nc >= L {
-                !0
-            } else {
-                ((1u32 << nc) - 1) as $mask
-            };
-            let m1: $mask = if nc >= 2 * L {
-                !0
-            } else if nc <= L {
-                0
-            } else {
-                ((1u32 << (nc - L)) - 1) as $mask
-            };
+            let mut masks: [$mask; V] = [0; V];
+            for (v, m) in masks.iter_mut().enumerate() {
+                let left = nc.saturating_sub(v * L);
+                *m = if left >= L {
+                    !0
+                } else {
+                    ((1u32 << left) - 1) as $mask
+                };
+            }
             for (r, acc_r) in acc.iter().enumerate() {
-                // SAFETY: row r < mr of stride ldc has nc writable values; the masks
-                // restrict loads and stores to them.
-                unsafe {
-                    let dst = c.add(r * ldc);
-                    let (mut v0, mut v1) = (acc_r[0], acc_r[1]);
-                    if accumulate {
-                        v0 = $add(v0, $mload(m0, dst));
-                        v1 = $add(v1, $mload(m1, dst.add(L)));
+                for (v, (&x, &m)) in acc_r.iter().zip(&masks).enumerate() {
+                    // SAFETY: row r < mr of stride ldc has nc writable values; the
+                    // mask restricts loads and stores to them.
+                    unsafe {
+                        let dst = c.add(r * ldc + v * L);
+                        let mut x = x;
+                        if accumulate {
+                            x = $add(x, $mload(m, dst));
+                        }
+                        $mstore(dst, m, x);
                     }
-                    $mstore(dst, m0, v0);
-                    $mstore(dst.add(L), m1, v1);
                 }
             }
         }
@@ -188,6 +200,7 @@ avx512_tile!(
     tile_avx512_f32,
     f32,
     16,
+    F32_V,
     __m512,
     __mmask16,
     _mm512_setzero_ps,
@@ -202,6 +215,7 @@ avx512_tile!(
     tile_avx512_f64,
     f64,
     8,
+    2,
     __m512d,
     __mmask8,
     _mm512_setzero_pd,
@@ -263,6 +277,7 @@ macro_rules! real_tile {
 
 impl Real for f64 {
     const NR: usize = 16;
+    const MR: usize = 12;
     fn from_f64(x: f64) -> Self {
         x
     }
@@ -276,7 +291,8 @@ impl Real for f64 {
 }
 
 impl Real for f32 {
-    const NR: usize = 32;
+    const NR: usize = 16 * F32_V;
+    const MR: usize = F32_MR;
     fn from_f64(x: f64) -> Self {
         x as f32
     }
@@ -319,8 +335,12 @@ fn exp_nonpos_f64(x: f64) -> f64 {
     // fdlibm's split of ln 2 (the high part has 32 trailing zero bits)
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    // adding 1.5·2⁵² rounds x·log₂e to an integer (ties to even) held in the low
+    // mantissa bits: no float → int conversion, which would not vectorise
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
     let x = x.max(-708.0);
-    let n = (x * LOG2E).round_ties_even();
+    let t = x * LOG2E + SHIFT;
+    let n = t - SHIFT;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     // 1/k! for k = 13 … 2
     const C: [f64; 12] = [
@@ -343,7 +363,8 @@ fn exp_nonpos_f64(x: f64) -> f64 {
     }
     p = p * r + 1.0;
     p = p * r + 1.0;
-    let scale = f64::from_bits(((n as i64 + 1023) as u64) << 52);
+    // the integer n = t − SHIFT read off the bits (|n| ≤ 1022 < 2⁵¹)
+    let scale = f64::from_bits(t.to_bits().wrapping_sub(SHIFT.to_bits()).wrapping_add(1023) << 52);
     p * scale
 }
 
@@ -391,8 +412,12 @@ fn exp_nonpos_f32(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
+    // adding 1.5·2²³ rounds x·log₂e to an integer (ties to even) held in the low
+    // mantissa bits: no float → int conversion, which would not vectorise
+    const SHIFT: f32 = 12_582_912.0;
     let x = x.max(-87.0);
-    let n = (x * LOG2E).round_ties_even();
+    let t = x * LOG2E + SHIFT;
+    let n = t - SHIFT;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let mut p = 1.0 / 5040.0;
     p = p * r + 1.0 / 720.0;
@@ -402,7 +427,8 @@ fn exp_nonpos_f32(x: f32) -> f32 {
     p = p * r + 0.5;
     p = p * r + 1.0;
     p = p * r + 1.0;
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // the integer n = t − SHIFT read off the bits (|n| ≤ 126 < 2²²)
+    let scale = f32::from_bits(t.to_bits().wrapping_sub(SHIFT.to_bits()).wrapping_add(127) << 23);
     p * scale
 }
 
@@ -530,7 +556,6 @@ pub(crate) fn gemm_packed<T: Real>(
     c: &mut [T],
     accumulate: bool,
     parallel: bool,
-    scratch: &mut Vec<T>,
 ) {
     let (p, n) = (b.p, b.n);
     assert_eq!(a.len(), m * p, "gemm_packed: A is m × p");
@@ -540,23 +565,8 @@ pub(crate) fn gemm_packed<T: Real>(
     }
     let panels = b.panels();
     // equal row blocks of at most MR rows (50 rows: 5 × 10, not 4 × 12 + 2),
-    // each copied k-major (A[r][k] at [k·mr + r]) so that a tile's broadcasts
-    // walk one stream with constant offsets
-    let mr_even = m.div_ceil(m.div_ceil(MR));
-    scratch.resize(m * p, T::default());
-    let ap = scratch;
-    let mut r0 = 0;
-    while r0 < m {
-        let mr = (m - r0).min(mr_even);
-        let blk = &mut ap[r0 * p..(r0 + mr) * p];
-        for r in 0..mr {
-            for (k, &x) in a[(r0 + r) * p..(r0 + r + 1) * p].iter().enumerate() {
-                blk[k * mr + r] = x;
-            }
-        }
-        r0 += mr;
-    }
-    let ap = &*ap;
+    // read in place (row-major: a tile's broadcasts walk mr streams in order)
+    let mr_even = m.div_ceil(m.div_ceil(T::MR));
     let run = |j0: usize, j1: usize, cp: SendPtr<T>| {
         for j in j0..j1 {
             let nc = (n - j * T::NR).min(T::NR);
@@ -569,15 +579,15 @@ pub(crate) fn gemm_packed<T: Real>(
                 let mut r = 0;
                 while r < m {
                     let mr = (m - r).min(mr_even);
-                    // SAFETY: the k-major block of rows r..r+mr starts at r·p and
-                    // holds p·mr values, k0..k0+kc of them from k0·mr on; the panel has p·NR values from row k0 on; C rows
-                    // r..r+mr, columns j·NR..j·NR+nc are in bounds (stride n) and
-                    // written by this task only.
+                    // SAFETY: rows r..r+mr of A (stride p) exist, columns
+                    // k0..k0+kc ≤ p of them; the panel has p·NR values from row
+                    // k0 on; C rows r..r+mr, columns j·NR..j·NR+nc are in bounds
+                    // (stride n) and written by this task only.
                     unsafe {
                         T::tile(
                             mr,
-                            ap.as_ptr().add(r * p + k0 * mr),
-                            mr,
+                            a.as_ptr().add(r * p + k0),
+                            p,
                             panel.as_ptr().add(k0 * T::NR),
                             kc,
                             cp.0.add(r * n + j * T::NR),
@@ -607,6 +617,19 @@ pub(crate) fn gemm_packed<T: Real>(
 /// Batches of at least this many rows are decoded in parallel row blocks.
 const ROW_SPLIT_MIN: usize = 256;
 
+/// Forward sweeps kept for a pullback split into row blocks (one per thread)
+/// from this many rows on, for networks with at least [`ROW_SPLIT_MIN_WORK`]
+/// multiply-adds per row.
+const ROW_SPLIT_SWEEP_MIN: usize = 24;
+const ROW_SPLIT_MIN_WORK: usize = 1 << 16;
+
+/// A forward sweep kept for [`PackedMlp::pullback`]: consecutive row blocks
+/// (rows, workspace with the activation derivatives).
+#[derive(Debug)]
+pub(crate) struct Sweep<T> {
+    parts: Vec<(usize, Work<T>)>,
+}
+
 /// Workspaces holding more values than this are not kept for reuse.
 const POOL_MAX_VALUES: usize = 1 << 22;
 
@@ -630,8 +653,6 @@ pub(crate) enum POp<T> {
 pub(crate) struct Work<T> {
     cur: Vec<T>,
     next: Vec<T>,
-    /// k-major copy of the left-hand side of the current product.
-    apack: Vec<T>,
     derivs: Vec<Vec<T>>,
 }
 
@@ -671,7 +692,6 @@ impl<T: Real> PackedMlp<T> {
         // not pin gigabytes)
         let held = w.cur.capacity()
             + w.next.capacity()
-            + w.apack.capacity()
             + w.derivs.iter().map(Vec::capacity).sum::<usize>();
         if held > POOL_MAX_VALUES {
             return;
@@ -704,7 +724,7 @@ impl<T: Real> PackedMlp<T> {
                     for _ in 0..m {
                         w.next.extend_from_slice(b);
                     }
-                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, parallel, &mut w.apack);
+                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, parallel);
                     std::mem::swap(&mut w.cur, &mut w.next);
                     width = out;
                 }
@@ -733,10 +753,15 @@ impl<T: Real> PackedMlp<T> {
     pub fn forward(&self, x: &[f64], m: usize, out: &mut [f64]) {
         debug_assert_eq!(x.len(), m * self.input_dim);
         let threads = rayon::current_num_threads();
-        if threads > 1 && m >= ROW_SPLIT_MIN {
-            // a big batch: row blocks through the whole network on separate
-            // threads (narrow layers have too few panels to split)
-            let rows = m.div_ceil(2 * threads).max(ROW_SPLIT_MIN / 4);
+        let blocks = self.sweep_blocks(m);
+        if threads > 1 && (m >= ROW_SPLIT_MIN || blocks > 1) {
+            // row blocks through the whole network on separate threads: one
+            // fork-join per decode (narrow layers have too few panels to split)
+            let rows = if m >= ROW_SPLIT_MIN {
+                m.div_ceil(2 * threads).max(ROW_SPLIT_MIN / 4)
+            } else {
+                m.div_ceil(blocks)
+            };
             let (k, d) = (self.input_dim, self.output_dim);
             out.par_chunks_mut(rows * d)
                 .zip(x.par_chunks(rows * k))
@@ -756,40 +781,104 @@ impl<T: Real> PackedMlp<T> {
         self.give_work(w);
     }
 
+    /// Row blocks of a sweep: one block (each big product split over the pool
+    /// by panels) for small batches or small networks, else one block per
+    /// thread running the whole network on its rows — one fork-join per sweep
+    /// instead of one per product. On the anchors' PointNet decoder (2 threads,
+    /// `f32`, 50 rows) a decode + pullback went from 1.65–1.86 ms to 1.13–1.2 ms;
+    /// with 10–12 rows the panel split stays faster.
+    fn sweep_blocks(&self, m: usize) -> usize {
+        let threads = rayon::current_num_threads();
+        if threads < 2 || m < ROW_SPLIT_SWEEP_MIN || self.work_per_row() < ROW_SPLIT_MIN_WORK {
+            1
+        } else {
+            threads.min(m / (ROW_SPLIT_SWEEP_MIN / 2))
+        }
+    }
+
+    /// Multiply-adds of one row through the network.
+    fn work_per_row(&self) -> usize {
+        self.ops
+            .iter()
+            .map(|op| match op {
+                POp::Dense { fwd, .. } => fwd.p * fwd.n,
+                _ => 0,
+            })
+            .sum()
+    }
+
     /// Forward sweep of `m` rows `x` (`m × input_dim`) that keeps the activation
     /// derivatives: the decoded rows go to `y` (`m × output_dim`); the returned
-    /// workspace goes to [`PackedMlp::pullback`].
-    pub fn forward_for_pullback(&self, x: &[f64], m: usize, y: &mut [f64]) -> Work<T> {
-        let mut w = self.take_work();
-        self.forward_work(x, m, &mut w, true, true);
-        y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
-        w
+    /// sweep goes to [`PackedMlp::pullback`].
+    pub fn forward_for_pullback(&self, x: &[f64], m: usize, y: &mut [f64]) -> Sweep<T> {
+        let blocks = self.sweep_blocks(m);
+        let (k, d) = (self.input_dim, self.output_dim);
+        if blocks <= 1 {
+            let mut w = self.take_work();
+            self.forward_work(x, m, &mut w, true, true);
+            y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
+            return Sweep {
+                parts: vec![(m, w)],
+            };
+        }
+        let rows = m.div_ceil(blocks);
+        let parts = y
+            .par_chunks_mut(rows * d)
+            .zip(x.par_chunks(rows * k))
+            .map(|(yb, xb)| {
+                let mb = xb.len() / k;
+                let mut w = self.take_work();
+                self.forward_work(xb, mb, &mut w, true, false);
+                yb.iter_mut()
+                    .zip(&w.cur)
+                    .for_each(|(o, &v)| *o = v.to_f64());
+                (mb, w)
+            })
+            .collect();
+        Sweep { parts }
     }
 
     /// The pullback `Jᵀ v` (`m × input_dim`, into `g`) of `v` (`m × output_dim`)
-    /// at the rows of the [`PackedMlp::forward_for_pullback`] that returned `w`.
-    pub fn pullback(&self, mut w: Work<T>, m: usize, v: &[f64], g: &mut [f64]) {
+    /// at the rows of the [`PackedMlp::forward_for_pullback`] that returned `sweep`.
+    pub fn pullback(&self, sweep: Sweep<T>, m: usize, v: &[f64], g: &mut [f64]) {
         assert_eq!(
             v.len(),
             m * self.output_dim,
             "lasesom-nn: cotangent must be n × output_dim"
         );
-        w.cur.clear();
-        w.cur.extend(v.iter().map(|&x| T::from_f64(x)));
-        self.backward_work(m, &mut w);
-        g.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
-        self.give_work(w);
+        let (k, d) = (self.input_dim, self.output_dim);
+        let run = |mb: usize, mut w: Work<T>, vb: &[f64], gb: &mut [f64], parallel: bool| {
+            w.cur.clear();
+            w.cur.extend(vb.iter().map(|&x| T::from_f64(x)));
+            self.backward_work(mb, &mut w, parallel);
+            gb.iter_mut()
+                .zip(&w.cur)
+                .for_each(|(o, &v)| *o = v.to_f64());
+            self.give_work(w);
+        };
+        if sweep.parts.len() == 1 {
+            let (mb, w) = sweep.parts.into_iter().next().expect("one part");
+            run(mb, w, v, g, true);
+            return;
+        }
+        let rows = sweep.parts[0].0;
+        sweep
+            .parts
+            .into_par_iter()
+            .zip(v.par_chunks(rows * d))
+            .zip(g.par_chunks_mut(rows * k))
+            .for_each(|(((mb, w), vb), gb)| run(mb, w, vb, gb, false));
     }
 
     /// Pulls the cotangent in `w.cur` back through the layers (derivatives from
     /// the forward sweep); leaves `Jᵀ v` in `w.cur`.
-    fn backward_work(&self, m: usize, w: &mut Work<T>) {
+    fn backward_work(&self, m: usize, w: &mut Work<T>, parallel: bool) {
         for op in self.ops.iter().rev() {
             match op {
                 POp::Dense { bwd, .. } => {
                     // overwritten (accumulate = false): no need to zero it
                     w.next.resize(m * bwd.n, T::default());
-                    gemm_packed(&w.cur, m, bwd, &mut w.next, false, true, &mut w.apack);
+                    gemm_packed(&w.cur, m, bwd, &mut w.next, false, parallel);
                     std::mem::swap(&mut w.cur, &mut w.next);
                 }
                 POp::Diag { s, .. } => {
@@ -843,10 +932,10 @@ mod tests {
             let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
             for &par in &[false, true] {
                 let mut c = vec![9.0; m * n];
-                gemm_packed(&a, m, &pk, &mut c, false, par, &mut Vec::new());
+                gemm_packed(&a, m, &pk, &mut c, false, par);
                 assert!(c.iter().zip(&want).all(|(x, w)| (x - w).abs() < 1e-12));
                 let mut c = c0.clone();
-                gemm_packed(&a, m, &pk, &mut c, true, par, &mut Vec::new());
+                gemm_packed(&a, m, &pk, &mut c, true, par);
                 assert!(c
                     .iter()
                     .zip(&want)
@@ -856,29 +945,24 @@ mod tests {
             let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
             let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
             let mut c = vec![0f32; m * n];
-            gemm_packed(&a32, m, &pk32, &mut c, false, true, &mut Vec::new());
+            gemm_packed(&a32, m, &pk32, &mut c, false, true);
             assert!(c
                 .iter()
                 .zip(&want)
                 .all(|(x, w)| (f64::from(*x) - w).abs() < 1e-4));
             // the portable tile, row block by row block
-            for mr in 1..=MR.min(m) {
+            for mr in 1..=<f64 as Real>::MR.min(m) {
                 let mut c1 = vec![0.0; mr * n];
-                let mut akm = vec![0.0; mr * p];
-                for r in 0..mr {
-                    for k in 0..p {
-                        akm[k * mr + r] = a[r * p + k];
-                    }
-                }
                 let nr = <f64 as Real>::NR;
                 for j in 0..pk.panels() {
                     let nc = (n - j * nr).min(nr);
-                    // SAFETY: mr ≤ m rows of a, panel j, mr rows × nc columns of c1.
+                    // SAFETY: mr ≤ m rows of a (stride p), panel j, mr rows × nc
+                    // columns of c1.
                     unsafe {
                         tile_portable(
                             mr,
-                            akm.as_ptr(),
-                            mr,
+                            a.as_ptr(),
+                            p,
                             pk.data[j * p * nr..].as_ptr(),
                             p,
                             c1.as_mut_ptr().add(j * nr),
@@ -948,17 +1032,27 @@ mod timing {
             (50, 1536, 512),
             (10, 512, 1536),
             (10, 1536, 512),
+            (50, 512, 512),
+            (50, 256, 512),
+            (50, 512, 256),
+            (50, 64, 256),
+            (8, 512, 1536),
+            (9, 512, 1536),
+            (12, 512, 1536),
+            (24, 512, 1536),
+            (25, 512, 1536),
+            (26, 512, 1536),
+            (25, 1536, 512),
         ] {
             let a: Vec<f32> = (0..m * p).map(|i| (i % 7) as f32 * 0.1).collect();
             let b = Packed::<f32>::new(p, n, |k, j| ((k + j) % 5) as f64 * 0.1);
             let mut c = vec![0f32; m * n];
             let reps = 200;
-            let mut sc = Vec::new();
             for par in [false, true] {
-                gemm_packed(&a, m, &b, &mut c, false, par, &mut sc);
+                gemm_packed(&a, m, &b, &mut c, false, par);
                 let t = std::time::Instant::now();
                 for _ in 0..reps {
-                    gemm_packed(&a, m, &b, &mut c, false, par, &mut sc);
+                    gemm_packed(&a, m, &b, &mut c, false, par);
                 }
                 let dt = t.elapsed().as_secs_f64() / reps as f64;
                 eprintln!(

@@ -530,3 +530,35 @@ fn packed_fast_path_matches_the_general_path() {
         }
     }
 }
+
+/// A row's decode and pullback do not depend on the batch it is in: the packed
+/// kernels sum every output in the same order whether a batch runs as one block
+/// with products split by panels (12 rows) or in one row block per thread (50
+/// rows), or a row alone — bit for bit, in `f64` and `f32`.
+#[test]
+fn packed_rows_are_bitwise_independent_of_the_batch() {
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let dec = MlpDecoder::new(pointnet(), None).unwrap();
+    let (k, d) = (dec.latent_dim(), dec.output_dim());
+    for dd in [dec.clone(), dec.with_precision(Precision::F32)] {
+        let z = rand_mat(&mut rng, 50, k, 0.0, 1.0);
+        let v = rand_mat(&mut rng, 50, d, -1.0, 1.0);
+        let (y50, g50) = dd.decode_and_pullback(&z, &mut |_| v.clone());
+        assert_eq!(dd.decode(&z), y50);
+        let rows = |m: &Mat, r: std::ops::Range<usize>| Mat {
+            rows: r.len(),
+            cols: m.cols,
+            data: m.data[r.start * m.cols..r.end * m.cols].to_vec(),
+        };
+        let (z12, v12) = (rows(&z, 20..32), rows(&v, 20..32));
+        let (y12, g12) = dd.decode_and_pullback(&z12, &mut |_| v12.clone());
+        assert_eq!(y12, rows(&y50, 20..32), "{:?}", dd.precision());
+        assert_eq!(g12, rows(&g50, 20..32), "{:?}", dd.precision());
+        for i in [0, 24, 25, 49] {
+            let (zi, vi) = (rows(&z, i..i + 1), rows(&v, i..i + 1));
+            let (yi, gi) = dd.decode_and_pullback(&zi, &mut |_| vi.clone());
+            assert_eq!(yi.data, y50.row(i), "{:?} row {i}", dd.precision());
+            assert_eq!(gi.data, g50.row(i), "{:?} row {i}", dd.precision());
+        }
+    }
+}
