@@ -372,8 +372,8 @@ pub(crate) fn cotangent_block(
 }
 
 /// The discrete energy of a curve and its gradient with respect to every
-/// interior point, from one decode and one pull-back
-/// ([`Decoder::decode_and_pullback`]).
+/// interior point, from one decode and one pull-back of the whole curve
+/// ([`Decoder::decode_and_pullback`]; the endpoints' cotangents are zero).
 ///
 /// # Shapes
 /// `curve`: `(M+1) × k`, endpoints included, `M ≥ 2`. `gradient`: `(M−1) × k`.
@@ -394,15 +394,29 @@ pub fn energy_gradient<D: Decoder + ?Sized>(
     }
     let n = curve.rows - 2;
     let k = curve.cols;
-    let p = EnergyProblem::new(dec, curve.row(0), curve.row(n + 1), n);
-    let e = p.eval(&curve.data[k..(n + 1) * k]);
+    // one sweep over the whole curve (endpoints with a zero cotangent), as an
+    // autograd framework's forward of the curve plus backward
+    let mut el = (0.0, 0.0);
+    let (_y, g) = dec.decode_and_pullback(curve, &mut |y: &Mat| {
+        let dim = y.cols;
+        let mut v = Mat::zeros(y.rows, dim);
+        el = cotangent_block(
+            y.row(0),
+            y.row(n + 1),
+            &y.data[dim..(n + 1) * dim],
+            n,
+            dim,
+            &mut v.data[dim..(n + 1) * dim],
+        );
+        v
+    });
     Ok(EnergyGradient {
-        energy: e.energy,
-        length: e.length,
+        energy: el.0,
+        length: el.1,
         gradient: Mat {
             rows: n,
             cols: k,
-            data: e.grad,
+            data: g.data[k..(n + 1) * k].to_vec(),
         },
     })
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use lasesom_core::{Decoder, Encoder, Mat, Shape, ShapeKind};
 use lasesom_features::MinMaxNormalizer;
-use lasesom_nn::{Layer, Mlp};
+use lasesom_nn::{Layer, Mlp, MlpDecoder};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -84,13 +84,15 @@ enum EncoderImpl {
 ///
 /// Implements [`Encoder`] (shapes → codes, running the same feature pipeline as in
 /// training) and [`Decoder`] (codes → flattened shapes in metres, with pullbacks
-/// and Jacobians in closed form through [`lasesom_nn::Mlp`]). For PCA the decoder
-/// is one affine map: its Jacobian is exact and constant.
+/// and Jacobians in closed form through [`lasesom_nn::MlpDecoder`], whose decodes
+/// and pullbacks of small batches — a geodesic's curve — run on packed `f64`
+/// kernels). For PCA the decoder is one affine map: its Jacobian is exact and
+/// constant.
 pub struct LatentModel {
     meta: ModelMeta,
     dir: Option<PathBuf>,
     encoder: EncoderImpl,
-    decoder: Mlp,
+    decoder: MlpDecoder,
     /// The autoencoder's decoder network alone (normalised feature space).
     net_decoder: Option<Mlp>,
 }
@@ -196,7 +198,7 @@ impl LatentModel {
             meta,
             dir: None,
             encoder: EncoderImpl::Pca(pca),
-            decoder,
+            decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
             net_decoder: None,
         })
     }
@@ -217,7 +219,7 @@ impl LatentModel {
             meta,
             dir: None,
             encoder: EncoderImpl::Mlp(enc),
-            decoder,
+            decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
             net_decoder: Some(net_decoder),
         })
     }
@@ -238,7 +240,7 @@ impl LatentModel {
             meta,
             dir: None,
             encoder: EncoderImpl::PointNet(enc),
-            decoder,
+            decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
             net_decoder: Some(net_decoder),
         })
     }
@@ -357,7 +359,7 @@ impl LatentModel {
 
     /// The decoder as an `f64` network (codes → metres).
     pub fn decoder_mlp(&self) -> &Mlp {
-        &self.decoder
+        self.decoder.mlp()
     }
 
     /// The decoder network alone (autoencoders: its raw output in normalised
@@ -479,7 +481,7 @@ impl LatentModel {
                 got: z.cols,
             });
         }
-        let x = self.decoder.forward(z);
+        let x = self.decoder.decode(z);
         Ok((0..x.rows)
             .map(|r| lasesom_core::unflatten(x.row(r)).expect("multiple of 3"))
             .collect())
@@ -506,19 +508,15 @@ impl Decoder for LatentModel {
         self.decoder.output_dim()
     }
     fn decode(&self, z: &Mat) -> Mat {
-        self.decoder.forward(z)
+        self.decoder.decode(z)
     }
     fn pullback(&self, z: &Mat, v: &Mat) -> Mat {
-        let cache = self.decoder.forward_with_cache(z);
-        self.decoder.vjp(&cache, v)
+        self.decoder.pullback(z, v)
     }
     fn jacobian(&self, z: &Mat) -> Vec<Mat> {
         self.decoder.jacobian(z)
     }
     fn decode_and_pullback(&self, z: &Mat, cotangent: &mut dyn FnMut(&Mat) -> Mat) -> (Mat, Mat) {
-        let cache = self.decoder.forward_with_cache(z);
-        let v = cotangent(cache.output());
-        let g = self.decoder.vjp(&cache, &v);
-        (cache.into_output(), g)
+        self.decoder.decode_and_pullback(z, cotangent)
     }
 }
