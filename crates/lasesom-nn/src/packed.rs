@@ -9,7 +9,7 @@
 //! every `Linear` layer's weights are packed **once**, into column panels of
 //! `NR` columns (`NR` = two SIMD vectors), in the two layouts the two sweeps need:
 //! `Wᵀ` (forward, `y = x Wᵀ`) and `W` (pullback, `g_in = g_out W`). A
-//! register-tiled AVX-512 micro-kernel (`MR ≤ 12` rows × `NR` columns, 24
+//! register-tiled AVX-512 micro-kernel (`MR ≤ 14` rows × `NR` columns, ≤ 28
 //! accumulators, one broadcast per row and two vector loads per step of the
 //! contraction) streams a panel while the batch rows stay in L1; a portable
 //! kernel with the same arithmetic order covers CPUs without AVX-512. The left-hand
@@ -56,7 +56,7 @@ pub(crate) trait Real:
     /// Columns per packed panel (`V` AVX-512 vectors).
     const NR: usize;
     /// Most rows per register tile (`MR · V` accumulators; the dispatch covers
-    /// 1..=12).
+    /// 1..=14).
     const MR: usize;
     fn from_f64(x: f64) -> Self;
     fn to_f64(self) -> f64;
@@ -82,10 +82,13 @@ pub(crate) trait Real:
     );
 }
 
-/// `f32` tiles: vectors per panel and most rows (measured on the PointNet
-/// shapes: 3 × 8, 4 × 6 and 2 × 14 tiles were no faster than 2 × 12).
+/// `f32` tiles: vectors per panel and most rows. Measured (best of 8 runs, a
+/// 512-deep contraction streaming 3 MB of panels): 8 / 9 / 12 / 13 / 14 rows ×
+/// 2 vectors reach 119 / 124 / 142–151 / 150–157 / 159 GFLOP/s on one core, so
+/// big tiles pay (a thread's 25 rows run as 13 + 12, not 9 + 8 + 8); 3 × 8 and
+/// 4 × 6 tiles were no faster than 2 × 12.
 const F32_V: usize = 2;
-const F32_MR: usize = 12;
+const F32_MR: usize = 14;
 
 /// The portable tile (same arithmetic order as the SIMD one: for each column,
 /// `acc = fma-free Σ_k a_k b_k` in increasing `k`).
@@ -243,6 +246,8 @@ macro_rules! dispatch_rows {
             10 => $f::<10>($($arg),*),
             11 => $f::<11>($($arg),*),
             12 => $f::<12>($($arg),*),
+            13 => $f::<13>($($arg),*),
+            14 => $f::<14>($($arg),*),
             _ => unreachable!("tile rows must be 1..=MR"),
         }
     };
@@ -277,7 +282,7 @@ macro_rules! real_tile {
 
 impl Real for f64 {
     const NR: usize = 16;
-    const MR: usize = 12;
+    const MR: usize = 14;
     fn from_f64(x: f64) -> Self {
         x
     }
@@ -564,7 +569,7 @@ pub(crate) fn gemm_packed<T: Real>(
         return;
     }
     let panels = b.panels();
-    // equal row blocks of at most MR rows (50 rows: 5 × 10, not 4 × 12 + 2),
+    // equal row blocks of at most MR rows (50 rows: 4 × 12–13, not 3 × 14 + 8),
     // read in place (row-major: a tile's broadcasts walk mr streams in order)
     let mr_even = m.div_ceil(m.div_ceil(T::MR));
     let run = |j0: usize, j1: usize, cp: SendPtr<T>| {
@@ -924,7 +929,14 @@ mod tests {
     #[test]
     fn packed_gemm_matches_naive() {
         let mut r = uniform(7);
-        for &(m, p, n) in &[(1, 5, 3), (12, 64, 256), (15, 300, 70), (52, 130, 1536 / 8)] {
+        for &(m, p, n) in &[
+            (1, 5, 3),
+            (12, 64, 256),
+            (14, 33, 40),
+            (15, 300, 70),
+            (27, 129, 100),
+            (52, 130, 1536 / 8),
+        ] {
             let a: Vec<f64> = (0..m * p).map(|_| r()).collect();
             let b: Vec<f64> = (0..p * n).map(|_| r()).collect();
             let c0: Vec<f64> = (0..m * n).map(|_| r()).collect();
