@@ -961,19 +961,22 @@ fn solve_lockstep<D: Decoder + ?Sized>(
             let mut el = vec![(0.0, 0.0); active.len()];
             let mut cot = |y: &Mat| -> Mat {
                 let dim = y.cols;
-                let mut v = Mat::zeros(y.rows, dim);
+                let mut v = Vec::with_capacity(y.rows * dim);
                 for (b, &j) in active.iter().enumerate() {
-                    let block = b * n * dim..(b + 1) * n * dim;
                     el[b] = cotangent_block(
                         g_ends.row(2 * j),
                         g_ends.row(2 * j + 1),
-                        &y.data[block.clone()],
+                        &y.data[b * n * dim..(b + 1) * n * dim],
                         n,
                         dim,
-                        &mut v.data[block],
+                        &mut v,
                     );
                 }
-                v
+                Mat {
+                    rows: y.rows,
+                    cols: dim,
+                    data: v,
+                }
             };
             let (_y, g) = dec.decode_and_pullback(&z, &mut cot);
             for (b, &j) in active.iter().enumerate() {

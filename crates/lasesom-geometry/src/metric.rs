@@ -14,6 +14,7 @@
 
 use lasesom_core::{Decoder, Mat};
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 
 use crate::GeometryError;
 
@@ -307,9 +308,13 @@ impl<'a, D: Decoder + ?Sized> EnergyProblem<'a, D> {
         let n = self.n;
         let mut el = (0.0, 0.0);
         let mut cot = |y: &Mat| -> Mat {
-            let mut v = Mat::zeros(n, y.cols);
-            el = cotangent_block(&self.g_start, &self.g_end, &y.data, n, y.cols, &mut v.data);
-            v
+            let mut v = Vec::new();
+            el = cotangent_block(&self.g_start, &self.g_end, &y.data, n, y.cols, &mut v);
+            Mat {
+                rows: n,
+                cols: y.cols,
+                data: v,
+            }
         };
         let z = Mat {
             rows: n,
@@ -325,49 +330,78 @@ impl<'a, D: Decoder + ?Sized> EnergyProblem<'a, D> {
     }
 }
 
+/// Cotangents of at least this many values are computed in parallel chunks.
+const COT_PAR_MIN: usize = 1 << 15;
+/// Values per parallel chunk of a cotangent (whole rows; fixed, so that the
+/// result does not depend on the number of threads).
+const COT_CHUNK: usize = 1 << 13;
+
 /// For one curve with decoded endpoints `gs`, `ge` and decoded interior points
-/// `y` (`n × dim`): writes `∂E/∂g_i = (1/δt)(2g_i − g_{i−1} − g_{i+1})` into `v`
-/// (`n × dim`, overwritten) and returns `(E, L)`.
+/// `y` (`n × dim`): appends `∂E/∂g_i = (1/δt)(2g_i − g_{i−1} − g_{i+1})` for
+/// `i = 1 … n` to `v` (`n · dim` values) and returns `(E, L)`. The cotangent
+/// sits in the serial part of an evaluation (between the parallel decode and
+/// pullback), so big ones (PointNet: 50 × 1536) run in parallel chunks of fixed
+/// size, with the partial sums added in chunk order.
 pub(crate) fn cotangent_block(
     gs: &[f64],
     ge: &[f64],
     y: &[f64],
     n: usize,
     dim: usize,
-    v: &mut [f64],
+    v: &mut Vec<f64>,
 ) -> (f64, f64) {
     let inv_dt = (n + 1) as f64;
-    v.fill(0.0);
-    let (mut energy, mut length) = (0.0, 0.0);
-    for s in 0..=n {
-        let a: &[f64] = if s == 0 {
+    let point = |s: usize| -> &[f64] {
+        if s == 0 {
             gs
-        } else {
-            &y[(s - 1) * dim..s * dim]
-        };
-        let b: &[f64] = if s == n {
+        } else if s == n + 1 {
             ge
         } else {
-            &y[s * dim..(s + 1) * dim]
-        };
-        let mut d2 = 0.0;
-        if s < n {
-            for ((o, &bj), &aj) in v[s * dim..(s + 1) * dim].iter_mut().zip(b).zip(a) {
-                let d = bj - aj;
+            &y[(s - 1) * dim..s * dim]
+        }
+    };
+    // interior points i0 … i0 + rows − 1 into `out`; (E, L) of the segments
+    // ending at them
+    let rows = |i0: usize, out: &mut [f64]| -> (f64, f64) {
+        let (mut energy, mut length) = (0.0, 0.0);
+        for (r, o) in out.chunks_exact_mut(dim).enumerate() {
+            let i = i0 + r;
+            let (a, b, c) = (point(i - 1), point(i), point(i + 1));
+            let mut d2 = 0.0;
+            for (((o, &a), &b), &c) in o.iter_mut().zip(a).zip(b).zip(c) {
+                let d = b - a;
                 d2 += d * d;
-                *o += inv_dt * d;
+                *o = inv_dt * (d - (c - b));
             }
-        } else {
-            d2 = b.iter().zip(a).map(|(bj, aj)| (bj - aj) * (bj - aj)).sum();
+            energy += 0.5 * inv_dt * d2;
+            length += d2.sqrt();
         }
-        if s > 0 {
-            for ((o, &bj), &aj) in v[(s - 1) * dim..s * dim].iter_mut().zip(b).zip(a) {
-                *o -= inv_dt * (bj - aj);
-            }
-        }
-        energy += 0.5 * inv_dt * d2;
-        length += d2.sqrt();
-    }
+        (energy, length)
+    };
+    let start = v.len();
+    v.resize(start + n * dim, 0.0);
+    let out = &mut v[start..];
+    let (mut energy, mut length) = if n * dim < COT_PAR_MIN {
+        rows(1, out)
+    } else {
+        let per = (COT_CHUNK / dim).max(1);
+        let parts: Vec<(f64, f64)> = out
+            .par_chunks_mut(per * dim)
+            .enumerate()
+            .map(|(c, o)| rows(1 + c * per, o))
+            .collect();
+        parts
+            .into_iter()
+            .fold((0.0, 0.0), |(e, l), (pe, pl)| (e + pe, l + pl))
+    };
+    // the last segment, n → n + 1
+    let d2: f64 = point(n + 1)
+        .iter()
+        .zip(point(n))
+        .map(|(b, a)| (b - a) * (b - a))
+        .sum();
+    energy += 0.5 * inv_dt * d2;
+    length += d2.sqrt();
     (energy, length)
 }
 
@@ -399,16 +433,22 @@ pub fn energy_gradient<D: Decoder + ?Sized>(
     let mut el = (0.0, 0.0);
     let (_y, g) = dec.decode_and_pullback(curve, &mut |y: &Mat| {
         let dim = y.cols;
-        let mut v = Mat::zeros(y.rows, dim);
+        let mut v = Vec::with_capacity(y.rows * dim);
+        v.resize(dim, 0.0);
         el = cotangent_block(
             y.row(0),
             y.row(n + 1),
             &y.data[dim..(n + 1) * dim],
             n,
             dim,
-            &mut v.data[dim..(n + 1) * dim],
+            &mut v,
         );
-        v
+        v.resize(y.rows * dim, 0.0);
+        Mat {
+            rows: y.rows,
+            cols: dim,
+            data: v,
+        }
     });
     Ok(EnergyGradient {
         energy: el.0,
@@ -549,4 +589,45 @@ pub fn straight_line(a: &[f64], b: &[f64], segments: usize) -> Mat {
     z.row_mut(0).copy_from_slice(a);
     z.row_mut(segments).copy_from_slice(b);
     z
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The cotangent, energy and length against the obvious formulas, for a
+    /// small curve (serial path) and a PointNet-sized one (parallel chunks, with
+    /// a ragged last chunk), appended after existing values.
+    #[test]
+    fn cotangent_block_matches_the_formulas() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (n, dim) in [(3, 5), (50, 1536), (7, 9000)] {
+            let mut pts: Vec<Vec<f64>> = (0..n + 2)
+                .map(|_| (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect())
+                .collect();
+            pts[0][0] = 2.0;
+            let y: Vec<f64> = pts[1..=n].concat();
+            let mut v = vec![7.0; 4];
+            let (e, l) = cotangent_block(&pts[0], &pts[n + 1], &y, n, dim, &mut v);
+            assert_eq!(v.len(), 4 + n * dim);
+            assert!(v[..4].iter().all(|&x| x == 7.0));
+            let inv_dt = (n + 1) as f64;
+            let (mut e0, mut l0) = (0.0, 0.0);
+            for s in 0..=n {
+                let d2: f64 = (0..dim).map(|j| (pts[s + 1][j] - pts[s][j]).powi(2)).sum();
+                e0 += 0.5 * inv_dt * d2;
+                l0 += d2.sqrt();
+            }
+            assert!((e - e0).abs() <= 1e-13 * e0, "n={n} dim={dim}: {e} vs {e0}");
+            assert!((l - l0).abs() <= 1e-13 * l0, "n={n} dim={dim}: {l} vs {l0}");
+            for i in 1..=n {
+                for j in 0..dim {
+                    let want = inv_dt * (2.0 * pts[i][j] - pts[i - 1][j] - pts[i + 1][j]);
+                    let got = v[4 + (i - 1) * dim + j];
+                    assert!((got - want).abs() <= 1e-13 * inv_dt, "n={n} i={i} j={j}");
+                }
+            }
+        }
+    }
 }
