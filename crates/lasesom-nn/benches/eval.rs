@@ -132,7 +132,7 @@ fn main() {
             let rows: [(&str, &dyn Fn() -> Mat); 3] = [
                 ("general f64 (forward_with_cache + vjp)", &general),
                 (
-                    "MlpDecoder f64 (packed; general path from 96 rows on wide nets)",
+                    "MlpDecoder f64 (packed; general path from 256 rows on wide nets)",
                     &|| packed(&f64d),
                 ),
                 ("MlpDecoder f32 (Precision::F32, packed)", &|| packed(&f32d)),

@@ -32,7 +32,7 @@ pub enum Precision {
 }
 
 /// Rows from which an `f64` evaluation of a wide network uses the general path.
-const GENERAL_MIN_ROWS: usize = 96;
+const GENERAL_MIN_ROWS: usize = 256;
 /// A network is wide when one `Linear` layer has at least this many weights.
 const GENERAL_MIN_WEIGHTS: usize = 1 << 16;
 
@@ -70,8 +70,8 @@ impl std::fmt::Debug for Packs {
 /// register-tiled AVX-512 kernels that suit small batches (10–50 codes: a
 /// geodesic), in the decoder's [`Precision`] (`f64` by default; see
 /// [`MlpDecoder::with_precision`]). Buffers are reused between calls. In `f64`,
-/// batches of ≥ 96 rows through a network with a big layer (≥ 65,536 weights) take
-/// the general path instead (faster there).
+/// batches of ≥ 256 rows through a network with a big layer (≥ 65,536 weights)
+/// take the general path instead (as fast there, and tuned for big batches).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(try_from = "DecoderSpec", into = "DecoderSpec")]
 pub struct MlpDecoder {
@@ -160,9 +160,10 @@ impl MlpDecoder {
     }
 
     /// `f64` batches of many rows through a wide network go through the general
-    /// path ([`Mlp::forward`], [`Mlp::vjp`]: the `gemm` crate, faster once a
-    /// product has ≳ 100 rows; measured crossover on the PointNet decoder
-    /// 50 < n < 128); small batches and `f32` use the packed kernels.
+    /// path ([`Mlp::forward`], [`Mlp::vjp`]: the `gemm` crate); smaller batches
+    /// and `f32` use the packed kernels. Measured on the PointNet decoder
+    /// (decode + pullback, 2 threads): 128 rows packed 5.0–5.8 ms vs general
+    /// 8.0–8.1 ms; 256 rows 10.6–13.0 vs 11.4–14.3 ms, a tie.
     fn general_path(&self, rows: usize) -> bool {
         self.precision == Precision::F64
             && rows >= GENERAL_MIN_ROWS
