@@ -209,22 +209,35 @@ impl MlpDecoder {
         z: &Mat,
         cotangent: &mut dyn FnMut(&Mat) -> Mat,
     ) -> (Mat, Mat) {
-        let (n, d) = (z.rows, self.mlp.output_dim());
-        let mut y = Mat::zeros(n, d);
-        let work = packed.forward_for_pullback(&z.data, n, &mut y.data);
-        self.apply_affine(&mut y);
-        let v = cotangent(&y);
-        assert!(
-            v.rows == n && v.cols == d && v.data.len() == n * d,
-            "lasesom-nn: cotangent must be {n} × {d}, got {} × {}",
-            v.rows,
-            v.cols
-        );
-        let mut g = Mat::zeros(n, self.mlp.input_dim());
-        match self.scale_cotangent(&v) {
-            Some(w) => packed.pullback(work, n, &w.data, &mut g.data),
-            None => packed.pullback(work, n, &v.data, &mut g.data),
-        }
+        let (n, d, k) = (z.rows, self.mlp.output_dim(), self.mlp.input_dim());
+        let mut mid = |y: Vec<f64>| -> (Vec<f64>, Vec<f64>) {
+            let mut y = Mat {
+                rows: n,
+                cols: d,
+                data: y,
+            };
+            self.apply_affine(&mut y);
+            let v = cotangent(&y);
+            assert!(
+                v.rows == n && v.cols == d && v.data.len() == n * d,
+                "lasesom-nn: cotangent must be {n} × {d}, got {} × {}",
+                v.rows,
+                v.cols
+            );
+            let v = self.scale_cotangent(&v).unwrap_or(v);
+            (y.data, v.data)
+        };
+        let (y, g) = packed.sweep(&z.data, n, &mut mid);
+        let y = Mat {
+            rows: n,
+            cols: d,
+            data: y,
+        };
+        let g = Mat {
+            rows: n,
+            cols: k,
+            data: g,
+        };
         (y, g)
     }
 

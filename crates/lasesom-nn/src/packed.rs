@@ -14,11 +14,13 @@
 //! contraction) streams a panel while the batch rows stay in L1; a portable
 //! kernel with the same arithmetic order covers CPUs without AVX-512. The left-hand
 //! side is read in place (row-major, no copy). Batches of ≥ 24 rows through a big
-//! network go through it in one row block per thread (one fork-join per sweep,
-//! not one per product); smaller ones split each big enough product across the
-//! rayon pool by panels (output columns), so each thread streams only its share
-//! of the weights. Either way a row's value does not depend on the batch: every
-//! output is summed in the same order.
+//! network go through it in one row block per thread; a decode + pullback of such
+//! a batch runs as **one** fork-join ([`PackedMlp::sweep`]: each helper keeps its
+//! block from the forward sweep to the backward one, waiting for the cotangent in
+//! between), not one per product. Smaller batches split each big enough product
+//! across the rayon pool by panels (output columns), so each thread streams only
+//! its share of the weights. Either way a row's value does not depend on the
+//! batch: every output is summed in the same order.
 //!
 //! # Precision
 //! `f64` packs evaluate the same function as [`Mlp::forward`](crate::Mlp::forward)
@@ -28,7 +30,8 @@
 //! a vectorised `exp` with relative error < 2e-7). Inputs and outputs are `f64`.
 
 use std::ops::{Add, AddAssign, Mul};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Mutex, OnceLock};
 
 use rayon::prelude::*;
 
@@ -534,14 +537,39 @@ impl<T: Real> Packed<T> {
     }
 }
 
-/// A raw pointer that may cross threads (writes go to disjoint column ranges).
+/// A raw pointer that may cross threads (writes go to disjoint column or row
+/// ranges).
 #[derive(Clone, Copy)]
 struct SendPtr<T>(*mut T);
-// SAFETY: only used to write disjoint column panels of one output from several
-// threads inside a scope that outlives the borrow it came from.
+// SAFETY: only used to write disjoint column panels or row blocks of one output
+// from several threads inside a scope that outlives the borrow it came from.
 unsafe impl<T> Send for SendPtr<T> {}
 // SAFETY: as above.
 unsafe impl<T> Sync for SendPtr<T> {}
+
+impl<T> SendPtr<T> {
+    /// The pointer (a method, so that closures capture the `SendPtr`, not the
+    /// raw field).
+    fn ptr(&self) -> *mut T {
+        self.0
+    }
+}
+
+/// Raises its flag when dropped armed (a panic unwinding through a block of
+/// [`PackedMlp::sweep_team`]), so that the threads waiting for it stop.
+struct Alarm<'a>(&'a AtomicBool);
+
+impl Alarm<'_> {
+    fn disarm(self) {
+        std::mem::forget(self);
+    }
+}
+
+impl Drop for Alarm<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
 
 /// Contraction block (rows of a panel kept in L1: `KC · NR` values, 16 KiB).
 const KC: usize = 128;
@@ -627,13 +655,6 @@ const ROW_SPLIT_MIN: usize = 256;
 /// multiply-adds per row.
 const ROW_SPLIT_SWEEP_MIN: usize = 24;
 const ROW_SPLIT_MIN_WORK: usize = 1 << 16;
-
-/// A forward sweep kept for [`PackedMlp::pullback`]: consecutive row blocks
-/// (rows, workspace with the activation derivatives).
-#[derive(Debug)]
-pub(crate) struct Sweep<T> {
-    parts: Vec<(usize, Work<T>)>,
-}
 
 /// Workspaces holding more values than this are not kept for reuse.
 const POOL_MAX_VALUES: usize = 1 << 22;
@@ -788,10 +809,11 @@ impl<T: Real> PackedMlp<T> {
 
     /// Row blocks of a sweep: one block (each big product split over the pool
     /// by panels) for small batches or small networks, else one block per
-    /// thread running the whole network on its rows — one fork-join per sweep
-    /// instead of one per product. On the anchors' PointNet decoder (2 threads,
-    /// `f32`, 50 rows) a decode + pullback went from 1.65–1.86 ms to 1.13–1.2 ms;
-    /// with 10–12 rows the panel split stays faster.
+    /// thread running the whole network on its rows. On the anchors' PointNet
+    /// decoder (2 threads, `f32`, 50 rows) a decode + pullback took 1.65–1.86 ms
+    /// split by panels, 1.1–1.3 ms in row blocks with a fork-join per sweep and
+    /// 0.93–0.98 ms with one fork-join for both sweeps
+    /// ([`PackedMlp::sweep_team`]); with 10–12 rows the panel split stays faster.
     fn sweep_blocks(&self, m: usize) -> usize {
         let threads = rayon::current_num_threads();
         if threads < 2 || m < ROW_SPLIT_SWEEP_MIN || self.work_per_row() < ROW_SPLIT_MIN_WORK {
@@ -812,67 +834,181 @@ impl<T: Real> PackedMlp<T> {
             .sum()
     }
 
-    /// Forward sweep of `m` rows `x` (`m × input_dim`) that keeps the activation
-    /// derivatives: the decoded rows go to `y` (`m × output_dim`); the returned
-    /// sweep goes to [`PackedMlp::pullback`].
-    pub fn forward_for_pullback(&self, x: &[f64], m: usize, y: &mut [f64]) -> Sweep<T> {
-        let blocks = self.sweep_blocks(m);
+    /// Decodes `m` rows `x` (`m × input_dim`), hands the decoded rows
+    /// (`m × output_dim`) to `mid`, which gives them back with the cotangent
+    /// (`m × output_dim`), and pulls that back: returns `(y, Jᵀ v)` (`m ×
+    /// output_dim`, `m × input_dim`). One forward sweep (activation derivatives
+    /// kept) and one backward sweep.
+    ///
+    /// # Panics
+    /// If `mid` returns vectors of the wrong length (or panics itself).
+    pub fn sweep(
+        &self,
+        x: &[f64],
+        m: usize,
+        mid: &mut dyn FnMut(Vec<f64>) -> (Vec<f64>, Vec<f64>),
+    ) -> (Vec<f64>, Vec<f64>) {
         let (k, d) = (self.input_dim, self.output_dim);
-        if blocks <= 1 {
-            let mut w = self.take_work();
-            self.forward_work(x, m, &mut w, true, true);
-            y.iter_mut().zip(&w.cur).for_each(|(o, &v)| *o = v.to_f64());
-            return Sweep {
-                parts: vec![(m, w)],
-            };
+        debug_assert_eq!(x.len(), m * k);
+        let blocks = self.sweep_blocks(m);
+        if blocks > 1 {
+            return self.sweep_team(x, m, blocks, mid);
         }
-        let rows = m.div_ceil(blocks);
-        let parts = y
-            .par_chunks_mut(rows * d)
-            .zip(x.par_chunks(rows * k))
-            .map(|(yb, xb)| {
-                let mb = xb.len() / k;
-                let mut w = self.take_work();
-                self.forward_work(xb, mb, &mut w, true, false);
-                yb.iter_mut()
-                    .zip(&w.cur)
-                    .for_each(|(o, &v)| *o = v.to_f64());
-                (mb, w)
-            })
-            .collect();
-        Sweep { parts }
-    }
-
-    /// The pullback `Jᵀ v` (`m × input_dim`, into `g`) of `v` (`m × output_dim`)
-    /// at the rows of the [`PackedMlp::forward_for_pullback`] that returned `sweep`.
-    pub fn pullback(&self, sweep: Sweep<T>, m: usize, v: &[f64], g: &mut [f64]) {
-        assert_eq!(
-            v.len(),
-            m * self.output_dim,
+        let mut w = self.take_work();
+        self.forward_work(x, m, &mut w, true, true);
+        let y: Vec<f64> = w.cur.iter().map(|&v| v.to_f64()).collect();
+        let (y, v) = mid(y);
+        assert!(
+            y.len() == m * d && v.len() == m * d,
             "lasesom-nn: cotangent must be n × output_dim"
         );
+        w.cur.clear();
+        w.cur.extend(v.iter().map(|&x| T::from_f64(x)));
+        self.backward_work(m, &mut w, true);
+        let g = w.cur.iter().map(|&v| v.to_f64()).collect();
+        self.give_work(w);
+        (y, g)
+    }
+
+    /// [`PackedMlp::sweep`] in `blocks` row blocks, each through the whole
+    /// network on one thread, inside **one** fork-join: helper `h` (a scoped
+    /// rayon job) takes block `h` forward, waits (spinning, and running other
+    /// pool work meanwhile — the cotangent's own parallel chunks) until the
+    /// caller has computed the cotangent, then takes block `h` backward, so a
+    /// block's activations stay in the cache of the core that made them. Blocks
+    /// are claimed, never assigned: whatever a helper has not started when the
+    /// caller gets to it, the caller runs itself, so a late or absent helper
+    /// costs time, never progress. The caller waits only for blocks that some
+    /// thread is running.
+    fn sweep_team(
+        &self,
+        x: &[f64],
+        m: usize,
+        blocks: usize,
+        mid: &mut dyn FnMut(Vec<f64>) -> (Vec<f64>, Vec<f64>),
+    ) -> (Vec<f64>, Vec<f64>) {
         let (k, d) = (self.input_dim, self.output_dim);
-        let run = |mb: usize, mut w: Work<T>, vb: &[f64], gb: &mut [f64], parallel: bool| {
-            w.cur.clear();
-            w.cur.extend(vb.iter().map(|&x| T::from_f64(x)));
-            self.backward_work(mb, &mut w, parallel);
-            gb.iter_mut()
-                .zip(&w.cur)
-                .for_each(|(o, &v)| *o = v.to_f64());
-            self.give_work(w);
+        let rows = m.div_ceil(blocks);
+        let nb = m.div_ceil(rows);
+        let range = |b: usize| (b * rows, ((b + 1) * rows).min(m));
+        let mut y = vec![0.0; m * d];
+        let mut g = vec![0.0; m * k];
+        let (yp, gp) = (SendPtr(y.as_mut_ptr()), SendPtr(g.as_mut_ptr()));
+        let works: Vec<Mutex<Option<Work<T>>>> = (0..nb)
+            .map(|_| Mutex::new(Some(self.take_work())))
+            .collect();
+        let fwd_claim: Vec<AtomicBool> = (0..nb).map(|_| AtomicBool::new(false)).collect();
+        let bwd_claim: Vec<AtomicBool> = (0..nb).map(|_| AtomicBool::new(false)).collect();
+        let (fwd_done, bwd_done) = (AtomicUsize::new(0), AtomicUsize::new(0));
+        let cot: OnceLock<Vec<f64>> = OnceLock::new();
+        let failed = AtomicBool::new(false);
+        let take = |b: usize| -> Work<T> {
+            works[b]
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .take()
+                .expect("a claimed block has its workspace")
         };
-        if sweep.parts.len() == 1 {
-            let (mb, w) = sweep.parts.into_iter().next().expect("one part");
-            run(mb, w, v, g, true);
-            return;
+        let put = |b: usize, w: Work<T>| {
+            *works[b]
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(w);
+        };
+        let run_fwd = |b: usize| {
+            if fwd_claim[b].swap(true, Ordering::AcqRel) {
+                return;
+            }
+            let armed = Alarm(&failed);
+            let (r0, r1) = range(b);
+            let mut w = take(b);
+            self.forward_work(&x[r0 * k..r1 * k], r1 - r0, &mut w, true, false);
+            assert_eq!(w.cur.len(), (r1 - r0) * d);
+            for (i, &v) in w.cur.iter().enumerate() {
+                // SAFETY: rows r0..r1 of y (m × d) belong to the claimer of block
+                // b only; y outlives the scope; the Release below publishes the
+                // writes to the caller, which reads y after its Acquire.
+                unsafe { *yp.ptr().add(r0 * d + i) = v.to_f64() };
+            }
+            put(b, w);
+            armed.disarm();
+            fwd_done.fetch_add(1, Ordering::Release);
+        };
+        let run_bwd = |b: usize, v: &[f64]| {
+            if bwd_claim[b].swap(true, Ordering::AcqRel) {
+                return;
+            }
+            let armed = Alarm(&failed);
+            let (r0, r1) = range(b);
+            let mut w = take(b);
+            w.cur.clear();
+            w.cur
+                .extend(v[r0 * d..r1 * d].iter().map(|&x| T::from_f64(x)));
+            self.backward_work(r1 - r0, &mut w, false);
+            assert_eq!(w.cur.len(), (r1 - r0) * k);
+            for (i, &v) in w.cur.iter().enumerate() {
+                // SAFETY: as for y: rows r0..r1 of g are this block's.
+                unsafe { *gp.ptr().add(r0 * k + i) = v.to_f64() };
+            }
+            put(b, w);
+            armed.disarm();
+            bwd_done.fetch_add(1, Ordering::Release);
+        };
+        let wait = |done: &AtomicUsize| {
+            while done.load(Ordering::Acquire) < nb {
+                assert!(
+                    !failed.load(Ordering::Acquire),
+                    "lasesom-nn: a block of a packed sweep panicked"
+                );
+                std::hint::spin_loop();
+            }
+        };
+        let (run_fwd, run_bwd, cot_ref, failed_ref) = (&run_fwd, &run_bwd, &cot, &failed);
+        let mut out = None;
+        rayon::in_place_scope(|s| {
+            for h in 1..nb {
+                s.spawn(move |_| {
+                    run_fwd(h);
+                    // the caller computes the cotangent; help with its parallel
+                    // work, if any, while waiting
+                    let v = loop {
+                        if let Some(v) = cot_ref.get() {
+                            break Some(v);
+                        }
+                        if failed_ref.load(Ordering::Acquire) {
+                            break None;
+                        }
+                        if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                            std::hint::spin_loop();
+                        }
+                    };
+                    if let Some(v) = v {
+                        run_bwd(h, v);
+                    }
+                });
+            }
+            let armed = Alarm(failed_ref);
+            (0..nb).for_each(run_fwd);
+            wait(&fwd_done);
+            let (y2, v) = mid(std::mem::take(&mut y));
+            assert!(
+                y2.len() == m * d && v.len() == m * d,
+                "lasesom-nn: cotangent must be n × output_dim"
+            );
+            let v = cot_ref.get_or_init(|| v);
+            (0..nb).for_each(|b| run_bwd(b, v));
+            wait(&bwd_done);
+            armed.disarm();
+            out = Some(y2);
+        });
+        for wm in works {
+            if let Some(w) = wm
+                .into_inner()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+            {
+                self.give_work(w);
+            }
         }
-        let rows = sweep.parts[0].0;
-        sweep
-            .parts
-            .into_par_iter()
-            .zip(v.par_chunks(rows * d))
-            .zip(g.par_chunks_mut(rows * k))
-            .for_each(|(((mb, w), vb), gb)| run(mb, w, vb, gb, false));
+        (out.expect("the scope ran"), g)
     }
 
     /// Pulls the cotangent in `w.cur` back through the layers (derivatives from

@@ -562,3 +562,50 @@ fn packed_rows_are_bitwise_independent_of_the_batch() {
         }
     }
 }
+
+/// The one-fork-join team behind `decode_and_pullback` of big batches: called
+/// from inside parallel loops (nested, as a batch of geodesic solves does) and
+/// with a cotangent that runs its own parallel loop, it gives the serial result
+/// bit for bit; a panicking cotangent propagates its panic instead of leaving
+/// the helpers waiting, and the decoder works normally afterwards.
+#[test]
+fn packed_team_sweeps_nest_and_survive_a_panicking_cotangent() {
+    use rayon::prelude::*;
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    let dec = MlpDecoder::new(pointnet(), None)
+        .unwrap()
+        .with_precision(Precision::F32);
+    let (k, d) = (dec.latent_dim(), dec.output_dim());
+    let zs: Vec<Mat> = (0..6)
+        .map(|_| rand_mat(&mut rng, 40, k, 0.0, 1.0))
+        .collect();
+    let cot = |y: &Mat| {
+        let mut v = y.clone();
+        v.data.par_chunks_mut(1000).for_each(|c| {
+            c.iter_mut().for_each(|x| *x = 0.5 - *x);
+        });
+        v
+    };
+    let serial: Vec<(Mat, Mat)> = zs
+        .iter()
+        .map(|z| dec.decode_and_pullback(z, &mut |y| cot(y)))
+        .collect();
+    for _ in 0..3 {
+        let nested: Vec<(Mat, Mat)> = zs
+            .par_iter()
+            .map(|z| dec.decode_and_pullback(z, &mut |y| cot(y)))
+            .collect();
+        assert_eq!(nested, serial);
+    }
+    let boom = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        dec.decode_and_pullback(&zs[0], &mut |_y: &Mat| -> Mat {
+            panic!("cotangent failed")
+        })
+    }));
+    assert!(boom.is_err());
+    let wrong = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        dec.decode_and_pullback(&zs[0], &mut |_y: &Mat| Mat::zeros(3, d))
+    }));
+    assert!(wrong.is_err());
+    assert_eq!(dec.decode_and_pullback(&zs[1], &mut |y| cot(y)), serial[1]);
+}
