@@ -386,10 +386,10 @@ struct Run<'c> {
     cfg: &'c GeodesicConfig,
     k: usize,
     n: usize,
-    start: Vec<f64>,
-    end: Vec<f64>,
     curve: Mat,
     energy_line: f64,
+    /// The decoded endpoints (from the straight line's decode).
+    g_ends: (Vec<f64>, Vec<f64>),
     length_line: f64,
     pre: Option<Laplacian>,
     rule: Laplacian,
@@ -471,7 +471,8 @@ impl<'c> Run<'c> {
         };
         curve.row_mut(0).copy_from_slice(start);
         curve.row_mut(n + 1).copy_from_slice(end);
-        let line_dec = decoded_measures(&dec.decode(&line));
+        let line_y = dec.decode(&line);
+        let line_dec = decoded_measures(&line_y);
         if !line_dec.energy.is_finite() {
             return Err(GeometryError::DecoderNonFinite {
                 what: "straight line between the endpoints".into(),
@@ -486,11 +487,12 @@ impl<'c> Run<'c> {
             cfg,
             k,
             n,
-            start: start.to_vec(),
-            end: end.to_vec(),
             curve,
             energy_line: line_dec.energy,
             length_line: line_dec.length,
+            // rows are decoded independently, so the line's end rows are the
+            // endpoints' decodes
+            g_ends: (line_y.row(0).to_vec(), line_y.row(n + 1).to_vec()),
             pre: (cfg.preconditioner == Preconditioner::Laplacian).then(|| Laplacian::new(n)),
             rule: Laplacian::new(n),
             ell,
@@ -803,7 +805,14 @@ pub fn solve_geodesic<D: Decoder + ?Sized>(
     cfg: &GeodesicConfig,
 ) -> Result<Geodesic, GeometryError> {
     let mut run = Run::new(dec, start, end, init, cfg)?;
-    let prob = EnergyProblem::new(dec, start, end, cfg.n_interior);
+    let (g_start, g_end) = std::mem::take(&mut run.g_ends);
+    let prob = EnergyProblem {
+        dec,
+        g_start,
+        g_end,
+        n: cfg.n_interior,
+        k: start.len(),
+    };
     while let Some(x) = run.pending() {
         let e = prob.eval(x);
         run.feed(e)?;
@@ -937,14 +946,12 @@ fn solve_lockstep<D: Decoder + ?Sized>(
         }
     }
     if !runs.is_empty() {
-        // decoded endpoints of every pair, in one decode
+        // decoded endpoints of every pair (from each pair's straight-line decode)
         let k = dec.latent_dim();
-        let mut ends = Mat::zeros(2 * runs.len(), k);
-        for (j, (_, r)) in runs.iter().enumerate() {
-            ends.row_mut(2 * j).copy_from_slice(&r.start);
-            ends.row_mut(2 * j + 1).copy_from_slice(&r.end);
-        }
-        let g_ends = dec.decode(&ends);
+        let g_ends: Vec<(Vec<f64>, Vec<f64>)> = runs
+            .iter_mut()
+            .map(|(_, r)| std::mem::take(&mut r.g_ends))
+            .collect();
         let n = cfg.n_interior;
         loop {
             let active: Vec<usize> = (0..runs.len())
@@ -964,8 +971,8 @@ fn solve_lockstep<D: Decoder + ?Sized>(
                 let mut v = Vec::with_capacity(y.rows * dim);
                 for (b, &j) in active.iter().enumerate() {
                     el[b] = cotangent_block(
-                        g_ends.row(2 * j),
-                        g_ends.row(2 * j + 1),
+                        &g_ends[j].0,
+                        &g_ends[j].1,
                         &y.data[b * n * dim..(b + 1) * n * dim],
                         n,
                         dim,

@@ -286,22 +286,6 @@ pub(crate) struct Eval {
 }
 
 impl<'a, D: Decoder + ?Sized> EnergyProblem<'a, D> {
-    pub fn new(dec: &'a D, start: &[f64], end: &[f64], n: usize) -> Self {
-        let k = start.len();
-        let ends = dec.decode(&Mat {
-            rows: 2,
-            cols: k,
-            data: start.iter().chain(end).copied().collect(),
-        });
-        Self {
-            dec,
-            g_start: ends.row(0).to_vec(),
-            g_end: ends.row(1).to_vec(),
-            n,
-            k,
-        }
-    }
-
     /// Energy, length and gradient of the interior points `x` (`n × k`,
     /// row-major): one decode and one pull-back.
     pub fn eval(&self, x: &[f64]) -> Eval {
