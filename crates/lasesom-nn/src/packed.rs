@@ -1000,7 +1000,10 @@ impl<T: Real> PackedMlp<T> {
             armed.disarm();
             out = Some(y2);
         });
-        for wm in works {
+        // back in reverse, so that the next sweep's block b (taken in order from
+        // the top of the pool) gets block b's workspace again: its buffers are
+        // in the cache of the core that runs block b
+        for wm in works.into_iter().rev() {
             if let Some(w) = wm
                 .into_inner()
                 .unwrap_or_else(std::sync::PoisonError::into_inner)
