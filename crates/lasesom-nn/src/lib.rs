@@ -16,7 +16,9 @@
 //!   implementing [`lasesom_core::Decoder`]. Its `decode`, `pullback` and
 //!   `decode_and_pullback` (the geodesic solver's hot path) run on weights packed
 //!   once for register-tiled AVX-512 small-batch kernels (portable fallback),
-//!   split over output columns across the rayon pool, with reused buffers; in
+//!   split across the rayon pool (by output columns for a few rows; from 24 rows
+//!   in one row block per thread, decode and pullback in one fork-join), with
+//!   reused buffers; in
 //!   `f64` by default or in `f32` ([`Precision`], [`MlpDecoder::with_precision`]:
 //!   ≈2× faster, relative error ≈1e-7 in values and ≈1e-6 in pullbacks). The
 //!   Jacobian is always `f64`.
