@@ -322,6 +322,35 @@ pub(crate) fn sigmoid_and_deriv(x: f64) -> (f64, f64) {
     (y, e * r * r)
 }
 
+/// `$name(v, d)`: `v ← σ(v)` and, when given, `d ← σ'(v)`, with the point
+/// function `$point` (branch-free, so the loop vectorises), compiled for AVX-512
+/// where the CPU has it, else portable.
+macro_rules! sigmoid_slice {
+    ($name:ident, $t:ty, $point:ident) => {
+        fn $name(v: &mut [$t], d: Option<&mut [$t]>) {
+            #[inline(always)]
+            fn generic(v: &mut [$t], d: Option<&mut [$t]>) {
+                match d {
+                    Some(d) => v.iter_mut().zip(d).for_each(|(x, d)| (*x, *d) = $point(*x)),
+                    None => v.iter_mut().for_each(|x| *x = $point(*x).0),
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512(v: &mut [$t], d: Option<&mut [$t]>) {
+                generic(v, d)
+            }
+            #[cfg(target_arch = "x86_64")]
+            if has_avx512() {
+                // SAFETY: AVX-512F is available.
+                unsafe { avx512(v, d) };
+                return;
+            }
+            generic(v, d)
+        }
+    };
+}
+
 /// `f64` activations: the vectorised sigmoid, the others as [`crate::Mlp`]
 /// evaluates them.
 fn activate_f64(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
@@ -384,32 +413,7 @@ fn sigmoid_f64_fast(x: f64) -> (f64, f64) {
     (y, e * r * r)
 }
 
-#[inline(always)]
-fn sigmoid_slice_f64_generic(v: &mut [f64], d: Option<&mut [f64]>) {
-    match d {
-        Some(d) => v
-            .iter_mut()
-            .zip(d)
-            .for_each(|(x, d)| (*x, *d) = sigmoid_f64_fast(*x)),
-        None => v.iter_mut().for_each(|x| *x = sigmoid_f64_fast(*x).0),
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn sigmoid_slice_f64_avx512(v: &mut [f64], d: Option<&mut [f64]>) {
-    sigmoid_slice_f64_generic(v, d)
-}
-
-fn sigmoid_slice_f64(v: &mut [f64], d: Option<&mut [f64]>) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx512() {
-        // SAFETY: AVX-512F is available.
-        unsafe { sigmoid_slice_f64_avx512(v, d) };
-        return;
-    }
-    sigmoid_slice_f64_generic(v, d)
-}
+sigmoid_slice!(sigmoid_slice_f64, f64, sigmoid_f64_fast);
 
 /// `e^x` for `x ≤ 0` in `f32` (Cody–Waite reduction, degree-7 Taylor polynomial,
 /// exponent by bit assembly): relative error < 2e-7 for `x ≥ −87`, and ≤ 2⁻¹²⁵
@@ -448,32 +452,7 @@ fn sigmoid_f32(x: f32) -> (f32, f32) {
     (y, e * r * r)
 }
 
-fn sigmoid_slice_f32(v: &mut [f32], d: Option<&mut [f32]>) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx512() {
-        // SAFETY: AVX-512F is available.
-        unsafe { sigmoid_slice_f32_avx512(v, d) };
-        return;
-    }
-    sigmoid_slice_f32_generic(v, d)
-}
-
-#[inline(always)]
-fn sigmoid_slice_f32_generic(v: &mut [f32], d: Option<&mut [f32]>) {
-    match d {
-        Some(d) => v
-            .iter_mut()
-            .zip(d)
-            .for_each(|(x, d)| (*x, *d) = sigmoid_f32(*x)),
-        None => v.iter_mut().for_each(|x| *x = sigmoid_f32(*x).0),
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn sigmoid_slice_f32_avx512(v: &mut [f32], d: Option<&mut [f32]>) {
-    sigmoid_slice_f32_generic(v, d)
-}
+sigmoid_slice!(sigmoid_slice_f32, f32, sigmoid_f32);
 
 fn activate_f32(f: ActFn, v: &mut [f32], d: Option<&mut [f32]>) {
     match (f, d) {
@@ -690,17 +669,27 @@ pub(crate) struct PackedMlp<T> {
     input_dim: usize,
     output_dim: usize,
     slots: usize,
+    /// Multiply-adds of one row through the network.
+    work_per_row: usize,
     pool: Mutex<Vec<Work<T>>>,
 }
 
 impl<T: Real> PackedMlp<T> {
     pub fn new(ops: Vec<POp<T>>, input_dim: usize, output_dim: usize) -> Self {
         let slots = ops.iter().filter(|o| matches!(o, POp::Act { .. })).count();
+        let work_per_row = ops
+            .iter()
+            .map(|op| match op {
+                POp::Dense { fwd, .. } => fwd.p * fwd.n,
+                _ => 0,
+            })
+            .sum();
         Self {
             ops,
             input_dim,
             output_dim,
             slots,
+            work_per_row,
             pool: Mutex::new(Vec::new()),
         }
     }
@@ -816,22 +805,11 @@ impl<T: Real> PackedMlp<T> {
     /// ([`PackedMlp::sweep_team`]); with 10–12 rows the panel split stays faster.
     fn sweep_blocks(&self, m: usize) -> usize {
         let threads = rayon::current_num_threads();
-        if threads < 2 || m < ROW_SPLIT_SWEEP_MIN || self.work_per_row() < ROW_SPLIT_MIN_WORK {
+        if threads < 2 || m < ROW_SPLIT_SWEEP_MIN || self.work_per_row < ROW_SPLIT_MIN_WORK {
             1
         } else {
             threads.min(m / (ROW_SPLIT_SWEEP_MIN / 2))
         }
-    }
-
-    /// Multiply-adds of one row through the network.
-    fn work_per_row(&self) -> usize {
-        self.ops
-            .iter()
-            .map(|op| match op {
-                POp::Dense { fwd, .. } => fwd.p * fwd.n,
-                _ => 0,
-            })
-            .sum()
     }
 
     /// Decodes `m` rows `x` (`m × input_dim`), hands the decoded rows
