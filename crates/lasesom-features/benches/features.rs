@@ -1,12 +1,16 @@
-//! Benchmarks on the anchors' workloads (/work/shared/anchors, groups 1, 2, 8).
+//! Benchmarks on the anchors' workloads (`scripts/peers/bench_{fps,chamfer,fourier}.py`,
+//! copied from `../shared/anchors`: groups 1, 2, 8).
 //!
 //! Prints one JSON line per case: bench, case, method, median_s, min_s, runs, plus
 //! a check of the result. Inputs: the fixtures in tests/fixtures/anchors and, when
 //! present, the numpy-generated clouds of `benches/make_bench_data.py` in
-//! `$LASESOM_BENCH_DATA` (default /work/target-light/bench-data); otherwise a seeded
-//! ChaCha8 uniform cloud of the same size is used and the line says so.
+//! `$LASESOM_BENCH_DATA` (default `target/bench-data` in the repository;
+//! `scripts/bench-vs-peers` writes them); otherwise a seeded ChaCha8 uniform cloud of
+//! the same size is used and the line says so. Only our own timings are printed; the
+//! ratios to the Python peers come from `scripts/bench-vs-peers`, same window.
 //!
-//! Run: `cargo bench -p lasesom-features` (optional filter argument: fps, chamfer, fourier).
+//! Run: `cargo bench -p lasesom-features` (optional filter argument: fps, chamfer,
+//! fourier; `--quick`: fewer timed runs and no 100k FPS case).
 
 use lasesom_core::{Point, Shape};
 use lasesom_features::*;
@@ -32,7 +36,8 @@ fn pts(v: &[f64]) -> Vec<Point> {
 }
 
 fn data_dir() -> String {
-    std::env::var("LASESOM_BENCH_DATA").unwrap_or_else(|_| "/work/target-light/bench-data".into())
+    std::env::var("LASESOM_BENCH_DATA")
+        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/bench-data").into())
 }
 
 fn seeded_cloud(n: usize, seed: u64) -> Shape {
@@ -65,7 +70,13 @@ struct Stats {
     runs: usize,
 }
 
+/// `--quick` on the command line (fewer timed runs, no 100k FPS case).
+fn quick() -> bool {
+    std::env::args().any(|a| a == "--quick")
+}
+
 fn bench<T>(runs: usize, mut f: impl FnMut() -> T) -> (Stats, T) {
+    let runs = if quick() { runs.div_ceil(4).max(3) } else { runs };
     let mut out = f(); // warm-up
     let mut ts = Vec::with_capacity(runs);
     for _ in 0..runs {
@@ -148,6 +159,9 @@ fn fps_benches() {
         &format!("\"same_as_fixture\": {}", idx == ref32),
     );
 
+    if quick() {
+        return;
+    }
     let (cloud, src) = cloud_or_seeded("fps_cloud_100k.npy", 100_000, 0);
     let (s, idx) = bench(11, || {
         farthest_point_sampling::<f32>(&cloud, 2048, 0).unwrap()

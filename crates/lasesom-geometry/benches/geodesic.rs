@@ -1,6 +1,7 @@
-//! Anchor group 5 (`/work/shared/anchors/bench_geodesic.py`): discrete geodesics
-//! through the anchors' fixed random decoders, side by side with the torch loop and
-//! stochman. Prints one JSON line per row.
+//! Anchor group 5 (`scripts/peers/bench_geodesic.py`, copied from
+//! `../shared/anchors`): discrete geodesics through the anchors' fixed random
+//! decoders. Prints one JSON line per row, our timings only: `scripts/bench-vs-peers`
+//! runs the torch / stochman peer in the same window and computes the ratios.
 //!
 //! Workloads (same as the Python script):
 //! * decoders `tests/fixtures/anchors/{marker,pointnet}_decoder.npz` (marker 4 → 24,
@@ -20,34 +21,36 @@
 //!   ```
 //! * `N = 10, 50` interior points, straight-line start.
 //!
-//! Rows, each for the `f64` decoder and (`"precision": "f32"`) the same decoder
-//! with `Precision::F32` (both through `lasesom_nn`'s packed small-batch kernels):
-//! * one energy+gradient evaluation (decode of the `N + 2` curve points, as torch's
-//!   forward, + pullback of the `N` interior ones) — the cost of one torch
-//!   iteration (1 forward + 1 backward), compared with torch Adam's s/iteration;
-//! * the paper's gradient descent (Armijo, no preconditioner) for exactly 2,000
-//!   iterations (the per-iteration anchor "B fixed-2000"); an iteration is ≈1.6
-//!   evaluations (Armijo backtracking), so both `s_per_iteration` and
-//!   `s_per_evaluation` are compared with torch SGD's s/iteration.
+//! Rows (`GEO_ROWS`, comma-separated, default all: `eval,gd,lbfgs,target,refined,batch`),
+//! each of the first two for the `f64` decoder and (`"precision": "f32"`) the same
+//! decoder with `Precision::F32` (both through `lasesom_nn`'s packed kernels):
+//! * `eval`: one energy+gradient evaluation (decode of the `N + 2` curve points, as
+//!   torch's forward, + pullback of the `N` interior ones) — the work of one torch
+//!   iteration (1 forward + 1 backward);
+//! * `gd`: the paper's gradient descent (Armijo, no preconditioner) for exactly 2,000
+//!   iterations (the per-iteration anchor "B fixed-2000"; an iteration is ≈1.6
+//!   evaluations because of the backtracking);
+//! * `lbfgs`: L-BFGS + Laplacian preconditioner (the default) to convergence, without
+//!   the preconditioner, to 1e-9, and on the `f32` decoder to 1e-4, each with its
+//!   E/E_line history length;
+//! * `target`: **time to the same energy**: for every target E/E_line given in
+//!   `GEO_TARGETS` (a JSON object `{"<case>": {"<label>": ratio, ...}, ...}`, written
+//!   by `scripts/bench-vs-peers` from the peer's lines of the same window: the energy
+//!   torch Adam / SGD / stochman ended at), the default L-BFGS (f64) solve stopped at
+//!   the first iteration whose E/E_line is within `REACH_SLACK` of it, timed;
+//! * `refined`: the two-stage `solve_geodesic_refined` (f32 to 1e-4, f64 polish to
+//!   1e-6) with its deviation from the pure-f64 solve;
+//! * `batch`: 16 pairs through `solve_geodesics` (N = 10 only).
 //!
-//! Then L-BFGS + Laplacian preconditioner (the default) to convergence, with the
-//! iterations needed to reach the E/E_line that torch Adam / SGD / stochman reached
-//! in 2,000 iterations and the time to torch Adam's (the same solve stopped after
-//! that many iterations), vs torch's 2,000-iteration total; L-BFGS without the
-//! preconditioner; L-BFGS to 1e-9; L-BFGS on the `f32` decoder to 1e-4; the
-//! two-stage `solve_geodesic_refined` (f32 to 1e-4, f64 polish to 1e-6) with its
-//! deviation from the pure-f64 solve; a batch of 16 pairs through
-//! `solve_geodesics`. `E/E_line` is scale-free, so the paper's `½·(1/δt)` factor
-//! (absent from the Python energy) cancels. Results on a shared 2-core box:
-//! `benches/results/*.jsonl` (file names give threads and the load average).
+//! `E/E_line` is scale-free, so the paper's `½·(1/δt)` factor (absent from the
+//! Python energy) cancels.
 //!
 //! Env: `GEO_REPEATS` (timed runs per row, default 5), `GEO_GD_REPEATS` (timed
 //! runs of the 2,000-iteration gradient-descent rows, default 3), `GEO_GD_ITERS` (default
-//! 2000), `GEO_ONLY` (`marker` or `pointnet`), `RAYON_NUM_THREADS` (the anchors use 2
-//! threads), `GEO_OUTSIDE_POOL=1` (main thread outside the rayon pool; by default
-//! it joins the pool as the binaries do). Each row has `cpu_s_per_run` (process
-//! CPU time, all threads): on a shared box compare it with the anchors'
-//! single-thread rows.
+//! 2000), `GEO_ONLY` (`marker` or `pointnet`), `GEO_N` (`10` or `50`), `RAYON_NUM_THREADS`
+//! (the anchors use 2 threads), `GEO_OUTSIDE_POOL=1` (main thread outside the rayon
+//! pool; by default it joins the pool as the binaries do). Each row has
+//! `cpu_s_per_run` (process CPU time, all threads).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -59,60 +62,6 @@ use lasesom_geometry::{
     Geodesic, GeodesicConfig, GeodesicProblem, Init, Method, Preconditioner,
 };
 use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, MlpDecoder, Precision};
-
-/// One anchor row set (`/work/shared/anchors/results/results.jsonl`, quiet pass,
-/// 2 threads, 2,000 iterations, straight-line start).
-struct Anchor {
-    dec: &'static str,
-    n: usize,
-    /// torch Adam lr 1e-3 on E/E_line: seconds per iteration and final E/E_line.
-    adam_spi: f64,
-    adam_ratio: f64,
-    /// torch SGD lr 1e-2/(N+1).
-    sgd_spi: f64,
-    sgd_ratio: f64,
-    /// stochman `geodesic_minimizing_energy` on E/E_line.
-    stoch_ratio: f64,
-}
-
-const ANCHORS: [Anchor; 4] = [
-    Anchor {
-        dec: "marker",
-        n: 10,
-        adam_spi: 0.609e-3,
-        adam_ratio: 0.9999498180435714,
-        sgd_spi: 0.391e-3,
-        sgd_ratio: 0.9999496173157457,
-        stoch_ratio: 1.170995819441574,
-    },
-    Anchor {
-        dec: "marker",
-        n: 50,
-        adam_spi: 0.638e-3,
-        adam_ratio: 0.9999633945703911,
-        sgd_spi: 0.403e-3,
-        sgd_ratio: 0.9999602924153395,
-        stoch_ratio: 1.1523826644750976,
-    },
-    Anchor {
-        dec: "pointnet",
-        n: 10,
-        adam_spi: 1.794e-3,
-        adam_ratio: 0.9998042596216307,
-        sgd_spi: 1.800e-3,
-        sgd_ratio: 0.9998829487916342,
-        stoch_ratio: 1.1620936240498025,
-    },
-    Anchor {
-        dec: "pointnet",
-        n: 50,
-        adam_spi: 3.491e-3,
-        adam_ratio: 0.9999288961211943,
-        sgd_spi: 3.407e-3,
-        sgd_ratio: 0.9999908891965875,
-        stoch_ratio: 2.4127330607882707,
-    },
-];
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -191,10 +140,10 @@ fn last_cpu() -> f64 {
     LAST_CPU.with(|c| c.get())
 }
 
-/// Slack on "reached the same E/E_line": the torch ratios were evaluated in
+/// Slack on "reached the same E/E_line": the torch ratios are evaluated in
 /// float32 (the straight-line energies differ from our f64 ones by ≈5e-6
 /// relative; the ratios, whose errors correlate, agree with our converged optima
-/// to ≈5e-9), so a ratio within 1e-8 of the torch figure counts as reached.
+/// to ≈5e-9), so a ratio within 1e-8 of the peer's figure counts as reached.
 const REACH_SLACK: f64 = 1e-8;
 
 /// First iteration whose energy ratio is ≤ `target + REACH_SLACK` (0 = the
@@ -211,6 +160,29 @@ fn threads() -> usize {
 
 fn emit(v: serde_json::Value) {
     println!("{v}");
+}
+
+/// The target energy ratios of `GEO_TARGETS` for `case`, as (label, E/E_line).
+fn targets(case: &str) -> Vec<(String, f64)> {
+    let Ok(text) = std::env::var("GEO_TARGETS") else {
+        return Vec::new();
+    };
+    let all: serde_json::Value = serde_json::from_str(&text).expect("GEO_TARGETS: a JSON object");
+    all.get(case)
+        .and_then(|v| v.as_object())
+        .map(|m| {
+            m.iter()
+                .filter_map(|(k, v)| Some((k.clone(), v.as_f64()?)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Whether row kind `kind` is selected by `GEO_ROWS` (default: all).
+fn row_on(kind: &str) -> bool {
+    std::env::var("GEO_ROWS")
+        .map(|v| v.split(',').any(|k| k.trim() == kind))
+        .unwrap_or(true)
 }
 
 fn main() {
@@ -253,6 +225,7 @@ fn main() {
     ];
 
     let only = std::env::var("GEO_ONLY").unwrap_or_default();
+    let only_n: Option<usize> = std::env::var("GEO_N").ok().and_then(|v| v.parse().ok());
     for (key, label, dec) in decs {
         if !only.is_empty() && only != key {
             continue;
@@ -260,10 +233,9 @@ fn main() {
         let (za, zb) = load_endpoints(key);
         assert_eq!(za.len(), dec.latent_dim());
         for n in [10usize, 50] {
-            let anchor = ANCHORS
-                .iter()
-                .find(|a| a.dec == key && a.n == n)
-                .expect("anchor row");
+            if only_n.is_some_and(|m| m != n) {
+                continue;
+            }
             let case = format!("{label}, N={n} interior");
             let line = straight_line(&za, &zb, n + 1);
             let lm = curve_measures(dec, &line).expect("line measures");
@@ -286,10 +258,12 @@ fn main() {
             };
 
             let dec32 = dec.clone().with_precision(Precision::F32);
-            let torch_total = anchor.adam_spi * 2000.0;
             for (prec, d) in [("f64", dec), ("f32", &dec32)] {
                 // 1. one energy + gradient evaluation (decode + pull-back of n codes,
                 //    plus the 2 endpoints: the same n + 2 codes as torch's forward)
+                if !row_on("eval") {
+                    continue;
+                }
                 let inner = 200usize.max(2000 / n);
                 let (med, mn, eg) = bench(repeats, || {
                     let mut e = 0.0;
@@ -302,11 +276,13 @@ fn main() {
                 row(
                     serde_json::json!({"method": "one energy+gradient evaluation (decode n+2 codes + pullback n)", "precision": prec,
                     "median_s": spe, "min_s": mn / inner as f64,
-                    "check": eg / inner as f64 / lm.energy, "cpu_s_per_evaluation": last_cpu() / inner as f64,
-                    "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_vs_torch_adam_iteration": anchor.adam_spi / spe,
-                    "speedup_min_vs_torch_adam_iteration": anchor.adam_spi / (mn / inner as f64),
-                    "speedup_cpu_vs_torch_adam_iteration": anchor.adam_spi / (last_cpu() / inner as f64)}),
+                    "check": eg / inner as f64 / lm.energy, "cpu_s_per_evaluation": last_cpu() / inner as f64}),
                 );
+            }
+            for (prec, d) in [("f64", dec), ("f32", &dec32)] {
+                if !row_on("gd") {
+                    continue;
+                }
 
                 // 2. the paper's gradient descent (Armijo), exactly gd_iters iterations
                 let gd = GeodesicConfig {
@@ -336,11 +312,7 @@ fn main() {
                     "median_s": med, "min_s": mn,
                     "iterations": g.iterations, "evaluations": g.evaluations, "reason": g.reason, "s_per_iteration": spi, "s_per_evaluation": spe,
                     "cpu_s_per_iteration": cpu_spi, "cpu_s_per_evaluation": last_cpu() / g.evaluations as f64,
-                    "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel,
-                    "torch_sgd_s_per_iteration": anchor.sgd_spi, "speedup_per_iteration_vs_torch_sgd": anchor.sgd_spi / spi,
-                    "speedup_per_evaluation_vs_torch_sgd_iteration": anchor.sgd_spi / spe,
-                    "torch_adam_s_per_iteration": anchor.adam_spi, "speedup_per_iteration_vs_torch_adam": anchor.adam_spi / spi,
-                    "torch_sgd_energy_ratio": anchor.sgd_ratio}),
+                    "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel}),
                 );
             }
 
@@ -353,6 +325,9 @@ fn main() {
                 ("f32", &dec32, Preconditioner::Laplacian, 1e-4),
             ];
             for (prec, d, pre, tol) in runs {
+                if !row_on("lbfgs") {
+                    continue;
+                }
                 let cfg = GeodesicConfig {
                     n_interior: n,
                     preconditioner: pre,
@@ -364,39 +339,50 @@ fn main() {
                     solve_geodesic(d, &za, &zb, &Init::Linear, &cfg).unwrap()
                 });
                 let cpu = last_cpu();
-                let it_adam = iters_to_reach(&g, g.energy_line, anchor.adam_ratio);
-                let it_sgd = iters_to_reach(&g, g.energy_line, anchor.sgd_ratio);
-                let it_stoch = iters_to_reach(&g, g.energy_line, anchor.stoch_ratio);
                 let spi = med / g.iterations.max(1) as f64;
-                // time to torch Adam's 2,000-iteration E/E_line: the same solve stopped
-                // after it_adam iterations (the iterates are deterministic)
-                let to_target = it_adam.map(|it| {
-                    let c = GeodesicConfig {
-                        max_iterations: it.max(1),
-                        ..cfg.clone()
-                    };
-                    let (m, _, gt) = bench(repeats, || {
-                        solve_geodesic(d, &za, &zb, &Init::Linear, &c).unwrap()
-                    });
-                    (m, gt.evaluations, last_cpu())
-                });
                 row(
                     serde_json::json!({"method": format!("L-BFGS m=8, preconditioner {pre:?}, grad_tol_rel {tol:e}"), "precision": prec,
                     "median_s": med, "min_s": mn, "cpu_s": cpu,
                     "iterations": g.iterations, "evaluations": g.evaluations, "reason": g.reason, "s_per_iteration": spi, "s_per_evaluation": med / g.evaluations as f64,
                     "cpu_s_per_iteration": cpu / g.iterations.max(1) as f64,
-                    "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel,
-                    "iterations_to_torch_adam_ratio": it_adam, "torch_adam_energy_ratio": anchor.adam_ratio,
-                    "s_to_torch_adam_ratio": to_target.map(|t| t.0), "evaluations_to_torch_adam_ratio": to_target.map(|t| t.1),
-                    "cpu_s_to_torch_adam_ratio": to_target.map(|t| t.2),
-                    "speedup_time_to_torch_adam_ratio_vs_torch_2000": to_target.map(|t| torch_total / t.0),
-                    "iterations_to_torch_sgd_ratio": it_sgd, "torch_sgd_energy_ratio": anchor.sgd_ratio,
-                    "iterations_to_stochman_ratio": it_stoch, "stochman_energy_ratio": anchor.stoch_ratio, "stochman_iterations": 2000,
-                    "torch_adam_2000_it_s": torch_total, "speedup_total_vs_torch_adam_2000": torch_total / med,
-                    "speedup_per_iteration_vs_torch_adam": anchor.adam_spi / spi}),
+                    "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel}),
                 );
             }
-            {
+            // 4. time to the same energy as each peer (GEO_TARGETS): the default
+            //    L-BFGS (f64) stopped at the first iteration that reaches it (the
+            //    iterates are deterministic, so this is the same solve, shorter)
+            let goals = targets(&case);
+            if row_on("target") && !goals.is_empty() {
+                let cfg = GeodesicConfig {
+                    n_interior: n,
+                    max_iterations: 5000,
+                    ..GeodesicConfig::default()
+                };
+                let full = solve_geodesic(dec, &za, &zb, &Init::Linear, &cfg).unwrap();
+                for (label, goal) in goals {
+                    let it = iters_to_reach(&full, full.energy_line, goal);
+                    let timed = it.map(|it| {
+                        let c = GeodesicConfig {
+                            max_iterations: it.max(1),
+                            ..cfg.clone()
+                        };
+                        let (m, mn, gt) = bench(repeats, || {
+                            solve_geodesic(dec, &za, &zb, &Init::Linear, &c).unwrap()
+                        });
+                        (m, mn, gt)
+                    });
+                    row(serde_json::json!({
+                        "method": "L-BFGS default (f64, Laplacian preconditioner) to the peer's energy",
+                        "precision": "f64", "target": label, "target_energy_ratio": goal,
+                        "reached": it.is_some(), "iterations_to_target": it,
+                        "median_s": timed.as_ref().map(|t| t.0), "min_s": timed.as_ref().map(|t| t.1),
+                        "evaluations": timed.as_ref().map(|t| t.2.evaluations),
+                        "energy_ratio": timed.as_ref().map(|t| t.2.energy / t.2.energy_line),
+                        "converged_energy_ratio": full.energy / full.energy_line,
+                        "converged_iterations": full.iterations}));
+                }
+            }
+            if row_on("refined") {
                 let cfg = GeodesicConfig {
                     n_interior: n,
                     max_iterations: 5000,
@@ -430,13 +416,12 @@ fn main() {
                     "energy_ratio": g.energy / g.energy_line, "length_ratio": g.length / g.length_line, "grad_rel": g.grad_rel,
                     "energy_rel_diff_vs_pure_f64_solve": (g.energy - exact.energy).abs() / exact.energy,
                     "path_max_diff_vs_pure_f64_solve_over_latent_distance": dz,
-                    "pure_f64_iterations": exact.iterations, "pure_f64_evaluations": exact.evaluations,
-                    "torch_adam_2000_it_s": torch_total, "speedup_total_vs_torch_adam_2000": torch_total / med}),
+                    "pure_f64_iterations": exact.iterations, "pure_f64_evaluations": exact.evaluations}),
                 );
             }
 
-            // 4. batch: 16 endpoint pairs (the anchor pair and 15 seeded variations)
-            if n == 10 {
+            // 5. batch: 16 endpoint pairs (the anchor pair and 15 seeded variations)
+            if n == 10 && row_on("batch") {
                 let problems: Vec<GeodesicProblem> = (0..16)
                     .map(|i| {
                         let t = i as f64 / 16.0;

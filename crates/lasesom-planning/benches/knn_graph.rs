@@ -3,9 +3,13 @@
 //! kNN-classifier 5-fold cross-validation. One JSON line per measurement.
 //!
 //! Inputs: `np.random.default_rng(0).random((n, d))` written once as
-//! `$LASESOM_BENCH_DATA/uniform_{n}x{d}.npy` (default `/work/target-light/bench-data`);
-//! when a file is missing the bench uses seeded ChaCha uniform [0,1) data of the same
-//! distribution instead and says so in the `input` field.
+//! `$LASESOM_BENCH_DATA/uniform_{n}x{d}.npy` (default `target/bench-data` in the
+//! repository; `scripts/bench-vs-peers` writes them); when a file is missing the bench
+//! uses seeded ChaCha uniform [0,1) data of the same distribution instead and says so
+//! in the `input` field.
+//!
+//! Only our own timings are printed: the ratios to sklearn / scipy are computed by
+//! `scripts/bench-vs-peers` from peer lines measured in the same window.
 //!
 //! Usage: `cargo bench -p lasesom-planning --bench knn_graph [-- small|1m|64d|cv|all]`
 //! (`probe` / `probe64`: phase timings of one 100k×4 (1M×4 with `PROBE_N=1000000`) /
@@ -55,21 +59,10 @@ fn loadavg() -> String {
         .unwrap_or_default()
 }
 
-fn emit(
-    case: &str,
-    method: &str,
-    med: f64,
-    min: f64,
-    times: &[f64],
-    extra: &str,
-    anchor_s: Option<f64>,
-) {
-    let ratio = anchor_s
-        .map(|a| format!(", \"anchor_s\": {a}, \"speedup_vs_anchor\": {:.2}", a / med))
-        .unwrap_or_default();
+fn emit(case: &str, method: &str, med: f64, min: f64, times: &[f64], extra: &str) {
     println!(
         "{{\"bench\": \"knn_graph\", \"case\": \"{case}\", \"method\": \"{method}\", \"median_s\": {med:.6}, \"min_s\": {min:.6}, \
-         \"cpu_s_median\": {:.3}, \"runs\": {}, \"all_s\": {:?}, \"threads\": {}, \"loadavg_1m\": \"{}\"{ratio}{extra}}}",
+         \"cpu_s_median\": {:.3}, \"runs\": {}, \"all_s\": {:?}, \"threads\": {}, \"loadavg_1m\": {}{extra}}}",
         CPU.with(|x| x.get()),
         times.len(),
         times.iter().map(|t| (t * 1e6).round() / 1e6).collect::<Vec<_>>(),
@@ -78,9 +71,14 @@ fn emit(
     );
 }
 
+/// `$LASESOM_BENCH_DATA`, or `target/bench-data` in the repository.
+fn data_dir() -> String {
+    std::env::var("LASESOM_BENCH_DATA")
+        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/bench-data").into())
+}
+
 fn load_uniform(n: usize, d: usize) -> (Mat, String) {
-    let dir = std::env::var("LASESOM_BENCH_DATA")
-        .unwrap_or_else(|_| "/work/target-light/bench-data".into());
+    let dir = data_dir();
     let path = format!("{dir}/uniform_{n}x{d}.npy");
     if let Ok(bytes) = std::fs::read(&path) {
         let arr = npyz::NpyFile::new(&bytes[..]).expect("npy header");
@@ -100,7 +98,7 @@ fn load_uniform(n: usize, d: usize) -> (Mat, String) {
     )
 }
 
-fn graph_case(n: usize, d: usize, runs: usize, anchors: (f64, f64, f64)) {
+fn graph_case(n: usize, d: usize, runs: usize) {
     let (x, input) = load_uniform(n, d);
     let case = format!("n={n} d={d} k=12");
     let cfg = GraphConfig {
@@ -117,7 +115,6 @@ fn graph_case(n: usize, d: usize, runs: usize, anchors: (f64, f64, f64)) {
         min,
         &times,
         &format!(", \"nnz_sym\": {}, \"input\": \"{input}\"", g.targets.len()),
-        Some(anchors.0 + anchors.1),
     );
     let (med, min, times, nb) = bench(warm, runs, || {
         KnnIndex::new(&x).unwrap().query_self(12).unwrap()
@@ -129,7 +126,6 @@ fn graph_case(n: usize, d: usize, runs: usize, anchors: (f64, f64, f64)) {
         min,
         &times,
         "",
-        Some(anchors.0),
     );
     let (med, min, times, _) = bench(1, 5, || {
         KnnGraph::from_neighbors(&x, &nb, &cfg, None).unwrap()
@@ -141,7 +137,6 @@ fn graph_case(n: usize, d: usize, runs: usize, anchors: (f64, f64, f64)) {
         min,
         &times,
         "",
-        Some(anchors.1),
     );
     let (med, min, times, p) = bench(1, 5, || g.shortest_path(0, n - 1).unwrap());
     emit(
@@ -156,7 +151,6 @@ fn graph_case(n: usize, d: usize, runs: usize, anchors: (f64, f64, f64)) {
             p.nodes.len() - 1,
             p.settled
         ),
-        Some(anchors.2),
     );
     let (med, min, times, t) = bench(1, 5, || g.shortest_path_tree(0).unwrap());
     emit(
@@ -170,7 +164,6 @@ fn graph_case(n: usize, d: usize, runs: usize, anchors: (f64, f64, f64)) {
             t.dist[n - 1],
             t.dist.iter().filter(|v| v.is_finite()).count()
         ),
-        Some(anchors.2),
     );
     let (med, min, times, p) = bench(1, 5, || g.astar_euclidean(&x, 0, n - 1).unwrap());
     emit(
@@ -185,7 +178,6 @@ fn graph_case(n: usize, d: usize, runs: usize, anchors: (f64, f64, f64)) {
             p.nodes.len() - 1,
             p.settled
         ),
-        Some(anchors.2),
     );
 }
 
@@ -224,7 +216,6 @@ fn cv_case() {
             ", \"fold_scores\": {:?}, \"mean_accuracy\": {}",
             rep.fold_scores[0], rep.mean[0]
         ),
-        Some(0.11347),
     );
     let (med, min, times, _) = bench(1, 21, || {
         let f = lasesom_planning::stratified_folds(&y, 5, false, 0).unwrap();
@@ -237,7 +228,6 @@ fn cv_case() {
         min,
         &times,
         "",
-        Some(0.11347),
     );
     let ks: Vec<usize> = (1..=30).collect();
     let (med, min, times, rep) = bench(1, 11, || cross_validate(&x, &y, &folds, &ks).unwrap());
@@ -251,7 +241,6 @@ fn cv_case() {
             ", \"best_k\": {}, \"best_accuracy\": {}",
             rep.best_k, rep.best_accuracy
         ),
-        None,
     );
 }
 
@@ -370,14 +359,15 @@ fn main() {
     if has("cv") {
         cv_case();
     }
-    // anchors: (sklearn kneighbors_graph best n_jobs, symmetrise, scipy dijkstra)
+    // KNN_RUNS overrides the timed runs per row (scripts/bench-vs-peers --quick)
+    let runs = |default: usize| env_usize("KNN_RUNS", default);
     if has("small") {
-        graph_case(100_000, 4, 5, (1.0824, 0.06815, 0.04526));
+        graph_case(100_000, 4, runs(5));
     }
     if has("64d") {
-        graph_case(100_000, 64, 3, (25.771, 0.06925, 0.04336));
+        graph_case(100_000, 64, runs(3));
     }
     if has("1m") {
-        graph_case(1_000_000, 4, 3, (22.403, 1.3992, 0.90008));
+        graph_case(1_000_000, 4, runs(3));
     }
 }
