@@ -100,6 +100,11 @@ fn bench<T>(runs: usize, mut f: impl FnMut() -> T) -> (Stats, T) {
     )
 }
 
+/// Whether a row runs: `FEATURES_METHOD` (a substring of the method label) selects rows.
+fn row_on(method: &str) -> bool {
+    std::env::var("FEATURES_METHOD").map_or(true, |f| method.contains(f.as_str()))
+}
+
 fn emit(bench: &str, case: &str, method: &str, s: &Stats, extra: &str) {
     let load = std::fs::read_to_string("/proc/loadavg")
         .ok()
@@ -252,6 +257,9 @@ fn fourier_benches() {
             "chord-length t per curve, Gram-Cholesky per curve (closed, anchor convention)",
         ),
     ] {
+        if !row_on(name) {
+            continue;
+        }
         let (s, b) = bench(11, || {
             (1..=10)
                 .map(|n| FourierConfig::closed(n, param).fit_batch(&curves).unwrap())
@@ -275,6 +283,9 @@ fn fourier_benches() {
             "chord-length t, forth-and-back (default scheme for bars)",
         ),
     ] {
+        if !row_on(name) {
+            continue;
+        }
         let (s, _) = bench(11, || {
             (1..=10)
                 .map(|n| {

@@ -294,28 +294,7 @@ impl FourierConfig {
                 let ls = uniform_params(q, self.is_closed());
                 let a = self.design_matrix(&ls);
                 let pi = pinv(&a.data, q, m, self.ridge)?; // m × q
-                const CH: usize = 256;
-                coeffs
-                    .data
-                    .par_chunks_mut(CH * nf)
-                    .enumerate()
-                    .for_each(|(ci, rows)| {
-                        for (k, row) in rows.chunks_exact_mut(nf).enumerate() {
-                            let shape = &shapes[ci * CH + k];
-                            for i in 0..m {
-                                let w = &pi[i * q..(i + 1) * q];
-                                let (mut sx, mut sy, mut sz) = (0.0, 0.0, 0.0);
-                                for (wj, y) in w.iter().zip(shape) {
-                                    sx += wj * y[0];
-                                    sy += wj * y[1];
-                                    sz += wj * y[2];
-                                }
-                                row[i] = sx;
-                                row[m + i] = sy;
-                                row[2 * m + i] = sz;
-                            }
-                        }
-                    });
+                apply_shared_pinv(&pi, m, q, shapes, &mut coeffs.data);
                 BatchParams::Shared(ls)
             }
             Parametrisation::ChordLength => {
@@ -453,6 +432,66 @@ impl FourierConfig {
     }
 }
 
+/// Shapes per parallel task of [`apply_shared_pinv`].
+const SHARED_CHUNK: usize = 256;
+
+/// Applies one pseudo-inverse to every shape: `coeffs[s][c·m + i] = Σ_j pi[i][j]·y_s[j][c]`.
+///
+/// The pseudo-inverse is transposed once so that each marker coordinate `y_s[j][c]`
+/// scales a contiguous row of `m` weights into the contiguous output block of axis
+/// `c` (a vectorisable multiply-add over `i`); the sums still run over `j = 0, 1, …`
+/// in order, with separate multiply and add (no FMA), so every ISA gives the same
+/// bits as the portable loop. Shapes are split into chunks of [`SHARED_CHUNK`] over
+/// the rayon pool; AVX2 (256-bit lanes) is chosen at run time where the CPU has it.
+///
+/// # Shapes
+/// `pi` is `m × q`; `shapes` are `p` shapes of `q` points; `coeffs` is `p × 3m`, zeroed.
+fn apply_shared_pinv(pi: &[f64], m: usize, q: usize, shapes: &[Shape], coeffs: &mut [f64]) {
+    let mut pit = vec![0.0; q * m];
+    for i in 0..m {
+        for j in 0..q {
+            pit[j * m + i] = pi[i * q + j];
+        }
+    }
+    let nf = 3 * m;
+    coeffs
+        .par_chunks_mut(SHARED_CHUNK * nf)
+        .zip(shapes.par_chunks(SHARED_CHUNK))
+        .for_each(|(rows, chunk)| shared_pinv_rows_dispatch(&pit, m, chunk, rows));
+}
+
+/// [`shared_pinv_rows`] on the widest kernel the CPU runs.
+fn shared_pinv_rows_dispatch(pit: &[f64], m: usize, shapes: &[Shape], rows: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        unsafe { shared_pinv_rows_avx2(pit, m, shapes, rows) };
+        return;
+    }
+    shared_pinv_rows(pit, m, shapes, rows);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn shared_pinv_rows_avx2(pit: &[f64], m: usize, shapes: &[Shape], rows: &mut [f64]) {
+    shared_pinv_rows(pit, m, shapes, rows);
+}
+
+/// The portable kernel of [`apply_shared_pinv`] (`pit` is `q × m`, `rows` zeroed).
+#[inline(always)]
+fn shared_pinv_rows(pit: &[f64], m: usize, shapes: &[Shape], rows: &mut [f64]) {
+    for (row, shape) in rows.chunks_exact_mut(3 * m).zip(shapes) {
+        for (c, out) in row.chunks_exact_mut(m).enumerate() {
+            for (p, w) in shape.iter().zip(pit.chunks_exact(m)) {
+                let y = p[c];
+                for (o, &wv) in out.iter_mut().zip(w) {
+                    *o += wv * y;
+                }
+            }
+        }
+    }
+}
+
 fn rename(e: FeatureError, s: usize) -> FeatureError {
     match e {
         FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve {
@@ -488,7 +527,10 @@ pub(crate) fn validate_batch(what: &str, shapes: &[Shape]) -> Result<usize> {
                 got: sh.len(),
             });
         }
-        check_finite(&format!("{what}: shape {s}"), sh)?;
+        // the label is formatted only for a bad shape (it was 15-20 % of a uniform fit)
+        if !sh.iter().flatten().all(|v| v.is_finite()) {
+            check_finite(&format!("{what}: shape {s}"), sh)?;
+        }
     }
     Ok(q)
 }
@@ -570,5 +612,65 @@ impl FourierBatch {
         self.config
             .reconstruct(self.coeffs.row(s), self.params(s))
             .expect("row length matches config")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The obvious loop: `coeffs[s][c·m + i] = Σ_j pi[i][j]·y_s[j][c]`, j in order.
+    fn shared_pinv_oracle(pi: &[f64], m: usize, q: usize, shapes: &[Shape]) -> Vec<f64> {
+        let mut out = vec![0.0; shapes.len() * 3 * m];
+        for (s, shape) in shapes.iter().enumerate() {
+            for c in 0..3 {
+                for i in 0..m {
+                    let mut acc = 0.0;
+                    for j in 0..q {
+                        acc += pi[i * q + j] * shape[j][c];
+                    }
+                    out[s * 3 * m + c * m + i] = acc;
+                }
+            }
+        }
+        out
+    }
+
+    /// Seeded pseudo-random values in [-1, 1) (a 64-bit LCG; no rand dependency).
+    fn values(n: usize, seed: u64) -> Vec<f64> {
+        let mut x = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (0..n)
+            .map(|_| {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn shared_pinv_kernel_is_bit_identical_to_the_obvious_loop() {
+        // several chunks plus a partial one; m odd and even, q below and above m
+        for (m, q, p) in [(21usize, 8usize, 2 * SHARED_CHUNK + 37), (4, 30, 300), (1, 1, 3)] {
+            let pi = values(m * q, m as u64);
+            let shapes: Vec<Shape> = values(p * q * 3, 7 + q as u64)
+                .chunks_exact(q * 3)
+                .map(|v| v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+                .collect();
+            let want = shared_pinv_oracle(&pi, m, q, &shapes);
+            let mut got = vec![0.0; p * 3 * m];
+            apply_shared_pinv(&pi, m, q, &shapes, &mut got);
+            assert_eq!(got, want, "dispatched kernel, m={m} q={q} p={p}");
+            let mut pit = vec![0.0; q * m];
+            for i in 0..m {
+                for j in 0..q {
+                    pit[j * m + i] = pi[i * q + j];
+                }
+            }
+            let mut portable = vec![0.0; p * 3 * m];
+            shared_pinv_rows(&pit, m, &shapes, &mut portable);
+            assert_eq!(portable, want, "portable kernel, m={m} q={q} p={p}");
+        }
     }
 }
