@@ -76,7 +76,11 @@ fn quick() -> bool {
 }
 
 fn bench<T>(runs: usize, mut f: impl FnMut() -> T) -> (Stats, T) {
-    let runs = if quick() { runs.div_ceil(4).max(3) } else { runs };
+    let runs = if quick() {
+        runs.div_ceil(4).max(3)
+    } else {
+        runs
+    };
     let mut out = f(); // warm-up
     let mut ts = Vec::with_capacity(runs);
     for _ in 0..runs {

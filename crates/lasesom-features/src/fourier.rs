@@ -638,7 +638,9 @@ mod tests {
 
     /// Seeded pseudo-random values in [-1, 1) (a 64-bit LCG; no rand dependency).
     fn values(n: usize, seed: u64) -> Vec<f64> {
-        let mut x = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut x = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (0..n)
             .map(|_| {
                 x = x
@@ -652,7 +654,11 @@ mod tests {
     #[test]
     fn shared_pinv_kernel_is_bit_identical_to_the_obvious_loop() {
         // several chunks plus a partial one; m odd and even, q below and above m
-        for (m, q, p) in [(21usize, 8usize, 2 * SHARED_CHUNK + 37), (4, 30, 300), (1, 1, 3)] {
+        for (m, q, p) in [
+            (21usize, 8usize, 2 * SHARED_CHUNK + 37),
+            (4, 30, 300),
+            (1, 1, 3),
+        ] {
             let pi = values(m * q, m as u64);
             let shapes: Vec<Shape> = values(p * q * 3, 7 + q as u64)
                 .chunks_exact(q * 3)
