@@ -4,10 +4,12 @@ that the decoder reproduces the checkpoint's own decoder output.
 Usage: python scripts/check_safetensors.py CHECKPOINT_DIR [--tol 1e-5] [--numpy]
 
 Needs numpy, torch and safetensors (`pip install numpy torch safetensors`). Without
-torch (or with --numpy) it falls back to a numpy-only check: it parses the
-safetensors file itself (8-byte little-endian header length, JSON header, raw
-little-endian tensors) and evaluates the same layers with numpy, so the exported
-file is still verified end to end, just not through torch.nn modules.
+torch (or with --numpy) it falls back to a numpy-only check: it reads the file
+with `safetensors.numpy` (or, without that package, parses it itself: 8-byte
+little-endian header length, JSON header, raw little-endian tensors) and
+evaluates the same layers with numpy, so the exported file is still verified end
+to end, just not through torch.nn modules. The tests run this path
+(`scripts/test` installs numpy and safetensors, not torch).
 Reads, from the checkpoint folder written by `lasesom-train` / `lasesom_models::train`:
 
 * model.json          the architecture (kind marker-ae or pointnet-ae, layer widths,
@@ -56,6 +58,20 @@ NP_ACT = {
 
 
 def load_safetensors_numpy(path):
+    """Read a .safetensors file into {name: float64 array}: through the
+    `safetensors` package (its numpy loader) when installed, else by parsing
+    the file with numpy only. Returns (arrays, reader name)."""
+    try:
+        from safetensors.numpy import load_file as st_load
+    except ImportError:
+        return parse_safetensors_numpy(path), "numpy"
+    try:
+        return {k: v.astype(np.float64) for k, v in st_load(str(path)).items()}, "numpy+safetensors"
+    except Exception as e:  # the library's own message, with the file named
+        raise SystemExit(f"{path}: safetensors cannot read it: {e}")
+
+
+def parse_safetensors_numpy(path):
     """Parse a .safetensors file with numpy only: {name: float64 array}."""
     raw = Path(path).read_bytes()
     if len(raw) < 8:
@@ -166,7 +182,7 @@ def main():
 
 
 def check_numpy(ckpt, meta, arch, d, out_spec, tol):
-    sd = load_safetensors_numpy(ckpt / "weights.safetensors")
+    sd, via = load_safetensors_numpy(ckpt / "weights.safetensors")
     if arch["kind"] == "marker-ae":
         _, k = stack_numpy(sd, "encoder", d, arch["encoder"])
     elif arch["kind"] == "pointnet-ae":
@@ -180,7 +196,7 @@ def check_numpy(ckpt, meta, arch, d, out_spec, tol):
     want = np.load(ckpt / "decoded.npy")
     got = dec(z)
     err = float(np.abs(got - want).max())
-    print(json.dumps({"checkpoint": str(ckpt), "kind": arch["kind"], "via": "numpy", "codes": int(z.shape[0]),
+    print(json.dumps({"checkpoint": str(ckpt), "kind": arch["kind"], "via": via, "codes": int(z.shape[0]),
                       "output_dim": int(got.shape[1]), "max_abs_diff": err, "tol": tol, "ok": err <= tol}))
     sys.exit(0 if err <= tol else 1)
 

@@ -6,7 +6,10 @@
 //! invariants, or fails with a message that does not name the file. The fuzz
 //! targets in `fuzz_targets/` are one-line wrappers around these functions, and
 //! `tests/regressions.rs` replays the committed corpus and the minimised crash
-//! inputs through them with plain `cargo test` (no nightly, no libFuzzer).
+//! inputs through them with plain `cargo test` (no nightly, no libFuzzer): this
+//! crate (`checks/Cargo.toml`) is a member of the root workspace, so the root's
+//! `cargo test --workspace` (and CI) runs the replays. [`TARGETS`] maps every
+//! `corpus/<target>/` and `regressions/<target>/` folder to its check.
 //!
 //! Memory is bounded by libFuzzer's `-malloc_limit_mb` / `-rss_limit_mb`
 //! options (see `README.md`): a parser that allocates according to an announced
@@ -20,6 +23,21 @@ use lasesom_core::{Decoder, Encoder, Mat};
 use lasesom_data::npy;
 use lasesom_data::ply;
 use lasesom_nn::{Mlp, MlpDecoder, MlpEncoder, PointNetEncoder};
+
+/// Every fuzz target's name (= its folder under `corpus/` and `regressions/`)
+/// and the check it runs. The replay test fails for a folder that has no entry
+/// here, so a new target's inputs cannot be left out of CI.
+pub const TARGETS: &[(&str, fn(&[u8]))] = &[
+    ("npy", check_npy),
+    ("ply", check_ply),
+    ("mlp_json", check_mlp_json),
+    ("npz", check_npz),
+];
+
+/// The check of the fuzz target `name`, if there is one.
+pub fn check_for(name: &str) -> Option<fn(&[u8])> {
+    TARGETS.iter().find(|(n, _)| *n == name).map(|&(_, c)| c)
+}
 
 /// The product of a shape, `None` on overflow.
 fn product(shape: &[usize]) -> Option<usize> {

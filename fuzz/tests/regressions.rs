@@ -1,5 +1,12 @@
 //! Replays the committed seed corpora and the minimised crash inputs through the
-//! fuzz checks with plain `cargo test` (stable Rust, no libFuzzer).
+//! fuzz checks with plain `cargo test` (stable Rust, no libFuzzer). Built as the
+//! test `regressions` of the root workspace's member `lasesom-fuzz`
+//! (`fuzz/checks/Cargo.toml`), so `cargo test --workspace` runs it, and still
+//! by `cargo test` in `fuzz/` (its own workspace, with the fuzz profile).
+//!
+//! [`every_input_replays`] walks every folder under `corpus/` and
+//! `regressions/`, so a new target's inputs are replayed once its check is in
+//! `lasesom_fuzz::TARGETS`; the named tests below document each crash.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -18,6 +25,10 @@ unsafe impl GlobalAlloc for Tracking {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         let _ = LARGEST.try_with(|m| m.set(m.get().max(layout.size())));
         unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let _ = LARGEST.try_with(|m| m.set(m.get().max(layout.size())));
+        unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
@@ -61,8 +72,29 @@ fn files(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
+/// The `fuzz/` folder (this file is built from `fuzz/` and from `fuzz/checks/`).
+fn fuzz_dir() -> PathBuf {
+    let m = Path::new(env!("CARGO_MANIFEST_DIR"));
+    if m.join("regressions").is_dir() {
+        m.to_path_buf()
+    } else {
+        m.join("..")
+    }
+}
+
+/// Folders directly inside `dir`, sorted.
+fn subdirs(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    v.sort();
+    v
+}
+
 fn replay(target: &str, check: fn(&[u8])) -> usize {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = fuzz_dir();
     let mut n = 0;
     for f in files(&root.join("corpus").join(target)) {
         let bytes = std::fs::read(&f).unwrap();
@@ -74,12 +106,47 @@ fn replay(target: &str, check: fn(&[u8])) -> usize {
 
 /// Replays one minimised crash input from `regressions/`.
 fn regression(target: &str, name: &str, check: fn(&[u8])) {
-    let f = Path::new(env!("CARGO_MANIFEST_DIR"))
+    let f = fuzz_dir()
         .join("regressions")
         .join(target)
         .join(name);
     let bytes = std::fs::read(&f).unwrap();
     run_one(&f.display().to_string(), &bytes, check);
+}
+
+/// Every file under `corpus/<target>/` and `regressions/<target>/`, for every
+/// target folder there is, through its check; a folder without a check in
+/// `lasesom_fuzz::TARGETS` fails the test.
+#[test]
+fn every_input_replays() {
+    let root = fuzz_dir();
+    let mut per_target = Vec::new();
+    for kind in ["corpus", "regressions"] {
+        for dir in subdirs(&root.join(kind)) {
+            let name = dir.file_name().unwrap().to_string_lossy().into_owned();
+            let check = lasesom_fuzz::check_for(&name).unwrap_or_else(|| {
+                panic!(
+                    "{}: no fuzz check for target `{name}`: add it to TARGETS in fuzz/src/lib.rs",
+                    dir.display()
+                )
+            });
+            let mut n = 0;
+            for f in files(&dir) {
+                let bytes = std::fs::read(&f).unwrap();
+                run_one(&f.display().to_string(), &bytes, check);
+                n += 1;
+            }
+            assert!(n > 0, "{}: empty folder", dir.display());
+            per_target.push(format!("{kind}/{name}: {n}"));
+        }
+    }
+    eprintln!("replayed {}", per_target.join(", "));
+    for (name, _) in lasesom_fuzz::TARGETS {
+        assert!(
+            root.join("corpus").join(name).is_dir(),
+            "target `{name}` has no seed corpus"
+        );
+    }
 }
 
 #[test]
@@ -106,7 +173,7 @@ fn npz_corpus() {
 /// nothing past the error paths).
 #[test]
 fn valid_json_seeds_parse() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("corpus/mlp_json");
+    let dir = fuzz_dir().join("corpus/mlp_json");
     for f in files(&dir) {
         let name = f.file_name().unwrap().to_string_lossy().into_owned();
         if !name.starts_with("valid_") {
@@ -216,4 +283,37 @@ fn npz_npyz_header_length_alloc() {
         "npyz_header_length_alloc.npz",
         lasesom_fuzz::check_npz,
     );
+}
+
+/// The fuzzing finding behind lasesom-data's own `.npy` reader (instead of
+/// npyz): npyz still allocates the header length a file announces before
+/// reading it. `regressions/npz/npyz_header_length_alloc.npz` (1,588 bytes)
+/// makes npyz allocate ≈630 MiB; lasesom-data's reader rejects it within the
+/// allocation bound. When this test fails, npyz has fixed it: see
+/// `lasesom_data::npy`'s crate docs, which give this as the reason.
+#[test]
+fn npyz_still_allocates_an_announced_header() {
+    let f = fuzz_dir().join("regressions/npz/npyz_header_length_alloc.npz");
+    let file = std::fs::File::open(&f).unwrap();
+    let mut npz = npyz::npz::NpzArchive::new(std::io::BufReader::new(file)).unwrap();
+    let names: Vec<String> = npz.array_names().map(str::to_owned).collect();
+    assert!(!names.is_empty());
+    LARGEST.with(|m| m.set(0));
+    for name in &names {
+        let _ = npz.by_name(name);
+    }
+    let npyz_largest = LARGEST.with(Cell::get);
+    assert!(
+        npyz_largest > MAX_ALLOC,
+        "npyz allocated at most {npyz_largest} bytes for {}: the finding no longer holds",
+        f.display()
+    );
+    LARGEST.with(|m| m.set(0));
+    for name in &names {
+        let r = lasesom_data::npy::read_npz_f64(&f, name.trim_end_matches(".npy"));
+        assert!(r.is_err(), "lasesom-data accepted {name}");
+    }
+    let ours = LARGEST.with(Cell::get);
+    assert!(ours <= 1 << 20, "lasesom-data allocated {ours} bytes");
+    eprintln!("npyz: largest allocation {npyz_largest} bytes; lasesom-data: {ours} bytes");
 }

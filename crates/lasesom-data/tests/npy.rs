@@ -578,14 +578,13 @@ fn header_inspection() {
 }
 
 /// numpy reads what we write and we read what numpy writes (Fortran order,
-/// big-endian, float32 included). Skipped when the project venv is missing.
+/// big-endian, float32 included). Needs Python with numpy (see
+/// `lasesom_testutil::python_with`: skipped outside CI without it, fails in CI).
 #[test]
 fn numpy_interoperability() {
-    let python = Path::new("/work/venv/bin/python");
-    if !python.exists() {
-        eprintln!("skipped: {} not found", python.display());
+    let Some(python) = lasesom_testutil::python_with("numpy_interoperability", &["numpy"]) else {
         return;
-    }
+    };
     let t = tempfile::tempdir().unwrap();
     let d = t.path();
     npy::write_f64(
@@ -610,17 +609,8 @@ np.save(d + '/be.npy', x.astype('>f4'))
 np.save(d + '/i32.npy', np.array([3, -1, 2], dtype=np.int32))
 print('ok')
 "#;
-    let out = std::process::Command::new(python)
-        .arg("-c")
-        .arg(script)
-        .arg(d)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "python failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = lasesom_testutil::run_python(&python, [std::ffi::OsStr::new("-c"), script.as_ref(), d.as_os_str()]);
+    assert_eq!(stdout.trim(), "ok");
     let expect: Vec<f64> = (0..24).map(|i| f64::from(i) / 7.0).collect();
     let f = npy::read_f64(&d.join("fort.npy")).unwrap();
     assert!(npy::read_header(&d.join("fort.npy")).unwrap().fortran_order);

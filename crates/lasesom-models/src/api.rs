@@ -8,9 +8,9 @@ use burn::prelude::*;
 use lasesom_core::{flatten, Decoder, Mat, Shape, ShapeKind};
 use lasesom_data::Dataset;
 use lasesom_features::FourierConfig;
+use lasesom_features::chamfer::{chamfer, ChamferOptions};
 use serde::{Deserialize, Serialize};
 
-use crate::chamfer::chamfer_f64;
 use crate::checkpoint::{
     self, ResumeRecord, CHECK_CODES, DECODED, LATENT, MODEL_JSON, OPTIMIZER, PCA_JSON, REPORT,
     RESUME, TRAIN_LOG, TRAIN_STATE, WEIGHTS,
@@ -315,12 +315,14 @@ fn recon_error(
             if cloud {
                 let a: Vec<[f64; 3]> = d.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
                 let b: Vec<[f64; 3]> = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-                chamfer_f64(&a, &b)
+                chamfer(&a, &b, ChamferOptions::default())
+                    .map(|c| c.value)
+                    .map_err(|e| ModelError::Features(format!("reconstruction error: {e}")))
             } else {
-                d.iter().zip(t).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / t.len() as f64
+                Ok(d.iter().zip(t).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / t.len() as f64)
             }
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let metric = if cloud { "chamfer_m2" } else { "mse_m2" };
     Ok(Some((
         per.iter().sum::<f64>() / per.len() as f64,

@@ -7,7 +7,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use burn::prelude::*;
 use lasesom_core::{Decoder, Encoder, Mat, Shape, ShapeKind};
 use lasesom_data::Dataset;
-use lasesom_models::chamfer::{chamfer_gathered, chamfer_matrix};
+use lasesom_features::chamfer::{chamfer, ChamferOptions};
+use lasesom_models::chamfer::chamfer_gathered;
 use lasesom_models::nets::{export_layers, PointNetAe};
 use lasesom_models::{
     train, Activation, FeatureKind, LatentModel, LatentSize, LayerSpec, MarkerAeConfig, ModelError,
@@ -26,6 +27,17 @@ fn rand_tensor(shape: [usize; 3], seed: u64, device: &Device) -> Tensor<3> {
 
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
     t.into_data().convert::<f64>().try_to_vec::<f64>().unwrap()
+}
+
+/// Chamfer loss by the full `[B, N, M]` squared-distance matrix: the reference
+/// formulation (memory- and time-hungry), the oracle for [`chamfer_gathered`]'s
+/// value and gradient.
+fn chamfer_matrix(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
+    let b = pred.dims()[0];
+    let a2 = pred.clone().square().sum_dim(2); // [B,N,1]
+    let b2 = target.clone().square().sum_dim(2).swap_dims(1, 2); // [B,1,M]
+    let d = (a2 + b2 - pred.matmul(target.swap_dims(1, 2)).mul_scalar(2.0)).clamp_min(0.0);
+    (d.clone().min_dim(2).sum() + d.min_dim(1).sum()).div_scalar(b as f64)
 }
 
 #[test]
@@ -50,6 +62,22 @@ fn chamfer_gathered_matches_matrix_form_value_and_gradient() {
 }
 
 #[test]
+fn chamfer_gathered_is_not_finite_on_a_non_finite_cloud() {
+    let dev = Device::default();
+    let target = rand_tensor([2, 5, 3], 3, &dev);
+    let mut v = values(rand_tensor([2, 4, 3], 4, &dev));
+    v[7] = f64::NAN;
+    let pred = Tensor::<3>::from_data(
+        TensorData::new(v.iter().map(|&x| x as f32).collect::<Vec<_>>(), [2, 4, 3]),
+        &dev,
+    );
+    assert!(!values(chamfer_gathered(pred, target))[0].is_finite());
+    let e = lasesom_models::chamfer::nearest_pairs(&[0.0, f32::INFINITY, 0.0], &[0.0; 3], 1)
+        .unwrap_err();
+    assert!(e.to_string().contains("non-finite coordinate"), "{e}");
+}
+
+#[test]
 fn chamfer_fixture_value() {
     let p = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -65,7 +93,9 @@ fn chamfer_fixture_value() {
             .map(|c| [c[0], c[1], c[2]])
             .collect::<Vec<_>>()
     };
-    let got = lasesom_models::chamfer::chamfer_f64(&pts(&a.data), &pts(&b.data));
+    let got = chamfer(&pts(&a.data), &pts(&b.data), ChamferOptions::default())
+        .unwrap()
+        .value;
     assert!((got - want).abs() < 1e-12 * want, "{got} vs {want}");
     let dev = Device::default();
     let ta = Tensor::<3>::from_data(
@@ -240,21 +270,12 @@ fn read_latent(dir: &Path) -> Vec<f64> {
 
 /// Runs `scripts/check_safetensors.py` (its numpy path when torch is missing) on
 /// a checkpoint: the exported safetensors decoder must reproduce `decoded.npy`.
-/// Skipped without a Python that has numpy (`$LASESOM_PYTHON`, else the
-/// project venv `/work/venv/bin/python`): tests must pass without Python.
+/// Needs Python with numpy (`lasesom_testutil::python_with`: skipped outside CI
+/// without it, fails in CI).
 fn check_safetensors_script(ckpt: &Path) {
-    let python = std::env::var_os("LASESOM_PYTHON")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| "/work/venv/bin/python".into());
-    let has_numpy = std::process::Command::new(&python)
-        .args(["-c", "import numpy"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !has_numpy {
-        eprintln!("skipped: no numpy at {}", python.display());
+    let Some(python) = lasesom_testutil::python_with("check_safetensors.py", &["numpy", "safetensors"]) else {
         return;
-    }
+    };
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../scripts/check_safetensors.py"
@@ -273,6 +294,11 @@ fn check_safetensors_script(ckpt: &Path) {
     );
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(v["ok"], true);
+    // read by the safetensors library itself (torch is not installed by scripts/test)
+    assert!(
+        v["via"] == "numpy+safetensors" || v["via"] == "torch",
+        "{v}"
+    );
     assert!(v["max_abs_diff"].as_f64().unwrap() < 1e-9, "{v}");
     // and the script does notice a corrupted file: flip bytes of the first tensor
     let bad = tempfile::tempdir().unwrap();
