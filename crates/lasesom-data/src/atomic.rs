@@ -18,6 +18,9 @@ pub(crate) fn parent_dir(path: &Path) -> PathBuf {
 /// same folder, which is flushed to disk (`fsync`) and then renamed over `path`.
 /// A reader sees either the old file or the complete new one, never a partial
 /// write; on any error the temporary file is removed and `path` is untouched.
+/// The file gets mode `0644` on Unix (the temporary file's is `0600`). This is
+/// the workspace's one atomic write: the CLI, the figures (lasesom-viz) and
+/// the checkpoints all call it.
 ///
 /// # Errors
 /// [`DataError::NotFound`] when the parent folder does not exist,
@@ -68,6 +71,14 @@ where
     tmp.as_file()
         .sync_all()
         .map_err(|e| DataError::io(path, "sync", e))?;
+    // Temporary files are created private (0600); an output is an ordinary file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file()
+            .set_permissions(fs::Permissions::from_mode(0o644))
+            .map_err(|e| DataError::io(path, "set the permissions of", e))?;
+    }
     // On failure `persist` hands the temporary file back; dropping it deletes it.
     tmp.persist(path)
         .map_err(|e| DataError::io(path, "rename the temporary file onto", e.error))?;
@@ -83,18 +94,25 @@ pub(crate) fn sync_dir(dir: &Path) {
     }
 }
 
+/// Checks that `path` is a readable, non-empty file before it is opened,
+/// mapping "missing", "is a folder" and "0 bytes" to their dedicated errors.
+pub(crate) fn check_file(path: &Path) -> Result<(), DataError> {
+    match fs::metadata(path) {
+        Err(e) => Err(DataError::io(path, "read", e)),
+        Ok(m) if m.is_dir() => Err(DataError::NotAFile {
+            path: path.to_path_buf(),
+        }),
+        Ok(m) if m.len() == 0 => Err(DataError::EmptyFile {
+            path: path.to_path_buf(),
+        }),
+        Ok(_) => Ok(()),
+    }
+}
+
 /// Reads a whole file, mapping "missing", "is a folder" and "0 bytes" to their
 /// dedicated errors.
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, DataError> {
-    match fs::metadata(path) {
-        Err(e) => return Err(DataError::io(path, "read", e)),
-        Ok(m) if m.is_dir() => {
-            return Err(DataError::NotAFile {
-                path: path.to_path_buf(),
-            })
-        }
-        Ok(_) => {}
-    }
+    check_file(path)?;
     let bytes = fs::read(path).map_err(|e| DataError::io(path, "read", e))?;
     if bytes.is_empty() {
         return Err(DataError::EmptyFile {

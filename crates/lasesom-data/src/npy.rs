@@ -15,6 +15,22 @@
 //! produce little-endian, C-ordered, version-1.0 files (2.0 for huge headers),
 //! padded to 64 bytes as numpy does, through [`crate::write_atomic`].
 //!
+//! # Why our own reader and not npyz
+//! The design card names `npyz`; lasesom reads untrusted `.npy`/`.npz` input
+//! with this module instead, because fuzzing found that npyz 0.8 allocates the
+//! header length a file announces before reading it (`vec![0; header_len]` in
+//! `npyz::header`, a `u32`, so up to 4 GiB): the 1,588-byte archive
+//! `fuzz/regressions/npz/npyz_header_length_alloc.npz` makes npyz allocate
+//! ≈630 MiB, where this reader checks the header length against the bytes it
+//! has and fails with a message naming the file (see `fuzz/README.md`,
+//! finding 6). The finding still holds for the npyz in `Cargo.lock`: the fuzz
+//! replay test `npyz_still_allocates_an_announced_header` (crate
+//! `lasesom-fuzz`, run by `cargo test --workspace`) asserts npyz's allocation
+//! above 256 MiB and ours below 1 MiB on that input, and fails once npyz
+//! fixes it, so this choice gets revisited. npyz stays a test oracle (the
+//! anchors' fixtures are read with it in the features, geometry and planning
+//! tests).
+//!
 //! # Example
 //! ```
 //! use lasesom_data::npy;
@@ -28,7 +44,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::atomic::{read_file, write_atomic};
+use crate::atomic::{check_file, read_file, write_atomic};
 use crate::DataError;
 
 const MAGIC: &[u8; 6] = b"\x93NUMPY";
@@ -817,20 +833,7 @@ fn npz_err(path: &Path, reason: impl Into<String>) -> DataError {
 }
 
 fn open_npz(path: &Path) -> Result<zip::ZipArchive<std::fs::File>, DataError> {
-    match std::fs::metadata(path) {
-        Err(e) => return Err(DataError::io(path, "read", e)),
-        Ok(m) if m.is_dir() => {
-            return Err(DataError::NotAFile {
-                path: path.to_path_buf(),
-            })
-        }
-        Ok(m) if m.len() == 0 => {
-            return Err(DataError::EmptyFile {
-                path: path.to_path_buf(),
-            })
-        }
-        Ok(_) => {}
-    }
+    check_file(path)?;
     let f = std::fs::File::open(path).map_err(|e| DataError::io(path, "read", e))?;
     zip::ZipArchive::new(f)
         .map_err(|e| npz_err(path, format!("not a readable .npz (zip) archive: {e}")))

@@ -31,14 +31,15 @@ pub enum VizError {
         /// Why it cannot be written.
         reason: String,
     },
-    /// Writing or renaming the file failed.
-    #[error("figure {path}: i/o error: {source}")]
-    Io {
+    /// Writing or renaming the file failed (the atomic write of lasesom-data;
+    /// the target is left as it was).
+    #[error("figure {path}: could not be written: {source}")]
+    Write {
         /// The figure that was requested.
         path: PathBuf,
-        /// The underlying error.
+        /// The error of [`lasesom_data::write_atomic`].
         #[source]
-        source: std::io::Error,
+        source: lasesom_data::DataError,
     },
     /// The drawing library or the PNG encoder reported an error.
     #[error("figure {path}: drawing failed: {message}")]

@@ -1,7 +1,6 @@
 //! Output plumbing shared by all figures: format by extension, bundled font,
 //! rendering into memory and atomic replacement of the target file.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -115,7 +114,8 @@ fn parent_dir(path: &Path) -> PathBuf {
 }
 
 /// Renders `fig` at `size` into the format chosen by `path`'s extension and
-/// replaces `path` atomically (temporary file in the same folder, then rename).
+/// replaces `path` atomically ([`lasesom_data::write_atomic`]: temporary file
+/// in the same folder, fsync, then rename).
 pub(crate) fn render(
     path: &Path,
     size: (u32, u32),
@@ -167,25 +167,8 @@ pub(crate) fn render(
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VizError> {
-    let io = |source: std::io::Error| VizError::Io {
+    lasesom_data::write_atomic(path, bytes).map_err(|source| VizError::Write {
         path: path.to_path_buf(),
         source,
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".lasesom-viz-")
-        .suffix(".tmp")
-        .tempfile_in(parent_dir(path))
-        .map_err(io)?;
-    tmp.write_all(bytes).map_err(io)?;
-    tmp.as_file().sync_all().map_err(io)?;
-    // Temporary files are created private (0600); a figure is an ordinary file.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))
-            .map_err(io)?;
-    }
-    tmp.persist(path).map_err(|e| io(e.error))?;
-    Ok(())
+    })
 }
