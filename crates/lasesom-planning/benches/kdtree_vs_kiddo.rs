@@ -8,11 +8,13 @@
 //!
 //! Cases: uniform `[0,1)^d` points (seeded ChaCha), `d` = 2, 4, 8, 16, self-kNN
 //! `k = 12` (the kNN graph's query) at n = 8,000 (the bundled data's size) and
-//! 100,000; 10,000 external queries against 100,000 points in 4-d (encode-time
+//! 100,000 (20,000 for d = 16); 10,000 external queries against 100,000 points in 4-d (encode-time
 //! lookups); and a clustered 4-d set (20 Gaussian blobs, like latent codes of
 //! classes).
 //!
-//! Usage: `cargo bench -p lasesom-planning --bench kdtree_vs_kiddo [-- RUNS]`
+//! Usage: `cargo bench --workspace --profile dev --bench kdtree_vs_kiddo [-- RUNS]`
+//! (the dev profile is the one the binaries run in; `--workspace` reuses the
+//! test build's features)
 //! (default 7 runs per backend). One JSON line per case on stdout, with the
 //! medians, the ratio kiddo / ours (> 1: ours is faster), the threads and the
 //! 1-minute load average before and after the case.
@@ -90,7 +92,7 @@ struct Case {
 
 fn cases() -> Vec<Case> {
     let mut v = Vec::new();
-    for &(n, d) in &[(8_000, 4), (100_000, 2), (100_000, 4), (100_000, 8), (100_000, 16)] {
+    for &(n, d) in &[(8_000, 4), (100_000, 2), (100_000, 4), (100_000, 8), (20_000, 16)] {
         v.push(Case {
             name: format!("self_uniform_{n}x{d}"),
             points: uniform(n, d, 1),
