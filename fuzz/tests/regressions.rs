@@ -106,10 +106,7 @@ fn replay(target: &str, check: fn(&[u8])) -> usize {
 
 /// Replays one minimised crash input from `regressions/`.
 fn regression(target: &str, name: &str, check: fn(&[u8])) {
-    let f = fuzz_dir()
-        .join("regressions")
-        .join(target)
-        .join(name);
+    let f = fuzz_dir().join("regressions").join(target).join(name);
     let bytes = std::fs::read(&f).unwrap();
     run_one(&f.display().to_string(), &bytes, check);
 }

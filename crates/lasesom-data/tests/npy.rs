@@ -609,7 +609,10 @@ np.save(d + '/be.npy', x.astype('>f4'))
 np.save(d + '/i32.npy', np.array([3, -1, 2], dtype=np.int32))
 print('ok')
 "#;
-    let stdout = lasesom_testutil::run_python(&python, [std::ffi::OsStr::new("-c"), script.as_ref(), d.as_os_str()]);
+    let stdout = lasesom_testutil::run_python(
+        &python,
+        [std::ffi::OsStr::new("-c"), script.as_ref(), d.as_os_str()],
+    );
     assert_eq!(stdout.trim(), "ok");
     let expect: Vec<f64> = (0..24).map(|i| f64::from(i) / 7.0).collect();
     let f = npy::read_f64(&d.join("fort.npy")).unwrap();

@@ -7,8 +7,8 @@ use std::time::Instant;
 use burn::prelude::*;
 use lasesom_core::{flatten, Decoder, Mat, Shape, ShapeKind};
 use lasesom_data::Dataset;
-use lasesom_features::FourierConfig;
 use lasesom_features::chamfer::{chamfer, ChamferOptions};
+use lasesom_features::FourierConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{

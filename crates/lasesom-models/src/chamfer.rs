@@ -52,7 +52,11 @@ fn clouds(flat: &[f32], batch: usize) -> Vec<Shape> {
 /// # Errors
 /// [`ModelError::Features`] when a cloud holds a non-finite coordinate or is
 /// empty.
-pub fn nearest_pairs(pred: &[f32], target: &[f32], batch: usize) -> Result<NearestPairs, ModelError> {
+pub fn nearest_pairs(
+    pred: &[f32],
+    target: &[f32],
+    batch: usize,
+) -> Result<NearestPairs, ModelError> {
     let n = pred.len() / 3 / batch.max(1);
     let m = target.len() / 3 / batch.max(1);
     let opts = ChamferOptions {

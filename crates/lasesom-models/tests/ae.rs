@@ -273,7 +273,9 @@ fn read_latent(dir: &Path) -> Vec<f64> {
 /// Needs Python with numpy (`lasesom_testutil::python_with`: skipped outside CI
 /// without it, fails in CI).
 fn check_safetensors_script(ckpt: &Path) {
-    let Some(python) = lasesom_testutil::python_with("check_safetensors.py", &["numpy", "safetensors"]) else {
+    let Some(python) =
+        lasesom_testutil::python_with("check_safetensors.py", &["numpy", "safetensors"])
+    else {
         return;
     };
     let script = concat!(

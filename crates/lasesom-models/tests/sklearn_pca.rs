@@ -75,12 +75,22 @@ fn pca_matches_sklearn_on_generated_data() {
         .as_array()
         .unwrap()
         .iter()
-        .map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+        .map(|r| {
+            r.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        })
         .collect();
     for (k, want) in comps.iter().enumerate() {
         let got = p.components.row(k);
         let dot: f64 = got.iter().zip(want).map(|(a, b)| a * b).sum();
-        assert!((dot.abs() - 1.0).abs() < 1e-9, "component {k}: |cos| = {}", dot.abs());
+        assert!(
+            (dot.abs() - 1.0).abs() < 1e-9,
+            "component {k}: |cos| = {}",
+            dot.abs()
+        );
     }
     // the variance threshold picks as many components as sklearn's
     let auto = Pca::fit(

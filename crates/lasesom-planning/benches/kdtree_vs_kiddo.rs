@@ -92,7 +92,13 @@ struct Case {
 
 fn cases() -> Vec<Case> {
     let mut v = Vec::new();
-    for &(n, d) in &[(8_000, 4), (100_000, 2), (100_000, 4), (100_000, 8), (20_000, 16)] {
+    for &(n, d) in &[
+        (8_000, 4),
+        (100_000, 2),
+        (100_000, 4),
+        (100_000, 8),
+        (20_000, 16),
+    ] {
         v.push(Case {
             name: format!("self_uniform_{n}x{d}"),
             points: uniform(n, d, 1),
@@ -123,7 +129,10 @@ fn bench_case(c: &Case, runs: usize) {
     let (_, _, b) = run(&c.points, c.queries.as_ref(), c.k, backends[1]);
     let same = a.indices == b.indices && a.distances == b.distances;
     assert!(same, "{}: the two KD-trees disagree", c.name);
-    let mut t = [[Vec::new(), Vec::new(), Vec::new()], [Vec::new(), Vec::new(), Vec::new()]];
+    let mut t = [
+        [Vec::new(), Vec::new(), Vec::new()],
+        [Vec::new(), Vec::new(), Vec::new()],
+    ];
     for r in 0..runs {
         let order: [usize; 2] = if r % 2 == 0 { [0, 1] } else { [1, 0] };
         for i in order {
