@@ -227,6 +227,10 @@ fn select(ds: &Dataset, keep: &[usize]) -> Dataset {
         .frame_names
         .as_ref()
         .map(|f| keep.iter().map(|&i| f[i].clone()).collect());
+    out.groups = ds
+        .groups
+        .as_ref()
+        .map(|g| keep.iter().map(|&i| g[i]).collect());
     out
 }
 

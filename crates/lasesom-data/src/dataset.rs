@@ -30,6 +30,8 @@ pub mod files {
     pub const TRAJ_LABELS: &str = "traj_labels.npy";
     /// Trajectory episode ids `(t,)`.
     pub const TRAJ_EPISODE: &str = "traj_episode.npy";
+    /// Group ids `(p,)`, integer: the chain or episode each shape comes from.
+    pub const GROUPS: &str = "groups.npy";
 }
 
 /// A recorded deformation sequence stored beside a data set.
@@ -75,6 +77,10 @@ pub struct Dataset {
     pub frame_names: Option<Vec<String>>,
     /// Recorded trajectory, when present.
     pub trajectory: Option<Trajectory>,
+    /// One group id per shape (`groups.npy`): the chain or episode the shape
+    /// comes from. Shapes of one group are correlated, so cross-validation
+    /// keeps a group within one fold. Any integer is a valid id.
+    pub groups: Option<Vec<i64>>,
 }
 
 /// Natural ordering: digit runs compare as numbers (`frame2` < `frame10`);
@@ -170,6 +176,20 @@ fn read_index_array(path: &Path) -> Result<Vec<usize>, DataError> {
             })
         })
         .collect()
+}
+
+/// Reads `groups.npy`: rank 1, int32/int64 (any value).
+fn read_groups(path: &Path) -> Result<Vec<i64>, DataError> {
+    let (shape, data) = npy::read_i64(path)?;
+    if shape.len() != 1 {
+        return Err(DataError::WrongRank {
+            path: path.to_path_buf(),
+            expected_rank: 1,
+            expected: "(p,)",
+            shape,
+        });
+    }
+    Ok(data)
 }
 
 fn read_classes(path: &Path) -> Result<Vec<String>, DataError> {
@@ -308,6 +328,7 @@ impl Dataset {
             classes: None,
             frame_names: None,
             trajectory: None,
+            groups: None,
         }
     }
 
@@ -318,6 +339,7 @@ impl Dataset {
     /// `frames/*.ply` with `(nᵢ, 3)` each (→ [`ShapeKind::Cloud`]; frames in
     /// natural order of their names, hidden files and other extensions
     /// ignored). Optional: `labels.npy` `(p,)` integer, `classes.txt`,
+    /// `groups.npy` `(p,)` integer (chain or episode id per shape),
     /// `traj_shapes.npy` `(t, q, 3)` with optional `traj_labels.npy` and
     /// `traj_episode.npy` `(t,)`.
     ///
@@ -406,6 +428,13 @@ impl Dataset {
             None
         };
 
+        let groups_path = dir.join(files::GROUPS);
+        let groups = if exists(&groups_path) {
+            Some(read_groups(&groups_path)?)
+        } else {
+            None
+        };
+
         let traj_path = dir.join(files::TRAJ_SHAPES);
         let tl_path = dir.join(files::TRAJ_LABELS);
         let te_path = dir.join(files::TRAJ_EPISODE);
@@ -446,6 +475,7 @@ impl Dataset {
             classes,
             frame_names,
             trajectory,
+            groups,
         };
         ds.validate()?;
         Ok(ds)
@@ -466,7 +496,8 @@ impl Dataset {
     /// # Errors
     /// [`DataError::NoShapes`], [`DataError::NoPoints`], [`DataError::RaggedMarkers`]
     /// (markers of different counts), [`DataError::NonFinite`],
-    /// [`DataError::LabelCount`], [`DataError::LabelOutOfRange`] (a label ≥ the
+    /// [`DataError::LabelCount`], [`DataError::GroupCount`] (`groups.npy` of
+    /// another length than the shapes), [`DataError::LabelOutOfRange`] (a label ≥ the
     /// number of lines of `classes.txt`), [`DataError::Frames`] (frame names of
     /// another count than shapes), [`DataError::Trajectory`] (arrays of
     /// mismatched length, ragged trajectory shapes), and
@@ -542,6 +573,16 @@ impl Dataset {
                 });
             }
             check_labels(labels, &labels_path)?;
+        }
+        if let Some(groups) = &self.groups {
+            if groups.len() != self.shapes.len() {
+                return Err(DataError::GroupCount {
+                    path: self.dir.join(files::GROUPS),
+                    groups: groups.len(),
+                    shapes_path: sp,
+                    shapes: self.shapes.len(),
+                });
+            }
         }
         if let Some(t) = &self.trajectory {
             let tp = self.dir.join(files::TRAJ_SHAPES);
@@ -687,7 +728,8 @@ impl Dataset {
     ///
     /// Markers go to `shapes.npy` `(p, q, 3)` float64; clouds to
     /// `frames/000000.npy`, … `(nᵢ, 3)` float64 (full precision, so a round trip
-    /// keeps the [`Dataset::fingerprint`]); labels to `labels.npy` int64; class
+    /// keeps the [`Dataset::fingerprint`]); labels to `labels.npy` int64; group
+    /// ids to `groups.npy` int64; class
     /// names to `classes.txt`; a trajectory to `traj_shapes.npy` float64 and
     /// `traj_labels.npy` / `traj_episode.npy` int64. Everything is written into
     /// a hidden temporary folder beside `dir`, synced, and renamed to `dir` at
@@ -806,6 +848,10 @@ impl Dataset {
         if let Some(l) = &self.labels {
             let p = out.join(files::LABELS);
             write(&p, npy::encode_i64(&p, &[l.len()], &as_i64(l))?)?;
+        }
+        if let Some(g) = &self.groups {
+            let p = out.join(files::GROUPS);
+            write(&p, npy::encode_i64(&p, &[g.len()], g)?)?;
         }
         if let Some(c) = &self.classes {
             let p = out.join(files::CLASSES);

@@ -193,6 +193,18 @@ pub enum DataError {
         /// Number of shapes.
         shapes: usize,
     },
+    /// `groups.npy` of the wrong length.
+    #[error("{}: has {groups} group ids, but {} has {shapes} shapes; there must be one group id per shape", path.display(), shapes_path.display())]
+    GroupCount {
+        /// The groups file.
+        path: PathBuf,
+        /// Number of group ids.
+        groups: usize,
+        /// The shapes file.
+        shapes_path: PathBuf,
+        /// Number of shapes.
+        shapes: usize,
+    },
     /// A negative label.
     #[error("{}: label {label} at index {index} is negative; labels must be 0, 1, 2, ...", path.display())]
     NegativeLabel {
@@ -340,6 +352,7 @@ impl DataError {
             | DataError::NoPoints { path, .. }
             | DataError::RaggedMarkers { path, .. }
             | DataError::LabelCount { path, .. }
+            | DataError::GroupCount { path, .. }
             | DataError::NegativeLabel { path, .. }
             | DataError::LabelOutOfRange { path, .. }
             | DataError::ClassesFile { path, .. }

@@ -560,6 +560,7 @@ fn full_markers_dataset() -> Dataset {
             labels: Some(vec![1, 1]),
             episode: Some(vec![0, 3]),
         }),
+        groups: Some(vec![7, 7, -1, 3]),
     }
 }
 
@@ -573,6 +574,7 @@ fn save_load_round_trip_markers() {
         entries(&out),
         vec![
             "classes.txt",
+            "groups.npy",
             "labels.npy",
             "shapes.npy",
             "traj_episode.npy",
@@ -783,4 +785,60 @@ fn fingerprint_is_stable_and_sensitive() {
     let mut other = ds.clone();
     other.kind = ShapeKind::Cloud;
     assert_ne!(other.fingerprint(), base);
+}
+
+/// `groups.npy`: int32 and int64 load (negative ids too), a wrong length or
+/// rank is an error naming the file, absence is `None`.
+#[test]
+fn groups_load_and_validate() {
+    let t = tempfile::tempdir().unwrap();
+    let d = markers_dir(t.path(), "g", 3, 2);
+    assert_eq!(Dataset::load(&d).unwrap().groups, None);
+    let gp = d.join("groups.npy");
+    let g32: Vec<u8> = [5i32, -2, 5].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let mut bytes = npy::encode_i64(Path::new("x"), &[3], &[0; 3]).unwrap();
+    bytes.truncate(bytes.len() - 24);
+    replace_bytes(&mut bytes, b"<i8", b"<i4");
+    bytes.extend_from_slice(&g32);
+    fs::write(&gp, bytes).unwrap();
+    assert_eq!(Dataset::load(&d).unwrap().groups, Some(vec![5, -2, 5]));
+    npy::write_i64(&gp, &[3], &[0, 1, 1]).unwrap();
+    assert_eq!(Dataset::load(&d).unwrap().groups, Some(vec![0, 1, 1]));
+
+    npy::write_i64(&gp, &[4], &[0, 1, 1, 2]).unwrap();
+    let (e, m) = err_of(&d);
+    assert!(matches!(
+        e,
+        DataError::GroupCount {
+            groups: 4,
+            shapes: 3,
+            ..
+        }
+    ));
+    assert_eq!(e.path(), gp.as_path());
+    assert_eq!(
+        m,
+        format!(
+            "{}: has 4 group ids, but {} has 3 shapes; there must be one group id per shape",
+            gp.display(),
+            d.join("shapes.npy").display()
+        )
+    );
+    npy::write_i64(&gp, &[3, 1], &[0, 1, 1]).unwrap();
+    let (e, _) = err_of(&d);
+    assert!(matches!(e, DataError::WrongRank { expected_rank: 1, .. }));
+    assert_eq!(e.path(), gp.as_path());
+    npy::write_f64(&gp, &[3], &[0.0, 1.0, 1.0]).unwrap();
+    let (e, _) = err_of(&d);
+    assert_eq!(e.path(), gp.as_path());
+
+    // Saving refuses a data set whose groups do not match, and writes nothing.
+    let mut ds = Dataset::load(&markers_dir(t.path(), "h", 3, 2)).unwrap();
+    ds.groups = Some(vec![1, 2]);
+    let out = t.path().join("out");
+    assert!(matches!(
+        ds.save(&out).unwrap_err(),
+        DataError::GroupCount { groups: 2, shapes: 3, .. }
+    ));
+    assert!(!out.exists());
 }

@@ -19,6 +19,7 @@ impl BarSet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: trajectory.map(TrajectorySet::to_trajectory),
+            groups: None,
         }
     }
 }
@@ -44,6 +45,7 @@ impl TrajectorySet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: Some(self.to_trajectory()),
+            groups: None,
         }
     }
 }
@@ -59,6 +61,7 @@ impl SheetSet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: None,
+            groups: None,
         }
     }
 
@@ -72,6 +75,7 @@ impl SheetSet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: None,
+            groups: None,
         }
     }
 }
