@@ -29,9 +29,12 @@ pub const BAR_DEFAULT_COUNTS: [usize; 7] = [857, 1038, 1339, 1570, 1482, 1005, 9
 const DEG: f64 = PI / 180.0;
 
 /// The state of the two grippers, in the rig frame (x from gripper A to gripper
-/// B, z up). Gripper A sits at `(-d/2, 0, 0)`, B at `(d/2, 0, 0)` with
-/// `d = L (1 − compression)`; the bar leaves A along +x.
+/// B, z up). Gripper A sits at `(-d/2, 0, 0)`, B at `(d/2, lateral, vertical)` with
+/// `d = L (1 − compression)`; the bar leaves A along +x. The offsets and `yaw` move
+/// gripper B alone, so the rig is asymmetric; they do not enter the class
+/// ([`classify_grip`]), as an operator labels by the intended deformation.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct GripState {
     /// Fraction by which the ends are pushed together (negative: pulled apart).
     pub compression: f64,
@@ -44,6 +47,12 @@ pub struct GripState {
     /// Relative twist (rad) of gripper B about the bar axis with respect to A
     /// (A turns by −twist/2, B by +twist/2).
     pub twist: f64,
+    /// Lateral offset (m, along y) of gripper B.
+    pub lateral: f64,
+    /// Vertical offset (m, along z) of gripper B.
+    pub vertical: f64,
+    /// Yaw (rad, about z) of gripper B alone.
+    pub yaw: f64,
 }
 
 impl GripState {
@@ -58,8 +67,11 @@ impl GripState {
             qmul(qaxis([1.0, 0.0, 0.0], -0.5 * self.twist), r0),
         );
         let rb = qmul(
-            qaxis([0.0, 1.0, 0.0], -tb),
-            qmul(qaxis([1.0, 0.0, 0.0], 0.5 * self.twist), r0),
+            qaxis([0.0, 0.0, 1.0], self.yaw),
+            qmul(
+                qaxis([0.0, 1.0, 0.0], -tb),
+                qmul(qaxis([1.0, 0.0, 0.0], 0.5 * self.twist), r0),
+            ),
         );
         (
             Pose {
@@ -67,30 +79,33 @@ impl GripState {
                 rotation: ra,
             },
             Pose {
-                position: [0.5 * d, 0.0, 0.0],
+                position: [0.5 * d, self.lateral, self.vertical],
                 rotation: rb,
             },
         )
     }
 
-    fn lerp(&self, o: &GripState, t: f64) -> GripState {
-        GripState {
-            compression: self.compression + t * (o.compression - self.compression),
-            arch_tilt: self.arch_tilt + t * (o.arch_tilt - self.arch_tilt),
-            s_tilt: self.s_tilt + t * (o.s_tilt - self.s_tilt),
-            twist: self.twist + t * (o.twist - self.twist),
-        }
+    /// The state a fraction `t` of the way from `self` to `o` (componentwise linear).
+    pub fn lerp(&self, o: &GripState, t: f64) -> GripState {
+        let (a, b) = (to_arr(self), to_arr(o));
+        from_arr(std::array::from_fn(|k| a[k] + t * (b[k] - a[k])))
     }
 
     /// Number of continuation steps to go from `self` to `o` safely.
     fn steps_to(&self, o: &GripState) -> usize {
-        let s = ((o.compression - self.compression).abs() / 0.015)
-            .max((o.arch_tilt - self.arch_tilt).abs() / (3.0 * DEG))
-            .max((o.s_tilt - self.s_tilt).abs() / (3.0 * DEG))
-            .max((o.twist - self.twist).abs() / 0.25);
+        let (a, b) = (to_arr(self), to_arr(o));
+        let s = (0..GRIP_DIMS)
+            .map(|k| (b[k] - a[k]).abs() / STEP_SCALE[k])
+            .fold(0.0, f64::max);
         (s.ceil() as usize).max(1)
     }
 }
+
+/// Number of gripper-state parameters ([`GripState`] fields in order).
+pub const GRIP_DIMS: usize = 7;
+
+/// Largest change of each gripper-state parameter per continuation sub-step.
+const STEP_SCALE: [f64; GRIP_DIMS] = [0.015, 3.0 * DEG, 3.0 * DEG, 0.25, 0.01, 0.01, 3.0 * DEG];
 
 /// Rest material frame: `d3 = +x` (along the bar), `d1 = +z` (the marker face), `d2 = −y`.
 pub fn rest_frame() -> Quat {
@@ -150,6 +165,7 @@ pub fn classify_grip(s: &GripState, th: &ClassThresholds) -> usize {
 
 /// A box of gripper states: `[low, high]` per parameter (angles in radians).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct GripRegion {
     /// Compression range.
     pub compression: [f64; 2],
@@ -159,24 +175,55 @@ pub struct GripRegion {
     pub s_tilt: [f64; 2],
     /// Twist range (rad).
     pub twist: [f64; 2],
+    /// Lateral offset range of gripper B (m).
+    pub lateral: [f64; 2],
+    /// Vertical offset range of gripper B (m).
+    pub vertical: [f64; 2],
+    /// Yaw range of gripper B (rad).
+    pub yaw: [f64; 2],
+}
+
+impl Default for GripRegion {
+    fn default() -> Self {
+        Self {
+            compression: [0.0; 2],
+            arch_tilt: [0.0; 2],
+            s_tilt: [0.0; 2],
+            twist: [0.0; 2],
+            lateral: [0.0; 2],
+            vertical: [0.0; 2],
+            yaw: [0.0; 2],
+        }
+    }
 }
 
 impl GripRegion {
-    fn lo(&self) -> [f64; 4] {
+    fn lo(&self) -> [f64; GRIP_DIMS] {
         [
             self.compression[0],
             self.arch_tilt[0],
             self.s_tilt[0],
             self.twist[0],
+            self.lateral[0],
+            self.vertical[0],
+            self.yaw[0],
         ]
     }
-    fn hi(&self) -> [f64; 4] {
+    fn hi(&self) -> [f64; GRIP_DIMS] {
         [
             self.compression[1],
             self.arch_tilt[1],
             self.s_tilt[1],
             self.twist[1],
+            self.lateral[1],
+            self.vertical[1],
+            self.yaw[1],
         ]
+    }
+    /// The centre of the box.
+    pub fn centre(&self) -> GripState {
+        let (lo, hi) = (self.lo(), self.hi());
+        from_arr(std::array::from_fn(|k| 0.5 * (lo[k] + hi[k])))
     }
     /// A uniform random state in the box.
     pub fn sample_state(&self, rng: &mut ChaCha8Rng) -> GripState {
@@ -184,7 +231,7 @@ impl GripRegion {
     }
     fn sample(&self, rng: &mut ChaCha8Rng) -> GripState {
         let (lo, hi) = (self.lo(), self.hi());
-        let v: [f64; 4] = std::array::from_fn(|k| {
+        let v: [f64; GRIP_DIMS] = std::array::from_fn(|k| {
             if hi[k] > lo[k] {
                 rng.random_range(lo[k]..=hi[k])
             } else {
@@ -198,7 +245,7 @@ impl GripRegion {
         let (lo, hi) = (self.lo(), self.hi());
         let cur = to_arr(s);
         let n = Normal::new(0.0, 1.0).expect("unit normal");
-        let v: [f64; 4] = std::array::from_fn(|k| {
+        let v: [f64; GRIP_DIMS] = std::array::from_fn(|k| {
             let w = hi[k] - lo[k];
             if w <= 0.0 {
                 return lo[k];
@@ -218,45 +265,65 @@ impl GripRegion {
     }
 }
 
-fn to_arr(s: &GripState) -> [f64; 4] {
-    [s.compression, s.arch_tilt, s.s_tilt, s.twist]
+fn to_arr(s: &GripState) -> [f64; GRIP_DIMS] {
+    [
+        s.compression,
+        s.arch_tilt,
+        s.s_tilt,
+        s.twist,
+        s.lateral,
+        s.vertical,
+        s.yaw,
+    ]
 }
-fn from_arr(v: [f64; 4]) -> GripState {
+fn from_arr(v: [f64; GRIP_DIMS]) -> GripState {
     GripState {
         compression: v[0],
         arch_tilt: v[1],
         s_tilt: v[2],
         twist: v[3],
+        lateral: v[4],
+        vertical: v[5],
+        yaw: v[6],
     }
 }
 
-/// The default gripper-state box of each class (in [`BAR_CLASSES`] order). Each box
-/// lies inside its class of [`classify_grip`] with the default thresholds.
+/// The default gripper-state box of each class (in [`BAR_CLASSES`] order). The
+/// boxes overlap: each reaches across its class borders of [`classify_grip`]
+/// (default thresholds) into the neighbouring classes (line ↔ arch at 3 %
+/// compression, arch Pos. ↔ Neg. at zero pitch, arch/line ↔ S at 14° antisymmetric
+/// pitch, arch ↔ helix at 0.55π twist), so the classes meet at their borders and
+/// transitional shapes occur; a sample is labelled by its gripper state, not by
+/// the box it was drawn from. Every box has the same asymmetric-rig spread of
+/// gripper B: ±15 mm lateral and vertical offset, ±6° yaw.
 pub fn default_regions() -> Vec<GripRegion> {
     let r = |c: [f64; 2], a: [f64; 2], s: [f64; 2], t: [f64; 2]| GripRegion {
         compression: c,
         arch_tilt: [a[0] * DEG, a[1] * DEG],
         s_tilt: [s[0] * DEG, s[1] * DEG],
         twist: t,
+        lateral: [-0.015, 0.015],
+        vertical: [-0.015, 0.015],
+        yaw: [-6.0 * DEG, 6.0 * DEG],
     };
-    let tw = [-0.15, 0.15];
+    let tw = [-0.6, 0.6];
     vec![
-        r([-0.003, 0.004], [-3.0, 3.0], [-4.0, 4.0], tw),
-        r([0.06, 0.35], [4.0, 15.0], [-5.0, 5.0], tw),
-        r([0.06, 0.35], [-15.0, -4.0], [-5.0, 5.0], tw),
-        r([0.02, 0.12], [-2.0, 2.0], [20.0, 38.0], tw),
-        r([0.02, 0.12], [-2.0, 2.0], [-38.0, -20.0], tw),
+        r([-0.01, 0.045], [-5.0, 5.0], [-17.0, 17.0], tw),
+        r([0.02, 0.35], [-2.0, 15.0], [-17.0, 17.0], tw),
+        r([0.02, 0.35], [-15.0, 2.0], [-17.0, 17.0], tw),
+        r([0.0, 0.12], [-3.0, 3.0], [11.0, 38.0], tw),
+        r([0.0, 0.12], [-3.0, 3.0], [-38.0, -11.0], tw),
         r(
             [0.15, 0.40],
             [4.0, 12.0],
             [-5.0, 5.0],
-            [0.75 * PI, 1.6 * PI],
+            [0.45 * PI, 1.6 * PI],
         ),
         r(
             [0.15, 0.40],
             [4.0, 12.0],
             [-5.0, 5.0],
-            [-1.6 * PI, -0.75 * PI],
+            [-1.6 * PI, -0.45 * PI],
         ),
     ]
 }
@@ -277,6 +344,13 @@ pub struct BarConfig {
     pub rig_rotation: f64,
     /// Largest translation (per axis) of the random rigid pose per sample (m).
     pub rig_translation: f64,
+    /// Probability that a marker is lost in a frame (occlusion); lost markers are
+    /// NaN in the observed shapes. Drawn from a stream of its own, so the rate
+    /// does not change the other samples.
+    pub dropout: f64,
+    /// Relative spread of the bar's rest length: each chain draws its length
+    /// uniformly in `rod.length · (1 ± length_jitter)` (0: every bar equal).
+    pub length_jitter: f64,
     /// Consecutive samples per continuation chain (a chain is a continuous manipulation
     /// inside one class, like a motion-capture take).
     pub samples_per_chain: usize,
@@ -303,6 +377,8 @@ impl Default for BarConfig {
             noise_std: 0.0015,
             rig_rotation: 5.0 * DEG,
             rig_translation: 0.02,
+            dropout: 0.0,
+            length_jitter: 0.0,
             samples_per_chain: 40,
             walk_step: 0.12,
             regions: default_regions(),
@@ -341,6 +417,18 @@ impl BarConfig {
                 "bar.noise_std, rig_rotation and rig_translation must be non-negative".into(),
             ));
         }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(SimError::Config(format!(
+                "bar.dropout must be in [0, 1), got {}",
+                self.dropout
+            )));
+        }
+        if !(0.0..0.5).contains(&self.length_jitter) {
+            return Err(SimError::Config(format!(
+                "bar.length_jitter must be in [0, 0.5), got {}",
+                self.length_jitter
+            )));
+        }
         if self.samples_per_chain == 0 {
             return Err(SimError::Config(
                 "bar.samples_per_chain must be positive".into(),
@@ -354,20 +442,18 @@ impl BarConfig {
         }
         for (k, r) in self.regions.iter().enumerate() {
             let (lo, hi) = (r.lo(), r.hi());
-            if (0..4).any(|i| !(lo[i] <= hi[i])) {
+            if (0..GRIP_DIMS).any(|i| !(lo[i] <= hi[i])) {
                 return Err(SimError::Config(format!(
                     "bar.regions[{k}] ({}) has a low bound above its high bound",
                     BAR_CLASSES[k]
                 )));
             }
-            for corner in [lo, hi] {
-                let c = classify_grip(&from_arr(corner), &self.thresholds);
-                if c != k {
-                    return Err(SimError::Config(format!(
-                        "bar.regions[{k}] ({}) reaches into class {} of the thresholds",
-                        BAR_CLASSES[k], BAR_CLASSES[c]
-                    )));
-                }
+            let c = classify_grip(&r.centre(), &self.thresholds);
+            if c != k {
+                return Err(SimError::Config(format!(
+                    "bar.regions[{k}] ({}) is centred in class {} of the thresholds",
+                    BAR_CLASSES[k], BAR_CLASSES[c]
+                )));
             }
         }
         Ok(())
@@ -389,19 +475,23 @@ pub enum Rejection {
     Length,
 }
 
-/// Geometric test that a solved bar shows the mode of class `class` (rig frame,
-/// centre line): line: within 2 cm of the chord; arch: mid-point 2 cm above/below
-/// the ends and nearly planar; S: the half next to gripper A bulges at least 5 mm
-/// up (Pos.) or down (Neg.) and the other half the other way (an inflection), nearly
-/// planar; helix: at least 8 mm RMS out of its best-fit plane, with the handedness
-/// ([`handedness`]) of the class (Pos. right-handed).
+/// Geometric test that a solved bar shows the mode of class `class` (rig axes,
+/// centre line measured from the chord between the gripped ends, so offsets of
+/// gripper B do not count): line: within 2 cm of the chord; arch: mid-point 2 cm
+/// above/below the chord and nearly planar; S: the half next to gripper A bulges
+/// at least 5 mm up (Pos.) or down (Neg.) and the other half the other way (an
+/// inflection), nearly planar; helix: at least 8 mm RMS out of its best-fit plane,
+/// with the handedness ([`handedness`]) of the class (Pos. right-handed).
+///
+/// The generator keeps samples that fail it and counts them as ambiguous.
 pub fn mode_matches(rod: &Rod, class: usize) -> bool {
     let n = rod.segments();
-    let mid = rod.x[n / 2];
-    let max_y = rod.x.iter().map(|x| x[1].abs()).fold(0.0, f64::max);
-    let max_z = rod.x.iter().map(|x| x[2].abs()).fold(0.0, f64::max);
-    let first = &rod.x[..=n / 2];
-    let second = &rod.x[n / 2..];
+    let d = chord_offsets(&rod.x);
+    let mid = d[n / 2];
+    let max_y = d.iter().map(|x| x[1].abs()).fold(0.0, f64::max);
+    let max_z = d.iter().map(|x| x[2].abs()).fold(0.0, f64::max);
+    let first = &d[..=n / 2];
+    let second = &d[n / 2..];
     let zmax = |v: &[[f64; 3]]| v.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
     let zmin = |v: &[[f64; 3]]| v.iter().map(|x| x[2]).fold(f64::INFINITY, f64::min);
     let planar = out_of_plane_rms(&rod.x) < 0.004;
@@ -417,6 +507,23 @@ pub fn mode_matches(rod: &Rod, class: usize) -> bool {
         }
         _ => false,
     }
+}
+
+/// Offsets of polyline nodes from the chord between its ends, node `i` of `n`
+/// against the chord point at fraction `i / n`.
+///
+/// # Shapes
+/// `x` is `(n + 1) × 3`; so is the result.
+pub fn chord_offsets(x: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    let n = (x.len().max(2) - 1) as f64;
+    let (a, b) = (x[0], x[x.len() - 1]);
+    x.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let t = i as f64 / n;
+            std::array::from_fn(|k| p[k] - (a[k] + t * (b[k] - a[k])))
+        })
+        .collect()
 }
 
 /// RMS distance of points from their best-fit plane (m): the smallest principal
@@ -602,32 +709,88 @@ pub fn observe(
         .collect()
 }
 
+/// Replaces each marker by NaN with probability `rate` (a lost marker).
+///
+/// # Shapes
+/// `markers` is `q × 3`, changed in place.
+pub fn drop_markers(markers: &mut [[f64; 3]], rate: f64, rng: &mut ChaCha8Rng) {
+    if rate <= 0.0 {
+        return;
+    }
+    for m in markers.iter_mut() {
+        if rng.random::<f64>() < rate {
+            *m = [f64::NAN; 3];
+        }
+    }
+}
+
 /// One accepted bar sample.
 #[derive(Clone, Debug)]
 struct BarSample {
     observed: Vec<[f64; 3]>,
     clean: Vec<[f64; 3]>,
     grip: GripState,
+    label: usize,
+    ambiguous: bool,
     residual: f64,
 }
 
 /// The generated bar data set (rig frame before the random pose; metres).
 #[derive(Clone, Debug)]
 pub struct BarSet {
-    /// Observed markers (`p × q × 3`): random rig pose and noise applied.
+    /// Observed markers (`p × q × 3`): random rig pose and noise applied, lost
+    /// markers NaN (see [`BarConfig::dropout`]).
     pub shapes: Vec<Vec<[f64; 3]>>,
-    /// The same markers without pose or noise (rig frame).
+    /// The same markers without pose, noise or dropouts (rig frame).
     pub clean: Vec<Vec<[f64; 3]>>,
-    /// Class of each shape (index into `classes`).
+    /// Class of each shape's gripper state ([`classify_grip`]; index into `classes`).
     pub labels: Vec<usize>,
     /// Class names ([`BAR_CLASSES`]).
     pub classes: Vec<String>,
     /// Gripper state of each shape.
     pub grip: Vec<GripState>,
+    /// Chain of each shape (0, 1, …; a chain is one continuous manipulation).
+    pub groups: Vec<usize>,
+    /// The class whose gripper box the chain was drawn from.
+    pub chain_class: Vec<usize>,
+    /// Rest length of each shape's bar (m).
+    pub lengths: Vec<f64>,
+    /// True where the shape does not show the mode of its label ([`mode_matches`]):
+    /// a transitional or ambiguous shape, kept with its gripper-state label.
+    pub ambiguous: Vec<bool>,
     /// Equilibrium residual force of each shape (N).
     pub residuals: Vec<f64>,
     /// What the generator did.
     pub report: GenerationReport,
+}
+
+impl BarSet {
+    /// Per class (in [`BAR_CLASSES`] order): samples, and how many of them are ambiguous.
+    pub fn class_counts(&self) -> Vec<ClassCount> {
+        (0..self.classes.len())
+            .map(|c| ClassCount {
+                class: self.classes[c].clone(),
+                samples: self.labels.iter().filter(|&&l| l == c).count(),
+                ambiguous: self
+                    .labels
+                    .iter()
+                    .zip(&self.ambiguous)
+                    .filter(|(&l, &a)| l == c && a)
+                    .count(),
+            })
+            .collect()
+    }
+}
+
+/// Samples of one class and how many of them are ambiguous.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClassCount {
+    /// Class name.
+    pub class: String,
+    /// Samples labelled with it.
+    pub samples: usize,
+    /// Of those, the shapes that do not show the class's mode.
+    pub ambiguous: usize,
 }
 
 pub(crate) fn count(rep: &mut GenerationReport, why: Rejection) {
@@ -647,20 +810,32 @@ pub(crate) fn record(rep: &mut GenerationReport, r: &NewtonResult, clearance: f6
     rep.max_length_error = rep.max_length_error.max(len_err);
 }
 
-/// Runs one chain of `n` samples of class `class`.
+/// The rod of one chain: `cfg.rod` with its length drawn from `cfg.length_jitter`.
+pub(crate) fn chain_rod(cfg: &BarConfig, rng: &mut ChaCha8Rng) -> RodParams {
+    let mut p = cfg.rod.clone();
+    if cfg.length_jitter > 0.0 {
+        p.length *= 1.0 + rng.random_range(-cfg.length_jitter..=cfg.length_jitter);
+    }
+    p
+}
+
+/// Runs one chain of `n` samples drawn from the gripper box of class `class`;
+/// each sample is labelled by its own gripper state.
 fn run_chain(
     cfg: &BarConfig,
     class: usize,
     n: usize,
     seed: u64,
     progress: &(dyn Fn(u64) + Sync),
-) -> Result<(Vec<BarSample>, GenerationReport), SimError> {
+) -> Result<(Vec<BarSample>, GenerationReport, f64), SimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut drop_rng = ChaCha8Rng::seed_from_u64(seed_for(seed, &[9]));
+    let rod_params = chain_rod(cfg, &mut rng);
     let region = cfg.regions[class];
     let opt = cfg.newton.clone();
     let mut rep = GenerationReport::new();
     let mut out = Vec::with_capacity(n);
-    let mut rod = neutral_bar(&cfg.rod);
+    let mut rod = neutral_bar(&rod_params);
     let mut state = GripState::default();
     let mut fails = 0usize;
     let mut restarts = 0usize;
@@ -670,7 +845,7 @@ fn run_chain(
         let (target, from_rod) = if started {
             (region.walk(&state, cfg.walk_step, &mut rng), rod.clone())
         } else {
-            (region.sample(&mut rng), neutral_bar(&cfg.rod))
+            (region.sample(&mut rng), neutral_bar(&rod_params))
         };
         let mut trial = from_rod;
         let res = if started {
@@ -682,25 +857,31 @@ fn run_chain(
             None => Err(Rejection::NotConverged),
             Some((r, it)) => {
                 rep.newton_iterations += *it as u64;
-                check_bar(&trial, r, Some(class))
+                check_bar(&trial, r, None)
             }
         };
         match verdict {
             Ok((clear, len_err)) => {
                 let (r, _) = res.expect("checked");
                 record(&mut rep, &r, clear, len_err);
+                let label = classify_grip(&target, &cfg.thresholds);
+                let ambiguous = !mode_matches(&trial, label);
+                rep.ambiguous += u64::from(ambiguous);
                 let clean = trial.markers(cfg.markers);
-                let observed = observe(
+                let mut observed = observe(
                     &clean,
                     cfg.rig_rotation,
                     cfg.rig_translation,
                     cfg.noise_std,
                     &mut rng,
                 );
+                drop_markers(&mut observed, cfg.dropout, &mut drop_rng);
                 out.push(BarSample {
                     observed,
                     clean,
                     grip: target,
+                    label,
+                    ambiguous,
                     residual: r.residual,
                 });
                 rod = trial;
@@ -727,14 +908,18 @@ fn run_chain(
             }
         }
     }
-    Ok((out, rep))
+    Ok((out, rep, rod_params.length))
 }
 
-/// Generates the bar data set: for each class, chains of continuous manipulation
-/// inside the class's gripper-state box, each sample an equilibrium checked for
-/// residual force, stability, self-contact, length and mode (else re-drawn and counted).
-/// Chains run in parallel; every chain is seeded from `(seed, class, chain)` so the
-/// result does not depend on the number of threads. Shapes are ordered class by class.
+/// Generates the bar data set: for each class, `counts[class]` samples in chains of
+/// continuous manipulation inside the class's gripper-state box (the boxes overlap,
+/// see [`default_regions`]). Every sample is an equilibrium checked for residual
+/// force, stability, self-contact and length (else re-drawn and counted), labelled
+/// by its gripper state ([`classify_grip`]) and kept even where its shape does not
+/// show the label's mode (counted as ambiguous, [`BarSet::ambiguous`]). Chains run
+/// in parallel; every chain is seeded from `(seed, class, chain)` so the result
+/// does not depend on the number of threads. Shapes are ordered chain by chain,
+/// the chains box by box.
 ///
 /// `progress` receives one increment per accepted sample.
 ///
@@ -752,7 +937,7 @@ pub fn generate_bar(cfg: &BarConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<
             jobs.push((class, c, n));
         }
     }
-    let results: Vec<Result<(Vec<BarSample>, GenerationReport), SimError>> = jobs
+    let results: Vec<_> = jobs
         .par_iter()
         .map(|&(class, c, n)| {
             run_chain(
@@ -770,17 +955,25 @@ pub fn generate_bar(cfg: &BarConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<
         labels: Vec::new(),
         classes: BAR_CLASSES.iter().map(|s| s.to_string()).collect(),
         grip: Vec::new(),
+        groups: Vec::new(),
+        chain_class: Vec::new(),
+        lengths: Vec::new(),
+        ambiguous: Vec::new(),
         residuals: Vec::new(),
         report: GenerationReport::new(),
     };
-    for (res, &(class, _, _)) in results.into_iter().zip(&jobs) {
-        let (samples, rep) = res?;
+    for (chain, (res, &(class, _, _))) in results.into_iter().zip(&jobs).enumerate() {
+        let (samples, rep, length) = res?;
         set.report.merge(&rep);
         for s in samples {
             set.shapes.push(s.observed);
             set.clean.push(s.clean);
-            set.labels.push(class);
+            set.labels.push(s.label);
             set.grip.push(s.grip);
+            set.groups.push(chain);
+            set.chain_class.push(class);
+            set.lengths.push(length);
+            set.ambiguous.push(s.ambiguous);
             set.residuals.push(s.residual);
         }
     }

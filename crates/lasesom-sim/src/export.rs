@@ -7,9 +7,15 @@ use lasesom_core::ShapeKind;
 use lasesom_data::{Dataset, Trajectory};
 use std::path::PathBuf;
 
+/// Chain or episode ids as `groups.npy` values.
+pub fn as_groups(ids: &[usize]) -> Vec<i64> {
+    ids.iter().map(|&g| g as i64).collect()
+}
+
 impl BarSet {
-    /// The bar set as a marker data set (`shapes.npy`, `labels.npy`, `classes.txt`),
-    /// with the trajectories beside it (`traj_*.npy`) when given.
+    /// The bar set as a marker data set (`shapes.npy`, `labels.npy`, `classes.txt`,
+    /// `groups.npy` with the chain of each shape), with the trajectories beside it
+    /// (`traj_*.npy`) when given.
     pub fn to_dataset(&self, trajectory: Option<&TrajectorySet>) -> Dataset {
         Dataset {
             dir: PathBuf::new(),
@@ -19,7 +25,7 @@ impl BarSet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: trajectory.map(TrajectorySet::to_trajectory),
-            groups: None,
+            groups: Some(as_groups(&self.groups)),
         }
     }
 }
@@ -45,13 +51,14 @@ impl TrajectorySet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: Some(self.to_trajectory()),
-            groups: None,
+            groups: Some(as_groups(&self.episode)),
         }
     }
 }
 
 impl SheetSet {
-    /// The depth clouds as a cloud data set (`frames/*.npy`, labels, classes).
+    /// The depth clouds as a cloud data set (`frames/*.npy`, labels, classes,
+    /// chain of each frame as groups).
     pub fn to_dataset(&self) -> Dataset {
         Dataset {
             dir: PathBuf::new(),
@@ -61,7 +68,7 @@ impl SheetSet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: None,
-            groups: None,
+            groups: Some(as_groups(&self.groups)),
         }
     }
 
@@ -75,7 +82,7 @@ impl SheetSet {
             classes: Some(self.classes.clone()),
             frame_names: None,
             trajectory: None,
-            groups: None,
+            groups: Some(as_groups(&self.groups)),
         }
     }
 }

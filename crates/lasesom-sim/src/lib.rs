@@ -8,10 +8,13 @@
 //!   second derivatives from [`jet`]s), Levenberg–Marquardt shifts where it is
 //!   indefinite, Armijo backtracking, so the energy never rises; the residual force
 //!   and stability (positive definite Hessian) are reported.
-//! * [`bar`] — gripper states and the seven bar classes ([`bar::BAR_CLASSES`]),
+//! * [`bar`] — gripper states (incl. lateral/vertical offset and yaw of one
+//!   gripper) and the seven bar classes ([`bar::BAR_CLASSES`]),
 //!   [`bar::generate_bar`]: per class, continuation chains inside the class's gripper
-//!   box; every sample checked (residual, stability, self-contact, length within 1 %,
-//!   buckling mode), else re-drawn and counted in a [`GenerationReport`].
+//!   box, the boxes overlapping across the class borders; every sample checked
+//!   (residual, stability, self-contact, length within 1 %), else re-drawn and
+//!   counted in a [`GenerationReport`]; labelled by its gripper state and kept even
+//!   where its shape is ambiguous (counted). Markers sit on the bar's surface.
 //! * [`trajectory`] — [`trajectory::generate_trajectories`]: keyframed episodes through
 //!   several classes at 30 FPS, labelled by the gripper state.
 //! * [`sheet`] + [`camera`] — a mass-spring sheet with isometric quadratic bending,
@@ -31,7 +34,11 @@
 //! let set = generate_bar(&cfg, &|_| {}).unwrap();
 //! assert_eq!(set.shapes.len(), 14);
 //! assert_eq!(set.shapes[0].len(), 8); // 8 markers
-//! assert_eq!(set.classes[set.labels[13]], BAR_CLASSES[6]);
+//! assert_eq!(set.chain_class[13], 6); // drawn from the Helix Neg. box
+//! assert_eq!(set.groups[13], 6); // its chain (two samples per chain)
+//! // labelled by the gripper state, which may lie across the box's class border
+//! let label = lasesom_sim::bar::classify_grip(&set.grip[13], &cfg.thresholds);
+//! assert_eq!(set.labels[13], label);
 //! assert!(set.report.max_residual < cfg.newton.tol);
 //! let ds = set.to_dataset(None); // lasesom_data::Dataset, ready to save
 //! assert_eq!(ds.shapes.len(), 14);
@@ -83,6 +90,11 @@ pub struct GenerationReport {
     pub redrawn_unstable: u64,
     /// Re-drawn: the shape left its class's mode (snapped through, buckled the wrong way).
     pub redrawn_wrong_mode: u64,
+    /// Kept, but the shape does not show the mode of its gripper-state label
+    /// (transitional or ambiguous: snapped through, buckled the other way, near a
+    /// class border).
+    #[serde(default)]
+    pub ambiguous: u64,
     /// Re-drawn: self-penetration.
     pub redrawn_self_contact: u64,
     /// Re-drawn: length drift above 1 % (bar only).
@@ -114,6 +126,7 @@ impl GenerationReport {
             redrawn_not_converged: 0,
             redrawn_unstable: 0,
             redrawn_wrong_mode: 0,
+            ambiguous: 0,
             redrawn_self_contact: 0,
             redrawn_length: 0,
             chain_restarts: 0,
@@ -142,6 +155,7 @@ impl GenerationReport {
         self.redrawn_not_converged += o.redrawn_not_converged;
         self.redrawn_unstable += o.redrawn_unstable;
         self.redrawn_wrong_mode += o.redrawn_wrong_mode;
+        self.ambiguous += o.ambiguous;
         self.redrawn_self_contact += o.redrawn_self_contact;
         self.redrawn_length += o.redrawn_length;
         self.chain_restarts += o.chain_restarts;

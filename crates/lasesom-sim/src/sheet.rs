@@ -204,6 +204,29 @@ pub fn default_sheet_regions() -> Vec<SheetRegion> {
     ]
 }
 
+/// The frame of the exported clouds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CloudFrame {
+    /// The depth camera's frame (x right, y down in the image, z along the view),
+    /// as a depth sensor delivers it; every frame has its own camera pose, so the
+    /// sheet has a rigid pose per frame.
+    #[default]
+    Camera,
+    /// The rig frame (sheet centred at the origin, z up).
+    World,
+}
+
+/// A point of the rig frame in the camera frame of `pose`.
+pub fn to_camera(pose: &CameraPose, p: [f64; 3]) -> [f64; 3] {
+    let d = geom::sub(p, pose.center);
+    [
+        geom::dot(d, pose.x_axis),
+        geom::dot(d, pose.y_axis),
+        geom::dot(d, pose.z_axis),
+    ]
+}
+
 /// Settings of the sheet data set.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default)]
@@ -232,6 +255,8 @@ pub struct SheetConfig {
     pub regions: Vec<SheetRegion>,
     /// Depth camera.
     pub camera: CameraConfig,
+    /// The frame the clouds are given in.
+    pub cloud_frame: CloudFrame,
     /// Equilibrium solver.
     pub newton: NewtonOptions,
     /// Redraws in a row after which a chain restarts from the flat sheet.
@@ -257,6 +282,7 @@ impl Default for SheetConfig {
             walk_step: 0.12,
             regions: default_sheet_regions(),
             camera: CameraConfig::default(),
+            cloud_frame: CloudFrame::Camera,
             newton: NewtonOptions {
                 tol: 1e-5,
                 max_iter: 60,
@@ -306,6 +332,17 @@ impl SheetConfig {
         if self.frames_per_chain == 0 {
             return e("sheet.frames_per_chain must be positive".into());
         }
+        let hx = self.size[0] / (self.nodes[0] - 1) as f64;
+        let hy = self.size[1] / (self.nodes[1] - 1) as f64;
+        let w = StripWidths::new(hx, hy, self.poisson_ratio);
+        if !(w.x > 0.0 && w.y > 0.0) {
+            return e(format!(
+                "sheet cells of {:.1} mm × {:.1} mm are too elongated for the membrane springs (aspect at most about 1.7); change sheet.nodes {:?}",
+                hx * 1e3,
+                hy * 1e3,
+                self.nodes
+            ));
+        }
         for (k, r) in self.regions.iter().enumerate() {
             if (0..4).any(|i| !(r.lo()[i] <= r.hi()[i])) {
                 return e(format!(
@@ -315,6 +352,67 @@ impl SheetConfig {
             }
         }
         self.camera.validate()
+    }
+}
+
+/// Strip widths (m) of the membrane springs: a spring of rest length `l` and strip
+/// width `w` has axial stiffness `E t w / l`, so the whole spring set is a
+/// discretised plate of membrane stiffness `E t` per unit width.
+///
+/// Each grid cell `hx × hy` carries an x spring (its share: half of the springs
+/// above and below), a y spring and both diagonals (length `l_d`, direction
+/// cosines `c = hx²/l_d²`, `s = hy²/l_d²`). Under a uniform strain the cell
+/// stores `½ E t [w_x hx ε_xx² + w_y hy ε_yy² + w_d l_d (2 (c ε_xx + s ε_yy)² + 8 c s ε_xy²)]`.
+/// The widths are chosen so that this is the plane-stress energy with shear
+/// modulus `G = E / 2(1 + ν)` and uniaxial moduli `E` along x and y:
+/// `w_d = A / (4 (1 + ν) l_d c s)`, and with `m = 1 / 2(1 + ν)`,
+/// `X = (1 + √(1 + 4 m²)) / 2`: `w_x = (X − m c/s) hy`, `w_y = (X − m s/c) hx`.
+/// Springs on the boundary rows/columns get half the axis width. (A spring
+/// network obeys the Cauchy relation, so its Poisson ratio is `m / X` (0.34 for
+/// ν = 0.3 on square cells), not ν.)
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StripWidths {
+    /// Interior x springs (m).
+    pub x: f64,
+    /// Interior y springs (m).
+    pub y: f64,
+    /// Diagonal springs (m).
+    pub diagonal: f64,
+    /// The network's Poisson ratio under uniaxial stress.
+    pub poisson: f64,
+}
+
+impl StripWidths {
+    /// The widths for cells `hx × hy` and a target Poisson ratio `nu` (which sets
+    /// the shear modulus). Negative axis widths (cells more elongated than about
+    /// 1.7 : 1) are refused by [`SheetConfig::validate`].
+    pub fn new(hx: f64, hy: f64, nu: f64) -> Self {
+        let ld2 = hx * hx + hy * hy;
+        let (c, s) = (hx * hx / ld2, hy * hy / ld2);
+        let m = 1.0 / (2.0 * (1.0 + nu));
+        let big_x = 0.5 * (1.0 + (1.0 + 4.0 * m * m).sqrt());
+        let area = hx * hy;
+        Self {
+            x: (big_x - m * c / s) * hy,
+            y: (big_x - m * s / c) * hx,
+            diagonal: area / (4.0 * (1.0 + nu) * ld2.sqrt() * c * s),
+            poisson: m / big_x,
+        }
+    }
+
+    /// The width of the spring between grid nodes `(i, j)` and `(k, l)` of a
+    /// `[nx, ny]` grid.
+    pub fn of_edge(&self, a: (usize, usize), b: (usize, usize), grid: [usize; 2]) -> f64 {
+        let [nx, ny] = grid;
+        if a.1 == b.1 {
+            let edge = a.1 == 0 || a.1 == ny - 1;
+            self.x * if edge { 0.5 } else { 1.0 }
+        } else if a.0 == b.0 {
+            let edge = a.0 == 0 || a.0 == nx - 1;
+            self.y * if edge { 0.5 } else { 1.0 }
+        } else {
+            self.diagonal
+        }
     }
 }
 
@@ -392,6 +490,7 @@ impl Sheet {
                 }
             }
         }
+        let strips = StripWidths::new(hx, hy, cfg.poisson_ratio);
         let et = cfg.youngs_modulus * cfg.thickness;
         let mut springs = Vec::new();
         let mut edge_tris: std::collections::BTreeMap<(usize, usize), Vec<usize>> =
@@ -403,7 +502,8 @@ impl Sheet {
             }
         }
         for &(u, v) in edge_tris.keys().chain(shear.iter()) {
-            springs.push((u, v, geom::dist(rest[u], rest[v]), et));
+            let w = strips.of_edge((u / ny, u % ny), (v / ny, v % ny), [nx, ny]);
+            springs.push((u, v, geom::dist(rest[u], rest[v]), et * w));
         }
         // bending: D/2 Σ_e |Σ K_i x_i|² / A_e  (Hessian D Σ_e K Kᵀ / A_e ⊗ I3), A_e the
         // area of the edge's two triangles. With this weight a cylinder of radius R
@@ -786,13 +886,20 @@ struct SheetFrame {
     mesh: Vec<[f64; 3]>,
     grip: SheetGrip,
     camera: CameraPose,
+    ambiguous: bool,
 }
 
-/// The generated sheet data set (world/rig frame: sheet centred at the origin, z up).
+/// The generated sheet data set (rig frame: sheet centred at the origin, z up;
+/// the clouds in [`SheetConfig::cloud_frame`]).
 #[derive(Clone, Debug)]
 pub struct SheetSet {
     /// Depth-camera point clouds, one per frame (varying size).
     pub clouds: Vec<Vec<[f64; 3]>>,
+    /// Chain of each frame (0, 1, …; one continuous manipulation).
+    pub groups: Vec<usize>,
+    /// True where the sheet does not show its class's mode
+    /// ([`sheet_mode_matches`]); such frames are kept and counted.
+    pub ambiguous: Vec<bool>,
     /// Class of each frame.
     pub labels: Vec<usize>,
     /// Class names ([`SHEET_CLASSES`]).
@@ -851,8 +958,6 @@ fn run_sheet_chain(
                     Err(Rejection::Unstable)
                 } else if trial.min_self_distance() <= trial.thickness {
                     Err(Rejection::SelfContact)
-                } else if !sheet_mode_matches(&trial, class) {
-                    Err(Rejection::WrongMode)
                 } else {
                     Ok(())
                 }
@@ -877,12 +982,19 @@ fn run_sheet_chain(
                     &mut rng,
                 );
                 rep.camera_reframes += (shot.shots - 1) as u64;
-                let (cloud, cam) = (shot.cloud, shot.pose);
+                let cam = shot.pose;
+                let cloud = match cfg.cloud_frame {
+                    CloudFrame::World => shot.cloud,
+                    CloudFrame::Camera => shot.cloud.iter().map(|&p| to_camera(&cam, p)).collect(),
+                };
+                let ambiguous = !sheet_mode_matches(&trial, class);
+                rep.ambiguous += u64::from(ambiguous);
                 out.push(SheetFrame {
                     cloud,
                     mesh: trial.x.clone(),
                     grip: target,
                     camera: cam,
+                    ambiguous,
                 });
                 sheet = trial;
                 state = target;
@@ -909,8 +1021,10 @@ fn run_sheet_chain(
 }
 
 /// Generates the sheet data set: per class, chains of continuous manipulation in the
-/// class's gripper box, each frame an equilibrium (residual, stability, self-contact
-/// and mode checked, else re-drawn and counted) rendered by the depth camera.
+/// class's gripper box, each frame an equilibrium (residual, stability and
+/// self-contact checked, else re-drawn and counted) rendered by the depth camera;
+/// frames whose sheet does not show the class's mode are kept and counted as
+/// ambiguous ([`SheetSet::ambiguous`]).
 /// Chains run in parallel, seeded from `(seed, class, chain)`.
 ///
 /// `progress` receives one increment per accepted frame.
@@ -949,6 +1063,8 @@ pub fn generate_sheet(
         .collect();
     let mut set = SheetSet {
         clouds: Vec::new(),
+        groups: Vec::new(),
+        ambiguous: Vec::new(),
         labels: Vec::new(),
         classes: SHEET_CLASSES.iter().map(|s| s.to_string()).collect(),
         meshes: Vec::new(),
@@ -957,11 +1073,13 @@ pub fn generate_sheet(
         cameras: Vec::new(),
         report: GenerationReport::new(),
     };
-    for (res, &(class, _, _)) in results.into_iter().zip(&jobs) {
+    for (chain, (res, &(class, _, _))) in results.into_iter().zip(&jobs).enumerate() {
         let (frames, rep) = res?;
         set.report.merge(&rep);
         for f in frames {
             set.clouds.push(f.cloud);
+            set.groups.push(chain);
+            set.ambiguous.push(f.ambiguous);
             set.meshes.push(f.mesh);
             set.labels.push(class);
             set.grip.push(f.grip);
@@ -970,4 +1088,100 @@ pub fn generate_sheet(
     }
     set.report.elapsed_s = t0.elapsed().as_secs_f64();
     Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Uniaxial stretch by `eps` along x: both short edges held at the affine
+    /// uniaxial-stress positions (x stretched, y contracted by the network's
+    /// Poisson ratio), the rest solved; returns the pull on the edge x = +a/2 (N)
+    /// and the largest deviation of a node from the affine field (m).
+    fn stretch(nodes: [usize; 2], eps: f64) -> (f64, f64, SheetConfig) {
+        let cfg = SheetConfig {
+            nodes,
+            gravity: [0.0; 3],
+            ..SheetConfig::default()
+        };
+        cfg.validate().unwrap();
+        let mut sheet = Sheet::new(&cfg);
+        let [nx, ny] = nodes;
+        let [a, b] = cfg.size;
+        let w = StripWidths::new(a / (nx - 1) as f64, b / (ny - 1) as f64, cfg.poisson_ratio);
+        let affine = |r: [f64; 3]| [r[0] * (1.0 + eps), r[1] * (1.0 - w.poisson * eps), 0.0];
+        for i in 0..nx {
+            for j in 0..ny {
+                let v = sheet.node(i, j);
+                sheet.fixed[v] = i == 0 || i == nx - 1;
+                // start the free nodes off the solution, so the solver does the work
+                let r = sheet.rest[v];
+                sheet.x[v] = if sheet.fixed[v] { affine(r) } else { r };
+            }
+        }
+        let opt = NewtonOptions {
+            tol: 1e-9,
+            max_iter: 100,
+            record_energy: false,
+        };
+        let r = minimize(&mut sheet, &opt);
+        assert!(r.converged, "{r:?}");
+        let mut g = vec![0.0; sheet.ndof()];
+        let mut h = BandedSym::zeros(sheet.ndof(), sheet.half_bandwidth());
+        sheet.assemble_with(&mut g, &mut h, false);
+        let pull: f64 = (0..ny).map(|j| g[3 * sheet.node(nx - 1, j)]).sum();
+        let dev = (0..nx * ny)
+            .map(|v| geom::dist(sheet.x[v], affine(sheet.rest[v])))
+            .fold(0.0, f64::max);
+        (pull, dev, cfg)
+    }
+
+    /// Membrane stiffness: a uniaxial stretch ε of a sheet of width w pulls with
+    /// E·t·w·ε, on any mesh (the springs carry their strip widths), and the
+    /// strain field is uniform.
+    #[test]
+    fn uniaxial_stretch_pulls_with_e_t_w_eps() {
+        let eps = 1e-4;
+        for nodes in [[19, 13], [7, 5], [25, 13]] {
+            let (pull, dev, cfg) = stretch(nodes, eps);
+            let expect = cfg.youngs_modulus * cfg.thickness * cfg.size[1] * eps;
+            eprintln!("{nodes:?}: pull {pull:.6e} N, E t w eps {expect:.6e} N, {dev:.1e} m off affine");
+            assert!(
+                ((pull - expect) / expect).abs() < 1e-3,
+                "{nodes:?}: pull {pull} N vs E t w eps {expect} N"
+            );
+            assert!(dev < 1e-9, "{nodes:?}: strain not uniform, {dev} m off");
+        }
+    }
+
+    /// Shear: the network's shear modulus is E / 2(1 + ν) (energy of a uniform
+    /// simple shear γ, G t A γ² / 2).
+    #[test]
+    fn simple_shear_energy_matches_g() {
+        let cfg = SheetConfig {
+            gravity: [0.0; 3],
+            ..SheetConfig::default()
+        };
+        let mut sheet = Sheet::new(&cfg);
+        let gamma = 1e-4;
+        for v in 0..sheet.x.len() {
+            let r = sheet.rest[v];
+            // pure shear ε_xy = γ/2 without rotation
+            sheet.x[v] = [r[0] + 0.5 * gamma * r[1], r[1] + 0.5 * gamma * r[0], 0.0];
+        }
+        let e = sheet.energy(&vec![0.0; sheet.ndof()]);
+        let g = cfg.youngs_modulus / (2.0 * (1.0 + cfg.poisson_ratio));
+        let expect = 0.5 * g * cfg.thickness * cfg.size[0] * cfg.size[1] * gamma * gamma;
+        assert!(((e - expect) / expect).abs() < 1e-3, "energy {e} vs G t A γ²/2 {expect}");
+    }
+
+    #[test]
+    fn elongated_cells_are_refused() {
+        let cfg = SheetConfig {
+            nodes: [61, 7],
+            ..SheetConfig::default()
+        };
+        let m = cfg.validate().unwrap_err().to_string();
+        assert!(m.contains("too elongated") && m.contains("sheet.nodes"), "{m}");
+    }
 }

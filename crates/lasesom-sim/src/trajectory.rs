@@ -8,8 +8,9 @@
 //! the middle of a transition take the label of the region the grippers are in.
 
 use crate::bar::{
-    check_bar, classify_grip, continue_to, count, neutral_bar, observe, ramp_from_straight, record,
-    BarConfig, GripState, Rejection, BAR_CLASSES,
+    chain_rod, check_bar, classify_grip, continue_to, count, drop_markers, mode_matches,
+    neutral_bar, observe, ramp_from_straight, record, BarConfig, GripState, Rejection,
+    BAR_CLASSES,
 };
 use crate::geom;
 use crate::newton::minimize;
@@ -110,16 +111,7 @@ fn schedule(keys: &[GripState], frames: usize, rng: &mut ChaCha8Rng) -> Vec<Grip
         for i in 0..len {
             let s = match b {
                 None => keys[a],
-                Some(b) => {
-                    let t = smoothstep((i as f64 + 1.0) / len as f64);
-                    let (x, y) = (keys[a], keys[b]);
-                    GripState {
-                        compression: x.compression + t * (y.compression - x.compression),
-                        arch_tilt: x.arch_tilt + t * (y.arch_tilt - x.arch_tilt),
-                        s_tilt: x.s_tilt + t * (y.s_tilt - x.s_tilt),
-                        twist: x.twist + t * (y.twist - x.twist),
-                    }
-                }
+                Some(b) => keys[a].lerp(&keys[b], smoothstep((i as f64 + 1.0) / len as f64)),
             };
             out.push(s);
         }
@@ -139,6 +131,7 @@ fn run_episode(
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Episode, SimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut drop_rng = ChaCha8Rng::seed_from_u64(seed_for(seed, &[9]));
     let bar = &cfg.bar;
     let mut rep = GenerationReport::new();
     for _try in 0..20 {
@@ -147,7 +140,8 @@ fn run_episode(
             .map(|&c| bar.regions[c].sample_state(&mut rng))
             .collect();
         let plan = schedule(&keys, frames, &mut rng);
-        let mut rod = neutral_bar(&bar.rod);
+        let rod_params = chain_rod(bar, &mut rng);
+        let mut rod = neutral_bar(&rod_params);
         let Some(_) = ramp_from_straight(&mut rod, &plan[0], &bar.newton) else {
             count(&mut rep, Rejection::NotConverged);
             continue;
@@ -175,7 +169,11 @@ fn run_episode(
             };
             rep.newton_iterations += st.iterations as u64;
             match check_bar(&rod, &r, None) {
-                Ok((clear, len_err)) => record(&mut rep, &r, clear, len_err),
+                Ok((clear, len_err)) => {
+                    record(&mut rep, &r, clear, len_err);
+                    let label = classify_grip(s, &bar.thresholds);
+                    rep.ambiguous += u64::from(!mode_matches(&rod, label));
+                }
                 Err(why) => {
                     failed = Some(why);
                     break;
@@ -190,7 +188,8 @@ fn run_episode(
                 0.0,
                 &mut prng,
             );
-            let noisy = observe(&posed, 0.0, 0.0, bar.noise_std, &mut rng);
+            let mut noisy = observe(&posed, 0.0, 0.0, bar.noise_std, &mut rng);
+            drop_markers(&mut noisy, bar.dropout, &mut drop_rng);
             ep.clean.push(clean);
             ep.observed.push(noisy);
             ep.grip.push(*s);

@@ -5,8 +5,10 @@
 #![allow(clippy::field_reassign_with_default)]
 
 use lasesom_sim::bar::{
-    classify_grip, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet, BAR_CLASSES,
+    classify_grip, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet, GripState,
+    BAR_CLASSES,
 };
+use lasesom_sim::geom::qcol;
 use lasesom_sim::camera::{capture, render_depth, CameraConfig, CameraPose};
 use lasesom_sim::sheet::{generate_sheet, GripKind, Sheet, SheetConfig, SheetGrip, SHEET_CLASSES};
 use lasesom_sim::trajectory::{generate_trajectories, TrajectoryConfig};
@@ -64,8 +66,26 @@ fn bar_samples_pass_the_physical_checks() {
             .map(|s| s.to_string())
             .collect::<Vec<_>>()
     );
+    // 12 samples drawn from each class's box, in chains of 6
     for c in 0..7 {
-        assert_eq!(set.labels.iter().filter(|&&l| l == c).count(), 12);
+        assert_eq!(set.chain_class.iter().filter(|&&l| l == c).count(), 12);
+    }
+    let groups: Vec<usize> = (0..84).map(|i| i / 6).collect();
+    assert_eq!(set.groups, groups);
+    assert_eq!(set.to_dataset(None).groups, Some(groups.iter().map(|&g| g as i64).collect()));
+    // the boxes overlap: some samples lie across their box's class border and are
+    // labelled by their gripper state; shapes not showing their label's mode are
+    // kept and counted, none is re-drawn for its mode
+    let crossed = set.labels.iter().zip(&set.chain_class).filter(|(l, c)| l != c).count();
+    assert!(crossed > 0, "no sample crossed a class border");
+    let ambiguous = set.ambiguous.iter().filter(|&&a| a).count() as u64;
+    assert_eq!(ambiguous, set.report.ambiguous);
+    assert_eq!(set.report.redrawn_wrong_mode, 0);
+    let counts = set.class_counts();
+    assert_eq!(counts.iter().map(|c| c.samples).sum::<usize>(), 84);
+    assert_eq!(counts.iter().map(|c| c.ambiguous as u64).sum::<u64>(), ambiguous);
+    for (c, cc) in counts.iter().enumerate() {
+        assert_eq!(cc.samples, set.labels.iter().filter(|&&l| l == c).count());
     }
     assert!(
         set.residuals.iter().all(|&r| r < cfg.newton.tol),
@@ -84,10 +104,17 @@ fn bar_samples_pass_the_physical_checks() {
     );
     assert_eq!(set.report.samples, 84);
     assert_eq!(set.report.attempts, 84 + set.report.redrawn_total());
-    // every sample's gripper state lies in its class
+    // every sample is labelled by its gripper state
     for (g, &l) in set.grip.iter().zip(&set.labels) {
         assert_eq!(classify_grip(g, &cfg.thresholds), l);
     }
+    // gripper B is offset and yawed within the box's spread, and not always the same
+    let r = &cfg.regions[0];
+    for g in &set.grip {
+        assert!(g.lateral.abs() <= r.lateral[1] && g.vertical.abs() <= r.vertical[1]);
+        assert!(g.yaw.abs() <= r.yaw[1]);
+    }
+    assert!(set.grip.iter().any(|g| g.lateral.abs() > 0.005 && g.vertical.abs() > 0.005));
     // markers sit on the surface: consecutive clean markers about L/(q-1) apart
     for s in &set.clean {
         for w in s.windows(2) {
@@ -192,9 +219,15 @@ fn bad_bar_config_is_refused() {
     cfg.counts = vec![1; 3];
     assert!(generate_bar(&cfg, &|_| {}).is_err());
     let mut cfg = BarConfig::default();
-    cfg.regions[1].compression = [0.0, 0.2]; // reaches into "Line"
+    cfg.regions[1].compression = [0.0, 0.04]; // centred in "Line"
     let e = generate_bar(&cfg, &|_| {}).unwrap_err().to_string();
-    assert!(e.contains("Arch Pos.") && e.contains("Line"), "{e}");
+    assert!(e.contains("Arch Pos.") && e.contains("centred in class Line"), "{e}");
+    let mut cfg = BarConfig::default();
+    cfg.dropout = 1.0;
+    assert!(generate_bar(&cfg, &|_| {}).unwrap_err().to_string().contains("bar.dropout"));
+    let mut cfg = BarConfig::default();
+    cfg.length_jitter = -0.1;
+    assert!(generate_bar(&cfg, &|_| {}).unwrap_err().to_string().contains("bar.length_jitter"));
     let mut cfg = BarConfig::default();
     cfg.rod.youngs_modulus = -1.0;
     assert!(generate_bar(&cfg, &|_| {})
@@ -487,4 +520,102 @@ fn sheet_frames_pass_the_checks_and_classes_differ() {
     }
     let again = generate_sheet(&cfg, &|_| {}).unwrap();
     assert_eq!(again.clouds, set.clouds);
+}
+
+/// Gripper B's offsets and yaw move that gripper alone: its position and its
+/// rotation about z; A does not move.
+#[test]
+fn offset_and_yawed_gripper_poses() {
+    let base = GripState {
+        compression: 0.1,
+        ..GripState::default()
+    };
+    let moved = GripState {
+        lateral: 0.01,
+        vertical: -0.02,
+        yaw: 0.1,
+        ..base
+    };
+    let (a0, b0) = base.poses(0.5);
+    let (a1, b1) = moved.poses(0.5);
+    assert_eq!(a0, a1);
+    assert!((b1.position[0] - 0.225).abs() < 1e-12); // d/2 = L (1 - 0.1) / 2
+    assert!((b1.position[1] - 0.01).abs() < 1e-12 && (b1.position[2] + 0.02).abs() < 1e-12);
+    // the bar's tangent at B (d3) turned by the yaw about z
+    let (t0, t1) = (qcol(b0.rotation, 2), qcol(b1.rotation, 2));
+    let ang = (t0[0] * t1[1] - t0[1] * t1[0]).atan2(t0[0] * t1[0] + t0[1] * t1[1]);
+    assert!((ang - 0.1).abs() < 1e-12, "yaw {ang}");
+    assert!((t1[2] - t0[2]).abs() < 1e-12);
+}
+
+/// Dropouts: lost markers are NaN at about the configured rate; the rate does not
+/// change anything else (its own random stream).
+#[test]
+fn dropouts_are_nan_at_the_rate_and_change_nothing_else() {
+    let cfg = BarConfig {
+        counts: vec![8, 8, 0, 8, 0, 0, 0],
+        samples_per_chain: 8,
+        ..BarConfig::default()
+    };
+    let clean = generate_bar(&cfg, &|_| {}).unwrap();
+    assert!(clean.shapes.iter().flatten().flatten().all(|v| v.is_finite()));
+    let lossy = generate_bar(
+        &BarConfig {
+            dropout: 0.25,
+            ..cfg.clone()
+        },
+        &|_| {},
+    )
+    .unwrap();
+    let (mut lost, mut total) = (0, 0);
+    for (a, b) in lossy.shapes.iter().zip(&clean.shapes) {
+        for (p, q) in a.iter().zip(b) {
+            total += 1;
+            if p[0].is_nan() {
+                assert!(p[1].is_nan() && p[2].is_nan());
+                lost += 1;
+            } else {
+                assert_eq!(p, q);
+            }
+        }
+    }
+    let rate = lost as f64 / total as f64;
+    // 192 markers: 3 sigma of a binomial(192, 0.25) is ±0.094
+    assert!((rate - 0.25).abs() < 0.094, "dropout rate {rate}");
+    assert_eq!(lossy.labels, clean.labels);
+}
+
+/// Bar length jitter: each chain has its own length within ±jitter, the markers
+/// span it (on the surface, so the end-to-end marker polyline is at most the
+/// length plus the offsets).
+#[test]
+fn chains_get_their_own_bar_length() {
+    let cfg = BarConfig {
+        counts: vec![4, 0, 0, 0, 0, 0, 0],
+        samples_per_chain: 1,
+        length_jitter: 0.15,
+        regions: {
+            let mut r = lasesom_sim::bar::default_regions();
+            r[0].compression = [0.0, 0.0];
+            r[0].twist = [0.0, 0.0];
+            r[0].arch_tilt = [0.0, 0.0];
+            r[0].s_tilt = [0.0, 0.0];
+            r[0].lateral = [0.0, 0.0];
+            r[0].vertical = [0.0, 0.0];
+            r[0].yaw = [0.0, 0.0];
+            r
+        },
+        ..BarConfig::default()
+    };
+    let set = generate_bar(&cfg, &|_| {}).unwrap();
+    let l0 = cfg.rod.length;
+    for (l, m) in set.lengths.iter().zip(&set.clean) {
+        assert!((l / l0 - 1.0).abs() <= 0.15, "length {l}");
+        // a straight, untwisted bar held without compression: the end markers
+        // are one length apart (gravity sag changes it by well under a mm)
+        let d = ((m[7][0] - m[0][0]).powi(2) + (m[7][1] - m[0][1]).powi(2) + (m[7][2] - m[0][2]).powi(2)).sqrt();
+        assert!((d - l).abs() < 1e-3, "end markers {d} m apart on a bar of {l} m");
+    }
+    let spread = set.lengths.iter().fold(0.0f64, |a, &l| a.max((l - set.lengths[0]).abs()));
+    assert!(spread > 0.01, "lengths {:?}", set.lengths);
 }

@@ -158,3 +158,83 @@ fn energy_decreases_monotonically() {
     assert!((len - p.length).abs() / p.length < 0.01);
     let _ = rod.ndof();
 }
+
+/// The clamped–clamped straight rod with gripper B turned by `theta` about the
+/// bar axis, solved to equilibrium.
+fn twisted(p: &RodParams, theta: f64) -> Rod {
+    let mut rod = Rod::straight(p.clone(), horizontal(), true);
+    let mut b = rod.clamp_b.unwrap();
+    b.rotation = qmul(qaxis([1.0, 0.0, 0.0], theta), b.rotation);
+    rod.move_grippers(rod.clamp_a, Some(b));
+    let r = minimize(
+        &mut rod,
+        &NewtonOptions {
+            record_energy: false,
+            ..tight()
+        },
+    );
+    assert!(r.converged && r.stable, "{r:?}");
+    rod
+}
+
+/// Saint-Venant torsion: a twist θ over the length L stores GJθ²/(2L), and the
+/// torque dE/dθ (central difference of equilibrium energies) is T = GJθ/L, i.e.
+/// θ = TL/(GJ); the bar stays straight and the twist is uniform along it.
+#[test]
+fn torsion_matches_theta_equals_tl_over_gj() {
+    let mut p = RodParams::default();
+    p.gravity = [0.0; 3];
+    let gj = p.stiffness().gj;
+    let l = p.length;
+    for theta in [0.1, 0.4] {
+        let rod = twisted(&p, theta);
+        let e = rod.total_energy();
+        let e_th = gj * theta * theta / (2.0 * l);
+        assert!(((e - e_th) / e_th).abs() < 1e-3, "energy {e} vs GJθ²/2L {e_th}");
+        let h = 1e-3;
+        let torque =
+            (twisted(&p, theta + h).total_energy() - twisted(&p, theta - h).total_energy())
+                / (2.0 * h);
+        let theta_from_t = torque * l / gj;
+        assert!(
+            ((theta_from_t - theta) / theta).abs() < 1e-3,
+            "θ = TL/GJ = {theta_from_t} for an applied twist {theta}"
+        );
+        for x in &rod.x {
+            assert!(x[1].abs() < 1e-9 && x[2].abs() < 1e-9, "off the axis: {x:?}");
+        }
+        // the marker face (d1) turns linearly along the bar: the marker at s = L/2
+        // sits at angle θ/2 about the axis, a half thickness from it
+        let (c, d1) = rod.point_and_normal(0.5 * l);
+        let ang = d1[1].atan2(d1[2]);
+        assert!((ang + 0.5 * theta).abs() < 2e-3 * theta.max(0.1), "mid-span angle {ang}, θ/2 = {}", 0.5 * theta);
+        assert!(c[1].abs() < 1e-9);
+    }
+}
+
+/// Markers sit on the bar's surface: half the thickness from the centre line
+/// along the marker face, on top of a straight bar and rotated with the twist.
+#[test]
+fn markers_sit_on_the_surface() {
+    let mut p = RodParams::default();
+    p.gravity = [0.0; 3];
+    let rod = Rod::straight(p.clone(), horizontal(), true);
+    let m = rod.markers(8);
+    for (k, x) in m.iter().enumerate() {
+        let s = p.length * k as f64 / 7.0;
+        assert!((x[0] - s).abs() < 1e-12 && x[1].abs() < 1e-12);
+        assert!((x[2] - 0.5 * p.thickness).abs() < 1e-12, "marker {k} at {x:?}");
+    }
+    let theta = 0.4;
+    let tw = twisted(&p, theta);
+    let m = tw.markers(8);
+    let last = m[7];
+    // at gripper B the face has turned by θ about +x: (0, -sin θ, cos θ) h/2
+    let h2 = 0.5 * p.thickness;
+    assert!((last[1] + h2 * theta.sin()).abs() < 1e-9, "{last:?}");
+    assert!((last[2] - h2 * theta.cos()).abs() < 1e-9, "{last:?}");
+    for x in &m {
+        let r = (x[1] * x[1] + x[2] * x[2]).sqrt();
+        assert!((r - h2).abs() < 1e-4, "marker {x:?} not on the surface");
+    }
+}

@@ -71,12 +71,13 @@ struct TrainArgs {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Simulate the physically based data sets (foam bar + trajectories, foam sheet).
+    /// Simulate the physically based data sets (foam bar + trajectories, foam sheet,
+    /// and the shifted bar check set).
     Simulate {
         /// Which data sets.
         #[arg(long, value_enum, default_value = "all")]
         set: simulate::SimSet,
-        /// Parent folder; `bar/` and `sheet/` are written inside.
+        /// Parent folder; `bar/`, `sheet/` and `bar-shifted/` are written inside.
         #[arg(long, default_value = "datasets")]
         out: PathBuf,
         /// Master seed.
@@ -89,8 +90,11 @@ enum Command {
         #[arg(long, default_value_t = 1300)]
         traj_frames: usize,
         /// Sheet frames per class.
-        #[arg(long, default_value_t = 250)]
+        #[arg(long, default_value_t = 40)]
         sheet_per_class: usize,
+        /// Probability that a bar marker is lost in a frame (exported as NaN).
+        #[arg(long, default_value_t = 0.0)]
+        dropout: f64,
         /// Replace existing data-set folders.
         #[arg(long)]
         force: bool,
@@ -148,16 +152,20 @@ fn run(cli: Cli) -> Result<()> {
             bar_scale,
             traj_frames,
             sheet_per_class,
+            dropout,
             force,
-        }) => simulate::run(&simulate::SimulateConfig {
-            set,
-            out,
-            seed,
-            bar_scale,
-            traj_frames,
-            sheet_per_class,
-            force,
-        }),
+        }) => simulate::run_with(
+            &simulate::SimulateConfig {
+                set,
+                out,
+                seed,
+                bar_scale,
+                traj_frames,
+                sheet_per_class,
+                force,
+            },
+            &simulate::SimulateOptions { dropout },
+        ),
         Some(Command::Demo {
             out,
             quick,

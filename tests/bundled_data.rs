@@ -1,0 +1,136 @@
+//! The bundled data sets are what the README's `simulate` command writes: their
+//! recorded configs are the command's, the first chain of every class box is
+//! regenerated here and compared bit for bit, and their counts (classes,
+//! ambiguous shapes, groups) are those recorded in `simulation.json`.
+
+use lasesom_cli::simulate::{
+    sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions,
+};
+use lasesom_data::{npy, Dataset};
+use lasesom_sim::bar::generate_bar;
+use lasesom_sim::sheet::generate_sheet;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// The settings of the README's command
+/// `lasesom-train simulate --set all --out datasets --seed 0 --force`.
+fn readme_cfg() -> SimulateConfig {
+    let readme = std::fs::read_to_string(repo().join("README.md")).unwrap();
+    assert!(
+        readme.contains("lasesom-train -- simulate --set all --out datasets --seed 0 --force"),
+        "the README's simulate command changed; update this test"
+    );
+    SimulateConfig {
+        set: SimSet::All,
+        out: "datasets".into(),
+        seed: 0,
+        bar_scale: 1.0,
+        traj_frames: 1300,
+        sheet_per_class: 40,
+        force: true,
+    }
+}
+
+const COMMAND: &str = "lasesom-train simulate --set all --out datasets --seed 0 --bar-scale 1 --traj-frames 1300 --sheet-per-class 40";
+
+/// Regenerates the first chain of every class box of a bundled bar set and
+/// compares it bit for bit; checks the recorded config and counts.
+fn check_bar_set(preset: &BarPreset) {
+    let dir = repo().join("datasets").join(preset.dir);
+    let sim = json(&dir.join("simulation.json"));
+    assert_eq!(sim["command"], COMMAND);
+    assert_eq!(sim["config"]["bar"], serde_json::to_value(&preset.bar).unwrap());
+    assert_eq!(
+        sim["config"]["trajectory"],
+        serde_json::to_value(&preset.trajectory).unwrap()
+    );
+    let ds = Dataset::load(&dir).unwrap();
+    let counts = &preset.bar.counts;
+    assert_eq!(ds.len(), counts.iter().sum::<usize>());
+    let groups = ds.groups.as_ref().expect("groups.npy");
+    let labels = ds.labels.as_ref().unwrap();
+    // recorded counts match the files
+    let rec = &sim["report"]["counts"];
+    assert_eq!(rec["samples"], ds.len());
+    assert_eq!(rec["groups"], (groups.iter().max().unwrap() + 1) as u64);
+    for (c, pc) in rec["per_class"].as_array().unwrap().iter().enumerate() {
+        let n = labels.iter().filter(|&&l| l == c).count();
+        assert_eq!(pc["samples"], n as u64, "class {c}");
+    }
+    // the first chain of each box, regenerated
+    let spc = preset.bar.samples_per_chain;
+    let mut cfg = preset.bar.clone();
+    cfg.counts = counts.iter().map(|&n| n.min(spc)).collect();
+    let part = generate_bar(&cfg, &|_| {}).unwrap();
+    let (mut offset, mut chain, mut k) = (0usize, 0i64, 0usize);
+    for &n in counts {
+        let m = n.min(spc);
+        for i in 0..m {
+            let (a, b) = (&part.shapes[k + i], &ds.shapes[offset + i]);
+            for (p, q) in a.iter().zip(b) {
+                for d in 0..3 {
+                    assert_eq!(p[d].to_bits(), q[d].to_bits(), "{}: shape {}", preset.dir, offset + i);
+                }
+            }
+            assert_eq!(part.labels[k + i], labels[offset + i]);
+            assert_eq!(groups[offset + i], chain);
+        }
+        k += m;
+        offset += n;
+        chain += n.div_ceil(spc) as i64;
+    }
+}
+
+#[test]
+fn bundled_bar_is_the_readme_command_output() {
+    check_bar_set(&BarPreset::main(&readme_cfg(), &SimulateOptions::default()));
+}
+
+#[test]
+fn bundled_shifted_set_is_the_readme_command_output() {
+    let cfg = readme_cfg();
+    let shifted = BarPreset::shifted(&cfg, &SimulateOptions::default());
+    check_bar_set(&shifted);
+    // and it is shifted: other seed, other physics
+    let main = BarPreset::main(&cfg, &SimulateOptions::default());
+    assert_ne!(shifted.bar.seed, main.bar.seed);
+    assert_eq!(shifted.bar.rod.youngs_modulus, 2.0 * main.bar.rod.youngs_modulus);
+    assert!(shifted.bar.length_jitter >= 0.15);
+    assert!(shifted.bar.rig_rotation > main.bar.rig_rotation);
+    assert!(shifted.bar.rig_translation > main.bar.rig_translation);
+    assert!(shifted.bar.noise_std > main.bar.noise_std);
+}
+
+#[test]
+fn bundled_sheet_is_the_readme_command_output() {
+    let cfg = sheet_config(&readme_cfg());
+    let dir = repo().join("datasets/sheet");
+    let sim = json(&dir.join("simulation.json"));
+    assert_eq!(sim["command"], COMMAND);
+    assert_eq!(sim["config"], serde_json::to_value(&cfg).unwrap());
+    let ds = Dataset::load(&dir).unwrap();
+    assert_eq!(ds.len(), 9 * 40);
+    assert!(ds.groups.is_some());
+    // the first chain of the first class, against the float32 frames
+    let part = generate_sheet(
+        &lasesom_sim::SheetConfig {
+            counts: vec![cfg.frames_per_chain, 0, 0, 0, 0, 0, 0, 0, 0],
+            ..cfg.clone()
+        },
+        &|_| {},
+    )
+    .unwrap();
+    for (i, c) in part.clouds.iter().enumerate() {
+        let a = npy::read_f64(&dir.join("frames").join(format!("{i:06}.npy"))).unwrap();
+        let want: Vec<f64> = c.iter().flatten().map(|&v| f64::from(v as f32)).collect();
+        assert_eq!(a.data, want, "frame {i}");
+    }
+}
