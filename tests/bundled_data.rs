@@ -3,9 +3,7 @@
 //! regenerated here and compared bit for bit, and their counts (classes,
 //! ambiguous shapes, groups) are those recorded in `simulation.json`.
 
-use lasesom_cli::simulate::{
-    sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions,
-};
+use lasesom_cli::simulate::{sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions};
 use lasesom_data::{npy, Dataset};
 use lasesom_sim::bar::generate_bar;
 use lasesom_sim::sheet::generate_sheet;
@@ -47,7 +45,10 @@ fn check_bar_set(preset: &BarPreset) {
     let dir = repo().join("datasets").join(preset.dir);
     let sim = json(&dir.join("simulation.json"));
     assert_eq!(sim["command"], COMMAND);
-    assert_eq!(sim["config"]["bar"], serde_json::to_value(&preset.bar).unwrap());
+    assert_eq!(
+        sim["config"]["bar"],
+        serde_json::to_value(&preset.bar).unwrap()
+    );
     assert_eq!(
         sim["config"]["trajectory"],
         serde_json::to_value(&preset.trajectory).unwrap()
@@ -77,7 +78,13 @@ fn check_bar_set(preset: &BarPreset) {
             let (a, b) = (&part.shapes[k + i], &ds.shapes[offset + i]);
             for (p, q) in a.iter().zip(b) {
                 for d in 0..3 {
-                    assert_eq!(p[d].to_bits(), q[d].to_bits(), "{}: shape {}", preset.dir, offset + i);
+                    assert_eq!(
+                        p[d].to_bits(),
+                        q[d].to_bits(),
+                        "{}: shape {}",
+                        preset.dir,
+                        offset + i
+                    );
                 }
             }
             assert_eq!(part.labels[k + i], labels[offset + i]);
@@ -102,7 +109,10 @@ fn bundled_shifted_set_is_the_readme_command_output() {
     // and it is shifted: other seed, other physics
     let main = BarPreset::main(&cfg, &SimulateOptions::default());
     assert_ne!(shifted.bar.seed, main.bar.seed);
-    assert_eq!(shifted.bar.rod.youngs_modulus, 2.0 * main.bar.rod.youngs_modulus);
+    assert_eq!(
+        shifted.bar.rod.youngs_modulus,
+        2.0 * main.bar.rod.youngs_modulus
+    );
     assert!(shifted.bar.length_jitter >= 0.15);
     assert!(shifted.bar.rig_rotation > main.bar.rig_rotation);
     assert!(shifted.bar.rig_translation > main.bar.rig_translation);

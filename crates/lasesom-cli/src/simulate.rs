@@ -423,7 +423,10 @@ fn simulate_bar(cfg: &SimulateConfig, opts: &SimulateOptions, preset: &BarPreset
     let sheet = samples_per_class(&bar.clean, &bar.labels, &bar.classes, 6);
     lasesom_viz::contact_sheet(
         dir.join("contact_sheet.png"),
-        &format!("Simulated {}: samples per class (clean markers)", preset.title),
+        &format!(
+            "Simulated {}: samples per class (clean markers)",
+            preset.title
+        ),
         &sheet,
         ShapeKind::Markers,
     )

@@ -826,7 +826,13 @@ fn groups_load_and_validate() {
     );
     npy::write_i64(&gp, &[3, 1], &[0, 1, 1]).unwrap();
     let (e, _) = err_of(&d);
-    assert!(matches!(e, DataError::WrongRank { expected_rank: 1, .. }));
+    assert!(matches!(
+        e,
+        DataError::WrongRank {
+            expected_rank: 1,
+            ..
+        }
+    ));
     assert_eq!(e.path(), gp.as_path());
     npy::write_f64(&gp, &[3], &[0.0, 1.0, 1.0]).unwrap();
     let (e, _) = err_of(&d);
@@ -838,7 +844,11 @@ fn groups_load_and_validate() {
     let out = t.path().join("out");
     assert!(matches!(
         ds.save(&out).unwrap_err(),
-        DataError::GroupCount { groups: 2, shapes: 3, .. }
+        DataError::GroupCount {
+            groups: 2,
+            shapes: 3,
+            ..
+        }
     ));
     assert!(!out.exists());
 }

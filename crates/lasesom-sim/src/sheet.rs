@@ -1145,7 +1145,9 @@ mod tests {
         for nodes in [[19, 13], [7, 5], [25, 13]] {
             let (pull, dev, cfg) = stretch(nodes, eps);
             let expect = cfg.youngs_modulus * cfg.thickness * cfg.size[1] * eps;
-            eprintln!("{nodes:?}: pull {pull:.6e} N, E t w eps {expect:.6e} N, {dev:.1e} m off affine");
+            eprintln!(
+                "{nodes:?}: pull {pull:.6e} N, E t w eps {expect:.6e} N, {dev:.1e} m off affine"
+            );
             assert!(
                 ((pull - expect) / expect).abs() < 1e-3,
                 "{nodes:?}: pull {pull} N vs E t w eps {expect} N"
@@ -1172,7 +1174,10 @@ mod tests {
         let e = sheet.energy(&vec![0.0; sheet.ndof()]);
         let g = cfg.youngs_modulus / (2.0 * (1.0 + cfg.poisson_ratio));
         let expect = 0.5 * g * cfg.thickness * cfg.size[0] * cfg.size[1] * gamma * gamma;
-        assert!(((e - expect) / expect).abs() < 1e-3, "energy {e} vs G t A γ²/2 {expect}");
+        assert!(
+            ((e - expect) / expect).abs() < 1e-3,
+            "energy {e} vs G t A γ²/2 {expect}"
+        );
     }
 
     #[test]
@@ -1182,6 +1187,9 @@ mod tests {
             ..SheetConfig::default()
         };
         let m = cfg.validate().unwrap_err().to_string();
-        assert!(m.contains("too elongated") && m.contains("sheet.nodes"), "{m}");
+        assert!(
+            m.contains("too elongated") && m.contains("sheet.nodes"),
+            "{m}"
+        );
     }
 }

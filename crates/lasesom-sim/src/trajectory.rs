@@ -9,8 +9,7 @@
 
 use crate::bar::{
     chain_rod, check_bar, classify_grip, continue_to, count, drop_markers, mode_matches,
-    neutral_bar, observe, ramp_from_straight, record, BarConfig, GripState, Rejection,
-    BAR_CLASSES,
+    neutral_bar, observe, ramp_from_straight, record, BarConfig, GripState, Rejection, BAR_CLASSES,
 };
 use crate::geom;
 use crate::newton::minimize;

@@ -8,8 +8,8 @@ use lasesom_sim::bar::{
     classify_grip, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet, GripState,
     BAR_CLASSES,
 };
-use lasesom_sim::geom::qcol;
 use lasesom_sim::camera::{capture, render_depth, CameraConfig, CameraPose};
+use lasesom_sim::geom::qcol;
 use lasesom_sim::sheet::{generate_sheet, GripKind, Sheet, SheetConfig, SheetGrip, SHEET_CLASSES};
 use lasesom_sim::trajectory::{generate_trajectories, TrajectoryConfig};
 use rand::SeedableRng;
@@ -72,18 +72,29 @@ fn bar_samples_pass_the_physical_checks() {
     }
     let groups: Vec<usize> = (0..84).map(|i| i / 6).collect();
     assert_eq!(set.groups, groups);
-    assert_eq!(set.to_dataset(None).groups, Some(groups.iter().map(|&g| g as i64).collect()));
+    assert_eq!(
+        set.to_dataset(None).groups,
+        Some(groups.iter().map(|&g| g as i64).collect())
+    );
     // the boxes overlap: some samples lie across their box's class border and are
     // labelled by their gripper state; shapes not showing their label's mode are
     // kept and counted, none is re-drawn for its mode
-    let crossed = set.labels.iter().zip(&set.chain_class).filter(|(l, c)| l != c).count();
+    let crossed = set
+        .labels
+        .iter()
+        .zip(&set.chain_class)
+        .filter(|(l, c)| l != c)
+        .count();
     assert!(crossed > 0, "no sample crossed a class border");
     let ambiguous = set.ambiguous.iter().filter(|&&a| a).count() as u64;
     assert_eq!(ambiguous, set.report.ambiguous);
     assert_eq!(set.report.redrawn_wrong_mode, 0);
     let counts = set.class_counts();
     assert_eq!(counts.iter().map(|c| c.samples).sum::<usize>(), 84);
-    assert_eq!(counts.iter().map(|c| c.ambiguous as u64).sum::<u64>(), ambiguous);
+    assert_eq!(
+        counts.iter().map(|c| c.ambiguous as u64).sum::<u64>(),
+        ambiguous
+    );
     for (c, cc) in counts.iter().enumerate() {
         assert_eq!(cc.samples, set.labels.iter().filter(|&&l| l == c).count());
     }
@@ -114,7 +125,10 @@ fn bar_samples_pass_the_physical_checks() {
         assert!(g.lateral.abs() <= r.lateral[1] && g.vertical.abs() <= r.vertical[1]);
         assert!(g.yaw.abs() <= r.yaw[1]);
     }
-    assert!(set.grip.iter().any(|g| g.lateral.abs() > 0.005 && g.vertical.abs() > 0.005));
+    assert!(set
+        .grip
+        .iter()
+        .any(|g| g.lateral.abs() > 0.005 && g.vertical.abs() > 0.005));
     // markers sit on the surface: consecutive clean markers about L/(q-1) apart
     for s in &set.clean {
         for w in s.windows(2) {
@@ -221,13 +235,22 @@ fn bad_bar_config_is_refused() {
     let mut cfg = BarConfig::default();
     cfg.regions[1].compression = [0.0, 0.04]; // centred in "Line"
     let e = generate_bar(&cfg, &|_| {}).unwrap_err().to_string();
-    assert!(e.contains("Arch Pos.") && e.contains("centred in class Line"), "{e}");
+    assert!(
+        e.contains("Arch Pos.") && e.contains("centred in class Line"),
+        "{e}"
+    );
     let mut cfg = BarConfig::default();
     cfg.dropout = 1.0;
-    assert!(generate_bar(&cfg, &|_| {}).unwrap_err().to_string().contains("bar.dropout"));
+    assert!(generate_bar(&cfg, &|_| {})
+        .unwrap_err()
+        .to_string()
+        .contains("bar.dropout"));
     let mut cfg = BarConfig::default();
     cfg.length_jitter = -0.1;
-    assert!(generate_bar(&cfg, &|_| {}).unwrap_err().to_string().contains("bar.length_jitter"));
+    assert!(generate_bar(&cfg, &|_| {})
+        .unwrap_err()
+        .to_string()
+        .contains("bar.length_jitter"));
     let mut cfg = BarConfig::default();
     cfg.rod.youngs_modulus = -1.0;
     assert!(generate_bar(&cfg, &|_| {})
@@ -558,7 +581,12 @@ fn dropouts_are_nan_at_the_rate_and_change_nothing_else() {
         ..BarConfig::default()
     };
     let clean = generate_bar(&cfg, &|_| {}).unwrap();
-    assert!(clean.shapes.iter().flatten().flatten().all(|v| v.is_finite()));
+    assert!(clean
+        .shapes
+        .iter()
+        .flatten()
+        .flatten()
+        .all(|v| v.is_finite()));
     let lossy = generate_bar(
         &BarConfig {
             dropout: 0.25,
@@ -613,9 +641,18 @@ fn chains_get_their_own_bar_length() {
         assert!((l / l0 - 1.0).abs() <= 0.15, "length {l}");
         // a straight, untwisted bar held without compression: the end markers
         // are one length apart (gravity sag changes it by well under a mm)
-        let d = ((m[7][0] - m[0][0]).powi(2) + (m[7][1] - m[0][1]).powi(2) + (m[7][2] - m[0][2]).powi(2)).sqrt();
-        assert!((d - l).abs() < 1e-3, "end markers {d} m apart on a bar of {l} m");
+        let d = ((m[7][0] - m[0][0]).powi(2)
+            + (m[7][1] - m[0][1]).powi(2)
+            + (m[7][2] - m[0][2]).powi(2))
+        .sqrt();
+        assert!(
+            (d - l).abs() < 1e-3,
+            "end markers {d} m apart on a bar of {l} m"
+        );
     }
-    let spread = set.lengths.iter().fold(0.0f64, |a, &l| a.max((l - set.lengths[0]).abs()));
+    let spread = set
+        .lengths
+        .iter()
+        .fold(0.0f64, |a, &l| a.max((l - set.lengths[0]).abs()));
     assert!(spread > 0.01, "lengths {:?}", set.lengths);
 }

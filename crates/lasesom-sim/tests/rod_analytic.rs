@@ -190,24 +190,34 @@ fn torsion_matches_theta_equals_tl_over_gj() {
         let rod = twisted(&p, theta);
         let e = rod.total_energy();
         let e_th = gj * theta * theta / (2.0 * l);
-        assert!(((e - e_th) / e_th).abs() < 1e-3, "energy {e} vs GJθ²/2L {e_th}");
+        assert!(
+            ((e - e_th) / e_th).abs() < 1e-3,
+            "energy {e} vs GJθ²/2L {e_th}"
+        );
         let h = 1e-3;
-        let torque =
-            (twisted(&p, theta + h).total_energy() - twisted(&p, theta - h).total_energy())
-                / (2.0 * h);
+        let torque = (twisted(&p, theta + h).total_energy()
+            - twisted(&p, theta - h).total_energy())
+            / (2.0 * h);
         let theta_from_t = torque * l / gj;
         assert!(
             ((theta_from_t - theta) / theta).abs() < 1e-3,
             "θ = TL/GJ = {theta_from_t} for an applied twist {theta}"
         );
         for x in &rod.x {
-            assert!(x[1].abs() < 1e-9 && x[2].abs() < 1e-9, "off the axis: {x:?}");
+            assert!(
+                x[1].abs() < 1e-9 && x[2].abs() < 1e-9,
+                "off the axis: {x:?}"
+            );
         }
         // the marker face (d1) turns linearly along the bar: the marker at s = L/2
         // sits at angle θ/2 about the axis, a half thickness from it
         let (c, d1) = rod.point_and_normal(0.5 * l);
         let ang = d1[1].atan2(d1[2]);
-        assert!((ang + 0.5 * theta).abs() < 2e-3 * theta.max(0.1), "mid-span angle {ang}, θ/2 = {}", 0.5 * theta);
+        assert!(
+            (ang + 0.5 * theta).abs() < 2e-3 * theta.max(0.1),
+            "mid-span angle {ang}, θ/2 = {}",
+            0.5 * theta
+        );
         assert!(c[1].abs() < 1e-9);
     }
 }
@@ -223,7 +233,10 @@ fn markers_sit_on_the_surface() {
     for (k, x) in m.iter().enumerate() {
         let s = p.length * k as f64 / 7.0;
         assert!((x[0] - s).abs() < 1e-12 && x[1].abs() < 1e-12);
-        assert!((x[2] - 0.5 * p.thickness).abs() < 1e-12, "marker {k} at {x:?}");
+        assert!(
+            (x[2] - 0.5 * p.thickness).abs() < 1e-12,
+            "marker {k} at {x:?}"
+        );
     }
     let theta = 0.4;
     let tw = twisted(&p, theta);
