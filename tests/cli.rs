@@ -103,6 +103,7 @@ fn simulate_is_deterministic_and_loadable() {
         "traj_labels.npy",
         "traj_episode.npy",
         "classes.txt",
+        "groups.npy",
     ] {
         let x = std::fs::read(a.join("bar").join(f)).unwrap();
         let y = std::fs::read(b.join("bar").join(f)).unwrap();
@@ -126,7 +127,72 @@ fn simulate_is_deterministic_and_loadable() {
     assert!(a.join("bar/contact_sheet.png").is_file());
     let sim = json(&a.join("bar/simulation.json"));
     assert_eq!(sim["seed"], 5);
+    // chains of 40 as groups; the recorded counts are the files'
+    let groups = ds.groups.as_ref().unwrap();
+    assert_eq!(groups[0], 0);
+    assert_eq!(groups[40], 1);
+    assert_eq!(sim["report"]["counts"]["samples"], ds.len() as u64);
+    let labels = ds.labels.as_ref().unwrap();
+    let per_class = sim["report"]["counts"]["per_class"].as_array().unwrap();
+    for (c, pc) in per_class.iter().enumerate() {
+        let n = labels.iter().filter(|&&l| l == c).count() as u64;
+        assert_eq!(pc["samples"], n);
+        assert!(pc["ambiguous"].as_u64().unwrap() <= n);
+    }
     let _ = std::fs::remove_dir_all(&b);
+}
+
+/// `simulate --set shifted --dropout`: the shifted check set, with lost markers
+/// written as NaN at about the rate, and its other physics recorded.
+#[test]
+fn simulate_shifted_set_with_dropouts() {
+    let dir = std::env::temp_dir().join(format!("lasesom-e2e-shift-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut c = train_bin();
+    c.args([
+        "simulate",
+        "--set",
+        "shifted",
+        "--bar-scale",
+        "0.05",
+        "--traj-frames",
+        "10",
+        "--dropout",
+        "0.1",
+        "--seed",
+        "3",
+        "--out",
+    ])
+    .arg(&dir);
+    let o = ok(c);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("ambiguous"), "{stderr}");
+    let d = dir.join("bar-shifted");
+    assert!(!dir.join("bar").exists());
+    let sim = json(&d.join("simulation.json"));
+    assert_eq!(sim["config"]["bar"]["length_jitter"], 0.15);
+    assert_eq!(sim["config"]["bar"]["rod"]["youngs_modulus"], 1.6e6);
+    assert_eq!(sim["config"]["options"]["dropout"], 0.1);
+    // shapes.npy holds NaN for lost markers (whole markers), about 10 %
+    let h = lasesom_data::npy::read_header(&d.join("shapes.npy")).unwrap();
+    let bytes = std::fs::read(d.join("shapes.npy")).unwrap();
+    let v: Vec<f64> = bytes[h.data_offset..]
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    let markers: Vec<&[f64]> = v.chunks_exact(3).collect();
+    let lost = markers.iter().filter(|m| m[0].is_nan()).count();
+    assert!(markers
+        .iter()
+        .all(|m| m.iter().all(|x| x.is_nan()) || m.iter().all(|x| x.is_finite())));
+    let rate = lost as f64 / markers.len() as f64;
+    assert!(
+        (0.05..0.15).contains(&rate),
+        "dropout rate {rate} of {} markers",
+        markers.len()
+    );
+    assert_eq!(sim["report"]["counts"]["missing_markers"], lost as u64);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
