@@ -4,52 +4,42 @@
 //! * `general f64`: the general path (`Mlp::forward_with_cache` + `Mlp::vjp`,
 //!   `gemm` crate, which packs the weights on every product);
 //! * `MlpDecoder f64` / `MlpDecoder f32`: `MlpDecoder` with [`Precision::F64`] / `F32`
-//!   (weights packed once, AVX-512 tiles, buffers reused).
+//!   (weights packed once, pulp tiles at the active SIMD level, buffers reused).
 //!
-//! One JSON line per row: median / min wall seconds per evaluation, CPU seconds
-//! per evaluation (all threads, from `/proc/self/task/*/schedstat`), load average,
-//! rayon threads (`RAYON_NUM_THREADS`; the anchors use 2), and the torch figure of
-//! one iteration (1 forward of `N+2` codes + backward, workload B, quiet box, 2
-//! threads, from `/work/shared/anchors/results/results.jsonl`) with the ratio.
+//! One JSON line per row (workload name `decode_and_pullback:<decoder>:<n>`;
+//! the torch peer of one geodesic iteration of `N` interior codes is the row
+//! `n = N + 2`, run beside it by `scripts/bench-vs-peers`): median / min wall
+//! seconds per evaluation, CPU seconds per evaluation (all threads, from
+//! `/proc/self/task/*/schedstat`), load average, rayon threads
+//! (`RAYON_NUM_THREADS`; the anchors use 2), the SIMD level, the CPU and its ISA
+//! flags, the FLOPs of one evaluation (`4 n Σ in·out`), the GFLOP/s reached and
+//! the fraction of the machine's FMA peak (measured at start by a register-only
+//! FMA loop on all pool threads at the same level: `lasesom_nn::simd::fma_peak`).
+//! No peer figures are compiled in.
+//!
 //! Env: `EVAL_REPS` (evaluations per timed run, default 200), `EVAL_RUNS` (default 7),
 //! `EVAL_ONLY` (`pointnet`, `pointnet:50`, …: rows whose `decoder:n` starts with it),
-//! `EVAL_METHOD` (rows whose method label contains it, e.g. `f32`).
+//! `EVAL_METHOD` (rows whose method label contains it, e.g. `f32`), `EVAL_SIMD`
+//! (`all` or a list such as `scalar,avx2`: each row is run at each level in
+//! turn, same window; default the active level), `EVAL_BUSY` (that many extra
+//! busy-loop threads during the timing: oversubscription, e.g. 2 on 2 cores).
 //!
 //! `EVAL_OUTSIDE_POOL=1` keeps the main thread outside the rayon pool (the
 //! arrangement before the binaries joined it).
 //!
 //! Run: `cargo bench -p lasesom-nn --bench eval`.
 
+mod common;
+
 use std::hint::black_box;
 use std::time::Instant;
 
+use common::{decode_pullback_flop, loadavg, machine_fields, process_cpu_s, Busy};
 use lasesom_core::{Decoder, Mat};
-use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, MlpDecoder, Precision};
+use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, simd, MlpDecoder, Precision};
 use serde_json::json;
 
 const FIX: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/anchors/");
-
-fn process_cpu_s() -> f64 {
-    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
-        return f64::NAN;
-    };
-    dir.filter_map(Result::ok)
-        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
-        .filter_map(|s| {
-            s.split_whitespace()
-                .next()
-                .and_then(|x| x.parse::<f64>().ok())
-        })
-        .sum::<f64>()
-        * 1e-9
-}
-
-fn loadavg() -> f64 {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
-        .unwrap_or(f64::NAN)
-}
 
 fn env(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -93,14 +83,15 @@ fn main() {
         None,
     )
     .expect("marker");
-    // torch workload B (Adam), seconds per iteration, 2 threads, quiet box
-    let torch = |dec: &str, n: usize| match (dec, n) {
-        ("pointnet", 10) => Some(1.794e-3),
-        ("pointnet", 50) => Some(3.491e-3),
-        ("marker", 10) => Some(0.609e-3),
-        ("marker", 50) => Some(0.638e-3),
-        _ => None,
-    };
+    let levels = common::levels();
+    let peaks: Vec<(simd::SimdLevel, simd::FmaPeak)> = levels
+        .iter()
+        .map(|&l| {
+            simd::set_level_cap(Some(l));
+            (l, simd::fma_peak(0.3))
+        })
+        .collect();
+    let busy = Busy::new(env("EVAL_BUSY", 0));
     let only = std::env::var("EVAL_ONLY").unwrap_or_default();
     let method = std::env::var("EVAL_METHOD").unwrap_or_default();
     for (name, dec) in [("pointnet", &pointnet), ("marker", &marker)] {
@@ -141,30 +132,51 @@ fn main() {
                 if !method.is_empty() && !label.contains(&method) {
                     continue;
                 }
-                black_box(f());
-                let mut times = Vec::new();
-                let c0 = process_cpu_s();
-                for _ in 0..runs {
-                    let t = Instant::now();
-                    for _ in 0..reps {
-                        black_box(f());
+                // the general path (the gemm crate) does not use the levels
+                let row_levels = if label.starts_with("general") {
+                    &peaks[peaks.len() - 1..]
+                } else {
+                    &peaks[..]
+                };
+                for (level, peak) in row_levels {
+                    simd::set_level_cap(Some(*level));
+                    black_box(f());
+                    let mut times = Vec::new();
+                    let c0 = process_cpu_s();
+                    for _ in 0..runs {
+                        let t = Instant::now();
+                        for _ in 0..reps {
+                            black_box(f());
+                        }
+                        times.push(t.elapsed().as_secs_f64() / reps as f64);
                     }
-                    times.push(t.elapsed().as_secs_f64() / reps as f64);
+                    let cpu = (process_cpu_s() - c0) / (runs * reps) as f64;
+                    times.sort_by(|a, b| a.total_cmp(b));
+                    let med = times[times.len() / 2];
+                    let flop = decode_pullback_flop(mlp, n);
+                    let peak_prec = if label.contains("f32") {
+                        peak.f32_gflops
+                    } else {
+                        peak.f64_gflops
+                    };
+                    let mut row = json!({
+                        "bench": "decode_and_pullback", "decoder": name, "n_codes": n, "method": label,
+                        "workload": format!("decode_and_pullback:{name}:{n}"),
+                        "median_s": med, "min_s": times[0], "cpu_s": cpu, "runs": runs, "reps": reps,
+                        "threads": rayon::current_num_threads(), "loadavg_1m": loadavg(),
+                        "busy_threads": busy.count(),
+                        "flop": flop, "gflops": flop / med / 1e9,
+                        "fraction_of_fma_peak": flop / med / 1e9 / peak_prec,
+                    });
+                    if let (Some(o), serde_json::Value::Object(m)) =
+                        (row.as_object_mut(), machine_fields(peak))
+                    {
+                        o.extend(m);
+                    }
+                    println!("{row}");
                 }
-                let cpu = (process_cpu_s() - c0) / (runs * reps) as f64;
-                times.sort_by(|a, b| a.total_cmp(b));
-                let med = times[times.len() / 2];
-                let mut row = json!({
-                    "bench": "decode_and_pullback", "decoder": name, "n_codes": n, "method": label,
-                    "median_s": med, "min_s": times[0], "cpu_s": cpu, "runs": runs, "reps": reps,
-                    "threads": rayon::current_num_threads(), "loadavg_1m": loadavg(),
-                });
-                if let Some(t) = torch(name, n) {
-                    row["torch_s_per_iteration_n_plus_2_codes"] = json!(t);
-                    row["speedup_vs_torch_iteration"] = json!(t / med);
-                }
-                println!("{row}");
             }
         }
     }
+    simd::set_level_cap(None);
 }

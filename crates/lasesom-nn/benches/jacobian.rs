@@ -10,20 +10,31 @@
 //! comparison of the general and packed paths in both precisions is `benches/eval.rs`.
 //!
 //! Each row runs in a rayon pool of 1 and of 2 threads (the anchors' standard
-//! setting is 2 threads). Torch rows are **not** rerun here (torch is not
-//! installed): where the anchors' `results.jsonl` has the same workload
-//! (`$LASESOM_ANCHOR_RESULTS`, default `/work/shared/anchors/results/results.jsonl`),
-//! the torch median at the same thread count is printed with the ratio
-//! `torch_median / ours_median` (> 1: we are faster), also by our minimum and,
-//! for 1-thread rows, by our CPU time per run (load-independent; see `process_cpu_s`).
+//! setting is 2 threads). No peer figures are compiled in: `scripts/bench-vs-peers`
+//! runs the torch peers beside this bench and matches rows by `case`
+//! (workload names: `PointNet decoder 64->1536, one z`, `PointNet decoder
+//! 64->1536, batch of 32 z`, `marker decoder 4->24, one z` / `batch of 32 z`,
+//! … as printed). Jacobian rows also carry the FLOPs (forward pass plus
+//! `input_dim` tangents through every layer after the first), the GFLOP/s and
+//! the fraction of the `f64` FMA peak of the same pool, measured at start
+//! (`lasesom_nn::simd::fma_peak`), plus the CPU, its ISA flags and the SIMD
+//! level. `EVAL_BUSY=n` adds `n` busy-loop threads (oversubscription).
+//! `MlpDecoder::jacobian` runs on the packed `f64` weights; the `general path`
+//! rows are `Mlp::jacobian` (the `gemm` crate) on the same codes.
 //!
-//! Run: `cargo bench -p lasesom-nn` (add `-- --quick` for fewer repetitions).
+//! Run: `cargo bench -p lasesom-nn --bench jacobian` (add `-- --quick` for fewer
+//! repetitions).
+
+mod common;
 
 use std::hint::black_box;
 use std::time::Instant;
 
+use common::{jacobian_flop, loadavg, machine_fields, process_cpu_s, Busy};
 use lasesom_core::{Decoder, Mat};
-use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, MlpDecoder};
+use lasesom_nn::{
+    anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, simd, MlpDecoder,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -36,26 +47,6 @@ struct Stats {
     runs: usize,
     /// CPU time of all the process's threads per run (from /proc schedstat).
     cpu_per_run_s: f64,
-}
-
-/// Seconds on CPU of all threads of this process (`/proc/self/task/*/schedstat`).
-///
-/// On a shared, oversubscribed box the wall time of a run includes the time other
-/// jobs held the cores; the CPU time of a 1-thread run does not, so it estimates
-/// the quiet-box wall time (for 2-thread runs it also counts rayon's spinning).
-fn process_cpu_s() -> f64 {
-    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
-        return f64::NAN;
-    };
-    dir.filter_map(Result::ok)
-        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
-        .filter_map(|s| {
-            s.split_whitespace()
-                .next()
-                .and_then(|x| x.parse::<f64>().ok())
-        })
-        .sum::<f64>()
-        * 1e-9
 }
 
 fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> Stats {
@@ -78,50 +69,6 @@ fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> Stats {
     }
 }
 
-fn loadavg() -> f64 {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
-        .unwrap_or(f64::NAN)
-}
-
-/// The anchors' torch rows: (case, method, threads) → median seconds.
-fn torch_rows() -> Vec<(String, String, u64, f64)> {
-    let path = std::env::var("LASESOM_ANCHOR_RESULTS")
-        .unwrap_or_else(|_| "/work/shared/anchors/results/results.jsonl".to_string());
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        eprintln!("note: {path} not readable; torch comparison columns left empty");
-        return Vec::new();
-    };
-    text.lines()
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .filter(|r| r["bench"] == "jacobian")
-        .filter_map(|r| {
-            Some((
-                r["case"].as_str()?.to_string(),
-                r["method"].as_str()?.to_string(),
-                r["threads"].as_u64()?,
-                r["median_s"].as_f64()?,
-            ))
-        })
-        .collect()
-}
-
-fn torch_ref(
-    rows: &[(String, String, u64, f64)],
-    case: &str,
-    method: &str,
-    threads: usize,
-) -> Value {
-    match rows
-        .iter()
-        .find(|(c, m, t, _)| c == case && m == method && *t == threads as u64)
-    {
-        Some((_, _, _, s)) => json!(s),
-        None => Value::Null,
-    }
-}
-
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
 }
@@ -129,7 +76,12 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let reps = |n: usize| if quick { n.div_ceil(3).max(3) } else { n };
-    let torch = torch_rows();
+    let busy = Busy::new(
+        std::env::var("EVAL_BUSY")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(0),
+    );
 
     let pn = MlpDecoder::new(
         anchor_pointnet_decoder(format!("{FIX}pointnet_decoder.npz")).unwrap(),
@@ -193,41 +145,30 @@ fn main() {
     for (threads, pool) in &pools {
         let threads = *threads;
         pool.install(|| {
-            let emit = |case: &str,
-                        method: &str,
-                        st: &Stats,
-                        extra: Value,
-                        torch_jacfwd: Value,
-                        torch_closed: Value| {
+            let peak = simd::fma_peak(0.3);
+            let machine = machine_fields(&peak);
+            let emit = |case: &str, method: &str, st: &Stats, extra: Value| {
                 let mut r = json!({
                     "bench": "jacobian", "impl": "lasesom-nn (f64)", "case": case, "method": method,
                     "median_s": st.median_s, "min_s": st.min_s, "runs": st.runs,
                     "cpu_per_run_s": st.cpu_per_run_s,
-                    "threads": threads, "loadavg_1m": loadavg(),
+                    "threads": threads, "loadavg_1m": loadavg(), "busy_threads": busy.count(),
                 });
                 let o = r.as_object_mut().unwrap();
                 if let Value::Object(e) = extra {
                     o.extend(e);
                 }
-                for (name, t) in [
-                    ("torch_forward_mode", torch_jacfwd),
-                    ("torch_closed_form", torch_closed),
-                ] {
-                    if let Some(ts) = t.as_f64() {
-                        o.insert(format!("{name}_median_s"), json!(ts));
-                        o.insert(format!("speedup_vs_{name}"), json!(ts / st.median_s));
-                        o.insert(format!("speedup_vs_{name}_by_min"), json!(ts / st.min_s));
-                        if threads == 1 {
-                            // CPU time of a 1-thread run ≈ its wall time on a quiet box
-                            o.insert(
-                                format!("speedup_vs_{name}_by_cpu"),
-                                json!(ts / st.cpu_per_run_s),
-                            );
-                        }
-                    }
+                if let Some(f) = o.get("flop").and_then(Value::as_f64) {
+                    let g = f / st.median_s / 1e9;
+                    o.insert("gflops".into(), json!(g));
+                    o.insert("fraction_of_fma_peak".into(), json!(g / peak.f64_gflops));
+                }
+                if let Value::Object(m) = &machine {
+                    o.extend(m.clone());
                 }
                 println!("{r}");
             };
+            let pflop = |n: usize| jacobian_flop(pn.mlp(), n);
 
             // --- PointNet Jacobian, one z
             let mut j = Vec::new();
@@ -238,9 +179,15 @@ fn main() {
                 ONE,
                 "forward-mode closed form (Mlp::jacobian)",
                 &st,
-                json!({"max_abs_diff_vs_fixture_f32": max_abs_diff(&j[0].data, &j0_ref)}),
-                torch_ref(&torch, ONE, "torch.func.jacfwd", threads),
-                torch_ref(&torch, ONE, "closed-form chain rule (batch 1)", threads),
+                json!({"max_abs_diff_vs_fixture_f32": max_abs_diff(&j[0].data, &j0_ref),
+                       "path": "MlpDecoder::jacobian, packed f64", "flop": pflop(1)}),
+            );
+            let st = bench(reps(41), || black_box(pn.mlp().jacobian(&z0)));
+            emit(
+                ONE,
+                "forward-mode closed form, general path (Mlp::jacobian, gemm crate)",
+                &st,
+                json!({"path": "Mlp::jacobian, gemm crate", "flop": pflop(1)}),
             );
             let cache = pn.mlp().forward_with_cache(&z0);
             let mut buf = Vec::new();
@@ -249,9 +196,7 @@ fn main() {
                 ONE,
                 "jacobian_into, reused buffer, cached forward",
                 &st,
-                json!({}),
-                torch_ref(&torch, ONE, "torch.func.jacfwd", threads),
-                torch_ref(&torch, ONE, "closed-form chain rule (batch 1)", threads),
+                json!({"flop": pflop(1) - 2.0 * common::dense_shapes(pn.mlp()).iter().map(|&(i, o)| (i * o) as f64).sum::<f64>()}),
             );
 
             // --- PointNet Jacobian, batch of 32
@@ -265,14 +210,15 @@ fn main() {
                 B32,
                 "forward-mode closed form (Mlp::jacobian)",
                 &st,
-                json!({"max_abs_diff_vs_fixture_f32_first2": diff}),
-                torch_ref(&torch, B32, "torch.func.vmap(jacfwd)", threads),
-                torch_ref(
-                    &torch,
-                    B32,
-                    "closed-form chain rule (batched einsum)",
-                    threads,
-                ),
+                json!({"max_abs_diff_vs_fixture_f32_first2": diff,
+                       "path": "MlpDecoder::jacobian, packed f64", "flop": pflop(32)}),
+            );
+            let st = bench(reps(15), || black_box(pn.mlp().jacobian(&zb)));
+            emit(
+                B32,
+                "forward-mode closed form, general path (Mlp::jacobian, gemm crate)",
+                &st,
+                json!({"path": "Mlp::jacobian, gemm crate", "flop": pflop(32)}),
             );
             let cache = pn.mlp().forward_with_cache(&zb);
             let mut buf = Vec::new();
@@ -281,14 +227,7 @@ fn main() {
                 B32,
                 "jacobian_into, reused buffers, cached forward",
                 &st,
-                json!({}),
-                torch_ref(&torch, B32, "torch.func.vmap(jacfwd)", threads),
-                torch_ref(
-                    &torch,
-                    B32,
-                    "closed-form chain rule (batched einsum)",
-                    threads,
-                ),
+                json!({"flop": pflop(32) - 64.0 * common::dense_shapes(pn.mlp()).iter().map(|&(i, o)| (i * o) as f64).sum::<f64>()}),
             );
 
             // --- PointNet VJP, 256 codes
@@ -298,8 +237,6 @@ fn main() {
                 "pullback J^T v (MlpDecoder::pullback: packed f64 forward + backward)",
                 &st,
                 json!({}),
-                Value::Null,
-                Value::Null,
             );
             let cache = pn.mlp().forward_with_cache(&z256);
             let st = bench(reps(21), || pn.mlp().vjp(&cache, &v256));
@@ -308,8 +245,6 @@ fn main() {
                 "vjp only (cached forward)",
                 &st,
                 json!({}),
-                Value::Null,
-                Value::Null,
             );
 
             // --- one geodesic energy-gradient evaluation: decode N codes, cotangent
@@ -332,8 +267,6 @@ fn main() {
                     "decode_and_pullback (packed f64 forward + backward)",
                     &st,
                     json!({}),
-                    Value::Null,
-                    Value::Null,
                 );
             }
 
@@ -344,8 +277,6 @@ fn main() {
                 "decode (packed f64)",
                 &st,
                 json!({"codes_per_s": 256.0 / st.median_s}),
-                Value::Null,
-                Value::Null,
             );
             let st = bench(reps(21), || mk.decode(&zm8000));
             emit(
@@ -353,8 +284,6 @@ fn main() {
                 "decode (packed f64)",
                 &st,
                 json!({"codes_per_s": 8000.0 / st.median_s}),
-                Value::Null,
-                Value::Null,
             );
 
             // --- marker Jacobian
@@ -364,8 +293,6 @@ fn main() {
                 "forward-mode closed form (Mlp::jacobian)",
                 &st,
                 json!({}),
-                Value::Null,
-                Value::Null,
             );
             let st = bench(reps(101), || mk.jacobian(&zm32));
             emit(
@@ -373,8 +300,6 @@ fn main() {
                 "forward-mode closed form (Mlp::jacobian)",
                 &st,
                 json!({}),
-                Value::Null,
-                Value::Null,
             );
         });
     }

@@ -24,9 +24,14 @@
 //!   Jacobian is always `f64`.
 //! * [`MlpEncoder`] (markers) and [`PointNetEncoder`] (per-point MLP + max-pool),
 //!   implementing [`lasesom_core::Encoder`].
-//! * Loaders of PyTorch `state_dict`s saved as `.npz` ([`mlp_from_torch_npz`]) and
-//!   of the anchors' fixed decoders ([`anchor_marker_decoder`],
-//!   [`anchor_pointnet_decoder`]).
+//! * Runtime-dispatched SIMD kernels, one source for AVX-512, AVX2+FMA, NEON and
+//!   scalar code ([`simd`]: levels, the `LASESOM_SIMD` cap, measurements).
+//!
+//! Test support (not API): with the non-default feature `fixtures`, loaders of
+//! PyTorch `state_dict`s saved as `.npz` (`mlp_from_torch_npz`, `read_npz_array`)
+//! and of the anchors' fixed decoders (`anchor_marker_decoder`,
+//! `anchor_pointnet_decoder`), used by tests, benches and `fuzz/` only (they
+//! enable the feature as a dev-dependency).
 //!
 //! # Example
 //! ```
@@ -63,14 +68,18 @@ mod error;
 mod gemm;
 mod layer;
 mod mlp;
+#[cfg(feature = "fixtures")]
 mod npz;
 mod packed;
+pub mod simd;
 
 pub use decoder::{MlpDecoder, Precision};
 pub use encoder::{MlpEncoder, PointNetEncoder};
 pub use error::NnError;
 pub use layer::Layer;
 pub use mlp::{ForwardCache, Mlp};
+#[cfg(feature = "fixtures")]
+#[doc(hidden)]
 pub use npz::{
     anchor_marker_decoder, anchor_pointnet_decoder, mlp_from_torch_npz, read_npz_array, NpzArray,
     TorchModule, TORCH_BN_EPS,

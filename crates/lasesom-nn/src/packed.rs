@@ -31,9 +31,13 @@
 
 use std::ops::{Add, AddAssign, Mul};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Mutex, OnceLock};
+use std::sync::{Condvar, Mutex, OnceLock, PoisonError};
+use std::time::{Duration, Instant};
 
+use pulp::Simd;
 use rayon::prelude::*;
+
+use crate::simd::Isa;
 
 /// Pointwise nonlinearities (shared with [`crate::mlp`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,7 +48,8 @@ pub(crate) enum ActFn {
     Leaky(f64),
 }
 
-/// The scalar types a [`PackedMlp`] evaluates in.
+/// The scalar types a [`PackedMlp`] evaluates in, with the vector operations
+/// of the one kernel source ([`tile`]) for every instruction set `S`.
 pub(crate) trait Real:
     Copy
     + Default
@@ -56,236 +61,281 @@ pub(crate) trait Real:
     + std::fmt::Debug
     + 'static
 {
-    /// Columns per packed panel (`V` AVX-512 vectors).
+    /// Columns per packed panel: a multiple of every level's tile width
+    /// (two vectors: 32 / 16 / 8 / 2 `f32` columns on AVX-512 / AVX2 / NEON /
+    /// scalar).
     const NR: usize;
-    /// Most rows per register tile (`MR · V` accumulators; the dispatch covers
-    /// 1..=14).
-    const MR: usize;
+    /// A vector of `Self` on instruction set `S`.
+    type V<S: Simd>: Copy;
     fn from_f64(x: f64) -> Self;
     fn to_f64(self) -> f64;
     /// `v ← f(v)` and, when given, `d ← f'(v)` (pre-activation `v`).
     fn activate(f: ActFn, v: &mut [Self], d: Option<&mut [Self]>);
-    /// `C[r][c] (+)= Σ_k A[r][k] · panel[k][c]` for `r < mr ≤ MR`, `c < nc ≤ NR`.
+    /// Lanes of [`Real::V`].
+    fn lanes<S: Simd>() -> usize;
+    fn splat<S: Simd>(s: S, x: Self) -> Self::V<S>;
+    /// `a · b + c`, fused where the instruction set has FMA.
+    fn fma<S: Simd>(s: S, a: Self::V<S>, b: Self::V<S>, c: Self::V<S>) -> Self::V<S>;
+    fn vadd<S: Simd>(s: S, a: Self::V<S>, b: Self::V<S>) -> Self::V<S>;
+    /// The first `n ≤ lanes` values at `p` (the rest zero; nothing past them read).
     ///
     /// # Safety
-    /// `a` points to an `mr × p` block stored row-major with row stride `lda`
-    /// (`A[r][k]` at `a[r · lda + k]`, `lda ≥ p`); `panel` to
-    /// `p · NR` values; `c` to `mr` rows of `nc` writable values with stride `ldc`.
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn tile(
-        mr: usize,
-        a: *const Self,
-        lda: usize,
-        panel: *const Self,
-        p: usize,
-        c: *mut Self,
-        ldc: usize,
-        nc: usize,
-        accumulate: bool,
-    );
+    /// `p` points to `n` readable values.
+    unsafe fn load_n<S: Simd>(s: S, p: *const Self, n: usize) -> Self::V<S>;
+    /// Writes the first `n ≤ lanes` lanes of `x` to `p` (nothing past them).
+    ///
+    /// # Safety
+    /// `p` points to `n` writable values.
+    unsafe fn store_n<S: Simd>(s: S, p: *mut Self, n: usize, x: Self::V<S>);
 }
 
-/// `f32` tiles: vectors per panel and most rows. Measured (best of 8 runs, a
-/// 512-deep contraction streaming 3 MB of panels): 8 / 9 / 12 / 13 / 14 rows ×
-/// 2 vectors reach 119 / 124 / 142–151 / 150–157 / 159 GFLOP/s on one core, so
-/// big tiles pay (a thread's 25 rows run as 13 + 12, not 9 + 8 + 8); 3 × 8 and
-/// 4 × 6 tiles were no faster than 2 × 12.
-const F32_V: usize = 2;
-const F32_MR: usize = 14;
-
-/// The portable tile (same arithmetic order as the SIMD one: for each column,
-/// `acc = fma-free Σ_k a_k b_k` in increasing `k`).
+/// A full unaligned vector load.
 ///
 /// # Safety
-/// As [`Real::tile`].
+/// `p` points to `lanes` readable values.
+#[inline(always)]
+unsafe fn load<S: Simd, T: Real>(p: *const T) -> T::V<S> {
+    // SAFETY: caller's contract; `V<S>` is a plain array of lanes `T`.
+    unsafe { p.cast::<T::V<S>>().read_unaligned() }
+}
+
+/// A full unaligned vector store.
+///
+/// # Safety
+/// `p` points to `lanes` writable values.
+#[inline(always)]
+unsafe fn store<S: Simd, T: Real>(p: *mut T, x: T::V<S>) {
+    // SAFETY: caller's contract.
+    unsafe { p.cast::<T::V<S>>().write_unaligned(x) }
+}
+
+/// Most rows of a register tile on `S`: `2 · R` accumulators plus two panel
+/// vectors and a broadcast fit its registers (14 on the 32-register AVX-512 and
+/// NEON files, 6 on the 16 AVX2 / scalar registers).
+#[inline(always)]
+fn max_rows<S: Simd>() -> usize {
+    if S::REGISTER_COUNT >= 32 {
+        14
+    } else {
+        6
+    }
+}
+
+/// The register tile, one source for every instruction set: `C[r][c] (+)= Σ_k
+/// A[r][k] · panel[k][c]` for `r < R`, `c < nc ≤ V · lanes`, summed in
+/// increasing `k` (one broadcast per row and `V` panel loads per step).
+///
+/// # Safety
+/// `a` points to an `R × p` block, row-major with row stride `lda ≥ p`; `panel`
+/// to `p` rows of stride `ldp` holding `V · lanes` readable values each; `c` to
+/// `R` rows of stride `ldc` with `nc` writable values each.
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile_portable<T: Real>(
-    mr: usize,
+unsafe fn tile<S: Simd, T: Real, const R: usize, const V: usize>(
+    s: S,
     a: *const T,
     lda: usize,
     panel: *const T,
+    ldp: usize,
     p: usize,
     c: *mut T,
     ldc: usize,
     nc: usize,
     accumulate: bool,
 ) {
-    let nr = T::NR;
-    let mut acc = vec![T::default(); nr];
-    for r in 0..mr {
-        acc.iter_mut().for_each(|x| *x = T::default());
-        for k in 0..p {
-            // SAFETY: r < mr rows of stride lda, k < p ≤ lda (caller's contract).
-            let av = unsafe { *a.add(r * lda + k) };
-            // SAFETY: the panel holds p · NR values.
-            let row = unsafe { std::slice::from_raw_parts(panel.add(k * nr), nr) };
-            for (x, &b) in acc.iter_mut().zip(row) {
-                *x += av * b;
+    let l = T::lanes::<S>();
+    let zero = T::splat(s, T::default());
+    let mut acc = [[zero; V]; R];
+    for k in 0..p {
+        let mut b = [zero; V];
+        for (v, bv) in b.iter_mut().enumerate() {
+            // SAFETY: panel row k has V · lanes values.
+            *bv = unsafe { load::<S, T>(panel.add(k * ldp + v * l)) };
+        }
+        for (r, acc_r) in acc.iter_mut().enumerate() {
+            // SAFETY: r < R rows of stride lda, k < p ≤ lda.
+            let av = T::splat(s, unsafe { *a.add(r * lda + k) });
+            for (x, &bv) in acc_r.iter_mut().zip(&b) {
+                *x = T::fma(s, av, bv, *x);
             }
         }
-        for (j, &x) in acc.iter().enumerate().take(nc) {
-            // SAFETY: r < mr rows of ldc stride, j < nc writable columns.
+    }
+    for (r, acc_r) in acc.iter().enumerate() {
+        for (v, &x) in acc_r.iter().enumerate() {
+            let col = v * l;
+            if col >= nc {
+                break;
+            }
+            let left = (nc - col).min(l);
+            // SAFETY: row r of C has nc writable values; `left` of them from col.
             unsafe {
-                let dst = c.add(r * ldc + j);
-                *dst = if accumulate { *dst + x } else { x };
+                let dst = c.add(r * ldc + col);
+                if left == l {
+                    let x = if accumulate {
+                        T::vadd(s, x, load::<S, T>(dst))
+                    } else {
+                        x
+                    };
+                    store::<S, T>(dst, x);
+                } else {
+                    let x = if accumulate {
+                        T::vadd(s, x, T::load_n(s, dst, left))
+                    } else {
+                        x
+                    };
+                    T::store_n(s, dst, left, x);
+                }
             }
         }
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-fn has_avx512() -> bool {
-    std::arch::is_x86_feature_detected!("avx512f")
+/// Vectors per tile row (the tile is `R × 2` vectors on every level).
+const TILE_V: usize = 2;
+
+/// [`tile`] with `mr ∈ 1..=14` rows.
+///
+/// # Safety
+/// As [`tile`] with `R = mr`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_rows<S: Simd, T: Real>(
+    s: S,
+    mr: usize,
+    a: *const T,
+    lda: usize,
+    panel: *const T,
+    ldp: usize,
+    p: usize,
+    c: *mut T,
+    ldc: usize,
+    nc: usize,
+    accumulate: bool,
+) {
+    macro_rules! go {
+        ($($r:literal)*) => {
+            match mr {
+                // SAFETY: forwarded.
+                $($r => unsafe { tile::<S, T, $r, TILE_V>(s, a, lda, panel, ldp, p, c, ldc, nc, accumulate) },)*
+                _ => unreachable!("tile rows must be 1..=14"),
+            }
+        };
+    }
+    go!(1 2 3 4 5 6 7 8 9 10 11 12 13 14)
 }
 
-/// Generates the AVX-512 tile for one scalar type: `R ≤ MR` rows × `V` vectors
-/// (`NR = V · lanes` columns).
-macro_rules! avx512_tile {
-    ($name:ident, $t:ty, $lanes:expr, $v:expr, $vec:ty, $mask:ty, $zero:ident, $set1:ident,
-     $load:ident, $fma:ident, $add:ident, $mload:ident, $mstore:ident) => {
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx512f")]
-        #[allow(clippy::too_many_arguments)]
-        unsafe fn $name<const R: usize>(
-            a: *const $t,
-            lda: usize,
-            panel: *const $t,
-            p: usize,
-            c: *mut $t,
-            ldc: usize,
-            nc: usize,
-            accumulate: bool,
-        ) {
-            use std::arch::x86_64::*;
-            const L: usize = $lanes;
-            const V: usize = $v;
-            let mut acc: [[$vec; V]; R] = [[$zero(); V]; R];
-            for k in 0..p {
-                let mut b: [$vec; V] = [$zero(); V];
-                for (v, bv) in b.iter_mut().enumerate() {
-                    // SAFETY: the panel holds p · V·L values.
-                    *bv = unsafe { $load(panel.add((k * V + v) * L)) };
-                }
-                for (r, acc_r) in acc.iter_mut().enumerate() {
-                    // SAFETY: r < R rows of stride lda, k < p ≤ lda (row-major
-                    // block: R streams, each read in order)
-                    let av = $set1(unsafe { *a.add(r * lda + k) });
-                    for (x, &bv) in acc_r.iter_mut().zip(&b) {
-                        *x = $fma(av, bv, *x);
-                    }
-                }
-            }
-            let mut masks: [$mask; V] = [0; V];
-            for (v, m) in masks.iter_mut().enumerate() {
-                let left = nc.saturating_sub(v * L);
-                *m = if left >= L {
-                    !0
-                } else {
-                    ((1u32 << left) - 1) as $mask
-                };
-            }
-            for (r, acc_r) in acc.iter().enumerate() {
-                for (v, (&x, &m)) in acc_r.iter().zip(&masks).enumerate() {
-                    // SAFETY: row r < mr of stride ldc has nc writable values; the
-                    // mask restricts loads and stores to them.
-                    unsafe {
-                        let dst = c.add(r * ldc + v * L);
-                        let mut x = x;
-                        if accumulate {
-                            x = $add(x, $mload(m, dst));
+/// Panels `j0..j1` of `C (+)= A · B` ([`gemm_packed`]) on one thread, compiled
+/// for the instruction set it is dispatched to.
+struct PanelJob<'a, T> {
+    a: &'a [T],
+    m: usize,
+    b: &'a Packed<T>,
+    c: SendPtr<T>,
+    accumulate: bool,
+    j0: usize,
+    j1: usize,
+}
+
+impl<T: Real> pulp::WithSimd for PanelJob<'_, T> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, s: S) {
+        let PanelJob {
+            a,
+            m,
+            b,
+            c,
+            accumulate,
+            j0,
+            j1,
+        } = self;
+        let (p, n, nr) = (b.p, b.n, T::NR);
+        let w = TILE_V * T::lanes::<S>();
+        debug_assert_eq!(nr % w, 0);
+        // equal row blocks of at most max_rows (50 rows on AVX-512: 4 × 12–13,
+        // not 3 × 14 + 8), read in place (row-major: a tile's broadcasts walk
+        // mr streams in order)
+        let mr_even = m.div_ceil(m.div_ceil(max_rows::<S>()));
+        for j in j0..j1 {
+            let nc = (n - j * nr).min(nr);
+            let panel = &b.data[j * p * nr..(j + 1) * p * nr];
+            // contraction blocks of KC: a block of the panel stays in L1 while
+            // every row block of A passes over it
+            let mut k0 = 0;
+            while k0 < p {
+                let kc = (p - k0).min(KC);
+                let mut r = 0;
+                while r < m {
+                    let mr = (m - r).min(mr_even);
+                    let mut col = 0;
+                    while col < nc {
+                        // SAFETY: rows r..r+mr of A (stride p) exist, columns
+                        // k0..k0+kc ≤ p of them; the panel has p rows of NR
+                        // values, w of them from col; C rows r..r+mr, columns
+                        // j·NR+col.. (nc − col of them) are in bounds (stride n)
+                        // and written by this task only.
+                        unsafe {
+                            tile_rows::<S, T>(
+                                s,
+                                mr,
+                                a.as_ptr().add(r * p + k0),
+                                p,
+                                panel.as_ptr().add(k0 * nr + col),
+                                nr,
+                                kc,
+                                c.ptr().add(r * n + j * nr + col),
+                                n,
+                                (nc - col).min(w),
+                                accumulate || k0 > 0,
+                            );
                         }
-                        $mstore(dst, m, x);
+                        col += w;
                     }
+                    r += mr;
                 }
+                k0 += kc;
             }
         }
-    };
+    }
 }
 
-avx512_tile!(
-    tile_avx512_f32,
-    f32,
-    16,
-    F32_V,
-    __m512,
-    __mmask16,
-    _mm512_setzero_ps,
-    _mm512_set1_ps,
-    _mm512_loadu_ps,
-    _mm512_fmadd_ps,
-    _mm512_add_ps,
-    _mm512_maskz_loadu_ps,
-    _mm512_mask_storeu_ps
-);
-avx512_tile!(
-    tile_avx512_f64,
-    f64,
-    8,
-    2,
-    __m512d,
-    __mmask8,
-    _mm512_setzero_pd,
-    _mm512_set1_pd,
-    _mm512_loadu_pd,
-    _mm512_fmadd_pd,
-    _mm512_add_pd,
-    _mm512_maskz_loadu_pd,
-    _mm512_mask_storeu_pd
-);
-
-/// Dispatches `mr ∈ 1..=MR` to the const-generic tile.
-macro_rules! dispatch_rows {
-    ($f:ident, $mr:expr, $($arg:expr),*) => {
-        match $mr {
-            1 => $f::<1>($($arg),*),
-            2 => $f::<2>($($arg),*),
-            3 => $f::<3>($($arg),*),
-            4 => $f::<4>($($arg),*),
-            5 => $f::<5>($($arg),*),
-            6 => $f::<6>($($arg),*),
-            7 => $f::<7>($($arg),*),
-            8 => $f::<8>($($arg),*),
-            9 => $f::<9>($($arg),*),
-            10 => $f::<10>($($arg),*),
-            11 => $f::<11>($($arg),*),
-            12 => $f::<12>($($arg),*),
-            13 => $f::<13>($($arg),*),
-            14 => $f::<14>($($arg),*),
-            _ => unreachable!("tile rows must be 1..=MR"),
+/// Implements [`Real`]'s vector operations for `$t` with pulp's `$x` ops.
+macro_rules! real_vec_ops {
+    ($t:ty, $vs:ident, $lanes:ident, $splat:ident, $fma:ident, $add:ident, $mask:ident,
+     $mload:ident, $mstore:ident, $mt:ty) => {
+        type V<S: Simd> = S::$vs;
+        #[inline(always)]
+        fn lanes<S: Simd>() -> usize {
+            S::$lanes
         }
-    };
-}
-
-/// [`Real::tile`] for `$t`: the AVX-512 tile `$avx` where the CPU has AVX-512F,
-/// else [`tile_portable`].
-macro_rules! real_tile {
-    ($t:ty, $avx:ident) => {
-        unsafe fn tile(
-            mr: usize,
-            a: *const $t,
-            lda: usize,
-            panel: *const $t,
-            p: usize,
-            c: *mut $t,
-            ldc: usize,
-            nc: usize,
-            accumulate: bool,
-        ) {
-            #[cfg(target_arch = "x86_64")]
-            if has_avx512() {
-                // SAFETY: AVX-512F is available; pointer contract forwarded.
-                unsafe { dispatch_rows!($avx, mr, a, lda, panel, p, c, ldc, nc, accumulate) };
-                return;
-            }
-            // SAFETY: pointer contract forwarded.
-            unsafe { tile_portable(mr, a, lda, panel, p, c, ldc, nc, accumulate) }
+        #[inline(always)]
+        fn splat<S: Simd>(s: S, x: $t) -> S::$vs {
+            s.$splat(x)
+        }
+        #[inline(always)]
+        fn fma<S: Simd>(s: S, a: S::$vs, b: S::$vs, c: S::$vs) -> S::$vs {
+            s.$fma(a, b, c)
+        }
+        #[inline(always)]
+        fn vadd<S: Simd>(s: S, a: S::$vs, b: S::$vs) -> S::$vs {
+            s.$add(a, b)
+        }
+        #[inline(always)]
+        unsafe fn load_n<S: Simd>(s: S, p: *const $t, n: usize) -> S::$vs {
+            // SAFETY: the mask covers the n readable values only.
+            unsafe { s.$mload(s.$mask(0, n as $mt), p) }
+        }
+        #[inline(always)]
+        unsafe fn store_n<S: Simd>(s: S, p: *mut $t, n: usize, x: S::$vs) {
+            // SAFETY: the mask covers the n writable values only.
+            unsafe { s.$mstore(s.$mask(0, n as $mt), p, x) }
         }
     };
 }
 
 impl Real for f64 {
     const NR: usize = 16;
-    const MR: usize = 14;
     fn from_f64(x: f64) -> Self {
         x
     }
@@ -295,12 +345,22 @@ impl Real for f64 {
     fn activate(f: ActFn, v: &mut [f64], d: Option<&mut [f64]>) {
         activate_f64(f, v, d)
     }
-    real_tile!(f64, tile_avx512_f64);
+    real_vec_ops!(
+        f64,
+        f64s,
+        F64_LANES,
+        splat_f64s,
+        mul_add_e_f64s,
+        add_f64s,
+        mask_between_m64s,
+        mask_load_ptr_f64s,
+        mask_store_ptr_f64s,
+        u64
+    );
 }
 
 impl Real for f32 {
-    const NR: usize = 16 * F32_V;
-    const MR: usize = F32_MR;
+    const NR: usize = 32;
     fn from_f64(x: f64) -> Self {
         x as f32
     }
@@ -310,7 +370,18 @@ impl Real for f32 {
     fn activate(f: ActFn, v: &mut [f32], d: Option<&mut [f32]>) {
         activate_f32(f, v, d)
     }
-    real_tile!(f32, tile_avx512_f32);
+    real_vec_ops!(
+        f32,
+        f32s,
+        F32_LANES,
+        splat_f32s,
+        mul_add_e_f32s,
+        add_f32s,
+        mask_between_m32s,
+        mask_load_ptr_f32s,
+        mask_store_ptr_f32s,
+        u32
+    );
 }
 
 /// σ(x) and σ'(x) in `f64`, accurate for large |x| (no `1 − σ` cancellation).
@@ -323,30 +394,27 @@ pub(crate) fn sigmoid_and_deriv(x: f64) -> (f64, f64) {
 }
 
 /// `$name(v, d)`: `v ← σ(v)` and, when given, `d ← σ'(v)`, with the point
-/// function `$point` (branch-free, so the loop vectorises), compiled for AVX-512
-/// where the CPU has it, else portable.
+/// function `$point` (branch-free, so the loop vectorises), compiled for the
+/// active SIMD level ([`Isa::current`]).
 macro_rules! sigmoid_slice {
     ($name:ident, $t:ty, $point:ident) => {
         fn $name(v: &mut [$t], d: Option<&mut [$t]>) {
-            #[inline(always)]
-            fn generic(v: &mut [$t], d: Option<&mut [$t]>) {
-                match d {
-                    Some(d) => v.iter_mut().zip(d).for_each(|(x, d)| (*x, *d) = $point(*x)),
-                    None => v.iter_mut().for_each(|x| *x = $point(*x).0),
+            struct Job<'a>(&'a mut [$t], Option<&'a mut [$t]>);
+            impl pulp::WithSimd for Job<'_> {
+                type Output = ();
+                #[inline(always)]
+                fn with_simd<S: Simd>(self, _: S) {
+                    match self.1 {
+                        Some(d) => self
+                            .0
+                            .iter_mut()
+                            .zip(d)
+                            .for_each(|(x, d)| (*x, *d) = $point(*x)),
+                        None => self.0.iter_mut().for_each(|x| *x = $point(*x).0),
+                    }
                 }
             }
-            #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx512f")]
-            unsafe fn avx512(v: &mut [$t], d: Option<&mut [$t]>) {
-                generic(v, d)
-            }
-            #[cfg(target_arch = "x86_64")]
-            if has_avx512() {
-                // SAFETY: AVX-512F is available.
-                unsafe { avx512(v, d) };
-                return;
-            }
-            generic(v, d)
+            Isa::current().dispatch(Job(v, d))
         }
     };
 }
@@ -535,8 +603,8 @@ impl<T> SendPtr<T> {
 }
 
 /// Raises its flag when dropped armed (a panic unwinding through a block of
-/// [`PackedMlp::sweep_team`]), so that the threads waiting for it stop.
-struct Alarm<'a>(&'a AtomicBool);
+/// [`PackedMlp::sweep_team`]) and wakes the waiters, so that they stop.
+struct Alarm<'a>(&'a AtomicBool, &'a Signal);
 
 impl Alarm<'_> {
     fn disarm(self) {
@@ -547,6 +615,68 @@ impl Alarm<'_> {
 impl Drop for Alarm<'_> {
     fn drop(&mut self) {
         self.0.store(true, Ordering::Release);
+        self.1.notify();
+    }
+}
+
+/// How long a waiter of a team sweep spins before it sleeps (a block's sweep
+/// takes 0.1–2 ms; a wake-up from sleep costs some 10 µs).
+const SPIN: Duration = Duration::from_micros(50);
+/// Longest sleep between two checks of a sleeping helper (it then runs pending
+/// pool work once: a safety net, wake-ups come from [`Signal::notify`]).
+const NAP: Duration = Duration::from_micros(500);
+
+/// The wake-up of the threads of one team sweep: a waiter spins for at most
+/// [`SPIN`], then sleeps on a condition variable; every change of the state
+/// the waiters look at (a block done, the cotangent set, a panic) notifies. No
+/// waiter spins unboundedly, so oversubscribed cores are handed back.
+#[derive(Default)]
+struct Signal {
+    lock: Mutex<()>,
+    cv: Condvar,
+    /// Threads asleep (or about to be) on `cv`: no syscall when there are none.
+    sleepers: AtomicUsize,
+}
+
+impl Signal {
+    /// Call after each change of the waited-for state.
+    fn notify(&self) {
+        // Dekker pair with the fence in `wait_until`: either this sees the
+        // sleeper, or the sleeper sees the new state
+        std::sync::atomic::fence(Ordering::SeqCst);
+        if self.sleepers.load(Ordering::SeqCst) == 0 {
+            return;
+        }
+        // taking the lock orders this notification after a sleeper's last check
+        drop(self.lock.lock().unwrap_or_else(PoisonError::into_inner));
+        self.cv.notify_all();
+    }
+
+    /// Returns once `ready()` holds. `help`: run other rayon work while
+    /// waiting (helpers do; the caller must not, since it could pick up a
+    /// helper job of its own sweep that waits for the caller).
+    fn wait_until(&self, help: bool, ready: impl Fn() -> bool) {
+        let t0 = Instant::now();
+        while !ready() {
+            if t0.elapsed() < SPIN {
+                if !help || rayon::yield_now() != Some(rayon::Yield::Executed) {
+                    std::hint::spin_loop();
+                }
+                continue;
+            }
+            let g = self.lock.lock().unwrap_or_else(PoisonError::into_inner);
+            self.sleepers.fetch_add(1, Ordering::SeqCst);
+            std::sync::atomic::fence(Ordering::SeqCst);
+            if !ready() {
+                drop(self.cv.wait_timeout(g, NAP));
+            } else {
+                drop(g);
+            }
+            self.sleepers.fetch_sub(1, Ordering::SeqCst);
+            if help {
+                rayon::yield_now();
+            }
+        }
     }
 }
 
@@ -569,6 +699,22 @@ pub(crate) fn gemm_packed<T: Real>(
     accumulate: bool,
     parallel: bool,
 ) {
+    gemm_packed_at(Isa::current(), a, m, b, c, accumulate, parallel);
+}
+
+/// [`gemm_packed`] at the instruction set `isa`.
+///
+/// # Panics
+/// If the slice lengths disagree with the shapes.
+pub(crate) fn gemm_packed_at<T: Real>(
+    isa: Isa,
+    a: &[T],
+    m: usize,
+    b: &Packed<T>,
+    c: &mut [T],
+    accumulate: bool,
+    parallel: bool,
+) {
     let (p, n) = (b.p, b.n);
     assert_eq!(a.len(), m * p, "gemm_packed: A is m × p");
     assert_eq!(c.len(), m * n, "gemm_packed: C is m × n");
@@ -576,53 +722,26 @@ pub(crate) fn gemm_packed<T: Real>(
         return;
     }
     let panels = b.panels();
-    // equal row blocks of at most MR rows (50 rows: 4 × 12–13, not 3 × 14 + 8),
-    // read in place (row-major: a tile's broadcasts walk mr streams in order)
-    let mr_even = m.div_ceil(m.div_ceil(T::MR));
-    let run = |j0: usize, j1: usize, cp: SendPtr<T>| {
-        for j in j0..j1 {
-            let nc = (n - j * T::NR).min(T::NR);
-            let panel = &b.data[j * p * T::NR..(j + 1) * p * T::NR];
-            // contraction blocks of KC: a block of the panel stays in L1 while
-            // every row block of A passes over it
-            let mut k0 = 0;
-            while k0 < p {
-                let kc = (p - k0).min(KC);
-                let mut r = 0;
-                while r < m {
-                    let mr = (m - r).min(mr_even);
-                    // SAFETY: rows r..r+mr of A (stride p) exist, columns
-                    // k0..k0+kc ≤ p of them; the panel has p·NR values from row
-                    // k0 on; C rows r..r+mr, columns j·NR..j·NR+nc are in bounds
-                    // (stride n) and written by this task only.
-                    unsafe {
-                        T::tile(
-                            mr,
-                            a.as_ptr().add(r * p + k0),
-                            p,
-                            panel.as_ptr().add(k0 * T::NR),
-                            kc,
-                            cp.0.add(r * n + j * T::NR),
-                            n,
-                            nc,
-                            accumulate || k0 > 0,
-                        );
-                    }
-                    r += mr;
-                }
-                k0 += kc;
-            }
-        }
+    let cp = SendPtr(c.as_mut_ptr());
+    let run = |j0: usize, j1: usize| {
+        isa.dispatch(PanelJob {
+            a,
+            m,
+            b,
+            c: cp,
+            accumulate,
+            j0,
+            j1,
+        })
     };
     let threads = rayon::current_num_threads();
-    let cp = SendPtr(c.as_mut_ptr());
     if !parallel || threads < 2 || panels < 2 || m * p * n < PAR_MIN_FMA {
-        run(0, panels, cp);
+        run(0, panels);
     } else {
         let tasks = threads.min(panels);
         (0..tasks)
             .into_par_iter()
-            .for_each(|t| run(t * panels / tasks, (t + 1) * panels / tasks, cp));
+            .for_each(|t| run(t * panels / tasks, (t + 1) * panels / tasks));
     }
 }
 
@@ -880,6 +999,7 @@ impl<T: Real> PackedMlp<T> {
         let (fwd_done, bwd_done) = (AtomicUsize::new(0), AtomicUsize::new(0));
         let cot: OnceLock<Vec<f64>> = OnceLock::new();
         let failed = AtomicBool::new(false);
+        let signal = Signal::default();
         let take = |b: usize| -> Work<T> {
             works[b]
                 .lock()
@@ -896,7 +1016,7 @@ impl<T: Real> PackedMlp<T> {
             if fwd_claim[b].swap(true, Ordering::AcqRel) {
                 return;
             }
-            let armed = Alarm(&failed);
+            let armed = Alarm(&failed, &signal);
             let (r0, r1) = range(b);
             let mut w = take(b);
             self.forward_work(&x[r0 * k..r1 * k], r1 - r0, &mut w, true, false);
@@ -910,12 +1030,13 @@ impl<T: Real> PackedMlp<T> {
             put(b, w);
             armed.disarm();
             fwd_done.fetch_add(1, Ordering::Release);
+            signal.notify();
         };
         let run_bwd = |b: usize, v: &[f64]| {
             if bwd_claim[b].swap(true, Ordering::AcqRel) {
                 return;
             }
-            let armed = Alarm(&failed);
+            let armed = Alarm(&failed, &signal);
             let (r0, r1) = range(b);
             let mut w = take(b);
             w.cur.clear();
@@ -930,41 +1051,35 @@ impl<T: Real> PackedMlp<T> {
             put(b, w);
             armed.disarm();
             bwd_done.fetch_add(1, Ordering::Release);
+            signal.notify();
         };
         let wait = |done: &AtomicUsize| {
-            while done.load(Ordering::Acquire) < nb {
-                assert!(
-                    !failed.load(Ordering::Acquire),
-                    "lasesom-nn: a block of a packed sweep panicked"
-                );
-                std::hint::spin_loop();
-            }
+            signal.wait_until(false, || {
+                done.load(Ordering::Acquire) >= nb || failed.load(Ordering::Acquire)
+            });
+            assert!(
+                !failed.load(Ordering::Acquire),
+                "lasesom-nn: a block of a packed sweep panicked"
+            );
         };
-        let (run_fwd, run_bwd, cot_ref, failed_ref) = (&run_fwd, &run_bwd, &cot, &failed);
+        let (run_fwd, run_bwd, cot_ref, failed_ref, signal_ref) =
+            (&run_fwd, &run_bwd, &cot, &failed, &signal);
         let mut out = None;
         rayon::in_place_scope(|s| {
             for h in 1..nb {
                 s.spawn(move |_| {
                     run_fwd(h);
                     // the caller computes the cotangent; help with its parallel
-                    // work, if any, while waiting
-                    let v = loop {
-                        if let Some(v) = cot_ref.get() {
-                            break Some(v);
-                        }
-                        if failed_ref.load(Ordering::Acquire) {
-                            break None;
-                        }
-                        if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                            std::hint::spin_loop();
-                        }
-                    };
-                    if let Some(v) = v {
+                    // work, if any, while waiting (bounded spin, then sleep)
+                    signal_ref.wait_until(true, || {
+                        cot_ref.get().is_some() || failed_ref.load(Ordering::Acquire)
+                    });
+                    if let Some(v) = cot_ref.get() {
                         run_bwd(h, v);
                     }
                 });
             }
-            let armed = Alarm(failed_ref);
+            let armed = Alarm(failed_ref, signal_ref);
             (0..nb).for_each(run_fwd);
             wait(&fwd_done);
             let (y2, v) = mid(std::mem::take(&mut y));
@@ -973,6 +1088,7 @@ impl<T: Real> PackedMlp<T> {
                 "lasesom-nn: cotangent must be n × output_dim"
             );
             let v = cot_ref.get_or_init(|| v);
+            signal_ref.notify();
             (0..nb).for_each(|b| run_bwd(b, v));
             wait(&bwd_done);
             armed.disarm();
@@ -1019,6 +1135,69 @@ impl<T: Real> PackedMlp<T> {
     }
 }
 
+impl PackedMlp<f64> {
+    /// The Jacobian `J(z_i)` of one row (`output_dim × input_dim`, row-major,
+    /// into `out`) by forward-mode propagation of the `input_dim` unit tangents,
+    /// as [`crate::Mlp::jacobian`] but with the tangents as the rows of the
+    /// packed forward products (`Tᵀ ← Tᵀ Wᵀ`, then each column scaled by the
+    /// row's activation derivative `deriv(slot)`), so that the weights are not
+    /// packed again per product. `parallel`: split each product over the pool.
+    ///
+    /// # Panics
+    /// If `out` or a derivative slice has the wrong length.
+    pub fn jacobian_row<'d>(
+        &self,
+        deriv: &dyn Fn(usize) -> &'d [f64],
+        out: &mut [f64],
+        parallel: bool,
+    ) {
+        let (k, d) = (self.input_dim, self.output_dim);
+        assert_eq!(out.len(), d * k, "jacobian_row: out is output_dim × input_dim");
+        let mut w = self.take_work();
+        w.cur.clear();
+        w.cur.resize(k * k, 0.0);
+        for r in 0..k {
+            w.cur[r * k + r] = 1.0;
+        }
+        let mut width = k;
+        for op in &self.ops {
+            match op {
+                POp::Dense { fwd, .. } => {
+                    w.next.resize(k * fwd.n, 0.0);
+                    gemm_packed(&w.cur, k, fwd, &mut w.next, false, parallel);
+                    std::mem::swap(&mut w.cur, &mut w.next);
+                    width = fwd.n;
+                }
+                POp::Diag { s, .. } => scale_columns(&mut w.cur, s),
+                POp::Act { slot, .. } => {
+                    let f = deriv(*slot);
+                    assert_eq!(f.len(), width, "jacobian_row: derivative width");
+                    scale_columns(&mut w.cur, f);
+                }
+            }
+        }
+        // w.cur is Jᵀ (k × d): transpose in cache-sized blocks
+        const B: usize = 32;
+        for r0 in (0..k).step_by(B) {
+            for c0 in (0..d).step_by(B) {
+                for r in r0..(r0 + B).min(k) {
+                    for c in c0..(c0 + B).min(d) {
+                        out[c * k + r] = w.cur[r * d + c];
+                    }
+                }
+            }
+        }
+        self.give_work(w);
+    }
+}
+
+/// `a[r][c] ← a[r][c] · f[c]` for every row of the row-major `a`.
+fn scale_columns(a: &mut [f64], f: &[f64]) {
+    for row in a.chunks_exact_mut(f.len()) {
+        row.iter_mut().zip(f).for_each(|(x, &s)| *x *= s);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1039,70 +1218,86 @@ mod tests {
         c
     }
 
-    /// Packed GEMM (SIMD tile where available, portable tile, all row counts
-    /// 1..=MR+3, ragged last panel, overwrite and accumulate, serial and
-    /// parallel) against the naive triple loop: f64 within 1e-12 absolute
-    /// (entries O(1), p ≤ 300), f32 within 1e-4.
+    /// Packed GEMM at every SIMD level the CPU has (all row counts 1..=20 and
+    /// the big shapes, ragged last panel and ragged sub-tiles, overwrite and
+    /// accumulate, serial and parallel) against the naive triple loop: f64
+    /// within 1e-12 absolute (entries O(1), p ≤ 300), f32 within 1e-4.
     #[test]
-    fn packed_gemm_matches_naive() {
+    fn packed_gemm_matches_naive_at_every_level() {
         let mut r = uniform(7);
-        for &(m, p, n) in &[
+        let mut shapes: Vec<(usize, usize, usize)> = (1..=20).map(|m| (m, 9, 37)).collect();
+        shapes.extend([
             (1, 5, 3),
             (12, 64, 256),
             (14, 33, 40),
             (15, 300, 70),
             (27, 129, 100),
             (52, 130, 1536 / 8),
-        ] {
-            let a: Vec<f64> = (0..m * p).map(|_| r()).collect();
-            let b: Vec<f64> = (0..p * n).map(|_| r()).collect();
-            let c0: Vec<f64> = (0..m * n).map(|_| r()).collect();
-            let want = naive(&a, m, p, &b, n);
-            let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
-            for &par in &[false, true] {
-                let mut c = vec![9.0; m * n];
-                gemm_packed(&a, m, &pk, &mut c, false, par);
-                assert!(c.iter().zip(&want).all(|(x, w)| (x - w).abs() < 1e-12));
-                let mut c = c0.clone();
-                gemm_packed(&a, m, &pk, &mut c, true, par);
-                assert!(c
-                    .iter()
-                    .zip(&want)
-                    .zip(&c0)
-                    .all(|((x, w), z)| (x - w - z).abs() < 1e-12));
-            }
-            let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
-            let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
-            let mut c = vec![0f32; m * n];
-            gemm_packed(&a32, m, &pk32, &mut c, false, true);
-            assert!(c
-                .iter()
-                .zip(&want)
-                .all(|(x, w)| (f64::from(*x) - w).abs() < 1e-4));
-            // the portable tile, row block by row block
-            for mr in 1..=<f64 as Real>::MR.min(m) {
-                let mut c1 = vec![0.0; mr * n];
-                let nr = <f64 as Real>::NR;
-                for j in 0..pk.panels() {
-                    let nc = (n - j * nr).min(nr);
-                    // SAFETY: mr ≤ m rows of a (stride p), panel j, mr rows × nc
-                    // columns of c1.
-                    unsafe {
-                        tile_portable(
-                            mr,
-                            a.as_ptr(),
-                            p,
-                            pk.data[j * p * nr..].as_ptr(),
-                            p,
-                            c1.as_mut_ptr().add(j * nr),
-                            n,
-                            nc,
-                            false,
-                        )
-                    };
+        ]);
+        for level in crate::simd::available_levels() {
+            let isa = Isa::of(level);
+            for &(m, p, n) in &shapes {
+                let a: Vec<f64> = (0..m * p).map(|_| r()).collect();
+                let b: Vec<f64> = (0..p * n).map(|_| r()).collect();
+                let c0: Vec<f64> = (0..m * n).map(|_| r()).collect();
+                let want = naive(&a, m, p, &b, n);
+                let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
+                for &par in &[false, true] {
+                    let mut c = vec![9.0; m * n];
+                    gemm_packed_at(isa, &a, m, &pk, &mut c, false, par);
+                    let worst = c
+                        .iter()
+                        .zip(&want)
+                        .map(|(x, w)| (x - w).abs())
+                        .fold(0.0, f64::max);
+                    assert!(worst < 1e-12, "{level} {m}x{p}x{n} par={par}: {worst}");
+                    let mut c = c0.clone();
+                    gemm_packed_at(isa, &a, m, &pk, &mut c, true, par);
+                    assert!(
+                        c.iter()
+                            .zip(&want)
+                            .zip(&c0)
+                            .all(|((x, w), z)| (x - w - z).abs() < 1e-12),
+                        "{level} accumulate {m}x{p}x{n}"
+                    );
                 }
-                assert!(c1.iter().zip(&want).all(|(x, w)| (x - w).abs() < 1e-12));
+                let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
+                let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
+                for &par in &[false, true] {
+                    let mut c = vec![0f32; m * n];
+                    gemm_packed_at(isa, &a32, m, &pk32, &mut c, false, par);
+                    assert!(
+                        c.iter()
+                            .zip(&want)
+                            .all(|(x, w)| (f64::from(*x) - w).abs() < 1e-4),
+                        "{level} f32 {m}x{p}x{n}"
+                    );
+                }
             }
+        }
+    }
+
+    /// The f64 and f32 sigmoids at every level agree bit for bit with the
+    /// scalar level's (the same branch-free point function, vectorised).
+    #[test]
+    fn sigmoid_is_the_same_at_every_level() {
+        let xs: Vec<f64> = (0..4001).map(|i| (i as f64 - 2000.0) * 0.0173).collect();
+        let run = |level| {
+            let _g = crate::simd::tests_lock();
+            crate::simd::set_level_cap(Some(level));
+            let (mut v, mut d) = (xs.clone(), vec![0.0; xs.len()]);
+            sigmoid_slice_f64(&mut v, Some(&mut d));
+            let mut v32: Vec<f32> = xs.iter().map(|&x| x as f32).collect();
+            let mut d32 = vec![0f32; xs.len()];
+            sigmoid_slice_f32(&mut v32, Some(&mut d32));
+            crate::simd::set_level_cap(None);
+            (v, d, v32, d32)
+        };
+        let want = run(crate::simd::SimdLevel::Scalar);
+        for level in crate::simd::available_levels() {
+            let got = run(level);
+            assert!(got.0 == want.0 && got.1 == want.1, "{level} f64");
+            assert!(got.2 == want.2 && got.3 == want.3, "{level} f32");
         }
     }
 
