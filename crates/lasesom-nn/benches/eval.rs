@@ -34,7 +34,7 @@ mod common;
 use std::hint::black_box;
 use std::time::Instant;
 
-use common::{decode_pullback_flop, loadavg, machine_fields, process_cpu_s, Busy};
+use common::{decode_pullback_flop, loadavg, machine_fields, process_cpu_s, throughput_fields, Busy};
 use lasesom_core::{Decoder, Mat};
 use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, simd, MlpDecoder, Precision};
 use serde_json::json;
@@ -154,20 +154,17 @@ fn main() {
                     times.sort_by(|a, b| a.total_cmp(b));
                     let med = times[times.len() / 2];
                     let flop = decode_pullback_flop(mlp, n);
-                    let peak_prec = if label.contains("f32") {
-                        peak.f32_gflops
-                    } else {
-                        peak.f64_gflops
-                    };
                     let mut row = json!({
                         "bench": "decode_and_pullback", "decoder": name, "n_codes": n, "method": label,
                         "workload": format!("decode_and_pullback:{name}:{n}"),
                         "median_s": med, "min_s": times[0], "cpu_s": cpu, "runs": runs, "reps": reps,
                         "threads": rayon::current_num_threads(), "loadavg_1m": loadavg(),
                         "busy_threads": busy.count(),
-                        "flop": flop, "gflops": flop / med / 1e9,
-                        "fraction_of_fma_peak": flop / med / 1e9 / peak_prec,
                     });
+                    let tp = throughput_fields(flop, med, cpu, peak, label.contains("f32"));
+                    if let (Some(o), serde_json::Value::Object(t)) = (row.as_object_mut(), tp) {
+                        o.extend(t);
+                    }
                     if let (Some(o), serde_json::Value::Object(m)) =
                         (row.as_object_mut(), machine_fields(peak))
                     {

@@ -19,8 +19,9 @@
 //! the fraction of the `f64` FMA peak of the same pool, measured at start
 //! (`lasesom_nn::simd::fma_peak`), plus the CPU, its ISA flags and the SIMD
 //! level. `EVAL_BUSY=n` adds `n` busy-loop threads (oversubscription).
-//! `MlpDecoder::jacobian` runs on the packed `f64` weights; the `general path`
-//! rows are `Mlp::jacobian` (the `gemm` crate) on the same codes.
+//! `MlpDecoder::jacobian` is `Mlp::jacobian` (the `gemm` crate; a Jacobian on
+//! the packed weights, tangents as rows, measured slower: 405 vs 320 ms for 32
+//! codes on 1 thread, AVX2, load 12).
 //!
 //! Run: `cargo bench -p lasesom-nn --bench jacobian` (add `-- --quick` for fewer
 //! repetitions).
@@ -30,7 +31,7 @@ mod common;
 use std::hint::black_box;
 use std::time::Instant;
 
-use common::{jacobian_flop, loadavg, machine_fields, process_cpu_s, Busy};
+use common::{jacobian_flop, loadavg, machine_fields, process_cpu_s, throughput_fields, Busy};
 use lasesom_core::{Decoder, Mat};
 use lasesom_nn::{
     anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, simd, MlpDecoder,
@@ -159,9 +160,10 @@ fn main() {
                     o.extend(e);
                 }
                 if let Some(f) = o.get("flop").and_then(Value::as_f64) {
-                    let g = f / st.median_s / 1e9;
-                    o.insert("gflops".into(), json!(g));
-                    o.insert("fraction_of_fma_peak".into(), json!(g / peak.f64_gflops));
+                    let t = throughput_fields(f, st.median_s, st.cpu_per_run_s, &peak, false);
+                    if let Value::Object(t) = t {
+                        o.extend(t);
+                    }
                 }
                 if let Value::Object(m) = &machine {
                     o.extend(m.clone());
@@ -179,15 +181,7 @@ fn main() {
                 ONE,
                 "forward-mode closed form (Mlp::jacobian)",
                 &st,
-                json!({"max_abs_diff_vs_fixture_f32": max_abs_diff(&j[0].data, &j0_ref),
-                       "path": "MlpDecoder::jacobian, packed f64", "flop": pflop(1)}),
-            );
-            let st = bench(reps(41), || black_box(pn.mlp().jacobian(&z0)));
-            emit(
-                ONE,
-                "forward-mode closed form, general path (Mlp::jacobian, gemm crate)",
-                &st,
-                json!({"path": "Mlp::jacobian, gemm crate", "flop": pflop(1)}),
+                json!({"max_abs_diff_vs_fixture_f32": max_abs_diff(&j[0].data, &j0_ref), "flop": pflop(1)}),
             );
             let cache = pn.mlp().forward_with_cache(&z0);
             let mut buf = Vec::new();
@@ -210,15 +204,7 @@ fn main() {
                 B32,
                 "forward-mode closed form (Mlp::jacobian)",
                 &st,
-                json!({"max_abs_diff_vs_fixture_f32_first2": diff,
-                       "path": "MlpDecoder::jacobian, packed f64", "flop": pflop(32)}),
-            );
-            let st = bench(reps(15), || black_box(pn.mlp().jacobian(&zb)));
-            emit(
-                B32,
-                "forward-mode closed form, general path (Mlp::jacobian, gemm crate)",
-                &st,
-                json!({"path": "Mlp::jacobian, gemm crate", "flop": pflop(32)}),
+                json!({"max_abs_diff_vs_fixture_f32_first2": diff, "flop": pflop(32)}),
             );
             let cache = pn.mlp().forward_with_cache(&zb);
             let mut buf = Vec::new();

@@ -67,7 +67,7 @@ impl std::fmt::Debug for Packs {
 /// # Fast path
 /// [`Decoder::decode`], [`Decoder::pullback`] and [`Decoder::decode_and_pullback`]
 /// run on a copy of the weights packed once (on first use, shared by clones) for
-/// register-tiled AVX-512 kernels that suit small batches (10–50 codes: a
+/// register-tiled SIMD kernels ([`crate::simd`]) that suit small batches (10–50 codes: a
 /// geodesic), in the decoder's [`Precision`] (`f64` by default; see
 /// [`MlpDecoder::with_precision`]). Buffers are reused between calls. In `f64`,
 /// batches of ≥ 256 rows through a network with a big layer (≥ 65,536 weights)
@@ -241,37 +241,6 @@ impl MlpDecoder {
         (y, g)
     }
 
-    /// [`Mlp::jacobian_into`] on the packed `f64` weights
-    /// ([`PackedMlp::jacobian_row`]): codes in parallel, a single code (or
-    /// fewer codes than threads) splitting its products over the pool instead.
-    /// The same sums as the general path in another order (≈1e-16 relative).
-    fn jacobian_packed_into(&self, cache: &ForwardCache, out: &mut Vec<Mat>) {
-        use rayon::prelude::*;
-        self.mlp.assert_cache(cache);
-        let (n, k, d) = (cache.rows(), self.mlp.input_dim(), self.mlp.output_dim());
-        out.truncate(n);
-        for j in out.iter_mut() {
-            if j.data.len() != d * k {
-                j.data = vec![0.0; d * k];
-            }
-            (j.rows, j.cols) = (d, k);
-        }
-        out.resize_with(n, || Mat::zeros(d, k));
-        let packed = self.packed_f64();
-        let inner_par = n < rayon::current_num_threads();
-        let row = |i: usize, j: &mut Mat| {
-            let deriv = |slot: usize| self.mlp.deriv_rows(cache, slot, i, 1);
-            packed.jacobian_row(&deriv, &mut j.data, inner_par);
-        };
-        if inner_par {
-            out.iter_mut().enumerate().for_each(|(i, j)| row(i, j));
-        } else {
-            out.par_iter_mut()
-                .enumerate()
-                .for_each(|(i, j)| row(i, j));
-        }
-    }
-
     /// The network.
     pub fn mlp(&self) -> &Mlp {
         &self.mlp
@@ -348,7 +317,7 @@ impl MlpDecoder {
     /// # Shapes
     /// `cache` for `n` rows → `out`: `n` matrices `D × k`.
     pub fn jacobian_into(&self, cache: &ForwardCache, out: &mut Vec<Mat>) {
-        self.jacobian_packed_into(cache, out);
+        self.mlp.jacobian_into(cache, out);
         if let Some((scale, _)) = &self.output_affine {
             let k = self.mlp.input_dim();
             for j in out.iter_mut() {

@@ -15,7 +15,8 @@
 //! * [`MlpDecoder`]: an `Mlp` plus an optional output affine map (de-normalisation),
 //!   implementing [`lasesom_core::Decoder`]. Its `decode`, `pullback` and
 //!   `decode_and_pullback` (the geodesic solver's hot path) run on weights packed
-//!   once for register-tiled AVX-512 small-batch kernels (portable fallback),
+//!   once for register-tiled small-batch kernels (one `pulp` source for AVX-512,
+//!   AVX2+FMA, NEON and scalar code, chosen at run time: [`simd`]),
 //!   split across the rayon pool (by output columns for a few rows; from 24 rows
 //!   in one row block per thread, decode and pullback in one fork-join), with
 //!   reused buffers; in

@@ -542,7 +542,7 @@ impl Mlp {
         }
     }
 
-    pub(crate) fn assert_cache(&self, cache: &ForwardCache) {
+    fn assert_cache(&self, cache: &ForwardCache) {
         assert!(
             cache.output.cols == self.output_dim
                 && cache.derivs.len() == self.act_widths.len()
@@ -556,7 +556,7 @@ impl Mlp {
     }
 
     /// Derivative slot `slot` of rows `start..start + rows`.
-    pub(crate) fn deriv_rows<'c>(
+    fn deriv_rows<'c>(
         &self,
         cache: &'c ForwardCache,
         slot: usize,

@@ -8,11 +8,13 @@
 //! matrix per product, which dominates when the batch has only 10–50 rows. Here
 //! every `Linear` layer's weights are packed **once**, into column panels of
 //! `NR` columns (`NR` = two SIMD vectors), in the two layouts the two sweeps need:
-//! `Wᵀ` (forward, `y = x Wᵀ`) and `W` (pullback, `g_in = g_out W`). A
-//! register-tiled AVX-512 micro-kernel (`MR ≤ 14` rows × `NR` columns, ≤ 28
-//! accumulators, one broadcast per row and two vector loads per step of the
-//! contraction) streams a panel while the batch rows stay in L1; a portable
-//! kernel with the same arithmetic order covers CPUs without AVX-512. The left-hand
+//! `Wᵀ` (forward, `y = x Wᵀ`) and `W` (pullback, `g_in = g_out W`). One
+//! register-tiled micro-kernel source ([`tile`], written against
+//! [`pulp::Simd`]) is compiled for every instruction set and picked at run time
+//! ([`crate::simd`]): `R` rows × 2 vectors, `R ≤ 14` on the 32-register AVX-512
+//! and NEON files (28 accumulators), `R ≤ 6` on AVX2 and scalar (12 of 16
+//! registers), one broadcast per row and two vector loads per step of the
+//! contraction; it streams a panel while the batch rows stay in L1. The left-hand
 //! side is read in place (row-major, no copy). Batches of ≥ 24 rows through a big
 //! network go through it in one row block per thread; a decode + pullback of such
 //! a batch runs as **one** fork-join ([`PackedMlp::sweep`]: each helper keeps its
@@ -21,6 +23,25 @@
 //! across the rayon pool by panels (output columns), so each thread streams only
 //! its share of the weights. Either way a row's value does not depend on the
 //! batch: every output is summed in the same order.
+//!
+//! # Choice of kernel (measured)
+//! Before, only an AVX-512 tile existed; on CPUs without it (AMD EPYC with AVX2
+//! + FMA, the project's CI box) a scalar tile that allocated a vector per call
+//! carried the hot path. On that AVX2 box (2 threads, load average 12–15 from
+//! other builds, old and new binaries alternated in the same window,
+//! `benches/eval.rs`, PointNet decoder decode + pullback, two rounds):
+//!
+//! | rows | f32 old → pulp | f64 old → pulp | f64 `gemm` crate (general path) |
+//! |---|---|---|---|
+//! | 12 | 7.9–8.2 → 1.9–2.7 ms | 14.8–17.4 → 5.9–8.4 ms | 8.1–9.5 ms |
+//! | 52 | 31.7–46.8 → 11.5–16.1 ms | 73.8–88.7 → 27.1–31.6 ms | 31.4–45.8 ms |
+//!
+//! The pulp tile is 3–4× the old fallback in f32, 2.5–3× in f64, and ahead of the
+//! `gemm` crate's AVX2 kernels on these small-batch shapes (which pack the weights
+//! on every call), so it replaces the AVX-512 tile too (on AVX-512 it is the same
+//! loop with the same tile shape, so no slower; not measurable here). Full
+//! Jacobians stay on the `gemm` crate: a Jacobian on the packed weights (the 64
+//! tangents as rows) measured 405 vs 320 ms for 32 codes on one thread.
 //!
 //! # Precision
 //! `f64` packs evaluate the same function as [`Mlp::forward`](crate::Mlp::forward)
@@ -1135,69 +1156,6 @@ impl<T: Real> PackedMlp<T> {
     }
 }
 
-impl PackedMlp<f64> {
-    /// The Jacobian `J(z_i)` of one row (`output_dim × input_dim`, row-major,
-    /// into `out`) by forward-mode propagation of the `input_dim` unit tangents,
-    /// as [`crate::Mlp::jacobian`] but with the tangents as the rows of the
-    /// packed forward products (`Tᵀ ← Tᵀ Wᵀ`, then each column scaled by the
-    /// row's activation derivative `deriv(slot)`), so that the weights are not
-    /// packed again per product. `parallel`: split each product over the pool.
-    ///
-    /// # Panics
-    /// If `out` or a derivative slice has the wrong length.
-    pub fn jacobian_row<'d>(
-        &self,
-        deriv: &dyn Fn(usize) -> &'d [f64],
-        out: &mut [f64],
-        parallel: bool,
-    ) {
-        let (k, d) = (self.input_dim, self.output_dim);
-        assert_eq!(out.len(), d * k, "jacobian_row: out is output_dim × input_dim");
-        let mut w = self.take_work();
-        w.cur.clear();
-        w.cur.resize(k * k, 0.0);
-        for r in 0..k {
-            w.cur[r * k + r] = 1.0;
-        }
-        let mut width = k;
-        for op in &self.ops {
-            match op {
-                POp::Dense { fwd, .. } => {
-                    w.next.resize(k * fwd.n, 0.0);
-                    gemm_packed(&w.cur, k, fwd, &mut w.next, false, parallel);
-                    std::mem::swap(&mut w.cur, &mut w.next);
-                    width = fwd.n;
-                }
-                POp::Diag { s, .. } => scale_columns(&mut w.cur, s),
-                POp::Act { slot, .. } => {
-                    let f = deriv(*slot);
-                    assert_eq!(f.len(), width, "jacobian_row: derivative width");
-                    scale_columns(&mut w.cur, f);
-                }
-            }
-        }
-        // w.cur is Jᵀ (k × d): transpose in cache-sized blocks
-        const B: usize = 32;
-        for r0 in (0..k).step_by(B) {
-            for c0 in (0..d).step_by(B) {
-                for r in r0..(r0 + B).min(k) {
-                    for c in c0..(c0 + B).min(d) {
-                        out[c * k + r] = w.cur[r * d + c];
-                    }
-                }
-            }
-        }
-        self.give_work(w);
-    }
-}
-
-/// `a[r][c] ← a[r][c] · f[c]` for every row of the row-major `a`.
-fn scale_columns(a: &mut [f64], f: &[f64]) {
-    for row in a.chunks_exact_mut(f.len()) {
-        row.iter_mut().zip(f).for_each(|(x, &s)| *x *= s);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1345,45 +1303,71 @@ mod tests {
 #[cfg(test)]
 mod timing {
     use super::*;
+    use crate::simd::{available_levels, SimdLevel};
 
-    /// Throughput of the packed GEMM on the PointNet decoder's big shapes
-    /// (diagnostic, not a test: `cargo test --release -p lasesom-nn -- --ignored --nocapture`).
+    /// Median seconds of `f` over 7 runs of `reps` calls.
+    fn time(reps: usize, mut f: impl FnMut()) -> f64 {
+        f();
+        let mut t: Vec<f64> = (0..7)
+            .map(|_| {
+                let t0 = std::time::Instant::now();
+                (0..reps).for_each(|_| f());
+                t0.elapsed().as_secs_f64() / reps as f64
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        t[3]
+    }
+
+    /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64.
+    fn gemm_crate<T: 'static + Copy>(a: &[T], b: &[T], c: &mut [T], m: usize, p: usize, n: usize, one: T, zero: T) {
+        // SAFETY: row-major m×p, p×n and m×n slices of exactly those sizes.
+        unsafe {
+            gemm::gemm(
+                m, n, p, c.as_mut_ptr(), 1, n as isize, false, a.as_ptr(), 1, p as isize,
+                b.as_ptr(), 1, n as isize, zero, one, false, false, false,
+                gemm::Parallelism::None,
+            )
+        }
+    }
+
+    /// One GEMM of the PointNet decoder's layers (12 and 52 rows, forward
+    /// `x Wᵀ` and backward `g W` shapes), single thread: the packed kernel at
+    /// every SIMD level against the `gemm` crate (diagnostic, not a test:
+    /// `cargo test -p lasesom-nn --lib timing -- --ignored --nocapture`).
     #[test]
     #[ignore]
-    fn packed_gemm_throughput() {
-        for &(m, p, n) in &[
-            (50, 512, 1536),
-            (50, 1536, 512),
-            (10, 512, 1536),
-            (10, 1536, 512),
-            (50, 512, 512),
-            (50, 256, 512),
-            (50, 512, 256),
-            (50, 64, 256),
-            (8, 512, 1536),
-            (9, 512, 1536),
+    fn packed_vs_gemm_crate_by_level() {
+        let shapes = [
+            (12, 64, 256),
+            (12, 256, 512),
             (12, 512, 1536),
-            (24, 512, 1536),
-            (25, 512, 1536),
-            (26, 512, 1536),
-            (25, 1536, 512),
-        ] {
-            let a: Vec<f32> = (0..m * p).map(|i| (i % 7) as f32 * 0.1).collect();
-            let b = Packed::<f32>::new(p, n, |k, j| ((k + j) % 5) as f64 * 0.1);
-            let mut c = vec![0f32; m * n];
-            let reps = 200;
-            for par in [false, true] {
-                gemm_packed(&a, m, &b, &mut c, false, par);
-                let t = std::time::Instant::now();
-                for _ in 0..reps {
-                    gemm_packed(&a, m, &b, &mut c, false, par);
-                }
-                let dt = t.elapsed().as_secs_f64() / reps as f64;
-                eprintln!(
-                    "f32 m={m} p={p} n={n} par={par}: {:.1} us, {:.1} GFLOPS",
-                    dt * 1e6,
-                    2.0 * (m * p * n) as f64 / dt / 1e9
-                );
+            (12, 1536, 512),
+            (52, 64, 256),
+            (52, 256, 512),
+            (52, 512, 1536),
+            (52, 1536, 512),
+        ];
+        for &(m, p, n) in &shapes {
+            let a: Vec<f64> = (0..m * p).map(|i| (i % 7) as f64 * 0.1).collect();
+            let b: Vec<f64> = (0..p * n).map(|i| (i % 5) as f64 * 0.1).collect();
+            let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
+            let b32: Vec<f32> = b.iter().map(|&x| x as f32).collect();
+            let reps = (2e8 / (m * p * n) as f64).ceil() as usize;
+            let gf = |t: f64| 2.0 * (m * p * n) as f64 / t / 1e9;
+            let mut c = vec![0.0; m * n];
+            let mut c32 = vec![0f32; m * n];
+            let t64 = time(reps, || gemm_crate(&a, &b, &mut c, m, p, n, 1.0, 0.0));
+            let t32 = time(reps, || gemm_crate(&a32, &b32, &mut c32, m, p, n, 1.0, 0.0));
+            eprintln!("{m}x{p}x{n} gemm crate: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s", t64 * 1e6, gf(t64), t32 * 1e6, gf(t32));
+            let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
+            let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
+            for level in available_levels() {
+                let isa = Isa::of(level);
+                let t64 = time(reps, || gemm_packed_at(isa, &a, m, &pk, &mut c, false, false));
+                let t32 = time(reps, || gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false));
+                let _: SimdLevel = level;
+                eprintln!("{m}x{p}x{n} packed {level}: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s", t64 * 1e6, gf(t64), t32 * 1e6, gf(t32));
             }
         }
     }

@@ -287,6 +287,18 @@ pub struct FmaPeak {
     pub f32_gflops: f64,
     /// All threads together, `f64`, GFLOP/s.
     pub f64_gflops: f64,
+    /// `f32` GFLOP/s per second of CPU time (the threads' own CPU time, from
+    /// `/proc/thread-self/schedstat`; wall time where that is missing): one
+    /// core's peak, unaffected by other processes taking turns on the cores.
+    pub f32_gflops_per_cpu_s: f64,
+    /// `f64` GFLOP/s per second of CPU time.
+    pub f64_gflops_per_cpu_s: f64,
+}
+
+/// CPU seconds of the calling thread (`/proc/thread-self/schedstat`), if known.
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(s.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
 }
 
 /// Independent FMA chains of the peak loop (≥ latency × FMA ports: 4–5 × 2 on
@@ -326,13 +338,16 @@ peak_loop!(f64, splat_f64s, mul_add_e_f64s, F64_LANES, reduce_sum_f64s, add_f64s
 
 /// Measures the FMA peak of the current rayon pool's threads at the active
 /// level: every thread runs a register-only loop of independent fused
-/// multiply-adds at once for about `seconds` per precision (the FLOP/s of a
-/// core's FMA units, at the clock the cores really run at; on a shared box it
-/// is what the others leave).
+/// multiply-adds at once for about `seconds` per precision. Per wall second
+/// (all threads) that is the FLOP/s the box gave this process (on a shared box,
+/// what the others leave); per CPU second it is one core's FMA peak at the clock
+/// the cores really run at (`peak = cores × FMA units × lanes × 2 × GHz`,
+/// measured instead of guessing the clock).
 pub fn fma_peak(seconds: f64) -> FmaPeak {
     let isa = Isa::current();
     let threads = rayon::current_num_threads();
-    fn run<T: Copy + Send + Sync>(isa: Isa, seconds: f64, x: T) -> f64
+    /// (all threads per wall second, per CPU second) in GFLOP/s
+    fn run<T: Copy + Send + Sync>(isa: Isa, seconds: f64, x: T) -> (f64, f64)
     where
         PeakLoop<T>: pulp::WithSimd<Output = (T, usize)>,
     {
@@ -349,20 +364,31 @@ pub fn fma_peak(seconds: f64) -> FmaPeak {
             iters *= 4;
         }
         let t = std::time::Instant::now();
-        let flops: usize = rayon::broadcast(|_| {
+        let per: Vec<(usize, f64)> = rayon::broadcast(|_| {
+            let (c0, w0) = (thread_cpu_s(), std::time::Instant::now());
             let (v, f) = isa.dispatch(PeakLoop { iters, x });
             std::hint::black_box(v);
-            f
-        })
-        .into_iter()
-        .sum();
-        flops as f64 / t.elapsed().as_secs_f64() / 1e9
+            let wall = w0.elapsed().as_secs_f64();
+            let cpu = match (c0, thread_cpu_s()) {
+                (Some(a), Some(b)) if b > a => b - a,
+                _ => wall,
+            };
+            (f, cpu)
+        });
+        let wall = t.elapsed().as_secs_f64();
+        let flops: usize = per.iter().map(|p| p.0).sum();
+        let cpu: f64 = per.iter().map(|p| p.1).sum();
+        (flops as f64 / wall / 1e9, flops as f64 / cpu / 1e9)
     }
+    let (f32_gflops, f32_gflops_per_cpu_s) = run(isa, seconds, 1.0f32);
+    let (f64_gflops, f64_gflops_per_cpu_s) = run(isa, seconds, 1.0f64);
     FmaPeak {
         level: active_level(),
         threads,
-        f32_gflops: run(isa, seconds, 1.0f32),
-        f64_gflops: run(isa, seconds, 1.0f64),
+        f32_gflops,
+        f64_gflops,
+        f32_gflops_per_cpu_s,
+        f64_gflops_per_cpu_s,
     }
 }
 

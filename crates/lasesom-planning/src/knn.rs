@@ -8,10 +8,10 @@
 //!   tree's cache lines. The `kiddo` immutable KD-tree stays available as
 //!   [`KnnBackend::Kiddo`] (an independent implementation with the same results);
 //! * brute force otherwise: a direct scan for small problems, and for large ones
-//!   single-precision candidate proposals — for self-queries on CPUs with AVX-512 a
-//!   hand-written kernel over the symmetric half of the distance matrix (each pair
-//!   computed once and offered to both rows, `sym512.rs`), otherwise blocked `gemm`
-//!   products — of `k + 8` candidates per query, re-ranked with exact `f64`
+//!   single-precision candidate proposals — for self-queries on CPUs with SIMD
+//!   (AVX-512, AVX2+FMA, NEON: one portable `pulp` source) a kernel over the
+//!   symmetric half of the distance matrix (each pair computed once and offered to
+//!   both rows, `sym512.rs`), otherwise blocked `gemm` products — of `k + 8` candidates per query, re-ranked with exact `f64`
 //!   distances. A certificate (the `(k+8)`-th proposal minus a rigorous bound of the
 //!   `f32` error exceeds the exact k-th distance) proves the result exact; rows that
 //!   fail it are rescanned exactly, so every backend returns the same neighbours.
@@ -27,7 +27,6 @@ use std::num::NonZero;
 
 use crate::error::{check_finite, param, PlanningError, Result};
 use crate::kdtree::{to_input_order, KdTree};
-#[cfg(target_arch = "x86_64")]
 use crate::sym512;
 
 const BUCKET: usize = 32;
@@ -572,21 +571,16 @@ const BLOCK_P: usize = 1024;
 enum Proposer {
     /// Blocked `gemm` products, query block × point block.
     Gemm,
-    /// The AVX-512 symmetric-half kernel (self queries only).
-    #[cfg(target_arch = "x86_64")]
-    Sym512,
+    /// The symmetric-half kernel at this SIMD level (self queries only).
+    Symmetric(lasesom_nn::simd::SimdLevel),
 }
 
 /// The proposer for a search: the symmetric kernel for self queries on CPUs with
 /// AVX-512 when the per-thread lists fit in memory, `gemm` otherwise.
 fn proposer(n: usize, cap: usize, excl: bool) -> Proposer {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if excl && sym512::available() && sym512::lists_bytes(n, cap) <= 1 << 30 {
-            return Proposer::Sym512;
-        }
+    if excl && sym512::available() && sym512::lists_bytes(n, cap) <= 1 << 30 {
+        return Proposer::Symmetric(lasesom_nn::simd::active_level());
     }
-    let _ = (n, cap, excl);
     Proposer::Gemm
 }
 
@@ -650,10 +644,9 @@ fn brute_with(
     let avail = n - usize::from(excl);
     let cap = (k + EXTRA_CANDIDATES).min(avail);
     let (cand_v, cand_i, qn) = match how {
-        #[cfg(target_arch = "x86_64")]
-        Proposer::Sym512 => {
+        Proposer::Symmetric(level) => {
             debug_assert!(excl && m == n);
-            let (v, i) = sym512::self_candidates(&p32, &pn, n, d, cap);
+            let (v, i) = sym512::self_candidates_at(level, &p32, &pn, n, d, cap);
             (v, i, None)
         }
         Proposer::Gemm => {
@@ -898,10 +891,12 @@ mod tests {
     fn check_brute_self(p: &Mat, k: usize) {
         let (n, d) = (p.rows, p.cols);
         let mut hows = vec![Proposer::Gemm];
-        #[cfg(target_arch = "x86_64")]
-        if sym512::available() {
-            hows.push(Proposer::Sym512);
-        }
+        // the symmetric kernel at every SIMD level this CPU has
+        hows.extend(
+            lasesom_nn::simd::available_levels()
+                .into_iter()
+                .map(Proposer::Symmetric),
+        );
         for how in hows {
             let (idx, dist) = brute_with(&p.data, n, d, &p.data, n, k, true, how);
             for i in 0..n {

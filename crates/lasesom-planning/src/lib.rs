@@ -56,7 +56,6 @@ mod kdtree;
 pub mod knn;
 pub mod planning;
 pub mod semantic;
-#[cfg(target_arch = "x86_64")]
 mod sym512;
 
 pub use classify::{

@@ -1,36 +1,42 @@
-//! Self-kNN candidate search with an AVX-512 distance kernel over the symmetric half
-//! of the distance matrix (x86-64 only, chosen at run time).
+//! Self-kNN candidate search with a portable SIMD distance kernel over the symmetric
+//! half of the distance matrix (one source for AVX-512, AVX2+FMA, NEON and scalar
+//! code, written against `pulp` and dispatched at run time by `lasesom_nn::simd`,
+//! which honours the `LASESOM_SIMD` cap; the file keeps the name of its first,
+//! AVX-512-only form).
 //!
 //! Every pair `i < j` from two different 384-point blocks is computed once, in `f32`,
 //! as `‖x_i‖² + ‖x_j‖² − 2 x_i·x_j`, and offered to both rows' candidate lists (pairs
 //! inside one block, under 1 % of the work at 100k points, are computed both ways).
-//! The kernel keeps a `12 × 32` tile of dot products in registers and compares the
-//! tile's distances against each row's and each column's current worst kept
-//! candidate, so almost every pair is rejected by two vector compares. Each thread
-//! keeps its own lists for all rows (no locking); they are merged at the end. The
-//! caller re-ranks the candidates with exact `f64` distances and certifies the
+//! The kernel keeps an `MR × 2L` tile of dot products in registers (`L` the `f32`
+//! lanes: 12 × 32 on AVX-512, 6 × 16 on AVX2, 12 × 8 on NEON, 6 × 2 scalar) and
+//! compares the tile's distances against each row's and each column's current worst
+//! kept candidate, so almost every pair is rejected by a few vector compares. Each
+//! thread keeps its own lists for all rows (no locking); they are merged at the end.
+//! The caller re-ranks the candidates with exact `f64` distances and certifies the
 //! result (see `knn::brute_with`).
 
 #![allow(unsafe_code)]
 
-use std::arch::x86_64::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// Rows per register tile.
-const MR: usize = 12;
-/// Columns per register tile (two 16-lane vectors).
-const NR: usize = 32;
-/// Rows (and columns) per cache block; a multiple of `lcm(MR, NR) = 96`.
+use lasesom_nn::simd::{self, SimdLevel};
+use pulp::Simd;
+
+/// Rows (and columns) per cache block; a multiple of every level's `MR` (6, 12)
+/// and `2L` (2, 8, 16, 32).
 const BLOCK: usize = 384;
 /// Candidate buffer length per row, in multiples of `cap`.
 const BUF: usize = 4;
+/// Most `f32` lanes of any level (AVX-512).
+const MAX_LANES: usize = 16;
 
-/// True when the CPU has the instructions the kernel needs.
+/// True when the kernel runs vectorised at the active SIMD level (at the scalar
+/// level the `gemm` proposer is faster).
 pub(crate) fn available() -> bool {
-    is_x86_feature_detected!("avx512f")
+    simd::active_level() != SimdLevel::Scalar
 }
 
-/// Approximate bytes of the candidate buffers [`self_candidates`] allocates for `n`
+/// Approximate bytes of the candidate buffers [`self_candidates_at`] allocates for `n`
 /// points and `cap` candidates (one set per thread).
 pub(crate) fn lists_bytes(n: usize, cap: usize) -> usize {
     n * BUF * cap * std::mem::size_of::<(f32, u32)>() * rayon::current_num_threads()
@@ -90,46 +96,69 @@ impl Lists {
     }
 }
 
-/// Data laid out for the kernel.
+/// Data laid out for the kernel of one level.
 struct Packed {
     d: usize,
-    /// Row groups of `MR` points, `[group][c][MR]`.
+    /// Rows per register tile.
+    mr: usize,
+    /// `f32` lanes of a vector (a tile has two vectors of columns).
+    lanes: usize,
+    /// Row groups of `mr` points, `[group][c][mr]`.
     rows: Vec<f32>,
-    /// Column panels of 16 points, `[panel][c][16]`.
+    /// Column panels of `lanes` points, `[panel][c][lanes]`.
     cols: Vec<f32>,
     /// Squared norms (`+inf` for padding).
     norms: Vec<f32>,
 }
 
+/// `(rows per tile, f32 lanes)` of instruction set `S`: `2 · MR` accumulators,
+/// two column vectors and a broadcast fit its registers.
+#[inline(always)]
+fn geometry<S: Simd>() -> (usize, usize) {
+    (if S::REGISTER_COUNT >= 32 { 12 } else { 6 }, S::F32_LANES)
+}
+
+struct Geometry;
+
+impl pulp::WithSimd for Geometry {
+    type Output = (usize, usize);
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, _: S) -> (usize, usize) {
+        geometry::<S>()
+    }
+}
+
 /// The `cap` smallest approximate squared distances of every point to the other
 /// points, per row sorted ascending, as `(values, indices)` of `n × cap` (rows with
-/// fewer than `cap` other points cannot occur: the caller ensures `cap < n`).
-///
-/// # Shapes
-/// `x` is `n × d` (`f32`, ideally centred), `norms` its `n` squared row norms.
-pub(crate) fn self_candidates(
+/// fewer than `cap` other points cannot occur: the caller ensures `cap < n`),
+/// computed at SIMD level `level` (scalar code if the CPU lacks it).
+pub(crate) fn self_candidates_at(
+    level: SimdLevel,
     x: &[f32],
     norms: &[f32],
     n: usize,
     d: usize,
     cap: usize,
 ) -> (Vec<f32>, Vec<u32>) {
-    assert!(available() && cap < n && x.len() == n * d && norms.len() == n);
+    assert!(cap < n && x.len() == n * d && norms.len() == n);
+    let (mr, lanes) = simd::dispatch_at(level, Geometry);
     let np = n.div_ceil(BLOCK) * BLOCK;
     let mut p = Packed {
         d,
+        mr,
+        lanes,
         rows: vec![0.0; np * d],
         cols: vec![0.0; np * d],
         norms: vec![f32::INFINITY; np],
     };
     p.norms[..n].copy_from_slice(norms);
     for i in 0..n {
-        let (g, r) = (i / MR, i % MR);
-        let (pa, l) = (i / 16, i % 16);
+        let (g, r) = (i / mr, i % mr);
+        let (pa, l) = (i / lanes, i % lanes);
         for c in 0..d {
             let v = x[i * d + c];
-            p.rows[(g * d + c) * MR + r] = v;
-            p.cols[(pa * d + c) * 16 + l] = v;
+            p.rows[(g * d + c) * mr + r] = v;
+            p.cols[(pa * d + c) * lanes + l] = v;
         }
     }
     let nb = np / BLOCK;
@@ -148,9 +177,15 @@ pub(crate) fn self_candidates(
             let Some(&(bi, bj)) = tiles.get(t) else {
                 break;
             };
-            // SAFETY: `available()` was checked above; all offsets stay inside the
-            // padded arrays (blocks are multiples of MR and NR).
-            unsafe { block_pair(&p, &mut l, bi * BLOCK, bj * BLOCK) };
+            simd::dispatch_at(
+                level,
+                BlockPair {
+                    p: &p,
+                    l: &mut l,
+                    i0: bi * BLOCK,
+                    j0: bj * BLOCK,
+                },
+            );
         }
         Some(l)
     })
@@ -195,84 +230,130 @@ fn merge(lists: &[Lists], n: usize, cap: usize) -> (Vec<f32>, Vec<u32>) {
 /// All register tiles of the block pair (rows `i0..i0+BLOCK`, columns
 /// `j0..j0+BLOCK`), `i0 ≤ j0`. On the diagonal only row lists are fed (each pair
 /// appears twice there); off it both the row's and the column's.
-#[target_feature(enable = "avx512f")]
-unsafe fn block_pair(p: &Packed, l: &mut Lists, i0: usize, j0: usize) {
-    let diag = i0 == j0;
-    let mut i = i0;
-    while i < i0 + BLOCK {
-        let mut j = j0;
-        while j < j0 + BLOCK {
-            // SAFETY: forwarded from the caller.
-            unsafe { tile(p, l, i, j, diag) };
-            j += NR;
+struct BlockPair<'a> {
+    p: &'a Packed,
+    l: &'a mut Lists,
+    i0: usize,
+    j0: usize,
+}
+
+impl pulp::WithSimd for BlockPair<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, s: S) {
+        let BlockPair { p, l, i0, j0 } = self;
+        let diag = i0 == j0;
+        debug_assert_eq!((p.mr, p.lanes), geometry::<S>());
+        let mut i = i0;
+        while i < i0 + BLOCK {
+            let mut j = j0;
+            while j < j0 + BLOCK {
+                // SAFETY: the packing matches this level's geometry (asserted
+                // above in debug builds; both come from `geometry::<S>`); blocks
+                // are multiples of MR and 2L, so every offset stays inside the
+                // padded arrays.
+                unsafe {
+                    if p.mr == 12 {
+                        tile::<S, 12>(s, p, l, i, j, diag)
+                    } else {
+                        tile::<S, 6>(s, p, l, i, j, diag)
+                    }
+                };
+                j += 2 * p.lanes;
+            }
+            i += p.mr;
         }
-        i += MR;
     }
 }
 
-#[target_feature(enable = "avx512f")]
-#[inline]
-unsafe fn tile(p: &Packed, l: &mut Lists, i: usize, j: usize, diag: bool) {
-    let d = p.d;
-    let a = unsafe { p.rows.as_ptr().add((i / MR) * d * MR) };
-    let b0 = unsafe { p.cols.as_ptr().add((j / 16) * d * 16) };
-    let b1 = unsafe { b0.add(d * 16) };
-    let mut acc = [_mm512_setzero_ps(); 2 * MR];
+/// Whether any lane of `m` is set.
+#[inline(always)]
+fn any<S: Simd>(s: S, m: S::m32s) -> bool {
+    s.first_true_m32s(m) < S::F32_LANES
+}
+
+/// One `MR × 2L` tile: dot products in registers, then each row's distances
+/// offered to the row's list and (off the diagonal) to the columns' lists.
+///
+/// # Safety
+/// `p` is packed with `MR` rows per group and `S::F32_LANES` lanes per panel;
+/// rows `i..i+MR` and columns `j..j+2L` lie inside the padded arrays.
+#[inline(always)]
+unsafe fn tile<S: Simd, const MR: usize>(
+    s: S,
+    p: &Packed,
+    l: &mut Lists,
+    i: usize,
+    j: usize,
+    diag: bool,
+) {
+    let (d, lanes) = (p.d, S::F32_LANES);
+    let ld = |q: *const f32| -> S::f32s {
+        // SAFETY: callers pass pointers to `lanes` readable values.
+        unsafe { q.cast::<S::f32s>().read_unaligned() }
+    };
+    // SAFETY: (caller's contract) group i/MR and panels j/L, j/L + 1 exist.
+    let (a, b0) = unsafe {
+        (
+            p.rows.as_ptr().add((i / MR) * d * MR),
+            p.cols.as_ptr().add((j / lanes) * d * lanes),
+        )
+    };
+    // SAFETY: as above.
+    let b1 = unsafe { b0.add(d * lanes) };
+    let zero = s.splat_f32s(0.0);
+    let mut acc = [[zero; 2]; MR];
     for c in 0..d {
-        let v0 = unsafe { _mm512_loadu_ps(b0.add(c * 16)) };
-        let v1 = unsafe { _mm512_loadu_ps(b1.add(c * 16)) };
-        let ar = unsafe { a.add(c * MR) };
-        for r in 0..MR {
-            let s = _mm512_set1_ps(unsafe { *ar.add(r) });
-            acc[2 * r] = _mm512_fmadd_ps(s, v0, acc[2 * r]);
-            acc[2 * r + 1] = _mm512_fmadd_ps(s, v1, acc[2 * r + 1]);
+        // SAFETY: panel rows c < d of `lanes` values; group rows of MR values.
+        let (v0, v1, ar) = unsafe { (ld(b0.add(c * lanes)), ld(b1.add(c * lanes)), a.add(c * MR)) };
+        for (r, acc_r) in acc.iter_mut().enumerate() {
+            // SAFETY: r < MR.
+            let x = s.splat_f32s(unsafe { *ar.add(r) });
+            acc_r[0] = s.mul_add_e_f32s(x, v0, acc_r[0]);
+            acc_r[1] = s.mul_add_e_f32s(x, v1, acc_r[1]);
         }
     }
-    let m2 = _mm512_set1_ps(-2.0);
-    let pn0 = unsafe { _mm512_loadu_ps(p.norms.as_ptr().add(j)) };
-    let pn1 = unsafe { _mm512_loadu_ps(p.norms.as_ptr().add(j + 16)) };
-    let mut cb0 = unsafe { _mm512_loadu_ps(l.bound.as_ptr().add(j)) };
-    let mut cb1 = unsafe { _mm512_loadu_ps(l.bound.as_ptr().add(j + 16)) };
-    for r in 0..MR {
+    let m2 = s.splat_f32s(-2.0);
+    // SAFETY: columns j..j+2L of the padded norms and bounds exist.
+    let (pn0, pn1) = unsafe { (ld(p.norms.as_ptr().add(j)), ld(p.norms.as_ptr().add(j + lanes))) };
+    let bounds = |l: &Lists| -> (S::f32s, S::f32s) {
+        // SAFETY: as above.
+        unsafe { (ld(l.bound.as_ptr().add(j)), ld(l.bound.as_ptr().add(j + lanes))) }
+    };
+    let (mut cb0, mut cb1) = bounds(l);
+    let mut dist = [0.0f32; 2 * MAX_LANES];
+    for (r, acc_r) in acc.iter().enumerate() {
         let qi = i + r;
-        let qn = _mm512_set1_ps(p.norms[qi]);
-        let d0 = _mm512_fmadd_ps(acc[2 * r], m2, _mm512_add_ps(qn, pn0));
-        let d1 = _mm512_fmadd_ps(acc[2 * r + 1], m2, _mm512_add_ps(qn, pn1));
-        let rb = _mm512_set1_ps(l.bound[qi]);
-        let rm = (_mm512_cmp_ps_mask::<_CMP_LT_OQ>(d0, rb) as u32)
-            | ((_mm512_cmp_ps_mask::<_CMP_LT_OQ>(d1, rb) as u32) << 16);
-        let cm = if diag {
-            0
-        } else {
-            (_mm512_cmp_ps_mask::<_CMP_LT_OQ>(d0, cb0) as u32)
-                | ((_mm512_cmp_ps_mask::<_CMP_LT_OQ>(d1, cb1) as u32) << 16)
-        };
-        if rm | cm == 0 {
+        let qn = s.splat_f32s(p.norms[qi]);
+        let d0 = s.mul_add_e_f32s(acc_r[0], m2, s.add_f32s(qn, pn0));
+        let d1 = s.mul_add_e_f32s(acc_r[1], m2, s.add_f32s(qn, pn1));
+        let rb = s.splat_f32s(l.bound[qi]);
+        // ordered compares: NaN is rejected everywhere
+        let row = any(s, s.less_than_f32s(d0, rb)) || any(s, s.less_than_f32s(d1, rb));
+        let col = !diag && (any(s, s.less_than_f32s(d0, cb0)) || any(s, s.less_than_f32s(d1, cb1)));
+        if !(row || col) {
             continue;
         }
-        let mut dist = [0.0f32; NR];
+        // SAFETY: dist holds 2 · MAX_LANES ≥ 2L values.
         unsafe {
-            _mm512_storeu_ps(dist.as_mut_ptr(), d0);
-            _mm512_storeu_ps(dist.as_mut_ptr().add(16), d1);
+            dist.as_mut_ptr().cast::<S::f32s>().write_unaligned(d0);
+            dist.as_mut_ptr().add(lanes).cast::<S::f32s>().write_unaligned(d1);
         }
-        let mut bits = rm;
-        while bits != 0 {
-            let t = bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            if diag && j + t == qi {
-                continue;
+        if row {
+            for (t, &v) in dist[..2 * lanes].iter().enumerate() {
+                if v < l.bound[qi] && !(diag && j + t == qi) {
+                    l.push(qi, v, (j + t) as u32);
+                }
             }
-            l.push(qi, dist[t], (j + t) as u32);
         }
-        let mut bits = cm;
-        if bits != 0 {
-            while bits != 0 {
-                let t = bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                l.push(j + t, dist[t], qi as u32);
+        if col {
+            for (t, &v) in dist[..2 * lanes].iter().enumerate() {
+                if v < l.bound[j + t] {
+                    l.push(j + t, v, qi as u32);
+                }
             }
-            cb0 = unsafe { _mm512_loadu_ps(l.bound.as_ptr().add(j)) };
-            cb1 = unsafe { _mm512_loadu_ps(l.bound.as_ptr().add(j + 16)) };
+            (cb0, cb1) = bounds(l);
         }
     }
 }

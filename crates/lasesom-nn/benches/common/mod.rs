@@ -67,6 +67,8 @@ pub fn machine_fields(peak: &simd::FmaPeak) -> Value {
     json!({
         "cpu": model, "cpu_isa": isa, "simd_level": simd::active_level().name(),
         "peak_f32_gflops": peak.f32_gflops, "peak_f64_gflops": peak.f64_gflops,
+        "peak_f32_gflops_per_cpu_s": peak.f32_gflops_per_cpu_s,
+        "peak_f64_gflops_per_cpu_s": peak.f64_gflops_per_cpu_s,
         "peak_threads": peak.threads,
     })
 }
@@ -157,4 +159,22 @@ pub fn levels() -> Vec<simd::SimdLevel> {
             .filter(|l| simd::available_levels().contains(l))
             .collect(),
     }
+}
+
+/// Throughput fields of a row: GFLOP/s per wall second and per CPU second
+/// (all threads), and each against the matching peak (`f32` or `f64`): the wall
+/// one against the pool's wall peak in the same process, the CPU one against a
+/// core's peak per CPU second (the load-independent figure; waiting threads'
+/// CPU time counts against it).
+pub fn throughput_fields(flop: f64, wall_s: f64, cpu_s: f64, peak: &simd::FmaPeak, f32: bool) -> Value {
+    let (pw, pc) = if f32 {
+        (peak.f32_gflops, peak.f32_gflops_per_cpu_s)
+    } else {
+        (peak.f64_gflops, peak.f64_gflops_per_cpu_s)
+    };
+    let (gw, gc) = (flop / wall_s / 1e9, flop / cpu_s / 1e9);
+    json!({
+        "flop": flop, "gflops": gw, "fraction_of_fma_peak": gw / pw,
+        "gflops_per_cpu_s": gc, "fraction_of_core_fma_peak": gc / pc,
+    })
 }
