@@ -34,7 +34,9 @@ mod common;
 use std::hint::black_box;
 use std::time::Instant;
 
-use common::{decode_pullback_flop, loadavg, machine_fields, process_cpu_s, throughput_fields, Busy};
+use common::{
+    decode_pullback_flop, loadavg, machine_fields, process_cpu_s, throughput_fields, Busy,
+};
 use lasesom_core::{Decoder, Mat};
 use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, simd, MlpDecoder, Precision};
 use serde_json::json;

@@ -1320,12 +1320,37 @@ mod timing {
     }
 
     /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64.
-    fn gemm_crate<T: 'static + Copy>(a: &[T], b: &[T], c: &mut [T], m: usize, p: usize, n: usize, one: T, zero: T) {
+    fn gemm_crate<T: 'static + Copy>(
+        a: &[T],
+        b: &[T],
+        c: &mut [T],
+        m: usize,
+        p: usize,
+        n: usize,
+        one: T,
+        zero: T,
+    ) {
         // SAFETY: row-major m×p, p×n and m×n slices of exactly those sizes.
         unsafe {
             gemm::gemm(
-                m, n, p, c.as_mut_ptr(), 1, n as isize, false, a.as_ptr(), 1, p as isize,
-                b.as_ptr(), 1, n as isize, zero, one, false, false, false,
+                m,
+                n,
+                p,
+                c.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                a.as_ptr(),
+                1,
+                p as isize,
+                b.as_ptr(),
+                1,
+                n as isize,
+                zero,
+                one,
+                false,
+                false,
+                false,
                 gemm::Parallelism::None,
             )
         }
@@ -1359,15 +1384,31 @@ mod timing {
             let mut c32 = vec![0f32; m * n];
             let t64 = time(reps, || gemm_crate(&a, &b, &mut c, m, p, n, 1.0, 0.0));
             let t32 = time(reps, || gemm_crate(&a32, &b32, &mut c32, m, p, n, 1.0, 0.0));
-            eprintln!("{m}x{p}x{n} gemm crate: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s", t64 * 1e6, gf(t64), t32 * 1e6, gf(t32));
+            eprintln!(
+                "{m}x{p}x{n} gemm crate: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s",
+                t64 * 1e6,
+                gf(t64),
+                t32 * 1e6,
+                gf(t32)
+            );
             let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
             let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
             for level in available_levels() {
                 let isa = Isa::of(level);
-                let t64 = time(reps, || gemm_packed_at(isa, &a, m, &pk, &mut c, false, false));
-                let t32 = time(reps, || gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false));
+                let t64 = time(reps, || {
+                    gemm_packed_at(isa, &a, m, &pk, &mut c, false, false)
+                });
+                let t32 = time(reps, || {
+                    gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false)
+                });
                 let _: SimdLevel = level;
-                eprintln!("{m}x{p}x{n} packed {level}: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s", t64 * 1e6, gf(t64), t32 * 1e6, gf(t32));
+                eprintln!(
+                    "{m}x{p}x{n} packed {level}: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s",
+                    t64 * 1e6,
+                    gf(t64),
+                    t32 * 1e6,
+                    gf(t32)
+                );
             }
         }
     }

@@ -103,7 +103,9 @@ pub fn available_levels() -> Vec<SimdLevel> {
 
 /// The best level this CPU can run (ignoring any cap).
 pub fn best_level() -> SimdLevel {
-    *available_levels().last().expect("scalar is always available")
+    *available_levels()
+        .last()
+        .expect("scalar is always available")
 }
 
 /// The best available level not above `cap`; `None` if `cap` is no level of
@@ -333,8 +335,22 @@ macro_rules! peak_loop {
         }
     };
 }
-peak_loop!(f32, splat_f32s, mul_add_e_f32s, F32_LANES, reduce_sum_f32s, add_f32s);
-peak_loop!(f64, splat_f64s, mul_add_e_f64s, F64_LANES, reduce_sum_f64s, add_f64s);
+peak_loop!(
+    f32,
+    splat_f32s,
+    mul_add_e_f32s,
+    F32_LANES,
+    reduce_sum_f32s,
+    add_f32s
+);
+peak_loop!(
+    f64,
+    splat_f64s,
+    mul_add_e_f64s,
+    F64_LANES,
+    reduce_sum_f64s,
+    add_f64s
+);
 
 /// Measures the FMA peak of the current rayon pool's threads at the active
 /// level: every thread runs a register-only loop of independent fused
@@ -396,5 +412,6 @@ pub fn fma_peak(seconds: f64) -> FmaPeak {
 #[cfg(test)]
 pub(crate) fn tests_lock() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    LOCK.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }

@@ -9,7 +9,9 @@
 
 use lasesom_core::{Decoder, Mat};
 use lasesom_nn::simd::{self, SimdLevel};
-use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, Layer, Mlp, MlpDecoder, Precision};
+use lasesom_nn::{
+    anchor_marker_decoder, anchor_pointnet_decoder, Layer, Mlp, MlpDecoder, Precision,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -79,10 +81,18 @@ fn check(dec: &MlpDecoder, z: &Mat, v: &Mat, want: &Reference, tol32: f64, what:
         let tol = if prec == Precision::F64 { 1e-12 } else { tol32 };
         let y = d.decode(z);
         let e = max_rel(&y.data, &want.y.data);
-        assert!(e < tol, "{what} {level} {prec:?} n={}: decode {e:e}", z.rows);
+        assert!(
+            e < tol,
+            "{what} {level} {prec:?} n={}: decode {e:e}",
+            z.rows
+        );
         let g = d.pullback(z, v);
         let e = max_rel(&g.data, &want.g.data);
-        assert!(e < tol, "{what} {level} {prec:?} n={}: pullback {e:e}", z.rows);
+        assert!(
+            e < tol,
+            "{what} {level} {prec:?} n={}: pullback {e:e}",
+            z.rows
+        );
         let (y2, g2) = d.decode_and_pullback(z, &mut |_| v.clone());
         assert!(
             max_rel(&y2.data, &want.y.data) < tol && max_rel(&g2.data, &want.g.data) < tol,

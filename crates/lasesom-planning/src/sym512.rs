@@ -316,10 +316,20 @@ unsafe fn tile<S: Simd, const MR: usize>(
     }
     let m2 = s.splat_f32s(-2.0);
     // SAFETY: columns j..j+2L of the padded norms and bounds exist.
-    let (pn0, pn1) = unsafe { (ld(p.norms.as_ptr().add(j)), ld(p.norms.as_ptr().add(j + lanes))) };
+    let (pn0, pn1) = unsafe {
+        (
+            ld(p.norms.as_ptr().add(j)),
+            ld(p.norms.as_ptr().add(j + lanes)),
+        )
+    };
     let bounds = |l: &Lists| -> (S::f32s, S::f32s) {
         // SAFETY: as above.
-        unsafe { (ld(l.bound.as_ptr().add(j)), ld(l.bound.as_ptr().add(j + lanes))) }
+        unsafe {
+            (
+                ld(l.bound.as_ptr().add(j)),
+                ld(l.bound.as_ptr().add(j + lanes)),
+            )
+        }
     };
     let (mut cb0, mut cb1) = bounds(l);
     let mut dist = [0.0f32; 2 * MAX_LANES];
@@ -338,7 +348,10 @@ unsafe fn tile<S: Simd, const MR: usize>(
         // SAFETY: dist holds 2 · MAX_LANES ≥ 2L values.
         unsafe {
             dist.as_mut_ptr().cast::<S::f32s>().write_unaligned(d0);
-            dist.as_mut_ptr().add(lanes).cast::<S::f32s>().write_unaligned(d1);
+            dist.as_mut_ptr()
+                .add(lanes)
+                .cast::<S::f32s>()
+                .write_unaligned(d1);
         }
         if row {
             for (t, &v) in dist[..2 * lanes].iter().enumerate() {

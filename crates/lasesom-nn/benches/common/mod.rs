@@ -87,7 +87,11 @@ pub fn dense_shapes(mlp: &Mlp) -> Vec<(usize, usize)> {
 /// FLOPs (an FMA = 2) of decoding `n` rows and pulling a cotangent back
 /// through every layer (`4 n Σ in·out`; pointwise work not counted).
 pub fn decode_pullback_flop(mlp: &Mlp, n: usize) -> f64 {
-    4.0 * n as f64 * dense_shapes(mlp).iter().map(|&(i, o)| (i * o) as f64).sum::<f64>()
+    4.0 * n as f64
+        * dense_shapes(mlp)
+            .iter()
+            .map(|&(i, o)| (i * o) as f64)
+            .sum::<f64>()
 }
 
 /// FLOPs of the Jacobians of `n` codes by forward mode: the forward pass
@@ -118,7 +122,9 @@ impl Busy {
                     let mut x = 1u64;
                     while !stop.load(Ordering::Relaxed) {
                         for _ in 0..1000 {
-                            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                            x = std::hint::black_box(
+                                x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                            );
                         }
                     }
                 })
@@ -166,7 +172,13 @@ pub fn levels() -> Vec<simd::SimdLevel> {
 /// one against the pool's wall peak in the same process, the CPU one against a
 /// core's peak per CPU second (the load-independent figure; waiting threads'
 /// CPU time counts against it).
-pub fn throughput_fields(flop: f64, wall_s: f64, cpu_s: f64, peak: &simd::FmaPeak, f32: bool) -> Value {
+pub fn throughput_fields(
+    flop: f64,
+    wall_s: f64,
+    cpu_s: f64,
+    peak: &simd::FmaPeak,
+    f32: bool,
+) -> Value {
     let (pw, pc) = if f32 {
         (peak.f32_gflops, peak.f32_gflops_per_cpu_s)
     } else {
