@@ -25,8 +25,8 @@
 //! batch: every output is summed in the same order.
 //!
 //! # Choice of kernel (measured)
-//! Before, only an AVX-512 tile existed; on CPUs without it (AMD EPYC with AVX2
-//! + FMA, the project's CI box) a scalar tile that allocated a vector per call
+//! Before, only an AVX-512 tile existed; on CPUs without it (AMD EPYC with
+//! AVX2+FMA, the project's CI box) a scalar tile that allocated a vector per call
 //! carried the hot path. On that AVX2 box (2 threads, load average 12–15 from
 //! other builds, old and new binaries alternated in the same window,
 //! `benches/eval.rs`, PointNet decoder decode + pullback, two rounds):

@@ -121,8 +121,7 @@ fn capped(cap: SimdLevel) -> Option<SimdLevel> {
     same_family.then(|| {
         avail
             .into_iter()
-            .filter(|&l| l <= cap)
-            .next_back()
+            .rfind(|&l| l <= cap)
             .unwrap_or(SimdLevel::Scalar)
     })
 }
