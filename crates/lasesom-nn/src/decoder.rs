@@ -67,7 +67,7 @@ impl std::fmt::Debug for Packs {
 /// # Fast path
 /// [`Decoder::decode`], [`Decoder::pullback`] and [`Decoder::decode_and_pullback`]
 /// run on a copy of the weights packed once (on first use, shared by clones) for
-/// register-tiled AVX-512 kernels that suit small batches (10–50 codes: a
+/// register-tiled SIMD kernels ([`crate::simd`]) that suit small batches (10–50 codes: a
 /// geodesic), in the decoder's [`Precision`] (`f64` by default; see
 /// [`MlpDecoder::with_precision`]). Buffers are reused between calls. In `f64`,
 /// batches of ≥ 256 rows through a network with a big layer (≥ 65,536 weights)
