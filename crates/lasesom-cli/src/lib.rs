@@ -2,7 +2,10 @@
 //! subcommand validates its arguments into a typed config and calls the crates
 //! below (data → features → models → geometry → planning → viz).
 
+pub mod batch;
 pub mod demo;
+pub mod inputs;
+pub mod missing;
 pub mod output;
 pub mod plan;
 pub mod progress;

@@ -5,6 +5,7 @@
 //! fit together, encodes the data set, calls `lasesom-planning`, and writes `.npy`
 //! arrays, a JSON report (with the seed and the config) and figures.
 
+pub use crate::inputs::{InputCheck, InputOptions};
 use crate::output::{with_out_dir, write_json};
 use anyhow::{bail, Context, Result};
 use lasesom_core::{Decoder, Mat, Shape, ShapeKind};
@@ -28,6 +29,10 @@ pub struct Loaded {
     pub data: Dataset,
     /// Codes of every data-set shape (`p × k`).
     pub codes: Mat,
+    /// Missing-marker policy and the model's range / code guards.
+    pub guard: crate::inputs::InputGuard,
+    /// What the missing-marker policy did to the data set.
+    pub missing: crate::missing::MissingReport,
 }
 
 /// Loads a checkpoint and a data set and encodes the data set.
@@ -36,10 +41,21 @@ pub struct Loaded {
 /// Unreadable checkpoint or data set, or a data set the model cannot handle (other
 /// shape kind, other number of markers, clouds smaller than the FPS size).
 pub fn load(model_dir: &Path, data_dir: &Path) -> Result<Loaded> {
+    load_with(model_dir, data_dir, &InputOptions::default())
+}
+
+/// [`load`] with input options: the data set is loaded under the missing-marker
+/// policy and every shape is checked against the model's training range.
+///
+/// # Errors
+/// As [`load`], plus missing markers under `error`, and shapes out of range.
+pub fn load_with(model_dir: &Path, data_dir: &Path, opts: &InputOptions) -> Result<Loaded> {
     let model = LatentModel::load(model_dir)
         .with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
-    let data = Dataset::load(data_dir)
-        .with_context(|| format!("cannot load data set {}", data_dir.display()))?;
+    let guard = crate::inputs::InputGuard::new(&model, opts.missing)
+        .with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
+    let (data, missing) = crate::missing::load_dataset(data_dir, opts.missing, guard.fill())?;
+    crate::train::report_missing(&missing);
     let points = data.shapes.iter().map(Vec::len).min().unwrap_or(0);
     model.check_compatible(data.kind, points).with_context(|| {
         format!(
@@ -48,6 +64,7 @@ pub fn load(model_dir: &Path, data_dir: &Path) -> Result<Loaded> {
             data_dir.display()
         )
     })?;
+    guard.check_dataset(&data)?;
     let codes = model
         .encode_shapes(&data.shapes)
         .with_context(|| format!("encoding data set {}", data_dir.display()))?;
@@ -56,6 +73,8 @@ pub fn load(model_dir: &Path, data_dir: &Path) -> Result<Loaded> {
         model_dir: model_dir.to_path_buf(),
         data,
         codes,
+        guard,
+        missing,
     })
 }
 
@@ -76,6 +95,21 @@ pub fn default_data_for(model_dir: &Path) -> Result<PathBuf> {
 /// # Errors
 /// Index out of range, unreadable file, or a shape the model cannot encode.
 pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
+    endpoint_checked(spec, which, l).map(|(e, _)| e)
+}
+
+/// [`endpoint`], also returning what the input guards found for a shape file
+/// (missing markers filled, extent, far-off code; a far-off code is warned
+/// about on stderr).
+///
+/// # Errors
+/// As [`endpoint`]; a shape out of the model's range (units message); missing
+/// markers unless `--missing fill`.
+pub fn endpoint_checked(
+    spec: &str,
+    which: &str,
+    l: &Loaded,
+) -> Result<(Endpoint, Option<InputCheck>)> {
     if let Ok(i) = spec.parse::<usize>() {
         if i >= l.data.len() {
             bail!(
@@ -85,7 +119,7 @@ pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
                 l.data.len().saturating_sub(1)
             );
         }
-        return Ok(Endpoint::Index(i));
+        return Ok((Endpoint::Index(i), None));
     }
     let path = Path::new(spec);
     if !path.exists() {
@@ -95,14 +129,30 @@ pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
     l.model
         .check_compatible(l.data.kind, shape.len())
         .with_context(|| format!("--{which} {}: shape does not fit the model", path.display()))?;
+    let (shape, filled_markers) = l
+        .guard
+        .prepare_shape(shape, path)
+        .with_context(|| format!("--{which} {spec}"))?;
+    let (extent_measure, extent) = l.guard.extent(&shape);
     let z = l
         .model
         .encode_shapes(&[shape])
         .with_context(|| format!("encoding {}", path.display()))?;
-    Ok(Endpoint::Code(z.row(0).to_vec()))
+    let code = l
+        .guard
+        .check_code(z.row(0), &format!("--{which} {}", path.display()));
+    let check = InputCheck {
+        input: which.to_string(),
+        file: spec.to_string(),
+        extent_measure,
+        extent,
+        filled_markers,
+        code,
+    };
+    Ok((Endpoint::Code(z.row(0).to_vec()), Some(check)))
 }
 
-/// Reads one shape: `.npy` (n, 3) float, or `.ply`.
+/// Reads one shape: `.npy` (n, 3) float (NaN = a missing marker), `.ply` or `.pcd`.
 ///
 /// # Errors
 /// A message naming the file and the problem.
@@ -114,8 +164,9 @@ pub fn read_shape_file(path: &Path) -> Result<Shape> {
         .to_ascii_lowercase();
     match ext.as_str() {
         "ply" => Ok(lasesom_data::ply::read_ply(path)?),
+        "pcd" => Ok(lasesom_data::pcd::read_pcd(path)?),
         "npy" => {
-            let a = npy::read_f64(path)?;
+            let a = npy::read_f64_with_missing(path)?;
             let n = match a.shape.as_slice() {
                 [n, 3] => *n,
                 [1, n, 3] => *n,
@@ -130,7 +181,7 @@ pub fn read_shape_file(path: &Path) -> Result<Shape> {
             Ok(a.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
         }
         _ => bail!(
-            "{}: unknown shape file type (expected .npy or .ply)",
+            "{}: unknown shape file type (expected .npy, .ply or .pcd)",
             path.display()
         ),
     }
@@ -213,6 +264,10 @@ struct PlanFile<'a> {
     to: &'a str,
     class_names: Option<&'a [String]>,
     seed: u64,
+    /// What the input guards found for shape-file endpoints (far-off codes are flagged).
+    input_checks: Vec<InputCheck>,
+    /// Any endpoint's code lies beyond every training code.
+    far_off_code: bool,
     /// The report without wall-clock times (those go to `timings.json`), so that
     /// the same inputs and seed give a byte-identical `plan.json`.
     report: serde_json::Value,
@@ -245,8 +300,16 @@ fn take_timings(v: &mut serde_json::Value) -> serde_json::Map<String, serde_json
 /// Bad inputs (see [`load`], [`endpoint`]), disconnected graph components (with the
 /// k that would connect them), or unwritable outputs.
 pub fn run_plan(job: &PlanJob) -> Result<PlanReport> {
+    run_plan_with(job, &InputOptions::default())
+}
+
+/// [`run_plan`] with input options.
+///
+/// # Errors
+/// As [`run_plan`] and [`load_with`].
+pub fn run_plan_with(job: &PlanJob, opts: &InputOptions) -> Result<PlanReport> {
     with_out_dir(&job.out, |out| {
-        let l = load(&job.model, &job.data)?;
+        let l = load_with(&job.model, &job.data, opts)?;
         plan_loaded(&l, &job.from, &job.to, &job.config, out, job)
     })
 }
@@ -263,8 +326,12 @@ pub fn plan_loaded(
     out: &Path,
     job: &PlanJob,
 ) -> Result<PlanReport> {
-    let start = endpoint(from, "from", l)?;
-    let target = endpoint(to, "to", l)?;
+    let (start, c1) = endpoint_checked(from, "from", l)?;
+    let (target, c2) = endpoint_checked(to, "to", l)?;
+    let input_checks: Vec<InputCheck> = c1.into_iter().chain(c2).collect();
+    let far_off_code = input_checks
+        .iter()
+        .any(|c| c.code.as_ref().is_some_and(|c| c.far_off));
     if code_of(l, &start) == code_of(l, &target) {
         bail!("--from {from} and --to {to} encode to the same latent code: nothing to plan");
     }
@@ -304,6 +371,8 @@ pub fn plan_loaded(
             to,
             class_names: l.data.classes.as_deref(),
             seed: cfg.seed,
+            input_checks,
+            far_off_code,
             report: report_json,
         },
     )?;
@@ -498,8 +567,16 @@ pub fn default_delta(codes: &Mat, steps: usize) -> f64 {
 /// # Errors
 /// Bad inputs or unwritable outputs.
 pub fn run_semantic(job: &SemanticJob) -> Result<SemanticTraversal> {
+    run_semantic_with(job, &InputOptions::default())
+}
+
+/// [`run_semantic`] with input options.
+///
+/// # Errors
+/// As [`run_semantic`] and [`load_with`].
+pub fn run_semantic_with(job: &SemanticJob, opts: &InputOptions) -> Result<SemanticTraversal> {
     with_out_dir(&job.out, |out| {
-        let l = load(&job.model, &job.data)?;
+        let l = load_with(&job.model, &job.data, opts)?;
         semantic_loaded(&l, job, out)
     })
 }
@@ -627,6 +704,8 @@ struct TraceFile<'a> {
     segments: Vec<SegmentOut>,
     agreement: Option<&'a lasesom_planning::Agreement>,
     explained_variance_ratio_3d: [f64; 3],
+    /// Frames whose code lies beyond every training code (far-off-code guard).
+    far_off_frames: Vec<usize>,
 }
 
 #[derive(Serialize)]
@@ -644,8 +723,16 @@ struct SegmentOut {
 /// # Errors
 /// No trajectory or labels in the data set, bad inputs, unwritable outputs.
 pub fn run_trace(job: &TraceJob) -> Result<TraceReport> {
+    run_trace_with(job, &InputOptions::default())
+}
+
+/// [`run_trace`] with input options (the trajectory is checked like the data set).
+///
+/// # Errors
+/// As [`run_trace`] and [`load_with`].
+pub fn run_trace_with(job: &TraceJob, opts: &InputOptions) -> Result<TraceReport> {
     with_out_dir(&job.out, |out| {
-        let l = load(&job.model, &job.data)?;
+        let l = load_with(&job.model, &job.data, opts)?;
         trace_loaded(&l, job, out)
     })
 }
@@ -671,6 +758,13 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
         .model
         .encode_shapes(&traj.shapes)
         .context("encoding the trajectory")?;
+    let far_off_frames = l.guard.far_off_rows(
+        &z,
+        &format!(
+            "trajectory {}",
+            l.data.dir.join(lasesom_data::files::TRAJ_SHAPES).display()
+        ),
+    );
     let rep = semantic_trace(&z, &l.codes, labels, job.k, traj.labels.as_deref())
         .context("semantic deformation trace")?;
     let names = l.data.classes.clone();
@@ -711,6 +805,7 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
                 .collect(),
             agreement: rep.agreement.as_ref(),
             explained_variance_ratio_3d: rep.pca.explained_variance_ratio,
+            far_off_frames,
         },
     )?;
     let to2 = |m: &Mat| -> Vec<Vec<f64>> { (0..m.rows).map(|i| m.row(i)[..2].to_vec()).collect() };
@@ -769,8 +864,16 @@ struct ClassifyFile<'a> {
 /// # Errors
 /// A data set without labels, bad inputs, unwritable outputs.
 pub fn run_classify(job: &ClassifyJob) -> Result<SpaceComparison> {
+    run_classify_with(job, &InputOptions::default())
+}
+
+/// [`run_classify`] with input options.
+///
+/// # Errors
+/// As [`run_classify`] and [`load_with`].
+pub fn run_classify_with(job: &ClassifyJob, opts: &InputOptions) -> Result<SpaceComparison> {
     with_out_dir(&job.out, |out| {
-        let l = load(&job.model, &job.data)?;
+        let l = load_with(&job.model, &job.data, opts)?;
         classify_loaded(&l, job, out)
     })
 }

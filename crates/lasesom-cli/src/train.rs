@@ -21,6 +21,8 @@ pub struct TrainJob {
     pub out: PathBuf,
     /// Model, features and hyper-parameters.
     pub config: TrainConfig,
+    /// What to do with missing markers (NaN) in the data.
+    pub missing: crate::missing::MissingPolicy,
 }
 
 /// Builds the model configuration from command-line values.
@@ -99,10 +101,41 @@ pub fn run(job: &TrainJob, stop: Arc<AtomicBool>) -> Result<TrainReport> {
     // checkpoint folder is left that looks like a finished or resumable run of
     // these settings
     crate::output::with_out_dir(&job.out, |out| {
-        let data = load_dataset(&job.data)?;
+        let (data, missing) = crate::missing::load_dataset(&job.data, job.missing, None)?;
+        report_missing(&missing);
         remove_stale_temporaries(out);
-        train_with_progress(&job.config, &data, out, &stop)
+        let report = train_with_progress(&job.config, &data, out, &stop)?;
+        if job.missing != crate::missing::MissingPolicy::Error {
+            crate::output::write_json(&out.join(MISSING_JSON), &missing)?;
+        }
+        Ok(report)
     })
+}
+
+/// What `--missing drop|fill` did, written beside the checkpoint.
+pub const MISSING_JSON: &str = "missing.json";
+
+/// Prints what the missing-marker policy did (stderr).
+pub fn report_missing(m: &crate::missing::MissingReport) {
+    use crate::missing::MissingPolicy;
+    if m.shapes_with_missing == 0 && m.trajectory_frames_with_missing == 0 {
+        return;
+    }
+    let pct = 100.0 * m.markers_missing as f64 / m.markers_total.max(1) as f64;
+    match m.policy {
+        MissingPolicy::Error => {}
+        MissingPolicy::Drop => eprintln!(
+            "--missing drop: removed {} of {} shapes with missing markers ({} markers, {pct:.2} %); {} trajectory frames removed",
+            m.dropped,
+            m.shapes_total,
+            m.markers_missing,
+            m.trajectory_frames_with_missing
+        ),
+        MissingPolicy::Fill => eprintln!(
+            "--missing fill: reconstructed {} missing markers ({pct:.2} %) in {} shapes; {} trajectory frames filled",
+            m.filled, m.shapes_with_missing, m.trajectory_frames_with_missing
+        ),
+    }
 }
 
 /// Checkpoint files, whose temporary siblings (`.NAME.XXXXXX.tmp`, see
@@ -121,6 +154,7 @@ const CHECKPOINT_FILES: &[&str] = &[
     ckpt::DECODED,
     ckpt::REPORT,
     LOSS_CURVES,
+    MISSING_JSON,
 ];
 
 /// The loss-curve figure [`train_with_progress`] draws into the checkpoint folder.

@@ -9,7 +9,7 @@ use sha2::{Digest, Sha256};
 
 use crate::atomic::{parent_dir, read_file, sync_dir};
 use crate::npy::{self, ArrayF64};
-use crate::ply;
+use crate::{pcd, ply};
 use crate::DataError;
 
 /// File names inside a data-set folder.
@@ -18,7 +18,7 @@ pub mod files {
     pub const SHAPES: &str = "shapes.npy";
     /// Equal-size clouds `(p, n, 3)`.
     pub const CLOUDS: &str = "clouds.npy";
-    /// Folder of clouds of varying size, one `(nᵢ, 3)` `.npy` or `.ply` each.
+    /// Folder of clouds of varying size, one `(nᵢ, 3)` `.npy`, `.ply` or `.pcd` each.
     pub const FRAMES: &str = "frames";
     /// Labels `(p,)`, integer.
     pub const LABELS: &str = "labels.npy";
@@ -216,7 +216,17 @@ fn exists(p: &Path) -> bool {
     fs::symlink_metadata(p).is_ok()
 }
 
-/// Reads `frames/`: every `*.npy` or `*.ply` file, in natural order.
+/// Frame file formats of `frames/`.
+const FRAME_EXTS: [&str; 3] = ["npy", "ply", "pcd"];
+
+fn frame_ext(name: &str) -> Option<&'static str> {
+    let lower = name.to_ascii_lowercase();
+    FRAME_EXTS
+        .into_iter()
+        .find(|e| lower.len() > e.len() + 1 && lower.ends_with(&format!(".{e}")))
+}
+
+/// Reads `frames/`: every `*.npy`, `*.ply` or `*.pcd` file, in natural order.
 fn read_frames(dir: &Path) -> Result<(Vec<Shape>, Vec<String>), DataError> {
     if !dir.is_dir() {
         return Err(DataError::NotADirectory {
@@ -231,35 +241,35 @@ fn read_frames(dir: &Path) -> Result<(Vec<Shape>, Vec<String>), DataError> {
         if name.starts_with('.') {
             continue;
         }
-        let lower = name.to_ascii_lowercase();
-        if lower.ends_with(".npy") || lower.ends_with(".ply") {
+        if frame_ext(&name).is_some() {
             names.push(name);
         }
     }
     if names.is_empty() {
         return Err(DataError::Frames {
             path: dir.to_path_buf(),
-            reason: "holds no *.npy or *.ply frames".into(),
+            reason: "holds no *.npy, *.ply or *.pcd frames".into(),
         });
     }
-    let n_npy = names
-        .iter()
-        .filter(|n| n.to_ascii_lowercase().ends_with(".npy"))
-        .count();
-    if n_npy != 0 && n_npy != names.len() {
+    let counts: Vec<String> = FRAME_EXTS
+        .into_iter()
+        .map(|e| (e, names.iter().filter(|n| frame_ext(n) == Some(e)).count()))
+        .filter(|&(_, c)| c > 0)
+        .map(|(e, c)| format!("{c} .{e}"))
+        .collect();
+    if counts.len() > 1 {
         return Err(DataError::Frames {
             path: dir.to_path_buf(),
-            reason: format!(
-                "mixes {n_npy} .npy and {} .ply frames; use one format",
-                names.len() - n_npy
-            ),
+            reason: format!("mixes {} frames; use one format", counts.join(" and ")),
         });
     }
     names.sort_by(|a, b| natural_cmp(a, b));
     let mut shapes = Vec::with_capacity(names.len());
     for name in &names {
         let path = dir.join(name);
-        let pts = if name.to_ascii_lowercase().ends_with(".npy") {
+        let pts = if frame_ext(name) == Some("pcd") {
+            pcd::read_pcd(&path)?
+        } else if frame_ext(name) == Some("npy") {
             let a = npy::read_f64(&path)?;
             if a.ndim() != 2 {
                 return Err(DataError::WrongRank {
@@ -288,6 +298,52 @@ fn read_frames(dir: &Path) -> Result<(Vec<Shape>, Vec<String>), DataError> {
         shapes.push(pts);
     }
     Ok((shapes, names))
+}
+
+/// Missing markers (x, y, z all NaN) of each shape that has any.
+pub(crate) fn missing_per_shape(shapes: &[Shape]) -> Vec<(usize, Vec<usize>)> {
+    shapes
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| {
+            let m: Vec<usize> = (0..s.len())
+                .filter(|&j| s[j].iter().all(|v| v.is_nan()))
+                .collect();
+            (!m.is_empty()).then_some((i, m))
+        })
+        .collect()
+}
+
+/// Checks shape `i`'s values: finite, or (with `missing`) whole NaN markers.
+fn check_values(path: &Path, i: usize, s: &Shape, missing: bool) -> Result<(), DataError> {
+    for (j, p) in s.iter().enumerate() {
+        let nan = p.iter().filter(|v| v.is_nan()).count();
+        if missing && nan == 3 {
+            continue;
+        }
+        if missing && nan > 0 {
+            let axes: Vec<&str> = ["x", "y", "z"]
+                .into_iter()
+                .zip(p)
+                .filter(|(_, v)| v.is_nan())
+                .map(|(a, _)| a)
+                .collect();
+            return Err(DataError::PartlyMissing {
+                path: path.to_path_buf(),
+                shape_index: i,
+                marker: j,
+                axes: axes.join(", "),
+            });
+        }
+        if let Some(a) = p.iter().position(|v| !v.is_finite()) {
+            return Err(DataError::NonFinite {
+                path: path.to_path_buf(),
+                index: vec![i, j, a],
+                value: p[a],
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The frame file names [`Dataset::save`] writes: `000000.npy`, `000001.npy`, …
@@ -331,6 +387,29 @@ impl Dataset {
     /// ([`DataError::NoShapes`]) or points ([`DataError::NoPoints`]); and the
     /// label and trajectory checks of [`Dataset::validate`].
     pub fn load(dir: &Path) -> Result<Dataset, DataError> {
+        Self::load_opts(dir, false)
+    }
+
+    /// [`Dataset::load`], but NaN markers in `shapes.npy` and `traj_shapes.npy`
+    /// are accepted as missing (x, y and z all NaN; see
+    /// [`Dataset::missing_markers`]).
+    ///
+    /// # Errors
+    /// As [`Dataset::load`], with [`DataError::PartlyMissing`] for a marker
+    /// that is NaN on one or two axes only, and [`DataError::NonFinite`] for
+    /// infinities and for NaN in clouds.
+    pub fn load_with_missing(dir: &Path) -> Result<Dataset, DataError> {
+        Self::load_opts(dir, true)
+    }
+
+    fn load_opts(dir: &Path, missing: bool) -> Result<Dataset, DataError> {
+        let read_markers = |p: &Path| {
+            if missing {
+                npy::read_f64_with_missing(p)
+            } else {
+                npy::read_f64(p)
+            }
+        };
         match fs::metadata(dir) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Err(DataError::NotFound {
@@ -358,7 +437,11 @@ impl Dataset {
             [one] => match *one {
                 files::SHAPES | files::CLOUDS => {
                     let path = dir.join(one);
-                    let a = npy::read_f64(&path)?;
+                    let a = if *one == files::SHAPES {
+                        read_markers(&path)?
+                    } else {
+                        npy::read_f64(&path)?
+                    };
                     let expected = if *one == files::SHAPES {
                         "(p, q, 3)"
                     } else {
@@ -410,7 +493,7 @@ impl Dataset {
         let tl_path = dir.join(files::TRAJ_LABELS);
         let te_path = dir.join(files::TRAJ_EPISODE);
         let trajectory = if exists(&traj_path) {
-            let a = npy::read_f64(&traj_path)?;
+            let a = read_markers(&traj_path)?;
             check_point_array(&traj_path, &a, "(t, q, 3)")?;
             let labels = if exists(&tl_path) {
                 Some(read_index_array(&tl_path)?)
@@ -447,7 +530,7 @@ impl Dataset {
             frame_names,
             trajectory,
         };
-        ds.validate()?;
+        ds.validate_opts(missing)?;
         Ok(ds)
     }
 
@@ -472,6 +555,53 @@ impl Dataset {
     /// mismatched length, ragged trajectory shapes), and
     /// [`DataError::TrajMarkerCount`] (trajectory marker count ≠ the shapes').
     pub fn validate(&self) -> Result<(), DataError> {
+        self.validate_opts(false)
+    }
+
+    /// [`Dataset::validate`], accepting missing markers (x, y, z all NaN) in
+    /// marker shapes and the trajectory.
+    ///
+    /// # Errors
+    /// As [`Dataset::validate`], with [`DataError::PartlyMissing`] for partly
+    /// NaN markers.
+    pub fn validate_with_missing(&self) -> Result<(), DataError> {
+        self.validate_opts(true)
+    }
+
+    /// Missing markers per shape (x, y, z all NaN): `(shape index, marker
+    /// indices)` for every shape with at least one, in order.
+    pub fn missing_markers(&self) -> Vec<(usize, Vec<usize>)> {
+        missing_per_shape(&self.shapes)
+    }
+
+    /// Removes every shape with a missing marker (and its label); returns
+    /// the removed shapes' indices. Frame names and the trajectory are kept.
+    pub fn drop_missing(&mut self) -> Vec<usize> {
+        let gone: Vec<usize> = self.missing_markers().into_iter().map(|(i, _)| i).collect();
+        if gone.is_empty() {
+            return gone;
+        }
+        let keep: Vec<bool> = {
+            let mut k = vec![true; self.shapes.len()];
+            for &i in &gone {
+                k[i] = false;
+            }
+            k
+        };
+        let mut it = keep.iter();
+        self.shapes.retain(|_| *it.next().expect("one flag per shape"));
+        if let Some(l) = &mut self.labels {
+            let mut it = keep.iter();
+            l.retain(|_| *it.next().expect("one flag per label"));
+        }
+        if let Some(n) = &mut self.frame_names {
+            let mut it = keep.iter();
+            n.retain(|_| *it.next().expect("one flag per frame"));
+        }
+        gone
+    }
+
+    fn validate_opts(&self, missing: bool) -> Result<(), DataError> {
         let sp = self.shapes_path();
         if self.shapes.is_empty() {
             return Err(DataError::NoShapes {
@@ -495,13 +625,7 @@ impl Dataset {
                     expected: q0,
                 });
             }
-            if let Some(j) = s.iter().flatten().position(|v| !v.is_finite()) {
-                return Err(DataError::NonFinite {
-                    path: sp,
-                    index: vec![i, j / 3, j % 3],
-                    value: s[j / 3][j % 3],
-                });
-            }
+            check_values(&sp, i, s, missing && self.kind == ShapeKind::Markers)?;
         }
         if let Some(names) = &self.frame_names {
             if names.len() != self.shapes.len() {
@@ -567,13 +691,7 @@ impl Dataset {
                         expected: tq,
                     });
                 }
-                if let Some(j) = s.iter().flatten().position(|v| !v.is_finite()) {
-                    return Err(DataError::NonFinite {
-                        path: tp,
-                        index: vec![i, j / 3, j % 3],
-                        value: s[j / 3][j % 3],
-                    });
-                }
+                check_values(&tp, i, s, missing && self.kind == ShapeKind::Markers)?;
             }
             if self.kind == ShapeKind::Markers && tq != q0 {
                 return Err(DataError::TrajMarkerCount {

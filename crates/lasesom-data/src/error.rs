@@ -234,7 +234,7 @@ pub enum DataError {
         found: Vec<String>,
     },
     /// No shape source in a folder.
-    #[error("{}: no shape file: expected shapes.npy (p, q, 3), clouds.npy (p, n, 3) or frames/*.npy | frames/*.ply", path.display())]
+    #[error("{}: no shape file: expected shapes.npy (p, q, 3), clouds.npy (p, n, 3) or frames/*.npy | frames/*.ply | frames/*.pcd", path.display())]
     NoShapeFile {
         /// The data-set folder.
         path: PathBuf,
@@ -290,6 +290,42 @@ pub enum DataError {
         path: PathBuf,
         /// Where it ended.
         reason: String,
+    },
+    /// A malformed PCD file.
+    #[error("{}: invalid PCD: {reason}", path.display())]
+    Pcd {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A PCD feature this reader does not support.
+    #[error("{}: unsupported PCD: {what}", path.display())]
+    PcdUnsupported {
+        /// The file.
+        path: PathBuf,
+        /// What is unsupported.
+        what: String,
+    },
+    /// A PCD file whose data ends early.
+    #[error("{}: truncated PCD data: {reason}", path.display())]
+    PcdTruncated {
+        /// The file.
+        path: PathBuf,
+        /// Where it ended.
+        reason: String,
+    },
+    /// A marker with some but not all coordinates NaN (a missing marker has all three NaN).
+    #[error("{}: marker {marker} of shape {shape_index} is partly NaN ({axes}); a missing marker must have x, y and z all NaN", path.display())]
+    PartlyMissing {
+        /// The file.
+        path: PathBuf,
+        /// Shape index.
+        shape_index: usize,
+        /// Marker index.
+        marker: usize,
+        /// Which axes are NaN, e.g. `"x, z"`.
+        axes: String,
     },
     /// An `.npz` archive that cannot be read, or lacks the requested array.
     #[error("{}: {reason}", path.display())]
@@ -351,6 +387,10 @@ impl DataError {
             | DataError::Ply { path, .. }
             | DataError::PlyUnsupported { path, .. }
             | DataError::PlyTruncated { path, .. }
+            | DataError::Pcd { path, .. }
+            | DataError::PcdUnsupported { path, .. }
+            | DataError::PcdTruncated { path, .. }
+            | DataError::PartlyMissing { path, .. }
             | DataError::Npz { path, .. }
             | DataError::WriteShape { path, .. }
             | DataError::OutputExists { path } => path,

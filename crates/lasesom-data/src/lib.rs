@@ -9,7 +9,7 @@
 //! |---|---|---|
 //! | `shapes.npy` | `(p, q, 3)` float32/float64, ordered markers | [`ShapeKind::Markers`](lasesom_core::ShapeKind::Markers) |
 //! | `clouds.npy` | `(p, n, 3)` float32/float64, equal-size clouds | [`ShapeKind::Cloud`](lasesom_core::ShapeKind::Cloud) |
-//! | `frames/*.npy` or `frames/*.ply` | `(nᵢ, 3)` each, clouds of varying size, natural order of names | [`ShapeKind::Cloud`](lasesom_core::ShapeKind::Cloud) |
+//! | `frames/*.npy`, `frames/*.ply` or `frames/*.pcd` | `(nᵢ, 3)` each, clouds of varying size, natural order of names (one format per folder) | [`ShapeKind::Cloud`](lasesom_core::ShapeKind::Cloud) |
 //!
 //! and optionally:
 //!
@@ -32,6 +32,16 @@
 //! trajectory marker count other than the shapes'. Fortran-ordered arrays are
 //! converted to C order; big-endian `.npy` files are read; big-endian PLY is
 //! rejected as unsupported.
+//!
+//! # Missing markers
+//!
+//! NaN in `shapes.npy` or `traj_shapes.npy` means "missing": a marker lost to
+//! occlusion has x, y and z all NaN. [`Dataset::load`] rejects it
+//! ([`DataError::NonFinite`] naming the first index);
+//! [`Dataset::load_with_missing`] accepts it (a partly-NaN marker is still
+//! [`DataError::PartlyMissing`]) and [`Dataset::missing_markers`] lists the
+//! missing markers of every shape; infinities are always rejected. In clouds
+//! (PCD) NaN points are invalid points and are dropped on reading.
 //!
 //! All writers are atomic ([`write_atomic`]: temporary file in the same folder,
 //! `fsync`, rename), and [`Dataset::save`] builds the whole folder under a
@@ -78,6 +88,7 @@ mod atomic;
 mod dataset;
 mod error;
 pub mod npy;
+pub mod pcd;
 pub mod ply;
 
 pub use atomic::{write_atomic, write_atomic_with};

@@ -600,6 +600,34 @@ pub(crate) fn check_finite(path: &Path, shape: &[usize], data: &[f64]) -> Result
 /// # Errors
 /// As [`read_f64`].
 pub fn parse_f64(bytes: &[u8], path: &Path) -> Result<ArrayF64, DataError> {
+    parse_f64_opts(bytes, path, false)
+}
+
+/// Fails on the first infinity (C order); NaN passes (it marks a missing value).
+fn check_no_inf(path: &Path, shape: &[usize], data: &[f64]) -> Result<(), DataError> {
+    if let Some(i) = data.iter().position(|v| v.is_infinite()) {
+        return Err(DataError::NonFinite {
+            path: path.to_path_buf(),
+            index: unravel(i, shape),
+            value: data[i],
+        });
+    }
+    Ok(())
+}
+
+/// Reads a float `.npy` file like [`read_f64`], but lets NaN through: NaN marks
+/// a missing value (a marker lost to occlusion). Infinities are still rejected.
+///
+/// # Shapes
+/// As [`read_f64`].
+///
+/// # Errors
+/// As [`read_f64`], with [`DataError::NonFinite`] for infinities only.
+pub fn read_f64_with_missing(path: &Path) -> Result<ArrayF64, DataError> {
+    parse_f64_opts(&read_file(path)?, path, true)
+}
+
+fn parse_f64_opts(bytes: &[u8], path: &Path, allow_nan: bool) -> Result<ArrayF64, DataError> {
     let (h, elem, big, data) = checked(
         bytes,
         path,
@@ -615,7 +643,11 @@ pub fn parse_f64(bytes: &[u8], path: &Path) -> Result<ArrayF64, DataError> {
     } else {
         values
     };
-    check_finite(path, &h.shape, &values)?;
+    if allow_nan {
+        check_no_inf(path, &h.shape, &values)?;
+    } else {
+        check_finite(path, &h.shape, &values)?;
+    }
     Ok(ArrayF64 {
         shape: h.shape,
         data: values,

@@ -9,6 +9,7 @@
 //!   returning the same indices), in `f32` or `f64` arithmetic;
 //! * [`chamfer`](mod@chamfer): the Chamfer distance of Eq. 3 (sum or mean), brute force or kd-trees,
 //!   with nearest-neighbour indices both ways, single pairs and batches;
+//! * [`missing`]: missing markers (NaN) and their least-squares Fourier fill;
 //! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders.
 //!
 //! All errors are [`FeatureError`].
@@ -53,6 +54,7 @@ mod error;
 pub mod fourier;
 pub mod fps;
 mod lstsq;
+pub mod missing;
 pub mod normalize;
 pub mod r2;
 
@@ -63,6 +65,7 @@ pub use error::{FeatureError, Result};
 pub use fourier::{
     BatchParams, FourierBatch, FourierConfig, FourierFit, Parametrisation, Periodisation,
 };
+pub use missing::{missing_markers, Filled, MarkerFill};
 pub use fps::{farthest_point_sampling, farthest_point_sampling_naive, FpsFloat, FpsTree};
 pub use normalize::MinMaxNormalizer;
 pub use r2::{r2_curves, r2_per_shape, r2_score, R2Curve, ShapeR2};

@@ -111,7 +111,24 @@ pub(crate) fn checksum_hex(bytes: &[u8]) -> String {
 /// `auto:F` for an autoencoder, a resume checkpoint of another kind),
 /// [`ModelError::InvalidData`] for unusable data, [`ModelError::Diverged`] for a
 /// non-finite loss, [`ModelError::Checkpoint`] for unreadable or unwritable files.
+///
+/// A finished run also records the input statistics of [`crate::guard`] in
+/// `model.json`.
 pub fn train(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    progress: &mut dyn FnMut(&Progress),
+    stop: &AtomicBool,
+) -> Result<TrainReport, ModelError> {
+    let report = train_model(cfg, data, out, progress, stop)?;
+    if !report.interrupted {
+        crate::guard::record_for(out, data)?;
+    }
+    Ok(report)
+}
+
+fn train_model(
     cfg: &TrainConfig,
     data: &Dataset,
     out: &Path,
@@ -142,6 +159,7 @@ pub fn train(
         data_fingerprint: data.fingerprint(),
         n_samples: data.shapes.len(),
         versions: ModelMeta::current_versions(),
+        input_stats: None,
     };
     match cfg.model {
         ModelKind::Pca => {

@@ -61,6 +61,9 @@ pub enum ModelError {
         /// The first offending layer or statistic.
         detail: String,
     },
+    /// An input shape outside the model's training range (units guard).
+    #[error("{0}")]
+    OutOfRange(String),
     /// Feature extraction failed.
     #[error("features: {0}")]
     Features(String),

@@ -63,6 +63,7 @@ pub mod checkpoint;
 pub mod config;
 mod error;
 pub mod features;
+pub mod guard;
 mod model;
 pub mod nets;
 pub mod pca;
@@ -75,6 +76,7 @@ pub use config::{
 };
 pub use error::ModelError;
 pub use features::FeatureSpec;
+pub use guard::{CodeCheck, InputStats};
 pub use model::{Architecture, LatentModel, ModelMeta, FORMAT};
 pub use pca::{Pca, PcaConfig};
 pub use train::{EpochLog, Progress};

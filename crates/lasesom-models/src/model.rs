@@ -61,6 +61,10 @@ pub struct ModelMeta {
     pub n_samples: usize,
     /// Crate versions (`lasesom-models`, `burn`).
     pub versions: BTreeMap<String, String>,
+    /// Statistics of the training inputs for the units/range and far-off-code
+    /// guards ([`crate::guard`]); absent in older checkpoints.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_stats: Option<crate::guard::InputStats>,
 }
 
 impl ModelMeta {

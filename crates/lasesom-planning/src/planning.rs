@@ -15,7 +15,8 @@
 
 use lasesom_core::{Decoder, Mat, ShapeKind};
 use lasesom_geometry::{
-    curve_measures, solve_geodesic, straight_line, GeodesicConfig, Init, Termination,
+    curve_measures, solve_geodesic, solve_geodesics, straight_line, GeodesicConfig,
+    GeodesicProblem, Init, Termination,
 };
 use nalgebra::{Matrix3, SymmetricEigen};
 use rand::{Rng, SeedableRng};
@@ -679,15 +680,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         let mut gc = self.cfg.geodesic.clone();
         gc.n_interior = self.cfg.steps.saturating_sub(1).max(1);
         let g = solve_geodesic(self.dec, a, b, &init, &gc).map_err(geo_err)?;
-        let info = OptimiserInfo {
-            iterations: g.iterations,
-            evaluations: g.evaluations,
-            reason: g.reason,
-            initial_length: g.length_history.first().copied().unwrap_or(g.length),
-            initial_energy: g.energy_history.first().copied().unwrap_or(g.energy),
-            elapsed_s: g.elapsed_s,
-        };
-        Ok((g.path, info))
+        Ok(info_of(g))
     }
 
     /// Plans from `start` to `target` with all four methods.
@@ -698,6 +691,82 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
     /// `max_connect_k`) when the graph does not join them,
     /// [`PlanningError::Geometry`] when the optimiser rejects its input.
     pub fn plan(&self, start: &Endpoint, target: &Endpoint) -> Result<PlanReport> {
+        let p = self.prepare(start, target)?;
+        let geo = if p.refine {
+            Some([
+                self.geodesic(&p.za, &p.zb, Init::Linear)?,
+                self.geodesic(&p.za, &p.zb, Init::Path(p.s_low.clone()))?,
+            ])
+        } else {
+            None
+        };
+        self.finish(p, geo)
+    }
+
+    /// Plans many pairs: graph paths pair by pair (in parallel), then the
+    /// geodesics of all pairs in lock-step batches on one shared decoder call
+    /// per round ([`lasesom_geometry::solve_geodesics`], chunks of
+    /// `geodesic.batch_pairs`), then the measures. Each pair gets the report
+    /// [`Planner::plan`] gives (up to the decoder's rounding when a row's value
+    /// depends on the batch size) or its own error; a failed pair does not
+    /// stop the others. `done` is called with the number of finished pairs
+    /// after every block of `block` pairs (`block = 0`: one block).
+    pub fn plan_many(
+        &self,
+        pairs: &[(Endpoint, Endpoint)],
+        block: usize,
+        done: &mut dyn FnMut(usize),
+    ) -> Vec<Result<PlanReport>> {
+        use rayon::prelude::*;
+        let block = if block == 0 { pairs.len().max(1) } else { block };
+        let mut out = Vec::with_capacity(pairs.len());
+        for chunk in pairs.chunks(block) {
+            let prepared: Vec<Result<Prepared>> =
+                chunk.par_iter().map(|(a, b)| self.prepare(a, b)).collect();
+            let mut gc = self.cfg.geodesic.clone();
+            gc.n_interior = self.cfg.steps.saturating_sub(1).max(1);
+            let problems: Vec<GeodesicProblem> = prepared
+                .iter()
+                .filter_map(|p| p.as_ref().ok().filter(|p| p.refine))
+                .flat_map(|p| {
+                    [Init::Linear, Init::Path(p.s_low.clone())].map(|init| GeodesicProblem {
+                        start: p.za.clone(),
+                        end: p.zb.clone(),
+                        init,
+                    })
+                })
+                .collect();
+            let mut solved = solve_geodesics(self.dec, &problems, &gc).into_iter();
+            let jobs: Vec<(Result<Prepared>, Option<Result<[(Mat, OptimiserInfo); 2]>>)> = prepared
+                .into_iter()
+                .map(|p| {
+                    let geo = match &p {
+                        Ok(q) if q.refine => {
+                            let a = solved.next().expect("two solves per refined pair");
+                            let b = solved.next().expect("two solves per refined pair");
+                            Some(a.and_then(|a| b.map(|b| [info_of(a), info_of(b)])))
+                        }
+                        _ => None,
+                    };
+                    (p, geo)
+                })
+                .collect();
+            let reports: Vec<Result<PlanReport>> = jobs
+                .into_par_iter()
+                .map(|(p, geo)| {
+                    let p = p?;
+                    let geo = geo.transpose().map_err(geo_err)?;
+                    self.finish(p, geo)
+                })
+                .collect();
+            out.extend(reports);
+            done(out.len());
+        }
+        out
+    }
+
+    /// Everything of a plan before the geodesic solves.
+    fn prepare(&self, start: &Endpoint, target: &Endpoint) -> Result<Prepared> {
         let (za, ia) = self.code_of(start, "start")?;
         let (zb, ib) = self.code_of(target, "target")?;
         let srcs = match ia {
@@ -758,16 +827,6 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
             path_cost: path.cost,
             settled: path.settled,
         };
-        let line = straight_line(&za, &zb, self.cfg.steps);
-        let mut methods = vec![
-            self.measure(
-                "shortest-path",
-                s_low.clone(),
-                Some(path.nodes.clone()),
-                None,
-            )?,
-            self.measure("linear", line.clone(), None, None)?,
-        ];
         let degenerate = za == zb;
         let refine = !self.affine && !degenerate;
         let refine_note = if degenerate {
@@ -788,16 +847,38 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                     .to_string(),
             }
         };
-        if refine {
-            let (p, info) = self.geodesic(&za, &zb, Init::Linear)?;
-            methods.push(self.measure("geodesic", p, None, Some(info))?);
-            let (p, info) = self.geodesic(&za, &zb, Init::Path(s_low.clone()))?;
-            methods.push(self.measure("geodesic-from-graph", p, None, Some(info))?);
-        } else {
-            methods.push(self.measure("geodesic", line, None, None)?);
-            let init =
-                lasesom_geometry::resample_polyline(&s_low, self.cfg.steps + 1).map_err(geo_err)?;
-            methods.push(self.measure("geodesic-from-graph", init, None, None)?);
+        Ok(Prepared {
+            za,
+            zb,
+            ia,
+            ib,
+            s_low,
+            nodes: path.nodes,
+            summary,
+            refine,
+            refine_note,
+        })
+    }
+
+    /// Measures every method of a prepared plan; `geo` holds the two solved
+    /// geodesics (from the line, from the graph path) when it is refined.
+    fn finish(&self, p: Prepared, geo: Option<[(Mat, OptimiserInfo); 2]>) -> Result<PlanReport> {
+        let line = straight_line(&p.za, &p.zb, self.cfg.steps);
+        let mut methods = vec![
+            self.measure("shortest-path", p.s_low.clone(), Some(p.nodes), None)?,
+            self.measure("linear", line.clone(), None, None)?,
+        ];
+        match geo {
+            Some([(g1, i1), (g2, i2)]) => {
+                methods.push(self.measure("geodesic", g1, None, Some(i1))?);
+                methods.push(self.measure("geodesic-from-graph", g2, None, Some(i2))?);
+            }
+            None => {
+                methods.push(self.measure("geodesic", line, None, None)?);
+                let init = lasesom_geometry::resample_polyline(&p.s_low, self.cfg.steps + 1)
+                    .map_err(geo_err)?;
+                methods.push(self.measure("geodesic-from-graph", init, None, None)?);
+            }
         }
         let tol = |x: f64| x * (1.0 + 1e-9) + 1e-15;
         let geodesic_not_longer_than_linear =
@@ -805,19 +886,45 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         let linear_not_longer_than_graph =
             methods[1].manifold_length <= tol(methods[0].manifold_length);
         Ok(PlanReport {
-            start: za,
-            target: zb,
-            start_index: ia,
-            target_index: ib,
+            start: p.za,
+            target: p.zb,
+            start_index: p.ia,
+            target_index: p.ib,
             config: self.cfg.clone(),
-            refined: refine,
-            refine_note,
-            graph: summary,
+            refined: p.refine,
+            refine_note: p.refine_note,
+            graph: p.summary,
             methods,
             geodesic_not_longer_than_linear,
             linear_not_longer_than_graph,
         })
     }
+}
+
+/// A plan after the graph search, before the geodesic solves.
+struct Prepared {
+    za: Vec<f64>,
+    zb: Vec<f64>,
+    ia: Option<usize>,
+    ib: Option<usize>,
+    s_low: Mat,
+    nodes: Vec<usize>,
+    summary: GraphSummary,
+    refine: bool,
+    refine_note: String,
+}
+
+/// The path and optimiser details of a solved geodesic.
+fn info_of(g: lasesom_geometry::Geodesic) -> (Mat, OptimiserInfo) {
+    let info = OptimiserInfo {
+        iterations: g.iterations,
+        evaluations: g.evaluations,
+        reason: g.reason,
+        initial_length: g.length_history.first().copied().unwrap_or(g.length),
+        initial_energy: g.energy_history.first().copied().unwrap_or(g.energy),
+        elapsed_s: g.elapsed_s,
+    };
+    (g.path, info)
 }
 
 /// Borrowed decoder as a `dyn Decoder` (for the graph's Riemannian weights).

@@ -5,7 +5,9 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use lasesom_cli::plan::{self, ClassifyJob, PlanJob, SemanticJob, TraceJob};
+use lasesom_cli::batch::{self, BatchJob};
+use lasesom_cli::missing::MissingPolicy;
+use lasesom_cli::plan::{self, ClassifyJob, InputOptions, PlanJob, SemanticJob, TraceJob};
 use lasesom_planning::{EdgeKind, Refine};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -38,6 +40,19 @@ struct Common {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Missing markers (NaN) in the data set, the trajectory and shape files:
+    /// refuse (error), remove the shapes that have any (drop; a shape file is
+    /// refused), or reconstruct them by a least-squares Fourier fit (fill).
+    #[arg(long, value_enum, default_value = "error")]
+    missing: MissingPolicy,
+}
+
+impl Common {
+    fn inputs(&self) -> InputOptions {
+        InputOptions {
+            missing: self.missing,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -65,12 +80,44 @@ enum Command {
     Plan {
         #[command(flatten)]
         common: Common,
-        /// Start: data-set index, or a shape file (.npy markers/cloud, .ply cloud).
+        /// Start: data-set index, or a shape file (.npy markers/cloud, .ply or .pcd cloud).
         #[arg(long)]
         from: String,
         /// Target: data-set index, or a shape file.
         #[arg(long)]
         to: String,
+        /// Segments N of the interpolated paths.
+        #[arg(long, default_value_t = 20)]
+        steps: usize,
+        /// k of the kNN graph and classifier.
+        #[arg(long, default_value_t = 12)]
+        k: usize,
+        /// Edge costs of the kNN graph.
+        #[arg(long, value_enum, default_value = "euclidean")]
+        edge: Edge,
+        /// When to run the geodesic optimiser.
+        #[arg(long, value_enum, default_value = "auto")]
+        refine: RefineArg,
+    },
+    /// Plan many start/target pairs in one process: geodesics solved in lock-step
+    /// batches; one folder per planned pair plus batch.json (per-pair lengths,
+    /// energies, drift, termination reasons or failure reason; summary of how often
+    /// the geodesic beat the line and the graph path).
+    ///
+    /// A pair that fails (index out of range, unreadable or out-of-range shape,
+    /// disconnected graph, optimiser error) is recorded with its reason in
+    /// batch.json and the others go on. Exit code 0 only if every pair planned;
+    /// 1 if any pair failed (or the model, data set, pairs file or output folder
+    /// is unusable: then nothing is written).
+    #[command(verbatim_doc_comment)]
+    Batch {
+        #[command(flatten)]
+        common: Common,
+        /// CSV with a header `from,to` and one pair per row; each value is a data-set
+        /// index or a shape file (.npy/.ply/.pcd; relative paths are resolved against
+        /// the CSV's folder). Blank lines and lines starting with # are skipped.
+        #[arg(long)]
+        pairs: PathBuf,
         /// Segments N of the interpolated paths.
         #[arg(long, default_value_t = 20)]
         steps: usize,
@@ -126,8 +173,70 @@ fn data_of(c: &Common) -> Result<PathBuf> {
     }
 }
 
+fn edge_kind(e: Edge) -> EdgeKind {
+    match e {
+        Edge::Euclidean => EdgeKind::Euclidean,
+        Edge::Riemannian => EdgeKind::Riemannian,
+    }
+}
+
+fn refine_kind(r: RefineArg) -> Refine {
+    match r {
+        RefineArg::Auto => Refine::Auto,
+        RefineArg::Always => Refine::Always,
+        RefineArg::Never => Refine::Never,
+    }
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Batch {
+            common,
+            pairs,
+            steps,
+            k,
+            edge,
+            refine,
+        } => {
+            let config =
+                plan::plan_config(steps, k, edge_kind(edge), refine_kind(refine), common.seed)?;
+            let job = BatchJob {
+                data: data_of(&common)?,
+                inputs: common.inputs(),
+                model: common.model,
+                pairs,
+                out: common.out,
+                config,
+            };
+            let r = batch::run_batch(&job)?;
+            let s = &r.summary;
+            println!(
+                "planned {} of {} pairs in {:.2} s ({:.1} pairs/s); geodesic shorter than the line in {}, than the graph path in {}",
+                s.planned,
+                s.pairs,
+                r.plan_seconds,
+                s.planned as f64 / r.plan_seconds.max(1e-12),
+                s.geodesic_shorter_than_linear,
+                s.geodesic_shorter_than_graph
+            );
+            println!("wrote {}", job.out.join("batch.json").display());
+            if s.failed > 0 {
+                let first = r
+                    .pairs
+                    .iter()
+                    .find(|p| p.status == "failed")
+                    .and_then(|p| p.reason.clone().map(|why| (p.line, why)));
+                let (line, why) = first.unwrap_or_default();
+                anyhow::bail!(
+                    "{} of {} pairs failed (see {}); first, line {line} of {}: {why}",
+                    s.failed,
+                    s.pairs,
+                    job.out.join("batch.json").display(),
+                    job.pairs.display()
+                );
+            }
+            Ok(())
+        }
         Command::Plan {
             common,
             from,
@@ -137,16 +246,9 @@ fn run(cli: Cli) -> Result<()> {
             edge,
             refine,
         } => {
-            let edge = match edge {
-                Edge::Euclidean => EdgeKind::Euclidean,
-                Edge::Riemannian => EdgeKind::Riemannian,
-            };
-            let refine = match refine {
-                RefineArg::Auto => Refine::Auto,
-                RefineArg::Always => Refine::Always,
-                RefineArg::Never => Refine::Never,
-            };
-            let config = plan::plan_config(steps, k, edge, refine, common.seed)?;
+            let config =
+                plan::plan_config(steps, k, edge_kind(edge), refine_kind(refine), common.seed)?;
+            let inputs = common.inputs();
             let job = PlanJob {
                 data: data_of(&common)?,
                 model: common.model,
@@ -155,7 +257,7 @@ fn run(cli: Cli) -> Result<()> {
                 out: common.out,
                 config,
             };
-            let r = plan::run_plan(&job)?;
+            let r = plan::run_plan_with(&job, &inputs)?;
             for m in &r.methods {
                 println!("{:<15} manifold length {:.4} m  energy {:.4e}  max step {:.4} m  classes visited {:?}", m.method, m.manifold_length, m.energy, m.max_step, m.classes_visited);
             }
@@ -168,6 +270,7 @@ fn run(cli: Cli) -> Result<()> {
             delta,
             steps,
         } => {
+            let inputs = common.inputs();
             let job = SemanticJob {
                 data: data_of(&common)?,
                 model: common.model,
@@ -177,7 +280,7 @@ fn run(cli: Cli) -> Result<()> {
                 out: common.out,
                 seed: common.seed,
             };
-            let t = plan::run_semantic(&job)?;
+            let t = plan::run_semantic_with(&job, &inputs)?;
             println!(
                 "traversed {} dimensions (δ = {:.4}, T = {}, refined: {}) -> {}",
                 t.dims.len(),
@@ -189,13 +292,14 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Trace { common, k } => {
+            let inputs = common.inputs();
             let job = TraceJob {
                 data: data_of(&common)?,
                 model: common.model,
                 k,
                 out: common.out,
             };
-            let r = plan::run_trace(&job)?;
+            let r = plan::run_trace_with(&job, &inputs)?;
             match &r.agreement {
                 Some(a) => println!(
                     "{} frames, {} segments, agreement with the trajectory labels {:.1} %",
@@ -212,6 +316,7 @@ fn run(cli: Cli) -> Result<()> {
             folds,
             k_values,
         } => {
+            let inputs = common.inputs();
             let job = ClassifyJob {
                 data: data_of(&common)?,
                 model: common.model,
@@ -220,7 +325,7 @@ fn run(cli: Cli) -> Result<()> {
                 seed: common.seed,
                 out: common.out,
             };
-            let c = plan::run_classify(&job)?;
+            let c = plan::run_classify_with(&job, &inputs)?;
             println!(
                 "feature space: best k {} accuracy {:.4}; latent space: best k {} accuracy {:.4}",
                 c.feature.best_k, c.feature.best_accuracy, c.latent.best_k, c.latent.best_accuracy

@@ -67,6 +67,11 @@ struct TrainArgs {
     /// Checkpoint folder to write.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Missing markers (NaN in shapes.npy): refuse the data (error), remove the
+    /// shapes that have any (drop), or reconstruct them by a least-squares Fourier
+    /// fit on the present markers (fill).
+    #[arg(long, value_enum, default_value = "error")]
+    missing: lasesom_cli::missing::MissingPolicy,
 }
 
 #[derive(Subcommand, Debug)]
@@ -194,7 +199,12 @@ fn run(cli: Cli) -> Result<()> {
                 a.val_fraction,
                 a.resume,
             )?;
-            let job = train::TrainJob { data, out, config };
+            let job = train::TrainJob {
+                data,
+                out,
+                config,
+                missing: a.missing,
+            };
             let report = train::run(&job, stop_flag())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             if report.interrupted {
