@@ -84,6 +84,24 @@
 //! | `simulate_bad_traj_frames` | `simulate --traj-frames 2` | `--traj-frames must be at least 5` |
 //! | `simulate_out_is_a_file` | `simulate --out FILE` | path, `not a folder` |
 //! | `simulate_existing_set` | `simulate` onto a folder holding `bar/` | `bar already holds a data set`, `--force` |
+//! | `pcd_missing_field` | PCD frame without `z` | `000.pcd`, `no field 'z'` |
+//! | `pcd_binary_truncated` | 5 points announced, 2 present | `000.pcd`, `truncated PCD data` |
+//! | `pcd_binary_compressed` | `DATA binary_compressed` | `000.pcd`, `unsupported PCD`, `binary_compressed` |
+//! | `pcd_integer_coordinates` | `x` of `TYPE I` | `000.pcd`, `field 'x' must be TYPE F` |
+//! | `pcd_points_not_width_times_height` | `POINTS 7`, `WIDTH 4`, `HEIGHT 2` | `000.pcd`, `POINTS 7 is not WIDTH 4 × HEIGHT 2` |
+//! | `pcd_not_a_number` | ASCII value `one` | `000.pcd`, `field 'y' is not a number` |
+//! | `pcd_mixed_with_ply_frames` | `frames/` with a `.pcd` and a `.ply` | `frames`, `mixes 1 .ply and 1 .pcd frames` |
+//! | `plan_pcd_shape_file_truncated` | `--from cloud.pcd` cut short | `cloud.pcd`, `truncated PCD data` |
+//! | `plan_shape_file_millimetres` | `--from` shape ×1000 | `mm.npy`, `bar length 50…`, `looks like millimetres; the model was trained in metres` |
+//! | `plan_data_set_in_centimetres` | `--data` shapes ×100 | `shapes.npy shape 0`, `looks like centimetres` |
+//! | `trace_frames_in_millimetres` | `traj_shapes.npy` ×1000 | `traj_shapes.npy frame 0`, `millimetres` |
+//! | `missing_markers_default_error_suggests_policies` | a NaN marker, default `--missing error` | `shapes.npy`, `NaN at index [5, 2, 0]`, `--missing fill` |
+//! | `missing_fill_too_few_markers` | 6 of 8 markers missing, `--missing fill` | `shapes.npy`, `filling shape 9`, `need at least 3 markers` |
+//! | `missing_partly_nan_marker` | one axis NaN, `--missing fill` | `shapes.npy`, `marker 3 of shape 4 is partly NaN (y)` |
+//! | `missing_drop_leaves_nothing` | every shape holed, `--missing drop` | `shapes.npy`, `every shape has a missing marker` |
+//! | `missing_unknown_policy` | `--missing guess` | `--missing`, `guess` |
+//! | `plan_shape_file_nan_under_drop` | NaN marker in `--from` with `--missing drop` | `hole.npy`, `--missing fill` |
+//! | `batch_pairs_file_problems` | bad header, short row, no rows, empty value, missing file | `pairs.csv` / `none.csv`, the line and problem |
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -1266,5 +1284,299 @@ fn simulate_existing_set() {
         simulate(&out, &["--traj-frames", "10"]),
         &out,
         &["bar already holds a data set", "--force"],
+    );
+}
+
+// ------------------------------------------- inputs from real rigs (issue 16)
+
+fn pcd_set(name: &str, bytes: &[u8]) -> (tempfile::TempDir, PathBuf) {
+    let t = tmp();
+    let d = t.path().join("d");
+    std::fs::create_dir_all(d.join("frames")).unwrap();
+    std::fs::write(d.join("frames").join(name), bytes).unwrap();
+    (t, d)
+}
+
+fn pcd_header(fields: &str, types: &str, n: usize, data: &str) -> String {
+    let k = fields.split_whitespace().count();
+    let four = vec!["4"; k].join(" ");
+    let one = vec!["1"; k].join(" ");
+    format!(
+        "VERSION 0.7\nFIELDS {fields}\nSIZE {four}\nTYPE {types}\nCOUNT {one}\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA {data}\n"
+    )
+}
+
+#[test]
+fn pcd_missing_field() {
+    let (t, d) = pcd_set("000.pcd", format!("{}0 0\n1 1\n", pcd_header("x y", "F F", 2, "ascii")).as_bytes());
+    let out = t.path().join("out");
+    fails(train_pn(&d, &out), &out, &["000.pcd", "invalid PCD", "no field 'z'"]);
+}
+
+#[test]
+fn pcd_binary_truncated() {
+    let mut b = pcd_header("x y z", "F F F", 5, "binary").into_bytes();
+    b.extend_from_slice(&[0u8; 24]);
+    let (t, d) = pcd_set("000.pcd", &b);
+    let out = t.path().join("out");
+    fails(
+        train_pn(&d, &out),
+        &out,
+        &["000.pcd", "truncated PCD data", "announces 5 points"],
+    );
+}
+
+#[test]
+fn pcd_binary_compressed() {
+    let (t, d) = pcd_set("000.pcd", pcd_header("x y z", "F F F", 1, "binary_compressed").as_bytes());
+    let out = t.path().join("out");
+    fails(train_pn(&d, &out), &out, &["000.pcd", "unsupported PCD", "binary_compressed"]);
+}
+
+#[test]
+fn pcd_integer_coordinates() {
+    let (t, d) = pcd_set("000.pcd", format!("{}1 2 3\n", pcd_header("x y z", "I F F", 1, "ascii")).as_bytes());
+    let out = t.path().join("out");
+    fails(train_pn(&d, &out), &out, &["000.pcd", "field 'x' must be TYPE F"]);
+}
+
+#[test]
+fn pcd_points_not_width_times_height() {
+    let (t, d) = pcd_set(
+        "000.pcd",
+        b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 4\nHEIGHT 2\nPOINTS 7\nDATA ascii\n",
+    );
+    let out = t.path().join("out");
+    fails(train_pn(&d, &out), &out, &["000.pcd", "POINTS 7 is not WIDTH 4 × HEIGHT 2"]);
+}
+
+#[test]
+fn pcd_not_a_number() {
+    let (t, d) = pcd_set("000.pcd", format!("{}0 0 0\n1 one 1\n", pcd_header("x y z", "F F F", 2, "ascii")).as_bytes());
+    let out = t.path().join("out");
+    fails(train_pn(&d, &out), &out, &["000.pcd", "point 1: field 'y' is not a number: 'one'"]);
+}
+
+#[test]
+fn pcd_mixed_with_ply_frames() {
+    let (t, d) = pcd_set("000.pcd", format!("{}0 0 0\n", pcd_header("x y z", "F F F", 1, "ascii")).as_bytes());
+    std::fs::write(
+        d.join("frames/001.ply"),
+        "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n",
+    )
+    .unwrap();
+    let out = t.path().join("out");
+    fails(train_pn(&d, &out), &out, &["frames", "mixes 1 .ply and 1 .pcd frames"]);
+}
+
+#[test]
+fn plan_pcd_shape_file_truncated() {
+    let t = tmp();
+    let f = shape_file(
+        t.path(),
+        "cloud.pcd",
+        format!("{}0 0 0\n", pcd_header("x y z", "F F F", 3, "ascii")).as_bytes(),
+    );
+    let out = t.path().join("out");
+    fails(
+        plan(&fx().pn, &repo().join("datasets/sheet"), &f, "4", &out),
+        &out,
+        &["cloud.pcd", "truncated PCD data"],
+    );
+}
+
+/// The first fixture shape scaled by `f`, as a `(8, 3)` shape file.
+fn scaled_shape(t: &Path, name: &str, f: f64) -> String {
+    let v: Vec<f64> = good_shapes()[..Q * 3].iter().map(|x| x * f).collect();
+    shape_file(t, name, &f64_npy(&[Q, 3], &v))
+}
+
+#[test]
+fn plan_shape_file_millimetres() {
+    let t = tmp();
+    let f = scaled_shape(t.path(), "mm.npy", 1000.0);
+    let out = t.path().join("out");
+    fails(
+        plan(&fx().mae, &fx().data, &f, "4", &out),
+        &out,
+        &[
+            "mm.npy",
+            "bar length 50",
+            "above the model's range",
+            "training shapes measure",
+            "looks like millimetres; the model was trained in metres",
+        ],
+    );
+}
+
+#[test]
+fn plan_data_set_in_centimetres() {
+    let t = tmp();
+    let d = t.path().join("cm");
+    let v: Vec<f64> = good_shapes().iter().map(|x| x * 100.0).collect();
+    data_set(&d, &f64_npy(&[P, Q, 3], &v), Some(&good_labels()), Some(CLASSES));
+    let out = t.path().join("out");
+    fails(
+        plan(&fx().pca, &d, "1", "4", &out),
+        &out,
+        &["shapes.npy shape 0", "bar length", "looks like centimetres"],
+    );
+}
+
+#[test]
+fn trace_frames_in_millimetres() {
+    let t = tmp();
+    let d = t.path().join("d");
+    copy_dir(&fx().data, &d);
+    let v: Vec<f64> = good_shapes()[..10 * Q * 3].iter().map(|x| x * 1000.0).collect();
+    npy::write_f64(&d.join("traj_shapes.npy"), &[10, Q, 3], &v).unwrap();
+    let out = t.path().join("out");
+    let mut c = plan_bin();
+    c.arg("trace")
+        .arg("--model")
+        .arg(&fx().mae)
+        .arg("--data")
+        .arg(&d)
+        .arg("--out")
+        .arg(&out);
+    fails(c, &["traj_shapes.npy frame 0", "millimetres"]);
+}
+
+/// The fixture bar set with whole markers set to NaN at `(shape, marker)`.
+fn holed_set(dir: &Path, holes: &[(usize, usize)]) {
+    let mut v = good_shapes();
+    for &(i, j) in holes {
+        for c in 0..3 {
+            v[(i * Q + j) * 3 + c] = f64::NAN;
+        }
+    }
+    data_set(dir, &f64_npy(&[P, Q, 3], &v), Some(&good_labels()), Some(CLASSES));
+}
+
+fn train_pca_missing(data: &Path, out: &Path, policy: &str) -> Command {
+    let mut c = train_pca(data, out);
+    c.args(["--missing", policy]);
+    c
+}
+
+#[test]
+fn missing_markers_default_error_suggests_policies() {
+    let t = tmp();
+    let d = t.path().join("d");
+    holed_set(&d, &[(5, 2)]);
+    let out = t.path().join("out");
+    fails(
+        train_pca(&d, &out),
+        &out,
+        &["shapes.npy", "non-finite value NaN at index [5, 2, 0]", "--missing drop", "--missing fill"],
+    );
+}
+
+#[test]
+fn missing_fill_too_few_markers() {
+    let t = tmp();
+    let d = t.path().join("d");
+    let holes: Vec<(usize, usize)> = (0..6).map(|j| (9, j)).collect();
+    holed_set(&d, &holes);
+    let out = t.path().join("out");
+    fails(
+        train_pca_missing(&d, &out, "fill"),
+        &out,
+        &["shapes.npy", "filling shape 9", "need at least 3 markers, got 2"],
+    );
+}
+
+#[test]
+fn missing_partly_nan_marker() {
+    let t = tmp();
+    let d = t.path().join("d");
+    let mut v = good_shapes();
+    v[(4 * Q + 3) * 3 + 1] = f64::NAN;
+    data_set(&d, &f64_npy(&[P, Q, 3], &v), Some(&good_labels()), Some(CLASSES));
+    let out = t.path().join("out");
+    fails(
+        train_pca_missing(&d, &out, "fill"),
+        &out,
+        &["shapes.npy", "marker 3 of shape 4 is partly NaN (y)"],
+    );
+}
+
+#[test]
+fn missing_drop_leaves_nothing() {
+    let t = tmp();
+    let d = t.path().join("d");
+    let holes: Vec<(usize, usize)> = (0..P).map(|i| (i, i % Q)).collect();
+    holed_set(&d, &holes);
+    let out = t.path().join("out");
+    fails(
+        train_pca_missing(&d, &out, "drop"),
+        &out,
+        &["shapes.npy", "every shape has a missing marker"],
+    );
+}
+
+#[test]
+fn missing_unknown_policy() {
+    let t = tmp();
+    let out = t.path().join("out");
+    fails(
+        train_pca_missing(&fx().data, &out, "guess"),
+        &out,
+        &["--missing", "guess"],
+    );
+}
+
+#[test]
+fn plan_shape_file_nan_under_drop() {
+    let t = tmp();
+    let mut v = good_shapes()[..Q * 3].to_vec();
+    for c in 0..3 {
+        v[6 + c] = f64::NAN;
+    }
+    let f = shape_file(t.path(), "hole.npy", &f64_npy(&[Q, 3], &v));
+    let out = t.path().join("out");
+    let mut c = plan(&fx().mae, &fx().data, &f, "4", &out);
+    c.args(["--missing", "drop"]);
+    fails(
+        c,
+        &out,
+        &["hole.npy", "non-finite value NaN at index [2, 0]", "--missing fill"],
+    );
+}
+
+fn batch(model: &Path, data: &Path, pairs: &Path, out: &Path) -> Command {
+    let mut c = plan_bin();
+    c.arg("batch")
+        .arg("--model")
+        .arg(model)
+        .arg("--data")
+        .arg(data)
+        .arg("--pairs")
+        .arg(pairs)
+        .arg("--out")
+        .arg(out);
+    c
+}
+
+#[test]
+fn batch_pairs_file_problems() {
+    for (text, needle) in [
+        ("1,2\n", "line 1: expected the header 'from,to'"),
+        ("from,to\n1,2\n3\n", "line 3: expected 2 values 'from,to', got 1"),
+        ("from,to\n", "holds a header but no pairs"),
+        ("from,to\n1, \n", "line 2: empty value"),
+    ] {
+        let t = tmp();
+        let p = t.path().join("pairs.csv");
+        std::fs::write(&p, text).unwrap();
+        let out = t.path().join("out");
+        fails(batch(&fx().pca, &fx().data, &p, &out), &out, &["pairs.csv", needle]);
+    }
+    let t = tmp();
+    let out = t.path().join("out");
+    fails(
+        batch(&fx().pca, &fx().data, &t.path().join("none.csv"), &out),
+        &out,
+        &["none.csv", "cannot read"],
     );
 }

@@ -18,7 +18,7 @@ use std::sync::OnceLock;
 
 use lasesom_core::{Decoder, Encoder, Mat};
 use lasesom_data::npy;
-use lasesom_data::ply;
+use lasesom_data::{pcd, ply};
 use lasesom_nn::{Mlp, MlpDecoder, MlpEncoder, PointNetEncoder};
 
 /// The product of a shape, `None` on overflow.
@@ -148,6 +148,35 @@ pub fn check_ply(data: &[u8]) {
             let bin = ply::parse_ply(&ply_binary(&pts), path).expect("re-parsing binary PLY");
             assert_eq!(bin, pts, "binary round trip changed the points");
             let asc = ply::parse_ply(&ply_ascii(&pts), path).expect("re-parsing ASCII PLY");
+            assert_eq!(asc, pts, "ASCII round trip changed the points");
+        }
+        Err(e) => names_file(&e.to_string(), path),
+    }
+}
+
+/// PCD parsing: [`pcd::parse_pcd`].
+///
+/// Checks: no panic; errors name the file; every accepted point is finite (NaN
+/// points are dropped, infinities refused); the point count is bounded by the
+/// input size (≥ 3 bytes a point); and the points survive a round trip through
+/// both the binary and the ASCII layout.
+pub fn check_pcd(data: &[u8]) {
+    let path = Path::new("fuzz.pcd");
+    match pcd::parse_pcd(data, path) {
+        Ok(pts) => {
+            assert!(
+                pts.iter().flatten().all(|v| v.is_finite()),
+                "non-finite coordinate accepted"
+            );
+            assert!(
+                pts.len().saturating_mul(3) <= data.len(),
+                "more points than bytes"
+            );
+            let bin = pcd::parse_pcd(&pcd::encode_pcd_binary(&pts), path)
+                .expect("re-parsing binary PCD");
+            assert_eq!(bin, pts, "binary round trip changed the points");
+            let asc = pcd::parse_pcd(&pcd::encode_pcd_ascii(&pts), path)
+                .expect("re-parsing ASCII PCD");
             assert_eq!(asc, pts, "ASCII round trip changed the points");
         }
         Err(e) => names_file(&e.to_string(), path),

@@ -93,6 +93,11 @@ fn ply_corpus() {
 }
 
 #[test]
+fn pcd_corpus() {
+    assert!(replay("pcd", lasesom_fuzz::check_pcd) >= 6);
+}
+
+#[test]
 fn mlp_json_corpus() {
     assert!(replay("mlp_json", lasesom_fuzz::check_mlp_json) >= 5);
 }

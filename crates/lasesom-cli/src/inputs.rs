@@ -7,7 +7,7 @@ use crate::missing::{shape_policy, MissingPolicy};
 use anyhow::Result;
 use lasesom_core::{Mat, Shape, ShapeKind};
 use lasesom_data::Dataset;
-use lasesom_features::MarkerFill;
+use lasesom_features::{MarkerFill, References};
 use lasesom_models::{CodeCheck, InputStats, LatentModel};
 use serde::Serialize;
 use std::path::Path;
@@ -43,6 +43,7 @@ pub struct InputGuard {
     kind: ShapeKind,
     stats: Option<InputStats>,
     train_codes: Option<Mat>,
+    refs: References,
 }
 
 impl InputGuard {
@@ -61,7 +62,15 @@ impl InputGuard {
             kind: model.shape_kind(),
             stats,
             train_codes,
+            refs: References::new(&[]),
         })
+    }
+
+    /// The complete shapes the fill of shape files is polished on (the data set's).
+    pub fn set_references(&mut self, shapes: &[Shape]) {
+        if self.kind == ShapeKind::Markers {
+            self.refs = References::new(shapes);
+        }
     }
 
     /// The marker parameters for `--missing fill` recorded in the model.
@@ -113,7 +122,8 @@ impl InputGuard {
     /// # Errors
     /// As [`shape_policy`] and [`InputGuard::check_extent`].
     pub fn prepare_shape(&self, shape: Shape, path: &Path) -> Result<(Shape, Vec<usize>)> {
-        let (shape, filled) = shape_policy(shape, self.kind, path, self.policy, self.fill())?;
+        let (shape, filled) =
+            shape_policy(shape, self.kind, path, self.policy, self.fill(), &self.refs)?;
         self.check_extent(&shape, &path.display().to_string())?;
         Ok((shape, filled))
     }

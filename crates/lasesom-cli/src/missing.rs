@@ -6,9 +6,10 @@
 //!   first offending index) and a hint at the other two policies;
 //! * `drop`: shapes with a missing marker are removed (with their labels;
 //!   trajectory frames with their labels and episode ids), and counted;
-//! * `fill`: missing markers are reconstructed by the least-squares Fourier fit
-//!   of [`lasesom_features::MarkerFill`], with the marker parameters recorded in
-//!   the model (or, when training, from the complete shapes of the data set).
+//! * `fill`: missing markers are reconstructed by [`lasesom_features::MarkerFill`]:
+//!   a least-squares Fourier fit at the markers' parameters (recorded in the
+//!   model, or, when training, from the complete shapes of the data set),
+//!   polished by a local linear regression on the data set's complete shapes.
 //!
 //! A shape file given to `--from`/`--to` is filled under `fill` and refused
 //! otherwise (a single shape cannot be dropped).
@@ -16,7 +17,7 @@
 use anyhow::{bail, Context, Result};
 use lasesom_core::{Shape, ShapeKind};
 use lasesom_data::{DataError, Dataset};
-use lasesom_features::MarkerFill;
+use lasesom_features::{MarkerFill, References};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -134,8 +135,9 @@ pub fn load_dataset(
                 }
             };
             let shapes_path = dir.join(lasesom_data::files::SHAPES);
+            let refs = References::new(&ds.shapes);
             for (i, _) in &missing {
-                let f = fill.fill(&ds.shapes[*i]).with_context(|| {
+                let f = fill.fill_with(&ds.shapes[*i], &refs).with_context(|| {
                     format!("{}: filling shape {i}", shapes_path.display())
                 })?;
                 report.filled += f.filled.len();
@@ -146,7 +148,7 @@ pub fn load_dataset(
                 for (i, s) in t.shapes.iter_mut().enumerate() {
                     if s.iter().flatten().any(|v| v.is_nan()) {
                         *s = fill
-                            .fill(s)
+                            .fill_with(s, &refs)
                             .with_context(|| format!("{}: filling frame {i}", tp.display()))?
                             .shape;
                     }
@@ -180,7 +182,8 @@ fn drop_trajectory_frames(t: &mut lasesom_data::Trajectory) {
 }
 
 /// Applies `policy` to one shape read from `path`: NaN markers are filled under
-/// `fill`, refused otherwise. Returns the shape and the filled marker indices.
+/// `fill` (polished on `refs`), refused otherwise. Returns the shape and the
+/// filled marker indices.
 ///
 /// # Errors
 /// A message naming the file: NaN under `error`/`drop`, partly-NaN markers,
@@ -191,6 +194,7 @@ pub fn shape_policy(
     path: &Path,
     policy: MissingPolicy,
     fill: Option<&MarkerFill>,
+    refs: &References,
 ) -> Result<(Shape, Vec<usize>)> {
     if !shape.iter().flatten().any(|v| !v.is_finite()) {
         return Ok((shape, Vec::new()));
@@ -219,7 +223,7 @@ pub fn shape_policy(
         )
     })?;
     let f = fill
-        .fill(&shape)
+        .fill_with(&shape, refs)
         .with_context(|| format!("{}: filling missing markers", path.display()))?;
     Ok((f.shape, f.filled))
 }

@@ -52,7 +52,7 @@ pub fn load(model_dir: &Path, data_dir: &Path) -> Result<Loaded> {
 pub fn load_with(model_dir: &Path, data_dir: &Path, opts: &InputOptions) -> Result<Loaded> {
     let model = LatentModel::load(model_dir)
         .with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
-    let guard = crate::inputs::InputGuard::new(&model, opts.missing)
+    let mut guard = crate::inputs::InputGuard::new(&model, opts.missing)
         .with_context(|| format!("cannot load model checkpoint {}", model_dir.display()))?;
     let (data, missing) = crate::missing::load_dataset(data_dir, opts.missing, guard.fill())?;
     crate::train::report_missing(&missing);
@@ -65,6 +65,7 @@ pub fn load_with(model_dir: &Path, data_dir: &Path, opts: &InputOptions) -> Resu
         )
     })?;
     guard.check_dataset(&data)?;
+    guard.set_references(&data.shapes);
     let codes = model
         .encode_shapes(&data.shapes)
         .with_context(|| format!("encoding data set {}", data_dir.display()))?;

@@ -514,29 +514,39 @@ fn header_text(data: &str, n: usize) -> String {
     )
 }
 
-/// Writes points as a `DATA binary` PCD file with `F8` x, y, z, atomically.
-///
-/// # Errors
-/// As [`crate::write_atomic`].
-pub fn write_pcd_binary(path: &Path, pts: &[[f64; 3]]) -> Result<(), DataError> {
+/// The bytes of a `DATA binary` PCD file with `F8` x, y, z.
+pub fn encode_pcd_binary(pts: &[[f64; 3]]) -> Vec<u8> {
     let mut out = header_text("binary", pts.len()).into_bytes();
     out.reserve(pts.len() * 24);
     for v in pts.iter().flatten() {
         out.extend_from_slice(&v.to_le_bytes());
     }
-    write_atomic(path, &out)
+    out
 }
 
-/// Writes points as a `DATA ascii` PCD file with `F8` x, y, z (shortest
-/// round-trip decimals, so reading it back is exact), atomically.
-///
-/// # Errors
-/// As [`crate::write_atomic`].
-pub fn write_pcd_ascii(path: &Path, pts: &[[f64; 3]]) -> Result<(), DataError> {
+/// The bytes of a `DATA ascii` PCD file with `F8` x, y, z (shortest
+/// round-trip decimals, so reading it back is exact).
+pub fn encode_pcd_ascii(pts: &[[f64; 3]]) -> Vec<u8> {
     use std::fmt::Write as _;
     let mut out = header_text("ascii", pts.len());
     for p in pts {
         let _ = writeln!(out, "{:?} {:?} {:?}", p[0], p[1], p[2]);
     }
-    write_atomic(path, out.as_bytes())
+    out.into_bytes()
+}
+
+/// Writes points as a `DATA binary` PCD file with `F8` x, y, z, atomically.
+///
+/// # Errors
+/// As [`crate::write_atomic`].
+pub fn write_pcd_binary(path: &Path, pts: &[[f64; 3]]) -> Result<(), DataError> {
+    write_atomic(path, &encode_pcd_binary(pts))
+}
+
+/// Writes points as a `DATA ascii` PCD file ([`encode_pcd_ascii`]), atomically.
+///
+/// # Errors
+/// As [`crate::write_atomic`].
+pub fn write_pcd_ascii(path: &Path, pts: &[[f64; 3]]) -> Result<(), DataError> {
+    write_atomic(path, &encode_pcd_ascii(pts))
 }

@@ -318,7 +318,7 @@ pub fn record(
 }
 
 /// Harmonics of the missing-marker fill recorded by [`record_for`].
-pub const FILL_HARMONICS: usize = 3;
+pub const FILL_HARMONICS: usize = lasesom_features::missing::DEFAULT_FILL_HARMONICS;
 
 /// [`record`] for a training data set: marker models also store the
 /// [`MarkerFill`] of its shapes (harmonics [`FILL_HARMONICS`]).
