@@ -1308,9 +1308,16 @@ fn pcd_header(fields: &str, types: &str, n: usize, data: &str) -> String {
 
 #[test]
 fn pcd_missing_field() {
-    let (t, d) = pcd_set("000.pcd", format!("{}0 0\n1 1\n", pcd_header("x y", "F F", 2, "ascii")).as_bytes());
+    let (t, d) = pcd_set(
+        "000.pcd",
+        format!("{}0 0\n1 1\n", pcd_header("x y", "F F", 2, "ascii")).as_bytes(),
+    );
     let out = t.path().join("out");
-    fails(train_pn(&d, &out), &out, &["000.pcd", "invalid PCD", "no field 'z'"]);
+    fails(
+        train_pn(&d, &out),
+        &out,
+        &["000.pcd", "invalid PCD", "no field 'z'"],
+    );
 }
 
 #[test]
@@ -1328,16 +1335,30 @@ fn pcd_binary_truncated() {
 
 #[test]
 fn pcd_binary_compressed() {
-    let (t, d) = pcd_set("000.pcd", pcd_header("x y z", "F F F", 1, "binary_compressed").as_bytes());
+    let (t, d) = pcd_set(
+        "000.pcd",
+        pcd_header("x y z", "F F F", 1, "binary_compressed").as_bytes(),
+    );
     let out = t.path().join("out");
-    fails(train_pn(&d, &out), &out, &["000.pcd", "unsupported PCD", "binary_compressed"]);
+    fails(
+        train_pn(&d, &out),
+        &out,
+        &["000.pcd", "unsupported PCD", "binary_compressed"],
+    );
 }
 
 #[test]
 fn pcd_integer_coordinates() {
-    let (t, d) = pcd_set("000.pcd", format!("{}1 2 3\n", pcd_header("x y z", "I F F", 1, "ascii")).as_bytes());
+    let (t, d) = pcd_set(
+        "000.pcd",
+        format!("{}1 2 3\n", pcd_header("x y z", "I F F", 1, "ascii")).as_bytes(),
+    );
     let out = t.path().join("out");
-    fails(train_pn(&d, &out), &out, &["000.pcd", "field 'x' must be TYPE F"]);
+    fails(
+        train_pn(&d, &out),
+        &out,
+        &["000.pcd", "field 'x' must be TYPE F"],
+    );
 }
 
 #[test]
@@ -1347,26 +1368,48 @@ fn pcd_points_not_width_times_height() {
         b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 4\nHEIGHT 2\nPOINTS 7\nDATA ascii\n",
     );
     let out = t.path().join("out");
-    fails(train_pn(&d, &out), &out, &["000.pcd", "POINTS 7 is not WIDTH 4 × HEIGHT 2"]);
+    fails(
+        train_pn(&d, &out),
+        &out,
+        &["000.pcd", "POINTS 7 is not WIDTH 4 × HEIGHT 2"],
+    );
 }
 
 #[test]
 fn pcd_not_a_number() {
-    let (t, d) = pcd_set("000.pcd", format!("{}0 0 0\n1 one 1\n", pcd_header("x y z", "F F F", 2, "ascii")).as_bytes());
+    let (t, d) = pcd_set(
+        "000.pcd",
+        format!(
+            "{}0 0 0\n1 one 1\n",
+            pcd_header("x y z", "F F F", 2, "ascii")
+        )
+        .as_bytes(),
+    );
     let out = t.path().join("out");
-    fails(train_pn(&d, &out), &out, &["000.pcd", "point 1: field 'y' is not a number: 'one'"]);
+    fails(
+        train_pn(&d, &out),
+        &out,
+        &["000.pcd", "point 1: field 'y' is not a number: 'one'"],
+    );
 }
 
 #[test]
 fn pcd_mixed_with_ply_frames() {
-    let (t, d) = pcd_set("000.pcd", format!("{}0 0 0\n", pcd_header("x y z", "F F F", 1, "ascii")).as_bytes());
+    let (t, d) = pcd_set(
+        "000.pcd",
+        format!("{}0 0 0\n", pcd_header("x y z", "F F F", 1, "ascii")).as_bytes(),
+    );
     std::fs::write(
         d.join("frames/001.ply"),
         "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n",
     )
     .unwrap();
     let out = t.path().join("out");
-    fails(train_pn(&d, &out), &out, &["frames", "mixes 1 .ply and 1 .pcd frames"]);
+    fails(
+        train_pn(&d, &out),
+        &out,
+        &["frames", "mixes 1 .ply and 1 .pcd frames"],
+    );
 }
 
 #[test]
@@ -1414,7 +1457,12 @@ fn plan_data_set_in_centimetres() {
     let t = tmp();
     let d = t.path().join("cm");
     let v: Vec<f64> = good_shapes().iter().map(|x| x * 100.0).collect();
-    data_set(&d, &f64_npy(&[P, Q, 3], &v), Some(&good_labels()), Some(CLASSES));
+    data_set(
+        &d,
+        &f64_npy(&[P, Q, 3], &v),
+        Some(&good_labels()),
+        Some(CLASSES),
+    );
     let out = t.path().join("out");
     fails(
         plan(&fx().pca, &d, "1", "4", &out),
@@ -1428,7 +1476,10 @@ fn trace_frames_in_millimetres() {
     let t = tmp();
     let d = t.path().join("d");
     copy_dir(&fx().data, &d);
-    let v: Vec<f64> = good_shapes()[..10 * Q * 3].iter().map(|x| x * 1000.0).collect();
+    let v: Vec<f64> = good_shapes()[..10 * Q * 3]
+        .iter()
+        .map(|x| x * 1000.0)
+        .collect();
     npy::write_f64(&d.join("traj_shapes.npy"), &[10, Q, 3], &v).unwrap();
     let out = t.path().join("out");
     let mut c = plan_bin();
@@ -1450,7 +1501,12 @@ fn holed_set(dir: &Path, holes: &[(usize, usize)]) {
             v[(i * Q + j) * 3 + c] = f64::NAN;
         }
     }
-    data_set(dir, &f64_npy(&[P, Q, 3], &v), Some(&good_labels()), Some(CLASSES));
+    data_set(
+        dir,
+        &f64_npy(&[P, Q, 3], &v),
+        Some(&good_labels()),
+        Some(CLASSES),
+    );
 }
 
 fn train_pca_missing(data: &Path, out: &Path, policy: &str) -> Command {
@@ -1468,7 +1524,12 @@ fn missing_markers_default_error_suggests_policies() {
     fails(
         train_pca(&d, &out),
         &out,
-        &["shapes.npy", "non-finite value NaN at index [5, 2, 0]", "--missing drop", "--missing fill"],
+        &[
+            "shapes.npy",
+            "non-finite value NaN at index [5, 2, 0]",
+            "--missing drop",
+            "--missing fill",
+        ],
     );
 }
 
@@ -1482,7 +1543,11 @@ fn missing_fill_too_few_markers() {
     fails(
         train_pca_missing(&d, &out, "fill"),
         &out,
-        &["shapes.npy", "filling shape 9", "need at least 3 markers, got 2"],
+        &[
+            "shapes.npy",
+            "filling shape 9",
+            "need at least 3 markers, got 2",
+        ],
     );
 }
 
@@ -1492,7 +1557,12 @@ fn missing_partly_nan_marker() {
     let d = t.path().join("d");
     let mut v = good_shapes();
     v[(4 * Q + 3) * 3 + 1] = f64::NAN;
-    data_set(&d, &f64_npy(&[P, Q, 3], &v), Some(&good_labels()), Some(CLASSES));
+    data_set(
+        &d,
+        &f64_npy(&[P, Q, 3], &v),
+        Some(&good_labels()),
+        Some(CLASSES),
+    );
     let out = t.path().join("out");
     fails(
         train_pca_missing(&d, &out, "fill"),
@@ -1540,7 +1610,11 @@ fn plan_shape_file_nan_under_drop() {
     fails(
         c,
         &out,
-        &["hole.npy", "non-finite value NaN at index [2, 0]", "--missing fill"],
+        &[
+            "hole.npy",
+            "non-finite value NaN at index [2, 0]",
+            "--missing fill",
+        ],
     );
 }
 
@@ -1562,7 +1636,10 @@ fn batch(model: &Path, data: &Path, pairs: &Path, out: &Path) -> Command {
 fn batch_pairs_file_problems() {
     for (text, needle) in [
         ("1,2\n", "line 1: expected the header 'from,to'"),
-        ("from,to\n1,2\n3\n", "line 3: expected 2 values 'from,to', got 1"),
+        (
+            "from,to\n1,2\n3\n",
+            "line 3: expected 2 values 'from,to', got 1",
+        ),
         ("from,to\n", "holds a header but no pairs"),
         ("from,to\n1, \n", "line 2: empty value"),
     ] {
@@ -1570,7 +1647,11 @@ fn batch_pairs_file_problems() {
         let p = t.path().join("pairs.csv");
         std::fs::write(&p, text).unwrap();
         let out = t.path().join("out");
-        fails(batch(&fx().pca, &fx().data, &p, &out), &out, &["pairs.csv", needle]);
+        fails(
+            batch(&fx().pca, &fx().data, &p, &out),
+            &out,
+            &["pairs.csv", needle],
+        );
     }
     let t = tmp();
     let out = t.path().join("out");

@@ -395,7 +395,13 @@ fn demo_quick_on_bundled_data() {
 fn holed_copy(dir: &Path) -> usize {
     let src = small_sim().join("bar");
     std::fs::create_dir_all(dir).unwrap();
-    for f in ["labels.npy", "classes.txt", "traj_shapes.npy", "traj_labels.npy", "traj_episode.npy"] {
+    for f in [
+        "labels.npy",
+        "classes.txt",
+        "traj_shapes.npy",
+        "traj_labels.npy",
+        "traj_episode.npy",
+    ] {
         std::fs::copy(src.join(f), dir.join(f)).unwrap();
     }
     let mut a = lasesom_data::npy::read_f64(&src.join("shapes.npy")).unwrap();
@@ -417,7 +423,11 @@ fn holed_copy(dir: &Path) -> usize {
 }
 
 fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 /// Issue 16 end to end: missing markers (fill, drop), the units and far-off
@@ -431,32 +441,50 @@ fn inputs_from_real_rigs() {
     // --missing fill trains and records what it did
     let mut c = train_bin();
     c.arg("--data").arg(&holed).args([
-        "--model", "marker-ae", "--features", "markers", "--epochs", "30", "--seed", "2",
-        "--missing", "fill", "--out",
+        "--model",
+        "marker-ae",
+        "--features",
+        "markers",
+        "--epochs",
+        "30",
+        "--seed",
+        "2",
+        "--missing",
+        "fill",
+        "--out",
     ]);
     c.arg(base.join("mae"));
     let o = ok(c);
     let m = json(&base.join("mae/missing.json"));
     assert_eq!(m["filled"].as_u64().unwrap() as usize, holes);
-    assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("reconstructed {holes} missing markers")));
+    assert!(String::from_utf8_lossy(&o.stderr)
+        .contains(&format!("reconstructed {holes} missing markers")));
     let frac = holes as f64 / m["markers_total"].as_f64().unwrap();
     assert!((0.02..0.04).contains(&frac), "{frac}");
     let meta = json(&base.join("mae/model.json"));
     let st = &meta["input_stats"];
     assert_eq!(st["extent_measure"], "bar length");
-    let (lo, hi) = (st["extent_min"].as_f64().unwrap(), st["extent_max"].as_f64().unwrap());
+    let (lo, hi) = (
+        st["extent_min"].as_f64().unwrap(),
+        st["extent_max"].as_f64().unwrap(),
+    );
     assert!(lo > 0.3 && hi < 0.7 && lo < hi, "{lo} {hi}");
     assert_eq!(f64s(&st["marker_fill"]["params"]).len(), q);
     // --missing drop removes the holed shapes
     let mut c = train_bin();
-    c.arg("--data").arg(&holed).args(["--model", "pca", "--missing", "drop", "--out"]);
+    c.arg("--data")
+        .arg(&holed)
+        .args(["--model", "pca", "--missing", "drop", "--out"]);
     c.arg(base.join("pca_drop"));
     ok(c);
     let m = json(&base.join("pca_drop/missing.json"));
     let dropped = m["dropped"].as_u64().unwrap();
     assert_eq!(dropped, m["shapes_with_missing"].as_u64().unwrap());
     let meta = json(&base.join("pca_drop/model.json"));
-    assert_eq!(meta["n_samples"].as_u64().unwrap(), m["shapes_total"].as_u64().unwrap() - dropped);
+    assert_eq!(
+        meta["n_samples"].as_u64().unwrap(),
+        m["shapes_total"].as_u64().unwrap() - dropped
+    );
 
     // a holed shape file plans under --missing fill; plan.json records the fill
     let a = lasesom_data::npy::read_f64(&small_sim().join("bar/shapes.npy")).unwrap();
@@ -466,14 +494,22 @@ fn inputs_from_real_rigs() {
     lasesom_data::npy::write_f64(&holed_shape, &[q, 3], &one).unwrap();
     let plan_to = |model: &str, from: &Path, out: &str, extra: &[&str]| {
         let mut c = plan_bin();
-        c.args(["plan", "--model"]).arg(base.join(model)).arg("--data").arg(&holed);
-        c.arg("--from").arg(from).args(["--to", "7", "--steps", "8", "--missing", "fill"]);
+        c.args(["plan", "--model"])
+            .arg(base.join(model))
+            .arg("--data")
+            .arg(&holed);
+        c.arg("--from")
+            .arg(from)
+            .args(["--to", "7", "--steps", "8", "--missing", "fill"]);
         c.args(extra).arg("--out").arg(base.join(out));
         c
     };
     ok(plan_to("mae", &holed_shape, "plan_fill", &[]));
     let p = json(&base.join("plan_fill/plan.json"));
-    assert_eq!(p["input_checks"][0]["filled_markers"], serde_json::json!([3]));
+    assert_eq!(
+        p["input_checks"][0]["filled_markers"],
+        serde_json::json!([3])
+    );
     assert_eq!(p["far_off_code"], false);
 
     // a bar three times too long is within the factor of 5: planned, but its
@@ -483,7 +519,10 @@ fn inputs_from_real_rigs() {
     lasesom_data::npy::write_f64(&big_path, &[q, 3], &big).unwrap();
     let o = ok(plan_to("pca_drop", &big_path, "plan_far", &[]));
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(stderr.contains("warning:") && stderr.contains("far from the training codes"), "{stderr}");
+    assert!(
+        stderr.contains("warning:") && stderr.contains("far from the training codes"),
+        "{stderr}"
+    );
     let p = json(&base.join("plan_far/plan.json"));
     assert_eq!(p["far_off_code"], true);
     assert!(p["input_checks"][0]["code"]["ratio"].as_f64().unwrap() > 1.0);
@@ -498,23 +537,36 @@ fn inputs_from_real_rigs() {
     std::fs::write(base.join("pairs.csv"), &csv).unwrap();
     let batch = |pairs: &str, out: &str| {
         let mut c = plan_bin();
-        c.args(["batch", "--model"]).arg(base.join("mae")).arg("--data").arg(&holed);
+        c.args(["batch", "--model"])
+            .arg(base.join("mae"))
+            .arg("--data")
+            .arg(&holed);
         c.arg("--pairs").arg(base.join(pairs));
-        c.args(["--steps", "8", "--missing", "fill", "--out"]).arg(base.join(out));
+        c.args(["--steps", "8", "--missing", "fill", "--out"])
+            .arg(base.join(out));
         c
     };
-    let e = fails(batch("pairs.csv", "batch"), &["1 of 42 pairs failed", "line 43"]);
+    let e = fails(
+        batch("pairs.csv", "batch"),
+        &["1 of 42 pairs failed", "line 43"],
+    );
     assert!(e.contains("999999") && e.contains("out of range"), "{e}");
     let b = json(&base.join("batch/batch.json"));
     assert_eq!(b["summary"]["planned"], 41);
     assert_eq!(b["summary"]["failed"], 1);
     let bad = &b["pairs"][41];
     assert_eq!(bad["status"], "failed");
-    assert!(bad["reason"].as_str().unwrap().contains("index out of range"));
+    assert!(bad["reason"]
+        .as_str()
+        .unwrap()
+        .contains("index out of range"));
     assert!(base.join("batch/pair_000040/geodesic_shapes.npy").is_file());
     assert!(!base.join("batch/pair_000041").exists());
     assert!(
-        b["summary"]["geodesic_not_longer_than_linear"].as_u64().unwrap() >= 40,
+        b["summary"]["geodesic_not_longer_than_linear"]
+            .as_u64()
+            .unwrap()
+            >= 40,
         "{}",
         b["summary"]
     );
@@ -522,18 +574,38 @@ fn inputs_from_real_rigs() {
     let p0 = &b["pairs"][3];
     let (from, to) = (p0["from"].as_str().unwrap(), p0["to"].as_str().unwrap());
     let mut c = plan_bin();
-    c.args(["plan", "--model"]).arg(base.join("mae")).arg("--data").arg(&holed);
-    c.args(["--from", from, "--to", to, "--steps", "8", "--missing", "fill", "--out"]);
+    c.args(["plan", "--model"])
+        .arg(base.join("mae"))
+        .arg("--data")
+        .arg(&holed);
+    c.args([
+        "--from",
+        from,
+        "--to",
+        to,
+        "--steps",
+        "8",
+        "--missing",
+        "fill",
+        "--out",
+    ]);
     c.arg(base.join("plan_single"));
     ok(c);
     let single = json(&base.join("plan_single/plan.json"));
     for m in single["report"]["methods"].as_array().unwrap() {
         let name = m["method"].as_str().unwrap();
-        let (x, y) = (m["manifold_length"].as_f64().unwrap(), p0["lengths"][name].as_f64().unwrap());
+        let (x, y) = (
+            m["manifold_length"].as_f64().unwrap(),
+            p0["lengths"][name].as_f64().unwrap(),
+        );
         assert!((x - y).abs() <= 1e-9 * x, "{name}: plan {x} vs batch {y}");
     }
     // every pair good: exit 0
-    std::fs::write(base.join("good.csv"), csv.lines().take(6).collect::<Vec<_>>().join("\n")).unwrap();
+    std::fs::write(
+        base.join("good.csv"),
+        csv.lines().take(6).collect::<Vec<_>>().join("\n"),
+    )
+    .unwrap();
     let o = ok(batch("good.csv", "batch_good"));
     assert!(String::from_utf8_lossy(&o.stdout).contains("planned 5 of 5 pairs"));
     let t = json(&base.join("batch_good/timings.json"));
@@ -542,22 +614,31 @@ fn inputs_from_real_rigs() {
     // PCD: the sheet's frames as binary PCD files plan with a PointNet AE
     let sheet = repo().join("datasets/sheet");
     let mut c = train_bin();
-    c.arg("--data").arg(&sheet).args(["--model=pointnet-ae", "--epochs=1", "--out"]);
+    c.arg("--data")
+        .arg(&sheet)
+        .args(["--model=pointnet-ae", "--epochs=1", "--out"]);
     c.arg(base.join("pn"));
     ok(c);
     let ds = lasesom_data::Dataset::load(&sheet).unwrap();
     let pcd_set = base.join("sheet_pcd");
     std::fs::create_dir_all(pcd_set.join("frames")).unwrap();
     for (i, s) in ds.shapes.iter().enumerate() {
-        lasesom_data::pcd::write_pcd_binary(&pcd_set.join(format!("frames/{i:04}.pcd")), s).unwrap();
+        lasesom_data::pcd::write_pcd_binary(&pcd_set.join(format!("frames/{i:04}.pcd")), s)
+            .unwrap();
     }
     std::fs::copy(sheet.join("labels.npy"), pcd_set.join("labels.npy")).unwrap();
     std::fs::copy(sheet.join("classes.txt"), pcd_set.join("classes.txt")).unwrap();
     let from = base.join("from.pcd");
     lasesom_data::pcd::write_pcd_ascii(&from, &ds.shapes[0]).unwrap();
     let mut c = plan_bin();
-    c.args(["plan", "--model"]).arg(base.join("pn")).arg("--data").arg(&pcd_set);
-    c.arg("--from").arg(&from).args(["--to", "200", "--steps", "6", "--out"]).arg(base.join("plan_pcd"));
+    c.args(["plan", "--model"])
+        .arg(base.join("pn"))
+        .arg("--data")
+        .arg(&pcd_set);
+    c.arg("--from")
+        .arg(&from)
+        .args(["--to", "200", "--steps", "6", "--out"])
+        .arg(base.join("plan_pcd"));
     ok(c);
     let p = json(&base.join("plan_pcd/plan.json"));
     assert_eq!(p["input_checks"][0]["extent_measure"], "cloud diameter");

@@ -172,11 +172,11 @@ pub fn check_pcd(data: &[u8]) {
                 pts.len().saturating_mul(3) <= data.len(),
                 "more points than bytes"
             );
-            let bin = pcd::parse_pcd(&pcd::encode_pcd_binary(&pts), path)
-                .expect("re-parsing binary PCD");
+            let bin =
+                pcd::parse_pcd(&pcd::encode_pcd_binary(&pts), path).expect("re-parsing binary PCD");
             assert_eq!(bin, pts, "binary round trip changed the points");
-            let asc = pcd::parse_pcd(&pcd::encode_pcd_ascii(&pts), path)
-                .expect("re-parsing ASCII PCD");
+            let asc =
+                pcd::parse_pcd(&pcd::encode_pcd_ascii(&pts), path).expect("re-parsing ASCII PCD");
             assert_eq!(asc, pts, "ASCII round trip changed the points");
         }
         Err(e) => names_file(&e.to_string(), path),

@@ -61,8 +61,13 @@ pub struct PairSpec {
 /// values, an empty value, or no pairs; each naming the file and line.
 pub fn read_pairs(path: &Path) -> Result<Vec<PairSpec>> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| anyhow::anyhow!("{}: not UTF-8 text (byte {})", path.display(), e.utf8_error().valid_up_to()))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: not UTF-8 text (byte {})",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        )
+    })?;
     let base = path.parent().unwrap_or(Path::new("."));
     let mut rows = text
         .lines()
@@ -77,7 +82,10 @@ pub fn read_pairs(path: &Path) -> Result<Vec<PairSpec>> {
             path.display(),
             h.chars().take(60).collect::<String>()
         ),
-        None => bail!("{}: empty: expected a header 'from,to' and one row per pair", path.display()),
+        None => bail!(
+            "{}: empty: expected a header 'from,to' and one row per pair",
+            path.display()
+        ),
     }
     let resolve = |v: String| -> String {
         if v.parse::<usize>().is_ok() || Path::new(&v).is_absolute() {
@@ -254,7 +262,11 @@ fn endpoints(
         Endpoint::Code(c) => c.clone(),
     };
     if code(&a) == code(&b) {
-        bail!("from {} and to {} encode to the same latent code: nothing to plan", spec.from, spec.to);
+        bail!(
+            "from {} and to {} encode to the same latent code: nothing to plan",
+            spec.from,
+            spec.to
+        );
     }
     Ok((a, b, ca.into_iter().chain(cb).collect()))
 }
@@ -336,8 +348,11 @@ pub fn run_batch(job: &BatchJob) -> Result<BatchResult> {
             &job.config,
         )
         .context("building the kNN graph")?;
-        let mut outcomes: Vec<PairOutcome> =
-            specs.iter().enumerate().map(|(i, s)| outcome(i, s)).collect();
+        let mut outcomes: Vec<PairOutcome> = specs
+            .iter()
+            .enumerate()
+            .map(|(i, s)| outcome(i, s))
+            .collect();
         let mut cache = BTreeMap::new();
         let mut todo = Vec::new();
         for (o, spec) in outcomes.iter_mut().zip(&specs) {
@@ -437,8 +452,14 @@ mod tests {
         std::fs::write(&p, "# a comment\nfrom, to\n12,4000\n\nshape.npy , 7\n").unwrap();
         let v = read_pairs(&p).unwrap();
         assert_eq!(v.len(), 2);
-        assert_eq!((v[0].line, v[0].from.as_str(), v[0].to.as_str()), (3, "12", "4000"));
-        assert_eq!(v[1].from, dir.path().join("shape.npy").display().to_string());
+        assert_eq!(
+            (v[0].line, v[0].from.as_str(), v[0].to.as_str()),
+            (3, "12", "4000")
+        );
+        assert_eq!(
+            v[1].from,
+            dir.path().join("shape.npy").display().to_string()
+        );
         for (text, needle) in [
             ("12,4000\n", "expected the header 'from,to'"),
             ("from,to\n1,2,3\n", "line 2: expected 2 values"),
@@ -448,7 +469,10 @@ mod tests {
         ] {
             std::fs::write(&p, text).unwrap();
             let e = format!("{:#}", read_pairs(&p).unwrap_err());
-            assert!(e.contains("pairs.csv") && e.contains(needle), "{text:?}: {e}");
+            assert!(
+                e.contains("pairs.csv") && e.contains(needle),
+                "{text:?}: {e}"
+            );
         }
     }
 }

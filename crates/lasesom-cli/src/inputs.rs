@@ -168,9 +168,6 @@ impl InputGuard {
             ShapeKind::Markers => "bar length",
             ShapeKind::Cloud => "cloud diameter",
         };
-        (
-            name.into(),
-            lasesom_models::guard::extent(self.kind, shape),
-        )
+        (name.into(), lasesom_models::guard::extent(self.kind, shape))
     }
 }

@@ -137,9 +137,9 @@ pub fn load_dataset(
             let shapes_path = dir.join(lasesom_data::files::SHAPES);
             let refs = References::new(&ds.shapes);
             for (i, _) in &missing {
-                let f = fill.fill_with(&ds.shapes[*i], &refs).with_context(|| {
-                    format!("{}: filling shape {i}", shapes_path.display())
-                })?;
+                let f = fill
+                    .fill_with(&ds.shapes[*i], &refs)
+                    .with_context(|| format!("{}: filling shape {i}", shapes_path.display()))?;
                 report.filled += f.filled.len();
                 ds.shapes[*i] = f.shape;
             }

@@ -9,8 +9,8 @@ use sha2::{Digest, Sha256};
 
 use crate::atomic::{parent_dir, read_file, sync_dir};
 use crate::npy::{self, ArrayF64};
-use crate::{pcd, ply};
 use crate::DataError;
+use crate::{pcd, ply};
 
 /// File names inside a data-set folder.
 pub mod files {
@@ -589,7 +589,8 @@ impl Dataset {
             k
         };
         let mut it = keep.iter();
-        self.shapes.retain(|_| *it.next().expect("one flag per shape"));
+        self.shapes
+            .retain(|_| *it.next().expect("one flag per shape"));
         if let Some(l) = &mut self.labels {
             let mut it = keep.iter();
             l.retain(|_| *it.next().expect("one flag per label"));

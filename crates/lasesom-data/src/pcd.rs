@@ -133,7 +133,10 @@ fn parse_line<'a>(
             }
             raw.version.replace(v).map_or(Ok(()), |_| Err(dup()))
         }
-        "FIELDS" => raw.fields.replace(vals.to_vec()).map_or(Ok(()), |_| Err(dup())),
+        "FIELDS" => raw
+            .fields
+            .replace(vals.to_vec())
+            .map_or(Ok(()), |_| Err(dup())),
         "SIZE" => raw
             .size
             .replace(numbers(path, key, vals, line_no)?)
@@ -203,7 +206,11 @@ fn fields_of(raw: &RawHeader<'_>, path: &Path) -> Result<Vec<Field>, DataError> 
     if names.is_empty() {
         return Err(pcd_err(path, "FIELDS names no field"));
     }
-    for (what, n) in [("SIZE", sizes.len()), ("TYPE", types.len()), ("COUNT", counts.len())] {
+    for (what, n) in [
+        ("SIZE", sizes.len()),
+        ("TYPE", types.len()),
+        ("COUNT", counts.len()),
+    ] {
         if n != names.len() {
             return Err(pcd_err(
                 path,
@@ -350,7 +357,12 @@ fn xyz_columns(fields: &[Field], path: &Path) -> Result<[Column; 3], DataError> 
 }
 
 /// Keeps a point unless it has a NaN coordinate; rejects infinities.
-fn push_point(out: &mut Vec<[f64; 3]>, p: [f64; 3], i: usize, path: &Path) -> Result<(), DataError> {
+fn push_point(
+    out: &mut Vec<[f64; 3]>,
+    p: [f64; 3],
+    i: usize,
+    path: &Path,
+) -> Result<(), DataError> {
     if p.iter().any(|v| v.is_nan()) {
         return Ok(());
     }
@@ -449,7 +461,10 @@ fn read_ascii(
         for (v, (c, axis)) in p.iter_mut().zip(cols.iter().zip(["x", "y", "z"])) {
             let w = words[c.value];
             *v = w.parse::<f64>().map_err(|_| {
-                pcd_err(path, format!("point {i}: field '{axis}' is not a number: '{w}'"))
+                pcd_err(
+                    path,
+                    format!("point {i}: field '{axis}' is not a number: '{w}'"),
+                )
             })?;
         }
         push_point(&mut out, p, i, path)?;

@@ -4,13 +4,20 @@
 use lasesom_data::{npy, DataError, Dataset};
 
 fn bars(p: usize) -> Vec<f64> {
-    (0..p * 4 * 3).map(|i| (i % 12) as f64 * 0.01 + (i / 12) as f64 * 1e-3).collect()
+    (0..p * 4 * 3)
+        .map(|i| (i % 12) as f64 * 0.01 + (i / 12) as f64 * 1e-3)
+        .collect()
 }
 
 fn write(dir: &std::path::Path, data: &[f64], p: usize) {
     std::fs::create_dir_all(dir).unwrap();
     npy::write_f64(&dir.join("shapes.npy"), &[p, 4, 3], data).unwrap();
-    npy::write_i64(&dir.join("labels.npy"), &[p], &(0..p as i64).collect::<Vec<_>>()).unwrap();
+    npy::write_i64(
+        &dir.join("labels.npy"),
+        &[p],
+        &(0..p as i64).collect::<Vec<_>>(),
+    )
+    .unwrap();
 }
 
 #[test]
@@ -51,5 +58,8 @@ fn whole_nan_markers_are_missing_partial_ones_are_errors() {
     w[7] = f64::INFINITY;
     write(&d, &w, 5);
     let e = Dataset::load_with_missing(&d).unwrap_err().to_string();
-    assert!(e.contains("shapes.npy") && e.contains("inf at index [0, 2, 1]"), "{e}");
+    assert!(
+        e.contains("shapes.npy") && e.contains("inf at index [0, 2, 1]"),
+        "{e}"
+    );
 }

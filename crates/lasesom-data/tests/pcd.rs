@@ -21,7 +21,14 @@ fn parse(b: &[u8]) -> Result<Vec<[f64; 3]>, DataError> {
 
 #[test]
 fn ascii_with_reordered_and_extra_fields() {
-    let mut b = header("rgb z normal x y", "4 8 4 4 4", "U F F F F", "1 1 3 1 1", 3, "ascii");
+    let mut b = header(
+        "rgb z normal x y",
+        "4 8 4 4 4",
+        "U F F F F",
+        "1 1 3 1 1",
+        3,
+        "ascii",
+    );
     b.extend_from_slice(b"255 3 0 0 1 1 2\n7 -6.5 1 0 0 4 5\r\n0 nan 0 0 0 nan nan\n");
     assert_eq!(
         parse(&b).unwrap(),
@@ -33,7 +40,14 @@ fn ascii_with_reordered_and_extra_fields() {
 #[test]
 fn binary_f4_and_f8_with_padding_fields() {
     // x as F4, y, z as F8, an I2 field between them and a U1 count-2 field last
-    let mut b = header("x intensity y z label", "4 2 8 8 1", "F I F F U", "1 1 1 1 2", 2, "binary");
+    let mut b = header(
+        "x intensity y z label",
+        "4 2 8 8 1",
+        "F I F F U",
+        "1 1 1 1 2",
+        2,
+        "binary",
+    );
     for (x, i, y, z) in [(0.25f32, -3i16, 1.5f64, -2.0f64), (f32::NAN, 1, 0.0, 0.0)] {
         b.extend_from_slice(&x.to_le_bytes());
         b.extend_from_slice(&i.to_le_bytes());
@@ -49,7 +63,10 @@ fn writers_round_trip_exactly() {
     let pts = vec![[0.1, -2.5e-7, 3.0], [1.0 / 3.0, 1e10, -0.0]];
     let dir = tempfile::tempdir().unwrap();
     for (name, w) in [
-        ("a.pcd", pcd::write_pcd_ascii as fn(&Path, &[[f64; 3]]) -> Result<(), DataError>),
+        (
+            "a.pcd",
+            pcd::write_pcd_ascii as fn(&Path, &[[f64; 3]]) -> Result<(), DataError>,
+        ),
         ("b.pcd", pcd::write_pcd_binary),
     ] {
         let p = dir.path().join(name);
@@ -133,7 +150,10 @@ fn frames_folder_of_pcd_files_loads_in_natural_order() {
     // mixing formats is refused, naming both
     npy::write_f64(&f.join("frame3.npy"), &[1, 3], &[0.0, 0.0, 0.0]).unwrap();
     let e = Dataset::load(dir.path()).unwrap_err().to_string();
-    assert!(e.contains("frames") && e.contains("mixes 1 .npy and 2 .pcd frames"), "{e}");
+    assert!(
+        e.contains("frames") && e.contains("mixes 1 .npy and 2 .pcd frames"),
+        "{e}"
+    );
     // a frame that is all NaN has no points left
     std::fs::remove_file(f.join("frame3.npy")).unwrap();
     std::fs::write(

@@ -65,7 +65,7 @@ pub use error::{FeatureError, Result};
 pub use fourier::{
     BatchParams, FourierBatch, FourierConfig, FourierFit, Parametrisation, Periodisation,
 };
-pub use missing::{missing_markers, Filled, MarkerFill, References};
 pub use fps::{farthest_point_sampling, farthest_point_sampling_naive, FpsFloat, FpsTree};
+pub use missing::{missing_markers, Filled, MarkerFill, References};
 pub use normalize::MinMaxNormalizer;
 pub use r2::{r2_curves, r2_per_shape, r2_score, R2Curve, ShapeR2};

@@ -41,8 +41,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::arclength::chord_length_params;
 use crate::error::{FeatureError, Result};
-use crate::lstsq::solve_small;
 use crate::fourier::FourierConfig;
+use crate::lstsq::solve_small;
 use lasesom_core::{Point, Shape};
 
 /// Harmonics of the fill used by default (chosen on the bundled bar set by
@@ -296,7 +296,10 @@ impl MarkerFill {
         if refs.len() < k {
             return Ok(f);
         }
-        let cols: Vec<usize> = present.iter().flat_map(|&j| [3 * j, 3 * j + 1, 3 * j + 2]).collect();
+        let cols: Vec<usize> = present
+            .iter()
+            .flat_map(|&j| [3 * j, 3 * j + 1, 3 * j + 2])
+            .collect();
         let flat: Vec<f64> = shape.iter().flatten().copied().collect();
         let mut d: Vec<(f64, usize)> = refs
             .rows
@@ -328,7 +331,10 @@ impl MarkerFill {
         let mut coef = vec![0.0; m * 3];
         let mut scratch = Vec::new();
         for &j in &f.filled {
-            let y: Vec<Point> = nb.iter().map(|x| [x[3 * j], x[3 * j + 1], x[3 * j + 2]]).collect();
+            let y: Vec<Point> = nb
+                .iter()
+                .map(|x| [x[3 * j], x[3 * j + 1], x[3 * j + 2]])
+                .collect();
             solve_small(&a, k, m, &y, ridge, &mut coef, &mut scratch)?;
             f.shape[j] = std::array::from_fn(|c| (0..m).map(|i| query[i] * coef[i * 3 + c]).sum());
         }

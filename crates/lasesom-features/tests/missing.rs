@@ -5,9 +5,9 @@
 use lasesom_core::Shape;
 use lasesom_features::missing::DEFAULT_FILL_HARMONICS;
 use lasesom_features::{missing_markers, MarkerFill, References};
-use rayon::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 /// Marker noise of the bundled set (`datasets/bar/simulation.json`, `noise_std`), m.
 const NOISE_STD: f64 = 0.0015;
@@ -49,7 +49,12 @@ fn hide(shapes: &[Shape], rate: f64, seed: u64) -> (Vec<Shape>, Vec<(usize, usiz
 }
 
 /// RMS 3-D error (mm) of the filled markers, overall and at the two ends.
-fn fill_error(shapes: &[Shape], harmonics: usize, trend: bool, polish: bool) -> (f64, f64, f64, usize) {
+fn fill_error(
+    shapes: &[Shape],
+    harmonics: usize,
+    trend: bool,
+    polish: bool,
+) -> (f64, f64, f64, usize) {
     let (holed, hidden) = hide(shapes, 0.10, 7);
     let mut fill = MarkerFill::from_complete(&holed, harmonics).unwrap();
     fill.linear_trend = trend;
@@ -57,7 +62,12 @@ fn fill_error(shapes: &[Shape], harmonics: usize, trend: bool, polish: bool) -> 
     let filled: Vec<Shape> = holed
         .par_iter()
         .map(|s| {
-            let f = if polish { fill.fill_with(s, &refs) } else { fill.fill(s) }.unwrap();
+            let f = if polish {
+                fill.fill_with(s, &refs)
+            } else {
+                fill.fill(s)
+            }
+            .unwrap();
             assert_eq!(f.polished, polish && !f.filled.is_empty());
             f.shape
         })
@@ -98,7 +108,12 @@ fn fill_error_on_hidden_markers_is_below_noise_plus_2mm() {
     }
     let (fourier, ..) = fill_error(&shapes, DEFAULT_FILL_HARMONICS, true, false);
     // the recorded default is within 5 % of the best harmonics on this set
-    assert!(fourier <= 1.05 * best.0, "default {fourier:.2} mm vs best {:.2} mm at N = {}", best.0, best.1);
+    assert!(
+        fourier <= 1.05 * best.0,
+        "default {fourier:.2} mm vs best {:.2} mm at N = {}",
+        best.0,
+        best.1
+    );
     let (rms, inner, ends, _) = fill_error(&shapes, DEFAULT_FILL_HARMONICS, true, true);
     println!(
         "Fourier fill + polish on the {} nearest complete shapes: RMS {rms:.2} mm (interior {inner:.2} mm, ends {ends:.2} mm); marker noise {noise_mm:.2} mm (3-D), bound {:.2} mm",
@@ -109,7 +124,10 @@ fn fill_error_on_hidden_markers_is_below_noise_plus_2mm() {
         rms < noise_mm + 2.0,
         "fill RMS {rms:.2} mm must be below the marker noise {noise_mm:.2} mm + 2 mm"
     );
-    assert!(rms < 0.5 * fourier, "the polish must improve on the Fourier fill");
+    assert!(
+        rms < 0.5 * fourier,
+        "the polish must improve on the Fourier fill"
+    );
 }
 
 #[test]
@@ -118,7 +136,13 @@ fn exact_for_a_curve_in_the_fit_space() {
     // parameters is reproduced exactly at a hidden marker
     let params: Vec<f64> = (0..8).map(|j| (j as f64 / 7.0).powf(1.1)).collect();
     let pi = std::f64::consts::PI;
-    let curve = |l: f64| [0.2 + 0.1 * (pi * l).cos(), 0.03 * (2.0 * pi * l).cos(), -0.01 * (3.0 * pi * l).cos()];
+    let curve = |l: f64| {
+        [
+            0.2 + 0.1 * (pi * l).cos(),
+            0.03 * (2.0 * pi * l).cos(),
+            -0.01 * (3.0 * pi * l).cos(),
+        ]
+    };
     let shape: Shape = params.iter().map(|&l| curve(l)).collect();
     let fill = MarkerFill {
         params: params.clone(),
@@ -132,7 +156,10 @@ fn exact_for_a_curve_in_the_fit_space() {
         let f = fill.fill(&s).unwrap();
         assert_eq!(f.filled, vec![hole]);
         for c in 0..3 {
-            assert!((f.shape[hole][c] - shape[hole][c]).abs() < 1e-12, "marker {hole}");
+            assert!(
+                (f.shape[hole][c] - shape[hole][c]).abs() < 1e-12,
+                "marker {hole}"
+            );
         }
     }
     // errors: a partly NaN marker, too few markers left

@@ -278,12 +278,10 @@ impl InputStats {
         let training_quantile = if d >= self.code_dist_max {
             1.0
         } else {
-            pts.windows(2)
-                .find(|w| d <= w[1].1)
-                .map_or(1.0, |w| {
-                    let span = (w[1].1 - w[0].1).max(1e-300);
-                    w[0].0 + (w[1].0 - w[0].0) * ((d - w[0].1) / span).clamp(0.0, 1.0)
-                })
+            pts.windows(2).find(|w| d <= w[1].1).map_or(1.0, |w| {
+                let span = (w[1].1 - w[0].1).max(1e-300);
+                w[0].0 + (w[1].0 - w[0].0) * ((d - w[0].1) / span).clamp(0.0, 1.0)
+            })
         };
         let threshold = self.code_dist_max;
         CodeCheck {
@@ -335,8 +333,8 @@ pub fn record_for(out: &Path, data: &lasesom_data::Dataset) -> Result<InputStats
 
 fn read_codes(dir: &Path) -> Result<Mat, ModelError> {
     let path = dir.join(LATENT);
-    let a = lasesom_data::npy::read_f64(&path)
-        .map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
+    let a =
+        lasesom_data::npy::read_f64(&path).map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
     match a.shape.as_slice() {
         [p, k] => Mat::new(*p, *k, a.data).map_err(|e| ModelError::ckpt(&path, e.to_string())),
         s => Err(ModelError::ckpt(
@@ -398,22 +396,39 @@ mod tests {
     fn millimetres_are_refused_with_the_cause() {
         let s = stats();
         assert!((s.extent_min - 0.45).abs() < 1e-12 && (s.extent_max - 0.5475).abs() < 1e-12);
-        s.check_extent(ShapeKind::Markers, &bar(0.5), "ok.npy").unwrap();
+        s.check_extent(ShapeKind::Markers, &bar(0.5), "ok.npy")
+            .unwrap();
         // within the factor of 5: accepted
-        s.check_extent(ShapeKind::Markers, &bar(2.0), "big.npy").unwrap();
+        s.check_extent(ShapeKind::Markers, &bar(2.0), "big.npy")
+            .unwrap();
         let mm: Vec<Point> = bar(0.5).iter().map(|p| p.map(|v| v * 1000.0)).collect();
         let e = s
             .check_extent(ShapeKind::Markers, &mm, "mm.npy")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("mm.npy") && e.contains("bar length 500.0"), "{e}");
-        assert!(e.contains("looks like millimetres; the model was trained in metres"), "{e}");
+        assert!(
+            e.contains("mm.npy") && e.contains("bar length 500.0"),
+            "{e}"
+        );
+        assert!(
+            e.contains("looks like millimetres; the model was trained in metres"),
+            "{e}"
+        );
         let cm: Vec<Point> = bar(0.5).iter().map(|p| p.map(|v| v * 100.0)).collect();
-        let e = s.check_extent(ShapeKind::Markers, &cm, "cm.npy").unwrap_err().to_string();
+        let e = s
+            .check_extent(ShapeKind::Markers, &cm, "cm.npy")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("centimetres"), "{e}");
         let tiny: Vec<Point> = bar(0.5).iter().map(|p| p.map(|v| v / 1000.0)).collect();
-        let e = s.check_extent(ShapeKind::Markers, &tiny, "t.npy").unwrap_err().to_string();
-        assert!(e.contains("below") && e.contains("trained in millimetres"), "{e}");
+        let e = s
+            .check_extent(ShapeKind::Markers, &tiny, "t.npy")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("below") && e.contains("trained in millimetres"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -429,8 +444,14 @@ mod tests {
                 .collect::<Vec<_>>(),
         );
         let inside = s.check_code(&codes, &[2.05, 0.0]);
-        assert!(!inside.far_off && inside.training_quantile < 0.6, "{inside:?}");
+        assert!(
+            !inside.far_off && inside.training_quantile < 0.6,
+            "{inside:?}"
+        );
         let far = s.check_code(&codes, &[2.0, 3.0]);
-        assert!(far.far_off && far.training_quantile == 1.0 && far.ratio > 6.0, "{far:?}");
+        assert!(
+            far.far_off && far.training_quantile == 1.0 && far.ratio > 6.0,
+            "{far:?}"
+        );
     }
 }

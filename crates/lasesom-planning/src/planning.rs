@@ -491,7 +491,9 @@ pub fn random_pairs(n: usize, count: usize, seed: u64) -> Result<Vec<(usize, usi
         .collect())
 }
 
-fn geo_err(e: lasesom_geometry::GeometryError) -> PlanningError {
+use lasesom_geometry::GeometryError;
+
+fn geo_err(e: GeometryError) -> PlanningError {
     PlanningError::Geometry(e.to_string())
 }
 
@@ -718,7 +720,11 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         done: &mut dyn FnMut(usize),
     ) -> Vec<Result<PlanReport>> {
         use rayon::prelude::*;
-        let block = if block == 0 { pairs.len().max(1) } else { block };
+        let block = if block == 0 {
+            pairs.len().max(1)
+        } else {
+            block
+        };
         let mut out = Vec::with_capacity(pairs.len());
         for chunk in pairs.chunks(block) {
             let prepared: Vec<Result<Prepared>> =
@@ -737,14 +743,18 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                 })
                 .collect();
             let mut solved = solve_geodesics(self.dec, &problems, &gc).into_iter();
-            let jobs: Vec<(Result<Prepared>, Option<Result<[(Mat, OptimiserInfo); 2]>>)> = prepared
+            type Solved = std::result::Result<[(Mat, OptimiserInfo); 2], GeometryError>;
+            let jobs: Vec<(Result<Prepared>, Option<Solved>)> = prepared
                 .into_iter()
                 .map(|p| {
                     let geo = match &p {
                         Ok(q) if q.refine => {
                             let a = solved.next().expect("two solves per refined pair");
                             let b = solved.next().expect("two solves per refined pair");
-                            Some(a.and_then(|a| b.map(|b| [info_of(a), info_of(b)])))
+                            Some(match (a, b) {
+                                (Ok(a), Ok(b)) => Ok([info_of(a), info_of(b)]),
+                                (Err(e), _) | (_, Err(e)) => Err(e),
+                            })
                         }
                         _ => None,
                     };
