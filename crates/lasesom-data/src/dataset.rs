@@ -605,7 +605,7 @@ impl Dataset {
         missing_per_shape(&self.shapes)
     }
 
-    /// Removes every shape with a missing marker (and its label); returns
+    /// Removes every shape with a missing marker (and its label and group); returns
     /// the removed shapes' indices. Frame names and the trajectory are kept.
     pub fn drop_missing(&mut self) -> Vec<usize> {
         let gone: Vec<usize> = self.missing_markers().into_iter().map(|(i, _)| i).collect();
@@ -629,6 +629,10 @@ impl Dataset {
         if let Some(n) = &mut self.frame_names {
             let mut it = keep.iter();
             n.retain(|_| *it.next().expect("one flag per frame"));
+        }
+        if let Some(g) = &mut self.groups {
+            let mut it = keep.iter();
+            g.retain(|_| *it.next().expect("one flag per group id"));
         }
         gone
     }
