@@ -1490,7 +1490,7 @@ fn trace_frames_in_millimetres() {
         .arg(&d)
         .arg("--out")
         .arg(&out);
-    fails(c, &["traj_shapes.npy frame 0", "millimetres"]);
+    fails(c, &out, &["traj_shapes.npy frame 0", "millimetres"]);
 }
 
 /// The fixture bar set with whole markers set to NaN at `(shape, marker)`.
