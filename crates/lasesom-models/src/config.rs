@@ -297,7 +297,12 @@ impl OptimConfig {
 }
 
 /// Everything [`crate::train`] needs.
+///
+/// Also the format of `lasesom-train --config FILE` (the `train` entry of a
+/// checkpoint's `model.json` is one): a JSON object whose missing fields take
+/// their defaults ([`TrainConfig::from_file`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
     /// Which model.
     pub model: ModelKind,
@@ -333,6 +338,28 @@ impl Default for TrainConfig {
             pointnet_ae: PointNetAeConfig::default(),
             resume: None,
         }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a configuration file (JSON, see [`TrainConfig`]) and checks its
+    /// hyper-parameters.
+    ///
+    /// # Errors
+    /// [`ModelError::Checkpoint`] naming the file when it cannot be read or is not
+    /// a configuration (unknown keys are refused, so that a typo does not fall
+    /// back to a default silently); [`ModelError::InvalidConfig`] for values out
+    /// of range.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ModelError> {
+        let bytes = std::fs::read(path)
+            .map_err(|e| ModelError::ckpt(path, format!("cannot read the configuration: {e}")))?;
+        let cfg: Self = serde_json::from_slice(&bytes).map_err(|e| {
+            ModelError::ckpt(path, format!("not a training configuration: {e}"))
+        })?;
+        cfg.optim
+            .validate()
+            .map_err(|e| ModelError::InvalidConfig(format!("{}: {e}", path.display())))?;
+        Ok(cfg)
     }
 }
 

@@ -15,8 +15,9 @@
 //!   exact resume) → a checkpoint folder ([`checkpoint`]).
 //! * [`LatentModel`]: a loaded checkpoint, implementing [`lasesom_core::Encoder`]
 //!   (shapes → codes) and [`lasesom_core::Decoder`] (codes → shapes in metres with
-//!   closed-form pullbacks and Jacobians through [`lasesom_nn::Mlp`]; no burn at
-//!   inference time).
+//!   closed-form pullbacks and Jacobians through [`lasesom_nn::Mlp`] by default,
+//!   or burn autodiff on the trained module with [`Engine::Burn`]:
+//!   [`burn_engine`]).
 //!
 //! # Example
 //! ```
@@ -58,6 +59,7 @@
 #![warn(missing_docs)]
 
 mod api;
+pub mod burn_engine;
 pub mod chamfer;
 pub mod checkpoint;
 pub mod config;
@@ -69,6 +71,7 @@ pub mod pca;
 pub mod train;
 
 pub use api::{train, Reconstruction, TrainReport};
+pub use burn_engine::{default_engine, set_default_engine, BurnDecoder, Engine};
 pub use config::{
     Activation, FeatureKind, LatentSize, LayerSpec, MarkerAeConfig, ModelKind, OptimConfig,
     PointNetAeConfig, TrainConfig,

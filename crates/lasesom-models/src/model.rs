@@ -1,5 +1,6 @@
 //! The loaded model: [`LatentModel`] encodes shapes and decodes codes to shapes in
-//! metres, with exact derivatives, without burn at inference time.
+//! metres, with exact derivatives (closed form by default, burn autodiff with
+//! [`Engine::Burn`]).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -10,6 +11,7 @@ use lasesom_nn::{Layer, Mlp, MlpDecoder};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::burn_engine::{default_engine, BurnDecoder, Engine};
 use crate::checkpoint::{self, MODEL_JSON, PCA_JSON, REPORT, WEIGHTS};
 use crate::config::{MarkerAeConfig, ModelKind, PointNetAeConfig, TrainConfig};
 use crate::features::FeatureSpec;
@@ -95,6 +97,10 @@ pub struct LatentModel {
     decoder: MlpDecoder,
     /// The autoencoder's decoder network alone (normalised feature space).
     net_decoder: Option<Mlp>,
+    /// The same decoder (to metres) run by burn autodiff (autoencoders only).
+    burn: Option<BurnDecoder>,
+    /// Which of the two [`Decoder`] uses.
+    engine: Engine,
 }
 
 impl std::fmt::Debug for LatentModel {
@@ -200,6 +206,8 @@ impl LatentModel {
             encoder: EncoderImpl::Pca(pca),
             decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
             net_decoder: None,
+            burn: None,
+            engine: default_engine(),
         })
     }
 
@@ -215,12 +223,20 @@ impl LatentModel {
             Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("marker decoder"))?;
         dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
         let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("marker decoder"))?;
+        let burn = BurnDecoder::new(
+            &net.decoder,
+            meta.latent_dim,
+            &meta.features,
+            meta.normaliser.as_ref(),
+        );
         Ok(Self {
             meta,
             dir: None,
             encoder: EncoderImpl::Mlp(enc),
             decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
             net_decoder: Some(net_decoder),
+            burn: Some(burn),
+            engine: default_engine(),
         })
     }
 
@@ -236,12 +252,20 @@ impl LatentModel {
             Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("PointNet decoder"))?;
         dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
         let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("PointNet decoder"))?;
+        let burn = BurnDecoder::new(
+            &net.decoder,
+            meta.latent_dim,
+            &meta.features,
+            meta.normaliser.as_ref(),
+        );
         Ok(Self {
             meta,
             dir: None,
             encoder: EncoderImpl::PointNet(enc),
             decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
             net_decoder: Some(net_decoder),
+            burn: Some(burn),
+            engine: default_engine(),
         })
     }
 
@@ -330,6 +354,32 @@ impl LatentModel {
             ));
         }
         Self::load(dir)
+    }
+
+    /// The engine behind [`Decoder`] (set at load from
+    /// [`crate::burn_engine::default_engine`]).
+    pub fn engine(&self) -> Engine {
+        self.engine
+    }
+
+    /// Chooses the engine behind [`Decoder`]. PCA models are affine and keep their
+    /// closed-form map under either engine.
+    pub fn set_engine(&mut self, engine: Engine) {
+        self.engine = engine;
+    }
+
+    /// [`LatentModel::set_engine`], by value.
+    pub fn with_engine(mut self, engine: Engine) -> Self {
+        self.engine = engine;
+        self
+    }
+
+    /// The decoder the engine selects.
+    fn active(&self) -> &dyn Decoder {
+        match (&self.burn, self.engine) {
+            (Some(b), Engine::Burn) => b,
+            _ => &self.decoder,
+        }
     }
 
     /// `model.json`'s contents.
@@ -481,7 +531,7 @@ impl LatentModel {
                 got: z.cols,
             });
         }
-        let x = self.decoder.decode(z);
+        let x = self.active().decode(z);
         Ok((0..x.rows)
             .map(|r| lasesom_core::unflatten(x.row(r)).expect("multiple of 3"))
             .collect())
@@ -508,15 +558,15 @@ impl Decoder for LatentModel {
         self.decoder.output_dim()
     }
     fn decode(&self, z: &Mat) -> Mat {
-        self.decoder.decode(z)
+        self.active().decode(z)
     }
     fn pullback(&self, z: &Mat, v: &Mat) -> Mat {
-        self.decoder.pullback(z, v)
+        self.active().pullback(z, v)
     }
     fn jacobian(&self, z: &Mat) -> Vec<Mat> {
-        self.decoder.jacobian(z)
+        self.active().jacobian(z)
     }
     fn decode_and_pullback(&self, z: &Mat, cotangent: &mut dyn FnMut(&Mat) -> Mat) -> (Mat, Mat) {
-        self.decoder.decode_and_pullback(z, cotangent)
+        self.active().decode_and_pullback(z, cotangent)
     }
 }

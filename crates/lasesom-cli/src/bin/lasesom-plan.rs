@@ -22,6 +22,15 @@ struct Cli {
     /// Worker threads (default: RAYON_NUM_THREADS, else one per core).
     #[arg(long, global = true)]
     threads: Option<usize>,
+    /// Decoder engine of the autoencoders: native (closed form, faster) or burn
+    /// (burn autodiff on the trained module, f64). PCA is affine under either.
+    #[arg(long, global = true, default_value = "native", value_parser = parse_engine)]
+    engine: lasesom_models::Engine,
+}
+
+fn parse_engine(s: &str) -> Result<lasesom_models::Engine, String> {
+    s.parse()
+        .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 
 #[derive(Args, Debug)]
@@ -32,9 +41,9 @@ struct Common {
     /// Data-set folder (default: the bundled bar set for marker models, sheet set for cloud models).
     #[arg(long)]
     data: Option<PathBuf>,
-    /// Output folder.
+    /// Output folder (default: runs/plan, runs/semantic, runs/trace or runs/classify).
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -126,6 +135,13 @@ fn data_of(c: &Common) -> Result<PathBuf> {
     }
 }
 
+/// `--out`, or `runs/<command>`.
+fn out_of(c: &Common, command: &str) -> PathBuf {
+    c.out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(command))
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Plan {
@@ -149,10 +165,10 @@ fn run(cli: Cli) -> Result<()> {
             let config = plan::plan_config(steps, k, edge, refine, common.seed)?;
             let job = PlanJob {
                 data: data_of(&common)?,
-                model: common.model,
+                model: common.model.clone(),
                 from,
                 to,
-                out: common.out,
+                out: out_of(&common, "plan"),
                 config,
             };
             let r = plan::run_plan(&job)?;
@@ -170,11 +186,11 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let job = SemanticJob {
                 data: data_of(&common)?,
-                model: common.model,
+                model: common.model.clone(),
                 from,
                 delta,
                 steps,
-                out: common.out,
+                out: out_of(&common, "semantic"),
                 seed: common.seed,
             };
             let t = plan::run_semantic(&job)?;
@@ -191,9 +207,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Trace { common, k } => {
             let job = TraceJob {
                 data: data_of(&common)?,
-                model: common.model,
+                model: common.model.clone(),
                 k,
-                out: common.out,
+                out: out_of(&common, "trace"),
             };
             let r = plan::run_trace(&job)?;
             match &r.agreement {
@@ -214,11 +230,11 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let job = ClassifyJob {
                 data: data_of(&common)?,
-                model: common.model,
+                model: common.model.clone(),
                 folds,
                 k_values: plan::parse_k_values(&k_values)?,
                 seed: common.seed,
-                out: common.out,
+                out: out_of(&common, "classify"),
             };
             let c = plan::run_classify(&job)?;
             println!(
@@ -233,6 +249,7 @@ fn run(cli: Cli) -> Result<()> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     lasesom_cli::init_thread_pool(cli.threads);
+    lasesom_models::set_default_engine(cli.engine);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

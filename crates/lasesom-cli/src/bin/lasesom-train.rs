@@ -26,6 +26,15 @@ struct Cli {
     /// Worker threads (default: RAYON_NUM_THREADS, else one per core).
     #[arg(long, global = true)]
     threads: Option<usize>,
+    /// Decoder engine of the autoencoders: native (closed form, faster) or burn
+    /// (burn autodiff on the trained module, f64). PCA is affine under either.
+    #[arg(long, global = true, default_value = "native", value_parser = parse_engine)]
+    engine: lasesom_models::Engine,
+}
+
+fn parse_engine(s: &str) -> Result<lasesom_models::Engine, String> {
+    s.parse()
+        .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 
 #[derive(clap::Args, Debug)]
@@ -67,6 +76,11 @@ struct TrainArgs {
     /// Checkpoint folder to write.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Read model, features, architecture and hyper-parameters from this JSON file
+    /// (a `TrainConfig`, e.g. models/configs/marker-ae.json, or the `train` entry of
+    /// a model.json) instead of the flags; only --data, --out and --resume combine with it.
+    #[arg(long, conflicts_with_all = ["model", "features", "harmonics", "latent", "epochs", "batch", "lr", "val_fraction", "seed"])]
+    config: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -171,7 +185,16 @@ fn run(cli: Cli) -> Result<()> {
             )
         }
         None => {
-            let a = cli.train;
+            let mut a = cli.train;
+            let file_config = match &a.config {
+                Some(path) => {
+                    let mut c = lasesom_models::TrainConfig::from_file(path)?;
+                    c.resume = a.resume.take();
+                    a.model = c.model;
+                    Some(c)
+                }
+                None => None,
+            };
             let data = a.data.unwrap_or_else(|| {
                 data_dir_default().join(if a.model == ModelKind::PointnetAe {
                     "sheet"
@@ -182,7 +205,9 @@ fn run(cli: Cli) -> Result<()> {
             let out = a.out.ok_or_else(|| {
                 anyhow::anyhow!("--out DIR is required (the checkpoint folder to write)")
             })?;
-            let config = train::build_config(
+            let config = match file_config {
+                Some(c) => c,
+                None => train::build_config(
                 a.model,
                 a.features,
                 a.harmonics,
@@ -193,7 +218,8 @@ fn run(cli: Cli) -> Result<()> {
                 a.seed,
                 a.val_fraction,
                 a.resume,
-            )?;
+            )?,
+            };
             let job = train::TrainJob { data, out, config };
             let report = train::run(&job, stop_flag())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
@@ -212,6 +238,7 @@ fn run(cli: Cli) -> Result<()> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     lasesom_cli::init_thread_pool(cli.threads);
+    lasesom_models::set_default_engine(cli.engine);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
