@@ -132,12 +132,25 @@ fn readme_plan_command_works_out_of_the_box() {
     let m = repo().join("models/marker-ae");
     plan_bin(
         "native",
-        &["plan", "--model", m.to_str().unwrap(), "--from", "12", "--to", "4000"],
+        &[
+            "plan",
+            "--model",
+            m.to_str().unwrap(),
+            "--from",
+            "12",
+            "--to",
+            "4000",
+        ],
         tmp.path(),
     );
     let plan = read_json(&tmp.path().join("runs/plan/plan.json"));
     let l = lengths(&plan);
     let geo = l.iter().find(|(m, _)| m == "geodesic").expect("a geodesic");
     let line = l.iter().find(|(m, _)| m == "linear").expect("a line");
-    assert!(geo.1 <= line.1 * (1.0 + 1e-9), "geodesic {} > line {}", geo.1, line.1);
+    assert!(
+        geo.1 <= line.1 * (1.0 + 1e-9),
+        "geodesic {} > line {}",
+        geo.1,
+        line.1
+    );
 }

@@ -243,19 +243,37 @@ fn time_reps(reps: usize, f: &mut dyn FnMut()) -> Vec<f64> {
 fn bench_engine_model(name: &str, from: usize, to: usize, reps: usize) {
     use lasesom_core::Decoder;
     use lasesom_models::{Engine, LatentModel};
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(name);
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models")
+        .join(name);
     let (Ok(native), Ok(burn)) = (LatentModel::load(&dir), LatentModel::load(&dir)) else {
-        eprintln!("engine: {} not found (run scripts/make-models); skipped", dir.display());
+        eprintln!(
+            "engine: {} not found (run scripts/make-models); skipped",
+            dir.display()
+        );
         return;
     };
-    let models = [native.with_engine(Engine::Native), burn.with_engine(Engine::Burn)];
+    let models = [
+        native.with_engine(Engine::Native),
+        burn.with_engine(Engine::Burn),
+    ];
     let z = lasesom_data::npy::read_f64(&dir.join("latent.npy")).expect("latent.npy");
     let k = z.shape[1];
     let codes = |n: usize| Mat::new(n, k, z.data[..n * k].to_vec()).expect("codes");
     let (z19, z32) = (codes(19), codes(32));
-    let (a, b) = (z.data[from * k..(from + 1) * k].to_vec(), z.data[to * k..(to + 1) * k].to_vec());
-    let cfg = lasesom_geometry::GeodesicConfig { n_interior: 19, ..Default::default() };
-    let mut t = [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()], [Vec::new(), Vec::new()]];
+    let (a, b) = (
+        z.data[from * k..(from + 1) * k].to_vec(),
+        z.data[to * k..(to + 1) * k].to_vec(),
+    );
+    let cfg = lasesom_geometry::GeodesicConfig {
+        n_interior: 19,
+        ..Default::default()
+    };
+    let mut t = [
+        [Vec::new(), Vec::new()],
+        [Vec::new(), Vec::new()],
+        [Vec::new(), Vec::new()],
+    ];
     for _ in 0..3 {
         for (e, m) in models.iter().enumerate() {
             t[0][e].extend(time_reps(reps, &mut || {
@@ -265,14 +283,31 @@ fn bench_engine_model(name: &str, from: usize, to: usize, reps: usize) {
                 let _ = m.jacobian(&z32);
             }));
             t[2][e].extend(time_reps(1, &mut || {
-                let _ = lasesom_geometry::solve_geodesic(m, &a, &b, &lasesom_geometry::Init::Linear, &cfg);
+                let _ = lasesom_geometry::solve_geodesic(
+                    m,
+                    &a,
+                    &b,
+                    &lasesom_geometry::Init::Linear,
+                    &cfg,
+                );
             }));
         }
     }
-    let cases = ["geodesic evaluation, 19 codes", "Jacobian, 32 codes", "geodesic solve"];
+    let cases = [
+        "geodesic evaluation, 19 codes",
+        "Jacobian, 32 codes",
+        "geodesic solve",
+    ];
     for (c, [tn, tb]) in cases.iter().zip(t.iter_mut()) {
         let native_med = median(&mut tn.clone());
-        emit(&format!("engine {name}: {c}"), "native (lasesom-nn, f64)", "s", tn, None, "");
+        emit(
+            &format!("engine {name}: {c}"),
+            "native (lasesom-nn, f64)",
+            "s",
+            tn,
+            None,
+            "",
+        );
         emit(
             &format!("engine {name}: {c}"),
             "burn autodiff (ndarray, f64)",

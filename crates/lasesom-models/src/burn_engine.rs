@@ -200,7 +200,11 @@ impl BurnDecoder {
         let x = self.forward(zt.clone());
         let xm = to_mat(x.clone().without_autodiff());
         let v = cotangent(&xm);
-        assert_eq!((v.rows, v.cols), (xm.rows, xm.cols), "BurnDecoder: cotangent shape");
+        assert_eq!(
+            (v.rows, v.cols),
+            (xm.rows, xm.cols),
+            "BurnDecoder: cotangent shape"
+        );
         let v = f64_tensor(v.data, [v.rows, v.cols], &self.device);
         let grads = (x * v.autodiff()).sum().backward();
         let g = zt.grad(&grads).expect("the code is a tracked leaf");

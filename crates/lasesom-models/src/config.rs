@@ -353,9 +353,8 @@ impl TrainConfig {
     pub fn from_file(path: &std::path::Path) -> Result<Self, ModelError> {
         let bytes = std::fs::read(path)
             .map_err(|e| ModelError::ckpt(path, format!("cannot read the configuration: {e}")))?;
-        let cfg: Self = serde_json::from_slice(&bytes).map_err(|e| {
-            ModelError::ckpt(path, format!("not a training configuration: {e}"))
-        })?;
+        let cfg: Self = serde_json::from_slice(&bytes)
+            .map_err(|e| ModelError::ckpt(path, format!("not a training configuration: {e}")))?;
         cfg.optim
             .validate()
             .map_err(|e| ModelError::InvalidConfig(format!("{}: {e}", path.display())))?;

@@ -114,13 +114,19 @@ fn assert_engines_agree(dir: &Path, data: &Dataset) {
     let (native, burn) = both(dir);
     let z = probe_codes(&native, data, 5, 11);
     let (xn, xb) = (native.decode(&z), burn.decode(&z));
-    assert!(rel_err(&xn.data, &xb.data) < TOL, "decode {}", rel_err(&xn.data, &xb.data));
+    assert!(
+        rel_err(&xn.data, &xb.data) < TOL,
+        "decode {}",
+        rel_err(&xn.data, &xb.data)
+    );
 
     let mut rng = ChaCha8Rng::seed_from_u64(12);
     let v = Mat::new(
         z.rows,
         xn.cols,
-        (0..z.rows * xn.cols).map(|_| rng.random_range(-1.0..1.0)).collect(),
+        (0..z.rows * xn.cols)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect(),
     )
     .unwrap();
     let (pn, pb) = (native.pullback(&z, &v), burn.pullback(&z, &v));
@@ -161,9 +167,19 @@ fn assert_same_geodesic(dir: &Path, data: &Dataset, from: usize, to: usize) {
     };
     let gn = solve_geodesic(&native, z.row(0), z.row(1), &Init::Linear, &cfg).unwrap();
     let gb = solve_geodesic(&burn, z.row(0), z.row(1), &Init::Linear, &cfg).unwrap();
-    assert!(gn.length < gn.length_line, "the geodesic bent: {} vs {}", gn.length, gn.length_line);
+    assert!(
+        gn.length < gn.length_line,
+        "the geodesic bent: {} vs {}",
+        gn.length,
+        gn.length_line
+    );
     let e = (gn.length - gb.length).abs() / gn.length;
-    assert!(e < TOL, "geodesic lengths {} vs {} ({e})", gn.length, gb.length);
+    assert!(
+        e < TOL,
+        "geodesic lengths {} vs {} ({e})",
+        gn.length,
+        gb.length
+    );
 }
 
 #[test]

@@ -104,9 +104,15 @@ fn rel_err(a: &[f64], b: &[f64]) -> f64 {
 fn assert_close(what: &str, want: &[f64], got: &[f64], tol_other_cpu: f64) {
     let e = rel_err(want, got);
     if same_cpu() {
-        assert!(e == 0.0, "{what}: not bit-identical on the CPU that made it ({e:e})");
+        assert!(
+            e == 0.0,
+            "{what}: not bit-identical on the CPU that made it ({e:e})"
+        );
     } else {
-        assert!(e <= tol_other_cpu, "{what}: relative error {e:e} > {tol_other_cpu:e}");
+        assert!(
+            e <= tol_other_cpu,
+            "{what}: relative error {e:e} > {tol_other_cpu:e}"
+        );
     }
 }
 
@@ -116,13 +122,21 @@ fn shipped_models_load_and_their_checksums_hold() {
         let dir = model_dir(name);
         let model = LatentModel::load(&dir).unwrap();
         assert_eq!(model.kind().to_string(), name);
-        let params = if name == "pca" { "pca.json" } else { "weights.bpk" };
+        let params = if name == "pca" {
+            "pca.json"
+        } else {
+            "weights.bpk"
+        };
         let bytes = std::fs::read(dir.join(params)).unwrap();
         let want = json(&dir.join("report.json"))["weights_checksum"]
             .as_str()
             .unwrap_or_else(|| panic!("models/{name}/report.json has no weights_checksum"))
             .to_string();
-        assert_eq!(format!("{:016x}", fnv1a64(&bytes)), want, "models/{name}/{params}");
+        assert_eq!(
+            format!("{:016x}", fnv1a64(&bytes)),
+            want,
+            "models/{name}/{params}"
+        );
         // the optimiser / resume state is not shipped: loading does not need it
         for f in ["optimizer.bpk", "resume.bin", "train_state.json"] {
             assert!(!dir.join(f).exists(), "models/{name}/{f} should not ship");
@@ -139,7 +153,12 @@ fn shipped_models_reproduce_their_latent_codes() {
         let z = model.encode_shapes(&data.shapes).unwrap();
         let want = read_latent(&dir);
         assert_eq!((z.rows, z.cols), (want.rows, want.cols), "models/{name}");
-        assert_close(&format!("models/{name}/latent.npy"), &want.data, &z.data, 1e-9);
+        assert_close(
+            &format!("models/{name}/latent.npy"),
+            &want.data,
+            &z.data,
+            1e-9,
+        );
     }
 }
 
@@ -149,7 +168,14 @@ fn shipped_pca_refits_from_its_recorded_config() {
     let model = LatentModel::load(&dir).unwrap();
     let data = training_data(&model);
     let tmp = tempfile::tempdir().unwrap();
-    train(&model.meta().train, &data, tmp.path(), &mut |_| {}, &AtomicBool::new(false)).unwrap();
+    train(
+        &model.meta().train,
+        &data,
+        tmp.path(),
+        &mut |_| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap();
     let refit = LatentModel::load(tmp.path()).unwrap();
     let (a, b) = (model.pca().unwrap(), refit.pca().unwrap());
     assert_close("PCA mean", &a.mean, &b.mean, 1e-9);
@@ -159,7 +185,12 @@ fn shipped_pca_refits_from_its_recorded_config() {
         &b.scaled_components().data,
         1e-9,
     );
-    assert_close("PCA codes", &read_latent(&dir).data, &read_latent(tmp.path()).data, 1e-9);
+    assert_close(
+        "PCA codes",
+        &read_latent(&dir).data,
+        &read_latent(tmp.path()).data,
+        1e-9,
+    );
 }
 
 /// `(train_loss, val_loss)` per epoch from a `train_log.csv`.
@@ -213,11 +244,19 @@ fn shipped_marker_ae_retrains_to_the_same_weights() {
     let (tmp, losses) = retrain(&model, epochs);
     let logged = logged_losses(&dir);
     assert_eq!(losses.len(), logged.len());
-    assert_close("marker-AE losses", &printed(&logged), &printed(&losses), 1e-3);
+    assert_close(
+        "marker-AE losses",
+        &printed(&logged),
+        &printed(&losses),
+        1e-3,
+    );
     if same_cpu() {
         let want = json(&dir.join("report.json"))["weights_checksum"].clone();
         let got = json(&tmp.path().join("report.json"))["weights_checksum"].clone();
-        assert_eq!(got, want, "retrained weights.bpk differs from models/marker-ae");
+        assert_eq!(
+            got, want,
+            "retrained weights.bpk differs from models/marker-ae"
+        );
     }
 }
 
@@ -252,8 +291,16 @@ fn shipped_autoencoders_plan_the_same_geodesic_with_both_engines() {
         let gn = solve_geodesic(&native, a, b, &Init::Linear, &cfg).unwrap();
         let gb = solve_geodesic(&burn, a, b, &Init::Linear, &cfg).unwrap();
         let e = (gn.length - gb.length).abs() / gn.length;
-        assert!(e < 1e-6, "models/{name}: {} vs {} ({e:e})", gn.length, gb.length);
-        assert!(rel_err(&gn.path.data, &gb.path.data) < 1e-6, "models/{name}: paths differ");
+        assert!(
+            e < 1e-6,
+            "models/{name}: {} vs {} ({e:e})",
+            gn.length,
+            gb.length
+        );
+        assert!(
+            rel_err(&gn.path.data, &gb.path.data) < 1e-6,
+            "models/{name}: paths differ"
+        );
         assert_eq!(native.output_dim(), burn.output_dim());
     }
 }

@@ -208,17 +208,17 @@ fn run(cli: Cli) -> Result<()> {
             let config = match file_config {
                 Some(c) => c,
                 None => train::build_config(
-                a.model,
-                a.features,
-                a.harmonics,
-                a.latent,
-                a.epochs,
-                a.batch,
-                a.lr,
-                a.seed,
-                a.val_fraction,
-                a.resume,
-            )?,
+                    a.model,
+                    a.features,
+                    a.harmonics,
+                    a.latent,
+                    a.epochs,
+                    a.batch,
+                    a.lr,
+                    a.seed,
+                    a.val_fraction,
+                    a.resume,
+                )?,
             };
             let job = train::TrainJob { data, out, config };
             let report = train::run(&job, stop_flag())?;
