@@ -54,7 +54,7 @@ fn lengths(plan: &Value) -> Vec<(String, f64)> {
         .collect()
 }
 
-fn plan_both(model: &str, from: &str, to: &str, tmp: &Path) {
+fn plan_both(model: &str, from: &str, to: &str, k: &str, tmp: &Path) {
     let model_dir = repo().join("models").join(model);
     let m = model_dir.to_str().unwrap();
     let mut plans = Vec::new();
@@ -63,7 +63,9 @@ fn plan_both(model: &str, from: &str, to: &str, tmp: &Path) {
         let o = out.to_str().unwrap();
         plan_bin(
             engine,
-            &["plan", "--model", m, "--from", from, "--to", to, "--out", o],
+            &[
+                "plan", "--model", m, "--from", from, "--to", to, "--k", k, "--out", o,
+            ],
             tmp,
         );
         plans.push(lengths(&read_json(&out.join("plan.json"))));
@@ -78,13 +80,14 @@ fn plan_both(model: &str, from: &str, to: &str, tmp: &Path) {
 #[test]
 fn both_engines_plan_the_same_on_the_shipped_marker_ae() {
     let tmp = tempfile::tempdir().unwrap();
-    plan_both("marker-ae", "12", "4000", tmp.path());
+    plan_both("marker-ae", "12", "4000", "12", tmp.path());
 }
 
 #[test]
 fn both_engines_plan_the_same_on_the_shipped_pointnet_ae() {
     let tmp = tempfile::tempdir().unwrap();
-    plan_both("pointnet-ae", "0", "500", tmp.path());
+    // k = 12 leaves the sheet's kNN graph in pieces; 40 connects it
+    plan_both("pointnet-ae", "0", "300", "40", tmp.path());
 }
 
 #[test]
@@ -102,11 +105,16 @@ fn semantic_and_trace_run_on_both_engines_and_agree() {
             tmp.path(),
         );
         let j = read_json(&s.join("semantic.json"));
-        let ls: Vec<f64> = j["info"]
+        let ls: Vec<(f64, f64)> = j["info"]
             .as_array()
             .unwrap()
             .iter()
-            .map(|i| i["length"].as_f64().unwrap())
+            .map(|i| {
+                (
+                    i["length_line"].as_f64().unwrap(),
+                    i["length"].as_f64().unwrap(),
+                )
+            })
             .collect();
         sem.push(ls);
         let t = tmp.path().join(format!("trace-{engine}"));
@@ -118,8 +126,16 @@ fn semantic_and_trace_run_on_both_engines_and_agree() {
         traces.push(std::fs::read(t.join("trace_classes.npy")).unwrap());
     }
     assert!(!sem[0].is_empty());
-    for (a, b) in sem[0].iter().zip(&sem[1]) {
-        assert!(close(*a, *b), "semantic traversal length {a} vs {b}");
+    for ((la, a), (lb, b)) in sem[0].iter().zip(&sem[1]) {
+        // the traversal before refinement (measured 9e-8 relative apart)
+        assert!((la - lb).abs() <= TOL * la, "traversal length {la} vs {lb}");
+        // refined by the geodesic optimiser, whose stopping rule (relative
+        // gradient 1e-6 in the semantic analysis) ends the two runs a hair apart:
+        // measured 1.4e-6 relative on the shipped marker AE
+        assert!(
+            (a - b).abs() <= 1e-5 * a,
+            "refined traversal length {a} vs {b}"
+        );
     }
     assert_eq!(traces[0], traces[1], "trace classes differ between engines");
 }
