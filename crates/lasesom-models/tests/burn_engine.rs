@@ -142,9 +142,9 @@ fn assert_engines_agree(dir: &Path, data: &Dataset) {
     let e = rel_err(&flat(&jn), &flat(&jb));
     assert!(e < TOL, "Jacobian {e}");
     // Jᵀv from the burn Jacobian equals the burn pullback
-    for i in 0..z.rows {
+    for (i, ji) in jb.iter().enumerate() {
         let jtv: Vec<f64> = (0..z.cols)
-            .map(|c| (0..xn.cols).map(|r| jb[i].get(r, c) * v.get(i, r)).sum())
+            .map(|c| (0..xn.cols).map(|r| ji.get(r, c) * v.get(i, r)).sum())
             .collect();
         assert!(rel_err(pb.row(i), &jtv) < TOL, "row {i}: Jᵀv");
     }

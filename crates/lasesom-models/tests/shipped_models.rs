@@ -21,7 +21,6 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use lasesom_core::Decoder;
 use lasesom_data::Dataset;
 use lasesom_geometry::{solve_geodesic, GeodesicConfig, Init};
 use lasesom_models::checkpoint::fnv1a64;
