@@ -219,9 +219,9 @@ fn run(cli: Cli) -> Result<()> {
             let job = BatchJob {
                 data: data_of(&common)?,
                 inputs: common.inputs(),
-                model: common.model,
+                model: common.model.clone(),
                 pairs,
-                out: common.out,
+                out: out_of(&common, "batch"),
                 config,
             };
             let r = batch::run_batch(&job)?;
