@@ -9,7 +9,9 @@
 //!   returning the same indices), in `f32` or `f64` arithmetic;
 //! * [`chamfer`](mod@chamfer): the Chamfer distance of Eq. 3 (sum or mean), brute force or kd-trees,
 //!   with nearest-neighbour indices both ways, single pairs and batches;
-//! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders.
+//! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders;
+//! * [`pose`]: pose normalisation (centroid, Kabsch onto the Procrustes mean) and
+//!   pose interpolation (linear translation, slerp rotation).
 //!
 //! All errors are [`FeatureError`].
 //!
@@ -54,6 +56,7 @@ pub mod fourier;
 pub mod fps;
 mod lstsq;
 pub mod normalize;
+pub mod pose;
 pub mod r2;
 
 pub use chamfer::{
@@ -65,4 +68,5 @@ pub use fourier::{
 };
 pub use fps::{farthest_point_sampling, farthest_point_sampling_naive, FpsFloat, FpsTree};
 pub use normalize::MinMaxNormalizer;
+pub use pose::{centroid, kabsch, Pose, PoseMode, PoseNormalizer};
 pub use r2::{r2_curves, r2_per_shape, r2_score, R2Curve, ShapeR2};

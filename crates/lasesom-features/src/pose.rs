@@ -1,0 +1,644 @@
+//! Pose normalisation: splitting a shape into its *pose* (where the rig put it) and
+//! its *canonical shape* (what a latent space should describe).
+//!
+//! A [`Pose`] places a canonical shape in the world: `x_world = R · x_canonical + t`.
+//! A [`PoseNormalizer`] finds each shape's pose:
+//!
+//! * [`PoseMode::None`]: the identity (the world frame is the model frame);
+//! * [`PoseMode::Translation`]: `t` is the centroid, `R = I` (markers and clouds);
+//! * [`PoseMode::Rigid`]: `t` is the centroid and `R` the Kabsch rotation onto the
+//!   data set's generalised-Procrustes mean shape (ordered markers only: Kabsch needs
+//!   point correspondences, which unordered clouds do not have).
+//!
+//! Poses interpolate with [`Pose::interpolate`]: translation linearly, rotation by
+//! quaternion slerp, so planned shapes can be put back into the world between a
+//! start and a target pose.
+
+use lasesom_core::{Point, Shape};
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_cloud, FeatureError, Result};
+
+/// Which part of a shape's placement is removed before encoding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseMode {
+    /// Nothing: shapes are encoded as placed (checkpoints written before pose
+    /// normalisation existed load as this).
+    #[default]
+    None,
+    /// The centroid.
+    Translation,
+    /// The centroid and the rotation onto the Procrustes mean shape.
+    Rigid,
+}
+
+impl std::fmt::Display for PoseMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::None => "none",
+            Self::Translation => "translation",
+            Self::Rigid => "rigid",
+        })
+    }
+}
+
+impl std::str::FromStr for PoseMode {
+    type Err = FeatureError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "none" => Ok(Self::None),
+            "translation" => Ok(Self::Translation),
+            "rigid" => Ok(Self::Rigid),
+            _ => Err(FeatureError::InvalidConfig(format!(
+                "pose {s:?}: expected none, translation or rigid"
+            ))),
+        }
+    }
+}
+
+/// A rigid placement `x ↦ R x + t` (`R` a proper rotation, row-major).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Rotation matrix, `rotation[i][j]` = `R_ij`.
+    pub rotation: [[f64; 3]; 3],
+    /// Translation (metres).
+    pub translation: [f64; 3],
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Self::IDENTITY
+    }
+}
+
+fn mat3(r: &[[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| r[i][j])
+}
+
+fn arr3(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+}
+
+impl Pose {
+    /// The identity placement.
+    pub const IDENTITY: Pose = Pose {
+        rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        translation: [0.0; 3],
+    };
+
+    /// `R p + t`.
+    pub fn apply_point(&self, p: Point) -> Point {
+        let r = &self.rotation;
+        std::array::from_fn(|i| {
+            r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + self.translation[i]
+        })
+    }
+
+    /// `Rᵀ (p − t)`, the inverse placement.
+    pub fn invert_point(&self, p: Point) -> Point {
+        let r = &self.rotation;
+        let d: Point = std::array::from_fn(|i| p[i] - self.translation[i]);
+        std::array::from_fn(|j| r[0][j] * d[0] + r[1][j] * d[1] + r[2][j] * d[2])
+    }
+
+    /// Places a canonical shape in the world.
+    pub fn apply(&self, shape: &[Point]) -> Shape {
+        shape.iter().map(|&p| self.apply_point(p)).collect()
+    }
+
+    /// Places a flattened shape (`x0 y0 z0 x1 …`) in the world, in place.
+    ///
+    /// # Shapes
+    /// `flat.len()` is a multiple of 3.
+    pub fn apply_flat(&self, flat: &mut [f64]) {
+        for c in flat.chunks_exact_mut(3) {
+            let p = self.apply_point([c[0], c[1], c[2]]);
+            c.copy_from_slice(&p);
+        }
+    }
+
+    /// The unit quaternion `[w, x, y, z]` (with `w ≥ 0`) of the rotation.
+    pub fn quaternion(&self) -> [f64; 4] {
+        let r = &self.rotation;
+        let tr = r[0][0] + r[1][1] + r[2][2];
+        // Shepperd: divide by the largest of the four candidate components
+        let q = if tr > r[0][0].max(r[1][1]).max(r[2][2]) {
+            let s = 2.0 * (1.0 + tr).sqrt();
+            [
+                0.25 * s,
+                (r[2][1] - r[1][2]) / s,
+                (r[0][2] - r[2][0]) / s,
+                (r[1][0] - r[0][1]) / s,
+            ]
+        } else if r[0][0] >= r[1][1] && r[0][0] >= r[2][2] {
+            let s = 2.0 * (1.0 + r[0][0] - r[1][1] - r[2][2]).sqrt();
+            [
+                (r[2][1] - r[1][2]) / s,
+                0.25 * s,
+                (r[0][1] + r[1][0]) / s,
+                (r[0][2] + r[2][0]) / s,
+            ]
+        } else if r[1][1] >= r[2][2] {
+            let s = 2.0 * (1.0 + r[1][1] - r[0][0] - r[2][2]).sqrt();
+            [
+                (r[0][2] - r[2][0]) / s,
+                (r[0][1] + r[1][0]) / s,
+                0.25 * s,
+                (r[1][2] + r[2][1]) / s,
+            ]
+        } else {
+            let s = 2.0 * (1.0 + r[2][2] - r[0][0] - r[1][1]).sqrt();
+            [
+                (r[1][0] - r[0][1]) / s,
+                (r[0][2] + r[2][0]) / s,
+                (r[1][2] + r[2][1]) / s,
+                0.25 * s,
+            ]
+        };
+        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let sign = if q[0] < 0.0 { -1.0 } else { 1.0 };
+        q.map(|v| sign * v / n)
+    }
+
+    /// The pose of a unit quaternion `[w, x, y, z]` (normalised here) and a translation.
+    pub fn from_quaternion(q: [f64; 4], translation: [f64; 3]) -> Self {
+        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let [w, x, y, z] = q.map(|v| v / n);
+        Self {
+            rotation: [
+                [
+                    1.0 - 2.0 * (y * y + z * z),
+                    2.0 * (x * y - w * z),
+                    2.0 * (x * z + w * y),
+                ],
+                [
+                    2.0 * (x * y + w * z),
+                    1.0 - 2.0 * (x * x + z * z),
+                    2.0 * (y * z - w * x),
+                ],
+                [
+                    2.0 * (x * z - w * y),
+                    2.0 * (y * z + w * x),
+                    1.0 - 2.0 * (x * x + y * y),
+                ],
+            ],
+            translation,
+        }
+    }
+
+    /// The pose a fraction `s ∈ [0, 1]` of the way from `self` to `to`: translation
+    /// linear, rotation by slerp along the shorter arc (`s = 0` gives `self`, `s = 1`
+    /// gives `to`).
+    pub fn interpolate(&self, to: &Pose, s: f64) -> Pose {
+        let t = std::array::from_fn(|i| {
+            (1.0 - s) * self.translation[i] + s * to.translation[i]
+        });
+        let (a, mut b) = (self.quaternion(), to.quaternion());
+        let mut dot: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        if dot < 0.0 {
+            b = b.map(|v| -v);
+            dot = -dot;
+        }
+        let q: [f64; 4] = if dot > 1.0 - 1e-12 {
+            // (nearly) the same rotation: normalised lerp
+            std::array::from_fn(|i| (1.0 - s) * a[i] + s * b[i])
+        } else {
+            let th = dot.min(1.0).acos();
+            let (wa, wb) = (((1.0 - s) * th).sin() / th.sin(), (s * th).sin() / th.sin());
+            std::array::from_fn(|i| wa * a[i] + wb * b[i])
+        };
+        Pose::from_quaternion(q, t)
+    }
+
+    /// The rotation angle of `R` in radians (`0..=π`).
+    pub fn angle(&self) -> f64 {
+        self.quaternion()[0].clamp(-1.0, 1.0).acos() * 2.0
+    }
+}
+
+/// The centroid (mean point) of a shape.
+///
+/// # Errors
+/// [`FeatureError::Empty`] for an empty shape.
+pub fn centroid(shape: &[Point]) -> Result<Point> {
+    if shape.is_empty() {
+        return Err(FeatureError::Empty {
+            what: "centroid".into(),
+        });
+    }
+    let n = shape.len() as f64;
+    Ok(std::array::from_fn(|a| {
+        shape.iter().map(|p| p[a]).sum::<f64>() / n
+    }))
+}
+
+/// The proper rotation `R` minimising `Σᵢ ‖R (sᵢ − s̄) − (tᵢ − t̄)‖²` (Kabsch, with the
+/// reflection fix), for ordered point sets of equal size.
+///
+/// # Shapes
+/// `source` and `target` hold the same number of points.
+///
+/// # Errors
+/// [`FeatureError::SizeMismatch`] for sets of other sizes, [`FeatureError::Empty`]
+/// or [`FeatureError::NonFinite`] for bad points, [`FeatureError::Numerical`] when the
+/// SVD fails.
+pub fn kabsch(source: &[Point], target: &[Point]) -> Result<[[f64; 3]; 3]> {
+    if source.len() != target.len() {
+        return Err(FeatureError::SizeMismatch {
+            what: "kabsch: target points vs source points".into(),
+            expected: source.len(),
+            got: target.len(),
+        });
+    }
+    check_cloud("kabsch: source", source)?;
+    check_cloud("kabsch: target", target)?;
+    let (cs, ct) = (centroid(source)?, centroid(target)?);
+    // H = Σ (s − s̄)(t − t̄)ᵀ
+    let mut h = Matrix3::zeros();
+    for (s, t) in source.iter().zip(target) {
+        let a = Vector3::new(s[0] - cs[0], s[1] - cs[1], s[2] - cs[2]);
+        let b = Vector3::new(t[0] - ct[0], t[1] - ct[1], t[2] - ct[2]);
+        h += a * b.transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = match (svd.u, svd.v_t) {
+        (Some(u), Some(vt)) => (u, vt),
+        _ => return Err(FeatureError::Numerical("kabsch: SVD failed".into())),
+    };
+    let v = vt.transpose();
+    let d = (v * u.transpose()).determinant().signum();
+    let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, if d < 0.0 { -1.0 } else { 1.0 }));
+    Ok(arr3(&(v * fix * u.transpose())))
+}
+
+/// Finds poses of shapes and their canonical shapes; stored in `model.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct PoseNormalizer {
+    /// What is removed.
+    pub mode: PoseMode,
+    /// [`PoseMode::Rigid`]: the centred generalised-Procrustes mean shape the
+    /// rotations align to (its orientation is that of the plain mean of the centred
+    /// training shapes, so the canonical frame is the data set's average frame).
+    #[serde(default)]
+    pub reference: Option<Shape>,
+}
+
+/// Iterations of the generalised Procrustes analysis (it converges in a handful).
+const GPA_MAX_ITER: usize = 30;
+
+impl PoseNormalizer {
+    /// Fits the normaliser: for [`PoseMode::Rigid`] the Procrustes mean of `shapes`
+    /// (all with the same number of ordered markers).
+    ///
+    /// # Errors
+    /// [`FeatureError::InvalidConfig`] for `Rigid` on unordered clouds (`ordered` is
+    /// false) or on shapes of unequal size; [`FeatureError::Empty`] for no shapes;
+    /// non-finite points.
+    pub fn fit(mode: PoseMode, shapes: &[Shape], ordered: bool) -> Result<Self> {
+        if mode != PoseMode::Rigid {
+            return Ok(Self {
+                mode,
+                reference: None,
+            });
+        }
+        if !ordered {
+            return Err(FeatureError::InvalidConfig(
+                "pose rigid needs ordered markers (Kabsch aligns corresponding points); unordered clouds support --pose none or translation".into(),
+            ));
+        }
+        let first = shapes.first().ok_or_else(|| FeatureError::Empty {
+            what: "pose normaliser: shapes".into(),
+        })?;
+        if let Some(i) = shapes.iter().position(|s| s.len() != first.len()) {
+            return Err(FeatureError::InvalidConfig(format!(
+                "pose rigid: shape {i} has {} markers, shape 0 has {}",
+                shapes[i].len(),
+                first.len()
+            )));
+        }
+        let centred: Vec<Shape> = shapes.par_iter().map(|s| centre(s)).collect::<Result<_>>()?;
+        let plain = mean_shape(&centred);
+        let mut reference = centred[0].clone();
+        for _ in 0..GPA_MAX_ITER {
+            let aligned: Vec<Shape> = centred
+                .par_iter()
+                .map(|s| Ok(rotate(&kabsch(s, &reference)?, s)))
+                .collect::<Result<_>>()?;
+            let mean = mean_shape(&aligned);
+            let next = rotate(&kabsch(&mean, &reference)?, &mean);
+            let change = rms(&next, &reference);
+            reference = next;
+            if change < 1e-12 * (1.0 + rms_norm(&reference)) {
+                break;
+            }
+        }
+        // gauge: orient the mean like the plain mean of the centred shapes
+        let reference = rotate(&kabsch(&reference, &plain)?, &reference);
+        Ok(Self {
+            mode,
+            reference: Some(reference),
+        })
+    }
+
+    /// The normaliser that removes nothing.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// The pose of one shape (`x_world = R x_canonical + t`).
+    ///
+    /// # Errors
+    /// Empty or non-finite shapes; for `Rigid`, a shape with another number of
+    /// markers than the reference ([`FeatureError::SizeMismatch`]).
+    pub fn pose_of(&self, shape: &[Point]) -> Result<Pose> {
+        if self.mode == PoseMode::None {
+            return Ok(Pose::IDENTITY);
+        }
+        check_cloud("pose: shape", shape)?;
+        let t = centroid(shape)?;
+        let rotation = match (&self.mode, &self.reference) {
+            (PoseMode::Rigid, Some(r)) => transpose(&kabsch(shape, r)?),
+            (PoseMode::Rigid, None) => {
+                return Err(FeatureError::InvalidConfig(
+                    "pose rigid without a reference shape (the model.json entry is incomplete)"
+                        .into(),
+                ))
+            }
+            _ => Pose::IDENTITY.rotation,
+        };
+        Ok(Pose {
+            rotation,
+            translation: t,
+        })
+    }
+
+    /// The canonical shape and the pose of one shape.
+    ///
+    /// # Errors
+    /// As [`PoseNormalizer::pose_of`].
+    pub fn canonical(&self, shape: &[Point]) -> Result<(Shape, Pose)> {
+        let pose = self.pose_of(shape)?;
+        if self.mode == PoseMode::None {
+            return Ok((shape.to_vec(), pose));
+        }
+        Ok((shape.iter().map(|&p| pose.invert_point(p)).collect(), pose))
+    }
+
+    /// [`PoseNormalizer::canonical`] of many shapes, in parallel.
+    ///
+    /// # Errors
+    /// The first failing shape's error, with its index.
+    pub fn canonical_batch(&self, shapes: &[Shape]) -> Result<(Vec<Shape>, Vec<Pose>)> {
+        if self.mode == PoseMode::None {
+            return Ok((shapes.to_vec(), vec![Pose::IDENTITY; shapes.len()]));
+        }
+        let r: Vec<(Shape, Pose)> = shapes
+            .par_iter()
+            .enumerate()
+            .map(|(i, s)| self.canonical(s).map_err(|e| at_shape(i, e)))
+            .collect::<Result<_>>()?;
+        Ok(r.into_iter().unzip())
+    }
+
+    /// One line saying which frame the model's shapes are in.
+    pub fn frame_description(&self) -> String {
+        match self.mode {
+            PoseMode::None => "world (no pose normalisation)".into(),
+            PoseMode::Translation => "model frame: centroid at the origin".into(),
+            PoseMode::Rigid => {
+                "model frame: centroid at the origin, rotated onto the training set's Procrustes mean"
+                    .into()
+            }
+        }
+    }
+}
+
+fn at_shape(i: usize, e: FeatureError) -> FeatureError {
+    match e {
+        FeatureError::NonFinite { what, index, axis } => FeatureError::NonFinite {
+            what: format!("{what} {i}"),
+            index,
+            axis,
+        },
+        FeatureError::SizeMismatch {
+            what,
+            expected,
+            got,
+        } => FeatureError::SizeMismatch {
+            what: format!("shape {i}: {what}"),
+            expected,
+            got,
+        },
+        e => e,
+    }
+}
+
+fn transpose(r: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    arr3(&mat3(r).transpose())
+}
+
+fn rotate(r: &[[f64; 3]; 3], s: &[Point]) -> Shape {
+    let p = Pose {
+        rotation: *r,
+        translation: [0.0; 3],
+    };
+    p.apply(s)
+}
+
+fn centre(s: &[Point]) -> Result<Shape> {
+    check_cloud("pose normaliser: shape", s)?;
+    let c = centroid(s)?;
+    Ok(s.iter()
+        .map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]])
+        .collect())
+}
+
+fn mean_shape(shapes: &[Shape]) -> Shape {
+    let n = shapes.len() as f64;
+    (0..shapes[0].len())
+        .map(|j| std::array::from_fn(|a| shapes.iter().map(|s| s[j][a]).sum::<f64>() / n))
+        .collect()
+}
+
+fn rms(a: &[Point], b: &[Point]) -> f64 {
+    let s: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f64>())
+        .sum();
+    (s / a.len() as f64).sqrt()
+}
+
+fn rms_norm(a: &[Point]) -> f64 {
+    rms(a, &vec![[0.0; 3]; a.len()])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rot_z(th: f64) -> Pose {
+        Pose {
+            rotation: [
+                [th.cos(), -th.sin(), 0.0],
+                [th.sin(), th.cos(), 0.0],
+                [0.0, 0.0, 1.0],
+            ],
+            translation: [0.0; 3],
+        }
+    }
+
+    fn close(a: &[Point], b: &[Point], tol: f64) -> bool {
+        a.iter()
+            .zip(b)
+            .all(|(p, q)| (0..3).all(|i| (p[i] - q[i]).abs() < tol))
+    }
+
+    fn arch(n: usize, h: f64) -> Shape {
+        (0..n)
+            .map(|j| {
+                let t = j as f64 / (n - 1) as f64;
+                [0.5 * t, 0.03 * (6.0 * t).sin(), h * (std::f64::consts::PI * t).sin()]
+            })
+            .collect()
+    }
+
+    fn some_pose(seed: u64) -> Pose {
+        let s = seed as f64;
+        Pose::from_quaternion(
+            [1.0, 0.3 * (s + 1.0).sin(), -0.2 * s.cos(), 0.4 * (2.0 * s).sin()],
+            [0.1 * s, -0.05, 0.02 * s],
+        )
+    }
+
+    #[test]
+    fn quaternion_round_trip_and_orthonormal() {
+        for s in 0..20 {
+            let p = some_pose(s);
+            let r = mat3(&p.rotation);
+            assert!((r * r.transpose() - Matrix3::identity()).norm() < 1e-12);
+            assert!((r.determinant() - 1.0).abs() < 1e-12);
+            let back = Pose::from_quaternion(p.quaternion(), p.translation);
+            assert!((mat3(&back.rotation) - r).norm() < 1e-12, "seed {s}");
+        }
+        // a half turn (trace −1) takes another branch of Shepperd's method
+        let half = rot_z(std::f64::consts::PI);
+        let back = Pose::from_quaternion(half.quaternion(), [0.0; 3]);
+        assert!((mat3(&back.rotation) - mat3(&half.rotation)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn slerp_endpoints_and_midpoint() {
+        let a = Pose {
+            translation: [1.0, 2.0, 3.0],
+            ..rot_z(0.2)
+        };
+        let b = Pose {
+            translation: [3.0, 0.0, -1.0],
+            ..rot_z(1.0)
+        };
+        let at0 = a.interpolate(&b, 0.0);
+        let at1 = a.interpolate(&b, 1.0);
+        assert!((mat3(&at0.rotation) - mat3(&a.rotation)).norm() < 1e-12);
+        assert!((mat3(&at1.rotation) - mat3(&b.rotation)).norm() < 1e-12);
+        assert_eq!(at1.translation, b.translation);
+        let mid = a.interpolate(&b, 0.5);
+        assert!((mat3(&mid.rotation) - mat3(&rot_z(0.6).rotation)).norm() < 1e-12);
+        assert_eq!(mid.translation, [2.0, 1.0, 1.0]);
+        // constant angular speed: a quarter of the way is a quarter of the angle
+        let q = a.interpolate(&b, 0.25);
+        assert!((mat3(&q.rotation) - mat3(&rot_z(0.4).rotation)).norm() < 1e-12);
+        // the shorter arc: from −170° to +170° passes through 180°, not 0°
+        let (c, d) = (rot_z(-170f64.to_radians()), rot_z(170f64.to_radians()));
+        let m = c.interpolate(&d, 0.5);
+        assert!((m.angle() - std::f64::consts::PI).abs() < 1e-9, "{}", m.angle());
+    }
+
+    #[test]
+    fn kabsch_recovers_a_known_rotation() {
+        let s = arch(9, 0.1);
+        for seed in 0..10 {
+            let p = some_pose(seed);
+            let moved = p.apply(&s);
+            let r = kabsch(&s, &moved).unwrap();
+            assert!((mat3(&r) - mat3(&p.rotation)).norm() < 1e-10, "seed {seed}");
+        }
+        assert!(kabsch(&s, &s[..3]).is_err());
+    }
+
+    #[test]
+    fn rigidly_moved_shapes_have_the_same_canonical_shape() {
+        let shapes: Vec<Shape> = (0..30)
+            .map(|i| some_pose(i).apply(&arch(8, 0.05 + 0.005 * i as f64)))
+            .collect();
+        for mode in [PoseMode::Translation, PoseMode::Rigid] {
+            let n = PoseNormalizer::fit(mode, &shapes, true).unwrap();
+            for (i, s) in shapes.iter().enumerate().take(5) {
+                let extra = Pose {
+                    translation: [0.3, -0.7, 0.1],
+                    ..if mode == PoseMode::Rigid {
+                        some_pose(100 + i as u64)
+                    } else {
+                        Pose::IDENTITY
+                    }
+                };
+                let (c0, p0) = n.canonical(s).unwrap();
+                let (c1, _) = n.canonical(&extra.apply(s)).unwrap();
+                assert!(close(&c0, &c1, 1e-10), "{mode} shape {i}");
+                // re-posing round trip
+                assert!(close(&p0.apply(&c0), s, 1e-12));
+                let c = centroid(&c0).unwrap();
+                assert!(c.iter().all(|v| v.abs() < 1e-12));
+            }
+        }
+        // every arch lands in one frame: the canonical shapes differ only in height
+        let n = PoseNormalizer::fit(PoseMode::Rigid, &shapes, true).unwrap();
+        let (c, _) = n.canonical_batch(&shapes).unwrap();
+        let (c_a, _) = n.canonical(&arch(8, 0.05)).unwrap();
+        assert!(close(&c[0], &c_a, 1e-10));
+    }
+
+    #[test]
+    fn none_is_the_identity_and_rigid_refuses_clouds() {
+        let s = arch(6, 0.1);
+        let n = PoseNormalizer::none();
+        let (c, p) = n.canonical(&s).unwrap();
+        assert_eq!(c, s);
+        assert_eq!(p, Pose::IDENTITY);
+        assert!(matches!(
+            PoseNormalizer::fit(PoseMode::Rigid, &[s.clone()], false),
+            Err(FeatureError::InvalidConfig(_))
+        ));
+        assert!("sideways".parse::<PoseMode>().is_err());
+        assert_eq!("rigid".parse::<PoseMode>().unwrap(), PoseMode::Rigid);
+    }
+
+    #[test]
+    fn reference_keeps_the_average_frame() {
+        // shapes in the world frame with small rotations about it: the reference is
+        // oriented like them (not like shape 0)
+        let base = arch(8, 0.08);
+        let shapes: Vec<Shape> = (0..40)
+            .map(|i| {
+                let th = 0.05 * ((i as f64) * 1.3).sin();
+                rot_z(th).apply(&base)
+            })
+            .collect();
+        let n = PoseNormalizer::fit(PoseMode::Rigid, &shapes, true).unwrap();
+        let (c, _) = n.canonical(&base).unwrap();
+        let angle = PoseNormalizer::fit(PoseMode::Translation, &[base.clone()], true)
+            .unwrap()
+            .canonical(&base)
+            .map(|(b, _)| kabsch(&b, &c).unwrap())
+            .map(|r| Pose {
+                rotation: r,
+                translation: [0.0; 3],
+            }
+            .angle())
+            .unwrap();
+        assert!(angle < 0.02, "{angle}");
+    }
+}
