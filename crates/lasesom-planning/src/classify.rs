@@ -233,6 +233,169 @@ pub fn stratified_folds(
     Ok(out)
 }
 
+/// numpy's pairwise summation (`np.sum` of a contiguous `f64` array, bit for bit),
+/// so that [`stratified_group_folds`] breaks ties as scikit-learn does.
+fn np_sum(a: &[f64]) -> f64 {
+    let n = a.len();
+    if n < 8 {
+        return a.iter().fold(0.0, |r, &x| r + x);
+    }
+    if n > 128 {
+        let mut n2 = n / 2;
+        n2 -= n2 % 8;
+        return np_sum(&a[..n2]) + np_sum(&a[n2..]);
+    }
+    let mut r: [f64; 8] = std::array::from_fn(|j| a[j]);
+    let mut i = 8;
+    while i < n - n % 8 {
+        for j in 0..8 {
+            r[j] += a[i + j];
+        }
+        i += 8;
+    }
+    let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+    for &x in &a[i..] {
+        res += x;
+    }
+    res
+}
+
+/// `np.std` (population) of a contiguous row.
+fn np_std(a: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let mean = np_sum(a) / n;
+    let sq: Vec<f64> = a.iter().map(|x| (x - mean) * (x - mean)).collect();
+    (np_sum(&sq) / n).sqrt()
+}
+
+/// `np.isclose` with its default tolerances.
+fn np_isclose(a: f64, b: f64) -> bool {
+    if a.is_infinite() || b.is_infinite() {
+        return a == b;
+    }
+    (a - b).abs() <= 1e-8 + 1e-5 * b.abs()
+}
+
+/// The fold that keeps the class proportions of the folds most even when a
+/// group with class counts `add` joins it (scikit-learn's `_find_best_fold`).
+fn best_fold(per_fold: &mut [Vec<f64>], class_count: &[f64], add: &[f64]) -> usize {
+    let (nf, nc) = (per_fold.len(), class_count.len());
+    let mut best = 0;
+    let (mut min_eval, mut min_samples) = (f64::INFINITY, f64::INFINITY);
+    for i in 0..nf {
+        per_fold[i].iter_mut().zip(add).for_each(|(a, b)| *a += b);
+        // std over folds (axis 0: a sequential sum) of the class fractions
+        let std_per_class: Vec<f64> = (0..nc)
+            .map(|c| {
+                let col: Vec<f64> = (0..nf).map(|f| per_fold[f][c] / class_count[c]).collect();
+                let mean = col.iter().fold(0.0, |r, &x| r + x) / nf as f64;
+                let sq = col.iter().fold(0.0, |r, &x| r + (x - mean) * (x - mean));
+                (sq / nf as f64).sqrt()
+            })
+            .collect();
+        per_fold[i].iter_mut().zip(add).for_each(|(a, b)| *a -= b);
+        let eval = np_sum(&std_per_class) / nc as f64;
+        let samples = np_sum(&per_fold[i]);
+        if eval < min_eval || (np_isclose(eval, min_eval) && samples < min_samples) {
+            min_eval = eval;
+            min_samples = samples;
+            best = i;
+        }
+    }
+    best
+}
+
+/// Assigns each sample a test fold so that no group is split between folds and
+/// the class proportions of the folds stay as even as the groups allow.
+///
+/// Without shuffling this reproduces scikit-learn's
+/// `StratifiedGroupKFold(shuffle=False)` exactly: groups (numbered in sorted order)
+/// are visited by decreasing standard deviation of their class counts (a stable
+/// sort), and each joins the fold whose class fractions it leaves most even (mean
+/// over classes of the standard deviation over folds), the fold with fewer samples
+/// on ties. With `shuffle` the groups are permuted with `seed` before the stable
+/// sort (scikit-learn does the same with its own generator).
+///
+/// # Shapes
+/// `labels` and `groups` have one entry per sample; the result too (`0..folds`).
+///
+/// # Errors
+/// [`PlanningError::Dim`] for groups of another length,
+/// [`PlanningError::CrossValidation`] for `folds < 2`, fewer groups than folds, or
+/// every class smaller than `folds`.
+pub fn stratified_group_folds(
+    labels: &[usize],
+    groups: &[i64],
+    folds: usize,
+    shuffle: bool,
+    seed: u64,
+) -> Result<Vec<usize>> {
+    if groups.len() != labels.len() {
+        return Err(PlanningError::Dim {
+            what: "groups (one per sample)".into(),
+            expected: labels.len(),
+            got: groups.len(),
+        });
+    }
+    if folds < 2 {
+        return Err(PlanningError::CrossValidation(format!(
+            "need at least 2 folds, got {folds}"
+        )));
+    }
+    let index_of = |v: &mut Vec<i64>| {
+        v.sort_unstable();
+        v.dedup();
+    };
+    let mut classes: Vec<i64> = labels.iter().map(|&l| l as i64).collect();
+    index_of(&mut classes);
+    let mut gids: Vec<i64> = groups.to_vec();
+    index_of(&mut gids);
+    let (nc, ng) = (classes.len(), gids.len());
+    if folds > ng {
+        return Err(PlanningError::CrossValidation(format!(
+            "{folds} folds need at least {folds} groups, the data have {ng}"
+        )));
+    }
+    let y: Vec<usize> = labels
+        .iter()
+        .map(|&l| classes.binary_search(&(l as i64)).expect("listed"))
+        .collect();
+    let mut g: Vec<usize> = groups
+        .iter()
+        .map(|v| gids.binary_search(v).expect("listed"))
+        .collect();
+    let mut class_count = vec![0.0; nc];
+    y.iter().for_each(|&c| class_count[c] += 1.0);
+    if class_count.iter().all(|&c| c < folds as f64) {
+        return Err(PlanningError::CrossValidation(format!(
+            "{folds} folds exceed the size of every class"
+        )));
+    }
+    if shuffle {
+        let mut perm: Vec<usize> = (0..ng).collect();
+        perm.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+        let mut inv = vec![0; ng];
+        perm.iter().enumerate().for_each(|(i, &p)| inv[p] = i);
+        g.iter_mut().for_each(|x| *x = inv[*x]);
+    }
+    let mut per_group = vec![vec![0.0; nc]; ng];
+    y.iter().zip(&g).for_each(|(&c, &gi)| per_group[gi][c] += 1.0);
+    let spread: Vec<f64> = per_group.iter().map(|r| -np_std(r)).collect();
+    let mut order: Vec<usize> = (0..ng).collect();
+    order.sort_by(|&a, &b| spread[a].total_cmp(&spread[b])); // stable
+    let mut per_fold = vec![vec![0.0; nc]; folds];
+    let mut fold_of_group = vec![0usize; ng];
+    for gi in order {
+        let f = best_fold(&mut per_fold, &class_count, &per_group[gi]);
+        per_fold[f]
+            .iter_mut()
+            .zip(&per_group[gi])
+            .for_each(|(a, b)| *a += b);
+        fold_of_group[gi] = f;
+    }
+    Ok(g.iter().map(|&gi| fold_of_group[gi]).collect())
+}
+
 /// Cross-validated kNN accuracy for each k, on given folds.
 ///
 /// # Shapes
@@ -249,11 +412,80 @@ pub fn cross_validate(
     folds: &[usize],
     k_values: &[usize],
 ) -> Result<CvReport> {
-    let n_classes = check_labels(points, labels)?;
-    if folds.len() != points.rows {
+    check_labels(points, labels)?;
+    let d = points.cols;
+    let gather = |ids: &[usize]| {
+        let mut m = Mat::zeros(ids.len(), d);
+        for (r, &i) in ids.iter().enumerate() {
+            m.row_mut(r).copy_from_slice(points.row(i));
+        }
+        m
+    };
+    cv_core(labels, folds, k_values, &|test, train, kmax| {
+        let nb = KnnIndex::new(&gather(train))?.query(&gather(test), kmax)?;
+        Ok((0..test.len()).map(|r| nb.row(r).0.to_vec()).collect())
+    })
+}
+
+/// [`cross_validate`] on a precomputed distance matrix (any dissimilarity, for
+/// example the Chamfer distance between clouds): neighbours are the training
+/// samples of smallest distance, equal distances ordered by index.
+///
+/// # Shapes
+/// `distances` is `n × n` (`distances[i][j]` from sample `i` to sample `j`);
+/// `labels` and `folds` have `n` entries.
+///
+/// # Errors
+/// As [`cross_validate`]; [`PlanningError::Dim`] for a non-square matrix.
+pub fn cross_validate_distances(
+    distances: &Mat,
+    labels: &[usize],
+    folds: &[usize],
+    k_values: &[usize],
+) -> Result<CvReport> {
+    check_labels(distances, labels)?;
+    if distances.cols != distances.rows {
+        return Err(PlanningError::Dim {
+            what: "distance matrix columns (square)".into(),
+            expected: distances.rows,
+            got: distances.cols,
+        });
+    }
+    cv_core(labels, folds, k_values, &|test, train, kmax| {
+        Ok(test
+            .iter()
+            .map(|&i| {
+                let row = distances.row(i);
+                let mut order: Vec<u32> = (0..train.len() as u32).collect();
+                order.sort_by(|&a, &b| {
+                    row[train[a as usize]]
+                        .total_cmp(&row[train[b as usize]])
+                        .then(a.cmp(&b))
+                });
+                order.truncate(kmax);
+                order
+            })
+            .collect())
+    })
+}
+
+/// The `kmax` nearest training samples (positions in `train`, nearest first) of
+/// each test sample.
+type NeighbourFn<'a> = dyn Fn(&[usize], &[usize], usize) -> Result<Vec<Vec<u32>>> + 'a;
+
+/// The fold loop, votes and statistics shared by [`cross_validate`] and
+/// [`cross_validate_distances`].
+fn cv_core(
+    labels: &[usize],
+    folds: &[usize],
+    k_values: &[usize],
+    neighbours: &NeighbourFn,
+) -> Result<CvReport> {
+    let n_classes = labels.iter().max().map_or(0, |m| m + 1);
+    if folds.len() != labels.len() {
         return Err(PlanningError::Dim {
             what: "fold assignment (one per point)".into(),
-            expected: points.rows,
+            expected: labels.len(),
             got: folds.len(),
         });
     }
@@ -265,12 +497,11 @@ pub fn cross_validate(
         return Err(param("k_values", "k = 0 is not a classifier"));
     }
     let nf = folds.iter().max().map_or(0, |m| m + 1);
-    let d = points.cols;
     let mut fold_scores = vec![vec![0.0; nf]; k_values.len()];
     let mut counts = vec![0u32; n_classes];
     for f in 0..nf {
         let (test, train): (Vec<usize>, Vec<usize>) =
-            (0..points.rows).partition(|&i| folds[i] == f);
+            (0..labels.len()).partition(|&i| folds[i] == f);
         if test.is_empty() {
             return Err(PlanningError::CrossValidation(format!(
                 "fold {f} has no samples"
@@ -282,23 +513,21 @@ pub fn cross_validate(
                 train.len()
             )));
         }
-        let gather = |ids: &[usize]| {
-            let mut m = Mat::zeros(ids.len(), d);
-            for (r, &i) in ids.iter().enumerate() {
-                m.row_mut(r).copy_from_slice(points.row(i));
-            }
-            m
-        };
         let train_labels: Vec<usize> = train.iter().map(|&i| labels[i]).collect();
-        let index = KnnIndex::new(&gather(&train))?;
-        let nb = index.query(&gather(&test), kmax)?;
+        let nb = neighbours(&test, &train, kmax)?;
         for (ki, &k) in k_values.iter().enumerate() {
             let correct = (0..test.len())
-                .filter(|&r| vote(&nb.row(r).0[..k], &train_labels, &mut counts) == labels[test[r]])
+                .filter(|&r| vote(&nb[r][..k], &train_labels, &mut counts) == labels[test[r]])
                 .count();
             fold_scores[ki][f] = correct as f64 / test.len() as f64;
         }
     }
+    Ok(summarise(k_values, fold_scores))
+}
+
+/// Means, standard deviations and the best k of per-fold scores.
+fn summarise(k_values: &[usize], fold_scores: Vec<Vec<f64>>) -> CvReport {
+    let nf = fold_scores.first().map_or(0, Vec::len);
     let mean: Vec<f64> = fold_scores
         .iter()
         .map(|s| s.iter().sum::<f64>() / nf as f64)
@@ -314,7 +543,7 @@ pub fn cross_validate(
             best = i;
         }
     }
-    Ok(CvReport {
+    CvReport {
         k_values: k_values.to_vec(),
         folds: nf,
         fold_scores,
@@ -322,7 +551,7 @@ pub fn cross_validate(
         best_accuracy: mean[best],
         mean,
         std,
-    })
+    }
 }
 
 /// Stratified cross-validation with folds drawn from `cfg`.
@@ -349,18 +578,80 @@ pub fn compare_spaces(
     labels: &[usize],
     cfg: &CvConfig,
 ) -> Result<SpaceComparison> {
-    if features.rows != codes.rows {
+    let folds = stratified_folds(labels, cfg.folds, cfg.shuffle, cfg.seed)?;
+    compare_on_folds(
+        FeatureSpace::Points(features),
+        codes,
+        labels,
+        &folds,
+        &cfg.k_values,
+    )
+}
+
+/// The feature space a latent space is compared with.
+#[derive(Clone, Copy, Debug)]
+pub enum FeatureSpace<'a> {
+    /// Feature vectors, `n × F` (Euclidean kNN).
+    Points(&'a Mat),
+    /// A precomputed `n × n` dissimilarity (e.g. Chamfer between clouds).
+    Distances(&'a Mat),
+}
+
+/// [`compare_spaces`] on given folds (from [`stratified_folds`] or
+/// [`stratified_group_folds`]), with the feature space as points or distances.
+///
+/// # Shapes
+/// The feature space and `codes` have `n` rows; `labels` and `folds` `n` entries.
+///
+/// # Errors
+/// [`PlanningError::Dim`] when the row counts differ; as [`cross_validate`].
+pub fn compare_on_folds(
+    features: FeatureSpace<'_>,
+    codes: &Mat,
+    labels: &[usize],
+    folds: &[usize],
+    k_values: &[usize],
+) -> Result<SpaceComparison> {
+    let rows = match features {
+        FeatureSpace::Points(m) | FeatureSpace::Distances(m) => m.rows,
+    };
+    if rows != codes.rows {
         return Err(PlanningError::Dim {
             what: "codes (one per feature row)".into(),
-            expected: features.rows,
+            expected: rows,
             got: codes.rows,
         });
     }
-    let folds = stratified_folds(labels, cfg.folds, cfg.shuffle, cfg.seed)?;
+    let feature = match features {
+        FeatureSpace::Points(m) => cross_validate(m, labels, folds, k_values)?,
+        FeatureSpace::Distances(m) => cross_validate_distances(m, labels, folds, k_values)?,
+    };
     Ok(SpaceComparison {
-        feature: cross_validate(features, labels, &folds, &cfg.k_values)?,
-        latent: cross_validate(codes, labels, &folds, &cfg.k_values)?,
+        feature,
+        latent: cross_validate(codes, labels, folds, k_values)?,
     })
+}
+
+impl CvReport {
+    /// True when every evaluated k has the same mean accuracy: the curve cannot tell
+    /// one k (or one space) from another.
+    pub fn saturated(&self) -> bool {
+        let (lo, hi) = self
+            .mean
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &m| {
+                (a.min(m), b.max(m))
+            });
+        self.mean.len() > 1 && hi - lo < 1e-12
+    }
+
+    /// Mean accuracy at `k`, if it was evaluated.
+    pub fn at_k(&self, k: usize) -> Option<f64> {
+        self.k_values
+            .iter()
+            .position(|&x| x == k)
+            .map(|i| self.mean[i])
+    }
 }
 
 #[cfg(test)]
@@ -397,6 +688,64 @@ mod tests {
             }
         }
         assert!(stratified_folds(&labels, 1, false, 0).is_err());
+    }
+
+    #[test]
+    fn group_folds_never_split_a_group_and_stay_stratified() {
+        // 60 chains of 10 samples, 3 classes; each chain one class
+        let groups: Vec<i64> = (0..600).map(|i| (i / 10) as i64 * 7 - 100).collect();
+        let labels: Vec<usize> = (0..600).map(|i| (i / 10) % 3).collect();
+        for shuffle in [false, true] {
+            let f = stratified_group_folds(&labels, &groups, 5, shuffle, 9).unwrap();
+            for g in groups.chunks(10).zip(f.chunks(10)) {
+                assert!(g.1.iter().all(|&x| x == g.1[0]));
+            }
+            for c in 0..3 {
+                let mut per = [0usize; 5];
+                f.iter()
+                    .zip(&labels)
+                    .filter(|(_, &l)| l == c)
+                    .for_each(|(&x, _)| per[x] += 1);
+                assert_eq!(per, [40; 5], "class {c}: {per:?}");
+            }
+        }
+        assert!(stratified_group_folds(&labels[..30], &groups[..30], 5, false, 0).is_err());
+        assert!(stratified_group_folds(&labels, &groups[..10], 5, false, 0).is_err());
+    }
+
+    #[test]
+    fn numpy_sum_is_pairwise() {
+        let a: Vec<f64> = (0..300).map(|i| 1.0 / (i as f64 + 0.5)).collect();
+        for n in [3, 8, 9, 17, 128, 129, 300] {
+            let naive: f64 = a[..n].iter().sum();
+            assert!((np_sum(&a[..n]) - naive).abs() < 1e-12);
+        }
+        // the 8-way unrolled order, by hand for n = 9
+        let b = &a[..9];
+        let r = ((b[0] + b[1]) + (b[2] + b[3])) + ((b[4] + b[5]) + (b[6] + b[7])) + b[8];
+        assert_eq!(np_sum(b), r);
+    }
+
+    #[test]
+    fn distance_cv_equals_point_cv_on_euclidean_distances() {
+        let pts = Mat::from_rows(
+            &(0..40)
+                .map(|i| vec![(i % 4) as f64 + 0.01 * (i as f64).sin(), (i / 4) as f64 * 0.1])
+                .collect::<Vec<_>>(),
+        );
+        let labels: Vec<usize> = (0..40).map(|i| (i % 4) / 2).collect();
+        let mut d = Mat::zeros(40, 40);
+        for i in 0..40 {
+            for j in 0..40 {
+                d.data[i * 40 + j] = crate::graph::euclid(pts.row(i), pts.row(j));
+            }
+        }
+        let folds = stratified_folds(&labels, 4, true, 1).unwrap();
+        let ks = [1, 3, 5, 9];
+        let a = cross_validate(&pts, &labels, &folds, &ks).unwrap();
+        let b = cross_validate_distances(&d, &labels, &folds, &ks).unwrap();
+        assert_eq!(a, b);
+        assert!(cross_validate_distances(&pts, &labels, &folds, &ks).is_err());
     }
 
     #[test]

@@ -60,8 +60,9 @@ pub mod semantic;
 mod sym512;
 
 pub use classify::{
-    compare_spaces, cross_validate, cross_validate_with, stratified_folds, CvConfig, CvReport,
-    KnnClassifier, SpaceComparison,
+    compare_on_folds, compare_spaces, cross_validate, cross_validate_distances,
+    cross_validate_with, stratified_folds, stratified_group_folds, CvConfig, CvReport,
+    FeatureSpace, KnnClassifier, SpaceComparison,
 };
 pub use error::{PlanningError, Result};
 pub use graph::{
