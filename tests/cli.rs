@@ -352,13 +352,20 @@ fn demo_quick_on_bundled_data() {
         .arg(repo().join("datasets"));
     ok(c);
     let s = json(&out.join("summary.json"));
+    // the paper's claim, with the default (rigid) pose normalisation
     assert!(
-        s["pca_evr_first4"].as_f64().unwrap() > 0.9,
+        s["pca"]["evr_first4"].as_f64().unwrap() >= 0.95,
         "first 4 PCA components: {}",
-        s["pca_evr_first4"]
+        s["pca"]["evr_first4"]
     );
+    // the ablation ran all three pose modes; rigid needs no more components than none
+    let ab = s["pose_ablation"].as_array().unwrap();
+    assert_eq!(ab.len(), 3);
+    let k95 = |i: usize| ab[i]["pca_k95"].as_u64().unwrap();
+    assert!(k95(2) <= k95(0), "rigid {} vs none {}", k95(2), k95(0));
     for k in s["knn"].as_array().unwrap() {
-        let a = k["latent_best_accuracy"].as_f64().unwrap();
+        let head = if k["grouped"].is_null() { &k["ungrouped"] } else { &k["grouped"] };
+        let a = head["latent"]["best_accuracy"].as_f64().unwrap();
         assert!(
             a > 0.5,
             "{}: kNN accuracy {a} should be well above chance",

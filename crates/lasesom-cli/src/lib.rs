@@ -2,6 +2,7 @@
 //! subcommand validates its arguments into a typed config and calls the crates
 //! below (data → features → models → geometry → planning → viz).
 
+pub mod classify;
 pub mod demo;
 pub mod output;
 pub mod plan;

@@ -1,5 +1,6 @@
 //! `lasesom-plan` subcommands: `plan` (Algorithm 3), `semantic` (Algorithm 2),
-//! `trace` (semantic deformation trace) and `classify` (kNN cross-validation).
+//! `trace` (semantic deformation trace); `classify` (kNN cross-validation) lives in
+//! [`crate::classify`].
 //!
 //! Every command loads a `lasesom-train` checkpoint and a data set, checks that they
 //! fit together, encodes the data set, calls `lasesom-planning`, and writes `.npy`
@@ -9,11 +10,11 @@ use crate::output::{with_out_dir, write_json};
 use anyhow::{bail, Context, Result};
 use lasesom_core::{Decoder, Mat, Shape, ShapeKind};
 use lasesom_data::{npy, Dataset};
+use lasesom_features::Pose;
 use lasesom_models::LatentModel;
 use lasesom_planning::{
-    compare_spaces, plan as plan_paths, semantic_trace, semantic_traversal, CvConfig, EdgeKind,
-    Endpoint, PlanConfig, PlanReport, Refine, SemanticConfig, SemanticTraversal, SpaceComparison,
-    TraceReport,
+    plan as plan_paths, semantic_trace, semantic_traversal, EdgeKind, Endpoint, PlanConfig,
+    PlanReport, Refine, SemanticConfig, SemanticTraversal, SpaceComparison, TraceReport,
 };
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -100,6 +101,70 @@ pub fn endpoint(spec: &str, which: &str, l: &Loaded) -> Result<Endpoint> {
         .encode_shapes(&[shape])
         .with_context(|| format!("encoding {}", path.display()))?;
     Ok(Endpoint::Code(z.row(0).to_vec()))
+}
+
+/// The world pose of a start/target given as in [`endpoint`] (the identity for a
+/// model without pose normalisation).
+///
+/// # Errors
+/// As [`endpoint`].
+pub fn endpoint_pose(spec: &str, l: &Loaded) -> Result<Pose> {
+    let shape = match spec.parse::<usize>() {
+        Ok(i) if i < l.data.len() => l.data.shapes[i].clone(),
+        _ => read_shape_file(Path::new(spec))?,
+    };
+    let (_, poses) = l
+        .model
+        .canonical_shapes(&[shape])
+        .with_context(|| format!("the pose of {spec}"))?;
+    Ok(poses[0])
+}
+
+/// Where planned shapes are placed: the start and target poses, interpolated
+/// along each path (recorded in `plan.json`).
+#[derive(Clone, Debug, Serialize)]
+pub struct Placement {
+    /// Frame of `*_shapes.npy`: always the world (the data's frame).
+    pub frame: &'static str,
+    /// Frame of the decoder's output (the model frame).
+    pub model_frame: String,
+    /// World pose of the start shape (`x_world = R x_model + t`).
+    pub start: Pose,
+    /// World pose of the target shape.
+    pub target: Pose,
+    /// How the poses in between are found.
+    pub interpolation: &'static str,
+}
+
+impl Placement {
+    /// Puts the decoded rows of a path (model frame) into the world: row `j` of `n`
+    /// gets the pose `j / (n − 1)` of the way from start to target.
+    ///
+    /// # Shapes
+    /// `decoded` is `n × 3q`; so is the result.
+    pub fn place(&self, decoded: &Mat) -> Mat {
+        let mut out = decoded.clone();
+        let last = decoded.rows.saturating_sub(1).max(1) as f64;
+        for j in 0..out.rows {
+            let pose = self.start.interpolate(&self.target, j as f64 / last);
+            pose.apply_flat(out.row_mut(j));
+        }
+        out
+    }
+}
+
+/// The placement of a plan from `from` to `to`.
+///
+/// # Errors
+/// As [`endpoint`].
+pub fn placement(from: &str, to: &str, l: &Loaded) -> Result<Placement> {
+    Ok(Placement {
+        frame: "world",
+        model_frame: l.model.frame(),
+        start: endpoint_pose(from, l)?,
+        target: endpoint_pose(to, l)?,
+        interpolation: "translation linear, rotation slerp, by step index along each path",
+    })
 }
 
 /// Reads one shape: `.npy` (n, 3) float, or `.ply`.
@@ -213,6 +278,8 @@ struct PlanFile<'a> {
     to: &'a str,
     class_names: Option<&'a [String]>,
     seed: u64,
+    /// Poses of start and target; `*_shapes.npy` are placed in the world with them.
+    placement: &'a Placement,
     /// The report without wall-clock times (those go to `timings.json`), so that
     /// the same inputs and seed give a byte-identical `plan.json`.
     report: serde_json::Value,
@@ -281,7 +348,10 @@ pub fn plan_loaded(
     )
     .context("latent shape planning")?;
     pb.finish_and_clear();
-    for m in &report.methods {
+    let place = placement(from, to, l)?;
+    let mut world = report.clone();
+    for m in &mut world.methods {
+        m.decoded = place.place(&m.decoded);
         write_mat_npy(&out.join(format!("{}_codes.npy", m.method)), &m.codes)?;
         write_shapes_npy(&out.join(format!("{}_shapes.npy", m.method)), &m.decoded)?;
     }
@@ -304,10 +374,11 @@ pub fn plan_loaded(
             to,
             class_names: l.data.classes.as_deref(),
             seed: cfg.seed,
+            placement: &place,
             report: report_json,
         },
     )?;
-    draw_plan(l, &report, out)?;
+    draw_plan(l, &world, out)?;
     Ok(report)
 }
 
@@ -445,6 +516,8 @@ struct SemanticFile<'a> {
     refined: bool,
     info: &'a [lasesom_planning::TraversalInfo],
     shapes_npy_shape: [usize; 4],
+    /// Frame of `semantic_shapes.npy` (the model frame).
+    frame: String,
 }
 
 /// Index of the sample whose code is closest to the mean code.
@@ -493,7 +566,8 @@ pub fn default_delta(codes: &Mat, steps: usize) -> f64 {
 }
 
 /// Runs Algorithm 2 for every latent dimension; writes `semantic_shapes.npy`
-/// `[dims, 2, T+1, points, 3]`, `semantic_codes.npy`, `semantic.json` and the figure.
+/// `[dims, 2, T, points, 3]` (steps `t = 1..=T`; the start shape `g(z₀)` is not
+/// repeated in it), `semantic_codes.npy` `[dims, 2, T, k]`, `semantic.json` and the figure.
 ///
 /// # Errors
 /// Bad inputs or unwritable outputs.
@@ -558,6 +632,7 @@ pub fn semantic_loaded(l: &Loaded, job: &SemanticJob, out: &Path) -> Result<Sema
             refined: t.refined,
             info: &t.info,
             shapes_npy_shape: [d, two, s, dd],
+            frame: l.model.frame(),
         },
     )?;
     draw_semantic(l, &t, &out.join("semantic.png"))?;
@@ -581,8 +656,9 @@ pub fn draw_semantic(l: &Loaded, t: &SemanticTraversal, path: &Path) -> Result<(
     let dims: Vec<lasesom_viz::SemanticDim> = (0..d)
         .map(|i| lasesom_viz::SemanticDim {
             label: format!("dim {}", t.dims[i]),
-            increasing: (1..s).map(|j| shape_at(i, 0, j)).collect(),
-            decreasing: (1..s).map(|j| shape_at(i, 1, j)).collect(),
+            // step index j holds t = j + 1: every step is drawn
+            increasing: (0..s).map(|j| shape_at(i, 0, j)).collect(),
+            decreasing: (0..s).map(|j| shape_at(i, 1, j)).collect(),
             raw: raw.clone(),
         })
         .collect();
@@ -627,6 +703,8 @@ struct TraceFile<'a> {
     segments: Vec<SegmentOut>,
     agreement: Option<&'a lasesom_planning::Agreement>,
     explained_variance_ratio_3d: [f64; 3],
+    /// Frame the traced shapes were encoded in (the model frame).
+    frame: String,
 }
 
 #[derive(Serialize)]
@@ -711,6 +789,7 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
                 .collect(),
             agreement: rep.agreement.as_ref(),
             explained_variance_ratio_3d: rep.pca.explained_variance_ratio,
+            frame: l.model.frame(),
         },
     )?;
     let to2 = |m: &Mat| -> Vec<Vec<f64>> { (0..m.rows).map(|i| m.row(i)[..2].to_vec()).collect() };
@@ -735,111 +814,7 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
     Ok(rep)
 }
 
-/// Settings of `lasesom-plan classify`.
-#[derive(Clone, Debug, Serialize)]
-pub struct ClassifyJob {
-    /// Checkpoint folder.
-    pub model: PathBuf,
-    /// Data-set folder (needs labels).
-    pub data: PathBuf,
-    /// Folds.
-    pub folds: usize,
-    /// k values.
-    pub k_values: Vec<usize>,
-    /// Seed of the stratified folds.
-    pub seed: u64,
-    /// Output folder.
-    pub out: PathBuf,
-}
-
-#[derive(Serialize)]
-struct ClassifyFile<'a> {
-    tool: &'static str,
-    version: &'static str,
-    model: &'a Path,
-    data: &'a Path,
-    config: &'a CvConfig,
-    feature_space: &'a str,
-    comparison: &'a SpaceComparison,
-}
-
-/// Stratified k-fold kNN cross-validation over a range of k, in feature space and
-/// in latent space (Fig. 7d analogue); writes `classify.json` and `knn_accuracy.png`.
-///
-/// # Errors
-/// A data set without labels, bad inputs, unwritable outputs.
-pub fn run_classify(job: &ClassifyJob) -> Result<SpaceComparison> {
-    with_out_dir(&job.out, |out| {
-        let l = load(&job.model, &job.data)?;
-        classify_loaded(&l, job, out)
-    })
-}
-
-/// [`run_classify`] on a loaded model.
-///
-/// # Errors
-/// As [`run_classify`].
-pub fn classify_loaded(l: &Loaded, job: &ClassifyJob, out: &Path) -> Result<SpaceComparison> {
-    let labels = l.data.labels.as_ref().with_context(|| {
-        format!(
-            "data set {} has no labels.npy: nothing to classify against",
-            l.data.dir.display()
-        )
-    })?;
-    if job.folds < 2 {
-        bail!("--folds must be at least 2, got {}", job.folds);
-    }
-    if job.k_values.is_empty() || job.k_values.contains(&0) {
-        bail!("--k-values must list positive integers");
-    }
-    let features = l
-        .model
-        .meta()
-        .features
-        .extract(&l.data.shapes)
-        .context("computing the feature matrix")?;
-    let cfg = CvConfig {
-        folds: job.folds,
-        k_values: job.k_values.clone(),
-        shuffle: true,
-        seed: job.seed,
-    };
-    let cmp = compare_spaces(&features, &l.codes, labels, &cfg).context("kNN cross-validation")?;
-    let space = format!("{} ({} dims)", feature_space_name(l), features.cols);
-    write_json(
-        &out.join("classify.json"),
-        &ClassifyFile {
-            tool: "lasesom-plan classify",
-            version: env!("CARGO_PKG_VERSION"),
-            model: &job.model,
-            data: &job.data,
-            config: &cfg,
-            feature_space: &space,
-            comparison: &cmp,
-        },
-    )?;
-    draw_accuracy(
-        &cmp,
-        &space,
-        &format!(
-            "latent space ({}, k = {})",
-            l.model.kind(),
-            l.model.latent_dim()
-        ),
-        &out.join("knn_accuracy.png"),
-    )?;
-    Ok(cmp)
-}
-
-fn feature_space_name(l: &Loaded) -> String {
-    match &l.model.meta().features {
-        lasesom_models::FeatureSpec::Fourier { .. } => "Fourier coefficients".into(),
-        lasesom_models::FeatureSpec::Markers { .. } => "marker coordinates".into(),
-        lasesom_models::FeatureSpec::Cloud { n_points } => {
-            format!("FPS-{n_points} cloud coordinates")
-        }
-    }
-}
+pub use crate::classify::{classify_loaded, run_classify, ClassifyJob};
 
 /// Accuracy vs k, feature vs latent space.
 ///

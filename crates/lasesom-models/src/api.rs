@@ -7,7 +7,7 @@ use std::time::Instant;
 use burn::prelude::*;
 use lasesom_core::{flatten, Decoder, Mat, Shape, ShapeKind};
 use lasesom_data::Dataset;
-use lasesom_features::FourierConfig;
+use lasesom_features::{FourierConfig, PoseNormalizer};
 use serde::{Deserialize, Serialize};
 
 use crate::chamfer::chamfer_f64;
@@ -126,9 +126,13 @@ pub fn train(
         )));
     }
     std::fs::create_dir_all(out).map_err(|e| ModelError::io(out, e))?;
-    let spec = feature_spec(cfg, data)?;
-    let x = spec.extract(&data.shapes)?;
-    let targets = target_shapes(&spec, &data.shapes, &x);
+    let pose = fit_pose(cfg, data)?;
+    let (shapes, _) = pose
+        .canonical_batch(&data.shapes)
+        .map_err(|e| ModelError::InvalidData(format!("pose normalisation: {e}")))?;
+    let spec = feature_spec(cfg, data, &shapes)?;
+    let x = spec.extract(&shapes)?;
+    let targets = target_shapes(&spec, &shapes, &x);
     let mut meta = ModelMeta {
         format: FORMAT.into(),
         kind: cfg.model,
@@ -142,6 +146,7 @@ pub fn train(
         data_fingerprint: data.fingerprint(),
         n_samples: data.shapes.len(),
         versions: ModelMeta::current_versions(),
+        pose,
     };
     match cfg.model {
         ModelKind::Pca => {
@@ -239,7 +244,24 @@ pub fn train(
     }
 }
 
-fn feature_spec(cfg: &TrainConfig, data: &Dataset) -> Result<FeatureSpec, ModelError> {
+/// The pose normaliser of `cfg` fitted on `data` (the Procrustes mean for rigid).
+fn fit_pose(cfg: &TrainConfig, data: &Dataset) -> Result<PoseNormalizer, ModelError> {
+    let mode = cfg.pose_for(data.kind);
+    PoseNormalizer::fit(mode, &data.shapes, data.kind == ShapeKind::Markers).map_err(|e| match e {
+        lasesom_features::FeatureError::InvalidConfig(m) => {
+            ModelError::InvalidConfig(format!("{}: {m}", data.dir.display()))
+        }
+        e => ModelError::InvalidData(format!("{}: pose normalisation: {e}", data.dir.display())),
+    })
+}
+
+/// The feature spec of `cfg` for `data`; `shapes` are `data`'s shapes in the model
+/// frame (Fourier decode parameters are fitted on them).
+fn feature_spec(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    shapes: &[Shape],
+) -> Result<FeatureSpec, ModelError> {
     match (cfg.model, data.kind) {
         (ModelKind::PointnetAe, ShapeKind::Cloud) => Ok(FeatureSpec::Cloud {
             n_points: cfg.pointnet_ae.n_points,
@@ -260,7 +282,7 @@ fn feature_spec(cfg: &TrainConfig, data: &Dataset) -> Result<FeatureSpec, ModelE
                     let f = FourierConfig::new(cfg.harmonics);
                     f.validate()
                         .map_err(|e| ModelError::InvalidConfig(e.to_string()))?;
-                    FeatureSpec::fit_fourier(&data.shapes, f)
+                    FeatureSpec::fit_fourier(shapes, f)
                 }
             }
         }
@@ -382,6 +404,15 @@ fn run_ae<M: AeNet + Clone>(
                 return Err(ModelError::ckpt(
                     path,
                     format!("holds a {} model, cannot resume {}", old.kind, meta.kind),
+                ));
+            }
+            if old.pose.mode != meta.pose.mode {
+                return Err(ModelError::ckpt(
+                    path,
+                    format!(
+                        "was trained with --pose {}, this run has --pose {}",
+                        old.pose.mode, meta.pose.mode
+                    ),
                 ));
             }
             if old.architecture != meta.architecture || old.features != meta.features {

@@ -5,6 +5,7 @@ use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
 
+pub use lasesom_features::PoseMode;
 use serde::{Deserialize, Serialize};
 
 use crate::ModelError;
@@ -318,6 +319,25 @@ pub struct TrainConfig {
     pub pointnet_ae: PointNetAeConfig,
     /// Resume from this checkpoint folder (autoencoders).
     pub resume: Option<PathBuf>,
+    /// Pose normalisation before the features; `None`: the default of the shape
+    /// kind ([`TrainConfig::pose_for`]).
+    #[serde(default)]
+    pub pose: Option<PoseMode>,
+}
+
+impl TrainConfig {
+    /// The pose normalisation used for `kind` shapes: the configured one, else
+    /// [`PoseMode::Rigid`] for ordered markers and [`PoseMode::Translation`] for
+    /// clouds. These defaults are what measured best (README, "Pose
+    /// normalisation"): on the bundled bar set with per-sample rig poses, rigid
+    /// removal needs the fewest PCA components for 95 % and gives the marker AE its
+    /// best reconstruction; clouds have no point correspondences for a rotation.
+    pub fn pose_for(&self, kind: lasesom_core::ShapeKind) -> PoseMode {
+        self.pose.unwrap_or(match kind {
+            lasesom_core::ShapeKind::Markers => PoseMode::Rigid,
+            lasesom_core::ShapeKind::Cloud => PoseMode::Translation,
+        })
+    }
 }
 
 impl Default for TrainConfig {
@@ -332,6 +352,7 @@ impl Default for TrainConfig {
             marker_ae: MarkerAeConfig::default(),
             pointnet_ae: PointNetAeConfig::default(),
             resume: None,
+            pose: None,
         }
     }
 }

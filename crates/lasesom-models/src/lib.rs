@@ -71,7 +71,7 @@ pub mod train;
 pub use api::{train, Reconstruction, TrainReport};
 pub use config::{
     Activation, FeatureKind, LatentSize, LayerSpec, MarkerAeConfig, ModelKind, OptimConfig,
-    PointNetAeConfig, TrainConfig,
+    PointNetAeConfig, PoseMode, TrainConfig,
 };
 pub use error::ModelError;
 pub use features::FeatureSpec;

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use lasesom_core::{Decoder, Encoder, Mat, Shape, ShapeKind};
-use lasesom_features::MinMaxNormalizer;
+use lasesom_features::{MinMaxNormalizer, Pose, PoseNormalizer};
 use lasesom_nn::{Layer, Mlp, MlpDecoder};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -61,6 +61,10 @@ pub struct ModelMeta {
     pub n_samples: usize,
     /// Crate versions (`lasesom-models`, `burn`).
     pub versions: BTreeMap<String, String>,
+    /// Pose normalisation applied to every shape before its features (checkpoints
+    /// written before it existed load as none); decoded shapes are in its frame.
+    #[serde(default)]
+    pub pose: PoseNormalizer,
 }
 
 impl ModelMeta {
@@ -460,13 +464,68 @@ impl LatentModel {
         }
     }
 
-    /// Encodes shapes (metres) to codes.
+    /// Encodes shapes (metres, world frame) to codes: pose normalisation, features,
+    /// encoder.
     ///
     /// # Errors
     /// [`ModelError::InvalidData`] for shapes of the wrong size; feature errors.
     pub fn encode_shapes(&self, shapes: &[Shape]) -> Result<Mat, ModelError> {
-        let x = self.meta.features.extract(shapes)?;
-        self.encode_features(&x)
+        self.encode_features(&self.features_of(shapes)?)
+    }
+
+    /// The model's input features of shapes in the world frame (pose removed, then
+    /// [`FeatureSpec::extract`]): the feature space the codes are compared with.
+    ///
+    /// # Errors
+    /// As [`LatentModel::encode_shapes`].
+    pub fn features_of(&self, shapes: &[Shape]) -> Result<Mat, ModelError> {
+        let (canon, _) = self.canonical_shapes(shapes)?;
+        self.meta.features.extract(&canon)
+    }
+
+    /// Shapes in the model frame and their world poses (`x_world = R x + t`).
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidData`] naming the shape the pose normaliser cannot handle.
+    pub fn canonical_shapes(&self, shapes: &[Shape]) -> Result<(Vec<Shape>, Vec<Pose>), ModelError> {
+        self.meta
+            .pose
+            .canonical_batch(shapes)
+            .map_err(|e| ModelError::InvalidData(format!("pose normalisation: {e}")))
+    }
+
+    /// Root-mean-square coordinate error (metres) of encoding and decoding ordered
+    /// marker shapes, measured in the model frame (rigid poses do not change it).
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidData`] for cloud models (their error is a Chamfer
+    /// distance) or no shapes; as [`LatentModel::encode_shapes`].
+    pub fn reconstruction_rms(&self, shapes: &[Shape]) -> Result<f64, ModelError> {
+        if self.shape_kind() != ShapeKind::Markers || shapes.is_empty() {
+            return Err(ModelError::InvalidData(
+                "reconstruction RMS needs ordered marker shapes".into(),
+            ));
+        }
+        let (canon, _) = self.canonical_shapes(shapes)?;
+        let x = self.decoder.decode(&self.encode_features(&self.meta.features.extract(&canon)?)?);
+        let sq: f64 = canon
+            .iter()
+            .enumerate()
+            .map(|(r, s)| {
+                let d = x.row(r);
+                s.iter()
+                    .flatten()
+                    .zip(d)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>()
+            })
+            .sum();
+        Ok((sq / x.data.len() as f64).sqrt())
+    }
+
+    /// Which frame decoded shapes are in (for the `frame` fields of output JSON).
+    pub fn frame(&self) -> String {
+        self.meta.pose.frame_description()
     }
 
     /// Decodes codes to shapes in metres.

@@ -220,11 +220,15 @@ fn run(cli: Cli) -> Result<()> {
                 seed: common.seed,
                 out: common.out,
             };
-            let c = plan::run_classify(&job)?;
-            println!(
-                "feature space: best k {} accuracy {:.4}; latent space: best k {} accuracy {:.4}",
-                c.feature.best_k, c.feature.best_accuracy, c.latent.best_k, c.latent.best_accuracy
-            );
+            let r = plan::run_classify(&job)?;
+            for (name, c) in [("stratified folds", Some(&r.ungrouped)), ("group folds", r.grouped.as_ref())] {
+                if let Some(c) = c {
+                    println!(
+                        "{name}: feature space best k {} accuracy {:.4}; latent space best k {} accuracy {:.4}",
+                        c.feature.best_k, c.feature.best_accuracy, c.latent.best_k, c.latent.best_accuracy
+                    );
+                }
+            }
             Ok(())
         }
     }

@@ -5,7 +5,7 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use lasesom_cli::{data_dir_default, demo, simulate, train};
-use lasesom_models::{FeatureKind, LatentSize, ModelKind};
+use lasesom_models::{FeatureKind, LatentSize, ModelKind, PoseMode};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -64,6 +64,11 @@ struct TrainArgs {
     /// Continue training from this checkpoint folder.
     #[arg(long)]
     resume: Option<PathBuf>,
+    /// Pose normalisation before the features: none, translation (centroid) or
+    /// rigid (centroid + Kabsch rotation onto the Procrustes mean; markers only).
+    /// Default: rigid for markers, translation for clouds (what measured best).
+    #[arg(long, value_parser = parse_pose)]
+    pose: Option<PoseMode>,
     /// Checkpoint folder to write.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -119,6 +124,10 @@ fn parse_model(s: &str) -> Result<ModelKind, String> {
 fn parse_features(s: &str) -> Result<FeatureKind, String> {
     s.parse()
         .map_err(|e: lasesom_models::ModelError| e.to_string())
+}
+fn parse_pose(s: &str) -> Result<PoseMode, String> {
+    s.parse()
+        .map_err(|e: lasesom_features::FeatureError| e.to_string())
 }
 fn parse_latent(s: &str) -> Result<LatentSize, String> {
     s.parse()
@@ -194,6 +203,10 @@ fn run(cli: Cli) -> Result<()> {
                 a.val_fraction,
                 a.resume,
             )?;
+            let config = lasesom_models::TrainConfig {
+                pose: a.pose,
+                ..config
+            };
             let job = train::TrainJob { data, out, config };
             let report = train::run(&job, stop_flag())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
