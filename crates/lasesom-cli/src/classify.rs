@@ -199,8 +199,7 @@ pub fn groups_of(l: &Loaded) -> Option<Vec<i64>> {
 
 /// The chain / episode id of every sample (`groups.npy`), if the data set has them.
 pub fn dataset_groups(ds: &Dataset) -> Option<&[i64]> {
-    let _ = ds;
-    None // until Dataset.groups lands (h-sim)
+    ds.groups.as_deref()
 }
 
 /// A feature space as coordinates or as a distance matrix.

@@ -134,7 +134,7 @@ fn per_class(ds: &Dataset, per: usize) -> Dataset {
     select(ds, &keep)
 }
 
-/// The samples `keep` of `ds`, with their labels and frame names.
+/// The samples `keep` of `ds`, with their labels, groups and frame names.
 fn select(ds: &Dataset, keep: &[usize]) -> Dataset {
     let pick = |v: &Vec<usize>| keep.iter().map(|&i| v[i]).collect();
     let mut out = ds.clone();
@@ -144,6 +144,10 @@ fn select(ds: &Dataset, keep: &[usize]) -> Dataset {
         .frame_names
         .as_ref()
         .map(|f| keep.iter().map(|&i| f[i].clone()).collect());
+    out.groups = ds
+        .groups
+        .as_ref()
+        .map(|g| keep.iter().map(|&i| g[i]).collect());
     out
 }
 
