@@ -179,7 +179,7 @@ fn write_outputs(
         &format!(
             "latent space ({}, k = {}; {protocol})",
             l.model.kind(),
-            l.model.latent_dim()
+            l.model.meta().latent_dim
         ),
         &out.join("knn_accuracy.png"),
     )
