@@ -364,7 +364,11 @@ fn demo_quick_on_bundled_data() {
     let k95 = |i: usize| ab[i]["pca_k95"].as_u64().unwrap();
     assert!(k95(2) <= k95(0), "rigid {} vs none {}", k95(2), k95(0));
     for k in s["knn"].as_array().unwrap() {
-        let head = if k["grouped"].is_null() { &k["ungrouped"] } else { &k["grouped"] };
+        let head = if k["grouped"].is_null() {
+            &k["ungrouped"]
+        } else {
+            &k["grouped"]
+        };
         let a = head["latent"]["best_accuracy"].as_f64().unwrap();
         assert!(
             a > 0.5,

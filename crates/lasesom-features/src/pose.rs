@@ -193,9 +193,7 @@ impl Pose {
     /// linear, rotation by slerp along the shorter arc (`s = 0` gives `self`, `s = 1`
     /// gives `to`).
     pub fn interpolate(&self, to: &Pose, s: f64) -> Pose {
-        let t = std::array::from_fn(|i| {
-            (1.0 - s) * self.translation[i] + s * to.translation[i]
-        });
+        let t = std::array::from_fn(|i| (1.0 - s) * self.translation[i] + s * to.translation[i]);
         let (a, mut b) = (self.quaternion(), to.quaternion());
         let mut dot: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
         if dot < 0.0 {
@@ -319,7 +317,10 @@ impl PoseNormalizer {
                 first.len()
             )));
         }
-        let centred: Vec<Shape> = shapes.par_iter().map(|s| centre(s)).collect::<Result<_>>()?;
+        let centred: Vec<Shape> = shapes
+            .par_iter()
+            .map(|s| centre(s))
+            .collect::<Result<_>>()?;
         let plain = mean_shape(&centred);
         let mut reference = centred[0].clone();
         for _ in 0..GPA_MAX_ITER {
@@ -501,7 +502,11 @@ mod tests {
         (0..n)
             .map(|j| {
                 let t = j as f64 / (n - 1) as f64;
-                [0.5 * t, 0.03 * (6.0 * t).sin(), h * (std::f64::consts::PI * t).sin()]
+                [
+                    0.5 * t,
+                    0.03 * (6.0 * t).sin(),
+                    h * (std::f64::consts::PI * t).sin(),
+                ]
             })
             .collect()
     }
@@ -509,7 +514,12 @@ mod tests {
     fn some_pose(seed: u64) -> Pose {
         let s = seed as f64;
         Pose::from_quaternion(
-            [1.0, 0.3 * (s + 1.0).sin(), -0.2 * s.cos(), 0.4 * (2.0 * s).sin()],
+            [
+                1.0,
+                0.3 * (s + 1.0).sin(),
+                -0.2 * s.cos(),
+                0.4 * (2.0 * s).sin(),
+            ],
             [0.1 * s, -0.05, 0.02 * s],
         )
     }
@@ -554,7 +564,11 @@ mod tests {
         // the shorter arc: from −170° to +170° passes through 180°, not 0°
         let (c, d) = (rot_z(-170f64.to_radians()), rot_z(170f64.to_radians()));
         let m = c.interpolate(&d, 0.5);
-        assert!((m.angle() - std::f64::consts::PI).abs() < 1e-9, "{}", m.angle());
+        assert!(
+            (m.angle() - std::f64::consts::PI).abs() < 1e-9,
+            "{}",
+            m.angle()
+        );
     }
 
     #[test]
@@ -633,11 +647,13 @@ mod tests {
             .unwrap()
             .canonical(&base)
             .map(|(b, _)| kabsch(&b, &c).unwrap())
-            .map(|r| Pose {
-                rotation: r,
-                translation: [0.0; 3],
-            }
-            .angle())
+            .map(|r| {
+                Pose {
+                    rotation: r,
+                    translation: [0.0; 3],
+                }
+                .angle()
+            })
             .unwrap();
         assert!(angle < 0.02, "{angle}");
     }

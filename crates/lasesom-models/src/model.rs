@@ -487,7 +487,10 @@ impl LatentModel {
     ///
     /// # Errors
     /// [`ModelError::InvalidData`] naming the shape the pose normaliser cannot handle.
-    pub fn canonical_shapes(&self, shapes: &[Shape]) -> Result<(Vec<Shape>, Vec<Pose>), ModelError> {
+    pub fn canonical_shapes(
+        &self,
+        shapes: &[Shape],
+    ) -> Result<(Vec<Shape>, Vec<Pose>), ModelError> {
         self.meta
             .pose
             .canonical_batch(shapes)
@@ -507,7 +510,9 @@ impl LatentModel {
             ));
         }
         let (canon, _) = self.canonical_shapes(shapes)?;
-        let x = self.decoder.decode(&self.encode_features(&self.meta.features.extract(&canon)?)?);
+        let x = self
+            .decoder
+            .decode(&self.encode_features(&self.meta.features.extract(&canon)?)?);
         let sq: f64 = canon
             .iter()
             .enumerate()

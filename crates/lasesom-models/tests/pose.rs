@@ -26,8 +26,17 @@ fn posed_bars(n: usize) -> Vec<Shape> {
 
 fn pose(s: f64) -> Pose {
     Pose::from_quaternion(
-        [1.0, 0.05 * (1.7 * s).sin(), 0.05 * (0.9 * s).cos(), 0.08 * (0.4 * s).sin()],
-        [0.02 * (0.3 * s).sin(), 0.03 * (0.7 * s).cos(), 0.01 * s.sin()],
+        [
+            1.0,
+            0.05 * (1.7 * s).sin(),
+            0.05 * (0.9 * s).cos(),
+            0.08 * (0.4 * s).sin(),
+        ],
+        [
+            0.02 * (0.3 * s).sin(),
+            0.03 * (0.7 * s).cos(),
+            0.01 * s.sin(),
+        ],
     )
 }
 
@@ -40,7 +49,10 @@ fn train_in(cfg: &TrainConfig, shapes: Vec<Shape>) -> (tempfile::TempDir, Latent
 }
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 #[test]
@@ -63,10 +75,18 @@ fn rigidly_moved_shapes_encode_to_the_same_code() {
     mae.optim.epochs = 3;
     for cfg in [pca, mae] {
         let (_dir, m) = train_in(&cfg, shapes.clone());
-        assert_eq!(m.meta().pose.mode, PoseMode::Rigid, "the default for markers");
+        assert_eq!(
+            m.meta().pose.mode,
+            PoseMode::Rigid,
+            "the default for markers"
+        );
         let z0 = m.encode_shapes(&shapes[..10]).unwrap();
         let z1 = m.encode_shapes(&moved).unwrap();
-        assert!(max_diff(&z0.data, &z1.data) < 1e-9, "{}", max_diff(&z0.data, &z1.data));
+        assert!(
+            max_diff(&z0.data, &z1.data) < 1e-9,
+            "{}",
+            max_diff(&z0.data, &z1.data)
+        );
         if m.kind() != ModelKind::Pca {
             continue;
         }

@@ -379,7 +379,9 @@ pub fn stratified_group_folds(
         g.iter_mut().for_each(|x| *x = inv[*x]);
     }
     let mut per_group = vec![vec![0.0; nc]; ng];
-    y.iter().zip(&g).for_each(|(&c, &gi)| per_group[gi][c] += 1.0);
+    y.iter()
+        .zip(&g)
+        .for_each(|(&c, &gi)| per_group[gi][c] += 1.0);
     let spread: Vec<f64> = per_group.iter().map(|r| -np_std(r)).collect();
     let mut order: Vec<usize> = (0..ng).collect();
     order.sort_by(|&a, &b| spread[a].total_cmp(&spread[b])); // stable
@@ -730,7 +732,12 @@ mod tests {
     fn distance_cv_equals_point_cv_on_euclidean_distances() {
         let pts = Mat::from_rows(
             &(0..40)
-                .map(|i| vec![(i % 4) as f64 + 0.01 * (i as f64).sin(), (i / 4) as f64 * 0.1])
+                .map(|i| {
+                    vec![
+                        (i % 4) as f64 + 0.01 * (i as f64).sin(),
+                        (i / 4) as f64 * 0.1,
+                    ]
+                })
                 .collect::<Vec<_>>(),
         );
         let labels: Vec<usize> = (0..40).map(|i| (i % 4) / 2).collect();

@@ -32,11 +32,20 @@ fn group_folds_equal_sklearn() {
         let splits = arr(&mut npz, &format!("{case}_splits"))[0] as usize;
         let got = stratified_group_folds(&labels, &groups, splits, false, 0).unwrap();
         let differ = got.iter().zip(&want).filter(|(a, b)| a != b).count();
-        assert_eq!(differ, 0, "{case}: {differ} of {} samples in another fold than sklearn's", want.len());
+        assert_eq!(
+            differ,
+            0,
+            "{case}: {differ} of {} samples in another fold than sklearn's",
+            want.len()
+        );
         // no group in two folds
         let mut fold_of = std::collections::HashMap::new();
         for (g, f) in groups.iter().zip(&got) {
-            assert_eq!(*fold_of.entry(g).or_insert(*f), *f, "{case}: group {g} split");
+            assert_eq!(
+                *fold_of.entry(g).or_insert(*f),
+                *f,
+                "{case}: group {g} split"
+            );
         }
     }
 }

@@ -221,7 +221,10 @@ fn run(cli: Cli) -> Result<()> {
                 out: common.out,
             };
             let r = plan::run_classify(&job)?;
-            for (name, c) in [("stratified folds", Some(&r.ungrouped)), ("group folds", r.grouped.as_ref())] {
+            for (name, c) in [
+                ("stratified folds", Some(&r.ungrouped)),
+                ("group folds", r.grouped.as_ref()),
+            ] {
                 if let Some(c) = c {
                     println!(
                         "{name}: feature space best k {} accuracy {:.4}; latent space best k {} accuracy {:.4}",

@@ -191,7 +191,8 @@ fn load_or_simulate(cfg: &DemoConfig, name: &str) -> Result<Dataset> {
 /// can be pointed at exactly the data the models saw.
 fn save_subset(ds: &Dataset, dir: &Path) -> Result<Dataset> {
     if dir.exists() {
-        std::fs::remove_dir_all(dir).with_context(|| format!("cannot replace {}", dir.display()))?;
+        std::fs::remove_dir_all(dir)
+            .with_context(|| format!("cannot replace {}", dir.display()))?;
     }
     ds.save(dir)
         .with_context(|| format!("writing {}", dir.display()))?;

@@ -23,7 +23,12 @@ pub(super) fn summary_text(s: &Summary, total: f64) -> String {
     let mut t = String::new();
     let _ = writeln!(t, "LaSeSOM demo finished in {total:.0} s: {} bar shapes, {} sheet clouds, {} trajectory frames", s.bar_shapes, s.sheet_clouds, s.trajectory_frames);
     if let Some(p) = &s.pca {
-        let _ = writeln!(t, "  PCA: first 4 components explain {} (k at 95 %: {})", pct(p.evr_first4), p.k95);
+        let _ = writeln!(
+            t,
+            "  PCA: first 4 components explain {} (k at 95 %: {})",
+            pct(p.evr_first4),
+            p.k95
+        );
     }
     for k in &s.knn {
         let h = k.headline();
@@ -39,7 +44,11 @@ pub(super) fn summary_text(s: &Summary, total: f64) -> String {
         );
     }
     for p in &s.pairs {
-        let _ = writeln!(t, "  geodesic ≤ linear for {}/{} random pairs ({}), mean length ratio {:.4}", p.geodesic_not_longer, p.pairs, p.model, p.mean_length_ratio);
+        let _ = writeln!(
+            t,
+            "  geodesic ≤ linear for {}/{} random pairs ({}), mean length ratio {:.4}",
+            p.geodesic_not_longer, p.pairs, p.model, p.mean_length_ratio
+        );
     }
     t
 }
@@ -68,7 +77,9 @@ pub(super) fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
 
 fn header(w: &mut String, cfg: &DemoConfig, s: &Summary, total: f64) {
     let _ = writeln!(w, "# LaSeSOM demo report\n");
-    let groups = opt(s.bar_groups, |g| format!("{g} chains/episodes (`groups.npy`)"));
+    let groups = opt(s.bar_groups, |g| {
+        format!("{g} chains/episodes (`groups.npy`)")
+    });
     let _ = writeln!(
         w,
         "Run `{}` with seed {} in {:.0} s on this machine. Data: {} simulated foam-bar shapes (7 classes; groups: {}), {} trajectory frames, {} simulated depth-camera clouds of the foam sheet (9 classes). Everything below was measured in this run; `summary.json` holds the numbers, every folder its arrays (`.npy`) and JSON.\n",
@@ -83,11 +94,20 @@ fn header(w: &mut String, cfg: &DemoConfig, s: &Summary, total: f64) {
 /// The verdict on "best k ≈ 12" for one accuracy curve.
 fn k_verdict(l: &CvBest) -> String {
     if l.saturated {
-        return format!("saturated, cannot tell: every k scores {:.3}", l.best_accuracy);
+        return format!(
+            "saturated, cannot tell: every k scores {:.3}",
+            l.best_accuracy
+        );
     }
     match l.at_k12 {
-        Some(a) if (l.best_k as i64 - 12).abs() <= 4 => format!("agrees (k = 12 is {:.3} below the best)", l.best_accuracy - a),
-        Some(a) if l.best_accuracy - a <= 0.01 => format!("agrees in effect: the curve is flat, k = 12 is only {:.3} below the best k", l.best_accuracy - a),
+        Some(a) if (l.best_k as i64 - 12).abs() <= 4 => format!(
+            "agrees (k = 12 is {:.3} below the best)",
+            l.best_accuracy - a
+        ),
+        Some(a) if l.best_accuracy - a <= 0.01 => format!(
+            "agrees in effect: the curve is flat, k = 12 is only {:.3} below the best k",
+            l.best_accuracy - a
+        ),
         _ => "differs: see the accuracy-vs-k figure".into(),
     }
 }
@@ -116,8 +136,14 @@ fn claims(w: &mut String, s: &Summary) {
     let _ = writeln!(w, "## The paper's claims beside ours\n");
     let _ = writeln!(w, "| paper | ours | verdict |\n|---|---|---|");
     if let Some(p) = &s.pca {
-        let why = ablation_phrase(s, |r| format!("{} (k = {})", pct(r.pca_evr_first4), r.pca_k95));
-        let verdict = if p.evr_first4 >= 0.95 { "agrees".to_string() } else { format!("differs; this run's pose ablation, first four components: {why}") };
+        let why = ablation_phrase(s, |r| {
+            format!("{} (k = {})", pct(r.pca_evr_first4), r.pca_k95)
+        });
+        let verdict = if p.evr_first4 >= 0.95 {
+            "agrees".to_string()
+        } else {
+            format!("differs; this run's pose ablation, first four components: {why}")
+        };
         let _ = writeln!(w, "| PCA: k = 4 components explain ≥ 95 % of the variance of the Fourier coefficients | first 4 explain {}; k reaching 95 % = {} | {verdict} |", pct(p.evr_first4), p.k95);
     }
     for k in &s.knn {
@@ -125,12 +151,25 @@ fn claims(w: &mut String, s: &Summary) {
         let _ = writeln!(w, "| best kNN k ≈ 12 ({}, {}) | best k = {} in latent space (accuracy {:.3}; {} at k = 12); feature space best k = {} ({:.3}) | {} |", k.model, protocol(k), h.latent.best_k, h.latent.best_accuracy, opt(h.latent.at_k12, |a| format!("{a:.3}")), h.feature.best_k, h.feature.best_accuracy, k_verdict(&h.latent));
     }
     for p in &s.plans {
-        let len = |name: &str| opt(p.methods.iter().find(|m| m.0 == name).map(|m| m.1), |v| format!("{v:.4} m"));
+        let len = |name: &str| {
+            opt(p.methods.iter().find(|m| m.0 == name).map(|m| m.1), |v| {
+                format!("{v:.4} m")
+            })
+        };
         let _ = writeln!(w, "| geodesic shorter than linear and shortest path ({}: {} → {}) | geodesic {}, linear {}, shortest path {} | {} |", p.name, p.from_class, p.to_class, len("geodesic"), len("linear"), len("shortest-path"), plan_verdict(p));
     }
     for p in &s.pairs {
-        let drift = opt(p.drift_geodesic_below_linear, |d| format!("; bar-length drift of the geodesic ≤ linear's in {d}/{}", p.pairs));
-        let verdict = if p.geodesic_not_longer + p.failures == p.pairs { "agrees" } else { "mostly agrees: see the worst ratio" };
+        let drift = opt(p.drift_geodesic_below_linear, |d| {
+            format!(
+                "; bar-length drift of the geodesic ≤ linear's in {d}/{}",
+                p.pairs
+            )
+        });
+        let verdict = if p.geodesic_not_longer + p.failures == p.pairs {
+            "agrees"
+        } else {
+            "mostly agrees: see the worst ratio"
+        };
         let _ = writeln!(w, "| geodesic shorter than linear ({}, {} random pairs) | geodesic ≤ linear in {}/{} pairs, mean length ratio {:.4}, worst {:.4}{drift} | {verdict} |", p.model, p.pairs, p.geodesic_not_longer, p.pairs - p.failures, p.mean_length_ratio, p.max_length_ratio);
     }
     r2_claim(w, s);
@@ -138,13 +177,20 @@ fn claims(w: &mut String, s: &Summary) {
 }
 
 fn r2_claim(w: &mut String, s: &Summary) {
-    let (Some(line), Some(sr)) = (s.r2.first(), s.r2.iter().find(|r| r.class.starts_with("S "))) else {
+    let (Some(line), Some(sr)) = (
+        s.r2.first(),
+        s.r2.iter().find(|r| r.class.starts_with("S ")),
+    ) else {
         return;
     };
     let i = line.harmonics.iter().position(|&n| n == 2).unwrap_or(0);
     let h = s.r2.iter().find(|r| r.class.starts_with("Helix"));
     let helix = opt(h, |h| format!(", {} {:.4}", h.class, h.r2_holdout[i]));
-    let verdict = if line.r2_holdout[i] >= sr.r2_holdout[i] { "agrees" } else { "differs" };
+    let verdict = if line.r2_holdout[i] >= sr.r2_holdout[i] {
+        "agrees"
+    } else {
+        "differs"
+    };
     let _ = writeln!(w, "| line/arch fit better than S/helix at few harmonics | held-out R² at N = {}: {} {:.4}, {} {:.4}{helix} | {verdict} |", line.harmonics[i], line.class, line.r2_holdout[i], sr.class, sr.r2_holdout[i]);
 }
 
@@ -154,7 +200,10 @@ fn cv_cells(b: &CvBest) -> String {
 }
 
 fn cv_section(w: &mut String, s: &Summary) {
-    let _ = writeln!(w, "## kNN cross-validation: group folds (headline) beside random folds\n");
+    let _ = writeln!(
+        w,
+        "## kNN cross-validation: group folds (headline) beside random folds\n"
+    );
     if s.bar_groups.is_none() {
         let _ = writeln!(w, "The data sets carry no `groups.npy`, so only random stratified folds ran: correlated samples of one chain can sit in train and test, which flatters every number below.\n");
     } else {
@@ -162,8 +211,18 @@ fn cv_section(w: &mut String, s: &Summary) {
     }
     let _ = writeln!(w, "| model | feature space | feature, group folds | latent, group folds | feature, random folds | latent, random folds |\n|---|---|---|---|---|---|");
     for k in &s.knn {
-        let g = |f: fn(&super::summary::CvRow) -> &CvBest| opt(k.grouped.as_ref(), |r| cv_cells(f(r)));
-        let _ = writeln!(w, "| {} | {} | {} | {} | {} | {} |", k.model, k.feature_space, g(|r| &r.feature), g(|r| &r.latent), cv_cells(&k.ungrouped.feature), cv_cells(&k.ungrouped.latent));
+        let g =
+            |f: fn(&super::summary::CvRow) -> &CvBest| opt(k.grouped.as_ref(), |r| cv_cells(f(r)));
+        let _ = writeln!(
+            w,
+            "| {} | {} | {} | {} | {} | {} |",
+            k.model,
+            k.feature_space,
+            g(|r| &r.feature),
+            g(|r| &r.latent),
+            cv_cells(&k.ungrouped.feature),
+            cv_cells(&k.ungrouped.latent)
+        );
     }
     let _ = writeln!(w);
 }
@@ -175,7 +234,17 @@ fn pose_section(w: &mut String, s: &Summary) {
     let _ = writeln!(w, "## Pose ablation (run by this demo)\n\nThe same fits on the same bar shapes with each pose normalisation (`--pose`): PCA on the Fourier coefficients, a 4-component PCA's reconstruction, kNN at k = 12 on the marker coordinates, and the 4-d marker AE.\n");
     let _ = writeln!(w, "| pose | PCA: first 4 explain | PCA: k for 95 % | 4-component PCA RMS | marker-coordinate kNN (k = 12) | marker AE RMS | marker AE latent kNN (k = 12) |\n|---|---|---|---|---|---|---|");
     for r in &s.pose_ablation {
-        let _ = writeln!(w, "| {} | {} | {} | {} | {:.3} | {} | {} |", r.pose, pct(r.pca_evr_first4), r.pca_k95, mm(r.pca4_rms_m), r.markers_knn_k12, opt(r.marker_ae_rms_m, mm), opt(r.marker_ae_knn_k12, |a| format!("{a:.3}")));
+        let _ = writeln!(
+            w,
+            "| {} | {} | {} | {} | {:.3} | {} | {} |",
+            r.pose,
+            pct(r.pca_evr_first4),
+            r.pca_k95,
+            mm(r.pca4_rms_m),
+            r.markers_knn_k12,
+            opt(r.marker_ae_rms_m, mm),
+            opt(r.marker_ae_knn_k12, |a| format!("{a:.3}"))
+        );
     }
     let best_by = |f: &dyn Fn(&super::summary::PoseRow) -> Option<f64>| -> String {
         s.pose_ablation
@@ -194,15 +263,31 @@ fn pose_section(w: &mut String, s: &Summary) {
 }
 
 fn shifted_section(w: &mut String, s: &Summary) {
-    let _ = writeln!(w, "## Shifted check set (other seed and physics; trained on the main set, never tuned on)\n");
+    let _ = writeln!(
+        w,
+        "## Shifted check set (other seed and physics; trained on the main set, never tuned on)\n"
+    );
     let Some(sh) = &s.shifted else {
-        let _ = writeln!(w, "Not measured: {}.\n", s.shifted_note.as_deref().unwrap_or("no shifted set"));
+        let _ = writeln!(
+            w,
+            "Not measured: {}.\n",
+            s.shifted_note.as_deref().unwrap_or("no shifted set")
+        );
         return;
     };
     let _ = writeln!(w, "`{}`: {} shapes, {} trajectory frames. kNN and traces use the classifier fitted on the main set's codes (k = 12).\n", sh.data, sh.shapes, sh.trajectory_frames);
     let _ = writeln!(w, "| model | RMS main | RMS shifted | latent kNN | feature-space kNN | trace agreement |\n|---|---|---|---|---|---|");
     for r in &sh.models {
-        let _ = writeln!(w, "| {} | {} | {} | {} | {} | {} |", r.model, mm(r.main_rms_m), mm(r.shifted_rms_m), opt(r.knn_accuracy, |a| format!("{a:.3}")), opt(r.feature_knn_accuracy, |a| format!("{a:.3}")), opt(r.trace_agreement, pct));
+        let _ = writeln!(
+            w,
+            "| {} | {} | {} | {} | {} | {} |",
+            r.model,
+            mm(r.main_rms_m),
+            mm(r.shifted_rms_m),
+            opt(r.knn_accuracy, |a| format!("{a:.3}")),
+            opt(r.feature_knn_accuracy, |a| format!("{a:.3}")),
+            opt(r.trace_agreement, pct)
+        );
     }
     let _ = writeln!(w);
 }
@@ -216,21 +301,56 @@ fn figures_models(w: &mut String, s: &Summary) {
     for (name, text) in [("pca", "Each panel traverses one latent dimension from the central shape (raw shape in the third colour); the two colours are the increasing and decreasing directions. Shapes are in the model frame (pose removed)."), ("marker-ae", "The same for the marker autoencoder; traversals are geodesic updates of the straight latent steps (Alg. 2)."), ("pointnet-ae", "The same for the PointNet autoencoder on the sheet clouds.")] {
         fig(w, &format!("Fig. 6 analogue: semantic feature analysis ({name})"), &format!("fig6_semantic_{name}.png"), text);
     }
-    let r2txt: Vec<String> = s.r2.iter().map(|r| format!("{}: {}", r.class, r.r2_holdout.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", "))).collect();
+    let r2txt: Vec<String> =
+        s.r2.iter()
+            .map(|r| {
+                format!(
+                    "{}: {}",
+                    r.class,
+                    r.r2_holdout
+                        .iter()
+                        .map(|v| format!("{v:.3}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
+            .collect();
     fig(w, "Fig. 7a analogue: Fourier R² vs harmonics", "fig7a_fourier_r2.png", &format!("R² = 1 − Σ(y−f)²/Σ(y−ȳ)² at the markers (fit) and for each marker left out of the fit (held-out). With 8 markers the fit interpolates once the descriptor has as many coefficients as markers, so only the held-out curve measures the descriptor. Held-out R² for N = 1…: {}.", r2txt.join("; ")));
     if let Some(p) = &s.pca {
         let evr: Vec<String> = p.evr.iter().map(|v| format!("{v:.4}")).collect();
-        fig(w, "PCA explained variance", "pca_explained_variance.png", &format!("Explained-variance ratios: {}.", evr.join(", ")));
+        fig(
+            w,
+            "PCA explained variance",
+            "pca_explained_variance.png",
+            &format!("Explained-variance ratios: {}.", evr.join(", ")),
+        );
     }
     let loss = |v: Option<f64>| opt(v, |v| format!("{v:.3e}"));
     if let Some(r) = &s.marker_ae {
         fig(w, "Fig. 7b analogue: marker AE loss", "fig7b_marker_ae_loss.png", &format!("{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} (RMS {}).", r.epochs_done, loss(r.final_train_loss), loss(r.final_val_loss), r.reconstruction.metric, r.reconstruction.all, opt(r.reconstruction.rms_m, mm)));
     }
     if let Some(r) = &s.pointnet_ae {
-        fig(w, "Fig. 7c analogue: PointNet AE loss", "fig7c_pointnet_ae_loss.png", &format!("{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} m².", r.epochs_done, loss(r.final_train_loss), loss(r.final_val_loss), r.reconstruction.metric, r.reconstruction.all));
+        fig(
+            w,
+            "Fig. 7c analogue: PointNet AE loss",
+            "fig7c_pointnet_ae_loss.png",
+            &format!(
+                "{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} m².",
+                r.epochs_done,
+                loss(r.final_train_loss),
+                loss(r.final_val_loss),
+                r.reconstruction.metric,
+                r.reconstruction.all
+            ),
+        );
     }
-    for (name, file) in [("pca", "fig7d_knn_accuracy_pca.png"), ("marker-ae", "fig7d_knn_accuracy_marker_ae.png")] {
-        let Some(k) = s.knn.iter().find(|k| k.model == name) else { continue };
+    for (name, file) in [
+        ("pca", "fig7d_knn_accuracy_pca.png"),
+        ("marker-ae", "fig7d_knn_accuracy_marker_ae.png"),
+    ] {
+        let Some(k) = s.knn.iter().find(|k| k.model == name) else {
+            continue;
+        };
         let h = k.headline();
         fig(w, &format!("Fig. 7d analogue: kNN accuracy vs k ({name})"), file, &format!("5-fold {} cross-validation, {} against the latent codes: feature space {:.3} (k = {}), latent {:.3} (k = {}).", protocol(k), k.feature_space, h.feature.best_accuracy, h.feature.best_k, h.latent.best_accuracy, h.latent.best_k));
     }
@@ -251,7 +371,12 @@ fn figures_planning(w: &mut String, s: &Summary) {
             let _ = writeln!(text, "| {name} | {len:.4} | {e:.4e} | {step:.4} | {f} |");
         }
         let n = if p.name.starts_with("sheet") { 13 } else { 12 };
-        fig(w, &format!("Fig. {n} analogue: latent shape planning ({})", p.name), file, &text);
+        fig(
+            w,
+            &format!("Fig. {n} analogue: latent shape planning ({})", p.name),
+            file,
+            &text,
+        );
     }
 }
 

@@ -52,7 +52,11 @@ impl Models {
 
 impl Run<'_> {
     /// Runs `f` as the named stage: announces it, times it, names it in errors.
-    fn stage<T>(&mut self, name: &'static str, f: impl FnOnce(&mut Self) -> Result<T>) -> Result<T> {
+    fn stage<T>(
+        &mut self,
+        name: &'static str,
+        f: impl FnOnce(&mut Self) -> Result<T>,
+    ) -> Result<T> {
         eprintln!("── {name}");
         let t0 = Instant::now();
         let r = f(self).with_context(|| format!("demo stage `{name}`"))?;
@@ -138,7 +142,11 @@ impl Run<'_> {
         let tc = pca_config(self.cfg.harmonics, LatentSize::Auto(0.95), None);
         let report = train_model(tc, bar, &dir, &self.stop)?;
         let evr = pca_spectrum(self.cfg, bar, None, &self.out, &self.stop)?;
-        evr_chart(&evr, self.cfg.harmonics, &self.out.join("pca_explained_variance.png"))?;
+        evr_chart(
+            &evr,
+            self.cfg.harmonics,
+            &self.out.join("pca_explained_variance.png"),
+        )?;
         self.s.pca = Some(PcaSummary {
             k95: report.latent_dim,
             evr_first4: evr.iter().take(4).sum(),
@@ -151,8 +159,11 @@ impl Run<'_> {
     fn marker_ae(&mut self, bar: &Dataset) -> Result<()> {
         let dir = self.out.join("models/marker-ae");
         let r = train_marker_ae(self.cfg, bar, &dir, None, &self.stop)?;
-        std::fs::copy(dir.join("loss_curves.png"), self.out.join("fig7b_marker_ae_loss.png"))
-            .context("copying the marker AE loss curve")?;
+        std::fs::copy(
+            dir.join("loss_curves.png"),
+            self.out.join("fig7b_marker_ae_loss.png"),
+        )
+        .context("copying the marker AE loss curve")?;
         self.s.marker_ae = Some(r);
         Ok(())
     }
@@ -168,8 +179,11 @@ impl Run<'_> {
         tc.optim.lr = 1e-3;
         tc.optim.seed = self.cfg.seed;
         let r = train_model(tc, sheet, &dir, &self.stop)?;
-        std::fs::copy(dir.join("loss_curves.png"), self.out.join("fig7c_pointnet_ae_loss.png"))
-            .context("copying the PointNet AE loss curve")?;
+        std::fs::copy(
+            dir.join("loss_curves.png"),
+            self.out.join("fig7c_pointnet_ae_loss.png"),
+        )
+        .context("copying the PointNet AE loss curve")?;
         self.s.pointnet_ae = Some(r);
         Ok(())
     }
@@ -188,7 +202,8 @@ impl Run<'_> {
             let pca4 = LatentModel::load(&dir)?.reconstruction_rms(&bar.shapes)?;
             let markers = pose_markers(bar, mode)?;
             let knn = |codes: &Mat| -> Result<f64> {
-                let c = compare_on_folds(FeatureSpace::Points(&markers), codes, labels, &folds, &[12])?;
+                let c =
+                    compare_on_folds(FeatureSpace::Points(&markers), codes, labels, &folds, &[12])?;
                 Ok(c.latent.best_accuracy)
             };
             let markers_knn = knn(&markers)?;
@@ -217,7 +232,15 @@ impl Run<'_> {
             };
             self.s.pose_ablation.push(PoseRow {
                 pose: mode.to_string(),
-                pca_k95: evr.iter().scan(0.0, |c, v| { *c += v; Some(*c) }).take_while(|&c| c < 0.95).count() + 1,
+                pca_k95: evr
+                    .iter()
+                    .scan(0.0, |c, v| {
+                        *c += v;
+                        Some(*c)
+                    })
+                    .take_while(|&c| c < 0.95)
+                    .count()
+                    + 1,
                 pca_evr_first4: evr.iter().take(4).sum(),
                 pca4_rms_m: pca4,
                 marker_ae_rms_m: mae_rms,
@@ -253,7 +276,8 @@ impl Run<'_> {
             if name != "pointnet-ae" {
                 std::fs::copy(
                     d.join("knn_accuracy.png"),
-                    self.out.join(format!("fig7d_knn_accuracy_{}.png", name.replace('-', "_"))),
+                    self.out
+                        .join(format!("fig7d_knn_accuracy_{}.png", name.replace('-', "_"))),
                 )?;
             }
         }
@@ -319,7 +343,11 @@ impl Run<'_> {
         for (name, l, fig) in [
             ("bar_marker-ae", &m.mae, "fig12_plan_bar_marker_ae.png"),
             ("bar_pca", &m.pca, "fig12_plan_bar_pca.png"),
-            ("sheet_pointnet-ae", &m.pn, "fig13_plan_sheet_pointnet_ae.png"),
+            (
+                "sheet_pointnet-ae",
+                &m.pn,
+                "fig13_plan_sheet_pointnet_ae.png",
+            ),
         ] {
             let (a, b) = if name.starts_with("bar") {
                 (class_index(l, "Line", 0)?, class_index(l, "S ", 3)?)
@@ -345,9 +373,18 @@ impl Run<'_> {
 
     fn pairs(&mut self, m: &Models) -> Result<()> {
         let c = self.cfg;
-        self.s.pairs.push(pair_stats("marker-ae", &m.mae, c.pairs, c.steps, c.seed, true)?);
+        self.s.pairs.push(pair_stats(
+            "marker-ae",
+            &m.mae,
+            c.pairs,
+            c.steps,
+            c.seed,
+            true,
+        )?);
         let n = (c.pairs / 5).max(5);
-        self.s.pairs.push(pair_stats("pointnet-ae", &m.pn, n, c.steps, c.seed, false)?);
+        self.s
+            .pairs
+            .push(pair_stats("pointnet-ae", &m.pn, n, c.steps, c.seed, false)?);
         Ok(())
     }
 
@@ -429,7 +466,12 @@ fn pca_spectrum(
         .context("PCA report without explained variance")
 }
 
-fn train_model(cfg: TrainConfig, data: &Dataset, out: &Path, stop: &AtomicBool) -> Result<TrainReport> {
+fn train_model(
+    cfg: TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    stop: &AtomicBool,
+) -> Result<TrainReport> {
     let r = crate::train::train_with_progress(&cfg, data, out, stop)?;
     if r.interrupted {
         bail!(
@@ -467,7 +509,12 @@ fn r2_chart(rows: &[R2Row], path: &Path) -> Result<()> {
         for (what, v) in [("fit", &r.r2_fit), ("held-out marker", &r.r2_holdout)] {
             series.push(lasesom_viz::Series {
                 name: format!("{} ({what})", r.class),
-                points: r.harmonics.iter().zip(v).map(|(&n, &x)| (n as f64, x)).collect(),
+                points: r
+                    .harmonics
+                    .iter()
+                    .zip(v)
+                    .map(|(&n, &x)| (n as f64, x))
+                    .collect(),
             });
         }
     }
@@ -505,7 +552,9 @@ fn evr_chart(evr: &[f64], harmonics: usize, path: &Path) -> Result<()> {
     lasesom_viz::line_chart(
         path,
         &lasesom_viz::LineChart {
-            title: format!("PCA on Fourier coefficients (N = {harmonics}): cumulative explained variance"),
+            title: format!(
+                "PCA on Fourier coefficients (N = {harmonics}): cumulative explained variance"
+            ),
             x_label: "components k".into(),
             y_label: "explained variance".into(),
             series: vec![
@@ -549,7 +598,12 @@ fn class_representative(l: &Loaded, c: usize) -> Option<usize> {
         }
     }
     let d = |i: usize| -> f64 {
-        l.codes.row(i).iter().zip(&mean).map(|(x, y)| (x - y) * (x - y)).sum()
+        l.codes
+            .row(i)
+            .iter()
+            .zip(&mean)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum()
     };
     idx.into_iter().min_by(|&a, &b| d(a).total_cmp(&d(b)))
 }
@@ -557,7 +611,12 @@ fn class_representative(l: &Loaded, c: usize) -> Option<usize> {
 pub(super) fn bar_length(row: &[f64]) -> f64 {
     let p: Vec<&[f64]> = row.chunks_exact(3).collect();
     p.windows(2)
-        .map(|w| (0..3).map(|a| (w[1][a] - w[0][a]).powi(2)).sum::<f64>().sqrt())
+        .map(|w| {
+            (0..3)
+                .map(|a| (w[1][a] - w[0][a]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
         .sum()
 }
 
@@ -655,7 +714,10 @@ fn plan_connected(l: &Loaded, job: &PlanJob, out: &Path) -> Result<(PlanReport, 
         },
         ..job.clone()
     };
-    Ok((plan::plan_loaded(l, &job.from, &job.to, &job.config, out, &job)?, *k))
+    Ok((
+        plan::plan_loaded(l, &job.from, &job.to, &job.config, out, &job)?,
+        *k,
+    ))
 }
 
 fn plan_row(name: &str, l: &Loaded, from: usize, to: usize, r: &PlanReport, k: usize) -> PlanRow {
