@@ -120,7 +120,9 @@ pub fn classify_loaded(l: &Loaded, job: &ClassifyJob, out: &Path) -> Result<Clas
     let folds = stratified_folds(labels, cfg.folds, true, cfg.seed)?;
     let ungrouped = compare_on_folds(fs, &l.codes, labels, &folds, &cfg.k_values)
         .context("kNN cross-validation")?;
-    let groups = groups_of(l);
+    // a class that lives in one group only would be held out of its own training
+    // set: group folds cannot score it (the bundled sheet has one episode per class)
+    let groups = groups_of(l).filter(|g| every_class_spans_two_groups(labels, g));
     let grouped = match &groups {
         Some(g) => {
             let gf = stratified_group_folds(labels, g, cfg.folds, true, cfg.seed)
@@ -183,6 +185,16 @@ fn write_outputs(
         ),
         &out.join("knn_accuracy.png"),
     )
+}
+
+/// True when every class has samples in at least two groups.
+pub fn every_class_spans_two_groups(labels: &[usize], groups: &[i64]) -> bool {
+    let mut seen: std::collections::BTreeMap<usize, std::collections::BTreeSet<i64>> =
+        std::collections::BTreeMap::new();
+    for (&c, &g) in labels.iter().zip(groups) {
+        seen.entry(c).or_default().insert(g);
+    }
+    seen.values().all(|s| s.len() >= 2)
 }
 
 fn count_distinct(g: &[i64]) -> usize {

@@ -159,7 +159,7 @@ fn claims(w: &mut String, s: &Summary) {
         let _ = writeln!(w, "| geodesic shorter than linear and shortest path ({}: {} → {}) | geodesic {}, linear {}, shortest path {} | {} |", p.name, p.from_class, p.to_class, len("geodesic"), len("linear"), len("shortest-path"), plan_verdict(p));
     }
     for p in &s.pairs {
-        let drift = opt(p.drift_geodesic_below_linear, |d| {
+        let drift = p.drift_geodesic_below_linear.map_or(String::new(), |d| {
             format!(
                 "; bar-length drift of the geodesic ≤ linear's in {d}/{}",
                 p.pairs
@@ -224,7 +224,7 @@ fn cv_section(w: &mut String, s: &Summary) {
             cv_cells(&k.ungrouped.latent)
         );
     }
-    let _ = writeln!(w);
+    let _ = writeln!(w, "\nn/a under group folds: the data set has no groups, or one of its classes lives in a single group (then group folds would hold that class out of its own training set).\n");
 }
 
 fn pose_section(w: &mut String, s: &Summary) {
