@@ -418,17 +418,24 @@ fn demo_quick_on_bundled_data() {
         .arg(repo().join("datasets"));
     ok(c);
     let s = json(&out.join("summary.json"));
+    // the paper's claim, with the default (rigid) pose normalisation
     assert!(
-        s["pca_evr_first4"].as_f64().unwrap() > 0.9,
+        s["pca"]["evr_first4"].as_f64().unwrap() >= 0.95,
         "first 4 PCA components: {}",
-        s["pca_evr_first4"]
+        s["pca"]["evr_first4"]
     );
+    // the ablation ran all three pose modes; rigid needs no more components than none
+    let ab = s["pose_ablation"].as_array().unwrap();
+    assert_eq!(ab.len(), 3);
+    let k95 = |i: usize| ab[i]["pca_k95"].as_u64().unwrap();
+    assert!(k95(2) <= k95(0), "rigid {} vs none {}", k95(2), k95(0));
     for k in s["knn"].as_array().unwrap() {
-        let a = k["latent_best_accuracy"].as_f64().unwrap();
-        // 7 classes, the largest 20 % of the shapes: chance is at most 0.2. The
-        // bundled bar set keeps its ambiguous shapes and gives every sample its own
-        // rig pose, which raw-marker models without pose normalisation (issue 13)
-        // pay for in quick mode (marker AE 0.49 measured).
+        let head = if k["grouped"].is_null() {
+            &k["ungrouped"]
+        } else {
+            &k["grouped"]
+        };
+        let a = head["latent"]["best_accuracy"].as_f64().unwrap();
         assert!(
             a > 0.4,
             "{}: kNN accuracy {a} should be well above chance (≤ 0.2)",
@@ -712,8 +719,26 @@ fn inputs_from_real_rigs() {
     ok(c);
     let p = json(&base.join("plan_pcd/plan.json"));
     assert_eq!(p["input_checks"][0]["extent_measure"], "cloud diameter");
-    // the PCD copy encodes to the same codes as the .npy frames: the start is
-    // the code of frame 0, so the shortest path starts at node 0
-    let nodes = &p["report"]["methods"][0]["graph_nodes"];
-    assert_eq!(nodes[0], 0, "{nodes}");
+    // the PCD copy encodes to the same code as the .npy frame 0: planning from
+    // the index gives the same graph path and the same geodesic length (the
+    // sheet's chains start at the same flat sheet, so the nearest node need not
+    // be node 0 itself)
+    let mut c = plan_bin();
+    c.args(["plan", "--model"])
+        .arg(base.join("pn"))
+        .arg("--data")
+        .arg(&pcd_set)
+        .args(["--from", "0", "--to", "200", "--steps", "6", "--out"])
+        .arg(base.join("plan_idx"));
+    ok(c);
+    let q = json(&base.join("plan_idx/plan.json"));
+    let (mp, mq) = (&p["report"]["methods"], &q["report"]["methods"]);
+    assert_eq!(mp[0]["graph_nodes"], mq[0]["graph_nodes"]);
+    for (a, b) in mp.as_array().unwrap().iter().zip(mq.as_array().unwrap()) {
+        let (la, lb) = (
+            a["manifold_length"].as_f64().unwrap(),
+            b["manifold_length"].as_f64().unwrap(),
+        );
+        assert!((la - lb).abs() <= 1e-6 * lb.abs().max(1e-12), "{la} vs {lb}");
+    }
 }

@@ -3,6 +3,7 @@
 //! below (data → features → models → geometry → planning → viz).
 
 pub mod batch;
+pub mod classify;
 pub mod demo;
 pub mod inputs;
 pub mod missing;

@@ -10,7 +10,9 @@
 //! * [`chamfer`](mod@chamfer): the Chamfer distance of Eq. 3 (sum or mean), brute force or kd-trees,
 //!   with nearest-neighbour indices both ways, single pairs and batches;
 //! * [`missing`]: missing markers (NaN) and their least-squares Fourier fill;
-//! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders.
+//! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders;
+//! * [`pose`]: pose normalisation (centroid, Kabsch onto the Procrustes mean) and
+//!   pose interpolation (linear translation, slerp rotation).
 //!
 //! All errors are [`FeatureError`].
 //!
@@ -56,6 +58,7 @@ pub mod fps;
 mod lstsq;
 pub mod missing;
 pub mod normalize;
+pub mod pose;
 pub mod r2;
 
 pub use chamfer::{
@@ -68,4 +71,5 @@ pub use fourier::{
 pub use fps::{farthest_point_sampling, farthest_point_sampling_naive, FpsFloat, FpsTree};
 pub use missing::{missing_markers, Filled, MarkerFill, References};
 pub use normalize::MinMaxNormalizer;
+pub use pose::{centroid, kabsch, Pose, PoseMode, PoseNormalizer};
 pub use r2::{r2_curves, r2_per_shape, r2_score, R2Curve, ShapeR2};
