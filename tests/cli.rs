@@ -739,6 +739,9 @@ fn inputs_from_real_rigs() {
             a["manifold_length"].as_f64().unwrap(),
             b["manifold_length"].as_f64().unwrap(),
         );
-        assert!((la - lb).abs() <= 1e-6 * lb.abs().max(1e-12), "{la} vs {lb}");
+        assert!(
+            (la - lb).abs() <= 1e-6 * lb.abs().max(1e-12),
+            "{la} vs {lb}"
+        );
     }
 }

@@ -24,10 +24,13 @@ use lasesom_data::npy;
 use lasesom_data::{pcd, ply};
 use lasesom_nn::{Mlp, MlpDecoder, MlpEncoder, PointNetEncoder};
 
+/// A fuzz target: its name and the check it runs on one input.
+pub type Target = (&'static str, fn(&[u8]));
+
 /// Every fuzz target's name (= its folder under `corpus/` and `regressions/`)
 /// and the check it runs. The replay test fails for a folder that has no entry
 /// here, so a new target's inputs cannot be left out of CI.
-pub const TARGETS: &[(&str, fn(&[u8]))] = &[
+pub const TARGETS: &[Target] = &[
     ("npy", check_npy),
     ("ply", check_ply),
     ("mlp_json", check_mlp_json),

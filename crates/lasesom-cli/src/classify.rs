@@ -89,7 +89,10 @@ pub fn run_classify(job: &ClassifyJob) -> Result<Classified> {
 ///
 /// # Errors
 /// As [`run_classify`] and [`crate::plan::load_with`].
-pub fn run_classify_with(job: &ClassifyJob, opts: &crate::plan::InputOptions) -> Result<Classified> {
+pub fn run_classify_with(
+    job: &ClassifyJob,
+    opts: &crate::plan::InputOptions,
+) -> Result<Classified> {
     crate::output::with_out_dir(&job.out, |out| {
         let l = crate::plan::load_with(&job.model, &job.data, opts)?;
         classify_loaded(&l, job, out)

@@ -26,7 +26,7 @@ fn whole_nan_markers_are_missing_partial_ones_are_errors() {
     let d = t.path().join("d");
     let mut v = bars(5);
     for c in 0..3 {
-        v[(1 * 4 + 2) * 3 + c] = f64::NAN; // shape 1, marker 2
+        v[(4 + 2) * 3 + c] = f64::NAN; // shape 1 (4 markers a shape), marker 2
         v[(3 * 4) * 3 + c] = f64::NAN; // shape 3, marker 0
         v[(3 * 4 + 3) * 3 + c] = f64::NAN; // shape 3, marker 3
     }

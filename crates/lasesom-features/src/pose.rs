@@ -623,7 +623,7 @@ mod tests {
         assert_eq!(c, s);
         assert_eq!(p, Pose::IDENTITY);
         assert!(matches!(
-            PoseNormalizer::fit(PoseMode::Rigid, &[s.clone()], false),
+            PoseNormalizer::fit(PoseMode::Rigid, std::slice::from_ref(&s), false),
             Err(FeatureError::InvalidConfig(_))
         ));
         assert!("sideways".parse::<PoseMode>().is_err());
@@ -643,7 +643,7 @@ mod tests {
             .collect();
         let n = PoseNormalizer::fit(PoseMode::Rigid, &shapes, true).unwrap();
         let (c, _) = n.canonical(&base).unwrap();
-        let angle = PoseNormalizer::fit(PoseMode::Translation, &[base.clone()], true)
+        let angle = PoseNormalizer::fit(PoseMode::Translation, std::slice::from_ref(&base), true)
             .unwrap()
             .canonical(&base)
             .map(|(b, _)| kabsch(&b, &c).unwrap())

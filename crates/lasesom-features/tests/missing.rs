@@ -35,9 +35,9 @@ fn hide(shapes: &[Shape], rate: f64, seed: u64) -> (Vec<Shape>, Vec<(usize, usiz
         .map(|(i, s)| {
             let mut s = s.clone();
             let mut n = s.len();
-            for j in 0..s.len() {
+            for (j, p) in s.iter_mut().enumerate() {
                 if rng.random::<f64>() < rate && n > 3 {
-                    s[j] = [f64::NAN; 3];
+                    *p = [f64::NAN; 3];
                     hidden.push((i, j));
                     n -= 1;
                 }
@@ -155,11 +155,8 @@ fn exact_for_a_curve_in_the_fit_space() {
         s[hole] = [f64::NAN; 3];
         let f = fill.fill(&s).unwrap();
         assert_eq!(f.filled, vec![hole]);
-        for c in 0..3 {
-            assert!(
-                (f.shape[hole][c] - shape[hole][c]).abs() < 1e-12,
-                "marker {hole}"
-            );
+        for (c, want) in shape[hole].iter().enumerate() {
+            assert!((f.shape[hole][c] - want).abs() < 1e-12, "marker {hole}");
         }
     }
     // errors: a partly NaN marker, too few markers left

@@ -263,12 +263,12 @@ fn bench_engine_model(name: &str, from: usize, to: usize, reps: usize) {
     ];
     for (c, [tn, tb]) in cases.iter().zip(t.iter_mut()) {
         let native_med = median(&mut tn.clone());
+        let burn_med = median(&mut tb.clone());
         emit(
             &format!("engine {name}: {c}"),
             "native (lasesom-nn, f64)",
             "s",
             tn,
-            None,
             "",
         );
         emit(
@@ -276,8 +276,10 @@ fn bench_engine_model(name: &str, from: usize, to: usize, reps: usize) {
             "burn autodiff (ndarray, f64)",
             "s",
             tb,
-            Some((native_med, "native, same window")),
-            "",
+            &format!(
+                ",\"native_median_s\":{native_med:.6},\"burn_over_native\":{:.3}",
+                burn_med / native_med
+            ),
         );
     }
 }

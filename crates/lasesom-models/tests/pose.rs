@@ -16,7 +16,7 @@ fn posed_bars(n: usize) -> Vec<Shape> {
             let bar: Shape = (0..8)
                 .map(|j| {
                     let t = j as f64 / 7.0;
-                    [0.5 * t, b * (6.3 * t).sin(), a * (3.14 * t).sin()]
+                    [0.5 * t, b * (6.3 * t).sin(), a * (3.1 * t).sin()]
                 })
                 .collect();
             pose(i as f64).apply(&bar)

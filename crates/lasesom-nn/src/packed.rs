@@ -1320,6 +1320,7 @@ mod timing {
     }
 
     /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64.
+    #[allow(clippy::too_many_arguments)]
     fn gemm_crate<T: 'static + Copy>(
         a: &[T],
         b: &[T],
