@@ -334,7 +334,9 @@ fn fx() -> &'static Fx {
         let mut c = train_bin();
         c.arg("--data")
             .arg(&f.clusters)
-            .args(["--model=pca", "--latent=3", "--out"])
+            // no pose normalisation: the clusters differ by a translation only,
+            // which the default rigid pose would remove (one cluster)
+            .args(["--model=pca", "--latent=3", "--pose=none", "--out"])
             .arg(&f.clusters_pca);
         jobs.push(c);
         std::thread::scope(|s| {
