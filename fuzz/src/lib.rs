@@ -33,6 +33,7 @@ pub type Target = (&'static str, fn(&[u8]));
 pub const TARGETS: &[Target] = &[
     ("npy", check_npy),
     ("ply", check_ply),
+    ("pcd", check_pcd),
     ("mlp_json", check_mlp_json),
     ("npz", check_npz),
 ];

@@ -162,7 +162,16 @@ pub fn endpoint_checked(
 pub fn endpoint_pose(spec: &str, l: &Loaded) -> Result<Pose> {
     let shape = match spec.parse::<usize>() {
         Ok(i) if i < l.data.len() => l.data.shapes[i].clone(),
-        _ => read_shape_file(Path::new(spec))?,
+        _ => {
+            // the same missing-marker fill as the encoded endpoint, so the pose
+            // is that of the shape that was planned
+            let path = Path::new(spec);
+            let (shape, _) = l
+                .guard
+                .prepare_shape(read_shape_file(path)?, path)
+                .with_context(|| format!("the pose of {spec}"))?;
+            shape
+        }
     };
     let (_, poses) = l
         .model

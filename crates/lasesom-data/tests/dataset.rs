@@ -208,7 +208,7 @@ fn folder_errors() {
     assert!(matches!(e, DataError::NoShapeFile { .. }));
     assert_eq!(
         m,
-        format!("{}: no shape file: expected shapes.npy (p, q, 3), clouds.npy (p, n, 3) or frames/*.npy | frames/*.ply", empty.display())
+        format!("{}: no shape file: expected shapes.npy (p, q, 3), clouds.npy (p, n, 3) or frames/*.npy | frames/*.ply | frames/*.pcd", empty.display())
     );
     let amb = markers_dir(t.path(), "amb", 1, 1);
     new_dir(&amb, "frames");
@@ -289,7 +289,7 @@ fn clouds_and_frames_errors() {
     let fr = new_dir(&d, "frames");
     assert_eq!(
         err_of(&d).1,
-        format!("{}: holds no *.npy or *.ply frames", fr.display())
+        format!("{}: holds no *.npy, *.ply or *.pcd frames", fr.display())
     );
     npy::write_f64(&fr.join("0.npy"), &[2, 3], &[0.0; 6]).unwrap();
     ply::write_ply_binary(&fr.join("1.ply"), &[[0.0; 3]]).unwrap();

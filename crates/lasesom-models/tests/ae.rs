@@ -405,10 +405,11 @@ fn marker_ae_training_lowers_validation_loss_and_round_trips() {
     assert_eq!(z.data, read_latent(&out));
     let m2 = LatentModel::load(&out).unwrap();
     assert_eq!(m.decode(&z).data, m2.decode(&z).data);
-    // the reported error is the decoder's error in metres
+    // the reported error is the decoder's error in metres, in the model frame
+    // (the shapes with their pose removed, as the encoder saw them)
     let x = m.decode(&z);
-    let mse: f64 = data
-        .shapes
+    let (canonical, _) = m.canonical_shapes(&data.shapes).unwrap();
+    let mse: f64 = canonical
         .iter()
         .enumerate()
         .map(|(i, s)| {
