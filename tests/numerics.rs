@@ -182,8 +182,9 @@ fn pointnet_geodesics_100_pairs() {
     assert_optimiser_worked(&s);
 }
 
+/// About 3 minutes on 2 busy cores (173 s measured): part of the suite, so CI
+/// runs it too.
 #[test]
-#[ignore = "about 3 minutes on 2 busy cores (173 s measured); run with --ignored"]
 fn pointnet_geodesics_1000_pairs() {
     let (_t, m, codes) = pointnet();
     let s = sweep(&m, &codes, 1000, 4);

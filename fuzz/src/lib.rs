@@ -334,20 +334,22 @@ pub fn check_mlp_json(data: &[u8]) {
     }
 }
 
-/// The file the `.npz` check writes its input to: one per process, in
-/// `/dev/shm` when it exists (the readers only take paths); removed again at
-/// the end of each check.
-fn npz_path() -> &'static Path {
-    static PATH: OnceLock<PathBuf> = OnceLock::new();
-    PATH.get_or_init(|| {
+/// The file the `.npz` check writes its input to: one per thread of a process
+/// (the replay tests run in parallel threads), in `/dev/shm` when it exists (the
+/// readers only take paths); removed again at the end of each check.
+fn npz_path() -> PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    let dir = DIR.get_or_init(|| {
         let dir = Path::new("/dev/shm");
-        let dir = if dir.is_dir() {
+        if dir.is_dir() {
             dir.to_path_buf()
         } else {
             std::env::temp_dir()
-        };
-        dir.join(format!("lasesom-fuzz-{}.npz", std::process::id()))
-    })
+        }
+    });
+    let thread = format!("{:?}", std::thread::current().id());
+    let thread: String = thread.chars().filter(char::is_ascii_digit).collect();
+    dir.join(format!("lasesom-fuzz-{}-{thread}.npz", std::process::id()))
 }
 
 /// Array names every `.npz` input is also asked for (the anchors' decoder keys
@@ -364,7 +366,8 @@ const NPZ_NAMES: &[&str] = &["0.weight", "net.0.weight", "x"];
 /// error); and the two readers agree on the shape and values of a float array
 /// that both accept.
 pub fn check_npz(data: &[u8]) {
-    let path = npz_path();
+    let path_buf = npz_path();
+    let path = path_buf.as_path();
     std::fs::write(path, data).expect("writing the fuzz input to a file");
     let mut names: Vec<String> = NPZ_NAMES.iter().map(|s| s.to_string()).collect();
     match npy::npz_names(path) {

@@ -1359,11 +1359,14 @@ mod timing {
 
     /// One GEMM of the PointNet decoder's layers (12 and 52 rows, forward
     /// `x Wᵀ` and backward `g W` shapes), single thread: the packed kernel at
-    /// every SIMD level against the `gemm` crate (diagnostic, not a test:
-    /// `cargo test -p lasesom-nn --lib timing -- --ignored --nocapture`).
+    /// every SIMD level against the `gemm` crate: the same values (1e-12
+    /// relative in f64, 1e-5 in f32), and the timings printed for the measured
+    /// choice in the module docs (`cargo test --workspace --lib
+    /// packed_vs_gemm_crate_by_level -- --nocapture`; few repetitions here, so
+    /// the suite stays fast: raise `REPS_FLOP` for a measurement).
     #[test]
-    #[ignore]
     fn packed_vs_gemm_crate_by_level() {
+        const REPS_FLOP: f64 = 2e7;
         let shapes = [
             (12, 64, 256),
             (12, 256, 512),
@@ -1379,7 +1382,7 @@ mod timing {
             let b: Vec<f64> = (0..p * n).map(|i| (i % 5) as f64 * 0.1).collect();
             let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
             let b32: Vec<f32> = b.iter().map(|&x| x as f32).collect();
-            let reps = (2e8 / (m * p * n) as f64).ceil() as usize;
+            let reps = (REPS_FLOP / (m * p * n) as f64).ceil() as usize;
             let gf = |t: f64| 2.0 * (m * p * n) as f64 / t / 1e9;
             let mut c = vec![0.0; m * n];
             let mut c32 = vec![0f32; m * n];
@@ -1403,6 +1406,21 @@ mod timing {
                     gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false)
                 });
                 let _: SimdLevel = level;
+                let (mut r, mut r32) = (vec![0.0; m * n], vec![0f32; m * n]);
+                gemm_crate(&a, &b, &mut r, m, p, n, 1.0, 0.0);
+                gemm_crate(&a32, &b32, &mut r32, m, p, n, 1.0, 0.0);
+                for (x, y) in c.iter().zip(&r) {
+                    assert!(
+                        (x - y).abs() <= 1e-12 * y.abs().max(1.0),
+                        "{level} f64: {x} vs {y}"
+                    );
+                }
+                for (x, y) in c32.iter().zip(&r32) {
+                    assert!(
+                        (x - y).abs() <= 1e-5 * y.abs().max(1.0),
+                        "{level} f32: {x} vs {y}"
+                    );
+                }
                 eprintln!(
                     "{m}x{p}x{n} packed {level}: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s",
                     t64 * 1e6,
