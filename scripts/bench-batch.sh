@@ -14,6 +14,7 @@ n=${2:-1000}
 m=${3:-20}
 seed=${4:-0}
 root=$(cd "$(dirname "$0")/.." && pwd)
+mkdir -p "$root/crates/lasesom-cli/benches/results"
 bin=${CARGO_TARGET_DIR:-$root/target}/debug/lasesom-plan
 data=${DATA:-}
 work=$(mktemp -d)
