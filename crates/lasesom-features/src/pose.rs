@@ -15,7 +15,7 @@
 //! start and a target pose.
 
 use lasesom_core::{Point, Shape};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -120,95 +120,44 @@ impl Pose {
         }
     }
 
+    /// The rotation as nalgebra's unit quaternion.
+    fn unit_quaternion(&self) -> UnitQuaternion<f64> {
+        let m = Matrix3::from_fn(|i, j| self.rotation[i][j]);
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
+    }
+
     /// The unit quaternion `[w, x, y, z]` (with `w ≥ 0`) of the rotation.
     pub fn quaternion(&self) -> [f64; 4] {
-        let r = &self.rotation;
-        let tr = r[0][0] + r[1][1] + r[2][2];
-        // Shepperd: divide by the largest of the four candidate components
-        let q = if tr > r[0][0].max(r[1][1]).max(r[2][2]) {
-            let s = 2.0 * (1.0 + tr).sqrt();
-            [
-                0.25 * s,
-                (r[2][1] - r[1][2]) / s,
-                (r[0][2] - r[2][0]) / s,
-                (r[1][0] - r[0][1]) / s,
-            ]
-        } else if r[0][0] >= r[1][1] && r[0][0] >= r[2][2] {
-            let s = 2.0 * (1.0 + r[0][0] - r[1][1] - r[2][2]).sqrt();
-            [
-                (r[2][1] - r[1][2]) / s,
-                0.25 * s,
-                (r[0][1] + r[1][0]) / s,
-                (r[0][2] + r[2][0]) / s,
-            ]
-        } else if r[1][1] >= r[2][2] {
-            let s = 2.0 * (1.0 + r[1][1] - r[0][0] - r[2][2]).sqrt();
-            [
-                (r[0][2] - r[2][0]) / s,
-                (r[0][1] + r[1][0]) / s,
-                0.25 * s,
-                (r[1][2] + r[2][1]) / s,
-            ]
-        } else {
-            let s = 2.0 * (1.0 + r[2][2] - r[0][0] - r[1][1]).sqrt();
-            [
-                (r[1][0] - r[0][1]) / s,
-                (r[0][2] + r[2][0]) / s,
-                (r[1][2] + r[2][1]) / s,
-                0.25 * s,
-            ]
-        };
-        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let sign = if q[0] < 0.0 { -1.0 } else { 1.0 };
-        q.map(|v| sign * v / n)
+        let q = self.unit_quaternion();
+        let sign = if q.w < 0.0 { -1.0 } else { 1.0 };
+        [q.w, q.i, q.j, q.k].map(|v| sign * v)
     }
 
     /// The pose of a unit quaternion `[w, x, y, z]` (normalised here) and a translation.
     pub fn from_quaternion(q: [f64; 4], translation: [f64; 3]) -> Self {
-        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let [w, x, y, z] = q.map(|v| v / n);
+        let [w, x, y, z] = q;
+        let u = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
         Self {
-            rotation: [
-                [
-                    1.0 - 2.0 * (y * y + z * z),
-                    2.0 * (x * y - w * z),
-                    2.0 * (x * z + w * y),
-                ],
-                [
-                    2.0 * (x * y + w * z),
-                    1.0 - 2.0 * (x * x + z * z),
-                    2.0 * (y * z - w * x),
-                ],
-                [
-                    2.0 * (x * z - w * y),
-                    2.0 * (y * z + w * x),
-                    1.0 - 2.0 * (x * x + y * y),
-                ],
-            ],
+            rotation: arr3(u.to_rotation_matrix().matrix()),
             translation,
         }
     }
 
     /// The pose a fraction `s ∈ [0, 1]` of the way from `self` to `to`: translation
     /// linear, rotation by slerp along the shorter arc (`s = 0` gives `self`, `s = 1`
-    /// gives `to`).
+    /// gives `to`; (nearly) equal rotations interpolate by normalised lerp).
     pub fn interpolate(&self, to: &Pose, s: f64) -> Pose {
         let t = std::array::from_fn(|i| (1.0 - s) * self.translation[i] + s * to.translation[i]);
-        let (a, mut b) = (self.quaternion(), to.quaternion());
-        let mut dot: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
-        if dot < 0.0 {
-            b = b.map(|v| -v);
-            dot = -dot;
+        let (a, mut b) = (self.unit_quaternion(), to.unit_quaternion());
+        if a.coords.dot(&b.coords) < 0.0 {
+            // the same rotation as -b: the shorter arc (and a safe nlerp)
+            b = UnitQuaternion::new_unchecked(-b.into_inner());
         }
-        let q: [f64; 4] = if dot > 1.0 - 1e-12 {
-            // (nearly) the same rotation: normalised lerp
-            std::array::from_fn(|i| (1.0 - s) * a[i] + s * b[i])
-        } else {
-            let th = dot.min(1.0).acos();
-            let (wa, wb) = (((1.0 - s) * th).sin() / th.sin(), (s * th).sin() / th.sin());
-            std::array::from_fn(|i| wa * a[i] + wb * b[i])
-        };
-        Pose::from_quaternion(q, t)
+        let q = a.try_slerp(&b, s, 1e-9).unwrap_or_else(|| a.nlerp(&b, s));
+        Pose {
+            rotation: arr3(q.to_rotation_matrix().matrix()),
+            translation: t,
+        }
     }
 
     /// The rotation angle of `R` in radians (`0..=π`).
