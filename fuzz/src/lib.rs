@@ -159,14 +159,7 @@ pub fn check_ply(data: &[u8]) {
     let path = Path::new("fuzz.ply");
     match ply::parse_ply(data, path) {
         Ok(pts) => {
-            assert!(
-                pts.iter().flatten().all(|v| v.is_finite()),
-                "non-finite coordinate accepted"
-            );
-            assert!(
-                pts.len().saturating_mul(3) <= data.len(),
-                "more points than bytes"
-            );
+            check_cloud_bounds(&pts, data);
             let bin = ply::parse_ply(&ply_binary(&pts), path).expect("re-parsing binary PLY");
             assert_eq!(bin, pts, "binary round trip changed the points");
             let asc = ply::parse_ply(&ply_ascii(&pts), path).expect("re-parsing ASCII PLY");
@@ -174,6 +167,19 @@ pub fn check_ply(data: &[u8]) {
         }
         Err(e) => names_file(&e.to_string(), path),
     }
+}
+
+/// The invariants of every accepted point cloud: all coordinates finite, and
+/// no more points than the input has bytes for (at least 3 bytes a point).
+fn check_cloud_bounds(pts: &[[f64; 3]], data: &[u8]) {
+    assert!(
+        pts.iter().flatten().all(|v| v.is_finite()),
+        "non-finite coordinate accepted"
+    );
+    assert!(
+        pts.len().saturating_mul(3) <= data.len(),
+        "more points than bytes"
+    );
 }
 
 /// PCD parsing: [`pcd::parse_pcd`].
@@ -186,14 +192,7 @@ pub fn check_pcd(data: &[u8]) {
     let path = Path::new("fuzz.pcd");
     match pcd::parse_pcd(data, path) {
         Ok(pts) => {
-            assert!(
-                pts.iter().flatten().all(|v| v.is_finite()),
-                "non-finite coordinate accepted"
-            );
-            assert!(
-                pts.len().saturating_mul(3) <= data.len(),
-                "more points than bytes"
-            );
+            check_cloud_bounds(&pts, data);
             let bin =
                 pcd::parse_pcd(&pcd::encode_pcd_binary(&pts), path).expect("re-parsing binary PCD");
             assert_eq!(bin, pts, "binary round trip changed the points");

@@ -157,16 +157,8 @@ fn to_shapes(a: &ArrayF64) -> Vec<Shape> {
 
 /// Reads a 1-d label-like integer file: rank 1, non-negative.
 fn read_index_array(path: &Path) -> Result<Vec<usize>, DataError> {
-    let (shape, data) = npy::read_i64(path)?;
-    if shape.len() != 1 {
-        return Err(DataError::WrongRank {
-            path: path.to_path_buf(),
-            expected_rank: 1,
-            expected: "(p,)",
-            shape,
-        });
-    }
-    data.iter()
+    read_groups(path)?
+        .iter()
         .enumerate()
         .map(|(i, &v)| {
             usize::try_from(v).map_err(|_| DataError::NegativeLabel {
@@ -178,7 +170,7 @@ fn read_index_array(path: &Path) -> Result<Vec<usize>, DataError> {
         .collect()
 }
 
-/// Reads `groups.npy`: rank 1, int32/int64 (any value).
+/// Reads a rank-1 int32/int64 file such as `groups.npy` (any value).
 fn read_groups(path: &Path) -> Result<Vec<i64>, DataError> {
     let (shape, data) = npy::read_i64(path)?;
     if shape.len() != 1 {
