@@ -35,6 +35,36 @@ fn parse_engine(s: &str) -> Result<lasesom_models::Engine, String> {
         .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 
+/// How `plan` and `batch` build and refine their paths.
+#[derive(Args, Debug)]
+struct PathOpts {
+    /// Segments N of the interpolated paths.
+    #[arg(long, default_value_t = 20)]
+    steps: usize,
+    /// k of the kNN graph and classifier.
+    #[arg(long, default_value_t = 12)]
+    k: usize,
+    /// Edge costs of the kNN graph.
+    #[arg(long, value_enum, default_value = "euclidean")]
+    edge: Edge,
+    /// When to run the geodesic optimiser.
+    #[arg(long, value_enum, default_value = "auto")]
+    refine: RefineArg,
+}
+
+impl PathOpts {
+    /// The planner configuration of these options.
+    fn config(&self, seed: u64) -> Result<lasesom_planning::PlanConfig> {
+        plan::plan_config(
+            self.steps,
+            self.k,
+            edge_kind(self.edge),
+            refine_kind(self.refine),
+            seed,
+        )
+    }
+}
+
 #[derive(Args, Debug)]
 struct Common {
     /// Checkpoint folder written by lasesom-train.
@@ -95,18 +125,8 @@ enum Command {
         /// Target: data-set index, or a shape file.
         #[arg(long)]
         to: String,
-        /// Segments N of the interpolated paths.
-        #[arg(long, default_value_t = 20)]
-        steps: usize,
-        /// k of the kNN graph and classifier.
-        #[arg(long, default_value_t = 12)]
-        k: usize,
-        /// Edge costs of the kNN graph.
-        #[arg(long, value_enum, default_value = "euclidean")]
-        edge: Edge,
-        /// When to run the geodesic optimiser.
-        #[arg(long, value_enum, default_value = "auto")]
-        refine: RefineArg,
+        #[command(flatten)]
+        paths: PathOpts,
     },
     /// Plan many start/target pairs in one process: geodesics solved in lock-step
     /// batches; one folder per planned pair plus batch.json (per-pair lengths,
@@ -127,18 +147,8 @@ enum Command {
         /// the CSV's folder). Blank lines and lines starting with # are skipped.
         #[arg(long)]
         pairs: PathBuf,
-        /// Segments N of the interpolated paths.
-        #[arg(long, default_value_t = 20)]
-        steps: usize,
-        /// k of the kNN graph and classifier.
-        #[arg(long, default_value_t = 12)]
-        k: usize,
-        /// Edge costs of the kNN graph.
-        #[arg(long, value_enum, default_value = "euclidean")]
-        edge: Edge,
-        /// When to run the geodesic optimiser.
-        #[arg(long, value_enum, default_value = "auto")]
-        refine: RefineArg,
+        #[command(flatten)]
+        paths: PathOpts,
     },
     /// Algorithm 2: traverse each latent dimension from a shape, decode, draw (Fig. 6).
     Semantic {
@@ -209,13 +219,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Batch {
             common,
             pairs,
-            steps,
-            k,
-            edge,
-            refine,
+            paths,
         } => {
-            let config =
-                plan::plan_config(steps, k, edge_kind(edge), refine_kind(refine), common.seed)?;
+            let config = paths.config(common.seed)?;
             let job = BatchJob {
                 data: data_of(&common)?,
                 inputs: common.inputs(),
@@ -257,13 +263,9 @@ fn run(cli: Cli) -> Result<()> {
             common,
             from,
             to,
-            steps,
-            k,
-            edge,
-            refine,
+            paths,
         } => {
-            let config =
-                plan::plan_config(steps, k, edge_kind(edge), refine_kind(refine), common.seed)?;
+            let config = paths.config(common.seed)?;
             let inputs = common.inputs();
             let job = PlanJob {
                 data: data_of(&common)?,
