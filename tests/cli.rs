@@ -418,17 +418,20 @@ fn demo_quick_on_bundled_data() {
         .arg(repo().join("datasets"));
     ok(c);
     let s = json(&out.join("summary.json"));
-    // the paper's claim, with the default (rigid) pose normalisation
+    // the paper's claim, with the default (ends) pose normalisation
     assert!(
         s["pca"]["evr_first4"].as_f64().unwrap() >= 0.95,
         "first 4 PCA components: {}",
         s["pca"]["evr_first4"]
     );
-    // the ablation ran all three pose modes; rigid needs no more components than none
+    // the ablation ran all four pose modes; rigid and ends need no more components
+    // than none
     let ab = s["pose_ablation"].as_array().unwrap();
-    assert_eq!(ab.len(), 3);
+    let modes: Vec<&str> = ab.iter().map(|r| r["pose"].as_str().unwrap()).collect();
+    assert_eq!(modes, ["none", "translation", "rigid", "ends"]);
     let k95 = |i: usize| ab[i]["pca_k95"].as_u64().unwrap();
     assert!(k95(2) <= k95(0), "rigid {} vs none {}", k95(2), k95(0));
+    assert!(k95(3) <= k95(0), "ends {} vs none {}", k95(3), k95(0));
     for k in s["knn"].as_array().unwrap() {
         let head = if k["grouped"].is_null() {
             &k["ungrouped"]

@@ -9,6 +9,13 @@
 //! * [`PoseMode::Rigid`]: `t` is the centroid and `R` the Kabsch rotation onto the
 //!   data set's generalised-Procrustes mean shape (ordered markers only: Kabsch needs
 //!   point correspondences, which unordered clouds do not have).
+//! * [`PoseMode::Ends`]: `t` is the centroid and `R` the frame of the end markers:
+//!   its first axis the chord from the first to the last marker, its third the
+//!   capture frame's vertical ([`PoseNormalizer::up`], default `+z`) made
+//!   orthogonal to the chord. It removes the rig's yaw and pitch but keeps the
+//!   roll about the chord measured against the vertical, so "up" and "down"
+//!   (arch pos./neg., the sign of an S) keep their meaning; Kabsch onto a mean
+//!   shape instead turns an S until its linear part is gone. Ordered markers only.
 //!
 //! Poses interpolate with [`Pose::interpolate`]: translation linearly, rotation by
 //! quaternion slerp, so planned shapes can be put back into the world between a
@@ -33,6 +40,8 @@ pub enum PoseMode {
     Translation,
     /// The centroid and the rotation onto the Procrustes mean shape.
     Rigid,
+    /// The centroid and the end-marker frame (chord and vertical).
+    Ends,
 }
 
 impl std::fmt::Display for PoseMode {
@@ -41,6 +50,7 @@ impl std::fmt::Display for PoseMode {
             Self::None => "none",
             Self::Translation => "translation",
             Self::Rigid => "rigid",
+            Self::Ends => "ends",
         })
     }
 }
@@ -52,8 +62,9 @@ impl std::str::FromStr for PoseMode {
             "none" => Ok(Self::None),
             "translation" => Ok(Self::Translation),
             "rigid" => Ok(Self::Rigid),
+            "ends" => Ok(Self::Ends),
             _ => Err(FeatureError::InvalidConfig(format!(
-                "pose {s:?}: expected none, translation or rigid"
+                "pose {s:?}: expected none, translation, rigid or ends"
             ))),
         }
     }
@@ -231,7 +242,22 @@ pub struct PoseNormalizer {
     /// training shapes, so the canonical frame is the data set's average frame).
     #[serde(default)]
     pub reference: Option<Shape>,
+    /// [`PoseMode::Ends`]: the capture frame's vertical (unit vector), the third
+    /// axis of the canonical frame.
+    #[serde(default = "default_up")]
+    pub up: [f64; 3],
 }
+
+/// The default vertical of the capture frame: `+z` (gravity along `−z`).
+pub const DEFAULT_UP: [f64; 3] = [0.0, 0.0, 1.0];
+
+fn default_up() -> [f64; 3] {
+    DEFAULT_UP
+}
+
+/// [`PoseMode::Ends`] refuses chords closer to the vertical than this angle (rad):
+/// the roll about such a chord is not defined by the vertical.
+pub const ENDS_MIN_ANGLE: f64 = 0.05;
 
 /// Iterations of the generalised Procrustes analysis (it converges in a handful).
 const GPA_MAX_ITER: usize = 30;
@@ -245,17 +271,51 @@ impl PoseNormalizer {
     /// false) or on shapes of unequal size; [`FeatureError::Empty`] for no shapes;
     /// non-finite points.
     pub fn fit(mode: PoseMode, shapes: &[Shape], ordered: bool) -> Result<Self> {
-        if mode != PoseMode::Rigid {
-            return Ok(Self {
-                mode,
-                reference: None,
-            });
+        Self::fit_with_up(mode, shapes, ordered, DEFAULT_UP)
+    }
+
+    /// [`PoseNormalizer::fit`] with the capture frame's vertical `up` (used by
+    /// [`PoseMode::Ends`]; normalised here). For `Ends` every training shape's
+    /// pose is found once, so a chord along the vertical fails here, at training.
+    ///
+    /// # Errors
+    /// As [`PoseNormalizer::fit`]; a zero or non-finite `up`; for `Ends`, the
+    /// first shape whose pose is undefined.
+    pub fn fit_with_up(
+        mode: PoseMode,
+        shapes: &[Shape],
+        ordered: bool,
+        up: [f64; 3],
+    ) -> Result<Self> {
+        let up = unit(up).ok_or_else(|| {
+            FeatureError::InvalidConfig(format!("pose: the vertical {up:?} is not a direction"))
+        })?;
+        let plain = |mode| Self {
+            mode,
+            reference: None,
+            up,
+        };
+        if matches!(mode, PoseMode::Rigid | PoseMode::Ends) && !ordered {
+            return Err(FeatureError::InvalidConfig(format!(
+                "pose {mode} needs ordered markers (it uses corresponding points); unordered clouds support --pose none or translation"
+            )));
         }
-        if !ordered {
-            return Err(FeatureError::InvalidConfig(
-                "pose rigid needs ordered markers (Kabsch aligns corresponding points); unordered clouds support --pose none or translation".into(),
-            ));
+        match mode {
+            PoseMode::Rigid => Self::fit_rigid(shapes, up),
+            PoseMode::Ends => {
+                let n = plain(mode);
+                shapes
+                    .par_iter()
+                    .enumerate()
+                    .try_for_each(|(i, s)| n.pose_of(s).map(drop).map_err(|e| at_shape(i, e)))?;
+                Ok(n)
+            }
+            _ => Ok(plain(mode)),
         }
+    }
+
+    /// The generalised-Procrustes fit of [`PoseMode::Rigid`].
+    fn fit_rigid(shapes: &[Shape], up: [f64; 3]) -> Result<Self> {
         let first = shapes.first().ok_or_else(|| FeatureError::Empty {
             what: "pose normaliser: shapes".into(),
         })?;
@@ -288,8 +348,9 @@ impl PoseNormalizer {
         // gauge: orient the mean like the plain mean of the centred shapes
         let reference = rotate(&kabsch(&reference, &plain)?, &reference);
         Ok(Self {
-            mode,
+            mode: PoseMode::Rigid,
             reference: Some(reference),
+            up,
         })
     }
 
@@ -317,6 +378,7 @@ impl PoseNormalizer {
                         .into(),
                 ))
             }
+            (PoseMode::Ends, _) => ends_frame(shape, self.up)?,
             _ => Pose::IDENTITY.rotation,
         };
         Ok(Pose {
@@ -362,8 +424,44 @@ impl PoseNormalizer {
                 "model frame: centroid at the origin, rotated onto the training set's Procrustes mean"
                     .into()
             }
+            PoseMode::Ends => format!(
+                "model frame: centroid at the origin, x along the chord from the first to the last marker, z the capture frame's vertical {:?} made orthogonal to it",
+                self.up
+            ),
         }
     }
+}
+
+/// The rotation (columns: chord, vertical × chord, vertical) of
+/// [`PoseMode::Ends`] for one shape.
+///
+/// # Errors
+/// [`FeatureError::InvalidConfig`] when the end markers coincide or their chord
+/// is within [`ENDS_MIN_ANGLE`] of the vertical.
+fn ends_frame(shape: &[Point], up: [f64; 3]) -> Result<[[f64; 3]; 3]> {
+    let (a, b) = (
+        Vector3::from(shape[0]),
+        Vector3::from(shape[shape.len() - 1]),
+    );
+    let v = Vector3::from(up);
+    let e1 = (b - a).try_normalize(1e-12).ok_or_else(|| {
+        FeatureError::InvalidConfig("pose ends: the first and last markers coincide".into())
+    })?;
+    let along = e1.dot(&v);
+    if along.abs() > ENDS_MIN_ANGLE.cos() {
+        return Err(FeatureError::InvalidConfig(format!(
+            "pose ends: the chord from the first to the last marker is within {:.1}° of the vertical {up:?}, so the roll about it is undefined; use --pose rigid or another --pose-up",
+            ENDS_MIN_ANGLE.to_degrees()
+        )));
+    }
+    let e3 = (v - e1 * along).normalize();
+    let e2 = e3.cross(&e1);
+    Ok(std::array::from_fn(|i| [e1[i], e2[i], e3[i]]))
+}
+
+fn unit(v: [f64; 3]) -> Option<[f64; 3]> {
+    let n = Vector3::from(v).norm();
+    (n.is_finite() && n > 0.0).then(|| v.map(|x| x / n))
 }
 
 fn at_shape(i: usize, e: FeatureError) -> FeatureError {
@@ -382,6 +480,7 @@ fn at_shape(i: usize, e: FeatureError) -> FeatureError {
             expected,
             got,
         },
+        FeatureError::InvalidConfig(m) => FeatureError::InvalidConfig(format!("shape {i}: {m}")),
         e => e,
     }
 }
@@ -577,6 +676,97 @@ mod tests {
         ));
         assert!("sideways".parse::<PoseMode>().is_err());
         assert_eq!("rigid".parse::<PoseMode>().unwrap(), PoseMode::Rigid);
+    }
+
+    /// An S in the x–z plane: the half next to the first marker bulges up.
+    fn s_shape(n: usize, h: f64) -> Shape {
+        (0..n)
+            .map(|j| {
+                let t = j as f64 / (n - 1) as f64;
+                [0.5 * t, 0.0, h * (2.0 * std::f64::consts::PI * t).sin()]
+            })
+            .collect()
+    }
+
+    fn rot_y(th: f64) -> Pose {
+        Pose {
+            rotation: [
+                [th.cos(), 0.0, th.sin()],
+                [0.0, 1.0, 0.0],
+                [-th.sin(), 0.0, th.cos()],
+            ],
+            translation: [0.0; 3],
+        }
+    }
+
+    #[test]
+    fn ends_removes_yaw_and_pitch_and_keeps_up_and_down() {
+        let shapes: Vec<Shape> = (0..10)
+            .map(|i| s_shape(8, 0.01 + 0.002 * i as f64))
+            .collect();
+        let n = PoseNormalizer::fit(PoseMode::Ends, &shapes, true).unwrap();
+        for (i, s) in shapes.iter().enumerate() {
+            let (c0, p0) = n.canonical(s).unwrap();
+            // yaw about the vertical, pitch about y, and a shift: the same canonical shape
+            let moved = Pose {
+                translation: [0.2, -0.1, 0.4],
+                rotation: arr3(&(mat3(&rot_z(0.7).rotation) * mat3(&rot_y(0.2).rotation))),
+            }
+            .apply(s);
+            let (c1, p1) = n.canonical(&moved).unwrap();
+            assert!(close(&c0, &c1, 1e-12), "shape {i}");
+            assert!(close(&p1.apply(&c1), &moved, 1e-12));
+            assert!(close(&p0.apply(&c0), s, 1e-12));
+            // the chord is the x axis and the S keeps its sign (first half up)
+            let (a, b) = (c0[0], c0[7]);
+            assert!(a[1].abs() < 1e-12 && a[2].abs() < 1e-12 && b[1].abs() < 1e-12);
+            assert!(b[0] > a[0]);
+            assert!(
+                c0[2][2] > c0[0][2] + 0.005 && c0[5][2] < c0[0][2] - 0.005,
+                "shape {i}"
+            );
+        }
+        // Kabsch onto the mean turns an S to cancel its linear part; the end frame
+        // does not: a pitched S stays distinguishable from its mirror image
+        let mirror: Shape = s_shape(8, 0.02)
+            .iter()
+            .map(|p| [p[0], p[1], -p[2]])
+            .collect();
+        let (c, _) = n.canonical(&s_shape(8, 0.02)).unwrap();
+        let (m, _) = n.canonical(&rot_y(0.1).apply(&mirror)).unwrap();
+        assert!(rms(&c, &m) > 0.01);
+    }
+
+    #[test]
+    fn ends_refuses_vertical_chords_clouds_and_bad_verticals() {
+        let s = s_shape(8, 0.02);
+        let vertical = rot_y(std::f64::consts::FRAC_PI_2).apply(&s);
+        let e = PoseNormalizer::fit(PoseMode::Ends, &[s.clone(), vertical.clone()], true)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("shape 1") && e.contains("vertical"), "{e}");
+        // the same chord is fine with another vertical
+        let n = PoseNormalizer::fit_with_up(
+            PoseMode::Ends,
+            std::slice::from_ref(&vertical),
+            true,
+            [0.0, 2.0, 0.0],
+        )
+        .unwrap();
+        assert_eq!(n.up, [0.0, 1.0, 0.0]);
+        assert!(n.canonical(&vertical).is_ok());
+        assert!(PoseNormalizer::fit(PoseMode::Ends, std::slice::from_ref(&s), false).is_err());
+        assert!(PoseNormalizer::fit_with_up(
+            PoseMode::Ends,
+            std::slice::from_ref(&s),
+            true,
+            [0.0; 3]
+        )
+        .is_err());
+        let closed: Shape = vec![[0.0; 3], [0.1, 0.0, 0.0], [0.0; 3]];
+        assert!(n.canonical(&closed).is_err());
+        assert_eq!("ends".parse::<PoseMode>().unwrap(), PoseMode::Ends);
+        assert_eq!(PoseMode::Ends.to_string(), "ends");
     }
 
     #[test]

@@ -265,12 +265,17 @@ fn train_model(
 /// The pose normaliser of `cfg` fitted on `data` (the Procrustes mean for rigid).
 fn fit_pose(cfg: &TrainConfig, data: &Dataset) -> Result<PoseNormalizer, ModelError> {
     let mode = cfg.pose_for(data.kind);
-    PoseNormalizer::fit(mode, &data.shapes, data.kind == ShapeKind::Markers).map_err(|e| match e {
-        lasesom_features::FeatureError::InvalidConfig(m) => {
-            ModelError::InvalidConfig(format!("{}: {m}", data.dir.display()))
-        }
-        e => ModelError::InvalidData(format!("{}: pose normalisation: {e}", data.dir.display())),
-    })
+    let up = cfg.pose_up.unwrap_or(lasesom_features::pose::DEFAULT_UP);
+    PoseNormalizer::fit_with_up(mode, &data.shapes, data.kind == ShapeKind::Markers, up).map_err(
+        |e| match e {
+            lasesom_features::FeatureError::InvalidConfig(m) => {
+                ModelError::InvalidConfig(format!("{}: {m}", data.dir.display()))
+            }
+            e => {
+                ModelError::InvalidData(format!("{}: pose normalisation: {e}", data.dir.display()))
+            }
+        },
+    )
 }
 
 /// The feature spec of `cfg` for `data`; `shapes` are `data`'s shapes in the model
@@ -426,12 +431,12 @@ fn run_ae<M: AeNet + Clone>(
                     format!("holds a {} model, cannot resume {}", old.kind, meta.kind),
                 ));
             }
-            if old.pose.mode != meta.pose.mode {
+            if old.pose.mode != meta.pose.mode || old.pose.up != meta.pose.up {
                 return Err(ModelError::ckpt(
                     path,
                     format!(
-                        "was trained with --pose {}, this run has --pose {}",
-                        old.pose.mode, meta.pose.mode
+                        "was trained with --pose {} (vertical {:?}), this run has --pose {} (vertical {:?})",
+                        old.pose.mode, old.pose.up, meta.pose.mode, meta.pose.up
                     ),
                 ));
             }

@@ -328,18 +328,24 @@ pub struct TrainConfig {
     /// kind ([`TrainConfig::pose_for`]).
     #[serde(default)]
     pub pose: Option<PoseMode>,
+    /// The capture frame's vertical for [`PoseMode::Ends`] (`None`: `+z`).
+    #[serde(default)]
+    pub pose_up: Option<[f64; 3]>,
 }
 
 impl TrainConfig {
     /// The pose normalisation used for `kind` shapes: the configured one, else
-    /// [`PoseMode::Rigid`] for ordered markers and [`PoseMode::Translation`] for
+    /// [`PoseMode::Ends`] for ordered markers and [`PoseMode::Translation`] for
     /// clouds. These defaults are what measured best (README, "Pose
-    /// normalisation"): on the bundled bar set with per-sample rig poses, rigid
-    /// removal needs the fewest PCA components for 95 % and gives the marker AE its
-    /// best reconstruction; clouds have no point correspondences for a rotation.
+    /// normalisation", and the demo's pose ablation): on the bundled bar set with
+    /// per-sample rig poses, the end-marker frame gives the best kNN accuracy in the
+    /// marker coordinates, in a 4-component PCA and in the marker AE's codes (Kabsch
+    /// onto the mean turns every S until its linear part is gone, which mixes S
+    /// pos. and neg. in the leading components); clouds have no point
+    /// correspondences for a rotation.
     pub fn pose_for(&self, kind: lasesom_core::ShapeKind) -> PoseMode {
         self.pose.unwrap_or(match kind {
-            lasesom_core::ShapeKind::Markers => PoseMode::Rigid,
+            lasesom_core::ShapeKind::Markers => PoseMode::Ends,
             lasesom_core::ShapeKind::Cloud => PoseMode::Translation,
         })
     }
@@ -358,6 +364,7 @@ impl Default for TrainConfig {
             pointnet_ae: PointNetAeConfig::default(),
             resume: None,
             pose: None,
+            pose_up: None,
         }
     }
 }

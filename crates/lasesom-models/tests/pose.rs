@@ -58,8 +58,9 @@ fn max_diff(a: &[f64], b: &[f64]) -> f64 {
 #[test]
 fn rigidly_moved_shapes_encode_to_the_same_code() {
     let shapes = posed_bars(200);
-    let extra = Pose::from_quaternion([0.9, 0.3, -0.2, 0.25], [1.5, -0.4, 0.7]);
-    let moved: Vec<Shape> = shapes[..10].iter().map(|s| extra.apply(s)).collect();
+    // rigid removes any rotation; ends (the default) the yaw about the vertical
+    let any = Pose::from_quaternion([0.9, 0.3, -0.2, 0.25], [1.5, -0.4, 0.7]);
+    let yaw = Pose::from_quaternion([0.6, 0.0, 0.0, 0.8], [1.5, -0.4, 0.7]);
     let pca = TrainConfig {
         model: ModelKind::Pca,
         features: FeatureKind::Fourier,
@@ -73,13 +74,19 @@ fn rigidly_moved_shapes_encode_to_the_same_code() {
         ..TrainConfig::default()
     };
     mae.optim.epochs = 3;
-    for cfg in [pca, mae] {
+    let rigid = |c: &TrainConfig| TrainConfig {
+        pose: Some(PoseMode::Rigid),
+        ..c.clone()
+    };
+    for (cfg, extra, mode) in [
+        (pca.clone(), yaw, PoseMode::Ends),
+        (mae.clone(), yaw, PoseMode::Ends),
+        (rigid(&pca), any, PoseMode::Rigid),
+        (rigid(&mae), any, PoseMode::Rigid),
+    ] {
+        let moved: Vec<Shape> = shapes[..10].iter().map(|s| extra.apply(s)).collect();
         let (_dir, m) = train_in(&cfg, shapes.clone());
-        assert_eq!(
-            m.meta().pose.mode,
-            PoseMode::Rigid,
-            "the default for markers"
-        );
+        assert_eq!(m.meta().pose.mode, mode, "ends is the default for markers");
         let z0 = m.encode_shapes(&shapes[..10]).unwrap();
         let z1 = m.encode_shapes(&moved).unwrap();
         assert!(

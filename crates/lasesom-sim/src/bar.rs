@@ -131,7 +131,7 @@ impl Default for ClassThresholds {
         Self {
             helix_twist: 0.55 * PI,
             s_tilt: 14.0 * DEG,
-            arch_compression: 0.03,
+            arch_compression: 0.012,
         }
     }
 }
@@ -289,13 +289,19 @@ fn from_arr(v: [f64; GRIP_DIMS]) -> GripState {
 }
 
 /// The default gripper-state box of each class (in [`BAR_CLASSES`] order). The
-/// boxes overlap: each reaches across its class borders of [`classify_grip`]
-/// (default thresholds) into the neighbouring classes (line ↔ arch at 3 %
-/// compression, arch Pos. ↔ Neg. at zero pitch, arch/line ↔ S at 14° antisymmetric
-/// pitch, arch ↔ helix at 0.55π twist), so the classes meet at their borders and
-/// transitional shapes occur; a sample is labelled by its gripper state, not by
-/// the box it was drawn from. Every box has the same asymmetric-rig spread of
-/// gripper B: ±15 mm lateral and vertical offset, ±6° yaw.
+/// boxes meet at the class borders of [`classify_grip`] (default thresholds) and
+/// reach a little across them (line ↔ arch at 1.2 % compression, line/arch ↔ S at
+/// 14° antisymmetric pitch, arch ↔ helix at 0.55π twist, arch Pos. ↔ Neg. near
+/// zero pitch), so transitional shapes occur; a sample is labelled by its gripper
+/// state, not by the box it was drawn from. The bands are narrow enough that about
+/// 4 % of the shapes are ambiguous (the regenerated set's `simulation.json` has
+/// the count): in a first design each box spread far across its borders (line up
+/// to 4.5 % compression, arches up to ±17° S pitch and ±0.6 rad twist), which made
+/// 21 % of the shapes ambiguous, capped every classifier near 0.87 and said more
+/// about the label noise than about the shape spaces. Arch Pos. starts at 2.5°
+/// pitch because gravity buckles a bar pushed with less down (a shape labelled
+/// Pos. that arches down is ambiguous). Every box has the same asymmetric-rig
+/// spread of gripper B: ±15 mm lateral and vertical offset, ±6° yaw.
 pub fn default_regions() -> Vec<GripRegion> {
     let r = |c: [f64; 2], a: [f64; 2], s: [f64; 2], t: [f64; 2]| GripRegion {
         compression: c,
@@ -306,24 +312,24 @@ pub fn default_regions() -> Vec<GripRegion> {
         vertical: [-0.015, 0.015],
         yaw: [-6.0 * DEG, 6.0 * DEG],
     };
-    let tw = [-0.6, 0.6];
+    let (line_tw, arch_tw) = ([-0.3, 0.3], [-0.25, 0.25]);
     vec![
-        r([-0.01, 0.045], [-5.0, 5.0], [-17.0, 17.0], tw),
-        r([0.02, 0.35], [-2.0, 15.0], [-17.0, 17.0], tw),
-        r([0.02, 0.35], [-15.0, 2.0], [-17.0, 17.0], tw),
-        r([0.0, 0.12], [-3.0, 3.0], [11.0, 38.0], tw),
-        r([0.0, 0.12], [-3.0, 3.0], [-38.0, -11.0], tw),
+        r([-0.01, 0.013], [-3.0, 3.0], [-6.0, 6.0], line_tw),
+        r([0.01, 0.35], [2.5, 15.0], [-10.0, 10.0], arch_tw),
+        r([0.01, 0.35], [-15.0, -0.5], [-10.0, 10.0], arch_tw),
+        r([0.0, 0.08], [-3.0, 3.0], [13.0, 38.0], line_tw),
+        r([0.0, 0.08], [-3.0, 3.0], [-38.0, -13.0], line_tw),
         r(
             [0.15, 0.40],
             [4.0, 12.0],
             [-5.0, 5.0],
-            [0.45 * PI, 1.6 * PI],
+            [0.53 * PI, 1.6 * PI],
         ),
         r(
             [0.15, 0.40],
             [4.0, 12.0],
             [-5.0, 5.0],
-            [-1.6 * PI, -0.45 * PI],
+            [-1.6 * PI, -0.53 * PI],
         ),
     ]
 }

@@ -1,7 +1,8 @@
 //! Continuous manipulation of the foam bar at a fixed frame rate: gripper
 //! keyframes drawn from the class boxes, visited in a template order (e.g. line →
 //! arch pos. → S neg. → arch pos. → line, the paper's teleoperation), held and
-//! interpolated smoothly, every frame an equilibrium continued from the previous one.
+//! interpolated smoothly in two overlapping stages (turn, then push; unload, then
+//! turn: see [`staged`]), every frame an equilibrium continued from the previous one.
 //!
 //! **Labels** are the class of the gripper state ([`crate::bar::classify_grip`]) of
 //! each frame — the driving phase, not a classifier of the shape — so frames in
@@ -89,6 +90,35 @@ fn smoothstep(t: f64) -> f64 {
     t * t * (3.0 - 2.0 * t)
 }
 
+/// Share of a move in which the leading stage runs alone (and the lagging one
+/// alone at the end); the two overlap in the middle.
+const STAGE_LEAD: f64 = 0.4;
+
+/// The gripper state a fraction `u ∈ [0, 1]` through the move from `a` to `b`, as
+/// an operator drives it: a move that pushes (compression grows) turns the
+/// grippers first (pitches, twist) and pushes after, so the bar buckles the way
+/// the target class bends it; a move that releases unloads first and turns
+/// after. The offsets and yaw of gripper B move evenly. (Moving every parameter
+/// together buckles a bar pushed before it is pitched downwards under gravity,
+/// where it stays by hysteresis: a whole "arch pos." phase arching down.)
+fn staged(a: &GripState, b: &GripState, u: f64) -> GripState {
+    let lead = smoothstep((u / (1.0 - STAGE_LEAD)).min(1.0));
+    let lag = smoothstep(((u - STAGE_LEAD) / (1.0 - STAGE_LEAD)).max(0.0));
+    let (turn, push) = if b.compression > a.compression {
+        (lead, lag)
+    } else {
+        (lag, lead)
+    };
+    let even = a.lerp(b, smoothstep(u));
+    GripState {
+        compression: a.compression + push * (b.compression - a.compression),
+        arch_tilt: a.arch_tilt + turn * (b.arch_tilt - a.arch_tilt),
+        s_tilt: a.s_tilt + turn * (b.s_tilt - a.s_tilt),
+        twist: a.twist + turn * (b.twist - a.twist),
+        ..even
+    }
+}
+
 /// The gripper state of every frame of an episode through `keys`.
 fn schedule(keys: &[GripState], frames: usize, rng: &mut ChaCha8Rng) -> Vec<GripState> {
     // segments: hold k, move k→k+1, ..., hold last
@@ -110,7 +140,7 @@ fn schedule(keys: &[GripState], frames: usize, rng: &mut ChaCha8Rng) -> Vec<Grip
         for i in 0..len {
             let s = match b {
                 None => keys[a],
-                Some(b) => keys[a].lerp(&keys[b], smoothstep((i as f64 + 1.0) / len as f64)),
+                Some(b) => staged(&keys[a], &keys[b], (i as f64 + 1.0) / len as f64),
             };
             out.push(s);
         }
@@ -297,4 +327,40 @@ pub fn generate_trajectories(
     let _ = geom::QUAT_ID;
     set.report.elapsed_s = t0.elapsed().as_secs_f64();
     Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(compression: f64, arch_tilt: f64, lateral: f64) -> GripState {
+        GripState {
+            compression,
+            arch_tilt,
+            lateral,
+            ..GripState::default()
+        }
+    }
+
+    #[test]
+    fn staged_moves_turn_before_pushing_and_unload_before_turning() {
+        let (line, arch) = (state(0.0, 0.0, 0.0), state(0.2, 0.2, 0.01));
+        for (a, b) in [(line, arch), (arch, line)] {
+            assert_eq!(staged(&a, &b, 0.0), a);
+            assert_eq!(staged(&a, &b, 1.0), b);
+        }
+        // pushing: the pitch is under way before the compression starts
+        let early = staged(&line, &arch, STAGE_LEAD);
+        assert_eq!(early.compression, 0.0);
+        assert!(early.arch_tilt > 0.1, "{early:?}");
+        let late = staged(&line, &arch, 1.0 - STAGE_LEAD);
+        assert_eq!(late.arch_tilt, 0.2);
+        assert!(late.compression > 0.0 && late.compression < 0.2);
+        // releasing: the compression goes first, the pitch stays until it has
+        let early = staged(&arch, &line, STAGE_LEAD);
+        assert_eq!(early.arch_tilt, 0.2);
+        assert!(early.compression < 0.1, "{early:?}");
+        // offsets move evenly
+        assert!((staged(&line, &arch, 0.5).lateral - 0.005).abs() < 1e-15);
+    }
 }

@@ -5,8 +5,8 @@
 #![allow(clippy::field_reassign_with_default)]
 
 use lasesom_sim::bar::{
-    classify_grip, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet, GripState,
-    BAR_CLASSES,
+    classify_grip, default_regions, generate_bar, handedness, out_of_plane_rms, BarConfig, BarSet,
+    ClassThresholds, GripState, BAR_CLASSES,
 };
 use lasesom_sim::camera::{capture, render_depth, CameraConfig, CameraPose};
 use lasesom_sim::geom::qcol;
@@ -76,16 +76,57 @@ fn bar_samples_pass_the_physical_checks() {
         set.to_dataset(None).groups,
         Some(groups.iter().map(|&g| g as i64).collect())
     );
-    // the boxes overlap: some samples lie across their box's class border and are
-    // labelled by their gripper state; shapes not showing their label's mode are
-    // kept and counted, none is re-drawn for its mode
-    let crossed = set
-        .labels
-        .iter()
-        .zip(&set.chain_class)
-        .filter(|(l, c)| l != c)
-        .count();
-    assert!(crossed > 0, "no sample crossed a class border");
+    // the boxes reach across their class borders: every box holds gripper states
+    // of another class (moving one parameter of its centre to an edge of the box
+    // crosses a border), and a sample is labelled by its gripper state, not by its
+    // box; shapes not showing their label's mode are kept and counted, none is
+    // re-drawn for its mode
+    let th = ClassThresholds::default();
+    for (c, r) in default_regions().iter().enumerate() {
+        let centre = r.centre();
+        assert_eq!(
+            classify_grip(&centre, &th),
+            c,
+            "box {c} centred in its class"
+        );
+        let edges = [
+            GripState {
+                compression: r.compression[0],
+                ..centre
+            },
+            GripState {
+                compression: r.compression[1],
+                ..centre
+            },
+            GripState {
+                arch_tilt: r.arch_tilt[0],
+                ..centre
+            },
+            GripState {
+                s_tilt: r.s_tilt[0],
+                ..centre
+            },
+            GripState {
+                s_tilt: r.s_tilt[1],
+                ..centre
+            },
+            GripState {
+                twist: r.twist[0],
+                ..centre
+            },
+            GripState {
+                twist: r.twist[1],
+                ..centre
+            },
+        ];
+        assert!(
+            edges.iter().any(|e| classify_grip(e, &th) != c),
+            "box {c} does not reach across a class border"
+        );
+    }
+    for (l, g) in set.labels.iter().zip(&set.grip) {
+        assert_eq!(*l, classify_grip(g, &th));
+    }
     let ambiguous = set.ambiguous.iter().filter(|&&a| a).count() as u64;
     assert_eq!(ambiguous, set.report.ambiguous);
     assert_eq!(set.report.redrawn_wrong_mode, 0);
@@ -233,7 +274,7 @@ fn bad_bar_config_is_refused() {
     cfg.counts = vec![1; 3];
     assert!(generate_bar(&cfg, &|_| {}).is_err());
     let mut cfg = BarConfig::default();
-    cfg.regions[1].compression = [0.0, 0.04]; // centred in "Line"
+    cfg.regions[1].compression = [-0.01, 0.02]; // centred in "Line"
     let e = generate_bar(&cfg, &|_| {}).unwrap_err().to_string();
     assert!(
         e.contains("Arch Pos.") && e.contains("centred in class Line"),

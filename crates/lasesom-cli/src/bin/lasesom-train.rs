@@ -73,11 +73,17 @@ struct TrainArgs {
     /// Continue training from this checkpoint folder.
     #[arg(long)]
     resume: Option<PathBuf>,
-    /// Pose normalisation before the features: none, translation (centroid) or
-    /// rigid (centroid + Kabsch rotation onto the Procrustes mean; markers only).
-    /// Default: rigid for markers, translation for clouds (what measured best).
+    /// Pose normalisation before the features: none, translation (centroid),
+    /// rigid (centroid + Kabsch rotation onto the Procrustes mean; markers only) or
+    /// ends (centroid + the frame of the end markers' chord and the vertical, see
+    /// --pose-up; markers only). Default: ends for markers, translation for clouds
+    /// (what measured best).
     #[arg(long, value_parser = parse_pose)]
     pose: Option<PoseMode>,
+    /// The capture frame's vertical for --pose ends: x, y, z, -x, -y or -z
+    /// (default z: gravity along -z; OptiTrack's default frame is y-up).
+    #[arg(long, value_parser = parse_axis)]
+    pose_up: Option<[f64; 3]>,
     /// Checkpoint folder to write.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -151,6 +157,19 @@ fn parse_features(s: &str) -> Result<FeatureKind, String> {
 fn parse_pose(s: &str) -> Result<PoseMode, String> {
     s.parse()
         .map_err(|e: lasesom_features::FeatureError| e.to_string())
+}
+fn parse_axis(s: &str) -> Result<[f64; 3], String> {
+    let (sign, axis) = match s.strip_prefix('-') {
+        Some(a) => (-1.0, a),
+        None => (1.0, s.strip_prefix('+').unwrap_or(s)),
+    };
+    let i = ["x", "y", "z"]
+        .iter()
+        .position(|&a| a == axis)
+        .ok_or_else(|| format!("{s:?}: expected x, y, z, -x, -y or -z"))?;
+    let mut v = [0.0; 3];
+    v[i] = sign;
+    Ok(v)
 }
 fn parse_latent(s: &str) -> Result<LatentSize, String> {
     s.parse()
@@ -246,6 +265,7 @@ fn run(cli: Cli) -> Result<()> {
             // shape kind's default)
             let config = lasesom_models::TrainConfig {
                 pose: a.pose.or(config.pose),
+                pose_up: a.pose_up.or(config.pose_up),
                 ..config
             };
             let job = train::TrainJob {

@@ -125,7 +125,7 @@ fn plan_verdict(p: &PlanRow) -> String {
     )
 }
 
-/// "with pose none / translation / rigid: a / b / c" from the ablation.
+/// "with pose none / translation / rigid / ends: a / b / c / d" from the ablation.
 fn ablation_phrase(s: &Summary, f: impl Fn(&super::summary::PoseRow) -> String) -> String {
     let names: Vec<&str> = s.pose_ablation.iter().map(|r| r.pose.as_str()).collect();
     let vals: Vec<String> = s.pose_ablation.iter().map(f).collect();
@@ -255,10 +255,11 @@ fn pose_section(w: &mut String, s: &Summary) {
     };
     let _ = writeln!(
         w,
-        "\nFewest PCA components for 95 %: **{}**; smallest marker-AE reconstruction error: **{}**; best marker-AE latent kNN: **{}**. The models above use the default, rigid for markers.\n",
+        "\nFewest PCA components for 95 %: **{}**; smallest marker-AE reconstruction error: **{}**; best marker-AE latent kNN: **{}**. The models above use the default, {} for markers.\n",
         best_by(&|r| Some(r.pca_k95 as f64 - r.pca_evr_first4 * 1e-3)),
         best_by(&|r| r.marker_ae_rms_m),
         best_by(&|r| r.marker_ae_knn_k12.map(|a| -a)),
+        lasesom_models::TrainConfig::default().pose_for(lasesom_core::ShapeKind::Markers),
     );
 }
 
@@ -287,6 +288,46 @@ fn shifted_section(w: &mut String, s: &Summary) {
             opt(r.knn_accuracy, |a| format!("{a:.3}")),
             opt(r.feature_knn_accuracy, |a| format!("{a:.3}")),
             opt(r.trace_agreement, pct)
+        );
+    }
+    let _ = writeln!(w);
+    retrained_table(w, sh);
+}
+
+/// The models trained afresh on the shifted set (the method on other data).
+fn retrained_table(w: &mut String, sh: &super::summary::ShiftedSummary) {
+    let rows: Vec<_> = sh
+        .models
+        .iter()
+        .filter_map(|r| r.retrained.as_ref().map(|t| (&r.model, t)))
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    let folds = if rows.iter().all(|r| r.1.grouped) {
+        "group folds"
+    } else {
+        "random folds (no groups)"
+    };
+    let _ = writeln!(w, "The same settings trained afresh on the shifted set (is the method, not the trained model, valid on data made differently?); 5-fold {folds} on the shifted set, k = 12 and the best k:\n");
+    let _ = writeln!(w, "| model | latent dims | RMS | feature kNN (k = 12; best) | latent kNN (k = 12; best) | trace agreement |\n|---|---|---|---|---|---|");
+    let cv = |b: &super::summary::CvBest| {
+        format!(
+            "{} ({:.3}, k = {})",
+            opt(b.at_k12, |a| format!("{a:.3}")),
+            b.best_accuracy,
+            b.best_k
+        )
+    };
+    for (name, t) in rows {
+        let _ = writeln!(
+            w,
+            "| {name} | {} | {} | {} | {} | {} |",
+            t.latent_dim,
+            mm(t.rms_m),
+            cv(&t.cv.feature),
+            cv(&t.cv.latent),
+            opt(t.trace_agreement, pct)
         );
     }
     let _ = writeln!(w);

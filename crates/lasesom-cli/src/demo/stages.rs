@@ -1,8 +1,8 @@
 //! The demo's stages, each a method of [`Run`] that fills the [`Summary`].
 
 use super::summary::{
-    CvRow, KnnRow, PairStats, PcaSummary, PlanRow, PoseRow, R2Row, ShiftedRow, ShiftedSummary,
-    Summary, TraceRow,
+    CvRow, KnnRow, PairStats, PcaSummary, PlanRow, PoseRow, R2Row, RetrainedRow, ShiftedRow,
+    ShiftedSummary, Summary, TraceRow,
 };
 use super::{class_name, load_or_simulate, per_class, save_subset, subsample, DemoConfig, Stage};
 use crate::classify::{classify_loaded, ClassifyJob};
@@ -194,7 +194,12 @@ impl Run<'_> {
         let labels = bar.labels.as_ref().expect("checked in data");
         let folds = headline_folds(bar, self.cfg.seed)?;
         let default = TrainConfig::default().pose_for(bar.kind);
-        for mode in [PoseMode::None, PoseMode::Translation, PoseMode::Rigid] {
+        for mode in [
+            PoseMode::None,
+            PoseMode::Translation,
+            PoseMode::Rigid,
+            PoseMode::Ends,
+        ] {
             let evr = pca_spectrum(self.cfg, bar, Some(mode), &self.out, &self.stop)?;
             let dir = self.out.join(format!("ablation/pca4_{mode}"));
             let tc = pca_config(self.cfg.harmonics, LatentSize::Fixed(4), Some(mode));
@@ -397,10 +402,14 @@ impl Run<'_> {
         }
         let data = Dataset::load(&dir)
             .with_context(|| format!("cannot load the shifted set {}", dir.display()))?;
-        let models = [("pca", &m.pca), ("marker-ae", &m.mae)]
-            .into_iter()
-            .map(|(name, l)| shifted_row(name, l, &data))
-            .collect::<Result<_>>()?;
+        let mut models = Vec::new();
+        for (name, l) in [("pca", &m.pca), ("marker-ae", &m.mae)] {
+            let mut row = shifted_row(name, l, &data)?;
+            if !self.cfg.quick {
+                row.retrained = Some(self.retrain_shifted(name, &data)?);
+            }
+            models.push(row);
+        }
         self.s.shifted = Some(ShiftedSummary {
             data: dir.display().to_string(),
             shapes: data.len(),
@@ -408,6 +417,56 @@ impl Run<'_> {
             models,
         });
         Ok(())
+    }
+}
+
+impl Run<'_> {
+    /// Trains model `name` on the shifted set with the main set's settings, then
+    /// cross-validates kNN and traces its trajectory there.
+    fn retrain_shifted(&self, name: &str, data: &Dataset) -> Result<RetrainedRow> {
+        let dir = self.out.join("shifted").join(name);
+        let report = match name {
+            "pca" => {
+                let tc = pca_config(self.cfg.harmonics, LatentSize::Auto(0.95), None);
+                train_model(tc, data, &dir.join("model"), &self.stop)?
+            }
+            _ => train_marker_ae(self.cfg, data, &dir.join("model"), None, &self.stop)?,
+        };
+        let l = plan::load(&dir.join("model"), &data.dir)?;
+        let job = ClassifyJob {
+            model: l.model_dir.clone(),
+            data: data.dir.clone(),
+            folds: 5,
+            k_values: (1..=30).collect(),
+            seed: self.cfg.seed,
+            out: dir.join("classify"),
+        };
+        let d = prepare_out_dir(&job.out)?;
+        let c = classify_loaded(&l, &job, &d)?;
+        let cmp = c.grouped.as_ref().unwrap_or(&c.ungrouped);
+        let labels = data.labels.as_ref().context("shifted set without labels")?;
+        let trace = match &data.trajectory {
+            Some(tr) => semantic_trace(
+                &l.model.encode_shapes(&tr.shapes)?,
+                &l.codes,
+                labels,
+                12,
+                tr.labels.as_deref(),
+            )?
+            .agreement
+            .map(|a| a.accuracy),
+            None => None,
+        };
+        Ok(RetrainedRow {
+            latent_dim: report.latent_dim,
+            rms_m: l.model.reconstruction_rms(&data.shapes)?,
+            cv: CvRow {
+                feature: (&cmp.feature).into(),
+                latent: (&cmp.latent).into(),
+            },
+            grouped: c.grouped.is_some(),
+            trace_agreement: trace,
+        })
     }
 }
 
@@ -795,6 +854,7 @@ fn shifted_row(name: &str, l: &Loaded, data: &Dataset) -> Result<ShiftedRow> {
         knn_accuracy: knn,
         feature_knn_accuracy: feat,
         trace_agreement: trace,
+        retrained: None,
     })
 }
 

@@ -77,7 +77,7 @@ pub struct PcaSummary {
 /// One pose normalisation in the ablation.
 #[derive(Clone, Debug, Serialize)]
 pub struct PoseRow {
-    /// `none`, `translation` or `rigid`.
+    /// `none`, `translation`, `rigid` or `ends`.
     pub pose: String,
     /// PCA on Fourier coefficients: components reaching 95 %.
     pub pca_k95: usize,
@@ -236,5 +236,23 @@ pub struct ShiftedRow {
     /// Feature-space kNN the same way (the baseline).
     pub feature_knn_accuracy: Option<f64>,
     /// Trace agreement on the shifted trajectory.
+    pub trace_agreement: Option<f64>,
+    /// The same model trained afresh on the shifted set (full demo only).
+    pub retrained: Option<RetrainedRow>,
+}
+
+/// One model trained on the shifted set with the main set's settings: does the
+/// method (not the trained model) hold up on data made differently?
+#[derive(Clone, Debug, Serialize)]
+pub struct RetrainedRow {
+    /// Latent size it chose or was given.
+    pub latent_dim: usize,
+    /// Reconstruction RMS on the shifted set (metres).
+    pub rms_m: f64,
+    /// kNN cross-validation on the shifted set (group folds when it has groups).
+    pub cv: CvRow,
+    /// Whether `cv` used group folds.
+    pub grouped: bool,
+    /// Trace agreement on the shifted trajectory, classifier fitted on its codes.
     pub trace_agreement: Option<f64>,
 }
