@@ -314,7 +314,62 @@ fn fourier_benches() {
     }
 }
 
+/// `fps-probe`: build and sample phases of the 20k → 512 case separately, per leaf
+/// size (`FPS_LEAVES`, comma-separated; default 16…256), min and median of
+/// `FPS_REPS` (default 31) runs each; min is the robust figure on a shared box.
+fn fps_probe() {
+    let (_, v) = read_npy(&format!("{FIX}/fps_cloud.npy")).expect("fixture fps_cloud.npy");
+    let cloud = pts(&v);
+    let reps: usize = std::env::var("FPS_REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(31);
+    let leaves: Vec<usize> = std::env::var("FPS_LEAVES")
+        .unwrap_or_else(|_| "16,32,48,64,96,128,256".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    fn phases<T: FpsFloat>(cloud: &[Point], leaf: usize, reps: usize, name: &str) {
+        let want = farthest_point_sampling_naive::<T>(cloud, 512, 0).unwrap();
+        let time = |f: &mut dyn FnMut()| {
+            let mut ts: Vec<f64> = (0..reps)
+                .map(|_| {
+                    let t = Instant::now();
+                    f();
+                    t.elapsed().as_secs_f64()
+                })
+                .collect();
+            ts.sort_by(f64::total_cmp);
+            (ts[0], ts[reps / 2])
+        };
+        let (bmin, bmed) = time(&mut || {
+            std::hint::black_box(FpsTree::<T>::with_leaf_size(cloud, leaf).unwrap());
+        });
+        let tree = FpsTree::<T>::with_leaf_size(cloud, leaf).unwrap();
+        let mut same = true;
+        let (smin, smed) = time(&mut || {
+            same &= tree.sample(512, 0).unwrap() == want;
+        });
+        println!(
+            "{{\"bench\": \"fps-probe\", \"type\": \"{name}\", \"leaf\": {leaf}, \"build_min_ms\": {:.3}, \"build_med_ms\": {:.3}, \"sample_min_ms\": {:.3}, \"sample_med_ms\": {:.3}, \"same_as_naive\": {same}, \"loadavg_1m\": {}}}",
+            bmin * 1e3,
+            bmed * 1e3,
+            smin * 1e3,
+            smed * 1e3,
+            std::fs::read_to_string("/proc/loadavg").unwrap_or_default().split_whitespace().next().unwrap_or("?")
+        );
+    }
+    for &leaf in &leaves {
+        phases::<f32>(&cloud, leaf, reps, "f32");
+        phases::<f64>(&cloud, leaf, reps, "f64");
+    }
+}
+
 fn main() {
+    if std::env::args().any(|a| a == "fps-probe") {
+        fps_probe();
+        return;
+    }
     let filter: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with("--"))

@@ -14,28 +14,46 @@
 //!
 //! Two implementations return identical indices:
 //! * [`farthest_point_sampling_naive`]: the `O(N·k)` loop (the oracle);
-//! * [`farthest_point_sampling`]: a bucket FPS in the spirit of QuickFPS. The cloud is
-//!   split by a balanced kd-tree (median of the widest axis) into buckets of at most
-//!   48 points, each with its bounding box and its largest `d_i` (with the lowest index).
-//!   When a point `p` is chosen, a bucket is skipped if the squared distance from `p` to
-//!   its box is `≥` its largest `d_i`: then none of its `d_i` can decrease. The box
-//!   distance is computed in `T` with the same rounded operations, and rounding is
-//!   monotone, so the bound holds in floating point too: the skipped points would not
-//!   have changed. The box test over all buckets, the bucket update and the final
-//!   arg-max are vectorised (AVX2 when available, chosen at run time, no FMA, so the
-//!   results are bit-identical to the portable code). Work per pick shrinks with the
-//!   sampling radius. Single-threaded (the tree build splits in parallel only above
-//!   250,000 points); [`FpsTree`] keeps the buckets for several `(k, start)` runs.
+//! * [`farthest_point_sampling`] / [`FpsTree`]: a bucket FPS in the spirit of QuickFPS.
+//!   The cloud is split kd-tree fashion (widest axis, at a sampled median, by stable
+//!   partitions, so every bucket keeps its points in index order) into buckets
+//!   (leaves) of at most 128 points, each with its bounding box and its largest `d_i`;
+//!   16 consecutive leaves form a group with the union box and the largest leaf
+//!   maximum. When a point `p` is chosen, a group and then a leaf is skipped if the
+//!   squared distance from `p` to its box is `≥` its largest `d_i`: then none of its
+//!   `d_i` can decrease. The box distance is computed in `T` with the same rounded
+//!   operations, and rounding is monotone, so the bound holds in floating point too:
+//!   the skipped points would not have changed. The next pick is the lowest index
+//!   holding the largest maximum (groups, then leaves, then one leaf's points). Work
+//!   per pick shrinks with the sampling radius.
+//!
+//! The box tests and the distance updates are one `pulp` source, run at the SIMD level
+//! of `lasesom_nn::simd` (AVX-512, AVX2, NEON or scalar; the `LASESOM_SIMD` cap
+//! applies): lanes compute the same rounded operations without FMA, so every level
+//! returns the same indices. Leaves are padded to 64 bytes (padding slots hold
+//! `d = −∞`), so the updates have no scalar tails. Single-threaded (the build splits
+//! in parallel only above 250,000 points); [`FpsTree`] keeps the buckets for several
+//! `(k, start)` runs.
 //!
 //! When the cloud holds fewer distinct points than `k`, all remaining `d_i` become 0 and
 //! the lowest index with `d_i = 0` is picked again (already-chosen indices repeat), as
 //! in the reference loop.
+//!
+//! Speed (AMD EPYC, AVX2, 2 vCPUs shared with other jobs, 2026-12-17; build and sample
+//! included): 20,000 → 512 takes 0.96 ms in `f32` and 1.5 ms in `f64` (median of 21,
+//! load 5.2), against 4.3–4.8 ms for `fpsample.bucket_fps_kdline_sampling(h=5)`
+//! (float32, one thread). `scripts/bench-vs-peers fps --rounds 2` at load 8.4 gave
+//! 10.2× (f32), 5.1× (f64) and 4.4× for 100,000 → 2,048 (f32).
 
 use crate::error::{check_cloud, FeatureError, Result};
+use kernel::Lanes;
 use lasesom_core::Point;
+use lasesom_nn::simd::{self, SimdLevel};
+use pulp::Simd;
 use std::ops::{Add, Mul, Sub};
 
-/// Arithmetic type of FPS: `f32` or `f64`.
+/// Arithmetic type of FPS: `f32` or `f64` (sealed: the vector kernels are
+/// implemented for these two).
 pub trait FpsFloat:
     Copy
     + PartialOrd
@@ -45,6 +63,7 @@ pub trait FpsFloat:
     + Add<Output = Self>
     + Sub<Output = Self>
     + Mul<Output = Self>
+    + Lanes
 {
     /// `+∞`.
     const INFINITY: Self;
@@ -52,23 +71,6 @@ pub trait FpsFloat:
     const ZERO: Self;
     /// Rounds an `f64` coordinate to this type (round to nearest, like numpy `astype`).
     fn from_f64(v: f64) -> Self;
-
-    /// An integer with the same order as the (finite) value, for fast median selection.
-    fn order_key(self) -> u64;
-
-    /// Updates the distances of one leaf, `d_i ← min(d_i, ‖x_i − c‖²)`, and returns
-    /// the largest `d_i` with its first position. The default is portable; `f32` and
-    /// `f64` use AVX2 when the CPU has it (same operations, no FMA: identical results).
-    #[inline(always)]
-    fn update_leaf(
-        xs: &[Self],
-        ys: &[Self],
-        zs: &[Self],
-        d: &mut [Self],
-        c: [Self; 3],
-    ) -> (Self, usize) {
-        update_leaf_portable(xs, ys, zs, d, c)
-    }
 }
 
 impl FpsFloat for f32 {
@@ -77,26 +79,6 @@ impl FpsFloat for f32 {
     #[inline(always)]
     fn from_f64(v: f64) -> Self {
         v as f32
-    }
-    #[inline(always)]
-    fn order_key(self) -> u64 {
-        let b = self.to_bits();
-        (if b >> 31 == 1 { !b } else { b | (1 << 31) }) as u64
-    }
-    #[inline]
-    fn update_leaf(
-        xs: &[Self],
-        ys: &[Self],
-        zs: &[Self],
-        d: &mut [Self],
-        c: [Self; 3],
-    ) -> (Self, usize) {
-        #[cfg(target_arch = "x86_64")]
-        if simd::has_avx2() {
-            // SAFETY: AVX2 is available (checked above).
-            return unsafe { simd::leaf_f32_avx2(xs, ys, zs, d, c) };
-        }
-        update_leaf_portable(xs, ys, zs, d, c)
     }
 }
 
@@ -107,212 +89,159 @@ impl FpsFloat for f64 {
     fn from_f64(v: f64) -> Self {
         v
     }
-    #[inline(always)]
-    fn order_key(self) -> u64 {
-        let b = self.to_bits();
-        if b >> 63 == 1 {
-            !b
-        } else {
-            b | (1 << 63)
-        }
-    }
-    #[inline]
-    fn update_leaf(
-        xs: &[Self],
-        ys: &[Self],
-        zs: &[Self],
-        d: &mut [Self],
-        c: [Self; 3],
-    ) -> (Self, usize) {
-        #[cfg(target_arch = "x86_64")]
-        if simd::has_avx2() {
-            // SAFETY: AVX2 is available (checked above).
-            return unsafe { simd::leaf_f64_avx2(xs, ys, zs, d, c) };
-        }
-        update_leaf_portable(xs, ys, zs, d, c)
-    }
 }
 
-#[cfg(target_arch = "x86_64")]
-mod simd {
-    use std::arch::x86_64::*;
-    use std::sync::atomic::{AtomicU8, Ordering};
+/// The vector kernels of FPS, one `pulp` source per float type.
+mod kernel {
+    use pulp::Simd;
 
-    static AVX2: AtomicU8 = AtomicU8::new(0); // 0 unknown, 1 no, 2 yes
+    /// Structure-of-arrays box bounds: `[x, y, z]` slices.
+    pub type Axes<'a, T> = [&'a [T]; 3];
 
-    #[inline(always)]
-    pub(super) fn has_avx2() -> bool {
-        match AVX2.load(Ordering::Relaxed) {
-            2 => true,
-            1 => false,
-            _ => {
-                let yes = std::is_x86_feature_detected!("avx2");
-                AVX2.store(if yes { 2 } else { 1 }, Ordering::Relaxed);
-                yes
-            }
-        }
+    /// The SIMD kernels of one float type (a sealed supertrait of
+    /// [`FpsFloat`](super::FpsFloat)).
+    pub trait Lanes: Sized + Copy + PartialOrd + 'static {
+        /// Leaves are padded to a multiple of this many slots (64 bytes, a multiple
+        /// of every level's lane count).
+        const PAD: usize;
+        /// `−∞` (the distance of padding slots).
+        const NEG_INFINITY: Self;
+
+        /// `d_i ← min(d_i, ‖x_i − c‖²)` over one leaf; returns the largest `d_i`.
+        ///
+        /// # Shapes
+        /// `x`, `y`, `z` have at least `d.len()` entries.
+        fn update<S: Simd>(
+            s: S,
+            x: &[Self],
+            y: &[Self],
+            z: &[Self],
+            d: &mut [Self],
+            c: [Self; 3],
+        ) -> Self;
+
+        /// Squared distance from `c` to each box `lo[j]..hi[j]`, into `out[j]`.
+        ///
+        /// # Shapes
+        /// Every slice of `lo` and `hi` has at least `out.len()` entries.
+        fn box_dist<S: Simd>(s: S, lo: Axes<Self>, hi: Axes<Self>, c: [Self; 3], out: &mut [Self]);
     }
 
-    /// Forces the portable kernel (tests compare both paths).
-    #[cfg(test)]
-    pub(super) fn set_avx2(on: bool) {
-        AVX2.store(
-            if on && std::is_x86_feature_detected!("avx2") {
-                2
-            } else {
-                1
-            },
-            Ordering::Relaxed,
-        );
-    }
+    macro_rules! lanes {
+        ($t:ty, $pad:expr, $splat:ident, $sub:ident, $mul:ident, $add:ident, $min:ident,
+         $max:ident, $rmax:ident, $simd:ident, $msimd:ident) => {
+                impl Lanes for $t {
+                    const PAD: usize = $pad;
+                    const NEG_INFINITY: Self = <$t>::NEG_INFINITY;
 
-    /// First position of the largest lane value (ties: lowest position).
-    #[inline(always)]
-    fn reduce<T: Copy + PartialOrd>(best: &[T], pos: &[i32]) -> (T, usize) {
-        let mut m = best[0];
-        let mut a = pos[0];
-        for (&b, &p) in best.iter().zip(pos).skip(1) {
-            if b > m || (b == m && p < a) {
-                m = b;
-                a = p;
-            }
-        }
-        (m, a as usize)
-    }
+                    #[inline(always)]
+                    fn update<S: Simd>(
+                        s: S,
+                        x: &[$t],
+                        y: &[$t],
+                        z: &[$t],
+                        d: &mut [$t],
+                        c: [$t; 3],
+                    ) -> $t {
+                        let n = d.len();
+                        let (xv, xt) = S::$simd(&x[..n]);
+                        let (yv, yt) = S::$simd(&y[..n]);
+                        let (zv, zt) = S::$simd(&z[..n]);
+                        let (dv, dt) = S::$msimd(d);
+                        let cx = s.$splat(c[0]);
+                        let cy = s.$splat(c[1]);
+                        let cz = s.$splat(c[2]);
+                        let mut m = s.$splat(<$t>::NEG_INFINITY);
+                        for (((&xi, &yi), &zi), di) in xv.iter().zip(yv).zip(zv).zip(dv) {
+                            let dx = s.$sub(xi, cx);
+                            let dy = s.$sub(yi, cy);
+                            let dz = s.$sub(zi, cz);
+                            let e = s.$add(
+                                s.$add(s.$mul(dx, dx), s.$mul(dy, dy)),
+                                s.$mul(dz, dz),
+                            );
+                            *di = s.$min(*di, e);
+                            m = s.$max(m, *di);
+                        }
+                        let mut mx = s.$rmax(m);
+                        for (((&xi, &yi), &zi), di) in xt.iter().zip(yt).zip(zt).zip(dt) {
+                            let e = super::sq3(xi - c[0], yi - c[1], zi - c[2]);
+                            if e < *di {
+                                *di = e;
+                            }
+                            if *di > mx {
+                                mx = *di;
+                            }
+                        }
+                        mx
+                    }
 
-    /// # Safety
-    /// AVX2 must be available; all slices must have the length of `d` (≥ 1).
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn leaf_f32_avx2(
-        xs: &[f32],
-        ys: &[f32],
-        zs: &[f32],
-        d: &mut [f32],
-        c: [f32; 3],
-    ) -> (f32, usize) {
-        let n = d.len();
-        assert!(xs.len() == n && ys.len() == n && zs.len() == n && n > 0);
-        let body = n / 8 * 8;
-        let (cx, cy, cz) = (
-            _mm256_set1_ps(c[0]),
-            _mm256_set1_ps(c[1]),
-            _mm256_set1_ps(c[2]),
-        );
-        let mut best = _mm256_set1_ps(-1.0);
-        let mut bpos = _mm256_set1_epi32(i32::MAX);
-        let mut pos = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-        let eight = _mm256_set1_epi32(8);
-        let mut o = 0;
-        while o < body {
-            // SAFETY: o + 8 <= n.
-            let dx = _mm256_sub_ps(_mm256_loadu_ps(xs.as_ptr().add(o)), cx);
-            let dy = _mm256_sub_ps(_mm256_loadu_ps(ys.as_ptr().add(o)), cy);
-            let dz = _mm256_sub_ps(_mm256_loadu_ps(zs.as_ptr().add(o)), cz);
-            let dd = _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
-                _mm256_mul_ps(dz, dz),
-            );
-            let old = _mm256_loadu_ps(d.as_ptr().add(o));
-            // d = dd < old ? dd : old
-            let nd = _mm256_blendv_ps(old, dd, _mm256_cmp_ps::<_CMP_LT_OQ>(dd, old));
-            _mm256_storeu_ps(d.as_mut_ptr().add(o), nd);
-            let gt = _mm256_cmp_ps::<_CMP_GT_OQ>(nd, best);
-            best = _mm256_blendv_ps(best, nd, gt);
-            bpos = _mm256_castps_si256(_mm256_blendv_ps(
-                _mm256_castsi256_ps(bpos),
-                _mm256_castsi256_ps(pos),
-                gt,
-            ));
-            pos = _mm256_add_epi32(pos, eight);
-            o += 8;
-        }
-        let mut bb = [0f32; 8];
-        let mut bp = [0i32; 8];
-        _mm256_storeu_ps(bb.as_mut_ptr(), best);
-        _mm256_storeu_si256(bp.as_mut_ptr() as *mut __m256i, bpos);
-        let (mut m, mut a) = if body > 0 {
-            reduce(&bb, &bp)
-        } else {
-            (-1.0, usize::MAX)
+                    #[inline(always)]
+                    fn box_dist<S: Simd>(
+                        s: S,
+                        lo: super::kernel::Axes<$t>,
+                        hi: super::kernel::Axes<$t>,
+                        c: [$t; 3],
+                        out: &mut [$t],
+                    ) {
+                        let n = out.len();
+                        let zero = s.$splat(0.0);
+                        let cv = c.map(|ci| s.$splat(ci));
+                        let gap = |l, h, ci| {
+                            s.$add(
+                                s.$max(s.$sub(l, ci), zero),
+                                s.$max(s.$sub(ci, h), zero),
+                            )
+                        };
+                        let lv = lo.map(|a| S::$simd(&a[..n]));
+                        let hv = hi.map(|a| S::$simd(&a[..n]));
+                        let (ov, ot) = S::$msimd(out);
+                        for (j, o) in ov.iter_mut().enumerate() {
+                            let gx = gap(lv[0].0[j], hv[0].0[j], cv[0]);
+                            let gy = gap(lv[1].0[j], hv[1].0[j], cv[1]);
+                            let gz = gap(lv[2].0[j], hv[2].0[j], cv[2]);
+                            *o = s.$add(
+                                s.$add(s.$mul(gx, gx), s.$mul(gy, gy)),
+                                s.$mul(gz, gz),
+                            );
+                        }
+                        let pos = |a: $t| if a > 0.0 { a } else { 0.0 };
+                        for (j, o) in ot.iter_mut().enumerate() {
+                            let g = |a: usize| {
+                                pos(lv[a].1[j] - c[a]) + pos(c[a] - hv[a].1[j])
+                            };
+                            *o = super::sq3(g(0), g(1), g(2));
+                        }
+                    }
+                }
         };
-        for i in body..n {
-            let (dx, dy, dz) = (xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
-            let dd = dx * dx + dy * dy + dz * dz;
-            if dd < d[i] {
-                d[i] = dd;
-            }
-            if d[i] > m {
-                m = d[i];
-                a = i;
-            }
-        }
-        (m, a)
     }
-
-    /// # Safety
-    /// AVX2 must be available; all slices must have the length of `d` (≥ 1).
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn leaf_f64_avx2(
-        xs: &[f64],
-        ys: &[f64],
-        zs: &[f64],
-        d: &mut [f64],
-        c: [f64; 3],
-    ) -> (f64, usize) {
-        let n = d.len();
-        assert!(xs.len() == n && ys.len() == n && zs.len() == n && n > 0);
-        let body = n / 4 * 4;
-        let (cx, cy, cz) = (
-            _mm256_set1_pd(c[0]),
-            _mm256_set1_pd(c[1]),
-            _mm256_set1_pd(c[2]),
-        );
-        let mut best = _mm256_set1_pd(-1.0);
-        let mut bpos = _mm256_set1_pd(f64::MAX);
-        let mut pos = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
-        let four = _mm256_set1_pd(4.0);
-        let mut o = 0;
-        while o < body {
-            // SAFETY: o + 4 <= n.
-            let dx = _mm256_sub_pd(_mm256_loadu_pd(xs.as_ptr().add(o)), cx);
-            let dy = _mm256_sub_pd(_mm256_loadu_pd(ys.as_ptr().add(o)), cy);
-            let dz = _mm256_sub_pd(_mm256_loadu_pd(zs.as_ptr().add(o)), cz);
-            let dd = _mm256_add_pd(
-                _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-                _mm256_mul_pd(dz, dz),
-            );
-            let old = _mm256_loadu_pd(d.as_ptr().add(o));
-            let nd = _mm256_blendv_pd(old, dd, _mm256_cmp_pd::<_CMP_LT_OQ>(dd, old));
-            _mm256_storeu_pd(d.as_mut_ptr().add(o), nd);
-            let gt = _mm256_cmp_pd::<_CMP_GT_OQ>(nd, best);
-            best = _mm256_blendv_pd(best, nd, gt);
-            bpos = _mm256_blendv_pd(bpos, pos, gt);
-            pos = _mm256_add_pd(pos, four);
-            o += 4;
-        }
-        let mut bb = [0f64; 4];
-        let mut bpf = [0f64; 4];
-        _mm256_storeu_pd(bb.as_mut_ptr(), best);
-        _mm256_storeu_pd(bpf.as_mut_ptr(), bpos);
-        let bp: [i32; 4] = [bpf[0] as i32, bpf[1] as i32, bpf[2] as i32, bpf[3] as i32];
-        let (mut m, mut a) = if body > 0 {
-            reduce(&bb, &bp)
-        } else {
-            (-1.0, usize::MAX)
-        };
-        for i in body..n {
-            let (dx, dy, dz) = (xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
-            let dd = dx * dx + dy * dy + dz * dz;
-            if dd < d[i] {
-                d[i] = dd;
-            }
-            if d[i] > m {
-                m = d[i];
-                a = i;
-            }
-        }
-        (m, a)
-    }
+    lanes!(
+        f32,
+        16,
+        splat_f32s,
+        sub_f32s,
+        mul_f32s,
+        add_f32s,
+        min_f32s,
+        max_f32s,
+        reduce_max_f32s,
+        as_simd_f32s,
+        as_mut_simd_f32s
+    );
+    lanes!(
+        f64,
+        8,
+        splat_f64s,
+        sub_f64s,
+        mul_f64s,
+        add_f64s,
+        min_f64s,
+        max_f64s,
+        reduce_max_f64s,
+        as_simd_f64s,
+        as_mut_simd_f64s
+    );
 }
 
 #[inline(always)]
@@ -385,36 +314,47 @@ pub fn farthest_point_sampling_naive<T: FpsFloat>(
     Ok(out)
 }
 
-/// Leaf size of the FPS kd-tree.
-const LEAF: usize = 48;
+/// Default leaf size of the FPS kd-tree.
+const LEAF: usize = 128;
+/// Leaves per group (the first level of the box test); a multiple of every level's
+/// `f32` lane count.
+const GROUP: usize = 16;
+/// Runs above this many points are split on two threads.
+const PAR_MIN: usize = 250_000;
+/// Points sampled per split to choose its axis and median.
+const SAMPLE: usize = 31;
 
-#[derive(Clone, Copy)]
-struct Node<T> {
-    lo: [T; 3],
-    hi: [T; 3],
-    /// Range of the node in the permuted point arrays.
-    begin: u32,
-    end: u32,
-}
+/// A leaf of the build: `begin..end` of the buffer it ended in (`.2`: the scratch
+/// one), stored in reverse index order when `.3`.
+type Run = (usize, usize, bool, bool);
+
+/// Box bounds in structure of arrays: `[x, y, z]`.
+type Soa<T> = [Vec<T>; 3];
 
 /// A reusable bucket/kd-tree FPS sampler for one cloud.
 ///
 /// Building the tree costs `O(n log n)`; [`FpsTree::sample`] can then be called for
 /// several `(k, start)` pairs on the same cloud.
 pub struct FpsTree<T: FpsFloat> {
-    /// Permuted coordinates, structure of arrays.
-    xs: Vec<T>,
-    ys: Vec<T>,
-    zs: Vec<T>,
-    /// Original index of each permuted point (ascending within a leaf).
+    /// Coordinates per slot, leaf after leaf, each leaf padded to `T::PAD` slots.
+    x: Vec<T>,
+    y: Vec<T>,
+    z: Vec<T>,
+    /// Original index of each slot (ascending within a leaf; `u32::MAX`: padding).
     orig: Vec<u32>,
-    /// Permuted position of each original index.
-    pos: Vec<u32>,
-    /// Leaf bounding boxes, structure of arrays.
-    lo: [Vec<T>; 3],
-    hi: [Vec<T>; 3],
-    /// Leaf `j` holds permuted points `start[j] .. start[j + 1]`.
-    start: Vec<u32>,
+    /// Number of points.
+    n: usize,
+    /// Leaf `j` holds slots `first[j]..first[j + 1]`; the leaves are padded to a
+    /// multiple of [`GROUP`] with empty ones.
+    first: Vec<u32>,
+    /// Leaf boxes.
+    leaf_lo: Soa<T>,
+    leaf_hi: Soa<T>,
+    /// Initial leaf maxima: `+∞`, `−∞` for the empty padding leaves.
+    leaf_max0: Vec<T>,
+    /// Group boxes: group `g` covers leaves `g·GROUP .. (g+1)·GROUP`.
+    group_lo: Soa<T>,
+    group_hi: Soa<T>,
 }
 
 impl<T: FpsFloat> FpsTree<T> {
@@ -425,12 +365,12 @@ impl<T: FpsFloat> FpsTree<T> {
     ///
     /// # Errors
     /// [`FeatureError::Empty`] for an empty cloud, [`FeatureError::NonFinite`] for NaN/Inf,
-    /// [`FeatureError::SizeMismatch`] for clouds of `2³²` points or more.
+    /// [`FeatureError::SizeMismatch`] for clouds of `2³² − 1` points or more.
     pub fn new(points: &[Point]) -> Result<Self> {
         Self::with_leaf_size(points, LEAF)
     }
 
-    /// As [`FpsTree::new`] with leaves of at most `leaf` points (default 48; any size
+    /// As [`FpsTree::new`] with leaves of at most `leaf` points (default 128; any size
     /// gives the same samples, only the speed changes).
     ///
     /// # Errors
@@ -443,105 +383,111 @@ impl<T: FpsFloat> FpsTree<T> {
         }
         check_cloud("farthest-point sampling cloud", points)?;
         let n = points.len();
-        if n > u32::MAX as usize {
+        if n >= u32::MAX as usize {
             return Err(FeatureError::SizeMismatch {
-                what: "FPS cloud size (< 2^32)".into(),
-                expected: u32::MAX as usize,
+                what: "FPS cloud size (< 2^32 - 1)".into(),
+                expected: u32::MAX as usize - 1,
                 got: n,
             });
         }
-        let mut items: Vec<Item<T>> = points
-            .iter()
-            .enumerate()
-            .map(|(i, p)| Item {
-                c: [T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2])],
-                i: i as u32,
-            })
-            .collect();
-        let mut depth = 0usize;
-        while (n >> depth) > leaf {
-            depth += 1;
-        }
-        split(&mut items, depth);
-        let first_leaf = (1usize << depth) - 1;
-        let n_nodes = 2 * first_leaf + 1;
-        let dummy = Node {
-            lo: [T::ZERO; 3],
-            hi: [T::ZERO; 3],
-            begin: 0,
-            end: 0,
+        // the build permutes indices only (few fresh pages: on a shared box page
+        // faults cost more than the arithmetic)
+        let mut idx: Vec<u32> = (0..n as u32).collect();
+        let mut scratch = vec![0u32; n];
+        let mut runs = Vec::with_capacity(2 * n / leaf + 1);
+        let top = Node {
+            base: 0,
+            swapped: false,
+            reversed: false,
         };
-        let mut nodes = vec![dummy; n_nodes];
-        nodes[0].end = n as u32;
-        for node in 0..first_leaf {
-            let (b, e) = (nodes[node].begin, nodes[node].end);
-            let mid = b + (e - b) / 2;
-            nodes[2 * node + 1].begin = b;
-            nodes[2 * node + 1].end = mid;
-            nodes[2 * node + 2].begin = mid;
-            nodes[2 * node + 2].end = e;
-        }
-        for node in (0..n_nodes).rev() {
-            let (lo, hi) = if node >= first_leaf {
-                bbox(&items[nodes[node].begin as usize..nodes[node].end as usize])
+        split(points, &mut idx, &mut scratch, top, leaf, &mut runs);
+        Ok(Self::assemble(points, &idx, &scratch, &runs))
+    }
+
+    /// Lays the leaves out in padded slots and computes the leaf and group boxes.
+    fn assemble(points: &[Point], idx: &[u32], scratch: &[u32], runs: &[Run]) -> Self {
+        let n_leaves = runs.len().div_ceil(GROUP) * GROUP;
+        let slots: usize = runs
+            .iter()
+            .map(|r| (r.1 - r.0).div_ceil(T::PAD) * T::PAD)
+            .sum();
+        let mut t = Self {
+            x: vec![T::ZERO; slots],
+            y: vec![T::ZERO; slots],
+            z: vec![T::ZERO; slots],
+            orig: vec![u32::MAX; slots],
+            n: points.len(),
+            first: Vec::with_capacity(n_leaves + 1),
+            leaf_lo: std::array::from_fn(|_| vec![T::ZERO; n_leaves]),
+            leaf_hi: std::array::from_fn(|_| vec![T::ZERO; n_leaves]),
+            leaf_max0: vec![T::NEG_INFINITY; n_leaves],
+            group_lo: std::array::from_fn(|_| Vec::with_capacity(n_leaves / GROUP)),
+            group_hi: std::array::from_fn(|_| Vec::with_capacity(n_leaves / GROUP)),
+        };
+        let mut at = 0usize;
+        for (j, &(b, e, in_scratch, reversed)) in runs.iter().enumerate() {
+            let run = if in_scratch {
+                &scratch[b..e]
             } else {
-                let (l, r) = (&nodes[2 * node + 1], &nodes[2 * node + 2]);
-                let mut lo = l.lo;
-                let mut hi = l.hi;
-                for a in 0..3 {
-                    if r.lo[a] < lo[a] {
-                        lo[a] = r.lo[a];
-                    }
-                    if r.hi[a] > hi[a] {
-                        hi[a] = r.hi[a];
-                    }
-                }
-                (lo, hi)
+                &idx[b..e]
             };
-            nodes[node].lo = lo;
-            nodes[node].hi = hi;
+            t.first.push(at as u32);
+            let mut lo = [T::INFINITY; 3];
+            let mut hi = [T::NEG_INFINITY; 3];
+            for (q, &i) in run.iter().enumerate() {
+                let q = at + if reversed { run.len() - 1 - q } else { q };
+                let p = points[i as usize].map(T::from_f64);
+                (t.x[q], t.y[q], t.z[q]) = (p[0], p[1], p[2]);
+                for a in 0..3 {
+                    lo[a] = min_t(lo[a], p[a]);
+                    hi[a] = max_t(hi[a], p[a]);
+                }
+                t.orig[q] = i;
+            }
+            for a in 0..3 {
+                t.leaf_lo[a][j] = lo[a];
+                t.leaf_hi[a][j] = hi[a];
+            }
+            t.leaf_max0[j] = T::INFINITY;
+            at += run.len().div_ceil(T::PAD) * T::PAD;
         }
-        let xs = items.iter().map(|it| it.c[0]).collect();
-        let ys = items.iter().map(|it| it.c[1]).collect();
-        let zs = items.iter().map(|it| it.c[2]).collect();
-        let perm: Vec<u32> = items.iter().map(|it| it.i).collect();
-        let mut pos = vec![0u32; n];
-        for (p, &i) in perm.iter().enumerate() {
-            pos[i as usize] = p as u32;
+        t.first.resize(n_leaves + 1, at as u32);
+        for g in (0..runs.len()).step_by(GROUP) {
+            let real = g..(g + GROUP).min(runs.len());
+            for a in 0..3 {
+                let lo = t.leaf_lo[a][real.clone()].iter().copied().reduce(min_t);
+                let hi = t.leaf_hi[a][real.clone()].iter().copied().reduce(max_t);
+                t.group_lo[a].push(lo.expect("a group has a real leaf"));
+                t.group_hi[a].push(hi.expect("a group has a real leaf"));
+            }
         }
-        let leaves = &nodes[first_leaf..];
-        let lo = [0, 1, 2].map(|a| leaves.iter().map(|nd| nd.lo[a]).collect());
-        let hi = [0, 1, 2].map(|a| leaves.iter().map(|nd| nd.hi[a]).collect());
-        let mut start: Vec<u32> = leaves.iter().map(|nd| nd.begin).collect();
-        start.push(n as u32);
-        Ok(Self {
-            xs,
-            ys,
-            zs,
-            orig: perm,
-            pos,
-            lo,
-            hi,
-            start,
-        })
+        t
     }
 
     /// Number of points in the cloud.
     pub fn len(&self) -> usize {
-        self.xs.len()
+        self.n
     }
 
     /// Always false (an empty cloud is rejected by [`FpsTree::new`]).
     pub fn is_empty(&self) -> bool {
-        self.xs.is_empty()
+        self.n == 0
     }
 
     /// Exact FPS of `k` points from `start`; identical to [`farthest_point_sampling_naive`].
+    ///
+    /// # Shapes
+    /// Returns `k` indices into the cloud, the first is `start`.
     ///
     /// # Errors
     /// [`FeatureError::TooManySamples`] when `k > n`, [`FeatureError::StartOutOfRange`]
     /// when `start ≥ n`.
     pub fn sample(&self, k: usize, start: usize) -> Result<Vec<usize>> {
+        self.sample_at(simd::active_level(), k, start)
+    }
+
+    /// [`FpsTree::sample`] at a given SIMD level (the tests run every level).
+    pub(crate) fn sample_at(&self, level: SimdLevel, k: usize, start: usize) -> Result<Vec<usize>> {
         let n = self.len();
         if k > n {
             return Err(FeatureError::TooManySamples {
@@ -555,184 +501,269 @@ impl<T: FpsFloat> FpsTree<T> {
         if k == 0 {
             return Ok(Vec::new());
         }
-        #[cfg(target_arch = "x86_64")]
-        if simd::has_avx2() {
-            // SAFETY: AVX2 is available (checked above).
-            return Ok(unsafe { self.sample_avx2(k, start) });
-        }
-        Ok(self.sample_impl(k, start))
+        Ok(simd::dispatch_at(
+            level,
+            SampleOp {
+                tree: self,
+                k,
+                start,
+            },
+        ))
     }
 
-    /// [`FpsTree::sample_impl`] compiled for AVX2 (the same operations, wider lanes).
-    ///
-    /// # Safety
-    /// AVX2 must be available.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn sample_avx2(&self, k: usize, start: usize) -> Vec<usize> {
-        self.sample_impl(k, start)
-    }
-
-    /// The sampling loop over the flat list of leaves (buckets): per pick, one
-    /// vectorised pass tests every leaf box against its largest `d_i`, the candidate
-    /// leaves are updated, and one pass finds the largest leaf maximum (lowest index).
+    /// The sampling loop (see the module docs), compiled for `S`.
     #[inline(always)]
-    fn sample_impl(&self, k: usize, start: usize) -> Vec<usize> {
-        let n = self.len();
-        let nl = self.start.len() - 1;
-        let mut d = vec![T::INFINITY; n];
-        let mut maxd = vec![T::INFINITY; nl];
-        let mut arg = vec![0u32; nl];
-        let mut cand = vec![0u8; nl];
-        let (lx, ly, lz) = (&self.lo[0][..nl], &self.lo[1][..nl], &self.lo[2][..nl]);
-        let (hx, hy, hz) = (&self.hi[0][..nl], &self.hi[1][..nl], &self.hi[2][..nl]);
+    fn run<S: Simd>(&self, s: S, k: usize, start: usize) -> Vec<usize> {
+        let n_groups = self.group_lo[0].len();
+        let mut st = State {
+            d: self
+                .orig
+                .iter()
+                .map(|&o| {
+                    if o == u32::MAX {
+                        T::NEG_INFINITY
+                    } else {
+                        T::INFINITY
+                    }
+                })
+                .collect(),
+            leaf_max: self.leaf_max0.clone(),
+            group_max: vec![T::INFINITY; n_groups],
+        };
+        let mut gdist = vec![T::ZERO; n_groups];
+        let mut ldist = [T::ZERO; GROUP];
         let mut out = Vec::with_capacity(k);
         out.push(start);
-        let mut last = start;
+        let mut p = self.slot_of(start);
         for _ in 1..k {
-            let p = self.pos[last] as usize;
-            let c = [self.xs[p], self.ys[p], self.zs[p]];
-            // squared distance from c to each leaf box (a lower bound, see module docs)
-            for j in 0..nl {
-                let gx = pos_part(lx[j] - c[0]) + pos_part(c[0] - hx[j]);
-                let gy = pos_part(ly[j] - c[1]) + pos_part(c[1] - hy[j]);
-                let gz = pos_part(lz[j] - c[2]) + pos_part(c[2] - hz[j]);
-                cand[j] = (sq3(gx, gy, gz) < maxd[j]) as u8;
-            }
-            for j in 0..nl {
-                if cand[j] != 0 {
-                    let (b, e) = (self.start[j] as usize, self.start[j + 1] as usize);
-                    let (m, a) = T::update_leaf(
-                        &self.xs[b..e],
-                        &self.ys[b..e],
-                        &self.zs[b..e],
-                        &mut d[b..e],
-                        c,
-                    );
-                    maxd[j] = m;
-                    arg[j] = self.orig[b + a];
+            let c = [self.x[p], self.y[p], self.z[p]];
+            T::box_dist(s, refs(&self.group_lo), refs(&self.group_hi), c, &mut gdist);
+            for (g, &gd) in gdist.iter().enumerate() {
+                if gd < st.group_max[g] {
+                    self.update_group(s, g, c, &mut st, &mut ldist);
                 }
             }
-            last = argmax_leaves(&maxd, &arg) as usize;
-            out.push(last);
+            p = self.argmax(&st);
+            out.push(self.orig[p] as usize);
         }
         out
     }
+
+    /// The slot of original index `i` (a scan: cheaper than a table's fresh pages).
+    fn slot_of(&self, i: usize) -> usize {
+        let i = i as u32;
+        self.orig
+            .iter()
+            .position(|&o| o == i)
+            .expect("every index has a slot")
+    }
+
+    /// Updates the leaves of group `g` whose box is closer to `c` than their maximum.
+    #[inline(always)]
+    fn update_group<S: Simd>(
+        &self,
+        s: S,
+        g: usize,
+        c: [T; 3],
+        st: &mut State<T>,
+        ldist: &mut [T; GROUP],
+    ) {
+        let r = g * GROUP..(g + 1) * GROUP;
+        let lo = refs(&self.leaf_lo).map(|a| &a[r.clone()]);
+        let hi = refs(&self.leaf_hi).map(|a| &a[r.clone()]);
+        T::box_dist(s, lo, hi, c, ldist);
+        for (q, &ld) in ldist.iter().enumerate() {
+            let j = r.start + q;
+            if ld < st.leaf_max[j] {
+                let (b, e) = (self.first[j] as usize, self.first[j + 1] as usize);
+                let (x, y, z) = (&self.x[b..e], &self.y[b..e], &self.z[b..e]);
+                st.leaf_max[j] = T::update(s, x, y, z, &mut st.d[b..e], c);
+            }
+        }
+        st.group_max[g] = st.leaf_max[r]
+            .iter()
+            .copied()
+            .reduce(max_t)
+            .expect("GROUP > 0");
+    }
+
+    /// The slot of the largest `d`, lowest original index among ties.
+    #[inline(always)]
+    fn argmax(&self, st: &State<T>) -> usize {
+        let top = st
+            .group_max
+            .iter()
+            .copied()
+            .reduce(max_t)
+            .expect("a tree has a group");
+        let mut best = (u32::MAX, 0usize);
+        for (g, _) in st.group_max.iter().enumerate().filter(|e| *e.1 == top) {
+            for j in g * GROUP..(g + 1) * GROUP {
+                if st.leaf_max[j] == top {
+                    let (b, e) = (self.first[j] as usize, self.first[j + 1] as usize);
+                    let q = st.d[b..e].iter().position(|&v| v == top);
+                    let q = b + q.expect("a leaf holds its maximum");
+                    if self.orig[q] < best.0 {
+                        best = (self.orig[q], q);
+                    }
+                }
+            }
+        }
+        best.1
+    }
 }
 
-/// `max(a, 0)` as a select (exact).
+/// The mutable state of one sampling run.
+struct State<T> {
+    /// `d` per slot.
+    d: Vec<T>,
+    /// Largest `d` per leaf.
+    leaf_max: Vec<T>,
+    /// Largest leaf maximum per group.
+    group_max: Vec<T>,
+}
+
+/// [`FpsTree::run`] as a `pulp` operation.
+struct SampleOp<'a, T: FpsFloat> {
+    tree: &'a FpsTree<T>,
+    k: usize,
+    start: usize,
+}
+
+impl<T: FpsFloat> pulp::WithSimd for SampleOp<'_, T> {
+    type Output = Vec<usize>;
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, s: S) -> Vec<usize> {
+        self.tree.run(s, self.k, self.start)
+    }
+}
+
+fn refs<T>(a: &Soa<T>) -> [&[T]; 3] {
+    [&a[0], &a[1], &a[2]]
+}
+
 #[inline(always)]
-fn pos_part<T: FpsFloat>(a: T) -> T {
-    if a > T::ZERO {
-        a
+fn min_t<T: FpsFloat>(a: T, b: T) -> T {
+    if b < a {
+        b
     } else {
-        T::ZERO
+        a
     }
 }
 
-/// The original index of the largest leaf maximum, lowest index among ties.
 #[inline(always)]
-fn argmax_leaves<T: FpsFloat>(maxd: &[T], arg: &[u32]) -> u32 {
-    const W: usize = 8;
-    let mut lane = [maxd[0]; W];
-    let body = maxd.len() / W * W;
-    for ch in maxd[..body].chunks_exact(W) {
-        for l in 0..W {
-            lane[l] = if ch[l] > lane[l] { ch[l] } else { lane[l] };
-        }
+fn max_t<T: FpsFloat>(a: T, b: T) -> T {
+    if b > a {
+        b
+    } else {
+        a
     }
-    let mut g = lane[0];
-    for &v in lane.iter().skip(1).chain(&maxd[body..]) {
-        if v > g {
-            g = v;
-        }
-    }
-    let mut best = u32::MAX;
-    for (&m, &a) in maxd.iter().zip(arg) {
-        let cand = if m == g { a } else { u32::MAX };
-        best = best.min(cand);
-    }
-    best
 }
 
+/// Where a run of the build lies: its first point's position, the buffer it is in
+/// (`swapped`: the scratch one) and its order (`reversed`: descending indices).
 #[derive(Clone, Copy)]
-struct Item<T> {
-    c: [T; 3],
-    i: u32,
+struct Node {
+    base: usize,
+    swapped: bool,
+    reversed: bool,
 }
 
-/// Bounding box of a non-empty run of points.
-fn bbox<T: FpsFloat>(items: &[Item<T>]) -> ([T; 3], [T; 3]) {
-    let mut lo = items[0].c;
-    let mut hi = items[0].c;
-    for it in &items[1..] {
-        for a in 0..3 {
-            if it.c[a] < lo[a] {
-                lo[a] = it.c[a];
-            }
-            if it.c[a] > hi[a] {
-                hi[a] = it.c[a];
-            }
-        }
-    }
-    (lo, hi)
-}
-
-/// Recursive balanced split (halves along the widest axis of the bounding box), in
-/// parallel for very large runs; leaves end sorted by original index.
-fn split<T: FpsFloat>(items: &mut [Item<T>], depth: usize) {
-    if depth == 0 {
-        items.sort_unstable_by_key(|it| it.i);
+/// Splits `src` (indices `at.base..` of the build into `p`) into leaves of at most
+/// `leaf` points, ping-ponging with `dst`; appends the leaves in tree order to `out`.
+/// Stable partitions keep every leaf in index order (or its reverse, see [`Node`]).
+fn split(p: &[Point], src: &mut [u32], dst: &mut [u32], at: Node, leaf: usize, out: &mut Vec<Run>) {
+    let n = src.len();
+    if n <= leaf {
+        out.push((at.base, at.base + n, at.swapped, at.reversed));
         return;
     }
-    let (lo, hi) = bbox(items);
+    let (nl, [rev_left, rev_right]) = partition(p, src, dst, at.reversed);
+    let (sl, sr) = src.split_at_mut(nl);
+    let (dl, dr) = dst.split_at_mut(nl);
+    let left = Node {
+        base: at.base,
+        swapped: !at.swapped,
+        reversed: rev_left,
+    };
+    let right = Node {
+        base: at.base + nl,
+        swapped: !at.swapped,
+        reversed: rev_right,
+    };
+    if n > PAR_MIN {
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        rayon::join(
+            || split(p, dl, sl, left, leaf, &mut a),
+            || split(p, dr, sr, right, leaf, &mut b),
+        );
+        out.extend(a);
+        out.extend(b);
+    } else {
+        split(p, dl, sl, left, leaf, out);
+        split(p, dr, sr, right, leaf, out);
+    }
+}
+
+/// Stable partition of `src` (in descending index order when `reversed`) into `dst`
+/// along the widest axis of a sample, at the sample's median: the left part goes to
+/// the front in index order, the right part to the back from the end (so it reads in
+/// reverse index order). Returns the size of the left part (both parts non-empty) and
+/// whether each part is reversed (a run of equal coordinates is halved as it is).
+fn partition(p: &[Point], src: &[u32], dst: &mut [u32], reversed: bool) -> (usize, [bool; 2]) {
+    let n = src.len();
+    let (axis, pivot) = sample_pivot(p, src);
+    for inclusive in [true, false] {
+        let (mut l, mut r) = (0usize, n);
+        let mut put = |&i: &u32| {
+            let v = p[i as usize][axis];
+            let left = (v < pivot) | (inclusive & (v == pivot));
+            r -= !left as usize;
+            dst[if left { l } else { r }] = i;
+            l += left as usize;
+        };
+        if reversed {
+            src.iter().rev().for_each(&mut put);
+        } else {
+            src.iter().for_each(&mut put);
+        }
+        if l > 0 && l < n {
+            return (l, [false, true]);
+        }
+        if l == 0 {
+            break; // nothing at or below the pivot (impossible: it is one of them)
+        }
+    }
+    dst.copy_from_slice(src);
+    (n / 2, [reversed; 2])
+}
+
+/// The widest axis of a strided sample of the run and the sample's median on it.
+fn sample_pivot(p: &[Point], src: &[u32]) -> (usize, f64) {
+    let n = src.len();
+    let m = SAMPLE.min(n);
+    let step = n / m;
+    let mut pick = [[0f64; 3]; SAMPLE];
+    for (q, c) in pick[..m].iter_mut().enumerate() {
+        *c = p[src[q * step + step / 2] as usize];
+    }
+    let pick = &mut pick[..m];
+    let mut lo = pick[0];
+    let mut hi = pick[0];
+    for c in pick.iter() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(c[a]);
+            hi[a] = hi[a].max(c[a]);
+        }
+    }
     let mut axis = 0;
-    let mut w = hi[0] - lo[0];
     for a in 1..3 {
-        let wa = hi[a] - lo[a];
-        if wa > w {
-            w = wa;
+        if hi[a] - lo[a] > hi[axis] - lo[axis] {
             axis = a;
         }
     }
-    let mid = items.len() / 2;
-    items.select_nth_unstable_by_key(mid, |it| it.c[axis].order_key());
-    let (l, r) = items.split_at_mut(mid);
-    // threads only pay off for big clouds (on a shared 2-core box a join costs more
-    // than it saves below a few hundred thousand points)
-    if l.len() > 250_000 {
-        rayon::join(|| split(l, depth - 1), || split(r, depth - 1));
-    } else {
-        split(l, depth - 1);
-        split(r, depth - 1);
-    }
-}
-
-/// Updates the distances of one leaf and returns (max, position of its first occurrence).
-#[inline(always)]
-fn update_leaf_portable<T: FpsFloat>(
-    xs: &[T],
-    ys: &[T],
-    zs: &[T],
-    d: &mut [T],
-    c: [T; 3],
-) -> (T, usize) {
-    let n = d.len();
-    let (xs, ys, zs) = (&xs[..n], &ys[..n], &zs[..n]);
-    for i in 0..n {
-        let dd = sq3(xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
-        let di = d[i];
-        d[i] = if dd < di { dd } else { di };
-    }
-    let mut m = d[0];
-    let mut a = 0;
-    for (i, &v) in d.iter().enumerate().skip(1) {
-        if v > m {
-            m = v;
-            a = i;
-        }
-    }
-    (m, a)
+    let (_, med, _) = pick.select_nth_unstable_by(m / 2, |a, b| a[axis].total_cmp(&b[axis]));
+    (axis, med[axis])
 }
 
 /// Exact farthest-point sampling, fast (bucket/kd-tree pruning, see the module docs).
@@ -757,7 +788,6 @@ pub fn farthest_point_sampling<T: FpsFloat>(
     k: usize,
     start: usize,
 ) -> Result<Vec<usize>> {
-    validate(points, k, start)?;
     FpsTree::<T>::new(points)?.sample(k, start)
 }
 
@@ -795,52 +825,61 @@ mod tests {
     }
 
     #[test]
-    fn simd_and_portable_kernels_agree_on_tie_heavy_clouds() {
+    fn every_simd_level_and_leaf_size_equals_the_naive_loop_on_tie_heavy_clouds() {
         let pts = cloud(5000);
         let want32 = farthest_point_sampling_naive::<f32>(&pts, 900, 3).unwrap();
         let want64 = farthest_point_sampling_naive::<f64>(&pts, 900, 3).unwrap();
-        for avx2 in [false, true] {
-            #[cfg(target_arch = "x86_64")]
-            simd::set_avx2(avx2);
-            for leaf in [1usize, 5, 48, 200] {
-                assert_eq!(
-                    FpsTree::<f32>::with_leaf_size(&pts, leaf)
-                        .unwrap()
-                        .sample(900, 3)
-                        .unwrap(),
-                    want32,
-                    "f32 avx2={avx2} leaf={leaf}"
-                );
-                assert_eq!(
-                    FpsTree::<f64>::with_leaf_size(&pts, leaf)
-                        .unwrap()
-                        .sample(900, 3)
-                        .unwrap(),
-                    want64,
-                    "f64 avx2={avx2} leaf={leaf}"
-                );
+        for level in simd::available_levels() {
+            for leaf in [1usize, 5, 48, 64, 200, 5000] {
+                let t32 = FpsTree::<f32>::with_leaf_size(&pts, leaf).unwrap();
+                let t64 = FpsTree::<f64>::with_leaf_size(&pts, leaf).unwrap();
+                let what = format!("level {level} leaf {leaf}");
+                assert_eq!(t32.sample_at(level, 900, 3).unwrap(), want32, "f32 {what}");
+                assert_eq!(t64.sample_at(level, 900, 3).unwrap(), want64, "f64 {what}");
             }
         }
-        #[cfg(target_arch = "x86_64")]
-        simd::set_avx2(true);
         assert!(FpsTree::<f32>::with_leaf_size(&pts, 0).is_err());
     }
-}
-
-#[cfg(test)]
-mod key_tests {
-    use super::FpsFloat;
 
     #[test]
-    fn order_keys_follow_float_order() {
-        let v = [-3.5f64, -1e-300, -0.0, 0.0, 1e-300, 2.0, 7.25];
-        for w in v.windows(2) {
-            assert!(w[0].order_key() <= w[1].order_key(), "{w:?}");
+    fn leaves_keep_index_order_and_cover_the_cloud_once() {
+        // duplicates and a flat axis exercise the fallback splits
+        let mut pts = cloud(3000);
+        for p in pts.iter_mut().step_by(3) {
+            *p = [0.5, 0.5, 0.0];
+        }
+        let t = FpsTree::<f64>::with_leaf_size(&pts, 7).unwrap();
+        let mut seen = vec![false; pts.len()];
+        for j in 0..t.first.len() - 1 {
+            let (b, e) = (t.first[j] as usize, t.first[j + 1] as usize);
+            assert_eq!((e - b) % <f64 as Lanes>::PAD, 0, "leaf {j} padded");
+            let real: Vec<u32> = t.orig[b..e]
+                .iter()
+                .copied()
+                .filter(|&i| i != u32::MAX)
+                .collect();
+            assert!(real.len() <= 7, "leaf {j} size");
             assert!(
-                (w[0] as f32).order_key() <= (w[1] as f32).order_key(),
-                "{w:?}"
+                real.windows(2).all(|w| w[0] < w[1]),
+                "leaf {j} in index order"
+            );
+            for &i in &real {
+                assert!(!seen[i as usize]);
+                seen[i as usize] = true;
+                let q = t.slot_of(i as usize);
+                assert_eq!([t.x[q], t.y[q], t.z[q]], pts[i as usize]);
+                for (a, &v) in pts[i as usize].iter().enumerate() {
+                    assert!(t.leaf_lo[a][j] <= v && v <= t.leaf_hi[a][j]);
+                }
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+        for level in simd::available_levels() {
+            assert_eq!(
+                t.sample_at(level, 1500, 1).unwrap(),
+                farthest_point_sampling_naive::<f64>(&pts, 1500, 1).unwrap(),
+                "level {level}"
             );
         }
-        assert!((-1.0f32).order_key() < 1.0f32.order_key());
     }
 }
