@@ -12,7 +12,8 @@
 //! `scripts/bench-vs-peers` from peer lines measured in the same window.
 //!
 //! Usage: `cargo bench -p lasesom-planning --bench knn_graph [-- small|1m|64d|cv|all]`
-//! (`probe` / `probe64`: phase timings of one 100k×4 (1M×4 with `PROBE_N=1000000`) /
+//! (`dijkstra-probe`: the all-targets Dijkstra of the `PROBE_N`-node graph alone, and
+//! with `DUMP_DIR` its CSR for scipy; `probe` / `probe64`: phase timings of one 100k×4 (1M×4 with `PROBE_N=1000000`) /
 //! 20k×64 build (`PROBE_N` rows), `PROBE_REPS` times,
 //! and raw gemm throughput). Every line also gives `cpu_s_median` (process user+system time of all
 //! threads), which is the robust figure when the box is shared.
@@ -345,7 +346,65 @@ fn probe() {
     }
 }
 
+/// `dijkstra-probe`: the single-source all-targets Dijkstra of the `PROBE_N`-node
+/// (100,000 or 1,000,000) × 4 graph, `PROBE_REPS` timed runs (min and median, plus a
+/// checksum of the distances and predecessors). With `DUMP_DIR` set, the CSR arrays
+/// are written there first as raw little-endian `offsets.i64`, `targets.i32`,
+/// `weights.f64`, so scipy can time its `dijkstra` on the very same graph.
+fn dijkstra_probe() {
+    let n = env_usize("PROBE_N", 1_000_000);
+    let (x, _) = load_uniform(n, 4);
+    let t0 = Instant::now();
+    let g = KnnGraph::build(&x, &GraphConfig::default(), None).unwrap();
+    eprintln!(
+        "graph build {:.2}s nnz {}",
+        t0.elapsed().as_secs_f64(),
+        g.targets.len()
+    );
+    if let Ok(dir) = std::env::var("DUMP_DIR") {
+        let bytes = |v: Vec<u8>, name: &str| std::fs::write(format!("{dir}/{name}"), v).unwrap();
+        bytes(
+            g.offsets
+                .iter()
+                .flat_map(|&o| (o as i64).to_le_bytes())
+                .collect(),
+            "offsets.i64",
+        );
+        bytes(
+            g.targets
+                .iter()
+                .flat_map(|&t| (t as i32).to_le_bytes())
+                .collect(),
+            "targets.i32",
+        );
+        bytes(
+            g.weights.iter().flat_map(|&w| w.to_le_bytes()).collect(),
+            "weights.f64",
+        );
+    }
+    let (med, min, times, t) = bench(1, env_usize("PROBE_REPS", 5), || {
+        g.shortest_path_tree(0).unwrap()
+    });
+    let dsum: f64 = t.dist.iter().filter(|d| d.is_finite()).sum();
+    let psum: u64 = t.pred.iter().map(|&p| p as u64).sum();
+    emit(
+        &format!("n={n} d=4 k=12"),
+        "dijkstra-probe: shortest_path_tree(0)",
+        med,
+        min,
+        &times,
+        &format!(
+            ", \"dist_sum\": {dsum:.9e}, \"pred_sum\": {psum}, \"dist_last\": {:e}",
+            t.dist[n - 1]
+        ),
+    );
+}
+
 fn main() {
+    if std::env::args().any(|a| a == "dijkstra-probe") {
+        dijkstra_probe();
+        return;
+    }
     if std::env::args().any(|a| a == "probe" || a == "probe64") {
         probe();
         return;

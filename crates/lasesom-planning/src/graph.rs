@@ -607,45 +607,157 @@ impl KnnGraph {
 
     /// Dijkstra from `source` to every node (no early exit), as scipy's `dijkstra`.
     ///
+    /// Nodes are settled in batches: with `w` the smallest edge weight and `d` the
+    /// smallest key in the queue, every queued node with key `< fl(d + w)` is final
+    /// (any other path to it costs at least `fl(d + w)`: rounding is monotone), so
+    /// the whole batch is taken at once and its rows, distances and neighbours'
+    /// distances are prefetched a few nodes ahead. The distances are those of the
+    /// one-node-at-a-time loop, bit for bit (each is the minimum of
+    /// `fl(dist[u] + w(u, v))` over the same final `dist[u]`); among predecessors
+    /// realising the same distance, the first one relaxed is kept.
+    ///
+    /// # Shapes
+    /// `dist` and `pred` have one entry per node.
+    ///
     /// # Errors
     /// [`PlanningError::Index`] for a source out of range.
     pub fn shortest_path_tree(&self, source: usize) -> Result<ShortestPathTree> {
         self.check_node("source", source)?;
         let n = self.num_nodes();
-        let mut dist = vec![f64::INFINITY; n];
-        let mut pred = vec![u32::MAX; n];
+        let w_min = min_weight(&self.weights);
+        let mut lab = Labels {
+            dist: vec![f64::INFINITY; n],
+            pred: vec![u32::MAX; n],
+        };
+        lab.dist[source] = 0.0;
         // keys are non-negative finite f64, which order like their bit patterns, and
         // Dijkstra pops them in non-decreasing order: a radix heap applies. An entry
         // is stale when its key exceeds the node's distance (a node is pushed again
         // only with a strictly smaller one).
         let mut heap = RadixHeap::new();
-        dist[source] = 0.0;
         heap.push(0.0f64.to_bits(), source as u32);
-        while let Some((kb, node)) = heap.pop() {
+        let mut batch = Vec::new();
+        while heap.pop_batch(w_min, &mut batch) {
+            self.settle(&batch, &mut lab, &mut heap);
+        }
+        Ok(ShortestPathTree {
+            dist: lab.dist,
+            pred: lab.pred,
+        })
+    }
+
+    /// Relaxes the edges of a batch of final nodes (stale entries skipped), with
+    /// software prefetches of the rows and labels of the nodes a few places ahead.
+    fn settle(&self, batch: &[(u64, u32)], lab: &mut Labels, heap: &mut RadixHeap) {
+        for (i, &(kb, node)) in batch.iter().enumerate() {
+            if let Some(&(_, a)) = batch.get(i + AHEAD_LABEL) {
+                prefetch(&self.offsets[a as usize]);
+                prefetch(&lab.dist[a as usize]);
+            }
+            if let Some(&(_, a)) = batch.get(i + AHEAD_ROW) {
+                let r = self.offsets[a as usize]..self.offsets[a as usize + 1];
+                prefetch_stream(&self.targets[r.clone()]);
+                prefetch_stream(&self.weights[r]);
+            }
+            if let Some(&(_, a)) = batch.get(i + AHEAD_NEIGHBOURS) {
+                for &v in self.neighbors(a as usize).0 {
+                    prefetch(&lab.dist[v as usize]);
+                }
+            }
             let (u, key) = (node as usize, f64::from_bits(kb));
-            if key > dist[u] {
+            if key > lab.dist[u] {
                 continue;
             }
             let (ts, ws) = self.neighbors(u);
             for (&v, &w) in ts.iter().zip(ws) {
                 let nd = key + w;
-                if nd < dist[v as usize] {
-                    dist[v as usize] = nd;
-                    pred[v as usize] = node;
+                if nd < lab.dist[v as usize] {
+                    lab.dist[v as usize] = nd;
+                    lab.pred[v as usize] = node;
                     heap.push(nd.to_bits(), v);
                 }
             }
         }
-        Ok(ShortestPathTree { dist, pred })
+    }
+}
+
+/// Batch positions ahead of the current node at which [`KnnGraph::settle`] prefetches
+/// a node's row offsets and label, its row, and its neighbours' labels.
+const AHEAD_LABEL: usize = 24;
+const AHEAD_ROW: usize = 12;
+const AHEAD_NEIGHBOURS: usize = 4;
+
+/// Tentative distances and predecessors of a search (apart: the distances, read at
+/// every relaxation, stay denser in cache).
+struct Labels {
+    dist: Vec<f64>,
+    pred: Vec<u32>,
+}
+
+/// The smallest weight (`+∞` for no edges).
+fn min_weight(w: &[f64]) -> f64 {
+    let mut m = [f64::INFINITY; 4];
+    let mut chunks = w.chunks_exact(4);
+    for c in &mut chunks {
+        for (mi, &x) in m.iter_mut().zip(c) {
+            *mi = if x < *mi { x } else { *mi };
+        }
+    }
+    chunks
+        .remainder()
+        .iter()
+        .chain(&m)
+        .fold(f64::INFINITY, |a, &x| if x < a { x } else { a })
+}
+
+/// A hint to bring the cache line of `x` in (no effect off x86-64).
+#[inline(always)]
+fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults and reads nothing observable; SSE is part of
+    // the x86-64 baseline.
+    unsafe {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        _mm_prefetch::<_MM_HINT_T0>((x as *const T).cast::<i8>());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
+/// A non-temporal prefetch of every cache line of `xs` (read once: kept out of the
+/// outer caches, so the labels stay there).
+#[inline(always)]
+fn prefetch_stream<T>(xs: &[T]) {
+    #[inline(always)]
+    fn one<T>(x: &T) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as in `prefetch`.
+        unsafe {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_NTA};
+            _mm_prefetch::<_MM_HINT_NTA>((x as *const T).cast::<i8>());
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = x;
+    }
+    let step = (64 / std::mem::size_of::<T>()).max(1);
+    for x in xs.iter().step_by(step) {
+        one(x);
+    }
+    if let Some(last) = xs.last() {
+        one(last);
     }
 }
 
 /// A monotone priority queue on `u64` keys (Ahuja et al.'s radix heap): bucket `b`
 /// holds keys whose highest bit differing from the last popped key is bit `b − 1`
-/// (bucket 0: equal to it). Pushed keys must be ≥ the last popped key.
+/// (bucket 0: equal to it), so lower buckets hold smaller keys. Pushed keys must be
+/// ≥ the last popped key.
 struct RadixHeap {
     last: u64,
     buckets: Vec<Vec<(u64, u32)>>,
+    /// The first non-empty bucket above 0 and its smallest key, once looked up (kept
+    /// up to date by `push`, dropped when a push lands in a lower bucket).
+    peek: Option<(usize, u64)>,
 }
 
 impl RadixHeap {
@@ -653,6 +765,7 @@ impl RadixHeap {
         Self {
             last: 0,
             buckets: (0..65).map(|_| Vec::new()).collect(),
+            peek: None,
         }
     }
 
@@ -665,25 +778,71 @@ impl RadixHeap {
     fn push(&mut self, x: u64, v: u32) {
         debug_assert!(x >= self.last, "radix heap keys must not decrease");
         let b = self.slot(x);
+        if let Some((i, m)) = &mut self.peek {
+            if b < *i {
+                self.peek = None;
+            } else if b == *i && x < *m {
+                *m = x;
+            }
+        }
         self.buckets[b].push((x, v));
     }
 
-    fn pop(&mut self) -> Option<(u64, u32)> {
-        if self.buckets[0].is_empty() {
+    /// The first non-empty bucket above 0 and its smallest key.
+    fn next_bucket(&mut self) -> Option<(usize, u64)> {
+        if self.peek.is_none() {
             let i = (1..65).find(|&i| !self.buckets[i].is_empty())?;
-            let mut items = std::mem::take(&mut self.buckets[i]);
-            self.last = items.iter().map(|e| e.0).min().expect("non-empty");
-            for &(x, v) in &items {
-                let b = self.slot(x);
-                self.buckets[b].push((x, v));
-            }
-            // every item agrees with the new `last` above bit i − 1, so all went to
-            // lower buckets: give bucket i its allocation back for later refills
-            debug_assert!(self.buckets[i].is_empty());
-            items.clear();
-            self.buckets[i] = items;
+            let m = self.buckets[i]
+                .iter()
+                .map(|e| e.0)
+                .min()
+                .expect("non-empty");
+            self.peek = Some((i, m));
         }
-        self.buckets[0].pop()
+        self.peek
+    }
+
+    /// Makes bucket 0 hold the smallest key(s); false when the heap is empty.
+    fn refill(&mut self) -> bool {
+        if !self.buckets[0].is_empty() {
+            return true;
+        }
+        let Some((i, m)) = self.next_bucket() else {
+            return false;
+        };
+        self.peek = None;
+        self.last = m;
+        let mut items = std::mem::take(&mut self.buckets[i]);
+        for &(x, v) in &items {
+            let b = self.slot(x);
+            self.buckets[b].push((x, v));
+        }
+        // every item agrees with the new `last` above bit i − 1, so all went to
+        // lower buckets: give bucket i its allocation back for later refills
+        debug_assert!(self.buckets[i].is_empty());
+        items.clear();
+        self.buckets[i] = items;
+        true
+    }
+
+    /// Moves into `out` the smallest entry and every entry whose key (as an `f64`)
+    /// is below `fl(smallest + gap)`; false when the heap is empty. The last popped
+    /// key stays below that bound, so keys `≥ fl(smallest + gap)` may be pushed.
+    fn pop_batch(&mut self, gap: f64, out: &mut Vec<(u64, u32)>) -> bool {
+        out.clear();
+        if !self.refill() {
+            return false;
+        }
+        let bound = (f64::from_bits(self.last) + gap).to_bits();
+        loop {
+            out.append(&mut self.buckets[0]);
+            match self.next_bucket() {
+                Some((_, m)) if m < bound => {
+                    self.refill();
+                }
+                _ => return true,
+            }
+        }
     }
 }
 
@@ -946,6 +1105,87 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The textbook loop: binary heap, one node at a time (the oracle of the batched
+    /// radix-heap search).
+    fn dijkstra_reference(g: &KnnGraph, s: usize) -> Vec<f64> {
+        let mut dist = vec![f64::INFINITY; g.num_nodes()];
+        let mut heap = BinaryHeap::new();
+        dist[s] = 0.0;
+        heap.push(HeapItem {
+            key: 0.0,
+            node: s as u32,
+        });
+        while let Some(HeapItem { key, node }) = heap.pop() {
+            if key > dist[node as usize] {
+                continue;
+            }
+            let (ts, ws) = g.neighbors(node as usize);
+            for (&v, &w) in ts.iter().zip(ws) {
+                if key + w < dist[v as usize] {
+                    dist[v as usize] = key + w;
+                    heap.push(HeapItem {
+                        key: key + w,
+                        node: v,
+                    });
+                }
+            }
+        }
+        dist
+    }
+
+    /// Distances bit-equal to the reference loop; every predecessor edge realises
+    /// its node's distance exactly.
+    fn check_tree(g: &KnnGraph, s: usize, what: &str) {
+        let want = dijkstra_reference(g, s);
+        let tree = g.shortest_path_tree(s).unwrap();
+        for (t, (&d, &w)) in tree.dist.iter().zip(&want).enumerate() {
+            assert_eq!(d.to_bits(), w.to_bits(), "{what}: dist[{t}]");
+            let p = tree.pred[t];
+            if t == s || d.is_infinite() {
+                assert_eq!(p, u32::MAX, "{what}: pred[{t}]");
+            } else {
+                let (ts, ws) = g.neighbors(p as usize);
+                let e = ts.binary_search(&(t as u32)).expect("pred is a neighbour");
+                assert_eq!(tree.dist[p as usize] + ws[e], d, "{what}: pred[{t}]");
+            }
+        }
+    }
+
+    #[test]
+    fn batched_dijkstra_equals_the_textbook_loop() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        // large kNN graphs (big batches), with duplicated points (zero-weight
+        // edges: batches of one) and a disconnected part
+        for (n, d, dups) in [(4000usize, 4usize, 0usize), (3000, 2, 300), (2500, 3, 2500)] {
+            let mut pts: Vec<f64> = (0..d * n).map(|_| rng.random::<f64>()).collect();
+            for i in 0..dups {
+                let j = rng.random_range(0..n);
+                let (a, b) = (i % n, j);
+                for c in 0..d {
+                    pts[a * d + c] = pts[b * d + c];
+                }
+            }
+            let g = KnnGraph::build(&Mat::new(n, d, pts).unwrap(), &GraphConfig::default(), None)
+                .unwrap();
+            for s in [0, n / 2, n - 1] {
+                check_tree(&g, s, &format!("knn n={n} d={d} dups={dups} s={s}"));
+            }
+        }
+        // small integer weights: many exactly equal keys
+        let n = 3000;
+        let edges: Vec<(usize, usize, f64)> = (0..4 * n)
+            .map(|_| {
+                let (a, b) = (rng.random_range(0..n), rng.random_range(0..n));
+                (a, b, rng.random_range(1..4) as f64)
+            })
+            .chain((0..n - 1).map(|i| (i, i + 1, 3.0)))
+            .collect();
+        let g = KnnGraph::from_edges(n + 5, &edges).unwrap();
+        for s in [0, 1234, n + 2] {
+            check_tree(&g, s, &format!("integer weights s={s}"));
         }
     }
 
