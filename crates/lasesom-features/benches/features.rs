@@ -214,10 +214,17 @@ fn chamfer_benches() {
             "seeded ChaCha8 uniform clouds",
         ),
     };
+    let cal = lasesom_features::chamfer::auto_calibration();
+    let auto_picks = if cal.prefers_brute(512, 512) {
+        "brute force"
+    } else {
+        "kd-tree"
+    };
     for (method, name) in [
+        (ChamferMethod::Auto, "lasesom chamfer_batch f64 (auto)"),
         (
-            ChamferMethod::Auto,
-            "lasesom chamfer_batch brute force f64 (auto)",
+            ChamferMethod::BruteForce,
+            "lasesom chamfer_batch brute force f64",
         ),
         (ChamferMethod::KdTree, "lasesom chamfer_batch kd-tree f64"),
     ] {
@@ -232,7 +239,10 @@ fn chamfer_benches() {
             "batch32 x 512v512",
             name,
             &s,
-            &format!("\"sum_over_batch\": {total:.6}, \"input\": \"{src}\""),
+            &format!(
+                "\"sum_over_batch\": {total:.17e}, \"auto_picks\": \"{auto_picks}\", \"simd\": \"{}\", \"brute_ns_per_pair\": {:.4}, \"kd_ns_per_point_log\": {:.3}, \"input\": \"{src}\"",
+                cal.level, cal.brute_ns_per_pair, cal.kd_ns_per_point_log
+            ),
         );
     }
     let (a, src) = cloud_or_seeded("chamfer_100k_a.npy", 100_000, 1);

@@ -2,33 +2,49 @@
 //! `d_CD(A, B) = Σ_{a∈A} min_{b∈B} ‖a − b‖² + Σ_{b∈B} min_{a∈A} ‖a − b‖²`,
 //! and its mean-reduced variant `mean_a min_b ‖a−b‖² + mean_b min_a ‖a−b‖²`.
 //!
-//! Two exact engines, chosen by [`ChamferMethod::Auto`] from the number of pairs
-//! `|A|·|B|`:
-//! * **brute force** (`|A|·|B| ≤` [`AUTO_BRUTE_MAX_PAIRS`]): one pass over the distance
-//!   matrix, tiled so a block of `B` (structure of arrays) stays in cache, computing the
-//!   nearest neighbour both ways at once in `f64`; ties go to the lowest index;
+//! Two exact engines, chosen per pair by [`ChamferMethod::Auto`] from a cost model
+//! measured on this CPU (see [`auto_calibration`]):
+//! * **brute force**: one pass over the distance matrix, `A` in blocks of 4 rows
+//!   against tiles of `B` (structure of arrays, padded), computing the nearest
+//!   neighbour both ways at once in `f64`; ties go to the lowest index. One `pulp`
+//!   source, run at the SIMD level of `lasesom_nn::simd` (the `LASESOM_SIMD` cap
+//!   applies); single pairs split `A` over the rayon threads;
 //! * **kd-trees** (kiddo `ImmutableKdTree`, bucket 32): one tree per cloud, built in
 //!   parallel, and parallel nearest-neighbour queries. Ties go to whichever point the
 //!   tree finds first (the value is the same).
 //!
-//! Sums are accumulated in `f64`. [`ChamferResult`] also returns the nearest-neighbour
-//! indices both ways, so a training loss can back-propagate through the gathered pairs
-//! only.
+//! Both engines compute every squared distance as `(dx·dx + dy·dy) + dz·dz` in `f64`
+//! without fused multiply-add and sum the nearest distances in index order, so the
+//! values ([`ChamferResult::value`] and both directed sums) are **bit-identical**
+//! whichever engine runs, at every SIMD level; only the nearest-neighbour indices
+//! may differ, and only between points at exactly the same distance.
+//! [`ChamferResult`] also returns the nearest-neighbour indices both ways, so a
+//! training loss can back-propagate through the gathered pairs only.
+//!
+//! Measured (AMD EPYC, AVX2, 2 vCPUs shared, 2026-12-17, load ≈ 7, `chamfer_batch` of
+//! 32 pairs of 512 v 512 points, 2 threads, medians of 6): the previous hand-written
+//! AVX2 brute force took 47–53 ms (its blend-and-store compiled to masked stores,
+//! slow on AMD) and the kd-trees 24–34 ms, so the old fixed rule (brute force up to
+//! `2²²` pairs) picked the slower engine here; the block kernel takes 6.7–10.6 ms and
+//! the calibration (0.55–0.71 ns per pair, 52–66 ns per point and tree level) makes
+//! `Auto` pick it for clouds up to ≈ 2,000 points each.
 
 use crate::error::{check_cloud, FeatureError, Result};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use lasesom_core::{Point, Shape};
+use lasesom_nn::simd::{self, SimdLevel};
+use pulp::Simd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-
-/// `Auto` uses brute force up to this many point pairs `|A|·|B|`, kd-trees above.
-pub const AUTO_BRUTE_MAX_PAIRS: usize = 1 << 22;
+use std::sync::OnceLock;
+use std::time::Instant;
 
 /// How the nearest neighbours are found.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum ChamferMethod {
-    /// Brute force for small pairs, kd-trees for large ones (see [`AUTO_BRUTE_MAX_PAIRS`]).
+    /// The engine the measured cost model ([`auto_calibration`]) predicts faster for
+    /// the pair's sizes: brute force for small pairs, kd-trees for large ones.
     #[default]
     Auto,
     /// Always the tiled brute force (ties to the lowest index).
@@ -120,8 +136,81 @@ fn use_brute(method: ChamferMethod, na: usize, nb: usize) -> bool {
     match method {
         ChamferMethod::BruteForce => true,
         ChamferMethod::KdTree => false,
-        ChamferMethod::Auto => na.saturating_mul(nb) <= AUTO_BRUTE_MAX_PAIRS,
+        ChamferMethod::Auto => auto_calibration().prefers_brute(na, nb),
     }
+}
+
+/// The cost model behind [`ChamferMethod::Auto`], measured once per process (at the
+/// first `Auto` call, ≈ 10 ms): brute force costs `brute_ns_per_pair · |A|·|B|`, the
+/// kd-trees `kd_ns_per_point_log · (|A| + |B|) · log₂ max(|A|, |B|)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AutoCalibration {
+    /// The SIMD level the brute force ran at.
+    pub level: SimdLevel,
+    /// Single-thread brute-force time per point pair, ns.
+    pub brute_ns_per_pair: f64,
+    /// Single-thread kd-tree time (both builds and queries) per point and tree
+    /// level, ns.
+    pub kd_ns_per_point_log: f64,
+}
+
+/// Points per cloud of the calibration pair.
+const CALIB_POINTS: usize = 1024;
+
+impl AutoCalibration {
+    /// Whether the brute force is predicted faster for clouds of `na` and `nb` points.
+    pub fn prefers_brute(&self, na: usize, nb: usize) -> bool {
+        let pairs = na as f64 * nb as f64;
+        let points = (na + nb) as f64;
+        let levels = (na.max(nb).max(2) as f64).log2();
+        self.brute_ns_per_pair * pairs <= self.kd_ns_per_point_log * points * levels
+    }
+
+    /// Times both engines, single-threaded, on two seeded uniform clouds of
+    /// [`CALIB_POINTS`] points (best of 5 alternated runs each: robust to a shared
+    /// CPU, where a run may lose its core for a while).
+    fn measure() -> Self {
+        let cloud = |seed: u64| -> Vec<Point> {
+            let mut x = seed;
+            let mut next = move || {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (x >> 11) as f64 / (1u64 << 53) as f64
+            };
+            (0..CALIB_POINTS)
+                .map(|_| [next(), next(), next()])
+                .collect()
+        };
+        let (a, b) = (cloud(1), cloud(2));
+        let time = |f: &dyn Fn()| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        };
+        let level = simd::active_level();
+        let (mut tb, mut tk) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..5 {
+            tb = tb.min(time(&|| {
+                drop(std::hint::black_box(brute_force_at(level, &a, &b, false)))
+            }));
+            tk = tk.min(time(&|| {
+                drop(std::hint::black_box(kd_chamfer(&a, &b, false)))
+            }));
+        }
+        let n = CALIB_POINTS as f64;
+        Self {
+            level,
+            brute_ns_per_pair: tb * 1e9 / (n * n),
+            kd_ns_per_point_log: tk * 1e9 / (2.0 * n * n.log2()),
+        }
+    }
+}
+
+/// The measured cost model of [`ChamferMethod::Auto`] (measured at the first call).
+pub fn auto_calibration() -> AutoCalibration {
+    static CALIB: OnceLock<AutoCalibration> = OnceLock::new();
+    *CALIB.get_or_init(AutoCalibration::measure)
 }
 
 fn chamfer_unchecked(
@@ -131,7 +220,7 @@ fn chamfer_unchecked(
     parallel: bool,
 ) -> ChamferResult {
     let (ab, ba, sa, sb) = if use_brute(opts.method, a.len(), b.len()) {
-        brute_force(a, b)
+        brute_force_at(simd::active_level(), a, b, parallel)
     } else {
         kd_chamfer(a, b, parallel)
     };
@@ -166,9 +255,19 @@ pub fn chamfer_batch(a: &[Shape], b: &[Shape], opts: ChamferOptions) -> Result<V
         .collect())
 }
 
-/// Columns of `B` held in cache at once by the brute force.
+/// Columns of `B` held in cache at once by the brute force (a multiple of
+/// [`COL_PAD`]).
 const TILE: usize = 2048;
+/// Rows of `A` per register block of the brute force.
+const ROWS: usize = 4;
+/// `B` is padded to a multiple of this many columns (the most `f64` lanes of any
+/// level), so the kernel has no scalar tail.
+const COL_PAD: usize = 8;
+/// Single pairs with at least this many point pairs split `A` over the threads.
+const PAR_PAIRS: usize = 1 << 20;
 
+/// Structure-of-arrays coordinates, padded with `+∞` points (which are never
+/// nearest: their distances are `+∞` or NaN, and every update is a strict `<`).
 struct Soa {
     x: Vec<f64>,
     y: Vec<f64>,
@@ -176,45 +275,129 @@ struct Soa {
 }
 
 impl Soa {
-    fn new(p: &[Point]) -> Self {
+    fn padded(p: &[Point], pad: usize) -> Self {
+        let n = p.len().div_ceil(pad) * pad;
+        let axis = |a: usize| {
+            let mut v: Vec<f64> = p.iter().map(|q| q[a]).collect();
+            v.resize(n, f64::INFINITY);
+            v
+        };
         Self {
-            x: p.iter().map(|q| q[0]).collect(),
-            y: p.iter().map(|q| q[1]).collect(),
-            z: p.iter().map(|q| q[2]).collect(),
+            x: axis(0),
+            y: axis(1),
+            z: axis(2),
         }
     }
 }
 
-/// One row (point `a`) against a tile of `B`: updates the column minima in place and
-/// returns the row minimum within the tile (value, index within tile). Portable
-/// version; the SIMD versions below compute bit-identical distances (no FMA).
+/// Nearest neighbours both ways of a brute-force run (over padded lengths).
+struct Brute {
+    /// Per row of `A`: nearest squared distance and column.
+    rbest: Vec<f64>,
+    ridx: Vec<usize>,
+    /// Per column of `B`: nearest squared distance and row (as `f64`, exact).
+    cbest: Vec<f64>,
+    cidx: Vec<f64>,
+}
+
+/// Rows `rows` of `A` (a multiple of [`ROWS`] long) against all of `B`.
+struct BruteOp<'a> {
+    a: &'a Soa,
+    b: &'a Soa,
+    rows: std::ops::Range<usize>,
+}
+
+impl pulp::WithSimd for BruteOp<'_> {
+    type Output = Brute;
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, s: S) -> Brute {
+        let (a, b) = (self.a, self.b);
+        let nb = b.x.len();
+        let mut out = Brute {
+            rbest: vec![f64::INFINITY; self.rows.len()],
+            ridx: vec![0; self.rows.len()],
+            cbest: vec![f64::INFINITY; nb],
+            cidx: vec![0.0; nb],
+        };
+        for t0 in (0..nb).step_by(TILE) {
+            let t = t0..(t0 + TILE).min(nb);
+            let tile = [&b.x[t.clone()], &b.y[t.clone()], &b.z[t.clone()]];
+            for i0 in self.rows.clone().step_by(ROWS) {
+                let r = i0..i0 + ROWS;
+                let rows = [&a.x[r.clone()], &a.y[r.clone()], &a.z[r]];
+                let (cb, ci) = (&mut out.cbest[t.clone()], &mut out.cidx[t.clone()]);
+                let near = block(s, rows, i0, tile, cb, ci);
+                for (q, &(v, j)) in near.iter().enumerate() {
+                    let k = i0 - self.rows.start + q;
+                    // strict: earlier tiles hold lower indices
+                    if v < out.rbest[k] {
+                        out.rbest[k] = v;
+                        out.ridx[k] = t0 + j;
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// [`ROWS`] rows (first index `i0`) against one tile: updates the tile's column
+/// minima (ties to the lower row) and returns each row's minimum within the tile
+/// (ties to the lower column).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn row_tile(
-    ax: f64,
-    ay: f64,
-    az: f64,
-    ai: f64,
-    bx: &[f64],
-    by: &[f64],
-    bz: &[f64],
+fn block<S: Simd>(
+    s: S,
+    rows: [&[f64]; 3],
+    i0: usize,
+    tile: [&[f64]; 3],
     cbest: &mut [f64],
     cidx: &mut [f64],
-) -> (f64, usize) {
-    tail(
-        0,
-        f64::INFINITY,
-        usize::MAX,
-        ax,
-        ay,
-        az,
-        ai,
-        bx,
-        by,
-        bz,
-        cbest,
-        cidx,
-    )
+) -> [(f64, usize); ROWS] {
+    let n = cbest.len();
+    let (bx, _) = S::as_simd_f64s(&tile[0][..n]);
+    let (by, _) = S::as_simd_f64s(&tile[1][..n]);
+    let (bz, _) = S::as_simd_f64s(&tile[2][..n]);
+    let (cb, _) = S::as_mut_simd_f64s(cbest);
+    let (ci, _) = S::as_mut_simd_f64s(cidx);
+    let ax: [S::f64s; ROWS] = std::array::from_fn(|r| s.splat_f64s(rows[0][r]));
+    let ay: [S::f64s; ROWS] = std::array::from_fn(|r| s.splat_f64s(rows[1][r]));
+    let az: [S::f64s; ROWS] = std::array::from_fn(|r| s.splat_f64s(rows[2][r]));
+    let id: [S::f64s; ROWS] = std::array::from_fn(|r| s.splat_f64s((i0 + r) as f64));
+    let mut best = [s.splat_f64s(f64::INFINITY); ROWS];
+    let mut bidx = [s.splat_f64s(0.0); ROWS];
+    let mut lane = [0.0f64; COL_PAD];
+    for (l, v) in lane.iter_mut().enumerate() {
+        *v = l as f64;
+    }
+    let mut jv = S::as_simd_f64s(&lane[..S::F64_LANES]).0[0];
+    let step = s.splat_f64s(S::F64_LANES as f64);
+    for q in 0..cb.len() {
+        let (x, y, z) = (bx[q], by[q], bz[q]);
+        let (mut c, mut k) = (cb[q], ci[q]);
+        for r in 0..ROWS {
+            let dx = s.sub_f64s(ax[r], x);
+            let dy = s.sub_f64s(ay[r], y);
+            let dz = s.sub_f64s(az[r], z);
+            let d = s.add_f64s(
+                s.add_f64s(s.mul_f64s(dx, dx), s.mul_f64s(dy, dy)),
+                s.mul_f64s(dz, dz),
+            );
+            let lt = s.less_than_f64s(d, best[r]);
+            best[r] = s.select_f64s(lt, d, best[r]);
+            bidx[r] = s.select_f64s(lt, jv, bidx[r]);
+            let lc = s.less_than_f64s(d, c);
+            c = s.select_f64s(lc, d, c);
+            k = s.select_f64s(lc, id[r], k);
+        }
+        cb[q] = c;
+        ci[q] = k;
+        jv = s.add_f64s(jv, step);
+    }
+    std::array::from_fn(|r| {
+        let v: &[f64] = pulp::bytemuck::cast_slice(std::slice::from_ref(&best[r]));
+        let j: &[f64] = pulp::bytemuck::cast_slice(std::slice::from_ref(&bidx[r]));
+        reduce_lanes(v, j)
+    })
 }
 
 /// Reduces per-lane (best, index) pairs: smallest value, ties to the lowest index.
@@ -229,181 +412,61 @@ fn reduce_lanes(best: &[f64], bidx: &[f64]) -> (f64, usize) {
             ri = j;
         }
     }
-    (rb, ri)
-}
-
-/// Scalar tail of the SIMD kernels (from `start`), merged into the row result.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn tail(
-    start: usize,
-    mut rb: f64,
-    mut ri: usize,
-    ax: f64,
-    ay: f64,
-    az: f64,
-    ai: f64,
-    bx: &[f64],
-    by: &[f64],
-    bz: &[f64],
-    cbest: &mut [f64],
-    cidx: &mut [f64],
-) -> (f64, usize) {
-    for j in start..bx.len() {
-        let dx = ax - bx[j];
-        let dy = ay - by[j];
-        let dz = az - bz[j];
-        let d = dx * dx + dy * dy + dz * dz;
-        if d < rb || (d == rb && j < ri) {
-            rb = d;
-            ri = j;
-        }
-        if d < cbest[j] {
-            cbest[j] = d;
-            cidx[j] = ai;
-        }
+    if ri == usize::MAX {
+        ri = 0; // every distance +∞ (overflow): as the double loop, index 0
     }
     (rb, ri)
 }
 
-/// AVX2 version of [`row_tile`]: 4 lanes.
-///
-/// # Safety
-/// The CPU must support AVX2; all slices must have the length of `bx`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn row_tile_avx2(
-    ax: f64,
-    ay: f64,
-    az: f64,
-    ai: f64,
-    bx: &[f64],
-    by: &[f64],
-    bz: &[f64],
-    cbest: &mut [f64],
-    cidx: &mut [f64],
-) -> (f64, usize) {
-    use std::arch::x86_64::*;
-    let n = bx.len();
-    assert!(by.len() == n && bz.len() == n && cbest.len() == n && cidx.len() == n);
-    let body = n / 4 * 4;
-    let (vax, vay, vaz, vai) = (
-        _mm256_set1_pd(ax),
-        _mm256_set1_pd(ay),
-        _mm256_set1_pd(az),
-        _mm256_set1_pd(ai),
-    );
-    let mut best = _mm256_set1_pd(f64::INFINITY);
-    let mut bidx = _mm256_setzero_pd();
-    let mut jv = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
-    let step = _mm256_set1_pd(4.0);
-    let mut o = 0;
-    while o < body {
-        // SAFETY: o + 4 <= body <= n for every slice.
-        let dx = _mm256_sub_pd(vax, _mm256_loadu_pd(bx.as_ptr().add(o)));
-        let dy = _mm256_sub_pd(vay, _mm256_loadu_pd(by.as_ptr().add(o)));
-        let dz = _mm256_sub_pd(vaz, _mm256_loadu_pd(bz.as_ptr().add(o)));
-        let d = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-            _mm256_mul_pd(dz, dz),
-        );
-        let m = _mm256_cmp_pd::<_CMP_LT_OQ>(d, best);
-        best = _mm256_blendv_pd(best, d, m);
-        bidx = _mm256_blendv_pd(bidx, jv, m);
-        let c = _mm256_loadu_pd(cbest.as_ptr().add(o));
-        let mc = _mm256_cmp_pd::<_CMP_LT_OQ>(d, c);
-        _mm256_storeu_pd(cbest.as_mut_ptr().add(o), _mm256_blendv_pd(c, d, mc));
-        let ci = _mm256_loadu_pd(cidx.as_ptr().add(o));
-        _mm256_storeu_pd(cidx.as_mut_ptr().add(o), _mm256_blendv_pd(ci, vai, mc));
-        jv = _mm256_add_pd(jv, step);
-        o += 4;
-    }
-    let mut bb = [0.0f64; 4];
-    let mut bi = [0.0f64; 4];
-    _mm256_storeu_pd(bb.as_mut_ptr(), best);
-    _mm256_storeu_pd(bi.as_mut_ptr(), bidx);
-    let (rb, ri) = reduce_lanes(&bb, &bi);
-    tail(body, rb, ri, ax, ay, az, ai, bx, by, bz, cbest, cidx)
-}
-
-#[derive(Clone, Copy)]
-enum Simd {
-    Base,
-    Avx2,
-}
-
-#[allow(clippy::too_many_arguments)]
-fn row_tile_dispatch(
-    simd: Simd,
-    ax: f64,
-    ay: f64,
-    az: f64,
-    ai: f64,
-    bx: &[f64],
-    by: &[f64],
-    bz: &[f64],
-    cbest: &mut [f64],
-    cidx: &mut [f64],
-) -> (f64, usize) {
-    match simd {
-        // SAFETY: `detect_simd` only returns these when the CPU reports the feature.
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => unsafe { row_tile_avx2(ax, ay, az, ai, bx, by, bz, cbest, cidx) },
-        _ => row_tile(ax, ay, az, ai, bx, by, bz, cbest, cidx),
-    }
-}
-
-/// The widest SIMD level the CPU supports (the kernel has no FMA, so every level
-/// computes bit-identical distances).
-fn detect_simd() -> Simd {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") {
-            return Simd::Avx2;
-        }
-    }
-    Simd::Base
-}
-
-/// Exact brute force both ways; ties to the lowest index. Returns (a→b, b→a, Σa, Σb).
-fn brute_force(a: &[Point], b: &[Point]) -> (Vec<usize>, Vec<usize>, f64, f64) {
-    brute_force_with(detect_simd(), a, b)
-}
-
-fn brute_force_with(simd: Simd, a: &[Point], b: &[Point]) -> (Vec<usize>, Vec<usize>, f64, f64) {
-    let sb = Soa::new(b);
-    let mut cbest = vec![f64::INFINITY; b.len()];
-    let mut cidx = vec![0.0f64; b.len()];
-    let mut rbest = vec![f64::INFINITY; a.len()];
-    let mut ridx = vec![0usize; a.len()];
-    let mut t0 = 0;
-    while t0 < b.len() {
-        let t1 = (t0 + TILE).min(b.len());
-        for (i, p) in a.iter().enumerate() {
-            let (v, j) = row_tile_dispatch(
-                simd,
-                p[0],
-                p[1],
-                p[2],
-                i as f64,
-                &sb.x[t0..t1],
-                &sb.y[t0..t1],
-                &sb.z[t0..t1],
-                &mut cbest[t0..t1],
-                &mut cidx[t0..t1],
-            );
-            // strict: earlier tiles hold lower indices
-            if v < rbest[i] {
-                rbest[i] = v;
-                ridx[i] = t0 + j;
+/// Exact brute force both ways at SIMD `level`; ties to the lowest index. Returns
+/// (a→b, b→a, Σa, Σb), the sums in index order.
+fn brute_force_at(
+    level: SimdLevel,
+    a: &[Point],
+    b: &[Point],
+    parallel: bool,
+) -> (Vec<usize>, Vec<usize>, f64, f64) {
+    let (sa, sb) = (Soa::padded(a, ROWS), Soa::padded(b, COL_PAD));
+    let na = sa.x.len();
+    let run = |rows| {
+        simd::dispatch_at(
+            level,
+            BruteOp {
+                a: &sa,
+                b: &sb,
+                rows,
+            },
+        )
+    };
+    let parts: Vec<Brute> = if parallel && a.len().saturating_mul(b.len()) >= PAR_PAIRS {
+        let per = na.div_ceil(rayon::current_num_threads()).div_ceil(ROWS) * ROWS;
+        (0..na)
+            .step_by(per)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .map(|r0| run(r0..(r0 + per).min(na)))
+            .collect()
+    } else {
+        vec![run(0..na)]
+    };
+    let mut all = parts.into_iter();
+    let mut m = all.next().expect("at least one part");
+    for p in all {
+        // later parts hold higher rows: strict keeps the lowest row on ties
+        for (j, (&v, &i)) in p.cbest.iter().zip(&p.cidx).enumerate() {
+            if v < m.cbest[j] {
+                m.cbest[j] = v;
+                m.cidx[j] = i;
             }
         }
-        t0 = t1;
+        m.rbest.extend(p.rbest);
+        m.ridx.extend(p.ridx);
     }
-    let sa: f64 = rbest.iter().sum();
-    let sbs: f64 = cbest.iter().sum();
-    (ridx, cidx.iter().map(|&v| v as usize).collect(), sa, sbs)
+    let sum_a = m.rbest[..a.len()].iter().sum();
+    let sum_b = m.cbest[..b.len()].iter().sum();
+    m.ridx.truncate(a.len());
+    let ba = m.cidx[..b.len()].iter().map(|&i| i as usize).collect();
+    (m.ridx, ba, sum_a, sum_b)
 }
 
 type Tree = ImmutableKdTree<f64, u32, 3, 32>;
@@ -464,12 +527,13 @@ fn nn_all(tree: &Tree, q: &[Point], parallel: bool) -> (Vec<usize>, f64) {
         order.iter().map(one).collect()
     };
     let mut idx = vec![0usize; q.len()];
-    let mut s = 0.0;
+    let mut dist = vec![0.0; q.len()];
     for (&i, &(j, d)) in order.iter().zip(&pairs) {
         idx[i as usize] = j as usize;
-        s += d;
+        dist[i as usize] = d;
     }
-    (idx, s)
+    // in index order, as the brute force: bit-identical sums
+    (idx, dist.iter().sum())
 }
 
 fn kd_chamfer(a: &[Point], b: &[Point], parallel: bool) -> (Vec<usize>, Vec<usize>, f64, f64) {
@@ -490,24 +554,54 @@ fn kd_chamfer(a: &[Point], b: &[Point], parallel: bool) -> (Vec<usize>, Vec<usiz
 mod tests {
     use super::*;
 
-    #[test]
-    fn every_simd_level_gives_identical_results() {
-        let mut x = 0.123_f64;
+    fn cloud(n: usize, seed: f64) -> Vec<Point> {
+        let mut x = seed;
         let mut next = || {
             x = (x * 3.7 + 0.31).fract();
             x
         };
-        let a: Vec<Point> = (0..301).map(|_| [next(), next(), next()]).collect();
-        let mut b: Vec<Point> = (0..2600).map(|_| [next(), next(), next()]).collect();
+        (0..n).map(|_| [next(), next(), next()]).collect()
+    }
+
+    #[test]
+    fn every_simd_level_and_engine_gives_the_same_values() {
+        let a = cloud(301, 0.123);
+        let mut b = cloud(4100, 0.877);
         b[2100] = a[7]; // exact zero distance across a tile boundary
         b[5] = a[7];
-        let base = brute_force_with(Simd::Base, &a, &b);
+        let base = brute_force_at(SimdLevel::Scalar, &a, &b, false);
         assert_eq!(base.0[7], 5, "ties to the lowest index");
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                assert_eq!(brute_force_with(Simd::Avx2, &a, &b), base);
+        let kd = kd_chamfer(&a, &b, true);
+        assert_eq!(
+            (kd.2.to_bits(), kd.3.to_bits()),
+            (base.2.to_bits(), base.3.to_bits())
+        );
+        for level in simd::available_levels() {
+            for parallel in [false, true] {
+                assert_eq!(brute_force_at(level, &a, &b, parallel), base, "{level}");
+                assert_eq!(brute_force_at(level, &b, &a, parallel).2, base.3, "{level}");
             }
         }
+    }
+
+    #[test]
+    fn the_cost_model_picks_the_cheaper_engine() {
+        let c = auto_calibration();
+        assert!(
+            c.brute_ns_per_pair > 0.0 && c.brute_ns_per_pair.is_finite(),
+            "{c:?}"
+        );
+        assert!(c.kd_ns_per_point_log > 0.0 && c.kd_ns_per_point_log.is_finite());
+        // (no timing assertion: the model itself on given costs)
+        let m = AutoCalibration {
+            level: SimdLevel::Scalar,
+            brute_ns_per_pair: 0.5,
+            kd_ns_per_point_log: 50.0,
+        };
+        // 512 v 512: 0.5 · 262,144 ≈ 131 µs against 50 · 1024 · 9 ≈ 461 µs
+        assert!(m.prefers_brute(512, 512) && m.prefers_brute(1, 1));
+        // 4096 v 4096: 8.4 ms against 4.9 ms
+        assert!(!m.prefers_brute(4096, 4096));
+        assert!(!m.prefers_brute(100_000, 100_000));
     }
 }

@@ -199,8 +199,21 @@ fn chamfer_equals_double_loop_with_nn_indices() {
         let a = uniform_cloud(na, seed);
         let b = clustered_cloud(nb, seed + 100);
         let (want, ab, ba) = chamfer_double_loop(&a, &b);
+        let brute = chamfer(&a, &b, opts(ChamferMethod::BruteForce)).unwrap();
         for m in METHODS {
             let r = chamfer(&a, &b, opts(m)).unwrap();
+            // both engines: the same rounded distances, summed in index order
+            for (x, y) in [
+                (r.value, brute.value),
+                (r.sum_a_to_b, brute.sum_a_to_b),
+                (r.sum_b_to_a, brute.sum_b_to_a),
+            ] {
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "{m:?} {na}x{nb}: bit-identical values"
+                );
+            }
             assert!(
                 (r.value - want).abs() <= 1e-12 * want.max(1.0),
                 "{m:?} {na}x{nb}: {} vs {want}",
