@@ -538,6 +538,12 @@ fn inputs_from_real_rigs() {
         .contains(&format!("reconstructed {holes} missing markers")));
     let frac = holes as f64 / m["markers_total"].as_f64().unwrap();
     assert!((0.02..0.04).contains(&frac), "{frac}");
+    // the fill error estimated by hiding markers on the complete shapes
+    let est = &m["fill_error"];
+    let rms = est["rms"].as_f64().unwrap();
+    assert!(rms > 0.0 && rms < 0.02, "{est}");
+    assert!(est["markers"].as_u64().unwrap() > 0, "{est}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("estimated fill error"));
     let meta = json(&base.join("mae/model.json"));
     let st = &meta["input_stats"];
     assert_eq!(st["extent_measure"], "bar length");

@@ -9,7 +9,9 @@
 //! * `fill`: missing markers are reconstructed by [`lasesom_features::MarkerFill`]:
 //!   a least-squares Fourier fit at the markers' parameters (recorded in the
 //!   model, or, when training, from the complete shapes of the data set),
-//!   polished by a local linear regression on the data set's complete shapes.
+//!   polished by a local PPCA shape prior learnt from the data set's shapes (its
+//!   size chosen, and the fill error estimated, by hiding markers on the
+//!   complete shapes; `fill_error` in the report).
 //!
 //! A shape file given to `--from`/`--to` is filled under `fill` and refused
 //! otherwise (a single shape cannot be dropped).
@@ -17,7 +19,7 @@
 use anyhow::{bail, Context, Result};
 use lasesom_core::{Shape, ShapeKind};
 use lasesom_data::{DataError, Dataset};
-use lasesom_features::{MarkerFill, References};
+use lasesom_features::{FillEstimate, MarkerFill, References};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -53,6 +55,12 @@ pub struct MissingReport {
     pub filled: usize,
     /// Trajectory frames with a missing marker (dropped or filled like the shapes).
     pub trajectory_frames_with_missing: usize,
+    /// `fill`: the fill error estimated by hiding markers (in the data set's own
+    /// missing patterns) on its complete shapes, each filled from the others
+    /// ([`MarkerFill::tune`]); absent with too few complete shapes
+    /// ([`lasesom_features::missing::MIN_REFERENCES`] or fewer).
+    #[serde(default)]
+    pub fill_error: Option<FillEstimate>,
 }
 
 fn nan_hint(e: DataError) -> anyhow::Error {
@@ -116,48 +124,60 @@ pub fn load_dataset(
             }
         }
         MissingPolicy::Fill if missing.is_empty() && traj_missing == 0 => {}
-        MissingPolicy::Fill => {
-            let own;
-            let fill = match fill {
-                Some(f) => f,
-                None => {
-                    own = MarkerFill::from_complete(
-                        &ds.shapes,
-                        lasesom_models::guard::FILL_HARMONICS,
-                    )
-                    .with_context(|| {
-                        format!(
-                            "{}: cannot learn the marker parameters for --missing fill",
-                            dir.join(lasesom_data::files::SHAPES).display()
-                        )
-                    })?;
-                    &own
-                }
-            };
-            let shapes_path = dir.join(lasesom_data::files::SHAPES);
-            let refs = References::new(&ds.shapes);
-            for (i, _) in &missing {
-                let f = fill
-                    .fill_with(&ds.shapes[*i], &refs)
-                    .with_context(|| format!("{}: filling shape {i}", shapes_path.display()))?;
-                report.filled += f.filled.len();
-                ds.shapes[*i] = f.shape;
-            }
-            if let Some(t) = &mut ds.trajectory {
-                let tp = dir.join(lasesom_data::files::TRAJ_SHAPES);
-                for (i, s) in t.shapes.iter_mut().enumerate() {
-                    if s.iter().flatten().any(|v| v.is_nan()) {
-                        *s = fill
-                            .fill_with(s, &refs)
-                            .with_context(|| format!("{}: filling frame {i}", tp.display()))?
-                            .shape;
-                    }
-                }
-            }
-        }
+        MissingPolicy::Fill => fill_dataset(&mut ds, fill, &mut report)?,
     }
     ds.validate().with_context(ctx)?;
     Ok((ds, report))
+}
+
+/// Seed of the held-out estimate of the fill error ([`MarkerFill::tune`]).
+pub const FILL_TUNE_SEED: u64 = 16;
+
+/// `--missing fill` on a loaded data set: the local prior's size chosen (and the
+/// fill error estimated) on its complete shapes, every shape filled in two
+/// rounds ([`MarkerFill::fill_all`]), then the trajectory frames on the filled
+/// shapes. `fill` gives the marker parameters (`None`: learnt from the data set).
+///
+/// # Errors
+/// No complete shape to learn the marker parameters from; a shape or frame
+/// that cannot be filled (named with its file and index).
+fn fill_dataset(
+    ds: &mut Dataset,
+    fill: Option<&MarkerFill>,
+    report: &mut MissingReport,
+) -> Result<()> {
+    let shapes_path = ds.dir.join(lasesom_data::files::SHAPES);
+    let mut fill = match fill {
+        Some(f) => f.clone(),
+        None => MarkerFill::from_complete(&ds.shapes, lasesom_models::guard::FILL_HARMONICS)
+            .with_context(|| {
+                format!(
+                    "{}: cannot learn the marker parameters for --missing fill",
+                    shapes_path.display()
+                )
+            })?,
+    };
+    // no estimate with too few complete shapes (below MIN_REFERENCES the
+    // Fourier fit alone fills)
+    report.fill_error = fill.tune(&ds.shapes, FILL_TUNE_SEED).ok();
+    for (i, f) in fill.fill_all(&ds.shapes).into_iter().enumerate() {
+        let f = f.with_context(|| format!("{}: filling shape {i}", shapes_path.display()))?;
+        report.filled += f.filled.len();
+        ds.shapes[i] = f.shape;
+    }
+    if let Some(t) = &mut ds.trajectory {
+        let refs = References::new(&ds.shapes);
+        let tp = ds.dir.join(lasesom_data::files::TRAJ_SHAPES);
+        for (i, s) in t.shapes.iter_mut().enumerate() {
+            if s.iter().flatten().any(|v| v.is_nan()) {
+                *s = fill
+                    .fill_with(s, &refs)
+                    .with_context(|| format!("{}: filling frame {i}", tp.display()))?
+                    .shape;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Removes trajectory frames with a missing marker (with their labels and episode ids).

@@ -131,9 +131,34 @@ pub fn report_missing(m: &crate::missing::MissingReport) {
             m.markers_missing,
             m.trajectory_frames_with_missing
         ),
-        MissingPolicy::Fill => eprintln!(
-            "--missing fill: reconstructed {} missing markers ({pct:.2} %) in {} shapes; {} trajectory frames filled",
-            m.filled, m.shapes_with_missing, m.trajectory_frames_with_missing
+        MissingPolicy::Fill => {
+            eprintln!(
+                "--missing fill: reconstructed {} missing markers ({pct:.2} %) in {} shapes; {} trajectory frames filled",
+                m.filled, m.shapes_with_missing, m.trajectory_frames_with_missing
+            );
+            eprintln!("--missing fill: {}", fill_error_line(m.fill_error.as_ref()));
+        }
+    }
+}
+
+/// The estimated fill error in words (millimetres).
+fn fill_error_line(e: Option<&lasesom_features::FillEstimate>) -> String {
+    let mm = |v: Option<f64>| v.map_or("none hidden".into(), |v| format!("{:.2} mm", 1e3 * v));
+    match e {
+        Some(e) => format!(
+            "estimated fill error {:.2} ± {:.2} mm RMS (interior {}, ends {}), from {} markers hidden on {} complete shapes (local prior: rank {}, {} neighbours)",
+            1e3 * e.rms,
+            1e3 * e.rms_se,
+            mm(e.interior),
+            mm(e.ends),
+            e.markers,
+            e.shapes,
+            e.rank,
+            e.neighbours
+        ),
+        None => format!(
+            "too few complete shapes to estimate the fill error (the local prior needs {}; below that the Fourier fit alone fills)",
+            lasesom_features::missing::MIN_REFERENCES + 1
         ),
     }
 }

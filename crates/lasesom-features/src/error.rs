@@ -67,6 +67,16 @@ pub enum FeatureError {
         /// Markers given.
         got: usize,
     },
+    /// Too few shapes for the requested operation.
+    #[error("{what}: need at least {needed} shapes, got {got}")]
+    TooFewShapes {
+        /// The operation.
+        what: String,
+        /// Minimum number of shapes.
+        needed: usize,
+        /// Shapes given.
+        got: usize,
+    },
     /// An invalid configuration value.
     #[error("invalid configuration: {0}")]
     InvalidConfig(String),

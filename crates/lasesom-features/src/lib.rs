@@ -9,7 +9,8 @@
 //!   returning the same indices), in `f32` or `f64` arithmetic;
 //! * [`chamfer`](mod@chamfer): the Chamfer distance of Eq. 3 (sum or mean), brute force or kd-trees,
 //!   with nearest-neighbour indices both ways, single pairs and batches;
-//! * [`missing`]: missing markers (NaN) and their least-squares Fourier fill;
+//! * [`missing`]: missing markers (NaN), their least-squares Fourier fill and its
+//!   polish by a local PPCA shape prior learnt from reference shapes;
 //! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders;
 //! * [`pose`]: pose normalisation (centroid, Kabsch onto the Procrustes mean) and
 //!   pose interpolation (linear translation, slerp rotation).
@@ -69,7 +70,7 @@ pub use fourier::{
     BatchParams, FourierBatch, FourierConfig, FourierFit, Parametrisation, Periodisation,
 };
 pub use fps::{farthest_point_sampling, farthest_point_sampling_naive, FpsFloat, FpsTree};
-pub use missing::{missing_markers, Filled, MarkerFill, References};
+pub use missing::{missing_markers, FillEstimate, Filled, MarkerFill, References};
 pub use normalize::MinMaxNormalizer;
 pub use pose::{centroid, kabsch, Pose, PoseMode, PoseNormalizer};
 pub use r2::{r2_curves, r2_per_shape, r2_score, R2Curve, ShapeR2};

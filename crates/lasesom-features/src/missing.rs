@@ -1,4 +1,4 @@
-//! Missing markers: detection and reconstruction by least squares.
+//! Missing markers: detection and reconstruction.
 //!
 //! A marker lost to occlusion is stored as NaN on all three axes. [`MarkerFill`]
 //! reconstructs it in two stages:
@@ -14,13 +14,41 @@
 //!    needs nothing but the shape; on 8 markers 71 mm apart it is coarse
 //!    (25 mm RMS on the bundled set, where even the midpoint of the two
 //!    neighbours of an interior marker is 25 mm off on bent bars).
-//! 2. **Polish on reference shapes** ([`MarkerFill::fill_with`]): a local
-//!    linear regression of each missing marker on the present markers over
-//!    the `neighbours` complete reference shapes nearest in the present
-//!    coordinates (ridge least squares through the same small solver as the
-//!    Fourier fit), after translating the neighbours onto the query's present
-//!    markers. 4.9 mm RMS on the bundled set, whose marker noise alone is
-//!    2.6 mm (3-D). Used whenever enough complete reference shapes exist.
+//! 2. **Polish by a local shape prior** ([`MarkerFill::fill_with`]): the
+//!    [`MarkerFill::neighbours`] reference shapes nearest to the query by its
+//!    present markers (centroids of those markers removed; each neighbour
+//!    translated onto the query), weighted by `exp(−d²/h)` (`h` their median
+//!    squared distance), give a local Gaussian prior of shapes: a probabilistic
+//!    PCA of [`MarkerFill::rank`] components, its noise variance σ² the mean
+//!    discarded eigenvalue. The missing markers are its conditional mean given
+//!    the present coordinates, `μ_m + W_m (W_pᵀW_p + σ²I)⁻¹ W_pᵀ (x_p − μ_p)`,
+//!    which also discounts the marker noise of the present markers. A second
+//!    pass picks the neighbours again by all markers of the first pass's fill.
+//!    [`MarkerFill::fill_all`] fills a whole data set in two rounds so that the
+//!    holed shapes join the references (an EM step), and
+//!    [`MarkerFill::tune`] picks the rank and the neighbourhood by the error
+//!    on complete shapes with markers hidden ([`FillEstimate`]).
+//!
+//! Why this prior: measured on 10 % hidden markers (`tests/missing.rs`, 3-D RMS,
+//! overall / interior / ends), it gives 4.67 / 3.79 / 6.70 mm on the bundled
+//! set (marker noise 2.60 mm) where the former polish, a ridge regression of
+//! each missing marker on the 21 present coordinates over its 150 nearest
+//! complete shapes, gave 4.87 / 4.04 / 6.84 mm, and 7.92 / 6.52 / 11.09 mm
+//! against 8.66 / 7.11 / 12.15 mm on `bar-shifted` (noise 4.33 mm, a fifth of
+//! the shapes). The PPCA keeps the prior to the few directions the neighbours
+//! vary in and treats the rest as marker noise, where the regression fitted 22
+//! coefficients per coordinate to 150 noisy shapes; the kernel weights, the
+//! second pass and the second round each took off a little more. What did not
+//! help (prototyped on another seed of the hiding): one global PPCA of the complete shapes (6.4 mm:
+//! seven bar classes do not lie in one linear space), the same after a Kabsch
+//! alignment onto their Procrustes mean (worse still: a near-straight bar's
+//! roll is undetermined, and shapes of different classes align by up to 180°),
+//! Kabsch alignment of each neighbour onto the query (worse, most with few
+//! markers left), a mixture of PPCA fitted by EM, kernel ridge regression,
+//! denoised references, and rotated copies of the references. An oracle, the
+//! same prior learnt from the simulator's noise-free shapes, reaches 4.57 mm
+//! on the bundled set's hidden markers: what is left is the noise of the
+//! present markers, not the prior.
 //!
 //! # Example
 //! ```
@@ -38,6 +66,10 @@
 //! assert!(err < 0.015, "{err}"); // the Fourier fill alone is coarse (module docs)
 //! ```
 
+mod local;
+pub mod tune;
+
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::arclength::chord_length_params;
@@ -45,46 +77,70 @@ use crate::error::{FeatureError, Result};
 use crate::fourier::FourierConfig;
 use crate::lstsq::solve_small;
 use lasesom_core::{Point, Shape};
+pub use tune::FillEstimate;
 
 /// Harmonics of the fill used by default (chosen on the bundled bar set by
 /// `tests/missing.rs`: the lowest fill error of N = 1…5 on 10 % hidden markers).
 pub const DEFAULT_FILL_HARMONICS: usize = 3;
 
-/// Complete reference shapes nearest to a holed shape used by the polish.
+/// Reference shapes in the neighbourhood of the local prior by default (the
+/// middle of [`tune::NEIGHBOURS`]).
 pub const DEFAULT_NEIGHBOURS: usize = 150;
 
-/// Ridge of the polish per reference shape (m²): `λ = neighbours · RIDGE_PER_SHAPE`,
-/// about (0.3 mm)² of prior variance.
-const RIDGE_PER_SHAPE: f64 = 1e-7;
+/// Components of the local PPCA prior by default (the choice of
+/// [`MarkerFill::tune`] on the bundled bar set and on `bar-shifted`).
+pub const DEFAULT_RANK: usize = 8;
 
-/// Complete shapes (no NaN) that the polish of [`MarkerFill::fill_with`] learns from.
+/// Complete reference shapes the polish needs (fewer: the Fourier fill alone).
+pub const MIN_REFERENCES: usize = 20;
+
+/// The shapes (no NaN) that the polish of [`MarkerFill::fill_with`] learns from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct References {
     q: usize,
-    /// Flattened complete shapes, `3q` values each.
-    rows: Vec<Vec<f64>>,
+    /// Flattened shapes one after another, `3q` values each.
+    data: Vec<f64>,
+    /// Index of each shape in the shapes it was taken from.
+    ids: Vec<usize>,
 }
 
 impl References {
     /// The complete shapes among `shapes` (those with a NaN are skipped).
     pub fn new(shapes: &[Shape]) -> Self {
-        let q = shapes.first().map_or(0, Vec::len);
-        let rows = shapes
+        let indexed: Vec<(usize, &Shape)> = shapes.iter().enumerate().collect();
+        Self::from_indexed(&indexed)
+    }
+
+    /// The complete shapes among `(id, shape)` pairs.
+    fn from_indexed(shapes: &[(usize, &Shape)]) -> Self {
+        let q = shapes.first().map_or(0, |(_, s)| s.len());
+        let complete: Vec<&(usize, &Shape)> = shapes
             .iter()
-            .filter(|s| s.len() == q && s.iter().flatten().all(|v| v.is_finite()))
-            .map(|s| s.iter().flatten().copied().collect())
+            .filter(|(_, s)| s.len() == q && s.iter().flatten().all(|v| v.is_finite()))
             .collect();
-        Self { q, rows }
+        Self {
+            q,
+            data: complete
+                .iter()
+                .flat_map(|(_, s)| s.iter().flatten().copied())
+                .collect(),
+            ids: complete.iter().map(|(i, _)| *i).collect(),
+        }
     }
 
     /// Number of complete shapes.
     pub fn len(&self) -> usize {
-        self.rows.len()
+        self.ids.len()
     }
 
     /// True without complete shapes.
     pub fn is_empty(&self) -> bool {
-        self.rows.is_empty()
+        self.ids.is_empty()
+    }
+
+    /// The flattened shape `r`.
+    fn row(&self, r: usize) -> &[f64] {
+        &self.data[3 * self.q * r..3 * self.q * (r + 1)]
     }
 }
 
@@ -126,7 +182,8 @@ pub struct Filled {
     pub polished: bool,
 }
 
-/// Reconstructs missing markers by a least-squares Fourier fit (module docs).
+/// Reconstructs missing markers: a least-squares Fourier fit, polished by a
+/// local shape prior learnt from reference shapes (module docs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MarkerFill {
     /// Parameter `l_j ∈ [0, 1]` of every marker index.
@@ -137,13 +194,20 @@ pub struct MarkerFill {
     /// Add a linear term `l` to the cosine basis (see the module docs).
     #[serde(default)]
     pub linear_trend: bool,
-    /// Reference shapes of the polish ([`MarkerFill::fill_with`]).
+    /// Reference shapes in the neighbourhood of the polish ([`MarkerFill::fill_with`]).
     #[serde(default = "default_neighbours")]
     pub neighbours: usize,
+    /// Components of the polish's local PPCA prior.
+    #[serde(default = "default_rank")]
+    pub rank: usize,
 }
 
 fn default_neighbours() -> usize {
     DEFAULT_NEIGHBOURS
+}
+
+fn default_rank() -> usize {
+    DEFAULT_RANK
 }
 
 impl MarkerFill {
@@ -196,6 +260,7 @@ impl MarkerFill {
             harmonics,
             linear_trend: true,
             neighbours: DEFAULT_NEIGHBOURS,
+            rank: DEFAULT_RANK,
         })
     }
 
@@ -270,18 +335,29 @@ impl MarkerFill {
     }
 
     /// [`MarkerFill::fill`], then the polish on `refs` (module docs) when at
-    /// least `neighbours` complete reference shapes exist and they outnumber
-    /// the regression's unknowns; otherwise the Fourier fill alone.
+    /// least [`MIN_REFERENCES`] complete reference shapes exist; otherwise the
+    /// Fourier fill alone.
     ///
     /// # Shapes
     /// `shape` is `q × 3`; `refs` holds shapes of `q` markers.
     ///
     /// # Errors
     /// As [`MarkerFill::fill`]; [`FeatureError::SizeMismatch`] for references
-    /// of another marker count.
+    /// of another marker count; [`FeatureError::Numerical`] for a singular
+    /// local posterior.
     pub fn fill_with(&self, shape: &[Point], refs: &References) -> Result<Filled> {
+        self.fill_skipping(shape, refs, None)
+    }
+
+    /// [`MarkerFill::fill_with`] without the reference of id `skip`.
+    fn fill_skipping(
+        &self,
+        shape: &[Point],
+        refs: &References,
+        skip: Option<usize>,
+    ) -> Result<Filled> {
         let mut f = self.fill(shape)?;
-        if f.filled.is_empty() || refs.is_empty() {
+        if f.filled.is_empty() || refs.len() < MIN_REFERENCES {
             return Ok(f);
         }
         if refs.q != shape.len() {
@@ -292,96 +368,125 @@ impl MarkerFill {
             });
         }
         let present: Vec<usize> = (0..shape.len()).filter(|j| !f.filled.contains(j)).collect();
-        let unknowns = 1 + 3 * present.len();
-        let k = self.neighbours.max(unknowns + 1);
-        if refs.len() < k {
-            return Ok(f);
-        }
-        let cols: Vec<usize> = present
-            .iter()
-            .flat_map(|&j| [3 * j, 3 * j + 1, 3 * j + 2])
-            .collect();
-        let flat: Vec<f64> = shape.iter().flatten().copied().collect();
-        // neighbours by the distance of the present markers with their centroids
-        // removed (the rig pose of each sample would otherwise dominate it)
-        let cq = present_centroid(&flat, &present);
-        let mut d: Vec<(f64, usize)> = refs
-            .rows
-            .iter()
-            .enumerate()
-            .map(|(r, x)| {
-                let cr = present_centroid(x, &present);
-                let dist = cols
-                    .iter()
-                    .map(|&c| (x[c] - cr[c % 3] - flat[c] + cq[c % 3]).powi(2))
-                    .sum();
-                (dist, r)
-            })
-            .collect();
-        d.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
-        let aligned: Vec<Vec<f64>> = d[..k]
-            .iter()
-            .map(|&(_, r)| align_to(&refs.rows[r], &flat, &present))
-            .collect();
-        let nb: Vec<&Vec<f64>> = aligned.iter().collect();
-        let mean: Vec<f64> = cols
-            .iter()
-            .map(|&c| nb.iter().map(|x| x[c]).sum::<f64>() / k as f64)
-            .collect();
-        // design rows [1, x_p − mean_p] of the neighbours, and of the query
-        let m = unknowns;
-        let row = |x: &[f64], out: &mut [f64]| {
-            out[0] = 1.0;
-            for (o, (&c, mu)) in out[1..].iter_mut().zip(cols.iter().zip(&mean)) {
-                *o = x[c] - mu;
-            }
-        };
-        let mut a = vec![0.0; k * m];
-        for (i, x) in nb.iter().enumerate() {
-            row(x, &mut a[i * m..(i + 1) * m]);
-        }
-        let mut query = vec![0.0; m];
-        row(&flat, &mut query);
-        let ridge = RIDGE_PER_SHAPE * k as f64;
-        let mut coef = vec![0.0; m * 3];
-        let mut scratch = Vec::new();
+        let flat: Vec<f64> = f.shape.iter().flatten().copied().collect();
+        let out = local::polish(refs, &flat, &present, &f.filled, self.local(), skip)?;
         for &j in &f.filled {
-            let y: Vec<Point> = nb
-                .iter()
-                .map(|x| [x[3 * j], x[3 * j + 1], x[3 * j + 2]])
-                .collect();
-            solve_small(&a, k, m, &y, ridge, &mut coef, &mut scratch)?;
-            f.shape[j] = std::array::from_fn(|c| (0..m).map(|i| query[i] * coef[i * 3 + c]).sum());
+            f.shape[j] = [out[3 * j], out[3 * j + 1], out[3 * j + 2]];
         }
         f.polished = true;
         Ok(f)
     }
-}
 
-/// The centroid of the markers `present` of a flattened shape.
-fn present_centroid(flat: &[f64], present: &[usize]) -> Point {
-    let n = present.len() as f64;
-    std::array::from_fn(|c| present.iter().map(|&j| flat[3 * j + c]).sum::<f64>() / n)
-}
+    /// Fills every shape of a data set, in two rounds (an EM step): first each
+    /// holed shape on the complete ones ([`MarkerFill::fill_with`]), then again on
+    /// all shapes of the first round (complete and filled, the shape itself left
+    /// out), so that shapes with holes inform the prior too. Complete shapes come
+    /// back unchanged; the result is in the order of `shapes`.
+    ///
+    /// # Shapes
+    /// `shapes`: `p` shapes of `q × 3`.
+    ///
+    /// # Errors
+    /// Per shape, as [`MarkerFill::fill_with`] (a shape that fails in the first
+    /// round is no reference in the second).
+    pub fn fill_all(&self, shapes: &[Shape]) -> Vec<Result<Filled>> {
+        let refs = References::new(shapes);
+        let first: Vec<Result<Filled>> = shapes
+            .par_iter()
+            .map(|s| self.fill_with(s, &refs))
+            .collect();
+        if !first.iter().flatten().any(|f| f.polished) {
+            return first;
+        }
+        let filled: Vec<(usize, &Shape)> = first
+            .iter()
+            .enumerate()
+            .filter_map(|(i, f)| f.as_ref().ok().map(|f| (i, &f.shape)))
+            .collect();
+        let all = References::from_indexed(&filled);
+        first
+            .par_iter()
+            .enumerate()
+            .map(|(i, f)| match f {
+                Ok(f) if f.polished => self.fill_skipping(&shapes[i], &all, Some(i)),
+                other => other.clone(),
+            })
+            .collect()
+    }
 
-/// A flattened reference shape translated onto the query: the centroid of its
-/// markers `present` moved to the query's, so that the polish regresses shape on
-/// shape, not the rig position of one sample on another's. (A rigid alignment by
-/// Kabsch on the present markers measured worse on the bundled bar set, 5.31 against
-/// 4.87 mm RMS on 10 % hidden markers: it also aligns away the variation of the
-/// present markers the regression reads.)
-///
-/// # Shapes
-/// `reference` and `query` are flattened `q × 3` shapes (`query` may hold NaN
-/// outside `present`).
-fn align_to(reference: &[f64], query: &[f64], present: &[usize]) -> Vec<f64> {
-    let (cr, cq) = (
-        present_centroid(reference, present),
-        present_centroid(query, present),
-    );
-    reference
-        .iter()
-        .enumerate()
-        .map(|(i, x)| x - cr[i % 3] + cq[i % 3])
-        .collect()
+    /// Chooses the size of the local prior ([`tune::RANKS`] × [`tune::NEIGHBOURS`])
+    /// by the fill error on complete shapes of `shapes` with markers hidden in the
+    /// missing patterns of its holed shapes (every single marker when none), each
+    /// filled from the other complete shapes; sets [`MarkerFill::rank`] and
+    /// [`MarkerFill::neighbours`] and returns the error of the choice. Seeded;
+    /// never reads a hidden value of a holed shape.
+    ///
+    /// # Shapes
+    /// `shapes`: `p` shapes of `q × 3`, `q = params.len()`.
+    ///
+    /// # Errors
+    /// [`FeatureError::TooFewMarkers`] for fewer than 3 marker parameters,
+    /// [`FeatureError::SizeMismatch`] for shapes of another marker count,
+    /// [`FeatureError::TooFewShapes`] with fewer than [`MIN_REFERENCES`] + 1
+    /// complete shapes.
+    pub fn tune(&mut self, shapes: &[Shape], seed: u64) -> Result<FillEstimate> {
+        let q = self.params.len();
+        if q < 3 {
+            return Err(FeatureError::TooFewMarkers {
+                what: "missing-marker fill (marker parameters)".into(),
+                needed: 3,
+                got: q,
+            });
+        }
+        let refs = References::new(shapes);
+        if !refs.is_empty() && refs.q != q {
+            return Err(FeatureError::SizeMismatch {
+                what: "markers per shape vs the fill's marker parameters".into(),
+                expected: q,
+                got: refs.q,
+            });
+        }
+        if refs.len() <= MIN_REFERENCES {
+            return Err(FeatureError::TooFewShapes {
+                what: "missing-marker fill: complete shapes to estimate the fill error on".into(),
+                needed: MIN_REFERENCES + 1,
+                got: refs.len(),
+            });
+        }
+        let held = tune::held_out(&refs, &tune::patterns(shapes, q), seed);
+        let cfgs = self.candidates(refs.len() - 1);
+        let scores = tune::score(&refs, &held, &cfgs);
+        let est = cfgs
+            .iter()
+            .zip(scores)
+            .map(|(&cfg, s)| tune::estimate(s, held.len(), cfg))
+            .min_by(|a, b| a.rms.total_cmp(&b.rms))
+            .expect("at least one candidate");
+        self.rank = est.rank;
+        self.neighbours = est.neighbours;
+        Ok(est)
+    }
+
+    /// The local prior's sizes tried by [`MarkerFill::tune`] with `available`
+    /// references (neighbourhoods clipped to them, duplicates dropped).
+    fn candidates(&self, available: usize) -> Vec<local::Local> {
+        let mut ks: Vec<usize> = tune::NEIGHBOURS.iter().map(|&k| k.min(available)).collect();
+        ks.dedup();
+        let dims = 3 * self.params.len();
+        tune::RANKS
+            .iter()
+            .filter(|&&r| r < dims)
+            .flat_map(|&rank| {
+                ks.iter()
+                    .map(move |&neighbours| local::Local { neighbours, rank })
+            })
+            .collect()
+    }
+
+    fn local(&self) -> local::Local {
+        local::Local {
+            neighbours: self.neighbours.max(1),
+            rank: self.rank.max(1),
+        }
+    }
 }
