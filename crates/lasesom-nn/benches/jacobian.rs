@@ -34,7 +34,7 @@ use std::time::Instant;
 use common::{jacobian_flop, loadavg, machine_fields, process_cpu_s, throughput_fields, Busy};
 use lasesom_core::{Decoder, Mat};
 use lasesom_nn::{
-    anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, simd, MlpDecoder,
+    anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, simd, MlpDecoder, Precision,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -70,8 +70,40 @@ fn bench<T>(repeats: usize, mut f: impl FnMut() -> T) -> Stats {
     }
 }
 
+/// [`bench`] of several functions, called in turn (`f₀, f₁, …, f₀, f₁, …`) so
+/// that a change of the machine's load hits them alike.
+fn bench_interleaved(repeats: usize, fs: &mut [&mut dyn FnMut()]) -> Vec<Stats> {
+    fs.iter_mut().for_each(|f| f());
+    let mut wall = vec![Vec::with_capacity(repeats); fs.len()];
+    let mut cpu = vec![0.0; fs.len()];
+    for _ in 0..repeats {
+        for (i, f) in fs.iter_mut().enumerate() {
+            let (c0, t0) = (process_cpu_s(), Instant::now());
+            f();
+            wall[i].push(t0.elapsed().as_secs_f64());
+            cpu[i] += process_cpu_s() - c0;
+        }
+    }
+    wall.into_iter()
+        .zip(cpu)
+        .map(|(mut t, c)| {
+            t.sort_by(f64::total_cmp);
+            Stats {
+                median_s: t[t.len() / 2],
+                min_s: t[0],
+                runs: t.len(),
+                cpu_per_run_s: c / repeats as f64,
+            }
+        })
+        .collect()
+}
+
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+fn max_abs(a: &[f64]) -> f64 {
+    a.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
 fn main() {
@@ -89,6 +121,7 @@ fn main() {
         None,
     )
     .unwrap();
+    let pn32 = pn.clone().with_precision(Precision::F32);
     let mk = MlpDecoder::new(
         anchor_marker_decoder(format!("{FIX}marker_decoder.npz")).unwrap(),
         None,
@@ -160,7 +193,8 @@ fn main() {
                     o.extend(e);
                 }
                 if let Some(f) = o.get("flop").and_then(Value::as_f64) {
-                    let t = throughput_fields(f, st.median_s, st.cpu_per_run_s, &peak, false);
+                    let f32_row = o.get("precision").and_then(Value::as_str) == Some("f32");
+                    let t = throughput_fields(f, st.median_s, st.cpu_per_run_s, &peak, f32_row);
                     if let Value::Object(t) = t {
                         o.extend(t);
                     }
@@ -179,7 +213,7 @@ fn main() {
             });
             emit(
                 ONE,
-                "forward-mode closed form (Mlp::jacobian)",
+                "forward-mode closed form (MlpDecoder::jacobian, packed f64)",
                 &st,
                 json!({"max_abs_diff_vs_fixture_f32": max_abs_diff(&j[0].data, &j0_ref), "flop": pflop(1)}),
             );
@@ -193,18 +227,39 @@ fn main() {
                 json!({"flop": pflop(1) - 2.0 * common::dense_shapes(pn.mlp()).iter().map(|&(i, o)| (i * o) as f64).sum::<f64>()}),
             );
 
-            // --- PointNet Jacobian, batch of 32
-            let mut jb = Vec::new();
-            let st = bench(reps(15), || {
-                jb = pn.jacobian(&zb);
-            });
-            let diff = max_abs_diff(&jb[0].data, &jz_ref[..1536 * 64])
-                .max(max_abs_diff(&jb[1].data, &jz_ref[1536 * 64..]));
+            // --- PointNet Jacobian, batch of 32: packed kernels in f64 and f32,
+            // and the general path (gemm crate), interleaved run by run
+            let want = pn.mlp().jacobian(&zb);
+            let (mut j64, mut j32) = (Vec::new(), Vec::new());
+            let st = bench_interleaved(
+                reps(15),
+                &mut [
+                    &mut || j64 = pn.jacobian(&zb),
+                    &mut || j32 = pn32.jacobian(&zb),
+                    &mut || drop(black_box(pn.mlp().jacobian(&zb))),
+                ],
+            );
+            for ((prec, jb), st) in [("f64", &j64), ("f32", &j32)].into_iter().zip(&st) {
+                let diff = max_abs_diff(&jb[0].data, &jz_ref[..1536 * 64])
+                    .max(max_abs_diff(&jb[1].data, &jz_ref[1536 * 64..]));
+                let rel = jb
+                    .iter()
+                    .zip(&want)
+                    .map(|(a, b)| max_abs_diff(&a.data, &b.data) / max_abs(&b.data))
+                    .fold(0.0, f64::max);
+                emit(
+                    B32,
+                    &format!("forward-mode closed form (MlpDecoder::jacobian, packed {prec})"),
+                    st,
+                    json!({"precision": prec, "max_abs_diff_vs_fixture_f32_first2": diff,
+                           "max_rel_diff_vs_general_f64": rel, "flop": pflop(32)}),
+                );
+            }
             emit(
                 B32,
-                "forward-mode closed form (Mlp::jacobian)",
-                &st,
-                json!({"max_abs_diff_vs_fixture_f32_first2": diff, "flop": pflop(32)}),
+                "forward-mode closed form, general path (Mlp::jacobian, gemm crate)",
+                &st[2],
+                json!({"precision": "f64", "flop": pflop(32)}),
             );
             let cache = pn.mlp().forward_with_cache(&zb);
             let mut buf = Vec::new();
@@ -276,14 +331,14 @@ fn main() {
             let st = bench(reps(201), || mk.jacobian(&zm1));
             emit(
                 "marker decoder 4->24, one z",
-                "forward-mode closed form (Mlp::jacobian)",
+                "forward-mode closed form (MlpDecoder::jacobian, packed f64)",
                 &st,
                 json!({}),
             );
             let st = bench(reps(101), || mk.jacobian(&zm32));
             emit(
                 "marker decoder 4->24, batch of 32 z",
-                "forward-mode closed form (Mlp::jacobian)",
+                "forward-mode closed form (MlpDecoder::jacobian, packed f64)",
                 &st,
                 json!({}),
             );

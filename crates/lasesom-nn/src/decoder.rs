@@ -6,7 +6,9 @@ use std::sync::{Arc, OnceLock};
 use lasesom_core::{Decoder, Mat};
 use serde::{Deserialize, Serialize};
 
-use crate::packed::{PackedMlp, Real};
+use crate::jacobian::JacobianPlan;
+use crate::packed::{MaxRows, PackedMlp, Real};
+use crate::simd::Isa;
 use crate::{ForwardCache, Mlp, NnError};
 
 /// The arithmetic of an [`MlpDecoder`]'s value and pullback evaluations
@@ -41,6 +43,9 @@ const GENERAL_MIN_WEIGHTS: usize = 1 << 16;
 struct Packs {
     f64: OnceLock<PackedMlp<f64>>,
     f32: OnceLock<PackedMlp<f32>>,
+    /// `f32` Jacobian plans by tile height (index 0: the 16-register files' 6
+    /// rows, 1: the 32-register files' 14 rows).
+    jac32: [OnceLock<JacobianPlan<f32>>; 2],
 }
 
 impl std::fmt::Debug for Packs {
@@ -48,6 +53,14 @@ impl std::fmt::Debug for Packs {
         f.debug_struct("Packs")
             .field("f64", &self.f64.get().is_some())
             .field("f32", &self.f32.get().is_some())
+            .field(
+                "jac32",
+                &self
+                    .jac32
+                    .iter()
+                    .map(|p| p.get().is_some())
+                    .collect::<Vec<_>>(),
+            )
             .finish()
     }
 }
@@ -179,6 +192,20 @@ impl MlpDecoder {
 
     fn packed_f32(&self) -> &PackedMlp<f32> {
         self.packs.f32.get_or_init(|| self.mlp.pack())
+    }
+
+    /// Jacobians from a cache on the packed Jacobian kernels in precision `T`
+    /// (plans by tile height in `plans`).
+    fn jacobians_packed<T: Real>(
+        &self,
+        plans: &[OnceLock<JacobianPlan<T>>; 2],
+        cache: &ForwardCache,
+        out: &mut Vec<Mat>,
+    ) {
+        let isa = Isa::current();
+        let slot = usize::from(isa.dispatch(MaxRows) > 6);
+        let plan = plans[slot].get_or_init(|| self.mlp.jacobian_plan(isa));
+        plan.jacobians(isa, cache, out);
     }
 
     /// Fast-path decode before the affine map.
@@ -317,7 +344,10 @@ impl MlpDecoder {
     /// # Shapes
     /// `cache` for `n` rows → `out`: `n` matrices `D × k`.
     pub fn jacobian_into(&self, cache: &ForwardCache, out: &mut Vec<Mat>) {
-        self.mlp.jacobian_into(cache, out);
+        match self.precision {
+            Precision::F64 => self.mlp.jacobian_into(cache, out),
+            Precision::F32 => self.jacobians_packed(&self.packs.jac32, cache, out),
+        }
         if let Some((scale, _)) = &self.output_affine {
             let k = self.mlp.input_dim();
             for j in out.iter_mut() {

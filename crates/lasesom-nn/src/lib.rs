@@ -67,6 +67,7 @@ mod decoder;
 mod encoder;
 mod error;
 mod gemm;
+mod jacobian;
 mod layer;
 mod mlp;
 #[cfg(feature = "fixtures")]

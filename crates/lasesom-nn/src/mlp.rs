@@ -6,8 +6,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::gemm::{gemm_par, View};
+use crate::jacobian::{JacobianPlan, PlanOp};
 use crate::layer::Layer;
 use crate::packed::{sigmoid_and_deriv, ActFn, POp, Packed, PackedMlp, Real};
+use crate::simd::Isa;
 use crate::NnError;
 
 /// A feed-forward network: a list of [`Layer`]s applied in order to each row of a batch.
@@ -156,6 +158,12 @@ pub struct ForwardCache {
 }
 
 impl ForwardCache {
+    /// Row `i` of derivative slot `slot`.
+    pub(crate) fn deriv_row(&self, slot: usize, i: usize) -> &[f64] {
+        let w = self.derivs[slot].len() / self.rows.max(1);
+        &self.derivs[slot][i * w..(i + 1) * w]
+    }
+
     /// The network output, `n × D`.
     pub fn output(&self) -> &Mat {
         &self.output
@@ -349,6 +357,21 @@ impl Mlp {
             })
             .collect();
         PackedMlp::new(ops, self.input_dim, self.output_dim)
+    }
+
+    /// The plan of the packed Jacobian kernels ([`JacobianPlan`]) in precision
+    /// `T`, for the tile height of `isa`.
+    pub(crate) fn jacobian_plan<T: Real>(&self, isa: Isa) -> JacobianPlan<T> {
+        let ops = self.plan.iter().map(|op| match op {
+            Op::Dense { w, out, inp, .. } => PlanOp::Dense {
+                w,
+                out: *out,
+                inp: *inp,
+            },
+            Op::Diag { s, .. } => PlanOp::Scale(s),
+            Op::Act { slot, .. } => PlanOp::Act { slot: *slot },
+        });
+        JacobianPlan::new(isa, self.input_dim, ops)
     }
 
     /// The layers as given at construction.

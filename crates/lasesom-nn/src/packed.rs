@@ -134,7 +134,7 @@ unsafe fn store<S: Simd, T: Real>(p: *mut T, x: T::V<S>) {
 /// vectors and a broadcast fit its registers (14 on the 32-register AVX-512 and
 /// NEON files, 6 on the 16 AVX2 / scalar registers).
 #[inline(always)]
-fn max_rows<S: Simd>() -> usize {
+pub(crate) fn max_rows<S: Simd>() -> usize {
     if S::REGISTER_COUNT >= 32 {
         14
     } else {
@@ -147,15 +147,15 @@ fn max_rows<S: Simd>() -> usize {
 /// increasing `k` (one broadcast per row and `V` panel loads per step).
 ///
 /// # Safety
-/// `a` points to an `R × p` block, row-major with row stride `lda ≥ p`; `panel`
-/// to `p` rows of stride `ldp` holding `V · lanes` readable values each; `c` to
-/// `R` rows of stride `ldc` with `nc` writable values each.
+/// `a` points to an `R × p` block packed by rows of the tile (`A[r][k]` at
+/// `a[k · R + r]`, [`pack_rows`]); `panel` to `p` rows of stride `ldp` holding
+/// `V · lanes` readable values each; `c` to `R` rows of stride `ldc` with `nc`
+/// writable values each.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn tile<S: Simd, T: Real, const R: usize, const V: usize>(
     s: S,
     a: *const T,
-    lda: usize,
     panel: *const T,
     ldp: usize,
     p: usize,
@@ -174,13 +174,31 @@ unsafe fn tile<S: Simd, T: Real, const R: usize, const V: usize>(
             *bv = unsafe { load::<S, T>(panel.add(k * ldp + v * l)) };
         }
         for (r, acc_r) in acc.iter_mut().enumerate() {
-            // SAFETY: r < R rows of stride lda, k < p ≤ lda.
-            let av = T::splat(s, unsafe { *a.add(r * lda + k) });
+            // SAFETY: the packed block holds R values per k < p.
+            let av = T::splat(s, unsafe { *a.add(k * R + r) });
             for (x, &bv) in acc_r.iter_mut().zip(&b) {
                 *x = T::fma(s, av, bv, *x);
             }
         }
     }
+    // SAFETY: forwarded (C's rows and columns).
+    unsafe { store_tile::<S, T, R, V>(s, &acc, c, ldc, nc, accumulate) }
+}
+
+/// Writes (or adds) a tile's accumulators to `C`.
+///
+/// # Safety
+/// `c` points to `R` rows of stride `ldc` with `nc ≤ V · lanes` writable values.
+#[inline(always)]
+unsafe fn store_tile<S: Simd, T: Real, const R: usize, const V: usize>(
+    s: S,
+    acc: &[[T::V<S>; V]; R],
+    c: *mut T,
+    ldc: usize,
+    nc: usize,
+    accumulate: bool,
+) {
+    let l = T::lanes::<S>();
     for (r, acc_r) in acc.iter().enumerate() {
         for (v, &x) in acc_r.iter().enumerate() {
             let col = v * l;
@@ -212,7 +230,7 @@ unsafe fn tile<S: Simd, T: Real, const R: usize, const V: usize>(
 }
 
 /// Vectors per tile row (the tile is `R × 2` vectors on every level).
-const TILE_V: usize = 2;
+pub(crate) const TILE_V: usize = 2;
 
 /// [`tile`] with `mr ∈ 1..=14` rows.
 ///
@@ -220,11 +238,10 @@ const TILE_V: usize = 2;
 /// As [`tile`] with `R = mr`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile_rows<S: Simd, T: Real>(
+pub(crate) unsafe fn tile_rows<S: Simd, T: Real>(
     s: S,
     mr: usize,
     a: *const T,
-    lda: usize,
     panel: *const T,
     ldp: usize,
     p: usize,
@@ -237,7 +254,7 @@ unsafe fn tile_rows<S: Simd, T: Real>(
         ($($r:literal)*) => {
             match mr {
                 // SAFETY: forwarded.
-                $($r => unsafe { tile::<S, T, $r, TILE_V>(s, a, lda, panel, ldp, p, c, ldc, nc, accumulate) },)*
+                $($r => unsafe { tile::<S, T, $r, TILE_V>(s, a, panel, ldp, p, c, ldc, nc, accumulate) },)*
                 _ => unreachable!("tile rows must be 1..=14"),
             }
         };
@@ -245,11 +262,51 @@ unsafe fn tile_rows<S: Simd, T: Real>(
     go!(1 2 3 4 5 6 7 8 9 10 11 12 13 14)
 }
 
+/// The row groups of the tiles for `m` rows, at most `max` rows each, as equal
+/// as can be (26 rows by 6: 6, 5, 5, 5, 5): `(first row, rows)`, in order.
+#[inline(always)]
+pub(crate) fn row_groups(m: usize, max: usize) -> impl Iterator<Item = (usize, usize)> {
+    let g = m.div_ceil(max).max(1);
+    let (base, extra) = (m / g, m % g);
+    (0..g).map(move |i| (i * base + i.min(extra), base + usize::from(i < extra)))
+}
+
+/// Packs the row-major `m × p` matrix `a` by the row groups of [`row_groups`]
+/// into `out`: group `(r0, mr)` starts at `r0 · p` and holds `A[r0 + r][k]` at
+/// `k · mr + r`, so that a tile's broadcasts read one contiguous stream.
+pub(crate) fn pack_rows<T: Real>(a: &[T], m: usize, p: usize, max: usize, out: &mut Vec<T>) {
+    out.clear();
+    out.resize(m * p, T::default());
+    for (r0, mr) in row_groups(m, max) {
+        let dst = &mut out[r0 * p..(r0 + mr) * p];
+        for r in 0..mr {
+            let src = &a[(r0 + r) * p..(r0 + r + 1) * p];
+            for (k, &x) in src.iter().enumerate() {
+                dst[k * mr + r] = x;
+            }
+        }
+    }
+}
+
+/// The most rows of a tile at the instruction set it is dispatched to.
+pub(crate) struct MaxRows;
+
+impl pulp::WithSimd for MaxRows {
+    type Output = usize;
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, _: S) -> usize {
+        max_rows::<S>()
+    }
+}
+
 /// Panels `j0..j1` of `C (+)= A · B` ([`gemm_packed`]) on one thread, compiled
-/// for the instruction set it is dispatched to.
+/// for the instruction set it is dispatched to, with `A` packed by
+/// [`pack_rows`] in row groups of at most `max` rows (the level's
+/// [`max_rows`]).
 struct PanelJob<'a, T> {
-    a: &'a [T],
+    ap: &'a [T],
     m: usize,
+    max: usize,
     b: &'a Packed<T>,
     c: SendPtr<T>,
     accumulate: bool,
@@ -262,60 +319,54 @@ impl<T: Real> pulp::WithSimd for PanelJob<'_, T> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, s: S) {
-        let PanelJob {
-            a,
-            m,
-            b,
-            c,
-            accumulate,
-            j0,
-            j1,
-        } = self;
-        let (p, n, nr) = (b.p, b.n, T::NR);
+        assert!(self.max == max_rows::<S>() && self.ap.len() == self.m * self.b.p);
+        // SAFETY: `ap` is A packed with this level's row groups (asserted).
+        unsafe { self.run::<S>(s) }
+    }
+}
+
+impl<T: Real> PanelJob<'_, T> {
+    /// The panels `j0..j1`.
+    ///
+    /// # Safety
+    /// `ap` is A packed by [`pack_rows`] with `max = max_rows::<S>()`;
+    /// `self.c` points to the `m × n` output, whose panels `j0..j1` only this
+    /// job writes.
+    #[inline(always)]
+    unsafe fn run<S: Simd>(&self, s: S) {
+        let (m, p, n, nr, max, ap) = (self.m, self.b.p, self.b.n, T::NR, self.max, self.ap);
         let w = TILE_V * T::lanes::<S>();
         debug_assert_eq!(nr % w, 0);
-        // equal row blocks of at most max_rows (50 rows on AVX-512: 4 × 12–13,
-        // not 3 × 14 + 8), read in place (row-major: a tile's broadcasts walk
-        // mr streams in order)
-        let mr_even = m.div_ceil(m.div_ceil(max_rows::<S>()));
-        for j in j0..j1 {
+        for j in self.j0..self.j1 {
             let nc = (n - j * nr).min(nr);
-            let panel = &b.data[j * p * nr..(j + 1) * p * nr];
+            let panel = &self.b.data[j * p * nr..(j + 1) * p * nr];
             // contraction blocks of KC: a block of the panel stays in L1 while
-            // every row block of A passes over it
-            let mut k0 = 0;
-            while k0 < p {
+            // every row group of A passes over it
+            for k0 in (0..p).step_by(KC) {
                 let kc = (p - k0).min(KC);
-                let mut r = 0;
-                while r < m {
-                    let mr = (m - r).min(mr_even);
-                    let mut col = 0;
-                    while col < nc {
-                        // SAFETY: rows r..r+mr of A (stride p) exist, columns
-                        // k0..k0+kc ≤ p of them; the panel has p rows of NR
-                        // values, w of them from col; C rows r..r+mr, columns
-                        // j·NR+col.. (nc − col of them) are in bounds (stride n)
-                        // and written by this task only.
+                for (r0, mr) in row_groups(m, max) {
+                    for col in (0..nc).step_by(w) {
+                        // SAFETY: group (r0, mr) of the packed A starts at r0·p
+                        // and holds mr values per k, k0 + kc ≤ p; the panel has
+                        // p rows of NR values, w of them from col; C rows
+                        // r0..r0+mr, columns j·NR+col.. (nc − col of them) are
+                        // in bounds (stride n) and written by this job only.
                         unsafe {
                             tile_rows::<S, T>(
                                 s,
                                 mr,
-                                a.as_ptr().add(r * p + k0),
-                                p,
+                                ap.as_ptr().add(r0 * p + k0 * mr),
                                 panel.as_ptr().add(k0 * nr + col),
                                 nr,
                                 kc,
-                                c.ptr().add(r * n + j * nr + col),
+                                self.c.ptr().add(r0 * n + j * nr + col),
                                 n,
                                 (nc - col).min(w),
-                                accumulate || k0 > 0,
+                                self.accumulate || k0 > 0,
                             );
                         }
-                        col += w;
                     }
-                    r += mr;
                 }
-                k0 += kc;
             }
         }
     }
@@ -608,7 +659,7 @@ impl<T: Real> Packed<T> {
 /// A raw pointer that may cross threads (writes go to disjoint column or row
 /// ranges).
 #[derive(Clone, Copy)]
-struct SendPtr<T>(*mut T);
+pub(crate) struct SendPtr<T>(pub(crate) *mut T);
 // SAFETY: only used to write disjoint column panels or row blocks of one output
 // from several threads inside a scope that outlives the borrow it came from.
 unsafe impl<T> Send for SendPtr<T> {}
@@ -618,7 +669,7 @@ unsafe impl<T> Sync for SendPtr<T> {}
 impl<T> SendPtr<T> {
     /// The pointer (a method, so that closures capture the `SendPtr`, not the
     /// raw field).
-    fn ptr(&self) -> *mut T {
+    pub(crate) fn ptr(&self) -> *mut T {
         self.0
     }
 }
@@ -702,13 +753,14 @@ impl Signal {
 }
 
 /// Contraction block (rows of a panel kept in L1: `KC · NR` values, 16 KiB).
-const KC: usize = 128;
+pub(crate) const KC: usize = 128;
 
 /// Multiply-adds below which a product runs on the calling thread only.
 const PAR_MIN_FMA: usize = 1 << 18;
 
 /// `C (+)= A · B` with `A` row-major `m × p`, `B` packed `p × n`, `C` row-major
 /// `m × n`; split across the rayon pool by panels when `parallel` and big enough.
+/// `scratch` holds `A` repacked for the tiles (reused between calls).
 ///
 /// # Panics
 /// If the slice lengths disagree with the shapes.
@@ -719,14 +771,16 @@ pub(crate) fn gemm_packed<T: Real>(
     c: &mut [T],
     accumulate: bool,
     parallel: bool,
+    scratch: &mut Vec<T>,
 ) {
-    gemm_packed_at(Isa::current(), a, m, b, c, accumulate, parallel);
+    gemm_packed_at(Isa::current(), a, m, b, c, accumulate, parallel, scratch);
 }
 
 /// [`gemm_packed`] at the instruction set `isa`.
 ///
 /// # Panics
 /// If the slice lengths disagree with the shapes.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm_packed_at<T: Real>(
     isa: Isa,
     a: &[T],
@@ -735,6 +789,7 @@ pub(crate) fn gemm_packed_at<T: Real>(
     c: &mut [T],
     accumulate: bool,
     parallel: bool,
+    scratch: &mut Vec<T>,
 ) {
     let (p, n) = (b.p, b.n);
     assert_eq!(a.len(), m * p, "gemm_packed: A is m × p");
@@ -742,12 +797,14 @@ pub(crate) fn gemm_packed_at<T: Real>(
     if m == 0 || n == 0 {
         return;
     }
-    let panels = b.panels();
-    let cp = SendPtr(c.as_mut_ptr());
+    let max = isa.dispatch(MaxRows);
+    pack_rows(a, m, p, max, scratch);
+    let (ap, panels, cp) = (&scratch[..], b.panels(), SendPtr(c.as_mut_ptr()));
     let run = |j0: usize, j1: usize| {
         isa.dispatch(PanelJob {
-            a,
+            ap,
             m,
+            max,
             b,
             c: cp,
             accumulate,
@@ -799,6 +856,8 @@ pub(crate) struct Work<T> {
     cur: Vec<T>,
     next: Vec<T>,
     derivs: Vec<Vec<T>>,
+    /// The left-hand side of the current product packed for the tiles.
+    pack: Vec<T>,
 }
 
 /// An MLP plan with packed weights in precision `T`, plus a pool of reusable
@@ -847,6 +906,7 @@ impl<T: Real> PackedMlp<T> {
         // not pin gigabytes)
         let held = w.cur.capacity()
             + w.next.capacity()
+            + w.pack.capacity()
             + w.derivs.iter().map(Vec::capacity).sum::<usize>();
         if held > POOL_MAX_VALUES {
             return;
@@ -879,7 +939,7 @@ impl<T: Real> PackedMlp<T> {
                     for _ in 0..m {
                         w.next.extend_from_slice(b);
                     }
-                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, parallel);
+                    gemm_packed(&w.cur, m, fwd, &mut w.next, true, parallel, &mut w.pack);
                     std::mem::swap(&mut w.cur, &mut w.next);
                     width = out;
                 }
@@ -1137,7 +1197,7 @@ impl<T: Real> PackedMlp<T> {
                 POp::Dense { bwd, .. } => {
                     // overwritten (accumulate = false): no need to zero it
                     w.next.resize(m * bwd.n, T::default());
-                    gemm_packed(&w.cur, m, bwd, &mut w.next, false, parallel);
+                    gemm_packed(&w.cur, m, bwd, &mut w.next, false, parallel, &mut w.pack);
                     std::mem::swap(&mut w.cur, &mut w.next);
                 }
                 POp::Diag { s, .. } => {
@@ -1202,7 +1262,7 @@ mod tests {
                 let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
                 for &par in &[false, true] {
                     let mut c = vec![9.0; m * n];
-                    gemm_packed_at(isa, &a, m, &pk, &mut c, false, par);
+                    gemm_packed_at(isa, &a, m, &pk, &mut c, false, par, &mut Vec::new());
                     let worst = c
                         .iter()
                         .zip(&want)
@@ -1210,7 +1270,7 @@ mod tests {
                         .fold(0.0, f64::max);
                     assert!(worst < 1e-12, "{level} {m}x{p}x{n} par={par}: {worst}");
                     let mut c = c0.clone();
-                    gemm_packed_at(isa, &a, m, &pk, &mut c, true, par);
+                    gemm_packed_at(isa, &a, m, &pk, &mut c, true, par, &mut Vec::new());
                     assert!(
                         c.iter()
                             .zip(&want)
@@ -1223,7 +1283,7 @@ mod tests {
                 let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
                 for &par in &[false, true] {
                     let mut c = vec![0f32; m * n];
-                    gemm_packed_at(isa, &a32, m, &pk32, &mut c, false, par);
+                    gemm_packed_at(isa, &a32, m, &pk32, &mut c, false, par, &mut Vec::new());
                     assert!(
                         c.iter()
                             .zip(&want)
@@ -1305,18 +1365,27 @@ mod timing {
     use super::*;
     use crate::simd::{available_levels, SimdLevel};
 
-    /// Median seconds of `f` over 7 runs of `reps` calls.
+    /// Fastest wall seconds per call of `f` over 15 runs of `reps` calls (on a
+    /// shared box the fastest run is the one other jobs disturbed least).
     fn time(reps: usize, mut f: impl FnMut()) -> f64 {
         f();
-        let mut t: Vec<f64> = (0..7)
+        (0..15)
             .map(|_| {
                 let t0 = std::time::Instant::now();
                 (0..reps).for_each(|_| f());
                 t0.elapsed().as_secs_f64() / reps as f64
             })
-            .collect();
-        t.sort_by(f64::total_cmp);
-        t[3]
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// The levels to time: `PACKED_TIMING_LEVELS` (comma-separated names) or
+    /// every level the CPU has.
+    fn timed_levels() -> Vec<SimdLevel> {
+        let want = std::env::var("PACKED_TIMING_LEVELS").unwrap_or_default();
+        available_levels()
+            .into_iter()
+            .filter(|l| want.is_empty() || want.split(',').any(|w| w.trim() == l.name()))
+            .collect()
     }
 
     /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64.
@@ -1363,26 +1432,26 @@ mod timing {
     /// relative in f64, 1e-5 in f32), and the timings printed for the measured
     /// choice in the module docs (`cargo test --workspace --lib
     /// packed_vs_gemm_crate_by_level -- --nocapture`; few repetitions here, so
-    /// the suite stays fast: raise `REPS_FLOP` for a measurement).
+    /// the suite stays fast: set `PACKED_TIMING_FLOP=1e9` for a measurement).
     #[test]
     fn packed_vs_gemm_crate_by_level() {
-        const REPS_FLOP: f64 = 2e7;
-        let shapes = [
-            (12, 64, 256),
-            (12, 256, 512),
-            (12, 512, 1536),
-            (12, 1536, 512),
-            (52, 64, 256),
-            (52, 256, 512),
-            (52, 512, 1536),
-            (52, 1536, 512),
-        ];
+        let reps_flop: f64 = std::env::var("PACKED_TIMING_FLOP")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(2e7);
+        let mut shapes = Vec::new();
+        for m in [12, 26, 52] {
+            // the PointNet decoder's forward (x Wᵀ) and backward (g W) products
+            for (p, n) in [(64, 256), (256, 512), (512, 1536)] {
+                shapes.extend([(m, p, n), (m, n, p)]);
+            }
+        }
         for &(m, p, n) in &shapes {
             let a: Vec<f64> = (0..m * p).map(|i| (i % 7) as f64 * 0.1).collect();
             let b: Vec<f64> = (0..p * n).map(|i| (i % 5) as f64 * 0.1).collect();
             let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
             let b32: Vec<f32> = b.iter().map(|&x| x as f32).collect();
-            let reps = (REPS_FLOP / (m * p * n) as f64).ceil() as usize;
+            let reps = (reps_flop / (m * p * n) as f64).ceil() as usize;
             let gf = |t: f64| 2.0 * (m * p * n) as f64 / t / 1e9;
             let mut c = vec![0.0; m * n];
             let mut c32 = vec![0f32; m * n];
@@ -1397,15 +1466,15 @@ mod timing {
             );
             let pk = Packed::<f64>::new(p, n, |k, j| b[k * n + j]);
             let pk32 = Packed::<f32>::new(p, n, |k, j| b[k * n + j]);
-            for level in available_levels() {
+            for level in timed_levels() {
                 let isa = Isa::of(level);
+                let (mut s64, mut s32) = (Vec::new(), Vec::new());
                 let t64 = time(reps, || {
-                    gemm_packed_at(isa, &a, m, &pk, &mut c, false, false)
+                    gemm_packed_at(isa, &a, m, &pk, &mut c, false, false, &mut s64)
                 });
                 let t32 = time(reps, || {
-                    gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false)
+                    gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false, &mut s32)
                 });
-                let _: SimdLevel = level;
                 let (mut r, mut r32) = (vec![0.0; m * n], vec![0f32; m * n]);
                 gemm_crate(&a, &b, &mut r, m, p, n, 1.0, 0.0);
                 gemm_crate(&a32, &b32, &mut r32, m, p, n, 1.0, 0.0);

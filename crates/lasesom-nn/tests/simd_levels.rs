@@ -1,5 +1,6 @@
 //! Every SIMD level the CPU has (plus the scalar one) against the general path
-//! (`Mlp::forward`, `Mlp::vjp`, `Mlp::jacobian`: the `gemm` crate), on the
+//! (`Mlp::forward`, `Mlp::vjp`, `Mlp::jacobian`: the `gemm` crate) — decode,
+//! pullback, fused decode + pullback and the packed Jacobian kernels — on the
 //! anchors' PointNet (64 → 1536) and marker (4 → 24) decoders and a seeded
 //! small network with every layer kind, at the batch sizes of the hot path
 //! (1, 10, 12, 50, 52 rows: the panel split and the team sweep), in `f64` and
@@ -99,12 +100,18 @@ fn check(dec: &MlpDecoder, z: &Mat, v: &Mat, want: &Reference, tol32: f64, what:
             "{what} {level} {prec:?} n={}: decode_and_pullback",
             z.rows
         );
-    }
-    // the Jacobian is f64 at every precision
-    let j = dec.jacobian(z);
-    for (a, b) in j.iter().zip(&want.j) {
-        let e = max_rel(&a.data, &b.data);
-        assert!(e < 1e-12, "{what} {level} n={}: jacobian {e:e}", z.rows);
+        // the packed Jacobian kernels, in the decoder's precision
+        let j = d.jacobian(z);
+        assert_eq!(j.len(), want.j.len());
+        for (a, b) in j.iter().zip(&want.j) {
+            assert_eq!((a.rows, a.cols), (b.rows, b.cols));
+            let e = max_rel(&a.data, &b.data);
+            assert!(
+                e < tol,
+                "{what} {level} {prec:?} n={}: jacobian {e:e}",
+                z.rows
+            );
+        }
     }
 }
 
