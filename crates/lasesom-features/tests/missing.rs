@@ -162,16 +162,14 @@ fn fill_error_on_hidden_markers_vs_noise_plus_2mm() {
     );
     let (rms, estimate) = prior_error("bar", &shapes, noise_mm);
     assert_estimate_close("bar", rms, estimate);
-    // Issue 16 asks for the marker noise + 2 mm (4.60 mm). The local PPCA prior
-    // measures 4.67 mm here (the former ridge polish 4.87 mm), and the same prior
-    // learnt from the noise-free shapes of the simulator (an oracle this test
-    // cannot have) 4.57 mm on these hidden markers: what is left is the noise of
-    // the present markers, so the bound sits at what the markers allow. Asserted
-    // is what holds with a margin for a regenerated set, noise + 2.5 mm; the gap
-    // is reported in the issue, not hidden.
+    // Issue 16's bound: the marker noise (3-D) + 2 mm, 4.60 mm. Measured 4.50 mm
+    // on the bundled set of 2026-12-17 (interior 3.70, ends 6.39; the former ridge
+    // polish 4.87 mm on the set before). The same prior learnt from the
+    // simulator's noise-free shapes (an oracle this test cannot have) gave 4.57 mm
+    // on the set before: the margin is what the noisy present markers allow.
     assert!(
-        rms < noise_mm + 2.5,
-        "fill RMS {rms:.2} mm must be below the marker noise {noise_mm:.2} mm + 2.5 mm"
+        rms < noise_mm + 2.0,
+        "fill RMS {rms:.2} mm must be below the marker noise {noise_mm:.2} mm + 2 mm"
     );
     assert!(
         rms < 0.5 * fourier,
@@ -190,7 +188,8 @@ fn fill_on_the_shifted_set_uses_its_own_prior() {
     let (rms, estimate) = prior_error("bar-shifted", &shapes, noise_mm);
     println!("bar-shifted: Fourier fill alone {fourier:.2} mm");
     assert_estimate_close("bar-shifted", rms, estimate);
-    // 7.92 mm (the former ridge polish 8.66 mm) against noise + 2 mm = 6.33 mm:
+    // 7.61 mm (7.92 on the set before; the former ridge polish 8.66 mm) against
+    // noise + 2 mm = 6.33 mm:
     // a fifth of the shapes, and wider poses and lengths, make the prior coarser
     assert!(
         rms < noise_mm + 4.0,
