@@ -448,8 +448,8 @@ impl KnnGraph {
         self.check_node("source", source)?;
         self.check_node("target", target)?;
         let n = self.num_nodes();
-        let mut dist = vec![f64::INFINITY; n];
-        let mut pred = vec![u32::MAX; n];
+        let mut dist = huge_vec(n, f64::INFINITY);
+        let mut pred = huge_vec(n, u32::MAX);
         let mut done = vec![false; n];
         let mut heap = BinaryHeap::with_capacity(1024);
         dist[source] = 0.0;
@@ -542,8 +542,8 @@ impl KnnGraph {
         for &(v, w) in targets {
             exit[v] = exit[v].min(w);
         }
-        let mut dist = vec![f64::INFINITY; n + 1];
-        let mut pred = vec![u32::MAX; n + 1];
+        let mut dist = huge_vec(n + 1, f64::INFINITY);
+        let mut pred = huge_vec(n + 1, u32::MAX);
         let mut done = vec![false; n + 1];
         let mut heap = BinaryHeap::with_capacity(1024);
         for &(v, w) in sources {
@@ -626,8 +626,8 @@ impl KnnGraph {
         let n = self.num_nodes();
         let w_min = min_weight(&self.weights);
         let mut lab = Labels {
-            dist: vec![f64::INFINITY; n],
-            pred: vec![u32::MAX; n],
+            dist: huge_vec(n, f64::INFINITY),
+            pred: huge_vec(n, u32::MAX),
         };
         lab.dist[source] = 0.0;
         // keys are non-negative finite f64, which order like their bit patterns, and
@@ -708,6 +708,36 @@ fn min_weight(w: &[f64]) -> f64 {
         .iter()
         .chain(&m)
         .fold(f64::INFINITY, |a, &x| if x < a { x } else { a })
+}
+
+/// `n` copies of `v` in memory the kernel is asked to back with transparent huge
+/// pages (Linux `madvise(MADV_HUGEPAGE)` before the first touch; elsewhere, or when
+/// the kernel declines, ordinary pages). Graph searches access these arrays at
+/// random: with 4 KiB pages nearly every access also misses the TLB.
+pub(crate) fn huge_vec<T: Copy>(n: usize, v: T) -> Vec<T> {
+    let mut out = Vec::with_capacity(n);
+    advise_huge_pages(out.as_ptr() as usize, n * std::mem::size_of::<T>());
+    out.resize(n, v);
+    out
+}
+
+/// `madvise(MADV_HUGEPAGE)` on the 2 MiB-aligned part of `addr .. addr + len`.
+fn advise_huge_pages(addr: usize, len: usize) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let (lo, hi) = (addr.next_multiple_of(HUGE), (addr + len) / HUGE * HUGE);
+        if hi > lo {
+            // SAFETY: the range lies inside an allocation of ours; the advice only
+            // changes how untouched pages are backed, never their contents. A
+            // failure (kernel without THP) is harmless and ignored.
+            unsafe {
+                libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (addr, len);
 }
 
 /// A hint to bring the cache line of `x` in (no effect off x86-64).
@@ -992,16 +1022,16 @@ fn symmetrise(nb: &Neighbors, n: usize) -> (Vec<usize>, Vec<u32>, Vec<f64>) {
             (t, w, cnt)
         })
         .collect();
-    let mut offsets = Vec::with_capacity(n + 1);
-    offsets.push(0usize);
+    let mut offsets = huge_vec(1, 0usize);
+    offsets.reserve_exact(n);
     for p in &parts {
         for &c in &p.2 {
             offsets.push(offsets.last().expect("non-empty") + c as usize);
         }
     }
     let m = offsets[n];
-    let mut targets = vec![0u32; m];
-    let mut weights = vec![0.0f64; m];
+    let mut targets = huge_vec(m, 0u32);
+    let mut weights = huge_vec(m, 0.0f64);
     let mut slices = Vec::with_capacity(parts.len());
     let (mut tr, mut wr) = (&mut targets[..], &mut weights[..]);
     for p in &parts {
