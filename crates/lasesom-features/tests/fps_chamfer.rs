@@ -53,6 +53,22 @@ fn fast_fps_equals_naive_loop_100k_to_2048() {
 }
 
 #[test]
+fn fast_fps_equals_naive_above_the_parallel_build_threshold() {
+    // > 250,000 points: the tree build splits on two threads
+    let cloud = clustered_cloud(300_000, 8);
+    let want = farthest_point_sampling_naive::<f32>(&cloud, 40, 17).unwrap();
+    assert_eq!(
+        farthest_point_sampling::<f32>(&cloud, 40, 17).unwrap(),
+        want
+    );
+    let want = farthest_point_sampling_naive::<f64>(&cloud, 40, 299_999).unwrap();
+    assert_eq!(
+        farthest_point_sampling::<f64>(&cloud, 40, 299_999).unwrap(),
+        want
+    );
+}
+
+#[test]
 fn fps_on_the_fixture_cloud_from_other_starts_equals_naive() {
     let (_, data) = read_npy_f64("fps_cloud.npy");
     let cloud = to_points(&data);
