@@ -50,6 +50,9 @@
 //! | `train_unknown_model` | `--model vae` | `--model`, `vae` |
 //! | `pointnet_on_marker_data` | `--model pointnet-ae` on bars | `pointnet-ae needs point clouds` |
 //! | `marker_ae_on_cloud_data` | `--model marker-ae` on clouds | `needs ordered markers` |
+//! | `length_scale_without_pose` | `--pose none --pose-scale length` | `pose scale length needs ordered markers and a pose` |
+//! | `length_scale_on_cloud_data` | `--pose-scale length` on clouds | `pose scale length needs`, `unordered clouds`, `sheet` |
+//! | `unknown_pose_scale` | `--pose-scale huge` | `--pose-scale`, `expected none or length` |
 //! | `resume_other_kind` | marker-ae `--resume` a PCA folder | `model.json`, `holds a pca model, cannot resume marker-ae` |
 //! | `resume_other_seed` | `--resume` with another `--seed` | `model.json`, `trained with seed 3` |
 //! | `resume_corrupt_record` | `resume.bin` with a flipped byte | `resume.bin`, `checksum mismatch` |
@@ -803,6 +806,43 @@ fn marker_ae_on_cloud_data() {
         .args(["--model=marker-ae", "--epochs=1", "--out"])
         .arg(&out);
     fails(c, &out, &["needs ordered markers", "sheet"]);
+}
+
+#[test]
+fn length_scale_without_pose() {
+    train_flags(
+        &["--model=pca", "--pose=none", "--pose-scale=length"],
+        &["pose scale length needs ordered markers and a pose"],
+    );
+}
+
+#[test]
+fn length_scale_on_cloud_data() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let mut c = train_bin();
+    c.arg("--data")
+        .arg(repo().join("datasets/sheet"))
+        .args([
+            "--model=pointnet-ae",
+            "--epochs=1",
+            "--pose-scale=length",
+            "--out",
+        ])
+        .arg(&out);
+    fails(
+        c,
+        &out,
+        &["pose scale length needs", "unordered clouds", "sheet"],
+    );
+}
+
+#[test]
+fn unknown_pose_scale() {
+    train_flags(
+        &["--model=pca", "--pose-scale=huge"],
+        &["--pose-scale", "expected none or length"],
+    );
 }
 
 fn resume_cmd(from: &Path, out: &Path, seed: &str) -> Command {

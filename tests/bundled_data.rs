@@ -144,3 +144,91 @@ fn bundled_sheet_is_the_readme_command_output() {
         assert_eq!(a.data, want, "frame {i}");
     }
 }
+
+/// kNN (k = 12) fitted on `train` codes, accuracy on `test`.
+fn transfer(
+    train: &lasesom_core::Mat,
+    labels: &[usize],
+    test: &lasesom_core::Mat,
+    truth: &[usize],
+) -> f64 {
+    let pred = lasesom_planning::KnnClassifier::fit(train, labels, 12)
+        .unwrap()
+        .predict(test)
+        .unwrap();
+    pred.iter().zip(truth).filter(|(a, b)| a == b).count() as f64 / truth.len() as f64
+}
+
+/// What one shipped model (trained on the bundled bar set) scores on the
+/// shifted check set: latent kNN, feature-space kNN, reconstruction RMS (m),
+/// trace agreement.
+struct Transfer {
+    latent: f64,
+    feature: f64,
+    rms: f64,
+    trace: f64,
+}
+
+fn shipped_on_shifted(model: &str, main: &Dataset, shifted: &Dataset) -> Transfer {
+    let m = lasesom_models::LatentModel::load(&repo().join("models").join(model)).unwrap();
+    let (labels, truth) = (
+        main.labels.as_ref().unwrap(),
+        shifted.labels.as_ref().unwrap(),
+    );
+    let codes = m.encode_shapes(&main.shapes).unwrap();
+    let latent = transfer(
+        &codes,
+        labels,
+        &m.encode_shapes(&shifted.shapes).unwrap(),
+        truth,
+    );
+    let feature = transfer(
+        &m.features_of(&main.shapes).unwrap(),
+        labels,
+        &m.features_of(&shifted.shapes).unwrap(),
+        truth,
+    );
+    let tr = shifted.trajectory.as_ref().unwrap();
+    let z = m.encode_shapes(&tr.shapes).unwrap();
+    let trace = lasesom_planning::semantic_trace(&z, &codes, labels, 12, tr.labels.as_deref())
+        .unwrap()
+        .agreement
+        .unwrap()
+        .accuracy;
+    Transfer {
+        latent,
+        feature,
+        rms: m.reconstruction_rms(&shifted.shapes).unwrap(),
+        trace,
+    }
+}
+
+/// Issue 13's targets on data made differently: the shipped PCA and marker AE,
+/// trained on the bundled bar set, on the shifted check set (other seed, bar
+/// lengths ±15 %, stiffness ×2, wider poses, more noise; never tuned on).
+/// Measured: PCA latent 0.925 / feature 0.965 / 8.85 mm / trace 84.3 %; marker AE
+/// 0.961 / 0.967 / 3.74 mm / 85.4 %.
+#[test]
+fn shipped_models_transfer_to_the_shifted_set() {
+    let main = Dataset::load(&repo().join("datasets/bar")).unwrap();
+    let shifted = Dataset::load(&repo().join("datasets/bar-shifted")).unwrap();
+    let pca = shipped_on_shifted("pca", &main, &shifted);
+    let mae = shipped_on_shifted("marker-ae", &main, &shifted);
+    assert!(mae.latent >= 0.95, "marker-AE latent kNN {}", mae.latent);
+    assert!(
+        mae.feature - mae.latent <= 0.03,
+        "marker AE: latent {} vs feature space {}",
+        mae.latent,
+        mae.feature
+    );
+    assert!(
+        mae.rms < pca.rms,
+        "marker AE {} m vs PCA {} m",
+        mae.rms,
+        pca.rms
+    );
+    for (name, t) in [("pca", &pca), ("marker-ae", &mae)] {
+        assert!(t.trace >= 0.80, "{name}: trace agreement {}", t.trace);
+    }
+    assert!(pca.latent >= 0.90, "PCA latent kNN {}", pca.latent);
+}

@@ -424,11 +424,14 @@ fn demo_quick_on_bundled_data() {
         "first 4 PCA components: {}",
         s["pca"]["evr_first4"]
     );
-    // the ablation ran all four pose modes; rigid and ends need no more components
-    // than none
+    // the ablation ran all four pose modes and the length scale; rigid and ends
+    // need no more components than none
     let ab = s["pose_ablation"].as_array().unwrap();
     let modes: Vec<&str> = ab.iter().map(|r| r["pose"].as_str().unwrap()).collect();
-    assert_eq!(modes, ["none", "translation", "rigid", "ends"]);
+    assert_eq!(
+        modes,
+        ["none", "translation", "rigid", "ends", "ends + length"]
+    );
     let k95 = |i: usize| ab[i]["pca_k95"].as_u64().unwrap();
     assert!(k95(2) <= k95(0), "rigid {} vs none {}", k95(2), k95(0));
     assert!(k95(3) <= k95(0), "ends {} vs none {}", k95(3), k95(0));
@@ -598,9 +601,15 @@ fn inputs_from_real_rigs() {
     );
     assert_eq!(p["far_off_code"], false);
 
-    // a bar three times too long is within the factor of 5: planned, but its
-    // PCA code is far from every training code: a warning and a flag
-    let big: Vec<f64> = a.data[..q * 3].iter().map(|v| 3.0 * v).collect();
+    // a zig-zag bar (every other marker 15 cm up) is within the factor of 5 of
+    // the training lengths: planned, but its PCA code is far from every training
+    // code: a warning and a flag (a bar three times as long no longer is: the
+    // default length scale makes it the same shape)
+    let big: Vec<f64> = a.data[..q * 3]
+        .iter()
+        .enumerate()
+        .map(|(i, v)| v + if i % 6 == 5 { 0.15 } else { 0.0 })
+        .collect();
     let big_path = base.join("big.npy");
     lasesom_data::npy::write_f64(&big_path, &[q, 3], &big).unwrap();
     let o = ok(plan_to("pca_drop", &big_path, "plan_far", &[]));

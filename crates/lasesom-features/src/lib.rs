@@ -12,8 +12,9 @@
 //! * [`missing`]: missing markers (NaN), their least-squares Fourier fill and its
 //!   polish by a local PPCA shape prior learnt from reference shapes;
 //! * [`normalize`]: min-max normaliser to `[0, 1]` for the sigmoid decoders;
-//! * [`pose`]: pose normalisation (centroid, Kabsch onto the Procrustes mean) and
-//!   pose interpolation (linear translation, slerp rotation).
+//! * [`pose`]: pose normalisation (centroid, Kabsch onto the Procrustes mean or
+//!   the end-marker frame, optionally the bar's length) and pose interpolation
+//!   (linear translation and scale, slerp rotation).
 //!
 //! All errors are [`FeatureError`].
 //!
@@ -72,5 +73,5 @@ pub use fourier::{
 pub use fps::{farthest_point_sampling, farthest_point_sampling_naive, FpsFloat, FpsTree};
 pub use missing::{missing_markers, FillEstimate, Filled, MarkerFill, References};
 pub use normalize::MinMaxNormalizer;
-pub use pose::{centroid, kabsch, Pose, PoseMode, PoseNormalizer};
+pub use pose::{centroid, kabsch, polyline_length, Pose, PoseMode, PoseNormalizer, ScaleMode};
 pub use r2::{r2_curves, r2_per_shape, r2_score, R2Curve, ShapeR2};

@@ -17,9 +17,17 @@
 //!   (arch pos./neg., the sign of an S) keep their meaning; Kabsch onto a mean
 //!   shape instead turns an S until its linear part is gone. Ordered markers only.
 //!
-//! Poses interpolate with [`Pose::interpolate`]: translation linearly, rotation by
-//! quaternion slerp, so planned shapes can be put back into the world between a
-//! start and a target pose.
+//! Optionally ([`ScaleMode::Length`], ordered markers) the pose also holds a
+//! *scale*: each shape's polyline length over the training shapes' mean length,
+//! so the canonical shape has the training bar's length whatever the length of
+//! the bar it came from (`x_world = s · R · x_canonical + t`). Shapes are
+//! dimensionless up to their length: an arch of a 15 % longer bar is the same
+//! arch, and without the scale a model trained on one bar places it among the
+//! more compressed shapes (measured in the README's "Pose normalisation").
+//!
+//! Poses interpolate with [`Pose::interpolate`]: translation and scale linearly,
+//! rotation by quaternion slerp, so planned shapes can be put back into the world
+//! between a start and a target pose.
 
 use lasesom_core::{Point, Shape};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
@@ -70,13 +78,70 @@ impl std::str::FromStr for PoseMode {
     }
 }
 
-/// A rigid placement `x ↦ R x + t` (`R` a proper rotation, row-major).
+/// A placement `x ↦ s R x + t` (`R` a proper rotation, row-major; `s > 0`, 1
+/// unless the normaliser removes the length, [`ScaleMode::Length`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
     /// Rotation matrix, `rotation[i][j]` = `R_ij`.
     pub rotation: [[f64; 3]; 3],
     /// Translation (metres).
     pub translation: [f64; 3],
+    /// Scale: the shape's length over the canonical length (poses written before
+    /// the scale existed read as 1).
+    #[serde(default = "one")]
+    pub scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// Whether the normaliser also removes each shape's length.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScaleMode {
+    /// Shapes keep their size (checkpoints written before the scale existed load
+    /// as this).
+    #[default]
+    None,
+    /// Each shape is scaled about its centroid to the training shapes' mean
+    /// polyline length (ordered markers only: a cloud has no polyline).
+    Length,
+}
+
+impl std::fmt::Display for ScaleMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::None => "none",
+            Self::Length => "length",
+        })
+    }
+}
+
+impl std::str::FromStr for ScaleMode {
+    type Err = FeatureError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "none" => Ok(Self::None),
+            "length" => Ok(Self::Length),
+            _ => Err(FeatureError::InvalidConfig(format!(
+                "pose scale {s:?}: expected none or length"
+            ))),
+        }
+    }
+}
+
+/// The length of the polyline through a shape's points, in order.
+pub fn polyline_length(shape: &[Point]) -> f64 {
+    shape
+        .windows(2)
+        .map(|w| {
+            (0..3)
+                .map(|a| (w[1][a] - w[0][a]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .sum()
 }
 
 impl Default for Pose {
@@ -98,20 +163,30 @@ impl Pose {
     pub const IDENTITY: Pose = Pose {
         rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
         translation: [0.0; 3],
+        scale: 1.0,
     };
 
-    /// `R p + t`.
+    /// A rotation and translation, scale 1.
+    pub fn rigid(rotation: [[f64; 3]; 3], translation: [f64; 3]) -> Self {
+        Self {
+            rotation,
+            translation,
+            scale: 1.0,
+        }
+    }
+
+    /// `s R p + t`.
     pub fn apply_point(&self, p: Point) -> Point {
-        let r = &self.rotation;
+        let (r, s) = (&self.rotation, self.scale);
         std::array::from_fn(|i| {
-            r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + self.translation[i]
+            s * (r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2]) + self.translation[i]
         })
     }
 
-    /// `Rᵀ (p − t)`, the inverse placement.
+    /// `Rᵀ (p − t) / s`, the inverse placement.
     pub fn invert_point(&self, p: Point) -> Point {
         let r = &self.rotation;
-        let d: Point = std::array::from_fn(|i| p[i] - self.translation[i]);
+        let d: Point = std::array::from_fn(|i| (p[i] - self.translation[i]) / self.scale);
         std::array::from_fn(|j| r[0][j] * d[0] + r[1][j] * d[1] + r[2][j] * d[2])
     }
 
@@ -144,19 +219,23 @@ impl Pose {
         [q.w, q.i, q.j, q.k].map(|v| sign * v)
     }
 
-    /// The pose of a unit quaternion `[w, x, y, z]` (normalised here) and a translation.
+    /// The pose of a unit quaternion `[w, x, y, z]` (normalised here) and a
+    /// translation, scale 1.
     pub fn from_quaternion(q: [f64; 4], translation: [f64; 3]) -> Self {
         let [w, x, y, z] = q;
         let u = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
-        Self {
-            rotation: arr3(u.to_rotation_matrix().matrix()),
-            translation,
-        }
+        Self::rigid(arr3(u.to_rotation_matrix().matrix()), translation)
+    }
+
+    /// The same pose with scale `scale`.
+    pub fn with_scale(self, scale: f64) -> Self {
+        Self { scale, ..self }
     }
 
     /// The pose a fraction `s ∈ [0, 1]` of the way from `self` to `to`: translation
-    /// linear, rotation by slerp along the shorter arc (`s = 0` gives `self`, `s = 1`
-    /// gives `to`; (nearly) equal rotations interpolate by normalised lerp).
+    /// and scale linear, rotation by slerp along the shorter arc (`s = 0` gives
+    /// `self`, `s = 1` gives `to`; (nearly) equal rotations interpolate by
+    /// normalised lerp).
     pub fn interpolate(&self, to: &Pose, s: f64) -> Pose {
         let t = std::array::from_fn(|i| (1.0 - s) * self.translation[i] + s * to.translation[i]);
         let (a, mut b) = (self.unit_quaternion(), to.unit_quaternion());
@@ -168,6 +247,7 @@ impl Pose {
         Pose {
             rotation: arr3(q.to_rotation_matrix().matrix()),
             translation: t,
+            scale: (1.0 - s) * self.scale + s * to.scale,
         }
     }
 
@@ -246,6 +326,13 @@ pub struct PoseNormalizer {
     /// axis of the canonical frame.
     #[serde(default = "default_up")]
     pub up: [f64; 3],
+    /// Whether each shape's length is removed too.
+    #[serde(default)]
+    pub scale: ScaleMode,
+    /// [`ScaleMode::Length`]: the training shapes' mean polyline length (metres),
+    /// the length of every canonical shape.
+    #[serde(default)]
+    pub length: Option<f64>,
 }
 
 /// The default vertical of the capture frame: `+z` (gravity along `−z`).
@@ -287,13 +374,37 @@ impl PoseNormalizer {
         ordered: bool,
         up: [f64; 3],
     ) -> Result<Self> {
+        Self::fit_scaled(mode, ScaleMode::None, shapes, ordered, up)
+    }
+
+    /// [`PoseNormalizer::fit_with_up`] that with [`ScaleMode::Length`] also removes
+    /// each shape's length: the mean polyline length of `shapes` becomes the
+    /// canonical length (and, for `Rigid`, the Procrustes mean is fitted on the
+    /// scaled shapes).
+    ///
+    /// # Errors
+    /// As [`PoseNormalizer::fit_with_up`]; `Length` with [`PoseMode::None`] or on
+    /// unordered clouds; a shape of zero length.
+    pub fn fit_scaled(
+        mode: PoseMode,
+        scale: ScaleMode,
+        shapes: &[Shape],
+        ordered: bool,
+        up: [f64; 3],
+    ) -> Result<Self> {
         let up = unit(up).ok_or_else(|| {
             FeatureError::InvalidConfig(format!("pose: the vertical {up:?} is not a direction"))
         })?;
+        let length = match scale {
+            ScaleMode::None => None,
+            ScaleMode::Length => Some(mean_length(mode, shapes, ordered)?),
+        };
         let plain = |mode| Self {
             mode,
             reference: None,
             up,
+            scale,
+            length,
         };
         if matches!(mode, PoseMode::Rigid | PoseMode::Ends) && !ordered {
             return Err(FeatureError::InvalidConfig(format!(
@@ -301,7 +412,19 @@ impl PoseNormalizer {
             )));
         }
         match mode {
-            PoseMode::Rigid => Self::fit_rigid(shapes, up),
+            PoseMode::Rigid => {
+                let mut n = plain(mode);
+                let scaled: Vec<Shape> = shapes
+                    .par_iter()
+                    .enumerate()
+                    .map(|(i, s)| {
+                        let k = n.scale_of(s).map_err(|e| at_shape(i, e))?;
+                        Ok(s.iter().map(|p| p.map(|v| v / k)).collect())
+                    })
+                    .collect::<Result<_>>()?;
+                n.reference = Some(Self::fit_rigid(&scaled)?);
+                Ok(n)
+            }
             PoseMode::Ends => {
                 let n = plain(mode);
                 shapes
@@ -314,8 +437,8 @@ impl PoseNormalizer {
         }
     }
 
-    /// The generalised-Procrustes fit of [`PoseMode::Rigid`].
-    fn fit_rigid(shapes: &[Shape], up: [f64; 3]) -> Result<Self> {
+    /// The generalised-Procrustes mean of [`PoseMode::Rigid`].
+    fn fit_rigid(shapes: &[Shape]) -> Result<Shape> {
         let first = shapes.first().ok_or_else(|| FeatureError::Empty {
             what: "pose normaliser: shapes".into(),
         })?;
@@ -346,12 +469,34 @@ impl PoseNormalizer {
             }
         }
         // gauge: orient the mean like the plain mean of the centred shapes
-        let reference = rotate(&kabsch(&reference, &plain)?, &reference);
-        Ok(Self {
-            mode: PoseMode::Rigid,
-            reference: Some(reference),
-            up,
-        })
+        Ok(rotate(&kabsch(&reference, &plain)?, &reference))
+    }
+
+    /// A shape's scale: 1, or with [`ScaleMode::Length`] its polyline length over
+    /// the canonical length.
+    ///
+    /// # Errors
+    /// [`FeatureError::InvalidConfig`] for a shape of zero length, or `Length`
+    /// without a canonical length (an incomplete `model.json` entry).
+    pub fn scale_of(&self, shape: &[Point]) -> Result<f64> {
+        match (self.scale, self.length) {
+            (ScaleMode::None, _) => Ok(1.0),
+            (ScaleMode::Length, Some(l)) => {
+                let s = polyline_length(shape) / l;
+                if s.is_finite() && s > 0.0 {
+                    Ok(s)
+                } else {
+                    Err(FeatureError::InvalidConfig(
+                        "pose scale length: the shape has zero length (all markers coincide)"
+                            .into(),
+                    ))
+                }
+            }
+            (ScaleMode::Length, None) => Err(FeatureError::InvalidConfig(
+                "pose scale length without a canonical length (the model.json entry is incomplete)"
+                    .into(),
+            )),
+        }
     }
 
     /// The normaliser that removes nothing.
@@ -381,10 +526,7 @@ impl PoseNormalizer {
             (PoseMode::Ends, _) => ends_frame(shape, self.up)?,
             _ => Pose::IDENTITY.rotation,
         };
-        Ok(Pose {
-            rotation,
-            translation: t,
-        })
+        Ok(Pose::rigid(rotation, t).with_scale(self.scale_of(shape)?))
     }
 
     /// The canonical shape and the pose of one shape.
@@ -417,6 +559,16 @@ impl PoseNormalizer {
 
     /// One line saying which frame the model's shapes are in.
     pub fn frame_description(&self) -> String {
+        let frame = self.rotation_description();
+        match (self.scale, self.length) {
+            (ScaleMode::Length, Some(l)) => format!(
+                "{frame}; scaled about the centroid to the training shapes' mean length {l:.4} m (each shape's own length over it is its pose's scale)"
+            ),
+            _ => frame,
+        }
+    }
+
+    fn rotation_description(&self) -> String {
         match self.mode {
             PoseMode::None => "world (no pose normalisation)".into(),
             PoseMode::Translation => "model frame: centroid at the origin".into(),
@@ -459,6 +611,32 @@ fn ends_frame(shape: &[Point], up: [f64; 3]) -> Result<[[f64; 3]; 3]> {
     Ok(std::array::from_fn(|i| [e1[i], e2[i], e3[i]]))
 }
 
+/// The mean polyline length of the training shapes, for [`ScaleMode::Length`].
+fn mean_length(mode: PoseMode, shapes: &[Shape], ordered: bool) -> Result<f64> {
+    if !ordered || mode == PoseMode::None {
+        return Err(FeatureError::InvalidConfig(format!(
+            "pose scale length needs ordered markers and a pose other than none (got pose {mode}{})",
+            if ordered { "" } else { " on unordered clouds" }
+        )));
+    }
+    if shapes.is_empty() {
+        return Err(FeatureError::Empty {
+            what: "pose normaliser: shapes".into(),
+        });
+    }
+    for (i, s) in shapes.iter().enumerate() {
+        check_cloud("pose: shape", s).map_err(|e| at_shape(i, e))?;
+    }
+    let l = shapes.iter().map(|s| polyline_length(s)).sum::<f64>() / shapes.len() as f64;
+    if l > 0.0 && l.is_finite() {
+        Ok(l)
+    } else {
+        Err(FeatureError::InvalidConfig(
+            "pose scale length: the training shapes have zero length".into(),
+        ))
+    }
+}
+
 fn unit(v: [f64; 3]) -> Option<[f64; 3]> {
     let n = Vector3::from(v).norm();
     (n.is_finite() && n > 0.0).then(|| v.map(|x| x / n))
@@ -490,11 +668,7 @@ fn transpose(r: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 }
 
 fn rotate(r: &[[f64; 3]; 3], s: &[Point]) -> Shape {
-    let p = Pose {
-        rotation: *r,
-        translation: [0.0; 3],
-    };
-    p.apply(s)
+    Pose::rigid(*r, [0.0; 3]).apply(s)
 }
 
 fn centre(s: &[Point]) -> Result<Shape> {
@@ -537,6 +711,7 @@ mod tests {
                 [0.0, 0.0, 1.0],
             ],
             translation: [0.0; 3],
+            scale: 1.0,
         }
     }
 
@@ -596,6 +771,7 @@ mod tests {
         };
         let b = Pose {
             translation: [3.0, 0.0, -1.0],
+            scale: 2.0,
             ..rot_z(1.0)
         };
         let at0 = a.interpolate(&b, 0.0);
@@ -606,6 +782,7 @@ mod tests {
         let mid = a.interpolate(&b, 0.5);
         assert!((mat3(&mid.rotation) - mat3(&rot_z(0.6).rotation)).norm() < 1e-12);
         assert_eq!(mid.translation, [2.0, 1.0, 1.0]);
+        assert_eq!((at0.scale, mid.scale, at1.scale), (1.0, 1.5, 2.0));
         // constant angular speed: a quarter of the way is a quarter of the angle
         let q = a.interpolate(&b, 0.25);
         assert!((mat3(&q.rotation) - mat3(&rot_z(0.4).rotation)).norm() < 1e-12);
@@ -641,6 +818,7 @@ mod tests {
             for (i, s) in shapes.iter().enumerate().take(5) {
                 let extra = Pose {
                     translation: [0.3, -0.7, 0.1],
+                    scale: 1.0,
                     ..if mode == PoseMode::Rigid {
                         some_pose(100 + i as u64)
                     } else {
@@ -696,6 +874,7 @@ mod tests {
                 [-th.sin(), 0.0, th.cos()],
             ],
             translation: [0.0; 3],
+            scale: 1.0,
         }
     }
 
@@ -710,6 +889,7 @@ mod tests {
             // yaw about the vertical, pitch about y, and a shift: the same canonical shape
             let moved = Pose {
                 translation: [0.2, -0.1, 0.4],
+                scale: 1.0,
                 rotation: arr3(&(mat3(&rot_z(0.7).rotation) * mat3(&rot_y(0.2).rotation))),
             }
             .apply(s);
@@ -735,6 +915,93 @@ mod tests {
         let (c, _) = n.canonical(&s_shape(8, 0.02)).unwrap();
         let (m, _) = n.canonical(&rot_y(0.1).apply(&mirror)).unwrap();
         assert!(rms(&c, &m) > 0.01);
+    }
+
+    /// A shape scaled by `k` about the origin.
+    fn scaled(s: &[Point], k: f64) -> Shape {
+        s.iter().map(|p| p.map(|v| v * k)).collect()
+    }
+
+    #[test]
+    fn length_scale_removes_the_bar_length_and_puts_it_back() {
+        let shapes: Vec<Shape> = (0..6)
+            .map(|i| scaled(&s_shape(8, 0.01 + 0.003 * i as f64), 1.0 + 0.02 * i as f64))
+            .collect();
+        let mean = shapes.iter().map(|s| polyline_length(s)).sum::<f64>() / 6.0;
+        for mode in [PoseMode::Translation, PoseMode::Rigid, PoseMode::Ends] {
+            let n = PoseNormalizer::fit_scaled(mode, ScaleMode::Length, &shapes, true, DEFAULT_UP)
+                .unwrap();
+            assert!((n.length.unwrap() - mean).abs() < 1e-15, "{mode}");
+            for (i, s) in shapes.iter().enumerate() {
+                let (c0, p0) = n.canonical(s).unwrap();
+                assert!((polyline_length(&c0) - mean).abs() < 1e-12, "{mode} {i}");
+                assert!((p0.scale - polyline_length(s) / mean).abs() < 1e-12);
+                assert!(close(&p0.apply(&c0), s, 1e-12), "{mode} {i}");
+                // a 15 % longer bar, moved (and turned, where the mode removes
+                // rotations): the same canonical shape
+                let turn = match mode {
+                    PoseMode::Translation => Pose::IDENTITY,
+                    _ => rot_z(0.3),
+                };
+                let longer = Pose {
+                    translation: [0.2, -0.1, 0.4],
+                    scale: 1.15,
+                    ..turn
+                }
+                .apply(s);
+                let (c1, p1) = n.canonical(&longer).unwrap();
+                assert!(close(&c0, &c1, 1e-12), "{mode} {i}");
+                assert!((p1.scale - 1.15 * p0.scale).abs() < 1e-12);
+                assert!(close(&p1.apply(&c1), &longer, 1e-12));
+            }
+            assert!(n.frame_description().contains("mean length"));
+        }
+        // without the scale the longer bar's canonical shape is longer
+        let n = PoseNormalizer::fit(PoseMode::Ends, &shapes, true).unwrap();
+        let (c, p) = n.canonical(&scaled(&shapes[0], 1.15)).unwrap();
+        assert_eq!(p.scale, 1.0);
+        assert!((polyline_length(&c) - 1.15 * polyline_length(&shapes[0])).abs() < 1e-12);
+    }
+
+    #[test]
+    fn length_scale_needs_markers_a_pose_and_a_length() {
+        let s = s_shape(8, 0.02);
+        let one = std::slice::from_ref(&s);
+        for (mode, ordered) in [(PoseMode::None, true), (PoseMode::Translation, false)] {
+            let e = PoseNormalizer::fit_scaled(mode, ScaleMode::Length, one, ordered, DEFAULT_UP)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("ordered markers and a pose"), "{e}");
+        }
+        let flat = vec![[0.1, 0.2, 0.3]; 8];
+        let n = PoseNormalizer::fit_scaled(
+            PoseMode::Translation,
+            ScaleMode::Length,
+            one,
+            true,
+            DEFAULT_UP,
+        )
+        .unwrap();
+        let e = n.pose_of(&flat).unwrap_err().to_string();
+        assert!(e.contains("zero length"), "{e}");
+        let incomplete = PoseNormalizer { length: None, ..n };
+        let e = incomplete.pose_of(&s).unwrap_err().to_string();
+        assert!(e.contains("incomplete"), "{e}");
+        assert_eq!("length".parse::<ScaleMode>().unwrap(), ScaleMode::Length);
+        assert!("huge".parse::<ScaleMode>().is_err());
+    }
+
+    #[test]
+    fn poses_and_normalisers_written_before_the_scale_read_as_unscaled() {
+        let p: Pose =
+            serde_json::from_str(r#"{"rotation":[[1,0,0],[0,1,0],[0,0,1]],"translation":[1,2,3]}"#)
+                .unwrap();
+        assert_eq!(p, Pose::rigid(Pose::IDENTITY.rotation, [1.0, 2.0, 3.0]));
+        let n: PoseNormalizer = serde_json::from_str(r#"{"mode":"ends"}"#).unwrap();
+        assert_eq!(
+            (n.scale, n.length, n.up),
+            (ScaleMode::None, None, DEFAULT_UP)
+        );
     }
 
     #[test]
@@ -790,6 +1057,7 @@ mod tests {
                 Pose {
                     rotation: r,
                     translation: [0.0; 3],
+                    scale: 1.0,
                 }
                 .angle()
             })

@@ -266,16 +266,14 @@ fn train_model(
 fn fit_pose(cfg: &TrainConfig, data: &Dataset) -> Result<PoseNormalizer, ModelError> {
     let mode = cfg.pose_for(data.kind);
     let up = cfg.pose_up.unwrap_or(lasesom_features::pose::DEFAULT_UP);
-    PoseNormalizer::fit_with_up(mode, &data.shapes, data.kind == ShapeKind::Markers, up).map_err(
-        |e| match e {
-            lasesom_features::FeatureError::InvalidConfig(m) => {
-                ModelError::InvalidConfig(format!("{}: {m}", data.dir.display()))
-            }
-            e => {
-                ModelError::InvalidData(format!("{}: pose normalisation: {e}", data.dir.display()))
-            }
-        },
-    )
+    let scale = cfg.scale_for(data.kind);
+    let ordered = data.kind == ShapeKind::Markers;
+    PoseNormalizer::fit_scaled(mode, scale, &data.shapes, ordered, up).map_err(|e| match e {
+        lasesom_features::FeatureError::InvalidConfig(m) => {
+            ModelError::InvalidConfig(format!("{}: {m}", data.dir.display()))
+        }
+        e => ModelError::InvalidData(format!("{}: pose normalisation: {e}", data.dir.display())),
+    })
 }
 
 /// The feature spec of `cfg` for `data`; `shapes` are `data`'s shapes in the model
@@ -431,12 +429,13 @@ fn run_ae<M: AeNet + Clone>(
                     format!("holds a {} model, cannot resume {}", old.kind, meta.kind),
                 ));
             }
-            if old.pose.mode != meta.pose.mode || old.pose.up != meta.pose.up {
+            let (o, n) = (&old.pose, &meta.pose);
+            if o.mode != n.mode || o.up != n.up || o.scale != n.scale {
                 return Err(ModelError::ckpt(
                     path,
                     format!(
-                        "was trained with --pose {} (vertical {:?}), this run has --pose {} (vertical {:?})",
-                        old.pose.mode, old.pose.up, meta.pose.mode, meta.pose.up
+                        "was trained with --pose {} --pose-scale {} (vertical {:?}), this run has --pose {} --pose-scale {} (vertical {:?})",
+                        o.mode, o.scale, o.up, n.mode, n.scale, n.up
                     ),
                 ));
             }

@@ -5,7 +5,7 @@ use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
 
-pub use lasesom_features::PoseMode;
+pub use lasesom_features::{PoseMode, ScaleMode};
 use serde::{Deserialize, Serialize};
 
 use crate::ModelError;
@@ -331,6 +331,10 @@ pub struct TrainConfig {
     /// The capture frame's vertical for [`PoseMode::Ends`] (`None`: `+z`).
     #[serde(default)]
     pub pose_up: Option<[f64; 3]>,
+    /// Whether the pose also removes each shape's length; `None`: the default of
+    /// the shape kind ([`TrainConfig::scale_for`]).
+    #[serde(default)]
+    pub pose_scale: Option<ScaleMode>,
 }
 
 impl TrainConfig {
@@ -349,6 +353,21 @@ impl TrainConfig {
             lasesom_core::ShapeKind::Cloud => PoseMode::Translation,
         })
     }
+
+    /// Whether the pose of `kind` shapes holds their length: the configured
+    /// choice, else [`ScaleMode::Length`] for ordered markers with a pose and
+    /// [`ScaleMode::None`] otherwise. Length is the default because it is what
+    /// measured best on data made differently (README, "Pose normalisation", and
+    /// the demo's pose ablation): trained on the bundled bar, a 4-component PCA
+    /// classifies the shifted set (bar length ±15 %) better with it, and on the
+    /// bundled set, one bar length, it changes next to nothing.
+    pub fn scale_for(&self, kind: lasesom_core::ShapeKind) -> ScaleMode {
+        self.pose_scale
+            .unwrap_or(match (kind, self.pose_for(kind)) {
+                (lasesom_core::ShapeKind::Markers, m) if m != PoseMode::None => ScaleMode::Length,
+                _ => ScaleMode::None,
+            })
+    }
 }
 
 impl Default for TrainConfig {
@@ -365,6 +384,7 @@ impl Default for TrainConfig {
             resume: None,
             pose: None,
             pose_up: None,
+            pose_scale: None,
         }
     }
 }

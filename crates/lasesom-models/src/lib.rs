@@ -75,7 +75,7 @@ pub use api::{train, Reconstruction, TrainReport};
 pub use burn_engine::{default_engine, set_default_engine, BurnDecoder, Engine};
 pub use config::{
     Activation, FeatureKind, LatentSize, LayerSpec, MarkerAeConfig, ModelKind, OptimConfig,
-    PointNetAeConfig, PoseMode, TrainConfig,
+    PointNetAeConfig, PoseMode, ScaleMode, TrainConfig,
 };
 pub use error::ModelError;
 pub use features::FeatureSpec;

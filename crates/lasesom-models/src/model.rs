@@ -537,7 +537,7 @@ impl LatentModel {
         self.meta.features.extract(&canon)
     }
 
-    /// Shapes in the model frame and their world poses (`x_world = R x + t`).
+    /// Shapes in the model frame and their world poses (`x_world = s R x + t`).
     ///
     /// # Errors
     /// [`ModelError::InvalidData`] naming the shape the pose normaliser cannot handle.
@@ -552,7 +552,8 @@ impl LatentModel {
     }
 
     /// Root-mean-square coordinate error (metres) of encoding and decoding ordered
-    /// marker shapes, measured in the model frame (rigid poses do not change it).
+    /// marker shapes, measured in the world: the model-frame error times each
+    /// shape's pose scale (rotations and translations do not change it).
     ///
     /// # Errors
     /// [`ModelError::InvalidData`] for cloud models (their error is a Chamfer
@@ -563,20 +564,23 @@ impl LatentModel {
                 "reconstruction RMS needs ordered marker shapes".into(),
             ));
         }
-        let (canon, _) = self.canonical_shapes(shapes)?;
+        let (canon, poses) = self.canonical_shapes(shapes)?;
         let x = self
             .decoder
             .decode(&self.encode_features(&self.meta.features.extract(&canon)?)?);
         let sq: f64 = canon
             .iter()
+            .zip(&poses)
             .enumerate()
-            .map(|(r, s)| {
+            .map(|(r, (s, pose))| {
                 let d = x.row(r);
-                s.iter()
+                let e: f64 = s
+                    .iter()
                     .flatten()
                     .zip(d)
                     .map(|(a, b)| (a - b) * (a - b))
-                    .sum::<f64>()
+                    .sum();
+                e * pose.scale * pose.scale
             })
             .sum();
         Ok((sq / x.data.len() as f64).sqrt())

@@ -1,11 +1,12 @@
-//! Pose normalisation in the models: rigidly moved shapes encode to the same code,
-//! `model.json` records the normaliser, and checkpoints without it load as before.
+//! Pose normalisation in the models: rigidly moved (and, with the default length
+//! scale, longer or shorter) shapes encode to the same code, `model.json` records
+//! the normaliser, and checkpoints without it load as before.
 
 use std::sync::atomic::AtomicBool;
 
 use lasesom_core::{Decoder, Shape, ShapeKind};
 use lasesom_data::Dataset;
-use lasesom_features::{Pose, PoseMode};
+use lasesom_features::{Pose, PoseMode, ScaleMode};
 use lasesom_models::{train, FeatureKind, LatentModel, LatentSize, ModelKind, TrainConfig};
 
 /// Bars of 8 markers bent by two parameters, each at its own rig pose.
@@ -58,9 +59,10 @@ fn max_diff(a: &[f64], b: &[f64]) -> f64 {
 #[test]
 fn rigidly_moved_shapes_encode_to_the_same_code() {
     let shapes = posed_bars(200);
-    // rigid removes any rotation; ends (the default) the yaw about the vertical
-    let any = Pose::from_quaternion([0.9, 0.3, -0.2, 0.25], [1.5, -0.4, 0.7]);
-    let yaw = Pose::from_quaternion([0.6, 0.0, 0.0, 0.8], [1.5, -0.4, 0.7]);
+    // rigid removes any rotation; ends (the default) the yaw about the vertical;
+    // the default length scale a bar 12 % longer
+    let any = Pose::from_quaternion([0.9, 0.3, -0.2, 0.25], [1.5, -0.4, 0.7]).with_scale(1.12);
+    let yaw = Pose::from_quaternion([0.6, 0.0, 0.0, 0.8], [1.5, -0.4, 0.7]).with_scale(1.12);
     let pca = TrainConfig {
         model: ModelKind::Pca,
         features: FeatureKind::Fourier,
@@ -87,6 +89,11 @@ fn rigidly_moved_shapes_encode_to_the_same_code() {
         let moved: Vec<Shape> = shapes[..10].iter().map(|s| extra.apply(s)).collect();
         let (_dir, m) = train_in(&cfg, shapes.clone());
         assert_eq!(m.meta().pose.mode, mode, "ends is the default for markers");
+        assert_eq!(
+            m.meta().pose.scale,
+            ScaleMode::Length,
+            "the default for markers"
+        );
         let z0 = m.encode_shapes(&shapes[..10]).unwrap();
         let z1 = m.encode_shapes(&moved).unwrap();
         assert!(
@@ -94,6 +101,12 @@ fn rigidly_moved_shapes_encode_to_the_same_code() {
             "{}",
             max_diff(&z0.data, &z1.data)
         );
+        // the reconstruction error is in world metres: 12 % more on the longer bars
+        let (r0, r1) = (
+            m.reconstruction_rms(&shapes[..10]).unwrap(),
+            m.reconstruction_rms(&moved).unwrap(),
+        );
+        assert!((r1 / r0 - 1.12).abs() < 1e-6, "{r1} vs {r0}");
         if m.kind() != ModelKind::Pca {
             continue;
         }
@@ -125,7 +138,8 @@ fn rigid_pose_beats_none_on_posed_bars_and_old_checkpoints_load_as_none() {
         rigid.reconstruction_rms(&shapes).unwrap(),
     );
     // two bending parameters: with the pose removed two components hold them
-    // (measured: rigid 8.3 mm, none 16.5 mm)
+    // (measured: rigid with the default length scale 8.4 mm, none 16.3 mm)
+    println!("2-component PCA RMS: rigid {e1} m, none {e0} m");
     assert!(e1 < 0.6 * e0, "rigid {e1} vs none {e0}");
     // a model.json written before pose normalisation existed (no `pose` entry)
     let path = d1.path().join("model.json");

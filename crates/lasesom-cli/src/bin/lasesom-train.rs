@@ -84,6 +84,12 @@ struct TrainArgs {
     /// (default z: gravity along -z; OptiTrack's default frame is y-up).
     #[arg(long, value_parser = parse_axis)]
     pose_up: Option<[f64; 3]>,
+    /// Whether the pose also holds each shape's length: length (scale every shape
+    /// about its centroid to the training shapes' mean polyline length, so bars of
+    /// other lengths share the latent space; markers with a --pose other than
+    /// none) or none. Default: length for markers with a pose, none otherwise.
+    #[arg(long, value_parser = parse_scale)]
+    pose_scale: Option<lasesom_models::ScaleMode>,
     /// Checkpoint folder to write.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -155,6 +161,10 @@ fn parse_features(s: &str) -> Result<FeatureKind, String> {
         .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 fn parse_pose(s: &str) -> Result<PoseMode, String> {
+    s.parse()
+        .map_err(|e: lasesom_features::FeatureError| e.to_string())
+}
+fn parse_scale(s: &str) -> Result<lasesom_models::ScaleMode, String> {
     s.parse()
         .map_err(|e: lasesom_features::FeatureError| e.to_string())
 }
@@ -261,11 +271,12 @@ fn run(cli: Cli) -> Result<()> {
                     a.resume,
                 )?,
             };
-            // --pose also combines with --config (a file without `pose` takes the
+            // --pose (and --pose-up, --pose-scale) also combine with --config (a file without `pose` takes the
             // shape kind's default)
             let config = lasesom_models::TrainConfig {
                 pose: a.pose.or(config.pose),
                 pose_up: a.pose_up.or(config.pose_up),
+                pose_scale: a.pose_scale.or(config.pose_scale),
                 ..config
             };
             let job = train::TrainJob {

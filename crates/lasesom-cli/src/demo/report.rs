@@ -231,19 +231,22 @@ fn pose_section(w: &mut String, s: &Summary) {
     if s.pose_ablation.is_empty() {
         return;
     }
-    let _ = writeln!(w, "## Pose ablation (run by this demo)\n\nThe same fits on the same bar shapes with each pose normalisation (`--pose`): PCA on the Fourier coefficients, a 4-component PCA's reconstruction, kNN at k = 12 on the marker coordinates, and the 4-d marker AE.\n");
-    let _ = writeln!(w, "| pose | PCA: first 4 explain | PCA: k for 95 % | 4-component PCA RMS | marker-coordinate kNN (k = 12) | marker AE RMS | marker AE latent kNN (k = 12) |\n|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "## Pose ablation (run by this demo)\n\nThe same fits on the same bar shapes with each pose normalisation (`--pose`, and `+ length` for `--pose-scale length`): PCA on the Fourier coefficients, a 4-component PCA's reconstruction, kNN at k = 12 on the marker coordinates, and the 4-d marker AE. The *shifted* columns take the model fitted on the main set and the kNN classifier fitted on its main-set codes to the shifted check set (other bar lengths, stiffness, poses and noise; never tuned on).\n");
+    let _ = writeln!(w, "| pose | PCA: first 4 explain | PCA: k for 95 % | 4-component PCA RMS | 4-component PCA kNN, shifted | marker-coordinate kNN (k = 12) | marker AE RMS | marker AE latent kNN (k = 12) | marker AE kNN, shifted |\n|---|---|---|---|---|---|---|---|---|");
+    let acc = |a: f64| format!("{a:.3}");
     for r in &s.pose_ablation {
         let _ = writeln!(
             w,
-            "| {} | {} | {} | {} | {:.3} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {:.3} | {} | {} | {} |",
             r.pose,
             pct(r.pca_evr_first4),
             r.pca_k95,
             mm(r.pca4_rms_m),
+            opt(r.pca4_shifted_knn_k12, acc),
             r.markers_knn_k12,
             opt(r.marker_ae_rms_m, mm),
-            opt(r.marker_ae_knn_k12, |a| format!("{a:.3}"))
+            opt(r.marker_ae_knn_k12, acc),
+            opt(r.marker_ae_shifted_knn_k12, acc)
         );
     }
     let best_by = |f: &dyn Fn(&super::summary::PoseRow) -> Option<f64>| -> String {
@@ -255,11 +258,13 @@ fn pose_section(w: &mut String, s: &Summary) {
     };
     let _ = writeln!(
         w,
-        "\nFewest PCA components for 95 %: **{}**; smallest marker-AE reconstruction error: **{}**; best marker-AE latent kNN: **{}**. The models above use the default, {} for markers.\n",
+        "\nFewest PCA components for 95 %: **{}**; smallest marker-AE reconstruction error: **{}**; best marker-AE latent kNN: **{}**; on the shifted set, best 4-component PCA kNN: **{}**, best marker-AE kNN: **{}**. The models above use the default, {} for markers.\n",
         best_by(&|r| Some(r.pca_k95 as f64 - r.pca_evr_first4 * 1e-3)),
         best_by(&|r| r.marker_ae_rms_m),
         best_by(&|r| r.marker_ae_knn_k12.map(|a| -a)),
-        lasesom_models::TrainConfig::default().pose_for(lasesom_core::ShapeKind::Markers),
+        best_by(&|r| r.pca4_shifted_knn_k12.map(|a| -a)),
+        best_by(&|r| r.marker_ae_shifted_knn_k12.map(|a| -a)),
+        super::stages::PoseSetting::default_for(lasesom_core::ShapeKind::Markers),
     );
 }
 

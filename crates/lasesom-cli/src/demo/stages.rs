@@ -12,7 +12,7 @@ use anyhow::{bail, Context, Result};
 use lasesom_core::{flatten, Decoder, Mat};
 use lasesom_data::Dataset;
 use lasesom_features::fourier::FourierConfig;
-use lasesom_features::{PoseMode, PoseNormalizer};
+use lasesom_features::{pose::DEFAULT_UP, PoseMode, PoseNormalizer, ScaleMode};
 use lasesom_geometry::{solve_geodesics, GeodesicConfig, GeodesicProblem, Init};
 use lasesom_models::{FeatureKind, LatentModel, LatentSize, ModelKind, TrainConfig, TrainReport};
 use lasesom_planning::{
@@ -193,18 +193,23 @@ impl Run<'_> {
     fn pose_ablation(&mut self, bar: &Dataset, m: &Models) -> Result<()> {
         let labels = bar.labels.as_ref().expect("checked in data");
         let folds = headline_folds(bar, self.cfg.seed)?;
-        let default = TrainConfig::default().pose_for(bar.kind);
-        for mode in [
-            PoseMode::None,
-            PoseMode::Translation,
-            PoseMode::Rigid,
-            PoseMode::Ends,
-        ] {
+        let default = PoseSetting::default_for(bar.kind);
+        let shifted = self.shifted_set()?;
+        let on_shifted = |model: &LatentModel| -> Result<Option<f64>> {
+            let Some(sh) = &shifted else { return Ok(None) };
+            let truth = sh.labels.as_ref().context("shifted set without labels")?;
+            let train = model.encode_shapes(&bar.shapes)?;
+            let test = model.encode_shapes(&sh.shapes)?;
+            Ok(Some(transfer_accuracy(&train, labels, &test, truth)?))
+        };
+        for mode in PoseSetting::ABLATION {
             let evr = pca_spectrum(self.cfg, bar, Some(mode), &self.out, &self.stop)?;
-            let dir = self.out.join(format!("ablation/pca4_{mode}"));
+            let dir = self.out.join(format!("ablation/pca4_{}", mode.slug()));
             let tc = pca_config(self.cfg.harmonics, LatentSize::Fixed(4), Some(mode));
             train_model(tc, bar, &dir, &self.stop)?;
-            let pca4 = LatentModel::load(&dir)?.reconstruction_rms(&bar.shapes)?;
+            let pca4_model = LatentModel::load(&dir)?;
+            let pca4 = pca4_model.reconstruction_rms(&bar.shapes)?;
+            let pca4_shifted = on_shifted(&pca4_model)?;
             let markers = pose_markers(bar, mode)?;
             let knn = |codes: &Mat| -> Result<f64> {
                 let c =
@@ -221,19 +226,20 @@ impl Run<'_> {
             let mae = match (mae, self.cfg.ablate_marker_ae) {
                 (Some(x), _) => Some(x),
                 (None, true) => {
-                    let dir = self.out.join(format!("ablation/marker-ae_{mode}"));
+                    let dir = self.out.join(format!("ablation/marker-ae_{}", mode.slug()));
                     train_marker_ae(self.cfg, bar, &dir, Some(mode), &self.stop)?;
                     trained = LatentModel::load(&dir)?;
                     Some(&trained)
                 }
                 (None, false) => None,
             };
-            let (mae_rms, mae_knn) = match mae {
+            let (mae_rms, mae_knn, mae_shifted) = match mae {
                 Some(x) => (
                     Some(x.reconstruction_rms(&bar.shapes)?),
                     Some(knn(&x.encode_shapes(&bar.shapes)?)?),
+                    on_shifted(x)?,
                 ),
-                None => (None, None),
+                None => (None, None, None),
             };
             self.s.pose_ablation.push(PoseRow {
                 pose: mode.to_string(),
@@ -248,8 +254,10 @@ impl Run<'_> {
                     + 1,
                 pca_evr_first4: evr.iter().take(4).sum(),
                 pca4_rms_m: pca4,
+                pca4_shifted_knn_k12: pca4_shifted,
                 marker_ae_rms_m: mae_rms,
                 marker_ae_knn_k12: mae_knn,
+                marker_ae_shifted_knn_k12: mae_shifted,
                 markers_knn_k12: markers_knn,
             });
         }
@@ -393,15 +401,25 @@ impl Run<'_> {
         Ok(())
     }
 
-    /// Trained on the main set, measured on the shifted one (never tuned on).
-    fn shifted(&mut self, m: &Models) -> Result<()> {
+    /// The shifted check set, when the data folder has one.
+    fn shifted_set(&self) -> Result<Option<Dataset>> {
         let dir = self.cfg.datasets.join("bar-shifted");
         if !dir.is_dir() {
+            return Ok(None);
+        }
+        Dataset::load(&dir)
+            .map(Some)
+            .with_context(|| format!("cannot load the shifted set {}", dir.display()))
+    }
+
+    /// Trained on the main set, measured on the shifted one (never tuned on).
+    fn shifted(&mut self, m: &Models) -> Result<()> {
+        let Some(data) = self.shifted_set()? else {
+            let dir = self.cfg.datasets.join("bar-shifted");
             self.s.shifted_note = Some(format!("no shifted check set at {}", dir.display()));
             return Ok(());
-        }
-        let data = Dataset::load(&dir)
-            .with_context(|| format!("cannot load the shifted set {}", dir.display()))?;
+        };
+        let dir = data.dir.clone();
         let mut models = Vec::new();
         for (name, l) in [("pca", &m.pca), ("marker-ae", &m.mae)] {
             let mut row = shifted_row(name, l, &data)?;
@@ -488,21 +506,77 @@ fn headline_folds(ds: &Dataset, seed: u64) -> Result<Vec<usize>> {
     })
 }
 
+/// One pose normalisation of the ablation: `--pose` and `--pose-scale`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) struct PoseSetting {
+    pub mode: PoseMode,
+    pub scale: ScaleMode,
+}
+
+impl PoseSetting {
+    /// The settings the ablation compares, in report order.
+    const ABLATION: [PoseSetting; 5] = [
+        Self::unscaled(PoseMode::None),
+        Self::unscaled(PoseMode::Translation),
+        Self::unscaled(PoseMode::Rigid),
+        Self::unscaled(PoseMode::Ends),
+        PoseSetting {
+            mode: PoseMode::Ends,
+            scale: ScaleMode::Length,
+        },
+    ];
+
+    const fn unscaled(mode: PoseMode) -> Self {
+        Self {
+            mode,
+            scale: ScaleMode::None,
+        }
+    }
+
+    /// The training default for `kind` shapes.
+    pub fn default_for(kind: lasesom_core::ShapeKind) -> Self {
+        let tc = TrainConfig::default();
+        Self {
+            mode: tc.pose_for(kind),
+            scale: tc.scale_for(kind),
+        }
+    }
+
+    /// A folder-name form: `ends`, `ends-length`.
+    fn slug(&self) -> String {
+        match self.scale {
+            ScaleMode::None => self.mode.to_string(),
+            s => format!("{}-{s}", self.mode),
+        }
+    }
+}
+
+impl std::fmt::Display for PoseSetting {
+    /// `ends`, `ends + length`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.scale {
+            ScaleMode::None => write!(f, "{}", self.mode),
+            s => write!(f, "{} + {s}", self.mode),
+        }
+    }
+}
+
 /// Flattened marker coordinates after the pose normalisation `mode`.
-fn pose_markers(ds: &Dataset, mode: PoseMode) -> Result<Mat> {
-    let n = PoseNormalizer::fit(mode, &ds.shapes, true)?;
+fn pose_markers(ds: &Dataset, mode: PoseSetting) -> Result<Mat> {
+    let n = PoseNormalizer::fit_scaled(mode.mode, mode.scale, &ds.shapes, true, DEFAULT_UP)?;
     let (canon, _) = n.canonical_batch(&ds.shapes)?;
     let rows: Vec<Vec<f64>> = canon.iter().map(|s| flatten(s)).collect();
     Ok(Mat::from_rows(&rows))
 }
 
-fn pca_config(harmonics: usize, latent: LatentSize, pose: Option<PoseMode>) -> TrainConfig {
+fn pca_config(harmonics: usize, latent: LatentSize, pose: Option<PoseSetting>) -> TrainConfig {
     TrainConfig {
         model: ModelKind::Pca,
         features: FeatureKind::Fourier,
         harmonics,
         latent: Some(latent),
-        pose,
+        pose: pose.map(|p| p.mode),
+        pose_scale: pose.map(|p| p.scale),
         ..TrainConfig::default()
     }
 }
@@ -512,12 +586,12 @@ fn pca_config(harmonics: usize, latent: LatentSize, pose: Option<PoseMode>) -> T
 fn pca_spectrum(
     cfg: &DemoConfig,
     bar: &Dataset,
-    mode: Option<PoseMode>,
+    mode: Option<PoseSetting>,
     out: &Path,
     stop: &AtomicBool,
 ) -> Result<Vec<f64>> {
     let dims = 3 * (cfg.harmonics + 1);
-    let name = mode.map_or("default".to_string(), |m| m.to_string());
+    let name = mode.map_or("default".to_string(), |m| m.slug());
     let dir = out.join(format!("ablation/pca_full_{name}"));
     let tc = pca_config(cfg.harmonics, LatentSize::Fixed(dims.min(12)), mode);
     let r = train_model(tc, bar, &dir, stop)?;
@@ -545,14 +619,15 @@ fn train_marker_ae(
     cfg: &DemoConfig,
     bar: &Dataset,
     dir: &Path,
-    pose: Option<PoseMode>,
+    pose: Option<PoseSetting>,
     stop: &AtomicBool,
 ) -> Result<TrainReport> {
     let mut tc = TrainConfig {
         model: ModelKind::MarkerAe,
         features: FeatureKind::Markers,
         latent: Some(LatentSize::Fixed(4)),
-        pose,
+        pose: pose.map(|p| p.mode),
+        pose_scale: pose.map(|p| p.scale),
         ..TrainConfig::default()
     };
     tc.optim.epochs = cfg.marker_epochs;

@@ -77,7 +77,8 @@ pub struct PcaSummary {
 /// One pose normalisation in the ablation.
 #[derive(Clone, Debug, Serialize)]
 pub struct PoseRow {
-    /// `none`, `translation`, `rigid` or `ends`.
+    /// `none`, `translation`, `rigid`, `ends` or `ends + length` (`--pose` and,
+    /// after a `+`, `--pose-scale`).
     pub pose: String,
     /// PCA on Fourier coefficients: components reaching 95 %.
     pub pca_k95: usize,
@@ -85,10 +86,15 @@ pub struct PoseRow {
     pub pca_evr_first4: f64,
     /// PCA with 4 components: reconstruction RMS (metres).
     pub pca4_rms_m: f64,
+    /// The 4-component PCA fitted on the main set: kNN (k = 12, fitted on the
+    /// main set's codes) accuracy on the shifted set, when there is one.
+    pub pca4_shifted_knn_k12: Option<f64>,
     /// Marker AE (4-d) reconstruction RMS (metres), when trained in the ablation.
     pub marker_ae_rms_m: Option<f64>,
     /// Marker AE latent kNN accuracy at k = 12 (headline folds).
     pub marker_ae_knn_k12: Option<f64>,
+    /// The same marker AE: kNN accuracy on the shifted set, fitted on the main set.
+    pub marker_ae_shifted_knn_k12: Option<f64>,
     /// Marker-coordinate feature-space kNN accuracy at k = 12 (headline folds).
     pub markers_knn_k12: f64,
 }
