@@ -255,6 +255,33 @@ pub fn unflatten(v: &[f64]) -> Result<Shape, CoreError> {
     Ok(v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
+/// Asks the kernel to back the 2 MiB-aligned part of `addr .. addr + len` with
+/// transparent huge pages (Linux `madvise(MADV_HUGEPAGE)`; call it before the first
+/// touch). A hint: elsewhere, or when the kernel declines (THP `never`), nothing
+/// changes. Large arrays written once or read at random (graph arrays, batch
+/// coefficient matrices) then take a page fault per 2 MiB instead of per 4 KiB
+/// and miss the TLB less.
+///
+/// The range must lie inside one live allocation of the caller's.
+pub fn advise_huge_pages(addr: usize, len: usize) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let (lo, hi) = (addr.next_multiple_of(HUGE), (addr + len) / HUGE * HUGE);
+        if hi > lo {
+            // SAFETY: the range lies inside an allocation of the caller's (the
+            // contract above); the advice only changes how untouched pages are
+            // backed, never their contents. A failure (kernel without THP) is
+            // harmless and ignored.
+            unsafe {
+                libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (addr, len);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -41,8 +41,11 @@ use crate::arclength::{chord_length_params, uniform_params};
 use crate::error::{check_finite, FeatureError, Result};
 use crate::lstsq::{pinv, solve_small};
 use lasesom_core::{Mat, Point, Shape};
+use lasesom_nn::simd::{self, SimdLevel};
+use pulp::Simd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::mem::MaybeUninit;
 
 /// How the parameter `l_j` of each marker is chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -288,16 +291,16 @@ impl FourierConfig {
         let m = self.coeffs_per_axis();
         let nf = 3 * m;
         let p = shapes.len();
-        let mut coeffs = Mat::zeros(p, nf);
-        let params = match self.param {
+        let (coeffs, params) = match self.param {
             Parametrisation::Uniform => {
                 let ls = uniform_params(q, self.is_closed());
                 let a = self.design_matrix(&ls);
                 let pi = pinv(&a.data, q, m, self.ridge)?; // m × q
-                apply_shared_pinv(&pi, m, q, shapes, &mut coeffs.data);
-                BatchParams::Shared(ls)
+                let coeffs = apply_shared_pinv(simd::active_level(), &pi, m, q, shapes);
+                (coeffs, BatchParams::Shared(ls))
             }
             Parametrisation::ChordLength => {
+                let mut coeffs = Mat::zeros(p, nf);
                 let mut params = Mat::zeros(p, q);
                 const CH: usize = 64;
                 coeffs
@@ -322,7 +325,7 @@ impl FourierConfig {
                         }
                         Ok::<(), FeatureError>(())
                     })?;
-                BatchParams::PerShape(params)
+                (coeffs, BatchParams::PerShape(params))
             }
         };
         Ok(FourierBatch {
@@ -435,60 +438,135 @@ impl FourierConfig {
 /// Shapes per parallel task of [`apply_shared_pinv`].
 const SHARED_CHUNK: usize = 256;
 
-/// Applies one pseudo-inverse to every shape: `coeffs[s][c·m + i] = Σ_j pi[i][j]·y_s[j][c]`.
+/// Columns of the transposed pseudo-inverse are padded to a multiple of this (64
+/// bytes: a whole number of vectors at every level, so the kernel has no tails).
+const PINV_PAD: usize = 8;
+
+/// Applies one pseudo-inverse to every shape: `coeffs[s][c·m + i] = Σ_j pi[i][j]·y_s[j][c]`,
+/// returned as a `p × 3m` matrix.
 ///
-/// The pseudo-inverse is transposed once so that each marker coordinate `y_s[j][c]`
-/// scales a contiguous row of `m` weights into the contiguous output block of axis
-/// `c` (a vectorisable multiply-add over `i`); the sums still run over `j = 0, 1, …`
-/// in order, with separate multiply and add (no FMA), so every ISA gives the same
-/// bits as the portable loop. Shapes are split into chunks of [`SHARED_CHUNK`] over
-/// the rayon pool; AVX2 (256-bit lanes) is chosen at run time where the CPU has it.
+/// The pseudo-inverse is transposed once into `q` rows of `mp ≥ m` weights (zero
+/// padded), so that each marker coordinate `y_s[j][c]` scales a contiguous vector of
+/// weights; a shape's three output blocks are summed in registers, one vector of
+/// `i` at a time, and written once. The sums run over `j = 0, 1, …` in order, with
+/// separate multiply and add (no FMA), so every SIMD level gives the same bits as
+/// the obvious loop. One `pulp` source at the `lasesom_nn::simd` level ([`simd`]),
+/// shapes split into chunks of [`SHARED_CHUNK`] over the rayon pool. The output is
+/// written once, never zeroed first: on the anchors' workload (8,248 curves,
+/// `N = 1…10`, 24 MB of coefficients) zeroing and then adding into it cost as much
+/// as the products.
 ///
 /// # Shapes
-/// `pi` is `m × q`; `shapes` are `p` shapes of `q` points; `coeffs` is `p × 3m`, zeroed.
-fn apply_shared_pinv(pi: &[f64], m: usize, q: usize, shapes: &[Shape], coeffs: &mut [f64]) {
-    let mut pit = vec![0.0; q * m];
+/// `pi` is `m × q`; `shapes` are `p` shapes of `q` points.
+fn apply_shared_pinv(level: SimdLevel, pi: &[f64], m: usize, q: usize, shapes: &[Shape]) -> Mat {
+    let mp = m.div_ceil(PINV_PAD) * PINV_PAD;
+    let mut pit = vec![0.0; q * mp];
     for i in 0..m {
         for j in 0..q {
-            pit[j * m + i] = pi[i * q + j];
+            pit[j * mp + i] = pi[i * q + j];
         }
     }
-    let nf = 3 * m;
-    coeffs
+    let (p, nf) = (shapes.len(), 3 * m);
+    let mut data: Vec<f64> = Vec::with_capacity(p * nf);
+    lasesom_core::advise_huge_pages(data.as_ptr() as usize, p * nf * size_of::<f64>());
+    data.spare_capacity_mut()[..p * nf]
         .par_chunks_mut(SHARED_CHUNK * nf)
         .zip(shapes.par_chunks(SHARED_CHUNK))
-        .for_each(|(rows, chunk)| shared_pinv_rows_dispatch(&pit, m, chunk, rows));
-}
-
-/// [`shared_pinv_rows`] on the widest kernel the CPU runs.
-fn shared_pinv_rows_dispatch(pit: &[f64], m: usize, shapes: &[Shape], rows: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        unsafe { shared_pinv_rows_avx2(pit, m, shapes, rows) };
-        return;
+        .for_each(|(rows, chunk)| {
+            simd::dispatch_at(
+                level,
+                SharedPinvOp {
+                    pit: &pit,
+                    m,
+                    mp,
+                    shapes: chunk,
+                    rows,
+                },
+            );
+        });
+    // SAFETY: the kernel wrote all `p · nf` values (every row of every chunk).
+    unsafe { data.set_len(p * nf) };
+    Mat {
+        rows: p,
+        cols: nf,
+        data,
     }
-    shared_pinv_rows(pit, m, shapes, rows);
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn shared_pinv_rows_avx2(pit: &[f64], m: usize, shapes: &[Shape], rows: &mut [f64]) {
-    shared_pinv_rows(pit, m, shapes, rows);
+/// The kernel of [`apply_shared_pinv`] on one chunk of shapes.
+struct SharedPinvOp<'a> {
+    /// `q × mp`, the transposed pseudo-inverse, zero padded.
+    pit: &'a [f64],
+    m: usize,
+    mp: usize,
+    shapes: &'a [Shape],
+    /// `shapes.len() × 3m`, written in full.
+    rows: &'a mut [MaybeUninit<f64>],
 }
 
-/// The portable kernel of [`apply_shared_pinv`] (`pit` is `q × m`, `rows` zeroed).
-#[inline(always)]
-fn shared_pinv_rows(pit: &[f64], m: usize, shapes: &[Shape], rows: &mut [f64]) {
-    for (row, shape) in rows.chunks_exact_mut(3 * m).zip(shapes) {
-        for (c, out) in row.chunks_exact_mut(m).enumerate() {
-            for (p, w) in shape.iter().zip(pit.chunks_exact(m)) {
-                let y = p[c];
-                for (o, &wv) in out.iter_mut().zip(w) {
-                    *o += wv * y;
+impl pulp::WithSimd for SharedPinvOp<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, s: S) {
+        let Self {
+            pit,
+            m,
+            mp,
+            shapes,
+            rows,
+        } = self;
+        let nv = mp / S::F64_LANES;
+        let mut buf = vec![0.0f64; 3 * mp];
+        for (row, shape) in rows.chunks_exact_mut(3 * m).zip(shapes) {
+            // blocks of up to 4 vectors × 3 axes: 12 independent sums hide the
+            // latency of the adds
+            let mut v0 = 0;
+            while v0 < nv {
+                match nv - v0 {
+                    1 => shared_pinv_block::<S, 1>(s, pit, mp, shape, v0, &mut buf),
+                    2 | 3 => shared_pinv_block::<S, 2>(s, pit, mp, shape, v0, &mut buf),
+                    _ => shared_pinv_block::<S, 4>(s, pit, mp, shape, v0, &mut buf),
+                }
+                v0 += match nv - v0 {
+                    1 => 1,
+                    2 | 3 => 2,
+                    _ => 4,
+                };
+            }
+            for (out, b) in row.chunks_exact_mut(m).zip(buf.chunks_exact(mp)) {
+                for (o, &x) in out.iter_mut().zip(b) {
+                    o.write(x);
                 }
             }
         }
+    }
+}
+
+/// Vectors `v0 .. v0 + B` of a shape's three output blocks (`buf`: `3 × mp`).
+#[inline(always)]
+fn shared_pinv_block<S: Simd, const B: usize>(
+    s: S,
+    pit: &[f64],
+    mp: usize,
+    shape: &[Point],
+    v0: usize,
+    buf: &mut [f64],
+) {
+    let zero = s.splat_f64s(0.0);
+    let mut acc = [[zero; B]; 3];
+    for (pt, w) in shape.iter().zip(pit.chunks_exact(mp)) {
+        let w = &S::as_simd_f64s(w).0[v0..v0 + B];
+        for (c, acc_c) in acc.iter_mut().enumerate() {
+            let y = s.splat_f64s(pt[c]);
+            for (a, &wv) in acc_c.iter_mut().zip(w) {
+                *a = s.add_f64s(*a, s.mul_f64s(wv, y));
+            }
+        }
+    }
+    for (c, acc_c) in acc.iter().enumerate() {
+        let out = &mut S::as_mut_simd_f64s(&mut buf[c * mp..(c + 1) * mp]).0[v0..v0 + B];
+        out.copy_from_slice(acc_c);
     }
 }
 
@@ -528,11 +606,23 @@ pub(crate) fn validate_batch(what: &str, shapes: &[Shape]) -> Result<usize> {
             });
         }
         // the label is formatted only for a bad shape (it was 15-20 % of a uniform fit)
-        if !sh.iter().flatten().all(|v| v.is_finite()) {
+        if !all_finite(sh) {
             check_finite(&format!("{what}: shape {s}"), sh)?;
         }
     }
     Ok(q)
+}
+
+/// Whether every coordinate is finite: an OR over the exponent tests of the bits,
+/// with no early exit, so that it vectorises (`all(is_finite)` did not, and was 7 %
+/// of a uniform batch fit).
+fn all_finite(shape: &[Point]) -> bool {
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    let bad = shape
+        .as_flattened()
+        .iter()
+        .fold(0u64, |acc, v| acc | u64::from(v.to_bits() & EXP == EXP));
+    bad == 0
 }
 
 #[inline]
@@ -652,9 +742,12 @@ mod tests {
     }
 
     #[test]
-    fn shared_pinv_kernel_is_bit_identical_to_the_obvious_loop() {
-        // several chunks plus a partial one; m odd and even, q below and above m
+    fn shared_pinv_kernel_is_bit_identical_to_the_obvious_loop_at_every_level() {
+        // several chunks plus a partial one; m odd and even, q below and above m,
+        // m a multiple of the padding and not
         for (m, q, p) in [
+            (8, 5, 40),
+            (17, 3, 9),
             (21usize, 8usize, 2 * SHARED_CHUNK + 37),
             (4, 30, 300),
             (1, 1, 3),
@@ -665,18 +758,11 @@ mod tests {
                 .map(|v| v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
                 .collect();
             let want = shared_pinv_oracle(&pi, m, q, &shapes);
-            let mut got = vec![0.0; p * 3 * m];
-            apply_shared_pinv(&pi, m, q, &shapes, &mut got);
-            assert_eq!(got, want, "dispatched kernel, m={m} q={q} p={p}");
-            let mut pit = vec![0.0; q * m];
-            for i in 0..m {
-                for j in 0..q {
-                    pit[j * m + i] = pi[i * q + j];
-                }
+            for level in simd::available_levels() {
+                let got = apply_shared_pinv(level, &pi, m, q, &shapes);
+                assert_eq!((got.rows, got.cols), (p, 3 * m));
+                assert_eq!(got.data, want, "level {level}, m={m} q={q} p={p}");
             }
-            let mut portable = vec![0.0; p * 3 * m];
-            shared_pinv_rows(&pit, m, &shapes, &mut portable);
-            assert_eq!(portable, want, "portable kernel, m={m} q={q} p={p}");
         }
     }
 }

@@ -716,28 +716,9 @@ fn min_weight(w: &[f64]) -> f64 {
 /// random: with 4 KiB pages nearly every access also misses the TLB.
 pub(crate) fn huge_vec<T: Copy>(n: usize, v: T) -> Vec<T> {
     let mut out = Vec::with_capacity(n);
-    advise_huge_pages(out.as_ptr() as usize, n * std::mem::size_of::<T>());
+    lasesom_core::advise_huge_pages(out.as_ptr() as usize, n * std::mem::size_of::<T>());
     out.resize(n, v);
     out
-}
-
-/// `madvise(MADV_HUGEPAGE)` on the 2 MiB-aligned part of `addr .. addr + len`.
-fn advise_huge_pages(addr: usize, len: usize) {
-    #[cfg(target_os = "linux")]
-    {
-        const HUGE: usize = 2 << 20;
-        let (lo, hi) = (addr.next_multiple_of(HUGE), (addr + len) / HUGE * HUGE);
-        if hi > lo {
-            // SAFETY: the range lies inside an allocation of ours; the advice only
-            // changes how untouched pages are backed, never their contents. A
-            // failure (kernel without THP) is harmless and ignored.
-            unsafe {
-                libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE);
-            }
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = (addr, len);
 }
 
 /// A hint to bring the cache line of `x` in (no effect off x86-64).
