@@ -742,16 +742,10 @@ fn class_representative(l: &Loaded, c: usize) -> Option<usize> {
     idx.into_iter().min_by(|&a, &b| d(a).total_cmp(&d(b)))
 }
 
+/// The polyline length of a flattened bar (`[x0, y0, z0, x1, …]`).
 pub(super) fn bar_length(row: &[f64]) -> f64 {
-    let p: Vec<&[f64]> = row.chunks_exact(3).collect();
-    p.windows(2)
-        .map(|w| {
-            (0..3)
-                .map(|a| (w[1][a] - w[0][a]).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        })
-        .sum()
+    let shape: Vec<[f64; 3]> = row.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    lasesom_features::polyline_length(&shape)
 }
 
 /// Largest relative bar-length change along a decoded path, relative to its first shape.
