@@ -282,6 +282,39 @@ pub fn advise_huge_pages(addr: usize, len: usize) {
     let _ = (addr, len);
 }
 
+/// How far into the cache hierarchy a [`prefetch`] brings a line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Prefetch {
+    /// Into L1 (and the outer levels): needed within some hundred cycles.
+    L1,
+    /// Into L2 (not L1): needed within some microseconds, L1 too busy to hold it.
+    L2,
+    /// Non-temporal: read once, kept out of the outer caches where it can be.
+    Stream,
+}
+
+/// A software prefetch of the cache line holding `x`: a hint (it never faults,
+/// changes no value and reads nothing observable). `x86_64` only (SSE, part of
+/// the baseline); elsewhere it does nothing, and the hardware prefetchers alone
+/// stream the data.
+#[inline(always)]
+pub fn prefetch<T>(x: &T, level: Prefetch) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch instruction takes any address, never faults and has no
+    // architectural effect; SSE is part of the x86-64 baseline.
+    unsafe {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_NTA, _MM_HINT_T0, _MM_HINT_T1};
+        let p = (x as *const T).cast::<i8>();
+        match level {
+            Prefetch::L1 => _mm_prefetch::<_MM_HINT_T0>(p),
+            Prefetch::L2 => _mm_prefetch::<_MM_HINT_T1>(p),
+            Prefetch::Stream => _mm_prefetch::<_MM_HINT_NTA>(p),
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (x, level);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

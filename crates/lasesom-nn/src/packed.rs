@@ -15,14 +15,18 @@
 //! and NEON files (28 accumulators), `R ≤ 6` on AVX2 and scalar (12 of 16
 //! registers), one broadcast per row and two vector loads per step of the
 //! contraction; it streams a panel while the batch rows stay in L1. The left-hand
-//! side is read in place (row-major, no copy). Batches of ≥ 24 rows through a big
-//! network go through it in one row block per thread; a decode + pullback of such
-//! a batch runs as **one** fork-join ([`PackedMlp::sweep`]: each helper keeps its
-//! block from the forward sweep to the backward one, waiting for the cotangent in
-//! between), not one per product. Smaller batches split each big enough product
-//! across the rayon pool by panels (output columns), so each thread streams only
-//! its share of the weights. Either way a row's value does not depend on the
-//! batch: every output is summed in the same order.
+//! side is read in place (row-major, no copy). A decode + pullback of a batch of
+//! ≥ 24 rows through a big network runs as **one** fork-join
+//! ([`PackedMlp::sweep`]), not one per product: up to 128 rows every layer is
+//! split by output columns among the team with a barrier per layer
+//! ([`panels`]: each weight streamed by one thread, against all the rows);
+//! bigger batches go in one row block per thread (each helper keeps its block
+//! from the forward sweep to the backward one, waiting for the cotangent in
+//! between). Smaller batches split each big enough product across the rayon
+//! pool by panels, so each thread streams only its share of the weights. The
+//! weights' next block is prefetched into L2 while a block is in use
+//! ([`Real::PREFETCH`]). Either way a row's value does not depend on the batch:
+//! every output is summed in the same order.
 //!
 //! # Choice of kernel (measured)
 //! Before, only an AVX-512 tile existed; on CPUs without it (AMD EPYC with
@@ -60,6 +64,8 @@ use rayon::prelude::*;
 
 use crate::simd::Isa;
 
+mod panels;
+
 /// Pointwise nonlinearities (shared with [`crate::mlp`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum ActFn {
@@ -86,6 +92,13 @@ pub(crate) trait Real:
     /// (two vectors: 32 / 16 / 8 / 2 `f32` columns on AVX-512 / AVX2 / NEON /
     /// scalar).
     const NR: usize;
+    /// Whether the tiles prefetch the next block of weights into L2 (for packed
+    /// weights of at least [`PREFETCH_MIN_BYTES`]). Measured on the AVX2 EPYC
+    /// (one thread, prefetch off / on alternated 40 times, medians): `f64`
+    /// 26 × 512 × 1536 +10–29 %, 52 × 512 × 1536 +8 %, a 256 × 512 layer
+    /// (1 MB) −6 % (hence the size floor); `f32` within ±3 % on the big layers
+    /// and down to −9 % at 12 rows, so `f32` does not prefetch.
+    const PREFETCH: bool;
     /// A vector of `Self` on instruction set `S`.
     type V<S: Simd>: Copy;
     fn from_f64(x: f64) -> Self;
@@ -302,16 +315,22 @@ impl pulp::WithSimd for MaxRows {
 /// Panels `j0..j1` of `C (+)= A · B` ([`gemm_packed`]) on one thread, compiled
 /// for the instruction set it is dispatched to, with `A` packed by
 /// [`pack_rows`] in row groups of at most `max` rows (the level's
-/// [`max_rows`]).
+/// [`max_rows`]). `c` points to column `j0 · NR` of row 0 of `C` (row stride
+/// `ldc`). Panels are taken `group` at a time, each contraction block of the
+/// group's panels before the next block (so a block of `A` is reused across
+/// the group); the block of the weights that comes next is prefetched into L2
+/// while a block is in use.
 struct PanelJob<'a, T> {
     ap: &'a [T],
     m: usize,
     max: usize,
     b: &'a Packed<T>,
     c: SendPtr<T>,
+    ldc: usize,
     accumulate: bool,
     j0: usize,
     j1: usize,
+    group: usize,
 }
 
 impl<T: Real> pulp::WithSimd for PanelJob<'_, T> {
@@ -320,6 +339,7 @@ impl<T: Real> pulp::WithSimd for PanelJob<'_, T> {
     #[inline(always)]
     fn with_simd<S: Simd>(self, s: S) {
         assert!(self.max == max_rows::<S>() && self.ap.len() == self.m * self.b.p);
+        assert!(self.group > 0 && self.j1 <= self.b.panels());
         // SAFETY: `ap` is A packed with this level's row groups (asserted).
         unsafe { self.run::<S>(s) }
     }
@@ -330,47 +350,91 @@ impl<T: Real> PanelJob<'_, T> {
     ///
     /// # Safety
     /// `ap` is A packed by [`pack_rows`] with `max = max_rows::<S>()`;
-    /// `self.c` points to the `m × n` output, whose panels `j0..j1` only this
-    /// job writes.
+    /// `self.c` points to the `m` rows (stride `ldc`) of the output's columns
+    /// `j0 · NR ..` (`min(n, j1 · NR) − j0 · NR` of them), which only this job
+    /// writes.
     #[inline(always)]
     unsafe fn run<S: Simd>(&self, s: S) {
+        let (p, nr) = (self.b.p, T::NR);
+        for g0 in (self.j0..self.j1).step_by(self.group) {
+            let g1 = (g0 + self.group).min(self.j1);
+            for k0 in (0..p).step_by(KC) {
+                for j in g0..g1 {
+                    // the block processed after (j, k0), prefetched meanwhile
+                    let next = if j + 1 < g1 {
+                        (j + 1, k0)
+                    } else if k0 + KC < p {
+                        (g0, k0 + KC)
+                    } else {
+                        (g1, 0)
+                    };
+                    let ahead = (next.0 * p + next.1) * nr..(next.0 * p + next.1 + KC) * nr;
+                    // SAFETY: forwarded (block (j, k0) of a panel of this job).
+                    unsafe { self.block::<S>(s, j, k0, ahead) };
+                }
+            }
+        }
+    }
+
+    /// Contraction block `k0..k0 + KC` of panel `j` for every row group, with
+    /// the weights `ahead` (indices into the packed data, clipped to it)
+    /// prefetched in shares before the tiles.
+    ///
+    /// # Safety
+    /// As [`PanelJob::run`], `j0 ≤ j < j1`.
+    #[inline(always)]
+    unsafe fn block<S: Simd>(&self, s: S, j: usize, k0: usize, ahead: std::ops::Range<usize>) {
         let (m, p, n, nr, max, ap) = (self.m, self.b.p, self.b.n, T::NR, self.max, self.ap);
         let w = TILE_V * T::lanes::<S>();
         debug_assert_eq!(nr % w, 0);
-        for j in self.j0..self.j1 {
-            let nc = (n - j * nr).min(nr);
-            let panel = &self.b.data[j * p * nr..(j + 1) * p * nr];
-            // contraction blocks of KC: a block of the panel stays in L1 while
-            // every row group of A passes over it
-            for k0 in (0..p).step_by(KC) {
-                let kc = (p - k0).min(KC);
-                for (r0, mr) in row_groups(m, max) {
-                    for col in (0..nc).step_by(w) {
-                        // SAFETY: group (r0, mr) of the packed A starts at r0·p
-                        // and holds mr values per k, k0 + kc ≤ p; the panel has
-                        // p rows of NR values, w of them from col; C rows
-                        // r0..r0+mr, columns j·NR+col.. (nc − col of them) are
-                        // in bounds (stride n) and written by this job only.
-                        unsafe {
-                            tile_rows::<S, T>(
-                                s,
-                                mr,
-                                ap.as_ptr().add(r0 * p + k0 * mr),
-                                panel.as_ptr().add(k0 * nr + col),
-                                nr,
-                                kc,
-                                self.c.ptr().add(r0 * n + j * nr + col),
-                                n,
-                                (nc - col).min(w),
-                                self.accumulate || k0 > 0,
-                            );
-                        }
+        let nc = (n - j * nr).min(nr);
+        let kc = (p - k0).min(KC);
+        let panel = &self.b.data[j * p * nr..(j + 1) * p * nr];
+        let data = &self.b.data;
+        let ahead = ahead.start.min(data.len())..ahead.end.min(data.len());
+        let line = (64 / std::mem::size_of::<T>()).max(1);
+        let lines = ahead.len().div_ceil(line);
+        let tiles = m.div_ceil(max).max(1) * nc.div_ceil(w);
+        let prefetch = T::PREFETCH && data.len() * std::mem::size_of::<T>() >= PREFETCH_MIN_BYTES;
+        let mut t = 0;
+        for (r0, mr) in row_groups(m, max) {
+            for col in (0..nc).step_by(w) {
+                if prefetch {
+                    for l in t * lines / tiles..(t + 1) * lines / tiles {
+                        lasesom_core::prefetch(
+                            &data[ahead.start + l * line],
+                            lasesom_core::Prefetch::L2,
+                        );
                     }
+                }
+                t += 1;
+                // SAFETY: group (r0, mr) of the packed A starts at r0·p and
+                // holds mr values per k, k0 + kc ≤ p; the panel has p rows of NR
+                // values, w of them from col; C rows r0..r0+mr, columns
+                // (j − j0)·NR + col.. (nc − col of them) are in bounds (stride
+                // ldc) and written by this job only.
+                unsafe {
+                    tile_rows::<S, T>(
+                        s,
+                        mr,
+                        ap.as_ptr().add(r0 * p + k0 * mr),
+                        panel.as_ptr().add(k0 * nr + col),
+                        nr,
+                        kc,
+                        self.c.ptr().add(r0 * self.ldc + (j - self.j0) * nr + col),
+                        self.ldc,
+                        (nc - col).min(w),
+                        self.accumulate || k0 > 0,
+                    );
                 }
             }
         }
     }
 }
+
+/// Packed weights of at least this size are prefetched ([`Real::PREFETCH`];
+/// smaller ones stay in L2 between products).
+const PREFETCH_MIN_BYTES: usize = 2 << 20;
 
 /// Implements [`Real`]'s vector operations for `$t` with pulp's `$x` ops.
 macro_rules! real_vec_ops {
@@ -408,6 +472,7 @@ macro_rules! real_vec_ops {
 
 impl Real for f64 {
     const NR: usize = 16;
+    const PREFETCH: bool = true;
     fn from_f64(x: f64) -> Self {
         x
     }
@@ -433,6 +498,7 @@ impl Real for f64 {
 
 impl Real for f32 {
     const NR: usize = 32;
+    const PREFETCH: bool = false;
     fn from_f64(x: f64) -> Self {
         x as f32
     }
@@ -806,10 +872,13 @@ pub(crate) fn gemm_packed_at<T: Real>(
             m,
             max,
             b,
-            c: cp,
+            // SAFETY: column j0·NR ≤ n of row 0 (the pointer stays in C)
+            c: SendPtr(unsafe { cp.ptr().add(j0 * T::NR) }),
+            ldc: n,
             accumulate,
             j0,
             j1,
+            group: 1,
         })
     };
     let threads = rayon::current_num_threads();
@@ -831,6 +900,14 @@ const ROW_SPLIT_MIN: usize = 256;
 /// multiply-adds per row.
 const ROW_SPLIT_SWEEP_MIN: usize = 24;
 const ROW_SPLIT_MIN_WORK: usize = 1 << 16;
+
+/// Team sweeps of at most this many rows split each layer by columns
+/// ([`PackedMlp::sweep_panels`]); bigger ones by rows ([`PackedMlp::sweep_team`]).
+/// Measured on the AVX2 EPYC (2 threads, PointNet decoder, rows / panels
+/// alternated in one window, `benches/eval.rs`): 52 rows f64 5.3–5.8 vs
+/// 5.0–5.3 ms, 128 rows 11.0–11.5 vs 10.1–10.2 ms; at 256 rows neither wins
+/// (f64 31.0–33.7 vs 28.9–34.5 ms) and the packed left-hand sides outgrow L2.
+const PANEL_TEAM_MAX_ROWS: usize = 128;
 
 /// Workspaces holding more values than this are not kept for reuse.
 const POOL_MAX_VALUES: usize = 1 << 22;
@@ -871,6 +948,8 @@ pub(crate) struct PackedMlp<T> {
     /// Multiply-adds of one row through the network.
     work_per_row: usize,
     pool: Mutex<Vec<Work<T>>>,
+    /// Workspaces of the panel team sweep ([`PackedMlp::sweep_panels`]).
+    panel_pool: Mutex<Vec<panels::PanelWork<T>>>,
 }
 
 impl<T: Real> PackedMlp<T> {
@@ -890,6 +969,7 @@ impl<T: Real> PackedMlp<T> {
             slots,
             work_per_row,
             pool: Mutex::new(Vec::new()),
+            panel_pool: Mutex::new(Vec::new()),
         }
     }
 
@@ -1003,6 +1083,8 @@ impl<T: Real> PackedMlp<T> {
     /// split by panels, 1.1–1.3 ms in row blocks with a fork-join per sweep and
     /// 0.93–0.98 ms with one fork-join for both sweeps
     /// ([`PackedMlp::sweep_team`]); with 10–12 rows the panel split stays faster.
+    /// Up to [`PANEL_TEAM_MAX_ROWS`] rows the one fork-join splits every layer
+    /// by columns instead ([`PackedMlp::sweep_panels`]).
     fn sweep_blocks(&self, m: usize) -> usize {
         let threads = rayon::current_num_threads();
         if threads < 2 || m < ROW_SPLIT_SWEEP_MIN || self.work_per_row < ROW_SPLIT_MIN_WORK {
@@ -1030,6 +1112,9 @@ impl<T: Real> PackedMlp<T> {
         debug_assert_eq!(x.len(), m * k);
         let blocks = self.sweep_blocks(m);
         if blocks > 1 {
+            if m <= PANEL_TEAM_MAX_ROWS && self.panel_team_fits() {
+                return self.sweep_panels(x, m, rayon::current_num_threads(), mid);
+            }
             return self.sweep_team(x, m, blocks, mid);
         }
         let mut w = self.take_work();

@@ -533,7 +533,8 @@ fn packed_fast_path_matches_the_general_path() {
 
 /// A row's decode and pullback do not depend on the batch it is in: the packed
 /// kernels sum every output in the same order whether a batch runs as one block
-/// with products split by panels (12 rows) or in one row block per thread (50
+/// with products split by panels (12 rows), as a team splitting every layer by
+/// columns (50 rows, on 2 or more threads), in one row block per thread (160
 /// rows), or a row alone — bit for bit, in `f64` and `f32`.
 #[test]
 fn packed_rows_are_bitwise_independent_of_the_batch() {
@@ -554,6 +555,14 @@ fn packed_rows_are_bitwise_independent_of_the_batch() {
         let (y12, g12) = dd.decode_and_pullback(&z12, &mut |_| v12.clone());
         assert_eq!(y12, rows(&y50, 20..32), "{:?}", dd.precision());
         assert_eq!(g12, rows(&g50, 20..32), "{:?}", dd.precision());
+        // 160 rows: rows 40..90 are the 50 above
+        let mut z160 = rand_mat(&mut rng, 160, k, 0.0, 1.0);
+        let mut v160 = rand_mat(&mut rng, 160, d, -1.0, 1.0);
+        z160.data[40 * k..90 * k].copy_from_slice(&z.data);
+        v160.data[40 * d..90 * d].copy_from_slice(&v.data);
+        let (y160, g160) = dd.decode_and_pullback(&z160, &mut |_| v160.clone());
+        assert_eq!(rows(&y160, 40..90), y50, "{:?} 160 rows", dd.precision());
+        assert_eq!(rows(&g160, 40..90), g50, "{:?} 160 rows", dd.precision());
         for i in [0, 24, 25, 49] {
             let (zi, vi) = (rows(&z, i..i + 1), rows(&v, i..i + 1));
             let (yi, gi) = dd.decode_and_pullback(&zi, &mut |_| vi.clone());

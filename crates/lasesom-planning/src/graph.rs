@@ -721,39 +721,19 @@ pub(crate) fn huge_vec<T: Copy>(n: usize, v: T) -> Vec<T> {
     out
 }
 
-/// A hint to bring the cache line of `x` in (no effect off x86-64).
+/// A hint to bring the cache line of `x` into L1 (no effect off x86-64).
 #[inline(always)]
 fn prefetch<T>(x: &T) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: a prefetch never faults and reads nothing observable; SSE is part of
-    // the x86-64 baseline.
-    unsafe {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        _mm_prefetch::<_MM_HINT_T0>((x as *const T).cast::<i8>());
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = x;
+    lasesom_core::prefetch(x, lasesom_core::Prefetch::L1);
 }
 
 /// A non-temporal prefetch of every cache line of `xs` (read once: kept out of the
 /// outer caches, so the labels stay there).
 #[inline(always)]
 fn prefetch_stream<T>(xs: &[T]) {
-    #[inline(always)]
-    fn one<T>(x: &T) {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as in `prefetch`.
-        unsafe {
-            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_NTA};
-            _mm_prefetch::<_MM_HINT_NTA>((x as *const T).cast::<i8>());
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = x;
-    }
+    let one = |x: &T| lasesom_core::prefetch(x, lasesom_core::Prefetch::Stream);
     let step = (64 / std::mem::size_of::<T>()).max(1);
-    for x in xs.iter().step_by(step) {
-        one(x);
-    }
+    xs.iter().step_by(step).for_each(one);
     if let Some(last) = xs.last() {
         one(last);
     }
