@@ -18,8 +18,9 @@
 //!   once for register-tiled small-batch kernels (one `pulp` source for AVX-512,
 //!   AVX2+FMA, NEON and scalar code, chosen at run time: [`simd`]),
 //!   split across the rayon pool (by output columns for a few rows; from 24 rows
-//!   in one row block per thread, decode and pullback in one fork-join), with
-//!   reused buffers; in
+//!   decode and pullback run in one fork-join: up to 128 rows every layer split
+//!   by output columns among the team with a barrier per layer, bigger batches
+//!   in one row block per thread), with reused buffers; in
 //!   `f64` by default or in `f32` ([`Precision`], [`MlpDecoder::with_precision`]:
 //!   ≈2× faster, relative error ≈1e-7 in values and ≈1e-6 in pullbacks). The
 //!   Jacobian is always `f64`.
