@@ -175,7 +175,7 @@ fn bench_pca() {
             .unwrap_or_default();
         emit(
             &format!("pca {case}"),
-            "blocked covariance (gemm x86-v4, rayon) + eigen (full / subspace iteration)",
+            "blocked covariance (gemm crate, runtime-dispatched kernels; rayon) + eigen (full / subspace iteration)",
             "s",
             &mut t,
             &format!(

@@ -55,10 +55,17 @@ impl Default for PcaConfig {
     }
 }
 
-/// Rows per chunk of the covariance accumulation.
+/// Rows per chunk of the covariance accumulation (1,024 measured slower on
+/// 100,000 × 1,536: 4.2–4.4 vs 3.7–4.0 s).
 const CHUNK_ROWS: usize = 512;
-/// Column block of the symmetric block product.
-const COL_BLOCK: usize = 256;
+/// Column block of the symmetric block product: each chunk takes one product
+/// per block row, `C[i, i..] += B[:, i]ᵀ B[:, i..]` (the block triangle,
+/// `(1 + 1/blocks) / 2` of the full product). On the AVX2 EPYC, 2 threads,
+/// 100,000 × 1,536, alternated with the old code (one product per block pair,
+/// 256 columns, so each block was packed 7 times per chunk): 5.14–5.20 → 4.54–5.37 s
+/// medians over 3 rounds (3.94–3.97 → 3.69–3.97 s in a faster window); 128 against
+/// 256 columns 3.99–4.04 vs 4.08–4.21 s.
+const COL_BLOCK: usize = 128;
 /// Up to this dimension the full symmetric eigen-decomposition is used.
 const FULL_EIGEN_MAX_D: usize = 384;
 
@@ -249,7 +256,8 @@ struct Covariance {
 }
 
 /// One pass over the rows: per chunk, rows are centred on a pilot row (row 0) into a
-/// small buffer and `BᵀB` is accumulated on the upper block triangle. The shift is
+/// small buffer and `BᵀB` is accumulated on the upper block triangle, one `gemm`
+/// product per block row. The shift is
 /// removed at the end with `C = (S − s sᵀ/n)/(n − 1)`, `s = Σ (x − x₀)`.
 fn covariance(x: &Mat) -> Covariance {
     let (n, d) = (x.rows, x.cols);
@@ -280,36 +288,35 @@ fn covariance(x: &Mat) -> Covariance {
                         *s += *v;
                     }
                 }
-                for (bi, &(i0, i1)) in blocks.iter().enumerate() {
-                    for &(j0, j1) in &blocks[bi..] {
-                        // acc[i0..i1, j0..j1] += buf[:, i0..i1]ᵀ buf[:, j0..j1]
-                        // SAFETY: every index touched lies inside `buf` (rows × d) and
-                        // `acc` (d × d) for the given extents and strides; `acc` is
-                        // exclusively borrowed and distinct from `buf`.
-                        // gemm computes dst ← alpha·dst + beta·lhs·rhs.
-                        unsafe {
-                            gemm::gemm(
-                                i1 - i0,
-                                j1 - j0,
-                                rows,
-                                acc.as_mut_ptr().add(i0 * d + j0),
-                                1,
-                                d as isize,
-                                true,
-                                buf.as_ptr().add(i0),
-                                d as isize,
-                                1,
-                                buf.as_ptr().add(j0),
-                                1,
-                                d as isize,
-                                1.0,
-                                1.0,
-                                false,
-                                false,
-                                false,
-                                gemm::Parallelism::None,
-                            );
-                        }
+                for &(i0, i1) in &blocks {
+                    // acc[i0..i1, i0..d] += buf[:, i0..i1]ᵀ buf[:, i0..d]: one product
+                    // per block row (each column block packed once as the left side)
+                    // SAFETY: every index touched lies inside `buf` (rows × d) and
+                    // `acc` (d × d) for the given extents and strides; `acc` is
+                    // exclusively borrowed and distinct from `buf`.
+                    // gemm computes dst ← alpha·dst + beta·lhs·rhs.
+                    unsafe {
+                        gemm::gemm(
+                            i1 - i0,
+                            d - i0,
+                            rows,
+                            acc.as_mut_ptr().add(i0 * d + i0),
+                            1,
+                            d as isize,
+                            true,
+                            buf.as_ptr().add(i0),
+                            d as isize,
+                            1,
+                            buf.as_ptr().add(i0),
+                            1,
+                            d as isize,
+                            1.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            gemm::Parallelism::None,
+                        );
                     }
                 }
             }
