@@ -356,6 +356,8 @@ impl<T: Real> PanelJob<'_, T> {
     #[inline(always)]
     unsafe fn run<S: Simd>(&self, s: S) {
         let (p, nr) = (self.b.p, T::NR);
+        let prefetch =
+            T::PREFETCH && self.b.data.len() * std::mem::size_of::<T>() >= PREFETCH_MIN_BYTES;
         for g0 in (self.j0..self.j1).step_by(self.group) {
             let g1 = (g0 + self.group).min(self.j1);
             for k0 in (0..p).step_by(KC) {
@@ -368,7 +370,8 @@ impl<T: Real> PanelJob<'_, T> {
                     } else {
                         (g1, 0)
                     };
-                    let ahead = (next.0 * p + next.1) * nr..(next.0 * p + next.1 + KC) * nr;
+                    let ahead = prefetch
+                        .then(|| (next.0 * p + next.1) * nr..(next.0 * p + next.1 + KC) * nr);
                     // SAFETY: forwarded (block (j, k0) of a panel of this job).
                     unsafe { self.block::<S>(s, j, k0, ahead) };
                 }
@@ -377,13 +380,19 @@ impl<T: Real> PanelJob<'_, T> {
     }
 
     /// Contraction block `k0..k0 + KC` of panel `j` for every row group, with
-    /// the weights `ahead` (indices into the packed data, clipped to it)
-    /// prefetched in shares before the tiles.
+    /// the weights `ahead`, if any (indices into the packed data, clipped to
+    /// it), prefetched in shares before the tiles.
     ///
     /// # Safety
     /// As [`PanelJob::run`], `j0 ≤ j < j1`.
     #[inline(always)]
-    unsafe fn block<S: Simd>(&self, s: S, j: usize, k0: usize, ahead: std::ops::Range<usize>) {
+    unsafe fn block<S: Simd>(
+        &self,
+        s: S,
+        j: usize,
+        k0: usize,
+        ahead: Option<std::ops::Range<usize>>,
+    ) {
         let (m, p, n, nr, max, ap) = (self.m, self.b.p, self.b.n, T::NR, self.max, self.ap);
         let w = TILE_V * T::lanes::<S>();
         debug_assert_eq!(nr % w, 0);
@@ -391,15 +400,14 @@ impl<T: Real> PanelJob<'_, T> {
         let kc = (p - k0).min(KC);
         let panel = &self.b.data[j * p * nr..(j + 1) * p * nr];
         let data = &self.b.data;
-        let ahead = ahead.start.min(data.len())..ahead.end.min(data.len());
+        let ahead = ahead.map_or(0..0, |a| a.start.min(data.len())..a.end.min(data.len()));
         let line = (64 / std::mem::size_of::<T>()).max(1);
         let lines = ahead.len().div_ceil(line);
         let tiles = m.div_ceil(max).max(1) * nc.div_ceil(w);
-        let prefetch = T::PREFETCH && data.len() * std::mem::size_of::<T>() >= PREFETCH_MIN_BYTES;
         let mut t = 0;
         for (r0, mr) in row_groups(m, max) {
             for col in (0..nc).step_by(w) {
-                if prefetch {
+                if lines > 0 {
                     for l in t * lines / tiles..(t + 1) * lines / tiles {
                         lasesom_core::prefetch(
                             &data[ahead.start + l * line],
@@ -1112,8 +1120,8 @@ impl<T: Real> PackedMlp<T> {
         debug_assert_eq!(x.len(), m * k);
         let blocks = self.sweep_blocks(m);
         if blocks > 1 {
-            if m <= PANEL_TEAM_MAX_ROWS && self.panel_team_fits() {
-                return self.sweep_panels(x, m, rayon::current_num_threads(), mid);
+            if let Some(layers) = self.panel_layers().filter(|_| m <= PANEL_TEAM_MAX_ROWS) {
+                return self.sweep_panels(&layers, x, m, rayon::current_num_threads(), mid);
             }
             return self.sweep_team(x, m, blocks, mid);
         }

@@ -101,7 +101,7 @@ struct Shared<T> {
 }
 
 /// Most dense layers and activation slots of a network the panel team runs.
-pub(super) const MAX_LAYERS: usize = 16;
+const MAX_LAYERS: usize = 16;
 const MAX_SLOTS: usize = 32;
 
 impl<T> Shared<T> {
@@ -118,7 +118,7 @@ impl<T> Shared<T> {
 
 /// One layer of the plan: its dense product and the pointwise operations after
 /// it (up to the next dense one).
-struct Layer<'a, T> {
+pub(super) struct Layer<'a, T> {
     fwd: &'a Packed<T>,
     bwd: &'a Packed<T>,
     bias: &'a [T],
@@ -127,8 +127,9 @@ struct Layer<'a, T> {
 
 impl<T: Real> PackedMlp<T> {
     /// The dense layers with their pointwise tails, when the network starts with
-    /// a dense layer and is small enough for [`Shared`]'s fixed arrays.
-    fn layers(&self) -> Option<Vec<Layer<'_, T>>> {
+    /// a dense layer and is small enough for [`Shared`]'s fixed arrays (else the
+    /// panel team cannot run it).
+    pub(super) fn panel_layers(&self) -> Option<Vec<Layer<'_, T>>> {
         let starts: Vec<usize> = (0..self.ops.len())
             .filter(|&i| matches!(self.ops[i], POp::Dense { .. }))
             .collect();
@@ -150,11 +151,6 @@ impl<T: Real> PackedMlp<T> {
             })
             .collect();
         Some(layers)
-    }
-
-    /// Whether [`PackedMlp::sweep_panels`] can run this network.
-    pub(super) fn panel_team_fits(&self) -> bool {
-        self.layers().is_some()
     }
 
     fn take_panel_work(&self) -> PanelWork<T> {
@@ -180,28 +176,33 @@ impl<T: Real> PackedMlp<T> {
     }
 
     /// [`PackedMlp::sweep`] by a team of `team` threads splitting every layer
-    /// by output columns (see the module docs). Requires
-    /// [`PackedMlp::panel_team_fits`].
+    /// by output columns (see the module docs); `layers` from
+    /// [`PackedMlp::panel_layers`].
     ///
     /// # Panics
     /// If `mid` returns vectors of the wrong length (or panics itself), or a
     /// team member panics.
     pub(super) fn sweep_panels(
         &self,
+        layers: &[Layer<'_, T>],
         x: &[f64],
         m: usize,
         team: usize,
         mid: &mut dyn FnMut(Vec<f64>) -> (Vec<f64>, Vec<f64>),
     ) -> (Vec<f64>, Vec<f64>) {
-        let layers = self.layers().expect("panel_team_fits was checked");
         let (k, d, nl) = (self.input_dim, self.output_dim, layers.len());
         let isa = Isa::current();
         let max = isa.dispatch(MaxRows);
         let mut w = self.take_panel_work();
-        self.size_panel_work(&mut w, &layers, m, team);
-        // the input, converted and packed for layer 0 (small: on the caller)
-        let x32: Vec<T> = x.iter().map(|&v| T::from_f64(v)).collect();
-        pack_rows(&x32, m, k, max, &mut w.fpack[0]);
+        self.size_panel_work(&mut w, layers, m, team);
+        // the input, converted (in the caller's chunk buffer) and packed for
+        // layer 0: small, on the caller
+        {
+            let mut xt = w.bufs[0].lock().unwrap_or_else(PoisonError::into_inner);
+            xt.clear();
+            xt.extend(x.iter().map(|&v| T::from_f64(v)));
+            pack_rows(&xt, m, k, max, &mut w.fpack[0]);
+        }
         let mut y: Vec<f64> = Vec::with_capacity(m * d);
         let mut g: Vec<f64> = Vec::with_capacity(m * k);
         let sh = shared(&mut w, y.as_mut_ptr(), g.as_mut_ptr());
@@ -209,13 +210,13 @@ impl<T: Real> PackedMlp<T> {
         // backward layers nl−1 … 0 (steps nl+1 … 2·nl)
         let steps = 2 * nl + 1;
         let chunks: Vec<usize> = (0..steps)
-            .map(|s| chunk_count::<T>(self.step_width(&layers, s), team))
+            .map(|s| chunk_count::<T>(self.step_width(layers, s), team))
             .collect();
         let team_state = Team::new(steps);
         let cot: OnceLock<Vec<f64>> = OnceLock::new();
         let ctx = StepCtx {
             mlp: self,
-            layers: &layers,
+            layers,
             sh,
             m,
             max,
@@ -599,7 +600,7 @@ mod tests {
 
     fn check<T: Real>(mlp: &Mlp, rng: &mut rand_chacha::ChaCha8Rng) {
         let p = mlp.pack::<T>();
-        assert!(p.panel_team_fits());
+        let layers = p.panel_layers().expect("the net starts with a dense layer");
         let (k, d) = (mlp.input_dim(), mlp.output_dim());
         for m in [1usize, 7, 13, 52] {
             let x: Vec<f64> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -613,7 +614,7 @@ mod tests {
                 for _ in 0..2 {
                     let mut seen = None;
                     let got = pool.install(|| {
-                        p.sweep_panels(&x, m, team, &mut |y| {
+                        p.sweep_panels(&layers, &x, m, team, &mut |y| {
                             seen = Some(y.clone());
                             (y, v.clone())
                         })
@@ -643,6 +644,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(43);
         let mlp = net(&mut rng);
         let p = mlp.pack::<f64>();
+        let layers = p.panel_layers().unwrap();
         let (k, d, m) = (mlp.input_dim(), mlp.output_dim(), 30);
         let x: Vec<f64> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
         let v: Vec<f64> = (0..m * d).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -651,14 +653,14 @@ mod tests {
             .build()
             .unwrap();
         let boom = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            pool.install(|| p.sweep_panels(&x, m, 2, &mut |_| panic!("cotangent failed")))
+            pool.install(|| p.sweep_panels(&layers, &x, m, 2, &mut |_| panic!("cotangent failed")))
         }));
         assert!(boom.is_err());
         let wrong = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            pool.install(|| p.sweep_panels(&x, m, 2, &mut |y| (y, vec![0.0; 3])))
+            pool.install(|| p.sweep_panels(&layers, &x, m, 2, &mut |y| (y, vec![0.0; 3])))
         }));
         assert!(wrong.is_err());
-        let got = pool.install(|| p.sweep_panels(&x, m, 2, &mut |y| (y, v.clone())));
+        let got = pool.install(|| p.sweep_panels(&layers, &x, m, 2, &mut |y| (y, v.clone())));
         assert_eq!(got, serial(&p, &x, &v, m));
     }
 }
