@@ -6,7 +6,7 @@
 #
 # Uses the binaries of the dev build (`cargo build --bins`); DATA defaults to the
 # model's bundled data set. Prints one JSON line (also appended to
-# crates/lasesom-cli/benches/results/batch.jsonl) with pairs/s of both, their ratio, the threads
+# crates/lasesom/benches/results/batch.jsonl) with pairs/s of both, their ratio, the threads
 # and the load average before and after.
 set -euo pipefail
 model=${1:?usage: scripts/bench-batch.sh MODEL_DIR [N] [M] [SEED]}
@@ -14,7 +14,7 @@ n=${2:-1000}
 m=${3:-20}
 seed=${4:-0}
 root=$(cd "$(dirname "$0")/.." && pwd)
-mkdir -p "$root/crates/lasesom-cli/benches/results"
+mkdir -p "$root/crates/lasesom/benches/results"
 bin=${CARGO_TARGET_DIR:-$root/target}/debug/lasesom-plan
 data=${DATA:-}
 work=$(mktemp -d)
@@ -44,7 +44,7 @@ tail -n +2 "$work/pairs.csv" | head -n "$m" | while IFS=, read -r a b; do
 done
 t3=$(date +%s.%N)
 load1=$(cut -d' ' -f1-3 /proc/loadavg)
-python3 - "$n" "$planned" "$m" "$t0" "$t1" "$t2" "$t3" "$plan_s" "$load0" "$load1" "$model" <<'PY' | tee -a "$root/crates/lasesom-cli/benches/results/batch.jsonl"
+python3 - "$n" "$planned" "$m" "$t0" "$t1" "$t2" "$t3" "$plan_s" "$load0" "$load1" "$model" <<'PY' | tee -a "$root/crates/lasesom/benches/results/batch.jsonl"
 import json, sys, os, datetime
 n, planned, m = map(int, sys.argv[1:4])
 t0, t1, t2, t3, plan_s = map(float, sys.argv[4:9])

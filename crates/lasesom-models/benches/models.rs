@@ -290,7 +290,7 @@ fn bench_engine() {
 }
 
 fn main() {
-    // As in `lasesom-train` (lasesom_cli::init_thread_pool): the main thread is
+    // As in `lasesom-train` (lasesom::init_thread_pool): the main thread is
     // worker 0 of the global pool, so burn-ndarray's rayon calls that do not
     // split run inline instead of waking a sleeping worker each time.
     // `BENCH_OUTSIDE_POOL=1` measures the old arrangement.

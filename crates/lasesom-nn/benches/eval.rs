@@ -63,7 +63,7 @@ fn codes(n: usize, k: usize) -> Mat {
 }
 
 fn main() {
-    // As in the lasesom binaries (`lasesom_cli::init_thread_pool`): the main
+    // As in the lasesom binaries (`lasesom::init_thread_pool`): the main
     // thread joins the global pool as worker 0, so a product that is split hands
     // work to the other worker without waking the caller's own thread through
     // an injection queue. `EVAL_OUTSIDE_POOL=1` measures the main thread outside the pool.

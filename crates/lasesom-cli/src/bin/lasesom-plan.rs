@@ -5,9 +5,9 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use lasesom_cli::batch::{self, BatchJob};
-use lasesom_cli::missing::MissingPolicy;
-use lasesom_cli::plan::{self, ClassifyJob, InputOptions, PlanJob, SemanticJob, TraceJob};
+use lasesom::batch::{self, BatchJob};
+use lasesom::missing::MissingPolicy;
+use lasesom::plan::{self, ClassifyJob, InputOptions, PlanJob, SemanticJob, TraceJob};
 use lasesom_planning::{EdgeKind, Refine};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -362,7 +362,7 @@ fn run(cli: Cli) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    lasesom_cli::init_thread_pool(cli.threads);
+    lasesom::init_thread_pool(cli.threads);
     lasesom_models::set_default_engine(cli.engine);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,7 +4,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use lasesom_cli::{data_dir_default, demo, simulate, train};
+use lasesom::{data_dir_default, demo, simulate, train};
 use lasesom_models::{FeatureKind, LatentSize, ModelKind, PoseMode};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -97,7 +97,7 @@ struct TrainArgs {
     /// shapes that have any (drop), or reconstruct them by a least-squares Fourier
     /// fit on the present markers (fill).
     #[arg(long, value_enum, default_value = "error")]
-    missing: lasesom_cli::missing::MissingPolicy,
+    missing: lasesom::missing::MissingPolicy,
     /// Read model, features, architecture and hyper-parameters from this JSON file
     /// (a `TrainConfig`, e.g. models/configs/marker-ae.json, or the `train` entry of
     /// a model.json) instead of the flags; only --data, --out and --resume combine with it.
@@ -301,7 +301,7 @@ fn run(cli: Cli) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    lasesom_cli::init_thread_pool(cli.threads);
+    lasesom::init_thread_pool(cli.threads);
     lasesom_models::set_default_engine(cli.engine);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
