@@ -23,6 +23,17 @@ pub struct KnnClassifier {
     k: usize,
 }
 
+/// What [`KnnClassifier::predict_votes`] found for each query.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Votes {
+    /// Predicted class (majority vote; ties to the smallest label).
+    pub labels: Vec<usize>,
+    /// Share of the `k` votes each class got (`m × C`).
+    pub shares: Mat,
+    /// Distance to the nearest labelled point.
+    pub nearest: Vec<f64>,
+}
+
 /// Majority label among neighbour labels; ties go to the smallest label.
 fn vote(neigh: &[u32], labels: &[usize], counts: &mut [u32]) -> usize {
     counts.iter_mut().for_each(|c| *c = 0);
@@ -107,6 +118,33 @@ impl KnnClassifier {
     pub fn predict(&self, queries: &Mat) -> Result<Vec<usize>> {
         let nb = self.index.query(queries, self.k)?;
         Ok(self.vote_all(&nb, self.k))
+    }
+
+    /// Predicted class of each query row with the vote shares behind it and
+    /// the distance to the nearest labelled point.
+    ///
+    /// # Shapes
+    /// `queries` is `m × d`; `shares` is `m × C` (each row sums to 1).
+    ///
+    /// # Errors
+    /// As [`KnnIndex::query`].
+    pub fn predict_votes(&self, queries: &Mat) -> Result<Votes> {
+        let nb = self.index.query(queries, self.k)?;
+        let labels = self.vote_all(&nb, self.k);
+        let mut shares = Mat::zeros(nb.len(), self.n_classes);
+        let mut nearest = Vec::with_capacity(nb.len());
+        for i in 0..nb.len() {
+            let (idx, dist) = nb.row(i);
+            for &j in &idx[..self.k] {
+                shares.row_mut(i)[self.labels[j as usize]] += 1.0 / self.k as f64;
+            }
+            nearest.push(dist[0]);
+        }
+        Ok(Votes {
+            labels,
+            shares,
+            nearest,
+        })
     }
 
     fn vote_all(&self, nb: &Neighbors, k: usize) -> Vec<usize> {

@@ -61,7 +61,7 @@ mod sym512;
 pub use classify::{
     compare_on_folds, compare_spaces, cross_validate, cross_validate_distances,
     cross_validate_with, stratified_folds, stratified_group_folds, CvConfig, CvReport,
-    FeatureSpace, KnnClassifier, SpaceComparison,
+    FeatureSpace, KnnClassifier, SpaceComparison, Votes,
 };
 pub use error::{PlanningError, Result};
 pub use graph::{

@@ -10,10 +10,11 @@
 //! beat the straight line and the graph path. Wall-clock times go to
 //! `timings.json`, so that `batch.json` is reproducible byte for byte.
 
+use crate::error::bail;
+use crate::error::{Context, Result};
 use crate::inputs::{InputCheck, InputOptions};
 use crate::output::{with_out_dir, write_json};
 use crate::plan::{endpoint_checked, load_with, write_mat_npy, write_shapes_npy, Loaded};
-use anyhow::{bail, Context, Result};
 use lasesom_planning::{Endpoint, Feasibility, PlanConfig, PlanReport, Planner};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -62,7 +63,7 @@ pub struct PairSpec {
 pub fn read_pairs(path: &Path) -> Result<Vec<PairSpec>> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     let text = String::from_utf8(bytes).map_err(|e| {
-        anyhow::anyhow!(
+        crate::error::invalid!(
             "{}: not UTF-8 text (byte {})",
             path.display(),
             e.utf8_error().valid_up_to()

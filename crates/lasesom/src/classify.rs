@@ -8,9 +8,10 @@
 //! farthest-point-sampled clouds, which does not depend on the order of the points;
 //! flattened unordered points would compare noise.
 
+use crate::error::bail;
+use crate::error::{Context, Result};
 use crate::output::write_json;
 use crate::plan::{draw_accuracy, Loaded};
-use anyhow::{bail, Context, Result};
 use lasesom_core::{Mat, Shape};
 use lasesom_data::Dataset;
 use lasesom_features::{chamfer, ChamferOptions};

@@ -3,8 +3,8 @@
 //! [`lasesom_models::guard`], applied to data sets, `--from`/`--to` shape files
 //! and trajectories.
 
+use crate::error::Result;
 use crate::missing::{shape_policy, MissingPolicy};
-use anyhow::Result;
 use lasesom_core::{Mat, Shape, ShapeKind};
 use lasesom_data::Dataset;
 use lasesom_features::{MarkerFill, References};

@@ -2,11 +2,16 @@
 //! subcommand validates its arguments into a typed config and calls the crates
 //! below (data → features → models → geometry → planning → viz).
 
+mod error;
+pub use error::{Context, Error, ErrorKind, Result};
+
 pub mod batch;
 pub mod classify;
+pub mod codes;
 pub mod demo;
 pub mod inputs;
 pub mod missing;
+pub mod model;
 pub mod output;
 pub mod plan;
 pub mod progress;

@@ -16,7 +16,8 @@
 //! A shape file given to `--from`/`--to` is filled under `fill` and refused
 //! otherwise (a single shape cannot be dropped).
 
-use anyhow::{bail, Context, Result};
+use crate::error::bail;
+use crate::error::{Context, Result};
 use lasesom_core::{Shape, ShapeKind};
 use lasesom_data::{DataError, Dataset};
 use lasesom_features::{FillEstimate, MarkerFill, References};
@@ -63,9 +64,9 @@ pub struct MissingReport {
     pub fill_error: Option<FillEstimate>,
 }
 
-fn nan_hint(e: DataError) -> anyhow::Error {
+fn nan_hint(e: DataError) -> crate::error::Error {
     let hint = matches!(&e, DataError::NonFinite { value, .. } if value.is_nan());
-    let err = anyhow::Error::new(e);
+    let err = crate::error::Error::from(e);
     if hint {
         err.context("NaN marks a missing marker: use --missing drop to remove such shapes or --missing fill to reconstruct them")
     } else {

@@ -2,7 +2,8 @@
 //! the same folder, then rename), so an interrupted run never leaves a half-written
 //! file behind; a command that fails removes what it created ([`with_out_dir`]).
 
-use anyhow::{bail, Context, Result};
+use crate::error::bail;
+use crate::error::{Context, Result};
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::ffi::OsString;

@@ -6,9 +6,10 @@
 //! fit together, encodes the data set, calls `lasesom-planning`, and writes `.npy`
 //! arrays, a JSON report (with the seed and the config) and figures.
 
+use crate::error::bail;
+use crate::error::{Context, Result};
 pub use crate::inputs::{InputCheck, InputOptions};
 use crate::output::{with_out_dir, write_json};
-use anyhow::{bail, Context, Result};
 use lasesom_core::{Decoder, Mat, Shape, ShapeKind};
 use lasesom_data::{npy, Dataset};
 use lasesom_features::Pose;
@@ -260,6 +261,41 @@ pub fn read_shape_file(path: &Path) -> Result<Shape> {
             path.display()
         ),
     }
+}
+
+/// Reads shapes from one file: `.npy` of `(q, 3)` (one shape) or `(p, q, 3)`
+/// (NaN = a missing marker), or one `.ply` / `.pcd` cloud.
+///
+/// # Errors
+/// A message naming the file and the problem.
+pub fn read_shapes_file(path: &Path) -> Result<Vec<Shape>> {
+    let is_npy = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
+    if !is_npy {
+        return Ok(vec![read_shape_file(path)?]);
+    }
+    let a = npy::read_f64_with_missing(path)?;
+    let (p, q) = match a.shape.as_slice() {
+        [q, 3] => (1, *q),
+        [p, q, 3] => (*p, *q),
+        s => bail!(
+            "{}: expected a (points, 3) or (shapes, points, 3) array, got shape {s:?}",
+            path.display()
+        ),
+    };
+    if p == 0 || q == 0 {
+        bail!(
+            "{}: no shapes or no points (shape {:?})",
+            path.display(),
+            a.shape
+        );
+    }
+    Ok(a.data
+        .chunks_exact(3 * q)
+        .map(|s| s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .collect())
 }
 
 fn code_of(l: &Loaded, e: &Endpoint) -> Vec<f64> {

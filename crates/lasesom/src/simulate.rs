@@ -2,9 +2,10 @@
 //! trajectories, foam sheet seen by a depth camera, and an independent shifted
 //! bar set with other physics for checking) as data-set folders.
 
+use crate::error::bail;
+use crate::error::{Context, Result};
 use crate::output::write_json;
 use crate::progress;
-use anyhow::{bail, Context, Result};
 use lasesom_core::{Shape, ShapeKind};
 use lasesom_data::Dataset;
 use lasesom_sim::bar::{generate_bar, BarConfig, BarSet, ClassCount};

@@ -1,8 +1,9 @@
 //! `lasesom-train` (no subcommand): fit PCA or train an autoencoder on a data set
 //! and write a checkpoint folder, plus its loss-curve figure.
 
+use crate::error::bail;
+use crate::error::{Context, Result};
 use crate::progress;
-use anyhow::{bail, Context, Result};
 use lasesom_data::Dataset;
 use lasesom_models::checkpoint as ckpt;
 use lasesom_models::{
@@ -82,7 +83,9 @@ pub fn build_config(
     cfg.optim.lr = lr.unwrap_or(defaults.2);
     cfg.optim.seed = seed;
     cfg.optim.val_fraction = val_fraction;
-    cfg.optim.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    cfg.optim
+        .validate()
+        .map_err(|e| crate::error::invalid!("{e}"))?;
     Ok(cfg)
 }
 

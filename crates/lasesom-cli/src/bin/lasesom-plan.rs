@@ -6,7 +6,9 @@
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use lasesom::batch::{self, BatchJob};
+use lasesom::codes::{DecodeJob, EncodeJob, PredictJob};
 use lasesom::missing::MissingPolicy;
+use lasesom::model::ShapeSource;
 use lasesom::plan::{self, ClassifyJob, InputOptions, PlanJob, SemanticJob, TraceJob};
 use lasesom_planning::{EdgeKind, Refine};
 use std::path::PathBuf;
@@ -62,6 +64,7 @@ impl PathOpts {
             refine_kind(self.refine),
             seed,
         )
+        .map_err(Into::into)
     }
 }
 
@@ -90,6 +93,51 @@ impl Common {
     fn inputs(&self) -> InputOptions {
         InputOptions {
             missing: self.missing,
+        }
+    }
+}
+
+/// The model and output folder of encode, decode and predict.
+#[derive(Args, Debug)]
+struct ModelArgs {
+    /// Checkpoint folder written by lasesom-train.
+    #[arg(long)]
+    model: PathBuf,
+    /// Output folder (default: runs/encode, runs/decode or runs/predict).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    fn out(&self, command: &str) -> PathBuf {
+        self.out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs").join(command))
+    }
+}
+
+/// The shapes of encode and predict.
+#[derive(Args, Debug)]
+#[group(required = true, multiple = false)]
+struct ShapesArgs {
+    /// Data-set folder.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Shape file: .npy (q, 3) or (p, q, 3) markers/clouds, or one .ply/.pcd cloud.
+    #[arg(long)]
+    shapes: Option<PathBuf>,
+    /// Missing markers (NaN): refuse (error), remove the shapes that have any
+    /// (drop; not for a shape file), or reconstruct them (fill).
+    #[arg(long, value_enum, default_value = "error")]
+    missing: MissingPolicy,
+}
+
+impl ShapesArgs {
+    fn source(&self) -> ShapeSource {
+        match (&self.data, &self.shapes) {
+            (Some(d), _) => ShapeSource::Data(d.clone()),
+            (None, Some(f)) => ShapeSource::File(f.clone()),
+            (None, None) => unreachable!("clap requires --data or --shapes"),
         }
     }
 }
@@ -172,6 +220,43 @@ enum Command {
         #[arg(long, default_value_t = 12)]
         k: usize,
     },
+    /// Encode shapes: writes codes.npy (p × k), poses.npy (p × 8: translation,
+    /// quaternion w x y z, scale of the split-off pose) and encode.json (counts,
+    /// far-off codes, what the missing-marker policy did).
+    Encode {
+        #[command(flatten)]
+        model: ModelArgs,
+        #[command(flatten)]
+        shapes: ShapesArgs,
+    },
+    /// Decode codes: writes shapes.npy (p, q, 3) in the model frame, or in the
+    /// world frame with --poses; codes far from the training codes are decoded
+    /// with a warning.
+    Decode {
+        #[command(flatten)]
+        model: ModelArgs,
+        /// codes.npy: (p, k), or (k,) for one code.
+        #[arg(long)]
+        codes: PathBuf,
+        /// poses.npy as encode writes it (p × 8), one per code.
+        #[arg(long)]
+        poses: Option<PathBuf>,
+    },
+    /// Classify shapes by a kNN on the training codes: writes predictions.npy,
+    /// votes.npy (vote share per class), nearest_distance.npy and predict.json;
+    /// with labels (a data set's labels.npy) also the accuracy and confusion.png.
+    Predict {
+        #[command(flatten)]
+        model: ModelArgs,
+        #[command(flatten)]
+        shapes: ShapesArgs,
+        /// Neighbours that vote.
+        #[arg(long, default_value_t = 12)]
+        k: usize,
+        /// Labelled training data (default: the bundled set of the model's shape kind).
+        #[arg(long)]
+        train_data: Option<PathBuf>,
+    },
     /// kNN cross-validation over k, feature space vs latent space (Fig. 7d).
     Classify {
         #[command(flatten)]
@@ -188,7 +273,7 @@ enum Command {
 fn data_of(c: &Common) -> Result<PathBuf> {
     match &c.data {
         Some(d) => Ok(d.clone()),
-        None => plan::default_data_for(&c.model),
+        None => Ok(plan::default_data_for(&c.model)?),
     }
 }
 
@@ -212,6 +297,23 @@ fn out_of(c: &Common, command: &str) -> PathBuf {
     c.out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(command))
+}
+
+/// Prints a confusion matrix as a table (rows: true class, columns: predicted).
+fn print_confusion(classes: &[String], m: &[Vec<u64>]) {
+    let w = classes.iter().map(String::len).max().unwrap_or(5).max(5);
+    print!("{:>w$} |", "true\\pred");
+    for c in 0..classes.len() {
+        print!(" {c:>6}");
+    }
+    println!();
+    for (name, row) in classes.iter().zip(m) {
+        print!("{name:>w$} |");
+        for v in row {
+            print!(" {v:>6}");
+        }
+        println!();
+    }
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -327,6 +429,74 @@ fn run(cli: Cli) -> Result<()> {
                 ),
                 None => println!("{} frames, {} segments", r.classes.len(), r.segments.len()),
             }
+            Ok(())
+        }
+        Command::Encode { model, shapes } => {
+            let job = EncodeJob {
+                model: model.model.clone(),
+                source: shapes.source(),
+                missing: shapes.missing,
+                out: model.out("encode"),
+            };
+            let r = lasesom::codes::run_encode(&job)?;
+            println!(
+                "encoded {} shapes to {}-d codes ({} far from the training codes) -> {}",
+                r.shapes,
+                r.latent_dim,
+                r.far_off_code.len(),
+                job.out.display()
+            );
+            Ok(())
+        }
+        Command::Decode {
+            model,
+            codes,
+            poses,
+        } => {
+            let job = DecodeJob {
+                model: model.model.clone(),
+                codes,
+                poses,
+                out: model.out("decode"),
+            };
+            let r = lasesom::codes::run_decode(&job)?;
+            println!(
+                "decoded {} codes to shapes of {} points ({} frame) -> {}",
+                r.shapes,
+                r.points,
+                r.frame,
+                job.out.display()
+            );
+            Ok(())
+        }
+        Command::Predict {
+            model,
+            shapes,
+            k,
+            train_data,
+        } => {
+            let train_data = match train_data {
+                Some(d) => d,
+                None => lasesom::codes::default_train_data(&model.model)?,
+            };
+            let job = PredictJob {
+                model: model.model.clone(),
+                source: shapes.source(),
+                train_data,
+                k,
+                missing: shapes.missing,
+                out: model.out("predict"),
+            };
+            let r = lasesom::codes::run_predict(&job)?;
+            println!(
+                "predicted {} shapes (k = {}, training data {})",
+                r.shapes, r.k, r.train_data
+            );
+            if let Some(a) = &r.labelled {
+                println!("accuracy against the labels {:.4}", a.accuracy);
+                print_confusion(&r.classes, &a.confusion);
+            }
+            println!("wrote {}", job.out.join("predict.json").display());
             Ok(())
         }
         Command::Classify {

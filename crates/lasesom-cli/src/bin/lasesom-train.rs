@@ -222,7 +222,8 @@ fn run(cli: Cli) -> Result<()> {
                 force,
             },
             &simulate::SimulateOptions { dropout },
-        ),
+        )
+        .map_err(Into::into),
         Some(Command::Demo {
             out,
             quick,
@@ -234,6 +235,7 @@ fn run(cli: Cli) -> Result<()> {
                 &demo::DemoConfig::new(out, datasets, quick, seed),
                 stop_flag(),
             )
+            .map_err(Into::into)
         }
         None => {
             let mut a = cli.train;

@@ -27,9 +27,9 @@ mod summary;
 
 pub use summary::Summary;
 
+use crate::error::{Context, Result};
 use crate::output::{prepare_out_dir, write_atomic, write_json};
 use crate::simulate::{self, SimSet, SimulateConfig};
-use anyhow::{Context, Result};
 use lasesom_data::Dataset;
 use serde::Serialize;
 use std::path::{Path, PathBuf};

@@ -6,9 +6,10 @@ use super::summary::{
 };
 use super::{class_name, load_or_simulate, per_class, save_subset, subsample, DemoConfig, Stage};
 use crate::classify::{classify_loaded, ClassifyJob};
+use crate::error::bail;
+use crate::error::{Context, Result};
 use crate::output::prepare_out_dir;
 use crate::plan::{self, Loaded, PlanJob, SemanticJob, TraceJob};
-use anyhow::{bail, Context, Result};
 use lasesom_core::{flatten, Decoder, Mat};
 use lasesom_data::Dataset;
 use lasesom_features::fourier::FourierConfig;
@@ -827,7 +828,7 @@ fn plan_connected(l: &Loaded, job: &PlanJob, out: &Path) -> Result<(PlanReport, 
     let Some(lasesom_planning::PlanningError::Disconnected {
         connecting_k: Some(k),
         ..
-    }) = e.downcast_ref::<lasesom_planning::PlanningError>()
+    }) = e.find::<lasesom_planning::PlanningError>()
     else {
         return Err(e);
     };
