@@ -3,7 +3,7 @@
 //! regenerated here and compared bit for bit, and their counts (classes,
 //! ambiguous shapes, groups) are those recorded in `simulation.json`.
 
-use lasesom::simulate::{sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions};
+use lasesom::{sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions};
 use lasesom_data::{npy, Dataset};
 use lasesom_sim::bar::generate_bar;
 use lasesom_sim::sheet::generate_sheet;

@@ -13,8 +13,8 @@
 use crate::error::bail;
 use crate::error::{Context, Result};
 use crate::inputs::{InputCheck, InputOptions};
+use crate::load::{endpoint_checked, load, write_mat_npy, write_shapes_npy, Loaded};
 use crate::output::{with_out_dir, write_json};
-use crate::plan::{endpoint_checked, load_with, write_mat_npy, write_shapes_npy, Loaded};
 use lasesom_planning::{Endpoint, Feasibility, PlanConfig, PlanReport, Planner};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -39,6 +39,9 @@ pub struct BatchJob {
     pub config: PlanConfig,
     /// Input options (missing markers).
     pub inputs: InputOptions,
+    /// `--k auto`: a pair whose endpoints `config.k` leaves disconnected is
+    /// planned with the smallest k that connects them (its `k_raised`).
+    pub auto_k: bool,
 }
 
 /// One row of `pairs.csv`.
@@ -152,6 +155,9 @@ pub struct PairOutcome {
     pub far_off_code: bool,
     /// Input checks of shape-file endpoints.
     pub input_checks: Vec<InputCheck>,
+    /// The k this pair was planned with, when `--k auto` raised it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub k_raised: Option<usize>,
 }
 
 /// The summary in `batch.json`.
@@ -219,6 +225,51 @@ fn drift(f: &Feasibility) -> f64 {
     }
 }
 
+/// `--k auto` in a batch: the pairs that failed as disconnected are planned
+/// again, grouped by the smallest k that connects them (one graph per k).
+/// Returns `(pair position, k)` of each replanned pair.
+///
+/// # Errors
+/// A graph that cannot be built with a raised k.
+fn replan_disconnected(
+    l: &Loaded,
+    config: &PlanConfig,
+    pairs: &[(Endpoint, Endpoint)],
+    reports: &mut [lasesom_planning::Result<PlanReport>],
+) -> Result<Vec<(usize, usize)>> {
+    let mut by_k: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for (i, r) in reports.iter().enumerate() {
+        if let Err(lasesom_planning::PlanningError::Disconnected {
+            connecting_k: Some(k),
+            ..
+        }) = r
+        {
+            by_k.entry(*k).or_default().push(i);
+        }
+    }
+    let mut raised = Vec::new();
+    for (k, idx) in by_k {
+        let cfg = PlanConfig {
+            k,
+            ..config.clone()
+        };
+        let planner = Planner::new(
+            &l.model,
+            &l.codes,
+            l.data.labels.as_deref(),
+            l.data.kind,
+            &cfg,
+        )
+        .with_context(|| format!("building the kNN graph with k = {k}"))?;
+        let sub: Vec<(Endpoint, Endpoint)> = idx.iter().map(|&i| pairs[i].clone()).collect();
+        for (&i, r) in idx.iter().zip(planner.plan_many(&sub, BLOCK, &mut |_| {})) {
+            reports[i] = r;
+            raised.push((i, k));
+        }
+    }
+    Ok(raised)
+}
+
 fn outcome(index: usize, spec: &PairSpec) -> PairOutcome {
     PairOutcome {
         index,
@@ -235,6 +286,7 @@ fn outcome(index: usize, spec: &PairSpec) -> PairOutcome {
         iterations: BTreeMap::new(),
         far_off_code: false,
         input_checks: Vec::new(),
+        k_raised: None,
     }
 }
 
@@ -339,7 +391,7 @@ pub fn run_batch(job: &BatchJob) -> Result<BatchResult> {
     let t0 = Instant::now();
     with_out_dir(&job.out, |out| {
         let specs = read_pairs(&job.pairs)?;
-        let l = load_with(&job.model, &job.data, &job.inputs)?;
+        let l = load(&job.model, &job.data, &job.inputs)?;
         let t_plan = Instant::now();
         let planner = Planner::new(
             &l.model,
@@ -373,10 +425,15 @@ pub fn run_batch(job: &BatchJob) -> Result<BatchResult> {
         pb.set_position(skipped as u64);
         pb.set_message("geodesics in lock-step batches");
         let pairs: Vec<(Endpoint, Endpoint)> = todo.iter().map(|(_, p)| p.clone()).collect();
-        let reports = planner.plan_many(&pairs, BLOCK, &mut |n| {
+        let mut reports = planner.plan_many(&pairs, BLOCK, &mut |n| {
             pb.set_position((skipped + n) as u64);
         });
         pb.finish_and_clear();
+        if job.auto_k {
+            for (i, k) in replan_disconnected(&l, &job.config, &pairs, &mut reports)? {
+                outcomes[todo[i].0].k_raised = Some(k);
+            }
+        }
         let width = specs.len().saturating_sub(1).to_string().len().max(6);
         let mut summary = BatchSummary {
             pairs: specs.len(),

@@ -10,8 +10,8 @@
 
 use crate::error::bail;
 use crate::error::{Context, Result};
+use crate::load::Loaded;
 use crate::output::write_json;
-use crate::plan::{draw_accuracy, Loaded};
 use lasesom_core::{Mat, Shape};
 use lasesom_data::Dataset;
 use lasesom_features::{chamfer, ChamferOptions};
@@ -39,6 +39,8 @@ pub struct ClassifyJob {
     pub seed: u64,
     /// Output folder.
     pub out: PathBuf,
+    /// Input options (missing markers).
+    pub inputs: crate::inputs::InputOptions,
 }
 
 /// Both protocols side by side.
@@ -83,19 +85,8 @@ struct ClassifyFile<'a> {
 /// # Errors
 /// A data set without labels, bad inputs, unwritable outputs.
 pub fn run_classify(job: &ClassifyJob) -> Result<Classified> {
-    run_classify_with(job, &crate::plan::InputOptions::default())
-}
-
-/// [`run_classify`] with input options (missing-marker policy, range guards).
-///
-/// # Errors
-/// As [`run_classify`] and [`crate::plan::load_with`].
-pub fn run_classify_with(
-    job: &ClassifyJob,
-    opts: &crate::plan::InputOptions,
-) -> Result<Classified> {
     crate::output::with_out_dir(&job.out, |out| {
-        let l = crate::plan::load_with(&job.model, &job.data, opts)?;
+        let l = crate::load::load(&job.model, &job.data, &job.inputs)?;
         classify_loaded(&l, job, out)
     })
 }
@@ -300,4 +291,86 @@ pub fn chamfer_matrix(clouds: &Mat) -> Result<Mat> {
         }
     }
     Ok(d)
+}
+
+/// Accuracy vs k, feature vs latent space.
+///
+/// # Errors
+/// When the figure cannot be written.
+pub fn draw_accuracy(
+    cmp: &SpaceComparison,
+    feature: &str,
+    latent: &str,
+    path: &Path,
+) -> Result<()> {
+    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::Series {
+        name: name.into(),
+        points: r
+            .k_values
+            .iter()
+            .zip(&r.mean)
+            .map(|(&k, &a)| (k as f64, a))
+            .collect(),
+    };
+    let chart = lasesom_viz::LineChart {
+        title: "kNN cross-validated accuracy vs k".into(),
+        x_label: "k (neighbours)".into(),
+        y_label: "accuracy".into(),
+        series: vec![s(feature, &cmp.feature), s(latent, &cmp.latent)],
+        y_range: None,
+        log_y: false,
+    };
+    lasesom_viz::line_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
+    Ok(())
+}
+
+/// Parses `--k-values` like `1..30` or `1,3,5,12`.
+///
+/// # Errors
+/// A message naming the bad token.
+pub fn parse_k_values(s: &str) -> Result<Vec<usize>> {
+    if let Some((a, b)) = s.split_once("..") {
+        let a: usize = a
+            .trim()
+            .parse()
+            .with_context(|| format!("--k-values {s}: bad start"))?;
+        let b: usize = b
+            .trim()
+            .trim_start_matches('=')
+            .parse()
+            .with_context(|| format!("--k-values {s}: bad end"))?;
+        if a == 0 || b < a {
+            bail!("--k-values {s}: expected 1 <= start <= end");
+        }
+        return Ok((a..=b).collect());
+    }
+    s.split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<usize>()
+                .with_context(|| format!("--k-values {s}: bad number {t:?}"))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn k_values_parse() {
+        assert_eq!(parse_k_values("1..4").unwrap(), vec![1, 2, 3, 4]);
+        assert_eq!(parse_k_values("3, 5,12").unwrap(), vec![3, 5, 12]);
+        assert!(parse_k_values("4..1").is_err());
+        assert!(parse_k_values("a").is_err());
+    }
+
+    #[test]
+    fn central_index_and_delta() {
+        let m = Mat::from_rows(&[vec![0.0, 0.0], vec![1.0, 1.0], vec![2.0, 2.0]]);
+        assert_eq!(central_index(&m), 1);
+        // std of [0,1,2] is sqrt(2/3); δ = 2·std/T
+        let d = default_delta(&m, 4);
+        assert!((d - 2.0 * (2.0f64 / 3.0).sqrt() / 4.0).abs() < 1e-12);
+    }
 }

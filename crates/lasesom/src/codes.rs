@@ -67,8 +67,8 @@ pub fn run_encode(job: &EncodeJob) -> Result<EncodeReport> {
         missing: read.missing,
     };
     with_out_dir(&job.out, |out| {
-        crate::plan::write_mat_npy(&out.join("codes.npy"), &enc.codes)?;
-        crate::plan::write_mat_npy(&out.join("poses.npy"), &pose_rows(&enc.poses))?;
+        crate::load::write_mat_npy(&out.join("codes.npy"), &enc.codes)?;
+        crate::load::write_mat_npy(&out.join("poses.npy"), &pose_rows(&enc.poses))?;
         write_json(&out.join("encode.json"), &report)
     })?;
     Ok(report)
@@ -149,7 +149,7 @@ pub fn run_decode(job: &DecodeJob) -> Result<DecodeReport> {
         far_off_code: dec.far_off.clone(),
     };
     with_out_dir(&job.out, |out| {
-        crate::plan::write_shapes_npy(&out.join("shapes.npy"), &dec.shapes)?;
+        crate::load::write_shapes_npy(&out.join("shapes.npy"), &dec.shapes)?;
         write_json(&out.join("decode.json"), &report)
     })?;
     Ok(report)
@@ -263,7 +263,7 @@ fn accuracy(truth: &[usize], pred: &[usize], c: usize) -> Result<PredictAccuracy
 fn write_predictions(out: &Path, v: &lasesom_planning::Votes, r: &PredictReport) -> Result<()> {
     let labels: Vec<i64> = v.labels.iter().map(|&l| l as i64).collect();
     npy::write_i64(&out.join("predictions.npy"), &[labels.len()], &labels)?;
-    crate::plan::write_mat_npy(&out.join("votes.npy"), &v.shares)?;
+    crate::load::write_mat_npy(&out.join("votes.npy"), &v.shares)?;
     npy::write_f64(
         &out.join("nearest_distance.npy"),
         &[v.nearest.len()],
@@ -286,14 +286,5 @@ fn write_predictions(out: &Path, v: &lasesom_planning::Votes, r: &PredictReport)
 /// # Errors
 /// An unreadable checkpoint.
 pub fn default_train_data(model: &Path) -> Result<PathBuf> {
-    crate::plan::default_data_for(model)
-}
-
-/// The shapes of a data-set folder or a shape file, by what `path` is.
-pub fn source_of(path: &Path) -> ShapeSource {
-    if path.is_dir() {
-        ShapeSource::Data(path.to_path_buf())
-    } else {
-        ShapeSource::File(path.to_path_buf())
-    }
+    crate::load::default_data_for(model)
 }

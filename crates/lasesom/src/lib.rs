@@ -1,22 +1,68 @@
-//! The library behind the `lasesom-train` and `lasesom-plan` binaries: each
-//! subcommand validates its arguments into a typed config and calls the crates
-//! below (data → features → models → geometry → planning → viz).
+//! The lasesom application API: one typed request and one call per job
+//! (`train`, `simulate`, `plan`, `batch`, `semantic`, `trace`, `classify`,
+//! `encode`, `decode`, `predict`, `demo`), and a [`Model`] handle for the
+//! day-to-day verbs. The `lasesom-train` / `lasesom-plan` binaries and the
+//! Python package are front ends over exactly these calls: they parse, call,
+//! and format.
+//!
+//! Every job on a trained model goes through one input policy ([`load`],
+//! [`Model::read_shapes`]): missing markers under the [`MissingPolicy`], the
+//! model's range check on every shape, the far-off-code check on every code.
+//! Errors are one [`Error`] whose chain keeps each lower crate's error.
 
+mod batch;
+mod classify;
+mod codes;
+mod demo;
 mod error;
-pub use error::{Context, Error, ErrorKind, Result};
+mod inputs;
+mod load;
+mod missing;
+mod model;
+mod output;
+mod plan;
+mod progress;
+mod semantic;
+mod simulate;
+mod trace;
+mod train;
 
-pub mod batch;
-pub mod classify;
-pub mod codes;
-pub mod demo;
-pub mod inputs;
-pub mod missing;
-pub mod model;
-pub mod output;
-pub mod plan;
-pub mod progress;
-pub mod simulate;
-pub mod train;
+pub use batch::{
+    read_pairs, run_batch, BatchJob, BatchResult, BatchSummary, PairOutcome, PairSpec,
+};
+pub use classify::{parse_k_values, run_classify, Classified, ClassifyJob};
+pub use codes::{
+    default_train_data, read_codes, run_decode, run_encode, run_predict, DecodeJob, DecodeReport,
+    EncodeJob, EncodeReport, PredictAccuracy, PredictJob, PredictReport,
+};
+pub use demo::{run as run_demo, DemoConfig};
+pub use error::{Context, Error, ErrorKind, Result};
+pub use inputs::{InputCheck, InputOptions};
+pub use load::{
+    default_data_for, endpoint, load, read_shape_file, read_shapes_file, Loaded, Placement,
+};
+pub use missing::{MissingPolicy, MissingReport};
+pub use model::{
+    pose_rows, read_poses, Classifier, Decoded, Encoded, Model, ShapeSource, Shapes, POSE_COLUMNS,
+};
+pub use plan::{plan_config, run_plan, KChoice, KRaised, PlanJob, AUTO_K_FLOOR};
+pub use semantic::{run_semantic, SemanticJob};
+pub use simulate::{
+    run as run_simulate, sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions,
+};
+pub use trace::{run_trace, TraceJob};
+pub use train::{build_config, run as run_train, TrainJob};
+
+/// Everything a job returns that comes from the lower crates, so that users of
+/// the application API need no other dependency.
+pub use lasesom_core::{Mat, Shape, ShapeKind};
+pub use lasesom_features::Pose;
+pub use lasesom_models::{
+    Engine, FeatureKind, LatentSize, ModelKind, PoseMode, ScaleMode, TrainConfig, TrainReport,
+};
+pub use lasesom_planning::{
+    EdgeKind, PlanConfig, PlanReport, Refine, SemanticTraversal, TraceReport,
+};
 
 use std::path::PathBuf;
 

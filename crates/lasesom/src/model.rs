@@ -192,7 +192,7 @@ impl Model {
     }
 
     fn read_file(&self, path: &Path) -> Result<Shapes> {
-        let raw = crate::plan::read_shapes_file(path)?;
+        let raw = crate::load::read_shapes_file(path)?;
         let mut missing = MissingReport {
             policy: self.guard.policy,
             shapes_total: raw.len(),

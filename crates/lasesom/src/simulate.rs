@@ -199,20 +199,11 @@ fn counter(label: &str, len: u64) -> (indicatif::ProgressBar, AtomicU64) {
     (progress::bar(len, label), AtomicU64::new(0))
 }
 
-/// Runs the simulation and writes the data-set folders, with default
-/// [`SimulateOptions`].
-///
-/// # Errors
-/// As [`run_with`].
-pub fn run(cfg: &SimulateConfig) -> Result<()> {
-    run_with(cfg, &SimulateOptions::default())
-}
-
 /// Runs the simulation and writes the data-set folders.
 ///
 /// # Errors
 /// Bad settings, a generator that fails, or an output folder that cannot be written.
-pub fn run_with(cfg: &SimulateConfig, opts: &SimulateOptions) -> Result<()> {
+pub fn run(cfg: &SimulateConfig, opts: &SimulateOptions) -> Result<()> {
     if !(cfg.bar_scale > 0.0 && cfg.bar_scale <= 10.0) {
         bail!("--bar-scale must be in (0, 10], got {}", cfg.bar_scale);
     }

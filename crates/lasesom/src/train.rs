@@ -89,11 +89,6 @@ pub fn build_config(
     Ok(cfg)
 }
 
-/// Loads a data set with a message naming the folder.
-pub fn load_dataset(dir: &Path) -> Result<Dataset> {
-    Dataset::load(dir).with_context(|| format!("cannot load data set {}", dir.display()))
-}
-
 /// Trains with a progress bar, honouring Ctrl-C (saves a resumable checkpoint),
 /// then draws the loss curves.
 ///

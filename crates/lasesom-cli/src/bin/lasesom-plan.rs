@@ -5,11 +5,10 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use lasesom::batch::{self, BatchJob};
-use lasesom::codes::{DecodeJob, EncodeJob, PredictJob};
-use lasesom::missing::MissingPolicy;
-use lasesom::model::ShapeSource;
-use lasesom::plan::{self, ClassifyJob, InputOptions, PlanJob, SemanticJob, TraceJob};
+use lasesom::{
+    BatchJob, ClassifyJob, DecodeJob, EncodeJob, InputOptions, KChoice, MissingPolicy, PlanJob,
+    PredictJob, SemanticJob, ShapeSource, TraceJob,
+};
 use lasesom_planning::{EdgeKind, Refine};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,6 +31,10 @@ struct Cli {
     engine: lasesom_models::Engine,
 }
 
+fn parse_k(s: &str) -> Result<KChoice, String> {
+    s.parse().map_err(|e: lasesom::Error| e.to_string())
+}
+
 fn parse_engine(s: &str) -> Result<lasesom_models::Engine, String> {
     s.parse()
         .map_err(|e: lasesom_models::ModelError| e.to_string())
@@ -43,9 +46,11 @@ struct PathOpts {
     /// Segments N of the interpolated paths.
     #[arg(long, default_value_t = 20)]
     steps: usize,
-    /// k of the kNN graph and classifier.
-    #[arg(long, default_value_t = 12)]
-    k: usize,
+    /// k of the kNN graph and classifier: a number, or auto (12, raised to the
+    /// smallest k that connects start and target when 12 does not; recorded in
+    /// plan.json / batch.json).
+    #[arg(long, default_value = "auto", value_parser = parse_k)]
+    k: KChoice,
     /// Edge costs of the kNN graph.
     #[arg(long, value_enum, default_value = "euclidean")]
     edge: Edge,
@@ -57,9 +62,9 @@ struct PathOpts {
 impl PathOpts {
     /// The planner configuration of these options.
     fn config(&self, seed: u64) -> Result<lasesom_planning::PlanConfig> {
-        plan::plan_config(
+        lasesom::plan_config(
             self.steps,
-            self.k,
+            self.k.start(),
             edge_kind(self.edge),
             refine_kind(self.refine),
             seed,
@@ -273,7 +278,7 @@ enum Command {
 fn data_of(c: &Common) -> Result<PathBuf> {
     match &c.data {
         Some(d) => Ok(d.clone()),
-        None => Ok(plan::default_data_for(&c.model)?),
+        None => Ok(lasesom::default_data_for(&c.model)?),
     }
 }
 
@@ -331,8 +336,9 @@ fn run(cli: Cli) -> Result<()> {
                 pairs,
                 out: out_of(&common, "batch"),
                 config,
+                auto_k: paths.k == KChoice::Auto,
             };
-            let r = batch::run_batch(&job)?;
+            let r = lasesom::run_batch(&job)?;
             let s = &r.summary;
             println!(
                 "planned {} of {} pairs in {:.2} s ({:.1} pairs/s); geodesic shorter than the line in {}, than the graph path in {}",
@@ -367,17 +373,17 @@ fn run(cli: Cli) -> Result<()> {
             to,
             paths,
         } => {
-            let config = paths.config(common.seed)?;
-            let inputs = common.inputs();
             let job = PlanJob {
                 data: data_of(&common)?,
                 model: common.model.clone(),
                 from,
                 to,
                 out: out_of(&common, "plan"),
-                config,
+                config: paths.config(common.seed)?,
+                auto_k: paths.k == KChoice::Auto,
+                inputs: common.inputs(),
             };
-            let r = plan::run_plan_with(&job, &inputs)?;
+            let r = lasesom::run_plan(&job)?;
             for m in &r.methods {
                 println!("{:<15} manifold length {:.4} m  energy {:.4e}  max step {:.4} m  classes visited {:?}", m.method, m.manifold_length, m.energy, m.max_step, m.classes_visited);
             }
@@ -390,8 +396,8 @@ fn run(cli: Cli) -> Result<()> {
             delta,
             steps,
         } => {
-            let inputs = common.inputs();
             let job = SemanticJob {
+                inputs: common.inputs(),
                 data: data_of(&common)?,
                 model: common.model.clone(),
                 from,
@@ -400,7 +406,7 @@ fn run(cli: Cli) -> Result<()> {
                 out: out_of(&common, "semantic"),
                 seed: common.seed,
             };
-            let t = plan::run_semantic_with(&job, &inputs)?;
+            let t = lasesom::run_semantic(&job)?;
             println!(
                 "traversed {} dimensions (δ = {:.4}, T = {}, refined: {}) -> {}",
                 t.dims.len(),
@@ -412,14 +418,14 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Trace { common, k } => {
-            let inputs = common.inputs();
             let job = TraceJob {
+                inputs: common.inputs(),
                 data: data_of(&common)?,
                 model: common.model.clone(),
                 k,
                 out: out_of(&common, "trace"),
             };
-            let r = plan::run_trace_with(&job, &inputs)?;
+            let r = lasesom::run_trace(&job)?;
             match &r.agreement {
                 Some(a) => println!(
                     "{} frames, {} segments, agreement with the trajectory labels {:.1} %",
@@ -438,7 +444,7 @@ fn run(cli: Cli) -> Result<()> {
                 missing: shapes.missing,
                 out: model.out("encode"),
             };
-            let r = lasesom::codes::run_encode(&job)?;
+            let r = lasesom::run_encode(&job)?;
             println!(
                 "encoded {} shapes to {}-d codes ({} far from the training codes) -> {}",
                 r.shapes,
@@ -459,7 +465,7 @@ fn run(cli: Cli) -> Result<()> {
                 poses,
                 out: model.out("decode"),
             };
-            let r = lasesom::codes::run_decode(&job)?;
+            let r = lasesom::run_decode(&job)?;
             println!(
                 "decoded {} codes to shapes of {} points ({} frame) -> {}",
                 r.shapes,
@@ -477,7 +483,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let train_data = match train_data {
                 Some(d) => d,
-                None => lasesom::codes::default_train_data(&model.model)?,
+                None => lasesom::default_train_data(&model.model)?,
             };
             let job = PredictJob {
                 model: model.model.clone(),
@@ -487,7 +493,7 @@ fn run(cli: Cli) -> Result<()> {
                 missing: shapes.missing,
                 out: model.out("predict"),
             };
-            let r = lasesom::codes::run_predict(&job)?;
+            let r = lasesom::run_predict(&job)?;
             println!(
                 "predicted {} shapes (k = {}, training data {})",
                 r.shapes, r.k, r.train_data
@@ -504,16 +510,16 @@ fn run(cli: Cli) -> Result<()> {
             folds,
             k_values,
         } => {
-            let inputs = common.inputs();
             let job = ClassifyJob {
+                inputs: common.inputs(),
                 data: data_of(&common)?,
                 model: common.model.clone(),
                 folds,
-                k_values: plan::parse_k_values(&k_values)?,
+                k_values: lasesom::parse_k_values(&k_values)?,
                 seed: common.seed,
                 out: out_of(&common, "classify"),
             };
-            let r = plan::run_classify_with(&job, &inputs)?;
+            let r = lasesom::run_classify(&job)?;
             for (name, c) in [
                 ("stratified folds", Some(&r.ungrouped)),
                 ("group folds", r.grouped.as_ref()),

@@ -4,7 +4,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use lasesom::{data_dir_default, demo, simulate, train};
+use lasesom::{data_dir_default, DemoConfig, SimSet, SimulateConfig, SimulateOptions, TrainJob};
 use lasesom_models::{FeatureKind, LatentSize, ModelKind, PoseMode};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -97,7 +97,7 @@ struct TrainArgs {
     /// shapes that have any (drop), or reconstruct them by a least-squares Fourier
     /// fit on the present markers (fill).
     #[arg(long, value_enum, default_value = "error")]
-    missing: lasesom::missing::MissingPolicy,
+    missing: lasesom::MissingPolicy,
     /// Read model, features, architecture and hyper-parameters from this JSON file
     /// (a `TrainConfig`, e.g. models/configs/marker-ae.json, or the `train` entry of
     /// a model.json) instead of the flags; only --data, --out and --resume combine with it.
@@ -112,7 +112,7 @@ enum Command {
     Simulate {
         /// Which data sets.
         #[arg(long, value_enum, default_value = "all")]
-        set: simulate::SimSet,
+        set: SimSet,
         /// Parent folder; `bar/`, `sheet/` and `bar-shifted/` are written inside.
         #[arg(long, default_value = "datasets")]
         out: PathBuf,
@@ -211,8 +211,8 @@ fn run(cli: Cli) -> Result<()> {
             sheet_per_class,
             dropout,
             force,
-        }) => simulate::run_with(
-            &simulate::SimulateConfig {
+        }) => lasesom::run_simulate(
+            &SimulateConfig {
                 set,
                 out,
                 seed,
@@ -221,7 +221,7 @@ fn run(cli: Cli) -> Result<()> {
                 sheet_per_class,
                 force,
             },
-            &simulate::SimulateOptions { dropout },
+            &SimulateOptions { dropout },
         )
         .map_err(Into::into),
         Some(Command::Demo {
@@ -231,11 +231,8 @@ fn run(cli: Cli) -> Result<()> {
             datasets,
         }) => {
             let datasets = datasets.unwrap_or_else(data_dir_default);
-            demo::run(
-                &demo::DemoConfig::new(out, datasets, quick, seed),
-                stop_flag(),
-            )
-            .map_err(Into::into)
+            lasesom::run_demo(&DemoConfig::new(out, datasets, quick, seed), stop_flag())
+                .map_err(Into::into)
         }
         None => {
             let mut a = cli.train;
@@ -260,7 +257,7 @@ fn run(cli: Cli) -> Result<()> {
             })?;
             let config = match file_config {
                 Some(c) => c,
-                None => train::build_config(
+                None => lasesom::build_config(
                     a.model,
                     a.features,
                     a.harmonics,
@@ -281,13 +278,13 @@ fn run(cli: Cli) -> Result<()> {
                 pose_scale: a.pose_scale.or(config.pose_scale),
                 ..config
             };
-            let job = train::TrainJob {
+            let job = TrainJob {
                 data,
                 out,
                 config,
                 missing: a.missing,
             };
-            let report = train::run(&job, stop_flag())?;
+            let report = lasesom::run_train(&job, stop_flag())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             if report.interrupted {
                 eprintln!(

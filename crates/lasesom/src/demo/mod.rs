@@ -178,7 +178,7 @@ fn load_or_simulate(cfg: &DemoConfig, name: &str) -> Result<Dataset> {
         sheet_per_class: cfg.sheet_per_class.unwrap_or(60),
         force: true,
     };
-    simulate::run(&sim)?;
+    simulate::run(&sim, &simulate::SimulateOptions::default())?;
     Dataset::load(&gen.join(name)).with_context(|| {
         format!(
             "cannot load simulated data set {}",

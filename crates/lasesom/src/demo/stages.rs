@@ -8,8 +8,12 @@ use super::{class_name, load_or_simulate, per_class, save_subset, subsample, Dem
 use crate::classify::{classify_loaded, ClassifyJob};
 use crate::error::bail;
 use crate::error::{Context, Result};
+use crate::inputs::InputOptions;
+use crate::load::{self, Loaded};
 use crate::output::prepare_out_dir;
-use crate::plan::{self, Loaded, PlanJob, SemanticJob, TraceJob};
+use crate::plan::{self, PlanJob};
+use crate::semantic::{self, SemanticJob};
+use crate::trace::{self, TraceJob};
 use lasesom_core::{flatten, Decoder, Mat};
 use lasesom_data::Dataset;
 use lasesom_features::fourier::FourierConfig;
@@ -78,9 +82,21 @@ impl Run<'_> {
         self.stage("marker-ae", |r| r.marker_ae(&bar))?;
         self.stage("pointnet-ae", |r| r.pointnet_ae(&sheet))?;
         let m = Models {
-            pca: plan::load(&self.out.join("models/pca"), &bar.dir)?,
-            mae: plan::load(&self.out.join("models/marker-ae"), &bar.dir)?,
-            pn: plan::load(&self.out.join("models/pointnet-ae"), &sheet.dir)?,
+            pca: load::load(
+                &self.out.join("models/pca"),
+                &bar.dir,
+                &InputOptions::default(),
+            )?,
+            mae: load::load(
+                &self.out.join("models/marker-ae"),
+                &bar.dir,
+                &InputOptions::default(),
+            )?,
+            pn: load::load(
+                &self.out.join("models/pointnet-ae"),
+                &sheet.dir,
+                &InputOptions::default(),
+            )?,
         };
         self.stage("pose-ablation", |r| r.pose_ablation(&bar, &m))?;
         self.stage("knn-cv", |r| r.knn(&m))?;
@@ -274,6 +290,7 @@ impl Run<'_> {
                 k_values: (1..=30).collect(),
                 seed: self.cfg.seed,
                 out: self.out.join(format!("classify_{name}")),
+                inputs: InputOptions::default(),
             };
             let d = prepare_out_dir(&job.out)?;
             let c = classify_loaded(l, &job, &d)?;
@@ -308,9 +325,10 @@ impl Run<'_> {
                 steps: if self.cfg.quick { 4 } else { 6 },
                 out: self.out.join(format!("semantic_{name}")),
                 seed: self.cfg.seed,
+                inputs: InputOptions::default(),
             };
             let d = prepare_out_dir(&job.out)?;
-            plan::semantic_loaded(l, &job, &d)?;
+            semantic::semantic_loaded(l, &job, &d)?;
             std::fs::copy(
                 d.join("semantic.png"),
                 self.out.join(format!("fig6_semantic_{name}.png")),
@@ -329,9 +347,10 @@ impl Run<'_> {
                 data: l.data.dir.clone(),
                 k: 12,
                 out: self.out.join(format!("trace_{name}")),
+                inputs: InputOptions::default(),
             };
             let d = prepare_out_dir(&job.out)?;
-            let r = plan::trace_loaded(l, &job, &d)?;
+            let r = trace::trace_loaded(l, &job, &d)?;
             std::fs::copy(
                 d.join("trace.png"),
                 self.out.join(format!("fig11a_trace_{name}.png")),
@@ -376,9 +395,11 @@ impl Run<'_> {
                 to: b.to_string(),
                 out: self.out.join(format!("plan_{name}")),
                 config: pc.clone(),
+                auto_k: true,
+                inputs: InputOptions::default(),
             };
             let d = prepare_out_dir(&job.out)?;
-            let (r, k) = plan_connected(l, &job, &d)?;
+            let (r, k) = plan::plan_loaded(l, &job, &d)?;
             std::fs::copy(d.join("plan_shapes.png"), self.out.join(fig))?;
             self.s.plans.push(plan_row(name, l, a, b, &r, k));
         }
@@ -451,7 +472,7 @@ impl Run<'_> {
             }
             _ => train_marker_ae(self.cfg, data, &dir.join("model"), None, &self.stop)?,
         };
-        let l = plan::load(&dir.join("model"), &data.dir)?;
+        let l = load::load(&dir.join("model"), &data.dir, &InputOptions::default())?;
         let job = ClassifyJob {
             model: l.model_dir.clone(),
             data: data.dir.clone(),
@@ -459,6 +480,7 @@ impl Run<'_> {
             k_values: (1..=30).collect(),
             seed: self.cfg.seed,
             out: dir.join("classify"),
+            inputs: InputOptions::default(),
         };
         let d = prepare_out_dir(&job.out)?;
         let c = classify_loaded(&l, &job, &d)?;
@@ -816,37 +838,6 @@ fn pair_stats(
         st.mean_iterations /= ok as f64;
     }
     Ok(st)
-}
-
-/// Plans; when start and target fall in different components of the kNN graph,
-/// replans once with the smallest k that connects them (reported in the row).
-fn plan_connected(l: &Loaded, job: &PlanJob, out: &Path) -> Result<(PlanReport, usize)> {
-    let e = match plan::plan_loaded(l, &job.from, &job.to, &job.config, out, job) {
-        Ok(r) => return Ok((r, job.config.k)),
-        Err(e) => e,
-    };
-    let Some(lasesom_planning::PlanningError::Disconnected {
-        connecting_k: Some(k),
-        ..
-    }) = e.find::<lasesom_planning::PlanningError>()
-    else {
-        return Err(e);
-    };
-    eprintln!(
-        "   k = {} leaves start and target disconnected; replanning with k = {k}",
-        job.config.k
-    );
-    let job = PlanJob {
-        config: PlanConfig {
-            k: *k,
-            ..job.config.clone()
-        },
-        ..job.clone()
-    };
-    Ok((
-        plan::plan_loaded(l, &job.from, &job.to, &job.config, out, &job)?,
-        *k,
-    ))
 }
 
 fn plan_row(name: &str, l: &Loaded, from: usize, to: usize, r: &PlanReport, k: usize) -> PlanRow {
