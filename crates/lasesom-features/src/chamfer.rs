@@ -7,7 +7,7 @@
 //! * **brute force**: one pass over the distance matrix, `A` in blocks of 4 rows
 //!   against tiles of `B` (structure of arrays, padded), computing the nearest
 //!   neighbour both ways at once in `f64`; ties go to the lowest index. One `pulp`
-//!   source, run at the SIMD level of `lasesom_nn::simd` (the `LASESOM_SIMD` cap
+//!   source, run at the SIMD level of `lasesom_kernels::simd` (the `LASESOM_SIMD` cap
 //!   applies); single pairs split `A` over the rayon threads;
 //! * **kd-trees** (kiddo `ImmutableKdTree`, bucket 32): one tree per cloud, built in
 //!   parallel, and parallel nearest-neighbour queries. Ties go to whichever point the
@@ -33,7 +33,7 @@ use crate::error::{check_cloud, FeatureError, Result};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use lasesom_core::{Point, Shape};
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

@@ -41,7 +41,7 @@ use crate::arclength::{chord_length_params, uniform_params};
 use crate::error::{check_finite, FeatureError, Result};
 use crate::lstsq::{pinv, solve_small};
 use lasesom_core::{Mat, Point, Shape};
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -450,7 +450,7 @@ const PINV_PAD: usize = 8;
 /// weights; a shape's three output blocks are summed in registers, one vector of
 /// `i` at a time, and written once. The sums run over `j = 0, 1, …` in order, with
 /// separate multiply and add (no FMA), so every SIMD level gives the same bits as
-/// the obvious loop. One `pulp` source at the `lasesom_nn::simd` level ([`simd`]),
+/// the obvious loop. One `pulp` source at the `lasesom_kernels::simd` level ([`simd`]),
 /// shapes split into chunks of [`SHARED_CHUNK`] over the rayon pool. The output is
 /// written once, never zeroed first: on the anchors' workload (8,248 curves,
 /// `N = 1…10`, 24 MB of coefficients) zeroing and then adding into it cost as much
@@ -468,7 +468,7 @@ fn apply_shared_pinv(level: SimdLevel, pi: &[f64], m: usize, q: usize, shapes: &
     }
     let (p, nf) = (shapes.len(), 3 * m);
     let mut data: Vec<f64> = Vec::with_capacity(p * nf);
-    lasesom_core::advise_huge_pages(data.as_ptr() as usize, p * nf * size_of::<f64>());
+    lasesom_kernels::advise_huge_pages(data.as_ptr() as usize, p * nf * size_of::<f64>());
     data.spare_capacity_mut()[..p * nf]
         .par_chunks_mut(SHARED_CHUNK * nf)
         .zip(shapes.par_chunks(SHARED_CHUNK))

@@ -28,7 +28,7 @@
 //!   per pick shrinks with the sampling radius.
 //!
 //! The box tests and the distance updates are one `pulp` source, run at the SIMD level
-//! of `lasesom_nn::simd` (AVX-512, AVX2, NEON or scalar; the `LASESOM_SIMD` cap
+//! of `lasesom_kernels::simd` (AVX-512, AVX2, NEON or scalar; the `LASESOM_SIMD` cap
 //! applies): lanes compute the same rounded operations without FMA, so every level
 //! returns the same indices. Leaves are padded to 64 bytes (padding slots hold
 //! `d = −∞`), so the updates have no scalar tails. Single-threaded (the build splits
@@ -48,7 +48,7 @@
 use crate::error::{check_cloud, FeatureError, Result};
 use kernel::Lanes;
 use lasesom_core::Point;
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use std::ops::{Add, Mul, Sub};
 

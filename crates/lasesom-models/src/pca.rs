@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::LatentSize;
 use crate::ModelError;
 use lasesom_core::Mat;
+use lasesom_kernels::gemm::{gemm_strided, Parallelism, View, ViewMut};
 
 /// A fitted PCA model: `y = P (x − μ)` (optionally whitened), `x_rec = Pᵀ y + μ`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -291,33 +292,13 @@ fn covariance(x: &Mat) -> Covariance {
                 for &(i0, i1) in &blocks {
                     // acc[i0..i1, i0..d] += buf[:, i0..i1]ᵀ buf[:, i0..d]: one product
                     // per block row (each column block packed once as the left side)
-                    // SAFETY: every index touched lies inside `buf` (rows × d) and
-                    // `acc` (d × d) for the given extents and strides; `acc` is
-                    // exclusively borrowed and distinct from `buf`.
-                    // gemm computes dst ← alpha·dst + beta·lhs·rhs.
-                    unsafe {
-                        gemm::gemm(
-                            i1 - i0,
-                            d - i0,
-                            rows,
-                            acc.as_mut_ptr().add(i0 * d + i0),
-                            1,
-                            d as isize,
-                            true,
-                            buf.as_ptr().add(i0),
-                            d as isize,
-                            1,
-                            buf.as_ptr().add(i0),
-                            1,
-                            d as isize,
-                            1.0,
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            gemm::Parallelism::None,
-                        );
-                    }
+                    gemm_strided(
+                        View::strided(&buf[i0..], i1 - i0, rows, 1, d),
+                        View::strided(&buf[i0..], rows, d - i0, d, 1),
+                        1.0,
+                        ViewMut::strided(&mut acc[i0 * d + i0..], i1 - i0, d - i0, d, 1),
+                        Parallelism::None,
+                    );
                 }
             }
             (acc, sum)

@@ -14,7 +14,7 @@
 //! (`RAYON_NUM_THREADS`; the anchors use 2), the SIMD level, the CPU and its ISA
 //! flags, the FLOPs of one evaluation (`4 n Σ in·out`), the GFLOP/s reached and
 //! the fraction of the machine's FMA peak (measured at start by a register-only
-//! FMA loop on all pool threads at the same level: `lasesom_nn::simd::fma_peak`).
+//! FMA loop on all pool threads at the same level: `lasesom_kernels::simd::fma_peak`).
 //! No peer figures are compiled in.
 //!
 //! Env: `EVAL_REPS` (evaluations per timed run, default 200), `EVAL_RUNS` (default 7),
@@ -38,7 +38,8 @@ use common::{
     decode_pullback_flop, loadavg, machine_fields, process_cpu_s, throughput_fields, Busy,
 };
 use lasesom_core::{Decoder, Mat};
-use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, simd, MlpDecoder, Precision};
+use lasesom_kernels::simd;
+use lasesom_nn::{anchor_marker_decoder, anchor_pointnet_decoder, MlpDecoder, Precision};
 use serde_json::json;
 
 const FIX: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/anchors/");

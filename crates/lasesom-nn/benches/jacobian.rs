@@ -17,7 +17,7 @@
 //! … as printed). Jacobian rows also carry the FLOPs (forward pass plus
 //! `input_dim` tangents through every layer after the first), the GFLOP/s and
 //! the fraction of the `f64` FMA peak of the same pool, measured at start
-//! (`lasesom_nn::simd::fma_peak`), plus the CPU, its ISA flags and the SIMD
+//! (`lasesom_kernels::simd::fma_peak`), plus the CPU, its ISA flags and the SIMD
 //! level. `EVAL_BUSY=n` adds `n` busy-loop threads (oversubscription).
 //! `MlpDecoder::jacobian` is `Mlp::jacobian` (the `gemm` crate; a Jacobian on
 //! the packed weights, tangents as rows, measured slower: 405 vs 320 ms for 32
@@ -33,8 +33,9 @@ use std::time::Instant;
 
 use common::{jacobian_flop, loadavg, machine_fields, process_cpu_s, throughput_fields, Busy};
 use lasesom_core::{Decoder, Mat};
+use lasesom_kernels::simd;
 use lasesom_nn::{
-    anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, simd, MlpDecoder, Precision,
+    anchor_marker_decoder, anchor_pointnet_decoder, read_npz_array, MlpDecoder, Precision,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -8,8 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::jacobian::JacobianPlan;
 use crate::packed::{MaxRows, PackedMlp, Real};
-use crate::simd::Isa;
 use crate::{ForwardCache, Mlp, NnError};
+use lasesom_kernels::simd::Isa;
 
 /// The arithmetic of an [`MlpDecoder`]'s value and pullback evaluations
 /// ([`Decoder::decode`], [`Decoder::pullback`], [`Decoder::decode_and_pullback`]).
@@ -80,7 +80,7 @@ impl std::fmt::Debug for Packs {
 /// # Fast path
 /// [`Decoder::decode`], [`Decoder::pullback`] and [`Decoder::decode_and_pullback`]
 /// run on a copy of the weights packed once (on first use, shared by clones) for
-/// register-tiled SIMD kernels ([`crate::simd`]) that suit small batches (10–50 codes: a
+/// register-tiled SIMD kernels ([`lasesom_kernels::simd`]) that suit small batches (10–50 codes: a
 /// geodesic), in the decoder's [`Precision`] (`f64` by default; see
 /// [`MlpDecoder::with_precision`]). Buffers are reused between calls. In `f64`,
 /// batches of ≥ 256 rows through a network with a big layer (≥ 65,536 weights)

@@ -29,8 +29,8 @@ use pulp::Simd;
 use rayon::prelude::*;
 
 use crate::packed::{max_rows, pack_rows, row_groups, tile_rows, MaxRows, Real, SendPtr, TILE_V};
-use crate::simd::Isa;
 use crate::ForwardCache;
+use lasesom_kernels::simd::Isa;
 
 /// The elementwise factor of a row: a per-channel constant (`BatchNorm`) or the
 /// activation derivative of the code at cache slot `slot`.
@@ -482,7 +482,7 @@ mod tests {
             };
             let cache = mlp.forward_with_cache(&z);
             let want = mlp.jacobian(&z);
-            for level in crate::simd::available_levels() {
+            for level in lasesom_kernels::simd::available_levels() {
                 let isa = Isa::of(level);
                 let p64: JacobianPlan<f64> = mlp.jacobian_plan(isa);
                 let p32: JacobianPlan<f32> = mlp.jacobian_plan(isa);

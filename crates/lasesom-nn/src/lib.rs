@@ -16,7 +16,7 @@
 //!   implementing [`lasesom_core::Decoder`]. Its `decode`, `pullback` and
 //!   `decode_and_pullback` (the geodesic solver's hot path) run on weights packed
 //!   once for register-tiled small-batch kernels (one `pulp` source for AVX-512,
-//!   AVX2+FMA, NEON and scalar code, chosen at run time: [`simd`]),
+//!   AVX2+FMA, NEON and scalar code, chosen at run time: [`lasesom_kernels::simd`]),
 //!   split across the rayon pool (by output columns for a few rows; from 24 rows
 //!   decode and pullback run in one fork-join: up to 128 rows every layer split
 //!   by output columns among the team with a barrier per layer, bigger batches
@@ -27,7 +27,8 @@
 //! * [`MlpEncoder`] (markers) and [`PointNetEncoder`] (per-point MLP + max-pool),
 //!   implementing [`lasesom_core::Encoder`].
 //! * Runtime-dispatched SIMD kernels, one source for AVX-512, AVX2+FMA, NEON and
-//!   scalar code ([`simd`]: levels, the `LASESOM_SIMD` cap, measurements).
+//!   scalar code (the levels, the `LASESOM_SIMD` cap and the measurements are
+//!   [`lasesom_kernels::simd`]'s).
 //!
 //! Test support (not API): with the non-default feature `fixtures`, loaders of
 //! PyTorch `state_dict`s saved as `.npz` (`mlp_from_torch_npz`, `read_npz_array`)
@@ -67,14 +68,20 @@
 mod decoder;
 mod encoder;
 mod error;
-mod gemm;
 mod jacobian;
 mod layer;
 mod mlp;
 #[cfg(feature = "fixtures")]
 mod npz;
 mod packed;
-pub mod simd;
+
+/// Serialises the crate's unit tests that change the process-wide SIMD cap.
+#[cfg(test)]
+pub(crate) fn tests_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 pub use decoder::{MlpDecoder, Precision};
 pub use encoder::{MlpEncoder, PointNetEncoder};

@@ -5,12 +5,12 @@ use lasesom_core::Mat;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::gemm::{gemm_par, View};
 use crate::jacobian::{JacobianPlan, PlanOp};
 use crate::layer::Layer;
 use crate::packed::{sigmoid_and_deriv, ActFn, POp, Packed, PackedMlp, Real};
-use crate::simd::Isa;
 use crate::NnError;
+use lasesom_kernels::gemm::{gemm_par, View};
+use lasesom_kernels::simd::Isa;
 
 /// A feed-forward network: a list of [`Layer`]s applied in order to each row of a batch.
 ///

@@ -11,7 +11,7 @@
 //! `Wᵀ` (forward, `y = x Wᵀ`) and `W` (pullback, `g_in = g_out W`). One
 //! register-tiled micro-kernel source ([`tile`], written against
 //! [`pulp::Simd`]) is compiled for every instruction set and picked at run time
-//! ([`crate::simd`]): `R` rows × 2 vectors, `R ≤ 14` on the 32-register AVX-512
+//! ([`lasesom_kernels::simd`]): `R` rows × 2 vectors, `R ≤ 14` on the 32-register AVX-512
 //! and NEON files (28 accumulators), `R ≤ 6` on AVX2 and scalar (12 of 16
 //! registers), one broadcast per row and two vector loads per step of the
 //! contraction; it streams a panel while the batch rows stay in L1. The left-hand
@@ -62,7 +62,7 @@ use std::time::{Duration, Instant};
 use pulp::Simd;
 use rayon::prelude::*;
 
-use crate::simd::Isa;
+use lasesom_kernels::simd::Isa;
 
 mod panels;
 
@@ -409,9 +409,9 @@ impl<T: Real> PanelJob<'_, T> {
             for col in (0..nc).step_by(w) {
                 if lines > 0 {
                     for l in t * lines / tiles..(t + 1) * lines / tiles {
-                        lasesom_core::prefetch(
+                        lasesom_kernels::prefetch(
                             &data[ahead.start + l * line],
-                            lasesom_core::Prefetch::L2,
+                            lasesom_kernels::Prefetch::L2,
                         );
                     }
                 }
@@ -1345,7 +1345,7 @@ mod tests {
             (27, 129, 100),
             (52, 130, 1536 / 8),
         ]);
-        for level in crate::simd::available_levels() {
+        for level in lasesom_kernels::simd::available_levels() {
             let isa = Isa::of(level);
             for &(m, p, n) in &shapes {
                 let a: Vec<f64> = (0..m * p).map(|_| r()).collect();
@@ -1394,18 +1394,18 @@ mod tests {
     fn sigmoid_is_the_same_at_every_level() {
         let xs: Vec<f64> = (0..4001).map(|i| (i as f64 - 2000.0) * 0.0173).collect();
         let run = |level| {
-            let _g = crate::simd::tests_lock();
-            crate::simd::set_level_cap(Some(level));
+            let _g = crate::tests_lock();
+            lasesom_kernels::simd::set_level_cap(Some(level));
             let (mut v, mut d) = (xs.clone(), vec![0.0; xs.len()]);
             sigmoid_slice_f64(&mut v, Some(&mut d));
             let mut v32: Vec<f32> = xs.iter().map(|&x| x as f32).collect();
             let mut d32 = vec![0f32; xs.len()];
             sigmoid_slice_f32(&mut v32, Some(&mut d32));
-            crate::simd::set_level_cap(None);
+            lasesom_kernels::simd::set_level_cap(None);
             (v, d, v32, d32)
         };
-        let want = run(crate::simd::SimdLevel::Scalar);
-        for level in crate::simd::available_levels() {
+        let want = run(lasesom_kernels::simd::SimdLevel::Scalar);
+        for level in lasesom_kernels::simd::available_levels() {
             let got = run(level);
             assert!(got.0 == want.0 && got.1 == want.1, "{level} f64");
             assert!(got.2 == want.2 && got.3 == want.3, "{level} f32");
@@ -1456,7 +1456,7 @@ mod tests {
 #[cfg(test)]
 mod timing {
     use super::*;
-    use crate::simd::{available_levels, SimdLevel};
+    use lasesom_kernels::simd::{available_levels, SimdLevel};
 
     /// Fastest wall seconds per call of `f` over 15 runs of `reps` calls (on a
     /// shared box the fastest run is the one other jobs disturbed least).
@@ -1481,42 +1481,23 @@ mod timing {
             .collect()
     }
 
-    /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64.
-    #[allow(clippy::too_many_arguments)]
-    fn gemm_crate<T: 'static + Copy>(
+    /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64,
+    /// row-major `m×p`, `p×n` and `m×n`.
+    fn gemm_crate<T: lasesom_kernels::gemm::Element>(
         a: &[T],
         b: &[T],
         c: &mut [T],
         m: usize,
         p: usize,
         n: usize,
-        one: T,
-        zero: T,
     ) {
-        // SAFETY: row-major m×p, p×n and m×n slices of exactly those sizes.
-        unsafe {
-            gemm::gemm(
-                m,
-                n,
-                p,
-                c.as_mut_ptr(),
-                1,
-                n as isize,
-                false,
-                a.as_ptr(),
-                1,
-                p as isize,
-                b.as_ptr(),
-                1,
-                n as isize,
-                zero,
-                one,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            )
-        }
+        use lasesom_kernels::gemm::{gemm, View};
+        gemm(
+            View::row_major(a, m, p),
+            View::row_major(b, p, n),
+            T::ZERO,
+            c,
+        );
     }
 
     /// One GEMM of the PointNet decoder's layers (12 and 52 rows, forward
@@ -1548,8 +1529,8 @@ mod timing {
             let gf = |t: f64| 2.0 * (m * p * n) as f64 / t / 1e9;
             let mut c = vec![0.0; m * n];
             let mut c32 = vec![0f32; m * n];
-            let t64 = time(reps, || gemm_crate(&a, &b, &mut c, m, p, n, 1.0, 0.0));
-            let t32 = time(reps, || gemm_crate(&a32, &b32, &mut c32, m, p, n, 1.0, 0.0));
+            let t64 = time(reps, || gemm_crate(&a, &b, &mut c, m, p, n));
+            let t32 = time(reps, || gemm_crate(&a32, &b32, &mut c32, m, p, n));
             eprintln!(
                 "{m}x{p}x{n} gemm crate: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s",
                 t64 * 1e6,
@@ -1569,8 +1550,8 @@ mod timing {
                     gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false, &mut s32)
                 });
                 let (mut r, mut r32) = (vec![0.0; m * n], vec![0f32; m * n]);
-                gemm_crate(&a, &b, &mut r, m, p, n, 1.0, 0.0);
-                gemm_crate(&a32, &b32, &mut r32, m, p, n, 1.0, 0.0);
+                gemm_crate(&a, &b, &mut r, m, p, n);
+                gemm_crate(&a32, &b32, &mut r32, m, p, n);
                 for (x, y) in c.iter().zip(&r) {
                     assert!(
                         (x - y).abs() <= 1e-12 * y.abs().max(1.0),

@@ -4,12 +4,12 @@
 //! anchors' PointNet (64 → 1536) and marker (4 → 24) decoders and a seeded
 //! small network with every layer kind, at the batch sizes of the hot path
 //! (1, 10, 12, 50, 52 rows: the panel split and the team sweep), in `f64` and
-//! `f32`. The level is capped in process with `lasesom_nn::simd::set_level_cap`
+//! `f32`. The level is capped in process with `lasesom_kernels::simd::set_level_cap`
 //! (one test in this binary, so no other test sees the cap change); CI also runs
 //! the whole suite under `LASESOM_SIMD=scalar`.
 
 use lasesom_core::{Decoder, Mat};
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_kernels::simd::{self, SimdLevel};
 use lasesom_nn::{
     anchor_marker_decoder, anchor_pointnet_decoder, Layer, Mlp, MlpDecoder, Precision,
 };

@@ -21,6 +21,7 @@
 use std::time::Instant;
 
 use lasesom_core::Mat;
+use lasesom_kernels::gemm::{gemm, View};
 use lasesom_planning::{cross_validate, EdgeKind, GraphConfig, KnnGraph, KnnIndex};
 use rand::{Rng, SeedableRng};
 
@@ -268,29 +269,12 @@ fn probe_gemm() {
         for p0 in (0..n).step_by(1024) {
             let bp = 1024.min(n - p0);
             let bq = 256.min(n - q0);
-            unsafe {
-                gemm::gemm(
-                    bq,
-                    bp,
-                    d,
-                    dots.as_mut_ptr(),
-                    1,
-                    bp as isize,
-                    false,
-                    a.as_ptr().add(q0 * d),
-                    1,
-                    d as isize,
-                    a.as_ptr().add(p0 * d),
-                    d as isize,
-                    1,
-                    0.0f32,
-                    1.0f32,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
+            gemm(
+                View::row_major(&a[q0 * d..], bq, d),
+                View::transposed(&a[p0 * d..], bp, d),
+                0.0,
+                &mut dots[..bq * bp],
+            );
         }
     }
     println!(

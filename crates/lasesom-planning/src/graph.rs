@@ -716,7 +716,7 @@ fn min_weight(w: &[f64]) -> f64 {
 /// random: with 4 KiB pages nearly every access also misses the TLB.
 pub(crate) fn huge_vec<T: Copy>(n: usize, v: T) -> Vec<T> {
     let mut out = Vec::with_capacity(n);
-    lasesom_core::advise_huge_pages(out.as_ptr() as usize, n * std::mem::size_of::<T>());
+    lasesom_kernels::advise_huge_pages(out.as_ptr() as usize, n * std::mem::size_of::<T>());
     out.resize(n, v);
     out
 }
@@ -724,14 +724,14 @@ pub(crate) fn huge_vec<T: Copy>(n: usize, v: T) -> Vec<T> {
 /// A hint to bring the cache line of `x` into L1 (no effect off x86-64).
 #[inline(always)]
 fn prefetch<T>(x: &T) {
-    lasesom_core::prefetch(x, lasesom_core::Prefetch::L1);
+    lasesom_kernels::prefetch(x, lasesom_kernels::Prefetch::L1);
 }
 
 /// A non-temporal prefetch of every cache line of `xs` (read once: kept out of the
 /// outer caches, so the labels stay there).
 #[inline(always)]
 fn prefetch_stream<T>(xs: &[T]) {
-    let one = |x: &T| lasesom_core::prefetch(x, lasesom_core::Prefetch::Stream);
+    let one = |x: &T| lasesom_kernels::prefetch(x, lasesom_kernels::Prefetch::Stream);
     let step = (64 / std::mem::size_of::<T>()).max(1);
     xs.iter().step_by(step).for_each(one);
     if let Some(last) = xs.last() {

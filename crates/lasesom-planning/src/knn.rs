@@ -37,6 +37,7 @@
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use lasesom_core::Mat;
+use lasesom_kernels::gemm::{gemm, View};
 use rayon::prelude::*;
 use std::num::NonZero;
 
@@ -587,14 +588,14 @@ enum Proposer {
     /// Blocked `gemm` products, query block × point block.
     Gemm,
     /// The symmetric-half kernel at this SIMD level (self queries only).
-    Symmetric(lasesom_nn::simd::SimdLevel),
+    Symmetric(lasesom_kernels::simd::SimdLevel),
 }
 
 /// The proposer for a search: the symmetric kernel for self queries on CPUs with
 /// AVX-512 when the per-thread lists fit in memory, `gemm` otherwise.
 fn proposer(n: usize, cap: usize, excl: bool) -> Proposer {
     if excl && sym512::available() && sym512::lists_bytes(n, cap) <= 1 << 30 {
-        return Proposer::Symmetric(lasesom_nn::simd::active_level());
+        return Proposer::Symmetric(lasesom_kernels::simd::active_level());
     }
     Proposer::Gemm
 }
@@ -750,29 +751,12 @@ fn gemm_candidates(
             while p0 < n {
                 let bp = BLOCK_P.min(n - p0);
                 // dots[r][c] = q_r · p_c
-                unsafe {
-                    gemm::gemm(
-                        bq,
-                        bp,
-                        d,
-                        dots.as_mut_ptr(),
-                        1,
-                        bp as isize,
-                        false,
-                        q32.as_ptr().add(q0 * d),
-                        1,
-                        d as isize,
-                        p32.as_ptr().add(p0 * d),
-                        d as isize,
-                        1,
-                        0.0f32,
-                        1.0f32,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::None,
-                    );
-                }
+                gemm(
+                    View::row_major(&q32[q0 * d..], bq, d),
+                    View::transposed(&p32[p0 * d..], bp, d),
+                    0.0,
+                    &mut dots[..bq * bp],
+                );
                 for r in 0..bq {
                     let qi = q0 + r;
                     let row = &dots[r * bp..(r + 1) * bp];
@@ -908,7 +892,7 @@ mod tests {
         let mut hows = vec![Proposer::Gemm];
         // the symmetric kernel at every SIMD level this CPU has
         hows.extend(
-            lasesom_nn::simd::available_levels()
+            lasesom_kernels::simd::available_levels()
                 .into_iter()
                 .map(Proposer::Symmetric),
         );

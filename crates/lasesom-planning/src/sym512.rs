@@ -1,6 +1,6 @@
 //! Self-kNN candidate search with a portable SIMD distance kernel over the symmetric
 //! half of the distance matrix (one source for AVX-512, AVX2+FMA, NEON and scalar
-//! code, written against `pulp` and dispatched at run time by `lasesom_nn::simd`,
+//! code, written against `pulp` and dispatched at run time by `lasesom_kernels::simd`,
 //! which honours the `LASESOM_SIMD` cap; the file keeps the name of its first,
 //! AVX-512-only form).
 //!
@@ -19,7 +19,7 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 
 /// Rows (and columns) per cache block; a multiple of every level's `MR` (6, 12)

@@ -6,7 +6,8 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use lasesom_nn::{simd, Layer, Mlp};
+use lasesom_kernels::simd;
+use lasesom_nn::{Layer, Mlp};
 use serde_json::{json, Value};
 
 /// Seconds on CPU of all threads of this process (`/proc/self/task/*/schedstat`).

@@ -1,6 +1,8 @@
-//! Run-time SIMD dispatch shared by every kernel of the crate (and by
-//! `lasesom-planning`'s kNN distance kernel): one kernel source, written against
-//! [`pulp::Simd`], compiled for each instruction set and chosen at run time.
+//! Run-time SIMD dispatch shared by every hand-written kernel of the workspace
+//! (`lasesom-nn`'s packed decoder kernels, `lasesom-planning`'s kNN distance
+//! kernel, `lasesom-features`' FPS, Chamfer and Fourier kernels): one kernel
+//! source, written against [`pulp::Simd`], compiled for each instruction set and
+//! chosen at run time.
 //!
 //! # Levels
 //! | level | CPUs | f32 / f64 lanes |
@@ -190,14 +192,19 @@ pub fn dispatch_at<Op: pulp::WithSimd>(level: SimdLevel, op: Op) -> Op::Output {
     Isa::of(level).dispatch(op)
 }
 
-/// A kernel level resolved to its `pulp` token.
+/// A kernel level resolved to its `pulp` token: resolve once ([`Isa::current`],
+/// [`Isa::of`]), then dispatch many kernels on it without reading the level again.
 #[derive(Clone, Copy, Debug)]
-pub(crate) enum Isa {
+pub enum Isa {
+    /// Portable code.
     Scalar,
+    /// AVX2 + FMA.
     #[cfg(target_arch = "x86_64")]
     V3(pulp::x86::V3),
+    /// AVX-512.
     #[cfg(target_arch = "x86_64")]
     V4(pulp::x86::V4),
+    /// NEON.
     #[cfg(target_arch = "aarch64")]
     Neon(pulp::aarch64::Neon),
 }
@@ -405,12 +412,4 @@ pub fn fma_peak(seconds: f64) -> FmaPeak {
         f32_gflops_per_cpu_s,
         f64_gflops_per_cpu_s,
     }
-}
-
-/// Serialises the crate's unit tests that change the process-wide cap.
-#[cfg(test)]
-pub(crate) fn tests_lock() -> std::sync::MutexGuard<'static, ()> {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
