@@ -40,10 +40,12 @@ pub type Point = [f64; 3];
 /// A shape: ordered markers or an unordered cloud.
 pub type Shape = Vec<Point>;
 
-/// Errors raised by the shared helpers of this crate.
-#[derive(Debug, thiserror::Error, PartialEq)]
+/// Errors shared by the whole workspace: the one dimension-mismatch error, which
+/// every library's error enum wraps (`#[from] CoreError`).
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum CoreError {
-    /// Two operands disagree in size.
+    /// Two operands disagree in size (a batch of the wrong width, a shape with the
+    /// wrong number of points, two inputs of different lengths).
     #[error("dimension mismatch: {what}: expected {expected}, got {got}")]
     Dim {
         /// What was being checked.
@@ -53,6 +55,17 @@ pub enum CoreError {
         /// Actual size.
         got: usize,
     },
+}
+
+impl CoreError {
+    /// [`CoreError::Dim`]: `what` was `got` long (wide, many), `expected` was needed.
+    pub fn dim(what: impl Into<String>, expected: usize, got: usize) -> Self {
+        Self::Dim {
+            what: what.into(),
+            expected,
+            got,
+        }
+    }
 }
 
 /// A dense row-major `f64` matrix: the exchange format between crates.
@@ -220,11 +233,15 @@ pub trait Encoder: Sync {
     /// Number of points a shape must have for this model (markers `q`, or the FPS
     /// size for clouds: larger clouds are subsampled by the implementation).
     fn points_per_shape(&self) -> usize;
+    /// What [`Encoder::encode`] fails with: the implementing crate's error type.
+    type Error: std::error::Error + Send + Sync + 'static;
+
     /// Encodes a batch of shapes to an `n × k` matrix of codes.
     ///
     /// # Errors
-    /// A message when a shape has the wrong number of points for the model.
-    fn encode(&self, shapes: &[Shape]) -> Result<Mat, String>;
+    /// [`Encoder::Error`] when a shape has the wrong number of points for the
+    /// model (or cannot be encoded for another reason the implementation names).
+    fn encode(&self, shapes: &[Shape]) -> Result<Mat, Self::Error>;
 }
 
 /// What kind of shapes a data set or model carries.

@@ -32,7 +32,7 @@
 use crate::error::{check_cloud, FeatureError, Result};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
-use lasesom_core::{Point, Shape};
+use lasesom_core::{CoreError, Point, Shape};
 use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use rayon::prelude::*;
@@ -233,15 +233,16 @@ fn chamfer_unchecked(
 /// `a` and `b` hold the same number of clouds; each pair may have its own sizes.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when the batches differ in length; otherwise the errors
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when the batches differ in length; otherwise the errors
 /// of [`chamfer`], naming the pair index.
 pub fn chamfer_batch(a: &[Shape], b: &[Shape], opts: ChamferOptions) -> Result<Vec<ChamferResult>> {
     if a.len() != b.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "chamfer_batch: number of clouds in B vs A".into(),
             expected: a.len(),
             got: b.len(),
-        });
+        }
+        .into());
     }
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         check_cloud(&format!("chamfer_batch: cloud A[{i}]"), x)?;

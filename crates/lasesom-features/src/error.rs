@@ -1,5 +1,7 @@
 //! The one error type of this crate.
 
+use lasesom_core::CoreError;
+
 /// Everything that can go wrong in `lasesom-features`.
 ///
 /// Messages name the argument (and, for batches, the shape index) and the problem.
@@ -41,18 +43,11 @@ pub enum FeatureError {
         /// Axis (0 = x, 1 = y, 2 = z) of the offending coordinate.
         axis: usize,
     },
-    /// Two arguments disagree in size.
-    #[error("size mismatch: {what}: expected {expected}, got {got}")]
-    SizeMismatch {
-        /// What was being compared.
-        what: String,
-        /// Expected size.
-        expected: usize,
-        /// Actual size.
-        got: usize,
-    },
+    /// Two arguments disagree in size ([`CoreError::Dim`]).
+    #[error(transparent)]
+    Core(#[from] CoreError),
     /// A curve of zero length cannot be parametrised by chord length.
-    #[error("{what}: curve has zero chord length (all markers coincide); use Parametrisation::Uniform or fix the data")]
+    #[error("{what}: curve has zero chord length (all markers coincide)")]
     DegenerateCurve {
         /// Which curve (names the shape index in batches).
         what: String,

@@ -40,7 +40,7 @@
 use crate::arclength::{chord_length_params, uniform_params};
 use crate::error::{check_finite, FeatureError, Result};
 use crate::lstsq::{pinv, solve_small};
-use lasesom_core::{Mat, Point, Shape};
+use lasesom_core::{CoreError, Mat, Point, Shape};
 use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use rayon::prelude::*;
@@ -282,7 +282,7 @@ impl FourierConfig {
     /// `shapes` is `p` shapes of `q × 3`; `coeffs` is `p × 3m`, `params` is `p × q`.
     ///
     /// # Errors
-    /// [`FeatureError::Empty`] for no shapes or empty shapes, [`FeatureError::SizeMismatch`]
+    /// [`FeatureError::Empty`] for no shapes or empty shapes, [`CoreError::Dim`](lasesom_core::CoreError::Dim)
     /// when the shapes differ in marker count, plus the errors of [`FourierConfig::fit`]
     /// naming the shape index.
     pub fn fit_batch(&self, shapes: &[Shape]) -> Result<FourierBatch> {
@@ -357,15 +357,16 @@ impl FourierConfig {
     /// `coeffs` has `3·m` entries, `ls` has `q`; the result is `q × 3`.
     ///
     /// # Errors
-    /// [`FeatureError::SizeMismatch`] for a coefficient row of the wrong length.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for a coefficient row of the wrong length.
     pub fn reconstruct(&self, coeffs: &[f64], ls: &[f64]) -> Result<Shape> {
         let m = self.coeffs_per_axis();
         if coeffs.len() != 3 * m {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "Fourier coefficient row length (3·m)".into(),
                 expected: 3 * m,
                 got: coeffs.len(),
-            });
+            }
+            .into());
         }
         let mut b = vec![0.0; m];
         Ok(ls
@@ -383,15 +384,16 @@ impl FourierConfig {
     /// `coeffs` is `p × 3m`, `ls` has `q` entries; the result is `p` shapes of `q × 3`.
     ///
     /// # Errors
-    /// [`FeatureError::SizeMismatch`] when `coeffs.cols != 3·m`.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `coeffs.cols != 3·m`.
     pub fn reconstruct_batch(&self, coeffs: &Mat, ls: &[f64]) -> Result<Vec<Shape>> {
         let m = self.coeffs_per_axis();
         if coeffs.cols != 3 * m {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "Fourier coefficient matrix columns (3·m)".into(),
                 expected: 3 * m,
                 got: coeffs.cols,
-            });
+            }
+            .into());
         }
         let a = self.design_matrix(ls);
         Ok((0..coeffs.rows)
@@ -597,13 +599,14 @@ pub(crate) fn validate_batch(what: &str, shapes: &[Shape]) -> Result<usize> {
     }
     for (s, sh) in shapes.iter().enumerate() {
         if sh.len() != q {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: format!(
                     "{what}: markers in shape {s} (all shapes must have as many as shape 0)"
                 ),
                 expected: q,
                 got: sh.len(),
-            });
+            }
+            .into());
         }
         // the label is formatted only for a bad shape (it was 15-20 % of a uniform fit)
         if !all_finite(sh) {

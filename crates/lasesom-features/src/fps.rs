@@ -47,7 +47,7 @@
 
 use crate::error::{check_cloud, FeatureError, Result};
 use kernel::Lanes;
-use lasesom_core::Point;
+use lasesom_core::{CoreError, Point};
 use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use std::ops::{Add, Mul, Sub};
@@ -365,7 +365,7 @@ impl<T: FpsFloat> FpsTree<T> {
     ///
     /// # Errors
     /// [`FeatureError::Empty`] for an empty cloud, [`FeatureError::NonFinite`] for NaN/Inf,
-    /// [`FeatureError::SizeMismatch`] for clouds of `2³² − 1` points or more.
+    /// [`CoreError::Dim`] for clouds of `2³² − 1` points or more.
     pub fn new(points: &[Point]) -> Result<Self> {
         Self::with_leaf_size(points, LEAF)
     }
@@ -384,11 +384,12 @@ impl<T: FpsFloat> FpsTree<T> {
         check_cloud("farthest-point sampling cloud", points)?;
         let n = points.len();
         if n >= u32::MAX as usize {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "FPS cloud size (< 2^32 - 1)".into(),
                 expected: u32::MAX as usize - 1,
                 got: n,
-            });
+            }
+            .into());
         }
         // the build permutes indices only (few fresh pages: on a shared box page
         // faults cost more than the arithmetic)
@@ -794,19 +795,14 @@ pub fn farthest_point_sampling<T: FpsFloat>(
 /// Gathers `points[indices]` (e.g. the output of FPS) into a new shape.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when an index is out of range.
+/// [`CoreError::Dim`] when an index is out of range.
 pub fn gather(points: &[Point], indices: &[usize]) -> Result<Vec<Point>> {
     indices
         .iter()
         .map(|&i| {
-            points
-                .get(i)
-                .copied()
-                .ok_or_else(|| FeatureError::SizeMismatch {
-                    what: format!("gather: index {i} into a cloud"),
-                    expected: points.len(),
-                    got: i,
-                })
+            points.get(i).copied().ok_or_else(|| {
+                CoreError::dim(format!("gather: index {i} into a cloud"), points.len(), i).into()
+            })
         })
         .collect()
 }

@@ -76,7 +76,7 @@ use crate::arclength::chord_length_params;
 use crate::error::{FeatureError, Result};
 use crate::fourier::FourierConfig;
 use crate::lstsq::solve_small;
-use lasesom_core::{Point, Shape};
+use lasesom_core::{CoreError, Point, Shape};
 pub use tune::FillEstimate;
 
 /// Harmonics of the fill used by default (chosen on the bundled bar set by
@@ -220,7 +220,7 @@ impl MarkerFill {
     ///
     /// # Errors
     /// [`FeatureError::Empty`] when no shape is complete,
-    /// [`FeatureError::SizeMismatch`] for shapes of different marker counts,
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for shapes of different marker counts,
     /// [`FeatureError::TooFewMarkers`] for fewer than 3 markers, and the errors
     /// of [`chord_length_params`].
     pub fn from_complete(shapes: &[Shape], harmonics: usize) -> Result<Self> {
@@ -236,11 +236,12 @@ impl MarkerFill {
         let mut n = 0usize;
         for s in shapes {
             if s.len() != q {
-                return Err(FeatureError::SizeMismatch {
+                return Err(CoreError::Dim {
                     what: "markers per shape (missing-marker fill)".into(),
                     expected: q,
                     got: s.len(),
-                });
+                }
+                .into());
             }
             if s.iter().flatten().any(|v| v.is_nan()) {
                 continue;
@@ -271,17 +272,18 @@ impl MarkerFill {
     /// `shape` is `q × 3` with `q = params.len()`.
     ///
     /// # Errors
-    /// [`FeatureError::SizeMismatch`] for another marker count,
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for another marker count,
     /// [`FeatureError::NonFinite`] for a partly NaN or infinite marker,
     /// [`FeatureError::TooFewMarkers`] when fewer than 3 markers are present.
     pub fn fill(&self, shape: &[Point]) -> Result<Filled> {
         let q = self.params.len();
         if shape.len() != q {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "markers in the shape vs the fill's marker parameters".into(),
                 expected: q,
                 got: shape.len(),
-            });
+            }
+            .into());
         }
         let missing = missing_markers(shape)?;
         if missing.is_empty() {
@@ -342,7 +344,7 @@ impl MarkerFill {
     /// `shape` is `q × 3`; `refs` holds shapes of `q` markers.
     ///
     /// # Errors
-    /// As [`MarkerFill::fill`]; [`FeatureError::SizeMismatch`] for references
+    /// As [`MarkerFill::fill`]; [`CoreError::Dim`](lasesom_core::CoreError::Dim) for references
     /// of another marker count; [`FeatureError::Numerical`] for a singular
     /// local posterior.
     pub fn fill_with(&self, shape: &[Point], refs: &References) -> Result<Filled> {
@@ -361,11 +363,12 @@ impl MarkerFill {
             return Ok(f);
         }
         if refs.q != shape.len() {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "markers of the fill's reference shapes".into(),
                 expected: shape.len(),
                 got: refs.q,
-            });
+            }
+            .into());
         }
         let present: Vec<usize> = (0..shape.len()).filter(|j| !f.filled.contains(j)).collect();
         let flat: Vec<f64> = f.shape.iter().flatten().copied().collect();
@@ -426,7 +429,7 @@ impl MarkerFill {
     ///
     /// # Errors
     /// [`FeatureError::TooFewMarkers`] for fewer than 3 marker parameters,
-    /// [`FeatureError::SizeMismatch`] for shapes of another marker count,
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for shapes of another marker count,
     /// [`FeatureError::TooFewShapes`] with fewer than [`MIN_REFERENCES`] + 1
     /// complete shapes.
     pub fn tune(&mut self, shapes: &[Shape], seed: u64) -> Result<FillEstimate> {
@@ -440,11 +443,12 @@ impl MarkerFill {
         }
         let refs = References::new(shapes);
         if !refs.is_empty() && refs.q != q {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "markers per shape vs the fill's marker parameters".into(),
                 expected: q,
                 got: refs.q,
-            });
+            }
+            .into());
         }
         if refs.len() <= MIN_REFERENCES {
             return Err(FeatureError::TooFewShapes {

@@ -7,7 +7,7 @@
 //! `[0, 1]` (no clipping). The normaliser is plain data (serde) so a model can save it.
 
 use crate::error::{FeatureError, Result};
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
 use serde::{Deserialize, Serialize};
 
 /// Per-column min-max normaliser.
@@ -58,11 +58,12 @@ impl MinMaxNormalizer {
 
     fn check_cols(&self, what: &str, x: &Mat) -> Result<()> {
         if x.cols != self.dim() {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: format!("{what}: columns of the feature matrix"),
                 expected: self.dim(),
                 got: x.cols,
-            });
+            }
+            .into());
         }
         Ok(())
     }
@@ -73,7 +74,7 @@ impl MinMaxNormalizer {
     /// `x` is `n × d`; so is the result.
     ///
     /// # Errors
-    /// [`FeatureError::SizeMismatch`] when `x.cols ≠ d`, [`FeatureError::NonFinite`] for NaN/Inf.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `x.cols ≠ d`, [`FeatureError::NonFinite`] for NaN/Inf.
     pub fn transform(&self, x: &Mat) -> Result<Mat> {
         self.check_cols("MinMaxNormalizer::transform", x)?;
         check_mat("MinMaxNormalizer::transform", x)?;
@@ -90,7 +91,7 @@ impl MinMaxNormalizer {
     /// `y` is `n × d`; so is the result.
     ///
     /// # Errors
-    /// [`FeatureError::SizeMismatch`] when `y.cols ≠ d`.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `y.cols ≠ d`.
     pub fn inverse_transform(&self, y: &Mat) -> Result<Mat> {
         self.check_cols("MinMaxNormalizer::inverse_transform", y)?;
         let mut out = y.clone();

@@ -29,7 +29,7 @@
 //! rotation by quaternion slerp, so planned shapes can be put back into the world
 //! between a start and a target pose.
 
-use lasesom_core::{Point, Shape};
+use lasesom_core::{CoreError, Point, Shape};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -280,16 +280,17 @@ pub fn centroid(shape: &[Point]) -> Result<Point> {
 /// `source` and `target` hold the same number of points.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] for sets of other sizes, [`FeatureError::Empty`]
+/// [`CoreError::Dim`] for sets of other sizes, [`FeatureError::Empty`]
 /// or [`FeatureError::NonFinite`] for bad points, [`FeatureError::Numerical`] when the
 /// SVD fails.
 pub fn kabsch(source: &[Point], target: &[Point]) -> Result<[[f64; 3]; 3]> {
     if source.len() != target.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "kabsch: target points vs source points".into(),
             expected: source.len(),
             got: target.len(),
-        });
+        }
+        .into());
     }
     check_cloud("kabsch: source", source)?;
     check_cloud("kabsch: target", target)?;
@@ -408,7 +409,7 @@ impl PoseNormalizer {
         };
         if matches!(mode, PoseMode::Rigid | PoseMode::Ends) && !ordered {
             return Err(FeatureError::InvalidConfig(format!(
-                "pose {mode} needs ordered markers (it uses corresponding points); unordered clouds support --pose none or translation"
+                "pose {mode} needs ordered markers (it uses corresponding points); unordered clouds support pose none or translation"
             )));
         }
         match mode {
@@ -508,7 +509,7 @@ impl PoseNormalizer {
     ///
     /// # Errors
     /// Empty or non-finite shapes; for `Rigid`, a shape with another number of
-    /// markers than the reference ([`FeatureError::SizeMismatch`]).
+    /// markers than the reference ([`CoreError::Dim`]).
     pub fn pose_of(&self, shape: &[Point]) -> Result<Pose> {
         if self.mode == PoseMode::None {
             return Ok(Pose::IDENTITY);
@@ -602,7 +603,7 @@ fn ends_frame(shape: &[Point], up: [f64; 3]) -> Result<[[f64; 3]; 3]> {
     let along = e1.dot(&v);
     if along.abs() > ENDS_MIN_ANGLE.cos() {
         return Err(FeatureError::InvalidConfig(format!(
-            "pose ends: the chord from the first to the last marker is within {:.1}° of the vertical {up:?}, so the roll about it is undefined; use --pose rigid or another --pose-up",
+            "pose ends: the chord from the first to the last marker is within {:.1}° of the vertical {up:?}, so the roll about it is undefined",
             ENDS_MIN_ANGLE.to_degrees()
         )));
     }
@@ -649,15 +650,11 @@ fn at_shape(i: usize, e: FeatureError) -> FeatureError {
             index,
             axis,
         },
-        FeatureError::SizeMismatch {
+        FeatureError::Core(CoreError::Dim {
             what,
             expected,
             got,
-        } => FeatureError::SizeMismatch {
-            what: format!("shape {i}: {what}"),
-            expected,
-            got,
-        },
+        }) => CoreError::dim(format!("shape {i}: {what}"), expected, got).into(),
         FeatureError::InvalidConfig(m) => FeatureError::InvalidConfig(format!("shape {i}: {m}")),
         e => e,
     }

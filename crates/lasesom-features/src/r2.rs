@@ -21,7 +21,7 @@
 use crate::arclength::chord_length_params;
 use crate::error::{check_finite, FeatureError, Result};
 use crate::fourier::{validate_batch, FourierConfig, Periodisation};
-use lasesom_core::{Point, Shape};
+use lasesom_core::{CoreError, Point, Shape};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -31,15 +31,16 @@ use serde::{Deserialize, Serialize};
 /// `y` and `f` are both `q × 3`.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when they differ in length, [`FeatureError::Empty`]
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when they differ in length, [`FeatureError::Empty`]
 /// when empty.
 pub fn r2_score(y: &[Point], f: &[Point]) -> Result<f64> {
     if y.len() != f.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "r2_score: predictions vs observations".into(),
             expected: y.len(),
             got: f.len(),
-        });
+        }
+        .into());
     }
     if y.is_empty() {
         return Err(FeatureError::Empty {
@@ -91,7 +92,7 @@ pub struct ShapeR2 {
 ///
 /// # Errors
 /// The errors of [`FourierConfig::fit_batch`]; [`FeatureError::TooFewMarkers`] when
-/// `q < 2`; [`FeatureError::SizeMismatch`] when `dense` has another number of curves;
+/// `q < 2`; [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `dense` has another number of curves;
 /// [`FeatureError::DegenerateCurve`] / [`FeatureError::NonFinite`] for a bad dense curve.
 pub fn r2_per_shape(
     cfg: &FourierConfig,
@@ -108,11 +109,12 @@ pub fn r2_per_shape(
     }
     if let Some(d) = dense {
         if d.len() != shapes.len() {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "r2_per_shape: dense reference curves vs shapes".into(),
                 expected: shapes.len(),
                 got: d.len(),
-            });
+            }
+            .into());
         }
         for (s, c) in d.iter().enumerate() {
             if c.is_empty() {
@@ -216,7 +218,7 @@ fn nan_mean(v: impl Iterator<Item = f64>) -> f64 {
 /// `shapes`: `p` shapes of `q × 3`; `labels`: `p` class labels; `dense`: `p` curves.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when `labels` has another length; the errors of
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `labels` has another length; the errors of
 /// [`r2_per_shape`].
 pub fn r2_curves(
     base: &FourierConfig,
@@ -226,11 +228,12 @@ pub fn r2_curves(
     dense: Option<&[Shape]>,
 ) -> Result<Vec<R2Curve>> {
     if labels.len() != shapes.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "r2_curves: labels vs shapes".into(),
             expected: shapes.len(),
             got: labels.len(),
-        });
+        }
+        .into());
     }
     let mut classes: Vec<usize> = labels.to_vec();
     classes.sort_unstable();

@@ -224,7 +224,10 @@ fn fill_errors_are_clear() {
     assert!(matches!(e, FeatureError::TooFewMarkers { .. }), "{e}");
     let short: Vec<Shape> = shapes.iter().map(|s| s[..7].to_vec()).collect();
     let e = fill.clone().tune(&short, 1).unwrap_err();
-    assert!(matches!(e, FeatureError::SizeMismatch { .. }), "{e}");
+    assert!(
+        matches!(e, FeatureError::Core(lasesom_core::CoreError::Dim { .. })),
+        "{e}"
+    );
     // a one-parameter family is filled almost exactly by the local prior
     let est = fill.tune(&shapes, 1).unwrap();
     assert!(est.rms < 1e-3 && est.markers > 0, "{est:?}");

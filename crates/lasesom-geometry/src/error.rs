@@ -1,18 +1,14 @@
 //! The error type of this crate.
 
+use lasesom_core::CoreError;
+
 /// Everything that can go wrong in `lasesom-geometry`: bad input, never a panic.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum GeometryError {
-    /// A batch, a curve or an endpoint has the wrong width or length.
-    #[error("dimension mismatch: {what}: expected {expected}, got {got}")]
-    Dim {
-        /// What was being checked.
-        what: String,
-        /// Expected size.
-        expected: usize,
-        /// Actual size.
-        got: usize,
-    },
+    /// A batch, a curve or an endpoint has the wrong width or length
+    /// ([`CoreError::Dim`]).
+    #[error(transparent)]
+    Core(#[from] CoreError),
     /// A curve needs at least two points, a geodesic at least one free point, etc.
     #[error("too few {what}: need at least {min}, got {got}")]
     TooFew {

@@ -69,7 +69,7 @@
 use std::collections::VecDeque;
 use std::time::Instant;
 
-use lasesom_core::{Decoder, Mat};
+use lasesom_core::{CoreError, Decoder, Mat};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -424,11 +424,12 @@ impl<'c> Run<'c> {
         cfg.validate()?;
         let k = dec.latent_dim();
         if start.len() != end.len() {
-            return Err(GeometryError::Dim {
+            return Err(CoreError::Dim {
                 what: "end point length (= start length)".into(),
                 expected: start.len(),
                 got: end.len(),
-            });
+            }
+            .into());
         }
         let ends = Mat {
             rows: 2,
@@ -793,7 +794,7 @@ impl<'c> Run<'c> {
 ///
 /// # Errors
 /// [`GeometryError::Config`] for an invalid configuration;
-/// [`GeometryError::Dim`] / [`GeometryError::NonFinite`] for bad endpoints or
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) / [`GeometryError::NonFinite`] for bad endpoints or
 /// initial path; [`GeometryError::EndpointMismatch`] when an initial path does
 /// not start/end at the endpoints; [`GeometryError::DecoderNonFinite`] when the
 /// decoder returns NaN/∞ on the initial curve.
@@ -861,7 +862,7 @@ impl RefinedGeodesic {
 /// are monotone as the coarse decoder sees them.
 ///
 /// # Errors
-/// As [`solve_geodesic`]; [`GeometryError::Dim`] when the two decoders have
+/// As [`solve_geodesic`]; [`CoreError::Dim`](lasesom_core::CoreError::Dim) when the two decoders have
 /// different latent widths; [`GeometryError::Config`] for a negative or
 /// non-finite `coarse_grad_tol_rel`.
 pub fn solve_geodesic_refined<C: Decoder + ?Sized, F: Decoder + ?Sized>(
@@ -875,11 +876,12 @@ pub fn solve_geodesic_refined<C: Decoder + ?Sized, F: Decoder + ?Sized>(
 ) -> Result<RefinedGeodesic, GeometryError> {
     let t0 = Instant::now();
     if coarse.latent_dim() != fine.latent_dim() {
-        return Err(GeometryError::Dim {
+        return Err(CoreError::Dim {
             what: "coarse decoder latent width (= fine decoder's)".into(),
             expected: fine.latent_dim(),
             got: coarse.latent_dim(),
-        });
+        }
+        .into());
     }
     if !(coarse_grad_tol_rel.is_finite() && coarse_grad_tol_rel >= 0.0) {
         return Err(GeometryError::Config(format!(

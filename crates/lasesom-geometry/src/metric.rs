@@ -12,7 +12,7 @@
 //! `2E ≥ L²` (Cauchy–Schwarz) with equality exactly when the decoded points are
 //! equally spaced, so a minimiser of `E` is a constant-speed shortest curve.
 
-use lasesom_core::{Decoder, Mat};
+use lasesom_core::{CoreError, Decoder, Mat};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
@@ -25,18 +25,20 @@ pub(crate) fn check_codes<D: Decoder + ?Sized>(
     what: &str,
 ) -> Result<(), GeometryError> {
     if z.cols != dec.latent_dim() {
-        return Err(GeometryError::Dim {
+        return Err(CoreError::Dim {
             what: format!("{what}: columns (latent dimension)"),
             expected: dec.latent_dim(),
             got: z.cols,
-        });
+        }
+        .into());
     }
     if z.data.len() != z.rows * z.cols {
-        return Err(GeometryError::Dim {
+        return Err(CoreError::Dim {
             what: format!("{what}: data length (rows × cols)"),
             expected: z.rows * z.cols,
             got: z.data.len(),
-        });
+        }
+        .into());
     }
     if !z.all_finite() {
         return Err(GeometryError::NonFinite {
@@ -89,7 +91,7 @@ fn gram(j: &Mat) -> Mat {
 /// semi-definite).
 ///
 /// # Errors
-/// [`GeometryError::Dim`] when `z` does not have `k` columns,
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `z` does not have `k` columns,
 /// [`GeometryError::NonFinite`] when it holds NaN or infinity.
 pub fn metric<D: Decoder + ?Sized>(dec: &D, z: &Mat) -> Result<Vec<Mat>, GeometryError> {
     check_codes(dec, z, "codes")?;
@@ -206,7 +208,7 @@ pub(crate) fn dist(a: &[f64], b: &[f64]) -> f64 {
 /// `curve`: `(M+1) × k`, endpoints included, `M ≥ 1`.
 ///
 /// # Errors
-/// [`GeometryError::Dim`] / [`GeometryError::NonFinite`] for a bad curve,
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) / [`GeometryError::NonFinite`] for a bad curve,
 /// [`GeometryError::TooFew`] for fewer than two points.
 pub fn curve_measures<D: Decoder + ?Sized>(
     dec: &D,
@@ -458,14 +460,15 @@ pub fn energy_gradient<D: Decoder + ?Sized>(
 /// # Errors
 /// [`GeometryError::TooFew`] for `m < 2` or `n_points < 2`,
 /// [`GeometryError::NonFinite`] for NaN/infinite entries,
-/// [`GeometryError::Dim`] for inconsistent `data` length.
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for inconsistent `data` length.
 pub fn resample_polyline(poly: &Mat, n_points: usize) -> Result<Mat, GeometryError> {
     if poly.data.len() != poly.rows * poly.cols {
-        return Err(GeometryError::Dim {
+        return Err(CoreError::Dim {
             what: "polyline data length (rows × cols)".into(),
             expected: poly.rows * poly.cols,
             got: poly.data.len(),
-        });
+        }
+        .into());
     }
     if poly.rows < 2 {
         return Err(GeometryError::TooFew {

@@ -5,7 +5,7 @@
 // index loops mirror the formulas being checked
 #![allow(clippy::needless_range_loop)]
 
-use lasesom_core::{Decoder, Mat};
+use lasesom_core::{CoreError, Decoder, Mat};
 use lasesom_geometry::analytic::{Bump, BumpDecoder, LinearDecoder, SphereDecoder};
 use lasesom_geometry::*;
 use rand::{Rng, SeedableRng};
@@ -187,7 +187,7 @@ fn metric_rejects_bad_input() {
     let dec = SphereDecoder::unit();
     assert!(matches!(
         metric(&dec, &Mat::zeros(2, 3)),
-        Err(GeometryError::Dim { .. })
+        Err(GeometryError::Core(CoreError::Dim { .. }))
     ));
     let nan = Mat::from_rows(&[vec![f64::NAN, 0.0]]);
     assert!(matches!(
@@ -702,9 +702,15 @@ fn bad_input_gives_errors() {
         &Init::Linear,
         &cfg,
     );
-    assert!(matches!(r, Err(GeometryError::Dim { .. })), "{r:?}");
+    assert!(
+        matches!(r, Err(GeometryError::Core(CoreError::Dim { .. }))),
+        "{r:?}"
+    );
     let r = solve_geodesic(&dec, &[1.0, 0.0], &[1.0], &Init::Linear, &cfg);
-    assert!(matches!(r, Err(GeometryError::Dim { .. })), "{r:?}");
+    assert!(
+        matches!(r, Err(GeometryError::Core(CoreError::Dim { .. }))),
+        "{r:?}"
+    );
     let r = solve_geodesic(&dec, &[1.0, f64::NAN], &[1.0, 1.0], &Init::Linear, &cfg);
     assert!(matches!(r, Err(GeometryError::NonFinite { .. })), "{r:?}");
     // the two-stage solve: decoders of different latent widths, a bad coarse tolerance
@@ -714,11 +720,11 @@ fn bad_input_gives_errors() {
     assert!(
         matches!(
             r,
-            Err(GeometryError::Dim {
+            Err(GeometryError::Core(CoreError::Dim {
                 expected: 2,
                 got: 3,
                 ..
-            })
+            }))
         ),
         "{r:?}"
     );
@@ -762,11 +768,11 @@ fn bad_input_gives_errors() {
         curve_measures(&dec, &Mat::zeros(1, 2)),
         Err(GeometryError::TooFew { .. })
     ));
-    let msg = GeometryError::Dim {
+    let msg = GeometryError::from(CoreError::Dim {
         what: "endpoints: columns (latent dimension)".into(),
         expected: 2,
         got: 3,
-    }
+    })
     .to_string();
     assert_eq!(
         msg,
@@ -831,7 +837,10 @@ fn batch_equals_sequential() {
         assert_eq!(batch.len(), 13);
         for (i, (s, r)) in sequential.iter().zip(&batch).enumerate() {
             if i == 6 {
-                assert!(matches!(r, Err(GeometryError::Dim { .. })), "{r:?}");
+                assert!(
+                    matches!(r, Err(GeometryError::Core(CoreError::Dim { .. }))),
+                    "{r:?}"
+                );
                 continue;
             }
             let (s, r) = (s.as_ref().unwrap(), r.as_ref().unwrap());

@@ -146,7 +146,7 @@ fn train_model(
     let pose = fit_pose(cfg, data)?;
     let (shapes, _) = pose
         .canonical_batch(&data.shapes)
-        .map_err(|e| ModelError::InvalidData(format!("pose normalisation: {e}")))?;
+        .map_err(ModelError::Pose)?;
     let spec = feature_spec(cfg, data, &shapes)?;
     let x = spec.extract(&shapes)?;
     let targets = target_shapes(&spec, &shapes, &x);
@@ -220,7 +220,7 @@ fn train_model(
                 }
             };
             let norm = fit_normaliser(&spec, &x)?;
-            let xn = norm.transform(&x).map_err(crate::features::feat)?;
+            let xn = norm.transform(&x)?;
             meta.normaliser = Some(norm);
             let ae = AeData::new(
                 xn.data.iter().map(|&v| v as f32).collect(),
@@ -268,11 +268,11 @@ fn fit_pose(cfg: &TrainConfig, data: &Dataset) -> Result<PoseNormalizer, ModelEr
     let up = cfg.pose_up.unwrap_or(lasesom_features::pose::DEFAULT_UP);
     let scale = cfg.scale_for(data.kind);
     let ordered = data.kind == ShapeKind::Markers;
-    PoseNormalizer::fit_scaled(mode, scale, &data.shapes, ordered, up).map_err(|e| match e {
-        lasesom_features::FeatureError::InvalidConfig(m) => {
-            ModelError::InvalidConfig(format!("{}: {m}", data.dir.display()))
+    PoseNormalizer::fit_scaled(mode, scale, &data.shapes, ordered, up).map_err(|source| {
+        ModelError::PoseFit {
+            dir: data.dir.clone(),
+            source,
         }
-        e => ModelError::InvalidData(format!("{}: pose normalisation: {e}", data.dir.display())),
     })
 }
 
@@ -288,11 +288,11 @@ fn feature_spec(
             n_points: cfg.pointnet_ae.n_points,
         }),
         (ModelKind::PointnetAe, ShapeKind::Markers) => Err(ModelError::InvalidConfig(format!(
-            "pointnet-ae needs point clouds; {} holds ordered markers (use pca or marker-ae)",
+            "pointnet-ae needs point clouds; {} holds ordered markers",
             data.dir.display()
         ))),
         (m, ShapeKind::Cloud) => Err(ModelError::InvalidConfig(format!(
-            "{m} needs ordered markers; {} holds unordered point clouds (use pointnet-ae)",
+            "{m} needs ordered markers; {} holds unordered point clouds",
             data.dir.display()
         ))),
         (_, ShapeKind::Markers) => {
@@ -301,8 +301,7 @@ fn feature_spec(
                 FeatureKind::Markers => Ok(FeatureSpec::Markers { q }),
                 FeatureKind::Fourier => {
                     let f = FourierConfig::new(cfg.harmonics);
-                    f.validate()
-                        .map_err(|e| ModelError::InvalidConfig(e.to_string()))?;
+                    f.validate()?;
                     FeatureSpec::fit_fourier(shapes, f)
                 }
             }
@@ -360,7 +359,10 @@ fn recon_error(
                 let b: Vec<[f64; 3]> = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
                 chamfer(&a, &b, ChamferOptions::default())
                     .map(|c| c.value)
-                    .map_err(|e| ModelError::Features(format!("reconstruction error: {e}")))
+                    .map_err(|source| ModelError::FeatureStep {
+                        step: "reconstruction error",
+                        source,
+                    })
             } else {
                 Ok(d.iter().zip(t).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / t.len() as f64)
             }
@@ -434,13 +436,13 @@ fn run_ae<M: AeNet + Clone>(
                 return Err(ModelError::ckpt(
                     path,
                     format!(
-                        "was trained with --pose {} --pose-scale {} (vertical {:?}), this run has --pose {} --pose-scale {} (vertical {:?})",
+                        "was trained with pose {} and pose scale {} (vertical {:?}), this run has pose {} and pose scale {} (vertical {:?})",
                         o.mode, o.scale, o.up, n.mode, n.scale, n.up
                     ),
                 ));
             }
             if old.architecture != meta.architecture || old.features != meta.features {
-                return Err(ModelError::ckpt(path, "architecture or feature settings differ from this run's; resume with the same --features, --harmonics and --latent"));
+                return Err(ModelError::ckpt(path, "architecture or feature settings (features, harmonics, latent size) differ from this run's"));
             }
             if old.data_fingerprint != meta.data_fingerprint {
                 return Err(ModelError::ckpt(

@@ -63,8 +63,13 @@ pub fn nearest_pairs(
         method: ChamferMethod::Auto,
         ..ChamferOptions::default()
     };
-    let per = chamfer_batch(&clouds(pred, batch), &clouds(target, batch), opts)
-        .map_err(|e| ModelError::Features(format!("Chamfer loss: {e}")))?;
+    let per =
+        chamfer_batch(&clouds(pred, batch), &clouds(target, batch), opts).map_err(|source| {
+            ModelError::FeatureStep {
+                step: "Chamfer loss",
+                source,
+            }
+        })?;
     let mut out = NearestPairs {
         pred_to_target: Vec::with_capacity(batch * n),
         target_to_pred: Vec::with_capacity(batch * m),

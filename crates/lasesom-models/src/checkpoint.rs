@@ -55,7 +55,7 @@ pub const DECODED: &str = "decoded.npy";
 /// Writes `bytes` to `dir/name` atomically.
 pub(crate) fn write_bytes(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ModelError> {
     let path = dir.join(name);
-    lasesom_data::write_atomic(&path, bytes).map_err(|e| ModelError::ckpt(&path, e.to_string()))
+    lasesom_data::write_atomic(&path, bytes).map_err(|e| ModelError::data(&path, e))
 }
 
 /// Writes pretty JSON atomically.
@@ -96,8 +96,7 @@ pub(crate) fn write_npy(
     data: &[f64],
 ) -> Result<(), ModelError> {
     let path = dir.join(name);
-    lasesom_data::npy::write_f64(&path, shape, data)
-        .map_err(|e| ModelError::ckpt(&path, e.to_string()))
+    lasesom_data::npy::write_f64(&path, shape, data).map_err(|e| ModelError::data(&path, e))
 }
 
 /// Serialises a module's weights to burnpack bytes.

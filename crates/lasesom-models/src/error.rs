@@ -1,6 +1,11 @@
 //! The error type of this crate.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use lasesom_core::CoreError;
+use lasesom_data::DataError;
+use lasesom_features::FeatureError;
+use lasesom_nn::NnError;
 
 /// Everything that can go wrong while fitting, training, saving or loading a model.
 #[derive(Debug, thiserror::Error)]
@@ -11,16 +16,9 @@ pub enum ModelError {
     /// The data cannot be used (too few samples, non-finite values, wrong kind …).
     #[error("invalid data: {0}")]
     InvalidData(String),
-    /// Two sizes disagree.
-    #[error("dimension mismatch: {what}: expected {expected}, got {got}")]
-    Dimension {
-        /// What was checked.
-        what: String,
-        /// Expected size.
-        expected: usize,
-        /// Actual size.
-        got: usize,
-    },
+    /// Two sizes disagree ([`CoreError::Dim`]).
+    #[error(transparent)]
+    Core(#[from] CoreError),
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
     Io {
@@ -37,8 +35,17 @@ pub enum ModelError {
         /// What is wrong with it.
         msg: String,
     },
+    /// A checkpoint file could not be read or written (the error of `lasesom-data`).
+    #[error("checkpoint {}: {source}", path.display())]
+    CheckpointData {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: DataError,
+    },
     /// The training loss became NaN or infinite.
-    #[error("training diverged: the {} is {value} at epoch {epoch}, {}; lower the learning rate (--lr) or check the data for extreme values",
+    #[error("training diverged: the {} is {value} at epoch {epoch}, {}",
         if batch.is_some() { "loss" } else { "validation loss" },
         match batch { Some(b) => format!("batch {b} of {batches}"), None => format!("after its {batches} batches") })]
     Diverged {
@@ -54,7 +61,7 @@ pub enum ModelError {
     },
     /// Training ran, but the weights (or batch-norm statistics) became NaN or
     /// infinite: the loss can stay finite behind saturated sigmoids.
-    #[error("training diverged: the weights are not finite after epoch {epoch} ({detail}); lower the learning rate (--lr)")]
+    #[error("training diverged: the weights are not finite after epoch {epoch} ({detail})")]
     WeightsDiverged {
         /// 1-based epoch after which the weights were checked.
         epoch: usize,
@@ -66,7 +73,49 @@ pub enum ModelError {
     OutOfRange(String),
     /// Feature extraction failed.
     #[error("features: {0}")]
-    Features(String),
+    Features(#[from] FeatureError),
+    /// A named step on features failed (a loss or an error measure).
+    #[error("features: {step}: {source}")]
+    FeatureStep {
+        /// The step.
+        step: &'static str,
+        /// The cause.
+        #[source]
+        source: FeatureError,
+    },
+    /// The pose normaliser could not bring a shape into the model frame.
+    #[error("invalid data: pose normalisation: {0}")]
+    Pose(#[source] FeatureError),
+    /// The pose normaliser could not be fitted on a data set.
+    #[error("{}", pose_fit_message(dir, source))]
+    PoseFit {
+        /// The data set.
+        dir: PathBuf,
+        /// The cause.
+        #[source]
+        source: FeatureError,
+    },
+    /// The inference network (`lasesom-nn`) could not be built from the model's
+    /// parts; `what` names the part.
+    #[error("invalid data: {what}: {source}")]
+    Network {
+        /// The part (`PCA decoder`, `marker encoder`, `exporting weights`, …).
+        what: &'static str,
+        /// The cause.
+        #[source]
+        source: NnError,
+    },
+}
+
+/// A settings problem of the pose (`FeatureError::InvalidConfig`) is a
+/// configuration error of the run; anything else is a problem of the data.
+fn pose_fit_message(dir: &Path, e: &FeatureError) -> String {
+    match e {
+        FeatureError::InvalidConfig(m) => {
+            format!("invalid configuration: {}: {m}", dir.display())
+        }
+        e => format!("invalid data: {}: pose normalisation: {e}", dir.display()),
+    }
 }
 
 impl ModelError {
@@ -75,6 +124,18 @@ impl ModelError {
             path: path.into(),
             source,
         }
+    }
+
+    pub(crate) fn data(path: impl Into<PathBuf>, source: DataError) -> Self {
+        Self::CheckpointData {
+            path: path.into(),
+            source,
+        }
+    }
+
+    /// `what` of the inference network failed to build.
+    pub(crate) fn network(what: &'static str) -> impl Fn(NnError) -> Self {
+        move |source| Self::Network { what, source }
     }
 
     pub(crate) fn ckpt(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {

@@ -81,8 +81,7 @@ impl FeatureSpec {
         let params: Vec<Vec<f64>> = shapes
             .par_iter()
             .map(|s| fourier.params(s))
-            .collect::<Result<_, _>>()
-            .map_err(feat)?;
+            .collect::<Result<_, _>>()?;
         let mut mean = vec![0.0; q];
         for p in &params {
             mean.iter_mut().zip(p).for_each(|(m, v)| *m += v);
@@ -110,7 +109,7 @@ impl FeatureSpec {
             }
             Self::Fourier { q, fourier, .. } => {
                 check_markers(shapes, *q)?;
-                let b = fourier.fit_batch(shapes).map_err(feat)?;
+                let b = fourier.fit_batch(shapes)?;
                 return Ok(b.coeffs);
             }
             Self::Cloud { n_points } => {
@@ -126,7 +125,7 @@ impl FeatureSpec {
                         if s.len() == *n_points {
                             return Ok(flatten(s));
                         }
-                        let idx = farthest_point_sampling::<f32>(s, *n_points, 0).map_err(feat)?;
+                        let idx = farthest_point_sampling::<f32>(s, *n_points, 0)?;
                         Ok(idx.iter().flat_map(|&i| s[i]).collect())
                     })
                     .collect::<Result<_, ModelError>>()?
@@ -174,7 +173,7 @@ impl FeatureSpec {
 /// # Errors
 /// [`ModelError::Features`] for an empty or non-finite matrix.
 pub fn fit_normaliser(spec: &FeatureSpec, x: &Mat) -> Result<MinMaxNormalizer, ModelError> {
-    let per_col = MinMaxNormalizer::fit(x).map_err(feat)?;
+    let per_col = MinMaxNormalizer::fit(x)?;
     match spec {
         FeatureSpec::Cloud { n_points } => {
             let mut lo = [f64::INFINITY; 3];
@@ -213,10 +212,6 @@ fn check_markers(shapes: &[Shape], q: usize) -> Result<(), ModelError> {
         )));
     }
     Ok(())
-}
-
-pub(crate) fn feat(e: lasesom_features::FeatureError) -> ModelError {
-    ModelError::Features(e.to_string())
 }
 
 #[cfg(test)]

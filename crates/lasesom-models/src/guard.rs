@@ -333,10 +333,9 @@ pub fn record_for(out: &Path, data: &lasesom_data::Dataset) -> Result<InputStats
 
 fn read_codes(dir: &Path) -> Result<Mat, ModelError> {
     let path = dir.join(LATENT);
-    let a =
-        lasesom_data::npy::read_f64(&path).map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
+    let a = lasesom_data::npy::read_f64(&path).map_err(|e| ModelError::data(&path, e))?;
     match a.shape.as_slice() {
-        [p, k] => Mat::new(*p, *k, a.data).map_err(|e| ModelError::ckpt(&path, e.to_string())),
+        [p, k] => Ok(Mat::new(*p, *k, a.data)?),
         s => Err(ModelError::ckpt(
             &path,
             format!("expected a (p, k) array, got shape {s:?}"),

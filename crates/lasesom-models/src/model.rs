@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use lasesom_core::{Decoder, Encoder, Mat, Shape, ShapeKind};
+use lasesom_core::{CoreError, Decoder, Encoder, Mat, Shape, ShapeKind};
 use lasesom_features::{MinMaxNormalizer, Pose, PoseNormalizer};
 use lasesom_nn::{Layer, Mlp, MlpDecoder};
 use rayon::prelude::*;
@@ -121,10 +121,6 @@ impl std::fmt::Debug for LatentModel {
     }
 }
 
-fn nn_err(what: &str) -> impl Fn(lasesom_nn::NnError) -> ModelError + '_ {
-    move |e| ModelError::InvalidData(format!("{what}: {e}"))
-}
-
 /// The layers mapping normalised network outputs (feature space, `[0,1]`) to metres:
 /// de-normalisation (a per-feature affine map, expressed as an eval-mode batch norm
 /// with unit variance) followed by the feature → metres map.
@@ -143,12 +139,15 @@ fn output_layers(
                 vec![1.0; d],
                 f64::MIN_POSITIVE,
             )
-            .map_err(nn_err("de-normalisation"))?,
+            .map_err(ModelError::network("de-normalisation"))?,
         );
     }
     if let Some(e) = spec.to_metres() {
         let rows = e.rows;
-        layers.push(Layer::linear(e, vec![0.0; rows]).map_err(nn_err("feature to metres map"))?);
+        layers.push(
+            Layer::linear(e, vec![0.0; rows])
+                .map_err(ModelError::network("feature to metres map"))?,
+        );
     }
     Ok(layers)
 }
@@ -188,11 +187,12 @@ impl LatentModel {
     pub fn from_pca(meta: ModelMeta, pca: Pca) -> Result<Self, ModelError> {
         let (k, d) = (pca.n_components(), pca.n_features());
         if d != meta.features.dim() {
-            return Err(ModelError::Dimension {
+            return Err(CoreError::Dim {
                 what: "PCA features vs feature spec".into(),
                 expected: meta.features.dim(),
                 got: d,
-            });
+            }
+            .into());
         }
         // x_metres = E (Pᵀ y + μ) = (E Pᵀ) y + E μ
         let p = pca.scaled_components(); // k × d
@@ -206,13 +206,16 @@ impl LatentModel {
             }
             None => (p.transpose(), pca.mean.clone()),
         };
-        let decoder = Mlp::new(k, vec![Layer::linear(w, b).map_err(nn_err("PCA decoder"))?])
-            .map_err(nn_err("PCA decoder"))?;
+        let decoder = Mlp::new(
+            k,
+            vec![Layer::linear(w, b).map_err(ModelError::network("PCA decoder"))?],
+        )
+        .map_err(ModelError::network("PCA decoder"))?;
         Ok(Self {
             meta,
             dir: None,
             encoder: EncoderImpl::Pca(pca),
-            decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
+            decoder: MlpDecoder::new(decoder, None).map_err(ModelError::network("decoder"))?,
             net_decoder: None,
             burn: None,
             engine: default_engine(),
@@ -225,12 +228,14 @@ impl LatentModel {
     /// [`ModelError::InvalidData`] for non-finite weights or inconsistent sizes.
     pub fn from_marker_ae(meta: ModelMeta, net: &MarkerAe) -> Result<Self, ModelError> {
         let d = meta.input_dim;
-        let enc = Mlp::new(d, export_layers(&net.encoder)?).map_err(nn_err("marker encoder"))?;
+        let enc = Mlp::new(d, export_layers(&net.encoder)?)
+            .map_err(ModelError::network("marker encoder"))?;
         let mut dec_layers = export_layers(&net.decoder)?;
-        let net_decoder =
-            Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("marker decoder"))?;
+        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone())
+            .map_err(ModelError::network("marker decoder"))?;
         dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
-        let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("marker decoder"))?;
+        let decoder =
+            Mlp::new(meta.latent_dim, dec_layers).map_err(ModelError::network("marker decoder"))?;
         let burn = BurnDecoder::new(
             &net.decoder,
             meta.latent_dim,
@@ -241,7 +246,7 @@ impl LatentModel {
             meta,
             dir: None,
             encoder: EncoderImpl::Mlp(enc),
-            decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
+            decoder: MlpDecoder::new(decoder, None).map_err(ModelError::network("decoder"))?,
             net_decoder: Some(net_decoder),
             burn: Some(burn),
             engine: default_engine(),
@@ -253,13 +258,14 @@ impl LatentModel {
     /// # Errors
     /// [`ModelError::InvalidData`] for non-finite weights or inconsistent sizes.
     pub fn from_pointnet_ae(meta: ModelMeta, net: &PointNetAe) -> Result<Self, ModelError> {
-        let enc =
-            Mlp::new(3, export_layers(&net.point_layers)?).map_err(nn_err("PointNet encoder"))?;
+        let enc = Mlp::new(3, export_layers(&net.point_layers)?)
+            .map_err(ModelError::network("PointNet encoder"))?;
         let mut dec_layers = export_layers(&net.decoder)?;
-        let net_decoder =
-            Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(nn_err("PointNet decoder"))?;
+        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone())
+            .map_err(ModelError::network("PointNet decoder"))?;
         dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
-        let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(nn_err("PointNet decoder"))?;
+        let decoder = Mlp::new(meta.latent_dim, dec_layers)
+            .map_err(ModelError::network("PointNet decoder"))?;
         let burn = BurnDecoder::new(
             &net.decoder,
             meta.latent_dim,
@@ -270,7 +276,7 @@ impl LatentModel {
             meta,
             dir: None,
             encoder: EncoderImpl::PointNet(enc),
-            decoder: MlpDecoder::new(decoder, None).map_err(nn_err("decoder"))?,
+            decoder: MlpDecoder::new(decoder, None).map_err(ModelError::network("decoder"))?,
             net_decoder: Some(net_decoder),
             burn: Some(burn),
             engine: default_engine(),
@@ -477,18 +483,19 @@ impl LatentModel {
     /// Encodes feature rows (`p × input_dim`, metres) to codes.
     ///
     /// # Errors
-    /// [`ModelError::Dimension`] for a wrong width.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for a wrong width.
     pub fn encode_features(&self, x: &Mat) -> Result<Mat, ModelError> {
         if x.cols != self.meta.input_dim {
-            return Err(ModelError::Dimension {
+            return Err(CoreError::Dim {
                 what: "feature columns".into(),
                 expected: self.meta.input_dim,
                 got: x.cols,
-            });
+            }
+            .into());
         }
         let norm = |x: &Mat| -> Result<Mat, ModelError> {
             match &self.meta.normaliser {
-                Some(n) => n.transform(x).map_err(crate::features::feat),
+                Some(n) => n.transform(x).map_err(ModelError::from),
                 None => Ok(x.clone()),
             }
         };
@@ -548,7 +555,7 @@ impl LatentModel {
         self.meta
             .pose
             .canonical_batch(shapes)
-            .map_err(|e| ModelError::InvalidData(format!("pose normalisation: {e}")))
+            .map_err(ModelError::Pose)
     }
 
     /// Root-mean-square coordinate error (metres) of encoding and decoding ordered
@@ -594,14 +601,15 @@ impl LatentModel {
     /// Decodes codes to shapes in metres.
     ///
     /// # Errors
-    /// [`ModelError::Dimension`] for a wrong width.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for a wrong width.
     pub fn decode_shapes(&self, z: &Mat) -> Result<Vec<Shape>, ModelError> {
         if z.cols != self.meta.latent_dim {
-            return Err(ModelError::Dimension {
+            return Err(CoreError::Dim {
                 what: "code columns".into(),
                 expected: self.meta.latent_dim,
                 got: z.cols,
-            });
+            }
+            .into());
         }
         let x = self.active().decode(z);
         Ok((0..x.rows)
@@ -617,8 +625,10 @@ impl Encoder for LatentModel {
     fn points_per_shape(&self) -> usize {
         self.output_points()
     }
-    fn encode(&self, shapes: &[Shape]) -> Result<Mat, String> {
-        self.encode_shapes(shapes).map_err(|e| e.to_string())
+    type Error = ModelError;
+
+    fn encode(&self, shapes: &[Shape]) -> Result<Mat, ModelError> {
+        self.encode_shapes(shapes)
     }
 }
 

@@ -260,8 +260,7 @@ impl PointNetAe {
 /// # Errors
 /// [`crate::ModelError::InvalidData`] when a weight is not finite.
 pub fn export_layers(layers: &[Dense]) -> Result<Vec<lasesom_nn::Layer>, crate::ModelError> {
-    let nn_err =
-        |e: lasesom_nn::NnError| crate::ModelError::InvalidData(format!("exporting weights: {e}"));
+    let nn_err = crate::ModelError::network("exporting weights");
     let mut out = Vec::new();
     for l in layers {
         let w = tensor_values(l.linear.weight.val());
@@ -276,7 +275,7 @@ pub fn export_layers(layers: &[Dense]) -> Result<Vec<lasesom_nn::Layer>, crate::
             Some(b) => tensor_values(b.val()),
             None => vec![0.0; width],
         };
-        out.push(lasesom_nn::Layer::linear_from_vec(width, inp, wt, b).map_err(nn_err)?);
+        out.push(lasesom_nn::Layer::linear_from_vec(width, inp, wt, b).map_err(&nn_err)?);
         if let Some(bn) = &l.norm {
             out.push(
                 lasesom_nn::Layer::batch_norm(
@@ -286,7 +285,7 @@ pub fn export_layers(layers: &[Dense]) -> Result<Vec<lasesom_nn::Layer>, crate::
                     tensor_values(bn.running_var.value()),
                     bn.epsilon,
                 )
-                .map_err(nn_err)?,
+                .map_err(&nn_err)?,
             );
         }
         out.push(match l.act {

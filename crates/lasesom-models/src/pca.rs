@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::LatentSize;
 use crate::ModelError;
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
 use lasesom_kernels::gemm::{gemm_strided, Parallelism, View, ViewMut};
 
 /// A fitted PCA model: `y = P (x − μ)` (optionally whitened), `x_rec = Pᵀ y + μ`.
@@ -160,15 +160,16 @@ impl Pca {
     /// `x`: `n × d` → `n × k`.
     ///
     /// # Errors
-    /// [`ModelError::Dimension`] when `x` does not have `d` columns.
+    /// [`CoreError::Dim`] when `x` does not have `d` columns.
     pub fn transform(&self, x: &Mat) -> Result<Mat, ModelError> {
         let (k, d) = (self.n_components(), self.n_features());
         if x.cols != d {
-            return Err(ModelError::Dimension {
+            return Err(CoreError::Dim {
                 what: "PCA transform input columns".into(),
                 expected: d,
                 got: x.cols,
-            });
+            }
+            .into());
         }
         let scale: Vec<f64> = self
             .explained_variance
@@ -204,15 +205,16 @@ impl Pca {
     /// `y`: `n × k` → `n × d`.
     ///
     /// # Errors
-    /// [`ModelError::Dimension`] when `y` does not have `k` columns.
+    /// [`CoreError::Dim`] when `y` does not have `k` columns.
     pub fn inverse_transform(&self, y: &Mat) -> Result<Mat, ModelError> {
         let (k, d) = (self.n_components(), self.n_features());
         if y.cols != k {
-            return Err(ModelError::Dimension {
+            return Err(CoreError::Dim {
                 what: "PCA inverse input columns".into(),
                 expected: k,
                 got: y.cols,
-            });
+            }
+            .into());
         }
         let p = self.scaled_components();
         let mut out = Mat::zeros(y.rows, d);
@@ -670,7 +672,7 @@ mod tests {
         .unwrap();
         assert!(matches!(
             p.transform(&Mat::zeros(1, 3)),
-            Err(ModelError::Dimension { .. })
+            Err(ModelError::Core(CoreError::Dim { .. }))
         ));
     }
 }

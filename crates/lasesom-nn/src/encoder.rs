@@ -1,7 +1,7 @@
 //! Encoders: an MLP on flattened ordered markers ([`MlpEncoder`]) and a PointNet
 //! (shared per-point MLP + max-pool, [`PointNetEncoder`]), as [`lasesom_core::Encoder`]s.
 
-use lasesom_core::{flatten, Encoder, Mat, Point, Shape};
+use lasesom_core::{flatten, CoreError, Encoder, Mat, Point, Shape};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -80,7 +80,7 @@ impl MlpEncoder {
     /// `x`: `n × 3q` → `n × k`.
     ///
     /// # Errors
-    /// [`NnError::Dim`] when `x` has the wrong width.
+    /// [`CoreError::Dim`] when `x` has the wrong width.
     pub fn encode_flat(&self, x: &Mat) -> Result<Mat, NnError> {
         self.mlp.check_input(x)?;
         if self.input_affine.is_none() {
@@ -101,15 +101,19 @@ impl Encoder for MlpEncoder {
         self.mlp.input_dim() / 3
     }
 
-    fn encode(&self, shapes: &[Shape]) -> Result<Mat, String> {
+    type Error = NnError;
+
+    fn encode(&self, shapes: &[Shape]) -> Result<Mat, NnError> {
         let q = self.points_per_shape();
         let mut data = Vec::with_capacity(shapes.len() * 3 * q);
         for (i, s) in shapes.iter().enumerate() {
             if s.len() != q {
-                return Err(format!(
-                    "shape {i} has {} markers, the encoder expects {q}",
-                    s.len()
-                ));
+                return Err(NnError::ShapePoints {
+                    index: i,
+                    got: s.len(),
+                    expected: q,
+                    cloud: false,
+                });
             }
             data.extend(flatten(s));
         }
@@ -118,7 +122,7 @@ impl Encoder for MlpEncoder {
             cols: 3 * q,
             data,
         };
-        self.encode_flat(&x).map_err(|e| e.to_string())
+        self.encode_flat(&x)
     }
 }
 
@@ -205,14 +209,15 @@ impl PointNetEncoder {
     /// `cloud`: `N × 3` points → `k` values.
     ///
     /// # Errors
-    /// [`NnError::Dim`] for an empty cloud.
+    /// [`CoreError::Dim`] for an empty cloud.
     pub fn encode_cloud(&self, cloud: &[Point]) -> Result<Vec<f64>, NnError> {
         if cloud.is_empty() {
-            return Err(NnError::Dim {
+            return Err(CoreError::Dim {
                 what: "PointNet cloud points (at least)".into(),
                 expected: 1,
                 got: 0,
-            });
+            }
+            .into());
         }
         let mut x = Mat {
             rows: cloud.len(),
@@ -241,21 +246,24 @@ impl Encoder for PointNetEncoder {
         self.points
     }
 
-    fn encode(&self, shapes: &[Shape]) -> Result<Mat, String> {
+    type Error = NnError;
+
+    fn encode(&self, shapes: &[Shape]) -> Result<Mat, NnError> {
         if let Some((i, s)) = shapes
             .iter()
             .enumerate()
             .find(|(_, s)| s.len() != self.points)
         {
-            return Err(format!(
-                "cloud {i} has {} points, the PointNet encoder expects {} (subsample with FPS first)",
-                s.len(),
-                self.points
-            ));
+            return Err(NnError::ShapePoints {
+                index: i,
+                got: s.len(),
+                expected: self.points,
+                cloud: true,
+            });
         }
         let codes: Vec<Vec<f64>> = shapes
             .par_iter()
-            .map(|s| self.encode_cloud(s).map_err(|e| e.to_string()))
+            .map(|s| self.encode_cloud(s))
             .collect::<Result<_, _>>()?;
         let k = self.latent_dim();
         Ok(Mat {

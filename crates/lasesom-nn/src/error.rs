@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use lasesom_core::CoreError;
+
 /// Everything that can go wrong when building, loading or calling a network.
 #[derive(Debug, thiserror::Error)]
 pub enum NnError {
@@ -24,15 +26,26 @@ pub enum NnError {
         /// What is wrong with it.
         what: String,
     },
-    /// A batch has the wrong number of columns (or shapes the wrong number of points).
-    #[error("{what}: expected {expected}, got {got}")]
-    Dim {
-        /// What was being checked.
-        what: String,
-        /// Expected size.
-        expected: usize,
-        /// Actual size.
+    /// A batch has the wrong number of columns (or a cloud no points):
+    /// [`CoreError::Dim`].
+    #[error(transparent)]
+    Core(#[from] CoreError),
+    /// A shape handed to an encoder has the wrong number of points.
+    #[error(
+        "{} {index} has {got} {}, the {} expects {expected}",
+        if *cloud { "cloud" } else { "shape" },
+        if *cloud { "points" } else { "markers" },
+        if *cloud { "PointNet encoder" } else { "encoder" }
+    )]
+    ShapePoints {
+        /// Index of the shape in the batch.
+        index: usize,
+        /// Points it has.
         got: usize,
+        /// Points the encoder takes.
+        expected: usize,
+        /// An unordered cloud (PointNet) rather than ordered markers.
+        cloud: bool,
     },
     /// The weight file could not be opened or read.
     #[error("{}: {source}", path.display())]

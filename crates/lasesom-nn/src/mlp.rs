@@ -1,7 +1,7 @@
 //! The multilayer perceptron: batched forward pass, forward cache, pullback (VJP),
 //! forward-mode tangents (JVP) and full Jacobians.
 
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -404,21 +404,23 @@ impl Mlp {
     /// Checks that a batch has `input_dim` columns and consistent storage.
     ///
     /// # Errors
-    /// [`NnError::Dim`] otherwise.
+    /// [`CoreError::Dim`] otherwise.
     pub fn check_input(&self, z: &Mat) -> Result<(), NnError> {
         if z.cols != self.input_dim {
-            return Err(NnError::Dim {
+            return Err(CoreError::Dim {
                 what: "MLP input columns".into(),
                 expected: self.input_dim,
                 got: z.cols,
-            });
+            }
+            .into());
         }
         if z.data.len() != z.rows * z.cols {
-            return Err(NnError::Dim {
+            return Err(CoreError::Dim {
                 what: "MLP input storage length".into(),
                 expected: z.rows * z.cols,
                 got: z.data.len(),
-            });
+            }
+            .into());
         }
         Ok(())
     }

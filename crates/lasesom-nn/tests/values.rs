@@ -428,6 +428,7 @@ fn marker_encoder_and_pointnet_encoder_values() {
     assert!(enc
         .encode(&[vec![[0.0; 3]]])
         .unwrap_err()
+        .to_string()
         .contains("1 markers"));
 
     // PointNet: max over points of the per-point network
@@ -454,6 +455,7 @@ fn marker_encoder_and_pointnet_encoder_values() {
     assert!(pn
         .encode(&[cloud[..3].to_vec()])
         .unwrap_err()
+        .to_string()
         .contains("3 points"));
     assert!(pn.encode_cloud(&[]).is_err());
 }

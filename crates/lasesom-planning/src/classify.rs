@@ -5,7 +5,7 @@
 //! `KNeighborsClassifier(weights="uniform")` does. [`stratified_folds`] without
 //! shuffling reproduces scikit-learn's `StratifiedKFold(shuffle=False)` exactly.
 
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -51,11 +51,12 @@ fn vote(neigh: &[u32], labels: &[usize], counts: &mut [u32]) -> usize {
 
 fn check_labels(points: &Mat, labels: &[usize]) -> Result<usize> {
     if labels.len() != points.rows {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "labels (one per point)".into(),
             expected: points.rows,
             got: labels.len(),
-        });
+        }
+        .into());
     }
     labels
         .iter()
@@ -71,7 +72,7 @@ impl KnnClassifier {
     /// `points` is `n × d`, `labels` has `n` entries (class ids `0..C`).
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] when the label count differs from the point count,
+    /// [`CoreError::Dim`] when the label count differs from the point count,
     /// [`PlanningError::Param`] when `k` is 0 or exceeds `n`, and the errors of
     /// [`KnnIndex::new`].
     pub fn fit(points: &Mat, labels: &[usize], k: usize) -> Result<Self> {
@@ -358,7 +359,7 @@ fn best_fold(per_fold: &mut [Vec<f64>], class_count: &[f64], add: &[f64]) -> usi
 /// `labels` and `groups` have one entry per sample; the result too (`0..folds`).
 ///
 /// # Errors
-/// [`PlanningError::Dim`] for groups of another length,
+/// [`CoreError::Dim`] for groups of another length,
 /// [`PlanningError::CrossValidation`] for `folds < 2`, fewer groups than folds, or
 /// every class smaller than `folds`.
 pub fn stratified_group_folds(
@@ -369,11 +370,12 @@ pub fn stratified_group_folds(
     seed: u64,
 ) -> Result<Vec<usize>> {
     if groups.len() != labels.len() {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "groups (one per sample)".into(),
             expected: labels.len(),
             got: groups.len(),
-        });
+        }
+        .into());
     }
     if folds < 2 {
         return Err(PlanningError::CrossValidation(format!(
@@ -443,7 +445,7 @@ pub fn stratified_group_folds(
 /// test fold of sample `i` (`0..F`).
 ///
 /// # Errors
-/// [`PlanningError::Dim`] for length mismatches, [`PlanningError::CrossValidation`]
+/// [`CoreError::Dim`] for length mismatches, [`PlanningError::CrossValidation`]
 /// for an empty fold or a k larger than a training set,
 /// [`PlanningError::Param`] for an empty `k_values` or k = 0.
 pub fn cross_validate(
@@ -476,7 +478,7 @@ pub fn cross_validate(
 /// `labels` and `folds` have `n` entries.
 ///
 /// # Errors
-/// As [`cross_validate`]; [`PlanningError::Dim`] for a non-square matrix.
+/// As [`cross_validate`]; [`CoreError::Dim`] for a non-square matrix.
 pub fn cross_validate_distances(
     distances: &Mat,
     labels: &[usize],
@@ -485,11 +487,12 @@ pub fn cross_validate_distances(
 ) -> Result<CvReport> {
     check_labels(distances, labels)?;
     if distances.cols != distances.rows {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "distance matrix columns (square)".into(),
             expected: distances.rows,
             got: distances.cols,
-        });
+        }
+        .into());
     }
     cv_core(labels, folds, k_values, &|test, train, kmax| {
         Ok(test
@@ -523,11 +526,12 @@ fn cv_core(
 ) -> Result<CvReport> {
     let n_classes = labels.iter().max().map_or(0, |m| m + 1);
     if folds.len() != labels.len() {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "fold assignment (one per point)".into(),
             expected: labels.len(),
             got: folds.len(),
-        });
+        }
+        .into());
     }
     let kmax = *k_values
         .iter()
@@ -610,7 +614,7 @@ pub fn cross_validate_with(points: &Mat, labels: &[usize], cfg: &CvConfig) -> Re
 /// `features` is `n × F`, `codes` is `n × k`, `labels` has `n` entries.
 ///
 /// # Errors
-/// [`PlanningError::Dim`] when the row counts differ; otherwise as
+/// [`CoreError::Dim`] when the row counts differ; otherwise as
 /// [`cross_validate_with`].
 pub fn compare_spaces(
     features: &Mat,
@@ -644,7 +648,7 @@ pub enum FeatureSpace<'a> {
 /// The feature space and `codes` have `n` rows; `labels` and `folds` `n` entries.
 ///
 /// # Errors
-/// [`PlanningError::Dim`] when the row counts differ; as [`cross_validate`].
+/// [`CoreError::Dim`] when the row counts differ; as [`cross_validate`].
 pub fn compare_on_folds(
     features: FeatureSpace<'_>,
     codes: &Mat,
@@ -656,11 +660,12 @@ pub fn compare_on_folds(
         FeatureSpace::Points(m) | FeatureSpace::Distances(m) => m.rows,
     };
     if rows != codes.rows {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "codes (one per feature row)".into(),
             expected: rows,
             got: codes.rows,
-        });
+        }
+        .into());
     }
     let feature = match features {
         FeatureSpace::Points(m) => cross_validate(m, labels, folds, k_values)?,

@@ -1,21 +1,17 @@
 //! The crate's error type.
 
+use lasesom_core::CoreError;
+use lasesom_geometry::GeometryError;
+
 /// Everything that can go wrong in `lasesom-planning`.
 ///
 /// Messages name the offending argument and the problem, so that a binary can
 /// show them as they are (adding the file name it read the input from).
 #[derive(Debug, thiserror::Error)]
 pub enum PlanningError {
-    /// Two inputs disagree in size.
-    #[error("dimension mismatch: {what}: expected {expected}, got {got}")]
-    Dim {
-        /// What was being checked.
-        what: String,
-        /// Expected size.
-        expected: usize,
-        /// Actual size.
-        got: usize,
-    },
+    /// Two inputs disagree in size ([`CoreError::Dim`]).
+    #[error(transparent)]
+    Core(#[from] CoreError),
     /// An input is empty where at least one element is needed.
     #[error("empty input: {0}")]
     Empty(String),
@@ -45,7 +41,7 @@ pub enum PlanningError {
         "start node {start} and target node {target} are not connected in the k={k} kNN graph \
          ({components} connected components){}",
         match connecting_k {
-            Some(c) => format!("; k={c} connects them (rerun with k >= {c})"),
+            Some(c) => format!("; k={c} connects them"),
             None => format!("; no k <= {max_k} connects them (the codes form separate clusters)"),
         }
     )]
@@ -66,9 +62,9 @@ pub enum PlanningError {
     /// Stratified cross-validation cannot be formed.
     #[error("cross-validation: {0}")]
     CrossValidation(String),
-    /// The geodesic optimiser failed.
+    /// The geodesic optimiser (or a curve measure) rejected its input.
     #[error("geodesic optimiser: {0}")]
-    Geometry(String),
+    Geometry(#[from] GeometryError),
 }
 
 /// Shorthand for `Result<T, PlanningError>`.

@@ -11,7 +11,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use lasesom_core::{Decoder, Mat};
+use lasesom_core::{CoreError, Decoder, Mat};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -177,7 +177,7 @@ impl KnnGraph {
     /// # Errors
     /// [`PlanningError::Param`] when `k` is 0 or `k ≥ n`, when Riemannian weights
     /// are asked for without a decoder or with `segment_samples = 0`;
-    /// [`PlanningError::Dim`] when the decoder's latent width differs; the errors of
+    /// [`CoreError::Dim`] when the decoder's latent width differs; the errors of
     /// [`KnnIndex::new`].
     pub fn build(codes: &Mat, cfg: &GraphConfig, decoder: Option<&dyn Decoder>) -> Result<Self> {
         let index = KnnIndex::new(codes)?;
@@ -197,21 +197,23 @@ impl KnnGraph {
     ) -> Result<Self> {
         let n = codes.rows;
         if nb.len() != n {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "neighbour lists (one per code)".into(),
                 expected: n,
                 got: nb.len(),
-            });
+            }
+            .into());
         }
         if cfg.edge_kind == EdgeKind::Riemannian {
             let dec = decoder
                 .ok_or_else(|| param("edge_kind", "Riemannian edge costs need a decoder"))?;
             if dec.latent_dim() != codes.cols {
-                return Err(PlanningError::Dim {
+                return Err(CoreError::Dim {
                     what: "decoder latent dimension".into(),
                     expected: codes.cols,
                     got: dec.latent_dim(),
-                });
+                }
+                .into());
             }
             if cfg.segment_samples == 0 {
                 return Err(param("segment_samples", "must be at least 1"));
@@ -433,11 +435,12 @@ impl KnnGraph {
             ));
         }
         if codes.rows != self.num_nodes() {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "codes (one per graph node)".into(),
                 expected: self.num_nodes(),
                 got: codes.rows,
-            });
+            }
+            .into());
         }
         self.check_node("target", target)?;
         let zt = codes.row(target);

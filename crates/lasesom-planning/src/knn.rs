@@ -36,7 +36,7 @@
 
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
 use lasesom_kernels::gemm::{gemm, View};
 use rayon::prelude::*;
 use std::num::NonZero;
@@ -204,7 +204,7 @@ enum Backend {
 ///
 /// # Example
 /// ```
-/// use lasesom_core::Mat;
+/// use lasesom_core::{CoreError, Mat};
 /// use lasesom_planning::KnnIndex;
 /// let pts = Mat::from_rows(&[vec![0.0, 0.0], vec![1.0, 0.0], vec![3.0, 0.0]]);
 /// let index = KnnIndex::new(&pts).unwrap();
@@ -260,11 +260,12 @@ impl KnnIndex {
             return Err(PlanningError::Empty(format!("kNN points ({n} × {d})")));
         }
         if points.data.len() != n * d {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "kNN points data length".into(),
                 expected: n * d,
                 got: points.data.len(),
-            });
+            }
+            .into());
         }
         if n > u32::MAX as usize {
             return Err(param(
@@ -318,16 +319,17 @@ impl KnnIndex {
     /// `queries` is `m × d`; the result holds `m × k` neighbours.
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] when the query width differs from the index's,
+    /// [`CoreError::Dim`] when the query width differs from the index's,
     /// [`PlanningError::Param`] when `k` is 0 or exceeds the number of points,
     /// [`PlanningError::NonFinite`] for NaN/inf queries.
     pub fn query(&self, queries: &Mat, k: usize) -> Result<Neighbors> {
         if queries.cols != self.dim {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "kNN query width".into(),
                 expected: self.dim,
                 got: queries.cols,
-            });
+            }
+            .into());
         }
         if k == 0 || k > self.n {
             return Err(param(
@@ -1038,7 +1040,7 @@ mod tests {
         let index = KnnIndex::new(&p).unwrap();
         assert!(matches!(
             index.query(&random(1, 3, 2), 1),
-            Err(PlanningError::Dim { .. })
+            Err(PlanningError::Core(CoreError::Dim { .. }))
         ));
         assert!(matches!(
             index.query(&random(1, 2, 2), 11),

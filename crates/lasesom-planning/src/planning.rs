@@ -13,7 +13,7 @@
 //!
 //! Every path is reported with the same measures ([`MethodReport`]).
 
-use lasesom_core::{Decoder, Mat, ShapeKind};
+use lasesom_core::{CoreError, Decoder, Mat, ShapeKind};
 use lasesom_geometry::{
     curve_measures, solve_geodesic, solve_geodesics, straight_line, GeodesicConfig,
     GeodesicProblem, Init, Termination,
@@ -345,18 +345,19 @@ fn rel(x: f64, x0: f64) -> f64 {
 /// `decoded` is `m × D` with `D = 3 × points`.
 ///
 /// # Errors
-/// [`PlanningError::Empty`] for no shapes, [`PlanningError::Dim`] when `D` is not a
+/// [`PlanningError::Empty`] for no shapes, [`CoreError::Dim`] when `D` is not a
 /// multiple of 3 or a bar has fewer than 2 markers (a cloud fewer than 1 point).
 pub fn feasibility(kind: ShapeKind, decoded: &Mat) -> Result<Feasibility> {
     if decoded.rows == 0 {
         return Err(PlanningError::Empty("decoded shapes".into()));
     }
     if !decoded.cols.is_multiple_of(3) || decoded.cols == 0 {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "decoded shape width (3 × points)".into(),
             expected: decoded.cols / 3 * 3 + 3,
             got: decoded.cols,
-        });
+        }
+        .into());
     }
     let q = decoded.cols / 3;
     let pt = |i: usize, j: usize| -> [f64; 3] {
@@ -370,11 +371,12 @@ pub fn feasibility(kind: ShapeKind, decoded: &Mat) -> Result<Feasibility> {
     match kind {
         ShapeKind::Markers => {
             if q < 2 {
-                return Err(PlanningError::Dim {
+                return Err(CoreError::Dim {
                     what: "markers per bar".into(),
                     expected: 2,
                     got: q,
-                });
+                }
+                .into());
             }
             let spacings =
                 |i: usize| -> Vec<f64> { (0..q - 1).map(|j| d3(pt(i, j), pt(i, j + 1))).collect() };
@@ -491,12 +493,6 @@ pub fn random_pairs(n: usize, count: usize, seed: u64) -> Result<Vec<(usize, usi
         .collect())
 }
 
-use lasesom_geometry::GeometryError;
-
-fn geo_err(e: GeometryError) -> PlanningError {
-    PlanningError::Geometry(e.to_string())
-}
-
 impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
     /// Builds the kNN graph over `codes` and, with labels, the kNN classifier.
     ///
@@ -504,7 +500,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
     /// `codes` is `n × k` (the data set's codes), `labels` has `n` entries.
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] when the decoder's latent width differs from the
+    /// [`CoreError::Dim`] when the decoder's latent width differs from the
     /// codes', [`PlanningError::Param`] for `steps < 1`, `k` out of range or
     /// `measure_substeps = 0`; the errors of [`KnnGraph::build`].
     pub fn new(
@@ -515,11 +511,12 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         cfg: &PlanConfig,
     ) -> Result<Self> {
         if dec.latent_dim() != codes.cols {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "decoder latent dimension vs data codes".into(),
                 expected: codes.cols,
                 got: dec.latent_dim(),
-            });
+            }
+            .into());
         }
         if cfg.steps < 1 {
             return Err(param("steps", "must be at least 1"));
@@ -578,11 +575,12 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
             }
             Endpoint::Code(z) => {
                 if z.len() != self.codes.cols {
-                    return Err(PlanningError::Dim {
+                    return Err(CoreError::Dim {
                         what: format!("{what} code width"),
                         expected: self.codes.cols,
                         got: z.len(),
-                    });
+                    }
+                    .into());
                 }
                 check_finite(what, z)?;
                 Ok((z.clone(), None))
@@ -644,7 +642,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         graph_nodes: Option<Vec<usize>>,
         optimiser: Option<OptimiserInfo>,
     ) -> Result<MethodReport> {
-        let cm = curve_measures(self.dec, &codes).map_err(geo_err)?;
+        let cm = curve_measures(self.dec, &codes)?;
         let decoded = self.dec.decode(&codes);
         let manifold_length = if self.cfg.measure_substeps == 1 {
             cm.length
@@ -681,14 +679,14 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
     fn geodesic(&self, a: &[f64], b: &[f64], init: Init) -> Result<(Mat, OptimiserInfo)> {
         let mut gc = self.cfg.geodesic.clone();
         gc.n_interior = self.cfg.steps.saturating_sub(1).max(1);
-        let g = solve_geodesic(self.dec, a, b, &init, &gc).map_err(geo_err)?;
+        let g = solve_geodesic(self.dec, a, b, &init, &gc)?;
         Ok(info_of(g))
     }
 
     /// Plans from `start` to `target` with all four methods.
     ///
     /// # Errors
-    /// [`PlanningError::Index`] / [`PlanningError::Dim`] for a bad endpoint,
+    /// [`PlanningError::Index`] / [`CoreError::Dim`] for a bad endpoint,
     /// [`PlanningError::Disconnected`] (with the smallest connecting k up to
     /// `max_connect_k`) when the graph does not join them,
     /// [`PlanningError::Geometry`] when the optimiser rejects its input.
@@ -743,7 +741,8 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                 })
                 .collect();
             let mut solved = solve_geodesics(self.dec, &problems, &gc).into_iter();
-            type Solved = std::result::Result<[(Mat, OptimiserInfo); 2], GeometryError>;
+            type Solved =
+                std::result::Result<[(Mat, OptimiserInfo); 2], lasesom_geometry::GeometryError>;
             let jobs: Vec<(Result<Prepared>, Option<Solved>)> = prepared
                 .into_iter()
                 .map(|p| {
@@ -765,7 +764,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                 .into_par_iter()
                 .map(|(p, geo)| {
                     let p = p?;
-                    let geo = geo.transpose().map_err(geo_err)?;
+                    let geo = geo.transpose()?;
                     self.finish(p, geo)
                 })
                 .collect();
@@ -885,8 +884,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
             }
             None => {
                 methods.push(self.measure("geodesic", line, None, None)?);
-                let init = lasesom_geometry::resample_polyline(&p.s_low, self.cfg.steps + 1)
-                    .map_err(geo_err)?;
+                let init = lasesom_geometry::resample_polyline(&p.s_low, self.cfg.steps + 1)?;
                 methods.push(self.measure("geodesic-from-graph", init, None, None)?);
             }
         }

@@ -6,7 +6,7 @@
 //! updated with the geodesic optimiser (Algorithm 1) between its fixed endpoints
 //! `z₀` and `z₀ ± δ·T·e_p`; then every point is decoded (G_high).
 
-use lasesom_core::{Decoder, Mat};
+use lasesom_core::{CoreError, Decoder, Mat};
 use lasesom_geometry::{solve_geodesic, straight_line, GeodesicConfig, Init, Termination};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -123,7 +123,7 @@ fn chord(x: &Mat) -> f64 {
 /// `z0` has `k = dec.latent_dim()` entries.
 ///
 /// # Errors
-/// [`PlanningError::Dim`] for a code of the wrong width,
+/// [`CoreError::Dim`] for a code of the wrong width,
 /// [`PlanningError::Param`] for `δ ≤ 0`, `T = 0` or a dimension ≥ `k`,
 /// [`PlanningError::Geometry`] when the optimiser rejects its input.
 pub fn semantic_traversal<D: Decoder + ?Sized>(
@@ -133,11 +133,12 @@ pub fn semantic_traversal<D: Decoder + ?Sized>(
 ) -> Result<SemanticTraversal> {
     let k = dec.latent_dim();
     if z0.len() != k {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "z0 width (decoder latent dimension)".into(),
             expected: k,
             got: z0.len(),
-        });
+        }
+        .into());
     }
     check_finite("z0", z0)?;
     if !(cfg.delta.is_finite() && cfg.delta > 0.0) {
@@ -187,8 +188,7 @@ pub fn semantic_traversal<D: Decoder + ?Sized>(
             let (path, it) = if refine && t >= 2 {
                 let mut gc = cfg.geodesic.clone();
                 gc.n_interior = t - 1;
-                let g = solve_geodesic(dec, z0, &end, &Init::Linear, &gc)
-                    .map_err(|e| PlanningError::Geometry(e.to_string()))?;
+                let g = solve_geodesic(dec, z0, &end, &Init::Linear, &gc)?;
                 let l = g.length;
                 (g.path, (l, g.iterations, Some(g.reason)))
             } else {
@@ -298,14 +298,15 @@ impl Pca3 {
     /// `codes` is `m × k`; the result `m × 3`.
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] for a different `k`.
+    /// [`CoreError::Dim`] for a different `k`.
     pub fn transform(&self, codes: &Mat) -> Result<Mat> {
         if codes.cols != self.mean.len() {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "code width for the PCA projection".into(),
                 expected: self.mean.len(),
                 got: codes.cols,
-            });
+            }
+            .into());
         }
         let mut out = Mat::zeros(codes.rows, 3);
         for i in 0..codes.rows {
@@ -387,7 +388,7 @@ pub fn segments(classes: &[usize]) -> Vec<Segment> {
 /// `trace_labels` (optional) `frames` entries.
 ///
 /// # Errors
-/// [`PlanningError::Dim`] for width or length mismatches, and the errors of
+/// [`CoreError::Dim`] for width or length mismatches, and the errors of
 /// [`KnnClassifier::fit`] and [`Pca3::fit`].
 pub fn semantic_trace(
     trace: &Mat,
@@ -397,11 +398,12 @@ pub fn semantic_trace(
     trace_labels: Option<&[usize]>,
 ) -> Result<TraceReport> {
     if trace.cols != data.cols {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "trajectory code width vs data codes".into(),
             expected: data.cols,
             got: trace.cols,
-        });
+        }
+        .into());
     }
     if trace.rows == 0 {
         return Err(PlanningError::Empty("trajectory frames".into()));
@@ -413,11 +415,12 @@ pub fn semantic_trace(
         None => None,
         Some(t) => {
             if t.len() != trace.rows {
-                return Err(PlanningError::Dim {
+                return Err(CoreError::Dim {
                     what: "trajectory labels (one per frame)".into(),
                     expected: trace.rows,
                     got: t.len(),
-                });
+                }
+                .into());
             }
             let nc = t
                 .iter()

@@ -360,7 +360,7 @@ fn disconnected_endpoints_name_the_connecting_k() {
             &Endpoint::Index(0),
             &cfg
         ),
-        Err(PlanningError::Dim { .. })
+        Err(PlanningError::Core(lasesom_core::CoreError::Dim { .. }))
     ));
 }
 
