@@ -23,7 +23,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use lasesom_core::Mat;
-use lasesom_models::train::{adam, fit, AeData, TrainState};
+use lasesom_models::epochs::{adam, fit, AeData, TrainState};
 use lasesom_models::{
     nets, LatentSize, MarkerAeConfig, OptimConfig, Pca, PcaConfig, PointNetAeConfig,
 };
@@ -65,7 +65,7 @@ fn uniform(n: usize, seed: u64) -> Vec<f32> {
     (0..n).map(|_| rng.random::<f32>()).collect()
 }
 
-fn epochs<M: lasesom_models::train::AeNet>(
+fn epochs<M: lasesom_models::epochs::AeNet>(
     net: M,
     data: &AeData,
     batch: usize,

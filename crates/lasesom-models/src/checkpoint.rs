@@ -6,7 +6,7 @@
 //! | `pca.json` | the fitted [`crate::Pca`] (PCA only) |
 //! | `weights.bpk` | burnpack weights incl. batch-norm running statistics (autoencoders) |
 //! | `optimizer.bpk` | Adam moments, keyed by parameter id (autoencoders, for resuming) |
-//! | `train_state.json` | [`crate::train::TrainState`]: epoch, position, loss history |
+//! | `train_state.json` | [`crate::epochs::TrainState`]: epoch, position, loss history |
 //! | `resume.bin` | weights, Adam state and training state of one epoch in one file (what `--resume` reads; written first, so that a kill between the files above never mixes epochs) |
 //! | `train_log.csv` | `epoch,train_loss,val_loss,seconds` |
 //! | `weights.safetensors` | the same weights for other tools (burn names, burn layouts) |
@@ -51,6 +51,16 @@ pub const REPORT: &str = "report.json";
 pub const CHECK_CODES: &str = "check_codes.npy";
 /// `decoded.npy`.
 pub const DECODED: &str = "decoded.npy";
+
+/// The checksum recorded in `report.json` for the file `dir/name`.
+pub(crate) fn file_checksum(dir: &Path, name: &str) -> Result<String, ModelError> {
+    Ok(checksum_hex(&read_bytes(dir, name)?))
+}
+
+/// The checksum of `bytes` as `report.json` records it (16 hex digits).
+pub(crate) fn checksum_hex(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv1a64(bytes))
+}
 
 /// Writes `bytes` to `dir/name` atomically.
 pub(crate) fn write_bytes(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ModelError> {
@@ -214,7 +224,7 @@ pub(crate) fn load_optimizer_bytes(
     bytes: Vec<u8>,
     path: &Path,
 ) -> Result<burn::optim::ModuleOptimizer, ModelError> {
-    crate::train::adam()
+    crate::epochs::adam()
         .from_bytes(Bytes::from_bytes_vec(bytes))
         .map_err(|e| ModelError::ckpt(path, format!("malformed optimiser state: {e}")))
 }

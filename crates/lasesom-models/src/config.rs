@@ -297,7 +297,7 @@ impl OptimConfig {
     }
 }
 
-/// Everything [`crate::train`] needs.
+/// Everything [`crate::train()`] needs.
 ///
 /// Also the format of `lasesom-train --config FILE` (the `train` entry of a
 /// checkpoint's `model.json` is one): a JSON object whose missing fields take

@@ -58,28 +58,28 @@
 //! ```
 #![warn(missing_docs)]
 
-mod api;
 pub mod burn_engine;
 pub mod chamfer;
 pub mod checkpoint;
 pub mod config;
+pub mod epochs;
 mod error;
 pub mod features;
 pub mod guard;
 mod model;
 pub mod nets;
 pub mod pca;
-pub mod train;
+mod train;
 
-pub use api::{train, Reconstruction, TrainReport};
 pub use burn_engine::{default_engine, set_default_engine, BurnDecoder, Engine};
 pub use config::{
     Activation, FeatureKind, LatentSize, LayerSpec, MarkerAeConfig, ModelKind, OptimConfig,
     PointNetAeConfig, PoseMode, ScaleMode, TrainConfig,
 };
+pub use epochs::{EpochLog, Progress};
 pub use error::ModelError;
 pub use features::FeatureSpec;
 pub use guard::{CodeCheck, InputStats};
 pub use model::{Architecture, LatentModel, ModelMeta, FORMAT};
 pub use pca::{Pca, PcaConfig};
-pub use train::{EpochLog, Progress};
+pub use train::{train, Reconstruction, TrainReport};

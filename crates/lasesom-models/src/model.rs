@@ -167,7 +167,7 @@ fn read_verified(dir: &Path, name: &str) -> Result<Vec<u8>, ModelError> {
     let Some(want) = v.get("weights_checksum").and_then(|c| c.as_str()) else {
         return Ok(bytes);
     };
-    let got = crate::api::checksum_hex(&bytes);
+    let got = checkpoint::checksum_hex(&bytes);
     if got != want {
         return Err(ModelError::ckpt(
             dir.join(name),
@@ -283,7 +283,7 @@ impl LatentModel {
         })
     }
 
-    /// Loads a checkpoint folder written by [`crate::train`].
+    /// Loads a checkpoint folder written by [`crate::train()`].
     ///
     /// # Errors
     /// [`ModelError::Checkpoint`] naming the missing or malformed file, or the

@@ -1,299 +1,558 @@
-//! The training loop of the autoencoders (custom, not burn's `Learner`).
-//!
-//! Adam on mini-batches of a seeded shuffled training split; per-epoch training
-//! and validation loss; a progress callback; a stop flag checked before every
-//! batch; exact resume (weights, Adam moments, position inside the epoch and the
-//! loss accumulated so far — the shuffles are derived from `(seed, epoch)`, so no
-//! generator state needs saving).
+//! Training: [`train`] fits or trains the model a [`TrainConfig`] describes and
+//! writes its checkpoint folder (the autoencoders' epoch loop is
+//! [`crate::epochs`]).
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use rand::seq::SliceRandom;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use lasesom_core::{flatten, Decoder, Mat, Shape, ShapeKind};
+use lasesom_data::Dataset;
+use lasesom_features::chamfer::{chamfer, ChamferOptions};
+use lasesom_features::{FourierConfig, PoseNormalizer};
 use serde::{Deserialize, Serialize};
 
-use crate::chamfer::chamfer_gathered;
-use crate::config::OptimConfig;
-use crate::nets::{MarkerAe, PointNetAe};
-use crate::ModelError;
+use crate::checkpoint::{
+    self, ResumeRecord, CHECK_CODES, DECODED, LATENT, MODEL_JSON, OPTIMIZER, PCA_JSON, REPORT,
+    RESUME, TRAIN_LOG, TRAIN_STATE, WEIGHTS,
+};
+use crate::config::{FeatureKind, LatentSize, LayerSpec, ModelKind, TrainConfig};
+use crate::epochs::{adam, fit, log_csv, AeData, AeNet, Progress, TrainState};
+use crate::features::{fit_normaliser, FeatureSpec};
+use crate::model::{Architecture, LatentModel, ModelMeta, FORMAT};
+use crate::nets::{export_layers, MarkerAe, PointNetAe};
+use crate::{ModelError, Pca, PcaConfig};
 
-/// What the training loop reports while it runs.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Progress {
-    /// Training starts (or resumes) at `start_epoch` (1-based).
-    Started {
-        /// First epoch to run.
-        start_epoch: usize,
-        /// Last epoch.
-        epochs: usize,
-        /// Optimiser steps per epoch.
-        batches_per_epoch: usize,
-    },
-    /// One optimiser step is done.
-    Batch {
-        /// Current epoch (1-based).
-        epoch: usize,
-        /// Steps done in this epoch.
-        batch: usize,
-        /// Steps per epoch.
-        batches: usize,
-        /// Loss of this batch.
-        loss: f64,
-    },
-    /// An epoch is done.
-    Epoch(EpochLog),
-}
-
-/// One line of `train_log.csv`.
+/// Reconstruction error in data space (metres).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpochLog {
-    /// 1-based epoch.
-    pub epoch: usize,
-    /// Mean training loss over the epoch's batches (weighted by batch size).
-    pub train_loss: f64,
-    /// Validation loss after the epoch (eval mode), if there is a validation split.
-    pub val_loss: Option<f64>,
-    /// Wall time of the epoch in seconds.
-    pub seconds: f64,
+pub struct Reconstruction {
+    /// `"mse_m2"`: mean over shapes and coordinates of the squared error (m²), or
+    /// `"chamfer_m2"`: Chamfer distance (sum of squared nearest distances both
+    /// ways, m²) averaged over shapes, against the FPS clouds.
+    pub metric: String,
+    /// Over all shapes.
+    pub all: f64,
+    /// Over the training split.
+    pub train: f64,
+    /// Over the validation split (if any).
+    pub val: Option<f64>,
+    /// For `mse_m2`: `sqrt(all)`, the RMS coordinate error in metres.
+    pub rms_m: Option<f64>,
 }
 
-/// Where training stands; saved as `train_state.json` for resuming.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct TrainState {
-    /// Completed epochs.
+/// What [`train`] returns; also written to `report.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Model kind.
+    pub kind: ModelKind,
+    /// Latent dimension.
+    pub latent_dim: usize,
+    /// Feature dimension.
+    pub input_dim: usize,
+    /// Shapes in the data set.
+    pub n_samples: usize,
+    /// Training shapes.
+    pub n_train: usize,
+    /// Validation shapes.
+    pub n_val: usize,
+    /// Completed epochs (0 for PCA).
     pub epochs_done: usize,
-    /// Steps already done in epoch `epochs_done + 1` (non-zero after an interrupt).
-    pub next_batch: usize,
-    /// Loss sum (× batch size) of those steps.
-    pub partial_loss_sum: f64,
-    /// Samples of those steps.
-    pub partial_samples: usize,
-    /// Optimiser steps done in total.
-    pub steps: u64,
-    /// One entry per completed epoch.
-    pub history: Vec<EpochLog>,
-}
-
-/// A network the loop can train: a loss on a batch of normalised feature rows.
-pub trait AeNet: Module + Sized {
-    /// Reconstruction loss of a batch `[B, D]` (a scalar tensor).
-    fn loss(&self, x: Tensor<2>) -> Tensor<1>;
-}
-
-impl AeNet for MarkerAe {
-    /// Mean squared error over all entries (PyTorch's `mse_loss`).
-    fn loss(&self, x: Tensor<2>) -> Tensor<1> {
-        (self.forward(x.clone()) - x).square().mean()
-    }
-}
-
-impl AeNet for PointNetAe {
-    /// Chamfer distance (sum both ways), mean over the batch.
-    fn loss(&self, x: Tensor<2>) -> Tensor<1> {
-        let b = x.dims()[0];
-        let pts = x.reshape([b, self.n_points, 3]);
-        chamfer_gathered(self.forward(pts.clone()), pts)
-    }
-}
-
-/// Normalised training data: `n × d` rows in `f32`, and the split.
-pub struct AeData {
-    /// Row-major values.
-    pub x: Vec<f32>,
-    /// Row width.
-    pub d: usize,
-    /// Training rows.
-    pub train: Vec<usize>,
-    /// Validation rows.
-    pub val: Vec<usize>,
-}
-
-impl AeData {
-    /// Wraps rows and draws the seeded split: a permutation of all rows, the
-    /// first `round(n · val_fraction)` are validation rows.
-    ///
-    /// # Errors
-    /// [`ModelError::InvalidData`] when fewer than two training rows remain.
-    pub fn new(x: Vec<f32>, d: usize, val_fraction: f64, seed: u64) -> Result<Self, ModelError> {
-        let n = x.len() / d.max(1);
-        let mut idx: Vec<usize> = (0..n).collect();
-        idx.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_5B17));
-        let n_val = ((n as f64) * val_fraction).round() as usize;
-        let val = idx[..n_val].to_vec();
-        let train = idx[n_val..].to_vec();
-        if train.len() < 2 {
-            return Err(ModelError::InvalidData(format!(
-                "{n} samples leave {} for training (validation fraction {val_fraction}); at least 2 are needed",
-                train.len()
-            )));
-        }
-        Ok(Self { x, d, train, val })
-    }
-
-    fn batch(&self, rows: &[usize], device: &Device) -> Tensor<2> {
-        let mut v = Vec::with_capacity(rows.len() * self.d);
-        for &r in rows {
-            v.extend_from_slice(&self.x[r * self.d..(r + 1) * self.d]);
-        }
-        Tensor::from_data(TensorData::new(v, [rows.len(), self.d]), device)
-    }
-}
-
-/// The batches of epoch `epoch` (1-based): the training rows shuffled by a
-/// generator seeded from `(seed, epoch)`, cut into chunks of `batch`; a last
-/// chunk of a single row is dropped (batch norm needs two samples).
-pub fn epoch_batches(train: &[usize], batch: usize, seed: u64, epoch: usize) -> Vec<Vec<usize>> {
-    let mut order = train.to_vec();
-    let s = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(epoch as u64);
-    order.shuffle(&mut ChaCha8Rng::seed_from_u64(s));
-    order
-        .chunks(batch)
-        .filter(|c| c.len() >= 2)
-        .map(<[usize]>::to_vec)
-        .collect()
-}
-
-/// The optimiser used throughout: Adam with PyTorch's defaults (β = 0.9, 0.999, ε = 1e-8).
-pub fn adam() -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(1e-8).init()
-}
-
-/// Mean loss of `model` (eval mode) over `rows`, in chunks, weighted by chunk size.
-pub fn eval_loss<M: AeNet>(model: &M, data: &AeData, rows: &[usize]) -> Option<f64> {
-    if rows.is_empty() {
-        return None;
-    }
-    let plain = Device::default();
-    let m = model.valid();
-    let mut sum = 0.0;
-    for c in rows.chunks(256) {
-        let x = data.batch(c, &plain);
-        sum += m.loss(x).into_scalar::<f32>() as f64 * c.len() as f64;
-    }
-    Some(sum / rows.len() as f64)
-}
-
-/// Outcome of [`fit`].
-pub struct FitOutcome<M> {
-    /// The trained network (autodiff device, training mode).
-    pub model: M,
-    /// The optimiser with its moments.
-    pub optim: ModuleOptimizer,
-    /// Where training stands.
-    pub state: TrainState,
-    /// True when the stop flag ended training early.
+    /// True when the stop flag ended training (the checkpoint can be resumed).
     pub interrupted: bool,
+    /// Training loss of the last completed epoch (normalised units).
+    pub final_train_loss: Option<f64>,
+    /// Validation loss of the last completed epoch (normalised units).
+    pub final_val_loss: Option<f64>,
+    /// PCA explained-variance ratios.
+    pub explained_variance_ratio: Option<Vec<f64>>,
+    /// Their sum.
+    pub explained_variance_ratio_sum: Option<f64>,
+    /// Reconstruction error in metres.
+    pub reconstruction: Reconstruction,
+    /// Wall time of this call in seconds.
+    pub seconds: f64,
+    /// FNV-1a-64 checksum (16 hex digits) of the parameter file as written at the
+    /// end of training (`weights.bpk`, or `pca.json` for PCA);
+    /// [`crate::LatentModel::load`] refuses a parameter file that no longer matches.
+    #[serde(default)]
+    pub weights_checksum: Option<String>,
 }
 
-/// Runs epochs `state.epochs_done + 1 ..= cfg.epochs` (continuing inside an
-/// interrupted epoch), calling `on_epoch` after each completed epoch (to save a
-/// checkpoint).
+/// `report.json` marks a finished run: a run writing into a folder withdraws it
+/// before its first write (after every check of its inputs passed).
+fn withdraw_report(out: &Path) -> Result<(), ModelError> {
+    match std::fs::remove_file(out.join(REPORT)) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(ModelError::io(out.join(REPORT), e)),
+    }
+}
+
+/// Fits or trains the model `cfg` describes on `data` and writes the checkpoint
+/// folder `out` (created if needed; see [`crate::checkpoint`] for its files).
+///
+/// PCA fits on all shapes (as in the paper); the autoencoders hold out
+/// `cfg.optim.val_fraction` of the shapes (seeded) for validation. `progress`
+/// receives [`Progress`] events; `stop` is checked before every batch: when set,
+/// the current state is saved (resumable with `cfg.resume = Some(out)`) and the
+/// report says `interrupted: true`.
 ///
 /// # Errors
-/// [`ModelError::Diverged`] when a batch loss is not finite; errors of `on_epoch`.
-#[allow(clippy::too_many_arguments)]
-pub fn fit<M: AeNet>(
-    mut model: M,
-    mut optim: ModuleOptimizer,
-    mut state: TrainState,
-    data: &AeData,
-    cfg: &OptimConfig,
+/// [`ModelError::InvalidConfig`] for inconsistent settings (e.g. PCA on clouds,
+/// `auto:F` for an autoencoder, a resume checkpoint of another kind),
+/// [`ModelError::InvalidData`] for unusable data, [`ModelError::Diverged`] for a
+/// non-finite loss, [`ModelError::Checkpoint`] for unreadable or unwritable files.
+///
+/// A finished run also records the input statistics of [`crate::guard`] in
+/// `model.json`.
+pub fn train(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    out: &Path,
     progress: &mut dyn FnMut(&Progress),
     stop: &AtomicBool,
-    on_epoch: &mut dyn FnMut(&M, &ModuleOptimizer, &TrainState) -> Result<(), ModelError>,
-) -> Result<FitOutcome<M>, ModelError> {
-    let device = Device::default().autodiff();
-    let batches_per_epoch = epoch_batches(&data.train, cfg.batch, cfg.seed, 1).len();
-    progress(&Progress::Started {
-        start_epoch: state.epochs_done + 1,
-        epochs: cfg.epochs,
-        batches_per_epoch,
-    });
-    while state.epochs_done < cfg.epochs {
-        let epoch = state.epochs_done + 1;
-        let t0 = Instant::now();
-        let batches = epoch_batches(&data.train, cfg.batch, cfg.seed, epoch);
-        for (bi, rows) in batches.iter().enumerate().skip(state.next_batch) {
-            if stop.load(Ordering::Relaxed) {
-                return Ok(FitOutcome {
-                    model,
-                    optim,
-                    state,
-                    interrupted: true,
-                });
-            }
-            let x = data.batch(rows, &device);
-            let loss = model.loss(x);
-            let value = loss.clone().into_scalar::<f32>() as f64;
-            if !value.is_finite() {
-                return Err(ModelError::Diverged {
-                    epoch,
-                    batch: Some(bi + 1),
-                    batches: batches.len(),
-                    value,
-                });
-            }
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(cfg.lr, model, grads);
-            state.next_batch = bi + 1;
-            state.partial_loss_sum += value * rows.len() as f64;
-            state.partial_samples += rows.len();
-            state.steps += 1;
-            progress(&Progress::Batch {
-                epoch,
-                batch: bi + 1,
-                batches: batches.len(),
-                loss: value,
-            });
-        }
-        let val_loss = eval_loss(&model, data, &data.val);
-        if let Some(v) = val_loss {
-            if !v.is_finite() {
-                return Err(ModelError::Diverged {
-                    epoch,
-                    batch: None,
-                    batches: batches.len(),
-                    value: v,
-                });
-            }
-        }
-        let log = EpochLog {
-            epoch,
-            train_loss: state.partial_loss_sum / state.partial_samples.max(1) as f64,
-            val_loss,
-            seconds: t0.elapsed().as_secs_f64(),
-        };
-        state.history.push(log.clone());
-        state.epochs_done = epoch;
-        state.next_batch = 0;
-        state.partial_loss_sum = 0.0;
-        state.partial_samples = 0;
-        on_epoch(&model, &optim, &state)?;
-        progress(&Progress::Epoch(log));
+) -> Result<TrainReport, ModelError> {
+    let report = train_model(cfg, data, out, progress, stop)?;
+    if !report.interrupted {
+        crate::guard::record_for(out, data)?;
     }
-    Ok(FitOutcome {
-        model,
-        optim,
-        state,
-        interrupted: false,
+    Ok(report)
+}
+
+fn train_model(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    progress: &mut dyn FnMut(&Progress),
+    stop: &AtomicBool,
+) -> Result<TrainReport, ModelError> {
+    let t0 = Instant::now();
+    if data.shapes.is_empty() {
+        return Err(ModelError::InvalidData(format!(
+            "data set {} has no shapes",
+            data.dir.display()
+        )));
+    }
+    std::fs::create_dir_all(out).map_err(|e| ModelError::io(out, e))?;
+    let pose = fit_pose(cfg, data)?;
+    let (shapes, _) = pose
+        .canonical_batch(&data.shapes)
+        .map_err(ModelError::Pose)?;
+    let spec = feature_spec(cfg, data, &shapes)?;
+    let x = spec.extract(&shapes)?;
+    let targets = target_shapes(&spec, &shapes, &x);
+    let mut meta = ModelMeta {
+        format: FORMAT.into(),
+        kind: cfg.model,
+        features: spec.clone(),
+        normaliser: None,
+        architecture: Architecture::Pca { whiten: cfg.whiten },
+        input_dim: spec.dim(),
+        latent_dim: 0,
+        train: cfg.clone(),
+        seed: cfg.optim.seed,
+        data_fingerprint: data.fingerprint(),
+        n_samples: data.shapes.len(),
+        versions: ModelMeta::current_versions(),
+        input_stats: None,
+        pose,
+    };
+    match cfg.model {
+        ModelKind::Pca => {
+            let latent = cfg.latent.unwrap_or(LatentSize::Auto(0.95));
+            let pca = Pca::fit(
+                &x,
+                &PcaConfig {
+                    latent,
+                    whiten: cfg.whiten,
+                },
+            )?;
+            meta.latent_dim = pca.n_components();
+            let evr = pca.explained_variance_ratio.clone();
+            withdraw_report(out)?;
+            checkpoint::write_json(out, PCA_JSON, &pca)?;
+            checkpoint::write_json(out, MODEL_JSON, &meta)?;
+            drop((meta, pca));
+            // use exactly what was persisted (JSON floats), so that the folder reproduces latent.npy
+            let model = LatentModel::load(out)?;
+            let all: Vec<usize> = (0..x.rows).collect();
+            let (latent, rec) = finish(&model, &x, &targets, &all, &[], out)?;
+            let report = TrainReport {
+                kind: cfg.model,
+                latent_dim: model.meta().latent_dim,
+                input_dim: x.cols,
+                n_samples: x.rows,
+                n_train: x.rows,
+                n_val: 0,
+                epochs_done: 0,
+                interrupted: false,
+                final_train_loss: None,
+                final_val_loss: None,
+                explained_variance_ratio_sum: Some(evr.iter().sum()),
+                explained_variance_ratio: Some(evr),
+                reconstruction: rec,
+                seconds: t0.elapsed().as_secs_f64(),
+                weights_checksum: Some(checkpoint::file_checksum(out, PCA_JSON)?),
+            };
+            drop(latent);
+            checkpoint::write_json(out, REPORT, &report)?;
+            Ok(report)
+        }
+        ModelKind::MarkerAe | ModelKind::PointnetAe => {
+            cfg.optim.validate()?;
+            let k = match cfg.latent {
+                None => None,
+                Some(LatentSize::Fixed(k)) => Some(k),
+                Some(LatentSize::Auto(_)) => {
+                    return Err(ModelError::InvalidConfig(format!(
+                        "latent size auto:F is for PCA only; give a fixed size for {}",
+                        cfg.model
+                    )))
+                }
+            };
+            let norm = fit_normaliser(&spec, &x)?;
+            let xn = norm.transform(&x)?;
+            meta.normaliser = Some(norm);
+            let ae = AeData::new(
+                xn.data.iter().map(|&v| v as f32).collect(),
+                x.cols,
+                cfg.optim.val_fraction,
+                cfg.optim.seed,
+            )?;
+            let device = Device::default().autodiff();
+            if cfg.model == ModelKind::MarkerAe {
+                let mut arch = cfg.marker_ae.clone();
+                set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
+                check_layers(&arch.encoder, &arch.decoder_hidden)?;
+                meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
+                meta.architecture = Architecture::MarkerAe(arch.clone());
+                let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
+                let finite = |v: &MarkerAe| -> Result<(), ModelError> {
+                    export_layers(&v.encoder)?;
+                    export_layers(&v.decoder).map(drop)
+                };
+                run_ae(
+                    cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+                )
+            } else {
+                let mut arch = cfg.pointnet_ae.clone();
+                set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
+                check_layers(&arch.point_layers, &arch.decoder_hidden)?;
+                meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
+                meta.architecture = Architecture::PointnetAe(arch.clone());
+                let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
+                let finite = |v: &PointNetAe| -> Result<(), ModelError> {
+                    export_layers(&v.point_layers)?;
+                    export_layers(&v.decoder).map(drop)
+                };
+                run_ae(
+                    cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+                )
+            }
+        }
+    }
+}
+
+/// The pose normaliser of `cfg` fitted on `data` (the Procrustes mean for rigid).
+fn fit_pose(cfg: &TrainConfig, data: &Dataset) -> Result<PoseNormalizer, ModelError> {
+    let mode = cfg.pose_for(data.kind);
+    let up = cfg.pose_up.unwrap_or(lasesom_features::pose::DEFAULT_UP);
+    let scale = cfg.scale_for(data.kind);
+    let ordered = data.kind == ShapeKind::Markers;
+    PoseNormalizer::fit_scaled(mode, scale, &data.shapes, ordered, up).map_err(|source| {
+        ModelError::PoseFit {
+            dir: data.dir.clone(),
+            source,
+        }
     })
 }
 
-/// `train_log.csv`: `epoch,train_loss,val_loss,seconds` (empty `val_loss` without a split).
-pub fn log_csv(history: &[EpochLog]) -> String {
-    let mut s = String::from("epoch,train_loss,val_loss,seconds\n");
-    for h in history {
-        let v = h.val_loss.map(|v| format!("{v:.9e}")).unwrap_or_default();
-        s.push_str(&format!(
-            "{},{:.9e},{},{:.4}\n",
-            h.epoch, h.train_loss, v, h.seconds
-        ));
+/// The feature spec of `cfg` for `data`; `shapes` are `data`'s shapes in the model
+/// frame (Fourier decode parameters are fitted on them).
+fn feature_spec(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    shapes: &[Shape],
+) -> Result<FeatureSpec, ModelError> {
+    match (cfg.model, data.kind) {
+        (ModelKind::PointnetAe, ShapeKind::Cloud) => Ok(FeatureSpec::Cloud {
+            n_points: cfg.pointnet_ae.n_points,
+        }),
+        (ModelKind::PointnetAe, ShapeKind::Markers) => Err(ModelError::InvalidConfig(format!(
+            "pointnet-ae needs point clouds; {} holds ordered markers",
+            data.dir.display()
+        ))),
+        (m, ShapeKind::Cloud) => Err(ModelError::InvalidConfig(format!(
+            "{m} needs ordered markers; {} holds unordered point clouds",
+            data.dir.display()
+        ))),
+        (_, ShapeKind::Markers) => {
+            let q = data.shapes[0].len();
+            match cfg.features {
+                FeatureKind::Markers => Ok(FeatureSpec::Markers { q }),
+                FeatureKind::Fourier => {
+                    let f = FourierConfig::new(cfg.harmonics);
+                    f.validate()?;
+                    FeatureSpec::fit_fourier(shapes, f)
+                }
+            }
+        }
     }
-    s
+}
+
+/// The shapes reconstruction errors are measured against: the markers, or the FPS clouds.
+fn target_shapes(spec: &FeatureSpec, shapes: &[Shape], x: &Mat) -> Vec<Vec<f64>> {
+    match spec {
+        FeatureSpec::Cloud { .. } => (0..x.rows).map(|r| x.row(r).to_vec()).collect(),
+        _ => shapes.iter().map(|s| flatten(s)).collect(),
+    }
+}
+
+fn set_latent(layers: &mut [LayerSpec], k: Option<usize>, what: &str) -> Result<(), ModelError> {
+    let last = layers
+        .last_mut()
+        .ok_or_else(|| ModelError::InvalidConfig(format!("{what} has no layers")))?;
+    if let Some(k) = k {
+        last.width = k;
+    }
+    Ok(())
+}
+
+fn check_layers(enc: &[LayerSpec], dec: &[LayerSpec]) -> Result<(), ModelError> {
+    if let Some(l) = enc.iter().chain(dec).find(|l| l.width == 0) {
+        return Err(ModelError::InvalidConfig(format!("layer width 0 in {l:?}")));
+    }
+    Ok(())
+}
+
+/// Reconstruction errors of `model` on `rows`, in metres.
+fn recon_error(
+    model: &LatentModel,
+    x: &Mat,
+    targets: &[Vec<f64>],
+    rows: &[usize],
+) -> Result<Option<(f64, String)>, ModelError> {
+    if rows.is_empty() {
+        return Ok(None);
+    }
+    let sub = Mat::from_rows(&rows.iter().map(|&r| x.row(r).to_vec()).collect::<Vec<_>>());
+    let dec = model.decode(&model.encode_features(&sub)?);
+    use rayon::prelude::*;
+    let cloud = model.shape_kind() == ShapeKind::Cloud;
+    let per: Vec<f64> = rows
+        .par_iter()
+        .enumerate()
+        .map(|(i, &r)| {
+            let t = &targets[r];
+            let d = dec.row(i);
+            if cloud {
+                let a: Vec<[f64; 3]> = d.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+                let b: Vec<[f64; 3]> = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+                chamfer(&a, &b, ChamferOptions::default())
+                    .map(|c| c.value)
+                    .map_err(|source| ModelError::FeatureStep {
+                        step: "reconstruction error",
+                        source,
+                    })
+            } else {
+                Ok(d.iter().zip(t).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / t.len() as f64)
+            }
+        })
+        .collect::<Result<_, _>>()?;
+    let metric = if cloud { "chamfer_m2" } else { "mse_m2" };
+    Ok(Some((
+        per.iter().sum::<f64>() / per.len() as f64,
+        metric.to_string(),
+    )))
+}
+
+/// Writes `latent.npy` and computes the reconstruction errors.
+fn finish(
+    model: &LatentModel,
+    x: &Mat,
+    targets: &[Vec<f64>],
+    train: &[usize],
+    val: &[usize],
+    out: &Path,
+) -> Result<(Mat, Reconstruction), ModelError> {
+    let z = model.encode_features(x)?;
+    checkpoint::write_npy(out, LATENT, &[z.rows, z.cols], &z.data)?;
+    let all: Vec<usize> = (0..x.rows).collect();
+    let (a, metric) = recon_error(model, x, targets, &all)?.expect("non-empty data");
+    let t = recon_error(model, x, targets, train)?
+        .map(|v| v.0)
+        .unwrap_or(a);
+    let v = recon_error(model, x, targets, val)?.map(|v| v.0);
+    let rms_m = (metric == "mse_m2").then(|| a.sqrt());
+    Ok((
+        z,
+        Reconstruction {
+            metric,
+            all: a,
+            train: t,
+            val: v,
+            rms_m,
+        },
+    ))
+}
+
+/// Shared AE path: resume, fit with per-epoch checkpoints, final artefacts.
+/// `finite` checks the eval-mode (`valid()`) network before each save.
+#[allow(clippy::too_many_arguments)]
+fn run_ae<M: AeNet + Clone>(
+    cfg: &TrainConfig,
+    meta: ModelMeta,
+    fresh: M,
+    finite: &dyn Fn(&M) -> Result<(), ModelError>,
+    ae: &AeData,
+    x: &Mat,
+    targets: &[Vec<f64>],
+    out: &Path,
+    progress: &mut dyn FnMut(&Progress),
+    stop: &AtomicBool,
+    t0: Instant,
+) -> Result<TrainReport, ModelError> {
+    let (net, optim, state) = match &cfg.resume {
+        Some(dir) => {
+            let old: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
+            let path = dir.join(MODEL_JSON);
+            if old.kind != meta.kind {
+                return Err(ModelError::ckpt(
+                    path,
+                    format!("holds a {} model, cannot resume {}", old.kind, meta.kind),
+                ));
+            }
+            let (o, n) = (&old.pose, &meta.pose);
+            if o.mode != n.mode || o.up != n.up || o.scale != n.scale {
+                return Err(ModelError::ckpt(
+                    path,
+                    format!(
+                        "was trained with pose {} and pose scale {} (vertical {:?}), this run has pose {} and pose scale {} (vertical {:?})",
+                        o.mode, o.scale, o.up, n.mode, n.scale, n.up
+                    ),
+                ));
+            }
+            if old.architecture != meta.architecture || old.features != meta.features {
+                return Err(ModelError::ckpt(path, "architecture or feature settings (features, harmonics, latent size) differ from this run's"));
+            }
+            if old.data_fingerprint != meta.data_fingerprint {
+                return Err(ModelError::ckpt(
+                    path,
+                    format!(
+                        "was trained on other data (fingerprint {} vs {})",
+                        old.data_fingerprint, meta.data_fingerprint
+                    ),
+                ));
+            }
+            if old.seed != meta.seed {
+                return Err(ModelError::ckpt(
+                    path,
+                    format!(
+                        "was trained with seed {}, this run has seed {}",
+                        old.seed, meta.seed
+                    ),
+                ));
+            }
+            match checkpoint::read_resume(dir)? {
+                // the record of the last completed save, consistent by construction
+                Some(rec) => {
+                    let p = dir.join(RESUME);
+                    let net = checkpoint::load_weights_bytes(fresh, rec.weights, &p)?;
+                    let optim = checkpoint::load_optimizer_bytes(rec.optimizer, &p)?;
+                    let state: TrainState = serde_json::from_slice(&rec.state).map_err(|e| {
+                        ModelError::ckpt(&p, format!("malformed training state: {e}"))
+                    })?;
+                    (net, optim, state)
+                }
+                // checkpoints written before resume.bin existed
+                None => {
+                    let net = checkpoint::load_weights(fresh, dir)?;
+                    let optim = checkpoint::load_optimizer(dir)?;
+                    let state: TrainState = checkpoint::read_json(dir, TRAIN_STATE)?;
+                    (net, optim, state)
+                }
+            }
+        }
+        None => (fresh, adam(), TrainState::default()),
+    };
+    withdraw_report(out)?;
+    checkpoint::write_json(out, MODEL_JSON, &meta)?;
+    // resume.bin first (the commit), then the plain files derived from it, each
+    // atomic: a kill between two writes leaves complete files, at most one epoch
+    // apart, and --resume reads the consistent record
+    let mut save =
+        |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| -> Result<(), ModelError> {
+            // through valid(), which synchronises batch-norm running statistics
+            // (parameter ids are kept, so the Adam state matches on resume)
+            let v = m.valid();
+            // weights can overflow while the loss stays finite (saturated
+            // sigmoids): never commit such a checkpoint
+            finite(&v).map_err(|e| ModelError::WeightsDiverged {
+                epoch: s.epochs_done,
+                detail: match e {
+                    ModelError::InvalidData(d) => d,
+                    e => e.to_string(),
+                },
+            })?;
+            let rec = ResumeRecord {
+                weights: checkpoint::module_bytes(&v, out)?,
+                optimizer: o
+                    .into_bytes()
+                    .map_err(|e| ModelError::ckpt(out.join(OPTIMIZER), e.to_string()))?
+                    .to_vec(),
+                state: serde_json::to_vec_pretty(s)
+                    .map_err(|e| ModelError::ckpt(out.join(TRAIN_STATE), e.to_string()))?,
+            };
+            checkpoint::write_resume(out, &rec)?;
+            checkpoint::write_bytes(out, WEIGHTS, &rec.weights)?;
+            checkpoint::write_bytes(out, OPTIMIZER, &rec.optimizer)?;
+            checkpoint::write_bytes(out, TRAIN_STATE, &rec.state)?;
+            checkpoint::write_bytes(out, TRAIN_LOG, log_csv(&s.history).as_bytes())
+        };
+    let start_epochs = state.epochs_done;
+    let fitted = fit(net, optim, state, ae, &cfg.optim, progress, stop, &mut save)?;
+    // fit saved after each epoch it completed; what remains to save is a stopped
+    // partial epoch, or (no epoch run) the resumed state into this folder
+    if fitted.interrupted || fitted.state.epochs_done == start_epochs {
+        save(&fitted.model, &fitted.optim, &fitted.state)?;
+    }
+    checkpoint::save_safetensors(&fitted.model.valid(), out)?;
+    drop(meta);
+    // rebuild from the files just written, so that the folder reproduces latent.npy exactly
+    let model = LatentModel::load(out)?;
+    // a few codes and the raw network output for scripts/check_safetensors.py
+    let (latent, rec) = finish(&model, x, targets, &ae.train, &ae.val, out)?;
+    write_check_files(&model, &latent, out)?;
+    let last = fitted.state.history.last();
+    let report = TrainReport {
+        kind: cfg.model,
+        latent_dim: model.meta().latent_dim,
+        input_dim: x.cols,
+        n_samples: x.rows,
+        n_train: ae.train.len(),
+        n_val: ae.val.len(),
+        epochs_done: fitted.state.epochs_done,
+        interrupted: fitted.interrupted,
+        final_train_loss: last.map(|l| l.train_loss),
+        final_val_loss: last.and_then(|l| l.val_loss),
+        explained_variance_ratio: None,
+        explained_variance_ratio_sum: None,
+        reconstruction: rec,
+        seconds: t0.elapsed().as_secs_f64(),
+        weights_checksum: Some(checkpoint::file_checksum(out, WEIGHTS)?),
+    };
+    checkpoint::write_json(out, REPORT, &report)?;
+    Ok(report)
+}
+
+/// `check_codes.npy` (first ≤ 16 codes) and `decoded.npy` (the network's raw
+/// output for them, normalised feature space, before de-normalisation).
+fn write_check_files(model: &LatentModel, latent: &Mat, out: &Path) -> Result<(), ModelError> {
+    let n = latent.rows.min(16);
+    let codes =
+        Mat::new(n, latent.cols, latent.data[..n * latent.cols].to_vec()).expect("sub-matrix");
+    checkpoint::write_npy(out, CHECK_CODES, &[codes.rows, codes.cols], &codes.data)?;
+    let raw = model.decode_normalised(&codes);
+    checkpoint::write_npy(out, DECODED, &[raw.rows, raw.cols], &raw.data)
 }

@@ -26,7 +26,7 @@
 //!   single-precision candidate proposals — for self-queries on CPUs with SIMD
 //!   (AVX-512, AVX2+FMA, NEON: one portable `pulp` source) a kernel over the
 //!   symmetric half of the distance matrix (each pair computed once and offered to
-//!   both rows, `sym512.rs`), otherwise blocked `gemm` products — of `k + 8` candidates per query, re-ranked with exact `f64`
+//!   both rows, `self_knn.rs`), otherwise blocked `gemm` products — of `k + 8` candidates per query, re-ranked with exact `f64`
 //!   distances. A certificate (the `(k+8)`-th proposal minus a rigorous bound of the
 //!   `f32` error exceeds the exact k-th distance) proves the result exact; rows that
 //!   fail it are rescanned exactly, so every backend returns the same neighbours.
@@ -43,7 +43,7 @@ use std::num::NonZero;
 
 use crate::error::{check_finite, param, PlanningError, Result};
 use crate::kdtree::{to_input_order, KdTree};
-use crate::sym512;
+use crate::self_knn;
 
 const BUCKET: usize = 32;
 
@@ -596,7 +596,7 @@ enum Proposer {
 /// The proposer for a search: the symmetric kernel for self queries on CPUs with
 /// AVX-512 when the per-thread lists fit in memory, `gemm` otherwise.
 fn proposer(n: usize, cap: usize, excl: bool) -> Proposer {
-    if excl && sym512::available() && sym512::lists_bytes(n, cap) <= 1 << 30 {
+    if excl && self_knn::available() && self_knn::lists_bytes(n, cap) <= 1 << 30 {
         return Proposer::Symmetric(lasesom_kernels::simd::active_level());
     }
     Proposer::Gemm
@@ -664,7 +664,7 @@ fn brute_with(
     let (cand_v, cand_i, qn) = match how {
         Proposer::Symmetric(level) => {
             debug_assert!(excl && m == n);
-            let (v, i) = sym512::self_candidates_at(level, &p32, &pn, n, d, cap);
+            let (v, i) = self_knn::self_candidates_at(level, &p32, &pn, n, d, cap);
             (v, i, None)
         }
         Proposer::Gemm => {

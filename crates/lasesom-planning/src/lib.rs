@@ -55,8 +55,8 @@ pub mod graph;
 mod kdtree;
 pub mod knn;
 pub mod planning;
+mod self_knn;
 pub mod semantic;
-mod sym512;
 
 pub use classify::{
     compare_on_folds, compare_spaces, cross_validate, cross_validate_distances,

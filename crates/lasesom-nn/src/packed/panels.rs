@@ -421,7 +421,9 @@ impl<T: Real> StepCtx<'_, T> {
                     }
                 }),
                 POp::Act { f, slot } => {
-                    let d = self.derivs_mut(*slot, ch);
+                    // SAFETY: this member runs chunk ch of step l; the slice
+                    // lives for this statement only.
+                    let d = unsafe { self.derivs_mut(*slot, ch) };
                     T::activate(*f, buf, Some(d));
                 }
                 POp::Dense { .. } => unreachable!("a layer's tail is pointwise"),
@@ -514,7 +516,10 @@ impl<T: Real> StepCtx<'_, T> {
                         .for_each(|(x, &s)| *x = *x * s);
                 }),
                 POp::Act { slot, .. } => {
-                    let d = self.derivs_mut(*slot, ch);
+                    // SAFETY: this member runs chunk ch of the current backward
+                    // step; the forward writes to the block ended at an earlier
+                    // barrier; the slice lives for this statement only.
+                    let d = unsafe { self.derivs_mut(*slot, ch) };
                     buf.iter_mut().zip(d.iter()).for_each(|(x, &d)| *x = *x * d);
                 }
                 POp::Dense { .. } => unreachable!("a layer's tail is pointwise"),
@@ -522,14 +527,21 @@ impl<T: Real> StepCtx<'_, T> {
         }
     }
 
-    /// Chunk `ch`'s block of the derivatives of `slot` (`m × (b − a)` at `m · a`).
+    /// Chunk `ch`'s block of the derivatives of `slot` (`m × (b − a)` at `m · a`),
+    /// a mutable slice handed out from `&self` (the team shares the buffers).
+    ///
+    /// # Safety
+    /// The caller must be the team member running chunk `ch` in the current
+    /// step, and no other reference to this block may be alive: the block of a
+    /// chunk is touched only by the member running that chunk (forward: written;
+    /// backward: read, in a later step after a barrier), never by two threads at
+    /// once, and the returned slice must not outlive the step.
     #[allow(clippy::mut_from_ref)]
-    fn derivs_mut(&self, slot: usize, ch: Chunk) -> &mut [T] {
+    unsafe fn derivs_mut(&self, slot: usize, ch: Chunk) -> &mut [T] {
         let (p, len) = self.sh.derivs[slot];
         assert!(self.m * ch.b <= len, "derivative slot sized for the layer");
-        // SAFETY: in bounds (asserted); the block of chunk ch is touched only by
-        // the member running ch (forward: written; backward: read, in a later
-        // step), never by two threads at once.
+        // SAFETY: in bounds (asserted); exclusive for this chunk and step by the
+        // caller's contract.
         unsafe { std::slice::from_raw_parts_mut(p.ptr().add(self.m * ch.a), self.m * ch.width()) }
     }
 

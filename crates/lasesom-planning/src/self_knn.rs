@@ -1,8 +1,7 @@
 //! Self-kNN candidate search with a portable SIMD distance kernel over the symmetric
 //! half of the distance matrix (one source for AVX-512, AVX2+FMA, NEON and scalar
 //! code, written against `pulp` and dispatched at run time by `lasesom_kernels::simd`,
-//! which honours the `LASESOM_SIMD` cap; the file keeps the name of its first,
-//! AVX-512-only form).
+//! which honours the `LASESOM_SIMD` cap).
 //!
 //! Every pair `i < j` from two different 384-point blocks is computed once, in `f32`,
 //! as `‖x_i‖² + ‖x_j‖² − 2 x_i·x_j`, and offered to both rows' candidate lists (pairs
