@@ -184,6 +184,122 @@ fn read_groups(path: &Path) -> Result<Vec<i64>, DataError> {
     Ok(data)
 }
 
+/// `dir` exists and is a folder.
+fn check_folder(dir: &Path) -> Result<(), DataError> {
+    match fs::metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(DataError::NotFound {
+            path: dir.to_path_buf(),
+        }),
+        Err(e) => Err(DataError::io(dir, "open", e)),
+        Ok(m) if !m.is_dir() => Err(DataError::NotADirectory {
+            path: dir.to_path_buf(),
+        }),
+        Ok(_) => Ok(()),
+    }
+}
+
+/// A marker array (`shapes.npy`, `traj_shapes.npy`), NaN allowed as missing
+/// markers when `missing` is set.
+fn read_markers(path: &Path, missing: bool) -> Result<ArrayF64, DataError> {
+    if missing {
+        npy::read_f64_with_missing(path)
+    } else {
+        npy::read_f64(path)
+    }
+}
+
+/// The one shape source of `dir` (`shapes.npy`, `clouds.npy` or `frames/`): the
+/// kind, the shapes and, for frames, their file names.
+#[allow(clippy::type_complexity)]
+fn read_shape_source(
+    dir: &Path,
+    missing: bool,
+) -> Result<(ShapeKind, Vec<Shape>, Option<Vec<String>>), DataError> {
+    let sources: Vec<&str> = [files::SHAPES, files::CLOUDS, files::FRAMES]
+        .into_iter()
+        .filter(|f| exists(&dir.join(f)))
+        .collect();
+    match sources.as_slice() {
+        [] => Err(DataError::NoShapeFile {
+            path: dir.to_path_buf(),
+        }),
+        [one] if *one == files::FRAMES => {
+            let (shapes, names) = read_frames(&dir.join(files::FRAMES))?;
+            Ok((ShapeKind::Cloud, shapes, Some(names)))
+        }
+        [one] => {
+            let path = dir.join(one);
+            let markers = *one == files::SHAPES;
+            let a = if markers {
+                read_markers(&path, missing)?
+            } else {
+                npy::read_f64(&path)?
+            };
+            let expected = if markers { "(p, q, 3)" } else { "(p, n, 3)" };
+            check_point_array(&path, &a, expected)?;
+            let kind = if markers {
+                ShapeKind::Markers
+            } else {
+                ShapeKind::Cloud
+            };
+            Ok((kind, to_shapes(&a), None))
+        }
+        many => Err(DataError::Ambiguous {
+            path: dir.to_path_buf(),
+            found: many
+                .iter()
+                .map(|s| {
+                    if *s == files::FRAMES {
+                        "frames/".to_string()
+                    } else {
+                        s.to_string()
+                    }
+                })
+                .collect(),
+        }),
+    }
+}
+
+/// `read(path)` when `path` exists.
+fn read_optional<T>(
+    path: &Path,
+    read: impl FnOnce(&Path) -> Result<T, DataError>,
+) -> Result<Option<T>, DataError> {
+    if exists(path) {
+        read(path).map(Some)
+    } else {
+        Ok(None)
+    }
+}
+
+/// The recorded trajectory of `dir` (`traj_shapes.npy` with optional labels and
+/// episode ids), if any; labels or episode ids without shapes are an error.
+fn read_trajectory(dir: &Path, missing: bool) -> Result<Option<Trajectory>, DataError> {
+    let traj_path = dir.join(files::TRAJ_SHAPES);
+    let tl_path = dir.join(files::TRAJ_LABELS);
+    let te_path = dir.join(files::TRAJ_EPISODE);
+    if !exists(&traj_path) {
+        for p in [&tl_path, &te_path] {
+            if exists(p) {
+                return Err(DataError::Trajectory {
+                    path: p.clone(),
+                    reason: format!("present without {}", files::TRAJ_SHAPES),
+                });
+            }
+        }
+        return Ok(None);
+    }
+    let a = read_markers(&traj_path, missing)?;
+    check_point_array(&traj_path, &a, "(t, q, 3)")?;
+    let labels = read_optional(&tl_path, read_index_array)?;
+    let episode = read_optional(&te_path, read_index_array)?;
+    Ok(Some(Trajectory {
+        shapes: to_shapes(&a),
+        labels,
+        episode,
+    }))
+}
+
 fn read_classes(path: &Path) -> Result<Vec<String>, DataError> {
     let bytes = read_file(path)?;
     let text = String::from_utf8(bytes).map_err(|e| DataError::ClassesFile {
@@ -417,131 +533,12 @@ impl Dataset {
     }
 
     fn load_opts(dir: &Path, missing: bool) -> Result<Dataset, DataError> {
-        let read_markers = |p: &Path| {
-            if missing {
-                npy::read_f64_with_missing(p)
-            } else {
-                npy::read_f64(p)
-            }
-        };
-        match fs::metadata(dir) {
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Err(DataError::NotFound {
-                    path: dir.to_path_buf(),
-                })
-            }
-            Err(e) => return Err(DataError::io(dir, "open", e)),
-            Ok(m) if !m.is_dir() => {
-                return Err(DataError::NotADirectory {
-                    path: dir.to_path_buf(),
-                })
-            }
-            Ok(_) => {}
-        }
-        let sources: Vec<&str> = [files::SHAPES, files::CLOUDS, files::FRAMES]
-            .into_iter()
-            .filter(|f| exists(&dir.join(f)))
-            .collect();
-        let (kind, shapes, frame_names) = match sources.as_slice() {
-            [] => {
-                return Err(DataError::NoShapeFile {
-                    path: dir.to_path_buf(),
-                })
-            }
-            [one] => match *one {
-                files::SHAPES | files::CLOUDS => {
-                    let path = dir.join(one);
-                    let a = if *one == files::SHAPES {
-                        read_markers(&path)?
-                    } else {
-                        npy::read_f64(&path)?
-                    };
-                    let expected = if *one == files::SHAPES {
-                        "(p, q, 3)"
-                    } else {
-                        "(p, n, 3)"
-                    };
-                    check_point_array(&path, &a, expected)?;
-                    let kind = if *one == files::SHAPES {
-                        ShapeKind::Markers
-                    } else {
-                        ShapeKind::Cloud
-                    };
-                    (kind, to_shapes(&a), None)
-                }
-                _ => {
-                    let (shapes, names) = read_frames(&dir.join(files::FRAMES))?;
-                    (ShapeKind::Cloud, shapes, Some(names))
-                }
-            },
-            many => {
-                return Err(DataError::Ambiguous {
-                    path: dir.to_path_buf(),
-                    found: many
-                        .iter()
-                        .map(|s| {
-                            if *s == files::FRAMES {
-                                "frames/".to_string()
-                            } else {
-                                s.to_string()
-                            }
-                        })
-                        .collect(),
-                })
-            }
-        };
-        let labels_path = dir.join(files::LABELS);
-        let labels = if exists(&labels_path) {
-            Some(read_index_array(&labels_path)?)
-        } else {
-            None
-        };
-        let classes_path = dir.join(files::CLASSES);
-        let classes = if exists(&classes_path) {
-            Some(read_classes(&classes_path)?)
-        } else {
-            None
-        };
-
-        let groups_path = dir.join(files::GROUPS);
-        let groups = if exists(&groups_path) {
-            Some(read_groups(&groups_path)?)
-        } else {
-            None
-        };
-
-        let traj_path = dir.join(files::TRAJ_SHAPES);
-        let tl_path = dir.join(files::TRAJ_LABELS);
-        let te_path = dir.join(files::TRAJ_EPISODE);
-        let trajectory = if exists(&traj_path) {
-            let a = read_markers(&traj_path)?;
-            check_point_array(&traj_path, &a, "(t, q, 3)")?;
-            let labels = if exists(&tl_path) {
-                Some(read_index_array(&tl_path)?)
-            } else {
-                None
-            };
-            let episode = if exists(&te_path) {
-                Some(read_index_array(&te_path)?)
-            } else {
-                None
-            };
-            Some(Trajectory {
-                shapes: to_shapes(&a),
-                labels,
-                episode,
-            })
-        } else {
-            for p in [&tl_path, &te_path] {
-                if exists(p) {
-                    return Err(DataError::Trajectory {
-                        path: p.clone(),
-                        reason: format!("present without {}", files::TRAJ_SHAPES),
-                    });
-                }
-            }
-            None
-        };
+        check_folder(dir)?;
+        let (kind, shapes, frame_names) = read_shape_source(dir, missing)?;
+        let labels = read_optional(&dir.join(files::LABELS), read_index_array)?;
+        let classes = read_optional(&dir.join(files::CLASSES), read_classes)?;
+        let groups = read_optional(&dir.join(files::GROUPS), read_groups)?;
+        let trajectory = read_trajectory(dir, missing)?;
         let ds = Dataset {
             dir: dir.to_path_buf(),
             kind,
@@ -655,6 +652,15 @@ impl Dataset {
             }
             check_values(&sp, i, s, missing && self.kind == ShapeKind::Markers)?;
         }
+        self.validate_per_shape_files(&sp)?;
+        if let Some(t) = &self.trajectory {
+            self.validate_trajectory(t, q0, missing)?;
+        }
+        Ok(())
+    }
+
+    /// Frame names, labels and group ids: one per shape, labels within the classes.
+    fn validate_per_shape_files(&self, sp: &Path) -> Result<(), DataError> {
         if let Some(names) = &self.frame_names {
             if names.len() != self.shapes.len() {
                 return Err(DataError::Frames {
@@ -667,99 +673,108 @@ impl Dataset {
                 });
             }
         }
-        let labels_path = self.dir.join(files::LABELS);
-        let classes_path = self.dir.join(files::CLASSES);
-        let check_labels = |labels: &[usize], path: &Path| -> Result<(), DataError> {
-            if let Some(classes) = &self.classes {
-                if let Some((i, &l)) = labels.iter().enumerate().find(|(_, &l)| l >= classes.len())
-                {
-                    return Err(DataError::LabelOutOfRange {
-                        path: path.to_path_buf(),
-                        index: i,
-                        label: l,
-                        num_classes: classes.len(),
-                        classes_path: classes_path.clone(),
-                    });
-                }
-            }
-            Ok(())
-        };
         if let Some(labels) = &self.labels {
+            let labels_path = self.dir.join(files::LABELS);
             if labels.len() != self.shapes.len() {
                 return Err(DataError::LabelCount {
                     path: labels_path,
                     labels: labels.len(),
-                    shapes_path: sp,
+                    shapes_path: sp.to_path_buf(),
                     shapes: self.shapes.len(),
                 });
             }
-            check_labels(labels, &labels_path)?;
+            self.check_labels(labels, &labels_path)?;
         }
         if let Some(groups) = &self.groups {
             if groups.len() != self.shapes.len() {
                 return Err(DataError::GroupCount {
                     path: self.dir.join(files::GROUPS),
                     groups: groups.len(),
-                    shapes_path: sp,
+                    shapes_path: sp.to_path_buf(),
                     shapes: self.shapes.len(),
                 });
             }
         }
-        if let Some(t) = &self.trajectory {
-            let tp = self.dir.join(files::TRAJ_SHAPES);
-            if t.shapes.is_empty() {
-                return Err(DataError::NoShapes {
-                    path: tp,
-                    shape: vec![],
+        Ok(())
+    }
+
+    /// Every label (read from `path`) names a class of `classes.txt`, when present.
+    fn check_labels(&self, labels: &[usize], path: &Path) -> Result<(), DataError> {
+        if let Some(classes) = &self.classes {
+            if let Some((i, &l)) = labels.iter().enumerate().find(|(_, &l)| l >= classes.len()) {
+                return Err(DataError::LabelOutOfRange {
+                    path: path.to_path_buf(),
+                    index: i,
+                    label: l,
+                    num_classes: classes.len(),
+                    classes_path: self.dir.join(files::CLASSES),
                 });
             }
-            let tq = t.shapes[0].len();
-            for (i, s) in t.shapes.iter().enumerate() {
-                if s.is_empty() {
-                    return Err(DataError::NoPoints {
-                        path: tp,
-                        shape_index: i,
-                    });
-                }
-                if s.len() != tq {
-                    return Err(DataError::RaggedMarkers {
-                        path: tp,
-                        shape_index: i,
-                        got: s.len(),
-                        expected: tq,
-                    });
-                }
-                check_values(&tp, i, s, missing && self.kind == ShapeKind::Markers)?;
-            }
-            if self.kind == ShapeKind::Markers && tq != q0 {
-                return Err(DataError::TrajMarkerCount {
+        }
+        Ok(())
+    }
+
+    /// The trajectory's frames (non-empty, `q0` markers each for marker data),
+    /// and one label and episode id per frame.
+    fn validate_trajectory(
+        &self,
+        t: &Trajectory,
+        q0: usize,
+        missing: bool,
+    ) -> Result<(), DataError> {
+        let tp = self.dir.join(files::TRAJ_SHAPES);
+        if t.shapes.is_empty() {
+            return Err(DataError::NoShapes {
+                path: tp,
+                shape: vec![],
+            });
+        }
+        let tq = t.shapes[0].len();
+        for (i, s) in t.shapes.iter().enumerate() {
+            if s.is_empty() {
+                return Err(DataError::NoPoints {
                     path: tp,
-                    got: tq,
-                    shapes_path: sp,
-                    expected: q0,
+                    shape_index: i,
                 });
             }
-            let t_len = t.shapes.len();
-            for (name, v) in [
-                (files::TRAJ_LABELS, &t.labels),
-                (files::TRAJ_EPISODE, &t.episode),
-            ] {
-                if let Some(v) = v {
-                    if v.len() != t_len {
-                        return Err(DataError::Trajectory {
-                            path: self.dir.join(name),
-                            reason: format!(
-                                "has {} entries, but {} has {t_len} steps; lengths must match",
-                                v.len(),
-                                files::TRAJ_SHAPES
-                            ),
-                        });
-                    }
+            if s.len() != tq {
+                return Err(DataError::RaggedMarkers {
+                    path: tp,
+                    shape_index: i,
+                    got: s.len(),
+                    expected: tq,
+                });
+            }
+            check_values(&tp, i, s, missing && self.kind == ShapeKind::Markers)?;
+        }
+        if self.kind == ShapeKind::Markers && tq != q0 {
+            return Err(DataError::TrajMarkerCount {
+                path: tp,
+                got: tq,
+                shapes_path: self.shapes_path(),
+                expected: q0,
+            });
+        }
+        let t_len = t.shapes.len();
+        for (name, v) in [
+            (files::TRAJ_LABELS, &t.labels),
+            (files::TRAJ_EPISODE, &t.episode),
+        ] {
+            if let Some(v) = v {
+                if v.len() != t_len {
+                    return Err(DataError::Trajectory {
+                        path: self.dir.join(name),
+                        reason: format!(
+                            "has {} entries, but {} has {t_len} steps; lengths must match",
+                            v.len(),
+                            files::TRAJ_SHAPES
+                        ),
+                    });
                 }
             }
-            if let Some(l) = &t.labels {
-                check_labels(l, &self.dir.join(files::TRAJ_LABELS))?;
-            }
+        }
+        if let Some(l) = &t.labels {
+            self.check_labels(l, &self.dir.join(files::TRAJ_LABELS))?;
         }
         Ok(())
     }

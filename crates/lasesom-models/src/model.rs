@@ -15,7 +15,7 @@ use crate::burn_engine::{default_engine, BurnDecoder, Engine};
 use crate::checkpoint::{self, MODEL_JSON, PCA_JSON, REPORT, WEIGHTS};
 use crate::config::{MarkerAeConfig, ModelKind, PointNetAeConfig, TrainConfig};
 use crate::features::FeatureSpec;
-use crate::nets::{export_layers, MarkerAe, PointNetAe};
+use crate::nets::{export_layers, Dense, MarkerAe, PointNetAe};
 use crate::{ModelError, Pca};
 
 /// Version tag of `model.json`.
@@ -225,49 +225,46 @@ impl LatentModel {
     /// Builds a marker-AE model from a trained burn network.
     ///
     /// # Errors
-    /// [`ModelError::InvalidData`] for non-finite weights or inconsistent sizes.
+    /// [`ModelError::Network`] for non-finite weights or inconsistent sizes.
     pub fn from_marker_ae(meta: ModelMeta, net: &MarkerAe) -> Result<Self, ModelError> {
         let d = meta.input_dim;
         let enc = Mlp::new(d, export_layers(&net.encoder)?)
             .map_err(ModelError::network("marker encoder"))?;
-        let mut dec_layers = export_layers(&net.decoder)?;
-        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone())
-            .map_err(ModelError::network("marker decoder"))?;
-        dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
-        let decoder =
-            Mlp::new(meta.latent_dim, dec_layers).map_err(ModelError::network("marker decoder"))?;
-        let burn = BurnDecoder::new(
-            &net.decoder,
-            meta.latent_dim,
-            &meta.features,
-            meta.normaliser.as_ref(),
-        );
-        Ok(Self {
-            meta,
-            dir: None,
-            encoder: EncoderImpl::Mlp(enc),
-            decoder: MlpDecoder::new(decoder, None).map_err(ModelError::network("decoder"))?,
-            net_decoder: Some(net_decoder),
-            burn: Some(burn),
-            engine: default_engine(),
-        })
+        Self::from_autoencoder(meta, EncoderImpl::Mlp(enc), &net.decoder, "marker decoder")
     }
 
     /// Builds a PointNet-AE model from a trained burn network.
     ///
     /// # Errors
-    /// [`ModelError::InvalidData`] for non-finite weights or inconsistent sizes.
+    /// [`ModelError::Network`] for non-finite weights or inconsistent sizes.
     pub fn from_pointnet_ae(meta: ModelMeta, net: &PointNetAe) -> Result<Self, ModelError> {
         let enc = Mlp::new(3, export_layers(&net.point_layers)?)
             .map_err(ModelError::network("PointNet encoder"))?;
-        let mut dec_layers = export_layers(&net.decoder)?;
-        let net_decoder = Mlp::new(meta.latent_dim, dec_layers.clone())
-            .map_err(ModelError::network("PointNet decoder"))?;
-        dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
-        let decoder = Mlp::new(meta.latent_dim, dec_layers)
-            .map_err(ModelError::network("PointNet decoder"))?;
-        let burn = BurnDecoder::new(
+        Self::from_autoencoder(
+            meta,
+            EncoderImpl::PointNet(enc),
             &net.decoder,
+            "PointNet decoder",
+        )
+    }
+
+    /// An autoencoder model from its exported encoder and its burn decoder layers:
+    /// the native decoder (network, then the output layers to metres), the raw
+    /// network decoder and the burn engine's decoder. `what` names the decoder in
+    /// errors.
+    fn from_autoencoder(
+        meta: ModelMeta,
+        encoder: EncoderImpl,
+        net_decoder: &[Dense],
+        what: &'static str,
+    ) -> Result<Self, ModelError> {
+        let mut dec_layers = export_layers(net_decoder)?;
+        let raw =
+            Mlp::new(meta.latent_dim, dec_layers.clone()).map_err(ModelError::network(what))?;
+        dec_layers.extend(output_layers(&meta.features, meta.normaliser.as_ref())?);
+        let decoder = Mlp::new(meta.latent_dim, dec_layers).map_err(ModelError::network(what))?;
+        let burn = BurnDecoder::new(
+            net_decoder,
             meta.latent_dim,
             &meta.features,
             meta.normaliser.as_ref(),
@@ -275,9 +272,9 @@ impl LatentModel {
         Ok(Self {
             meta,
             dir: None,
-            encoder: EncoderImpl::PointNet(enc),
+            encoder,
             decoder: MlpDecoder::new(decoder, None).map_err(ModelError::network("decoder"))?,
-            net_decoder: Some(net_decoder),
+            net_decoder: Some(raw),
             burn: Some(burn),
             engine: default_engine(),
         })

@@ -128,6 +128,26 @@ fn train_model(
     stop: &AtomicBool,
 ) -> Result<TrainReport, ModelError> {
     let t0 = Instant::now();
+    let inputs = prepare(cfg, data, out)?;
+    match cfg.model {
+        ModelKind::Pca => fit_pca(cfg, inputs, out, t0),
+        ModelKind::MarkerAe | ModelKind::PointnetAe => {
+            train_ae(cfg, inputs, out, progress, stop, t0)
+        }
+    }
+}
+
+/// What every model kind trains on: the model-frame features, the
+/// reconstruction targets (metres) and the model's metadata so far.
+struct Inputs {
+    meta: ModelMeta,
+    spec: FeatureSpec,
+    x: Mat,
+    targets: Vec<Vec<f64>>,
+}
+
+/// Checks the data, creates `out`, fits the pose normaliser and the features.
+fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, ModelError> {
     if data.shapes.is_empty() {
         return Err(ModelError::InvalidData(format!(
             "data set {} has no shapes",
@@ -142,7 +162,7 @@ fn train_model(
     let spec = feature_spec(cfg, data, &shapes)?;
     let x = spec.extract(&shapes)?;
     let targets = target_shapes(&spec, &shapes, &x);
-    let mut meta = ModelMeta {
+    let meta = ModelMeta {
         format: FORMAT.into(),
         kind: cfg.model,
         features: spec.clone(),
@@ -158,99 +178,134 @@ fn train_model(
         input_stats: None,
         pose,
     };
-    match cfg.model {
-        ModelKind::Pca => {
-            let latent = cfg.latent.unwrap_or(LatentSize::Auto(0.95));
-            let pca = Pca::fit(
-                &x,
-                &PcaConfig {
-                    latent,
-                    whiten: cfg.whiten,
-                },
-            )?;
-            meta.latent_dim = pca.n_components();
-            let evr = pca.explained_variance_ratio.clone();
-            withdraw_report(out)?;
-            checkpoint::write_json(out, PCA_JSON, &pca)?;
-            checkpoint::write_json(out, MODEL_JSON, &meta)?;
-            drop((meta, pca));
-            // use exactly what was persisted (JSON floats), so that the folder reproduces latent.npy
-            let model = LatentModel::load(out)?;
-            let all: Vec<usize> = (0..x.rows).collect();
-            let (latent, rec) = finish(&model, &x, &targets, &all, &[], out)?;
-            let report = TrainReport {
-                kind: cfg.model,
-                latent_dim: model.meta().latent_dim,
-                input_dim: x.cols,
-                n_samples: x.rows,
-                n_train: x.rows,
-                n_val: 0,
-                epochs_done: 0,
-                interrupted: false,
-                final_train_loss: None,
-                final_val_loss: None,
-                explained_variance_ratio_sum: Some(evr.iter().sum()),
-                explained_variance_ratio: Some(evr),
-                reconstruction: rec,
-                seconds: t0.elapsed().as_secs_f64(),
-                weights_checksum: Some(checkpoint::file_checksum(out, PCA_JSON)?),
-            };
-            drop(latent);
-            checkpoint::write_json(out, REPORT, &report)?;
-            Ok(report)
-        }
-        ModelKind::MarkerAe | ModelKind::PointnetAe => {
-            cfg.optim.validate()?;
-            let k = match cfg.latent {
-                None => None,
-                Some(LatentSize::Fixed(k)) => Some(k),
-                Some(LatentSize::Auto(_)) => {
-                    return Err(ModelError::InvalidConfig(format!(
-                        "latent size auto:F is for PCA only; give a fixed size for {}",
-                        cfg.model
-                    )))
-                }
-            };
-            let norm = fit_normaliser(&spec, &x)?;
-            let xn = norm.transform(&x)?;
-            meta.normaliser = Some(norm);
-            let ae = AeData::new(
-                xn.data.iter().map(|&v| v as f32).collect(),
-                x.cols,
-                cfg.optim.val_fraction,
-                cfg.optim.seed,
-            )?;
-            let device = Device::default().autodiff();
-            if cfg.model == ModelKind::MarkerAe {
-                let mut arch = cfg.marker_ae.clone();
-                set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
-                check_layers(&arch.encoder, &arch.decoder_hidden)?;
-                meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
-                meta.architecture = Architecture::MarkerAe(arch.clone());
-                let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
-                let finite = |v: &MarkerAe| -> Result<(), ModelError> {
-                    export_layers(&v.encoder)?;
-                    export_layers(&v.decoder).map(drop)
-                };
-                run_ae(
-                    cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
-                )
-            } else {
-                let mut arch = cfg.pointnet_ae.clone();
-                set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
-                check_layers(&arch.point_layers, &arch.decoder_hidden)?;
-                meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
-                meta.architecture = Architecture::PointnetAe(arch.clone());
-                let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
-                let finite = |v: &PointNetAe| -> Result<(), ModelError> {
-                    export_layers(&v.point_layers)?;
-                    export_layers(&v.decoder).map(drop)
-                };
-                run_ae(
-                    cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
-                )
-            }
-        }
+    Ok(Inputs {
+        meta,
+        spec,
+        x,
+        targets,
+    })
+}
+
+/// Fits the PCA on all shapes and writes its checkpoint and report.
+fn fit_pca(
+    cfg: &TrainConfig,
+    inputs: Inputs,
+    out: &Path,
+    t0: Instant,
+) -> Result<TrainReport, ModelError> {
+    let Inputs {
+        mut meta,
+        x,
+        targets,
+        ..
+    } = inputs;
+    let latent = cfg.latent.unwrap_or(LatentSize::Auto(0.95));
+    let pca = Pca::fit(
+        &x,
+        &PcaConfig {
+            latent,
+            whiten: cfg.whiten,
+        },
+    )?;
+    meta.latent_dim = pca.n_components();
+    let evr = pca.explained_variance_ratio.clone();
+    withdraw_report(out)?;
+    checkpoint::write_json(out, PCA_JSON, &pca)?;
+    checkpoint::write_json(out, MODEL_JSON, &meta)?;
+    drop((meta, pca));
+    // use exactly what was persisted (JSON floats), so that the folder reproduces latent.npy
+    let model = LatentModel::load(out)?;
+    let all: Vec<usize> = (0..x.rows).collect();
+    let (latent, rec) = finish(&model, &x, &targets, &all, &[], out)?;
+    let report = TrainReport {
+        kind: cfg.model,
+        latent_dim: model.meta().latent_dim,
+        input_dim: x.cols,
+        n_samples: x.rows,
+        n_train: x.rows,
+        n_val: 0,
+        epochs_done: 0,
+        interrupted: false,
+        final_train_loss: None,
+        final_val_loss: None,
+        explained_variance_ratio_sum: Some(evr.iter().sum()),
+        explained_variance_ratio: Some(evr),
+        reconstruction: rec,
+        seconds: t0.elapsed().as_secs_f64(),
+        weights_checksum: Some(checkpoint::file_checksum(out, PCA_JSON)?),
+    };
+    drop(latent);
+    checkpoint::write_json(out, REPORT, &report)?;
+    Ok(report)
+}
+
+/// The fixed latent size of an autoencoder (`None`: the architecture's own).
+fn ae_latent(cfg: &TrainConfig) -> Result<Option<usize>, ModelError> {
+    match cfg.latent {
+        None => Ok(None),
+        Some(LatentSize::Fixed(k)) => Ok(Some(k)),
+        Some(LatentSize::Auto(_)) => Err(ModelError::InvalidConfig(format!(
+            "latent size auto:F is for PCA only; give a fixed size for {}",
+            cfg.model
+        ))),
+    }
+}
+
+/// Normalises the features, builds the autoencoder `cfg` names and trains it.
+fn train_ae(
+    cfg: &TrainConfig,
+    inputs: Inputs,
+    out: &Path,
+    progress: &mut dyn FnMut(&Progress),
+    stop: &AtomicBool,
+    t0: Instant,
+) -> Result<TrainReport, ModelError> {
+    let Inputs {
+        mut meta,
+        spec,
+        x,
+        targets,
+    } = inputs;
+    cfg.optim.validate()?;
+    let k = ae_latent(cfg)?;
+    let norm = fit_normaliser(&spec, &x)?;
+    let xn = norm.transform(&x)?;
+    meta.normaliser = Some(norm);
+    let ae = AeData::new(
+        xn.data.iter().map(|&v| v as f32).collect(),
+        x.cols,
+        cfg.optim.val_fraction,
+        cfg.optim.seed,
+    )?;
+    let device = Device::default().autodiff();
+    if cfg.model == ModelKind::MarkerAe {
+        let mut arch = cfg.marker_ae.clone();
+        set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
+        check_layers(&arch.encoder, &arch.decoder_hidden)?;
+        meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
+        meta.architecture = Architecture::MarkerAe(arch.clone());
+        let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
+        let finite = |v: &MarkerAe| -> Result<(), ModelError> {
+            export_layers(&v.encoder)?;
+            export_layers(&v.decoder).map(drop)
+        };
+        run_ae(
+            cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+        )
+    } else {
+        let mut arch = cfg.pointnet_ae.clone();
+        set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
+        check_layers(&arch.point_layers, &arch.decoder_hidden)?;
+        meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
+        meta.architecture = Architecture::PointnetAe(arch.clone());
+        let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
+        let finite = |v: &PointNetAe| -> Result<(), ModelError> {
+            export_layers(&v.point_layers)?;
+            export_layers(&v.decoder).map(drop)
+        };
+        run_ae(
+            cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+        )
     }
 }
 
@@ -414,102 +469,13 @@ fn run_ae<M: AeNet + Clone>(
     t0: Instant,
 ) -> Result<TrainReport, ModelError> {
     let (net, optim, state) = match &cfg.resume {
-        Some(dir) => {
-            let old: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
-            let path = dir.join(MODEL_JSON);
-            if old.kind != meta.kind {
-                return Err(ModelError::ckpt(
-                    path,
-                    format!("holds a {} model, cannot resume {}", old.kind, meta.kind),
-                ));
-            }
-            let (o, n) = (&old.pose, &meta.pose);
-            if o.mode != n.mode || o.up != n.up || o.scale != n.scale {
-                return Err(ModelError::ckpt(
-                    path,
-                    format!(
-                        "was trained with pose {} and pose scale {} (vertical {:?}), this run has pose {} and pose scale {} (vertical {:?})",
-                        o.mode, o.scale, o.up, n.mode, n.scale, n.up
-                    ),
-                ));
-            }
-            if old.architecture != meta.architecture || old.features != meta.features {
-                return Err(ModelError::ckpt(path, "architecture or feature settings (features, harmonics, latent size) differ from this run's"));
-            }
-            if old.data_fingerprint != meta.data_fingerprint {
-                return Err(ModelError::ckpt(
-                    path,
-                    format!(
-                        "was trained on other data (fingerprint {} vs {})",
-                        old.data_fingerprint, meta.data_fingerprint
-                    ),
-                ));
-            }
-            if old.seed != meta.seed {
-                return Err(ModelError::ckpt(
-                    path,
-                    format!(
-                        "was trained with seed {}, this run has seed {}",
-                        old.seed, meta.seed
-                    ),
-                ));
-            }
-            match checkpoint::read_resume(dir)? {
-                // the record of the last completed save, consistent by construction
-                Some(rec) => {
-                    let p = dir.join(RESUME);
-                    let net = checkpoint::load_weights_bytes(fresh, rec.weights, &p)?;
-                    let optim = checkpoint::load_optimizer_bytes(rec.optimizer, &p)?;
-                    let state: TrainState = serde_json::from_slice(&rec.state).map_err(|e| {
-                        ModelError::ckpt(&p, format!("malformed training state: {e}"))
-                    })?;
-                    (net, optim, state)
-                }
-                // checkpoints written before resume.bin existed
-                None => {
-                    let net = checkpoint::load_weights(fresh, dir)?;
-                    let optim = checkpoint::load_optimizer(dir)?;
-                    let state: TrainState = checkpoint::read_json(dir, TRAIN_STATE)?;
-                    (net, optim, state)
-                }
-            }
-        }
+        Some(dir) => resume(dir, &meta, fresh)?,
         None => (fresh, adam(), TrainState::default()),
     };
     withdraw_report(out)?;
     checkpoint::write_json(out, MODEL_JSON, &meta)?;
-    // resume.bin first (the commit), then the plain files derived from it, each
-    // atomic: a kill between two writes leaves complete files, at most one epoch
-    // apart, and --resume reads the consistent record
     let mut save =
-        |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| -> Result<(), ModelError> {
-            // through valid(), which synchronises batch-norm running statistics
-            // (parameter ids are kept, so the Adam state matches on resume)
-            let v = m.valid();
-            // weights can overflow while the loss stays finite (saturated
-            // sigmoids): never commit such a checkpoint
-            finite(&v).map_err(|e| ModelError::WeightsDiverged {
-                epoch: s.epochs_done,
-                detail: match e {
-                    ModelError::InvalidData(d) => d,
-                    e => e.to_string(),
-                },
-            })?;
-            let rec = ResumeRecord {
-                weights: checkpoint::module_bytes(&v, out)?,
-                optimizer: o
-                    .into_bytes()
-                    .map_err(|e| ModelError::ckpt(out.join(OPTIMIZER), e.to_string()))?
-                    .to_vec(),
-                state: serde_json::to_vec_pretty(s)
-                    .map_err(|e| ModelError::ckpt(out.join(TRAIN_STATE), e.to_string()))?,
-            };
-            checkpoint::write_resume(out, &rec)?;
-            checkpoint::write_bytes(out, WEIGHTS, &rec.weights)?;
-            checkpoint::write_bytes(out, OPTIMIZER, &rec.optimizer)?;
-            checkpoint::write_bytes(out, TRAIN_STATE, &rec.state)?;
-            checkpoint::write_bytes(out, TRAIN_LOG, log_csv(&s.history).as_bytes())
-        };
+        |m: &M, o: &burn::optim::ModuleOptimizer, s: &TrainState| save_ae(m, o, s, finite, out);
     let start_epochs = state.epochs_done;
     let fitted = fit(net, optim, state, ae, &cfg.optim, progress, stop, &mut save)?;
     // fit saved after each epoch it completed; what remains to save is a stopped
@@ -544,6 +510,117 @@ fn run_ae<M: AeNet + Clone>(
     };
     checkpoint::write_json(out, REPORT, &report)?;
     Ok(report)
+}
+
+/// The network, optimiser and training state of the checkpoint `dir`, after
+/// checking that it was made by the same settings on the same data.
+fn resume<M: AeNet + Clone>(
+    dir: &Path,
+    meta: &ModelMeta,
+    fresh: M,
+) -> Result<(M, burn::optim::ModuleOptimizer, TrainState), ModelError> {
+    let old: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
+    check_resumable(&old, meta, &dir.join(MODEL_JSON))?;
+    match checkpoint::read_resume(dir)? {
+        // the record of the last completed save, consistent by construction
+        Some(rec) => {
+            let p = dir.join(RESUME);
+            let net = checkpoint::load_weights_bytes(fresh, rec.weights, &p)?;
+            let optim = checkpoint::load_optimizer_bytes(rec.optimizer, &p)?;
+            let state: TrainState = serde_json::from_slice(&rec.state)
+                .map_err(|e| ModelError::ckpt(&p, format!("malformed training state: {e}")))?;
+            Ok((net, optim, state))
+        }
+        // checkpoints written before resume.bin existed
+        None => {
+            let net = checkpoint::load_weights(fresh, dir)?;
+            let optim = checkpoint::load_optimizer(dir)?;
+            let state: TrainState = checkpoint::read_json(dir, TRAIN_STATE)?;
+            Ok((net, optim, state))
+        }
+    }
+}
+
+/// A checkpoint (`old`, read from `path`) can be resumed by a run of `meta`: same
+/// kind, pose, architecture, features, data and seed.
+fn check_resumable(old: &ModelMeta, meta: &ModelMeta, path: &Path) -> Result<(), ModelError> {
+    if old.kind != meta.kind {
+        return Err(ModelError::ckpt(
+            path,
+            format!("holds a {} model, cannot resume {}", old.kind, meta.kind),
+        ));
+    }
+    let (o, n) = (&old.pose, &meta.pose);
+    if o.mode != n.mode || o.up != n.up || o.scale != n.scale {
+        return Err(ModelError::ckpt(
+            path,
+            format!(
+                "was trained with pose {} and pose scale {} (vertical {:?}), this run has pose {} and pose scale {} (vertical {:?})",
+                o.mode, o.scale, o.up, n.mode, n.scale, n.up
+            ),
+        ));
+    }
+    if old.architecture != meta.architecture || old.features != meta.features {
+        return Err(ModelError::ckpt(path, "architecture or feature settings (features, harmonics, latent size) differ from this run's"));
+    }
+    if old.data_fingerprint != meta.data_fingerprint {
+        return Err(ModelError::ckpt(
+            path,
+            format!(
+                "was trained on other data (fingerprint {} vs {})",
+                old.data_fingerprint, meta.data_fingerprint
+            ),
+        ));
+    }
+    if old.seed != meta.seed {
+        return Err(ModelError::ckpt(
+            path,
+            format!(
+                "was trained with seed {}, this run has seed {}",
+                old.seed, meta.seed
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Saves a training state into `out`: resume.bin first (the commit), then the
+/// plain files derived from it, each atomic: a kill between two writes leaves
+/// complete files, at most one epoch apart, and a resume reads the consistent
+/// record. `finite` checks the eval-mode network first.
+fn save_ae<M: AeNet + Clone>(
+    m: &M,
+    o: &burn::optim::ModuleOptimizer,
+    s: &TrainState,
+    finite: &dyn Fn(&M) -> Result<(), ModelError>,
+    out: &Path,
+) -> Result<(), ModelError> {
+    // through valid(), which synchronises batch-norm running statistics
+    // (parameter ids are kept, so the Adam state matches on resume)
+    let v = m.valid();
+    // weights can overflow while the loss stays finite (saturated
+    // sigmoids): never commit such a checkpoint
+    finite(&v).map_err(|e| ModelError::WeightsDiverged {
+        epoch: s.epochs_done,
+        detail: match e {
+            ModelError::InvalidData(d) => d,
+            e => e.to_string(),
+        },
+    })?;
+    let rec = ResumeRecord {
+        weights: checkpoint::module_bytes(&v, out)?,
+        optimizer: o
+            .into_bytes()
+            .map_err(|e| ModelError::ckpt(out.join(OPTIMIZER), e.to_string()))?
+            .to_vec(),
+        state: serde_json::to_vec_pretty(s)
+            .map_err(|e| ModelError::ckpt(out.join(TRAIN_STATE), e.to_string()))?,
+    };
+    checkpoint::write_resume(out, &rec)?;
+    checkpoint::write_bytes(out, WEIGHTS, &rec.weights)?;
+    checkpoint::write_bytes(out, OPTIMIZER, &rec.optimizer)?;
+    checkpoint::write_bytes(out, TRAIN_STATE, &rec.state)?;
+    checkpoint::write_bytes(out, TRAIN_LOG, log_csv(&s.history).as_bytes())
 }
 
 /// `check_codes.npy` (first ≤ 16 codes) and `decoded.npy` (the network's raw

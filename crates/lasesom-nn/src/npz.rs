@@ -8,7 +8,7 @@ use crate::{Layer, Mlp, NnError};
 /// One module of a PyTorch `nn.Sequential`, in order; module `i` reads the keys
 /// `{prefix}{i}.weight`, `{prefix}{i}.bias` (and for `BatchNorm1d` also
 /// `{prefix}{i}.running_mean`, `{prefix}{i}.running_var`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum TorchModule {
     /// `nn.Linear` (weight `[out, in]`), or a kernel-1 `nn.Conv1d` (weight
     /// `[out, in, 1]`), which is the same map applied per point.
@@ -18,17 +18,15 @@ pub enum TorchModule {
         /// The module's `eps` (PyTorch default `1e-5`; it is not in the state_dict).
         eps: f64,
     },
-    /// `nn.ReLU`.
-    Relu,
-    /// `nn.Sigmoid`.
-    Sigmoid,
-    /// `nn.Tanh`.
-    Tanh,
-    /// `nn.LeakyReLU(slope)`.
-    LeakyRelu(f64),
-    /// `nn.Identity` (or any parameter-free module that is the identity in eval mode, e.g. `nn.Dropout`).
-    Identity,
+    /// A parameter-free pointwise module, as the [`Layer`] it is: `nn.ReLU` is
+    /// [`Layer::Relu`], likewise `Sigmoid`, `Tanh`, `LeakyReLU(slope)` and
+    /// `Identity` (or any module that is the identity in eval mode, e.g.
+    /// `nn.Dropout`). A `Linear` or `BatchNorm` layer here is an error.
+    Pointwise(Layer),
 }
+
+/// `nn.Sigmoid`, the activation of the anchors' decoders.
+const SIGMOID: TorchModule = TorchModule::Pointwise(Layer::Sigmoid);
 
 /// PyTorch's default BatchNorm `eps`, used by the anchors' decoders.
 pub const TORCH_BN_EPS: f64 = 1e-5;
@@ -116,7 +114,7 @@ pub fn mlp_from_torch_npz(
     let mut width: Option<usize> = None;
     for (i, m) in modules.iter().enumerate() {
         let key = |p: &str| format!("{prefix}{i}.{p}");
-        let layer = match *m {
+        let layer = match m {
             TorchModule::Linear => {
                 let (shape, w) = npz.array(&key("weight"))?;
                 let ok = shape.len() == 2 || (shape.len() == 3 && shape[2] == 1);
@@ -144,14 +142,15 @@ pub fn mlp_from_torch_npz(
                 let mean = npz.vector(&key("running_mean"), Some(c))?;
                 let var = npz.vector(&key("running_var"), Some(c))?;
                 width = Some(c);
-                Layer::batch_norm(gamma, beta, mean, var, eps)
+                Layer::batch_norm(gamma, beta, mean, var, *eps)
                     .map_err(|e| npz.err(format!("module {i}: {e}")))?
             }
-            TorchModule::Relu => Layer::Relu,
-            TorchModule::Sigmoid => Layer::Sigmoid,
-            TorchModule::Tanh => Layer::Tanh,
-            TorchModule::LeakyRelu(s) => Layer::LeakyRelu(s),
-            TorchModule::Identity => Layer::Identity,
+            TorchModule::Pointwise(Layer::Linear { .. } | Layer::BatchNorm { .. }) => {
+                return Err(npz.err(format!(
+                    "module {i}: a pointwise module must be a parameter-free layer"
+                )));
+            }
+            TorchModule::Pointwise(l) => l.clone(),
         };
         layers.push(layer);
     }
@@ -172,9 +171,9 @@ pub fn anchor_marker_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
         &[
             Linear,
             BatchNorm1d { eps: TORCH_BN_EPS },
-            Sigmoid,
+            SIGMOID,
             Linear,
-            Sigmoid,
+            SIGMOID,
         ],
     )
 }
@@ -189,11 +188,11 @@ pub fn anchor_marker_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
 /// As [`mlp_from_torch_npz`].
 pub fn anchor_pointnet_decoder(path: impl AsRef<Path>) -> Result<Mlp, NnError> {
     use TorchModule::*;
-    let bn = BatchNorm1d { eps: TORCH_BN_EPS };
+    const BN: TorchModule = BatchNorm1d { eps: TORCH_BN_EPS };
     mlp_from_torch_npz(
         path,
         "net.",
-        &[Linear, bn, Sigmoid, Linear, bn, Sigmoid, Linear, Sigmoid],
+        &[Linear, BN, SIGMOID, Linear, BN, SIGMOID, Linear, SIGMOID],
     )
 }
 

@@ -222,7 +222,12 @@ fn conv1d_state_dict_loads_as_per_point_linear() {
     let path = dir.path().join("pn_encoder.npz");
     write_conv_npz(&path);
     use TorchModule::*;
-    let mods = [Linear, BatchNorm1d { eps: 1e-5 }, Relu, Linear];
+    let mods = [
+        Linear,
+        BatchNorm1d { eps: 1e-5 },
+        Pointwise(Layer::Relu),
+        Linear,
+    ];
     let mlp = mlp_from_torch_npz(&path, "net.", &mods).unwrap();
     assert_eq!((mlp.input_dim(), mlp.output_dim()), (3, 2));
     let enc = PointNetEncoder::new(mlp, 2, None).unwrap();

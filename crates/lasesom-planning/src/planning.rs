@@ -359,113 +359,129 @@ pub fn feasibility(kind: ShapeKind, decoded: &Mat) -> Result<Feasibility> {
         }
         .into());
     }
-    let q = decoded.cols / 3;
-    let pt = |i: usize, j: usize| -> [f64; 3] {
-        let r = decoded.row(i);
-        [r[3 * j], r[3 * j + 1], r[3 * j + 2]]
-    };
-    let d3 = |a: [f64; 3], b: [f64; 3]| {
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-    };
-    let m = decoded.rows;
     match kind {
-        ShapeKind::Markers => {
-            if q < 2 {
-                return Err(CoreError::Dim {
-                    what: "markers per bar".into(),
-                    expected: 2,
-                    got: q,
-                }
-                .into());
-            }
-            let spacings =
-                |i: usize| -> Vec<f64> { (0..q - 1).map(|j| d3(pt(i, j), pt(i, j + 1))).collect() };
-            let s0 = spacings(0);
-            let l0: f64 = s0.iter().sum();
-            let (mut lmax, mut lsum, mut smax, mut ssum) = (0.0f64, 0.0, 0.0f64, 0.0);
-            for i in 0..m {
-                let s = spacings(i);
-                let l: f64 = s.iter().sum();
-                let rl = rel(l, l0);
-                lmax = lmax.max(rl);
-                lsum += rl;
-                for (a, b) in s.iter().zip(&s0) {
-                    let r = rel(*a, *b);
-                    smax = smax.max(r);
-                    ssum += r;
-                }
-            }
-            Ok(Feasibility::Bar(BarFeasibility {
-                start_length: l0,
-                length_change_max: lmax,
-                length_change_mean: lsum / m as f64,
-                spacing_change_max: smax,
-                spacing_change_mean: ssum / (m * (q - 1)) as f64,
-            }))
+        ShapeKind::Markers => bar_feasibility(decoded).map(Feasibility::Bar),
+        ShapeKind::Cloud => Ok(Feasibility::Cloud(cloud_feasibility(decoded))),
+    }
+}
+
+/// Point `j` of decoded shape `i`.
+fn point(decoded: &Mat, i: usize, j: usize) -> [f64; 3] {
+    let r = decoded.row(i);
+    [r[3 * j], r[3 * j + 1], r[3 * j + 2]]
+}
+
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Length and marker spacings of every bar against the first.
+fn bar_feasibility(decoded: &Mat) -> Result<BarFeasibility> {
+    let (m, q) = (decoded.rows, decoded.cols / 3);
+    if q < 2 {
+        return Err(CoreError::Dim {
+            what: "markers per bar".into(),
+            expected: 2,
+            got: q,
         }
-        ShapeKind::Cloud => {
-            let stats = |i: usize| -> (f64, [f64; 3], f64) {
-                let (mut lo, mut hi, mut mean) =
-                    ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], [0.0; 3]);
-                for j in 0..q {
-                    let p = pt(i, j);
-                    for c in 0..3 {
-                        lo[c] = lo[c].min(p[c]);
-                        hi[c] = hi[c].max(p[c]);
-                        mean[c] += p[c] / q as f64;
-                    }
-                }
-                let mut cov = Matrix3::<f64>::zeros();
-                for j in 0..q {
-                    let p = pt(i, j);
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            cov[(a, b)] += (p[a] - mean[a]) * (p[b] - mean[b]) / q as f64;
-                        }
-                    }
-                }
-                let mut ev: Vec<f64> = SymmetricEigen::new(cov)
-                    .eigenvalues
-                    .iter()
-                    .map(|v| v.max(0.0).sqrt())
-                    .collect();
-                ev.sort_by(|a, b| b.total_cmp(a));
-                let s12 = 12f64.sqrt();
-                (
-                    d3(lo, hi),
-                    [s12 * ev[0], s12 * ev[1], s12 * ev[2]],
-                    12.0 * ev[0] * ev[1],
-                )
-            };
-            let (e0, p0, a0) = stats(0);
-            let (mut emax, mut esum, mut pmax, mut psum, mut amax, mut asum) =
-                (0.0f64, 0.0, 0.0f64, 0.0, 0.0f64, 0.0);
-            for i in 0..m {
-                let (e, p, a) = stats(i);
-                let re = rel(e, e0);
-                emax = emax.max(re);
-                esum += re;
-                for c in 0..3 {
-                    let r = rel(p[c], p0[c]);
-                    pmax = pmax.max(r);
-                    psum += r;
-                }
-                let ra = rel(a, a0);
-                amax = amax.max(ra);
-                asum += ra;
-            }
-            Ok(Feasibility::Cloud(CloudFeasibility {
-                start_extent: e0,
-                extent_change_max: emax,
-                extent_change_mean: esum / m as f64,
-                start_principal_extents: p0,
-                principal_change_max: pmax,
-                principal_change_mean: psum / (3 * m) as f64,
-                start_area: a0,
-                area_change_max: amax,
-                area_change_mean: asum / m as f64,
-            }))
+        .into());
+    }
+    let spacings = |i: usize| -> Vec<f64> {
+        (0..q - 1)
+            .map(|j| dist3(point(decoded, i, j), point(decoded, i, j + 1)))
+            .collect()
+    };
+    let s0 = spacings(0);
+    let l0: f64 = s0.iter().sum();
+    let (mut lmax, mut lsum, mut smax, mut ssum) = (0.0f64, 0.0, 0.0f64, 0.0);
+    for i in 0..m {
+        let s = spacings(i);
+        let l: f64 = s.iter().sum();
+        let rl = rel(l, l0);
+        lmax = lmax.max(rl);
+        lsum += rl;
+        for (a, b) in s.iter().zip(&s0) {
+            let r = rel(*a, *b);
+            smax = smax.max(r);
+            ssum += r;
         }
+    }
+    Ok(BarFeasibility {
+        start_length: l0,
+        length_change_max: lmax,
+        length_change_mean: lsum / m as f64,
+        spacing_change_max: smax,
+        spacing_change_mean: ssum / (m * (q - 1)) as f64,
+    })
+}
+
+/// Bounding-box diagonal, principal extents (`√12 ·` the standard deviations
+/// along the principal axes, the side lengths of a uniform box) and the area of
+/// the two largest of decoded cloud `i`.
+fn cloud_stats(decoded: &Mat, i: usize) -> (f64, [f64; 3], f64) {
+    let q = decoded.cols / 3;
+    let (mut lo, mut hi, mut mean) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], [0.0; 3]);
+    for j in 0..q {
+        let p = point(decoded, i, j);
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+            mean[c] += p[c] / q as f64;
+        }
+    }
+    let mut cov = Matrix3::<f64>::zeros();
+    for j in 0..q {
+        let p = point(decoded, i, j);
+        for a in 0..3 {
+            for b in 0..3 {
+                cov[(a, b)] += (p[a] - mean[a]) * (p[b] - mean[b]) / q as f64;
+            }
+        }
+    }
+    let mut ev: Vec<f64> = SymmetricEigen::new(cov)
+        .eigenvalues
+        .iter()
+        .map(|v| v.max(0.0).sqrt())
+        .collect();
+    ev.sort_by(|a, b| b.total_cmp(a));
+    let s12 = 12f64.sqrt();
+    (
+        dist3(lo, hi),
+        [s12 * ev[0], s12 * ev[1], s12 * ev[2]],
+        12.0 * ev[0] * ev[1],
+    )
+}
+
+/// Extent, principal extents and area of every cloud against the first.
+fn cloud_feasibility(decoded: &Mat) -> CloudFeasibility {
+    let m = decoded.rows;
+    let (e0, p0, a0) = cloud_stats(decoded, 0);
+    let (mut emax, mut esum, mut pmax, mut psum, mut amax, mut asum) =
+        (0.0f64, 0.0, 0.0f64, 0.0, 0.0f64, 0.0);
+    for i in 0..m {
+        let (e, p, a) = cloud_stats(decoded, i);
+        let re = rel(e, e0);
+        emax = emax.max(re);
+        esum += re;
+        for c in 0..3 {
+            let r = rel(p[c], p0[c]);
+            pmax = pmax.max(r);
+            psum += r;
+        }
+        let ra = rel(a, a0);
+        amax = amax.max(ra);
+        asum += ra;
+    }
+    CloudFeasibility {
+        start_extent: e0,
+        extent_change_max: emax,
+        extent_change_mean: esum / m as f64,
+        start_principal_extents: p0,
+        principal_change_max: pmax,
+        principal_change_mean: psum / (3 * m) as f64,
+        start_area: a0,
+        area_change_max: amax,
+        area_change_mean: asum / m as f64,
     }
 }
 

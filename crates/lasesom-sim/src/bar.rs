@@ -4,6 +4,7 @@
 use crate::geom::{self, qaxis, qmul, Quat};
 use crate::newton::{minimize, NewtonOptions, NewtonResult};
 use crate::rod::{Pose, Rod, RodParams};
+use crate::walk;
 use crate::{seed_for, GenerationReport, SimError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -230,38 +231,17 @@ impl GripRegion {
         self.sample(rng)
     }
     fn sample(&self, rng: &mut ChaCha8Rng) -> GripState {
-        let (lo, hi) = (self.lo(), self.hi());
-        let v: [f64; GRIP_DIMS] = std::array::from_fn(|k| {
-            if hi[k] > lo[k] {
-                rng.random_range(lo[k]..=hi[k])
-            } else {
-                lo[k]
-            }
-        });
-        from_arr(v)
+        from_arr(walk::uniform(&self.lo(), &self.hi(), rng))
     }
     /// A reflected random-walk step of relative size `step` (fraction of each range).
     fn walk(&self, s: &GripState, step: f64, rng: &mut ChaCha8Rng) -> GripState {
-        let (lo, hi) = (self.lo(), self.hi());
-        let cur = to_arr(s);
-        let n = Normal::new(0.0, 1.0).expect("unit normal");
-        let v: [f64; GRIP_DIMS] = std::array::from_fn(|k| {
-            let w = hi[k] - lo[k];
-            if w <= 0.0 {
-                return lo[k];
-            }
-            let mut x = cur[k] + step * w * n.sample(rng);
-            for _ in 0..4 {
-                if x < lo[k] {
-                    x = 2.0 * lo[k] - x;
-                }
-                if x > hi[k] {
-                    x = 2.0 * hi[k] - x;
-                }
-            }
-            x.clamp(lo[k], hi[k])
-        });
-        from_arr(v)
+        from_arr(walk::reflected_step(
+            &to_arr(s),
+            &self.lo(),
+            &self.hi(),
+            step,
+            rng,
+        ))
     }
 }
 

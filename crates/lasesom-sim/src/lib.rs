@@ -57,6 +57,7 @@ pub mod newton;
 pub mod rod;
 pub mod sheet;
 pub mod trajectory;
+mod walk;
 
 pub use bar::{generate_bar, BarConfig, BarSet, BAR_CLASSES, BAR_DEFAULT_COUNTS};
 pub use camera::CameraConfig;

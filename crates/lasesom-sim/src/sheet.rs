@@ -19,10 +19,10 @@ use crate::banded::BandedSym;
 use crate::camera::{capture, CameraConfig, CameraPose, Jaw};
 use crate::geom::{self, qaxis, qrot, Quat};
 use crate::newton::{minimize, NewtonOptions, NewtonResult, Problem};
+use crate::walk;
 use crate::{seed_for, GenerationReport, SimError};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -142,35 +142,17 @@ impl SheetRegion {
         }
     }
     fn sample(&self, rng: &mut ChaCha8Rng) -> SheetGrip {
-        let (lo, hi) = (self.lo(), self.hi());
-        self.make(std::array::from_fn(|k| {
-            if hi[k] > lo[k] {
-                rng.random_range(lo[k]..=hi[k])
-            } else {
-                lo[k]
-            }
-        }))
+        self.make(walk::uniform(&self.lo(), &self.hi(), rng))
     }
     fn walk(&self, s: &SheetGrip, step: f64, rng: &mut ChaCha8Rng) -> SheetGrip {
-        let (lo, hi) = (self.lo(), self.hi());
         let cur = [s.compression, s.tilt, s.fold, s.pull];
-        let n = Normal::new(0.0, 1.0).expect("unit normal");
-        self.make(std::array::from_fn(|k| {
-            let w = hi[k] - lo[k];
-            if w <= 0.0 {
-                return lo[k];
-            }
-            let mut x = cur[k] + step * w * n.sample(rng);
-            for _ in 0..4 {
-                if x < lo[k] {
-                    x = 2.0 * lo[k] - x;
-                }
-                if x > hi[k] {
-                    x = 2.0 * hi[k] - x;
-                }
-            }
-            x.clamp(lo[k], hi[k])
-        }))
+        self.make(walk::reflected_step(
+            &cur,
+            &self.lo(),
+            &self.hi(),
+            step,
+            rng,
+        ))
     }
 }
 
