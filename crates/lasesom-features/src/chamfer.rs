@@ -29,7 +29,7 @@
 //! the calibration (0.55–0.71 ns per pair, 52–66 ns per point and tree level) makes
 //! `Auto` pick it for clouds up to ≈ 2,000 points each.
 
-use crate::error::{check_cloud, FeatureError, Result};
+use crate::error::{check_cloud, Result};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use lasesom_core::{CoreError, Point, Shape};
@@ -115,7 +115,7 @@ impl ChamferResult {
 /// `a` is `n × 3`, `b` is `m × 3` (`n ≠ m` allowed); `a_to_b` has `n` entries, `b_to_a` `m`.
 ///
 /// # Errors
-/// [`FeatureError::Empty`] when a cloud is empty, [`FeatureError::NonFinite`] for NaN/Inf.
+/// [`FeatureError::Empty`](crate::FeatureError::Empty) when a cloud is empty, [`FeatureError::NonFinite`](crate::FeatureError::NonFinite) for NaN/Inf.
 ///
 /// # Example
 /// ```

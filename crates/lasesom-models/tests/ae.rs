@@ -573,7 +573,13 @@ fn diverging_training_stops_with_a_clear_error() {
     )
     .unwrap_err();
     assert!(matches!(e, ModelError::Diverged { .. }), "{e}");
-    assert!(e.to_string().contains("learning rate"));
+    // the facts (what diverged, where); what to do about it is the front end's
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("training diverged: the ") && msg.contains(" at epoch "),
+        "{msg}"
+    );
+    assert!(!msg.contains("--lr"), "{msg}");
 }
 
 #[test]
