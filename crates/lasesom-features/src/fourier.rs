@@ -40,8 +40,8 @@
 use crate::arclength::{chord_length_params, uniform_params};
 use crate::error::{check_finite, FeatureError, Result};
 use crate::lstsq::{pinv, solve_small};
-use lasesom_core::{Mat, Point, Shape};
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_core::{CoreError, Mat, Point, Shape};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -282,7 +282,7 @@ impl FourierConfig {
     /// `shapes` is `p` shapes of `q × 3`; `coeffs` is `p × 3m`, `params` is `p × q`.
     ///
     /// # Errors
-    /// [`FeatureError::Empty`] for no shapes or empty shapes, [`FeatureError::SizeMismatch`]
+    /// [`FeatureError::Empty`] for no shapes or empty shapes, [`CoreError::Dim`](lasesom_core::CoreError::Dim)
     /// when the shapes differ in marker count, plus the errors of [`FourierConfig::fit`]
     /// naming the shape index.
     pub fn fit_batch(&self, shapes: &[Shape]) -> Result<FourierBatch> {
@@ -357,15 +357,16 @@ impl FourierConfig {
     /// `coeffs` has `3·m` entries, `ls` has `q`; the result is `q × 3`.
     ///
     /// # Errors
-    /// [`FeatureError::SizeMismatch`] for a coefficient row of the wrong length.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) for a coefficient row of the wrong length.
     pub fn reconstruct(&self, coeffs: &[f64], ls: &[f64]) -> Result<Shape> {
         let m = self.coeffs_per_axis();
         if coeffs.len() != 3 * m {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "Fourier coefficient row length (3·m)".into(),
                 expected: 3 * m,
                 got: coeffs.len(),
-            });
+            }
+            .into());
         }
         let mut b = vec![0.0; m];
         Ok(ls
@@ -383,15 +384,16 @@ impl FourierConfig {
     /// `coeffs` is `p × 3m`, `ls` has `q` entries; the result is `p` shapes of `q × 3`.
     ///
     /// # Errors
-    /// [`FeatureError::SizeMismatch`] when `coeffs.cols != 3·m`.
+    /// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `coeffs.cols != 3·m`.
     pub fn reconstruct_batch(&self, coeffs: &Mat, ls: &[f64]) -> Result<Vec<Shape>> {
         let m = self.coeffs_per_axis();
         if coeffs.cols != 3 * m {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "Fourier coefficient matrix columns (3·m)".into(),
                 expected: 3 * m,
                 got: coeffs.cols,
-            });
+            }
+            .into());
         }
         let a = self.design_matrix(ls);
         Ok((0..coeffs.rows)
@@ -450,7 +452,7 @@ const PINV_PAD: usize = 8;
 /// weights; a shape's three output blocks are summed in registers, one vector of
 /// `i` at a time, and written once. The sums run over `j = 0, 1, …` in order, with
 /// separate multiply and add (no FMA), so every SIMD level gives the same bits as
-/// the obvious loop. One `pulp` source at the `lasesom_nn::simd` level ([`simd`]),
+/// the obvious loop. One `pulp` source at the `lasesom_kernels::simd` level ([`simd`]),
 /// shapes split into chunks of [`SHARED_CHUNK`] over the rayon pool. The output is
 /// written once, never zeroed first: on the anchors' workload (8,248 curves,
 /// `N = 1…10`, 24 MB of coefficients) zeroing and then adding into it cost as much
@@ -468,7 +470,7 @@ fn apply_shared_pinv(level: SimdLevel, pi: &[f64], m: usize, q: usize, shapes: &
     }
     let (p, nf) = (shapes.len(), 3 * m);
     let mut data: Vec<f64> = Vec::with_capacity(p * nf);
-    lasesom_core::advise_huge_pages(data.as_ptr() as usize, p * nf * size_of::<f64>());
+    lasesom_kernels::advise_huge_pages(data.as_ptr() as usize, p * nf * size_of::<f64>());
     data.spare_capacity_mut()[..p * nf]
         .par_chunks_mut(SHARED_CHUNK * nf)
         .zip(shapes.par_chunks(SHARED_CHUNK))
@@ -597,13 +599,14 @@ pub(crate) fn validate_batch(what: &str, shapes: &[Shape]) -> Result<usize> {
     }
     for (s, sh) in shapes.iter().enumerate() {
         if sh.len() != q {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: format!(
                     "{what}: markers in shape {s} (all shapes must have as many as shape 0)"
                 ),
                 expected: q,
                 got: sh.len(),
-            });
+            }
+            .into());
         }
         // the label is formatted only for a bad shape (it was 15-20 % of a uniform fit)
         if !all_finite(sh) {

@@ -16,7 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::LatentSize;
 use crate::ModelError;
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
+use lasesom_kernels::gemm::{gemm_strided, Parallelism, View, ViewMut};
 
 /// A fitted PCA model: `y = P (x − μ)` (optionally whitened), `x_rec = Pᵀ y + μ`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -159,15 +160,16 @@ impl Pca {
     /// `x`: `n × d` → `n × k`.
     ///
     /// # Errors
-    /// [`ModelError::Dimension`] when `x` does not have `d` columns.
+    /// [`CoreError::Dim`] when `x` does not have `d` columns.
     pub fn transform(&self, x: &Mat) -> Result<Mat, ModelError> {
         let (k, d) = (self.n_components(), self.n_features());
         if x.cols != d {
-            return Err(ModelError::Dimension {
+            return Err(CoreError::Dim {
                 what: "PCA transform input columns".into(),
                 expected: d,
                 got: x.cols,
-            });
+            }
+            .into());
         }
         let scale: Vec<f64> = self
             .explained_variance
@@ -203,15 +205,16 @@ impl Pca {
     /// `y`: `n × k` → `n × d`.
     ///
     /// # Errors
-    /// [`ModelError::Dimension`] when `y` does not have `k` columns.
+    /// [`CoreError::Dim`] when `y` does not have `k` columns.
     pub fn inverse_transform(&self, y: &Mat) -> Result<Mat, ModelError> {
         let (k, d) = (self.n_components(), self.n_features());
         if y.cols != k {
-            return Err(ModelError::Dimension {
+            return Err(CoreError::Dim {
                 what: "PCA inverse input columns".into(),
                 expected: k,
                 got: y.cols,
-            });
+            }
+            .into());
         }
         let p = self.scaled_components();
         let mut out = Mat::zeros(y.rows, d);
@@ -291,33 +294,13 @@ fn covariance(x: &Mat) -> Covariance {
                 for &(i0, i1) in &blocks {
                     // acc[i0..i1, i0..d] += buf[:, i0..i1]ᵀ buf[:, i0..d]: one product
                     // per block row (each column block packed once as the left side)
-                    // SAFETY: every index touched lies inside `buf` (rows × d) and
-                    // `acc` (d × d) for the given extents and strides; `acc` is
-                    // exclusively borrowed and distinct from `buf`.
-                    // gemm computes dst ← alpha·dst + beta·lhs·rhs.
-                    unsafe {
-                        gemm::gemm(
-                            i1 - i0,
-                            d - i0,
-                            rows,
-                            acc.as_mut_ptr().add(i0 * d + i0),
-                            1,
-                            d as isize,
-                            true,
-                            buf.as_ptr().add(i0),
-                            d as isize,
-                            1,
-                            buf.as_ptr().add(i0),
-                            1,
-                            d as isize,
-                            1.0,
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            gemm::Parallelism::None,
-                        );
-                    }
+                    gemm_strided(
+                        View::strided(&buf[i0..], i1 - i0, rows, 1, d),
+                        View::strided(&buf[i0..], rows, d - i0, d, 1),
+                        1.0,
+                        ViewMut::strided(&mut acc[i0 * d + i0..], i1 - i0, d - i0, d, 1),
+                        Parallelism::None,
+                    );
                 }
             }
             (acc, sum)
@@ -689,7 +672,7 @@ mod tests {
         .unwrap();
         assert!(matches!(
             p.transform(&Mat::zeros(1, 3)),
-            Err(ModelError::Dimension { .. })
+            Err(ModelError::Core(CoreError::Dim { .. }))
         ));
     }
 }

@@ -1,16 +1,16 @@
 //! The multilayer perceptron: batched forward pass, forward cache, pullback (VJP),
 //! forward-mode tangents (JVP) and full Jacobians.
 
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::gemm::{gemm_par, View};
 use crate::jacobian::{JacobianPlan, PlanOp};
 use crate::layer::Layer;
 use crate::packed::{sigmoid_and_deriv, ActFn, POp, Packed, PackedMlp, Real};
-use crate::simd::Isa;
 use crate::NnError;
+use lasesom_kernels::gemm::{gemm_par, View};
+use lasesom_kernels::simd::Isa;
 
 /// A feed-forward network: a list of [`Layer`]s applied in order to each row of a batch.
 ///
@@ -404,21 +404,23 @@ impl Mlp {
     /// Checks that a batch has `input_dim` columns and consistent storage.
     ///
     /// # Errors
-    /// [`NnError::Dim`] otherwise.
+    /// [`CoreError::Dim`] otherwise.
     pub fn check_input(&self, z: &Mat) -> Result<(), NnError> {
         if z.cols != self.input_dim {
-            return Err(NnError::Dim {
+            return Err(CoreError::Dim {
                 what: "MLP input columns".into(),
                 expected: self.input_dim,
                 got: z.cols,
-            });
+            }
+            .into());
         }
         if z.data.len() != z.rows * z.cols {
-            return Err(NnError::Dim {
+            return Err(CoreError::Dim {
                 what: "MLP input storage length".into(),
                 expected: z.rows * z.cols,
                 got: z.data.len(),
-            });
+            }
+            .into());
         }
         Ok(())
     }

@@ -26,7 +26,7 @@
 //!   single-precision candidate proposals — for self-queries on CPUs with SIMD
 //!   (AVX-512, AVX2+FMA, NEON: one portable `pulp` source) a kernel over the
 //!   symmetric half of the distance matrix (each pair computed once and offered to
-//!   both rows, `sym512.rs`), otherwise blocked `gemm` products — of `k + 8` candidates per query, re-ranked with exact `f64`
+//!   both rows, `self_knn.rs`), otherwise blocked `gemm` products — of `k + 8` candidates per query, re-ranked with exact `f64`
 //!   distances. A certificate (the `(k+8)`-th proposal minus a rigorous bound of the
 //!   `f32` error exceeds the exact k-th distance) proves the result exact; rows that
 //!   fail it are rescanned exactly, so every backend returns the same neighbours.
@@ -36,13 +36,14 @@
 
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
+use lasesom_kernels::gemm::{gemm, View};
 use rayon::prelude::*;
 use std::num::NonZero;
 
 use crate::error::{check_finite, param, PlanningError, Result};
 use crate::kdtree::{to_input_order, KdTree};
-use crate::sym512;
+use crate::self_knn;
 
 const BUCKET: usize = 32;
 
@@ -203,7 +204,7 @@ enum Backend {
 ///
 /// # Example
 /// ```
-/// use lasesom_core::Mat;
+/// use lasesom_core::{CoreError, Mat};
 /// use lasesom_planning::KnnIndex;
 /// let pts = Mat::from_rows(&[vec![0.0, 0.0], vec![1.0, 0.0], vec![3.0, 0.0]]);
 /// let index = KnnIndex::new(&pts).unwrap();
@@ -259,11 +260,12 @@ impl KnnIndex {
             return Err(PlanningError::Empty(format!("kNN points ({n} × {d})")));
         }
         if points.data.len() != n * d {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "kNN points data length".into(),
                 expected: n * d,
                 got: points.data.len(),
-            });
+            }
+            .into());
         }
         if n > u32::MAX as usize {
             return Err(param(
@@ -317,16 +319,17 @@ impl KnnIndex {
     /// `queries` is `m × d`; the result holds `m × k` neighbours.
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] when the query width differs from the index's,
+    /// [`CoreError::Dim`] when the query width differs from the index's,
     /// [`PlanningError::Param`] when `k` is 0 or exceeds the number of points,
     /// [`PlanningError::NonFinite`] for NaN/inf queries.
     pub fn query(&self, queries: &Mat, k: usize) -> Result<Neighbors> {
         if queries.cols != self.dim {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "kNN query width".into(),
                 expected: self.dim,
                 got: queries.cols,
-            });
+            }
+            .into());
         }
         if k == 0 || k > self.n {
             return Err(param(
@@ -587,14 +590,14 @@ enum Proposer {
     /// Blocked `gemm` products, query block × point block.
     Gemm,
     /// The symmetric-half kernel at this SIMD level (self queries only).
-    Symmetric(lasesom_nn::simd::SimdLevel),
+    Symmetric(lasesom_kernels::simd::SimdLevel),
 }
 
 /// The proposer for a search: the symmetric kernel for self queries on CPUs with
 /// AVX-512 when the per-thread lists fit in memory, `gemm` otherwise.
 fn proposer(n: usize, cap: usize, excl: bool) -> Proposer {
-    if excl && sym512::available() && sym512::lists_bytes(n, cap) <= 1 << 30 {
-        return Proposer::Symmetric(lasesom_nn::simd::active_level());
+    if excl && self_knn::available() && self_knn::lists_bytes(n, cap) <= 1 << 30 {
+        return Proposer::Symmetric(lasesom_kernels::simd::active_level());
     }
     Proposer::Gemm
 }
@@ -661,7 +664,7 @@ fn brute_with(
     let (cand_v, cand_i, qn) = match how {
         Proposer::Symmetric(level) => {
             debug_assert!(excl && m == n);
-            let (v, i) = sym512::self_candidates_at(level, &p32, &pn, n, d, cap);
+            let (v, i) = self_knn::self_candidates_at(level, &p32, &pn, n, d, cap);
             (v, i, None)
         }
         Proposer::Gemm => {
@@ -750,29 +753,12 @@ fn gemm_candidates(
             while p0 < n {
                 let bp = BLOCK_P.min(n - p0);
                 // dots[r][c] = q_r · p_c
-                unsafe {
-                    gemm::gemm(
-                        bq,
-                        bp,
-                        d,
-                        dots.as_mut_ptr(),
-                        1,
-                        bp as isize,
-                        false,
-                        q32.as_ptr().add(q0 * d),
-                        1,
-                        d as isize,
-                        p32.as_ptr().add(p0 * d),
-                        d as isize,
-                        1,
-                        0.0f32,
-                        1.0f32,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::None,
-                    );
-                }
+                gemm(
+                    View::row_major(&q32[q0 * d..], bq, d),
+                    View::transposed(&p32[p0 * d..], bp, d),
+                    0.0,
+                    &mut dots[..bq * bp],
+                );
                 for r in 0..bq {
                     let qi = q0 + r;
                     let row = &dots[r * bp..(r + 1) * bp];
@@ -908,7 +894,7 @@ mod tests {
         let mut hows = vec![Proposer::Gemm];
         // the symmetric kernel at every SIMD level this CPU has
         hows.extend(
-            lasesom_nn::simd::available_levels()
+            lasesom_kernels::simd::available_levels()
                 .into_iter()
                 .map(Proposer::Symmetric),
         );
@@ -1054,7 +1040,7 @@ mod tests {
         let index = KnnIndex::new(&p).unwrap();
         assert!(matches!(
             index.query(&random(1, 3, 2), 1),
-            Err(PlanningError::Dim { .. })
+            Err(PlanningError::Core(CoreError::Dim { .. }))
         ));
         assert!(matches!(
             index.query(&random(1, 2, 2), 11),
