@@ -368,9 +368,9 @@ mod tests {
     #[test]
     fn central_index_and_delta() {
         let m = Mat::from_rows(&[vec![0.0, 0.0], vec![1.0, 1.0], vec![2.0, 2.0]]);
-        assert_eq!(central_index(&m), 1);
+        assert_eq!(crate::semantic::central_index(&m), 1);
         // std of [0,1,2] is sqrt(2/3); δ = 2·std/T
-        let d = default_delta(&m, 4);
+        let d = crate::semantic::default_delta(&m, 4);
         assert!((d - 2.0 * (2.0f64 / 3.0).sqrt() / 4.0).abs() < 1e-12);
     }
 }
