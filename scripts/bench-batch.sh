@@ -5,9 +5,10 @@
 #   scripts/bench-batch.sh MODEL_DIR [N=1000] [M=20] [SEED=0]
 #
 # Uses the binaries of the dev build (`cargo build --bins`); DATA defaults to the
-# model's bundled data set. Prints one JSON line (also appended to
-# crates/lasesom/benches/results/batch.jsonl) with pairs/s of both, their ratio, the threads
-# and the load average before and after.
+# model's bundled data set. Prints one JSON line with pairs/s of both, their ratio,
+# the threads, the machine (CPU model, ISA flags) and the load average before and
+# after, and makes it the bench's current result file,
+# crates/lasesom/benches/results/batch.jsonl (replaced; history stays in git).
 set -euo pipefail
 model=${1:?usage: scripts/bench-batch.sh MODEL_DIR [N] [M] [SEED]}
 n=${2:-1000}
@@ -44,8 +45,15 @@ tail -n +2 "$work/pairs.csv" | head -n "$m" | while IFS=, read -r a b; do
 done
 t3=$(date +%s.%N)
 load1=$(cut -d' ' -f1-3 /proc/loadavg)
-python3 - "$n" "$planned" "$m" "$t0" "$t1" "$t2" "$t3" "$plan_s" "$load0" "$load1" "$model" <<'PY' | tee -a "$root/crates/lasesom/benches/results/batch.jsonl"
-import json, sys, os, datetime
+out=$root/crates/lasesom/benches/results/batch.jsonl
+python3 - "$n" "$planned" "$m" "$t0" "$t1" "$t2" "$t3" "$plan_s" "$load0" "$load1" "$model" "$root" <<'PY' > "$work/batch.jsonl"
+import json, sys, os, datetime, importlib.machinery, importlib.util
+# the machine description of scripts/bench-vs-peers
+path = os.path.join(sys.argv[12], "scripts", "bench-vs-peers")
+loader = importlib.machinery.SourceFileLoader("bench_vs_peers", path)
+bvp = importlib.util.module_from_spec(importlib.util.spec_from_loader("bench_vs_peers", loader))
+loader.exec_module(bvp)
+cpu, isa = bvp.cpu_info()
 n, planned, m = map(int, sys.argv[1:4])
 t0, t1, t2, t3, plan_s = map(float, sys.argv[4:9])
 batch_wall = t1 - t0
@@ -58,7 +66,10 @@ print(json.dumps({
     "process_per_pair_pairs": m, "process_per_pair_s": round(single, 3),
     "process_per_pair_pairs_per_s": round(1 / single, 3),
     "speedup": round((planned / batch_wall) * single, 1),
-    "threads": os.cpu_count(), "loadavg_before": sys.argv[9], "loadavg_after": sys.argv[10],
-    "date": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%MZ"),
+    "threads": os.cpu_count(), "cpu": cpu, "isa": isa,
+    "loadavg_before": sys.argv[9], "loadavg_after": sys.argv[10],
+    "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%MZ"),
 }))
 PY
+cat "$work/batch.jsonl"
+mv "$work/batch.jsonl" "$out"

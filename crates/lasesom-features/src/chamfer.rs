@@ -21,13 +21,10 @@
 //! [`ChamferResult`] also returns the nearest-neighbour indices both ways, so a
 //! training loss can back-propagate through the gathered pairs only.
 //!
-//! Measured (AMD EPYC, AVX2, 2 vCPUs shared, 2026-12-17, load ≈ 7, `chamfer_batch` of
-//! 32 pairs of 512 v 512 points, 2 threads, medians of 6): the previous hand-written
-//! AVX2 brute force took 47–53 ms (its blend-and-store compiled to masked stores,
-//! slow on AMD) and the kd-trees 24–34 ms, so the old fixed rule (brute force up to
-//! `2²²` pairs) picked the slower engine here; the block kernel takes 6.7–10.6 ms and
-//! the calibration (0.55–0.71 ns per pair, 52–66 ns per point and tree level) makes
-//! `Auto` pick it for clouds up to ≈ 2,000 points each.
+//! The engine is picked by a calibration, not a fixed rule: a fixed size limit for
+//! brute force picked the slower engine on a CPU whose masked stores are slow (AMD);
+//! the timings behind this are in `docs/benchmarks.md`, "lasesom-features: FPS and
+//! Chamfer".
 
 use crate::error::{check_cloud, FeatureError, Result};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;

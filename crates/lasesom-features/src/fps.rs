@@ -39,11 +39,7 @@
 //! the lowest index with `d_i = 0` is picked again (already-chosen indices repeat), as
 //! in the reference loop.
 //!
-//! Speed (AMD EPYC, AVX2, 2 vCPUs shared with other jobs, 2026-12-17; build and sample
-//! included): 20,000 → 512 takes 0.96 ms in `f32` and 1.5 ms in `f64` (median of 21,
-//! load 5.2), against 4.3–4.8 ms for `fpsample.bucket_fps_kdline_sampling(h=5)`
-//! (float32, one thread). `scripts/bench-vs-peers fps --rounds 2` at load 8.4 gave
-//! 10.2× (f32), 5.1× (f64) and 4.4× for 100,000 → 2,048 (f32).
+//! Speed against `fpsample`'s bucket kd-line sampler: `docs/benchmarks.md`.
 
 use crate::error::{check_cloud, FeatureError, Result};
 use kernel::Lanes;

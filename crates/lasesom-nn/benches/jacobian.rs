@@ -20,8 +20,7 @@
 //! (`lasesom_nn::simd::fma_peak`), plus the CPU, its ISA flags and the SIMD
 //! level. `EVAL_BUSY=n` adds `n` busy-loop threads (oversubscription).
 //! `MlpDecoder::jacobian` is `Mlp::jacobian` (the `gemm` crate; a Jacobian on
-//! the packed weights, tangents as rows, measured slower: 405 vs 320 ms for 32
-//! codes on 1 thread, AVX2, load 12).
+//! the packed weights, tangents as rows, measured slower: `docs/benchmarks.md`).
 //!
 //! Run: `cargo bench -p lasesom-nn --bench jacobian` (add `-- --quick` for fewer
 //! repetitions).

@@ -174,9 +174,9 @@ impl MlpDecoder {
 
     /// `f64` batches of many rows through a wide network go through the general
     /// path ([`Mlp::forward`], [`Mlp::vjp`]: the `gemm` crate); smaller batches
-    /// and `f32` use the packed kernels. Measured on the PointNet decoder
-    /// (decode + pullback, 2 threads): 128 rows packed 5.0–5.8 ms vs general
-    /// 8.0–8.1 ms; 256 rows 10.6–13.0 vs 11.4–14.3 ms, a tie.
+    /// and `f32` use the packed kernels: on the PointNet decoder the packed path
+    /// measured faster at 128 rows and the two tie at 256 (`docs/benchmarks.md`,
+    /// "lasesom-nn: thresholds").
     fn general_path(&self, rows: usize) -> bool {
         self.precision == Precision::F64
             && rows >= GENERAL_MIN_ROWS

@@ -28,24 +28,16 @@
 //! ([`Real::PREFETCH`]). Either way a row's value does not depend on the batch:
 //! every output is summed in the same order.
 //!
-//! # Choice of kernel (measured)
-//! Before, only an AVX-512 tile existed; on CPUs without it (AMD EPYC with
-//! AVX2+FMA, the project's CI box) a scalar tile that allocated a vector per call
-//! carried the hot path. On that AVX2 box (2 threads, load average 12–15 from
-//! other builds, old and new binaries alternated in the same window,
-//! `benches/eval.rs`, PointNet decoder decode + pullback, two rounds):
-//!
-//! | rows | f32 old → pulp | f64 old → pulp | f64 `gemm` crate (general path) |
-//! |---|---|---|---|
-//! | 12 | 7.9–8.2 → 1.9–2.7 ms | 14.8–17.4 → 5.9–8.4 ms | 8.1–9.5 ms |
-//! | 52 | 31.7–46.8 → 11.5–16.1 ms | 73.8–88.7 → 27.1–31.6 ms | 31.4–45.8 ms |
-//!
-//! The pulp tile is 3–4× the old fallback in f32, 2.5–3× in f64, and ahead of the
-//! `gemm` crate's AVX2 kernels on these small-batch shapes (which pack the weights
-//! on every call), so it replaces the AVX-512 tile too (on AVX-512 it is the same
-//! loop with the same tile shape, so no slower; not measurable here). Full
-//! Jacobians stay on the `gemm` crate: a Jacobian on the packed weights (the 64
-//! tangents as rows) measured 405 vs 320 ms for 32 codes on one thread.
+//! # Choice of kernel
+//! One portable tile replaces both an AVX-512-only tile and the scalar fallback
+//! that CPUs without AVX-512 (AMD EPYC with AVX2+FMA, the project's CI box) ran
+//! before. A `gemm` call packs the weights on every product, so on these
+//! small-batch shapes the tile, which packs them once, is ahead of the `gemm`
+//! crate's kernels; on AVX-512 it is the same loop with the same tile shape. Full
+//! Jacobians stay on the `gemm` crate, which was measured faster for them than a
+//! Jacobian on the packed weights (the tangents as rows). The measurements (old
+//! and new kernels alternated in one window, `benches/eval.rs`) are in
+//! `docs/benchmarks.md`, "lasesom-nn: the packed small-batch kernels".
 //!
 //! # Precision
 //! `f64` packs evaluate the same function as [`Mlp::forward`](crate::Mlp::forward)
@@ -911,10 +903,9 @@ const ROW_SPLIT_MIN_WORK: usize = 1 << 16;
 
 /// Team sweeps of at most this many rows split each layer by columns
 /// ([`PackedMlp::sweep_panels`]); bigger ones by rows ([`PackedMlp::sweep_team`]).
-/// Measured on the AVX2 EPYC (2 threads, PointNet decoder, rows / panels
-/// alternated in one window, `benches/eval.rs`): 52 rows f64 5.3–5.8 vs
-/// 5.0–5.3 ms, 128 rows 11.0–11.5 vs 10.1–10.2 ms; at 256 rows neither wins
-/// (f64 31.0–33.7 vs 28.9–34.5 ms) and the packed left-hand sides outgrow L2.
+/// The panel split measured faster up to 128 rows; at 256 rows neither wins and
+/// the packed left-hand sides outgrow L2 (`docs/benchmarks.md`, "lasesom-nn:
+/// thresholds").
 const PANEL_TEAM_MAX_ROWS: usize = 128;
 
 /// Workspaces holding more values than this are not kept for reuse.
@@ -1087,10 +1078,10 @@ impl<T: Real> PackedMlp<T> {
     /// Row blocks of a sweep: one block (each big product split over the pool
     /// by panels) for small batches or small networks, else one block per
     /// thread running the whole network on its rows. On the anchors' PointNet
-    /// decoder (2 threads, `f32`, 50 rows) a decode + pullback took 1.65–1.86 ms
-    /// split by panels, 1.1–1.3 ms in row blocks with a fork-join per sweep and
-    /// 0.93–0.98 ms with one fork-join for both sweeps
-    /// ([`PackedMlp::sweep_team`]); with 10–12 rows the panel split stays faster.
+    /// decoder at 50 rows, row blocks measured faster than the panel split, and
+    /// one fork-join for both sweeps ([`PackedMlp::sweep_team`]) faster than one
+    /// per sweep; with 10–12 rows the panel split stays faster
+    /// (`docs/benchmarks.md`, "lasesom-nn: thresholds").
     /// Up to [`PANEL_TEAM_MAX_ROWS`] rows the one fork-join splits every layer
     /// by columns instead ([`PackedMlp::sweep_panels`]).
     fn sweep_blocks(&self, m: usize) -> usize {

@@ -7,21 +7,10 @@
 //!   unchanged). Self-queries run in leaf order, so consecutive queries share the
 //!   tree's cache lines. The `kiddo` immutable KD-tree stays available as
 //!   [`KnnBackend::Kiddo`] (an independent implementation with the same results);
-//!   the own tree is the default because it is measured faster (bench
-//!   `kdtree_vs_kiddo`, same window, the two alternating run by run, identical
-//!   neighbours checked first; 2026-12-17, 2-vCPU AMD EPYC (AVX2), 2 threads,
-//!   dev profile, load average ≈ 18 from other builds; medians of 5 build +
-//!   self-kNN runs, k = 12, uniform points; results in
-//!   `benches/results/kdtree_vs_kiddo_2026-12-17_*.jsonl`):
-//!
-//!   | points | ours | kiddo | kiddo / ours |
-//!   |---|---|---|---|
-//!   | 8,000 × 4 | 52 ms | 106 ms | 2.0× |
-//!   | 100,000 × 2 | 0.44 s | 0.84 s | 1.9× |
-//!   | 100,000 × 4 | 0.71 s | 1.00 s | 1.4× |
-//!   | 100,000 × 8 | 9.0 s | 13.5 s | 1.5× |
-//!
-//!   (builds: ours 43–95 ms, kiddo 67–204 ms at 100,000 points);
+//!   the own tree is the default because it measured faster in every case of the
+//!   bench `kdtree_vs_kiddo` (the two alternating run by run in one window,
+//!   identical neighbours checked first; the table is in `docs/benchmarks.md`,
+//!   results in `benches/results/kdtree_vs_kiddo.jsonl`);
 //! * brute force otherwise: a direct scan for small problems, and for large ones
 //!   single-precision candidate proposals — for self-queries on CPUs with SIMD
 //!   (AVX-512, AVX2+FMA, NEON: one portable `pulp` source) a kernel over the
