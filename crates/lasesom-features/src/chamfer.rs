@@ -7,7 +7,7 @@
 //! * **brute force**: one pass over the distance matrix, `A` in blocks of 4 rows
 //!   against tiles of `B` (structure of arrays, padded), computing the nearest
 //!   neighbour both ways at once in `f64`; ties go to the lowest index. One `pulp`
-//!   source, run at the SIMD level of `lasesom_nn::simd` (the `LASESOM_SIMD` cap
+//!   source, run at the SIMD level of `lasesom_kernels::simd` (the `LASESOM_SIMD` cap
 //!   applies); single pairs split `A` over the rayon threads;
 //! * **kd-trees** (kiddo `ImmutableKdTree`, bucket 32): one tree per cloud, built in
 //!   parallel, and parallel nearest-neighbour queries. Ties go to whichever point the
@@ -26,11 +26,11 @@
 //! the timings behind this are in `docs/benchmarks.md`, "lasesom-features: FPS and
 //! Chamfer".
 
-use crate::error::{check_cloud, FeatureError, Result};
+use crate::error::{check_cloud, Result};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
-use lasesom_core::{Point, Shape};
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_core::{CoreError, Point, Shape};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -112,7 +112,7 @@ impl ChamferResult {
 /// `a` is `n × 3`, `b` is `m × 3` (`n ≠ m` allowed); `a_to_b` has `n` entries, `b_to_a` `m`.
 ///
 /// # Errors
-/// [`FeatureError::Empty`] when a cloud is empty, [`FeatureError::NonFinite`] for NaN/Inf.
+/// [`FeatureError::Empty`](crate::FeatureError::Empty) when a cloud is empty, [`FeatureError::NonFinite`](crate::FeatureError::NonFinite) for NaN/Inf.
 ///
 /// # Example
 /// ```
@@ -230,15 +230,16 @@ fn chamfer_unchecked(
 /// `a` and `b` hold the same number of clouds; each pair may have its own sizes.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when the batches differ in length; otherwise the errors
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when the batches differ in length; otherwise the errors
 /// of [`chamfer`], naming the pair index.
 pub fn chamfer_batch(a: &[Shape], b: &[Shape], opts: ChamferOptions) -> Result<Vec<ChamferResult>> {
     if a.len() != b.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "chamfer_batch: number of clouds in B vs A".into(),
             expected: a.len(),
             got: b.len(),
-        });
+        }
+        .into());
     }
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         check_cloud(&format!("chamfer_batch: cloud A[{i}]"), x)?;

@@ -28,7 +28,7 @@
 //!   per pick shrinks with the sampling radius.
 //!
 //! The box tests and the distance updates are one `pulp` source, run at the SIMD level
-//! of `lasesom_nn::simd` (AVX-512, AVX2, NEON or scalar; the `LASESOM_SIMD` cap
+//! of `lasesom_kernels::simd` (AVX-512, AVX2, NEON or scalar; the `LASESOM_SIMD` cap
 //! applies): lanes compute the same rounded operations without FMA, so every level
 //! returns the same indices. Leaves are padded to 64 bytes (padding slots hold
 //! `d = −∞`), so the updates have no scalar tails. Single-threaded (the build splits
@@ -43,8 +43,8 @@
 
 use crate::error::{check_cloud, FeatureError, Result};
 use kernel::Lanes;
-use lasesom_core::Point;
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_core::{CoreError, Point};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use std::ops::{Add, Mul, Sub};
 
@@ -361,7 +361,7 @@ impl<T: FpsFloat> FpsTree<T> {
     ///
     /// # Errors
     /// [`FeatureError::Empty`] for an empty cloud, [`FeatureError::NonFinite`] for NaN/Inf,
-    /// [`FeatureError::SizeMismatch`] for clouds of `2³² − 1` points or more.
+    /// [`CoreError::Dim`] for clouds of `2³² − 1` points or more.
     pub fn new(points: &[Point]) -> Result<Self> {
         Self::with_leaf_size(points, LEAF)
     }
@@ -380,11 +380,12 @@ impl<T: FpsFloat> FpsTree<T> {
         check_cloud("farthest-point sampling cloud", points)?;
         let n = points.len();
         if n >= u32::MAX as usize {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "FPS cloud size (< 2^32 - 1)".into(),
                 expected: u32::MAX as usize - 1,
                 got: n,
-            });
+            }
+            .into());
         }
         // the build permutes indices only (few fresh pages: on a shared box page
         // faults cost more than the arithmetic)
@@ -790,19 +791,14 @@ pub fn farthest_point_sampling<T: FpsFloat>(
 /// Gathers `points[indices]` (e.g. the output of FPS) into a new shape.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when an index is out of range.
+/// [`CoreError::Dim`] when an index is out of range.
 pub fn gather(points: &[Point], indices: &[usize]) -> Result<Vec<Point>> {
     indices
         .iter()
         .map(|&i| {
-            points
-                .get(i)
-                .copied()
-                .ok_or_else(|| FeatureError::SizeMismatch {
-                    what: format!("gather: index {i} into a cloud"),
-                    expected: points.len(),
-                    got: i,
-                })
+            points.get(i).copied().ok_or_else(|| {
+                CoreError::dim(format!("gather: index {i} into a cloud"), points.len(), i).into()
+            })
         })
         .collect()
 }
