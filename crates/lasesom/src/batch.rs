@@ -393,72 +393,14 @@ pub fn run_batch(job: &BatchJob) -> Result<BatchResult> {
         let specs = read_pairs(&job.pairs)?;
         let l = load(&job.model, &job.data, &job.inputs)?;
         let t_plan = Instant::now();
-        let planner = Planner::new(
-            &l.model,
-            &l.codes,
-            l.data.labels.as_deref(),
-            l.data.kind,
-            &job.config,
-        )
-        .context("building the kNN graph")?;
         let mut outcomes: Vec<PairOutcome> = specs
             .iter()
             .enumerate()
             .map(|(i, s)| outcome(i, s))
             .collect();
-        let mut cache = BTreeMap::new();
-        let mut todo = Vec::new();
-        for (o, spec) in outcomes.iter_mut().zip(&specs) {
-            match endpoints(spec, &l, &mut cache) {
-                Ok((a, b, checks)) => {
-                    o.far_off_code = checks
-                        .iter()
-                        .any(|c| c.code.as_ref().is_some_and(|c| c.far_off));
-                    o.input_checks = checks;
-                    todo.push((o.index, (a, b)));
-                }
-                Err(e) => o.reason = Some(format!("{e:#}")),
-            }
-        }
-        let pb = crate::progress::bar(specs.len() as u64, "batch");
-        let skipped = specs.len() - todo.len();
-        pb.set_position(skipped as u64);
-        pb.set_message("geodesics in lock-step batches");
-        let pairs: Vec<(Endpoint, Endpoint)> = todo.iter().map(|(_, p)| p.clone()).collect();
-        let mut reports = planner.plan_many(&pairs, BLOCK, &mut |n| {
-            pb.set_position((skipped + n) as u64);
-        });
-        pb.finish_and_clear();
-        if job.auto_k {
-            for (i, k) in replan_disconnected(&l, &job.config, &pairs, &mut reports)? {
-                outcomes[todo[i].0].k_raised = Some(k);
-            }
-        }
-        let width = specs.len().saturating_sub(1).to_string().len().max(6);
-        let mut summary = BatchSummary {
-            pairs: specs.len(),
-            ..BatchSummary::default()
-        };
-        let (mut rl, mut rg) = (Vec::new(), Vec::new());
-        for ((i, _), rep) in todo.iter().zip(reports) {
-            let o = &mut outcomes[*i];
-            match rep {
-                Ok(rep) => {
-                    let name = format!("pair_{i:0width$}");
-                    record(o, &rep, &mut summary);
-                    write_pair(&out.join(&name), &rep, o)?;
-                    o.folder = Some(name);
-                    let len = |n: &str| rep.method(n).map_or(f64::NAN, |m| m.manifold_length);
-                    rl.push(len("geodesic") / len("linear"));
-                    rg.push(len("geodesic") / len("shortest-path"));
-                }
-                Err(e) => o.reason = Some(e.to_string()),
-            }
-        }
-        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-        summary.mean_ratio_geodesic_to_linear = mean(&rl);
-        summary.mean_ratio_geodesic_to_graph = mean(&rg);
-        summary.failed = summary.pairs - summary.planned;
+        let todo = resolve_endpoints(&l, &specs, &mut outcomes);
+        let reports = plan_pairs(job, &l, &todo, &mut outcomes)?;
+        let summary = record_pairs(out, specs.len(), &todo, reports, &mut outcomes)?;
         let plan_seconds = t_plan.elapsed().as_secs_f64();
         write_json(
             &out.join("batch.json"),
@@ -480,16 +422,7 @@ pub fn run_batch(job: &BatchJob) -> Result<BatchResult> {
             },
         )?;
         let total_seconds = t0.elapsed().as_secs_f64();
-        write_json(
-            &out.join("timings.json"),
-            &serde_json::json!({
-                "plan_seconds": plan_seconds,
-                "total_seconds": total_seconds,
-                "pairs_per_second": summary.planned as f64 / plan_seconds.max(1e-12),
-                "pairs_per_second_total": summary.planned as f64 / total_seconds.max(1e-12),
-                "threads": rayon::current_num_threads(),
-            }),
-        )?;
+        write_timings(out, &summary, plan_seconds, total_seconds)?;
         Ok(BatchResult {
             summary,
             pairs: outcomes,
@@ -497,6 +430,124 @@ pub fn run_batch(job: &BatchJob) -> Result<BatchResult> {
             total_seconds,
         })
     })
+}
+
+/// The endpoints of every pair (shape files read once each); a pair whose
+/// endpoint cannot be read gets its reason. Returns `(pair index, endpoints)`
+/// of the pairs to plan.
+fn resolve_endpoints(
+    l: &Loaded,
+    specs: &[PairSpec],
+    outcomes: &mut [PairOutcome],
+) -> Vec<(usize, (Endpoint, Endpoint))> {
+    let mut cache = BTreeMap::new();
+    let mut todo = Vec::new();
+    for (o, spec) in outcomes.iter_mut().zip(specs) {
+        match endpoints(spec, l, &mut cache) {
+            Ok((a, b, checks)) => {
+                o.far_off_code = checks
+                    .iter()
+                    .any(|c| c.code.as_ref().is_some_and(|c| c.far_off));
+                o.input_checks = checks;
+                todo.push((o.index, (a, b)));
+            }
+            Err(e) => o.reason = Some(format!("{e:#}")),
+        }
+    }
+    todo
+}
+
+/// Plans the pairs on one graph in lock-step blocks (with a progress bar);
+/// under `--k auto` replans the disconnected ones with a raised k.
+///
+/// # Errors
+/// A graph that cannot be built.
+fn plan_pairs(
+    job: &BatchJob,
+    l: &Loaded,
+    todo: &[(usize, (Endpoint, Endpoint))],
+    outcomes: &mut [PairOutcome],
+) -> Result<Vec<lasesom_planning::Result<PlanReport>>> {
+    let planner = Planner::new(
+        &l.model,
+        &l.codes,
+        l.data.labels.as_deref(),
+        l.data.kind,
+        &job.config,
+    )
+    .context("building the kNN graph")?;
+    let pb = crate::progress::bar(outcomes.len() as u64, "batch");
+    let skipped = outcomes.len() - todo.len();
+    pb.set_position(skipped as u64);
+    pb.set_message("geodesics in lock-step batches");
+    let pairs: Vec<(Endpoint, Endpoint)> = todo.iter().map(|(_, p)| p.clone()).collect();
+    let mut reports = planner.plan_many(&pairs, BLOCK, &mut |n| {
+        pb.set_position((skipped + n) as u64);
+    });
+    pb.finish_and_clear();
+    if job.auto_k {
+        for (i, k) in replan_disconnected(l, &job.config, &pairs, &mut reports)? {
+            outcomes[todo[i].0].k_raised = Some(k);
+        }
+    }
+    Ok(reports)
+}
+
+/// Writes each planned pair's folder and fills the outcomes and the summary.
+///
+/// # Errors
+/// A pair folder that cannot be written.
+fn record_pairs(
+    out: &Path,
+    n_pairs: usize,
+    todo: &[(usize, (Endpoint, Endpoint))],
+    reports: Vec<lasesom_planning::Result<PlanReport>>,
+    outcomes: &mut [PairOutcome],
+) -> Result<BatchSummary> {
+    let width = n_pairs.saturating_sub(1).to_string().len().max(6);
+    let mut summary = BatchSummary {
+        pairs: n_pairs,
+        ..BatchSummary::default()
+    };
+    let (mut rl, mut rg) = (Vec::new(), Vec::new());
+    for ((i, _), rep) in todo.iter().zip(reports) {
+        let o = &mut outcomes[*i];
+        match rep {
+            Ok(rep) => {
+                let name = format!("pair_{i:0width$}");
+                record(o, &rep, &mut summary);
+                write_pair(&out.join(&name), &rep, o)?;
+                o.folder = Some(name);
+                let len = |n: &str| rep.method(n).map_or(f64::NAN, |m| m.manifold_length);
+                rl.push(len("geodesic") / len("linear"));
+                rg.push(len("geodesic") / len("shortest-path"));
+            }
+            Err(e) => o.reason = Some(e.to_string()),
+        }
+    }
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    summary.mean_ratio_geodesic_to_linear = mean(&rl);
+    summary.mean_ratio_geodesic_to_graph = mean(&rg);
+    summary.failed = summary.pairs - summary.planned;
+    Ok(summary)
+}
+
+fn write_timings(
+    out: &Path,
+    s: &BatchSummary,
+    plan_seconds: f64,
+    total_seconds: f64,
+) -> Result<()> {
+    write_json(
+        &out.join("timings.json"),
+        &serde_json::json!({
+            "plan_seconds": plan_seconds,
+            "total_seconds": total_seconds,
+            "pairs_per_second": s.planned as f64 / plan_seconds.max(1e-12),
+            "pairs_per_second_total": s.planned as f64 / total_seconds.max(1e-12),
+            "threads": rayon::current_num_threads(),
+        }),
+    )
 }
 
 #[cfg(test)]

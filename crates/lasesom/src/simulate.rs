@@ -412,6 +412,17 @@ fn simulate_bar(cfg: &SimulateConfig, opts: &SimulateOptions, preset: &BarPreset
             },
         },
     )?;
+    report_bar(preset, &bar, &traj, &counts, &dir)
+}
+
+/// Draws the bar set's contact sheet and prints what was simulated.
+fn report_bar(
+    preset: &BarPreset,
+    bar: &lasesom_sim::BarSet,
+    traj: &lasesom_sim::TrajectorySet,
+    counts: &SetCounts,
+    dir: &Path,
+) -> Result<()> {
     let sheet = samples_per_class(&bar.clean, &bar.labels, &bar.classes, 6);
     lasesom_viz::contact_sheet(
         dir.join("contact_sheet.png"),

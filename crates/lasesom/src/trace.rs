@@ -94,9 +94,23 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
     );
     let rep = semantic_trace(&z, &l.codes, labels, job.k, traj.labels.as_deref())
         .context("semantic deformation trace")?;
-    let names = l.data.classes.clone();
+    write_trace(l, job, &rep, &z, far_off_frames, out)?;
+    draw_trace(l, &rep, labels, out)?;
+    Ok(rep)
+}
+
+/// Writes the trace's arrays and `trace.json`.
+fn write_trace(
+    l: &Loaded,
+    job: &TraceJob,
+    rep: &TraceReport,
+    z: &Mat,
+    far_off_frames: Vec<usize>,
+    out: &Path,
+) -> Result<()> {
     let name = |c: usize| {
-        names
+        l.data
+            .classes
             .as_ref()
             .and_then(|n| n.get(c).cloned())
             .unwrap_or_else(|| c.to_string())
@@ -108,7 +122,7 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
     )?;
     write_mat_npy(&out.join("trace_projected.npy"), &rep.projected)?;
     write_mat_npy(&out.join("data_projected.npy"), &rep.data_projected)?;
-    write_mat_npy(&out.join("trace_codes.npy"), &z)?;
+    write_mat_npy(&out.join("trace_codes.npy"), z)?;
     write_json(
         &out.join("trace.json"),
         &TraceFile {
@@ -136,6 +150,12 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
             frame: l.model.frame(),
         },
     )?;
+    Ok(())
+}
+
+/// Draws `trace.png`: the frames over the class regions of the codes.
+fn draw_trace(l: &Loaded, rep: &TraceReport, labels: &[usize], out: &Path) -> Result<()> {
+    let names = l.data.classes.clone();
     let to2 = |m: &Mat| -> Vec<Vec<f64>> { (0..m.rows).map(|i| m.row(i)[..2].to_vec()).collect() };
     let map = lasesom_viz::LatentMap {
         title: format!(
@@ -144,7 +164,7 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
             rep.classes.len()
         ),
         points: to2(&rep.data_projected),
-        labels: labels.clone(),
+        labels: labels.to_vec(),
         class_names: names.clone().unwrap_or_else(|| {
             (0..l.data.num_classes().unwrap_or(1))
                 .map(|c| c.to_string())
@@ -155,5 +175,5 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
         paths: Vec::new(),
     };
     lasesom_viz::latent_map(out.join("trace.png"), &map).context("drawing trace.png")?;
-    Ok(rep)
+    Ok(())
 }

@@ -27,17 +27,12 @@ struct Cli {
     threads: Option<usize>,
     /// Decoder engine of the autoencoders: native (closed form, faster) or burn
     /// (burn autodiff on the trained module, f64). PCA is affine under either.
-    #[arg(long, global = true, default_value = "native", value_parser = parse_engine)]
+    #[arg(long, global = true, default_value = "native", value_parser = lasesom_cli::parse_engine)]
     engine: lasesom_models::Engine,
 }
 
 fn parse_k(s: &str) -> Result<KChoice, String> {
     s.parse().map_err(|e: lasesom::Error| e.to_string())
-}
-
-fn parse_engine(s: &str) -> Result<lasesom_models::Engine, String> {
-    s.parse()
-        .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 
 /// How `plan` and `batch` build and refine their paths.
@@ -327,224 +322,249 @@ fn run(cli: Cli) -> Result<()> {
             common,
             pairs,
             paths,
-        } => {
-            let config = paths.config(common.seed)?;
-            let job = BatchJob {
-                data: data_of(&common)?,
-                inputs: common.inputs(),
-                model: common.model.clone(),
-                pairs,
-                out: out_of(&common, "batch"),
-                config,
-                auto_k: paths.k == KChoice::Auto,
-            };
-            let r = lasesom::run_batch(&job)?;
-            let s = &r.summary;
-            println!(
-                "planned {} of {} pairs in {:.2} s ({:.1} pairs/s); geodesic shorter than the line in {}, than the graph path in {}",
-                s.planned,
-                s.pairs,
-                r.plan_seconds,
-                s.planned as f64 / r.plan_seconds.max(1e-12),
-                s.geodesic_shorter_than_linear,
-                s.geodesic_shorter_than_graph
-            );
-            println!("wrote {}", job.out.join("batch.json").display());
-            if s.failed > 0 {
-                let first = r
-                    .pairs
-                    .iter()
-                    .find(|p| p.status == "failed")
-                    .and_then(|p| p.reason.clone().map(|why| (p.line, why)));
-                let (line, why) = first.unwrap_or_default();
-                anyhow::bail!(
-                    "{} of {} pairs failed (see {}); first, line {line} of {}: {why}",
-                    s.failed,
-                    s.pairs,
-                    job.out.join("batch.json").display(),
-                    job.pairs.display()
-                );
-            }
-            Ok(())
-        }
+        } => batch(common, pairs, paths),
         Command::Plan {
             common,
             from,
             to,
             paths,
-        } => {
-            let job = PlanJob {
-                data: data_of(&common)?,
-                model: common.model.clone(),
-                from,
-                to,
-                out: out_of(&common, "plan"),
-                config: paths.config(common.seed)?,
-                auto_k: paths.k == KChoice::Auto,
-                inputs: common.inputs(),
-            };
-            let r = lasesom::run_plan(&job)?;
-            for m in &r.methods {
-                println!("{:<15} manifold length {:.4} m  energy {:.4e}  max step {:.4} m  classes visited {:?}", m.method, m.manifold_length, m.energy, m.max_step, m.classes_visited);
-            }
-            println!("wrote {}", job.out.join("plan.json").display());
-            Ok(())
-        }
+        } => plan(common, from, to, paths),
         Command::Semantic {
             common,
             from,
             delta,
             steps,
-        } => {
-            let job = SemanticJob {
-                inputs: common.inputs(),
-                data: data_of(&common)?,
-                model: common.model.clone(),
-                from,
-                delta,
-                steps,
-                out: out_of(&common, "semantic"),
-                seed: common.seed,
-            };
-            let t = lasesom::run_semantic(&job)?;
-            println!(
-                "traversed {} dimensions (δ = {:.4}, T = {}, refined: {}) -> {}",
-                t.dims.len(),
-                t.delta,
-                t.steps,
-                t.refined,
-                job.out.display()
-            );
-            Ok(())
-        }
-        Command::Trace { common, k } => {
-            let job = TraceJob {
-                inputs: common.inputs(),
-                data: data_of(&common)?,
-                model: common.model.clone(),
-                k,
-                out: out_of(&common, "trace"),
-            };
-            let r = lasesom::run_trace(&job)?;
-            match &r.agreement {
-                Some(a) => println!(
-                    "{} frames, {} segments, agreement with the trajectory labels {:.1} %",
-                    r.classes.len(),
-                    r.segments.len(),
-                    100.0 * a.accuracy
-                ),
-                None => println!("{} frames, {} segments", r.classes.len(), r.segments.len()),
-            }
-            Ok(())
-        }
-        Command::Encode { model, shapes } => {
-            let job = EncodeJob {
-                model: model.model.clone(),
-                source: shapes.source(),
-                missing: shapes.missing,
-                out: model.out("encode"),
-            };
-            let r = lasesom::run_encode(&job)?;
-            println!(
-                "encoded {} shapes to {}-d codes ({} far from the training codes) -> {}",
-                r.shapes,
-                r.latent_dim,
-                r.far_off_code.len(),
-                job.out.display()
-            );
-            Ok(())
-        }
+        } => semantic(common, from, delta, steps),
+        Command::Trace { common, k } => trace(common, k),
+        Command::Encode { model, shapes } => encode(model, shapes),
         Command::Decode {
             model,
             codes,
             poses,
-        } => {
-            let job = DecodeJob {
-                model: model.model.clone(),
-                codes,
-                poses,
-                out: model.out("decode"),
-            };
-            let r = lasesom::run_decode(&job)?;
-            println!(
-                "decoded {} codes to shapes of {} points ({} frame) -> {}",
-                r.shapes,
-                r.points,
-                r.frame,
-                job.out.display()
-            );
-            Ok(())
-        }
+        } => decode(model, codes, poses),
         Command::Predict {
             model,
             shapes,
             k,
             train_data,
-        } => {
-            let train_data = match train_data {
-                Some(d) => d,
-                None => lasesom::default_train_data(&model.model)?,
-            };
-            let job = PredictJob {
-                model: model.model.clone(),
-                source: shapes.source(),
-                train_data,
-                k,
-                missing: shapes.missing,
-                out: model.out("predict"),
-            };
-            let r = lasesom::run_predict(&job)?;
-            println!(
-                "predicted {} shapes (k = {}, training data {})",
-                r.shapes, r.k, r.train_data
-            );
-            if let Some(a) = &r.labelled {
-                println!("accuracy against the labels {:.4}", a.accuracy);
-                print_confusion(&r.classes, &a.confusion);
-            }
-            println!("wrote {}", job.out.join("predict.json").display());
-            Ok(())
-        }
+        } => predict(model, shapes, k, train_data),
         Command::Classify {
             common,
             folds,
             k_values,
-        } => {
-            let job = ClassifyJob {
-                inputs: common.inputs(),
-                data: data_of(&common)?,
-                model: common.model.clone(),
-                folds,
-                k_values: lasesom::parse_k_values(&k_values)?,
-                seed: common.seed,
-                out: out_of(&common, "classify"),
-            };
-            let r = lasesom::run_classify(&job)?;
-            for (name, c) in [
-                ("stratified folds", Some(&r.ungrouped)),
-                ("group folds", r.grouped.as_ref()),
-            ] {
-                if let Some(c) = c {
-                    println!(
-                        "{name}: feature space best k {} accuracy {:.4}; latent space best k {} accuracy {:.4}",
-                        c.feature.best_k, c.feature.best_accuracy, c.latent.best_k, c.latent.best_accuracy
-                    );
-                }
-            }
-            Ok(())
+        } => classify(common, folds, k_values),
+    }
+}
+
+/// `lasesom-plan batch`.
+fn batch(common: Common, pairs: PathBuf, paths: PathOpts) -> Result<()> {
+    let config = paths.config(common.seed)?;
+    let job = BatchJob {
+        data: data_of(&common)?,
+        inputs: common.inputs(),
+        model: common.model.clone(),
+        pairs,
+        out: out_of(&common, "batch"),
+        config,
+        auto_k: paths.k == KChoice::Auto,
+    };
+    let r = lasesom::run_batch(&job)?;
+    let s = &r.summary;
+    println!(
+        "planned {} of {} pairs in {:.2} s ({:.1} pairs/s); geodesic shorter than the line in {}, than the graph path in {}",
+        s.planned,
+        s.pairs,
+        r.plan_seconds,
+        s.planned as f64 / r.plan_seconds.max(1e-12),
+        s.geodesic_shorter_than_linear,
+        s.geodesic_shorter_than_graph
+    );
+    println!("wrote {}", job.out.join("batch.json").display());
+    if s.failed > 0 {
+        let first = r
+            .pairs
+            .iter()
+            .find(|p| p.status == "failed")
+            .and_then(|p| p.reason.clone().map(|why| (p.line, why)));
+        let (line, why) = first.unwrap_or_default();
+        anyhow::bail!(
+            "{} of {} pairs failed (see {}); first, line {line} of {}: {why}",
+            s.failed,
+            s.pairs,
+            job.out.join("batch.json").display(),
+            job.pairs.display()
+        );
+    }
+    Ok(())
+}
+
+/// `lasesom-plan plan`.
+fn plan(common: Common, from: String, to: String, paths: PathOpts) -> Result<()> {
+    let job = PlanJob {
+        data: data_of(&common)?,
+        model: common.model.clone(),
+        from,
+        to,
+        out: out_of(&common, "plan"),
+        config: paths.config(common.seed)?,
+        auto_k: paths.k == KChoice::Auto,
+        inputs: common.inputs(),
+    };
+    let r = lasesom::run_plan(&job)?;
+    for m in &r.methods {
+        println!(
+            "{:<15} manifold length {:.4} m  energy {:.4e}  max step {:.4} m  classes visited {:?}",
+            m.method, m.manifold_length, m.energy, m.max_step, m.classes_visited
+        );
+    }
+    println!("wrote {}", job.out.join("plan.json").display());
+    Ok(())
+}
+
+/// `lasesom-plan semantic`.
+fn semantic(common: Common, from: Option<String>, delta: Option<f64>, steps: usize) -> Result<()> {
+    let job = SemanticJob {
+        inputs: common.inputs(),
+        data: data_of(&common)?,
+        model: common.model.clone(),
+        from,
+        delta,
+        steps,
+        out: out_of(&common, "semantic"),
+        seed: common.seed,
+    };
+    let t = lasesom::run_semantic(&job)?;
+    println!(
+        "traversed {} dimensions (δ = {:.4}, T = {}, refined: {}) -> {}",
+        t.dims.len(),
+        t.delta,
+        t.steps,
+        t.refined,
+        job.out.display()
+    );
+    Ok(())
+}
+
+/// `lasesom-plan trace`.
+fn trace(common: Common, k: usize) -> Result<()> {
+    let job = TraceJob {
+        inputs: common.inputs(),
+        data: data_of(&common)?,
+        model: common.model.clone(),
+        k,
+        out: out_of(&common, "trace"),
+    };
+    let r = lasesom::run_trace(&job)?;
+    match &r.agreement {
+        Some(a) => println!(
+            "{} frames, {} segments, agreement with the trajectory labels {:.1} %",
+            r.classes.len(),
+            r.segments.len(),
+            100.0 * a.accuracy
+        ),
+        None => println!("{} frames, {} segments", r.classes.len(), r.segments.len()),
+    }
+    Ok(())
+}
+
+/// `lasesom-plan encode`.
+fn encode(model: ModelArgs, shapes: ShapesArgs) -> Result<()> {
+    let job = EncodeJob {
+        model: model.model.clone(),
+        source: shapes.source(),
+        missing: shapes.missing,
+        out: model.out("encode"),
+    };
+    let r = lasesom::run_encode(&job)?;
+    println!(
+        "encoded {} shapes to {}-d codes ({} far from the training codes) -> {}",
+        r.shapes,
+        r.latent_dim,
+        r.far_off_code.len(),
+        job.out.display()
+    );
+    Ok(())
+}
+
+/// `lasesom-plan decode`.
+fn decode(model: ModelArgs, codes: PathBuf, poses: Option<PathBuf>) -> Result<()> {
+    let job = DecodeJob {
+        model: model.model.clone(),
+        codes,
+        poses,
+        out: model.out("decode"),
+    };
+    let r = lasesom::run_decode(&job)?;
+    println!(
+        "decoded {} codes to shapes of {} points ({} frame) -> {}",
+        r.shapes,
+        r.points,
+        r.frame,
+        job.out.display()
+    );
+    Ok(())
+}
+
+/// `lasesom-plan predict`.
+fn predict(
+    model: ModelArgs,
+    shapes: ShapesArgs,
+    k: usize,
+    train_data: Option<PathBuf>,
+) -> Result<()> {
+    let train_data = match train_data {
+        Some(d) => d,
+        None => lasesom::default_train_data(&model.model)?,
+    };
+    let job = PredictJob {
+        model: model.model.clone(),
+        source: shapes.source(),
+        train_data,
+        k,
+        missing: shapes.missing,
+        out: model.out("predict"),
+    };
+    let r = lasesom::run_predict(&job)?;
+    println!(
+        "predicted {} shapes (k = {}, training data {})",
+        r.shapes, r.k, r.train_data
+    );
+    if let Some(a) = &r.labelled {
+        println!("accuracy against the labels {:.4}", a.accuracy);
+        print_confusion(&r.classes, &a.confusion);
+    }
+    println!("wrote {}", job.out.join("predict.json").display());
+    Ok(())
+}
+
+/// `lasesom-plan classify`.
+fn classify(common: Common, folds: usize, k_values: String) -> Result<()> {
+    let job = ClassifyJob {
+        inputs: common.inputs(),
+        data: data_of(&common)?,
+        model: common.model.clone(),
+        folds,
+        k_values: lasesom::parse_k_values(&k_values)?,
+        seed: common.seed,
+        out: out_of(&common, "classify"),
+    };
+    let r = lasesom::run_classify(&job)?;
+    for (name, c) in [
+        ("stratified folds", Some(&r.ungrouped)),
+        ("group folds", r.grouped.as_ref()),
+    ] {
+        if let Some(c) = c {
+            println!(
+                "{name}: feature space best k {} accuracy {:.4}; latent space best k {} accuracy {:.4}",
+                c.feature.best_k, c.feature.best_accuracy, c.latent.best_k, c.latent.best_accuracy
+            );
         }
     }
+    Ok(())
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    lasesom::init_thread_pool(cli.threads);
-    lasesom_models::set_default_engine(cli.engine);
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    let (threads, engine) = (cli.threads, cli.engine);
+    lasesom_cli::main_with(cli, threads, engine, run)
 }

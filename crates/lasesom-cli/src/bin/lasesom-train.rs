@@ -28,13 +28,8 @@ struct Cli {
     threads: Option<usize>,
     /// Decoder engine of the autoencoders: native (closed form, faster) or burn
     /// (burn autodiff on the trained module, f64). PCA is affine under either.
-    #[arg(long, global = true, default_value = "native", value_parser = parse_engine)]
+    #[arg(long, global = true, default_value = "native", value_parser = lasesom_cli::parse_engine)]
     engine: lasesom_models::Engine,
-}
-
-fn parse_engine(s: &str) -> Result<lasesom_models::Engine, String> {
-    s.parse()
-        .map_err(|e: lasesom_models::ModelError| e.to_string())
 }
 
 #[derive(clap::Args, Debug)]
@@ -234,79 +229,75 @@ fn run(cli: Cli) -> Result<()> {
             lasesom::run_demo(&DemoConfig::new(out, datasets, quick, seed), stop_flag())
                 .map_err(Into::into)
         }
-        None => {
-            let mut a = cli.train;
-            let file_config = match &a.config {
-                Some(path) => {
-                    let mut c = lasesom_models::TrainConfig::from_file(path)?;
-                    c.resume = a.resume.take();
-                    a.model = c.model;
-                    Some(c)
-                }
-                None => None,
-            };
-            let data = a.data.unwrap_or_else(|| {
-                data_dir_default().join(if a.model == ModelKind::PointnetAe {
-                    "sheet"
-                } else {
-                    "bar"
-                })
-            });
-            let out = a.out.ok_or_else(|| {
-                anyhow::anyhow!("--out DIR is required (the checkpoint folder to write)")
-            })?;
-            let config = match file_config {
-                Some(c) => c,
-                None => lasesom::build_config(
-                    a.model,
-                    a.features,
-                    a.harmonics,
-                    a.latent,
-                    a.epochs,
-                    a.batch,
-                    a.lr,
-                    a.seed,
-                    a.val_fraction,
-                    a.resume,
-                )?,
-            };
-            // --pose (and --pose-up, --pose-scale) also combine with --config (a file without `pose` takes the
-            // shape kind's default)
-            let config = lasesom_models::TrainConfig {
-                pose: a.pose.or(config.pose),
-                pose_up: a.pose_up.or(config.pose_up),
-                pose_scale: a.pose_scale.or(config.pose_scale),
-                ..config
-            };
-            let job = TrainJob {
-                data,
-                out,
-                config,
-                missing: a.missing,
-            };
-            let report = lasesom::run_train(&job, stop_flag())?;
-            println!("{}", serde_json::to_string_pretty(&report)?);
-            if report.interrupted {
-                eprintln!(
-                    "training interrupted after epoch {}; resume with --resume {}",
-                    report.epochs_done,
-                    job.out.display()
-                );
-            }
-            Ok(())
-        }
+        None => train(cli.train),
     }
+}
+
+/// `lasesom-train` without a subcommand: fit a model.
+fn train(a: TrainArgs) -> Result<()> {
+    let mut a = a;
+    let file_config = match &a.config {
+        Some(path) => {
+            let mut c = lasesom_models::TrainConfig::from_file(path)?;
+            c.resume = a.resume.take();
+            a.model = c.model;
+            Some(c)
+        }
+        None => None,
+    };
+    let data = a.data.unwrap_or_else(|| {
+        data_dir_default().join(if a.model == ModelKind::PointnetAe {
+            "sheet"
+        } else {
+            "bar"
+        })
+    });
+    let out = a
+        .out
+        .ok_or_else(|| anyhow::anyhow!("--out DIR is required (the checkpoint folder to write)"))?;
+    let config = match file_config {
+        Some(c) => c,
+        None => lasesom::build_config(
+            a.model,
+            a.features,
+            a.harmonics,
+            a.latent,
+            a.epochs,
+            a.batch,
+            a.lr,
+            a.seed,
+            a.val_fraction,
+            a.resume,
+        )?,
+    };
+    // --pose (and --pose-up, --pose-scale) also combine with --config (a file without `pose` takes the
+    // shape kind's default)
+    let config = lasesom_models::TrainConfig {
+        pose: a.pose.or(config.pose),
+        pose_up: a.pose_up.or(config.pose_up),
+        pose_scale: a.pose_scale.or(config.pose_scale),
+        ..config
+    };
+    let job = TrainJob {
+        data,
+        out,
+        config,
+        missing: a.missing,
+    };
+    let report = lasesom::run_train(&job, stop_flag())?;
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    if report.interrupted {
+        eprintln!(
+            "training interrupted after epoch {}; resume with --resume {}",
+            report.epochs_done,
+            job.out.display()
+        );
+    }
+    Ok(())
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    lasesom::init_thread_pool(cli.threads);
-    lasesom_models::set_default_engine(cli.engine);
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    let (threads, engine) = (cli.threads, cli.engine);
+    lasesom_cli::main_with(cli, threads, engine, run)
 }
