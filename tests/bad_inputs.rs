@@ -77,7 +77,7 @@
 //! | `plan_endpoint_neither` | `--from nowhere` | `--from nowhere`, `neither a data-set index nor an existing shape file` |
 //! | `plan_out_is_a_file` | `--out` names a file | path, `not a folder` |
 //! | `plan_bad_steps` | `--steps 1` | `--steps must be at least 2` |
-//! | `plan_bad_k` | `--k 0` | `--k must be at least 1` |
+//! | `plan_bad_k` | `--k 0` | `--k 0: expected auto or a whole number ≥ 1` |
 //! | `plan_existing_out_unchanged` | index out of range into a folder holding a file | folder unchanged |
 //! | `classify_bad_k_values` | `--k-values 5..2` | `--k-values 5..2`, `expected 1 <= start <= end` |
 //! | `classify_without_labels` | data set without `labels.npy` | `has no labels.npy` |
@@ -105,6 +105,13 @@
 //! | `missing_unknown_policy` | `--missing guess` | `--missing`, `guess` |
 //! | `plan_shape_file_nan_under_drop` | NaN marker in `--from` with `--missing drop` | `hole.npy`, `--missing fill` |
 //! | `batch_pairs_file_problems` | bad header, short row, no rows, empty value, missing file | `pairs.csv` / `none.csv`, the line and problem |
+//! | `decode_codes_wrong_width` | 5-column codes for a 3-d model | `wide.npy`, `5 columns`, `3-d codes` |
+//! | `decode_nan_codes` | a NaN code | `nan.npy`, `non-finite value NaN at row 1, column 2` |
+//! | `decode_poses_other_length` | 3 poses for 2 codes | `3 poses for 2 codes` |
+//! | `decode_poses_not_unit` | a quaternion of norm 2 | `badq.npy`, `row 0`, `unit quaternion` |
+//! | `decode_codes_rank3` | codes of shape (1, 2, 3) | `rank3.npy`, `(codes, k) or (k,)` |
+//! | `encode_missing_marker_file` | a NaN marker in `--shapes`, default `--missing error` | `hole.npy`, `NaN` |
+//! | `predict_unlabelled_training_data` | `--train-data` without `labels.npy` | `labels.npy`, `predict needs labelled training shapes` |
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -1198,7 +1205,7 @@ fn plan_bad_k() {
     let out = t.path().join("out");
     let mut c = plan(&fx().mae, &fx().data, "0", "4", &out);
     c.args(["--k", "0"]);
-    fails(c, &out, &["--k must be at least 1"]);
+    fails(c, &out, &["--k 0: expected auto or a whole number ≥ 1"]);
 }
 
 #[test]
@@ -1701,5 +1708,135 @@ fn batch_pairs_file_problems() {
         batch(&fx().pca, &fx().data, &t.path().join("none.csv"), &out),
         &out,
         &["none.csv", "cannot read"],
+    );
+}
+
+/// `lasesom-plan decode --model MODEL --codes CODES [--poses POSES]` into `out`.
+fn decode(model: &Path, codes: &Path, poses: Option<&Path>, out: &Path) -> Command {
+    let mut c = plan_bin();
+    c.arg("decode")
+        .arg("--model")
+        .arg(model)
+        .arg("--codes")
+        .arg(codes);
+    if let Some(p) = poses {
+        c.arg("--poses").arg(p);
+    }
+    c.arg("--out").arg(out);
+    c
+}
+
+fn write_npy(dir: &Path, name: &str, shape: &[usize], data: &[f64]) -> PathBuf {
+    let p = dir.join(name);
+    lasesom_data::npy::write_f64(&p, shape, data).unwrap();
+    p
+}
+
+const IDENTITY_POSE: [f64; 8] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+
+#[test]
+fn decode_codes_wrong_width() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let codes = write_npy(t.path(), "wide.npy", &[2, 5], &[0.1; 10]);
+    fails(
+        decode(&fx().mae, &codes, None, &out),
+        &out,
+        &["wide.npy", "5 columns", "3-d codes"],
+    );
+}
+
+#[test]
+fn decode_nan_codes() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let mut v = vec![0.1; 6];
+    v[5] = f64::NAN;
+    let codes = write_npy(t.path(), "nan.npy", &[2, 3], &v);
+    fails(
+        decode(&fx().mae, &codes, None, &out),
+        &out,
+        &["nan.npy", "non-finite value NaN at row 1, column 2"],
+    );
+}
+
+#[test]
+fn decode_poses_other_length() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let codes = write_npy(t.path(), "codes.npy", &[2, 3], &[0.1; 6]);
+    let poses = write_npy(t.path(), "poses.npy", &[3, 8], &IDENTITY_POSE.repeat(3));
+    fails(
+        decode(&fx().mae, &codes, Some(&poses), &out),
+        &out,
+        &["3 poses for 2 codes"],
+    );
+}
+
+#[test]
+fn decode_poses_not_unit() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let codes = write_npy(t.path(), "codes.npy", &[2, 3], &[0.1; 6]);
+    let mut q = IDENTITY_POSE.repeat(2);
+    q[3] = 2.0;
+    let poses = write_npy(t.path(), "badq.npy", &[2, 8], &q);
+    fails(
+        decode(&fx().mae, &codes, Some(&poses), &out),
+        &out,
+        &["badq.npy", "row 0", "unit quaternion"],
+    );
+}
+
+#[test]
+fn decode_codes_rank3() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let codes = write_npy(t.path(), "rank3.npy", &[1, 2, 3], &[0.1; 6]);
+    fails(
+        decode(&fx().mae, &codes, None, &out),
+        &out,
+        &["rank3.npy", "(codes, k) or (k,)"],
+    );
+}
+
+#[test]
+fn encode_missing_marker_file() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let mut one = good_shapes()[..Q * 3].to_vec();
+    one[4] = f64::NAN;
+    let hole = write_npy(t.path(), "hole.npy", &[Q, 3], &one);
+    let mut c = plan_bin();
+    c.arg("encode")
+        .arg("--model")
+        .arg(&fx().mae)
+        .arg("--shapes")
+        .arg(&hole)
+        .arg("--out")
+        .arg(&out);
+    fails(c, &out, &["hole.npy", "NaN"]);
+}
+
+#[test]
+fn predict_unlabelled_training_data() {
+    let t = tmp();
+    let out = t.path().join("out");
+    let unlabelled = t.path().join("unlabelled");
+    data_set(&unlabelled, &good_npy(), None, None);
+    let mut c = plan_bin();
+    c.arg("predict")
+        .arg("--model")
+        .arg(&fx().mae)
+        .arg("--data")
+        .arg(&fx().data)
+        .arg("--train-data")
+        .arg(&unlabelled)
+        .arg("--out")
+        .arg(&out);
+    fails(
+        c,
+        &out,
+        &["labels.npy", "predict needs labelled training shapes"],
     );
 }

@@ -128,30 +128,53 @@ fn decode_of_encode_is_the_training_reconstruction() {
     for m in ["pca", "marker-ae"] {
         let model = repo().join("models").join(m);
         let enc = tmp.path().join(format!("{m}-enc"));
-        let dec = tmp.path().join(format!("{m}-dec"));
         encode(&model, &repo().join("datasets/bar"), &enc);
+        let (world, frame) = (
+            tmp.path().join(format!("{m}-w")),
+            tmp.path().join(format!("{m}-m")),
+        );
+        let codes = enc.join("codes.npy");
         ok(&[
             "decode",
             "--model",
             s(&model),
             "--codes",
-            s(&enc.join("codes.npy")),
+            s(&codes),
             "--poses",
             s(&enc.join("poses.npy")),
             "--out",
-            s(&dec),
+            s(&world),
         ]);
-        let shapes = npy::read_f64(&dec.join("shapes.npy")).unwrap();
-        assert_eq!(shapes.shape, vec![bar.len(), 8, 3]);
-        assert_eq!(json(&dec.join("decode.json"))["frame"], "world");
+        ok(&[
+            "decode",
+            "--model",
+            s(&model),
+            "--codes",
+            s(&codes),
+            "--out",
+            s(&frame),
+        ]);
+        assert_eq!(json(&world.join("decode.json"))["frame"], "world");
+        let lm = lasesom_models::LatentModel::load(&model).unwrap();
+        // in the model frame: the error training recorded (report.json, rms_m)
+        let (canon, _) = lm.canonical_shapes(&bar.shapes).unwrap();
+        let got = rms(&npy::read_f64(&frame.join("shapes.npy")).unwrap(), &canon);
         let want = json(&model.join("report.json"))["reconstruction"]["rms_m"]
             .as_f64()
             .unwrap();
-        let got = rms(&shapes, &bar.shapes);
         // one formula, summed in another order: 1e-9 relative
         assert!(
             (got - want).abs() <= 1e-9 * want,
-            "{m}: decode(encode(x)) RMS {got} m, report.json says {want} m"
+            "{m}: model frame RMS {got} m, report.json {want} m"
+        );
+        // in the world, placed by poses.npy: the world-frame RMS of the model
+        let decoded = npy::read_f64(&world.join("shapes.npy")).unwrap();
+        assert_eq!(decoded.shape, vec![bar.len(), 8, 3]);
+        let got = rms(&decoded, &bar.shapes);
+        let want = lm.reconstruction_rms(&bar.shapes).unwrap();
+        assert!(
+            (got - want).abs() <= 1e-9 * want,
+            "{m}: world RMS {got} m, library {want} m"
         );
     }
 }
@@ -267,103 +290,6 @@ fn predict_with_k12_votes_sum_to_one_and_match_the_labels_mostly() {
     assert!(
         acc > 0.91,
         "marker AE main -> shifted prediction accuracy {acc}"
-    );
-}
-
-#[test]
-fn decode_bad_inputs_give_clear_errors() {
-    let tmp = tempfile::tempdir().unwrap();
-    let model = repo().join("models/marker-ae");
-    let out = tmp.path().join("never");
-    let write = |name: &str, shape: &[usize], data: &[f64]| {
-        let p = tmp.path().join(name);
-        npy::write_f64(&p, shape, data).unwrap();
-        p
-    };
-    let wide = write("wide.npy", &[2, 5], &[0.1; 10]);
-    fails(
-        &[
-            "decode",
-            "--model",
-            s(&model),
-            "--codes",
-            s(&wide),
-            "--out",
-            s(&out),
-        ],
-        &["wide.npy", "5 columns", "4-d codes"],
-        &out,
-    );
-    let mut nan = vec![0.1; 8];
-    nan[6] = f64::NAN;
-    let nan = write("nan.npy", &[2, 4], &nan);
-    fails(
-        &[
-            "decode",
-            "--model",
-            s(&model),
-            "--codes",
-            s(&nan),
-            "--out",
-            s(&out),
-        ],
-        &["nan.npy", "non-finite value NaN at row 1, column 2"],
-        &out,
-    );
-    let codes = write("codes.npy", &[2, 4], &[0.1; 8]);
-    let poses = write(
-        "poses.npy",
-        &[3, 8],
-        &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0].repeat(3),
-    );
-    fails(
-        &[
-            "decode",
-            "--model",
-            s(&model),
-            "--codes",
-            s(&codes),
-            "--poses",
-            s(&poses),
-            "--out",
-            s(&out),
-        ],
-        &["3 poses for 2 codes"],
-        &out,
-    );
-    let bad_q = write(
-        "badq.npy",
-        &[2, 8],
-        &[0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0].repeat(2),
-    );
-    fails(
-        &[
-            "decode",
-            "--model",
-            s(&model),
-            "--codes",
-            s(&codes),
-            "--poses",
-            s(&bad_q),
-            "--out",
-            s(&out),
-        ],
-        &["badq.npy", "row 0", "unit quaternion"],
-        &out,
-    );
-    let rank3 = write("rank3.npy", &[1, 2, 4], &[0.1; 8]);
-    fails(
-        &[
-            "decode",
-            "--model",
-            s(&model),
-            "--codes",
-            s(&rank3),
-            "--out",
-            s(&out),
-        ],
-        &["rank3.npy", "expected codes of shape (codes, k) or (k,)"],
-        &out,
     );
 }
 

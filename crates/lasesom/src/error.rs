@@ -106,8 +106,14 @@ impl Error {
             if let Some(x) = e.downcast_ref::<E>() {
                 return Some(x);
             }
-            let inner = e.downcast_ref::<Error>().and_then(Error::wrapped);
-            if let Some(x) = inner.and_then(|i| i.downcast_ref::<E>()) {
+            // a `Context` layer's source is its `Box<Error>`
+            let app = e
+                .downcast_ref::<Error>()
+                .or_else(|| e.downcast_ref::<Box<Error>>().map(|b| &**b));
+            if let Some(x) = app
+                .and_then(Error::wrapped)
+                .and_then(|i| i.downcast_ref::<E>())
+            {
                 return Some(x);
             }
             cur = e.source();
