@@ -130,8 +130,10 @@ fn main() -> Result<(), VizError> {
                 points: pts2,
                 labels: labels.clone(),
                 class_names: names.clone(),
+                axes: vec![],
                 trace: Some(trace2),
                 trace_labels: Some(trace_labels),
+                trace_episodes: None,
                 paths: vec![("linear".into(), lin), ("geodesic".into(), geo)],
             },
         )?;
@@ -148,8 +150,10 @@ fn main() -> Result<(), VizError> {
                 points: pts3,
                 labels,
                 class_names: names,
+                axes: vec![],
                 trace: Some(trace3),
                 trace_labels: None,
+                trace_episodes: None,
                 paths: vec![],
             },
         )?;

@@ -236,10 +236,7 @@ where
 {
     for (i, s) in c.series.iter().enumerate() {
         let col = style::category(i);
-        chart.draw_series(LineSeries::new(
-            s.points.iter().copied(),
-            col.stroke_width(3),
-        ))?;
+        style::polyline_in(chart.plotting_area(), &s.points, &col, 3)?;
         if s.points.len() <= 60 {
             chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 4, col.filled())))?;
         }
@@ -252,4 +249,173 @@ pub(crate) fn min_max(it: impl Iterator<Item = f64>) -> (f64, f64) {
     it.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
         (a.min(v), b.max(v))
     })
+}
+
+/// One cross-validated curve: the score of every fold at every `x` (e.g. kNN
+/// accuracy per test fold at each k).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct CvCurve {
+    /// Legend text.
+    pub name: String,
+    /// The `x` values (e.g. k), in drawing order.
+    pub x: Vec<f64>,
+    /// `fold_scores[i][f]`: the score at `x[i]` on fold `f`; every `x` has
+    /// the same number of folds (at least one).
+    pub fold_scores: Vec<Vec<f64>>,
+}
+
+/// Cross-validated curves: the mean over folds as a line, the range over
+/// folds (lowest to highest fold) as a shaded band around it.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct CvChart {
+    /// Figure title.
+    pub title: String,
+    /// Label of the horizontal axis.
+    pub x_label: String,
+    /// Label of the vertical axis.
+    pub y_label: String,
+    /// The curves; one legend entry and one colour each.
+    pub curves: Vec<CvCurve>,
+}
+
+impl CvCurve {
+    /// Mean, lowest and highest fold score at each `x`.
+    fn summary(&self) -> Vec<(f64, f64, f64, f64)> {
+        self.x
+            .iter()
+            .zip(&self.fold_scores)
+            .map(|(&x, f)| {
+                let mean = f.iter().sum::<f64>() / f.len() as f64;
+                let (lo, hi) = min_max(f.iter().copied());
+                (x, mean, lo, hi)
+            })
+            .collect()
+    }
+}
+
+/// Draws cross-validated curves: per curve the mean over folds (line and
+/// dots) and a band from the lowest to the highest fold score, so that a
+/// difference between curves can be read against the spread of the folds.
+///
+/// # Shapes
+/// Every curve: `fold_scores` is `x.len() × folds`, `folds ≥ 1`, the same for
+/// every `x` of the curve.
+///
+/// # Errors
+/// [`VizError::InvalidInput`] when there is no curve, a curve has no point,
+/// `x` and `fold_scores` differ in length, a point has no fold or another
+/// number of folds than the first, or a value is not finite; output errors as
+/// in [`VizError`].
+pub fn cv_chart(path: impl AsRef<Path>, chart: &CvChart) -> Result<FigureInfo, VizError> {
+    let path = path.as_ref();
+    validate_cv(chart).map_err(|reason| VizError::InvalidInput {
+        path: path.to_path_buf(),
+        reason,
+    })?;
+    render(path, CHART_SIZE, &CvFigure(chart))
+}
+
+fn validate_cv(c: &CvChart) -> Result<(), String> {
+    if c.curves.is_empty() {
+        return Err("no curves to draw".into());
+    }
+    for cv in &c.curves {
+        let n = &cv.name;
+        if cv.x.is_empty() {
+            return Err(format!("curve '{n}' has no points"));
+        }
+        if cv.x.len() != cv.fold_scores.len() {
+            return Err(format!(
+                "curve '{n}' has {} x values but {} rows of fold scores",
+                cv.x.len(),
+                cv.fold_scores.len()
+            ));
+        }
+        let folds = cv.fold_scores[0].len();
+        if folds == 0 {
+            return Err(format!("curve '{n}' point 0 has no fold scores"));
+        }
+        for (i, (x, f)) in cv.x.iter().zip(&cv.fold_scores).enumerate() {
+            if f.len() != folds {
+                return Err(format!(
+                    "curve '{n}' point {i} has {} fold scores, point 0 has {folds}",
+                    f.len()
+                ));
+            }
+            if !style::plottable(*x) || f.iter().any(|v| !style::plottable(*v)) {
+                return Err(format!(
+                    "curve '{n}' point {i} has a value that is not finite or beyond ±1e300"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+struct CvFigure<'a>(&'a CvChart);
+
+impl Figure for CvFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
+        let c = self.0;
+        let body = style::title_area(root, &c.title, 60)?;
+        let folds = c.curves[0].fold_scores[0].len();
+        let mut entries: Vec<LegendEntry> = c
+            .curves
+            .iter()
+            .enumerate()
+            .map(|(i, s)| LegendEntry {
+                label: s.name.clone(),
+                swatch: Swatch::Line(style::category(i)),
+            })
+            .collect();
+        entries.push(LegendEntry {
+            label: format!("line: mean of {folds} folds; band: lowest to highest fold"),
+            swatch: Swatch::Square(RGBColor(200, 200, 200)),
+        });
+        let lw = style::legend_width(&body, &entries, 380);
+        let (plot, legend) = body.split_horizontally(body.dim_in_pixel().0 - lw);
+        style::draw_legend(&legend, &entries, 40)?;
+
+        let sums: Vec<Vec<(f64, f64, f64, f64)>> = c.curves.iter().map(CvCurve::summary).collect();
+        let all = || sums.iter().flatten();
+        let (xmin, xmax) = min_max(all().map(|p| p.0));
+        let (ymin, _) = min_max(all().map(|p| p.2));
+        let (_, ymax) = min_max(all().map(|p| p.3));
+        let (xlo, xhi) = style::padded(xmin, xmax, 0.02);
+        let (ylo, yhi) = style::padded(ymin, ymax, 0.05);
+        let mut chart = ChartBuilder::on(&plot)
+            .margin_left(10)
+            .margin_right(20)
+            .margin_top(10)
+            .margin_bottom(10)
+            .x_label_area_size(60)
+            .y_label_area_size(90)
+            .build_cartesian_2d(xlo..xhi, ylo..yhi)?;
+        let line = LineChart {
+            title: String::new(),
+            x_label: c.x_label.clone(),
+            y_label: c.y_label.clone(),
+            ..LineChart::default()
+        };
+        mesh(&mut chart, &line)?;
+        for (i, s) in sums.iter().enumerate() {
+            let col = style::category(i);
+            let mut band: Vec<(f64, f64)> = s.iter().map(|p| (p.0, p.3)).collect();
+            band.extend(s.iter().rev().map(|p| (p.0, p.2)));
+            chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled())))?;
+            let lo: Vec<(f64, f64)> = s.iter().map(|p| (p.0, p.2)).collect();
+            let hi: Vec<(f64, f64)> = s.iter().map(|p| (p.0, p.3)).collect();
+            style::polyline_in(chart.plotting_area(), &lo, &col.mix(0.5), 1)?;
+            style::polyline_in(chart.plotting_area(), &hi, &col.mix(0.5), 1)?;
+        }
+        for (i, s) in sums.iter().enumerate() {
+            let col = style::category(i);
+            let mean: Vec<(f64, f64)> = s.iter().map(|p| (p.0, p.1)).collect();
+            style::polyline_in(chart.plotting_area(), &mean, &col, 3)?;
+            if mean.len() <= 60 {
+                chart.draw_series(mean.iter().map(|&p| Circle::new(p, 4, col.filled())))?;
+            }
+        }
+        Ok(())
+    }
 }

@@ -3,8 +3,10 @@
 
 use std::path::Path;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::chart::min_max;
 use crate::output::{render, DrawResult, Figure, FigureInfo};
@@ -15,19 +17,27 @@ use crate::VizError;
 pub const LATENT_SIZE_2D: (u32, u32) = (1200, 900);
 /// Size of a map of 3-D codes (three panels side by side).
 pub const LATENT_SIZE_3D: (u32, u32) = (1950, 720);
+/// Largest code width drawn as a pairs panel.
+pub const LATENT_MAX_DIM: usize = 6;
 
 /// A map of latent codes.
 ///
-/// Codes are 2-D or 3-D (every point, trace point and path point of one map
-/// has the same dimension). 2-D codes are drawn as one scatter plot; 3-D codes
-/// as three panels, the projections on (z1, z2), (z1, z3) and (z2, z3), so that
-/// no depth is hidden. Project higher-dimensional codes (PCA, t-SNE) first.
+/// Codes have 2 to [`LATENT_MAX_DIM`] coordinates (every point, trace point
+/// and path point of one map has the same number). 2-D codes are drawn as one
+/// scatter plot; wider codes as a pairs panel, one scatter plot per pair of
+/// coordinates ((1, 2), (1, 3), (2, 3), … three to a row), so that no
+/// coordinate is hidden. Each axis is named by [`LatentMap::axes`]: say there
+/// what the coordinates are (latent dimensions, or principal components of
+/// the codes with their share of the variance).
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct LatentMap {
     /// Figure title.
     pub title: String,
-    /// One code per shape, `p × d` with `d` 2 or 3.
+    /// One code per shape, `p × d` with `2 ≤ d ≤ 6`.
     pub points: Vec<Vec<f64>>,
+    /// Names of the `d` coordinates, used as axis labels (e.g. `z1` or
+    /// `PC 1 of the 4-D codes (61 %)`); empty: `z1`, `z2`, ….
+    pub axes: Vec<String>,
     /// Class of each code, `p` values, each `< class_names.len()`.
     pub labels: Vec<usize>,
     /// Legend names of the classes.
@@ -35,6 +45,10 @@ pub struct LatentMap {
     /// A trajectory (e.g. a recorded deformation), drawn as a dark red line with
     /// a triangle at its start and a square at its end.
     pub trace: Option<Vec<Vec<f64>>>,
+    /// Episode id of each trace point (same length as `trace`; the points of
+    /// one episode are consecutive): each episode is drawn as its own line
+    /// with its own start and end marker, numbered. `None`: one episode.
+    pub trace_episodes: Option<Vec<usize>>,
     /// Predicted class of each trace point (same length as `trace`), drawn as
     /// class-coloured dots along the trace.
     pub trace_labels: Option<Vec<usize>>,
@@ -45,25 +59,58 @@ pub struct LatentMap {
 /// Draws a latent map.
 ///
 /// # Shapes
-/// `points`: `p × d`, `labels`: `p`, `trace`: `t × d`, `trace_labels`: `t`,
-/// every path: `m × d`, with `d ∈ {2, 3}`.
+/// `points`: `p × d`, `labels`: `p`, `axes`: `d` or empty, `trace`: `t × d`,
+/// `trace_labels`, `trace_episodes`: `t`, every path: `m × d`, with
+/// `2 ≤ d ≤ 6`.
 ///
 /// # Errors
 /// [`VizError::InvalidInput`] when there are no points, dimensions differ or
-/// are not 2 or 3, lengths disagree, a label has no class name, a value is not
-/// finite, or the trace / a path is empty; output errors as in [`VizError`].
+/// are outside 2…6, lengths disagree, a label has no class name, a value is
+/// not finite, the trace / a path is empty, or an episode comes back after
+/// another one; output errors as in [`VizError`].
 pub fn latent_map(path: impl AsRef<Path>, map: &LatentMap) -> Result<FigureInfo, VizError> {
     let path = path.as_ref();
     let dim = validate(map).map_err(|reason| VizError::InvalidInput {
         path: path.to_path_buf(),
         reason,
     })?;
-    let size = if dim == 2 {
-        LATENT_SIZE_2D
-    } else {
-        LATENT_SIZE_3D
+    render(path, map_size(dim), &MapFigure { map, dim })
+}
+
+/// The pairs of coordinates drawn for `dim`-D codes.
+fn coordinate_pairs(dim: usize) -> Vec<(usize, usize)> {
+    (0..dim)
+        .flat_map(|a| (a + 1..dim).map(move |b| (a, b)))
+        .collect()
+}
+
+/// Figure size for `dim`-D codes: one panel per pair, three to a row.
+fn map_size(dim: usize) -> (u32, u32) {
+    match dim {
+        2 => LATENT_SIZE_2D,
+        3 => LATENT_SIZE_3D,
+        _ => {
+            let rows = coordinate_pairs(dim).len().div_ceil(3) as u32;
+            (1950, 60 + rows * 560)
+        }
+    }
+}
+
+/// Splits the trace into runs of one episode: `(start, end)` index ranges.
+fn episode_runs(m: &LatentMap) -> Vec<(usize, usize)> {
+    let n = m.trace.as_ref().map_or(0, Vec::len);
+    let Some(ep) = &m.trace_episodes else {
+        return if n > 0 { vec![(0, n)] } else { Vec::new() };
     };
-    render(path, size, &MapFigure { map, dim })
+    let mut runs = Vec::new();
+    let mut start = 0;
+    for i in 1..=n {
+        if i == n || ep[i] != ep[start] {
+            runs.push((start, i));
+            start = i;
+        }
+    }
+    runs
 }
 
 fn check_codes(what: &str, pts: &[Vec<f64>], dim: usize) -> Result<(), String> {
@@ -92,13 +139,37 @@ fn check_labels(what: &str, labels: &[usize], n_classes: usize) -> Result<(), St
     Ok(())
 }
 
+fn check_episodes(ep: &[usize], n: usize) -> Result<(), String> {
+    if ep.len() != n {
+        return Err(format!("{} trace episode ids for {n} trace points", ep.len()));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (i, w) in ep.windows(2).enumerate() {
+        if w[0] != w[1] {
+            seen.insert(w[0]);
+            if seen.contains(&w[1]) {
+                return Err(format!(
+                    "trace point {}: episode {} comes back after episode {} (the points of an episode must be consecutive)",
+                    i + 1,
+                    w[1],
+                    w[0]
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn validate(m: &LatentMap) -> Result<usize, String> {
     let first = m.points.first().ok_or("no latent points to draw")?;
     let dim = first.len();
-    if dim != 2 && dim != 3 {
+    if !(2..=LATENT_MAX_DIM).contains(&dim) {
         return Err(format!(
-            "latent codes must be 2-D or 3-D (project them first), got {dim}-D"
+            "latent codes must have 2 to {LATENT_MAX_DIM} coordinates (project them first), got {dim}"
         ));
+    }
+    if !m.axes.is_empty() && m.axes.len() != dim {
+        return Err(format!("{} axis names for {dim}-D codes", m.axes.len()));
     }
     check_codes("point", &m.points, dim)?;
     if m.labels.len() != m.points.len() {
@@ -126,8 +197,14 @@ fn validate(m: &LatentMap) -> Result<usize, String> {
                 }
                 check_labels("label of trace point", tl, m.class_names.len())?;
             }
+            if let Some(ep) = &m.trace_episodes {
+                check_episodes(ep, t.len())?;
+            }
         }
         (None, None) => {}
+    }
+    if m.trace.is_none() && m.trace_episodes.is_some() {
+        return Err("trace_episodes given without a trace".into());
     }
     for (name, p) in &m.paths {
         if p.is_empty() {
@@ -166,8 +243,13 @@ impl Figure for MapFigure<'_> {
             })
             .collect();
         if m.trace.is_some() {
+            let runs = episode_runs(m).len();
             entries.push(LegendEntry {
-                label: "trace".into(),
+                label: if runs > 1 {
+                    format!("trace: {runs} episodes, each its own line, numbered at its start")
+                } else {
+                    "trace".into()
+                },
                 swatch: Swatch::Line(TRACE),
             });
             entries.push(LegendEntry {
@@ -189,13 +271,10 @@ impl Figure for MapFigure<'_> {
         let (plots, legend) = body.split_horizontally(body.dim_in_pixel().0 - lw);
         style::draw_legend(&legend, &entries, 50)?;
 
-        let pairs: &[(usize, usize)] = if self.dim == 2 {
-            &[(0, 1)]
-        } else {
-            &[(0, 1), (0, 2), (1, 2)]
-        };
-        let panels = plots.split_evenly((1, pairs.len()));
-        for (panel, &(a, b)) in panels.iter().zip(pairs) {
+        let pairs = coordinate_pairs(self.dim);
+        let cols = pairs.len().min(3);
+        let panels = plots.split_evenly((pairs.len().div_ceil(cols), cols));
+        for (panel, &(a, b)) in panels.iter().zip(&pairs) {
             self.panel(panel, a, b)?;
         }
         Ok(())
@@ -203,6 +282,33 @@ impl Figure for MapFigure<'_> {
 }
 
 impl MapFigure<'_> {
+    /// The name of coordinate `a` (`z1`, … when none is given).
+    fn axis_name(&self, a: usize) -> String {
+        self.map
+            .axes
+            .get(a)
+            .cloned()
+            .unwrap_or_else(|| format!("z{}", a + 1))
+    }
+
+    /// Axis-title font size: 22 px, smaller when a name would not fit the
+    /// panel (down to 13 px).
+    fn axis_font<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> f64 {
+        let (w, h) = area.dim_in_pixel();
+        let room = w.min(h).saturating_sub(110);
+        let widest = |size: f64| {
+            (0..self.dim)
+                .map(|a| style::text_width(&self.axis_name(a), &style::text(size)))
+                .max()
+                .unwrap_or(0)
+        };
+        let mut size = 22.0;
+        while size > 13.0 && widest(size) > room {
+            size -= 1.0;
+        }
+        size
+    }
+
     fn all_codes(&self) -> impl Iterator<Item = &Vec<f64>> {
         let m = self.map;
         m.points
@@ -229,9 +335,9 @@ impl MapFigure<'_> {
             .build_cartesian_2d(x0..x1, y0..y1)?;
         chart
             .configure_mesh()
-            .x_desc(format!("z{}", a + 1))
-            .y_desc(format!("z{}", b + 1))
-            .axis_desc_style(style::text(22.0))
+            .x_desc(self.axis_name(a))
+            .y_desc(self.axis_name(b))
+            .axis_desc_style(style::text(self.axis_font(area)))
             .label_style(style::text(16.0))
             .x_label_formatter(&|v| style::tick(*v))
             .y_label_formatter(&|v| style::tick(*v))
@@ -266,31 +372,61 @@ impl MapFigure<'_> {
         for (i, (_, p)) in m.paths.iter().enumerate() {
             let col = style::path_colour(i);
             let xy: Vec<(f64, f64)> = p.iter().map(|q| (q[a], q[b])).collect();
-            chart.draw_series(LineSeries::new(xy.iter().copied(), WHITE.stroke_width(7)))?;
-            chart.draw_series(LineSeries::new(xy.iter().copied(), col.stroke_width(3)))?;
-            chart.draw_series(xy.iter().map(|&q| Circle::new(q, 4, col.filled())))?;
+            let plot = chart.plotting_area();
+            style::polyline_in(plot, &xy, &WHITE, 7)?;
+            style::polyline_in(plot, &xy, &col, 3)?;
+            for &q in &xy {
+                plot.draw(&Circle::new(q, 4, col.filled()))?;
+            }
         }
-
         if let Some(t) = &m.trace {
             let xy: Vec<(f64, f64)> = t.iter().map(|q| (q[a], q[b])).collect();
-            chart.draw_series(LineSeries::new(xy.iter().copied(), WHITE.stroke_width(6)))?;
-            chart.draw_series(LineSeries::new(xy.iter().copied(), TRACE.stroke_width(3)))?;
-            if let Some(tl) = &m.trace_labels {
-                let step = (xy.len() / 150).max(1);
-                chart.draw_series(xy.iter().zip(tl).step_by(step).map(|(&q, &l)| {
-                    EmptyElement::at(q)
+            self.trace(&chart, area, &xy)?;
+        }
+        Ok(())
+    }
+}
+
+impl MapFigure<'_> {
+    /// The trace: one line per episode, class-coloured dots along it, and per
+    /// episode a numbered start triangle and an end square.
+    fn trace<DB: DrawingBackend>(
+        &self,
+        chart: &ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+        area: &DrawingArea<DB, Shift>,
+        xy: &[(f64, f64)],
+    ) -> DrawResult {
+        let m = self.map;
+        let plot = chart.plotting_area();
+        let runs = episode_runs(m);
+        for &(s, e) in &runs {
+            style::polyline_in(plot, &xy[s..e], &WHITE, 6)?;
+            style::polyline_in(plot, &xy[s..e], &TRACE, 3)?;
+        }
+        if let Some(tl) = &m.trace_labels {
+            let step = (xy.len() / 150).max(1);
+            for (&q, &l) in xy.iter().zip(tl).step_by(step) {
+                plot.draw(
+                    &(EmptyElement::at(q)
                         + Circle::new((0, 0), 5, style::category(l).filled())
-                        + Circle::new((0, 0), 5, TRACE.stroke_width(1))
-                }))?;
+                        + Circle::new((0, 0), 5, TRACE.stroke_width(1))),
+                )?;
             }
-            let plot = chart.plotting_area();
-            let s = plot.map_coordinate(&xy[0]);
-            let e = plot.map_coordinate(&xy[xy.len() - 1]);
-            // `map_coordinate` gives backend pixels; `area` draws in its own pixels.
-            let (ax, ay) = area.get_base_pixel();
-            let shift = |p: (i32, i32)| (p.0 - ax, p.1 - ay);
-            style::draw_end_square(area, shift(e), 8, TRACE)?;
-            style::draw_triangle(area, shift(s), 11, TRACE)?;
+        }
+        // `map_coordinate` gives backend pixels; `area` draws in its own pixels.
+        let (ax, ay) = area.get_base_pixel();
+        let px = |q: &(f64, f64)| {
+            let p = plot.map_coordinate(q);
+            (p.0 - ax, p.1 - ay)
+        };
+        let number = style::bold(14.0).pos(Pos::new(HPos::Left, VPos::Bottom));
+        for (n, &(s, e)) in runs.iter().enumerate() {
+            style::draw_end_square(area, px(&xy[e - 1]), 8, TRACE)?;
+            let start = px(&xy[s]);
+            style::draw_triangle(area, start, 11, TRACE)?;
+            if runs.len() > 1 {
+                area.draw_text(&(n + 1).to_string(), &number, (start.0 + 9, start.1 - 6))?;
+            }
         }
         Ok(())
     }

@@ -16,6 +16,8 @@
 //! | [`contact_sheet`] | a few samples per class | Fig. 5 |
 //! | [`semantic_grid`] | traversal of each latent dimension | Fig. 6 |
 //! | [`confusion_matrix`], [`bar_chart`] | classification results | Table 3 |
+//! | [`cv_chart`] | cross-validated curves: mean over folds with the fold range as a band | Fig. 7d |
+//! | [`explore_page`] | `REPORT.html`: a self-contained page to explore a latent space | — |
 //!
 //! Bad input (nothing to draw, mismatched lengths, non-finite values, labels
 //! without a class name) is reported as [`VizError::InvalidInput`] before any
@@ -52,16 +54,21 @@
 mod chart;
 mod classify;
 mod error;
+mod explore;
 mod latent;
 mod output;
 mod shapes;
 mod style;
 
-pub use chart::{line_chart, loss_curves, LineChart, Series, CHART_SIZE};
+pub use chart::{cv_chart, line_chart, loss_curves, CvChart, CvCurve, LineChart, Series, CHART_SIZE};
 pub use classify::{bar_chart, confusion_matrix, BarChart, ConfusionMatrix, BAR_SIZE};
 pub use error::VizError;
+pub use explore::{
+    explore_page, ExploreData, ExplorePath, ExplorePlan, ExplorePoint, ExploreTrace,
+    ExploreTraversal, PageInfo,
+};
 pub use lasesom_core::{Point, Shape, ShapeKind};
-pub use latent::{latent_map, LatentMap, LATENT_SIZE_2D, LATENT_SIZE_3D};
+pub use latent::{latent_map, LatentMap, LATENT_MAX_DIM, LATENT_SIZE_2D, LATENT_SIZE_3D};
 pub use output::{FigureInfo, Format};
 pub use shapes::{
     contact_sheet, semantic_grid, shape_sequences, SemanticDim, ShapeRow, ShapeSequences,

@@ -76,7 +76,7 @@ pub(crate) trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult;
 }
 
-fn fonts_ready() -> bool {
+pub(crate) fn fonts_ready() -> bool {
     static READY: OnceLock<bool> = OnceLock::new();
     *READY.get_or_init(|| {
         let a = plotters::style::register_font(FONT, FontStyle::Normal, FONT_REGULAR).is_ok();

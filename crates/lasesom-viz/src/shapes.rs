@@ -408,7 +408,7 @@ fn draw_shape<DB: DrawingBackend>(
             let px: Vec<(i32, i32)> = pts.iter().map(map).collect();
             let (lw, r) = if big { (3, 3) } else { (2, 2) };
             if px.len() > 1 {
-                area.draw(&PathElement::new(px.clone(), col.stroke_width(lw)))?;
+                style::draw_polyline(area, &px, &col, lw)?;
             }
             for &p in &px[1..] {
                 area.draw(&Circle::new(p, r, col.filled()))?;
@@ -512,6 +512,36 @@ enum Colouring {
 }
 
 const TITLE_H: u32 = 60;
+/// Space left and right of the row labels.
+const LABEL_PAD: u32 = 12;
+/// Height of one line of a row label.
+const ROW_LINE_H: u32 = 22;
+
+fn row_label_style() -> TextStyle<'static> {
+    style::bold(18.0)
+}
+
+fn row_sub_style() -> TextStyle<'static> {
+    style::text(15.0).color(&style::TEXT_DIM)
+}
+
+/// The lines of a row's label (bold) and subtitle, wrapped to the label
+/// column; `(text, bold)`.
+fn row_label_lines(row: &ShapeRow, label_w: u32) -> Vec<(String, bool)> {
+    let max_w = label_w.saturating_sub(2 * LABEL_PAD).max(40);
+    let mut out: Vec<(String, bool)> = style::wrap_text(&row.label, &row_label_style(), max_w)
+        .into_iter()
+        .map(|l| (l, true))
+        .collect();
+    if !row.subtitle.is_empty() {
+        out.extend(
+            style::wrap_text(&row.subtitle, &row_sub_style(), max_w)
+                .into_iter()
+                .map(|l| (l, false)),
+        );
+    }
+    out
+}
 const FOOTER_H: u32 = 70;
 
 struct GridFigure<'a> {
@@ -549,15 +579,27 @@ impl<'a> GridFigure<'a> {
             .collect();
         let bounds = Bounds::of(proj.iter().flatten().flatten());
         let cols = rows.iter().map(|r| r.shapes.len()).max().unwrap_or(1);
-        let longest = rows
+        // The label column is as wide as its widest line (within 140..=420
+        // px); longer labels are wrapped, and rows grow to hold their lines.
+        let widest = rows
             .iter()
-            .map(|r| r.label.chars().count().max(r.subtitle.chars().count()))
+            .map(|r| {
+                style::text_width(&r.label, &row_label_style())
+                    .max(style::text_width(&r.subtitle, &row_sub_style()))
+            })
             .max()
             .unwrap_or(0);
-        let label_w = (longest as u32 * 10 + 40).clamp(140, 300);
+        let label_w = (widest + 2 * LABEL_PAD).clamp(140, 420);
         let cell_w = ((2000 - label_w) / cols as u32).clamp(90, 230);
         let aspect = bounds.aspect().clamp(0.35, 1.2);
-        let cell_h = ((cell_w as f64 * aspect) as u32 + 16).max(80);
+        let lines = rows
+            .iter()
+            .map(|r| row_label_lines(r, label_w).len() as u32)
+            .max()
+            .unwrap_or(1);
+        let cell_h = ((cell_w as f64 * aspect) as u32 + 16)
+            .max(80)
+            .max(lines * ROW_LINE_H + 16);
         Self {
             title,
             rows,
@@ -585,30 +627,27 @@ impl Figure for GridFigure<'_> {
         let body = style::title_area(root, self.title, TITLE_H)?;
         let (w, _) = body.dim_in_pixel();
         let big = self.cell_w >= 150;
-        let label_style = style::bold(18.0).pos(Pos::new(HPos::Left, VPos::Center));
-        let sub_style = style::text(15.0)
-            .color(&style::TEXT_DIM)
-            .pos(Pos::new(HPos::Left, VPos::Center));
+        let label_style = row_label_style().pos(Pos::new(HPos::Left, VPos::Center));
+        let sub_style = row_sub_style().pos(Pos::new(HPos::Left, VPos::Center));
         let idx_style = style::text(12.0)
             .color(&RGBColor(150, 150, 150))
             .pos(Pos::new(HPos::Left, VPos::Top));
-        let max_chars = (self.label_w as usize / 10).max(8);
         // Centre the grid horizontally when the figure is wider than it.
         let grid_w = self.label_w + self.cols as u32 * self.cell_w;
         let x0 = ((w.saturating_sub(grid_w)) / 2) as i32;
         for (r, row) in self.rows.iter().enumerate() {
             let y = (r as u32 * self.cell_h) as i32;
             let yc = y + self.cell_h as i32 / 2;
-            body.draw_text(
-                &style::fit(&row.label, max_chars),
-                &label_style,
-                (x0 + 10, yc - 11),
-            )?;
-            body.draw_text(
-                &style::fit(&row.subtitle, max_chars + 4),
-                &sub_style,
-                (x0 + 10, yc + 13),
-            )?;
+            let lines = row_label_lines(row, self.label_w);
+            let top = yc - (ROW_LINE_H as i32 * (lines.len() as i32 - 1)) / 2;
+            for (i, (line, bold)) in lines.iter().enumerate() {
+                let st = if *bold { &label_style } else { &sub_style };
+                body.draw_text(
+                    line,
+                    st,
+                    (x0 + LABEL_PAD as i32, top + i as i32 * ROW_LINE_H as i32),
+                )?;
+            }
             let n = row.shapes.len();
             for (j, pts) in self.proj[r].iter().enumerate() {
                 let cx = x0 + self.label_w as i32 + (j as u32 * self.cell_w) as i32;

@@ -1,6 +1,6 @@
 //! Colours, text styles, legends and small helpers shared by the figures.
 
-use plotters::coord::Shift;
+use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontStyle;
@@ -111,6 +111,9 @@ pub(crate) fn bold(size: f64) -> TextStyle<'static> {
 }
 
 /// Draws `title` centred in the top `height` pixels of `root` and returns the rest.
+///
+/// A title wider than the figure is set smaller (down to 18 px) and, when
+/// still too wide, wrapped onto two lines; it is never cut.
 pub(crate) fn title_area<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
@@ -118,9 +121,68 @@ pub(crate) fn title_area<DB: DrawingBackend>(
 ) -> Result<DrawingArea<DB, Shift>, crate::output::DrawError> {
     let (top, rest) = root.split_vertically(height);
     let (w, h) = top.dim_in_pixel();
-    let style = bold(28.0).pos(Pos::new(HPos::Center, VPos::Center));
-    top.draw_text(&fit(title, 110), &style, (w as i32 / 2, h as i32 / 2 + 2))?;
+    let max_w = w.saturating_sub(24).max(50);
+    let mut size = 28.0;
+    while size > 18.0 && text_width(title, &bold(size)) > max_w {
+        size -= 1.0;
+    }
+    let lines = wrap_text(title, &bold(size), max_w);
+    let line_h = (size * 1.2) as i32;
+    let style = bold(size).pos(Pos::new(HPos::Center, VPos::Center));
+    let y0 = h as i32 / 2 + 2 - line_h * (lines.len() as i32 - 1) / 2;
+    for (i, line) in lines.iter().enumerate() {
+        top.draw_text(line, &style, (w as i32 / 2, y0 + i as i32 * line_h))?;
+    }
     Ok(rest)
+}
+
+/// Width in pixels of `s` set in `style` (the bundled font; an estimate of
+/// 0.6 em per character if the font cannot be measured).
+pub(crate) fn text_width(s: &str, style: &TextStyle<'_>) -> u32 {
+    crate::output::fonts_ready();
+    style
+        .font
+        .box_size(s)
+        .map(|b| b.0)
+        .unwrap_or_else(|_| (s.chars().count() as f64 * 0.6 * style.font.get_size()) as u32)
+}
+
+/// Breaks `s` into lines no wider than `max_w` pixels in `style`: at spaces
+/// where it can, inside a word only when the word alone is too wide. The
+/// lines, joined with spaces, give `s` back (runs of spaces collapsed); no
+/// character is dropped.
+pub(crate) fn wrap_text(s: &str, style: &TextStyle<'_>, max_w: u32) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut cur = String::new();
+    for word in s.split_whitespace() {
+        let joined = if cur.is_empty() {
+            word.to_string()
+        } else {
+            format!("{cur} {word}")
+        };
+        if text_width(&joined, style) <= max_w {
+            cur = joined;
+            continue;
+        }
+        if !cur.is_empty() {
+            lines.push(std::mem::take(&mut cur));
+        }
+        // The word alone: split it by characters when it does not fit.
+        for ch in word.chars() {
+            let mut t = cur.clone();
+            t.push(ch);
+            if !cur.is_empty() && text_width(&t, style) > max_w {
+                lines.push(std::mem::take(&mut cur));
+                cur.push(ch);
+            } else {
+                cur = t;
+            }
+        }
+    }
+    if !cur.is_empty() || lines.is_empty() {
+        lines.push(cur);
+    }
+    lines
 }
 
 /// Shortens `s` to at most `max` characters with an ellipsis.
@@ -155,43 +217,65 @@ pub(crate) struct LegendEntry {
     pub(crate) swatch: Swatch,
 }
 
-/// Width in pixels a legend of `entries` needs (clamped to `[120, max]`).
+/// Font size of legend text.
+const LEGEND_FONT: f64 = 18.0;
+/// Left edge of legend text, right of the swatch.
+const LEGEND_TEXT_X: i32 = 50;
+/// Distance between legend entries and between the lines of one entry.
+const LEGEND_STEP: i32 = 28;
+const LEGEND_LINE: i32 = 21;
+
+/// Width in pixels a legend of `entries` needs: the widest label plus the
+/// swatch, clamped to `[120, max]`. Labels wider than that are wrapped by
+/// [`draw_legend`], never cut.
 pub(crate) fn legend_width<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
+    _area: &DrawingArea<DB, Shift>,
     entries: &[LegendEntry],
     max: u32,
 ) -> u32 {
-    let style = text(18.0);
+    let style = text(LEGEND_FONT);
     let widest = entries
         .iter()
-        .map(|e| {
-            area.estimate_text_size(&fit(&e.label, 40), &style)
-                .map(|s| s.0)
-                .unwrap_or(100)
-        })
+        .map(|e| text_width(&e.label, &style))
         .max()
         .unwrap_or(0);
-    (widest + 70).clamp(120, max)
+    (widest + LEGEND_TEXT_X as u32 + 16).clamp(120, max)
 }
 
-/// Draws a vertical legend in `area`, starting near the top.
+/// The lines of each legend entry in an area `width` pixels wide.
+pub(crate) fn legend_lines(entries: &[LegendEntry], width: u32) -> Vec<Vec<String>> {
+    let max_w = width.saturating_sub(LEGEND_TEXT_X as u32 + 10).max(40);
+    entries
+        .iter()
+        .map(|e| wrap_text(&e.label, &text(LEGEND_FONT), max_w))
+        .collect()
+}
+
+/// Draws a vertical legend in `area`, starting near the top; long labels are
+/// wrapped onto several lines.
 pub(crate) fn draw_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     entries: &[LegendEntry],
     top: i32,
 ) -> DrawResult {
-    let style = text(18.0).pos(Pos::new(HPos::Left, VPos::Center));
-    let (_, h) = area.dim_in_pixel();
-    let step = 28;
-    let max_rows = ((h as i32 - top - 10) / step).max(1) as usize;
-    for (i, e) in entries.iter().enumerate() {
-        let y = top + (i as i32) * step;
-        if i + 1 == max_rows && entries.len() > max_rows {
-            area.draw_text(&format!("… {} more", entries.len() - i), &style, (14, y))?;
+    let style = text(LEGEND_FONT).pos(Pos::new(HPos::Left, VPos::Center));
+    let (w, h) = area.dim_in_pixel();
+    let lines = legend_lines(entries, w);
+    let mut y = top;
+    for (i, (e, lines)) in entries.iter().zip(&lines).enumerate() {
+        let need = LEGEND_LINE * (lines.len() as i32 - 1);
+        let rest = entries.len() - i;
+        // Room for this entry, and for a "… more" line if others follow.
+        let room = h as i32 - 10 - if rest > 1 { LEGEND_STEP } else { 0 };
+        if y + need > room && rest > 1 {
+            area.draw_text(&format!("… {rest} more"), &style, (14, y))?;
             break;
         }
         draw_swatch(area, e.swatch, (26, y))?;
-        area.draw_text(&fit(&e.label, 40), &style, (50, y))?;
+        for (j, line) in lines.iter().enumerate() {
+            area.draw_text(line, &style, (LEGEND_TEXT_X, y + j as i32 * LEGEND_LINE))?;
+        }
+        y += need + LEGEND_STEP;
     }
     Ok(())
 }
@@ -205,10 +289,7 @@ pub(crate) fn draw_swatch<DB: DrawingBackend>(
     let (x, y) = c;
     match swatch {
         Swatch::Line(col) => {
-            area.draw(&PathElement::new(
-                vec![(x - 14, y), (x + 14, y)],
-                col.stroke_width(3),
-            ))?;
+            draw_polyline(area, &[(x - 14, y), (x + 14, y)], &col, 3)?;
             area.draw(&Circle::new((x, y), 4, col.filled()))?;
         }
         Swatch::Dot(col) => area.draw(&Circle::new((x, y), 6, col.filled()))?,
@@ -236,7 +317,7 @@ pub(crate) fn draw_triangle<DB: DrawingBackend>(
     area.draw(&Polygon::new(pts.clone(), col.filled()))?;
     let mut closed = pts;
     closed.push(closed[0]);
-    area.draw(&PathElement::new(closed, BLACK.stroke_width(2)))?;
+    draw_polyline(area, &closed, &BLACK, 2)?;
     Ok(())
 }
 
@@ -333,4 +414,174 @@ pub(crate) const LIMIT: f64 = 1e300;
 /// Finite and within [`LIMIT`].
 pub(crate) fn plottable(v: f64) -> bool {
     v.is_finite() && v.abs() <= LIMIT
+}
+
+/// Draws a polyline through the pixel points `pts` of `area`, `width` pixels
+/// wide, as one filled quad per segment and a filled disc at every vertex
+/// (round joins and caps).
+///
+/// plotters strokes wide paths by offsetting the polyline with mitred joins:
+/// at sharp turns between short segments the offset corners land far beyond
+/// the segments' ends, which drew long spikes off the data. Here every drawn
+/// pixel lies within `width / 2` (plus rounding) of the polyline.
+pub(crate) fn draw_polyline<DB: DrawingBackend, C: Color>(
+    area: &DrawingArea<DB, Shift>,
+    pts: &[(i32, i32)],
+    colour: &C,
+    width: u32,
+) -> DrawResult {
+    if pts.is_empty() {
+        return Ok(());
+    }
+    if width <= 1 {
+        if pts.len() > 1 {
+            area.draw(&PathElement::new(pts.to_vec(), colour.stroke_width(1)))?;
+        }
+        return Ok(());
+    }
+    let half = width as f64 / 2.0;
+    let fill = colour.filled();
+    for seg in pts.windows(2) {
+        let (a, b) = (seg[0], seg[1]);
+        let (dx, dy) = ((b.0 - a.0) as f64, (b.1 - a.1) as f64);
+        let len = (dx * dx + dy * dy).sqrt();
+        if len == 0.0 {
+            continue;
+        }
+        let (nx, ny) = (-dy / len * half, dx / len * half);
+        let off = |p: (i32, i32), s: f64| {
+            (
+                (p.0 as f64 + s * nx).round() as i32,
+                (p.1 as f64 + s * ny).round() as i32,
+            )
+        };
+        area.draw(&Polygon::new(
+            vec![off(a, 1.0), off(b, 1.0), off(b, -1.0), off(a, -1.0)],
+            fill,
+        ))?;
+    }
+    let r = (half.floor() as u32).max(1);
+    for &p in pts {
+        area.draw(&Circle::new(p, r, fill))?;
+    }
+    Ok(())
+}
+
+/// [`draw_polyline`] through points in the coordinates of a chart's
+/// plotting area.
+pub(crate) fn polyline_in<DB: DrawingBackend, CT: CoordTranslate, C: Color>(
+    area: &DrawingArea<DB, CT>,
+    pts: &[CT::From],
+    colour: &C,
+    width: u32,
+) -> DrawResult {
+    let (bx, by) = area.get_base_pixel();
+    let px: Vec<(i32, i32)> = pts
+        .iter()
+        .map(|p| {
+            let q = area.map_coordinate(p);
+            (q.0 - bx, q.1 - by)
+        })
+        .collect();
+    draw_polyline(&area.strip_coord_spec(), &px, colour, width)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distance from `p` to the segment `a`–`b`.
+    fn seg_dist(p: (f64, f64), a: (f64, f64), b: (f64, f64)) -> f64 {
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let l2 = dx * dx + dy * dy;
+        let t = if l2 == 0.0 {
+            0.0
+        } else {
+            (((p.0 - a.0) * dx + (p.1 - a.1) * dy) / l2).clamp(0.0, 1.0)
+        };
+        let (x, y) = (a.0 + t * dx - p.0, a.1 + t * dy - p.1);
+        (x * x + y * y).sqrt()
+    }
+
+    /// A zig-zag with sharp turns and short segments, the worst case for
+    /// mitred joins.
+    fn zigzag() -> Vec<(i32, i32)> {
+        // Long sharp teeth, then short jittery steps like a noisy trace.
+        let mut p: Vec<(i32, i32)> = (0..20)
+            .map(|i| (30 + 9 * i, if i % 2 == 0 { 60 } else { 140 + (i % 5) * 7 }))
+            .collect();
+        p.extend((0..60).map(|i| (210 + 3 * i, 180 + [0, 9, 1, 8, 2, 11][i as usize % 6])));
+        p
+    }
+
+    /// Largest distance of a non-white pixel from the polyline `pts`.
+    fn farthest_ink(draw: impl Fn(&DrawingArea<BitMapBackend<'_>, Shift>)) -> f64 {
+        let pts = zigzag();
+        let (w, h) = (420u32, 260u32);
+        let mut buf = vec![255u8; (w * h * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            draw(&root);
+            root.present().unwrap();
+        }
+        let mut worst: f64 = 0.0;
+        for y in 0..h {
+            for x in 0..w {
+                let o = ((y * w + x) * 3) as usize;
+                if buf[o..o + 3] == [255, 255, 255] {
+                    continue;
+                }
+                let p = (x as f64, y as f64);
+                let d = pts
+                    .windows(2)
+                    .map(|s| {
+                        let f = |q: (i32, i32)| (q.0 as f64, q.1 as f64);
+                        seg_dist(p, f(s[0]), f(s[1]))
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                worst = worst.max(d);
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn wide_polyline_has_no_spikes() {
+        for width in [2u32, 3, 6, 9] {
+            let ours = farthest_ink(|a| draw_polyline(a, &zigzag(), &BLACK, width).unwrap());
+            assert!(
+                ours <= width as f64,
+                "width {width}: a drawn pixel lies {ours:.1} px from the polyline"
+            );
+            // Not vacuous: something was drawn around the line.
+            assert!(ours >= width as f64 / 2.0 - 1.0, "width {width}: {ours}");
+        }
+        // The check sees the defect it guards against: plotters' own wide
+        // stroke of the same zig-zag throws pixels far beyond the line.
+        let plotters = farthest_ink(|a| {
+            a.draw(&PathElement::new(zigzag(), BLACK.stroke_width(9)))
+                .unwrap();
+        });
+        assert!(plotters > 9.0, "plotters' stroke stayed within {plotters}");
+    }
+
+    #[test]
+    fn wrapped_text_keeps_every_character_and_fits() {
+        let style = text(18.0);
+        let s = "latent space (marker-ae, k = 4; pose ends + length; group folds) \
+                 supercalifragilisticexpialidocious-without-spaces";
+        for max_w in [60u32, 120, 240, 2000] {
+            let lines = wrap_text(s, &style, max_w);
+            for l in &lines {
+                let w = text_width(l, &style);
+                // A single character wider than the box is the only excuse.
+                assert!(w <= max_w || l.chars().count() == 1, "{l:?} is {w} px > {max_w}");
+            }
+            let joined: String = lines.concat().chars().filter(|c| !c.is_whitespace()).collect();
+            let want: String = s.chars().filter(|c| !c.is_whitespace()).collect();
+            assert_eq!(joined, want, "max_w {max_w}");
+        }
+        assert_eq!(wrap_text("short", &style, 2000), vec!["short".to_string()]);
+        assert_eq!(wrap_text("", &style, 100), vec![String::new()]);
+    }
 }

@@ -244,9 +244,11 @@ fn blobs(dim: usize) -> LatentMap {
         title: "Latent map test".into(),
         points,
         labels,
+        axes: vec![],
         class_names: vec!["line".into(), "arch".into(), "helix".into()],
         trace_labels: Some((0..40).map(|t| t % 3).collect()),
         trace: Some(trace),
+        trace_episodes: None,
         paths: vec![("geodesic".into(), path)],
     }
 }
@@ -298,12 +300,32 @@ fn latent_map_bad_input_is_an_error() {
     m.points[7][1] = f64::NAN;
     invalid(latent_map(&p, &m));
     let mut m = blobs(2);
+    (m.trace, m.trace_labels) = (None, None);
+    m.paths.clear();
     m.points = m
         .points
         .iter()
         .map(|q| vec![q[0], q[1], 0.0, 0.0])
         .collect();
-    assert!(invalid(latent_map(&p, &m)).contains("2-D or 3-D"));
+    let live = tempfile::tempdir().unwrap();
+    let info = latent_map(live.path().join("pairs.png"), &m).expect("4-D codes: a pairs panel");
+    check_png(&info, None);
+    m.points = m.points.iter().map(|q| vec![q[0]; 7]).collect();
+    assert!(invalid(latent_map(&p, &m)).contains("2 to 6 coordinates"));
+    let mut m = blobs(2);
+    m.axes = vec!["only one".into()];
+    assert!(invalid(latent_map(&p, &m)).contains("axis names"));
+    let mut m = blobs(2);
+    m.trace_episodes = Some(vec![0; 39]);
+    assert!(invalid(latent_map(&p, &m)).contains("episode ids"));
+    let mut m = blobs(2);
+    m.trace_episodes = Some((0..40).map(|t| usize::from(t % 20 >= 10)).collect());
+    assert!(invalid(latent_map(&p, &m)).contains("comes back"));
+    let mut m = blobs(2);
+    m.trace = None;
+    m.trace_labels = None;
+    m.trace_episodes = Some(vec![0; 40]);
+    invalid(latent_map(&p, &m));
     let mut m = blobs(2);
     m.points.clear();
     m.labels.clear();
