@@ -157,7 +157,10 @@ fn check_html_target(path: &Path) -> Result<(), VizError> {
         path: path.to_path_buf(),
         reason,
     };
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
     if ext.as_deref() != Some("html") {
         return Err(bad("expected a .html file name".into()));
     }
@@ -169,7 +172,10 @@ fn check_html_target(path: &Path) -> Result<(), VizError> {
         _ => PathBuf::from("."),
     };
     if !dir.is_dir() {
-        return Err(bad(format!("the directory {} does not exist", dir.display())));
+        return Err(bad(format!(
+            "the directory {} does not exist",
+            dir.display()
+        )));
     }
     Ok(())
 }
@@ -229,7 +235,11 @@ fn rounded(d: &ExploreData) -> ExploreData {
         let mut m = 0.0f64;
         let mut see = |s: &Shape| m = m.max(extent(s.iter().flatten()));
         d.points.iter().for_each(|p| see(&p.shape));
-        d.plans.iter().flat_map(|p| &p.paths).flat_map(|p| &p.shapes).for_each(&mut see);
+        d.plans
+            .iter()
+            .flat_map(|p| &p.paths)
+            .flat_map(|p| &p.shapes)
+            .for_each(&mut see);
         d.semantic.iter().flat_map(|t| &t.shapes).for_each(&mut see);
         d.trace.iter().flat_map(|t| &t.shapes).for_each(&mut see);
         m
@@ -270,7 +280,9 @@ fn check_shape(what: &str, s: &Shape) -> Result<(), String> {
 
 fn check_xy(what: &str, p: &[f64; 2]) -> Result<(), String> {
     if p.iter().any(|v| !v.is_finite()) {
-        return Err(format!("{what} has a map coordinate that is not finite: {p:?}"));
+        return Err(format!(
+            "{what} has a map coordinate that is not finite: {p:?}"
+        ));
     }
     Ok(())
 }
@@ -282,7 +294,10 @@ fn validate(d: &ExploreData) -> Result<(), String> {
     let nc = d.class_names.len();
     for (i, p) in d.points.iter().enumerate() {
         if p.label >= nc {
-            return Err(format!("point {i} has label {} but there are {nc} class names", p.label));
+            return Err(format!(
+                "point {i} has label {} but there are {nc} class names",
+                p.label
+            ));
         }
         check_xy(&format!("point {i}"), &p.xy)?;
         check_shape(&format!("the shape of point {i}"), &p.shape)?;
@@ -355,8 +370,15 @@ fn validate_trace(t: &ExploreTrace, nc: usize) -> Result<(), String> {
             t.shapes.len()
         ));
     }
-    if let Some(c) = t.class.iter().chain(t.truth.iter().flatten()).find(|&&c| c >= nc) {
-        return Err(format!("a trace frame has class {c} but there are {nc} class names"));
+    if let Some(c) = t
+        .class
+        .iter()
+        .chain(t.truth.iter().flatten())
+        .find(|&&c| c >= nc)
+    {
+        return Err(format!(
+            "a trace frame has class {c} but there are {nc} class names"
+        ));
     }
     if !(t.fps > 0.0 && t.fps.is_finite()) {
         return Err(format!("trace fps must be positive, got {}", t.fps));
@@ -399,7 +421,11 @@ mod tests {
             trace: None,
         };
         let html = page_html(&d).unwrap();
-        assert_eq!(html.matches("</script>").count(), 2, "only the two real end tags");
+        assert_eq!(
+            html.matches("</script>").count(),
+            2,
+            "only the two real end tags"
+        );
         assert!(html.contains("<title>a &lt;/script&gt; b</title>"));
         let start = html.find("application/json\">").unwrap() + "application/json\">".len();
         let end = start + html[start..].find("</script>").unwrap();

@@ -141,7 +141,10 @@ fn check_labels(what: &str, labels: &[usize], n_classes: usize) -> Result<(), St
 
 fn check_episodes(ep: &[usize], n: usize) -> Result<(), String> {
     if ep.len() != n {
-        return Err(format!("{} trace episode ids for {n} trace points", ep.len()));
+        return Err(format!(
+            "{} trace episode ids for {n} trace points",
+            ep.len()
+        ));
     }
     let mut seen = std::collections::HashSet::new();
     for (i, w) in ep.windows(2).enumerate() {

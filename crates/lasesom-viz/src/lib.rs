@@ -60,7 +60,9 @@ mod output;
 mod shapes;
 mod style;
 
-pub use chart::{cv_chart, line_chart, loss_curves, CvChart, CvCurve, LineChart, Series, CHART_SIZE};
+pub use chart::{
+    cv_chart, line_chart, loss_curves, CvChart, CvCurve, LineChart, Series, CHART_SIZE,
+};
 pub use classify::{bar_chart, confusion_matrix, BarChart, ConfusionMatrix, BAR_SIZE};
 pub use error::VizError;
 pub use explore::{

@@ -575,9 +575,16 @@ mod tests {
             for l in &lines {
                 let w = text_width(l, &style);
                 // A single character wider than the box is the only excuse.
-                assert!(w <= max_w || l.chars().count() == 1, "{l:?} is {w} px > {max_w}");
+                assert!(
+                    w <= max_w || l.chars().count() == 1,
+                    "{l:?} is {w} px > {max_w}"
+                );
             }
-            let joined: String = lines.concat().chars().filter(|c| !c.is_whitespace()).collect();
+            let joined: String = lines
+                .concat()
+                .chars()
+                .filter(|c| !c.is_whitespace())
+                .collect();
             let want: String = s.chars().filter(|c| !c.is_whitespace()).collect();
             assert_eq!(joined, want, "max_w {max_w}");
         }

@@ -47,8 +47,12 @@ fn python() -> Option<PathBuf> {
 /// Runs the browser check on `page`; `None` when it is skipped.
 fn browser_check(page: &Path, shot: &Path) -> Option<serde_json::Value> {
     let (Some(chrome), Some(py)) = (chromium(), python()) else {
-        let msg = "headless Chromium (/usr/bin/chromium, Debian package `chromium`) or Python is missing";
-        assert!(!ci(), "{msg}; under CI it must be installed (scripts/test does)");
+        let msg =
+            "headless Chromium (/usr/bin/chromium, Debian package `chromium`) or Python is missing";
+        assert!(
+            !ci(),
+            "{msg}; under CI it must be installed (scripts/test does)"
+        );
         eprintln!("skipped: {msg}");
         return None;
     };
@@ -71,7 +75,10 @@ fn browser_check(page: &Path, shot: &Path) -> Option<serde_json::Value> {
             String::from_utf8_lossy(&out.stderr)
         )
     });
-    assert!(out.status.success() && v["ok"] == true, "browser check failed: {v:#}");
+    assert!(
+        out.status.success() && v["ok"] == true,
+        "browser check failed: {v:#}"
+    );
     Some(v)
 }
 
@@ -117,7 +124,10 @@ fn data(kind: ShapeKind) -> ExploreData {
         (0..=10)
             .map(|t| {
                 let u = t as f64 / 10.0;
-                [a[0] + u * (b[0] - a[0]) + bow * (std::f64::consts::PI * u).sin(), a[1] + u * (b[1] - a[1])]
+                [
+                    a[0] + u * (b[0] - a[0]) + bow * (std::f64::consts::PI * u).sin(),
+                    a[1] + u * (b[1] - a[1]),
+                ]
             })
             .collect()
     };
@@ -125,15 +135,19 @@ fn data(kind: ShapeKind) -> ExploreData {
     let plans = vec![ExplorePlan {
         from: 0,
         to: 2,
-        paths: [("shortest-path", 0.31, 0.4), ("linear", 0.25, 0.0), ("geodesic", 0.24, 0.1)]
-            .iter()
-            .map(|&(m, len, bow)| ExplorePath {
-                method: m.into(),
-                length: len,
-                xy: line(pa, pb, bow),
-                shapes: (0..6).map(|k| shape(k % 4, k)).collect(),
-            })
-            .collect(),
+        paths: [
+            ("shortest-path", 0.31, 0.4),
+            ("linear", 0.25, 0.0),
+            ("geodesic", 0.24, 0.1),
+        ]
+        .iter()
+        .map(|&(m, len, bow)| ExplorePath {
+            method: m.into(),
+            length: len,
+            xy: line(pa, pb, bow),
+            shapes: (0..6).map(|k| shape(k % 4, k)).collect(),
+        })
+        .collect(),
     }];
     let semantic = (0..2)
         .map(|d| ExploreTraversal {
@@ -145,7 +159,9 @@ fn data(kind: ShapeKind) -> ExploreData {
         .collect();
     let n = 240;
     let trace = ExploreTrace {
-        xy: (0..n).map(|t| [(t as f64 / 40.0).cos(), (t as f64 / 40.0).sin()]).collect(),
+        xy: (0..n)
+            .map(|t| [(t as f64 / 40.0).cos(), (t as f64 / 40.0).sin()])
+            .collect(),
         episode: (0..n).map(|t| t / 80).collect(),
         class: (0..n).map(|t| (t / 20) % 4).collect(),
         truth: Some((0..n).map(|t| (t / 21) % 4).collect()),
@@ -156,8 +172,16 @@ fn data(kind: ShapeKind) -> ExploreData {
         title: format!("Latent space explorer test ({kind:?})"),
         notes: vec!["synthetic data of the lasesom-viz tests".into()],
         shape_kind: kind,
-        axes: ["PC 1 of the 4-D codes (62 %)".into(), "PC 2 of the 4-D codes (21 %)".into()],
-        class_names: vec!["Line".into(), "Arch".into(), "S Pos.".into(), "Helix </b>".into()],
+        axes: [
+            "PC 1 of the 4-D codes (62 %)".into(),
+            "PC 2 of the 4-D codes (21 %)".into(),
+        ],
+        class_names: vec![
+            "Line".into(),
+            "Arch".into(),
+            "S Pos.".into(),
+            "Helix </b>".into(),
+        ],
         points,
         plans,
         semantic,
@@ -176,9 +200,19 @@ fn explore_page_works_in_headless_chromium() {
         let Some(v) = browser_check(&page, &shot) else {
             return;
         };
-        assert_eq!(v["console_errors"].as_array().map(Vec::len), Some(0), "{v:#}");
+        assert_eq!(
+            v["console_errors"].as_array().map(Vec::len),
+            Some(0),
+            "{v:#}"
+        );
         assert_eq!(v["points"], 400);
-        assert!(v["hover"]["text"].as_str().unwrap().contains("sample 3997 "), "{v:#}");
+        assert!(
+            v["hover"]["text"]
+                .as_str()
+                .unwrap()
+                .contains("sample 3997 "),
+            "{v:#}"
+        );
         assert_eq!(v["plan"]["paths"], 3);
         assert!(shot.is_file());
         eprintln!("{kind:?}: screenshot {}", shot.display());

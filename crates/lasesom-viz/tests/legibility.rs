@@ -146,10 +146,22 @@ fn bar(arch: f64) -> Shape {
 fn plan_row_labels_are_not_cut_or_hidden() {
     let dir = tempfile::tempdir().unwrap();
     let labels = [
-        ("shortest path (S_high)", "arc length 0.1234 m · length change max 12.3 %"),
-        ("linear (G_high before refinement)", "arc length 0.0881 m · length change max 1.2 %"),
-        ("geodesic (Alg. 1 from the line)", "arc length 0.0879 m · length change max 1.1 %"),
-        ("geodesic from the graph path", "arc length 0.0879 m · extent change max 0.4 %"),
+        (
+            "shortest path (S_high)",
+            "arc length 0.1234 m · length change max 12.3 %",
+        ),
+        (
+            "linear (G_high before refinement)",
+            "arc length 0.0881 m · length change max 1.2 %",
+        ),
+        (
+            "geodesic (Alg. 1 from the line)",
+            "arc length 0.0879 m · length change max 1.1 %",
+        ),
+        (
+            "geodesic from the graph path",
+            "arc length 0.0879 m · extent change max 0.4 %",
+        ),
     ];
     let rows: Vec<ShapeRow> = labels
         .iter()
@@ -256,7 +268,9 @@ fn cv_chart_draws_the_fold_range_as_a_band() {
         curves: vec![CvCurve {
             name: "latent".into(),
             x: (1..=10).map(f64::from).collect(),
-            fold_scores: (0..10).map(|_| vec![0.90, 0.92, 0.94, 0.96, 0.98]).collect(),
+            fold_scores: (0..10)
+                .map(|_| vec![0.90, 0.92, 0.94, 0.96, 0.98])
+                .collect(),
         }],
     };
     let svg = dir.path().join("cv.svg");
@@ -272,7 +286,9 @@ fn cv_chart_draws_the_fold_range_as_a_band() {
         .split_whitespace()
         .map(|p| p.split(',').nth(1).unwrap().parse().unwrap())
         .collect();
-    let (top, bottom) = ys.iter().fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)));
+    let (top, bottom) = ys
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)));
     // Its height is the fold range: (0.98 − 0.90) of the axis span, which
     // (5 % padding each side) is 0.08 × 1.1: ≈ 91 % of the plot height.
     let axis_ticks: Vec<f64> = els
@@ -317,7 +333,10 @@ fn trace_map(episodes: bool) -> LatentMap {
             .collect(),
         labels: vec![0; 50],
         class_names: vec!["line".into()],
-        axes: vec!["PC 1 of the 4-D codes (70 %)".into(), "PC 2 of the 4-D codes (20 %)".into()],
+        axes: vec![
+            "PC 1 of the 4-D codes (70 %)".into(),
+            "PC 2 of the 4-D codes (20 %)".into(),
+        ],
         trace: Some(trace),
         trace_labels: Some(vec![0; n]),
         trace_episodes: episodes.then_some(ep),
@@ -338,9 +357,15 @@ fn each_trace_episode_is_its_own_line_with_its_own_ends() {
         .filter(|e| e.tag == "polygon" && trace_fill(e))
         .filter(|e| e.attrs["points"].split_whitespace().count() == 3)
         .count();
-    let squares = els.iter().filter(|e| e.tag == "rect" && trace_fill(e)).count();
+    let squares = els
+        .iter()
+        .filter(|e| e.tag == "rect" && trace_fill(e))
+        .count();
     assert_eq!((triangles, squares), (3, 3));
-    assert!(els.iter().any(|e| e.tag == "text" && e.text == "2"), "episode numbers");
+    assert!(
+        els.iter().any(|e| e.tag == "text" && e.text == "2"),
+        "episode numbers"
+    );
     // No segment joins the end of one episode to the start of the next: the
     // line's quads are all short compared with the gap between the episodes.
     let spans: Vec<(f64, f64)> = els
@@ -352,13 +377,20 @@ fn each_trace_episode_is_its_own_line_with_its_own_ends() {
                 .split_whitespace()
                 .map(|p| p.split(',').next().unwrap().parse().unwrap())
                 .collect();
-            xs.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)))
+            xs.iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)))
         })
         .collect();
     assert!(spans.len() >= 70, "{} trace segments", spans.len());
-    let (lo, hi) = spans.iter().fold((f64::MAX, f64::MIN), |(a, b), s| (a.min(s.0), b.max(s.1)));
+    let (lo, hi) = spans
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), s| (a.min(s.0), b.max(s.1)));
     let widest = spans.iter().map(|s| s.1 - s.0).fold(0.0, f64::max);
-    assert!(widest < 0.1 * (hi - lo), "a trace segment spans {widest} of {}", hi - lo);
+    assert!(
+        widest < 0.1 * (hi - lo),
+        "a trace segment spans {widest} of {}",
+        hi - lo
+    );
     // The axes say which coordinates are shown.
     assert!(els.iter().any(|e| e.text == "PC 1 of the 4-D codes (70 %)"));
 
@@ -366,7 +398,10 @@ fn each_trace_episode_is_its_own_line_with_its_own_ends() {
     let svg = dir.path().join("one.svg");
     latent_map(&svg, &trace_map(false)).unwrap();
     let (_, _, els) = svg_elements(&svg);
-    let squares = els.iter().filter(|e| e.tag == "rect" && trace_fill(e)).count();
+    let squares = els
+        .iter()
+        .filter(|e| e.tag == "rect" && trace_fill(e))
+        .count();
     assert_eq!(squares, 2);
 }
 
@@ -393,7 +428,11 @@ fn line_chart_zigzag_has_no_spikes() {
     let axis = [80u8, 80, 80];
     let (mut top, mut bottom) = (u32::MAX, 0);
     let col_x = (0..img.width())
-        .max_by_key(|&x| (0..img.height()).filter(|&y| img.get_pixel(x, y).0 == axis).count())
+        .max_by_key(|&x| {
+            (0..img.height())
+                .filter(|&y| img.get_pixel(x, y).0 == axis)
+                .count()
+        })
         .unwrap();
     for y in 0..img.height() {
         if img.get_pixel(col_x, y).0 == axis {
@@ -417,5 +456,8 @@ fn line_chart_zigzag_has_no_spikes() {
         spread <= want + 2.0 * 3.0 + 2.0,
         "the line spans {spread} px, the data {want:.0} px (+ line width)"
     );
-    assert!(spread >= want - 2.0, "the line spans {spread} px < data {want:.0} px");
+    assert!(
+        spread >= want - 2.0,
+        "the line spans {spread} px < data {want:.0} px"
+    );
 }

@@ -5,6 +5,7 @@
 pub mod batch;
 pub mod classify;
 pub mod demo;
+pub mod explore;
 pub mod inputs;
 pub mod missing;
 pub mod output;

@@ -518,6 +518,8 @@ fn draw_plan(l: &Loaded, report: &PlanReport, out: &Path) -> Result<()> {
             l.model.kind()
         ),
         points: to2(&proj),
+        axes: crate::explore::pc_axes(&pca, l.codes.cols, 2),
+        trace_episodes: None,
         labels: l
             .data
             .labels
@@ -911,6 +913,8 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
                 .map(|c| c.to_string())
                 .collect()
         }),
+        axes: crate::explore::pc_axes(&rep.pca, l.codes.cols, 2),
+        trace_episodes: traj.episode.clone(),
         trace: Some(to2(&rep.projected)),
         trace_labels: Some(rep.classes.clone()),
         paths: Vec::new(),
@@ -931,24 +935,18 @@ pub fn draw_accuracy(
     latent: &str,
     path: &Path,
 ) -> Result<()> {
-    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::Series {
+    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::CvCurve {
         name: name.into(),
-        points: r
-            .k_values
-            .iter()
-            .zip(&r.mean)
-            .map(|(&k, &a)| (k as f64, a))
-            .collect(),
+        x: r.k_values.iter().map(|&k| k as f64).collect(),
+        fold_scores: r.fold_scores.clone(),
     };
-    let chart = lasesom_viz::LineChart {
+    let chart = lasesom_viz::CvChart {
         title: "kNN cross-validated accuracy vs k".into(),
         x_label: "k (neighbours)".into(),
         y_label: "accuracy".into(),
-        series: vec![s(feature, &cmp.feature), s(latent, &cmp.latent)],
-        y_range: None,
-        log_y: false,
+        curves: vec![s(feature, &cmp.feature), s(latent, &cmp.latent)],
     };
-    lasesom_viz::line_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
+    lasesom_viz::cv_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
 }
 

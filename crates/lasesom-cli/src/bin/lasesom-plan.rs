@@ -183,6 +183,36 @@ enum Command {
         #[arg(long, default_value = "1..30")]
         k_values: String,
     },
+    /// Writes REPORT.html, one self-contained page to explore the latent space in a
+    /// browser (no server, no network): the map coloured by class (hover: the decoded
+    /// shape), plans between class representatives, the semantic traversals, a
+    /// player for the trajectory.
+    Explore(ExploreArgs),
+}
+
+#[derive(Args, Debug)]
+struct ExploreArgs {
+    /// Checkpoint folder written by lasesom-train.
+    #[arg(long)]
+    model: PathBuf,
+    /// Data-set folder (default: the bundled bar set for marker models, sheet set for cloud models).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// The page to write.
+    #[arg(long, default_value = "runs/explore/REPORT.html")]
+    out: PathBuf,
+    /// Most points on the map (clouds: at most 400).
+    #[arg(long, default_value_t = 2500)]
+    max_points: usize,
+    /// Most planned pairs of class representatives.
+    #[arg(long, default_value_t = 15)]
+    pairs: usize,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Missing markers: error, drop or fill (as for the other commands).
+    #[arg(long, value_enum, default_value = "error")]
+    missing: MissingPolicy,
 }
 
 fn data_of(c: &Common) -> Result<PathBuf> {
@@ -327,6 +357,33 @@ fn run(cli: Cli) -> Result<()> {
                 ),
                 None => println!("{} frames, {} segments", r.classes.len(), r.segments.len()),
             }
+            Ok(())
+        }
+        Command::Explore(a) => {
+            let data = match &a.data {
+                Some(d) => d.clone(),
+                None => plan::default_data_for(&a.model)?,
+            };
+            if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+            }
+            let job = lasesom::explore::ExploreJob {
+                max_points: a.max_points,
+                pairs: a.pairs,
+                seed: a.seed,
+                ..lasesom::explore::ExploreJob::new(a.model, data, a.out)
+            };
+            let e = lasesom::explore::run_explore(&job, &InputOptions { missing: a.missing })?;
+            println!(
+                "wrote {} ({:.2} MB): {} points, {} plans, {} traversals, {} trajectory frames",
+                e.path.display(),
+                e.bytes as f64 / 1e6,
+                e.points,
+                e.plans,
+                e.semantic_dims,
+                e.trace_frames
+            );
             Ok(())
         }
         Command::Classify {

@@ -87,6 +87,9 @@ impl Run<'_> {
         self.stage("trace", |r| r.trace(&m))?;
         self.stage("planning", |r| r.planning(&m))?;
         self.stage("pairs", |r| r.pairs(&m))?;
+        self.stage("explore", |r| {
+            crate::explore::demo_page(&r.out, &m.mae, r.cfg.seed).map(drop)
+        })?;
         self.stage("shifted", |r| r.shifted(&m))
     }
 
