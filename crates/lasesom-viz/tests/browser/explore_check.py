@@ -228,7 +228,7 @@ def run(args):
 
         # trajectory player: press play, let it run, press again to pause
         if js("!!document.getElementById('trace-play')"):
-            x, y = js("(() => { const b = document.getElementById('trace-play').getBoundingClientRect(); return [b.left + b.width / 2, b.top + b.height / 2]; })()")
+            x, y = js("(() => { const e = document.getElementById('trace-play'); e.scrollIntoView({block: 'center'}); const b = e.getBoundingClientRect(); return [b.left + b.width / 2, b.top + b.height / 2]; })()")
             click(x, y)
             cdp.pump(0.8)
             frame = js("lasesomExplore.state.frame")
@@ -237,6 +237,7 @@ def run(args):
             checks["trace_plays"] = frame > 0
 
         # hover again so that the screenshot shows a shape, then save it
+        js("window.scrollTo(0, 0)")
         x, y = js(f"lasesomExplore.pointClientXY({target})")
         mouse("mouseMoved", x, y)
         cdp.pump(0.2)
