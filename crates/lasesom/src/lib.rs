@@ -15,6 +15,7 @@ mod classify;
 mod codes;
 mod demo;
 mod error;
+mod explore;
 mod inputs;
 mod load;
 mod missing;
@@ -37,6 +38,7 @@ pub use codes::{
 };
 pub use demo::{run as run_demo, DemoConfig};
 pub use error::{Context, Error, ErrorKind, Result};
+pub use explore::{run_explore, ExploreJob, Explored};
 pub use inputs::{InputCheck, InputOptions};
 pub use load::{
     default_data_for, endpoint, load, read_shape_file, read_shapes_file, Loaded, Placement,

@@ -95,7 +95,7 @@ pub fn trace_loaded(l: &Loaded, job: &TraceJob, out: &Path) -> Result<TraceRepor
     let rep = semantic_trace(&z, &l.codes, labels, job.k, traj.labels.as_deref())
         .context("semantic deformation trace")?;
     write_trace(l, job, &rep, &z, far_off_frames, out)?;
-    draw_trace(l, &rep, labels, out)?;
+    draw_trace(l, &rep, labels, traj, out)?;
     Ok(rep)
 }
 
@@ -154,7 +154,13 @@ fn write_trace(
 }
 
 /// Draws `trace.png`: the frames over the class regions of the codes.
-fn draw_trace(l: &Loaded, rep: &TraceReport, labels: &[usize], out: &Path) -> Result<()> {
+fn draw_trace(
+    l: &Loaded,
+    rep: &TraceReport,
+    labels: &[usize],
+    traj: &lasesom_data::Trajectory,
+    out: &Path,
+) -> Result<()> {
     let names = l.data.classes.clone();
     let to2 = |m: &Mat| -> Vec<Vec<f64>> { (0..m.rows).map(|i| m.row(i)[..2].to_vec()).collect() };
     let map = lasesom_viz::LatentMap {
@@ -170,6 +176,8 @@ fn draw_trace(l: &Loaded, rep: &TraceReport, labels: &[usize], out: &Path) -> Re
                 .map(|c| c.to_string())
                 .collect()
         }),
+        axes: crate::explore::pc_axes(&rep.pca, l.codes.cols, 2),
+        trace_episodes: traj.episode.clone(),
         trace: Some(to2(&rep.projected)),
         trace_labels: Some(rep.classes.clone()),
         paths: Vec::new(),

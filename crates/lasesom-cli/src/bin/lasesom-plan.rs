@@ -268,6 +268,36 @@ enum Command {
         #[arg(long, default_value = "1..30")]
         k_values: String,
     },
+    /// Writes REPORT.html, one self-contained page to explore the latent space in a
+    /// browser (no server, no network): the map coloured by class (hover: the decoded
+    /// shape), plans between class representatives, the semantic traversals, a
+    /// player for the trajectory.
+    Explore(ExploreArgs),
+}
+
+#[derive(Args, Debug)]
+struct ExploreArgs {
+    /// Checkpoint folder written by lasesom-train.
+    #[arg(long)]
+    model: PathBuf,
+    /// Data-set folder (default: the bundled bar set for marker models, sheet set for cloud models).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// The page to write.
+    #[arg(long, default_value = "runs/explore/REPORT.html")]
+    out: PathBuf,
+    /// Most points on the map (clouds: at most 400).
+    #[arg(long, default_value_t = 2500)]
+    max_points: usize,
+    /// Most planned pairs of class representatives.
+    #[arg(long, default_value_t = 15)]
+    pairs: usize,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Missing markers: error, drop or fill (as for the other commands).
+    #[arg(long, value_enum, default_value = "error")]
+    missing: MissingPolicy,
 }
 
 fn data_of(c: &Common) -> Result<PathBuf> {
@@ -348,6 +378,7 @@ fn run(cli: Cli) -> Result<()> {
             k,
             train_data,
         } => predict(model, shapes, k, train_data),
+        Command::Explore(a) => explore(a),
         Command::Classify {
             common,
             folds,
@@ -560,6 +591,31 @@ fn classify(common: Common, folds: usize, k_values: String) -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// `lasesom-plan explore`.
+fn explore(a: ExploreArgs) -> Result<()> {
+    let data = match &a.data {
+        Some(d) => d.clone(),
+        None => lasesom::default_data_for(&a.model)?,
+    };
+    let job = lasesom::ExploreJob {
+        max_points: a.max_points,
+        pairs: a.pairs,
+        seed: a.seed,
+        ..lasesom::ExploreJob::new(a.model, data, a.out)
+    };
+    let e = lasesom::run_explore(&job, &InputOptions { missing: a.missing })?;
+    println!(
+        "wrote {} ({:.2} MB): {} points, {} plans, {} traversals, {} trajectory frames",
+        e.path.display(),
+        e.bytes as f64 / 1e6,
+        e.points,
+        e.plans,
+        e.semantic_dims,
+        e.trace_frames
+    );
     Ok(())
 }
 
