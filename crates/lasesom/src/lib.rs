@@ -5,6 +5,7 @@
 pub mod batch;
 pub mod classify;
 pub mod demo;
+pub mod embed;
 pub mod inputs;
 pub mod missing;
 pub mod output;
@@ -12,6 +13,11 @@ pub mod plan;
 pub mod progress;
 pub mod simulate;
 pub mod train;
+
+pub use embed::{
+    plan_input_pairs, plan_inputs, resolve_input, trace_shapes, train_with_callback, PlanInput,
+    Planned, ResolvedInput,
+};
 
 use std::path::PathBuf;
 

@@ -1,0 +1,109 @@
+//! `lasesom._lasesom`: the compiled half of the Python package `lasesom`.
+//!
+//! A thin layer over the application API (`lasesom`) and the feature crate:
+//! every function converts numpy arrays to the library's types, releases the
+//! GIL, makes one library call and converts the result back. Nothing here
+//! decides anything about shapes, codes or plans.
+//!
+//! At the boundary: bad input is a Python exception with the library's message
+//! (`ValueError` for bad values, `OSError` for files, `RuntimeError` for a
+//! computation that failed), and a Rust panic never reaches Python: every
+//! computing call runs under [`compute`], which catches it and raises
+//! `RuntimeError` naming it as an internal error.
+
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+mod arrays;
+mod dataset;
+mod features;
+mod model;
+mod train;
+
+/// Runs `f` with the GIL released and any panic turned into `RuntimeError`.
+pub(crate) fn compute<T, F>(py: Python<'_>, f: F) -> PyResult<T>
+where
+    F: FnOnce() -> PyResult<T> + Send,
+    T: Send,
+{
+    py.detach(|| match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(payload) => Err(internal_error(&*payload)),
+    })
+}
+
+/// The exception for a caught panic.
+fn internal_error(payload: &(dyn std::any::Any + Send)) -> PyErr {
+    let msg = payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into());
+    PyRuntimeError::new_err(format!(
+        "lasesom internal error (a bug in lasesom, please report it): {msg}"
+    ))
+}
+
+/// A library error as a Python exception: files → `OSError`, a failed
+/// computation → `RuntimeError`, anything else (bad input) → `ValueError`; the
+/// message is the library's, with its whole context chain.
+pub(crate) fn err(e: anyhow::Error) -> PyErr {
+    let msg = format!("{e:#}");
+    let io = e
+        .chain()
+        .any(|c| c.downcast_ref::<std::io::Error>().is_some());
+    let compute = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<lasesom_models::ModelError>(),
+            Some(lasesom_models::ModelError::Diverged { .. })
+        ) || matches!(
+            c.downcast_ref::<lasesom_planning::PlanningError>(),
+            Some(lasesom_planning::PlanningError::Geometry(_))
+        )
+    });
+    if io {
+        PyOSError::new_err(msg)
+    } else if compute {
+        PyRuntimeError::new_err(msg)
+    } else {
+        PyValueError::new_err(msg)
+    }
+}
+
+/// Bad input found at the boundary.
+pub(crate) fn bad(msg: impl Into<String>) -> PyErr {
+    PyValueError::new_err(msg.into())
+}
+
+/// Checks the panic boundary: panics inside [`compute`] on purpose, so the
+/// test suite can see that Python gets `RuntimeError`, never a panic.
+#[pyfunction]
+fn _panic_boundary_check(py: Python<'_>) -> PyResult<()> {
+    compute(py, || -> PyResult<()> {
+        panic!("deliberate panic raised by _panic_boundary_check")
+    })
+}
+
+/// Number of worker threads of the library's pool (set once per process, by
+/// `RAYON_NUM_THREADS` or one per core).
+#[pyfunction]
+fn threads() -> usize {
+    lasesom::init_thread_pool(None)
+}
+
+#[pymodule]
+fn _lasesom(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<model::Model>()?;
+    m.add_class::<model::Poses>()?;
+    m.add_function(wrap_pyfunction!(model::load_model, m)?)?;
+    m.add_function(wrap_pyfunction!(dataset::load_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(features::fps, m)?)?;
+    m.add_function(wrap_pyfunction!(features::chamfer, m)?)?;
+    m.add_function(wrap_pyfunction!(features::fourier_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(train::train, m)?)?;
+    m.add_function(wrap_pyfunction!(threads, m)?)?;
+    m.add_function(wrap_pyfunction!(_panic_boundary_check, m)?)?;
+    Ok(())
+}
