@@ -117,7 +117,8 @@ pub fn chamfer<'py>(
 /// Least-squares 3-D Fourier series of ordered shapes `(q, 3)` / `(p, q, 3)`
 /// with `harmonics` harmonics (Eq. 2). `param`: `"chord-length"` or
 /// `"uniform"`; `periodic`: `"forth-and-back"` (open bars) or `"closed"`.
-/// Returns a dict with `coeffs` `(p, 3m)` and `params` `(p, q)`.
+/// Returns a dict with `coeffs` `(p, 3m)`, `params` `(p, q)` and the fitted
+/// series at the markers' parameters, `fitted` `(p, q, 3)`.
 #[pyfunction]
 #[pyo3(signature = (shapes, harmonics, param = "chord-length", periodic = "forth-and-back", ridge = 0.0))]
 pub fn fourier_fit<'py>(
@@ -142,12 +143,16 @@ pub fn fourier_fit<'py>(
     })?;
     let p = s.len();
     let params: Vec<f64> = (0..p).flat_map(|i| fit.params(i).to_vec()).collect();
+    let fitted: Vec<f64> = (0..p)
+        .flat_map(|i| fit.reconstruct_markers(i).into_iter().flatten())
+        .collect();
     let d = PyDict::new(py);
     d.set_item(
         "coeffs",
         out(py, &[fit.coeffs.rows, fit.coeffs.cols], fit.coeffs.data)?,
     )?;
     d.set_item("params", out(py, &[p, q], params)?)?;
+    d.set_item("fitted", out(py, &[p, q, 3], fitted)?)?;
     d.set_item("harmonics", harmonics)?;
     d.set_item("coeffs_per_axis", cfg.coeffs_per_axis())?;
     Ok(d)

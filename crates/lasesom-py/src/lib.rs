@@ -85,11 +85,11 @@ fn _panic_boundary_check(py: Python<'_>) -> PyResult<()> {
     })
 }
 
-/// Number of worker threads of the library's pool (set once per process, by
-/// `RAYON_NUM_THREADS` or one per core).
+/// Number of worker threads of the library's pool (`RAYON_NUM_THREADS`, else
+/// one per core; read once per process).
 #[pyfunction]
 fn threads() -> usize {
-    lasesom::init_thread_pool(None)
+    rayon::current_num_threads()
 }
 
 #[pymodule]
