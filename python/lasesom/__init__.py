@@ -42,6 +42,17 @@ __all__ = [
 # control crate once that exists; it is not part of this release.
 
 
+def _arrays(obj):
+    """The library's matrices (``{"rows", "cols", "data"}`` in its JSON) as arrays."""
+    if isinstance(obj, dict):
+        if set(obj) == {"rows", "cols", "data"}:
+            return np.asarray(obj["data"], dtype=np.float64).reshape(obj["rows"], obj["cols"])
+        return {k: _arrays(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_arrays(v) for v in obj]
+    return obj
+
+
 @dataclass(frozen=True)
 class PlanMethod:
     """One path of a plan: ``shapes`` ``(N+1, points, 3)`` in the world,
@@ -96,7 +107,7 @@ class Plan:
         return cls(
             method=method,
             methods=methods,
-            report=d["report"],
+            report=_arrays(d["report"]),
             placement=d["placement"],
             input_checks=d["input_checks"],
             far_off_code=d["far_off_code"],
@@ -252,7 +263,7 @@ class Model:
               labels: Optional[Sequence[int]] = None) -> Dict[str, Any]:
         """Semantic deformation trace of ``trajectory`` ``(t, points, 3)``
         (default: the data set's recorded one), as ``lasesom-plan trace``."""
-        return self._m.trace(trajectory, k, None if labels is None else list(labels))
+        return _arrays(self._m.trace(trajectory, k, None if labels is None else list(labels)))
 
 
 def load_model(path, data=None, missing: str = "error") -> Model:

@@ -23,7 +23,7 @@ def test_wrong_dtype_rank_axis_and_nan(marker_ae, bar):
         marker_ae.encode(x[:, :7])
     with pytest.raises(ValueError, match="empty"):
         marker_ae.encode(np.zeros((0, 8, 3)))
-    with pytest.raises(ValueError, match="codes have 4 values"):
+    with pytest.raises(ValueError, match=r"3 columns, but model .* has 4-d codes"):
         marker_ae.decode(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="non-finite"):
         marker_ae.metric(np.full(4, np.inf))

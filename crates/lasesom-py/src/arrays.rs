@@ -126,29 +126,23 @@ pub(crate) fn points(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Shape> {
     }
 }
 
-/// Codes: `(k,)` (one code; the flag says so) or `(n, k)`, with `k` checked.
-pub(crate) fn codes(obj: &Bound<'_, PyAny>, what: &str, k: usize) -> PyResult<(Mat, bool)> {
+/// Codes: `(k,)` (one code; the flag says so) or `(n, k)`; the library checks
+/// their width and values.
+pub(crate) fn codes(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Mat, bool)> {
     let a = read(obj, what)?;
     let (rows, cols, single) = match a.shape.as_slice() {
         [c] => (1, *c, true),
         [r, c] => (*r, *c, false),
         s => {
             return Err(bad(format!(
-                "{what}: expected an array of shape ({k},) or (codes, {k}), got shape {}",
+                "{what}: expected an array of shape (k,) or (codes, k), got shape {}",
                 shape_str(s)
             )))
         }
     };
-    if cols != k {
-        return Err(bad(format!(
-            "{what}: the model's codes have {k} values, got shape {}",
-            shape_str(&a.shape)
-        )));
-    }
     if rows == 0 {
         return Err(bad(format!("{what}: no codes (shape {})", shape_str(&a.shape))));
     }
-    check_finite(&a, what)?;
     let m = Mat::new(rows, cols, a.data).map_err(|e| bad(format!("{what}: {e}")))?;
     Ok((m, single))
 }

@@ -36,7 +36,9 @@ pub fn load_dataset<'py>(
         }
         d.set_item("shapes", list)?;
     }
-    let ints = |v: &Option<Vec<usize>>| v.as_ref().map(|v| v.iter().map(|&x| x as i64).collect());
+    let ints = |v: &Option<Vec<usize>>| -> Option<Vec<i64>> {
+        v.as_ref().map(|v| v.iter().map(|&x| x as i64).collect())
+    };
     d.set_item("labels", ints(&ds.labels).map(|v| out_i64(py, v)))?;
     d.set_item("groups", ds.groups.clone().map(|v| out_i64(py, v)))?;
     d.set_item("classes", ds.classes.clone())?;

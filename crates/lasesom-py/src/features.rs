@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 fn feature_err(e: lasesom_features::FeatureError, what: &str) -> PyErr {
-    err(anyhow::Error::new(e).context(what.to_string()))
+    err(lasesom::Error::from(e).context(what))
 }
 
 fn is_float32(obj: &Bound<'_, PyAny>) -> bool {
@@ -44,12 +44,12 @@ pub fn fps<'py>(
         }
     };
     let idx = compute(py, || {
-        if f32 {
+        let r = if f32 {
             farthest_point_sampling::<f32>(&p, k, start)
         } else {
             farthest_point_sampling::<f64>(&p, k, start)
-        }
-        .map_err(|e| feature_err(e, "fps"))
+        };
+        r.map_err(|e| feature_err(e, "fps"))
     })?;
     Ok(out_i64(py, idx.into_iter().map(|i| i as i64).collect()))
 }
@@ -100,12 +100,12 @@ pub fn chamfer<'py>(
         )));
     }
     let values = compute(py, || {
-        if one_a {
+        let r = if one_a {
             chamfer_one(&sa[0], &sb[0], opts).map(|r| vec![r.value])
         } else {
             chamfer_batch(&sa, &sb, opts).map(|v| v.into_iter().map(|r| r.value).collect())
-        }
-        .map_err(|e| feature_err(e, "chamfer"))
+        };
+        r.map_err(|e| feature_err(e, "chamfer"))
     })?;
     if one_a {
         Ok(values[0].into_pyobject(py)?.into_any())

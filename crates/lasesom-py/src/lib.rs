@@ -45,29 +45,25 @@ fn internal_error(payload: &(dyn std::any::Any + Send)) -> PyErr {
     ))
 }
 
-/// A library error as a Python exception: files → `OSError`, a failed
-/// computation → `RuntimeError`, anything else (bad input) → `ValueError`; the
-/// message is the library's, with its whole context chain.
-pub(crate) fn err(e: anyhow::Error) -> PyErr {
-    let msg = format!("{e:#}");
-    let io = e
-        .chain()
-        .any(|c| c.downcast_ref::<std::io::Error>().is_some());
-    let compute = e.chain().any(|c| {
-        matches!(
-            c.downcast_ref::<lasesom_models::ModelError>(),
-            Some(lasesom_models::ModelError::Diverged { .. })
-        ) || matches!(
-            c.downcast_ref::<lasesom_planning::PlanningError>(),
-            Some(lasesom_planning::PlanningError::Geometry(_))
-        )
-    });
-    if io {
-        PyOSError::new_err(msg)
-    } else if compute {
-        PyRuntimeError::new_err(msg)
-    } else {
-        PyValueError::new_err(msg)
+/// A library error as a Python exception, by [`lasesom::Error::kind`]: files
+/// → `OSError`, a failed computation → `RuntimeError`, bad input →
+/// `ValueError`. The message is the library's whole chain (`context: cause`).
+pub(crate) fn err(e: impl Into<lasesom::Error>) -> PyErr {
+    let e: lasesom::Error = e.into();
+    let mut msg = e.to_string();
+    let mut cause = std::error::Error::source(&e);
+    while let Some(c) = cause {
+        let m = c.to_string();
+        if !msg.ends_with(&m) {
+            msg.push_str(": ");
+            msg.push_str(&m);
+        }
+        cause = c.source();
+    }
+    match e.kind() {
+        lasesom::ErrorKind::Io => PyOSError::new_err(msg),
+        lasesom::ErrorKind::Compute => PyRuntimeError::new_err(msg),
+        lasesom::ErrorKind::Input => PyValueError::new_err(msg),
     }
 }
 

@@ -2,17 +2,16 @@
 //! classifications and traces run on (loaded and encoded once, at the first
 //! call that needs it).
 
-use crate::arrays::{self, out, out_mat, out_rows, out_shapes};
+use crate::arrays::{self, out, out_mat, out_rows};
 use crate::{bad, compute, err};
 use lasesom::plan::{InputOptions, Loaded};
 use lasesom::{PlanInput, Planned};
-use lasesom_core::{Decoder, Mat, Shape};
+use lasesom_core::Mat;
 use lasesom_features::Pose;
-use lasesom_models::LatentModel;
 use lasesom_planning::PlanConfig;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 /// Wrapped types are shared between Python threads: checked here.
@@ -34,7 +33,7 @@ pub(crate) fn option<T: serde::de::DeserializeOwned>(value: &str, what: &str) ->
 #[pyclass(frozen, module = "lasesom._lasesom")]
 pub struct Model {
     dir: PathBuf,
-    model: LatentModel,
+    model: lasesom::model::Model,
     inputs: InputOptions,
     data_dir: Mutex<Option<PathBuf>>,
     loaded: Mutex<Option<Arc<Loaded>>>,
@@ -99,11 +98,7 @@ pub fn load_model(
         missing: option(missing, "missing")?,
     };
     let model = compute(py, || {
-        LatentModel::load(&path)
-            .map_err(|e| err(anyhow::Error::new(e).context(format!(
-                "cannot load model checkpoint {}",
-                path.display()
-            ))))
+        lasesom::model::Model::load(&path, inputs.missing).map_err(err)
     })?;
     Ok(Model {
         dir: path,
@@ -225,7 +220,7 @@ impl Model {
     /// Size `k` of the codes.
     #[getter]
     fn latent_dim(&self) -> usize {
-        Decoder::latent_dim(&self.model)
+        self.model.latent_dim()
     }
 
     /// Points per decoded shape.
@@ -237,14 +232,14 @@ impl Model {
     /// `"markers"` (ordered markers) or `"cloud"` (unordered points).
     #[getter]
     fn shape_kind(&self) -> PyResult<String> {
-        let v = serde_json::to_value(self.model.shape_kind()).map_err(|e| bad(e.to_string()))?;
+        let v = serde_json::to_value(self.model.shape_kind()).map_err(err)?;
         Ok(v.as_str().unwrap_or("?").to_lowercase())
     }
 
     /// The frame decoded shapes are in (the model frame).
     #[getter]
     fn frame(&self) -> String {
-        self.model.frame()
+        self.model.latent_model().frame()
     }
 
     /// The checkpoint folder.
@@ -280,26 +275,8 @@ impl Model {
         return_poses: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let (s, single) = arrays::shapes(shapes, "shapes", true)?;
-        let (z, poses) = compute(py, || {
-            let n = s.first().map_or(0, Vec::len);
-            self.model
-                .check_compatible(self.model.shape_kind(), n)
-                .map_err(|e| err(anyhow::Error::new(e).context("shapes")))?;
-            let z = self
-                .model
-                .encode_shapes(&s)
-                .map_err(|e| err(anyhow::Error::new(e).context("encoding shapes")))?;
-            let poses = if return_poses {
-                let (_, p) = self
-                    .model
-                    .canonical_shapes(&s)
-                    .map_err(|e| err(anyhow::Error::new(e).context("shapes")))?;
-                Some(p)
-            } else {
-                None
-            };
-            Ok((z, poses))
-        })?;
+        let enc = compute(py, || self.model.encode(&s).map_err(err))?;
+        let (z, poses) = (enc.codes, return_poses.then_some(enc.poses));
         let codes = out_mat(py, z, single)?;
         match poses {
             None => Ok(codes),
@@ -320,30 +297,14 @@ impl Model {
         codes: &Bound<'py, PyAny>,
         poses: Option<PyRef<'py, Poses>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let (z, single) = arrays::codes(codes, "codes", self.latent_dim())?;
+        let (z, single) = arrays::codes(codes, "codes")?;
         let poses: Option<Vec<Pose>> = poses.map(|p| p.poses.clone());
-        if let Some(p) = &poses {
-            if p.len() != z.rows {
-                return Err(bad(format!(
-                    "poses: {} poses for {} codes",
-                    p.len(),
-                    z.rows
-                )));
-            }
+        let dec = compute(py, || self.model.decode(&z, poses.as_deref()).map_err(err))?;
+        if single {
+            let q = dec.shapes.cols / 3;
+            return arrays::out(py, &[q, 3], dec.shapes.data);
         }
-        let shapes = compute(py, || {
-            let mut shapes: Vec<Shape> = self
-                .model
-                .decode_shapes(&z)
-                .map_err(|e| err(anyhow::Error::new(e).context("decoding codes")))?;
-            if let Some(p) = &poses {
-                for (s, pose) in shapes.iter_mut().zip(p) {
-                    *s = pose.apply(s);
-                }
-            }
-            Ok(shapes)
-        })?;
-        out_shapes(py, shapes, single)
+        out_rows(py, dec.shapes)
     }
 
     /// The decoder's Jacobian `∂g/∂z` (model frame, metres per latent unit):
@@ -354,8 +315,8 @@ impl Model {
         py: Python<'py>,
         codes: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let (z, single) = arrays::codes(codes, "codes", self.latent_dim())?;
-        let js = compute(py, || Ok(self.model.jacobian(&z)))?;
+        let (z, single) = arrays::codes(codes, "codes")?;
+        let js = compute(py, || self.model.jacobian(&z).map_err(err))?;
         stack(py, js, single)
     }
 
@@ -365,11 +326,8 @@ impl Model {
         py: Python<'py>,
         codes: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let (z, single) = arrays::codes(codes, "codes", self.latent_dim())?;
-        let gs = compute(py, || {
-            lasesom_geometry::metric(&self.model, &z)
-                .map_err(|e| err(anyhow::Error::new(e).context("metric")))
-        })?;
+        let (z, single) = arrays::codes(codes, "codes")?;
+        let gs = compute(py, || self.model.metric(&z).map_err(err))?;
         stack(py, gs, single)
     }
 
@@ -419,12 +377,18 @@ impl Model {
         let mut todo = Vec::new();
         for (i, pair) in pairs.try_iter()?.enumerate() {
             let pair = pair?;
-            let (a, b): (Bound<'py, PyAny>, Bound<'py, PyAny>) = pair
-                .extract()
-                .map_err(|_| bad(format!("pairs[{i}]: expected a (start, target) pair")))?;
+            let two: Vec<Bound<'py, PyAny>> = match pair.extract() {
+                Ok(v) => v,
+                Err(_) => Vec::new(),
+            };
+            let [a, b] = two.as_slice() else {
+                return Err(bad(format!(
+                    "pairs[{i}]: expected a (start, target) pair"
+                )));
+            };
             todo.push((
-                plan_input(&a, &format!("pairs[{i}] start"))?,
-                plan_input(&b, &format!("pairs[{i}] target"))?,
+                plan_input(a, &format!("pairs[{i}] start"))?,
+                plan_input(b, &format!("pairs[{i}] target"))?,
             ));
         }
         if todo.is_empty() {
@@ -484,7 +448,7 @@ impl Model {
         d.set_item("delta", t.delta)?;
         d.set_item("refined", t.refined)?;
         d.set_item("info", json(py, &t.info)?)?;
-        d.set_item("frame", self.model.frame())?;
+        d.set_item("frame", self.model.latent_model().frame())?;
         Ok(d)
     }
 

@@ -10,7 +10,7 @@
 
 use crate::inputs::InputCheck;
 use crate::plan::{Loaded, Placement};
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, Context, Result};
 use lasesom_core::{Mat, Shape};
 use lasesom_features::Pose;
 use lasesom_models::{Progress, TrainReport};
