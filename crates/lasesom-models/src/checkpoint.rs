@@ -72,9 +72,18 @@ pub(crate) fn write_json<T: Serialize>(
 /// Reads and parses JSON, naming the file in every error.
 pub(crate) fn read_json<T: DeserializeOwned>(dir: &Path, name: &str) -> Result<T, ModelError> {
     let path = dir.join(name);
-    let s = std::fs::read_to_string(&path)
-        .map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    let s = std::fs::read_to_string(&path).map_err(|e| read_failed(&path, e))?;
     parse_json(s.as_bytes(), &path)
+}
+
+/// A checkpoint file that cannot be read: [`ModelError::Io`] (the cause keeps
+/// its `io::ErrorKind`, so front ends can tell a missing file from a bad one),
+/// except for text that is not UTF-8, which is a malformed file.
+fn read_failed(path: &Path, e: std::io::Error) -> ModelError {
+    if e.kind() == std::io::ErrorKind::InvalidData {
+        return ModelError::ckpt(path, format!("cannot read: {e}"));
+    }
+    ModelError::io(path, std::io::Error::new(e.kind(), format!("cannot read: {e}")))
 }
 
 /// Parses JSON read from `path` (named in the error).
@@ -85,7 +94,7 @@ pub(crate) fn parse_json<T: DeserializeOwned>(bytes: &[u8], path: &Path) -> Resu
 /// Reads `dir/name`, naming the file in the error.
 pub(crate) fn read_bytes(dir: &Path, name: &str) -> Result<Vec<u8>, ModelError> {
     let path = dir.join(name);
-    std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))
+    std::fs::read(&path).map_err(|e| read_failed(&path, e))
 }
 
 /// Writes an `f64` `.npy` atomically.
@@ -261,7 +270,7 @@ pub(crate) fn read_resume(dir: &Path) -> Result<Option<ResumeRecord>, ModelError
     let b = match std::fs::read(&path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(ModelError::ckpt(&path, format!("cannot read: {e}"))),
+        Err(e) => return Err(read_failed(&path, e)),
     };
     let bad = |what: &str| ModelError::ckpt(&path, format!("corrupt resume record: {what}"));
     if !b.starts_with(RESUME_MAGIC) {

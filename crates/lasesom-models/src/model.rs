@@ -280,8 +280,9 @@ impl LatentModel {
     /// Loads a checkpoint folder written by [`crate::train`].
     ///
     /// # Errors
-    /// [`ModelError::Checkpoint`] naming the missing or malformed file, or the
-    /// tensor of `weights.bpk` that does not fit `model.json`.
+    /// [`ModelError::Io`] naming a file that cannot be read (missing),
+    /// [`ModelError::Checkpoint`] naming a malformed file, or the tensor of
+    /// `weights.bpk` that does not fit `model.json`.
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
         let meta: ModelMeta = checkpoint::read_json(dir, MODEL_JSON)?;
         let path = dir.join(MODEL_JSON);

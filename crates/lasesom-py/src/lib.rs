@@ -50,8 +50,18 @@ fn internal_error(payload: &(dyn std::any::Any + Send)) -> PyErr {
 /// `ValueError`. The message is the library's whole chain (`context: cause`).
 pub(crate) fn err(e: impl Into<lasesom::Error>) -> PyErr {
     let e: lasesom::Error = e.into();
+    let msg = message(&e);
+    match e.kind() {
+        lasesom::ErrorKind::Io => PyOSError::new_err(msg),
+        lasesom::ErrorKind::Compute => PyRuntimeError::new_err(msg),
+        lasesom::ErrorKind::Input => PyValueError::new_err(msg),
+    }
+}
+
+/// The whole chain of an error, `context: cause: ...`.
+pub(crate) fn message(e: &lasesom::Error) -> String {
     let mut msg = e.to_string();
-    let mut cause = std::error::Error::source(&e);
+    let mut cause = std::error::Error::source(e);
     while let Some(c) = cause {
         let m = c.to_string();
         if !msg.ends_with(&m) {
@@ -60,11 +70,7 @@ pub(crate) fn err(e: impl Into<lasesom::Error>) -> PyErr {
         }
         cause = c.source();
     }
-    match e.kind() {
-        lasesom::ErrorKind::Io => PyOSError::new_err(msg),
-        lasesom::ErrorKind::Compute => PyRuntimeError::new_err(msg),
-        lasesom::ErrorKind::Input => PyValueError::new_err(msg),
-    }
+    msg
 }
 
 /// Bad input found at the boundary.

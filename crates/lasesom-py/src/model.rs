@@ -402,7 +402,7 @@ impl Model {
         for r in results {
             match r {
                 Ok(p) => list.append(planned_dict(py, p)?)?,
-                Err(e) => list.append(format!("{e:#}"))?,
+                Err(e) => list.append(crate::message(&e))?,
             }
         }
         Ok(list)

@@ -106,7 +106,11 @@ impl Error {
             if let Some(x) = e.downcast_ref::<E>() {
                 return Some(x);
             }
-            let inner = e.downcast_ref::<Error>().and_then(Error::wrapped);
+            // a Context layer's source is its Box<Error>
+            let inner = e
+                .downcast_ref::<Error>()
+                .or_else(|| e.downcast_ref::<Box<Error>>().map(|b| &**b))
+                .and_then(Error::wrapped);
             if let Some(x) = inner.and_then(|i| i.downcast_ref::<E>()) {
                 return Some(x);
             }
