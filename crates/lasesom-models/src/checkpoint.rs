@@ -83,7 +83,10 @@ fn read_failed(path: &Path, e: std::io::Error) -> ModelError {
     if e.kind() == std::io::ErrorKind::InvalidData {
         return ModelError::ckpt(path, format!("cannot read: {e}"));
     }
-    ModelError::io(path, std::io::Error::new(e.kind(), format!("cannot read: {e}")))
+    ModelError::io(
+        path,
+        std::io::Error::new(e.kind(), format!("cannot read: {e}")),
+    )
 }
 
 /// Parses JSON read from `path` (named in the error).

@@ -91,12 +91,10 @@ pub(crate) fn shapes(
                 shape_str(&a.shape)
             )))
         }
-        s => {
-            return Err(bad(format!(
-                "{what}: expected an array of shape (points, 3) or (shapes, points, 3), got shape {}",
-                shape_str(s)
-            )))
-        }
+        s => return Err(bad(format!(
+            "{what}: expected an array of shape (points, 3) or (shapes, points, 3), got shape {}",
+            shape_str(s)
+        ))),
     };
     if p == 0 || n == 0 {
         return Err(bad(format!(
@@ -141,7 +139,10 @@ pub(crate) fn codes(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Mat, bool)>
         }
     };
     if rows == 0 {
-        return Err(bad(format!("{what}: no codes (shape {})", shape_str(&a.shape))));
+        return Err(bad(format!(
+            "{what}: no codes (shape {})",
+            shape_str(&a.shape)
+        )));
     }
     let m = Mat::new(rows, cols, a.data).map_err(|e| bad(format!("{what}: {e}")))?;
     Ok((m, single))

@@ -3,8 +3,8 @@
 use crate::arrays::{self, out, out_i64};
 use crate::{bad, compute, err};
 use lasesom_features::{
-    chamfer as chamfer_one, chamfer_batch, farthest_point_sampling, ChamferMethod,
-    ChamferOptions, FourierConfig, Reduction,
+    chamfer as chamfer_one, chamfer_batch, farthest_point_sampling, ChamferMethod, ChamferOptions,
+    FourierConfig, Reduction,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;

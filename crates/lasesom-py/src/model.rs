@@ -382,9 +382,7 @@ impl Model {
                 Err(_) => Vec::new(),
             };
             let [a, b] = two.as_slice() else {
-                return Err(bad(format!(
-                    "pairs[{i}]: expected a (start, target) pair"
-                )));
+                return Err(bad(format!("pairs[{i}]: expected a (start, target) pair")));
             };
             todo.push((
                 plan_input(a, &format!("pairs[{i}] start"))?,
@@ -440,7 +438,10 @@ impl Model {
         let d = PyDict::new(py);
         let [dims, two, s, dd] = t.shapes_shape();
         let cs = t.codes_shape();
-        d.set_item("shapes", arrays::out(py, &[dims, two, s, dd / 3, 3], t.shapes.clone())?)?;
+        d.set_item(
+            "shapes",
+            arrays::out(py, &[dims, two, s, dd / 3, 3], t.shapes.clone())?,
+        )?;
         d.set_item("codes", arrays::out(py, &cs, t.codes.clone())?)?;
         d.set_item("start_code", t.z0.clone())?;
         d.set_item("start_shape", arrays::out(py, &[dd / 3, 3], t.raw.clone())?)?;

@@ -13,7 +13,8 @@ fn parse<T: std::str::FromStr>(v: &str, what: &str) -> PyResult<T>
 where
     T::Err: std::fmt::Display,
 {
-    v.parse().map_err(|e: T::Err| bad(format!("{what}={v:?}: {e}")))
+    v.parse()
+        .map_err(|e: T::Err| bad(format!("{what}={v:?}: {e}")))
 }
 
 /// One progress event as a dict for the callback.

@@ -8,9 +8,9 @@
 //! guards (missing markers, units range, far-off codes), the same planner, the
 //! same placement of planned shapes in the world.
 
+use crate::error::{bail, Context, Result};
 use crate::inputs::InputCheck;
 use crate::plan::{Loaded, Placement};
-use crate::error::{bail, Context, Result};
 use lasesom_core::{Mat, Shape};
 use lasesom_features::Pose;
 use lasesom_models::{Progress, TrainReport};
@@ -258,8 +258,7 @@ pub fn trace_shapes(
         l.model
             .check_compatible(l.data.kind, s.len())
             .with_context(|| format!("trajectory frame {i}: does not fit the model"))?;
-        l.guard
-            .check_extent(s, &format!("trajectory frame {i}"))?;
+        l.guard.check_extent(s, &format!("trajectory frame {i}"))?;
     }
     let z = l
         .model
