@@ -14,6 +14,7 @@ mod batch;
 mod classify;
 mod codes;
 mod demo;
+mod embed;
 mod error;
 mod explore;
 mod inputs;
@@ -31,7 +32,7 @@ mod train;
 pub use batch::{
     read_pairs, run_batch, BatchJob, BatchResult, BatchSummary, PairOutcome, PairSpec,
 };
-pub use classify::{parse_k_values, run_classify, Classified, ClassifyJob};
+pub use classify::{classify_loaded, parse_k_values, run_classify, Classified, ClassifyJob};
 pub use codes::{
     default_train_data, read_codes, run_decode, run_encode, run_predict, DecodeJob, DecodeReport,
     EncodeJob, EncodeReport, PredictAccuracy, PredictJob, PredictReport,
@@ -43,12 +44,13 @@ pub use inputs::{InputCheck, InputOptions};
 pub use load::{
     default_data_for, endpoint, load, read_shape_file, read_shapes_file, Loaded, Placement,
 };
-pub use missing::{MissingPolicy, MissingReport};
+pub use missing::{load_dataset, MissingPolicy, MissingReport};
 pub use model::{
     pose_rows, read_poses, Classifier, Decoded, Encoded, Model, ShapeSource, Shapes, POSE_COLUMNS,
 };
+pub use output::prepare_out_dir;
 pub use plan::{plan_config, run_plan, KChoice, KRaised, PlanJob, AUTO_K_FLOOR};
-pub use semantic::{run_semantic, SemanticJob};
+pub use semantic::{run_semantic, semantic_loaded, SemanticJob};
 pub use simulate::{
     run as run_simulate, sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions,
 };
@@ -64,6 +66,11 @@ pub use lasesom_models::{
 };
 pub use lasesom_planning::{
     EdgeKind, PlanConfig, PlanReport, Refine, SemanticTraversal, TraceReport,
+};
+
+pub use embed::{
+    plan_input_pairs, plan_inputs, resolve_input, trace_shapes, train_with_callback, PlanInput,
+    Planned, ResolvedInput,
 };
 
 use std::path::PathBuf;
