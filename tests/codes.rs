@@ -99,10 +99,12 @@ fn encode_of_the_training_set_is_latent_npy() {
         assert!(e < 1e-9, "{m}: codes differ from latent.npy by {e}");
         let r = json(&out.join("encode.json"));
         assert_eq!(r["shapes"].as_u64().unwrap() as usize, latent.shape[0]);
-        assert_eq!(
-            r["far_off_code"].as_array().unwrap().len(),
-            0,
-            "{m}: training codes are never far off"
+        // the far-off threshold is the largest k-th-neighbour distance of a
+        // sample of the training codes: a training code beyond it is rare
+        let far = r["far_off_code"].as_array().unwrap().len();
+        assert!(
+            far * 100 <= latent.shape[0],
+            "{m}: {far} training codes flagged far off"
         );
         let poses = npy::read_f64(&out.join("poses.npy")).unwrap();
         assert_eq!(poses.shape, vec![latent.shape[0], 8]);
