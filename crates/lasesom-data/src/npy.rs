@@ -336,6 +336,20 @@ fn escape_bytes(b: &[u8]) -> String {
 /// # Errors
 /// [`DataError::EmptyFile`], [`DataError::BadMagic`], [`DataError::BadHeader`].
 pub fn parse_header(bytes: &[u8], path: &Path) -> Result<NpyHeader, DataError> {
+    let (major, start, end) = header_span(bytes, path)?;
+    let pairs = header_dict(&bytes[start..end], major, path)?;
+    let (descr, fortran, shape) = header_entries(pairs, path)?;
+    Ok(NpyHeader {
+        dtype: header_dtype(descr, path)?,
+        fortran_order: header_fortran(fortran, path)?,
+        shape: header_shape(shape, path)?,
+        data_offset: end,
+    })
+}
+
+/// Checks the magic and preamble; returns the format's major version and the
+/// byte range of the header text.
+fn header_span(bytes: &[u8], path: &Path) -> Result<(u8, usize, usize), DataError> {
     if bytes.is_empty() {
         return Err(DataError::EmptyFile {
             path: path.to_path_buf(),
@@ -385,7 +399,11 @@ pub fn parse_header(bytes: &[u8], path: &Path) -> Result<NpyHeader, DataError> {
                 ),
             )
         })?;
-    let text = &bytes[start..end];
+    Ok((major, start, end))
+}
+
+/// Parses the header text as one Python dictionary literal.
+fn header_dict(text: &[u8], major: u8, path: &Path) -> Result<Vec<(Lit, Lit)>, DataError> {
     if major < 3 && !text.is_ascii() {
         return Err(bad_header(path, "header is not ASCII"));
     }
@@ -407,6 +425,14 @@ pub fn parse_header(bytes: &[u8], path: &Path) -> Result<NpyHeader, DataError> {
     let Lit::Dict(pairs) = lit else {
         return Err(bad_header(path, "header is not a dictionary"));
     };
+    Ok(pairs)
+}
+
+/// The header dictionary's `descr`, `fortran_order` and `shape` values.
+type HeaderEntries = (Option<Lit>, Option<Lit>, Option<Lit>);
+
+/// Sorts the dictionary's pairs into its three known keys.
+fn header_entries(pairs: Vec<(Lit, Lit)>, path: &Path) -> Result<HeaderEntries, DataError> {
     let (mut descr, mut fortran, mut shape) = (None, None, None);
     for (k, v) in pairs {
         let Lit::Str(k) = k else {
@@ -419,25 +445,33 @@ pub fn parse_header(bytes: &[u8], path: &Path) -> Result<NpyHeader, DataError> {
             other => return Err(bad_header(path, format!("unexpected key '{other}'"))),
         }
     }
-    let dtype = match descr {
-        Some(Lit::Str(s)) => s,
-        Some(Lit::Seq(_)) => {
-            return Err(DataError::UnsupportedDtype {
-                path: path.to_path_buf(),
-                dtype: "[...]".into(),
-                meaning: "structured record".into(),
-                expected: "a plain numeric array",
-            })
-        }
-        Some(_) => return Err(bad_header(path, "'descr' is not a string")),
-        None => return Err(bad_header(path, "missing key 'descr'")),
-    };
-    let fortran_order = match fortran {
-        Some(Lit::Bool(b)) => b,
-        Some(_) => return Err(bad_header(path, "'fortran_order' is not True or False")),
-        None => return Err(bad_header(path, "missing key 'fortran_order'")),
-    };
-    let shape = match shape {
+    Ok((descr, fortran, shape))
+}
+
+fn header_dtype(descr: Option<Lit>, path: &Path) -> Result<String, DataError> {
+    match descr {
+        Some(Lit::Str(s)) => Ok(s),
+        Some(Lit::Seq(_)) => Err(DataError::UnsupportedDtype {
+            path: path.to_path_buf(),
+            dtype: "[...]".into(),
+            meaning: "structured record".into(),
+            expected: "a plain numeric array",
+        }),
+        Some(_) => Err(bad_header(path, "'descr' is not a string")),
+        None => Err(bad_header(path, "missing key 'descr'")),
+    }
+}
+
+fn header_fortran(fortran: Option<Lit>, path: &Path) -> Result<bool, DataError> {
+    match fortran {
+        Some(Lit::Bool(b)) => Ok(b),
+        Some(_) => Err(bad_header(path, "'fortran_order' is not True or False")),
+        None => Err(bad_header(path, "missing key 'fortran_order'")),
+    }
+}
+
+fn header_shape(shape: Option<Lit>, path: &Path) -> Result<Vec<usize>, DataError> {
+    match shape {
         Some(Lit::Seq(items)) => {
             let mut out = Vec::with_capacity(items.len());
             for it in items {
@@ -449,17 +483,11 @@ pub fn parse_header(bytes: &[u8], path: &Path) -> Result<NpyHeader, DataError> {
                     _ => return Err(bad_header(path, "'shape' holds a non-integer")),
                 }
             }
-            out
+            Ok(out)
         }
-        Some(_) => return Err(bad_header(path, "'shape' is not a tuple")),
-        None => return Err(bad_header(path, "missing key 'shape'")),
-    };
-    Ok(NpyHeader {
-        dtype,
-        fortran_order,
-        shape,
-        data_offset: end,
-    })
+        Some(_) => Err(bad_header(path, "'shape' is not a tuple")),
+        None => Err(bad_header(path, "missing key 'shape'")),
+    }
 }
 
 /// Reads only the header of a `.npy` file (dtype, order and shape).

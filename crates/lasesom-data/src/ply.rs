@@ -127,54 +127,61 @@ fn truncated(path: &Path, reason: impl Into<String>) -> DataError {
 /// Parses the header; returns format, elements and the offset of the body.
 fn parse_header(bytes: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize), DataError> {
     let mut pos = 0usize;
-    let next_line = |pos: &mut usize| -> Option<&[u8]> {
-        if *pos >= bytes.len() {
-            return None;
-        }
-        let rest = &bytes[*pos..];
-        let (line, adv) = match rest.iter().position(|&c| c == b'\n') {
-            Some(i) => (&rest[..i], i + 1),
-            None => (rest, rest.len()),
-        };
-        *pos += adv;
-        Some(line.strip_suffix(b"\r").unwrap_or(line))
-    };
-    match next_line(&mut pos) {
+    match next_line(bytes, &mut pos) {
         Some(b"ply") => {}
         _ => return Err(ply_err(path, "file does not start with the line 'ply'")),
     }
-    let mut format = None;
-    let mut elements: Vec<Element> = Vec::new();
+    let mut header = HeaderState {
+        format: None,
+        elements: Vec::new(),
+    };
     let mut line_no = 1usize;
     loop {
-        let Some(raw) = next_line(&mut pos) else {
+        let Some(raw) = next_line(bytes, &mut pos) else {
             return Err(ply_err(path, "header has no 'end_header' line"));
         };
         line_no += 1;
         let line = std::str::from_utf8(raw)
             .map_err(|_| ply_err(path, format!("header line {line_no} is not text")))?;
+        if header.line(line, line_no, path)? {
+            break;
+        }
+    }
+    let format = header
+        .format
+        .ok_or_else(|| ply_err(path, "header has no 'format' line"))?;
+    Ok((format, header.elements, pos))
+}
+
+/// The next line of `bytes` from `*pos` (without its `\n` or `\r\n`), moving
+/// `*pos` past it; `None` at the end.
+fn next_line<'a>(bytes: &'a [u8], pos: &mut usize) -> Option<&'a [u8]> {
+    if *pos >= bytes.len() {
+        return None;
+    }
+    let rest = &bytes[*pos..];
+    let (line, adv) = match rest.iter().position(|&c| c == b'\n') {
+        Some(i) => (&rest[..i], i + 1),
+        None => (rest, rest.len()),
+    };
+    *pos += adv;
+    Some(line.strip_suffix(b"\r").unwrap_or(line))
+}
+
+/// What the header lines read so far declare.
+struct HeaderState {
+    format: Option<Format>,
+    elements: Vec<Element>,
+}
+
+impl HeaderState {
+    /// Takes one header line; returns true at `end_header`.
+    fn line(&mut self, line: &str, line_no: usize, path: &Path) -> Result<bool, DataError> {
         let words: Vec<&str> = line.split_whitespace().collect();
         match words.as_slice() {
-            [] => {}
-            ["end_header"] => break,
-            ["comment" | "obj_info", ..] => {}
-            ["format", f, _version] => {
-                format = Some(match *f {
-                    "ascii" => Format::Ascii,
-                    "binary_little_endian" => Format::BinaryLe,
-                    "binary_big_endian" => return Err(DataError::PlyUnsupported {
-                        path: path.to_path_buf(),
-                        what: "format binary_big_endian (convert to binary_little_endian or ascii)"
-                            .into(),
-                    }),
-                    other => {
-                        return Err(ply_err(
-                            path,
-                            format!("unknown format '{other}' on line {line_no}"),
-                        ))
-                    }
-                })
-            }
+            [] | ["comment" | "obj_info", ..] => {}
+            ["end_header"] => return Ok(true),
+            ["format", f, _version] => self.format = Some(parse_format(f, line_no, path)?),
             ["element", name, count] => {
                 let count: usize = count.parse().map_err(|_| {
                     ply_err(
@@ -184,25 +191,16 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usiz
                         ),
                     )
                 })?;
-                elements.push(Element {
+                self.elements.push(Element {
                     name: (*name).to_string(),
                     count,
                     props: Vec::new(),
                 });
             }
             ["property", "list", ct, it, name] => {
-                let el = elements.last_mut().ok_or_else(|| {
-                    ply_err(
-                        path,
-                        format!("property before any element on line {line_no}"),
-                    )
-                })?;
-                let count = Scalar::parse(ct).ok_or_else(|| {
-                    ply_err(path, format!("unknown type '{ct}' on line {line_no}"))
-                })?;
-                let item = Scalar::parse(it).ok_or_else(|| {
-                    ply_err(path, format!("unknown type '{it}' on line {line_no}"))
-                })?;
+                let el = self.last_element(line_no, path)?;
+                let count = parse_scalar(ct, line_no, path)?;
+                let item = parse_scalar(it, line_no, path)?;
                 if matches!(count, Scalar::F32 | Scalar::F64) {
                     return Err(ply_err(
                         path,
@@ -216,15 +214,8 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usiz
                 });
             }
             ["property", ty, name] => {
-                let el = elements.last_mut().ok_or_else(|| {
-                    ply_err(
-                        path,
-                        format!("property before any element on line {line_no}"),
-                    )
-                })?;
-                let ty = Scalar::parse(ty).ok_or_else(|| {
-                    ply_err(path, format!("unknown type '{ty}' on line {line_no}"))
-                })?;
+                let el = self.last_element(line_no, path)?;
+                let ty = parse_scalar(ty, line_no, path)?;
                 el.props.push(Prop::Scalar {
                     name: (*name).to_string(),
                     ty,
@@ -237,9 +228,37 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usiz
                 ))
             }
         }
+        Ok(false)
     }
-    let format = format.ok_or_else(|| ply_err(path, "header has no 'format' line"))?;
-    Ok((format, elements, pos))
+
+    /// The element a `property` line belongs to.
+    fn last_element(&mut self, line_no: usize, path: &Path) -> Result<&mut Element, DataError> {
+        self.elements.last_mut().ok_or_else(|| {
+            ply_err(
+                path,
+                format!("property before any element on line {line_no}"),
+            )
+        })
+    }
+}
+
+fn parse_format(f: &str, line_no: usize, path: &Path) -> Result<Format, DataError> {
+    match f {
+        "ascii" => Ok(Format::Ascii),
+        "binary_little_endian" => Ok(Format::BinaryLe),
+        "binary_big_endian" => Err(DataError::PlyUnsupported {
+            path: path.to_path_buf(),
+            what: "format binary_big_endian (convert to binary_little_endian or ascii)".into(),
+        }),
+        other => Err(ply_err(
+            path,
+            format!("unknown format '{other}' on line {line_no}"),
+        )),
+    }
+}
+
+fn parse_scalar(ty: &str, line_no: usize, path: &Path) -> Result<Scalar, DataError> {
+    Scalar::parse(ty).ok_or_else(|| ply_err(path, format!("unknown type '{ty}' on line {line_no}")))
 }
 
 /// Positions of x, y, z among the vertex properties.
@@ -282,120 +301,157 @@ fn check_point(path: &Path, i: usize, p: &[f64; 3]) -> Result<(), DataError> {
     Ok(())
 }
 
+/// A read position in a binary body; every step checks the bytes are there.
+struct BinCursor<'a> {
+    body: &'a [u8],
+    pos: usize,
+    path: &'a Path,
+}
+
+impl BinCursor<'_> {
+    /// The next `n` bytes' range; `what` names the record for the error.
+    fn take(
+        &mut self,
+        n: usize,
+        what: &dyn Fn() -> String,
+    ) -> Result<std::ops::Range<usize>, DataError> {
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.body.len())
+            .ok_or_else(|| truncated(self.path, format!("file ends in {}", what())))?;
+        let r = self.pos..end;
+        self.pos = end;
+        Ok(r)
+    }
+
+    /// Steps over one list property: its count, then its items.
+    fn skip_list(
+        &mut self,
+        count: Scalar,
+        item: Scalar,
+        what: &dyn Fn() -> String,
+    ) -> Result<(), DataError> {
+        let r = self.take(count.size(), what)?;
+        let n = count.decode_le(&self.body[r]);
+        if n < 0.0 {
+            return Err(ply_err(
+                self.path,
+                format!("negative list length in {}", what()),
+            ));
+        }
+        let n = (n as usize).saturating_mul(item.size());
+        self.take(n, what)?;
+        Ok(())
+    }
+
+    /// Steps over every record of the elements before the vertices (an
+    /// element without properties occupies no bytes, whatever its count).
+    fn skip_elements(&mut self, elements: &[Element]) -> Result<(), DataError> {
+        for el in elements.iter().filter(|e| !e.props.is_empty()) {
+            for k in 0..el.count {
+                let what = || format!("element '{}' {k} of {}", el.name, el.count);
+                for p in &el.props {
+                    match p {
+                        Prop::Scalar { ty, .. } => {
+                            self.take(ty.size(), &what)?;
+                        }
+                        Prop::List { count, item, .. } => self.skip_list(*count, *item, &what)?,
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 fn read_binary(
     body: &[u8],
     elements: &[Element],
     vi: usize,
     path: &Path,
 ) -> Result<Vec<[f64; 3]>, DataError> {
-    let mut pos = 0usize;
-    let take = |pos: &mut usize,
-                n: usize,
-                what: &dyn Fn() -> String|
-     -> Result<std::ops::Range<usize>, DataError> {
-        let end = pos
-            .checked_add(n)
-            .filter(|&e| e <= body.len())
-            .ok_or_else(|| truncated(path, format!("file ends in {}", what())))?;
-        let r = *pos..end;
-        *pos = end;
-        Ok(r)
-    };
-    // Skip the elements before the vertices (an element without properties
-    // occupies no bytes, whatever its count).
-    for el in elements[..vi].iter().filter(|e| !e.props.is_empty()) {
-        for k in 0..el.count {
-            let what = || format!("element '{}' {k} of {}", el.name, el.count);
-            for p in &el.props {
-                match p {
-                    Prop::Scalar { ty, .. } => {
-                        take(&mut pos, ty.size(), &what)?;
-                    }
-                    Prop::List { count, item, .. } => {
-                        let r = take(&mut pos, count.size(), &what)?;
-                        let n = count.decode_le(&body[r]);
-                        if n < 0.0 {
-                            return Err(ply_err(
-                                path,
-                                format!("negative list length in {}", what()),
-                            ));
-                        }
-                        let n = (n as usize).saturating_mul(item.size());
-                        take(&mut pos, n, &what)?;
-                    }
-                }
-            }
-        }
-    }
+    let mut cur = BinCursor { body, pos: 0, path };
+    cur.skip_elements(&elements[..vi])?;
     let el = &elements[vi];
     let cols = xyz_columns(el, path)?;
-    let fixed = el.props.iter().all(|p| matches!(p, Prop::Scalar { .. }));
-    if fixed {
-        // Fast path: fixed-size records.
-        let mut offsets = Vec::with_capacity(el.props.len());
-        let mut rec = 0usize;
-        for p in &el.props {
-            offsets.push(rec);
-            if let Prop::Scalar { ty, .. } = p {
-                rec += ty.size();
-            }
-        }
-        let need = el.count.saturating_mul(rec);
-        let have = body.len() - pos;
-        if need > have {
-            let done = have.checked_div(rec).unwrap_or(0);
-            return Err(truncated(
-                path,
-                format!("header announces {} vertices of {rec} bytes ({need} bytes) but the file ends after vertex {done} ({have} bytes)", el.count),
-            ));
-        }
-        let tys: Vec<Scalar> = cols
-            .iter()
-            .map(|&c| match el.props[c] {
-                Prop::Scalar { ty, .. } => ty,
-                Prop::List { .. } => Scalar::F64, // excluded by xyz_columns
-            })
-            .collect();
-        let mut out = Vec::with_capacity(el.count);
-        for (i, r) in body[pos..pos + need]
-            .chunks_exact(rec.max(1))
-            .take(el.count)
-            .enumerate()
-        {
-            let mut p = [0.0; 3];
-            for a in 0..3 {
-                let o = offsets[cols[a]];
-                p[a] = tys[a].decode_le(&r[o..o + tys[a].size()]);
-            }
-            check_point(path, i, &p)?;
-            out.push(p);
-        }
-        return Ok(out);
+    if el.props.iter().all(|p| matches!(p, Prop::Scalar { .. })) {
+        read_binary_fixed(&body[cur.pos..], el, cols, path)
+    } else {
+        read_binary_varying(&mut cur, el, cols)
     }
-    let mut out = Vec::with_capacity(el.count.min(body.len() - pos));
+}
+
+/// Fast path: vertices in fixed-size records (no list properties).
+fn read_binary_fixed(
+    rest: &[u8],
+    el: &Element,
+    cols: [usize; 3],
+    path: &Path,
+) -> Result<Vec<[f64; 3]>, DataError> {
+    let mut offsets = Vec::with_capacity(el.props.len());
+    let mut rec = 0usize;
+    for p in &el.props {
+        offsets.push(rec);
+        if let Prop::Scalar { ty, .. } = p {
+            rec += ty.size();
+        }
+    }
+    let need = el.count.saturating_mul(rec);
+    let have = rest.len();
+    if need > have {
+        let done = have.checked_div(rec).unwrap_or(0);
+        return Err(truncated(
+            path,
+            format!("header announces {} vertices of {rec} bytes ({need} bytes) but the file ends after vertex {done} ({have} bytes)", el.count),
+        ));
+    }
+    let tys: Vec<Scalar> = cols
+        .iter()
+        .map(|&c| match el.props[c] {
+            Prop::Scalar { ty, .. } => ty,
+            Prop::List { .. } => Scalar::F64, // excluded by xyz_columns
+        })
+        .collect();
+    let mut out = Vec::with_capacity(el.count);
+    for (i, r) in rest[..need]
+        .chunks_exact(rec.max(1))
+        .take(el.count)
+        .enumerate()
+    {
+        let mut p = [0.0; 3];
+        for a in 0..3 {
+            let o = offsets[cols[a]];
+            p[a] = tys[a].decode_le(&r[o..o + tys[a].size()]);
+        }
+        check_point(path, i, &p)?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// Vertices whose records hold list properties, read one property at a time.
+fn read_binary_varying(
+    cur: &mut BinCursor<'_>,
+    el: &Element,
+    cols: [usize; 3],
+) -> Result<Vec<[f64; 3]>, DataError> {
+    let mut out = Vec::with_capacity(el.count.min(cur.body.len() - cur.pos));
     for i in 0..el.count {
         let what = || format!("vertex {i} of {}", el.count);
         let mut p = [0.0; 3];
         for (j, prop) in el.props.iter().enumerate() {
             match prop {
                 Prop::Scalar { ty, .. } => {
-                    let r = take(&mut pos, ty.size(), &what)?;
+                    let r = cur.take(ty.size(), &what)?;
                     if let Some(a) = cols.iter().position(|&c| c == j) {
-                        p[a] = ty.decode_le(&body[r]);
+                        p[a] = ty.decode_le(&cur.body[r]);
                     }
                 }
-                Prop::List { count, item, .. } => {
-                    let r = take(&mut pos, count.size(), &what)?;
-                    let n = count.decode_le(&body[r]);
-                    if n < 0.0 {
-                        return Err(ply_err(path, format!("negative list length in {}", what())));
-                    }
-                    let n = (n as usize).saturating_mul(item.size());
-                    take(&mut pos, n, &what)?;
-                }
+                Prop::List { count, item, .. } => cur.skip_list(*count, *item, &what)?,
             }
         }
-        check_point(path, i, &p)?;
+        check_point(cur.path, i, &p)?;
         out.push(p);
     }
     Ok(out)
