@@ -106,15 +106,9 @@ mod kernel {
         /// `d_i ← min(d_i, ‖x_i − c‖²)` over one leaf; returns the largest `d_i`.
         ///
         /// # Shapes
-        /// `x`, `y`, `z` have at least `d.len()` entries.
-        fn update<S: Simd>(
-            s: S,
-            x: &[Self],
-            y: &[Self],
-            z: &[Self],
-            d: &mut [Self],
-            c: [Self; 3],
-        ) -> Self;
+        /// Every slice of `xyz` (the `[x, y, z]` coordinates) has at least
+        /// `d.len()` entries.
+        fn update<S: Simd>(s: S, xyz: Axes<Self>, d: &mut [Self], c: [Self; 3]) -> Self;
 
         /// Squared distance from `c` to each box `lo[j]..hi[j]`, into `out[j]`.
         ///
@@ -133,12 +127,11 @@ mod kernel {
                     #[inline(always)]
                     fn update<S: Simd>(
                         s: S,
-                        x: &[$t],
-                        y: &[$t],
-                        z: &[$t],
+                        xyz: super::kernel::Axes<$t>,
                         d: &mut [$t],
                         c: [$t; 3],
                     ) -> $t {
+                        let [x, y, z] = xyz;
                         let n = d.len();
                         let (xv, xt) = S::$simd(&x[..n]);
                         let (yv, yt) = S::$simd(&y[..n]);
@@ -573,8 +566,8 @@ impl<T: FpsFloat> FpsTree<T> {
             let j = r.start + q;
             if ld < st.leaf_max[j] {
                 let (b, e) = (self.first[j] as usize, self.first[j + 1] as usize);
-                let (x, y, z) = (&self.x[b..e], &self.y[b..e], &self.z[b..e]);
-                st.leaf_max[j] = T::update(s, x, y, z, &mut st.d[b..e], c);
+                let xyz = [&self.x[b..e], &self.y[b..e], &self.z[b..e]];
+                st.leaf_max[j] = T::update(s, xyz, &mut st.d[b..e], c);
             }
         }
         st.group_max[g] = st.leaf_max[r]

@@ -20,7 +20,7 @@
 
 use crate::arclength::chord_length_params;
 use crate::error::{check_finite, FeatureError, Result};
-use crate::fourier::{validate_batch, FourierConfig, Periodisation};
+use crate::fourier::{validate_batch, FourierBatch, FourierConfig, Periodisation};
 use lasesom_core::{CoreError, Point, Shape};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -108,22 +108,7 @@ pub fn r2_per_shape(
         });
     }
     if let Some(d) = dense {
-        if d.len() != shapes.len() {
-            return Err(CoreError::Dim {
-                what: "r2_per_shape: dense reference curves vs shapes".into(),
-                expected: shapes.len(),
-                got: d.len(),
-            }
-            .into());
-        }
-        for (s, c) in d.iter().enumerate() {
-            if c.is_empty() {
-                return Err(FeatureError::Empty {
-                    what: format!("r2_per_shape: dense curve {s}"),
-                });
-            }
-            check_finite(&format!("r2_per_shape: dense curve {s}"), c)?;
-        }
+        check_dense(shapes, d)?;
     }
     let batch = cfg.fit_batch(shapes)?;
     let closed = cfg.periodic == Periodisation::Closed;
@@ -132,35 +117,9 @@ pub fn r2_per_shape(
         .map(|s| {
             let y = &shapes[s];
             let fit = r2_unchecked(y, &batch.reconstruct_markers(s));
-            // leave one marker out
-            let ls = batch.params(s);
-            let mut pred = Vec::with_capacity(q);
-            let mut sub = Vec::with_capacity(q - 1);
-            let mut sub_l = Vec::with_capacity(q - 1);
-            let mut coeffs = vec![0.0; cfg.n_features()];
-            let (mut a, mut scratch) = (Vec::new(), Vec::new());
-            for j in 0..q {
-                sub.clear();
-                sub_l.clear();
-                for i in (0..q).filter(|&i| i != j) {
-                    sub.push(y[i]);
-                    sub_l.push(ls[i]);
-                }
-                cfg.fit_with_params(&sub, &sub_l, &mut coeffs, &mut a, &mut scratch)?;
-                pred.push(cfg.evaluate(&coeffs, ls[j]));
-            }
-            let holdout = r2_unchecked(y, &pred);
+            let holdout = holdout_r2(cfg, y, batch.params(s))?;
             let dense_r2 = match dense {
-                Some(d) => {
-                    let c = &d[s];
-                    let dl = chord_length_params(c, closed).map_err(|e| match e {
-                        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve {
-                            what: format!("r2_per_shape: dense curve {s}"),
-                        },
-                        other => other,
-                    })?;
-                    Some(r2_unchecked(c, &cfg.reconstruct(batch.coeffs.row(s), &dl)?))
-                }
+                Some(d) => Some(dense_r2(cfg, &batch, s, &d[s], closed)?),
                 None => None,
             };
             Ok((fit, holdout, dense_r2))
@@ -180,6 +139,67 @@ pub fn r2_per_shape(
         }
     }
     Ok(out)
+}
+
+/// One dense reference curve per shape, each non-empty and finite.
+fn check_dense(shapes: &[Shape], dense: &[Shape]) -> Result<()> {
+    if dense.len() != shapes.len() {
+        return Err(CoreError::Dim {
+            what: "r2_per_shape: dense reference curves vs shapes".into(),
+            expected: shapes.len(),
+            got: dense.len(),
+        }
+        .into());
+    }
+    for (s, c) in dense.iter().enumerate() {
+        if c.is_empty() {
+            return Err(FeatureError::Empty {
+                what: format!("r2_per_shape: dense curve {s}"),
+            });
+        }
+        check_finite(&format!("r2_per_shape: dense curve {s}"), c)?;
+    }
+    Ok(())
+}
+
+/// Leave-one-marker-out R² of shape `y` with marker parameters `ls`: each
+/// marker predicted by the fit to the other `q − 1`.
+fn holdout_r2(cfg: &FourierConfig, y: &[Point], ls: &[f64]) -> Result<f64> {
+    let q = y.len();
+    let mut pred = Vec::with_capacity(q);
+    let mut sub = Vec::with_capacity(q - 1);
+    let mut sub_l = Vec::with_capacity(q - 1);
+    let mut coeffs = vec![0.0; cfg.n_features()];
+    let (mut a, mut scratch) = (Vec::new(), Vec::new());
+    for j in 0..q {
+        sub.clear();
+        sub_l.clear();
+        for i in (0..q).filter(|&i| i != j) {
+            sub.push(y[i]);
+            sub_l.push(ls[i]);
+        }
+        cfg.fit_with_params(&sub, &sub_l, &mut coeffs, &mut a, &mut scratch)?;
+        pred.push(cfg.evaluate(&coeffs, ls[j]));
+    }
+    Ok(r2_unchecked(y, &pred))
+}
+
+/// R² of shape `s`'s fit on its dense reference curve `c`, parametrised by the
+/// curve's own chord length.
+fn dense_r2(
+    cfg: &FourierConfig,
+    batch: &FourierBatch,
+    s: usize,
+    c: &[Point],
+    closed: bool,
+) -> Result<f64> {
+    let dl = chord_length_params(c, closed).map_err(|e| match e {
+        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve {
+            what: format!("r2_per_shape: dense curve {s}"),
+        },
+        other => other,
+    })?;
+    Ok(r2_unchecked(c, &cfg.reconstruct(batch.coeffs.row(s), &dl)?))
 }
 
 /// Mean R² of one class as a function of the number of harmonics.
