@@ -378,6 +378,62 @@ enum Phase {
     Done(Termination),
 }
 
+/// The endpoints have one length and are codes the decoder accepts.
+fn check_endpoints<D: Decoder + ?Sized>(
+    dec: &D,
+    start: &[f64],
+    end: &[f64],
+) -> Result<(), GeometryError> {
+    if start.len() != end.len() {
+        return Err(CoreError::Dim {
+            what: "end point length (= start length)".into(),
+            expected: start.len(),
+            got: end.len(),
+        }
+        .into());
+    }
+    let ends = Mat {
+        rows: 2,
+        cols: start.len(),
+        data: start.iter().chain(end).copied().collect(),
+    };
+    check_codes(dec, &ends, "endpoints")
+}
+
+/// A given initial path, checked (codes, at least two points, its ends at
+/// `start` and `end`) and resampled to `n + 2` points when it has another count.
+fn initial_path<D: Decoder + ?Sized>(
+    dec: &D,
+    p: &Mat,
+    start: &[f64],
+    end: &[f64],
+    n: usize,
+) -> Result<Mat, GeometryError> {
+    check_codes(dec, p, "initial path")?;
+    if p.rows < 2 {
+        return Err(GeometryError::TooFew {
+            what: "initial path points".into(),
+            min: 2,
+            got: p.rows,
+        });
+    }
+    let tol = 1e-9 * (1.0 + dist(start, end));
+    for (which, row, want) in [("first", p.row(0), start), ("last", p.row(p.rows - 1), end)] {
+        if dist(row, want) > tol {
+            return Err(GeometryError::EndpointMismatch {
+                which: which.into(),
+                expected: want.to_vec(),
+                got: row.to_vec(),
+            });
+        }
+    }
+    if p.rows == n + 2 {
+        Ok(p.clone())
+    } else {
+        resample_polyline(p, n + 2)
+    }
+}
+
 /// One geodesic solve as a state machine: it asks for energy+gradient
 /// evaluations ([`Run::pending`]) and consumes them ([`Run::feed`]), so that a
 /// single solve and a lock-step batch of solves (one decode for all pairs) share
@@ -423,52 +479,13 @@ impl<'c> Run<'c> {
         let t0 = Instant::now();
         cfg.validate()?;
         let k = dec.latent_dim();
-        if start.len() != end.len() {
-            return Err(CoreError::Dim {
-                what: "end point length (= start length)".into(),
-                expected: start.len(),
-                got: end.len(),
-            }
-            .into());
-        }
-        let ends = Mat {
-            rows: 2,
-            cols: start.len(),
-            data: start.iter().chain(end).copied().collect(),
-        };
-        check_codes(dec, &ends, "endpoints")?;
+        check_endpoints(dec, start, end)?;
         let n = cfg.n_interior;
         let segments = n + 1;
         let line = straight_line(start, end, segments);
         let mut curve = match init {
             Init::Linear => line.clone(),
-            Init::Path(p) => {
-                check_codes(dec, p, "initial path")?;
-                if p.rows < 2 {
-                    return Err(GeometryError::TooFew {
-                        what: "initial path points".into(),
-                        min: 2,
-                        got: p.rows,
-                    });
-                }
-                let tol = 1e-9 * (1.0 + dist(start, end));
-                for (which, row, want) in
-                    [("first", p.row(0), start), ("last", p.row(p.rows - 1), end)]
-                {
-                    if dist(row, want) > tol {
-                        return Err(GeometryError::EndpointMismatch {
-                            which: which.into(),
-                            expected: want.to_vec(),
-                            got: row.to_vec(),
-                        });
-                    }
-                }
-                if p.rows == n + 2 {
-                    p.clone()
-                } else {
-                    resample_polyline(p, n + 2)?
-                }
-            }
+            Init::Path(p) => initial_path(dec, p, start, end, n)?,
         };
         curve.row_mut(0).copy_from_slice(start);
         curve.row_mut(n + 1).copy_from_slice(end);
