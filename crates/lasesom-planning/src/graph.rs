@@ -525,20 +525,7 @@ impl KnnGraph {
         sources: &[(usize, f64)],
         targets: &[(usize, f64)],
     ) -> Result<GraphPath> {
-        if sources.is_empty() || targets.is_empty() {
-            return Err(PlanningError::Empty(
-                "source or target set of the graph search".into(),
-            ));
-        }
-        for &(v, w) in sources.iter().chain(targets) {
-            self.check_node("endpoint set", v)?;
-            if !(w.is_finite() && w >= 0.0) {
-                return Err(param(
-                    "endpoint edge weight",
-                    format!("must be finite and >= 0, got {w}"),
-                ));
-            }
-        }
+        self.check_endpoint_sets(sources, targets)?;
         let n = self.num_nodes();
         let virt = n as u32; // the virtual target
         let mut exit = vec![f64::INFINITY; n];
@@ -567,15 +554,8 @@ impl KnnGraph {
             done[u] = true;
             settled += 1;
             if node == virt {
-                let mut nodes = Vec::new();
-                let mut v = pred[n];
-                while v != u32::MAX {
-                    nodes.push(v as usize);
-                    v = pred[v as usize];
-                }
-                nodes.reverse();
                 return Ok(GraphPath {
-                    nodes,
+                    nodes: path_to(&pred, pred[n]),
                     cost: key,
                     settled,
                 });
@@ -606,6 +586,30 @@ impl KnnGraph {
             connecting_k: None,
             max_k: self.k,
         })
+    }
+
+    /// Both endpoint sets are non-empty, their nodes in range and their edge
+    /// weights finite and non-negative.
+    fn check_endpoint_sets(
+        &self,
+        sources: &[(usize, f64)],
+        targets: &[(usize, f64)],
+    ) -> Result<()> {
+        if sources.is_empty() || targets.is_empty() {
+            return Err(PlanningError::Empty(
+                "source or target set of the graph search".into(),
+            ));
+        }
+        for &(v, w) in sources.iter().chain(targets) {
+            self.check_node("endpoint set", v)?;
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(param(
+                    "endpoint edge weight",
+                    format!("must be finite and >= 0, got {w}"),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Dijkstra from `source` to every node (no early exit), as scipy's `dijkstra`.
@@ -695,6 +699,19 @@ const AHEAD_NEIGHBOURS: usize = 4;
 struct Labels {
     dist: Vec<f64>,
     pred: Vec<u32>,
+}
+
+/// The nodes of the path ending at `last`, in order, read back through `pred`
+/// (`u32::MAX` marks a path's first node).
+fn path_to(pred: &[u32], last: u32) -> Vec<usize> {
+    let mut nodes = Vec::new();
+    let mut v = last;
+    while v != u32::MAX {
+        nodes.push(v as usize);
+        v = pred[v as usize];
+    }
+    nodes.reverse();
+    nodes
 }
 
 /// The smallest weight (`+∞` for no edges).
@@ -918,77 +935,118 @@ pub fn smallest_connecting_k(
 /// all lists for edges into its range (a counting-sort transpose, sources ascending),
 /// merges its rows, and the parts are copied into place in parallel.
 fn symmetrise(nb: &Neighbors, n: usize) -> (Vec<usize>, Vec<u32>, Vec<f64>) {
-    let k = nb.k;
     let tasks = rayon::current_num_threads().clamp(1, n.div_ceil(1024));
     let per = n.div_ceil(tasks);
-    let parts: Vec<(Vec<u32>, Vec<f64>, Vec<u32>)> = (0..tasks)
+    let parts: Vec<SymPart> = (0..tasks)
         .into_par_iter()
         .map(|c| {
             let (lo, hi) = ((c * per).min(n), ((c + 1) * per).min(n));
-            let mut in_off = vec![0usize; hi - lo + 1];
-            for &j in &nb.indices {
-                let j = j as usize;
-                if j >= lo && j < hi {
-                    in_off[j - lo + 1] += 1;
-                }
-            }
-            for r in 0..hi - lo {
-                in_off[r + 1] += in_off[r];
-            }
-            let mut fill = in_off[..hi - lo].to_vec();
-            let mut in_src = vec![0u32; in_off[hi - lo]];
-            let mut in_w = vec![0.0f64; in_off[hi - lo]];
-            for (e, (&j, &d)) in nb.indices.iter().zip(&nb.distances).enumerate() {
-                let j = j as usize;
-                if j >= lo && j < hi {
-                    let p = &mut fill[j - lo];
-                    in_src[*p] = (e / k) as u32;
-                    in_w[*p] = d;
-                    *p += 1;
-                }
-            }
-            drop(fill);
-            // row i = own list ∪ incoming, merged in index order
-            let mut t = Vec::with_capacity((hi - lo) * (k + k / 2 + 2));
-            let mut w = Vec::with_capacity((hi - lo) * (k + k / 2 + 2));
-            let mut cnt = Vec::with_capacity(hi - lo);
-            let mut own: Vec<(u32, f64)> = Vec::with_capacity(k);
-            for i in lo..hi {
-                let (ii, dd) = nb.row(i);
-                own.clear();
-                own.extend(ii.iter().copied().zip(dd.iter().copied()));
-                own.sort_unstable_by_key(|e| e.0);
-                let inc = in_off[i - lo]..in_off[i - lo + 1];
-                let (is, iw) = (&in_src[inc.clone()], &in_w[inc]);
-                let before = t.len();
-                let (mut a, mut b) = (0, 0);
-                while a < own.len() || b < is.len() {
-                    let take_own = b >= is.len() || (a < own.len() && own[a].0 <= is[b]);
-                    let (j, d) = if take_own {
-                        let e = own[a];
-                        a += 1;
-                        if b < is.len() && is[b] == e.0 {
-                            b += 1; // mutual edge: same distance both ways
-                        }
-                        e
-                    } else {
-                        b += 1;
-                        (is[b - 1], iw[b - 1])
-                    };
-                    if t.len() > before && *t.last().expect("non-empty") == j {
-                        continue; // duplicate neighbour (only with duplicate points)
-                    }
-                    t.push(j);
-                    w.push(d);
-                }
-                cnt.push((t.len() - before) as u32);
-            }
-            (t, w, cnt)
+            let incoming = Incoming::of(nb, lo, hi);
+            merge_rows(nb, lo, hi, &incoming)
         })
         .collect();
+    concat_parts(&parts, n)
+}
+
+/// One task's merged rows: targets, weights, and the edge count of each row.
+type SymPart = (Vec<u32>, Vec<f64>, Vec<u32>);
+
+/// The edges into rows `lo..hi` of the kNN lists, grouped by target row (CSR,
+/// sources ascending within a row).
+struct Incoming {
+    off: Vec<usize>,
+    src: Vec<u32>,
+    w: Vec<f64>,
+}
+
+impl Incoming {
+    /// A counting-sort transpose of the lists restricted to targets `lo..hi`.
+    fn of(nb: &Neighbors, lo: usize, hi: usize) -> Self {
+        let k = nb.k;
+        let mut in_off = vec![0usize; hi - lo + 1];
+        for &j in &nb.indices {
+            let j = j as usize;
+            if j >= lo && j < hi {
+                in_off[j - lo + 1] += 1;
+            }
+        }
+        for r in 0..hi - lo {
+            in_off[r + 1] += in_off[r];
+        }
+        let mut fill = in_off[..hi - lo].to_vec();
+        let mut in_src = vec![0u32; in_off[hi - lo]];
+        let mut in_w = vec![0.0f64; in_off[hi - lo]];
+        for (e, (&j, &d)) in nb.indices.iter().zip(&nb.distances).enumerate() {
+            let j = j as usize;
+            if j >= lo && j < hi {
+                let p = &mut fill[j - lo];
+                in_src[*p] = (e / k) as u32;
+                in_w[*p] = d;
+                *p += 1;
+            }
+        }
+        Self {
+            off: in_off,
+            src: in_src,
+            w: in_w,
+        }
+    }
+}
+
+/// Rows `lo..hi` of the symmetric graph: row i = own list ∪ incoming, merged in
+/// index order.
+fn merge_rows(nb: &Neighbors, lo: usize, hi: usize, inc: &Incoming) -> SymPart {
+    let k = nb.k;
+    let mut t = Vec::with_capacity((hi - lo) * (k + k / 2 + 2));
+    let mut w = Vec::with_capacity((hi - lo) * (k + k / 2 + 2));
+    let mut cnt = Vec::with_capacity(hi - lo);
+    let mut own: Vec<(u32, f64)> = Vec::with_capacity(k);
+    for i in lo..hi {
+        let (ii, dd) = nb.row(i);
+        own.clear();
+        own.extend(ii.iter().copied().zip(dd.iter().copied()));
+        own.sort_unstable_by_key(|e| e.0);
+        let r = inc.off[i - lo]..inc.off[i - lo + 1];
+        let before = t.len();
+        merge_row(&own, &inc.src[r.clone()], &inc.w[r], &mut t, &mut w);
+        cnt.push((t.len() - before) as u32);
+    }
+    (t, w, cnt)
+}
+
+/// Appends to `t`, `w` the union of one row's own edges (sorted by target) and
+/// its incoming edges `is`, `iw` (sorted by source), each neighbour once.
+#[inline]
+fn merge_row(own: &[(u32, f64)], is: &[u32], iw: &[f64], t: &mut Vec<u32>, w: &mut Vec<f64>) {
+    let before = t.len();
+    let (mut a, mut b) = (0, 0);
+    while a < own.len() || b < is.len() {
+        let take_own = b >= is.len() || (a < own.len() && own[a].0 <= is[b]);
+        let (j, d) = if take_own {
+            let e = own[a];
+            a += 1;
+            if b < is.len() && is[b] == e.0 {
+                b += 1; // mutual edge: same distance both ways
+            }
+            e
+        } else {
+            b += 1;
+            (is[b - 1], iw[b - 1])
+        };
+        if t.len() > before && *t.last().expect("non-empty") == j {
+            continue; // duplicate neighbour (only with duplicate points)
+        }
+        t.push(j);
+        w.push(d);
+    }
+}
+
+/// The CSR of all rows from the tasks' parts (offsets, then targets and weights
+/// copied into place in parallel).
+fn concat_parts(parts: &[SymPart], n: usize) -> (Vec<usize>, Vec<u32>, Vec<f64>) {
     let mut offsets = huge_vec(1, 0usize);
     offsets.reserve_exact(n);
-    for p in &parts {
+    for p in parts {
         for &c in &p.2 {
             offsets.push(offsets.last().expect("non-empty") + c as usize);
         }
@@ -998,7 +1056,7 @@ fn symmetrise(nb: &Neighbors, n: usize) -> (Vec<usize>, Vec<u32>, Vec<f64>) {
     let mut weights = huge_vec(m, 0.0f64);
     let mut slices = Vec::with_capacity(parts.len());
     let (mut tr, mut wr) = (&mut targets[..], &mut weights[..]);
-    for p in &parts {
+    for p in parts {
         let (ta, tb) = tr.split_at_mut(p.0.len());
         let (wa, wb) = wr.split_at_mut(p.1.len());
         slices.push((ta, wa));

@@ -618,31 +618,8 @@ fn brute_with(
     how: Proposer,
 ) -> (Vec<u32>, Vec<f64>) {
     // centre (distances are translation invariant; smaller norms, smaller f32 error)
-    let mut mean = vec![0.0f64; d];
-    for row in points.chunks_exact(d) {
-        for (a, &x) in mean.iter_mut().zip(row) {
-            *a += x;
-        }
-    }
-    mean.iter_mut().for_each(|a| *a /= n as f64);
-    let to32 = |src: &[f64]| -> (Vec<f32>, Vec<f32>) {
-        let rows = src.len() / d;
-        let mut out = vec![0.0f32; src.len()];
-        let mut norms = vec![0.0f32; rows];
-        out.par_chunks_mut(d)
-            .zip(norms.par_iter_mut())
-            .zip(src.par_chunks(d))
-            .for_each(|((o, nn), s)| {
-                let mut acc = 0.0f64;
-                for ((o, &x), &mu) in o.iter_mut().zip(s).zip(&mean) {
-                    *o = (x - mu) as f32;
-                    acc += f64::from(*o) * f64::from(*o);
-                }
-                *nn = acc as f32;
-            });
-        (out, norms)
-    };
-    let (p32, pn) = to32(points);
+    let mean = centroid(points, n, d);
+    let (p32, pn) = centred_f32(points, d, &mean);
     let pmax = pn.iter().fold(0.0f32, |a, &b| a.max(b)).sqrt() as f64;
     if !pmax.is_finite() {
         // squared norms beyond the f32 range: exact f64 scan only
@@ -657,7 +634,7 @@ fn brute_with(
             (v, i, None)
         }
         Proposer::Gemm => {
-            let (q32, qn) = to32(queries);
+            let (q32, qn) = centred_f32(queries, d, &mean);
             if qn.iter().any(|v| !v.is_finite()) {
                 return brute_direct(points, n, d, queries, m, k, excl);
             }
@@ -665,9 +642,22 @@ fn brute_with(
             (v, i, Some(qn))
         }
     };
-    // query norms: the points' own for self queries
-    let qn: &[f32] = qn.as_deref().unwrap_or(&pn);
-    let unit = (d as f64 + 8.0) * f64::from(f32::EPSILON) * 2.0;
+    let rerank = Rerank {
+        points,
+        n,
+        d,
+        queries,
+        k,
+        excl,
+        avail,
+        cap,
+        cand_v: &cand_v,
+        cand_i: &cand_i,
+        // query norms: the points' own for self queries
+        qn: qn.as_deref().unwrap_or(&pn),
+        pmax,
+        unit: (d as f64 + 8.0) * f64::from(f32::EPSILON) * 2.0,
+    };
     let mut idx = vec![0u32; m * k];
     let mut dist = vec![0.0f64; m * k];
     idx.par_chunks_mut(k)
@@ -676,41 +666,106 @@ fn brute_with(
         .with_min_len(256)
         .for_each_init(
             || Vec::with_capacity(cap),
-            |exact: &mut Vec<(f64, u32)>, (qi, (ir, dr))| {
-                let q = &queries[qi * d..(qi + 1) * d];
-                let (cv, ci) = (
-                    &cand_v[qi * cap..(qi + 1) * cap],
-                    &cand_i[qi * cap..(qi + 1) * cap],
-                );
-                exact.clear();
-                exact.extend(
-                    ci.iter()
-                        .map(|&j| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j)),
-                );
-                exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                // every point outside the candidates has an approximate distance >= the
-                // worst candidate's; it is provably farther than the exact k-th when that
-                // bound minus the f32 error bound still exceeds it
-                let certified = cap >= avail || {
-                    let worst_approx = f64::from(cv[cap - 1]);
-                    let qnorm = f64::from(qn[qi]).sqrt();
-                    let eps = unit * (qnorm + pmax) * (qnorm + pmax) + 1e-300;
-                    worst_approx - eps > exact[k - 1].0
-                };
-                let rescanned;
-                let chosen: &[(f64, u32)] = if certified {
-                    &exact[..k]
-                } else {
-                    rescanned = exact_scan(points, n, d, q, k, if excl { Some(qi) } else { None });
-                    &rescanned.items
-                };
-                for (j, &(dd, ii)) in chosen.iter().enumerate() {
-                    ir[j] = ii;
-                    dr[j] = dd;
-                }
-            },
+            |exact: &mut Vec<(f64, u32)>, (qi, (ir, dr))| rerank.query(exact, qi, ir, dr),
         );
     (idx, dist)
+}
+
+/// The mean of the `n` rows of `points` (`n × d`).
+fn centroid(points: &[f64], n: usize, d: usize) -> Vec<f64> {
+    let mut mean = vec![0.0f64; d];
+    for row in points.chunks_exact(d) {
+        for (a, &x) in mean.iter_mut().zip(row) {
+            *a += x;
+        }
+    }
+    mean.iter_mut().for_each(|a| *a /= n as f64);
+    mean
+}
+
+/// The rows of `src` (`· × d`) minus `mean`, in `f32`, and their squared norms
+/// (accumulated in `f64` from the `f32` values).
+fn centred_f32(src: &[f64], d: usize, mean: &[f64]) -> (Vec<f32>, Vec<f32>) {
+    let rows = src.len() / d;
+    let mut out = vec![0.0f32; src.len()];
+    let mut norms = vec![0.0f32; rows];
+    out.par_chunks_mut(d)
+        .zip(norms.par_iter_mut())
+        .zip(src.par_chunks(d))
+        .for_each(|((o, nn), s)| {
+            let mut acc = 0.0f64;
+            for ((o, &x), &mu) in o.iter_mut().zip(s).zip(mean) {
+                *o = (x - mu) as f32;
+                acc += f64::from(*o) * f64::from(*o);
+            }
+            *nn = acc as f32;
+        });
+    (out, norms)
+}
+
+/// The exact `f64` re-ranking of each query's `f32` candidates.
+struct Rerank<'a> {
+    points: &'a [f64],
+    n: usize,
+    d: usize,
+    queries: &'a [f64],
+    k: usize,
+    excl: bool,
+    /// Points a query may return (`n`, less itself for self queries).
+    avail: usize,
+    /// Candidates per query.
+    cap: usize,
+    cand_v: &'a [f32],
+    cand_i: &'a [u32],
+    /// Squared `f32` norms of the centred queries.
+    qn: &'a [f32],
+    /// Largest norm of the centred points.
+    pmax: f64,
+    /// The `f32` distance error per unit squared norm.
+    unit: f64,
+}
+
+impl Rerank<'_> {
+    /// Query `qi`'s `k` nearest (indices into `ir`, squared distances into `dr`):
+    /// its candidates re-ranked exactly, or an exact scan when the `f32` bound
+    /// cannot certify them. `exact` is per-thread scratch.
+    #[inline]
+    fn query(&self, exact: &mut Vec<(f64, u32)>, qi: usize, ir: &mut [u32], dr: &mut [f64]) {
+        let (d, cap, k) = (self.d, self.cap, self.k);
+        let points = self.points;
+        let q = &self.queries[qi * d..(qi + 1) * d];
+        let (cv, ci) = (
+            &self.cand_v[qi * cap..(qi + 1) * cap],
+            &self.cand_i[qi * cap..(qi + 1) * cap],
+        );
+        exact.clear();
+        exact.extend(
+            ci.iter()
+                .map(|&j| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j)),
+        );
+        exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // every point outside the candidates has an approximate distance >= the
+        // worst candidate's; it is provably farther than the exact k-th when that
+        // bound minus the f32 error bound still exceeds it
+        let certified = cap >= self.avail || {
+            let worst_approx = f64::from(cv[cap - 1]);
+            let qnorm = f64::from(self.qn[qi]).sqrt();
+            let eps = self.unit * (qnorm + self.pmax) * (qnorm + self.pmax) + 1e-300;
+            worst_approx - eps > exact[k - 1].0
+        };
+        let rescanned;
+        let chosen: &[(f64, u32)] = if certified {
+            &exact[..k]
+        } else {
+            let skip = if self.excl { Some(qi) } else { None };
+            rescanned = exact_scan(points, self.n, d, q, k, skip);
+            &rescanned.items
+        };
+        for (j, &(dd, ii)) in chosen.iter().enumerate() {
+            ir[j] = ii;
+            dr[j] = dd;
+        }
+    }
 }
 
 /// For each query the `cap` smallest approximate squared distances (sorted) and

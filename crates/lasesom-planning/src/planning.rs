@@ -805,44 +805,11 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         let path = match self.graph.shortest_path_between(&srcs, &dsts) {
             Ok(p) => p,
             Err(PlanningError::Disconnected { components, .. }) => {
-                // the smallest k that joins them, on the codes with the free endpoints added
-                let mut rows: Vec<Vec<f64>> = (0..self.codes.rows)
-                    .map(|i| self.codes.row(i).to_vec())
-                    .collect();
-                let a = ia.unwrap_or_else(|| {
-                    rows.push(za.clone());
-                    rows.len() - 1
-                });
-                let b = ib.unwrap_or_else(|| {
-                    rows.push(zb.clone());
-                    rows.len() - 1
-                });
-                let aug = Mat::from_rows(&rows);
-                let connecting_k = smallest_connecting_k(&aug, a, b, self.cfg.max_connect_k)?;
-                return Err(PlanningError::Disconnected {
-                    start: a,
-                    target: b,
-                    k: self.cfg.k,
-                    components,
-                    connecting_k,
-                    max_k: self.cfg.max_connect_k.min(aug.rows - 1),
-                });
+                return Err(self.disconnected(&za, &zb, ia, ib, components));
             }
             Err(e) => return Err(e),
         };
-        // S_low: start code, graph nodes, target code (free endpoints added at the ends)
-        let mut rows = Vec::new();
-        if ia.is_none() {
-            rows.push(za.clone());
-        }
-        rows.extend(path.nodes.iter().map(|&v| self.codes.row(v).to_vec()));
-        if ib.is_none() {
-            rows.push(zb.clone());
-        }
-        if rows.len() == 1 {
-            rows.push(rows[0].clone()); // start = target
-        }
-        let s_low = Mat::from_rows(&rows);
+        let s_low = low_path(&za, &zb, ia, ib, &path.nodes, self.codes);
         let summary = GraphSummary {
             nodes: self.graph.num_nodes(),
             edges: self.graph.num_edges(),
@@ -852,7 +819,58 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
             path_cost: path.cost,
             settled: path.settled,
         };
-        let degenerate = za == zb;
+        let (refine, refine_note) = self.refine_choice(za == zb);
+        Ok(Prepared {
+            za,
+            zb,
+            ia,
+            ib,
+            s_low,
+            nodes: path.nodes,
+            summary,
+            refine,
+            refine_note,
+        })
+    }
+
+    /// The error for endpoints the graph does not join, with the smallest `k` that
+    /// joins them on the codes with the free endpoints added.
+    fn disconnected(
+        &self,
+        za: &[f64],
+        zb: &[f64],
+        ia: Option<usize>,
+        ib: Option<usize>,
+        components: usize,
+    ) -> PlanningError {
+        let mut rows: Vec<Vec<f64>> = (0..self.codes.rows)
+            .map(|i| self.codes.row(i).to_vec())
+            .collect();
+        let a = ia.unwrap_or_else(|| {
+            rows.push(za.to_vec());
+            rows.len() - 1
+        });
+        let b = ib.unwrap_or_else(|| {
+            rows.push(zb.to_vec());
+            rows.len() - 1
+        });
+        let aug = Mat::from_rows(&rows);
+        let connecting_k = match smallest_connecting_k(&aug, a, b, self.cfg.max_connect_k) {
+            Ok(c) => c,
+            Err(e) => return e,
+        };
+        PlanningError::Disconnected {
+            start: a,
+            target: b,
+            k: self.cfg.k,
+            components,
+            connecting_k,
+            max_k: self.cfg.max_connect_k.min(aug.rows - 1),
+        }
+    }
+
+    /// Whether the graph path is refined by the geodesic optimiser, and why.
+    fn refine_choice(&self, degenerate: bool) -> (bool, String) {
         let refine = !self.affine && !degenerate;
         let refine_note = if degenerate {
             "start equals target: nothing to optimise".to_string()
@@ -872,17 +890,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                     .to_string(),
             }
         };
-        Ok(Prepared {
-            za,
-            zb,
-            ia,
-            ib,
-            s_low,
-            nodes: path.nodes,
-            summary,
-            refine,
-            refine_note,
-        })
+        (refine, refine_note)
     }
 
     /// Measures every method of a prepared plan; `geo` holds the two solved
@@ -936,6 +944,30 @@ struct Prepared {
     summary: GraphSummary,
     refine: bool,
     refine_note: String,
+}
+
+/// `S_low`: start code, graph nodes' codes, target code (free endpoints, those
+/// without a node, added at the ends); a single point is doubled (start = target).
+fn low_path(
+    za: &[f64],
+    zb: &[f64],
+    ia: Option<usize>,
+    ib: Option<usize>,
+    nodes: &[usize],
+    codes: &Mat,
+) -> Mat {
+    let mut rows = Vec::new();
+    if ia.is_none() {
+        rows.push(za.to_vec());
+    }
+    rows.extend(nodes.iter().map(|&v| codes.row(v).to_vec()));
+    if ib.is_none() {
+        rows.push(zb.to_vec());
+    }
+    if rows.len() == 1 {
+        rows.push(rows[0].clone()); // start = target
+    }
+    Mat::from_rows(&rows)
 }
 
 /// The path and optimiser details of a solved geodesic.

@@ -272,21 +272,18 @@ fn any<S: Simd>(s: S, m: S::m32s) -> bool {
     s.first_true_m32s(m) < S::F32_LANES
 }
 
-/// One `MR × 2L` tile: dot products in registers, then each row's distances
-/// offered to the row's list and (off the diagonal) to the columns' lists.
+/// The `MR × 2L` dot products of rows `i..i+MR` with columns `j..j+2L`, in
+/// registers (two vectors of `L` columns per row).
 ///
 /// # Safety
-/// `p` is packed with `MR` rows per group and `S::F32_LANES` lanes per panel;
-/// rows `i..i+MR` and columns `j..j+2L` lie inside the padded arrays.
+/// As [`tile`]'s.
 #[inline(always)]
-unsafe fn tile<S: Simd, const MR: usize>(
+unsafe fn tile_dots<S: Simd, const MR: usize>(
     s: S,
     p: &Packed,
-    l: &mut Lists,
     i: usize,
     j: usize,
-    diag: bool,
-) {
+) -> [[S::f32s; 2]; MR] {
     let (d, lanes) = (p.d, S::F32_LANES);
     let ld = |q: *const f32| -> S::f32s {
         // SAFETY: callers pass pointers to `lanes` readable values.
@@ -313,6 +310,31 @@ unsafe fn tile<S: Simd, const MR: usize>(
             acc_r[1] = s.mul_add_e_f32s(x, v1, acc_r[1]);
         }
     }
+    acc
+}
+
+/// One `MR × 2L` tile: dot products in registers, then each row's distances
+/// offered to the row's list and (off the diagonal) to the columns' lists.
+///
+/// # Safety
+/// `p` is packed with `MR` rows per group and `S::F32_LANES` lanes per panel;
+/// rows `i..i+MR` and columns `j..j+2L` lie inside the padded arrays.
+#[inline(always)]
+unsafe fn tile<S: Simd, const MR: usize>(
+    s: S,
+    p: &Packed,
+    l: &mut Lists,
+    i: usize,
+    j: usize,
+    diag: bool,
+) {
+    let lanes = S::F32_LANES;
+    let ld = |q: *const f32| -> S::f32s {
+        // SAFETY: callers pass pointers to `lanes` readable values.
+        unsafe { q.cast::<S::f32s>().read_unaligned() }
+    };
+    // SAFETY: (caller's contract) as this function's.
+    let acc = unsafe { tile_dots::<S, MR>(s, p, i, j) };
     let m2 = s.splat_f32s(-2.0);
     // SAFETY: columns j..j+2L of the padded norms and bounds exist.
     let (pn0, pn1) = unsafe {

@@ -132,6 +132,44 @@ pub fn semantic_traversal<D: Decoder + ?Sized>(
     cfg: &SemanticConfig,
 ) -> Result<SemanticTraversal> {
     let k = dec.latent_dim();
+    let dims = checked_dims(k, z0, cfg)?;
+    let t = cfg.steps;
+    let refine = match cfg.refine {
+        Refine::Always => true,
+        Refine::Never => false,
+        Refine::Auto => !affine_around(dec, z0, cfg),
+    };
+    let dd = dec.output_dim();
+    let mut codes = Vec::with_capacity(dims.len() * 2 * t * k);
+    let mut info = Vec::new();
+    for &p in &dims {
+        for dir in [1i8, -1] {
+            info.push(traverse(dec, z0, cfg, p, dir, refine, &mut codes)?);
+        }
+    }
+    let all = Mat::new(codes.len() / k, k, codes.clone()).expect("whole rows");
+    let shapes = dec.decode(&all).data;
+    let raw = dec
+        .decode(&Mat::new(1, k, z0.to_vec()).expect("one row"))
+        .data;
+    Ok(SemanticTraversal {
+        dims,
+        steps: t,
+        latent_dim: k,
+        output_dim: dd,
+        delta: cfg.delta,
+        z0: z0.to_vec(),
+        raw,
+        codes,
+        shapes,
+        refined: refine,
+        info,
+    })
+}
+
+/// Checks `z0` (width `k`, finite) and the configuration; returns the
+/// dimensions to traverse.
+fn checked_dims(k: usize, z0: &[f64], cfg: &SemanticConfig) -> Result<Vec<usize>> {
     if z0.len() != k {
         return Err(CoreError::Dim {
             what: "z0 width (decoder latent dimension)".into(),
@@ -157,71 +195,57 @@ pub fn semantic_traversal<D: Decoder + ?Sized>(
             format!("dimension {bad} does not exist in a {k}-dimensional latent space"),
         ));
     }
-    let t = cfg.steps;
-    let refine = match cfg.refine {
-        Refine::Always => true,
-        Refine::Never => false,
-        Refine::Auto => {
-            // the affinity test on the box the traversals span
-            let span = cfg.delta * t as f64;
-            let rows: Vec<Vec<f64>> = (0..k)
-                .flat_map(|p| {
-                    [-1.0, 1.0].map(|s| {
-                        let mut z = z0.to_vec();
-                        z[p] += s * span;
-                        z
-                    })
-                })
-                .collect();
-            !decoder_is_affine(dec, &Mat::from_rows(&rows), cfg.seed)
-        }
+    Ok(dims)
+}
+
+/// The affinity test of the decoder on the box the traversals span.
+fn affine_around<D: Decoder + ?Sized>(dec: &D, z0: &[f64], cfg: &SemanticConfig) -> bool {
+    let span = cfg.delta * cfg.steps as f64;
+    let rows: Vec<Vec<f64>> = (0..dec.latent_dim())
+        .flat_map(|p| {
+            [-1.0, 1.0].map(|s| {
+                let mut z = z0.to_vec();
+                z[p] += s * span;
+                z
+            })
+        })
+        .collect();
+    decoder_is_affine(dec, &Mat::from_rows(&rows), cfg.seed)
+}
+
+/// One traversal from `z0` along dimension `p` in direction `dir`: its `T`
+/// codes after `z0` appended to `codes`, and its measures.
+fn traverse<D: Decoder + ?Sized>(
+    dec: &D,
+    z0: &[f64],
+    cfg: &SemanticConfig,
+    p: usize,
+    dir: i8,
+    refine: bool,
+    codes: &mut Vec<f64>,
+) -> Result<TraversalInfo> {
+    let (k, t) = (dec.latent_dim(), cfg.steps);
+    let mut end = z0.to_vec();
+    end[p] += f64::from(dir) * cfg.delta * t as f64;
+    let line = straight_line(z0, &end, t);
+    let length_line = chord(&dec.decode(&line));
+    let (path, it) = if refine && t >= 2 {
+        let mut gc = cfg.geodesic.clone();
+        gc.n_interior = t - 1;
+        let g = solve_geodesic(dec, z0, &end, &Init::Linear, &gc)?;
+        let l = g.length;
+        (g.path, (l, g.iterations, Some(g.reason)))
+    } else {
+        (line, (length_line, 0, None))
     };
-    let dd = dec.output_dim();
-    let mut codes = Vec::with_capacity(dims.len() * 2 * t * k);
-    let mut info = Vec::new();
-    for &p in &dims {
-        for dir in [1i8, -1] {
-            let mut end = z0.to_vec();
-            end[p] += f64::from(dir) * cfg.delta * t as f64;
-            let line = straight_line(z0, &end, t);
-            let length_line = chord(&dec.decode(&line));
-            let (path, it) = if refine && t >= 2 {
-                let mut gc = cfg.geodesic.clone();
-                gc.n_interior = t - 1;
-                let g = solve_geodesic(dec, z0, &end, &Init::Linear, &gc)?;
-                let l = g.length;
-                (g.path, (l, g.iterations, Some(g.reason)))
-            } else {
-                (line, (length_line, 0, None))
-            };
-            codes.extend_from_slice(&path.data[k..(t + 1) * k]);
-            info.push(TraversalInfo {
-                dim: p,
-                direction: dir,
-                length_line,
-                length: it.0,
-                iterations: it.1,
-                reason: it.2,
-            });
-        }
-    }
-    let all = Mat::new(codes.len() / k, k, codes.clone()).expect("whole rows");
-    let shapes = dec.decode(&all).data;
-    let raw = dec
-        .decode(&Mat::new(1, k, z0.to_vec()).expect("one row"))
-        .data;
-    Ok(SemanticTraversal {
-        dims,
-        steps: t,
-        latent_dim: k,
-        output_dim: dd,
-        delta: cfg.delta,
-        z0: z0.to_vec(),
-        raw,
-        codes,
-        shapes,
-        refined: refine,
-        info,
+    codes.extend_from_slice(&path.data[k..(t + 1) * k]);
+    Ok(TraversalInfo {
+        dim: p,
+        direction: dir,
+        length_line,
+        length: it.0,
+        iterations: it.1,
+        reason: it.2,
     })
 }
 
