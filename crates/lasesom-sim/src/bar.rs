@@ -805,6 +805,39 @@ pub(crate) fn chain_rod(cfg: &BarConfig, rng: &mut ChaCha8Rng) -> RodParams {
     p
 }
 
+/// The sample of an accepted equilibrium `trial` held in `target` (solved with
+/// result `r`): labelled by its gripper state, its markers observed with noise
+/// and dropout (`rngs`: the noise and the dropout streams).
+fn bar_sample(
+    cfg: &BarConfig,
+    trial: &Rod,
+    target: GripState,
+    r: &NewtonResult,
+    rep: &mut GenerationReport,
+    rngs: &mut (&mut ChaCha8Rng, &mut ChaCha8Rng),
+) -> BarSample {
+    let label = classify_grip(&target, &cfg.thresholds);
+    let ambiguous = !mode_matches(trial, label);
+    rep.ambiguous += u64::from(ambiguous);
+    let clean = trial.markers(cfg.markers);
+    let mut observed = observe(
+        &clean,
+        cfg.rig_rotation,
+        cfg.rig_translation,
+        cfg.noise_std,
+        rngs.0,
+    );
+    drop_markers(&mut observed, cfg.dropout, rngs.1);
+    BarSample {
+        observed,
+        clean,
+        grip: target,
+        label,
+        ambiguous,
+        residual: r.residual,
+    }
+}
+
 /// Runs one chain of `n` samples drawn from the gripper box of class `class`;
 /// each sample is labelled by its own gripper state.
 fn run_chain(
@@ -850,26 +883,8 @@ fn run_chain(
             Ok((clear, len_err)) => {
                 let (r, _) = res.expect("checked");
                 record(&mut rep, &r, clear, len_err);
-                let label = classify_grip(&target, &cfg.thresholds);
-                let ambiguous = !mode_matches(&trial, label);
-                rep.ambiguous += u64::from(ambiguous);
-                let clean = trial.markers(cfg.markers);
-                let mut observed = observe(
-                    &clean,
-                    cfg.rig_rotation,
-                    cfg.rig_translation,
-                    cfg.noise_std,
-                    &mut rng,
-                );
-                drop_markers(&mut observed, cfg.dropout, &mut drop_rng);
-                out.push(BarSample {
-                    observed,
-                    clean,
-                    grip: target,
-                    label,
-                    ambiguous,
-                    residual: r.residual,
-                });
+                let mut rngs = (&mut rng, &mut drop_rng);
+                out.push(bar_sample(cfg, &trial, target, &r, &mut rep, &mut rngs));
                 rod = trial;
                 state = target;
                 started = true;

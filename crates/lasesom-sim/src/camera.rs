@@ -221,51 +221,13 @@ pub fn render_depth(
     rng: &mut ChaCha8Rng,
 ) -> Vec<[f64; 3]> {
     let (w, h) = (cfg.width, cfg.height);
-    let (cx, cy) = (0.5 * w as f64, 0.5 * h as f64);
-    let f = cfg.focal_px;
-    let mut depth = vec![f64::INFINITY; w * h];
-    let mut tri = vec![usize::MAX; w * h];
-    let project = |p: [f64; 3]| -> Option<(f64, f64)> {
-        let r = geom::sub(p, cam.center);
-        let z = geom::dot(r, cam.z_axis);
-        (z > 1e-6).then(|| {
-            (
-                cx + f * geom::dot(r, cam.x_axis) / z,
-                cy + f * geom::dot(r, cam.y_axis) / z,
-            )
-        })
+    let pin = Pinhole {
+        cam,
+        cx: 0.5 * w as f64,
+        cy: 0.5 * h as f64,
+        f: cfg.focal_px,
     };
-    let ray = |u: usize, v: usize| -> [f64; 3] {
-        let a = (u as f64 + 0.5 - cx) / f;
-        let b = (v as f64 + 0.5 - cy) / f;
-        let d = geom::add(
-            geom::add(geom::scale(cam.x_axis, a), geom::scale(cam.y_axis, b)),
-            cam.z_axis,
-        );
-        geom::scale(d, 1.0 / geom::norm(d))
-    };
-    for (ti, t) in faces.iter().enumerate() {
-        let (Some(p0), Some(p1), Some(p2)) = (project(x[t[0]]), project(x[t[1]]), project(x[t[2]]))
-        else {
-            continue;
-        };
-        let umin = p0.0.min(p1.0).min(p2.0).floor().max(0.0) as usize;
-        let umax = (p0.0.max(p1.0).max(p2.0).ceil().min(w as f64 - 1.0)).max(0.0) as usize;
-        let vmin = p0.1.min(p1.1).min(p2.1).floor().max(0.0) as usize;
-        let vmax = (p0.1.max(p1.1).max(p2.1).ceil().min(h as f64 - 1.0)).max(0.0) as usize;
-        for v in vmin..=vmax {
-            for u in umin..=umax {
-                let d = ray(u, v);
-                if let Some(s) = ray_triangle(cam.center, d, x[t[0]], x[t[1]], x[t[2]]) {
-                    let k = v * w + u;
-                    if s < depth[k] {
-                        depth[k] = s;
-                        tri[k] = ti;
-                    }
-                }
-            }
-        }
-    }
+    let (depth, tri) = rasterise(x, faces, &pin, w, h);
     let noise = Normal::new(0.0, 1.0).expect("unit normal");
     let cos_max = cfg.max_incidence.cos();
     let mut out = Vec::new();
@@ -275,7 +237,7 @@ pub fn render_depth(
             if tri[k] == usize::MAX {
                 continue;
             }
-            let d = ray(u, v);
+            let d = pin.ray(u, v);
             let t = faces[tri[k]];
             let nrm = geom::cross(geom::sub(x[t[1]], x[t[0]]), geom::sub(x[t[2]], x[t[0]]));
             let cosi = geom::dot(nrm, d).abs() / geom::norm(nrm);
@@ -295,6 +257,82 @@ pub fn render_depth(
         }
     }
     out
+}
+
+/// A pinhole camera: its pose, principal point `(cx, cy)` and focal length (px).
+struct Pinhole<'a> {
+    cam: &'a CameraPose,
+    cx: f64,
+    cy: f64,
+    f: f64,
+}
+
+impl Pinhole<'_> {
+    /// The image position of world point `p`, `None` behind the camera.
+    #[inline]
+    fn project(&self, p: [f64; 3]) -> Option<(f64, f64)> {
+        let cam = self.cam;
+        let r = geom::sub(p, cam.center);
+        let z = geom::dot(r, cam.z_axis);
+        (z > 1e-6).then(|| {
+            (
+                self.cx + self.f * geom::dot(r, cam.x_axis) / z,
+                self.cy + self.f * geom::dot(r, cam.y_axis) / z,
+            )
+        })
+    }
+
+    /// The unit world direction of the ray through the centre of pixel `(u, v)`.
+    #[inline]
+    fn ray(&self, u: usize, v: usize) -> [f64; 3] {
+        let cam = self.cam;
+        let a = (u as f64 + 0.5 - self.cx) / self.f;
+        let b = (v as f64 + 0.5 - self.cy) / self.f;
+        let d = geom::add(
+            geom::add(geom::scale(cam.x_axis, a), geom::scale(cam.y_axis, b)),
+            cam.z_axis,
+        );
+        geom::scale(d, 1.0 / geom::norm(d))
+    }
+}
+
+/// The depth buffer of a `w × h` image (ray distance of the nearest hit, `∞`
+/// for none) and the triangle seen at each pixel (`usize::MAX` for none).
+fn rasterise(
+    x: &[[f64; 3]],
+    faces: &[[usize; 3]],
+    pin: &Pinhole,
+    w: usize,
+    h: usize,
+) -> (Vec<f64>, Vec<usize>) {
+    let mut depth = vec![f64::INFINITY; w * h];
+    let mut tri = vec![usize::MAX; w * h];
+    for (ti, t) in faces.iter().enumerate() {
+        let (Some(p0), Some(p1), Some(p2)) = (
+            pin.project(x[t[0]]),
+            pin.project(x[t[1]]),
+            pin.project(x[t[2]]),
+        ) else {
+            continue;
+        };
+        let umin = p0.0.min(p1.0).min(p2.0).floor().max(0.0) as usize;
+        let umax = (p0.0.max(p1.0).max(p2.0).ceil().min(w as f64 - 1.0)).max(0.0) as usize;
+        let vmin = p0.1.min(p1.1).min(p2.1).floor().max(0.0) as usize;
+        let vmax = (p0.1.max(p1.1).max(p2.1).ceil().min(h as f64 - 1.0)).max(0.0) as usize;
+        for v in vmin..=vmax {
+            for u in umin..=umax {
+                let d = pin.ray(u, v);
+                if let Some(s) = ray_triangle(pin.cam.center, d, x[t[0]], x[t[1]], x[t[2]]) {
+                    let k = v * w + u;
+                    if s < depth[k] {
+                        depth[k] = s;
+                        tri[k] = ti;
+                    }
+                }
+            }
+        }
+    }
+    (depth, tri)
 }
 
 /// One captured frame: the cloud and the pose it was taken from.

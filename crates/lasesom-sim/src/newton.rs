@@ -115,12 +115,7 @@ pub fn minimize<P: Problem>(prob: &mut P, opt: &NewtonOptions) -> NewtonResult {
             if prob.approximate_hessian() {
                 g.iter_mut().for_each(|v| *v = 0.0);
                 h.clear();
-                prob.assemble_exact(&mut g, &mut h);
-                for i in 0..n {
-                    if prob.is_fixed(i) {
-                        h.fix(i);
-                    }
-                }
+                assemble_exact_fixed(prob, &mut g, &mut h);
             }
             res.stable = h.cholesky(None).is_some();
             return res;
@@ -128,77 +123,124 @@ pub fn minimize<P: Problem>(prob: &mut P, opt: &NewtonOptions) -> NewtonResult {
         if it == opt.max_iter {
             break;
         }
-        // Exact Newton when the exact Hessian is positive definite; otherwise the
-        // problem's positive semi-definite approximation, if it has one.
-        let mut exact_chol = None;
-        if prob.approximate_hessian() {
-            let mut ge = vec![0.0; n];
-            let mut he = BandedSym::zeros(n, b);
-            prob.assemble_exact(&mut ge, &mut he);
-            for i in 0..n {
-                if prob.is_fixed(i) {
-                    he.fix(i);
-                }
-            }
-            exact_chol = he.cholesky(None);
-        }
-        let diag: Vec<f64> = h.diag().iter().map(|d| d.abs().max(1e-12)).collect();
-        let mut mu = if mu_prev > 0.0 { mu_prev * 0.1 } else { 0.0 };
-        if mu < 1e-8 {
-            mu = 0.0;
-        }
-        let mut accepted = false;
-        for _attempt in 0..40 {
-            let shift: Vec<f64> = diag.iter().map(|d| mu * d).collect();
-            let chol = match exact_chol.take() {
-                Some(c) if mu == 0.0 => Some(c),
-                _ => h.cholesky(if mu > 0.0 { Some(&shift) } else { None }),
-            };
-            let Some(ch) = chol else {
-                mu = if mu == 0.0 { 1e-6 } else { mu * 8.0 };
-                continue;
-            };
-            let mut p: Vec<f64> = g.iter().map(|v| -v).collect();
-            ch.solve(&mut p);
-            let cap = prob.step_cap(&p).min(1.0);
-            let slope: f64 = g.iter().zip(&p).map(|(a, b)| a * b).sum::<f64>() * cap;
-            let mut alpha = cap;
-            let mut u = vec![0.0; n];
-            let mut ok = false;
-            for _ls in 0..30 {
-                for i in 0..n {
-                    u[i] = alpha * p[i];
-                }
-                let e = prob.energy(&u);
-                let armijo = e <= e0 + 1e-4 * (alpha / cap) * slope;
-                // Near the minimum the decrease drops below round-off: accept a
-                // full step that does not raise the energy beyond it.
-                let roundoff = alpha == cap && e <= e0 + 1e-12 * e0.abs().max(1e-12);
-                if e.is_finite() && (armijo || roundoff) {
-                    if std::env::var_os("LASESOM_SIM_TRACE").is_some() {
-                        eprintln!("it {it} res {:.3e} mu {mu:.1e} cap {cap:.2e} alpha {alpha:.2e} e {e:.6e}", res.residual);
-                    }
-                    prob.commit(&u);
-                    e0 = e;
-                    ok = true;
-                    break;
-                }
-                alpha *= 0.5;
-            }
-            if ok {
-                accepted = true;
-                mu_prev = mu;
-                break;
-            }
-            mu = if mu == 0.0 { 1e-4 } else { mu * 8.0 };
+        let step = Step {
+            it,
+            residual: res.residual,
+            e0,
+        };
+        let accepted = damped_step(prob, &g, &h, mu_prev, &step);
+        if let Some((e, mu)) = accepted {
+            e0 = e;
+            mu_prev = mu;
         }
         if opt.record_energy {
             res.energy_history.push(e0);
         }
-        if !accepted {
+        if accepted.is_none() {
             break;
         }
     }
     res.converged = false;
     res
+}
+
+/// Assembles the exact gradient and Hessian into `g`, `h` (zeroed by the
+/// caller) and fixes the Hessian's rows of fixed degrees of freedom.
+fn assemble_exact_fixed<P: Problem>(prob: &P, g: &mut [f64], h: &mut BandedSym) {
+    prob.assemble_exact(g, h);
+    for i in 0..g.len() {
+        if prob.is_fixed(i) {
+            h.fix(i);
+        }
+    }
+}
+
+/// Where one Newton iteration starts: its number, residual and energy.
+struct Step {
+    it: usize,
+    residual: f64,
+    e0: f64,
+}
+
+/// One damped Newton step from gradient `g` and Hessian `h`: exact Newton when
+/// the exact Hessian is positive definite; otherwise the problem's positive
+/// semi-definite approximation, if it has one, with a Levenberg shift raised
+/// until a line search succeeds. Returns the new energy and the shift used, or
+/// `None` when no step was accepted.
+fn damped_step<P: Problem>(
+    prob: &mut P,
+    g: &[f64],
+    h: &BandedSym,
+    mu_prev: f64,
+    step: &Step,
+) -> Option<(f64, f64)> {
+    let n = g.len();
+    let mut exact_chol = None;
+    if prob.approximate_hessian() {
+        let mut ge = vec![0.0; n];
+        let mut he = BandedSym::zeros(n, prob.half_bandwidth());
+        assemble_exact_fixed(prob, &mut ge, &mut he);
+        exact_chol = he.cholesky(None);
+    }
+    let diag: Vec<f64> = h.diag().iter().map(|d| d.abs().max(1e-12)).collect();
+    let mut mu = if mu_prev > 0.0 { mu_prev * 0.1 } else { 0.0 };
+    if mu < 1e-8 {
+        mu = 0.0;
+    }
+    for _attempt in 0..40 {
+        let shift: Vec<f64> = diag.iter().map(|d| mu * d).collect();
+        let chol = match exact_chol.take() {
+            Some(c) if mu == 0.0 => Some(c),
+            _ => h.cholesky(if mu > 0.0 { Some(&shift) } else { None }),
+        };
+        let Some(ch) = chol else {
+            mu = if mu == 0.0 { 1e-6 } else { mu * 8.0 };
+            continue;
+        };
+        let mut p: Vec<f64> = g.iter().map(|v| -v).collect();
+        ch.solve(&mut p);
+        if let Some(e) = line_search(prob, g, &p, mu, step) {
+            return Some((e, mu));
+        }
+        mu = if mu == 0.0 { 1e-4 } else { mu * 8.0 };
+    }
+    None
+}
+
+/// Backtracking (Armijo) line search along direction `p`, capped by the
+/// problem's step cap; commits and returns the new energy of an accepted step.
+fn line_search<P: Problem>(
+    prob: &mut P,
+    g: &[f64],
+    p: &[f64],
+    mu: f64,
+    step: &Step,
+) -> Option<f64> {
+    let (n, e0) = (g.len(), step.e0);
+    let cap = prob.step_cap(p).min(1.0);
+    let slope: f64 = g.iter().zip(p).map(|(a, b)| a * b).sum::<f64>() * cap;
+    let mut alpha = cap;
+    let mut u = vec![0.0; n];
+    for _ls in 0..30 {
+        for i in 0..n {
+            u[i] = alpha * p[i];
+        }
+        let e = prob.energy(&u);
+        let armijo = e <= e0 + 1e-4 * (alpha / cap) * slope;
+        // Near the minimum the decrease drops below round-off: accept a
+        // full step that does not raise the energy beyond it.
+        let roundoff = alpha == cap && e <= e0 + 1e-12 * e0.abs().max(1e-12);
+        if e.is_finite() && (armijo || roundoff) {
+            if std::env::var_os("LASESOM_SIM_TRACE").is_some() {
+                let (it, res) = (step.it, step.residual);
+                eprintln!(
+                    "it {it} res {res:.3e} mu {mu:.1e} cap {cap:.2e} alpha {alpha:.2e} e {e:.6e}"
+                );
+            }
+            prob.commit(&u);
+            return Some(e);
+        }
+        alpha *= 0.5;
+    }
+    None
 }

@@ -444,87 +444,114 @@ fn bend_stencil(p: [[f64; 3]; 4]) -> ([f64; 4], f64) {
     (k, a0 + a1)
 }
 
+/// The triangles of an `nx × ny` node grid (two per cell, diagonals alternating
+/// in a checkerboard) and each cell's other diagonal (a shear spring).
+fn grid_triangles(nx: usize, ny: usize) -> (Vec<[usize; 3]>, Vec<(usize, usize)>) {
+    let id = |i: usize, j: usize| i * ny + j;
+    let mut faces = Vec::new();
+    let mut shear = Vec::new();
+    for i in 0..nx - 1 {
+        for j in 0..ny - 1 {
+            let (v00, v10, v01, v11) = (id(i, j), id(i + 1, j), id(i, j + 1), id(i + 1, j + 1));
+            if (i + j) % 2 == 0 {
+                faces.push([v00, v10, v11]);
+                faces.push([v00, v11, v01]);
+                shear.push((v10, v01));
+            } else {
+                faces.push([v00, v10, v01]);
+                faces.push([v10, v11, v01]);
+                shear.push((v00, v11));
+            }
+        }
+    }
+    (faces, shear)
+}
+
+/// Each mesh edge `(lower, higher node)` with the triangles it borders.
+type EdgeTriangles = std::collections::BTreeMap<(usize, usize), Vec<usize>>;
+
+fn edge_triangles(faces: &[[usize; 3]]) -> EdgeTriangles {
+    let mut edge_tris = EdgeTriangles::new();
+    for (f, t) in faces.iter().enumerate() {
+        for k in 0..3 {
+            let (u, v) = (t[k], t[(k + 1) % 3]);
+            edge_tris.entry((u.min(v), u.max(v))).or_default().push(f);
+        }
+    }
+    edge_tris
+}
+
+/// The constant bending Hessian.
+///
+/// Bending: D/2 Σ_e |Σ K_i x_i|² / A_e  (Hessian D Σ_e K Kᵀ / A_e ⊗ I3), A_e the
+/// area of the edge's two triangles. With this weight a cylinder of radius R
+/// gets D/(2R²) per unit area as the mesh is refined (tested).
+fn bending_hessian(
+    cfg: &SheetConfig,
+    [nx, ny]: [usize; 2],
+    rest: &[[f64; 3]],
+    faces: &[[usize; 3]],
+    edge_tris: &EdgeTriangles,
+) -> BandedSym {
+    let d = cfg.youngs_modulus * cfg.thickness.powi(3)
+        / (12.0 * (1.0 - cfg.poisson_ratio * cfg.poisson_ratio));
+    let ndof = 3 * nx * ny;
+    let bw = 3 * (2 * ny + 1) + 2;
+    let mut bend = BandedSym::zeros(ndof, bw);
+    for (&(u, v), tris) in edge_tris {
+        if tris.len() != 2 {
+            continue;
+        }
+        let opp = |f: usize| {
+            faces[f]
+                .iter()
+                .copied()
+                .find(|&w| w != u && w != v)
+                .expect("triangle vertex")
+        };
+        let verts = [u, v, opp(tris[0]), opp(tris[1])];
+        let (k, area) = bend_stencil([
+            rest[verts[0]],
+            rest[verts[1]],
+            rest[verts[2]],
+            rest[verts[3]],
+        ]);
+        let w = d / area;
+        for r in 0..4 {
+            for c in 0..4 {
+                let (gi, gj) = (verts[r], verts[c]);
+                if gi >= gj {
+                    for dim in 0..3 {
+                        bend.add_lower(3 * gi + dim, 3 * gj + dim, w * k[r] * k[c]);
+                    }
+                }
+            }
+        }
+    }
+    bend
+}
+
 impl Sheet {
     /// A flat sheet in the plane z = 0 centred at the origin.
     pub fn new(cfg: &SheetConfig) -> Self {
         let [nx, ny] = cfg.nodes;
         let [a, b] = cfg.size;
         let (hx, hy) = (a / (nx - 1) as f64, b / (ny - 1) as f64);
-        let id = |i: usize, j: usize| i * ny + j;
         let rest: Vec<[f64; 3]> = (0..nx)
             .flat_map(|i| {
                 (0..ny).map(move |j| [-0.5 * a + i as f64 * hx, -0.5 * b + j as f64 * hy, 0.0])
             })
             .collect();
-        let mut faces = Vec::new();
-        let mut shear = Vec::new();
-        for i in 0..nx - 1 {
-            for j in 0..ny - 1 {
-                let (v00, v10, v01, v11) = (id(i, j), id(i + 1, j), id(i, j + 1), id(i + 1, j + 1));
-                if (i + j) % 2 == 0 {
-                    faces.push([v00, v10, v11]);
-                    faces.push([v00, v11, v01]);
-                    shear.push((v10, v01));
-                } else {
-                    faces.push([v00, v10, v01]);
-                    faces.push([v10, v11, v01]);
-                    shear.push((v00, v11));
-                }
-            }
-        }
+        let (faces, shear) = grid_triangles(nx, ny);
         let strips = StripWidths::new(hx, hy, cfg.poisson_ratio);
         let et = cfg.youngs_modulus * cfg.thickness;
         let mut springs = Vec::new();
-        let mut edge_tris: std::collections::BTreeMap<(usize, usize), Vec<usize>> =
-            Default::default();
-        for (f, t) in faces.iter().enumerate() {
-            for k in 0..3 {
-                let (u, v) = (t[k], t[(k + 1) % 3]);
-                edge_tris.entry((u.min(v), u.max(v))).or_default().push(f);
-            }
-        }
+        let edge_tris = edge_triangles(&faces);
         for &(u, v) in edge_tris.keys().chain(shear.iter()) {
             let w = strips.of_edge((u / ny, u % ny), (v / ny, v % ny), [nx, ny]);
             springs.push((u, v, geom::dist(rest[u], rest[v]), et * w));
         }
-        // bending: D/2 Σ_e |Σ K_i x_i|² / A_e  (Hessian D Σ_e K Kᵀ / A_e ⊗ I3), A_e the
-        // area of the edge's two triangles. With this weight a cylinder of radius R
-        // gets D/(2R²) per unit area as the mesh is refined (tested).
-        let d = cfg.youngs_modulus * cfg.thickness.powi(3)
-            / (12.0 * (1.0 - cfg.poisson_ratio * cfg.poisson_ratio));
-        let ndof = 3 * nx * ny;
-        let bw = 3 * (2 * ny + 1) + 2;
-        let mut bend = BandedSym::zeros(ndof, bw);
-        for (&(u, v), tris) in &edge_tris {
-            if tris.len() != 2 {
-                continue;
-            }
-            let opp = |f: usize| {
-                faces[f]
-                    .iter()
-                    .copied()
-                    .find(|&w| w != u && w != v)
-                    .expect("triangle vertex")
-            };
-            let verts = [u, v, opp(tris[0]), opp(tris[1])];
-            let (k, area) = bend_stencil([
-                rest[verts[0]],
-                rest[verts[1]],
-                rest[verts[2]],
-                rest[verts[3]],
-            ]);
-            let w = d / area;
-            for r in 0..4 {
-                for c in 0..4 {
-                    let (gi, gj) = (verts[r], verts[c]);
-                    if gi >= gj {
-                        for dim in 0..3 {
-                            bend.add_lower(3 * gi + dim, 3 * gj + dim, w * k[r] * k[c]);
-                        }
-                    }
-                }
-            }
-        }
+        let bend = bending_hessian(cfg, [nx, ny], &rest, &faces, &edge_tris);
         let mut mass = vec![0.0; nx * ny];
         for t in &faces {
             let ar = 0.5
@@ -561,85 +588,100 @@ impl Sheet {
 
     /// The two jaws of a grip: held nodes, the jaw origin at rest and the jaw pose.
     pub fn jaws(&self, g: &SheetGrip) -> [Jaw; 2] {
-        let (nx, ny) = (self.nx, self.ny);
-        let [a, b] = self.size;
-        let id = |i: usize, j: usize| i * ny + j;
-        let block = |is: &[usize], js: &[usize]| -> Vec<usize> {
-            is.iter()
-                .flat_map(|&i| js.iter().map(move |&j| id(i, j)))
-                .collect()
-        };
-        let all_j: Vec<usize> = (0..ny).collect();
-        let all_i: Vec<usize> = (0..nx).collect();
-        let rest = &self.rest;
-        let mk = |nodes: Vec<usize>, origin: [f64; 3], position: [f64; 3], rotation: Quat| {
-            let mut lo = [f64::INFINITY; 3];
-            let mut hi = [f64::NEG_INFINITY; 3];
-            for &v in &nodes {
-                let d = geom::sub(rest[v], origin);
-                for k in 0..3 {
-                    lo[k] = lo[k].min(d[k]);
-                    hi[k] = hi[k].max(d[k]);
-                }
-            }
-            Jaw {
-                nodes,
-                origin,
-                position,
-                rotation,
-                extent: [lo, hi],
-            }
-        };
         match g.kind {
-            GripKind::ShortEdges | GripKind::LongEdges => {
-                let short = g.kind == GripKind::ShortEdges;
-                let half = if short { 0.5 * a } else { 0.5 * b };
-                let (axis, dir) = if short {
-                    ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0])
-                } else {
-                    ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-                };
-                // jaw A at -half along dir, tilting so the sheet rises towards the middle
-                let sa = if short { -1.0 } else { 1.0 };
-                let ra = qaxis(axis, sa * g.tilt);
-                let rb = qaxis(axis, -sa * g.tilt);
-                let o_a = geom::scale(dir, -half);
-                let o_b = geom::scale(dir, half);
-                let p_a = geom::scale(dir, -half * (1.0 - g.compression));
-                let p_b = geom::scale(dir, half * (1.0 - g.compression));
-                let (na, nb) = if short {
-                    (block(&[0, 1], &all_j), block(&[nx - 2, nx - 1], &all_j))
-                } else {
-                    (block(&all_i, &[0, 1]), block(&all_i, &[ny - 2, ny - 1]))
-                };
-                [mk(na, o_a, p_a, ra), mk(nb, o_b, p_b, rb)]
-            }
-            GripKind::CornersOffDiagonal1 | GripKind::CornersOffDiagonal2 => {
-                let d1 = g.kind == GripKind::CornersOffDiagonal1;
-                let u = {
-                    let v = if d1 { [a, b, 0.0] } else { [a, -b, 0.0] };
-                    geom::scale(v, 1.0 / geom::norm(v))
-                };
-                let corners = if d1 {
-                    [(0usize, ny - 1), (nx - 1, 0usize)]
-                } else {
-                    [(0, 0), (nx - 1, ny - 1)]
-                };
-                let mut out = Vec::new();
-                for &(ci, cj) in &corners {
-                    let is = if ci == 0 { [0, 1] } else { [nx - 2, nx - 1] };
-                    let js = if cj == 0 { [0, 1] } else { [ny - 2, ny - 1] };
-                    let origin = self.rest[id(ci, cj)];
-                    let side = geom::cross(u, origin)[2].signum();
-                    let rot = qaxis(u, 0.5 * g.fold * side);
-                    let par = geom::scale(u, geom::dot(u, origin));
-                    let perp = geom::sub(origin, par);
-                    let pulled = geom::add(par, geom::scale(perp, 1.0 - g.pull));
-                    out.push(mk(block(&is, &js), origin, qrot(rot, pulled), rot));
-                }
-                [out[0].clone(), out[1].clone()]
+            GripKind::ShortEdges | GripKind::LongEdges => self.edge_jaws(g),
+            GripKind::CornersOffDiagonal1 | GripKind::CornersOffDiagonal2 => self.corner_jaws(g),
+        }
+    }
+
+    /// The nodes `(i, j)` for `i` in `is`, `j` in `js`.
+    fn block(&self, is: &[usize], js: &[usize]) -> Vec<usize> {
+        let ny = self.ny;
+        is.iter()
+            .flat_map(|&i| js.iter().map(move |&j| i * ny + j))
+            .collect()
+    }
+
+    /// A jaw holding `nodes`, its extent measured from `origin` at rest.
+    fn jaw(&self, nodes: Vec<usize>, origin: [f64; 3], position: [f64; 3], rotation: Quat) -> Jaw {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for &v in &nodes {
+            let d = geom::sub(self.rest[v], origin);
+            for k in 0..3 {
+                lo[k] = lo[k].min(d[k]);
+                hi[k] = hi[k].max(d[k]);
             }
         }
+        Jaw {
+            nodes,
+            origin,
+            position,
+            rotation,
+            extent: [lo, hi],
+        }
+    }
+
+    /// Jaws along two opposite edges (the short or the long ones).
+    fn edge_jaws(&self, g: &SheetGrip) -> [Jaw; 2] {
+        let (nx, ny) = (self.nx, self.ny);
+        let [a, b] = self.size;
+        let all_j: Vec<usize> = (0..ny).collect();
+        let all_i: Vec<usize> = (0..nx).collect();
+        let short = g.kind == GripKind::ShortEdges;
+        let half = if short { 0.5 * a } else { 0.5 * b };
+        let (axis, dir) = if short {
+            ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0])
+        } else {
+            ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+        };
+        // jaw A at -half along dir, tilting so the sheet rises towards the middle
+        let sa = if short { -1.0 } else { 1.0 };
+        let ra = qaxis(axis, sa * g.tilt);
+        let rb = qaxis(axis, -sa * g.tilt);
+        let o_a = geom::scale(dir, -half);
+        let o_b = geom::scale(dir, half);
+        let p_a = geom::scale(dir, -half * (1.0 - g.compression));
+        let p_b = geom::scale(dir, half * (1.0 - g.compression));
+        let (na, nb) = if short {
+            (
+                self.block(&[0, 1], &all_j),
+                self.block(&[nx - 2, nx - 1], &all_j),
+            )
+        } else {
+            (
+                self.block(&all_i, &[0, 1]),
+                self.block(&all_i, &[ny - 2, ny - 1]),
+            )
+        };
+        [self.jaw(na, o_a, p_a, ra), self.jaw(nb, o_b, p_b, rb)]
+    }
+
+    /// Jaws at two opposite corners (off either diagonal).
+    fn corner_jaws(&self, g: &SheetGrip) -> [Jaw; 2] {
+        let (nx, ny) = (self.nx, self.ny);
+        let [a, b] = self.size;
+        let d1 = g.kind == GripKind::CornersOffDiagonal1;
+        let u = {
+            let v = if d1 { [a, b, 0.0] } else { [a, -b, 0.0] };
+            geom::scale(v, 1.0 / geom::norm(v))
+        };
+        let corners = if d1 {
+            [(0usize, ny - 1), (nx - 1, 0usize)]
+        } else {
+            [(0, 0), (nx - 1, ny - 1)]
+        };
+        corners.map(|(ci, cj)| {
+            let is = if ci == 0 { [0, 1] } else { [nx - 2, nx - 1] };
+            let js = if cj == 0 { [0, 1] } else { [ny - 2, ny - 1] };
+            let origin = self.rest[ci * ny + cj];
+            let side = geom::cross(u, origin)[2].signum();
+            let rot = qaxis(u, 0.5 * g.fold * side);
+            let par = geom::scale(u, geom::dot(u, origin));
+            let perp = geom::sub(origin, par);
+            let pulled = geom::add(par, geom::scale(perp, 1.0 - g.pull));
+            self.jaw(self.block(&is, &js), origin, qrot(rot, pulled), rot)
+        })
     }
 
     /// Holds the sheet in `g`: clamps the jaw nodes at their gripped positions and
@@ -898,6 +940,72 @@ pub struct SheetSet {
     pub report: GenerationReport,
 }
 
+/// Whether a continuation `res` ending in `trial` gives a valid frame (counting
+/// its Newton iterations into `rep`).
+fn judge_sheet(
+    res: &Option<(NewtonResult, usize)>,
+    trial: &Sheet,
+    rep: &mut GenerationReport,
+) -> Result<(), crate::bar::Rejection> {
+    use crate::bar::Rejection;
+    match res {
+        None => Err(Rejection::NotConverged),
+        Some((r, it)) => {
+            rep.newton_iterations += *it as u64;
+            if !r.stable {
+                Err(Rejection::Unstable)
+            } else if trial.min_self_distance() <= trial.thickness {
+                Err(Rejection::SelfContact)
+            } else {
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The frame of an accepted equilibrium `trial` held in `target` (solved with
+/// result `r`): captured by a freshly drawn camera pose, recorded into `rep`.
+fn accept_sheet(
+    cfg: &SheetConfig,
+    trial: &Sheet,
+    target: SheetGrip,
+    class: usize,
+    r: &NewtonResult,
+    rep: &mut GenerationReport,
+    rng: &mut ChaCha8Rng,
+) -> SheetFrame {
+    rep.samples += 1;
+    rep.max_residual = rep.max_residual.max(r.residual);
+    rep.min_clearance = rep
+        .min_clearance
+        .min(trial.min_self_distance() / trial.thickness);
+    let jaws = trial.jaws(&target);
+    let shot = capture(
+        &trial.x,
+        &trial.faces,
+        &jaws,
+        cfg.camera.sample_pose(rng),
+        &cfg.camera,
+        trial.thickness,
+        rng,
+    );
+    rep.camera_reframes += (shot.shots - 1) as u64;
+    let cam = shot.pose;
+    let cloud = match cfg.cloud_frame {
+        CloudFrame::World => shot.cloud,
+        CloudFrame::Camera => shot.cloud.iter().map(|&p| to_camera(&cam, p)).collect(),
+    };
+    let ambiguous = !sheet_mode_matches(trial, class);
+    rep.ambiguous += u64::from(ambiguous);
+    SheetFrame {
+        cloud,
+        mesh: trial.x.clone(),
+        grip: target,
+        camera: cam,
+        ambiguous,
+    }
+}
+
 fn run_sheet_chain(
     cfg: &SheetConfig,
     template: &Sheet,
@@ -906,7 +1014,6 @@ fn run_sheet_chain(
     seed: u64,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<(Vec<SheetFrame>, GenerationReport), SimError> {
-    use crate::bar::Rejection;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let region = cfg.regions[class];
     let mut rep = GenerationReport::new();
@@ -932,52 +1039,13 @@ fn run_sheet_chain(
             )
         };
         let res = continue_sheet(&mut trial, &from, &target, &cfg.newton);
-        let verdict = match &res {
-            None => Err(Rejection::NotConverged),
-            Some((r, it)) => {
-                rep.newton_iterations += *it as u64;
-                if !r.stable {
-                    Err(Rejection::Unstable)
-                } else if trial.min_self_distance() <= trial.thickness {
-                    Err(Rejection::SelfContact)
-                } else {
-                    Ok(())
-                }
-            }
-        };
+        let verdict = judge_sheet(&res, &trial, &mut rep);
         match verdict {
             Ok(()) => {
                 let (r, _) = res.expect("checked");
-                rep.samples += 1;
-                rep.max_residual = rep.max_residual.max(r.residual);
-                rep.min_clearance = rep
-                    .min_clearance
-                    .min(trial.min_self_distance() / trial.thickness);
-                let jaws = trial.jaws(&target);
-                let shot = capture(
-                    &trial.x,
-                    &trial.faces,
-                    &jaws,
-                    cfg.camera.sample_pose(&mut rng),
-                    &cfg.camera,
-                    trial.thickness,
-                    &mut rng,
-                );
-                rep.camera_reframes += (shot.shots - 1) as u64;
-                let cam = shot.pose;
-                let cloud = match cfg.cloud_frame {
-                    CloudFrame::World => shot.cloud,
-                    CloudFrame::Camera => shot.cloud.iter().map(|&p| to_camera(&cam, p)).collect(),
-                };
-                let ambiguous = !sheet_mode_matches(&trial, class);
-                rep.ambiguous += u64::from(ambiguous);
-                out.push(SheetFrame {
-                    cloud,
-                    mesh: trial.x.clone(),
-                    grip: target,
-                    camera: cam,
-                    ambiguous,
-                });
+                out.push(accept_sheet(
+                    cfg, &trial, target, class, &r, &mut rep, &mut rng,
+                ));
                 sheet = trial;
                 state = target;
                 started = true;

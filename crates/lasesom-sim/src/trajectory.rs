@@ -14,6 +14,7 @@ use crate::bar::{
 };
 use crate::geom;
 use crate::newton::minimize;
+use crate::rod::Rod;
 use crate::{seed_for, GenerationReport, SimError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -152,6 +153,69 @@ fn schedule(keys: &[GripState], frames: usize, rng: &mut ChaCha8Rng) -> Vec<Grip
     out
 }
 
+/// Moves `rod` through the grip states of `plan` (it starts held in `plan[0]`),
+/// checking each frame's equilibrium and recording it into `rep` and its clean
+/// and observed markers into `ep`; stops at the first rejected frame.
+///
+/// `rngs` are the marker noise and marker dropout streams; the rig pose is drawn
+/// from `pose_seed` afresh for every frame (the same pose throughout).
+fn play_plan(
+    rod: &mut Rod,
+    plan: &[GripState],
+    bar: &BarConfig,
+    pose_seed: u64,
+    rngs: &mut (&mut ChaCha8Rng, &mut ChaCha8Rng),
+    rep: &mut GenerationReport,
+    ep: &mut Episode,
+) -> Result<(), Rejection> {
+    let mut prev = plan[0];
+    for s in plan {
+        rep.attempts += 1;
+        step_to(rod, &prev, s, bar, rep)?;
+        let clean = rod.markers(bar.markers);
+        let mut prng = ChaCha8Rng::seed_from_u64(pose_seed);
+        let posed = observe(
+            &clean,
+            bar.rig_rotation,
+            bar.rig_translation,
+            0.0,
+            &mut prng,
+        );
+        let mut noisy = observe(&posed, 0.0, 0.0, bar.noise_std, rngs.0);
+        drop_markers(&mut noisy, bar.dropout, rngs.1);
+        ep.clean.push(clean);
+        ep.observed.push(noisy);
+        ep.grip.push(*s);
+        prev = *s;
+    }
+    Ok(())
+}
+
+/// One frame's equilibrium: continues `rod` from grip `prev` to `s` and checks
+/// it (residual, stability, self-contact, length), recording it into `rep`.
+fn step_to(
+    rod: &mut Rod,
+    prev: &GripState,
+    s: &GripState,
+    bar: &BarConfig,
+    rep: &mut GenerationReport,
+) -> Result<(), Rejection> {
+    let Some(st) = continue_to(rod, prev, s, &bar.newton) else {
+        return Err(Rejection::NotConverged);
+    };
+    let r = if st.iterations == 0 && !st.last.converged {
+        minimize(rod, &bar.newton)
+    } else {
+        st.last
+    };
+    rep.newton_iterations += st.iterations as u64;
+    let (clear, len_err) = check_bar(rod, &r, None)?;
+    record(rep, &r, clear, len_err);
+    let label = classify_grip(s, &bar.thresholds);
+    rep.ambiguous += u64::from(!mode_matches(rod, label));
+    Ok(())
+}
+
 fn run_episode(
     cfg: &TrajectoryConfig,
     template: &[usize],
@@ -183,54 +247,16 @@ fn run_episode(
             grip: Vec::new(),
             report: GenerationReport::new(),
         };
-        let mut prev = plan[0];
-        let mut failed = None;
-        for s in &plan {
-            rep.attempts += 1;
-            let Some(st) = continue_to(&mut rod, &prev, s, &bar.newton) else {
-                failed = Some(Rejection::NotConverged);
-                break;
-            };
-            let r = if st.iterations == 0 && !st.last.converged {
-                minimize(&mut rod, &bar.newton)
-            } else {
-                st.last
-            };
-            rep.newton_iterations += st.iterations as u64;
-            match check_bar(&rod, &r, None) {
-                Ok((clear, len_err)) => {
-                    record(&mut rep, &r, clear, len_err);
-                    let label = classify_grip(s, &bar.thresholds);
-                    rep.ambiguous += u64::from(!mode_matches(&rod, label));
-                }
-                Err(why) => {
-                    failed = Some(why);
-                    break;
-                }
-            }
-            let clean = rod.markers(bar.markers);
-            let mut prng = ChaCha8Rng::seed_from_u64(pose_seed);
-            let posed = observe(
-                &clean,
-                bar.rig_rotation,
-                bar.rig_translation,
-                0.0,
-                &mut prng,
-            );
-            let mut noisy = observe(&posed, 0.0, 0.0, bar.noise_std, &mut rng);
-            drop_markers(&mut noisy, bar.dropout, &mut drop_rng);
-            ep.clean.push(clean);
-            ep.observed.push(noisy);
-            ep.grip.push(*s);
-            prev = *s;
-        }
-        match failed {
-            None => {
+        let mut rngs = (&mut rng, &mut drop_rng);
+        match play_plan(
+            &mut rod, &plan, bar, pose_seed, &mut rngs, &mut rep, &mut ep,
+        ) {
+            Ok(()) => {
                 progress(frames as u64);
                 ep.report = rep;
                 return Ok(ep);
             }
-            Some(why) => {
+            Err(why) => {
                 count(&mut rep, why);
                 rep.chain_restarts += 1;
                 rep.samples = 0;
