@@ -213,69 +213,14 @@ impl Layer {
             }
         }
         match self {
-            Layer::Linear { w, b } => {
-                if w.rows == 0 || w.cols == 0 {
-                    return err(format!(
-                        "weights are {} × {}; both sizes must be positive",
-                        w.rows, w.cols
-                    ));
-                }
-                if w.rows.checked_mul(w.cols) != Some(w.data.len()) {
-                    return err(format!(
-                        "weight matrix says {} × {} but holds {} values",
-                        w.rows,
-                        w.cols,
-                        w.data.len()
-                    ));
-                }
-                if b.len() != w.rows {
-                    return err(format!(
-                        "bias has length {}, expected out = {}",
-                        b.len(),
-                        w.rows
-                    ));
-                }
-                finite(at, "weights", &w.data)?;
-                finite(at, "bias", b)?;
-            }
+            Layer::Linear { w, b } => validate_linear(at, w, b)?,
             Layer::BatchNorm {
                 gamma,
                 beta,
                 running_mean,
                 running_var,
                 eps,
-            } => {
-                let c = gamma.len();
-                if c == 0 {
-                    return err("has zero channels".into());
-                }
-                for (name, v) in [
-                    ("beta", beta),
-                    ("running_mean", running_mean),
-                    ("running_var", running_var),
-                ] {
-                    if v.len() != c {
-                        return err(format!("{name} has length {}, but gamma has {c}", v.len()));
-                    }
-                }
-                if !(eps.is_finite() && *eps > 0.0) {
-                    return err(format!("eps must be positive and finite, got {eps}"));
-                }
-                for (name, v) in [
-                    ("gamma", gamma),
-                    ("beta", beta),
-                    ("running_mean", running_mean),
-                    ("running_var", running_var),
-                ] {
-                    finite(at, name, v)?;
-                }
-                if let Some(i) = running_var.iter().position(|v| v + eps <= 0.0) {
-                    return err(format!(
-                        "running_var[{i}] + eps = {} is not positive",
-                        running_var[i] + eps
-                    ));
-                }
-            }
+            } => validate_batch_norm(at, [gamma, beta, running_mean, running_var], *eps)?,
             Layer::LeakyRelu(s) => {
                 if !s.is_finite() {
                     return err(format!("slope must be finite, got {s}"));
@@ -285,6 +230,73 @@ impl Layer {
         }
         Ok(())
     }
+}
+
+/// The consistency of a linear layer's weights `w` and bias `b`.
+fn validate_linear(at: &str, w: &Mat, b: &[f64]) -> Result<(), NnError> {
+    let err = |what: String| Err(layer_err(at, what));
+    if w.rows == 0 || w.cols == 0 {
+        return err(format!(
+            "weights are {} × {}; both sizes must be positive",
+            w.rows, w.cols
+        ));
+    }
+    if w.rows.checked_mul(w.cols) != Some(w.data.len()) {
+        return err(format!(
+            "weight matrix says {} × {} but holds {} values",
+            w.rows,
+            w.cols,
+            w.data.len()
+        ));
+    }
+    if b.len() != w.rows {
+        return err(format!(
+            "bias has length {}, expected out = {}",
+            b.len(),
+            w.rows
+        ));
+    }
+    finite(at, "weights", &w.data)?;
+    finite(at, "bias", b)?;
+    Ok(())
+}
+
+/// The consistency of a batch-norm layer's `[gamma, beta, running_mean,
+/// running_var]` and `eps`.
+fn validate_batch_norm(at: &str, params: [&[f64]; 4], eps: f64) -> Result<(), NnError> {
+    let err = |what: String| Err(layer_err(at, what));
+    let [gamma, beta, running_mean, running_var] = params;
+    let c = gamma.len();
+    if c == 0 {
+        return err("has zero channels".into());
+    }
+    for (name, v) in [
+        ("beta", beta),
+        ("running_mean", running_mean),
+        ("running_var", running_var),
+    ] {
+        if v.len() != c {
+            return err(format!("{name} has length {}, but gamma has {c}", v.len()));
+        }
+    }
+    if !(eps.is_finite() && eps > 0.0) {
+        return err(format!("eps must be positive and finite, got {eps}"));
+    }
+    for (name, v) in [
+        ("gamma", gamma),
+        ("beta", beta),
+        ("running_mean", running_mean),
+        ("running_var", running_var),
+    ] {
+        finite(at, name, v)?;
+    }
+    if let Some(i) = running_var.iter().position(|v| v + eps <= 0.0) {
+        return err(format!(
+            "running_var[{i}] + eps = {} is not positive",
+            running_var[i] + eps
+        ));
+    }
+    Ok(())
 }
 
 pub(crate) fn layer_err(at: &str, what: String) -> NnError {

@@ -185,6 +185,137 @@ const PAR_BLOCK_WORK: usize = 1 << 18;
 /// Minimum rows in one parallel row block.
 const PAR_MIN_ROWS: usize = 16;
 
+/// The plan step of one layer (`None` for `Identity`); activation slots are
+/// assigned later.
+fn op_of(l: &Layer) -> Option<Op> {
+    Some(match l {
+        Layer::Linear { w, b } => Op::Dense {
+            w: w.data.clone(),
+            b: b.clone(),
+            out: w.rows,
+            inp: w.cols,
+        },
+        Layer::BatchNorm {
+            gamma,
+            beta,
+            running_mean,
+            running_var,
+            eps,
+        } => {
+            let s: Vec<f64> = gamma
+                .iter()
+                .zip(running_var)
+                .map(|(g, v)| g / (v + eps).sqrt())
+                .collect();
+            let t = beta
+                .iter()
+                .zip(running_mean)
+                .zip(&s)
+                .map(|((b, m), s)| b - m * s)
+                .collect();
+            Op::Diag { s, t }
+        }
+        Layer::Relu => Op::Act {
+            f: ActFn::Relu,
+            slot: 0,
+        },
+        Layer::Sigmoid => Op::Act {
+            f: ActFn::Sigmoid,
+            slot: 0,
+        },
+        Layer::Tanh => Op::Act {
+            f: ActFn::Tanh,
+            slot: 0,
+        },
+        Layer::LeakyRelu(s) => Op::Act {
+            f: ActFn::Leaky(*s),
+            slot: 0,
+        },
+        Layer::Identity => return None,
+    })
+}
+
+/// Appends `op` to `plan`, folding it into the last step when both are affine
+/// (Linear then BatchNorm, two BatchNorms, BatchNorm then Linear).
+fn push_fused(plan: &mut Vec<Op>, op: Op) {
+    match (plan.last_mut(), op) {
+        // Linear then BatchNorm: scale the rows of W, map the bias.
+        (Some(Op::Dense { w, b, inp, .. }), Op::Diag { s, t }) => {
+            for (i, row) in w.chunks_exact_mut(*inp).enumerate() {
+                row.iter_mut().for_each(|x| *x *= s[i]);
+                b[i] = b[i] * s[i] + t[i];
+            }
+        }
+        // two affine per-channel maps compose
+        (Some(Op::Diag { s: s0, t: t0 }), Op::Diag { s, t }) => {
+            for i in 0..s.len() {
+                s0[i] *= s[i];
+                t0[i] = t0[i] * s[i] + t[i];
+            }
+        }
+        // BatchNorm then Linear: W diag(s0), b + W t0
+        (
+            Some(last @ Op::Diag { .. }),
+            Op::Dense {
+                mut w,
+                mut b,
+                out,
+                inp,
+            },
+        ) => {
+            let Op::Diag { s: s0, t: t0 } = last else {
+                unreachable!()
+            };
+            for (i, row) in w.chunks_exact_mut(inp).enumerate() {
+                b[i] += row.iter().zip(t0.iter()).map(|(x, t)| x * t).sum::<f64>();
+                row.iter_mut().zip(s0.iter()).for_each(|(x, s)| *x *= s);
+            }
+            *last = Op::Dense { w, b, out, inp };
+        }
+        (_, op) => plan.push(op),
+    }
+}
+
+/// Where [`Mlp::block_row`]'s tangent block stands: still the identity, in a
+/// scratch matrix, or already in the output (after the last `Linear`).
+enum TangentBlock {
+    Identity,
+    Scratch(Vec<f64>),
+    Out,
+}
+
+impl TangentBlock {
+    /// Scales row `r` of the block (`width` rows of `m`; `out` when the block is
+    /// there) by `factors[r]`.
+    fn scale_by(&mut self, out: &mut [f64], m: usize, width: usize, factors: &[f64]) {
+        match self {
+            TangentBlock::Identity => {
+                let mut a = vec![0.0; width * width];
+                for (r, f) in factors.iter().enumerate() {
+                    a[r * width + r] = *f;
+                }
+                *self = TangentBlock::Scratch(a);
+            }
+            TangentBlock::Scratch(a) => scale_rows(a, m, factors),
+            TangentBlock::Out => scale_rows(out, m, factors),
+        }
+    }
+
+    /// Leaves the block in `out` (`width × width` when still the identity).
+    fn finish(self, out: &mut [f64], width: usize) {
+        match self {
+            TangentBlock::Out => {}
+            TangentBlock::Scratch(a) => out.copy_from_slice(&a),
+            TangentBlock::Identity => {
+                out.fill(0.0);
+                for r in 0..width {
+                    out[r * width + r] = 1.0;
+                }
+            }
+        }
+    }
+}
+
 impl Mlp {
     /// Builds a network taking rows of width `input_dim` through `layers`.
     ///
@@ -229,88 +360,8 @@ impl Mlp {
 
     fn compile(&mut self) {
         let mut plan: Vec<Op> = Vec::new();
-        for l in &self.layers {
-            let op = match l {
-                Layer::Linear { w, b } => Op::Dense {
-                    w: w.data.clone(),
-                    b: b.clone(),
-                    out: w.rows,
-                    inp: w.cols,
-                },
-                Layer::BatchNorm {
-                    gamma,
-                    beta,
-                    running_mean,
-                    running_var,
-                    eps,
-                } => {
-                    let s: Vec<f64> = gamma
-                        .iter()
-                        .zip(running_var)
-                        .map(|(g, v)| g / (v + eps).sqrt())
-                        .collect();
-                    let t = beta
-                        .iter()
-                        .zip(running_mean)
-                        .zip(&s)
-                        .map(|((b, m), s)| b - m * s)
-                        .collect();
-                    Op::Diag { s, t }
-                }
-                Layer::Relu => Op::Act {
-                    f: ActFn::Relu,
-                    slot: 0,
-                },
-                Layer::Sigmoid => Op::Act {
-                    f: ActFn::Sigmoid,
-                    slot: 0,
-                },
-                Layer::Tanh => Op::Act {
-                    f: ActFn::Tanh,
-                    slot: 0,
-                },
-                Layer::LeakyRelu(s) => Op::Act {
-                    f: ActFn::Leaky(*s),
-                    slot: 0,
-                },
-                Layer::Identity => continue,
-            };
-            match (plan.last_mut(), op) {
-                // Linear then BatchNorm: scale the rows of W, map the bias.
-                (Some(Op::Dense { w, b, inp, .. }), Op::Diag { s, t }) => {
-                    for (i, row) in w.chunks_exact_mut(*inp).enumerate() {
-                        row.iter_mut().for_each(|x| *x *= s[i]);
-                        b[i] = b[i] * s[i] + t[i];
-                    }
-                }
-                // two affine per-channel maps compose
-                (Some(Op::Diag { s: s0, t: t0 }), Op::Diag { s, t }) => {
-                    for i in 0..s.len() {
-                        s0[i] *= s[i];
-                        t0[i] = t0[i] * s[i] + t[i];
-                    }
-                }
-                // BatchNorm then Linear: W diag(s0), b + W t0
-                (
-                    Some(last @ Op::Diag { .. }),
-                    Op::Dense {
-                        mut w,
-                        mut b,
-                        out,
-                        inp,
-                    },
-                ) => {
-                    let Op::Diag { s: s0, t: t0 } = last else {
-                        unreachable!()
-                    };
-                    for (i, row) in w.chunks_exact_mut(inp).enumerate() {
-                        b[i] += row.iter().zip(t0.iter()).map(|(x, t)| x * t).sum::<f64>();
-                        row.iter_mut().zip(s0.iter()).for_each(|(x, s)| *x *= s);
-                    }
-                    *last = Op::Dense { w, b, out, inp };
-                }
-                (_, op) => plan.push(op),
-            }
+        for op in self.layers.iter().filter_map(op_of) {
+            push_fused(&mut plan, op);
         }
         // assign derivative slots and measure work
         let mut width = self.input_dim;
@@ -733,11 +784,7 @@ impl Mlp {
         out: &mut [f64],
         par: bool,
     ) {
-        enum State {
-            Identity,
-            Scratch(Vec<f64>),
-            Out,
-        }
+        use TangentBlock as State;
         let m = init.map_or(self.input_dim, |t| t.cols);
         let last_dense = self
             .plan
@@ -783,28 +830,9 @@ impl Mlp {
                 Op::Diag { s, .. } => s,
                 Op::Act { slot, .. } => self.deriv_rows(cache, *slot, i, 1),
             };
-            match &mut state {
-                State::Identity => {
-                    let mut a = vec![0.0; width * width];
-                    for (r, f) in factors.iter().enumerate() {
-                        a[r * width + r] = *f;
-                    }
-                    state = State::Scratch(a);
-                }
-                State::Scratch(a) => scale_rows(a, m, factors),
-                State::Out => scale_rows(out, m, factors),
-            }
+            state.scale_by(out, m, width, factors);
         }
-        match state {
-            State::Out => {}
-            State::Scratch(a) => out.copy_from_slice(&a),
-            State::Identity => {
-                out.fill(0.0);
-                for r in 0..width {
-                    out[r * width + r] = 1.0;
-                }
-            }
-        }
+        state.finish(out, width);
     }
 
     /// The Jacobian `J(z_i) = ∂y/∂z` at every row of `z`, by forward-mode

@@ -951,6 +951,140 @@ pub(crate) struct PackedMlp<T> {
     panel_pool: Mutex<Vec<panels::PanelWork<T>>>,
 }
 
+/// The shared state of one [`PackedMlp::sweep_team`]: the row blocks' workspaces
+/// and claims, the completion counts, the cotangent once the caller has it, and
+/// the wake-ups. `yp`, `gp` point at the outputs `y` (`m × d`) and `g` (`m × k`).
+struct Team<'a, T> {
+    net: &'a PackedMlp<T>,
+    x: &'a [f64],
+    m: usize,
+    /// Rows per block.
+    rows: usize,
+    /// Blocks.
+    nb: usize,
+    yp: SendPtr<f64>,
+    gp: SendPtr<f64>,
+    works: Vec<Mutex<Option<Work<T>>>>,
+    fwd_claim: Vec<AtomicBool>,
+    bwd_claim: Vec<AtomicBool>,
+    fwd_done: AtomicUsize,
+    bwd_done: AtomicUsize,
+    cot: OnceLock<Vec<f64>>,
+    failed: AtomicBool,
+    signal: Signal,
+}
+
+impl<T: Real> Team<'_, T> {
+    /// The rows `r0..r1` of block `b`.
+    #[inline]
+    fn range(&self, b: usize) -> (usize, usize) {
+        (b * self.rows, ((b + 1) * self.rows).min(self.m))
+    }
+
+    fn take(&self, b: usize) -> Work<T> {
+        self.works[b]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .take()
+            .expect("a claimed block has its workspace")
+    }
+
+    fn put(&self, b: usize, w: Work<T>) {
+        *self.works[b]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(w);
+    }
+
+    /// Takes block `b` forward, unless another thread has claimed it.
+    fn run_fwd(&self, b: usize) {
+        if self.fwd_claim[b].swap(true, Ordering::AcqRel) {
+            return;
+        }
+        let (k, d) = (self.net.input_dim, self.net.output_dim);
+        let armed = Alarm(&self.failed, &self.signal);
+        let (r0, r1) = self.range(b);
+        let mut w = self.take(b);
+        self.net
+            .forward_work(&self.x[r0 * k..r1 * k], r1 - r0, &mut w, true, false);
+        assert_eq!(w.cur.len(), (r1 - r0) * d);
+        for (i, &v) in w.cur.iter().enumerate() {
+            // SAFETY: rows r0..r1 of y (m × d) belong to the claimer of block
+            // b only; y outlives the scope; the Release below publishes the
+            // writes to the caller, which reads y after its Acquire.
+            unsafe { *self.yp.ptr().add(r0 * d + i) = v.to_f64() };
+        }
+        self.put(b, w);
+        armed.disarm();
+        self.fwd_done.fetch_add(1, Ordering::Release);
+        self.signal.notify();
+    }
+
+    /// Takes block `b` backward with cotangent `v`, unless another thread has
+    /// claimed it.
+    fn run_bwd(&self, b: usize, v: &[f64]) {
+        if self.bwd_claim[b].swap(true, Ordering::AcqRel) {
+            return;
+        }
+        let (k, d) = (self.net.input_dim, self.net.output_dim);
+        let armed = Alarm(&self.failed, &self.signal);
+        let (r0, r1) = self.range(b);
+        let mut w = self.take(b);
+        w.cur.clear();
+        w.cur
+            .extend(v[r0 * d..r1 * d].iter().map(|&x| T::from_f64(x)));
+        self.net.backward_work(r1 - r0, &mut w, false);
+        assert_eq!(w.cur.len(), (r1 - r0) * k);
+        for (i, &v) in w.cur.iter().enumerate() {
+            // SAFETY: as for y: rows r0..r1 of g are this block's.
+            unsafe { *self.gp.ptr().add(r0 * k + i) = v.to_f64() };
+        }
+        self.put(b, w);
+        armed.disarm();
+        self.bwd_done.fetch_add(1, Ordering::Release);
+        self.signal.notify();
+    }
+
+    /// Waits until every block has passed `done`, or one has failed (a panic).
+    fn wait(&self, done: &AtomicUsize) {
+        self.signal.wait_until(false, || {
+            done.load(Ordering::Acquire) >= self.nb || self.failed.load(Ordering::Acquire)
+        });
+        assert!(
+            !self.failed.load(Ordering::Acquire),
+            "lasesom-nn: a block of a packed sweep panicked"
+        );
+    }
+
+    /// Helper `h`'s job: block `h` forward, then (once the caller has the
+    /// cotangent) backward.
+    fn help(&self, h: usize) {
+        self.run_fwd(h);
+        // the caller computes the cotangent; help with its parallel
+        // work, if any, while waiting (bounded spin, then sleep)
+        self.signal.wait_until(true, || {
+            self.cot.get().is_some() || self.failed.load(Ordering::Acquire)
+        });
+        if let Some(v) = self.cot.get() {
+            self.run_bwd(h, v);
+        }
+    }
+
+    /// Returns the workspaces to the network's pool.
+    fn give_back(self) {
+        // back in reverse, so that the next sweep's block b (taken in order from
+        // the top of the pool) gets block b's workspace again: its buffers are
+        // in the cache of the core that runs block b
+        for wm in self.works.into_iter().rev() {
+            if let Some(w) = wm
+                .into_inner()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+            {
+                self.net.give_work(w);
+            }
+        }
+    }
+}
+
 impl<T: Real> PackedMlp<T> {
     pub fn new(ops: Vec<POp<T>>, input_dim: usize, output_dim: usize) -> Self {
         let slots = ops.iter().filter(|o| matches!(o, POp::Act { .. })).count();
@@ -1152,124 +1286,49 @@ impl<T: Real> PackedMlp<T> {
         let (k, d) = (self.input_dim, self.output_dim);
         let rows = m.div_ceil(blocks);
         let nb = m.div_ceil(rows);
-        let range = |b: usize| (b * rows, ((b + 1) * rows).min(m));
         let mut y = vec![0.0; m * d];
         let mut g = vec![0.0; m * k];
-        let (yp, gp) = (SendPtr(y.as_mut_ptr()), SendPtr(g.as_mut_ptr()));
-        let works: Vec<Mutex<Option<Work<T>>>> = (0..nb)
-            .map(|_| Mutex::new(Some(self.take_work())))
-            .collect();
-        let fwd_claim: Vec<AtomicBool> = (0..nb).map(|_| AtomicBool::new(false)).collect();
-        let bwd_claim: Vec<AtomicBool> = (0..nb).map(|_| AtomicBool::new(false)).collect();
-        let (fwd_done, bwd_done) = (AtomicUsize::new(0), AtomicUsize::new(0));
-        let cot: OnceLock<Vec<f64>> = OnceLock::new();
-        let failed = AtomicBool::new(false);
-        let signal = Signal::default();
-        let take = |b: usize| -> Work<T> {
-            works[b]
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner)
-                .take()
-                .expect("a claimed block has its workspace")
+        let team = Team {
+            net: self,
+            x,
+            m,
+            rows,
+            nb,
+            yp: SendPtr(y.as_mut_ptr()),
+            gp: SendPtr(g.as_mut_ptr()),
+            works: (0..nb)
+                .map(|_| Mutex::new(Some(self.take_work())))
+                .collect(),
+            fwd_claim: (0..nb).map(|_| AtomicBool::new(false)).collect(),
+            bwd_claim: (0..nb).map(|_| AtomicBool::new(false)).collect(),
+            fwd_done: AtomicUsize::new(0),
+            bwd_done: AtomicUsize::new(0),
+            cot: OnceLock::new(),
+            failed: AtomicBool::new(false),
+            signal: Signal::default(),
         };
-        let put = |b: usize, w: Work<T>| {
-            *works[b]
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(w);
-        };
-        let run_fwd = |b: usize| {
-            if fwd_claim[b].swap(true, Ordering::AcqRel) {
-                return;
-            }
-            let armed = Alarm(&failed, &signal);
-            let (r0, r1) = range(b);
-            let mut w = take(b);
-            self.forward_work(&x[r0 * k..r1 * k], r1 - r0, &mut w, true, false);
-            assert_eq!(w.cur.len(), (r1 - r0) * d);
-            for (i, &v) in w.cur.iter().enumerate() {
-                // SAFETY: rows r0..r1 of y (m × d) belong to the claimer of block
-                // b only; y outlives the scope; the Release below publishes the
-                // writes to the caller, which reads y after its Acquire.
-                unsafe { *yp.ptr().add(r0 * d + i) = v.to_f64() };
-            }
-            put(b, w);
-            armed.disarm();
-            fwd_done.fetch_add(1, Ordering::Release);
-            signal.notify();
-        };
-        let run_bwd = |b: usize, v: &[f64]| {
-            if bwd_claim[b].swap(true, Ordering::AcqRel) {
-                return;
-            }
-            let armed = Alarm(&failed, &signal);
-            let (r0, r1) = range(b);
-            let mut w = take(b);
-            w.cur.clear();
-            w.cur
-                .extend(v[r0 * d..r1 * d].iter().map(|&x| T::from_f64(x)));
-            self.backward_work(r1 - r0, &mut w, false);
-            assert_eq!(w.cur.len(), (r1 - r0) * k);
-            for (i, &v) in w.cur.iter().enumerate() {
-                // SAFETY: as for y: rows r0..r1 of g are this block's.
-                unsafe { *gp.ptr().add(r0 * k + i) = v.to_f64() };
-            }
-            put(b, w);
-            armed.disarm();
-            bwd_done.fetch_add(1, Ordering::Release);
-            signal.notify();
-        };
-        let wait = |done: &AtomicUsize| {
-            signal.wait_until(false, || {
-                done.load(Ordering::Acquire) >= nb || failed.load(Ordering::Acquire)
-            });
-            assert!(
-                !failed.load(Ordering::Acquire),
-                "lasesom-nn: a block of a packed sweep panicked"
-            );
-        };
-        let (run_fwd, run_bwd, cot_ref, failed_ref, signal_ref) =
-            (&run_fwd, &run_bwd, &cot, &failed, &signal);
+        let team_ref = &team;
         let mut out = None;
         rayon::in_place_scope(|s| {
             for h in 1..nb {
-                s.spawn(move |_| {
-                    run_fwd(h);
-                    // the caller computes the cotangent; help with its parallel
-                    // work, if any, while waiting (bounded spin, then sleep)
-                    signal_ref.wait_until(true, || {
-                        cot_ref.get().is_some() || failed_ref.load(Ordering::Acquire)
-                    });
-                    if let Some(v) = cot_ref.get() {
-                        run_bwd(h, v);
-                    }
-                });
+                s.spawn(move |_| team_ref.help(h));
             }
-            let armed = Alarm(failed_ref, signal_ref);
-            (0..nb).for_each(run_fwd);
-            wait(&fwd_done);
+            let armed = Alarm(&team.failed, &team.signal);
+            (0..nb).for_each(|b| team.run_fwd(b));
+            team.wait(&team.fwd_done);
             let (y2, v) = mid(std::mem::take(&mut y));
             assert!(
                 y2.len() == m * d && v.len() == m * d,
                 "lasesom-nn: cotangent must be n × output_dim"
             );
-            let v = cot_ref.get_or_init(|| v);
-            signal_ref.notify();
-            (0..nb).for_each(|b| run_bwd(b, v));
-            wait(&bwd_done);
+            let v = team.cot.get_or_init(|| v);
+            team.signal.notify();
+            (0..nb).for_each(|b| team.run_bwd(b, v));
+            team.wait(&team.bwd_done);
             armed.disarm();
             out = Some(y2);
         });
-        // back in reverse, so that the next sweep's block b (taken in order from
-        // the top of the pool) gets block b's workspace again: its buffers are
-        // in the cache of the core that runs block b
-        for wm in works.into_iter().rev() {
-            if let Some(w) = wm
-                .into_inner()
-                .unwrap_or_else(std::sync::PoisonError::into_inner)
-            {
-                self.give_work(w);
-            }
-        }
+        team.give_back();
         (out.expect("the scope ran"), g)
     }
 
