@@ -68,7 +68,10 @@ def differences():
     test = resolved(["--workspace", "-e", "normal,build,dev"])
     diff = {}
     for crate, sets in sorted(test.items()):
-        if demo.get(crate) != sets:
+        # a crate only the tests build (pyo3 for the Python package, say) is
+        # compiled once either way; what would compile twice is a crate both
+        # builds take with other features, and everything above it
+        if crate in demo and demo[crate] != sets:
             diff[crate] = (demo.get(crate, set()), sets)
     return diff
 

@@ -303,24 +303,18 @@ pub fn draw_accuracy(
     latent: &str,
     path: &Path,
 ) -> Result<()> {
-    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::Series {
+    let s = |name: &str, r: &lasesom_planning::CvReport| lasesom_viz::CvCurve {
         name: name.into(),
-        points: r
-            .k_values
-            .iter()
-            .zip(&r.mean)
-            .map(|(&k, &a)| (k as f64, a))
-            .collect(),
+        x: r.k_values.iter().map(|&k| k as f64).collect(),
+        fold_scores: r.fold_scores.clone(),
     };
-    let chart = lasesom_viz::LineChart {
+    let chart = lasesom_viz::CvChart {
         title: "kNN cross-validated accuracy vs k".into(),
         x_label: "k (neighbours)".into(),
         y_label: "accuracy".into(),
-        series: vec![s(feature, &cmp.feature), s(latent, &cmp.latent)],
-        y_range: None,
-        log_y: false,
+        curves: vec![s(feature, &cmp.feature), s(latent, &cmp.latent)],
     };
-    lasesom_viz::line_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
+    lasesom_viz::cv_chart(path, &chart).with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
 }
 

@@ -14,7 +14,9 @@ mod batch;
 mod classify;
 mod codes;
 mod demo;
+mod embed;
 mod error;
+mod explore;
 mod inputs;
 mod load;
 mod missing;
@@ -30,23 +32,25 @@ mod train;
 pub use batch::{
     read_pairs, run_batch, BatchJob, BatchResult, BatchSummary, PairOutcome, PairSpec,
 };
-pub use classify::{parse_k_values, run_classify, Classified, ClassifyJob};
+pub use classify::{classify_loaded, parse_k_values, run_classify, Classified, ClassifyJob};
 pub use codes::{
     default_train_data, read_codes, run_decode, run_encode, run_predict, DecodeJob, DecodeReport,
     EncodeJob, EncodeReport, PredictAccuracy, PredictJob, PredictReport,
 };
 pub use demo::{run as run_demo, DemoConfig};
 pub use error::{Context, Error, ErrorKind, Result};
+pub use explore::{run_explore, ExploreJob, Explored};
 pub use inputs::{InputCheck, InputOptions};
 pub use load::{
     default_data_for, endpoint, load, read_shape_file, read_shapes_file, Loaded, Placement,
 };
-pub use missing::{MissingPolicy, MissingReport};
+pub use missing::{load_dataset, MissingPolicy, MissingReport};
 pub use model::{
     pose_rows, read_poses, Classifier, Decoded, Encoded, Model, ShapeSource, Shapes, POSE_COLUMNS,
 };
+pub use output::prepare_out_dir;
 pub use plan::{plan_config, run_plan, KChoice, KRaised, PlanJob, AUTO_K_FLOOR};
-pub use semantic::{run_semantic, SemanticJob};
+pub use semantic::{run_semantic, semantic_loaded, SemanticJob};
 pub use simulate::{
     run as run_simulate, sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions,
 };
@@ -62,6 +66,11 @@ pub use lasesom_models::{
 };
 pub use lasesom_planning::{
     EdgeKind, PlanConfig, PlanReport, Refine, SemanticTraversal, TraceReport,
+};
+
+pub use embed::{
+    plan_input_pairs, plan_inputs, resolve_input, trace_shapes, train_with_callback, PlanInput,
+    Planned, ResolvedInput,
 };
 
 use std::path::PathBuf;

@@ -304,6 +304,8 @@ fn draw_plan(l: &Loaded, report: &PlanReport, out: &Path) -> Result<()> {
             l.model.kind()
         ),
         points: to2(&proj),
+        axes: crate::explore::pc_axes(&pca, l.codes.cols, 2),
+        trace_episodes: None,
         labels: l
             .data
             .labels
