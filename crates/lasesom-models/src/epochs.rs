@@ -253,28 +253,7 @@ pub fn fit<M: AeNet>(
                 loss: value,
             });
         }
-        let val_loss = eval_loss(&model, data, &data.val);
-        if let Some(v) = val_loss {
-            if !v.is_finite() {
-                return Err(ModelError::Diverged {
-                    epoch,
-                    batch: None,
-                    batches: batches.len(),
-                    value: v,
-                });
-            }
-        }
-        let log = EpochLog {
-            epoch,
-            train_loss: state.partial_loss_sum / state.partial_samples.max(1) as f64,
-            val_loss,
-            seconds: t0.elapsed().as_secs_f64(),
-        };
-        state.history.push(log.clone());
-        state.epochs_done = epoch;
-        state.next_batch = 0;
-        state.partial_loss_sum = 0.0;
-        state.partial_samples = 0;
+        let log = end_epoch(&model, data, &mut state, epoch, batches.len(), t0)?;
         on_epoch(&model, &optim, &state)?;
         progress(&Progress::Epoch(log));
     }
@@ -284,6 +263,45 @@ pub fn fit<M: AeNet>(
         state,
         interrupted: false,
     })
+}
+
+/// Closes epoch `epoch` (of `batches` batches, begun at `t0`): the validation
+/// loss, the epoch's log entry appended to `state.history`, and the partial-epoch
+/// counters reset.
+///
+/// # Errors
+/// [`ModelError::Diverged`] when the validation loss is not finite.
+fn end_epoch<M: AeNet>(
+    model: &M,
+    data: &AeData,
+    state: &mut TrainState,
+    epoch: usize,
+    batches: usize,
+    t0: Instant,
+) -> Result<EpochLog, ModelError> {
+    let val_loss = eval_loss(model, data, &data.val);
+    if let Some(v) = val_loss {
+        if !v.is_finite() {
+            return Err(ModelError::Diverged {
+                epoch,
+                batch: None,
+                batches,
+                value: v,
+            });
+        }
+    }
+    let log = EpochLog {
+        epoch,
+        train_loss: state.partial_loss_sum / state.partial_samples.max(1) as f64,
+        val_loss,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    state.history.push(log.clone());
+    state.epochs_done = epoch;
+    state.next_batch = 0;
+    state.partial_loss_sum = 0.0;
+    state.partial_samples = 0;
+    Ok(log)
 }
 
 /// `train_log.csv`: `epoch,train_loss,val_loss,seconds` (empty `val_loss` without a split).
