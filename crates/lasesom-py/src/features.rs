@@ -15,7 +15,7 @@ fn feature_err(e: lasesom_features::FeatureError, what: &str) -> PyErr {
 
 fn is_float32(obj: &Bound<'_, PyAny>) -> bool {
     obj.getattr("dtype")
-        .and_then(|d| d.str().map(|s| s.to_string() == "float32"))
+        .and_then(|d| d.str().map(|s| s == "float32"))
         .unwrap_or(false)
 }
 

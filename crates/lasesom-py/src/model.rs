@@ -377,10 +377,7 @@ impl Model {
         let mut todo = Vec::new();
         for (i, pair) in pairs.try_iter()?.enumerate() {
             let pair = pair?;
-            let two: Vec<Bound<'py, PyAny>> = match pair.extract() {
-                Ok(v) => v,
-                Err(_) => Vec::new(),
-            };
+            let two: Vec<Bound<'py, PyAny>> = pair.extract().unwrap_or_default();
             let [a, b] = two.as_slice() else {
                 return Err(bad(format!("pairs[{i}]: expected a (start, target) pair")));
             };

@@ -218,7 +218,7 @@ fn round_to(v: f64, decimals: i32) -> f64 {
 
 /// Decimal places that keep 1e-5 of `extent`.
 fn decimals_for(extent: f64) -> i32 {
-    if !(extent > 0.0) || !extent.is_finite() {
+    if extent <= 0.0 || !extent.is_finite() {
         return 6;
     }
     ((-(extent * 1e-5).log10()).ceil() as i32).clamp(0, 12)

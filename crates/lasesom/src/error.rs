@@ -198,7 +198,9 @@ macro_rules! bail {
 /// Returns early with an [`Error::Invalid`] unless the condition holds.
 macro_rules! ensure {
     ($cond:expr, $($arg:tt)*) => {
-        if !$cond {
+        // not `!$cond`: a NaN fails a float condition either way
+        if $cond {
+        } else {
             return Err($crate::error::Error::Invalid(format!($($arg)*)));
         }
     };
@@ -228,8 +230,8 @@ mod tests {
             format!("{chain:#}"),
             "reading models/x/model.json: no such file"
         );
-        let e: Result<()> = Err(Error::invalid("--k 0: k must be at least 1"));
-        assert_eq!(e.unwrap_err().kind(), ErrorKind::Input);
+        let e = Error::invalid("--k 0: k must be at least 1");
+        assert_eq!(e.kind(), ErrorKind::Input);
         let io = std::io::Error::other("disk full");
         assert_eq!(Error::from(io).context("writing").kind(), ErrorKind::Io);
     }

@@ -135,7 +135,7 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "runs/demo")]
         out: PathBuf,
-        /// Fewer samples and epochs (about 3 minutes).
+        /// Fewer samples and epochs (about 30 s on 2 cores once built).
         #[arg(long)]
         quick: bool,
         /// Seed of every random choice.
