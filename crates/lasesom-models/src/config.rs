@@ -335,6 +335,31 @@ pub struct TrainConfig {
     /// the shape kind ([`TrainConfig::scale_for`]).
     #[serde(default)]
     pub pose_scale: Option<ScaleMode>,
+    /// How the autoencoders draw their validation rows. A file without the
+    /// field was written before it existed and trained with
+    /// [`ValSplit::Random`], which is what it reads as; new configurations
+    /// default to [`ValSplit::Grouped`].
+    #[serde(default = "ValSplit::legacy")]
+    pub val_split: ValSplit,
+}
+
+/// How the autoencoders' validation rows are drawn
+/// ([`crate::epochs::AeData`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ValSplit {
+    /// Seeded random rows (samples of one chain on both sides).
+    Random,
+    /// Whole chains (`groups.npy`) when the data set has them, else random rows.
+    #[default]
+    Grouped,
+}
+
+impl ValSplit {
+    /// What a configuration written before the field existed used.
+    fn legacy() -> Self {
+        Self::Random
+    }
 }
 
 impl TrainConfig {
@@ -385,6 +410,7 @@ impl Default for TrainConfig {
             pose: None,
             pose_up: None,
             pose_scale: None,
+            val_split: ValSplit::Grouped,
         }
     }
 }

@@ -126,6 +126,58 @@ impl AeData {
         let n_val = ((n as f64) * val_fraction).round() as usize;
         let val = idx[..n_val].to_vec();
         let train = idx[n_val..].to_vec();
+        Self::checked(x, d, train, val, val_fraction)
+    }
+
+    /// Like [`AeData::new`], but whole groups (chains, episodes: one id per row)
+    /// go to validation, so that correlated rows of one chain never sit on both
+    /// sides: the groups in a seeded order join the validation set until it holds
+    /// at least `round(n · val_fraction)` rows. Rows keep their index order.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidData`] for groups of another length or when fewer
+    /// than two training rows remain.
+    pub fn grouped(
+        x: Vec<f32>,
+        d: usize,
+        val_fraction: f64,
+        seed: u64,
+        groups: &[i64],
+    ) -> Result<Self, ModelError> {
+        let n = x.len() / d.max(1);
+        if groups.len() != n {
+            return Err(ModelError::InvalidData(format!(
+                "{} group ids for {n} samples",
+                groups.len()
+            )));
+        }
+        let mut ids: Vec<i64> = groups.to_vec();
+        ids.sort_unstable();
+        ids.dedup();
+        ids.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_5B17));
+        let n_val = ((n as f64) * val_fraction).round() as usize;
+        let mut chosen = std::collections::HashSet::new();
+        let mut count = 0usize;
+        for g in ids {
+            if count >= n_val {
+                break;
+            }
+            count += groups.iter().filter(|&&x| x == g).count();
+            chosen.insert(g);
+        }
+        let (val, train): (Vec<usize>, Vec<usize>) =
+            (0..n).partition(|&i| chosen.contains(&groups[i]));
+        Self::checked(x, d, train, val, val_fraction)
+    }
+
+    fn checked(
+        x: Vec<f32>,
+        d: usize,
+        train: Vec<usize>,
+        val: Vec<usize>,
+        val_fraction: f64,
+    ) -> Result<Self, ModelError> {
+        let n = train.len() + val.len();
         if train.len() < 2 {
             return Err(ModelError::InvalidData(format!(
                 "{n} samples leave {} for training (validation fraction {val_fraction}); at least 2 are needed",

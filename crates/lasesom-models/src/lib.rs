@@ -74,7 +74,7 @@ mod train;
 pub use burn_engine::{default_engine, set_default_engine, BurnDecoder, Engine};
 pub use config::{
     Activation, FeatureKind, LatentSize, LayerSpec, MarkerAeConfig, ModelKind, OptimConfig,
-    PointNetAeConfig, PoseMode, ScaleMode, TrainConfig,
+    PointNetAeConfig, PoseMode, ScaleMode, TrainConfig, ValSplit,
 };
 pub use epochs::{EpochLog, Progress};
 pub use error::ModelError;

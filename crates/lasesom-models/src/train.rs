@@ -17,7 +17,7 @@ use crate::checkpoint::{
     self, ResumeRecord, CHECK_CODES, DECODED, LATENT, MODEL_JSON, OPTIMIZER, PCA_JSON, REPORT,
     RESUME, TRAIN_LOG, TRAIN_STATE, WEIGHTS,
 };
-use crate::config::{FeatureKind, LatentSize, LayerSpec, ModelKind, TrainConfig};
+use crate::config::{FeatureKind, LatentSize, LayerSpec, ModelKind, TrainConfig, ValSplit};
 use crate::epochs::{adam, fit, log_csv, AeData, AeNet, Progress, TrainState};
 use crate::features::{fit_normaliser, FeatureSpec};
 use crate::model::{Architecture, LatentModel, ModelMeta, FORMAT};
@@ -144,6 +144,8 @@ struct Inputs {
     spec: FeatureSpec,
     x: Mat,
     targets: Vec<Vec<f64>>,
+    /// The data set's chain / episode ids (`groups.npy`), one per shape.
+    groups: Option<Vec<i64>>,
 }
 
 /// Checks the data, creates `out`, fits the pose normaliser and the features.
@@ -183,6 +185,7 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, Mode
         spec,
         x,
         targets,
+        groups: data.groups.clone(),
     })
 }
 
@@ -265,18 +268,20 @@ fn train_ae(
         spec,
         x,
         targets,
+        groups,
     } = inputs;
     cfg.optim.validate()?;
     let k = ae_latent(cfg)?;
     let norm = fit_normaliser(&spec, &x)?;
     let xn = norm.transform(&x)?;
     meta.normaliser = Some(norm);
-    let ae = AeData::new(
-        xn.data.iter().map(|&v| v as f32).collect(),
-        x.cols,
-        cfg.optim.val_fraction,
-        cfg.optim.seed,
-    )?;
+    let rows: Vec<f32> = xn.data.iter().map(|&v| v as f32).collect();
+    let ae = match (cfg.val_split, groups) {
+        (ValSplit::Grouped, Some(g)) => {
+            AeData::grouped(rows, x.cols, cfg.optim.val_fraction, cfg.optim.seed, &g)?
+        }
+        _ => AeData::new(rows, x.cols, cfg.optim.val_fraction, cfg.optim.seed)?,
+    };
     let device = Device::default().autodiff();
     if cfg.model == ModelKind::MarkerAe {
         let mut arch = cfg.marker_ae.clone();

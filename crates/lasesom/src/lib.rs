@@ -21,6 +21,7 @@ mod inputs;
 mod load;
 mod missing;
 mod model;
+mod nested;
 mod output;
 mod plan;
 mod progress;
@@ -47,6 +48,10 @@ pub use load::{
 pub use missing::{load_dataset, MissingPolicy, MissingReport};
 pub use model::{
     pose_rows, read_poses, Classifier, Decoded, Encoded, Model, ShapeSource, Shapes, POSE_COLUMNS,
+};
+pub use nested::{
+    nested_evaluate, reconstruction_error, FitFn, FoldContext, FoldResult, FoldScore, MeanSe,
+    NestedConfig, NestedReport, ReconError,
 };
 pub use output::prepare_out_dir;
 pub use plan::{plan_config, run_plan, KChoice, KRaised, PlanJob, AUTO_K_FLOOR};

@@ -10,7 +10,9 @@
 //! 4. pose ablation: PCA (and the marker AE) with each pose normalisation;
 //! 5. marker AE and PointNet AE training (Fig. 7b/c);
 //! 6. kNN cross-validation over k, feature vs latent space, random and group folds
-//!    (Fig. 7d);
+//!    (Fig. 7d) on the codes of the models fitted on all shapes (in-sample), and
+//!    the nested grouped evaluation ([`crate::nested_evaluate`]: every fold's
+//!    model fitted on its training chains only; the headline);
 //! 7. semantic feature analysis for PCA and both AEs (Fig. 6);
 //! 8. semantic deformation trace of the bundled trajectories (Fig. 11a);
 //! 9. latent shape planning line → S for the bar and between two sheet classes
@@ -66,6 +68,10 @@ pub struct DemoConfig {
     pub steps: usize,
     /// Train the marker AE with every pose normalisation for the ablation.
     pub ablate_marker_ae: bool,
+    /// PointNet AE epochs of each fold of the nested evaluation: a smaller budget
+    /// than the model trained on all clouds (`pointnet_epochs`), so that five
+    /// folds fit in the demo's time; the report names it beside the numbers.
+    pub nested_pointnet_epochs: usize,
 }
 
 impl DemoConfig {
@@ -85,6 +91,7 @@ impl DemoConfig {
             pairs: 100,
             steps: 20,
             ablate_marker_ae: true,
+            nested_pointnet_epochs: 10,
         };
         if !quick {
             return base;
@@ -97,6 +104,7 @@ impl DemoConfig {
             max_harmonics: 6,
             pairs: 30,
             steps: 12,
+            nested_pointnet_epochs: 3,
             ..base
         }
     }
@@ -136,19 +144,10 @@ fn per_class(ds: &Dataset, per: usize) -> Dataset {
 
 /// The samples `keep` of `ds`, with their labels, groups and frame names.
 fn select(ds: &Dataset, keep: &[usize]) -> Dataset {
-    let pick = |v: &Vec<usize>| keep.iter().map(|&i| v[i]).collect();
-    let mut out = ds.clone();
-    out.shapes = keep.iter().map(|&i| ds.shapes[i].clone()).collect();
-    out.labels = ds.labels.as_ref().map(pick);
-    out.frame_names = ds
-        .frame_names
-        .as_ref()
-        .map(|f| keep.iter().map(|&i| f[i].clone()).collect());
-    out.groups = ds
-        .groups
-        .as_ref()
-        .map(|g| keep.iter().map(|&i| g[i]).collect());
-    out
+    Dataset {
+        trajectory: ds.trajectory.clone(),
+        ..crate::nested::subset(ds, keep)
+    }
 }
 
 /// The bundled set `name`, or a freshly simulated one when it is missing.

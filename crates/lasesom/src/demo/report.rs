@@ -2,7 +2,7 @@
 //! comes from this run's measurements (the explanations cite the pose ablation the
 //! demo ran, not fixed sentences).
 
-use super::summary::{CvBest, KnnRow, PlanRow, Summary};
+use super::summary::{CvBest, KnnRow, NestedRow, PlanRow, Summary};
 use super::DemoConfig;
 use std::fmt::Write as _;
 
@@ -43,10 +43,25 @@ pub(super) fn summary_text(s: &Summary, total: f64) -> String {
             h.latent.best_k
         );
     }
+    for n in &s.nested {
+        let r = &n.report;
+        let _ = writeln!(
+            t,
+            "  nested {} ({}): latent {:.3} ± {:.3}, feature space {:.3} ± {:.3}, k per fold {:?}, held-out RMS {}",
+            n.model,
+            r.protocol,
+            r.latent.mean,
+            r.latent.se,
+            r.feature.mean,
+            r.feature.se,
+            r.chosen_k(),
+            mm(r.held_out.rms_m)
+        );
+    }
     for p in &s.pairs {
         let _ = writeln!(
             t,
-            "  geodesic ≤ linear for {}/{} random pairs ({}), mean length ratio {:.4}",
+            "  geodesic ≤ linear for {}/{} random pairs ({}, line start), mean length ratio {:.4}",
             p.geodesic_not_longer, p.pairs, p.model, p.mean_length_ratio
         );
     }
@@ -66,6 +81,7 @@ pub(super) fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
     let mut w = String::new();
     header(&mut w, cfg, s, total);
     claims(&mut w, s);
+    nested_section(&mut w, s);
     cv_section(&mut w, s);
     pose_section(&mut w, s);
     shifted_section(&mut w, s);
@@ -91,24 +107,29 @@ fn header(w: &mut String, cfg: &DemoConfig, s: &Summary, total: f64) {
     }
 }
 
-/// The verdict on "best k ≈ 12" for one accuracy curve.
-fn k_verdict(l: &CvBest) -> String {
-    if l.saturated {
+/// The rule of the "best k ≈ 12" verdict, stated beside it.
+const K_RULE: &str = "rule: agrees when the nested held-out accuracy at k = 12 is within one fold standard error of the best k's";
+
+/// The verdict on "best k ≈ 12" for the nested held-out accuracy curve.
+fn k_verdict(n: &NestedRow) -> String {
+    let c = &n.report.latent_curve;
+    if c.saturated() {
         return format!(
-            "saturated, cannot tell: every k scores {:.3}",
-            l.best_accuracy
+            "cannot tell: every k scores {:.3} ({K_RULE})",
+            c.best_accuracy
         );
     }
-    match l.at_k12 {
-        Some(a) if (l.best_k as i64 - 12).abs() <= 4 => format!(
-            "agrees (k = 12 is {:.3} below the best)",
-            l.best_accuracy - a
+    let se = n.report.curve_se(c.best_k).unwrap_or(0.0);
+    match n.at_k12() {
+        Some((a, _)) if c.best_accuracy - a <= se => format!(
+            "agrees: k = 12 is {:.3} below the best, within its standard error {se:.3} ({K_RULE})",
+            c.best_accuracy - a
         ),
-        Some(a) if l.best_accuracy - a <= 0.01 => format!(
-            "agrees in effect: the curve is flat, k = 12 is only {:.3} below the best k",
-            l.best_accuracy - a
+        Some((a, _)) => format!(
+            "differs: k = 12 is {:.3} below the best, more than its standard error {se:.3} ({K_RULE})",
+            c.best_accuracy - a
         ),
-        _ => "differs: see the accuracy-vs-k figure".into(),
+        None => format!("not measured: k = 12 is not among the k values ({K_RULE})"),
     }
 }
 
@@ -146,9 +167,9 @@ fn claims(w: &mut String, s: &Summary) {
         };
         let _ = writeln!(w, "| PCA: k = 4 components explain ≥ 95 % of the variance of the Fourier coefficients | first 4 explain {}; k reaching 95 % = {} | {verdict} |", pct(p.evr_first4), p.k95);
     }
-    for k in &s.knn {
-        let h = k.headline();
-        let _ = writeln!(w, "| best kNN k ≈ 12 ({}, {}) | best k = {} in latent space (accuracy {:.3}; {} at k = 12); feature space best k = {} ({:.3}) | {} |", k.model, protocol(k), h.latent.best_k, h.latent.best_accuracy, opt(h.latent.at_k12, |a| format!("{a:.3}")), h.feature.best_k, h.feature.best_accuracy, k_verdict(&h.latent));
+    for n in &s.nested {
+        let c = &n.report.latent_curve;
+        let _ = writeln!(w, "| best kNN k ≈ 12 ({}, nested {}) | held-out latent accuracy: best k = {} ({:.3}), k = 12: {}; k chosen by the inner CV per fold: {} | {} |", n.model, n.report.protocol, c.best_k, c.best_accuracy, opt(n.at_k12(), |(a, se)| format!("{a:.3} ± {se:.3}")), join(&n.report.chosen_k()), k_verdict(n));
     }
     for p in &s.plans {
         let len = |name: &str| {
@@ -156,7 +177,7 @@ fn claims(w: &mut String, s: &Summary) {
                 format!("{v:.4} m")
             })
         };
-        let _ = writeln!(w, "| geodesic shorter than linear and shortest path ({}: {} → {}) | geodesic {}, linear {}, shortest path {} | {} |", p.name, p.from_class, p.to_class, len("geodesic"), len("linear"), len("shortest-path"), plan_verdict(p));
+        let _ = writeln!(w, "| geodesic shorter than linear and shortest path ({}: {} → {}) | geodesic (line start) {}, geodesic (graph start) {}, linear {}, shortest path {} | {} (rule: agrees when the line-initialised geodesic is not longer than the line and the line not longer than the shortest graph path) |", p.name, p.from_class, p.to_class, len("geodesic"), len("geodesic-from-graph"), len("linear"), len("shortest-path"), plan_verdict(p));
     }
     for p in &s.pairs {
         let drift = p.drift_geodesic_below_linear.map_or(String::new(), |d| {
@@ -165,33 +186,98 @@ fn claims(w: &mut String, s: &Summary) {
                 p.pairs
             )
         });
-        let verdict = if p.geodesic_not_longer + p.failures == p.pairs {
+        let verdict = if p.geodesic_not_longer == p.pairs {
             "agrees"
         } else {
-            "mostly agrees: see the worst ratio"
+            "differs"
         };
-        let _ = writeln!(w, "| geodesic shorter than linear ({}, {} random pairs) | geodesic ≤ linear in {}/{} pairs, mean length ratio {:.4}, worst {:.4}{drift} | {verdict} |", p.model, p.pairs, p.geodesic_not_longer, p.pairs - p.failures, p.mean_length_ratio, p.max_length_ratio);
+        let _ = writeln!(w, "| geodesic shorter than linear ({}, {} random pairs) | initialised on the {}: geodesic ≤ linear in {}/{} pairs ({} solver failures), mean length ratio {:.4}, worst {:.4}{drift}. Initialised on the shortest kNN-graph path (k = {}): {}/{} solved, ≤ linear in {}, mean length ratio to the line {:.4}, to the line-initialised geodesic {:.4}; the graph path itself {:.4} × the line | {verdict} (rule: agrees when every pair solved and its line-initialised geodesic is not longer than the line; a failed pair counts against. From a line start the optimiser never raises the energy, so this nearly holds by construction: the informative numbers are the length ratios) |", p.model, p.pairs, p.init, p.geodesic_not_longer, p.pairs, p.failures, p.mean_length_ratio, p.max_length_ratio, p.graph_k, p.graph_init_solved, p.pairs, p.graph_init_not_longer, p.graph_init_mean_length_ratio, p.graph_over_line_init_mean_ratio, p.graph_path_mean_length_ratio);
     }
     r2_claim(w, s);
     let _ = writeln!(w);
 }
 
+/// Line and arch against S and helix at N = 2, every pair compared.
 fn r2_claim(w: &mut String, s: &Summary) {
-    let (Some(line), Some(sr)) = (
-        s.r2.first(),
-        s.r2.iter().find(|r| r.class.starts_with("S ")),
-    ) else {
+    let at = |prefixes: &[&str]| -> Vec<(&str, f64)> {
+        s.r2.iter()
+            .filter(|r| prefixes.iter().any(|p| r.class.starts_with(p)))
+            .filter_map(|r| {
+                let i = r.harmonics.iter().position(|&n| n == 2)?;
+                Some((r.class.as_str(), r.r2_holdout[i]))
+            })
+            .collect()
+    };
+    let (simple, complex) = (at(&["Line", "Arch"]), at(&["S ", "Helix"]));
+    if simple.is_empty() || complex.is_empty() {
         return;
+    }
+    let list = |v: &[(&str, f64)]| {
+        v.iter()
+            .map(|(c, r)| format!("{c} {r:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     };
-    let i = line.harmonics.iter().position(|&n| n == 2).unwrap_or(0);
-    let h = s.r2.iter().find(|r| r.class.starts_with("Helix"));
-    let helix = opt(h, |h| format!(", {} {:.4}", h.class, h.r2_holdout[i]));
-    let verdict = if line.r2_holdout[i] >= sr.r2_holdout[i] {
-        "agrees"
+    let worst_simple = simple.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+    let best_complex = complex.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+    let beaten: usize = simple
+        .iter()
+        .map(|a| complex.iter().filter(|b| a.1 > b.1).count())
+        .sum();
+    let pairs = simple.len() * complex.len();
+    let verdict = if beaten == pairs {
+        "agrees".to_string()
     } else {
-        "differs"
+        format!("differs in {} of {pairs} pairs", pairs - beaten)
     };
-    let _ = writeln!(w, "| line/arch fit better than S/helix at few harmonics | held-out R² at N = {}: {} {:.4}, {} {:.4}{helix} | {verdict} |", line.harmonics[i], line.class, line.r2_holdout[i], sr.class, sr.r2_holdout[i]);
+    let _ = writeln!(w, "| line/arch fit better than S/helix at few harmonics | held-out R² at N = 2: {}; against {} (lowest line/arch {worst_simple:.4}, highest S/helix {best_complex:.4}) | {verdict} (rule: agrees when every line and arch class has a higher held-out R² than every S and helix class; {beaten} of {pairs} pairs do) |", list(&simple), list(&complex));
+}
+
+fn join(v: &[usize]) -> String {
+    v.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+}
+
+/// The headline: nested grouped evaluation beside the in-sample figures.
+fn nested_section(w: &mut String, s: &Summary) {
+    if s.nested.is_empty() {
+        return;
+    }
+    let _ = writeln!(w, "## Nested evaluation: every fold's model fitted on its training chains (headline)\n");
+    let _ = writeln!(w, "Per outer fold ({} outer folds; group folds keep each chain in one fold), the pose normaliser and the model are fitted on the training chains only; the held-out chains are encoded with that fold's model and classified by a kNN fitted on the training codes, with k chosen by an inner {}-fold grouped cross-validation on the training chains' codes. The feature space goes through the same fold's pose normaliser. *In-sample* is the former protocol: one model fitted on all shapes, its fixed codes re-split into group folds (the best k picked on the test folds themselves), and that model's reconstruction of the shapes it was fitted on. Accuracies are means over the outer folds ± their standard error.\n", s.nested[0].report.config.folds, s.nested[0].report.config.inner_folds);
+    let _ = writeln!(w, "| model | protocol | latent kNN, nested | feature kNN, nested | k per fold (latent) | latent kNN in-sample, k = 12 (best) | RMS held out | RMS fold models, own training chains | RMS in-sample, model on all shapes |\n|---|---|---|---|---|---|---|---|---|");
+    for n in &s.nested {
+        let r = &n.report;
+        let ins = s.knn.iter().find(|k| k.model == n.model).map(|k| &k.headline().latent);
+        let _ = writeln!(
+            w,
+            "| {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {} | {} | {} | {} | {} |",
+            n.model,
+            r.protocol,
+            r.latent.mean,
+            r.latent.se,
+            r.feature.mean,
+            r.feature.se,
+            join(&r.chosen_k()),
+            opt(ins, |b| format!("{} ({:.3}, k = {})", opt(b.at_k12, |a| format!("{a:.3}")), b.best_accuracy, b.best_k)),
+            recon(&r.held_out),
+            recon(&r.train),
+            recon(&n.all_data)
+        );
+    }
+    let epochs: Vec<String> = s
+        .nested
+        .iter()
+        .filter_map(|n| Some(format!("{} {} per fold ({} for the model on all shapes)", n.model, n.fold_epochs?, n.all_data_epochs?)))
+        .collect();
+    let _ = writeln!(w, "\nEpochs: {}. Reconstruction: ordered markers as the RMS coordinate error; clouds as the per-point RMS distance to the nearest point of the other cloud (both ways) with the summed Chamfer distance (Eq. 3) beside it. Folds, chosen k and held-out accuracy at every k: `nested/<model>/nested.json`; the fold checkpoints beside it.\n", epochs.join(", "));
+}
+
+/// A reconstruction error in millimetres (clouds: with the summed Chamfer).
+fn recon(e: &crate::nested::ReconError) -> String {
+    match e.chamfer_m2 {
+        Some(c) => format!("{} per point (Chamfer {c:.3e} m²)", mm(e.rms_m)),
+        None => mm(e.rms_m),
+    }
 }
 
 fn cv_cells(b: &CvBest) -> String {
@@ -202,7 +288,7 @@ fn cv_cells(b: &CvBest) -> String {
 fn cv_section(w: &mut String, s: &Summary) {
     let _ = writeln!(
         w,
-        "## kNN cross-validation: group folds (headline) beside random folds\n"
+        "## kNN cross-validation in-sample: codes of the models fitted on all shapes, group folds beside random folds\n"
     );
     if s.bar_groups.is_none() {
         let _ = writeln!(w, "The data sets carry no `groups.npy`, so only random stratified folds ran: correlated samples of one chain can sit in train and test, which flatters every number below.\n");
@@ -381,12 +467,13 @@ fn figures_models(w: &mut String, s: &Summary) {
             "Fig. 7c analogue: PointNet AE loss",
             "fig7c_pointnet_ae_loss.png",
             &format!(
-                "{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} m².",
+                "{} epochs; final train/validation loss {} / {}; reconstruction {} = {:.3e} m² (summed over both clouds' points), {} per point RMS.",
                 r.epochs_done,
                 loss(r.final_train_loss),
                 loss(r.final_val_loss),
                 r.reconstruction.metric,
-                r.reconstruction.all
+                r.reconstruction.all,
+                opt(s.nested.iter().find(|n| n.model == "pointnet-ae"), |n| mm(n.all_data.rms_m))
             ),
         );
     }

@@ -1,7 +1,7 @@
 //! The demo's stages, each a method of [`Run`] that fills the [`Summary`].
 
 use super::summary::{
-    CvRow, KnnRow, PairStats, PcaSummary, PlanRow, PoseRow, R2Row, RetrainedRow, ShiftedRow,
+    CvRow, KnnRow, NestedRow, PairStats, PcaSummary, PlanRow, PoseRow, R2Row, RetrainedRow, ShiftedRow,
     ShiftedSummary, Summary, TraceRow,
 };
 use super::{class_name, load_or_simulate, per_class, save_subset, subsample, DemoConfig, Stage};
@@ -10,6 +10,7 @@ use crate::error::bail;
 use crate::error::{Context, Result};
 use crate::inputs::InputOptions;
 use crate::load::{self, Loaded};
+use crate::nested::{nested_evaluate, reconstruction_error, FoldContext, NestedConfig};
 use crate::output::prepare_out_dir;
 use crate::plan::{self, PlanJob};
 use crate::semantic::{self, SemanticJob};
@@ -22,7 +23,7 @@ use lasesom_geometry::{solve_geodesics, GeodesicConfig, GeodesicProblem, Init};
 use lasesom_models::{FeatureKind, LatentModel, LatentSize, ModelKind, TrainConfig, TrainReport};
 use lasesom_planning::{
     compare_on_folds, random_pairs, semantic_trace, stratified_folds, stratified_group_folds,
-    FeatureSpace, KnnClassifier, PlanConfig, PlanReport,
+    FeatureSpace, GraphConfig, KnnClassifier, KnnGraph, PlanConfig, PlanReport,
 };
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -100,6 +101,7 @@ impl Run<'_> {
         };
         self.stage("pose-ablation", |r| r.pose_ablation(&bar, &m))?;
         self.stage("knn-cv", |r| r.knn(&m))?;
+        self.stage("nested", |r| r.nested(&bar, &sheet, &m))?;
         self.stage("semantic", |r| r.semantic(&m))?;
         self.stage("trace", |r| r.trace(&m))?;
         self.stage("planning", |r| r.planning(&m))?;
@@ -190,14 +192,7 @@ impl Run<'_> {
 
     fn pointnet_ae(&mut self, sheet: &Dataset) -> Result<()> {
         let dir = self.out.join("models/pointnet-ae");
-        let mut tc = TrainConfig {
-            model: ModelKind::PointnetAe,
-            ..TrainConfig::default()
-        };
-        tc.optim.epochs = self.cfg.pointnet_epochs;
-        tc.optim.batch = 32;
-        tc.optim.lr = 1e-3;
-        tc.optim.seed = self.cfg.seed;
+        let tc = pointnet_config(self.cfg, self.cfg.pointnet_epochs);
         let r = train_model(tc, sheet, &dir, &self.stop)?;
         std::fs::copy(
             dir.join("loss_curves.png"),
@@ -314,6 +309,45 @@ impl Run<'_> {
                         .join(format!("fig7d_knn_accuracy_{}.png", name.replace('-', "_"))),
                 )?;
             }
+        }
+        Ok(())
+    }
+
+    /// The nested grouped evaluation of the three models (the headline): every
+    /// fold's model fitted on its training chains with the settings of the model
+    /// fitted on all shapes (PointNet: `nested_pointnet_epochs`).
+    fn nested(&mut self, bar: &Dataset, sheet: &Dataset, m: &Models) -> Result<()> {
+        let c = self.cfg;
+        let stop: &AtomicBool = &self.stop;
+        let ncfg = NestedConfig {
+            seed: c.seed,
+            ..NestedConfig::default()
+        };
+        let pca = pca_config(c.harmonics, LatentSize::Auto(0.95), None);
+        let mae = marker_ae_config(c, None);
+        let pn = pointnet_config(c, c.nested_pointnet_epochs);
+        let runs: [(&str, &Dataset, &Loaded, &TrainConfig, Option<usize>); 3] = [
+            ("pca", bar, &m.pca, &pca, None),
+            ("marker-ae", bar, &m.mae, &mae, Some(c.marker_epochs)),
+            ("pointnet-ae", sheet, &m.pn, &pn, Some(c.pointnet_epochs)),
+        ];
+        for (name, data, l, tc, all_epochs) in runs {
+            let fit = |d: &Dataset, ctx: &FoldContext| fit_quiet(tc, d, &ctx.dir, stop);
+            let dir = self.out.join("nested").join(name);
+            let report = nested_evaluate(data, &ncfg, &fit, &dir)
+                .with_context(|| format!("nested evaluation of {name}"))?;
+            crate::output::write_json(&dir.join("nested.json"), &report)?;
+            let feature_space = (self.s.knn.iter())
+                .find(|k| k.model == name)
+                .map_or_else(|| "features".into(), |k| k.feature_space.clone());
+            self.s.nested.push(NestedRow {
+                model: name.into(),
+                feature_space,
+                fold_epochs: all_epochs.map(|_| tc.optim.epochs),
+                all_data_epochs: all_epochs,
+                all_data: reconstruction_error(&l.model, &l.data.shapes)?,
+                report,
+            });
         }
         Ok(())
     }
@@ -648,6 +682,35 @@ fn train_marker_ae(
     pose: Option<PoseSetting>,
     stop: &AtomicBool,
 ) -> Result<TrainReport> {
+    train_model(marker_ae_config(cfg, pose), bar, dir, stop)
+}
+
+/// Trains without progress output (the nested folds run side by side) and
+/// loads the checkpoint.
+fn fit_quiet(tc: &TrainConfig, data: &Dataset, dir: &Path, stop: &AtomicBool) -> Result<LatentModel> {
+    let r = lasesom_models::train(tc, data, dir, &mut |_| {}, stop)
+        .with_context(|| format!("training {} in {}", tc.model, dir.display()))?;
+    if r.interrupted {
+        bail!("interrupted while training {}", dir.display());
+    }
+    Ok(LatentModel::load(dir)?)
+}
+
+/// The demo's PointNet AE settings with `epochs` epochs.
+fn pointnet_config(cfg: &DemoConfig, epochs: usize) -> TrainConfig {
+    let mut tc = TrainConfig {
+        model: ModelKind::PointnetAe,
+        ..TrainConfig::default()
+    };
+    tc.optim.epochs = epochs;
+    tc.optim.batch = 32;
+    tc.optim.lr = 1e-3;
+    tc.optim.seed = cfg.seed;
+    tc
+}
+
+/// The demo's marker AE settings (4-d codes), pose `pose` (`None`: the default).
+fn marker_ae_config(cfg: &DemoConfig, pose: Option<PoseSetting>) -> TrainConfig {
     let mut tc = TrainConfig {
         model: ModelKind::MarkerAe,
         features: FeatureKind::Markers,
@@ -660,7 +723,7 @@ fn train_marker_ae(
     tc.optim.batch = 64;
     tc.optim.lr = 5e-3;
     tc.optim.seed = cfg.seed;
-    train_model(tc, bar, dir, stop)
+    tc
 }
 
 fn r2_chart(rows: &[R2Row], path: &Path) -> Result<()> {
@@ -810,12 +873,19 @@ fn pair_stats(
     let mut st = PairStats {
         model: name.into(),
         pairs: problems.len(),
+        init: "straight line".into(),
         geodesic_not_longer: 0,
         mean_length_ratio: 0.0,
         max_length_ratio: 0.0,
         drift_geodesic_below_linear: markers.then_some(0),
         mean_iterations: 0.0,
         failures: 0,
+        graph_k: 0,
+        graph_init_solved: 0,
+        graph_init_not_longer: 0,
+        graph_init_mean_length_ratio: 0.0,
+        graph_over_line_init_mean_ratio: 0.0,
+        graph_path_mean_length_ratio: 0.0,
     };
     let mut ok = 0usize;
     for (r, p) in res.iter().zip(&problems) {
@@ -840,7 +910,85 @@ fn pair_stats(
         st.mean_length_ratio /= ok as f64;
         st.mean_iterations /= ok as f64;
     }
+    graph_initialised(&mut st, l, &pairs, &res, &gcfg)?;
     Ok(st)
+}
+
+/// The same pairs with the shortest kNN-graph path as the starting curve: the
+/// informative comparison (a line start can only shorten the line).
+fn graph_initialised(
+    st: &mut PairStats,
+    l: &Loaded,
+    pairs: &[(usize, usize)],
+    line_init: &[std::result::Result<lasesom_geometry::Geodesic, lasesom_geometry::GeometryError>],
+    gcfg: &GeodesicConfig,
+) -> Result<()> {
+    let mut k = 12;
+    let graph = loop {
+        let gc = GraphConfig {
+            k,
+            ..GraphConfig::default()
+        };
+        let g = KnnGraph::build(&l.codes, &gc, None)?;
+        if g.components().count == 1 || k >= 64 || k + 1 >= l.codes.rows {
+            break g;
+        }
+        k += 4;
+    };
+    st.graph_k = k;
+    let mut problems = Vec::new();
+    let mut used = Vec::new();
+    for (i, &(a, b)) in pairs.iter().enumerate() {
+        let Ok(path) = graph.shortest_path(a, b) else {
+            continue;
+        };
+        let rows: Vec<Vec<f64>> = path.nodes.iter().map(|&n| l.codes.row(n).to_vec()).collect();
+        problems.push(GeodesicProblem {
+            start: l.codes.row(a).to_vec(),
+            end: l.codes.row(b).to_vec(),
+            init: Init::Path(Mat::from_rows(&rows)),
+        });
+        used.push((i, path.nodes));
+    }
+    let pb = crate::progress::bar(problems.len() as u64, "graph-initialised geodesics");
+    let res = solve_geodesics(&l.model, &problems, gcfg);
+    pb.finish_and_clear();
+    let (mut n, mut r_line, mut r_geo, mut r_path) = (0usize, 0.0, 0.0, 0.0);
+    for (r, (i, nodes)) in res.iter().zip(&used) {
+        let (Ok(g), Ok(lin)) = (r, &line_init[*i]) else {
+            continue;
+        };
+        n += 1;
+        st.graph_init_not_longer += usize::from(g.length <= g.length_line * (1.0 + 1e-9));
+        r_line += g.length / g.length_line.max(1e-300);
+        r_geo += g.length / lin.length.max(1e-300);
+        let rows: Vec<Vec<f64>> = nodes.iter().map(|&n| l.codes.row(n).to_vec()).collect();
+        r_path += chord_length(&l.model, &Mat::from_rows(&rows)) / g.length_line.max(1e-300);
+    }
+    st.graph_init_solved = n;
+    if n > 0 {
+        let n = n as f64;
+        st.graph_init_mean_length_ratio = r_line / n;
+        st.graph_over_line_init_mean_ratio = r_geo / n;
+        st.graph_path_mean_length_ratio = r_path / n;
+    }
+    Ok(())
+}
+
+/// `Σ ‖g(z_{i+1}) − g(z_i)‖` through the points of a latent polyline (as
+/// [`lasesom_geometry::Geodesic::length`]).
+fn chord_length(dec: &dyn Decoder, path: &Mat) -> f64 {
+    let y = dec.decode(path);
+    (1..y.rows)
+        .map(|i| {
+            y.row(i)
+                .iter()
+                .zip(y.row(i - 1))
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .sum()
 }
 
 fn plan_row(name: &str, l: &Loaded, from: usize, to: usize, r: &PlanReport, k: usize) -> PlanRow {

@@ -1,6 +1,7 @@
 //! The typed summary of a demo run: every number `REPORT.md` states, written as
 //! `summary.json`. The report is rendered from it alone.
 
+use crate::nested::{NestedReport, ReconError};
 use lasesom_models::TrainReport;
 use lasesom_planning::CvReport;
 use serde::Serialize;
@@ -32,8 +33,11 @@ pub struct Summary {
     pub marker_ae: Option<TrainReport>,
     /// PointNet AE training report.
     pub pointnet_ae: Option<TrainReport>,
-    /// kNN cross-validation per model (Fig. 7d).
+    /// kNN cross-validation per model (Fig. 7d) on the codes of the model fitted
+    /// on all shapes: in-sample, shown beside the nested numbers.
     pub knn: Vec<KnnRow>,
+    /// Nested grouped evaluation per model: the headline.
+    pub nested: Vec<NestedRow>,
     /// Semantic deformation traces (Fig. 11a).
     pub trace: Vec<TraceRow>,
     /// Planned paths (Figs. 12, 13).
@@ -46,6 +50,31 @@ pub struct Summary {
     pub shifted_note: Option<String>,
     /// Stage wall times in seconds, `total` last.
     pub stages: Vec<(String, f64)>,
+}
+
+/// The nested grouped evaluation of one model ([`crate::nested_evaluate`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct NestedRow {
+    /// Model name.
+    pub model: String,
+    /// Feature space the codes are compared with.
+    pub feature_space: String,
+    /// Epochs of each fold's training (autoencoders).
+    pub fold_epochs: Option<usize>,
+    /// Epochs of the model fitted on all shapes.
+    pub all_data_epochs: Option<usize>,
+    /// Per-fold models, chosen k, held-out accuracies and reconstruction.
+    pub report: NestedReport,
+    /// The model fitted on all shapes, measured on all shapes (in-sample).
+    pub all_data: ReconError,
+}
+
+impl NestedRow {
+    /// Held-out latent accuracy at k = 12 over the folds, and its fold standard error.
+    pub fn at_k12(&self) -> Option<(f64, f64)> {
+        let c = &self.report.latent_curve;
+        Some((c.at_k(12)?, self.report.curve_se(12)?))
+    }
 }
 
 /// Fourier R² of one class.
@@ -199,8 +228,12 @@ pub struct PlanRow {
 pub struct PairStats {
     /// Model name.
     pub model: String,
-    /// Pairs solved.
+    /// Pairs attempted.
     pub pairs: usize,
+    /// Initialisation of the geodesics counted in `geodesic_not_longer`: the
+    /// straight line (the optimiser never raises the energy from there, so
+    /// "not longer than the line" nearly holds by construction).
+    pub init: String,
     /// Pairs whose geodesic is not longer than the line.
     pub geodesic_not_longer: usize,
     /// Mean geodesic / line length.
@@ -213,6 +246,21 @@ pub struct PairStats {
     pub mean_iterations: f64,
     /// Solver failures.
     pub failures: usize,
+    /// kNN graph k of the graph-initialised geodesics (raised until the graph
+    /// connects).
+    pub graph_k: usize,
+    /// Graph-initialised geodesics solved (the shortest kNN-graph path as the
+    /// starting curve).
+    pub graph_init_solved: usize,
+    /// Of those, not longer than the straight line.
+    pub graph_init_not_longer: usize,
+    /// Mean graph-initialised geodesic / line length.
+    pub graph_init_mean_length_ratio: f64,
+    /// Mean graph-initialised / line-initialised geodesic length (below 1: the
+    /// line start ends in a longer local optimum).
+    pub graph_over_line_init_mean_ratio: f64,
+    /// Mean shortest graph path / line length.
+    pub graph_path_mean_length_ratio: f64,
 }
 
 /// The shifted check set (other seed and physics), never tuned on.
