@@ -435,19 +435,31 @@ fn demo_quick_on_bundled_data() {
     let k95 = |i: usize| ab[i]["pca_k95"].as_u64().unwrap();
     assert!(k95(2) <= k95(0), "rigid {} vs none {}", k95(2), k95(0));
     assert!(k95(3) <= k95(0), "ends {} vs none {}", k95(3), k95(0));
-    for k in s["knn"].as_array().unwrap() {
-        let head = if k["grouped"].is_null() {
-            &k["ungrouped"]
-        } else {
-            &k["grouped"]
-        };
-        let a = head["latent"]["best_accuracy"].as_f64().unwrap();
-        assert!(
-            a > 0.4,
-            "{}: kNN accuracy {a} should be well above chance (≤ 0.2)",
-            k["model"]
-        );
+    // the nested headline of this quick run, measured on the 2-core AMD EPYC
+    // (2026-12-22): latent kNN PCA 0.934, marker AE 0.943, PointNet AE 1.000;
+    // held-out RMS PCA 8.91 mm, marker AE 4.87 mm. Thresholds: the measured
+    // value minus 0.025 (accuracy) or plus 10 % (RMS), margins for another
+    // CPU's rounding in the seeded training
+    let nested = s["nested"].as_array().unwrap();
+    let row = |m: &str| nested.iter().find(|n| n["model"] == m).unwrap();
+    for (model, acc, rms_mm) in [
+        ("pca", 0.934, Some(8.91)),
+        ("marker-ae", 0.943, Some(4.87)),
+        ("pointnet-ae", 1.0, None),
+    ] {
+        let r = &row(model)["report"];
+        let a = r["latent"]["mean"].as_f64().unwrap();
+        assert!(a >= acc - 0.025, "{model}: nested latent kNN {a}, measured {acc}");
+        assert_eq!(r["per_fold"].as_array().unwrap().len(), 5, "{model}");
+        if let Some(want) = rms_mm {
+            let got = 1e3 * r["held_out"]["rms_m"].as_f64().unwrap();
+            assert!(got <= 1.1 * want, "{model}: held-out RMS {got} mm, measured {want} mm");
+        }
     }
+    // clouds: per-point RMS beside the summed Chamfer, sqrt(Chamfer / 2m) for m-point clouds
+    let pn = &row("pointnet-ae")["all_data"];
+    let (rms, ch) = (pn["rms_m"].as_f64().unwrap(), pn["chamfer_m2"].as_f64().unwrap());
+    assert!((rms - (ch / 1024.0).sqrt()).abs() < 1e-9, "{pn}");
     for p in s["pairs"].as_array().unwrap() {
         assert_eq!(
             p["geodesic_not_longer"], p["pairs"],
@@ -547,6 +559,7 @@ fn inputs_from_real_rigs() {
     // the fill error estimated by hiding markers on the complete shapes
     let est = &m["fill_error"];
     let rms = est["rms"].as_f64().unwrap();
+    eprintln!("fill estimate on the holed small set: {est}");
     assert!(rms > 0.0 && rms < 0.02, "{est}");
     assert!(est["markers"].as_u64().unwrap() > 0, "{est}");
     assert!(String::from_utf8_lossy(&o.stderr).contains("estimated fill error"));

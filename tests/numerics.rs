@@ -1,5 +1,7 @@
 //! Numerical safety on trained models: over many random endpoint pairs the
-//! geodesic optimiser never increases the energy and never produces NaN/∞; the
+//! geodesic optimiser never increases the energy and never produces NaN/∞, and
+//! on PCA's affine decoder it returns the analytic geodesic (the line, of
+//! length ‖g(b) − g(a)‖); the
 //! trainer stops with a clear message (epoch, batch) when training diverges and
 //! leaves no checkpoint behind.
 //!
@@ -48,6 +50,14 @@ struct Sweep {
     max_increase: f64,
     /// Pairs whose geodesic is shorter than the straight line (manifold length).
     shorter_than_line: usize,
+    /// Largest `(L_line − ‖g(b) − g(a)‖) / ‖g(b) − g(a)‖` over all pairs: the
+    /// straight line's manifold length against the distance of the decoded
+    /// endpoints (≥ 0 for any decoder; 0 for an affine one).
+    max_line_over_chord: f64,
+    /// Smallest of the same.
+    min_line_over_chord: f64,
+    /// Largest `|L_geodesic − L_line| / L_line`.
+    max_geodesic_vs_line: f64,
 }
 
 /// Solves `n` geodesics between random pairs of rows of `codes` and checks every
@@ -77,6 +87,9 @@ fn sweep(model: &LatentModel, codes: &Mat, n: usize, seed: u64) -> Sweep {
         iterations: 0,
         max_increase: f64::NEG_INFINITY,
         shorter_than_line: 0,
+        max_line_over_chord: f64::NEG_INFINITY,
+        min_line_over_chord: f64::INFINITY,
+        max_geodesic_vs_line: 0.0,
     };
     for (i, r) in sols.into_iter().enumerate() {
         let g = r.unwrap_or_else(|e| panic!("pair {i}: {e}"));
@@ -104,6 +117,20 @@ fn sweep(model: &LatentModel, codes: &Mat, n: usize, seed: u64) -> Sweep {
         assert!(g.energy <= g.energy_line, "pair {i}: worse than the line");
         assert!(g.length_history.iter().all(|l| l.is_finite()));
         out.iterations += g.iterations;
+        let ends = model.decode(&Mat::from_rows(&[
+            problems[i].start.clone(),
+            problems[i].end.clone(),
+        ]));
+        let chord: f64 = (ends.row(0).iter().zip(ends.row(1)))
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        let rel = (g.length_line - chord) / chord;
+        out.max_line_over_chord = out.max_line_over_chord.max(rel);
+        out.min_line_over_chord = out.min_line_over_chord.min(rel);
+        out.max_geodesic_vs_line = out
+            .max_geodesic_vs_line
+            .max((g.length - g.length_line).abs() / g.length_line);
         if g.length <= g.length_line {
             out.shorter_than_line += 1;
         }
@@ -125,7 +152,15 @@ fn pca_geodesics_1000_pairs() {
     let m = LatentModel::load(&out).unwrap();
     let s = sweep(&m, &codes_of(&m, &data), 1000, 1);
     eprintln!("PCA: {s:?}");
-    assert_eq!((s.pairs, s.shorter_than_line), (1000, 1000));
+    // an affine decoder g(z) = Wz + c: the straight line is the geodesic and its
+    // length is ‖W(b − a)‖ = ‖g(b) − g(a)‖ (analytic). The measured manifold
+    // length must equal it and the solver must leave the line where it is; the
+    // tolerance 1e-9 is far above the rounding of a 16-point sum
+    assert!(
+        s.max_line_over_chord.abs() < 1e-9 && s.min_line_over_chord.abs() < 1e-9,
+        "line length vs ‖g(b) − g(a)‖: {s:?}"
+    );
+    assert!(s.max_geodesic_vs_line < 1e-9, "the geodesic left the line: {s:?}");
 }
 
 #[test]
@@ -153,6 +188,8 @@ fn marker_ae_geodesics_1000_pairs() {
 /// On a curved decoder the optimiser must actually work: more than one iteration
 /// per pair on average, and more than 90 % of the geodesics shorter than the line.
 fn assert_optimiser_worked(s: &Sweep) {
+    // a curve is never shorter than the distance between its decoded ends
+    assert!(s.min_line_over_chord > -1e-9, "{s:?}");
     assert!(
         s.iterations > s.pairs,
         "the optimiser must actually work: {s:?}"

@@ -79,9 +79,10 @@ fn rms_mm(shapes: &[Shape], filled: &[Shape], hidden: &[(usize, usize)]) -> (f64
     (rms(sums[0]), rms(sums[1]), rms(sums[2]))
 }
 
-/// The Fourier fill alone of the markers hidden at [`HIDE_SEED`].
-fn fourier_error(shapes: &[Shape], harmonics: usize, trend: bool) -> (f64, f64, f64) {
-    let (holed, hidden) = hide(shapes, 0.10, HIDE_SEED);
+/// The Fourier fill alone of the markers hidden at `seed` ([`HIDE_SEED`]: the
+/// test markers; [`TUNE_SEED`]: another draw, on which parameters are chosen).
+fn fourier_error(shapes: &[Shape], harmonics: usize, trend: bool, seed: u64) -> (f64, f64, f64) {
+    let (holed, hidden) = hide(shapes, 0.10, seed);
     let mut fill = MarkerFill::from_complete(&holed, harmonics).unwrap();
     fill.linear_trend = trend;
     let filled: Vec<Shape> = holed
@@ -142,24 +143,31 @@ fn fill_error_on_hidden_markers_vs_noise_plus_2mm() {
     let (shapes, noise) = data_set("bar");
     // noise of one marker as a 3-D distance: sqrt(3)·σ
     let noise_mm = 1e3 * noise * 3f64.sqrt();
+    // the harmonics are compared on markers hidden with another seed than the
+    // test markers, so that no parameter is judged on the data it is tested on
     let mut best = (f64::INFINITY, 0);
+    let mut default_tune = f64::NAN;
     for (n, trend) in (1..=5).flat_map(|n| [(n, false), (n, true)]) {
-        let (rms, inner, ends) = fourier_error(&shapes, n, trend);
+        let (rms, inner, ends) = fourier_error(&shapes, n, trend, TUNE_SEED);
         println!(
-            "Fourier fill, harmonics {n}, linear term {trend}: RMS {rms:.2} mm (interior {inner:.2} mm, ends {ends:.2} mm)"
+            "Fourier fill on the tuning markers, harmonics {n}, linear term {trend}: RMS {rms:.2} mm (interior {inner:.2} mm, ends {ends:.2} mm)"
         );
         if trend && rms < best.0 {
             best = (rms, n);
         }
+        if trend && n == DEFAULT_FILL_HARMONICS {
+            default_tune = rms;
+        }
     }
-    let (fourier, ..) = fourier_error(&shapes, DEFAULT_FILL_HARMONICS, true);
-    // the recorded default is within 5 % of the best harmonics on this set
+    // the recorded default is within 5 % of the best harmonics on the tuning markers
     assert!(
-        fourier <= 1.05 * best.0,
-        "default {fourier:.2} mm vs best {:.2} mm at N = {}",
+        default_tune <= 1.05 * best.0,
+        "default {default_tune:.2} mm vs best {:.2} mm at N = {}",
         best.0,
         best.1
     );
+    let (fourier, ..) = fourier_error(&shapes, DEFAULT_FILL_HARMONICS, true, HIDE_SEED);
+    println!("Fourier fill on the test markers, N = {DEFAULT_FILL_HARMONICS}: {fourier:.2} mm");
     let (rms, estimate) = prior_error("bar", &shapes, noise_mm);
     assert_estimate_close("bar", rms, estimate);
     // Issue 16's bound: the marker noise (3-D) + 2 mm, 4.60 mm. Measured 4.50 mm
@@ -184,16 +192,19 @@ fn fill_on_the_shifted_set_uses_its_own_prior() {
     // learnt from this set's own complete shapes
     let (shapes, noise) = data_set("bar-shifted");
     let noise_mm = 1e3 * noise * 3f64.sqrt();
-    let (fourier, ..) = fourier_error(&shapes, DEFAULT_FILL_HARMONICS, true);
+    let (fourier, ..) = fourier_error(&shapes, DEFAULT_FILL_HARMONICS, true, HIDE_SEED);
     let (rms, estimate) = prior_error("bar-shifted", &shapes, noise_mm);
     println!("bar-shifted: Fourier fill alone {fourier:.2} mm");
     assert_estimate_close("bar-shifted", rms, estimate);
-    // 7.61 mm (7.92 on the set before; the former ridge polish 8.66 mm) against
-    // noise + 2 mm = 6.33 mm:
-    // a fifth of the shapes, and wider poses and lengths, make the prior coarser
+    // measured 7.61 mm (7.92 on the set before; the former ridge polish 8.66 mm),
+    // above noise + 2 mm = 6.33 mm: a fifth of the shapes, and wider poses and
+    // lengths, make the prior coarser. The bound is the measured value plus a
+    // stated 5 % margin (other CPUs' rounding in the seeded fill), not a
+    // loosened target
+    const MEASURED_MM: f64 = 7.61;
     assert!(
-        rms < noise_mm + 4.0,
-        "fill RMS {rms:.2} mm must be below the marker noise {noise_mm:.2} mm + 4 mm"
+        rms < 1.05 * MEASURED_MM,
+        "fill RMS {rms:.2} mm must stay within 5 % of the measured {MEASURED_MM} mm (noise {noise_mm:.2} mm)"
     );
     assert!(
         rms < 0.5 * fourier,

@@ -8,14 +8,15 @@
 //! farthest-point-sampled clouds, which does not depend on the order of the points;
 //! flattened unordered points would compare noise.
 
-use crate::error::bail;
+use crate::error::{bail, ensure};
 use crate::error::{Context, Result};
+use crate::nested::{nested_evaluate, FoldContext, NestedConfig, NestedReport};
 use crate::load::Loaded;
 use crate::output::write_json;
 use lasesom_core::{Mat, Shape};
 use lasesom_data::Dataset;
 use lasesom_features::{chamfer, ChamferOptions};
-use lasesom_models::FeatureSpec;
+use lasesom_models::{FeatureSpec, LatentModel};
 use lasesom_planning::{
     compare_on_folds, stratified_folds, stratified_group_folds, CvConfig, FeatureSpace,
     SpaceComparison,
@@ -88,6 +89,47 @@ pub fn run_classify(job: &ClassifyJob) -> Result<Classified> {
     crate::output::with_out_dir(&job.out, |out| {
         let l = crate::load::load(&job.model, &job.data, &job.inputs)?;
         classify_loaded(&l, job, out)
+    })
+}
+
+/// The nested grouped evaluation ([`crate::nested_evaluate`]) of the recipe
+/// behind a trained model: each outer fold refits the checkpoint's own
+/// training configuration (`model.json`'s `train`) on the fold's training
+/// chains, with `epochs` epochs when given (autoencoders). Writes
+/// `nested.json` and the fold checkpoints (`nested/fold<f>/`) into `job.out`.
+///
+/// # Errors
+/// As [`run_classify`]; training errors of a fold, with the fold named.
+pub fn run_classify_nested(
+    job: &ClassifyJob,
+    epochs: Option<usize>,
+    inner_folds: usize,
+) -> Result<NestedReport> {
+    crate::output::with_out_dir(&job.out, |out| {
+        let l = crate::load::load(&job.model, &job.data, &job.inputs)?;
+        let mut tc = l.model.meta().train.clone();
+        tc.resume = None;
+        if let Some(e) = epochs {
+            ensure!(e >= 1, "--nested-epochs must be at least 1, got 0");
+            tc.optim.epochs = e;
+        }
+        let cfg = NestedConfig {
+            folds: job.folds,
+            inner_folds,
+            k_values: job.k_values.clone(),
+            seed: job.seed,
+            parallel: true,
+        };
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let fit = |d: &Dataset, ctx: &FoldContext| -> Result<LatentModel> {
+            let r = lasesom_models::train(&tc, d, &ctx.dir, &mut |_| {}, &stop)
+                .with_context(|| format!("training fold {} in {}", ctx.fold, ctx.dir.display()))?;
+            ensure!(!r.interrupted, "fold {} was interrupted", ctx.fold);
+            Ok(LatentModel::load(&ctx.dir)?)
+        };
+        let report = nested_evaluate(&l.data, &cfg, &fit, &out.join("nested"))?;
+        write_json(&out.join("nested.json"), &report)?;
+        Ok(report)
     })
 }
 

@@ -33,7 +33,9 @@ mod train;
 pub use batch::{
     read_pairs, run_batch, BatchJob, BatchResult, BatchSummary, PairOutcome, PairSpec,
 };
-pub use classify::{classify_loaded, parse_k_values, run_classify, Classified, ClassifyJob};
+pub use classify::{
+    classify_loaded, parse_k_values, run_classify, run_classify_nested, Classified, ClassifyJob,
+};
 pub use codes::{
     default_train_data, read_codes, run_decode, run_encode, run_predict, DecodeJob, DecodeReport,
     EncodeJob, EncodeReport, PredictAccuracy, PredictJob, PredictReport,

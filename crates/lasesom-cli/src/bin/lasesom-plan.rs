@@ -267,6 +267,17 @@ enum Command {
         /// k values: a range `1..30` or a list `1,5,12`.
         #[arg(long, default_value = "1..30")]
         k_values: String,
+        /// Also run the nested grouped evaluation: refit the model's training
+        /// configuration on each outer fold's training chains, choose k by an
+        /// inner grouped CV, classify the held-out chains (writes nested.json).
+        #[arg(long)]
+        nested: bool,
+        /// Epochs of each fold's training under --nested (default: the model's own).
+        #[arg(long, requires = "nested")]
+        nested_epochs: Option<usize>,
+        /// Inner folds that choose k under --nested.
+        #[arg(long, default_value_t = 4, requires = "nested")]
+        inner_folds: usize,
     },
     /// Writes REPORT.html, one self-contained page to explore the latent space in a
     /// browser (no server, no network): the map coloured by class (hover: the decoded
@@ -383,7 +394,15 @@ fn run(cli: Cli) -> Result<()> {
             common,
             folds,
             k_values,
-        } => classify(common, folds, k_values),
+            nested,
+            nested_epochs,
+            inner_folds,
+        } => classify(
+            common,
+            folds,
+            k_values,
+            nested.then_some((nested_epochs, inner_folds)),
+        ),
     }
 }
 
@@ -569,7 +588,13 @@ fn predict(
 }
 
 /// `lasesom-plan classify`.
-fn classify(common: Common, folds: usize, k_values: String) -> Result<()> {
+/// `nested`: `Some((epochs, inner folds))` under `--nested`.
+fn classify(
+    common: Common,
+    folds: usize,
+    k_values: String,
+    nested: Option<(Option<usize>, usize)>,
+) -> Result<()> {
     let job = ClassifyJob {
         inputs: common.inputs(),
         data: data_of(&common)?,
@@ -590,6 +615,19 @@ fn classify(common: Common, folds: usize, k_values: String) -> Result<()> {
                 c.feature.best_k, c.feature.best_accuracy, c.latent.best_k, c.latent.best_accuracy
             );
         }
+    }
+    if let Some((epochs, inner)) = nested {
+        let n = lasesom::run_classify_nested(&job, epochs, inner)?;
+        println!(
+            "nested ({}): latent {:.4} ± {:.4}, feature space {:.4} ± {:.4}; k per fold {:?}; held-out RMS {:.2} mm",
+            n.protocol,
+            n.latent.mean,
+            n.latent.se,
+            n.feature.mean,
+            n.feature.se,
+            n.chosen_k(),
+            1e3 * n.held_out.rms_m
+        );
     }
     Ok(())
 }
