@@ -102,21 +102,50 @@ fn bundled_bar_is_the_readme_command_output() {
 }
 
 #[test]
-fn bundled_shifted_set_is_the_readme_command_output() {
+fn bundled_dev_set_is_the_readme_command_output() {
     let cfg = readme_cfg();
-    let shifted = BarPreset::shifted(&cfg, &SimulateOptions::default());
-    check_bar_set(&shifted);
-    // and it is shifted: other seed, other physics
+    let dev = BarPreset::dev(&cfg, &SimulateOptions::default());
+    check_bar_set(&dev);
+    // other seed, other physics
     let main = BarPreset::main(&cfg, &SimulateOptions::default());
-    assert_ne!(shifted.bar.seed, main.bar.seed);
+    assert_ne!(dev.bar.seed, main.bar.seed);
     assert_eq!(
-        shifted.bar.rod.youngs_modulus,
+        dev.bar.rod.youngs_modulus,
         2.0 * main.bar.rod.youngs_modulus
     );
-    assert!(shifted.bar.length_jitter >= 0.15);
-    assert!(shifted.bar.rig_rotation > main.bar.rig_rotation);
-    assert!(shifted.bar.rig_translation > main.bar.rig_translation);
-    assert!(shifted.bar.noise_std > main.bar.noise_std);
+    assert!(dev.bar.length_jitter >= 0.15);
+    assert!(dev.bar.rig_rotation > main.bar.rig_rotation);
+    assert!(dev.bar.rig_translation > main.bar.rig_translation);
+    assert!(dev.bar.noise_std > main.bar.noise_std);
+    let sim = json(&repo().join("datasets/bar-dev/simulation.json"));
+    assert_eq!(sim["role"], lasesom::DEV_ROLE);
+}
+
+/// The sealed check set: the README command's output, with physics unlike both
+/// other bar sets, and its role (nothing chosen on it) recorded.
+#[test]
+fn bundled_sealed_set_is_the_readme_command_output() {
+    let cfg = readme_cfg();
+    let opts = SimulateOptions::default();
+    let sealed = BarPreset::sealed(&cfg, &opts);
+    check_bar_set(&sealed);
+    let (main, dev) = (BarPreset::main(&cfg, &opts), BarPreset::dev(&cfg, &opts));
+    for other in [&main, &dev] {
+        assert_ne!(sealed.bar.seed, other.bar.seed);
+        assert_ne!(sealed.trajectory.seed, other.trajectory.seed);
+        assert_ne!(sealed.bar.rod.youngs_modulus, other.bar.rod.youngs_modulus);
+        assert_ne!(sealed.bar.marker_face, other.bar.marker_face);
+        assert_ne!(sealed.bar.noise_std, other.bar.noise_std);
+        assert!(sealed.bar.length_jitter > other.bar.length_jitter);
+        assert!(sealed.bar.rig_rotation > other.bar.rig_rotation);
+    }
+    let sim = json(&repo().join("datasets/bar-sealed/simulation.json"));
+    assert_eq!(sim["role"], lasesom::SEALED_ROLE);
+    assert_eq!(sim["config"]["bar"]["marker_face"], "side");
+    // the main set records no role and no marker face (its bytes are unchanged)
+    let main_sim = json(&repo().join("datasets/bar/simulation.json"));
+    assert!(main_sim.get("role").is_none());
+    assert!(main_sim["config"]["bar"].get("marker_face").is_none());
 }
 
 #[test]
@@ -209,9 +238,9 @@ fn shipped_on_shifted(model: &str, main: &Dataset, shifted: &Dataset) -> Transfe
 /// Measured: PCA latent 0.925 / feature 0.965 / 8.85 mm / trace 84.3 %; marker AE
 /// 0.961 / 0.967 / 3.74 mm / 85.4 %.
 #[test]
-fn shipped_models_transfer_to_the_shifted_set() {
+fn shipped_models_transfer_to_the_dev_set() {
     let main = Dataset::load(&repo().join("datasets/bar")).unwrap();
-    let shifted = Dataset::load(&repo().join("datasets/bar-shifted")).unwrap();
+    let shifted = Dataset::load(&repo().join("datasets/bar-dev")).unwrap();
     let pca = shipped_on_shifted("pca", &main, &shifted);
     let mae = shipped_on_shifted("marker-ae", &main, &shifted);
     assert!(mae.latent >= 0.95, "marker-AE latent kNN {}", mae.latent);

@@ -142,17 +142,17 @@ fn simulate_is_deterministic_and_loadable() {
     let _ = std::fs::remove_dir_all(&b);
 }
 
-/// `simulate --set shifted --dropout`: the shifted check set, with lost markers
+/// `simulate --set dev --dropout`: the development set, with lost markers
 /// written as NaN at about the rate, and its other physics recorded.
 #[test]
-fn simulate_shifted_set_with_dropouts() {
+fn simulate_dev_set_with_dropouts() {
     let dir = std::env::temp_dir().join(format!("lasesom-e2e-shift-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut c = train_bin();
     c.args([
         "simulate",
         "--set",
-        "shifted",
+        "dev",
         "--bar-scale",
         "0.05",
         "--traj-frames",
@@ -167,7 +167,7 @@ fn simulate_shifted_set_with_dropouts() {
     let o = ok(c);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(stderr.contains("ambiguous"), "{stderr}");
-    let d = dir.join("bar-shifted");
+    let d = dir.join("bar-dev");
     assert!(!dir.join("bar").exists());
     let sim = json(&d.join("simulation.json"));
     assert_eq!(sim["config"]["bar"]["length_jitter"], 0.15);

@@ -266,7 +266,7 @@ fn predict_on_the_training_set_at_k1_gives_its_labels() {
 fn predict_with_k12_votes_sum_to_one_and_match_the_labels_mostly() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("p");
-    let data = repo().join("datasets/bar-shifted");
+    let data = repo().join("datasets/bar-dev");
     ok(&[
         "predict",
         "--model",

@@ -34,7 +34,7 @@
 //! set (marker noise 2.60 mm) where the former polish, a ridge regression of
 //! each missing marker on the 21 present coordinates over its 150 nearest
 //! complete shapes, gave 4.87 / 4.04 / 6.84 mm, and 7.92 / 6.52 / 11.09 mm
-//! against 8.66 / 7.11 / 12.15 mm on `bar-shifted` (noise 4.33 mm, a fifth of
+//! against 8.66 / 7.11 / 12.15 mm on `bar-dev` (the development set) (noise 4.33 mm, a fifth of
 //! the shapes). The PPCA keeps the prior to the few directions the neighbours
 //! vary in and treats the rest as marker noise, where the regression fitted 22
 //! coefficients per coordinate to 150 noisy shapes; the kernel weights, the
@@ -88,7 +88,7 @@ pub const DEFAULT_FILL_HARMONICS: usize = 3;
 pub const DEFAULT_NEIGHBOURS: usize = 150;
 
 /// Components of the local PPCA prior by default (the choice of
-/// [`MarkerFill::tune`] on the bundled bar set and on `bar-shifted`).
+/// [`MarkerFill::tune`] on the bundled bar set and on `bar-dev` (the development set)).
 pub const DEFAULT_RANK: usize = 8;
 
 /// Complete reference shapes the polish needs (fewer: the Fourier fill alone).

@@ -182,12 +182,12 @@ fn fill_on_the_shifted_set_uses_its_own_prior() {
     // another seed and other physics (bar length ±15 %, stiffness ×2, rig poses
     // to 10° and 4 cm, 2.5 mm noise) and a fifth of the shapes: the prior is
     // learnt from this set's own complete shapes
-    let (shapes, noise) = data_set("bar-shifted");
+    let (shapes, noise) = data_set("bar-dev");
     let noise_mm = 1e3 * noise * 3f64.sqrt();
     let (fourier, ..) = fourier_error(&shapes, DEFAULT_FILL_HARMONICS, true);
-    let (rms, estimate) = prior_error("bar-shifted", &shapes, noise_mm);
-    println!("bar-shifted: Fourier fill alone {fourier:.2} mm");
-    assert_estimate_close("bar-shifted", rms, estimate);
+    let (rms, estimate) = prior_error("bar-dev", &shapes, noise_mm);
+    println!("bar-dev: Fourier fill alone {fourier:.2} mm");
+    assert_estimate_close("bar-dev", rms, estimate);
     // 7.61 mm (7.92 on the set before; the former ridge polish 8.66 mm) against
     // noise + 2 mm = 6.33 mm:
     // a fifth of the shapes, and wider poses and lengths, make the prior coarser

@@ -359,8 +359,9 @@ impl TrainConfig {
     /// [`ScaleMode::None`] otherwise. Length is the default because it is what
     /// measured best on data made differently (README, "Pose normalisation", and
     /// the demo's pose ablation): trained on the bundled bar, a 4-component PCA
-    /// classifies the shifted set (bar length ±15 %) better with it, and on the
-    /// bundled set, one bar length, it changes next to nothing.
+    /// classifies the development set `bar-dev` (bar length ±15 %) better with
+    /// it, and on the bundled set, one bar length, it changes next to nothing.
+    /// This default was chosen on the development set, never on the sealed one.
     pub fn scale_for(&self, kind: lasesom_core::ShapeKind) -> ScaleMode {
         self.pose_scale
             .unwrap_or(match (kind, self.pose_for(kind)) {

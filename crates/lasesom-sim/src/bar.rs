@@ -3,7 +3,7 @@
 
 use crate::geom::{self, qaxis, qmul, Quat};
 use crate::newton::{minimize, NewtonOptions, NewtonResult};
-use crate::rod::{Pose, Rod, RodParams};
+use crate::rod::{MarkerFace, Pose, Rod, RodParams};
 use crate::walk;
 use crate::{seed_for, GenerationReport, SimError};
 use rand::{Rng, SeedableRng};
@@ -322,6 +322,9 @@ pub struct BarConfig {
     pub rod: RodParams,
     /// Markers per shape.
     pub markers: usize,
+    /// The face the markers are glued to.
+    #[serde(skip_serializing_if = "MarkerFace::is_top")]
+    pub marker_face: MarkerFace,
     /// Samples per class, in [`BAR_CLASSES`] order.
     pub counts: Vec<usize>,
     /// Standard deviation of the Gaussian marker noise, per coordinate (m).
@@ -359,6 +362,7 @@ impl Default for BarConfig {
         Self {
             rod: RodParams::default(),
             markers: 8,
+            marker_face: MarkerFace::Top,
             counts: BAR_DEFAULT_COUNTS.to_vec(),
             noise_std: 0.0015,
             rig_rotation: 5.0 * DEG,
@@ -819,7 +823,7 @@ fn bar_sample(
     let label = classify_grip(&target, &cfg.thresholds);
     let ambiguous = !mode_matches(trial, label);
     rep.ambiguous += u64::from(ambiguous);
-    let clean = trial.markers(cfg.markers);
+    let clean = trial.markers_on(cfg.markers, cfg.marker_face);
     let mut observed = observe(
         &clean,
         cfg.rig_rotation,

@@ -22,6 +22,25 @@ use crate::newton::Problem;
 use serde::{Deserialize, Serialize};
 
 /// Geometry and material of a rectangular elastic rod.
+/// The face of the bar the markers are glued to.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum MarkerFace {
+    /// The `+d1` face (the bundled sets, as in the paper's rig).
+    #[default]
+    Top,
+    /// The `+d2` face: the markers see the bar's in-plane bending as motion along
+    /// the face, its out-of-plane bending as motion out of it.
+    Side,
+}
+
+impl MarkerFace {
+    /// The default face (kept out of `simulation.json` when chosen).
+    pub fn is_top(&self) -> bool {
+        *self == MarkerFace::Top
+    }
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default)]
 pub struct RodParams {
@@ -331,6 +350,12 @@ impl Rod {
     /// Material normal `d1` at rest arc length `s ∈ [0, L]` (clamp frames at the ends,
     /// linear blend of neighbouring edge frames in between) and the centre-line point.
     pub fn point_and_normal(&self, s: f64) -> ([f64; 3], [f64; 3]) {
+        self.point_and_director(s, 0)
+    }
+
+    /// Director `d1` (`col = 0`) or `d2` (`col = 1`) at rest arc length `s`, blended as
+    /// in [`Rod::point_and_normal`], and the centre-line point.
+    fn point_and_director(&self, s: f64, col: usize) -> ([f64; 3], [f64; 3]) {
         let n = self.segments();
         let t = (s / self.l0).clamp(0.0, n as f64);
         let i = (t.floor() as usize).min(n - 1);
@@ -345,14 +370,14 @@ impl Rod {
             let w = k - 0.5 - ka;
             let get = |j: i64| -> [f64; 3] {
                 if j < 0 {
-                    geom::qcol(self.clamp_a.rotation, 0)
+                    geom::qcol(self.clamp_a.rotation, col)
                 } else if j as usize >= n {
                     match self.clamp_b {
-                        Some(b) => geom::qcol(b.rotation, 0),
-                        None => geom::qcol(self.q[n - 1], 0),
+                        Some(b) => geom::qcol(b.rotation, col),
+                        None => geom::qcol(self.q[n - 1], col),
                     }
                 } else {
-                    geom::qcol(self.q[j as usize], 0)
+                    geom::qcol(self.q[j as usize], col)
                 }
             };
             let (a, b) = (get(ka as i64), get(ka as i64 + 1));
@@ -364,15 +389,15 @@ impl Rod {
         let tt = t.clamp(0.5, n as f64 - 0.5);
         let d1 = if t < 0.5 {
             // between the clamp (0) and edge 0 (0.5)
-            let a = geom::qcol(self.clamp_a.rotation, 0);
-            let b = geom::qcol(self.q[0], 0);
+            let a = geom::qcol(self.clamp_a.rotation, col);
+            let b = geom::qcol(self.q[0], col);
             let w = t / 0.5;
             let d = geom::add(geom::scale(a, 1.0 - w), geom::scale(b, w));
             geom::scale(d, 1.0 / geom::norm(d))
         } else if t > n as f64 - 0.5 {
-            let a = geom::qcol(self.q[n - 1], 0);
+            let a = geom::qcol(self.q[n - 1], col);
             let b = match self.clamp_b {
-                Some(c) => geom::qcol(c.rotation, 0),
+                Some(c) => geom::qcol(c.rotation, col),
                 None => a,
             };
             let w = (t - (n as f64 - 0.5)) / 0.5;
@@ -384,13 +409,23 @@ impl Rod {
         (p, d1)
     }
 
-    /// `q` surface markers equally spaced in rest arc length from end to end, offset
-    /// by half the thickness along the material normal `d1`.
+    /// `q` surface markers equally spaced in rest arc length from end to end, on the
+    /// top face: offset by half the thickness along the material normal `d1`.
     ///
     /// # Shapes
     /// Returns `q × 3` (m).
     pub fn markers(&self, q: usize) -> Vec<[f64; 3]> {
+        self.markers_on(q, MarkerFace::Top)
+    }
+
+    /// `q` surface markers as [`Rod::markers`], on the given face: the top face
+    /// (`+d1`, half the thickness out) or a side face (`+d2`, half the width out).
+    pub fn markers_on(&self, q: usize, face: MarkerFace) -> Vec<[f64; 3]> {
         let l = self.params.length;
+        let (col, offset) = match face {
+            MarkerFace::Top => (0, 0.5 * self.params.thickness),
+            MarkerFace::Side => (1, 0.5 * self.params.width),
+        };
         (0..q)
             .map(|k| {
                 let s = if q == 1 {
@@ -398,8 +433,8 @@ impl Rod {
                 } else {
                     l * k as f64 / (q - 1) as f64
                 };
-                let (p, d1) = self.point_and_normal(s);
-                geom::add(p, geom::scale(d1, 0.5 * self.params.thickness))
+                let (p, d) = self.point_and_director(s, col);
+                geom::add(p, geom::scale(d, offset))
             })
             .collect()
     }

@@ -172,7 +172,7 @@ fn play_plan(
     for s in plan {
         rep.attempts += 1;
         step_to(rod, &prev, s, bar, rep)?;
-        let clean = rod.markers(bar.markers);
+        let clean = rod.markers_on(bar.markers, bar.marker_face);
         let mut prng = ChaCha8Rng::seed_from_u64(pose_seed);
         let posed = observe(
             &clean,

@@ -52,7 +52,8 @@ pub use output::prepare_out_dir;
 pub use plan::{plan_config, run_plan, KChoice, KRaised, PlanJob, AUTO_K_FLOOR};
 pub use semantic::{run_semantic, semantic_loaded, SemanticJob};
 pub use simulate::{
-    run as run_simulate, sheet_config, BarPreset, SimSet, SimulateConfig, SimulateOptions,
+    dirs as dataset_dirs, run as run_simulate, sheet_config, BarPreset, SimSet, SimulateConfig,
+    SimulateOptions, DEV_ROLE, SEALED_ROLE,
 };
 pub use trace::{run_trace, TraceJob};
 pub use train::{build_config, run as run_train, TrainJob};

@@ -1,6 +1,7 @@
 //! `lasesom-train simulate`: writes the physically simulated data sets (foam bar +
-//! trajectories, foam sheet seen by a depth camera, and an independent shifted
-//! bar set with other physics for checking) as data-set folders.
+//! trajectories, foam sheet seen by a depth camera, a development bar set with
+//! other physics on which defaults are chosen, and a sealed check set with other
+//! physics again, on which nothing is ever chosen) as data-set folders.
 
 use crate::error::bail;
 use crate::error::{Context, Result};
@@ -9,6 +10,7 @@ use crate::progress;
 use lasesom_core::{Shape, ShapeKind};
 use lasesom_data::Dataset;
 use lasesom_sim::bar::{generate_bar, BarConfig, BarSet, ClassCount};
+use lasesom_sim::rod::MarkerFace;
 use lasesom_sim::sheet::{generate_sheet, SheetConfig};
 use lasesom_sim::trajectory::{generate_trajectories, TrajectoryConfig};
 use serde::{Deserialize, Serialize};
@@ -23,11 +25,17 @@ pub enum SimSet {
     Bar,
     /// The foam sheet (9 classes) as depth-camera clouds.
     Sheet,
-    /// The shifted check set `bar-shifted/`: another seed and other physics (bar
-    /// length ±15 %, stiffness ×2, wider rig poses and gripper offsets, more
-    /// noise), a fifth of the bar set's size. Never tune on it.
-    Shifted,
-    /// The bar, the sheet and the shifted set.
+    /// The development set `bar-dev/`: another seed and other physics (bar length
+    /// ±15 %, stiffness ×2, wider rig poses and gripper offsets, more noise), a
+    /// fifth of the bar set's size. Defaults that are not fixed by the main set
+    /// (`--pose-scale`, the marker-fill rank) were chosen on it.
+    Dev,
+    /// The sealed check set `bar-sealed/`: other seeds and other physics again
+    /// (bar length ±25 %, a softer foam, markers on a side face, other noise,
+    /// wider rig poses), a fifth of the bar set's size. No default is chosen on
+    /// it; it is reported once, for models trained on the main set.
+    Sealed,
+    /// The bar, the sheet, the development and the sealed sets.
     All,
 }
 
@@ -37,8 +45,10 @@ pub mod dirs {
     pub const BAR: &str = "bar";
     /// The foam sheet.
     pub const SHEET: &str = "sheet";
-    /// The shifted check set.
-    pub const SHIFTED: &str = "bar-shifted";
+    /// The development set (defaults are chosen on it).
+    pub const DEV: &str = "bar-dev";
+    /// The sealed check set (nothing is chosen on it).
+    pub const SEALED: &str = "bar-sealed";
 }
 
 /// Settings of `simulate` beyond [`SimulateConfig`].
@@ -46,7 +56,7 @@ pub mod dirs {
 #[serde(default)]
 pub struct SimulateOptions {
     /// Probability that a bar marker is lost in a frame (exported as NaN), for the
-    /// bar, its trajectories and the shifted set. 0 for the bundled sets.
+    /// bar, its trajectories, the development and the sealed sets. 0 for the bundled sets.
     pub dropout: f64,
 }
 
@@ -75,6 +85,9 @@ struct SimRecord<'a, C: Serialize, R: Serialize> {
     tool: &'static str,
     version: &'static str,
     seed: u64,
+    /// What the set may be used for (development or sealed check set).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    role: Option<&'static str>,
     /// The command line that reproduces the folder byte for byte.
     command: String,
     config: &'a C,
@@ -117,7 +130,8 @@ fn command_line(cfg: &SimulateConfig, opts: &SimulateOptions) -> String {
     let set = match cfg.set {
         SimSet::Bar => "bar",
         SimSet::Sheet => "sheet",
-        SimSet::Shifted => "shifted",
+        SimSet::Dev => "dev",
+        SimSet::Sealed => "sealed",
         SimSet::All => "all",
     };
     let mut c = format!(
@@ -212,9 +226,10 @@ pub fn run(cfg: &SimulateConfig, opts: &SimulateOptions) -> Result<()> {
     }
     let bar = matches!(cfg.set, SimSet::Bar | SimSet::All);
     let sheet = matches!(cfg.set, SimSet::Sheet | SimSet::All);
-    let shifted = matches!(cfg.set, SimSet::Shifted | SimSet::All);
+    let dev = matches!(cfg.set, SimSet::Dev | SimSet::All);
+    let sealed = matches!(cfg.set, SimSet::Sealed | SimSet::All);
     let episodes = TrajectoryConfig::default().episodes;
-    if (bar || shifted) && cfg.traj_frames < episodes {
+    if (bar || dev || sealed) && cfg.traj_frames < episodes {
         bail!(
             "--traj-frames must be at least {episodes} (one frame per episode), got {}",
             cfg.traj_frames
@@ -231,20 +246,34 @@ pub fn run(cfg: &SimulateConfig, opts: &SimulateOptions) -> Result<()> {
         if sheet {
             simulate_sheet(cfg, opts)?;
         }
-        if shifted {
-            simulate_bar(cfg, opts, &BarPreset::shifted(cfg, opts))?;
+        if dev {
+            simulate_bar(cfg, opts, &BarPreset::dev(cfg, opts))?;
+        }
+        if sealed {
+            simulate_bar(cfg, opts, &BarPreset::sealed(cfg, opts))?;
         }
         Ok(())
     })
 }
 
-/// The configs of one bar data set: the bundled one or the shifted check set.
+/// The role recorded in the development set's `simulation.json`.
+pub const DEV_ROLE: &str = "development set: defaults not fixed by the main set (--pose-scale, \
+the marker-fill rank) were chosen on it; its numbers are not a check";
+
+/// The role recorded in the sealed check set's `simulation.json`.
+pub const SEALED_ROLE: &str = "sealed check set: no default, setting or threshold was chosen on \
+it; it is reported once, for models trained on the main set";
+
+/// The configs of one bar data set: the main one, the development or the sealed set.
 #[derive(Clone, Debug)]
 pub struct BarPreset {
     /// Folder name inside `--out`.
     pub dir: &'static str,
     /// What the set is, for `simulation.json` and messages.
     pub title: &'static str,
+    /// What the set may be used for, recorded in `simulation.json` (none for the
+    /// main set).
+    pub role: Option<&'static str>,
     /// The bar samples.
     pub bar: BarConfig,
     /// The trajectories.
@@ -273,17 +302,18 @@ impl BarPreset {
         BarPreset {
             dir: dirs::BAR,
             title: "foam bar",
+            role: None,
             bar,
             trajectory,
         }
     }
 
-    /// The shifted check set: other seeds (independent of every bundled set's) and
+    /// The development set: other seeds (independent of every bundled set's) and
     /// other physics: each chain's bar length drawn in ±15 %, Young's modulus ×2,
     /// rig poses up to 10° and 4 cm (bundled: 5°, 2 cm), gripper-B offsets ±25 mm
     /// and yaw ±10° (bundled: ±15 mm, ±6°), marker noise 2.5 mm (bundled: 1.5 mm);
     /// a fifth of the bar counts and half the trajectory frames.
-    pub fn shifted(cfg: &SimulateConfig, opts: &SimulateOptions) -> BarPreset {
+    pub fn dev(cfg: &SimulateConfig, opts: &SimulateOptions) -> BarPreset {
         let mut physics = BarConfig::default();
         physics.rod.youngs_modulus *= 2.0;
         physics.length_jitter = 0.15;
@@ -308,8 +338,49 @@ impl BarPreset {
             ..TrajectoryConfig::default()
         };
         BarPreset {
-            dir: dirs::SHIFTED,
-            title: "shifted foam bar (check set: other seed and physics)",
+            dir: dirs::DEV,
+            title: "development foam bar (other seed and physics)",
+            role: Some(DEV_ROLE),
+            bar,
+            trajectory,
+        }
+    }
+
+    /// The sealed check set: seeds of its own and physics unlike both other bar
+    /// sets: each chain's bar length drawn in ±25 %, Young's modulus ×0.5 (a
+    /// softer foam that sags more), the markers on a side face (`+d2`, half the
+    /// width out) instead of the top, marker noise 2 mm, rig poses up to 15° and
+    /// 6 cm, gripper-B offsets ±20 mm and yaw ±8°; a fifth of the bar counts and
+    /// half the trajectory frames.
+    pub fn sealed(cfg: &SimulateConfig, opts: &SimulateOptions) -> BarPreset {
+        let mut physics = BarConfig::default();
+        physics.rod.youngs_modulus *= 0.5;
+        physics.marker_face = MarkerFace::Side;
+        physics.length_jitter = 0.25;
+        physics.rig_rotation = 15f64.to_radians();
+        physics.rig_translation = 0.06;
+        physics.noise_std = 0.002;
+        physics.dropout = opts.dropout;
+        for r in &mut physics.regions {
+            r.lateral = [-0.02, 0.02];
+            r.vertical = [-0.02, 0.02];
+            r.yaw = [-8f64.to_radians(), 8f64.to_radians()];
+        }
+        let bar = BarConfig {
+            counts: bar_counts(0.2 * cfg.bar_scale),
+            seed: cfg.seed.wrapping_mul(3).wrapping_add(0x5EA1_ED00),
+            ..physics.clone()
+        };
+        let trajectory = TrajectoryConfig {
+            bar: physics,
+            frames: (cfg.traj_frames / 2).max(TrajectoryConfig::default().episodes),
+            seed: cfg.seed.wrapping_mul(3).wrapping_add(0x5EA1_ED01),
+            ..TrajectoryConfig::default()
+        };
+        BarPreset {
+            dir: dirs::SEALED,
+            title: "sealed foam bar (other seed and physics again)",
+            role: Some(SEALED_ROLE),
             bar,
             trajectory,
         }
@@ -398,6 +469,7 @@ fn simulate_bar(cfg: &SimulateConfig, opts: &SimulateOptions, preset: &BarPreset
             tool: "lasesom-train simulate",
             version: env!("CARGO_PKG_VERSION"),
             seed: cfg.seed,
+            role: preset.role,
             command: command_line(cfg, opts),
             config: &Both {
                 set: preset.title,
@@ -494,6 +566,7 @@ fn simulate_sheet(cfg: &SimulateConfig, opts: &SimulateOptions) -> Result<()> {
             tool: "lasesom-train simulate",
             version: env!("CARGO_PKG_VERSION"),
             seed: cfg.seed,
+            role: None,
             command: command_line(cfg, opts),
             config: &sheet_cfg,
             report: &set.report,

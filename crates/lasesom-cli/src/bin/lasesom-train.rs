@@ -103,12 +103,12 @@ struct TrainArgs {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Simulate the physically based data sets (foam bar + trajectories, foam sheet,
-    /// and the shifted bar check set).
+    /// the development bar set and the sealed bar check set).
     Simulate {
         /// Which data sets.
         #[arg(long, value_enum, default_value = "all")]
         set: SimSet,
-        /// Parent folder; `bar/`, `sheet/` and `bar-shifted/` are written inside.
+        /// Parent folder; `bar/`, `sheet/`, `bar-dev/` and `bar-sealed/` are written inside.
         #[arg(long, default_value = "datasets")]
         out: PathBuf,
         /// Master seed.

@@ -42,7 +42,7 @@ use std::time::Instant;
 pub struct DemoConfig {
     /// Output folder.
     pub out: PathBuf,
-    /// Folder with the bundled `bar/` and `sheet/` data sets (and `bar-shifted/`).
+    /// Folder with the bundled `bar/` and `sheet/` data sets (and `bar-dev/`, `bar-sealed/`).
     pub datasets: PathBuf,
     /// Fewer samples and epochs.
     pub quick: bool,

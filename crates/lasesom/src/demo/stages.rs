@@ -428,7 +428,7 @@ impl Run<'_> {
 
     /// The shifted check set, when the data folder has one.
     fn shifted_set(&self) -> Result<Option<Dataset>> {
-        let dir = self.cfg.datasets.join("bar-shifted");
+        let dir = self.cfg.datasets.join(crate::simulate::dirs::DEV);
         if !dir.is_dir() {
             return Ok(None);
         }
@@ -440,7 +440,7 @@ impl Run<'_> {
     /// Trained on the main set, measured on the shifted one (never tuned on).
     fn shifted(&mut self, m: &Models) -> Result<()> {
         let Some(data) = self.shifted_set()? else {
-            let dir = self.cfg.datasets.join("bar-shifted");
+            let dir = self.cfg.datasets.join(crate::simulate::dirs::DEV);
             self.s.shifted_note = Some(format!("no shifted check set at {}", dir.display()));
             return Ok(());
         };
