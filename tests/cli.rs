@@ -449,16 +449,25 @@ fn demo_quick_on_bundled_data() {
     ] {
         let r = &row(model)["report"];
         let a = r["latent"]["mean"].as_f64().unwrap();
-        assert!(a >= acc - 0.025, "{model}: nested latent kNN {a}, measured {acc}");
+        assert!(
+            a >= acc - 0.025,
+            "{model}: nested latent kNN {a}, measured {acc}"
+        );
         assert_eq!(r["per_fold"].as_array().unwrap().len(), 5, "{model}");
         if let Some(want) = rms_mm {
             let got = 1e3 * r["held_out"]["rms_m"].as_f64().unwrap();
-            assert!(got <= 1.1 * want, "{model}: held-out RMS {got} mm, measured {want} mm");
+            assert!(
+                got <= 1.1 * want,
+                "{model}: held-out RMS {got} mm, measured {want} mm"
+            );
         }
     }
     // clouds: per-point RMS beside the summed Chamfer, sqrt(Chamfer / 2m) for m-point clouds
     let pn = &row("pointnet-ae")["all_data"];
-    let (rms, ch) = (pn["rms_m"].as_f64().unwrap(), pn["chamfer_m2"].as_f64().unwrap());
+    let (rms, ch) = (
+        pn["rms_m"].as_f64().unwrap(),
+        pn["chamfer_m2"].as_f64().unwrap(),
+    );
     assert!((rms - (ch / 1024.0).sqrt()).abs() < 1e-9, "{pn}");
     for p in s["pairs"].as_array().unwrap() {
         assert_eq!(

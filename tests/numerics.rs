@@ -160,7 +160,10 @@ fn pca_geodesics_1000_pairs() {
         s.max_line_over_chord.abs() < 1e-9 && s.min_line_over_chord.abs() < 1e-9,
         "line length vs ‖g(b) − g(a)‖: {s:?}"
     );
-    assert!(s.max_geodesic_vs_line < 1e-9, "the geodesic left the line: {s:?}");
+    assert!(
+        s.max_geodesic_vs_line < 1e-9,
+        "the geodesic left the line: {s:?}"
+    );
 }
 
 #[test]

@@ -61,15 +61,22 @@ fn lookup<'a>(root: &'a Value, path: &str) -> Result<&'a Value, String> {
     for seg in segments(path) {
         let (key, rest) = seg.split_at(seg.find('[').unwrap_or(seg.len()));
         if !key.is_empty() {
-            v = v.get(key).ok_or_else(|| format!("{path}: no key {key:?}"))?;
+            v = v
+                .get(key)
+                .ok_or_else(|| format!("{path}: no key {key:?}"))?;
         }
         for sel in rest.split('[').filter(|s| !s.is_empty()) {
             let sel = sel.trim_end_matches(']');
-            let arr = v.as_array().ok_or_else(|| format!("{path}: {sel} on a non-array"))?;
+            let arr = v
+                .as_array()
+                .ok_or_else(|| format!("{path}: {sel} on a non-array"))?;
             v = match sel.split_once('=') {
                 None => {
-                    let i: usize = sel.parse().map_err(|_| format!("{path}: bad index {sel}"))?;
-                    arr.get(i).ok_or_else(|| format!("{path}: index {i} out of range"))?
+                    let i: usize = sel
+                        .parse()
+                        .map_err(|_| format!("{path}: bad index {sel}"))?;
+                    arr.get(i)
+                        .ok_or_else(|| format!("{path}: index {i} out of range"))?
                 }
                 Some((k, want)) => arr
                     .iter()
@@ -178,7 +185,9 @@ fn bare_decimals(s: &str, offset: usize, covered: &[(usize, usize)]) -> Vec<Stri
         let is_decimal = b[i] == b'.' && b[i - 1].is_ascii_digit() && b[i + 1].is_ascii_digit();
         let pos = offset + i;
         if is_decimal && !covered.iter().any(|&(a, e)| pos >= a && pos < e) {
-            let lo = s[..i].rfind(|c: char| c.is_whitespace()).map_or(0, |j| j + 1);
+            let lo = s[..i]
+                .rfind(|c: char| c.is_whitespace())
+                .map_or(0, |j| j + 1);
             out.push(s[lo..(i + 8).min(s.len())].to_string());
         }
     }
@@ -190,18 +199,35 @@ fn readme_numbers_match_the_committed_summary() {
     let readme = std::fs::read_to_string(repo().join("README.md")).unwrap();
     let text = std::fs::read_to_string(repo().join("docs/summary.json")).unwrap();
     let summary: Value = serde_json::from_str(&text).unwrap();
-    assert_eq!(summary["quick"], false, "docs/summary.json must be a full demo run");
+    assert_eq!(
+        summary["quick"], false,
+        "docs/summary.json must be a full demo run"
+    );
     let qs: Vec<Quote> = quotes(&readme)
         .into_iter()
         .collect::<Result<_, _>>()
         .unwrap_or_else(|e| panic!("{e}"));
-    assert!(qs.len() >= 30, "only {} annotated numbers in README.md", qs.len());
+    assert!(
+        qs.len() >= 30,
+        "only {} annotated numbers in README.md",
+        qs.len()
+    );
     let errors: Vec<String> = qs.iter().filter_map(|q| check(q, &summary).err()).collect();
-    assert!(errors.is_empty(), "README.md drifted from docs/summary.json:\n{}", errors.join("\n"));
-    let (b, e) = (readme.find(BEGIN).expect("begin marker"), readme.find(END).expect("end marker"));
+    assert!(
+        errors.is_empty(),
+        "README.md drifted from docs/summary.json:\n{}",
+        errors.join("\n")
+    );
+    let (b, e) = (
+        readme.find(BEGIN).expect("begin marker"),
+        readme.find(END).expect("end marker"),
+    );
     let covered: Vec<(usize, usize)> = qs.iter().map(|q| q.span).collect();
     let bare = bare_decimals(&readme[b..e], b, &covered);
-    assert!(bare.is_empty(), "walk-through numbers without a source in summary.json: {bare:?}");
+    assert!(
+        bare.is_empty(),
+        "walk-through numbers without a source in summary.json: {bare:?}"
+    );
 }
 
 #[test]

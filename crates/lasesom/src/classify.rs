@@ -10,8 +10,8 @@
 
 use crate::error::{bail, ensure};
 use crate::error::{Context, Result};
-use crate::nested::{nested_evaluate, FoldContext, NestedConfig, NestedReport};
 use crate::load::Loaded;
+use crate::nested::{nested_evaluate, FoldContext, NestedConfig, NestedReport};
 use crate::output::write_json;
 use lasesom_core::{Mat, Shape};
 use lasesom_data::Dataset;

@@ -233,7 +233,10 @@ pub fn nested_evaluate(
         r
     };
     let per_fold: Vec<FoldResult> = if cfg.parallel {
-        (0..cfg.folds).into_par_iter().map(run).collect::<Result<_>>()?
+        (0..cfg.folds)
+            .into_par_iter()
+            .map(run)
+            .collect::<Result<_>>()?
     } else {
         (0..cfg.folds).map(run).collect::<Result<_>>()?
     };
@@ -355,7 +358,12 @@ fn one_fold(
     let (y_train, y_test) = (pick(&train), pick(&test));
     let inner = {
         let g = groups.map(|g| train.iter().map(|&i| g[i]).collect::<Vec<i64>>());
-        assign_folds(&y_train, g.as_deref(), cfg.inner_folds, cfg.seed + 1 + f as u64)?
+        assign_folds(
+            &y_train,
+            g.as_deref(),
+            cfg.inner_folds,
+            cfg.seed + 1 + f as u64,
+        )?
     };
     let (z_train, z_test) = (
         model.encode_shapes(&train_ds.shapes)?,
@@ -465,7 +473,10 @@ fn score_space(
         let nb = neighbours(&train.select(&itrain), &train.select(&itest), kmax)?;
         let yl: Vec<usize> = itrain.iter().map(|&i| y_train[i]).collect();
         let yt: Vec<usize> = itest.iter().map(|&i| y_train[i]).collect();
-        for (s, a) in inner_scores.iter_mut().zip(accuracy_by_k(&nb, &yl, &yt, cfg)) {
+        for (s, a) in inner_scores
+            .iter_mut()
+            .zip(accuracy_by_k(&nb, &yl, &yt, cfg))
+        {
             *s += a / nf as f64;
         }
     }
@@ -524,7 +535,12 @@ fn neighbours(train: &Space, query: &Space, kmax: usize) -> Result<Vec<Vec<u32>>
 
 /// Held-out accuracy for each k of `cfg`: uniform votes, a tie to the smallest
 /// label (the rule of `lasesom_planning::KnnClassifier`).
-fn accuracy_by_k(nb: &[Vec<u32>], y_train: &[usize], y_test: &[usize], cfg: &NestedConfig) -> Vec<f64> {
+fn accuracy_by_k(
+    nb: &[Vec<u32>],
+    y_train: &[usize],
+    y_test: &[usize],
+    cfg: &NestedConfig,
+) -> Vec<f64> {
     let nc = y_train.iter().chain(y_test).max().map_or(0, |m| m + 1);
     let mut counts = vec![0u32; nc];
     cfg.k_values
@@ -535,7 +551,9 @@ fn accuracy_by_k(nb: &[Vec<u32>], y_train: &[usize], y_test: &[usize], cfg: &Nes
                 .zip(y_test)
                 .filter(|(row, &y)| {
                     counts.iter_mut().for_each(|c| *c = 0);
-                    row[..k].iter().for_each(|&j| counts[y_train[j as usize]] += 1);
+                    row[..k]
+                        .iter()
+                        .for_each(|&j| counts[y_train[j as usize]] += 1);
                     let mut best = 0;
                     for (c, &v) in counts.iter().enumerate() {
                         if v > counts[best] {
@@ -554,7 +572,10 @@ fn accuracy_by_k(nb: &[Vec<u32>], y_train: &[usize], y_test: &[usize], cfg: &Nes
 ///
 /// # Errors
 /// Shapes the model cannot encode; an empty set.
-pub fn reconstruction_error(model: &LatentModel, shapes: &[lasesom_core::Shape]) -> Result<ReconError> {
+pub fn reconstruction_error(
+    model: &LatentModel,
+    shapes: &[lasesom_core::Shape],
+) -> Result<ReconError> {
     ensure!(!shapes.is_empty(), "no shapes to reconstruct");
     if model.shape_kind() == ShapeKind::Markers {
         return Ok(ReconError {
@@ -575,7 +596,11 @@ pub fn reconstruction_error(model: &LatentModel, shapes: &[lasesom_core::Shape])
         .map(|((t, d), p)| {
             let c = chamfer(d, t, ChamferOptions::default())?;
             let s2 = p.scale * p.scale;
-            Ok((c.value * s2, (c.sum_a_to_b + c.sum_b_to_a) * s2, d.len() + t.len()))
+            Ok((
+                c.value * s2,
+                (c.sum_a_to_b + c.sum_b_to_a) * s2,
+                d.len() + t.len(),
+            ))
         })
         .collect::<Result<_>>()?;
     let n = per.len() as f64;
@@ -605,11 +630,23 @@ mod tests {
             k_values: vec![1, 3, 4, 7],
             ..NestedConfig::default()
         };
-        let nb = neighbours(&Space::Points(train.clone()), &Space::Points(test.clone()), 7).unwrap();
+        let nb = neighbours(
+            &Space::Points(train.clone()),
+            &Space::Points(test.clone()),
+            7,
+        )
+        .unwrap();
         let acc = accuracy_by_k(&nb, &labels[..45], &labels[45..], &cfg);
         for (i, &k) in cfg.k_values.iter().enumerate() {
-            let pred = KnnClassifier::fit(&train, &labels[..45], k).unwrap().predict(&test).unwrap();
-            let ok = pred.iter().zip(&labels[45..]).filter(|(a, b)| a == b).count();
+            let pred = KnnClassifier::fit(&train, &labels[..45], k)
+                .unwrap()
+                .predict(&test)
+                .unwrap();
+            let ok = pred
+                .iter()
+                .zip(&labels[45..])
+                .filter(|(a, b)| a == b)
+                .count();
             assert!((acc[i] - ok as f64 / 15.0).abs() < 1e-15, "k = {k}");
         }
     }
@@ -622,8 +659,16 @@ mod tests {
         assert!((m.se - (0.02f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
         let p = pool(
             [
-                ReconError { rms_m: 3.0, chamfer_m2: None, shapes: 1 },
-                ReconError { rms_m: 1.0, chamfer_m2: None, shapes: 3 },
+                ReconError {
+                    rms_m: 3.0,
+                    chamfer_m2: None,
+                    shapes: 1,
+                },
+                ReconError {
+                    rms_m: 1.0,
+                    chamfer_m2: None,
+                    shapes: 3,
+                },
             ]
             .into_iter(),
         );

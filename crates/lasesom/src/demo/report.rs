@@ -85,6 +85,7 @@ pub(super) fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
     cv_section(&mut w, s);
     pose_section(&mut w, s);
     shifted_section(&mut w, s);
+    sealed_section(&mut w, s);
     figures_models(&mut w, s);
     figures_planning(&mut w, s);
     footer(&mut w, s);
@@ -219,7 +220,10 @@ fn r2_claim(w: &mut String, s: &Summary) {
             .join(", ")
     };
     let worst_simple = simple.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
-    let best_complex = complex.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+    let best_complex = complex
+        .iter()
+        .map(|x| x.1)
+        .fold(f64::NEG_INFINITY, f64::max);
     let beaten: usize = simple
         .iter()
         .map(|a| complex.iter().filter(|b| a.1 > b.1).count())
@@ -234,7 +238,10 @@ fn r2_claim(w: &mut String, s: &Summary) {
 }
 
 fn join(v: &[usize]) -> String {
-    v.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+    v.iter()
+        .map(usize::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The headline: nested grouped evaluation beside the in-sample figures.
@@ -242,12 +249,19 @@ fn nested_section(w: &mut String, s: &Summary) {
     if s.nested.is_empty() {
         return;
     }
-    let _ = writeln!(w, "## Nested evaluation: every fold's model fitted on its training chains (headline)\n");
+    let _ = writeln!(
+        w,
+        "## Nested evaluation: every fold's model fitted on its training chains (headline)\n"
+    );
     let _ = writeln!(w, "Per outer fold ({} outer folds; group folds keep each chain in one fold), the pose normaliser and the model are fitted on the training chains only; the held-out chains are encoded with that fold's model and classified by a kNN fitted on the training codes, with k chosen by an inner {}-fold grouped cross-validation on the training chains' codes. The feature space goes through the same fold's pose normaliser. *In-sample* is the former protocol: one model fitted on all shapes, its fixed codes re-split into group folds (the best k picked on the test folds themselves), and that model's reconstruction of the shapes it was fitted on. Accuracies are means over the outer folds ± their standard error.\n", s.nested[0].report.config.folds, s.nested[0].report.config.inner_folds);
     let _ = writeln!(w, "| model | protocol | latent kNN, nested | feature kNN, nested | k per fold (latent) | latent kNN in-sample, k = 12 (best) | RMS held out | RMS fold models, own training chains | RMS in-sample, model on all shapes |\n|---|---|---|---|---|---|---|---|---|");
     for n in &s.nested {
         let r = &n.report;
-        let ins = s.knn.iter().find(|k| k.model == n.model).map(|k| &k.headline().latent);
+        let ins = s
+            .knn
+            .iter()
+            .find(|k| k.model == n.model)
+            .map(|k| &k.headline().latent);
         let _ = writeln!(
             w,
             "| {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {} | {} | {} | {} | {} |",
@@ -258,7 +272,12 @@ fn nested_section(w: &mut String, s: &Summary) {
             r.feature.mean,
             r.feature.se,
             join(&r.chosen_k()),
-            opt(ins, |b| format!("{} ({:.3}, k = {})", opt(b.at_k12, |a| format!("{a:.3}")), b.best_accuracy, b.best_k)),
+            opt(ins, |b| format!(
+                "{} ({:.3}, k = {})",
+                opt(b.at_k12, |a| format!("{a:.3}")),
+                b.best_accuracy,
+                b.best_k
+            )),
             recon(&r.held_out),
             recon(&r.train),
             recon(&n.all_data)
@@ -267,7 +286,12 @@ fn nested_section(w: &mut String, s: &Summary) {
     let epochs: Vec<String> = s
         .nested
         .iter()
-        .filter_map(|n| Some(format!("{} {} per fold ({} for the model on all shapes)", n.model, n.fold_epochs?, n.all_data_epochs?)))
+        .filter_map(|n| {
+            Some(format!(
+                "{} {} per fold ({} for the model on all shapes)",
+                n.model, n.fold_epochs?, n.all_data_epochs?
+            ))
+        })
         .collect();
     let _ = writeln!(w, "\nEpochs: {}. Reconstruction: ordered markers as the RMS coordinate error; clouds as the per-point RMS distance to the nearest point of the other cloud (both ways) with the summed Chamfer distance (Eq. 3) beside it. Folds, chosen k and held-out accuracy at every k: `nested/<model>/nested.json`; the fold checkpoints beside it.\n", epochs.join(", "));
 }
@@ -317,8 +341,8 @@ fn pose_section(w: &mut String, s: &Summary) {
     if s.pose_ablation.is_empty() {
         return;
     }
-    let _ = writeln!(w, "## Pose ablation (run by this demo)\n\nThe same fits on the same bar shapes with each pose normalisation (`--pose`, and `+ length` for `--pose-scale length`): PCA on the Fourier coefficients, a 4-component PCA's reconstruction, kNN at k = 12 on the marker coordinates, and the 4-d marker AE. The *shifted* columns take the model fitted on the main set and the kNN classifier fitted on its main-set codes to the shifted check set (other bar lengths, stiffness, poses and noise; never tuned on).\n");
-    let _ = writeln!(w, "| pose | PCA: first 4 explain | PCA: k for 95 % | 4-component PCA RMS | 4-component PCA kNN, shifted | marker-coordinate kNN (k = 12) | marker AE RMS | marker AE latent kNN (k = 12) | marker AE kNN, shifted |\n|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "## Pose ablation (run by this demo)\n\nThe same fits on the same bar shapes with each pose normalisation (`--pose`, and `+ length` for `--pose-scale length`): PCA on the Fourier coefficients, a 4-component PCA's reconstruction, kNN at k = 12 on the marker coordinates, and the 4-d marker AE. The *dev* columns take the model fitted on the main set and the kNN classifier fitted on its main-set codes to the development set `bar-dev` (other bar lengths, stiffness, poses and noise). The default `--pose-scale length` was chosen on these columns: they are development numbers, not a check.\n");
+    let _ = writeln!(w, "| pose | PCA: first 4 explain | PCA: k for 95 % | 4-component PCA RMS | 4-component PCA kNN, dev | marker-coordinate kNN (k = 12) | marker AE RMS | marker AE latent kNN (k = 12) | marker AE kNN, dev |\n|---|---|---|---|---|---|---|---|---|");
     let acc = |a: f64| format!("{a:.3}");
     for r in &s.pose_ablation {
         let _ = writeln!(
@@ -344,7 +368,7 @@ fn pose_section(w: &mut String, s: &Summary) {
     };
     let _ = writeln!(
         w,
-        "\nFewest PCA components for 95 %: **{}**; smallest marker-AE reconstruction error: **{}**; best marker-AE latent kNN: **{}**; on the shifted set, best 4-component PCA kNN: **{}**, best marker-AE kNN: **{}**. The models above use the default, {} for markers.\n",
+        "\nFewest PCA components for 95 %: **{}**; smallest marker-AE reconstruction error: **{}**; best marker-AE latent kNN: **{}**; on the development set, best 4-component PCA kNN: **{}**, best marker-AE kNN: **{}**. The models above use the default, {} for markers.\n",
         best_by(&|r| Some(r.pca_k95 as f64 - r.pca_evr_first4 * 1e-3)),
         best_by(&|r| r.marker_ae_rms_m),
         best_by(&|r| r.marker_ae_knn_k12.map(|a| -a)),
@@ -357,18 +381,46 @@ fn pose_section(w: &mut String, s: &Summary) {
 fn shifted_section(w: &mut String, s: &Summary) {
     let _ = writeln!(
         w,
-        "## Shifted check set (other seed and physics; trained on the main set, never tuned on)\n"
+        "## Development set (other seed and physics; defaults were chosen on it; models trained on the main set)\n"
     );
-    let Some(sh) = &s.shifted else {
-        let _ = writeln!(
-            w,
-            "Not measured: {}.\n",
-            s.shifted_note.as_deref().unwrap_or("no shifted set")
-        );
-        return;
-    };
+    let _ = writeln!(w, "Two defaults were chosen on this set (the marker pose's length scale, `--pose-scale length`, and the missing-marker fill's rank), so its numbers are development numbers; the sealed check set below is the check.\n");
+    match &s.shifted {
+        Some(sh) => transfer_table(w, sh, "RMS dev"),
+        None => {
+            let _ = writeln!(
+                w,
+                "Not measured: {}.\n",
+                s.shifted_note.as_deref().unwrap_or("no development set")
+            );
+        }
+    }
+    if let Some(sh) = &s.shifted {
+        retrained_table(w, sh);
+    }
+}
+
+/// The sealed check set: reported once, for the models trained on the main set.
+fn sealed_section(w: &mut String, s: &Summary) {
+    let _ = writeln!(
+        w,
+        "## Sealed check set (other seeds and physics again; nothing was chosen on it; models trained on the main set)\n"
+    );
+    match &s.sealed {
+        Some(sh) => transfer_table(w, sh, "RMS sealed"),
+        None => {
+            let _ = writeln!(
+                w,
+                "Not measured: {}.\n",
+                s.sealed_note.as_deref().unwrap_or("no sealed set")
+            );
+        }
+    }
+}
+
+/// Models trained on the main set, measured on another set.
+fn transfer_table(w: &mut String, sh: &super::summary::ShiftedSummary, rms: &str) {
     let _ = writeln!(w, "`{}`: {} shapes, {} trajectory frames. kNN and traces use the classifier fitted on the main set's codes (k = 12).\n", sh.data, sh.shapes, sh.trajectory_frames);
-    let _ = writeln!(w, "| model | RMS main | RMS shifted | latent kNN | feature-space kNN | trace agreement |\n|---|---|---|---|---|---|");
+    let _ = writeln!(w, "| model | RMS main (in-sample) | {rms} | latent kNN | feature-space kNN | trace agreement |\n|---|---|---|---|---|---|");
     for r in &sh.models {
         let _ = writeln!(
             w,
@@ -382,7 +434,6 @@ fn shifted_section(w: &mut String, s: &Summary) {
         );
     }
     let _ = writeln!(w);
-    retrained_table(w, sh);
 }
 
 /// The models trained afresh on the shifted set (the method on other data).
@@ -400,7 +451,7 @@ fn retrained_table(w: &mut String, sh: &super::summary::ShiftedSummary) {
     } else {
         "random folds (no groups)"
     };
-    let _ = writeln!(w, "The same settings trained afresh on the shifted set (is the method, not the trained model, valid on data made differently?); 5-fold {folds} on the shifted set, k = 12 and the best k:\n");
+    let _ = writeln!(w, "The same settings trained afresh on the development set (is the method, not the trained model, valid on data made differently?); 5-fold {folds} on the codes of the model fitted on all of the set's shapes (in-sample), k = 12 and the best k:\n");
     let _ = writeln!(w, "| model | latent dims | RMS | feature kNN (k = 12; best) | latent kNN (k = 12; best) | trace agreement |\n|---|---|---|---|---|---|");
     let cv = |b: &super::summary::CvBest| {
         format!(

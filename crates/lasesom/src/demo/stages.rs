@@ -1,8 +1,8 @@
 //! The demo's stages, each a method of [`Run`] that fills the [`Summary`].
 
 use super::summary::{
-    CvRow, KnnRow, NestedRow, PairStats, PcaSummary, PlanRow, PoseRow, R2Row, RetrainedRow, ShiftedRow,
-    ShiftedSummary, Summary, TraceRow,
+    CvRow, KnnRow, NestedRow, PairStats, PcaSummary, PlanRow, PoseRow, R2Row, RetrainedRow,
+    ShiftedRow, ShiftedSummary, Summary, TraceRow,
 };
 use super::{class_name, load_or_simulate, per_class, save_subset, subsample, DemoConfig, Stage};
 use crate::classify::{classify_loaded, ClassifyJob};
@@ -109,7 +109,9 @@ impl Run<'_> {
         self.stage("explore", |r| {
             crate::explore::demo_page(&r.out, &m.mae, r.cfg.seed).map(drop)
         })?;
-        self.stage("shifted", |r| r.shifted(&m))
+        self.stage("shifted", |r| r.shifted(&m))?;
+        // last, and once: nothing may be chosen after looking at it
+        self.stage("sealed", |r| r.sealed(&m))
     }
 
     fn data(&mut self) -> Result<(Dataset, Dataset)> {
@@ -498,6 +500,28 @@ impl Run<'_> {
 }
 
 impl Run<'_> {
+    /// The sealed check set, reported once for the models trained on the main set.
+    fn sealed(&mut self, m: &Models) -> Result<()> {
+        let dir = self.cfg.datasets.join(crate::simulate::dirs::SEALED);
+        if !dir.is_dir() {
+            self.s.sealed_note = Some(format!("no sealed check set at {}", dir.display()));
+            return Ok(());
+        }
+        let data = Dataset::load(&dir)
+            .with_context(|| format!("cannot load the sealed set {}", dir.display()))?;
+        let models = [("pca", &m.pca), ("marker-ae", &m.mae)]
+            .into_iter()
+            .map(|(name, l)| shifted_row(name, l, &data))
+            .collect::<Result<Vec<_>>>()?;
+        self.s.sealed = Some(ShiftedSummary {
+            data: dir.display().to_string(),
+            shapes: data.len(),
+            trajectory_frames: data.trajectory.as_ref().map_or(0, |t| t.shapes.len()),
+            models,
+        });
+        Ok(())
+    }
+
     /// Trains model `name` on the shifted set with the main set's settings, then
     /// cross-validates kNN and traces its trajectory there.
     fn retrain_shifted(&self, name: &str, data: &Dataset) -> Result<RetrainedRow> {
@@ -687,7 +711,12 @@ fn train_marker_ae(
 
 /// Trains without progress output (the nested folds run side by side) and
 /// loads the checkpoint.
-fn fit_quiet(tc: &TrainConfig, data: &Dataset, dir: &Path, stop: &AtomicBool) -> Result<LatentModel> {
+fn fit_quiet(
+    tc: &TrainConfig,
+    data: &Dataset,
+    dir: &Path,
+    stop: &AtomicBool,
+) -> Result<LatentModel> {
     let r = lasesom_models::train(tc, data, dir, &mut |_| {}, stop)
         .with_context(|| format!("training {} in {}", tc.model, dir.display()))?;
     if r.interrupted {
@@ -920,7 +949,10 @@ fn graph_initialised(
     st: &mut PairStats,
     l: &Loaded,
     pairs: &[(usize, usize)],
-    line_init: &[std::result::Result<lasesom_geometry::Geodesic, lasesom_geometry::GeometryError>],
+    line_init: &[std::result::Result<
+        lasesom_geometry::Geodesic,
+        lasesom_geometry::GeometryError,
+    >],
     gcfg: &GeodesicConfig,
 ) -> Result<()> {
     let mut k = 12;
@@ -942,7 +974,11 @@ fn graph_initialised(
         let Ok(path) = graph.shortest_path(a, b) else {
             continue;
         };
-        let rows: Vec<Vec<f64>> = path.nodes.iter().map(|&n| l.codes.row(n).to_vec()).collect();
+        let rows: Vec<Vec<f64>> = path
+            .nodes
+            .iter()
+            .map(|&n| l.codes.row(n).to_vec())
+            .collect();
         problems.push(GeodesicProblem {
             start: l.codes.row(a).to_vec(),
             end: l.codes.row(b).to_vec(),

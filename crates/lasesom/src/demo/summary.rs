@@ -44,10 +44,16 @@ pub struct Summary {
     pub plans: Vec<PlanRow>,
     /// Geodesic-vs-linear statistics over random pairs.
     pub pairs: Vec<PairStats>,
-    /// The shifted check set: trained on the main set, measured on it.
+    /// The development set `bar-dev` (defaults were chosen on it): trained on
+    /// the main set, measured on it.
     pub shifted: Option<ShiftedSummary>,
     /// Why there is no shifted check (when `shifted` is `None`).
     pub shifted_note: Option<String>,
+    /// The sealed check set (nothing chosen on it): trained on the main set,
+    /// measured on it, once, at the end of the demo.
+    pub sealed: Option<ShiftedSummary>,
+    /// Why there is no sealed check (when `sealed` is `None`).
+    pub sealed_note: Option<String>,
     /// Stage wall times in seconds, `total` last.
     pub stages: Vec<(String, f64)>,
 }
@@ -263,7 +269,8 @@ pub struct PairStats {
     pub graph_path_mean_length_ratio: f64,
 }
 
-/// The shifted check set (other seed and physics), never tuned on.
+/// Models trained on the main set measured on another bar set (the development
+/// set, or the sealed check set).
 #[derive(Clone, Debug, Serialize)]
 pub struct ShiftedSummary {
     /// Its folder.
