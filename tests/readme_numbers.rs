@@ -236,7 +236,7 @@ fn the_checker_catches_a_drifted_number() {
         r#"{"nested": [{"model": "pca", "rms_m": 0.00312, "acc": 0.9481}], "stages": [["data", 1.0], ["total", 415.4]]}"#,
     )
     .unwrap();
-    let text = "PCA 3.12 mm<!--s:nested[model=pca].rms_m--> at 94.8 %<!--s:nested[0].acc--> in 415 s<!--s:stages[0=total].1-->; wrong 0.949<!--s:nested[model=pca].acc-->";
+    let text = "PCA 3.12 mm<!--s:nested[model=pca].rms_m--> at 94.8 %<!--s:nested[0].acc--> in 415 s<!--s:stages[0=total][1]-->; wrong 0.949<!--s:nested[model=pca].acc-->";
     let qs: Vec<Quote> = quotes(text).into_iter().map(Result::unwrap).collect();
     assert_eq!(qs.len(), 4);
     for q in &qs[..3] {

@@ -368,3 +368,30 @@ pub fn log_csv(history: &[EpochLog]) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grouped_split_keeps_each_group_on_one_side() {
+        // 40 rows in 8 groups of 5; 25 % validation = 10 rows = two groups
+        let groups: Vec<i64> = (0..40).map(|i| i / 5).collect();
+        let x = vec![0.0f32; 40 * 3];
+        let d = AeData::grouped(x.clone(), 3, 0.25, 7, &groups).unwrap();
+        assert_eq!(d.val.len(), 10);
+        assert_eq!(d.train.len() + d.val.len(), 40);
+        for v in &d.val {
+            assert!(d.train.iter().all(|t| groups[*t] != groups[*v]));
+        }
+        // seeded: the same seed gives the same groups, another seed other ones
+        let again = AeData::grouped(x.clone(), 3, 0.25, 7, &groups).unwrap();
+        assert_eq!(again.val, d.val);
+        let other: Vec<Vec<usize>> = (0..5)
+            .map(|s| AeData::grouped(x.clone(), 3, 0.25, s, &groups).unwrap().val)
+            .collect();
+        assert!(other.iter().any(|v| *v != d.val));
+        // groups of another length are refused
+        assert!(AeData::grouped(x, 3, 0.25, 7, &groups[..39]).is_err());
+    }
+}
