@@ -568,8 +568,10 @@ fn inputs_from_real_rigs() {
     // the fill error estimated by hiding markers on the complete shapes
     let est = &m["fill_error"];
     let rms = est["rms"].as_f64().unwrap();
-    eprintln!("fill estimate on the holed small set: {est}");
-    assert!(rms > 0.0 && rms < 0.02, "{est}");
+    // measured 4.30 mm (± 0.12 mm standard error) on this small seeded set
+    // (2026-12-22); the bound is that value plus 10 %, a margin for other
+    // CPUs' rounding in the seeded simulation and fill
+    assert!(rms > 0.0 && rms < 1.1 * 4.30e-3, "{est}");
     assert!(est["markers"].as_u64().unwrap() > 0, "{est}");
     assert!(String::from_utf8_lossy(&o.stderr).contains("estimated fill error"));
     let meta = json(&base.join("mae/model.json"));
