@@ -356,6 +356,35 @@ fn pca_and_marker_ae_train_and_plan() {
         .as_f64()
         .unwrap();
     assert!(acc > 0.5, "7 classes: chance is 0.14, got {acc}");
+    // the nested evaluation refits the checkpoint's PCA on each outer fold
+    let mut c = plan_bin();
+    c.args(["classify", "--nested", "--model"])
+        .arg(base.join("pca"))
+        .arg("--data")
+        .arg(&data)
+        .args(["--k-values", "1..15", "--out"])
+        .arg(base.join("nested"));
+    let o = ok(c);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("nested ("));
+    let n = json(&base.join("nested/nested.json"));
+    let folds = n["per_fold"].as_array().unwrap();
+    assert_eq!(folds.len(), 5);
+    let shapes = lasesom_data::Dataset::load(&data).unwrap().len() as u64;
+    for f in folds {
+        let sum = f["train_shapes"].as_u64().unwrap() + f["test_shapes"].as_u64().unwrap();
+        assert_eq!(sum, shapes, "{f}");
+        assert!(base
+            .join(format!("nested/nested/fold{}/model.json", f["fold"]))
+            .is_file());
+    }
+    let nested = n["latent"]["mean"].as_f64().unwrap();
+    // measured 0.733 (group folds, 2026-12-22); the bound is that minus 0.05, a
+    // margin for another CPU's rounding in the seeded simulation
+    assert_eq!(n["protocol"], "group folds");
+    assert!(
+        nested > 0.733 - 0.05,
+        "nested PCA kNN {nested}, measured 0.733"
+    );
     let mut c = plan_bin();
     c.args(["trace", "--model"])
         .arg(base.join("pca"))

@@ -651,6 +651,86 @@ mod tests {
         }
     }
 
+    /// 3 classes × 6 chains × 8 bars: bends of a class-dependent shape, a
+    /// chain-dependent amplitude and a little seeded jitter.
+    fn chains() -> Dataset {
+        let (mut shapes, mut labels, mut groups) = (Vec::new(), Vec::new(), Vec::new());
+        for c in 0..3usize {
+            for g in 0..6i64 {
+                for i in 0..8 {
+                    let a = 0.02 + 0.004 * g as f64 + 0.001 * i as f64;
+                    let shape = (0..8)
+                        .map(|j| {
+                            let t = j as f64 / 7.0;
+                            let w = std::f64::consts::PI * t * (c + 1) as f64;
+                            let jitter = 1e-4 * ((i * 31 + j * 7 + c * 3) as f64).sin();
+                            [0.5 * t, jitter, a * w.sin()]
+                        })
+                        .collect();
+                    shapes.push(shape);
+                    labels.push(c);
+                    groups.push(10 * c as i64 + g);
+                }
+            }
+        }
+        let mut ds = Dataset::from_shapes(ShapeKind::Markers, shapes);
+        ds.labels = Some(labels);
+        ds.groups = Some(groups);
+        ds
+    }
+
+    #[test]
+    fn every_chain_is_held_out_once_and_never_trained_on_there() {
+        let ds = chains();
+        let tmp = tempfile::tempdir().unwrap();
+        let seen = std::sync::Mutex::new(Vec::new());
+        let fit = |train: &Dataset, ctx: &FoldContext| -> Result<LatentModel> {
+            let g: std::collections::BTreeSet<i64> =
+                train.groups.as_ref().unwrap().iter().copied().collect();
+            seen.lock().unwrap().push((ctx.fold, g));
+            let tc = lasesom_models::TrainConfig::default();
+            let stop = std::sync::atomic::AtomicBool::new(false);
+            lasesom_models::train(&tc, train, &ctx.dir, &mut |_| {}, &stop)?;
+            Ok(LatentModel::load(&ctx.dir)?)
+        };
+        let cfg = NestedConfig {
+            folds: 3,
+            inner_folds: 2,
+            k_values: vec![1, 3, 5],
+            ..NestedConfig::default()
+        };
+        let r = nested_evaluate(&ds, &cfg, &fit, tmp.path()).unwrap();
+        assert_eq!(r.protocol, "group folds");
+        let seen = seen.into_inner().unwrap();
+        let all: std::collections::BTreeSet<i64> = ds.groups.clone().unwrap().into_iter().collect();
+        for g in &all {
+            let held_out = seen.iter().filter(|(_, t)| !t.contains(g)).count();
+            assert_eq!(held_out, 1, "chain {g} held out {held_out} times");
+        }
+        for f in &r.per_fold {
+            let train = &seen.iter().find(|(k, _)| *k == f.fold).unwrap().1;
+            assert_eq!(f.train_groups, Some(train.len()));
+            assert_eq!(f.train_groups.unwrap() + f.test_groups.unwrap(), all.len());
+            assert_eq!(f.train_shapes + f.test_shapes, ds.len());
+            assert!(cfg.k_values.contains(&f.latent.chosen_k));
+            // the reported accuracy is the held-out curve at the chosen k
+            let i = cfg
+                .k_values
+                .iter()
+                .position(|&k| k == f.latent.chosen_k)
+                .unwrap();
+            assert_eq!(f.latent.accuracy, f.latent.accuracy_by_k[i]);
+        }
+        // three well separated bend classes: held out, nearly every bar is right
+        assert!(
+            r.latent.mean > 0.9 && r.feature.mean > 0.9,
+            "{:?} {:?}",
+            r.latent,
+            r.feature
+        );
+        assert!(r.held_out.rms_m.is_finite() && r.held_out.shapes == ds.len());
+    }
+
     #[test]
     fn standard_error_and_pooling() {
         let m = MeanSe::of(&[0.9, 1.0, 0.8, 0.9]);
