@@ -324,6 +324,16 @@ pub struct TrainConfig {
     pub pointnet_ae: PointNetAeConfig,
     /// Resume from this checkpoint folder (autoencoders).
     pub resume: Option<PathBuf>,
+    /// Fine-tune: start from the trained autoencoder in this folder, with its
+    /// pose normaliser, features, input normaliser and weights, on new data
+    /// (transfer learning). `model`, `features`, `latent` and the architecture
+    /// must be that model's (`lasesom::fine_tune_config` reads them from it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub init: Option<PathBuf>,
+    /// With `init`: keep the encoder's weights (and its batch-norm statistics)
+    /// fixed and train the decoder only.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub freeze_encoder: bool,
     /// Pose normalisation before the features; `None`: the default of the shape
     /// kind ([`TrainConfig::pose_for`]).
     #[serde(default)]
@@ -383,6 +393,8 @@ impl Default for TrainConfig {
             marker_ae: MarkerAeConfig::default(),
             pointnet_ae: PointNetAeConfig::default(),
             resume: None,
+            init: None,
+            freeze_encoder: false,
             pose: None,
             pose_up: None,
             pose_scale: None,

@@ -77,6 +77,10 @@ pub struct TrainReport {
     /// [`crate::LatentModel::load`] refuses a parameter file that no longer matches.
     #[serde(default)]
     pub weights_checksum: Option<String>,
+    /// For a fine-tuned model: the checksum of the weights it started from
+    /// (`TrainConfig::init`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_weights_checksum: Option<String>,
 }
 
 /// `report.json` marks a finished run: a run writing into a folder withdraws it
@@ -128,7 +132,12 @@ fn train_model(
     stop: &AtomicBool,
 ) -> Result<TrainReport, ModelError> {
     let t0 = Instant::now();
-    let inputs = prepare(cfg, data, out)?;
+    let init = cfg
+        .init
+        .as_deref()
+        .map(|d| Init::read(cfg, d))
+        .transpose()?;
+    let inputs = prepare(cfg, data, out, init)?;
     match cfg.model {
         ModelKind::Pca => fit_pca(cfg, inputs, out, t0),
         ModelKind::MarkerAe | ModelKind::PointnetAe => {
@@ -144,10 +153,63 @@ struct Inputs {
     spec: FeatureSpec,
     x: Mat,
     targets: Vec<Vec<f64>>,
+    init: Option<Init>,
 }
 
-/// Checks the data, creates `out`, fits the pose normaliser and the features.
-fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, ModelError> {
+/// The trained model a fine-tuning run starts from.
+struct Init {
+    dir: std::path::PathBuf,
+    meta: ModelMeta,
+    checksum: Option<String>,
+}
+
+impl Init {
+    /// Reads and checks the model in `dir` (its weights' checksum included) and
+    /// that `cfg` can fine-tune it.
+    fn read(cfg: &TrainConfig, dir: &Path) -> Result<Init, ModelError> {
+        if cfg.resume.is_some() {
+            return Err(ModelError::InvalidConfig(
+                "resume and init exclude each other: resume continues a run, init starts a new one from a trained model".into(),
+            ));
+        }
+        let model = LatentModel::load(dir)?;
+        let meta = model.meta().clone();
+        if meta.kind == ModelKind::Pca {
+            return Err(ModelError::InvalidConfig(format!(
+                "{} holds a PCA model, which has no weights to fine-tune; fit a new PCA instead",
+                dir.display()
+            )));
+        }
+        if meta.kind != cfg.model {
+            return Err(ModelError::InvalidConfig(format!(
+                "{} holds a {} model, this run trains a {}",
+                dir.display(),
+                meta.kind,
+                cfg.model
+            )));
+        }
+        let report: Option<TrainReport> = checkpoint::read_json(dir, REPORT).ok();
+        Ok(Init {
+            dir: dir.to_path_buf(),
+            checksum: report.and_then(|r| r.weights_checksum),
+            meta,
+        })
+    }
+
+    /// The init model's autoencoder weights loaded into `fresh` (same architecture).
+    fn weights<M: Module>(&self, fresh: M) -> Result<M, ModelError> {
+        checkpoint::load_weights(fresh, &self.dir)
+    }
+}
+
+/// Checks the data, creates `out`, fits the pose normaliser and the features (a
+/// fine-tuning run takes both from the model it starts from).
+fn prepare(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    init: Option<Init>,
+) -> Result<Inputs, ModelError> {
     if data.shapes.is_empty() {
         return Err(ModelError::InvalidData(format!(
             "data set {} has no shapes",
@@ -155,11 +217,17 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, Mode
         )));
     }
     std::fs::create_dir_all(out).map_err(|e| ModelError::io(out, e))?;
-    let pose = fit_pose(cfg, data)?;
+    let pose = match &init {
+        Some(i) => i.meta.pose.clone(),
+        None => fit_pose(cfg, data)?,
+    };
     let (shapes, _) = pose
         .canonical_batch(&data.shapes)
         .map_err(ModelError::Pose)?;
-    let spec = feature_spec(cfg, data, &shapes)?;
+    let spec = match &init {
+        Some(i) => i.meta.features.clone(),
+        None => feature_spec(cfg, data, &shapes)?,
+    };
     let x = spec.extract(&shapes)?;
     let targets = target_shapes(&spec, &shapes, &x);
     let meta = ModelMeta {
@@ -183,6 +251,7 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, Mode
         spec,
         x,
         targets,
+        init,
     })
 }
 
@@ -233,6 +302,7 @@ fn fit_pca(
         reconstruction: rec,
         seconds: t0.elapsed().as_secs_f64(),
         weights_checksum: Some(checkpoint::file_checksum(out, PCA_JSON)?),
+        init_weights_checksum: None,
     };
     drop(latent);
     checkpoint::write_json(out, REPORT, &report)?;
@@ -251,7 +321,8 @@ fn ae_latent(cfg: &TrainConfig) -> Result<Option<usize>, ModelError> {
     }
 }
 
-/// Normalises the features, builds the autoencoder `cfg` names and trains it.
+/// Normalises the features, builds the autoencoder `cfg` names (or loads the
+/// one it fine-tunes) and trains it.
 fn train_ae(
     cfg: &TrainConfig,
     inputs: Inputs,
@@ -265,10 +336,21 @@ fn train_ae(
         spec,
         x,
         targets,
+        init,
     } = inputs;
     cfg.optim.validate()?;
+    if cfg.freeze_encoder && init.is_none() {
+        return Err(ModelError::InvalidConfig(
+            "freeze_encoder fine-tunes a trained model: it needs init".into(),
+        ));
+    }
     let k = ae_latent(cfg)?;
-    let norm = fit_normaliser(&spec, &x)?;
+    let norm = match &init {
+        Some(i) => i.meta.normaliser.clone().ok_or_else(|| {
+            ModelError::InvalidConfig(format!("{} has no input normaliser", i.dir.display()))
+        })?,
+        None => fit_normaliser(&spec, &x)?,
+    };
     let xn = norm.transform(&x)?;
     meta.normaliser = Some(norm);
     let ae = AeData::new(
@@ -278,34 +360,65 @@ fn train_ae(
         cfg.optim.seed,
     )?;
     let device = Device::default().autodiff();
-    if cfg.model == ModelKind::MarkerAe {
+    let mut report = if cfg.model == ModelKind::MarkerAe {
         let mut arch = cfg.marker_ae.clone();
         set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
         check_layers(&arch.encoder, &arch.decoder_hidden)?;
         meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
         meta.architecture = Architecture::MarkerAe(arch.clone());
-        let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
+        check_init_architecture(init.as_ref(), &meta.architecture)?;
+        let mut net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
+        if let Some(i) = &init {
+            net = i.weights(net)?;
+            if cfg.freeze_encoder {
+                net.encoder = net.encoder.freeze();
+            }
+        }
         let finite = |v: &MarkerAe| -> Result<(), ModelError> {
             export_layers(&v.encoder)?;
             export_layers(&v.decoder).map(drop)
         };
         run_ae(
             cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
-        )
+        )?
     } else {
         let mut arch = cfg.pointnet_ae.clone();
         set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
         check_layers(&arch.point_layers, &arch.decoder_hidden)?;
         meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
         meta.architecture = Architecture::PointnetAe(arch.clone());
-        let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
+        check_init_architecture(init.as_ref(), &meta.architecture)?;
+        let mut net = PointNetAe::new(&arch, &device, cfg.optim.seed);
+        if let Some(i) = &init {
+            net = i.weights(net)?;
+            if cfg.freeze_encoder {
+                net.point_layers = net.point_layers.freeze();
+            }
+        }
         let finite = |v: &PointNetAe| -> Result<(), ModelError> {
             export_layers(&v.point_layers)?;
             export_layers(&v.decoder).map(drop)
         };
         run_ae(
             cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
-        )
+        )?
+    };
+    if let Some(i) = init {
+        // the finished run's report, completed by where it started from
+        report.init_weights_checksum = i.checksum;
+        checkpoint::write_json(out, REPORT, &report)?;
+    }
+    Ok(report)
+}
+
+/// A fine-tuning run keeps the architecture of the model it starts from.
+fn check_init_architecture(init: Option<&Init>, arch: &Architecture) -> Result<(), ModelError> {
+    match init {
+        Some(i) if &i.meta.architecture != arch => Err(ModelError::InvalidConfig(format!(
+            "the architecture (layers, latent size) differs from that of {}, which this run fine-tunes",
+            i.dir.display()
+        ))),
+        _ => Ok(()),
     }
 }
 
@@ -507,6 +620,7 @@ fn run_ae<M: AeNet + Clone>(
         reconstruction: rec,
         seconds: t0.elapsed().as_secs_f64(),
         weights_checksum: Some(checkpoint::file_checksum(out, WEIGHTS)?),
+        init_weights_checksum: None,
     };
     checkpoint::write_json(out, REPORT, &report)?;
     Ok(report)

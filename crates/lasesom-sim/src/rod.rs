@@ -21,7 +21,6 @@ use crate::jet::{Jet, Real};
 use crate::newton::Problem;
 use serde::{Deserialize, Serialize};
 
-/// Geometry and material of a rectangular elastic rod.
 /// The face of the bar the markers are glued to.
 #[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
@@ -41,6 +40,7 @@ impl MarkerFace {
     }
 }
 
+/// Geometry and material of a rectangular elastic rod.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default)]
 pub struct RodParams {

@@ -56,7 +56,7 @@ pub use simulate::{
     SimulateOptions, DEV_ROLE, SEALED_ROLE,
 };
 pub use trace::{run_trace, TraceJob};
-pub use train::{build_config, run as run_train, TrainJob};
+pub use train::{build_config, fine_tune_config, run as run_train, FineTune, TrainJob};
 
 /// Everything a job returns that comes from the lower crates, so that users of
 /// the application API need no other dependency.

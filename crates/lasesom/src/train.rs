@@ -89,6 +89,58 @@ pub fn build_config(
     Ok(cfg)
 }
 
+/// Fine-tuning settings of the fine-tuning run (`lasesom-train --init DIR`).
+#[derive(Clone, Debug, Default)]
+pub struct FineTune {
+    /// Epochs (default: the model kind's).
+    pub epochs: Option<usize>,
+    /// Mini-batch size (default: the init model's).
+    pub batch: Option<usize>,
+    /// Adam learning rate (default: the init model's).
+    pub lr: Option<f64>,
+    /// Seed of the split and the shuffles.
+    pub seed: u64,
+    /// Fraction held out for validation.
+    pub val_fraction: f64,
+    /// Train the decoder only.
+    pub freeze_encoder: bool,
+}
+
+/// The configuration that fine-tunes the trained autoencoder in `init` on new
+/// data: its own training settings (model, features, latent size, architecture,
+/// pose) with the optimiser settings of `ft`.
+///
+/// # Errors
+/// `init` is no trained model folder, holds a PCA, or a setting is out of range.
+pub fn fine_tune_config(init: &Path, ft: &FineTune) -> Result<TrainConfig> {
+    let model = lasesom_models::LatentModel::load(init)
+        .with_context(|| format!("--init {}: not a trained model folder", init.display()))?;
+    let mut cfg = model.meta().train.clone();
+    if cfg.model == ModelKind::Pca {
+        bail!(
+            "--init {} holds a PCA model, which has no weights to fine-tune; fit a new PCA instead",
+            init.display()
+        );
+    }
+    let defaults = build_config(
+        cfg.model,
+        cfg.features,
+        cfg.harmonics,
+        cfg.latent,
+        ft.epochs,
+        ft.batch.or(Some(cfg.optim.batch)),
+        ft.lr.or(Some(cfg.optim.lr)),
+        ft.seed,
+        ft.val_fraction,
+        None,
+    )?;
+    cfg.optim = defaults.optim;
+    cfg.resume = None;
+    cfg.init = Some(init.to_path_buf());
+    cfg.freeze_encoder = ft.freeze_encoder;
+    Ok(cfg)
+}
+
 /// Trains with a progress bar, honouring Ctrl-C (saves a resumable checkpoint),
 /// then draws the loss curves.
 ///

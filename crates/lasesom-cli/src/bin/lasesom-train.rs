@@ -68,6 +68,16 @@ struct TrainArgs {
     /// Continue training from this checkpoint folder.
     #[arg(long)]
     resume: Option<PathBuf>,
+    /// Fine-tune the trained autoencoder in this folder on --data (transfer
+    /// learning): its model, features, architecture, pose and input normaliser,
+    /// its weights as the start; --epochs, --batch, --lr, --seed and
+    /// --val-fraction set the fine-tuning run.
+    #[arg(long, conflicts_with_all = ["resume", "config", "model", "features", "harmonics", "latent", "pose", "pose_up", "pose_scale"])]
+    init: Option<PathBuf>,
+    /// With --init: keep the encoder fixed and train the decoder only (the
+    /// latent space stays the init model's).
+    #[arg(long, requires = "init")]
+    freeze_encoder: bool,
     /// Pose normalisation before the features: none, translation (centroid),
     /// rigid (centroid + Kabsch rotation onto the Procrustes mean; markers only) or
     /// ends (centroid + the frame of the end markers' chord and the vertical, see
@@ -236,6 +246,19 @@ fn run(cli: Cli) -> Result<()> {
 /// `lasesom-train` without a subcommand: fit a model.
 fn train(a: TrainArgs) -> Result<()> {
     let mut a = a;
+    if let Some(init) = a.init.take() {
+        let ft = lasesom::FineTune {
+            epochs: a.epochs,
+            batch: a.batch,
+            lr: a.lr,
+            seed: a.seed,
+            val_fraction: a.val_fraction,
+            freeze_encoder: a.freeze_encoder,
+        };
+        let cfg = lasesom::fine_tune_config(&init, &ft)?;
+        a.model = cfg.model;
+        return train_with(a, Some(cfg));
+    }
     let file_config = match &a.config {
         Some(path) => {
             let mut c = lasesom_models::TrainConfig::from_file(path)?;
@@ -245,6 +268,11 @@ fn train(a: TrainArgs) -> Result<()> {
         }
         None => None,
     };
+    train_with(a, file_config)
+}
+
+/// Trains with `file_config` (from --config or --init) or the flags.
+fn train_with(a: TrainArgs, file_config: Option<lasesom_models::TrainConfig>) -> Result<()> {
     let data = a.data.unwrap_or_else(|| {
         data_dir_default().join(if a.model == ModelKind::PointnetAe {
             "sheet"
