@@ -52,11 +52,29 @@ pub fn main_with<C>(
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", chain_text(&e));
             if let Some(h) = hint(&e) {
                 eprintln!("hint: {h}");
             }
             ExitCode::FAILURE
         }
     }
+}
+
+/// The cause chain as `outer: cause: …`, where a layer whose message already
+/// ends with its cause's (the lower crates' errors show their source) does not
+/// repeat it.
+pub fn chain_text(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for c in e.chain() {
+        let s = c.to_string();
+        if out.ends_with(&s) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&s);
+    }
+    out
 }

@@ -75,7 +75,7 @@ pub(crate) fn write_json<T: Serialize>(
     value: &T,
 ) -> Result<(), ModelError> {
     let s = serde_json::to_string_pretty(value)
-        .map_err(|e| ModelError::ckpt(dir.join(name), e.to_string()))?;
+        .map_err(|e| ModelError::json(dir.join(name), "cannot serialise", e))?;
     write_bytes(dir, name, s.as_bytes())
 }
 
@@ -101,7 +101,7 @@ fn read_failed(path: &Path, e: std::io::Error) -> ModelError {
 
 /// Parses JSON read from `path` (named in the error).
 pub(crate) fn parse_json<T: DeserializeOwned>(bytes: &[u8], path: &Path) -> Result<T, ModelError> {
-    serde_json::from_slice(bytes).map_err(|e| ModelError::ckpt(path, format!("malformed: {e}")))
+    serde_json::from_slice(bytes).map_err(|e| ModelError::json(path, "malformed", e))
 }
 
 /// Reads `dir/name`, naming the file in the error.
@@ -125,10 +125,10 @@ pub(crate) fn write_npy(
 pub(crate) fn module_bytes<M: Module>(m: &M, dir: &Path) -> Result<Vec<u8>, ModelError> {
     let mut store = BurnpackStore::from_bytes(None).metadata("producer", "lasesom-models");
     m.save_into(&mut store)
-        .map_err(|e| ModelError::ckpt(dir.join(WEIGHTS), e.to_string()))?;
+        .map_err(|e| ModelError::record(dir.join(WEIGHTS), "cannot record the weights", e))?;
     let b = store
         .get_bytes()
-        .map_err(|e| ModelError::ckpt(dir.join(WEIGHTS), e.to_string()))?;
+        .map_err(|e| ModelError::record(dir.join(WEIGHTS), "cannot record the weights", e))?;
     Ok(b.to_vec())
 }
 
@@ -137,10 +137,10 @@ pub(crate) fn save_safetensors<M: Module>(m: &M, dir: &Path) -> Result<(), Model
     let path = dir.join(SAFETENSORS);
     let mut store = SafetensorsStore::from_bytes(None).metadata("producer", "lasesom-models");
     m.save_into(&mut store)
-        .map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
+        .map_err(|e| ModelError::record(&path, "cannot record the weights", e))?;
     let b = store
         .get_bytes()
-        .map_err(|e| ModelError::ckpt(&path, e.to_string()))?;
+        .map_err(|e| ModelError::record(&path, "cannot record the weights", e))?;
     let b = canonical_safetensors(&b).ok_or_else(|| {
         ModelError::ckpt(&path, "the safetensors writer produced a malformed header")
     })?;
@@ -204,7 +204,7 @@ pub(crate) fn load_weights_bytes<M: Module>(
         .allow_partial(true);
     let res = m
         .load_from(&mut store)
-        .map_err(|e| ModelError::ckpt(&path, format!("not a burnpack file: {e}")))?;
+        .map_err(|e| ModelError::record(&path, "not a burnpack file", e))?;
     if let Some(e) = res.errors.first() {
         return Err(ModelError::ckpt(
             &path,
@@ -238,7 +238,7 @@ pub(crate) fn load_optimizer_bytes(
 ) -> Result<burn::optim::ModuleOptimizer, ModelError> {
     crate::epochs::adam()
         .from_bytes(Bytes::from_bytes_vec(bytes))
-        .map_err(|e| ModelError::ckpt(path, format!("malformed optimiser state: {e}")))
+        .map_err(|e| ModelError::record(path, "malformed optimiser state", e))
 }
 
 /// Magic line of `resume.bin`.

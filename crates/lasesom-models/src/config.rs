@@ -415,7 +415,7 @@ impl TrainConfig {
         let bytes = std::fs::read(path)
             .map_err(|e| ModelError::ckpt(path, format!("cannot read the configuration: {e}")))?;
         let cfg: Self = serde_json::from_slice(&bytes)
-            .map_err(|e| ModelError::ckpt(path, format!("not a training configuration: {e}")))?;
+            .map_err(|e| ModelError::json(path, "not a training configuration", e))?;
         cfg.optim
             .validate()
             .map_err(|e| ModelError::InvalidConfig(format!("{}: {e}", path.display())))?;

@@ -35,6 +35,28 @@ pub enum ModelError {
         /// What is wrong with it.
         msg: String,
     },
+    /// A JSON checkpoint file could not be parsed or serialised.
+    #[error("checkpoint {}: {what}: {source}", path.display())]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// What was read or written.
+        what: &'static str,
+        /// The cause.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// burn could not write or read a weight or optimiser record.
+    #[error("checkpoint {}: {what}: {source}", path.display())]
+    Record {
+        /// The file.
+        path: PathBuf,
+        /// What was read or written.
+        what: &'static str,
+        /// burn's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// A checkpoint file could not be read or written (the error of `lasesom-data`).
     #[error("checkpoint {}: {source}", path.display())]
     CheckpointData {
@@ -123,6 +145,30 @@ impl ModelError {
         Self::Io {
             path: path.into(),
             source,
+        }
+    }
+
+    pub(crate) fn json(
+        path: impl Into<PathBuf>,
+        what: &'static str,
+        source: serde_json::Error,
+    ) -> Self {
+        Self::Json {
+            path: path.into(),
+            what,
+            source,
+        }
+    }
+
+    pub(crate) fn record<E: std::error::Error + Send + Sync + 'static>(
+        path: impl Into<PathBuf>,
+        what: &'static str,
+        source: E,
+    ) -> Self {
+        Self::Record {
+            path: path.into(),
+            what,
+            source: Box::new(source),
         }
     }
 

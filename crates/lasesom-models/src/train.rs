@@ -642,7 +642,7 @@ fn resume<M: AeNet + Clone>(
             let net = checkpoint::load_weights_bytes(fresh, rec.weights, &p)?;
             let optim = checkpoint::load_optimizer_bytes(rec.optimizer, &p)?;
             let state: TrainState = serde_json::from_slice(&rec.state)
-                .map_err(|e| ModelError::ckpt(&p, format!("malformed training state: {e}")))?;
+                .map_err(|e| ModelError::json(&p, "malformed training state", e))?;
             Ok((net, optim, state))
         }
         // checkpoints written before resume.bin existed
@@ -725,10 +725,10 @@ fn save_ae<M: AeNet + Clone>(
         weights: checkpoint::module_bytes(&v, out)?,
         optimizer: o
             .into_bytes()
-            .map_err(|e| ModelError::ckpt(out.join(OPTIMIZER), e.to_string()))?
+            .map_err(|e| ModelError::record(out.join(OPTIMIZER), "cannot record the optimiser", e))?
             .to_vec(),
         state: serde_json::to_vec_pretty(s)
-            .map_err(|e| ModelError::ckpt(out.join(TRAIN_STATE), e.to_string()))?,
+            .map_err(|e| ModelError::json(out.join(TRAIN_STATE), "cannot serialise", e))?,
     };
     checkpoint::write_resume(out, &rec)?;
     checkpoint::write_bytes(out, WEIGHTS, &rec.weights)?;

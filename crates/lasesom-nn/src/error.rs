@@ -55,6 +55,15 @@ pub enum NnError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// The weight archive could not be read (the error of `lasesom-data`'s reader).
+    #[error("{}: {source}", path.display())]
+    Archive {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: lasesom_data::DataError,
+    },
     /// The weight file was read but its content does not fit (missing key, wrong shape or dtype).
     #[error("{}: {what}", path.display())]
     Weights {

@@ -44,9 +44,9 @@ impl Npz {
     /// fuzzing, see `fuzz/`).
     fn open(path: &Path) -> Result<Self, NnError> {
         let names = lasesom_data::npy::npz_names(path)
-            .map_err(|e| NnError::Weights {
+            .map_err(|source| NnError::Archive {
                 path: path.to_path_buf(),
-                what: e.to_string(),
+                source,
             })?
             .into_iter()
             .map(|n| n.strip_suffix(".npy").map_or(n.clone(), str::to_string))
