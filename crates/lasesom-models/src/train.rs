@@ -345,62 +345,50 @@ fn train_ae(
         ));
     }
     let k = ae_latent(cfg)?;
-    let norm = match &init {
-        Some(i) => i.meta.normaliser.clone().ok_or_else(|| {
-            ModelError::InvalidConfig(format!("{} has no input normaliser", i.dir.display()))
-        })?,
-        None => fit_normaliser(&spec, &x)?,
-    };
-    let xn = norm.transform(&x)?;
+    let (norm, ae) = normalised(cfg, init.as_ref(), &spec, &x)?;
     meta.normaliser = Some(norm);
-    let ae = AeData::new(
-        xn.data.iter().map(|&v| v as f32).collect(),
-        x.cols,
-        cfg.optim.val_fraction,
-        cfg.optim.seed,
-    )?;
     let device = Device::default().autodiff();
+    let seed = cfg.optim.seed;
+    let init_ref = init.as_ref();
     let mut report = if cfg.model == ModelKind::MarkerAe {
-        let mut arch = cfg.marker_ae.clone();
-        set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
-        check_layers(&arch.encoder, &arch.decoder_hidden)?;
-        meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
-        meta.architecture = Architecture::MarkerAe(arch.clone());
-        check_init_architecture(init.as_ref(), &meta.architecture)?;
-        let mut net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
-        if let Some(i) = &init {
-            net = i.weights(net)?;
-            if cfg.freeze_encoder {
-                net.encoder = net.encoder.freeze();
-            }
-        }
-        let finite = |v: &MarkerAe| -> Result<(), ModelError> {
-            export_layers(&v.encoder)?;
-            export_layers(&v.decoder).map(drop)
-        };
+        let arch = marker_arch(cfg, k, &mut meta, init_ref)?;
+        let fresh = MarkerAe::new(&arch, x.cols, &device, seed);
+        let net = start_from(init_ref, fresh, cfg, |n| MarkerAe {
+            encoder: n.encoder.freeze(),
+            ..n
+        })?;
         run_ae(
-            cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+            cfg,
+            meta,
+            net,
+            &marker_finite,
+            &ae,
+            &x,
+            &targets,
+            out,
+            progress,
+            stop,
+            t0,
         )?
     } else {
-        let mut arch = cfg.pointnet_ae.clone();
-        set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
-        check_layers(&arch.point_layers, &arch.decoder_hidden)?;
-        meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
-        meta.architecture = Architecture::PointnetAe(arch.clone());
-        check_init_architecture(init.as_ref(), &meta.architecture)?;
-        let mut net = PointNetAe::new(&arch, &device, cfg.optim.seed);
-        if let Some(i) = &init {
-            net = i.weights(net)?;
-            if cfg.freeze_encoder {
-                net.point_layers = net.point_layers.freeze();
-            }
-        }
-        let finite = |v: &PointNetAe| -> Result<(), ModelError> {
-            export_layers(&v.point_layers)?;
-            export_layers(&v.decoder).map(drop)
-        };
+        let arch = pointnet_arch(cfg, k, &mut meta, init_ref)?;
+        let fresh = PointNetAe::new(&arch, &device, seed);
+        let net = start_from(init_ref, fresh, cfg, |n| PointNetAe {
+            point_layers: n.point_layers.freeze(),
+            ..n
+        })?;
         run_ae(
-            cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
+            cfg,
+            meta,
+            net,
+            &pointnet_finite,
+            &ae,
+            &x,
+            &targets,
+            out,
+            progress,
+            stop,
+            t0,
         )?
     };
     if let Some(i) = init {
@@ -409,6 +397,87 @@ fn train_ae(
         checkpoint::write_json(out, REPORT, &report)?;
     }
     Ok(report)
+}
+
+/// The input normaliser (fitted, or the init model's) and the normalised
+/// training data with its validation split.
+fn normalised(
+    cfg: &TrainConfig,
+    init: Option<&Init>,
+    spec: &FeatureSpec,
+    x: &Mat,
+) -> Result<(lasesom_features::MinMaxNormalizer, AeData), ModelError> {
+    let norm = match init {
+        Some(i) => i.meta.normaliser.clone().ok_or_else(|| {
+            ModelError::InvalidConfig(format!("{} has no input normaliser", i.dir.display()))
+        })?,
+        None => fit_normaliser(spec, x)?,
+    };
+    let xn = norm.transform(x)?;
+    let ae = AeData::new(
+        xn.data.iter().map(|&v| v as f32).collect(),
+        x.cols,
+        cfg.optim.val_fraction,
+        cfg.optim.seed,
+    )?;
+    Ok((norm, ae))
+}
+
+/// The marker AE's architecture of `cfg` with latent size `k`, recorded in `meta`.
+fn marker_arch(
+    cfg: &TrainConfig,
+    k: Option<usize>,
+    meta: &mut ModelMeta,
+    init: Option<&Init>,
+) -> Result<crate::config::MarkerAeConfig, ModelError> {
+    let mut arch = cfg.marker_ae.clone();
+    set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
+    check_layers(&arch.encoder, &arch.decoder_hidden)?;
+    meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
+    meta.architecture = Architecture::MarkerAe(arch.clone());
+    check_init_architecture(init, &meta.architecture)?;
+    Ok(arch)
+}
+
+/// The PointNet AE's architecture of `cfg` with latent size `k`, recorded in `meta`.
+fn pointnet_arch(
+    cfg: &TrainConfig,
+    k: Option<usize>,
+    meta: &mut ModelMeta,
+    init: Option<&Init>,
+) -> Result<crate::config::PointNetAeConfig, ModelError> {
+    let mut arch = cfg.pointnet_ae.clone();
+    set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
+    check_layers(&arch.point_layers, &arch.decoder_hidden)?;
+    meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
+    meta.architecture = Architecture::PointnetAe(arch.clone());
+    check_init_architecture(init, &meta.architecture)?;
+    Ok(arch)
+}
+
+/// The network training starts from: `fresh`, or the init model's weights in
+/// it, with the encoder frozen by `freeze` when `cfg` asks.
+fn start_from<M: Module>(
+    init: Option<&Init>,
+    fresh: M,
+    cfg: &TrainConfig,
+    freeze: impl FnOnce(M) -> M,
+) -> Result<M, ModelError> {
+    let Some(i) = init else { return Ok(fresh) };
+    let net = i.weights(fresh)?;
+    Ok(if cfg.freeze_encoder { freeze(net) } else { net })
+}
+
+/// The eval-mode marker AE has finite weights.
+fn marker_finite(v: &MarkerAe) -> Result<(), ModelError> {
+    export_layers(&v.encoder)?;
+    export_layers(&v.decoder).map(drop)
+}
+
+/// The eval-mode PointNet AE has finite weights.
+fn pointnet_finite(v: &PointNetAe) -> Result<(), ModelError> {
+    export_layers(&v.point_layers)?;
+    export_layers(&v.decoder).map(drop)
 }
 
 /// A fine-tuning run keeps the architecture of the model it starts from.
