@@ -648,43 +648,62 @@ impl Figure for GridFigure<'_> {
                     (x0 + LABEL_PAD as i32, top + i as i32 * ROW_LINE_H as i32),
                 )?;
             }
-            let n = row.shapes.len();
             for (j, pts) in self.proj[r].iter().enumerate() {
                 let cx = x0 + self.label_w as i32 + (j as u32 * self.cell_w) as i32;
                 let cell = body
                     .clone()
                     .shrink((cx + 3, y + 3), (self.cell_w - 6, self.cell_h - 6));
-                let (cw, ch) = cell.dim_in_pixel();
-                cell.fill(&RGBColor(250, 250, 250))?;
-                cell.draw(&Rectangle::new(
-                    [(0, 0), (cw as i32 - 1, ch as i32 - 1)],
-                    RGBColor(225, 225, 225),
-                ))?;
-                if self.colouring == Colouring::Sequence {
-                    cell.draw_text(&format!("{}", j + 1), &idx_style, (4, 3))?;
-                }
-                let map = self.bounds.mapper(cw as i32, ch as i32, 8);
-                let colour = match (self.style.kind, self.colouring) {
-                    (ShapeKind::Cloud, _) => ShapeColour::ByHeight,
-                    (ShapeKind::Markers, Colouring::PerRow) => {
-                        ShapeColour::Solid(style::category(r))
-                    }
-                    (ShapeKind::Markers, Colouring::Sequence) => {
-                        let t = if n > 1 {
-                            j as f64 / (n - 1) as f64
-                        } else {
-                            0.0
-                        };
-                        ShapeColour::Solid(style::viridis(0.85 * t))
-                    }
-                };
-                draw_shape(&cell, pts, &map, self.style.kind, colour, &self.bounds, big)?;
+                self.draw_cell(&cell, (r, j, row.shapes.len()), pts, big, &idx_style)?;
             }
         }
-        // Footer: view triad and colour key.
+        self.draw_footer(&body, x0)
+    }
+}
+
+impl GridFigure<'_> {
+    /// One panel: frame, sequence number and the shape `(row, column, columns)`.
+    fn draw_cell<DB: DrawingBackend>(
+        &self,
+        cell: &DrawingArea<DB, Shift>,
+        (r, j, n): (usize, usize, usize),
+        pts: &[Proj],
+        big: bool,
+        idx_style: &TextStyle,
+    ) -> DrawResult {
+        let (cw, ch) = cell.dim_in_pixel();
+        cell.fill(&RGBColor(250, 250, 250))?;
+        cell.draw(&Rectangle::new(
+            [(0, 0), (cw as i32 - 1, ch as i32 - 1)],
+            RGBColor(225, 225, 225),
+        ))?;
+        if self.colouring == Colouring::Sequence {
+            cell.draw_text(&format!("{}", j + 1), idx_style, (4, 3))?;
+        }
+        let map = self.bounds.mapper(cw as i32, ch as i32, 8);
+        let colour = match (self.style.kind, self.colouring) {
+            (ShapeKind::Cloud, _) => ShapeColour::ByHeight,
+            (ShapeKind::Markers, Colouring::PerRow) => ShapeColour::Solid(style::category(r)),
+            (ShapeKind::Markers, Colouring::Sequence) => {
+                let t = if n > 1 {
+                    j as f64 / (n - 1) as f64
+                } else {
+                    0.0
+                };
+                ShapeColour::Solid(style::viridis(0.85 * t))
+            }
+        };
+        draw_shape(cell, pts, &map, self.style.kind, colour, &self.bounds, big)
+    }
+
+    /// The footer: view triad and colour key.
+    fn draw_footer<DB: DrawingBackend>(
+        &self,
+        body: &DrawingArea<DB, Shift>,
+        x0: i32,
+    ) -> DrawResult {
         let (_, bh) = body.dim_in_pixel();
         let fy = bh as i32 - FOOTER_H as i32 / 2;
-        draw_triad(&body, &self.projector, (x0 + 45, fy))?;
+        draw_triad(body, &self.projector, (x0 + 45, fy))?;
         let note = style::text(15.0)
             .color(&style::TEXT_DIM)
             .pos(Pos::new(HPos::Left, VPos::Center));
@@ -692,7 +711,7 @@ impl Figure for GridFigure<'_> {
         let rx = x0 + 100 + 260;
         match (self.style.kind, self.colouring) {
             (ShapeKind::Cloud, _) => draw_ramp(
-                &body,
+                body,
                 (rx + 90, fy),
                 200,
                 0.05,
@@ -701,7 +720,7 @@ impl Figure for GridFigure<'_> {
                 "high",
             )?,
             (ShapeKind::Markers, Colouring::Sequence) => {
-                draw_ramp(&body, (rx + 50, fy), 200, 0.0, 0.85, "first", "last")?
+                draw_ramp(body, (rx + 50, fy), 200, 0.0, 0.85, "first", "last")?
             }
             (ShapeKind::Markers, Colouring::PerRow) => {
                 body.draw_text("large dot: first marker", &note, (rx, fy))?;
@@ -796,8 +815,37 @@ impl Figure for SemanticFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
         let body = style::title_area(root, self.title, TITLE_H)?;
         let (w, bh) = body.dim_in_pixel();
+        self.draw_legend(&body, w)?;
+        let grid_w = self.cols as u32 * self.cell_w;
+        let x0 = (w.saturating_sub(grid_w) / 2) as i32;
+        let head = style::bold(18.0).pos(Pos::new(HPos::Center, VPos::Center));
+        for (i, (panel, dim)) in self.panels.iter().zip(self.dims).enumerate() {
+            let (r, c) = (i / self.cols, i % self.cols);
+            let cx = x0 + (c as u32 * self.cell_w) as i32;
+            let cy = (LEGEND_H + r as u32 * self.cell_h) as i32;
+            body.draw_text(
+                &style::fit(&dim.label, 40),
+                &head,
+                (cx + self.cell_w as i32 / 2, cy + 18),
+            )?;
+            let cell = body
+                .clone()
+                .shrink((cx + 4, cy + 36), (self.cell_w - 8, self.cell_h - 40));
+            self.draw_panel(&cell, panel)?;
+        }
+        let fy = bh as i32 - FOOTER_H as i32 / 2;
+        draw_triad(&body, &self.projector, (x0 + 45, fy))?;
+        let note = style::text(15.0)
+            .color(&style::TEXT_DIM)
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        body.draw_text("same scale in all panels", &note, (x0 + 100, fy))?;
+        Ok(())
+    }
+}
 
-        // Legend strip.
+impl SemanticFigure<'_> {
+    /// The legend strip above the panels.
+    fn draw_legend<DB: DrawingBackend>(&self, body: &DrawingArea<DB, Shift>, w: u32) -> DrawResult {
         let entries = [
             LegendEntry {
                 label: "raw shape".into(),
@@ -815,7 +863,7 @@ impl Figure for SemanticFigure<'_> {
         let lst = style::text(17.0).pos(Pos::new(HPos::Left, VPos::Center));
         let mut x = (w as i32 - 820).max(20) / 2;
         for e in &entries {
-            style::draw_swatch(&body, e.swatch, (x + 16, LEGEND_H as i32 / 2))?;
+            style::draw_swatch(body, e.swatch, (x + 16, LEGEND_H as i32 / 2))?;
             body.draw_text(&e.label, &lst, (x + 40, LEGEND_H as i32 / 2))?;
             x += 60
                 + body
@@ -823,64 +871,35 @@ impl Figure for SemanticFigure<'_> {
                     .map(|s| s.0 as i32)
                     .unwrap_or(200);
         }
-
-        let grid_w = self.cols as u32 * self.cell_w;
-        let x0 = (w.saturating_sub(grid_w) / 2) as i32;
-        let head = style::bold(18.0).pos(Pos::new(HPos::Center, VPos::Center));
-        let big = self.cell_w >= 300;
-        for (i, (panel, dim)) in self.panels.iter().zip(self.dims).enumerate() {
-            let (r, c) = (i / self.cols, i % self.cols);
-            let cx = x0 + (c as u32 * self.cell_w) as i32;
-            let cy = (LEGEND_H + r as u32 * self.cell_h) as i32;
-            body.draw_text(
-                &style::fit(&dim.label, 40),
-                &head,
-                (cx + self.cell_w as i32 / 2, cy + 18),
-            )?;
-            let cell = body
-                .clone()
-                .shrink((cx + 4, cy + 36), (self.cell_w - 8, self.cell_h - 40));
-            let (cw, ch) = cell.dim_in_pixel();
-            cell.fill(&RGBColor(250, 250, 250))?;
-            cell.draw(&Rectangle::new(
-                [(0, 0), (cw as i32 - 1, ch as i32 - 1)],
-                RGBColor(225, 225, 225),
-            ))?;
-            let map = self.bounds.mapper(cw as i32, ch as i32, 10);
-            for (list, col) in [(&panel.dec, DEC), (&panel.inc, INC)] {
-                let n = list.len();
-                for (k, pts) in list.iter().enumerate() {
-                    // Pale near the raw shape, strong at the far end.
-                    let fade = 0.75 * (1.0 - (k + 1) as f64 / n as f64);
-                    let colour = ShapeColour::Solid(style::lighten(col, fade));
-                    draw_shape(
-                        &cell,
-                        pts,
-                        &map,
-                        self.style.kind,
-                        colour,
-                        &self.bounds,
-                        false,
-                    )?;
-                }
-            }
-            draw_shape(
-                &cell,
-                &panel.raw,
-                &map,
-                self.style.kind,
-                ShapeColour::Solid(RAW),
-                &self.bounds,
-                big,
-            )?;
-        }
-        let fy = bh as i32 - FOOTER_H as i32 / 2;
-        draw_triad(&body, &self.projector, (x0 + 45, fy))?;
-        let note = style::text(15.0)
-            .color(&style::TEXT_DIM)
-            .pos(Pos::new(HPos::Left, VPos::Center));
-        body.draw_text("same scale in all panels", &note, (x0 + 100, fy))?;
         Ok(())
+    }
+
+    /// One latent dimension: the decreasing and increasing traversals, pale near
+    /// the raw shape, then the raw shape on top.
+    fn draw_panel<DB: DrawingBackend>(
+        &self,
+        cell: &DrawingArea<DB, Shift>,
+        panel: &SemanticPanel,
+    ) -> DrawResult {
+        let (cw, ch) = cell.dim_in_pixel();
+        cell.fill(&RGBColor(250, 250, 250))?;
+        cell.draw(&Rectangle::new(
+            [(0, 0), (cw as i32 - 1, ch as i32 - 1)],
+            RGBColor(225, 225, 225),
+        ))?;
+        let map = self.bounds.mapper(cw as i32, ch as i32, 10);
+        let kind = self.style.kind;
+        for (list, col) in [(&panel.dec, DEC), (&panel.inc, INC)] {
+            let n = list.len();
+            for (k, pts) in list.iter().enumerate() {
+                let fade = 0.75 * (1.0 - (k + 1) as f64 / n as f64);
+                let colour = ShapeColour::Solid(style::lighten(col, fade));
+                draw_shape(cell, pts, &map, kind, colour, &self.bounds, false)?;
+            }
+        }
+        let big = self.cell_w >= 300;
+        let raw = ShapeColour::Solid(RAW);
+        draw_shape(cell, &panel.raw, &map, kind, raw, &self.bounds, big)
     }
 }
 
