@@ -105,16 +105,12 @@ impl Figure for CmFigure<'_> {
             &sub,
             (w as i32 / 2, 8),
         )?;
-
         let cell = self.cell as i32;
-        let n = c as i32;
-        let grid = n * cell;
+        let grid = c as i32 * cell;
         let x0 = self.label_w as i32
             + 40
             + ((w as i32 - 260 - self.label_w as i32 - 40 - grid).max(0)) / 2;
         let y0 = 50;
-        let big = cell >= 60;
-        let num = style::text(if big { 17.0 } else { 12.0 });
         for (t, row) in cm.counts.iter().enumerate() {
             let row_sum: u64 = row.iter().sum();
             for (p, &v) in row.iter().enumerate() {
@@ -123,47 +119,67 @@ impl Figure for CmFigure<'_> {
                 } else {
                     0.0
                 };
-                let (x, y) = (x0 + p as i32 * cell, y0 + t as i32 * cell);
-                body.draw(&Rectangle::new(
-                    [(x, y), (x + cell, y + cell)],
-                    blues(frac).filled(),
-                ))?;
-                body.draw(&Rectangle::new(
-                    [(x, y), (x + cell, y + cell)],
-                    WHITE.stroke_width(1),
-                ))?;
-                let col = if frac > 0.5 { WHITE } else { style::TEXT };
-                let centre = (x + cell / 2, y + cell / 2);
-                if v == 0 {
-                    let st = num
-                        .clone()
-                        .color(&RGBColor(185, 185, 185))
-                        .pos(Pos::new(HPos::Center, VPos::Center));
-                    body.draw_text("0", &st, centre)?;
-                } else if big {
-                    let st = num
-                        .clone()
-                        .color(&col)
-                        .pos(Pos::new(HPos::Center, VPos::Center));
-                    body.draw_text(&v.to_string(), &st, (centre.0, centre.1 - 10))?;
-                    let st2 = style::text(13.0)
-                        .color(&col)
-                        .pos(Pos::new(HPos::Center, VPos::Center));
-                    body.draw_text(
-                        &format!("{:.0} %", 100.0 * frac),
-                        &st2,
-                        (centre.0, centre.1 + 11),
-                    )?;
-                } else {
-                    let st = num
-                        .clone()
-                        .color(&col)
-                        .pos(Pos::new(HPos::Center, VPos::Center));
-                    body.draw_text(&v.to_string(), &st, centre)?;
-                }
+                let at = (x0 + p as i32 * cell, y0 + t as i32 * cell);
+                self.draw_cell(&body, at, v, frac)?;
             }
         }
-        // Class names: rows on the left, columns below (vertical text).
+        self.draw_labels(&body, (x0, y0), grid)?;
+        draw_colour_bar(&body, (x0 + grid + 40, y0), grid.clamp(120, 400))
+    }
+}
+
+impl CmFigure<'_> {
+    /// One cell at `(x, y)`: its shade by the row fraction, the count and (large
+    /// cells) the percentage.
+    fn draw_cell<DB: DrawingBackend>(
+        &self,
+        body: &DrawingArea<DB, Shift>,
+        (x, y): (i32, i32),
+        v: u64,
+        frac: f64,
+    ) -> DrawResult {
+        let cell = self.cell as i32;
+        let big = cell >= 60;
+        let num = style::text(if big { 17.0 } else { 12.0 });
+        body.draw(&Rectangle::new(
+            [(x, y), (x + cell, y + cell)],
+            blues(frac).filled(),
+        ))?;
+        body.draw(&Rectangle::new(
+            [(x, y), (x + cell, y + cell)],
+            WHITE.stroke_width(1),
+        ))?;
+        let col = if frac > 0.5 { WHITE } else { style::TEXT };
+        let centre = (x + cell / 2, y + cell / 2);
+        let at_centre = Pos::new(HPos::Center, VPos::Center);
+        if v == 0 {
+            let st = num.color(&RGBColor(185, 185, 185)).pos(at_centre);
+            body.draw_text("0", &st, centre)?;
+        } else if big {
+            let st = num.color(&col).pos(at_centre);
+            body.draw_text(&v.to_string(), &st, (centre.0, centre.1 - 10))?;
+            let st2 = style::text(13.0).color(&col).pos(at_centre);
+            body.draw_text(
+                &format!("{:.0} %", 100.0 * frac),
+                &st2,
+                (centre.0, centre.1 + 11),
+            )?;
+        } else {
+            let st = num.color(&col).pos(at_centre);
+            body.draw_text(&v.to_string(), &st, centre)?;
+        }
+        Ok(())
+    }
+
+    /// Class names (rows on the left, columns below, vertical) and the axis titles.
+    fn draw_labels<DB: DrawingBackend>(
+        &self,
+        body: &DrawingArea<DB, Shift>,
+        (x0, y0): (i32, i32),
+        grid: i32,
+    ) -> DrawResult {
+        let cm = self.cm;
+        let cell = self.cell as i32;
         let lab = style::text(16.0);
         let max_chars = 28;
         for (i, name) in cm.class_names.iter().enumerate() {
@@ -204,30 +220,36 @@ impl Figure for CmFigure<'_> {
                 y0 + grid + widest.min(self.label_w as i32) + 44,
             ),
         )?;
-        // Colour bar.
-        let bx = x0 + grid + 40;
-        let bh = grid.clamp(120, 400);
-        for k in 0..bh {
-            let t = 1.0 - k as f64 / (bh - 1) as f64;
-            body.draw(&Rectangle::new(
-                [(bx, y0 + k), (bx + 22, y0 + k + 1)],
-                blues(t).filled(),
-            ))?;
-        }
-        body.draw(&Rectangle::new(
-            [(bx, y0), (bx + 22, y0 + bh)],
-            RGBColor(150, 150, 150),
-        ))?;
-        let st = style::text(15.0).pos(Pos::new(HPos::Left, VPos::Center));
-        for (t, s) in [(1.0, "100 %"), (0.5, "50 %"), (0.0, "0 %")] {
-            body.draw_text(s, &st, (bx + 30, y0 + ((1.0 - t) * (bh - 1) as f64) as i32))?;
-        }
-        let st = style::text(15.0)
-            .color(&style::TEXT_DIM)
-            .pos(Pos::new(HPos::Left, VPos::Center));
-        body.draw_text("of true class", &st, (bx, y0 + bh + 20))?;
         Ok(())
     }
+}
+
+/// The colour bar (`bh` pixels high, top left at `(bx, y0)`) with its ticks.
+fn draw_colour_bar<DB: DrawingBackend>(
+    body: &DrawingArea<DB, Shift>,
+    (bx, y0): (i32, i32),
+    bh: i32,
+) -> DrawResult {
+    for k in 0..bh {
+        let t = 1.0 - k as f64 / (bh - 1) as f64;
+        body.draw(&Rectangle::new(
+            [(bx, y0 + k), (bx + 22, y0 + k + 1)],
+            blues(t).filled(),
+        ))?;
+    }
+    body.draw(&Rectangle::new(
+        [(bx, y0), (bx + 22, y0 + bh)],
+        RGBColor(150, 150, 150),
+    ))?;
+    let st = style::text(15.0).pos(Pos::new(HPos::Left, VPos::Center));
+    for (t, s) in [(1.0, "100 %"), (0.5, "50 %"), (0.0, "0 %")] {
+        body.draw_text(s, &st, (bx + 30, y0 + ((1.0 - t) * (bh - 1) as f64) as i32))?;
+    }
+    let st = style::text(15.0)
+        .color(&style::TEXT_DIM)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    body.draw_text("of true class", &st, (bx, y0 + bh + 20))?;
+    Ok(())
 }
 
 /// A grouped bar chart: for each category one bar per series.
@@ -296,6 +318,26 @@ pub fn bar_chart(path: impl AsRef<Path>, bars: &BarChart) -> Result<FigureInfo, 
 
 struct BarFigure<'a>(&'a BarChart);
 
+/// The chart's value range: the given one, else the data's with zero included
+/// and a margin above (and below, for negative values).
+fn y_range(b: &BarChart) -> (f64, f64) {
+    match b.y_range {
+        Some((a, b)) => style::safe_range(a, b),
+        None => {
+            let (mn, mx) = crate::chart::min_max(b.series.iter().flat_map(|s| s.1.iter().copied()));
+            let (mn, mx) = (mn.min(0.0), mx.max(0.0));
+            let span = mx - mn;
+            let lo = if mn < 0.0 { mn - 0.05 * span } else { 0.0 };
+            let hi = mx + 0.08 * span;
+            if lo.is_finite() && hi.is_finite() {
+                style::safe_range(lo, hi)
+            } else {
+                style::safe_range(mn, mx)
+            }
+        }
+    }
+}
+
 impl Figure for BarFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
         let b = self.0;
@@ -313,22 +355,7 @@ impl Figure for BarFigure<'_> {
         let (plot, legend) = body.split_horizontally(body.dim_in_pixel().0 - lw);
         style::draw_legend(&legend, &entries, 40)?;
 
-        let (lo, hi) = match b.y_range {
-            Some((a, b)) => style::safe_range(a, b),
-            None => {
-                let (mn, mx) =
-                    crate::chart::min_max(b.series.iter().flat_map(|s| s.1.iter().copied()));
-                let (mn, mx) = (mn.min(0.0), mx.max(0.0));
-                let span = mx - mn;
-                let lo = if mn < 0.0 { mn - 0.05 * span } else { 0.0 };
-                let hi = mx + 0.08 * span;
-                if lo.is_finite() && hi.is_finite() {
-                    style::safe_range(lo, hi)
-                } else {
-                    style::safe_range(mn, mx)
-                }
-            }
-        };
+        let (lo, hi) = y_range(b);
         let nc = b.categories.len();
         let mut chart = ChartBuilder::on(&plot)
             .margin_left(10)
