@@ -324,6 +324,16 @@ pub struct TrainConfig {
     pub pointnet_ae: PointNetAeConfig,
     /// Resume from this checkpoint folder (autoencoders).
     pub resume: Option<PathBuf>,
+    /// Fine-tune: start from the trained autoencoder in this folder, with its
+    /// pose normaliser, features, input normaliser and weights, on new data
+    /// (transfer learning). `model`, `features`, `latent` and the architecture
+    /// must be that model's (`lasesom::fine_tune_config` reads them from it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub init: Option<PathBuf>,
+    /// With `init`: keep the encoder's weights (and its batch-norm statistics)
+    /// fixed and train the decoder only.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub freeze_encoder: bool,
     /// Pose normalisation before the features; `None`: the default of the shape
     /// kind ([`TrainConfig::pose_for`]).
     #[serde(default)]
@@ -408,6 +418,8 @@ impl Default for TrainConfig {
             marker_ae: MarkerAeConfig::default(),
             pointnet_ae: PointNetAeConfig::default(),
             resume: None,
+            init: None,
+            freeze_encoder: false,
             pose: None,
             pose_up: None,
             pose_scale: None,
@@ -429,7 +441,7 @@ impl TrainConfig {
         let bytes = std::fs::read(path)
             .map_err(|e| ModelError::ckpt(path, format!("cannot read the configuration: {e}")))?;
         let cfg: Self = serde_json::from_slice(&bytes)
-            .map_err(|e| ModelError::ckpt(path, format!("not a training configuration: {e}")))?;
+            .map_err(|e| ModelError::json(path, "not a training configuration", e))?;
         cfg.optim
             .validate()
             .map_err(|e| ModelError::InvalidConfig(format!("{}: {e}", path.display())))?;

@@ -77,6 +77,10 @@ pub struct TrainReport {
     /// [`crate::LatentModel::load`] refuses a parameter file that no longer matches.
     #[serde(default)]
     pub weights_checksum: Option<String>,
+    /// For a fine-tuned model: the checksum of the weights it started from
+    /// (`TrainConfig::init`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_weights_checksum: Option<String>,
 }
 
 /// `report.json` marks a finished run: a run writing into a folder withdraws it
@@ -128,7 +132,12 @@ fn train_model(
     stop: &AtomicBool,
 ) -> Result<TrainReport, ModelError> {
     let t0 = Instant::now();
-    let inputs = prepare(cfg, data, out)?;
+    let init = cfg
+        .init
+        .as_deref()
+        .map(|d| Init::read(cfg, d))
+        .transpose()?;
+    let inputs = prepare(cfg, data, out, init)?;
     match cfg.model {
         ModelKind::Pca => fit_pca(cfg, inputs, out, t0),
         ModelKind::MarkerAe | ModelKind::PointnetAe => {
@@ -146,10 +155,63 @@ struct Inputs {
     targets: Vec<Vec<f64>>,
     /// The data set's chain / episode ids (`groups.npy`), one per shape.
     groups: Option<Vec<i64>>,
+    init: Option<Init>,
 }
 
-/// Checks the data, creates `out`, fits the pose normaliser and the features.
-fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, ModelError> {
+/// The trained model a fine-tuning run starts from.
+struct Init {
+    dir: std::path::PathBuf,
+    meta: ModelMeta,
+    checksum: Option<String>,
+}
+
+impl Init {
+    /// Reads and checks the model in `dir` (its weights' checksum included) and
+    /// that `cfg` can fine-tune it.
+    fn read(cfg: &TrainConfig, dir: &Path) -> Result<Init, ModelError> {
+        if cfg.resume.is_some() {
+            return Err(ModelError::InvalidConfig(
+                "resume and init exclude each other: resume continues a run, init starts a new one from a trained model".into(),
+            ));
+        }
+        let model = LatentModel::load(dir)?;
+        let meta = model.meta().clone();
+        if meta.kind == ModelKind::Pca {
+            return Err(ModelError::InvalidConfig(format!(
+                "{} holds a PCA model, which has no weights to fine-tune; fit a new PCA instead",
+                dir.display()
+            )));
+        }
+        if meta.kind != cfg.model {
+            return Err(ModelError::InvalidConfig(format!(
+                "{} holds a {} model, this run trains a {}",
+                dir.display(),
+                meta.kind,
+                cfg.model
+            )));
+        }
+        let report: Option<TrainReport> = checkpoint::read_json(dir, REPORT).ok();
+        Ok(Init {
+            dir: dir.to_path_buf(),
+            checksum: report.and_then(|r| r.weights_checksum),
+            meta,
+        })
+    }
+
+    /// The init model's autoencoder weights loaded into `fresh` (same architecture).
+    fn weights<M: Module>(&self, fresh: M) -> Result<M, ModelError> {
+        checkpoint::load_weights(fresh, &self.dir)
+    }
+}
+
+/// Checks the data, creates `out`, fits the pose normaliser and the features (a
+/// fine-tuning run takes both from the model it starts from).
+fn prepare(
+    cfg: &TrainConfig,
+    data: &Dataset,
+    out: &Path,
+    init: Option<Init>,
+) -> Result<Inputs, ModelError> {
     if data.shapes.is_empty() {
         return Err(ModelError::InvalidData(format!(
             "data set {} has no shapes",
@@ -157,11 +219,17 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, Mode
         )));
     }
     std::fs::create_dir_all(out).map_err(|e| ModelError::io(out, e))?;
-    let pose = fit_pose(cfg, data)?;
+    let pose = match &init {
+        Some(i) => i.meta.pose.clone(),
+        None => fit_pose(cfg, data)?,
+    };
     let (shapes, _) = pose
         .canonical_batch(&data.shapes)
         .map_err(ModelError::Pose)?;
-    let spec = feature_spec(cfg, data, &shapes)?;
+    let spec = match &init {
+        Some(i) => i.meta.features.clone(),
+        None => feature_spec(cfg, data, &shapes)?,
+    };
     let x = spec.extract(&shapes)?;
     let targets = target_shapes(&spec, &shapes, &x);
     let meta = ModelMeta {
@@ -186,6 +254,7 @@ fn prepare(cfg: &TrainConfig, data: &Dataset, out: &Path) -> Result<Inputs, Mode
         x,
         targets,
         groups: data.groups.clone(),
+        init,
     })
 }
 
@@ -236,6 +305,7 @@ fn fit_pca(
         reconstruction: rec,
         seconds: t0.elapsed().as_secs_f64(),
         weights_checksum: Some(checkpoint::file_checksum(out, PCA_JSON)?),
+        init_weights_checksum: None,
     };
     drop(latent);
     checkpoint::write_json(out, REPORT, &report)?;
@@ -254,7 +324,8 @@ fn ae_latent(cfg: &TrainConfig) -> Result<Option<usize>, ModelError> {
     }
 }
 
-/// Normalises the features, builds the autoencoder `cfg` names and trains it.
+/// Normalises the features, builds the autoencoder `cfg` names (or loads the
+/// one it fine-tunes) and trains it.
 fn train_ae(
     cfg: &TrainConfig,
     inputs: Inputs,
@@ -269,48 +340,160 @@ fn train_ae(
         x,
         targets,
         groups,
+        init,
     } = inputs;
     cfg.optim.validate()?;
+    if cfg.freeze_encoder && init.is_none() {
+        return Err(ModelError::InvalidConfig(
+            "freeze_encoder fine-tunes a trained model: it needs init".into(),
+        ));
+    }
     let k = ae_latent(cfg)?;
-    let norm = fit_normaliser(&spec, &x)?;
-    let xn = norm.transform(&x)?;
+    let (norm, ae) = normalised(cfg, init.as_ref(), &spec, &x, groups.as_deref())?;
     meta.normaliser = Some(norm);
-    let rows: Vec<f32> = xn.data.iter().map(|&v| v as f32).collect();
-    let ae = match (cfg.val_split, groups) {
-        (ValSplit::Grouped, Some(g)) => {
-            AeData::grouped(rows, x.cols, cfg.optim.val_fraction, cfg.optim.seed, &g)?
-        }
-        _ => AeData::new(rows, x.cols, cfg.optim.val_fraction, cfg.optim.seed)?,
-    };
     let device = Device::default().autodiff();
-    if cfg.model == ModelKind::MarkerAe {
-        let mut arch = cfg.marker_ae.clone();
-        set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
-        check_layers(&arch.encoder, &arch.decoder_hidden)?;
-        meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
-        meta.architecture = Architecture::MarkerAe(arch.clone());
-        let net = MarkerAe::new(&arch, x.cols, &device, cfg.optim.seed);
-        let finite = |v: &MarkerAe| -> Result<(), ModelError> {
-            export_layers(&v.encoder)?;
-            export_layers(&v.decoder).map(drop)
-        };
+    let seed = cfg.optim.seed;
+    let init_ref = init.as_ref();
+    let mut report = if cfg.model == ModelKind::MarkerAe {
+        let arch = marker_arch(cfg, k, &mut meta, init_ref)?;
+        let fresh = MarkerAe::new(&arch, x.cols, &device, seed);
+        let net = start_from(init_ref, fresh, cfg, |n| MarkerAe {
+            encoder: n.encoder.freeze(),
+            ..n
+        })?;
         run_ae(
-            cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
-        )
+            cfg,
+            meta,
+            net,
+            &marker_finite,
+            &ae,
+            &x,
+            &targets,
+            out,
+            progress,
+            stop,
+            t0,
+        )?
     } else {
-        let mut arch = cfg.pointnet_ae.clone();
-        set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
-        check_layers(&arch.point_layers, &arch.decoder_hidden)?;
-        meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
-        meta.architecture = Architecture::PointnetAe(arch.clone());
-        let net = PointNetAe::new(&arch, &device, cfg.optim.seed);
-        let finite = |v: &PointNetAe| -> Result<(), ModelError> {
-            export_layers(&v.point_layers)?;
-            export_layers(&v.decoder).map(drop)
-        };
+        let arch = pointnet_arch(cfg, k, &mut meta, init_ref)?;
+        let fresh = PointNetAe::new(&arch, &device, seed);
+        let net = start_from(init_ref, fresh, cfg, |n| PointNetAe {
+            point_layers: n.point_layers.freeze(),
+            ..n
+        })?;
         run_ae(
-            cfg, meta, net, &finite, &ae, &x, &targets, out, progress, stop, t0,
-        )
+            cfg,
+            meta,
+            net,
+            &pointnet_finite,
+            &ae,
+            &x,
+            &targets,
+            out,
+            progress,
+            stop,
+            t0,
+        )?
+    };
+    if let Some(i) = init {
+        // the finished run's report, completed by where it started from
+        report.init_weights_checksum = i.checksum;
+        checkpoint::write_json(out, REPORT, &report)?;
+    }
+    Ok(report)
+}
+
+/// The input normaliser (fitted, or the init model's) and the normalised
+/// training data with its validation split (whole chains under
+/// [`ValSplit::Grouped`] when the data set has `groups`).
+fn normalised(
+    cfg: &TrainConfig,
+    init: Option<&Init>,
+    spec: &FeatureSpec,
+    x: &Mat,
+    groups: Option<&[i64]>,
+) -> Result<(lasesom_features::MinMaxNormalizer, AeData), ModelError> {
+    let norm = match init {
+        Some(i) => i.meta.normaliser.clone().ok_or_else(|| {
+            ModelError::InvalidConfig(format!("{} has no input normaliser", i.dir.display()))
+        })?,
+        None => fit_normaliser(spec, x)?,
+    };
+    let xn = norm.transform(x)?;
+    let rows: Vec<f32> = xn.data.iter().map(|&v| v as f32).collect();
+    let (f, seed) = (cfg.optim.val_fraction, cfg.optim.seed);
+    let ae = match (cfg.val_split, groups) {
+        (ValSplit::Grouped, Some(g)) => AeData::grouped(rows, x.cols, f, seed, g)?,
+        _ => AeData::new(rows, x.cols, f, seed)?,
+    };
+    Ok((norm, ae))
+}
+
+/// The marker AE's architecture of `cfg` with latent size `k`, recorded in `meta`.
+fn marker_arch(
+    cfg: &TrainConfig,
+    k: Option<usize>,
+    meta: &mut ModelMeta,
+    init: Option<&Init>,
+) -> Result<crate::config::MarkerAeConfig, ModelError> {
+    let mut arch = cfg.marker_ae.clone();
+    set_latent(&mut arch.encoder, k, "marker_ae.encoder")?;
+    check_layers(&arch.encoder, &arch.decoder_hidden)?;
+    meta.latent_dim = arch.encoder.last().map(|l| l.width).unwrap_or(0);
+    meta.architecture = Architecture::MarkerAe(arch.clone());
+    check_init_architecture(init, &meta.architecture)?;
+    Ok(arch)
+}
+
+/// The PointNet AE's architecture of `cfg` with latent size `k`, recorded in `meta`.
+fn pointnet_arch(
+    cfg: &TrainConfig,
+    k: Option<usize>,
+    meta: &mut ModelMeta,
+    init: Option<&Init>,
+) -> Result<crate::config::PointNetAeConfig, ModelError> {
+    let mut arch = cfg.pointnet_ae.clone();
+    set_latent(&mut arch.point_layers, k, "pointnet_ae.point_layers")?;
+    check_layers(&arch.point_layers, &arch.decoder_hidden)?;
+    meta.latent_dim = arch.point_layers.last().map(|l| l.width).unwrap_or(0);
+    meta.architecture = Architecture::PointnetAe(arch.clone());
+    check_init_architecture(init, &meta.architecture)?;
+    Ok(arch)
+}
+
+/// The network training starts from: `fresh`, or the init model's weights in
+/// it, with the encoder frozen by `freeze` when `cfg` asks.
+fn start_from<M: Module>(
+    init: Option<&Init>,
+    fresh: M,
+    cfg: &TrainConfig,
+    freeze: impl FnOnce(M) -> M,
+) -> Result<M, ModelError> {
+    let Some(i) = init else { return Ok(fresh) };
+    let net = i.weights(fresh)?;
+    Ok(if cfg.freeze_encoder { freeze(net) } else { net })
+}
+
+/// The eval-mode marker AE has finite weights.
+fn marker_finite(v: &MarkerAe) -> Result<(), ModelError> {
+    export_layers(&v.encoder)?;
+    export_layers(&v.decoder).map(drop)
+}
+
+/// The eval-mode PointNet AE has finite weights.
+fn pointnet_finite(v: &PointNetAe) -> Result<(), ModelError> {
+    export_layers(&v.point_layers)?;
+    export_layers(&v.decoder).map(drop)
+}
+
+/// A fine-tuning run keeps the architecture of the model it starts from.
+fn check_init_architecture(init: Option<&Init>, arch: &Architecture) -> Result<(), ModelError> {
+    match init {
+        Some(i) if &i.meta.architecture != arch => Err(ModelError::InvalidConfig(format!(
+            "the architecture (layers, latent size) differs from that of {}, which this run fine-tunes",
+            i.dir.display()
+        ))),
+        _ => Ok(()),
     }
 }
 
@@ -512,6 +695,7 @@ fn run_ae<M: AeNet + Clone>(
         reconstruction: rec,
         seconds: t0.elapsed().as_secs_f64(),
         weights_checksum: Some(checkpoint::file_checksum(out, WEIGHTS)?),
+        init_weights_checksum: None,
     };
     checkpoint::write_json(out, REPORT, &report)?;
     Ok(report)
@@ -533,7 +717,7 @@ fn resume<M: AeNet + Clone>(
             let net = checkpoint::load_weights_bytes(fresh, rec.weights, &p)?;
             let optim = checkpoint::load_optimizer_bytes(rec.optimizer, &p)?;
             let state: TrainState = serde_json::from_slice(&rec.state)
-                .map_err(|e| ModelError::ckpt(&p, format!("malformed training state: {e}")))?;
+                .map_err(|e| ModelError::json(&p, "malformed training state", e))?;
             Ok((net, optim, state))
         }
         // checkpoints written before resume.bin existed
@@ -616,10 +800,10 @@ fn save_ae<M: AeNet + Clone>(
         weights: checkpoint::module_bytes(&v, out)?,
         optimizer: o
             .into_bytes()
-            .map_err(|e| ModelError::ckpt(out.join(OPTIMIZER), e.to_string()))?
+            .map_err(|e| ModelError::record(out.join(OPTIMIZER), "cannot record the optimiser", e))?
             .to_vec(),
         state: serde_json::to_vec_pretty(s)
-            .map_err(|e| ModelError::ckpt(out.join(TRAIN_STATE), e.to_string()))?,
+            .map_err(|e| ModelError::json(out.join(TRAIN_STATE), "cannot serialise", e))?,
     };
     checkpoint::write_resume(out, &rec)?;
     checkpoint::write_bytes(out, WEIGHTS, &rec.weights)?;
