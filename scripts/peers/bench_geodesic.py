@@ -24,6 +24,12 @@ Workloads
     N+2 nodes and eval_grid = N+2 (energy evaluated at the nodes), with an
     EmbeddedManifold whose embed is g (workload A's energy, times stochman's
     dt = N+1) and, for the workload-B analogue, g / sqrt(E_line).
+  E "evaluation": one bare forward + backward of the curve energy at the straight
+    line (decode the N+2 codes, E, dE/dz of the N interior codes; the decoder's
+    parameters need no gradient), float32 and float64 (a double copy of the
+    decoder): the same work as one of lasesom's energy+gradient evaluations, no
+    optimiser step. `flop` counts the multiply-adds of the Linear layers (2 per
+    weight, forward for N+2 codes and the input gradient for N+2 rows).
 Time to the same energy (scripts/bench-vs-peers): every workload-B row also gives
 `iterations_to_final_energy`, the first iteration whose E/E_line is within 1e-8 of the
 ratio the run ends with, and `s_to_final_energy` = median_s x that / iterations (the
@@ -34,6 +40,7 @@ Each timing is the median of 5 solves from the straight line (plus one short war
 Env: GEO_ITERS overrides the 2,000 (cap for A and C, fixed count for B) — only to
 shrink the run on a busy box; the anchors use 2,000. ANCHOR_THREADS=1 for 1 thread.
 """
+import copy
 import sys
 import time
 import statistics
@@ -128,9 +135,35 @@ def record(name_case, method, st, out, dec, za, zb, N, extra=None):
     emit(r)
 
 
+def linear_flop(dec, rows):
+    """2 x weights x rows for the forward, the same for the input gradient."""
+    w = sum(m.weight.numel() for m in dec.modules() if isinstance(m, torch.nn.Linear))
+    return 4.0 * w * rows
+
+
+def bare_evaluation(dec, za, zb, N, dtype, reps):
+    """Median time of one forward + backward of E at the straight line (reps per timing)."""
+    d = copy.deepcopy(dec).to(dtype)
+    za, zb = za.to(dtype), zb.to(dtype)
+    Zi = straight(za, zb, N)[1:-1].clone().requires_grad_(True)
+
+    def run():
+        for _ in range(reps):
+            Zi.grad = None
+            Y = d(torch.cat([za[None], Zi, zb[None]])).reshape(N + 2, -1)
+            ((Y[1:] - Y[:-1]) ** 2).sum().backward()
+        return float(Zi.grad.abs().sum())
+
+    st, check = bench(run, repeats=7, warmup=1)
+    for k, v in st.items():
+        if k.endswith("_s"):
+            st[k] = [x / reps for x in v] if isinstance(v, list) else v / reps
+    return st, check
+
+
 def main():
     mdec, pdec = reference_decoders()
-    only = sys.argv[1] if len(sys.argv) > 1 else "all"
+    only = set((sys.argv[1] if len(sys.argv) > 1 else "all").split(","))
     decs = [("marker 4->24", mdec, 4), ("PointNet 64->1536", pdec, 64)]
     want_decs = os.environ.get("PEER_GEO_DECODERS", "marker,pointnet").lower().split(",")
     decs = [d for d in decs if d[0].split()[0].lower() in want_decs]
@@ -140,12 +173,20 @@ def main():
         for N in (10, 50):
             case = f"{dname}, N={N} interior"
             E_line, _ = energy_length(dec, straight(za, zb, N))
-            if only in ("all", "A"):
+            if only & {"all", "E"}:
+                reps = 200 if D == 4 else 5
+                for prec, dtype in (("f32", torch.float32), ("f64", torch.float64)):
+                    st, check = bare_evaluation(dec, za, zb, N, dtype, reps)
+                    emit({"bench": "geodesic", "case": case, "precision": prec,
+                          "method": "E bare forward+backward of the curve energy", **st,
+                          "evaluations_per_timing": reps, "gradient_abs_sum": check,
+                          "flop": linear_flop(dec, N + 2)})
+            if only & {"all", "A"}:
                 for opt_name, lr in (("Adam", 1e-3), ("SGD", 1e-2)):
                     st, out = bench(lambda: solve_torch(dec, za, zb, N, opt_name, lr, 1.0, ITERS, 1e-8, True),
                                     repeats=5)
                     record(case, f"A literal: torch {opt_name} lr={lr:.3g}, tol sum grad^2<1e-8, cap {ITERS}", st, out, dec, za, zb, N)
-            if only in ("all", "B"):
+            if only & {"all", "B"}:
                 for opt_name, lr in (("Adam", 1e-3), ("SGD", 1e-2 / (N + 1))):
                     if opt_name not in want_opts:
                         continue
@@ -153,7 +194,7 @@ def main():
                     st, out = bench(lambda: solve_torch(dec, za, zb, N, opt_name, lr, 1 / E_line, ITERS, 1e-8, False),
                                     repeats=5, warmup=0)
                     record(case, f"B fixed-{ITERS}: torch {opt_name} lr={lr:.3g} on E/E_line", st, out, dec, za, zb, N)
-            if only in ("all", "C"):
+            if only & {"all", "C"}:
                 for label, s in (("E (A analogue)", 1.0), ("E/E_line (B analogue)", E_line ** -0.5)):
                     st, out = bench(lambda: solve_stochman(dec, za, zb, N, s), repeats=5)
                     record(case, f"C stochman geodesic_minimizing_energy on {label}, max_iter {ITERS}", st, out, dec, za, zb, N)

@@ -12,10 +12,12 @@ Methods:
   * closed-form chain rule (diag(sigma') W products, batched einsum) as the
     "no autodiff overhead" reference
 All results are checked against the closed form (max abs diff).
---lean (scripts/bench-vs-peers): only the batch-of-32 rows.
+--lean (scripts/bench-vs-peers): only the batch-of-32 rows (float32, and
+vmap(jacfwd) on a float64 copy of the decoder for the f64 comparison).
 Fixture: fixtures/jacobian_fixture.npz with z0, J0 [1536,64], Z [32,64], JZ_first2 [2,1536,64]
 (float32, closed-form values).
 """
+import copy
 import sys
 
 import numpy as np
@@ -79,7 +81,20 @@ def main():
     for name, fn in batched.items():
         st, J = bench(fn, repeats=11)
         emit({"bench": "jacobian", "case": "PointNet decoder 64->1536, batch of 32 z", "method": name, **st,
-              "shape": list(J.shape), "max_abs_diff_vs_closed_form": float((J - JZ_ref).abs().max())})
+              "precision": "f32", "shape": list(J.shape),
+              "max_abs_diff_vs_closed_form": float((J - JZ_ref).abs().max())})
+
+    # the same batch in float64 (lasesom's f64 rows): a double copy of the decoder
+    dec64 = copy.deepcopy(dec).double()
+    Z64 = Z.double()
+
+    def f64(z):
+        return dec64(z.unsqueeze(0)).reshape(-1)
+
+    st, J = bench(lambda: vmap(jacfwd(f64))(Z64), repeats=11)
+    emit({"bench": "jacobian", "case": "PointNet decoder 64->1536, batch of 32 z", "method": "torch.func.vmap(jacfwd)",
+          **st, "precision": "f64", "shape": list(J.shape),
+          "max_abs_diff_vs_closed_form": float((J.float() - JZ_ref).abs().max())})
 
     # full JZ is 12.6 MB; keep the first two to stay under 5 MB
     np.savez(FIXTURES / "jacobian_fixture.npz", z0=z0.numpy(), J0=J0_ref.numpy(), Z=Z.numpy(),
