@@ -29,6 +29,7 @@ mod semantic;
 mod simulate;
 mod trace;
 mod train;
+mod transfer;
 
 pub use batch::{
     read_pairs, run_batch, BatchJob, BatchResult, BatchSummary, PairOutcome, PairSpec,
@@ -64,6 +65,10 @@ pub use simulate::{
 };
 pub use trace::{run_trace, TraceJob};
 pub use train::{build_config, fine_tune_config, run as run_train, FineTune, TrainJob};
+pub use transfer::{
+    draw_transfer, run_transfer, transfer_curve, TransferConfig, TransferJob, TransferPoint,
+    TransferReport,
+};
 
 /// Everything a job returns that comes from the lower crates, so that users of
 /// the application API need no other dependency.

@@ -155,6 +155,35 @@ enum Command {
         #[arg(long)]
         datasets: Option<PathBuf>,
     },
+    /// The transfer curve of a trained autoencoder on a new labelled data set
+    /// with chains: fine-tuned (--init) against the same recipe from scratch, on
+    /// shares of the chains, each point a nested group-fold evaluation.
+    Transfer {
+        /// The trained autoencoder (on another data set).
+        #[arg(long)]
+        init: PathBuf,
+        /// The new data set (labels and groups.npy).
+        #[arg(long)]
+        data: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Shares of each fold's training chains, comma-separated, in (0, 1].
+        #[arg(long, value_delimiter = ',', default_value = "0.02,0.05,0.1,0.25,1")]
+        fractions: Vec<f64>,
+        /// Epochs of every training.
+        #[arg(long, default_value_t = 300)]
+        epochs: usize,
+        /// Also fine-tune with the encoder frozen.
+        #[arg(long)]
+        frozen: bool,
+        /// Outer group folds.
+        #[arg(long, default_value_t = 5)]
+        folds: usize,
+        /// Seed of the folds and the chain draws.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
 }
 
 fn parse_model(s: &str) -> Result<ModelKind, String> {
@@ -229,6 +258,37 @@ fn run(cli: Cli) -> Result<()> {
             &SimulateOptions { dropout },
         )
         .map_err(Into::into),
+        Some(Command::Transfer {
+            init,
+            data,
+            out,
+            fractions,
+            epochs,
+            frozen,
+            folds,
+            seed,
+        }) => {
+            anyhow::ensure!(epochs >= 1, "--epochs must be at least 1, got 0");
+            let job = lasesom::TransferJob {
+                data,
+                out,
+                config: lasesom::TransferConfig {
+                    init,
+                    fractions,
+                    epochs,
+                    frozen,
+                    nested: lasesom::NestedConfig {
+                        folds,
+                        seed,
+                        ..lasesom::NestedConfig::default()
+                    },
+                },
+            };
+            let r = lasesom::run_transfer(&job)?;
+            eprintln!("wrote {}", job.out.join("transfer.json").display());
+            println!("{}", serde_json::to_string_pretty(&r.points)?);
+            Ok(())
+        }
         Some(Command::Demo {
             out,
             quick,

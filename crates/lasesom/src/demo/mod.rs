@@ -72,6 +72,12 @@ pub struct DemoConfig {
     /// than the model trained on all clouds (`pointnet_epochs`), so that five
     /// folds fit in the demo's time; the report names it beside the numbers.
     pub nested_pointnet_epochs: usize,
+    /// Shares of the development set's chains of the transfer curve
+    /// ([`crate::transfer_curve`]; fine-tuned from the main-set marker AE
+    /// against from scratch).
+    pub transfer_fractions: Vec<f64>,
+    /// Epochs of every training of the transfer curve.
+    pub transfer_epochs: usize,
 }
 
 impl DemoConfig {
@@ -92,6 +98,8 @@ impl DemoConfig {
             steps: 20,
             ablate_marker_ae: true,
             nested_pointnet_epochs: 10,
+            transfer_fractions: vec![0.02, 0.05, 0.10, 0.25, 1.0],
+            transfer_epochs: 300,
         };
         if !quick {
             return base;
@@ -105,6 +113,8 @@ impl DemoConfig {
             pairs: 30,
             steps: 12,
             nested_pointnet_epochs: 3,
+            transfer_fractions: vec![0.1, 1.0],
+            transfer_epochs: 30,
             ..base
         }
     }

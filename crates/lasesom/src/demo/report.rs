@@ -85,6 +85,7 @@ pub(super) fn report_md(cfg: &DemoConfig, s: &Summary, total: f64) -> String {
     cv_section(&mut w, s);
     pose_section(&mut w, s);
     shifted_section(&mut w, s);
+    transfer_section(&mut w, s);
     sealed_section(&mut w, s);
     figures_models(&mut w, s);
     figures_planning(&mut w, s);
@@ -397,6 +398,26 @@ fn shifted_section(w: &mut String, s: &Summary) {
     if let Some(sh) = &s.shifted {
         retrained_table(w, sh);
     }
+}
+
+/// The transfer curve: fine-tuned against from scratch on shares of the
+/// development set's chains.
+fn transfer_section(w: &mut String, s: &Summary) {
+    let _ = writeln!(w, "## Transfer learning (development set)\n");
+    let Some(t) = &s.transfer else {
+        let _ = writeln!(
+            w,
+            "Not measured: {}.\n",
+            s.transfer_note.as_deref().unwrap_or("no development set")
+        );
+        return;
+    };
+    let _ = writeln!(w, "{}\n", crate::transfer::TRANSFER_RULE);
+    let _ = writeln!(
+        w,
+        "{}\n\n![transfer kNN](transfer_knn.png) ![transfer RMS](transfer_rms.png)\n",
+        crate::transfer::table_md(t)
+    );
 }
 
 /// The sealed check set: reported once, for the models trained on the main set.

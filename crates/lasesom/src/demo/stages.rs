@@ -110,6 +110,7 @@ impl Run<'_> {
             crate::explore::demo_page(&r.out, &m.mae, r.cfg.seed).map(drop)
         })?;
         self.stage("shifted", |r| r.shifted(&m))?;
+        self.stage("transfer", |r| r.transfer(&m))?;
         // last, and once: nothing may be chosen after looking at it
         self.stage("sealed", |r| r.sealed(&m))
     }
@@ -500,6 +501,32 @@ impl Run<'_> {
 }
 
 impl Run<'_> {
+    /// The transfer curve on the development set: the main set's marker AE
+    /// fine-tuned (and with its encoder frozen) against the same recipe from
+    /// scratch, on shares of the chains, through the nested evaluation.
+    fn transfer(&mut self, m: &Models) -> Result<()> {
+        let Some(data) = self.shifted_set()? else {
+            self.s.transfer_note = Some("no development set".into());
+            return Ok(());
+        };
+        let cfg = crate::transfer::TransferConfig {
+            init: m.mae.model_dir.clone(),
+            fractions: self.cfg.transfer_fractions.clone(),
+            epochs: self.cfg.transfer_epochs,
+            frozen: !self.cfg.quick,
+            nested: crate::nested::NestedConfig {
+                seed: self.cfg.seed,
+                ..crate::nested::NestedConfig::default()
+            },
+        };
+        let dir = self.out.join("transfer");
+        let report = crate::transfer::transfer_curve(&data, &cfg, &dir)?;
+        crate::output::write_json(&dir.join("transfer.json"), &report)?;
+        crate::transfer::draw_transfer(&report, &self.out)?;
+        self.s.transfer = Some(report);
+        Ok(())
+    }
+
     /// The sealed check set, reported once for the models trained on the main set.
     fn sealed(&mut self, m: &Models) -> Result<()> {
         let dir = self.cfg.datasets.join(crate::simulate::dirs::SEALED);

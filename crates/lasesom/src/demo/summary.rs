@@ -54,6 +54,10 @@ pub struct Summary {
     pub sealed: Option<ShiftedSummary>,
     /// Why there is no sealed check (when `sealed` is `None`).
     pub sealed_note: Option<String>,
+    /// The transfer curve on the development set (fine-tuned against from scratch).
+    pub transfer: Option<crate::transfer::TransferReport>,
+    /// Why there is no transfer curve (when `transfer` is `None`).
+    pub transfer_note: Option<String>,
     /// Stage wall times in seconds, `total` last.
     pub stages: Vec<(String, f64)>,
 }
