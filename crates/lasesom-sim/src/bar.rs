@@ -833,7 +833,7 @@ fn run_chain(
     n: usize,
     seed: u64,
     progress: &(dyn Fn(u64) + Sync),
-) -> Result<(Vec<BarSample>, GenerationReport, f64), SimError> {
+) -> Result<(Vec<BarSample>, GenerationReport, f64, Rod), SimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut drop_rng = ChaCha8Rng::seed_from_u64(seed_for(seed, &[9]));
     let rod_params = chain_rod(cfg, &mut rng);
@@ -914,7 +914,63 @@ fn run_chain(
             }
         }
     }
-    Ok((out, rep, rod_params.length))
+    Ok((out, rep, rod_params.length, rod))
+}
+
+/// One sample of a generated bar set, replayed: the solved rod (rig frame) at the
+/// end of its chain's prefix, its gripper state and markers.
+#[derive(Clone, Debug)]
+pub struct ReplayedSample {
+    /// The rod in equilibrium, exactly as the generator left it after this sample.
+    pub rod: Rod,
+    /// Its gripper state.
+    pub grip: GripState,
+    /// Noise-free markers (rig frame).
+    pub clean: Vec<[f64; 3]>,
+    /// Observed markers (rig pose, noise, dropouts), as stored in the data set.
+    pub observed: Vec<[f64; 3]>,
+    /// The gripper box the chain was drawn from.
+    pub chain_class: usize,
+    /// The chain's index (the data set's group).
+    pub chain: usize,
+}
+
+/// Replays sample `index` of [`generate_bar`]`(cfg)` deterministically: finds its
+/// chain (chains are ordered box by box) and reruns that chain alone, with the
+/// chain's own seed, up to the sample. The result is the generator's own state:
+/// its `observed` markers equal the data set's shape `index` bit for bit.
+///
+/// # Errors
+/// [`SimError::Config`] for bad settings or an index beyond the set;
+/// [`SimError::Generation`] as [`generate_bar`].
+pub fn replay_sample(cfg: &BarConfig, index: usize) -> Result<ReplayedSample, SimError> {
+    cfg.validate()?;
+    let mut start = 0usize;
+    let mut chain = 0usize;
+    for (class, &cnt) in cfg.counts.iter().enumerate() {
+        for c in 0..cnt.div_ceil(cfg.samples_per_chain) {
+            let n = cfg.samples_per_chain.min(cnt - c * cfg.samples_per_chain);
+            if index < start + n {
+                let k = index - start;
+                let seed = seed_for(cfg.seed, &[1, class as u64, c as u64]);
+                let (mut samples, _, _, rod) = run_chain(cfg, class, k + 1, seed, &|_| {})?;
+                let s = samples.pop().expect("k + 1 samples");
+                return Ok(ReplayedSample {
+                    rod,
+                    grip: s.grip,
+                    clean: s.clean,
+                    observed: s.observed,
+                    chain_class: class,
+                    chain,
+                });
+            }
+            start += n;
+            chain += 1;
+        }
+    }
+    Err(SimError::Config(format!(
+        "sample index {index} is beyond the bar set ({start} samples)"
+    )))
 }
 
 /// Generates the bar data set: for each class, `counts[class]` samples in chains of
@@ -969,7 +1025,7 @@ pub fn generate_bar(cfg: &BarConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<
         report: GenerationReport::new(),
     };
     for (chain, (res, &(class, _, _))) in results.into_iter().zip(&jobs).enumerate() {
-        let (samples, rep, length) = res?;
+        let (samples, rep, length, _) = res?;
         set.report.merge(&rep);
         for s in samples {
             set.shapes.push(s.observed);

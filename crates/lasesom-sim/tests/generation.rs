@@ -697,3 +697,23 @@ fn chains_get_their_own_bar_length() {
         .fold(0.0f64, |a, &l| a.max((l - set.lengths[0]).abs()));
     assert!(spread > 0.01, "lengths {:?}", set.lengths);
 }
+
+#[test]
+fn replay_sample_reproduces_the_generator_bit_for_bit() {
+    use lasesom_sim::bar::replay_sample;
+    let cfg = BarConfig {
+        counts: vec![3, 2, 0, 2, 0, 0, 1],
+        samples_per_chain: 2,
+        ..BarConfig::default()
+    };
+    let set = generate_bar(&cfg, &|_| {}).unwrap();
+    for i in 0..set.shapes.len() {
+        let r = replay_sample(&cfg, i).unwrap();
+        assert_eq!(r.observed, set.shapes[i], "sample {i}");
+        assert_eq!(r.clean, set.clean[i], "sample {i}");
+        assert_eq!(r.grip, set.grip[i], "sample {i}");
+        assert_eq!(r.chain, set.groups[i], "sample {i}");
+        assert_eq!(r.rod.markers(cfg.markers), set.clean[i], "sample {i}");
+    }
+    assert!(replay_sample(&cfg, set.shapes.len()).is_err());
+}

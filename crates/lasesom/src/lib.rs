@@ -10,6 +10,7 @@ pub mod missing;
 pub mod output;
 pub mod plan;
 pub mod progress;
+pub mod servo;
 pub mod simulate;
 pub mod train;
 

@@ -8,6 +8,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use lasesom::batch::{self, BatchJob};
 use lasesom::missing::MissingPolicy;
 use lasesom::plan::{self, ClassifyJob, InputOptions, PlanJob, SemanticJob, TraceJob};
+use lasesom::servo;
 use lasesom_planning::{EdgeKind, Refine};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -112,8 +113,124 @@ enum RefineArg {
     Never,
 }
 
+/// `lasesom-plan servo` and `servo-bench` options shared by both.
+#[derive(Args, Debug)]
+struct ServoOpts {
+    /// Checkpoint folder written by lasesom-train.
+    #[arg(long)]
+    model: PathBuf,
+    /// The data set the model was trained on (default: the bundled bar set).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Waypoints: the geodesic plan, the linear latent path, or the target alone.
+    #[arg(long, value_enum, default_value = "geodesic")]
+    waypoints: servo::WaypointMode,
+    /// Feedback feature: the decoded shape of the observed code, or the markers.
+    #[arg(long, value_enum, default_value = "decoded")]
+    feedback: servo::FeedbackKind,
+    /// Largest number of observations answered.
+    #[arg(long, default_value_t = 200)]
+    max_steps: usize,
+    /// Done within this point RMS of the target (mm).
+    #[arg(long, default_value_t = 5.0)]
+    tol_mm: f64,
+    /// Largest translation per gripper per step (mm).
+    #[arg(long, default_value_t = 8.0)]
+    max_step_mm: f64,
+    /// Largest rotation per gripper per step (degrees).
+    #[arg(long, default_value_t = 4.0)]
+    max_step_deg: f64,
+    /// Lost (NaN) markers: stop (error), keep the grippers still until they
+    /// are back (hold), or reconstruct them (fill).
+    #[arg(long, default_value = "error", value_parser = parse_missing)]
+    missing: lasesom_control::Missing,
+    /// Marker noise of the simulated rig (mm, per coordinate).
+    #[arg(long, default_value_t = 1.5)]
+    noise_mm: f64,
+    /// Segments of the planned path.
+    #[arg(long, default_value_t = 10)]
+    plan_steps: usize,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn parse_missing(s: &str) -> Result<lasesom_control::Missing, String> {
+    s.parse()
+}
+
+impl ServoOpts {
+    fn servo_config(&self) -> Result<lasesom_control::ServoConfig> {
+        let c = lasesom_control::ServoConfig {
+            max_steps: self.max_steps,
+            tol_mm: self.tol_mm,
+            max_step_mm: self.max_step_mm,
+            max_step_deg: self.max_step_deg,
+            missing: self.missing,
+            ..lasesom_control::ServoConfig::default()
+        };
+        c.validate()?;
+        if !(self.noise_mm >= 0.0 && self.noise_mm.is_finite()) {
+            anyhow::bail!("--noise-mm must be a non-negative number, got {}", self.noise_mm);
+        }
+        Ok(c)
+    }
+    fn data(&self) -> Result<PathBuf> {
+        match &self.data {
+            Some(d) => Ok(d.clone()),
+            None => plan::default_data_for(&self.model),
+        }
+    }
+    fn inputs(&self) -> InputOptions {
+        InputOptions {
+            missing: match self.missing {
+                lasesom_control::Missing::Fill => MissingPolicy::Fill,
+                _ => MissingPolicy::Error,
+            },
+        }
+    }
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Shape servoing: drive the bar's two grippers until it has the target
+    /// shape, on our simulated rod (--rig sim, from the gripper state of the
+    /// sample --from) or on an external rig speaking JSON Lines on
+    /// stdin/stdout (--rig stdio; see the README's "Shape servoing"). Writes
+    /// servo.json, the arrays and figures. Exit 0 when done, 3 when the servo
+    /// stopped without reaching the target, 1 for bad inputs.
+    Servo {
+        #[command(flatten)]
+        opts: ServoOpts,
+        /// Target: data-set index or shape file (.npy markers).
+        #[arg(long)]
+        to: String,
+        /// Start (--rig sim): data-set index.
+        #[arg(long)]
+        from: Option<String>,
+        /// The rig.
+        #[arg(long, value_enum, default_value = "sim")]
+        rig: servo::RigKind,
+        /// Output folder.
+        #[arg(long, default_value = "runs/servo")]
+        out: PathBuf,
+    },
+    /// The closed-loop benchmark on the data set's simulated physics: seeded
+    /// start/target pairs per tier, each servoed under every waypoint mode;
+    /// writes bench.json and bench.md.
+    ServoBench {
+        #[command(flatten)]
+        opts: ServoOpts,
+        /// Pairs per tier.
+        #[arg(long, default_value_t = 30)]
+        pairs: usize,
+        /// Waypoint modes to compare (comma-separated).
+        #[arg(long, default_value = "none,linear,geodesic", value_delimiter = ',', value_enum)]
+        modes: Vec<servo::WaypointMode>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/servo-bench")]
+        out: PathBuf,
+    },
     /// Algorithm 3: shortest path on the kNN graph, linear interpolation, geodesic
     /// (from the line and from the graph path), each measured for length and feasibility.
     Plan {
@@ -259,6 +376,47 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Servo { opts, to, from, rig, out } => {
+            let job = servo::ServoJob {
+                model: opts.model.clone(),
+                data: opts.data()?,
+                from,
+                to,
+                rig,
+                waypoints: opts.waypoints,
+                feedback: opts.feedback,
+                servo: opts.servo_config()?,
+                sim_noise: 1e-3 * opts.noise_mm,
+                plan_steps: opts.plan_steps,
+                seed: opts.seed,
+                out,
+            };
+            let r = servo::run_servo(&job, &opts.inputs())?;
+            if let Some(e) = r.clean_error_mm {
+                eprintln!("noise-free marker RMS to the target: {e:.2} mm");
+            }
+            eprintln!("wrote {}", r.out.join("servo.json").display());
+            if r.outcome.status != lasesom_control::Status::Done {
+                return Err(Stopped.into());
+            }
+            Ok(())
+        }
+        Command::ServoBench { opts, pairs, modes, out } => {
+            let bench = servo::BenchOptions {
+                pairs_per_tier: pairs,
+                modes,
+                feedback: opts.feedback,
+                servo: opts.servo_config()?,
+                noise: 1e-3 * opts.noise_mm,
+                plan_steps: opts.plan_steps,
+                seed: opts.seed,
+                ..servo::BenchOptions::default()
+            };
+            let r = servo::run_servo_bench(&opts.model, &opts.data()?, &bench, &out)?;
+            print!("{}", servo::bench_table(&r));
+            println!("wrote {} ({:.1} s)", out.join("bench.json").display(), r.wall_s);
+            Ok(())
+        }
         Command::Plan {
             common,
             from,
@@ -360,12 +518,28 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// The servo stopped without reaching its target (exit code 3; the reason was logged).
+#[derive(Debug)]
+struct Stopped;
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("the servo stopped without reaching the target")
+    }
+}
+
+impl std::error::Error for Stopped {}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     lasesom::init_thread_pool(cli.threads);
     lasesom_models::set_default_engine(cli.engine);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.is::<Stopped>() => {
+            eprintln!("servo: {e}");
+            ExitCode::from(3)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
