@@ -39,7 +39,12 @@ fn spawn(to: &str, extra: &[&str]) -> Servo {
         .expect("spawn lasesom-plan");
     let stdin = child.stdin.take();
     let stdout = BufReader::new(child.stdout.take().unwrap());
-    Servo { child, stdin, stdout, out }
+    Servo {
+        child,
+        stdin,
+        stdout,
+        out,
+    }
 }
 
 impl Servo {
@@ -71,7 +76,10 @@ impl Servo {
         let err = String::from_utf8_lossy(&o.stderr).to_string();
         assert!(!err.contains("panicked"), "{err}");
         let p = self.out.path().join("servo/servo.json");
-        let j = serde_json::from_str(&std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}\n{err}", p.display()))).unwrap();
+        let j = serde_json::from_str(
+            &std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}\n{err}", p.display())),
+        )
+        .unwrap();
         (o.status.code().unwrap_or(-1), err, j)
     }
 }
@@ -80,9 +88,17 @@ impl Servo {
 fn sim_rig(index: usize) -> SimRig {
     let data = lasesom_data::Dataset::load(&repo().join("datasets/bar")).unwrap();
     let cfg = lasesom::servo::bar_config_of(&repo().join("datasets/bar")).unwrap();
-    lasesom::servo::sim_sample(&cfg, &data, index, SimRigConfig { seed: 5, ..SimRigConfig::default() })
-        .unwrap()
-        .rig
+    lasesom::servo::sim_sample(
+        &cfg,
+        &data,
+        index,
+        SimRigConfig {
+            seed: 5,
+            ..SimRigConfig::default()
+        },
+    )
+    .unwrap()
+    .rig
 }
 
 fn obs_line(rig: &mut SimRig) -> (Observation, String) {
@@ -119,7 +135,12 @@ fn a_malformed_observation_is_answered_by_fail() {
     let mut s = spawn("104", &[]);
     let a = s.send("{\"markers\": [[0, 0, 0]], \"grippers\": oops");
     assert_eq!(a.status, Status::Fail);
-    assert!(a.reason.contains("malformed observation: not a JSON object"), "{}", a.reason);
+    assert!(
+        a.reason
+            .contains("malformed observation: not a JSON object"),
+        "{}",
+        a.reason
+    );
     let (code, _, j) = s.finish();
     assert_eq!(code, 3);
     assert_eq!(j["status"], "fail");
@@ -141,7 +162,11 @@ fn a_rig_that_closes_early_ends_the_run_with_fail() {
     drop(s.stdin.take());
     let a = s.answer();
     assert_eq!(a.status, Status::Fail);
-    assert!(a.reason.contains("closed its stream after 1 observations"), "{}", a.reason);
+    assert!(
+        a.reason.contains("closed its stream after 1 observations"),
+        "{}",
+        a.reason
+    );
     let (code, _, j) = s.finish();
     assert_eq!(code, 3);
     assert!(j["reason"].as_str().unwrap().contains("closed"));
@@ -185,10 +210,15 @@ fn an_unreachable_target_stops_with_a_reason() {
     // stretch the bar, so it cannot get there
     let dir = tempfile::tempdir().unwrap();
     let target = dir.path().join("long.npy");
-    let pts: Vec<f64> = (0..8).flat_map(|j| [0.65 * j as f64 / 7.0 - 0.325, 0.0, 0.0]).collect();
+    let pts: Vec<f64> = (0..8)
+        .flat_map(|j| [0.65 * j as f64 / 7.0 - 0.325, 0.0, 0.0])
+        .collect();
     lasesom_data::npy::write_f64(&target, &[8, 3], &pts).unwrap();
     let mut rig = sim_rig(100);
-    let mut s = spawn(target.to_str().unwrap(), &["--waypoints", "none", "--max-steps", "60"]);
+    let mut s = spawn(
+        target.to_str().unwrap(),
+        &["--waypoints", "none", "--max-steps", "60"],
+    );
     let (_, mut line) = obs_line(&mut rig);
     let last = loop {
         let a = s.send(&line);
@@ -200,7 +230,9 @@ fn an_unreachable_target_stops_with_a_reason() {
     };
     assert_eq!(last.status, Status::Fail, "{last:?}");
     assert!(
-        ["stalled", "not within", "lost"].iter().any(|w| last.reason.contains(w)),
+        ["stalled", "not within", "lost"]
+            .iter()
+            .any(|w| last.reason.contains(w)),
         "{}",
         last.reason
     );
@@ -208,5 +240,9 @@ fn an_unreachable_target_stops_with_a_reason() {
     assert_eq!(code, 3);
     // the bar was never stretched beyond the training bars' length
     let g = rig.grippers();
-    assert!(lasesom_control::pose::span(&g) <= 0.52, "span {}", lasesom_control::pose::span(&g));
+    assert!(
+        lasesom_control::pose::span(&g) <= 0.52,
+        "span {}",
+        lasesom_control::pose::span(&g)
+    );
 }

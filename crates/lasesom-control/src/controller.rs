@@ -11,7 +11,7 @@
 
 use crate::feature::{rms_distance, Feedback, Measured};
 use crate::jacobian::Jacobian;
-use crate::pose::{self, apply_dofs, dofs_between, span, step_sizes, GripperPose, DOFS};
+use crate::pose::{apply_dofs, dofs_between, span, step_sizes, GripperPose, DOFS};
 use crate::protocol::{Answer, Observation, Status};
 use crate::ControlError;
 use lasesom_core::Point;
@@ -39,7 +39,9 @@ impl std::str::FromStr for Missing {
             "error" => Ok(Self::Error),
             "hold" => Ok(Self::Hold),
             "fill" => Ok(Self::Fill),
-            _ => Err(format!("missing-marker policy {s:?}: expected error, hold or fill")),
+            _ => Err(format!(
+                "missing-marker policy {s:?}: expected error, hold or fill"
+            )),
         }
     }
 }
@@ -70,6 +72,12 @@ pub struct ServoConfig {
     pub broyden_alpha: f64,
     /// Fraction of the error each step aims to remove (the gain).
     pub gain: f64,
+    /// The error a step aims at is saturated to this point RMS (mm): the
+    /// linear model is only trusted nearby.
+    pub max_error_mm: f64,
+    /// Moves shorter than this (scaled DoF units: exploration steps) do not
+    /// update the Jacobian: their feature change is mostly marker noise.
+    pub min_update: f64,
     /// Steps without a 2 % improvement that count as a stall.
     pub stall_steps: usize,
     /// Explorations allowed per run (the first included).
@@ -93,15 +101,17 @@ impl Default for ServoConfig {
         Self {
             max_step_mm: 8.0,
             max_step_deg: 4.0,
-            explore_mm: 4.0,
-            explore_deg: 2.0,
+            explore_mm: 6.0,
+            explore_deg: 3.0,
             tol_mm: 5.0,
             waypoint_tol_mm: 10.0,
             max_steps: 200,
             max_span: 0.5,
-            damping: 1e-3,
-            broyden_alpha: 0.5,
+            damping: 0.05,
+            broyden_alpha: 0.3,
             gain: 0.7,
+            max_error_mm: 30.0,
+            min_update: 0.5,
             stall_steps: 10,
             max_explorations: 3,
             lost_ratio: 2.0,
@@ -130,18 +140,27 @@ impl ServoConfig {
             ("damping", self.damping),
             ("broyden_alpha", self.broyden_alpha),
             ("gain", self.gain),
+            ("max_error_mm", self.max_error_mm),
             ("lost_ratio", self.lost_ratio),
             ("replan_mm", self.replan_mm),
         ];
         for (name, v) in pos {
             if !(v > 0.0 && v.is_finite()) {
-                return Err(ControlError::Config(format!("{name} must be positive, got {v}")));
+                return Err(ControlError::Config(format!(
+                    "{name} must be positive, got {v}"
+                )));
             }
         }
         if self.explore_mm > self.max_step_mm || self.explore_deg > self.max_step_deg {
             return Err(ControlError::Config(format!(
                 "exploration ({} mm, {}°) must lie within the step limits ({} mm, {}°)",
                 self.explore_mm, self.explore_deg, self.max_step_mm, self.max_step_deg
+            )));
+        }
+        if !(self.min_update >= 0.0) {
+            return Err(ControlError::Config(format!(
+                "min_update must be non-negative, got {}",
+                self.min_update
             )));
         }
         if self.max_steps == 0 || self.stall_steps == 0 || self.max_explorations == 0 {
@@ -316,8 +335,16 @@ impl<'a> Servo<'a> {
         self.finish(Status::Fail, reason, None, None)
     }
 
-    fn finish(&mut self, status: Status, reason: String, e: Option<f64>, et: Option<f64>) -> Answer {
-        let g = self.grippers.unwrap_or([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; 2]);
+    fn finish(
+        &mut self,
+        status: Status,
+        reason: String,
+        e: Option<f64>,
+        et: Option<f64>,
+    ) -> Answer {
+        let g = self
+            .grippers
+            .unwrap_or([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; 2]);
         self.answer(g, g, status, e, et, reason, None)
     }
 
@@ -428,6 +455,9 @@ impl<'a> Servo<'a> {
             let ds: Vec<f64> = m.shape.iter().zip(s0).map(|(a, b)| a - b).collect();
             let du = dofs_between(g0, g);
             let du: Vec<f64> = du.iter().zip(&self.units).map(|(d, u)| d / u).collect();
+            if du.iter().map(|v| v * v).sum::<f64>().sqrt() < self.cfg.min_update {
+                return f64::NAN;
+            }
             // an exploratory move sets its column (α = 1)
             let alpha = if self.explored_last {
                 1.0
@@ -436,6 +466,7 @@ impl<'a> Servo<'a> {
             };
             self.jac.broyden(&ds, &du, alpha)
         });
+        let pred = pred.filter(|p| !p.is_nan());
         self.last = Some((m.shape.clone(), *g));
         pred
     }
@@ -486,7 +517,10 @@ impl Servo<'_> {
     fn track(&mut self, shape: &[f64]) -> Result<(), String> {
         self.advance(shape);
         let e = self.err_to(shape, self.wp);
-        if e > self.cfg.replan_mm && e > 2.0 * self.wp_start_err && self.replans < self.cfg.max_replans {
+        if e > self.cfg.replan_mm
+            && e > 2.0 * self.wp_start_err
+            && self.replans < self.cfg.max_replans
+        {
             if let Some(plan) = self.replanner.as_mut() {
                 let w = plan(shape).map_err(|m| format!("replanning failed: {m}"))?;
                 check_waypoints(&w, shape.len()).map_err(|m| format!("replanning: {m}"))?;
@@ -530,7 +564,11 @@ impl Servo<'_> {
         match self.phase {
             Phase::Explore(i) => {
                 let mut u = vec![0.0; DOFS];
-                let sign = if (i + self.explorations) % 2 == 0 { 1.0 } else { -1.0 };
+                let sign = if (i + self.explorations) % 2 == 0 {
+                    1.0
+                } else {
+                    -1.0
+                };
                 u[i] = sign * self.units[i];
                 if span(&apply_dofs(g, &u)) > self.cfg.max_span.max(span(g)) {
                     u[i] = -u[i];
@@ -549,11 +587,9 @@ impl Servo<'_> {
             }
             Phase::Servo => {
                 let goal = &self.waypoints[self.wp];
-                let e: Vec<f64> = goal
-                    .iter()
-                    .zip(shape)
-                    .map(|(w, s)| self.cfg.gain * (w - s))
-                    .collect();
+                let rms = 1e3 * rms_distance(goal, shape);
+                let k = self.cfg.gain * (self.cfg.max_error_mm / rms.max(1e-12)).min(1.0);
+                let e: Vec<f64> = goal.iter().zip(shape).map(|(w, s)| k * (w - s)).collect();
                 let u = self.jac.dls_step(&e, self.cfg.damping);
                 self.explored_last = false;
                 let u = u.iter().zip(&self.units).map(|(a, b)| a * b).collect();
@@ -569,8 +605,18 @@ impl Servo<'_> {
     }
 }
 
-/// [`Servo::limit`] as a function of the settings.
+/// [`Servo::limit`] as a function of the settings: the step `u` (physical
+/// DoFs) is scaled as a whole into the per-gripper caps; where it would carry
+/// the span beyond the limit, both grippers are pulled back along the line
+/// between them by half the excess each (the span constraint as a projection,
+/// so the rest of the step survives: a bar held straight can still bend);
+/// when that correction breaks a cap, the whole step is shortened by bisection
+/// until both hold. The result is finite, within the caps and within
+/// `max(max_span, current span)`.
 pub fn limit_step(cfg: &ServoConfig, g: &[GripperPose; 2], u: &[f64]) -> [GripperPose; 2] {
+    if u.iter().any(|v| !v.is_finite()) {
+        return *g;
+    }
     let (mt, mr) = (cfg.max_step_mm * 1e-3, cfg.max_step_deg.to_radians());
     let mut s: f64 = 1.0;
     for (t, r) in step_sizes(u) {
@@ -581,31 +627,52 @@ pub fn limit_step(cfg: &ServoConfig, g: &[GripperPose; 2], u: &[f64]) -> [Grippe
             s = s.min(mr / r);
         }
     }
-    if !s.is_finite() || u.iter().any(|v| !v.is_finite()) {
-        return *g;
-    }
     // shrink 1e-9 below the caps so that rounding never crosses them
     let s = s * (1.0 - 1e-9);
-    let scaled = |f: f64| -> Vec<f64> { u.iter().map(|v| v * s * f).collect() };
     let limit = cfg.max_span.max(span(g));
-    let ok = |f: f64| span(&apply_dofs(g, &scaled(f))) <= limit;
-    if ok(1.0) {
-        return apply_dofs(g, &scaled(1.0));
+    let within = |n: &[GripperPose; 2]| {
+        step_sizes(&dofs_between(g, n))
+            .iter()
+            .all(|&(t, r)| t <= mt && r <= mr)
+    };
+    let candidate = |f: f64| -> [GripperPose; 2] {
+        let v: Vec<f64> = u.iter().map(|x| x * s * f).collect();
+        project_span(apply_dofs(g, &v), limit)
+    };
+    let full = candidate(1.0);
+    if within(&full) && span(&full) <= limit {
+        return full;
     }
     let (mut lo, mut hi) = (0.0, 1.0);
     for _ in 0..40 {
         let mid = 0.5 * (lo + hi);
-        if ok(mid) {
+        let c = candidate(mid);
+        if within(&c) && span(&c) <= limit {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    apply_dofs(g, &scaled(lo))
+    candidate(lo)
+}
+
+/// Pulls both grippers towards each other along the line between them until
+/// their span is at most `limit` (a hair below, against rounding).
+fn project_span(mut n: [GripperPose; 2], limit: f64) -> [GripperPose; 2] {
+    let d = span(&n);
+    if d <= limit || d == 0.0 {
+        return n;
+    }
+    let excess = d - limit * (1.0 - 1e-12);
+    for k in 0..3 {
+        let e = (n[1][k] - n[0][k]) / d;
+        n[0][k] += 0.5 * excess * e;
+        n[1][k] -= 0.5 * excess * e;
+    }
+    n
 }
 
 /// The per-gripper translation (mm) and rotation (degrees) between two pose pairs.
 pub fn step_taken(a: &[GripperPose; 2], b: &[GripperPose; 2]) -> [(f64, f64); 2] {
     step_sizes(&dofs_between(a, b)).map(|(t, r)| (t * 1e3, r.to_degrees()))
 }
-

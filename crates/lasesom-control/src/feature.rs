@@ -88,12 +88,19 @@ impl Feedback for LatentFeedback<'_> {
     fn measure(&self, markers: &[Point]) -> Result<Measured, ControlError> {
         let pose = self.pose.pose_of(markers)?;
         let shape: Shape = markers.to_vec();
-        let z = self.encoder.encode(&[shape]).map_err(ControlError::Feature)?;
+        let z = self
+            .encoder
+            .encode(&[shape])
+            .map_err(ControlError::Feature)?;
         let code = z.row(0).to_vec();
-        let mut x = self.decoder.decode(&Mat::new(1, z.cols, code.clone()).expect("1 × k"));
+        let mut x = self
+            .decoder
+            .decode(&Mat::new(1, z.cols, code.clone()).expect("1 × k"));
         pose.apply_flat(x.row_mut(0));
         if !x.all_finite() {
-            return Err(ControlError::Feature("the decoded shape is not finite".into()));
+            return Err(ControlError::Feature(
+                "the decoded shape is not finite".into(),
+            ));
         }
         let code_ratio = self.guard.as_ref().map(|g| g(&code));
         Ok(Measured {

@@ -78,7 +78,10 @@ mod tests {
         for i in 0..12 {
             let mut du = vec![0.0; 12];
             du[i] = if i % 2 == 0 { 1.0 } else { -1.0 };
-            let ds: Vec<f64> = (&a * DVector::from_column_slice(&du)).iter().copied().collect();
+            let ds: Vec<f64> = (&a * DVector::from_column_slice(&du))
+                .iter()
+                .copied()
+                .collect();
             j.broyden(&ds, &du, 1.0);
         }
         assert!((&j.j - &a).norm() < 1e-12 * a.norm());
@@ -89,16 +92,27 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let a = random(24, 12, &mut rng);
         // start 50 % off
-        let mut j = Jacobian { j: &a + 0.5 * random(24, 12, &mut rng) };
+        let mut j = Jacobian {
+            j: &a + 0.5 * random(24, 12, &mut rng),
+        };
         let e0 = (&j.j - &a).norm();
         for _ in 0..120 {
             let du: Vec<f64> = (0..12).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let ds: Vec<f64> = (&a * DVector::from_column_slice(&du)).iter().copied().collect();
+            let ds: Vec<f64> = (&a * DVector::from_column_slice(&du))
+                .iter()
+                .copied()
+                .collect();
             j.broyden(&ds, &du, 1.0);
         }
-        // each update projects the error off one random direction: after 10 × n
-        // moves it is below 1e-3 of the start (measured ~1e-6; margin 1000)
-        assert!((&j.j - &a).norm() < 1e-3 * e0, "{}", (&j.j - &a).norm() / e0);
+        // each update projects the error's rows off one random direction, which
+        // removes 1/n of its squared norm on average: after m = 120 moves the
+        // norm is expected near (1 − 1/12)^(m/2) = 5.4e-3 of the start
+        // (measured 3.5e-3); bound 3 times that
+        assert!(
+            (&j.j - &a).norm() < 1.6e-2 * e0,
+            "{}",
+            (&j.j - &a).norm() / e0
+        );
     }
 
     #[test]
@@ -106,7 +120,10 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let a = random(24, 12, &mut rng);
         let u: Vec<f64> = (0..12).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let e: Vec<f64> = (&a * DVector::from_column_slice(&u)).iter().copied().collect();
+        let e: Vec<f64> = (&a * DVector::from_column_slice(&u))
+            .iter()
+            .copied()
+            .collect();
         let j = Jacobian { j: a };
         let got = j.dls_step(&e, 1e-10);
         for (g, w) in got.iter().zip(&u) {

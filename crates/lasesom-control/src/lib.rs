@@ -90,11 +90,7 @@ pub fn drive(rig: &mut dyn Rig, servo: &mut Servo<'_>) -> Outcome {
             }
             _ => answer,
         };
-        let final_error_mm = servo
-            .history
-            .iter()
-            .rev()
-            .find_map(|r| r.target_error_mm);
+        let final_error_mm = servo.history.iter().rev().find_map(|r| r.target_error_mm);
         return Outcome {
             status: answer.status,
             reason: answer.reason,

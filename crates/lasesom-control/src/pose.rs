@@ -43,7 +43,11 @@ pub fn twist_between(a: &GripperPose, b: &GripperPose) -> ([f64; 3], [f64; 3]) {
 pub fn apply_dofs(g: &[GripperPose; 2], u: &[f64]) -> [GripperPose; 2] {
     std::array::from_fn(|k| {
         let o = 6 * k;
-        apply_twist(&g[k], [u[o], u[o + 1], u[o + 2]], [u[o + 3], u[o + 4], u[o + 5]])
+        apply_twist(
+            &g[k],
+            [u[o], u[o + 1], u[o + 2]],
+            [u[o + 3], u[o + 4], u[o + 5]],
+        )
     })
 }
 

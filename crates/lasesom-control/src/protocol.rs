@@ -71,9 +71,11 @@ pub const QUAT_NORM_TOL: f64 = 1e-3;
 /// quaternion whose norm is not 1 (within [`QUAT_NORM_TOL`]).
 pub fn parse_observation(line: &str, points: usize) -> Result<Observation, ControlError> {
     let bad = |m: String| ControlError::Protocol(m);
-    let v: Value = serde_json::from_str(line.trim())
-        .map_err(|e| bad(format!("not a JSON object ({e})")))?;
-    let obj = v.as_object().ok_or_else(|| bad("not a JSON object".into()))?;
+    let v: Value =
+        serde_json::from_str(line.trim()).map_err(|e| bad(format!("not a JSON object ({e})")))?;
+    let obj = v
+        .as_object()
+        .ok_or_else(|| bad("not a JSON object".into()))?;
     let markers = obj
         .get("markers")
         .ok_or_else(|| bad("no \"markers\" field".into()))?
@@ -203,7 +205,10 @@ mod tests {
         assert!(line.contains("\"status\":\"move\""), "{line}");
         let back: Answer = serde_json::from_str(&line).unwrap();
         assert_eq!(back, a);
-        let none = Answer { error_mm: None, ..a };
+        let none = Answer {
+            error_mm: None,
+            ..a
+        };
         assert!(none.to_line().contains("\"error_mm\":null"));
     }
 
@@ -216,13 +221,34 @@ mod tests {
             ("[1, 2]", "not a JSON object"),
             (&format!("{{\"grippers\": {g}}}"), "no \"markers\""),
             ("{\"markers\": [[0,0,0],[1,0,0]]}", "no \"grippers\""),
-            (&format!("{{\"markers\": [[0,0,0]], \"grippers\": {g}}}"), "has 1 entries, the model needs 2"),
-            (&format!("{{\"markers\": [[0,0,0],[1,\"a\",0]], \"grippers\": {g}}}"), "markers[1]"),
-            (&format!("{{\"markers\": [[0,0,0],[1,0]], \"grippers\": {g}}}"), "expected 3 numbers"),
-            (&format!("{{\"markers\": 5, \"grippers\": {g}}}"), "\"markers\" is not an array"),
-            ("{\"markers\": [[0,0,0],[1,0,0]], \"grippers\": [[0,0,0,1,0,0,0]]}", "has 1 entries, expected 2"),
-            ("{\"markers\": [[0,0,0],[1,0,0]], \"grippers\": [[0,0,0,1,0,0,0],[0,0,0,2,0,0,0]]}", "grippers[1]: the quaternion"),
-            ("{\"markers\": [[0,0,0],[1,0,0]], \"grippers\": [[0,0,0,1,0,0],[0,0,0,1,0,0,0]]}", "grippers[0]: expected 7"),
+            (
+                &format!("{{\"markers\": [[0,0,0]], \"grippers\": {g}}}"),
+                "has 1 entries, the model needs 2",
+            ),
+            (
+                &format!("{{\"markers\": [[0,0,0],[1,\"a\",0]], \"grippers\": {g}}}"),
+                "markers[1]",
+            ),
+            (
+                &format!("{{\"markers\": [[0,0,0],[1,0]], \"grippers\": {g}}}"),
+                "expected 3 numbers",
+            ),
+            (
+                &format!("{{\"markers\": 5, \"grippers\": {g}}}"),
+                "\"markers\" is not an array",
+            ),
+            (
+                "{\"markers\": [[0,0,0],[1,0,0]], \"grippers\": [[0,0,0,1,0,0,0]]}",
+                "has 1 entries, expected 2",
+            ),
+            (
+                "{\"markers\": [[0,0,0],[1,0,0]], \"grippers\": [[0,0,0,1,0,0,0],[0,0,0,2,0,0,0]]}",
+                "grippers[1]: the quaternion",
+            ),
+            (
+                "{\"markers\": [[0,0,0],[1,0,0]], \"grippers\": [[0,0,0,1,0,0],[0,0,0,1,0,0,0]]}",
+                "grippers[0]: expected 7",
+            ),
         ];
         for (line, want) in cases {
             match parse_observation(line, 2) {

@@ -111,9 +111,8 @@ impl SimRig {
     /// The clamps' poses in the world.
     pub fn grippers(&self) -> [GripperPose; 2] {
         let b = self.rod.clamp_b.unwrap_or(self.rod.clamp_a);
-        [self.rod.clamp_a, b].map(|c| {
-            pose::pose(self.to_world(c.position), qmul(self.rotation, c.rotation))
-        })
+        [self.rod.clamp_a, b]
+            .map(|c| pose::pose(self.to_world(c.position), qmul(self.rotation, c.rotation)))
     }
 
     fn to_rig(&self, g: &GripperPose) -> Pose {
@@ -133,7 +132,10 @@ impl SimRig {
     /// [`ControlError::Rig`] when the rod does not settle (the rod is then back
     /// where it was).
     pub fn move_to(&mut self, g: &[GripperPose; 2]) -> Result<(), ControlError> {
-        let start = (self.rod.clamp_a, self.rod.clamp_b.unwrap_or(self.rod.clamp_a));
+        let start = (
+            self.rod.clamp_a,
+            self.rod.clamp_b.unwrap_or(self.rod.clamp_a),
+        );
         let goal = (self.to_rig(&g[0]), self.to_rig(&g[1]));
         let size = [(start.0, goal.0), (start.1, goal.1)]
             .iter()
@@ -148,8 +150,10 @@ impl SimRig {
         while t0 < 1.0 - 1e-12 {
             let t1 = (t0 + dt).min(1.0);
             let backup = self.rod.clone();
-            self.rod
-                .move_grippers(lerp(&start.0, &goal.0, t1), Some(lerp(&start.1, &goal.1, t1)));
+            self.rod.move_grippers(
+                lerp(&start.0, &goal.0, t1),
+                Some(lerp(&start.1, &goal.1, t1)),
+            );
             if self.solve() {
                 t0 = t1;
             } else {

@@ -30,10 +30,18 @@ fn main() {
         guard: Some(Box::new(move |z: &[f64]| stats.check_code(&codes, z).ratio)),
     };
     let (start, target) = (&data.shapes[100], &data.shapes[104]);
-    let cfg = ServoConfig { max_steps: usize::MAX, stall_steps: usize::MAX, max_span: 1.0, ..ServoConfig::default() };
+    let cfg = ServoConfig {
+        max_steps: usize::MAX,
+        stall_steps: usize::MAX,
+        max_span: 1.0,
+        ..ServoConfig::default()
+    };
     let mut servo = Servo::new(cfg, &fb, vec![lasesom_core::flatten(target)], None, None).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let g0 = [[-0.25, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], [0.25, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]];
+    let g0 = [
+        [-0.25, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        [0.25, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+    ];
     let mut obs = |rng: &mut ChaCha8Rng| -> Observation {
         let d: [f64; 3] = std::array::from_fn(|_| rng.random_range(-0.002..0.002));
         let markers: Shape = start
@@ -44,7 +52,10 @@ fn main() {
         let mut g = g0;
         g[1][0] += d[0];
         g[1][1] += d[1];
-        Observation { markers, grippers: g }
+        Observation {
+            markers,
+            grippers: g,
+        }
     };
     for _ in 0..12 {
         servo.step(&obs(&mut rng));

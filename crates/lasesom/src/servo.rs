@@ -153,8 +153,15 @@ impl<'a> Waypointer<'a> {
                 let r = p
                     .plan(&Endpoint::Code(z.row(0).to_vec()), &self.target)
                     .context("planning the waypoints")?;
-                let name = if mode == WaypointMode::Geodesic { "geodesic" } else { "linear" };
-                let m = r.method(name).or_else(|| r.method("linear")).context("no path")?;
+                let name = if mode == WaypointMode::Geodesic {
+                    "geodesic"
+                } else {
+                    "linear"
+                };
+                let m = r
+                    .method(name)
+                    .or_else(|| r.method("linear"))
+                    .context("no path")?;
                 place.place(&m.decoded)
             }
             (None, _) => {
@@ -176,7 +183,9 @@ fn code_guard(l: &Loaded) -> Result<Option<lasesom_control::CodeGuard<'static>>>
         return Ok(None);
     };
     let codes = l.model.training_codes()?;
-    Ok(Some(Box::new(move |z: &[f64]| stats.check_code(&codes, z).ratio)))
+    Ok(Some(Box::new(move |z: &[f64]| {
+        stats.check_code(&codes, z).ratio
+    })))
 }
 
 /// The feedback feature of a job.
@@ -232,11 +241,23 @@ pub struct SimSample {
 /// # Errors
 /// An index beyond the set, a sample whose stored markers are incomplete, or a
 /// replay that disagrees with the stored markers (another generator version).
-pub fn sim_sample(cfg: &BarConfig, data: &lasesom_data::Dataset, index: usize, rig: SimRigConfig) -> Result<SimSample> {
+pub fn sim_sample(
+    cfg: &BarConfig,
+    data: &lasesom_data::Dataset,
+    index: usize,
+    rig: SimRigConfig,
+) -> Result<SimSample> {
     let r = replay_sample(cfg, index).with_context(|| format!("replaying sample {index}"))?;
-    let stored = data.shapes.get(index).context("index beyond the data set")?;
+    let stored = data
+        .shapes
+        .get(index)
+        .context("index beyond the data set")?;
     if r.observed.len() != stored.len()
-        || r.observed.iter().flatten().zip(stored.iter().flatten()).any(|(a, b)| (a - b).abs() > 1e-6)
+        || r.observed
+            .iter()
+            .flatten()
+            .zip(stored.iter().flatten())
+            .any(|(a, b)| (a - b).abs() > 1e-6)
     {
         bail!(
             "sample {index}: the simulator's replay differs from {} (made by another version of the generator?)",
@@ -246,11 +267,21 @@ pub fn sim_sample(cfg: &BarConfig, data: &lasesom_data::Dataset, index: usize, r
     let rot = lasesom_features::kabsch(&r.clean, stored)?;
     let c0 = lasesom_features::centroid(&r.clean)?;
     let c1 = lasesom_features::centroid(stored)?;
-    let rc0: Vec<f64> = (0..3).map(|i| (0..3).map(|j| rot[i][j] * c0[j]).sum()).collect();
+    let rc0: Vec<f64> = (0..3)
+        .map(|i| (0..3).map(|j| rot[i][j] * c0[j]).sum())
+        .collect();
     let t: [f64; 3] = std::array::from_fn(|i| c1[i] - rc0[i]);
     let q = lasesom_features::Pose::rigid(rot, t).quaternion();
     let length = r.rod.params.length;
-    let rig = SimRig::new(r.rod, q, t, SimRigConfig { markers: stored.len(), ..rig });
+    let rig = SimRig::new(
+        r.rod,
+        q,
+        t,
+        SimRigConfig {
+            markers: stored.len(),
+            ..rig
+        },
+    );
     let clean = rig.clean_markers();
     Ok(SimSample { rig, clean, length })
 }
@@ -373,7 +404,10 @@ pub fn servo_loop(
     if let Ok(o) = &first {
         // the bar's rest length: the model's longest training bar, or the first
         // observed polyline when that is longer (another bar)
-        cfg.max_span = cfg.max_span.max(lasesom_features::polyline_length(&o.markers)).max(1e-3);
+        cfg.max_span = cfg
+            .max_span
+            .max(lasesom_features::polyline_length(&o.markers))
+            .max(1e-3);
     }
     let mut servo = match Servo::new(cfg.clone(), feedback, waypoints.clone(), fill, replanner) {
         Ok(s) => s,
@@ -389,7 +423,13 @@ pub fn servo_loop(
         }),
         inner: rig,
     };
-    let mut timed = Timed { inner: &mut primed, t: None, steps: vec![], first: None, last: None };
+    let mut timed = Timed {
+        inner: &mut primed,
+        t: None,
+        steps: vec![],
+        first: None,
+        last: None,
+    };
     let outcome = drive(&mut timed, &mut servo);
     ServoRun {
         outcome,
@@ -407,7 +447,12 @@ pub fn servo_loop(
 
 fn failed_run(reason: String, t0: Instant) -> ServoRun {
     ServoRun {
-        outcome: Outcome { status: Status::Fail, reason, steps: 0, final_error_mm: None },
+        outcome: Outcome {
+            status: Status::Fail,
+            reason,
+            steps: 0,
+            final_error_mm: None,
+        },
         waypoints: 0,
         replans: 0,
         explorations: 0,
@@ -420,7 +465,11 @@ fn failed_run(reason: String, t0: Instant) -> ServoRun {
     }
 }
 
-fn complete_start(o: &Observation, missing: Missing, fill: Option<&lasesom_features::MarkerFill>) -> Result<Shape> {
+fn complete_start(
+    o: &Observation,
+    missing: Missing,
+    fill: Option<&lasesom_features::MarkerFill>,
+) -> Result<Shape> {
     let lost = o.markers.iter().any(|m| m.iter().any(|v| !v.is_finite()));
     match (lost, missing, fill) {
         (false, _, _) => Ok(o.markers.clone()),
@@ -467,7 +516,9 @@ fn target_of(spec: &str, l: &Loaded) -> Result<(Endpoint, Shape)> {
         Ok(i) => l.data.shapes[i].clone(),
         Err(_) => {
             let p = Path::new(spec);
-            l.guard.prepare_shape(crate::plan::read_shape_file(p)?, p)?.0
+            l.guard
+                .prepare_shape(crate::plan::read_shape_file(p)?, p)?
+                .0
         }
     };
     Ok((e, shape))
@@ -491,28 +542,59 @@ pub fn run_servo(job: &ServoJob, opts: &InputOptions) -> Result<ServoSummary> {
         let (target, target_shape) = target_of(&job.to, &l)?;
         let mut cfg = job.servo.clone();
         cfg.max_span = rest_length(&l);
-        let plan_cfg = PlanConfig { steps: job.plan_steps, seed: job.seed, ..PlanConfig::default() };
+        let plan_cfg = PlanConfig {
+            steps: job.plan_steps,
+            seed: job.seed,
+            ..PlanConfig::default()
+        };
         let planner = match job.waypoints {
             WaypointMode::None => None,
             _ => Some(
-                Planner::new(&l.model, &l.codes, l.data.labels.as_deref(), l.data.kind, &plan_cfg)
-                    .context("building the planner for the waypoints")?,
+                Planner::new(
+                    &l.model,
+                    &l.codes,
+                    l.data.labels.as_deref(),
+                    l.data.kind,
+                    &plan_cfg,
+                )
+                .context("building the planner for the waypoints")?,
             ),
         };
         let markers = job.feedback == FeedbackKind::Markers;
-        let wp = Waypointer::new(&l, planner.as_ref(), job.waypoints, target.clone(), target_shape.clone(), markers)?;
+        let wp = Waypointer::new(
+            &l,
+            planner.as_ref(),
+            job.waypoints,
+            target.clone(),
+            target_shape.clone(),
+            markers,
+        )?;
         let fb = feedback(&l, job.feedback)?;
         let (run, sim, clean_error_mm) = match job.rig {
             RigKind::Stdio => {
                 let stdin = std::io::stdin();
-                let mut rig = StdioRig::new(stdin.lock(), std::io::stdout(), l.model.output_points());
+                let mut rig =
+                    StdioRig::new(stdin.lock(), std::io::stdout(), l.model.output_points());
                 (servo_loop(&l, &wp, fb.as_ref(), &cfg, &mut rig), None, None)
             }
             RigKind::Sim => sim_run(job, &l, &wp, fb.as_ref(), &cfg)?,
         };
         log_outcome(&run);
-        write_servo(out, job, &l, fb.name(), &run, sim, clean_error_mm, &target_shape)?;
-        Ok(ServoSummary { outcome: run.outcome.clone(), clean_error_mm, out: job.out.clone() })
+        write_servo(
+            out,
+            job,
+            &l,
+            fb.name(),
+            &run,
+            sim,
+            clean_error_mm,
+            &target_shape,
+        )?;
+        Ok(ServoSummary {
+            outcome: run.outcome.clone(),
+            clean_error_mm,
+            out: job.out.clone(),
+        })
     })
 }
 
@@ -532,13 +614,25 @@ fn log_outcome(run: &ServoRun) {
 
 type SimResult = (ServoRun, Option<serde_json::Value>, Option<f64>);
 
-fn sim_run(job: &ServoJob, l: &Loaded, wp: &Waypointer<'_>, fb: &dyn Feedback, cfg: &ServoConfig) -> Result<SimResult> {
-    let from = job.from.as_deref().context("--rig sim needs --from INDEX (the sample whose gripper state the bar starts in)")?;
+fn sim_run(
+    job: &ServoJob,
+    l: &Loaded,
+    wp: &Waypointer<'_>,
+    fb: &dyn Feedback,
+    cfg: &ServoConfig,
+) -> Result<SimResult> {
+    let from = job.from.as_deref().context(
+        "--rig sim needs --from INDEX (the sample whose gripper state the bar starts in)",
+    )?;
     let from: usize = from
         .parse()
         .with_context(|| format!("--from {from}: --rig sim starts from a data-set index"))?;
     let bar = bar_config_of(&job.data)?;
-    let rig_cfg = SimRigConfig { noise_std: job.sim_noise, seed: job.seed, ..SimRigConfig::default() };
+    let rig_cfg = SimRigConfig {
+        noise_std: job.sim_noise,
+        seed: job.seed,
+        ..SimRigConfig::default()
+    };
     let mut start = sim_sample(&bar, &l.data, from, rig_cfg.clone())?;
     let target_clean = match job.to.parse::<usize>() {
         Ok(i) => Some(sim_sample(&bar, &l.data, i, rig_cfg)?.clean),
@@ -575,15 +669,28 @@ fn write_servo(
     let h = &run.history;
     let n = h.len();
     let nan = |e: Option<f64>| e.unwrap_or(f64::NAN);
-    let errors: Vec<f64> = h.iter().flat_map(|r| [nan(r.error_mm), nan(r.target_error_mm)]).collect();
+    let errors: Vec<f64> = h
+        .iter()
+        .flat_map(|r| [nan(r.error_mm), nan(r.target_error_mm)])
+        .collect();
     npy::write_f64(&out.join("errors_mm.npy"), &[n, 2], &errors)?;
-    let g: Vec<f64> = h.iter().flat_map(|r| r.grippers.iter().flatten().copied()).collect();
+    let g: Vec<f64> = h
+        .iter()
+        .flat_map(|r| r.grippers.iter().flatten().copied())
+        .collect();
     npy::write_f64(&out.join("grippers.npy"), &[n, 2, 7], &g)?;
-    let c: Vec<f64> = h.iter().flat_map(|r| r.command.iter().flatten().copied()).collect();
+    let c: Vec<f64> = h
+        .iter()
+        .flat_map(|r| r.command.iter().flatten().copied())
+        .collect();
     npy::write_f64(&out.join("commands.npy"), &[n, 2, 7], &c)?;
     let q = target.len();
     let w: Vec<f64> = run.waypoint_shapes.iter().flatten().copied().collect();
-    npy::write_f64(&out.join("waypoints.npy"), &[run.waypoint_shapes.len(), q, 3], &w)?;
+    npy::write_f64(
+        &out.join("waypoints.npy"),
+        &[run.waypoint_shapes.len(), q, 3],
+        &w,
+    )?;
     npy::write_f64(&out.join("target.npy"), &[q, 3], &flatten(target))?;
     if let Some(r) = &run.reached {
         npy::write_f64(&out.join("reached.npy"), &[q, 3], &flatten(r))?;
@@ -611,7 +718,10 @@ fn write_servo(
 
 fn draw_servo(out: &Path, l: &Loaded, run: &ServoRun, target: &Shape) -> Result<()> {
     let pts = |f: &dyn Fn(&lasesom_control::StepRecord) -> Option<f64>| -> Vec<(f64, f64)> {
-        run.history.iter().filter_map(|r| f(r).map(|e| (r.step as f64, e.max(1e-3)))).collect()
+        run.history
+            .iter()
+            .filter_map(|r| f(r).map(|e| (r.step as f64, e.max(1e-3))))
+            .collect()
     };
     let series: Vec<lasesom_viz::Series> = [
         ("to the tracked waypoint", pts(&|r| r.error_mm)),
@@ -619,7 +729,10 @@ fn draw_servo(out: &Path, l: &Loaded, run: &ServoRun, target: &Shape) -> Result<
     ]
     .into_iter()
     .filter(|(_, p)| !p.is_empty())
-    .map(|(name, points)| lasesom_viz::Series { name: name.into(), points })
+    .map(|(name, points)| lasesom_viz::Series {
+        name: name.into(),
+        points,
+    })
     .collect();
     if !series.is_empty() {
         let chart = lasesom_viz::LineChart {
@@ -630,10 +743,13 @@ fn draw_servo(out: &Path, l: &Loaded, run: &ServoRun, target: &Shape) -> Result<
             y_range: None,
             log_y: true,
         };
-        lasesom_viz::line_chart(out.join("servo_error.png"), &chart).context("drawing servo_error.png")?;
+        lasesom_viz::line_chart(out.join("servo_error.png"), &chart)
+            .context("drawing servo_error.png")?;
     }
     let shapes = |w: &[Vec<f64>]| -> Vec<Shape> {
-        w.iter().filter_map(|s| lasesom_core::unflatten(s).ok()).collect()
+        w.iter()
+            .filter_map(|s| lasesom_core::unflatten(s).ok())
+            .collect()
     };
     let mut rows = vec![];
     if let Some(r) = &run.start {
@@ -645,29 +761,47 @@ fn draw_servo(out: &Path, l: &Loaded, run: &ServoRun, target: &Shape) -> Result<
     if !run.waypoint_shapes.is_empty() {
         let w = shapes(&run.waypoint_shapes);
         let step = w.len().div_ceil(8).max(1);
-        rows.push(row("waypoints", &format!("{} (every {step})", w.len()), w.into_iter().step_by(step).collect()));
+        rows.push(row(
+            "waypoints",
+            &format!("{} (every {step})", w.len()),
+            w.into_iter().step_by(step).collect(),
+        ));
     }
     rows.push(row("target", "", vec![target.clone()]));
     let seq = lasesom_viz::ShapeSequences {
         title: "Shape servo: reached shape, waypoints, target (world frame)".into(),
         rows,
-        style: lasesom_viz::ShapeStyle { center_each: false, ..lasesom_viz::ShapeStyle::new(l.data.kind) },
+        style: lasesom_viz::ShapeStyle {
+            center_each: false,
+            ..lasesom_viz::ShapeStyle::new(l.data.kind)
+        },
     };
-    lasesom_viz::shape_sequences(out.join("servo_shapes.png"), &seq).context("drawing servo_shapes.png")?;
+    lasesom_viz::shape_sequences(out.join("servo_shapes.png"), &seq)
+        .context("drawing servo_shapes.png")?;
     Ok(())
 }
 
 fn row(label: &str, subtitle: &str, shapes: Vec<Shape>) -> lasesom_viz::ShapeRow {
-    lasesom_viz::ShapeRow { label: label.into(), subtitle: subtitle.into(), shapes }
+    lasesom_viz::ShapeRow {
+        label: label.into(),
+        subtitle: subtitle.into(),
+        shapes,
+    }
 }
 
 /// Start and target classes of each benchmark tier (indices of
 /// [`lasesom_sim::BAR_CLASSES`]).
 pub const TIERS: [(&str, &[(usize, usize)]); 3] = [
     // local changes: line to arch or S, arch to arch of another compression
-    ("tier 1: local", &[(0, 1), (0, 2), (1, 1), (2, 2), (0, 3), (0, 4)]),
+    (
+        "tier 1: local",
+        &[(0, 1), (0, 2), (1, 1), (2, 2), (0, 3), (0, 4)],
+    ),
     // through a relaxed state: arch to S of the other sign, arch flips, S flips
-    ("tier 2: through a relaxed state", &[(1, 4), (2, 3), (1, 2), (3, 4)]),
+    (
+        "tier 2: through a relaxed state",
+        &[(1, 4), (2, 3), (1, 2), (3, 4)],
+    ),
     // helices: twist before push
     ("tier 3: helices", &[(0, 5), (0, 6), (1, 5), (2, 6)]),
 ];
@@ -697,7 +831,11 @@ impl Default for BenchOptions {
     fn default() -> Self {
         Self {
             pairs_per_tier: 30,
-            modes: vec![WaypointMode::None, WaypointMode::Linear, WaypointMode::Geodesic],
+            modes: vec![
+                WaypointMode::None,
+                WaypointMode::Linear,
+                WaypointMode::Geodesic,
+            ],
             feedback: FeedbackKind::Decoded,
             servo: ServoConfig::default(),
             noise: 0.0015,
@@ -777,7 +915,8 @@ fn bench_pairs(labels: &[usize], per_tier: usize, seed: u64) -> Vec<(usize, usiz
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut out = vec![];
     for (t, (_, classes)) in TIERS.iter().enumerate() {
-        let of = |c: usize| -> Vec<usize> { (0..labels.len()).filter(|&i| labels[i] == c).collect() };
+        let of =
+            |c: usize| -> Vec<usize> { (0..labels.len()).filter(|&i| labels[i] == c).collect() };
         for k in 0..per_tier {
             let (a, b) = classes[k % classes.len()];
             let (ia, ib) = (of(a), of(b));
@@ -801,12 +940,24 @@ fn bench_pairs(labels: &[usize], per_tier: usize, seed: u64) -> Vec<(usize, usiz
 ///
 /// # Errors
 /// A data set without generator settings or labels; a sample that does not replay.
-pub fn servo_bench(l: &Loaded, opts: &BenchOptions, progress: &(dyn Fn(usize) + Sync)) -> Result<BenchReport> {
+pub fn servo_bench(
+    l: &Loaded,
+    opts: &BenchOptions,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<BenchReport> {
     let t0 = Instant::now();
     let bar = bar_config_of(&l.data.dir)?;
-    let labels = l.data.labels.as_deref().context("the benchmark needs a labelled data set")?;
+    let labels = l
+        .data
+        .labels
+        .as_deref()
+        .context("the benchmark needs a labelled data set")?;
     let pairs = bench_pairs(labels, opts.pairs_per_tier, opts.seed);
-    let plan_cfg = PlanConfig { steps: opts.plan_steps, seed: opts.seed, ..PlanConfig::default() };
+    let plan_cfg = PlanConfig {
+        steps: opts.plan_steps,
+        seed: opts.seed,
+        ..PlanConfig::default()
+    };
     let planner = Planner::new(&l.model, &l.codes, Some(labels), l.data.kind, &plan_cfg)
         .context("building the planner for the waypoints")?;
     let mut cfg = opts.servo.clone();
@@ -822,7 +973,13 @@ pub fn servo_bench(l: &Loaded, opts: &BenchOptions, progress: &(dyn Fn(usize) + 
         .collect::<Result<_>>()?;
     let runs: Vec<BenchRun> = runs.into_iter().flatten().collect();
     let summary = summarise(&runs, opts);
-    Ok(BenchReport { options: opts.clone(), data: l.data.dir.clone(), runs, summary, wall_s: t0.elapsed().as_secs_f64() })
+    Ok(BenchReport {
+        options: opts.clone(),
+        data: l.data.dir.clone(),
+        runs,
+        summary,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
 }
 
 fn bench_pair(
@@ -834,7 +991,11 @@ fn bench_pair(
     (tier, from, to): (usize, usize, usize),
     k: u64,
 ) -> Result<Vec<BenchRun>> {
-    let rig_cfg = SimRigConfig { noise_std: opts.noise, seed: lasesom_sim::seed_for(opts.seed, &[7, k]), ..SimRigConfig::default() };
+    let rig_cfg = SimRigConfig {
+        noise_std: opts.noise,
+        seed: lasesom_sim::seed_for(opts.seed, &[7, k]),
+        ..SimRigConfig::default()
+    };
     let start = sim_sample(bar, &l.data, from, rig_cfg.clone())?;
     let target = sim_sample(bar, &l.data, to, rig_cfg)?.clean;
     let fb = feedback(l, opts.feedback)?;
@@ -843,7 +1004,14 @@ fn bench_pair(
     let mut out = vec![];
     for &mode in &opts.modes {
         let p = (mode != WaypointMode::None).then_some(planner);
-        let wp = Waypointer::new(l, p, mode, Endpoint::Index(to), l.data.shapes[to].clone(), markers)?;
+        let wp = Waypointer::new(
+            l,
+            p,
+            mode,
+            Endpoint::Index(to),
+            l.data.shapes[to].clone(),
+            markers,
+        )?;
         let mut rig = start.rig.clone();
         let run = servo_loop(l, &wp, fb.as_ref(), cfg, &mut rig);
         let e = 1e3 * rms_distance(&flatten(&rig.clean_markers()), &flatten(&target));
@@ -869,7 +1037,10 @@ fn summarise(runs: &[BenchRun], opts: &BenchOptions) -> Vec<TierSummary> {
     let mut out = vec![];
     for (t, (name, _)) in TIERS.iter().enumerate() {
         for &mode in &opts.modes {
-            let rs: Vec<&BenchRun> = runs.iter().filter(|r| r.tier == t && r.mode == mode).collect();
+            let rs: Vec<&BenchRun> = runs
+                .iter()
+                .filter(|r| r.tier == t && r.mode == mode)
+                .collect();
             if rs.is_empty() {
                 continue;
             }
@@ -896,7 +1067,13 @@ pub fn bench_table(r: &BenchReport) -> String {
     for t in &r.summary {
         s += &format!(
             "| {} | {:?} | {} | {:.0} % | {:.1} mm | {:.0} | {:.2} s |\n",
-            t.tier, t.mode, t.pairs, 100.0 * t.success_rate, t.median_final_mm, t.median_steps, t.median_wall_s
+            t.tier,
+            t.mode,
+            t.pairs,
+            100.0 * t.success_rate,
+            t.median_final_mm,
+            t.median_steps,
+            t.median_wall_s
         );
     }
     s
@@ -907,7 +1084,12 @@ pub fn bench_table(r: &BenchReport) -> String {
 ///
 /// # Errors
 /// As [`servo_bench`]; unwritable outputs.
-pub fn run_servo_bench(model: &Path, data: &Path, opts: &BenchOptions, out: &Path) -> Result<BenchReport> {
+pub fn run_servo_bench(
+    model: &Path,
+    data: &Path,
+    opts: &BenchOptions,
+    out: &Path,
+) -> Result<BenchReport> {
     with_out_dir(out, |out| {
         let l = load_with(model, data, &InputOptions::default())?;
         let n = (opts.pairs_per_tier * TIERS.len()) as u64;

@@ -171,7 +171,10 @@ impl ServoOpts {
         };
         c.validate()?;
         if !(self.noise_mm >= 0.0 && self.noise_mm.is_finite()) {
-            anyhow::bail!("--noise-mm must be a non-negative number, got {}", self.noise_mm);
+            anyhow::bail!(
+                "--noise-mm must be a non-negative number, got {}",
+                self.noise_mm
+            );
         }
         Ok(c)
     }
@@ -225,7 +228,12 @@ enum Command {
         #[arg(long, default_value_t = 30)]
         pairs: usize,
         /// Waypoint modes to compare (comma-separated).
-        #[arg(long, default_value = "none,linear,geodesic", value_delimiter = ',', value_enum)]
+        #[arg(
+            long,
+            default_value = "none,linear,geodesic",
+            value_delimiter = ',',
+            value_enum
+        )]
         modes: Vec<servo::WaypointMode>,
         /// Output folder.
         #[arg(long, default_value = "runs/servo-bench")]
@@ -376,7 +384,13 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Servo { opts, to, from, rig, out } => {
+        Command::Servo {
+            opts,
+            to,
+            from,
+            rig,
+            out,
+        } => {
             let job = servo::ServoJob {
                 model: opts.model.clone(),
                 data: opts.data()?,
@@ -401,7 +415,12 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::ServoBench { opts, pairs, modes, out } => {
+        Command::ServoBench {
+            opts,
+            pairs,
+            modes,
+            out,
+        } => {
             let bench = servo::BenchOptions {
                 pairs_per_tier: pairs,
                 modes,
@@ -414,7 +433,11 @@ fn run(cli: Cli) -> Result<()> {
             };
             let r = servo::run_servo_bench(&opts.model, &opts.data()?, &bench, &out)?;
             print!("{}", servo::bench_table(&r));
-            println!("wrote {} ({:.1} s)", out.join("bench.json").display(), r.wall_s);
+            println!(
+                "wrote {} ({:.1} s)",
+                out.join("bench.json").display(),
+                r.wall_s
+            );
             Ok(())
         }
         Command::Plan {
