@@ -9,7 +9,7 @@
 //! [`lasesom_control`]'s.
 
 use crate::output::{with_out_dir, write_json};
-use crate::plan::{endpoint, load_with, write_shapes_npy, InputOptions, Loaded, Placement};
+use crate::plan::{endpoint, load_with, InputOptions, Loaded, Placement};
 use anyhow::{bail, Context, Result};
 use lasesom_control::{
     drive, rms_distance, Answer, ControlError, Feedback, LatentFeedback, MarkerFeedback, Missing,
