@@ -87,8 +87,8 @@ impl Servo {
 /// The simulated rig started from a bundled sample's replayed gripper state.
 fn sim_rig(index: usize) -> SimRig {
     let data = lasesom_data::Dataset::load(&repo().join("datasets/bar")).unwrap();
-    let cfg = lasesom::servo::bar_config_of(&repo().join("datasets/bar")).unwrap();
-    lasesom::servo::sim_sample(
+    let cfg = lasesom::bar_config_of(&repo().join("datasets/bar")).unwrap();
+    lasesom::sim_sample(
         &cfg,
         &data,
         index,

@@ -67,9 +67,9 @@ impl Feedback for MarkerFeedback {
 pub type CodeGuard<'a> = Box<dyn Fn(&[f64]) -> f64 + Sync + 'a>;
 
 /// The decoded shape of the observed markers' code, placed at their pose.
-pub struct LatentFeedback<'a> {
+pub struct LatentFeedback<'a, E: Encoder> {
     /// The encoder (world-frame shapes in: it removes the pose itself).
-    pub encoder: &'a dyn Encoder,
+    pub encoder: &'a E,
     /// The decoder (model-frame shapes out).
     pub decoder: &'a dyn Decoder,
     /// The model's pose normaliser (the same as the encoder's).
@@ -78,7 +78,7 @@ pub struct LatentFeedback<'a> {
     pub guard: Option<CodeGuard<'a>>,
 }
 
-impl Feedback for LatentFeedback<'_> {
+impl<E: Encoder> Feedback for LatentFeedback<'_, E> {
     fn points(&self) -> usize {
         self.encoder.points_per_shape()
     }
@@ -91,7 +91,7 @@ impl Feedback for LatentFeedback<'_> {
         let z = self
             .encoder
             .encode(&[shape])
-            .map_err(ControlError::Feature)?;
+            .map_err(|e| ControlError::Feature(e.to_string()))?;
         let code = z.row(0).to_vec();
         let mut x = self
             .decoder

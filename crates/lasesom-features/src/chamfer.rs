@@ -7,7 +7,7 @@
 //! * **brute force**: one pass over the distance matrix, `A` in blocks of 4 rows
 //!   against tiles of `B` (structure of arrays, padded), computing the nearest
 //!   neighbour both ways at once in `f64`; ties go to the lowest index. One `pulp`
-//!   source, run at the SIMD level of `lasesom_nn::simd` (the `LASESOM_SIMD` cap
+//!   source, run at the SIMD level of `lasesom_kernels::simd` (the `LASESOM_SIMD` cap
 //!   applies); single pairs split `A` over the rayon threads;
 //! * **kd-trees** (kiddo `ImmutableKdTree`, bucket 32): one tree per cloud, built in
 //!   parallel, and parallel nearest-neighbour queries. Ties go to whichever point the
@@ -21,19 +21,16 @@
 //! [`ChamferResult`] also returns the nearest-neighbour indices both ways, so a
 //! training loss can back-propagate through the gathered pairs only.
 //!
-//! Measured (AMD EPYC, AVX2, 2 vCPUs shared, 2026-12-17, load ≈ 7, `chamfer_batch` of
-//! 32 pairs of 512 v 512 points, 2 threads, medians of 6): the previous hand-written
-//! AVX2 brute force took 47–53 ms (its blend-and-store compiled to masked stores,
-//! slow on AMD) and the kd-trees 24–34 ms, so the old fixed rule (brute force up to
-//! `2²²` pairs) picked the slower engine here; the block kernel takes 6.7–10.6 ms and
-//! the calibration (0.55–0.71 ns per pair, 52–66 ns per point and tree level) makes
-//! `Auto` pick it for clouds up to ≈ 2,000 points each.
+//! The engine is picked by a calibration, not a fixed rule: a fixed size limit for
+//! brute force picked the slower engine on a CPU whose masked stores are slow (AMD);
+//! the timings behind this are in `docs/benchmarks.md`, "lasesom-features: FPS and
+//! Chamfer".
 
-use crate::error::{check_cloud, FeatureError, Result};
+use crate::error::{check_cloud, Result};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
-use lasesom_core::{Point, Shape};
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_core::{CoreError, Point, Shape};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -115,7 +112,7 @@ impl ChamferResult {
 /// `a` is `n × 3`, `b` is `m × 3` (`n ≠ m` allowed); `a_to_b` has `n` entries, `b_to_a` `m`.
 ///
 /// # Errors
-/// [`FeatureError::Empty`] when a cloud is empty, [`FeatureError::NonFinite`] for NaN/Inf.
+/// [`FeatureError::Empty`](crate::FeatureError::Empty) when a cloud is empty, [`FeatureError::NonFinite`](crate::FeatureError::NonFinite) for NaN/Inf.
 ///
 /// # Example
 /// ```
@@ -233,15 +230,16 @@ fn chamfer_unchecked(
 /// `a` and `b` hold the same number of clouds; each pair may have its own sizes.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when the batches differ in length; otherwise the errors
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when the batches differ in length; otherwise the errors
 /// of [`chamfer`], naming the pair index.
 pub fn chamfer_batch(a: &[Shape], b: &[Shape], opts: ChamferOptions) -> Result<Vec<ChamferResult>> {
     if a.len() != b.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "chamfer_batch: number of clouds in B vs A".into(),
             expected: a.len(),
             got: b.len(),
-        });
+        }
+        .into());
     }
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         check_cloud(&format!("chamfer_batch: cloud A[{i}]"), x)?;

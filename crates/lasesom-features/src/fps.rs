@@ -28,7 +28,7 @@
 //!   per pick shrinks with the sampling radius.
 //!
 //! The box tests and the distance updates are one `pulp` source, run at the SIMD level
-//! of `lasesom_nn::simd` (AVX-512, AVX2, NEON or scalar; the `LASESOM_SIMD` cap
+//! of `lasesom_kernels::simd` (AVX-512, AVX2, NEON or scalar; the `LASESOM_SIMD` cap
 //! applies): lanes compute the same rounded operations without FMA, so every level
 //! returns the same indices. Leaves are padded to 64 bytes (padding slots hold
 //! `d = −∞`), so the updates have no scalar tails. Single-threaded (the build splits
@@ -39,16 +39,12 @@
 //! the lowest index with `d_i = 0` is picked again (already-chosen indices repeat), as
 //! in the reference loop.
 //!
-//! Speed (AMD EPYC, AVX2, 2 vCPUs shared with other jobs, 2026-12-17; build and sample
-//! included): 20,000 → 512 takes 0.96 ms in `f32` and 1.5 ms in `f64` (median of 21,
-//! load 5.2), against 4.3–4.8 ms for `fpsample.bucket_fps_kdline_sampling(h=5)`
-//! (float32, one thread). `scripts/bench-vs-peers fps --rounds 2` at load 8.4 gave
-//! 10.2× (f32), 5.1× (f64) and 4.4× for 100,000 → 2,048 (f32).
+//! Speed against `fpsample`'s bucket kd-line sampler: `docs/benchmarks.md`.
 
 use crate::error::{check_cloud, FeatureError, Result};
 use kernel::Lanes;
-use lasesom_core::Point;
-use lasesom_nn::simd::{self, SimdLevel};
+use lasesom_core::{CoreError, Point};
+use lasesom_kernels::simd::{self, SimdLevel};
 use pulp::Simd;
 use std::ops::{Add, Mul, Sub};
 
@@ -110,15 +106,9 @@ mod kernel {
         /// `d_i ← min(d_i, ‖x_i − c‖²)` over one leaf; returns the largest `d_i`.
         ///
         /// # Shapes
-        /// `x`, `y`, `z` have at least `d.len()` entries.
-        fn update<S: Simd>(
-            s: S,
-            x: &[Self],
-            y: &[Self],
-            z: &[Self],
-            d: &mut [Self],
-            c: [Self; 3],
-        ) -> Self;
+        /// Every slice of `xyz` (the `[x, y, z]` coordinates) has at least
+        /// `d.len()` entries.
+        fn update<S: Simd>(s: S, xyz: Axes<Self>, d: &mut [Self], c: [Self; 3]) -> Self;
 
         /// Squared distance from `c` to each box `lo[j]..hi[j]`, into `out[j]`.
         ///
@@ -137,12 +127,11 @@ mod kernel {
                     #[inline(always)]
                     fn update<S: Simd>(
                         s: S,
-                        x: &[$t],
-                        y: &[$t],
-                        z: &[$t],
+                        xyz: super::kernel::Axes<$t>,
                         d: &mut [$t],
                         c: [$t; 3],
                     ) -> $t {
+                        let [x, y, z] = xyz;
                         let n = d.len();
                         let (xv, xt) = S::$simd(&x[..n]);
                         let (yv, yt) = S::$simd(&y[..n]);
@@ -365,7 +354,7 @@ impl<T: FpsFloat> FpsTree<T> {
     ///
     /// # Errors
     /// [`FeatureError::Empty`] for an empty cloud, [`FeatureError::NonFinite`] for NaN/Inf,
-    /// [`FeatureError::SizeMismatch`] for clouds of `2³² − 1` points or more.
+    /// [`CoreError::Dim`] for clouds of `2³² − 1` points or more.
     pub fn new(points: &[Point]) -> Result<Self> {
         Self::with_leaf_size(points, LEAF)
     }
@@ -384,11 +373,12 @@ impl<T: FpsFloat> FpsTree<T> {
         check_cloud("farthest-point sampling cloud", points)?;
         let n = points.len();
         if n >= u32::MAX as usize {
-            return Err(FeatureError::SizeMismatch {
+            return Err(CoreError::Dim {
                 what: "FPS cloud size (< 2^32 - 1)".into(),
                 expected: u32::MAX as usize - 1,
                 got: n,
-            });
+            }
+            .into());
         }
         // the build permutes indices only (few fresh pages: on a shared box page
         // faults cost more than the arithmetic)
@@ -576,8 +566,8 @@ impl<T: FpsFloat> FpsTree<T> {
             let j = r.start + q;
             if ld < st.leaf_max[j] {
                 let (b, e) = (self.first[j] as usize, self.first[j + 1] as usize);
-                let (x, y, z) = (&self.x[b..e], &self.y[b..e], &self.z[b..e]);
-                st.leaf_max[j] = T::update(s, x, y, z, &mut st.d[b..e], c);
+                let xyz = [&self.x[b..e], &self.y[b..e], &self.z[b..e]];
+                st.leaf_max[j] = T::update(s, xyz, &mut st.d[b..e], c);
             }
         }
         st.group_max[g] = st.leaf_max[r]
@@ -794,19 +784,14 @@ pub fn farthest_point_sampling<T: FpsFloat>(
 /// Gathers `points[indices]` (e.g. the output of FPS) into a new shape.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when an index is out of range.
+/// [`CoreError::Dim`] when an index is out of range.
 pub fn gather(points: &[Point], indices: &[usize]) -> Result<Vec<Point>> {
     indices
         .iter()
         .map(|&i| {
-            points
-                .get(i)
-                .copied()
-                .ok_or_else(|| FeatureError::SizeMismatch {
-                    what: format!("gather: index {i} into a cloud"),
-                    expected: points.len(),
-                    got: i,
-                })
+            points.get(i).copied().ok_or_else(|| {
+                CoreError::dim(format!("gather: index {i} into a cloud"), points.len(), i).into()
+            })
         })
         .collect()
 }

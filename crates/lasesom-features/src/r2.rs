@@ -20,8 +20,8 @@
 
 use crate::arclength::chord_length_params;
 use crate::error::{check_finite, FeatureError, Result};
-use crate::fourier::{validate_batch, FourierConfig, Periodisation};
-use lasesom_core::{Point, Shape};
+use crate::fourier::{validate_batch, FourierBatch, FourierConfig, Periodisation};
+use lasesom_core::{CoreError, Point, Shape};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -31,15 +31,16 @@ use serde::{Deserialize, Serialize};
 /// `y` and `f` are both `q × 3`.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when they differ in length, [`FeatureError::Empty`]
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when they differ in length, [`FeatureError::Empty`]
 /// when empty.
 pub fn r2_score(y: &[Point], f: &[Point]) -> Result<f64> {
     if y.len() != f.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "r2_score: predictions vs observations".into(),
             expected: y.len(),
             got: f.len(),
-        });
+        }
+        .into());
     }
     if y.is_empty() {
         return Err(FeatureError::Empty {
@@ -91,7 +92,7 @@ pub struct ShapeR2 {
 ///
 /// # Errors
 /// The errors of [`FourierConfig::fit_batch`]; [`FeatureError::TooFewMarkers`] when
-/// `q < 2`; [`FeatureError::SizeMismatch`] when `dense` has another number of curves;
+/// `q < 2`; [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `dense` has another number of curves;
 /// [`FeatureError::DegenerateCurve`] / [`FeatureError::NonFinite`] for a bad dense curve.
 pub fn r2_per_shape(
     cfg: &FourierConfig,
@@ -107,21 +108,7 @@ pub fn r2_per_shape(
         });
     }
     if let Some(d) = dense {
-        if d.len() != shapes.len() {
-            return Err(FeatureError::SizeMismatch {
-                what: "r2_per_shape: dense reference curves vs shapes".into(),
-                expected: shapes.len(),
-                got: d.len(),
-            });
-        }
-        for (s, c) in d.iter().enumerate() {
-            if c.is_empty() {
-                return Err(FeatureError::Empty {
-                    what: format!("r2_per_shape: dense curve {s}"),
-                });
-            }
-            check_finite(&format!("r2_per_shape: dense curve {s}"), c)?;
-        }
+        check_dense(shapes, d)?;
     }
     let batch = cfg.fit_batch(shapes)?;
     let closed = cfg.periodic == Periodisation::Closed;
@@ -130,35 +117,9 @@ pub fn r2_per_shape(
         .map(|s| {
             let y = &shapes[s];
             let fit = r2_unchecked(y, &batch.reconstruct_markers(s));
-            // leave one marker out
-            let ls = batch.params(s);
-            let mut pred = Vec::with_capacity(q);
-            let mut sub = Vec::with_capacity(q - 1);
-            let mut sub_l = Vec::with_capacity(q - 1);
-            let mut coeffs = vec![0.0; cfg.n_features()];
-            let (mut a, mut scratch) = (Vec::new(), Vec::new());
-            for j in 0..q {
-                sub.clear();
-                sub_l.clear();
-                for i in (0..q).filter(|&i| i != j) {
-                    sub.push(y[i]);
-                    sub_l.push(ls[i]);
-                }
-                cfg.fit_with_params(&sub, &sub_l, &mut coeffs, &mut a, &mut scratch)?;
-                pred.push(cfg.evaluate(&coeffs, ls[j]));
-            }
-            let holdout = r2_unchecked(y, &pred);
+            let holdout = holdout_r2(cfg, y, batch.params(s))?;
             let dense_r2 = match dense {
-                Some(d) => {
-                    let c = &d[s];
-                    let dl = chord_length_params(c, closed).map_err(|e| match e {
-                        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve {
-                            what: format!("r2_per_shape: dense curve {s}"),
-                        },
-                        other => other,
-                    })?;
-                    Some(r2_unchecked(c, &cfg.reconstruct(batch.coeffs.row(s), &dl)?))
-                }
+                Some(d) => Some(dense_r2(cfg, &batch, s, &d[s], closed)?),
                 None => None,
             };
             Ok((fit, holdout, dense_r2))
@@ -178,6 +139,67 @@ pub fn r2_per_shape(
         }
     }
     Ok(out)
+}
+
+/// One dense reference curve per shape, each non-empty and finite.
+fn check_dense(shapes: &[Shape], dense: &[Shape]) -> Result<()> {
+    if dense.len() != shapes.len() {
+        return Err(CoreError::Dim {
+            what: "r2_per_shape: dense reference curves vs shapes".into(),
+            expected: shapes.len(),
+            got: dense.len(),
+        }
+        .into());
+    }
+    for (s, c) in dense.iter().enumerate() {
+        if c.is_empty() {
+            return Err(FeatureError::Empty {
+                what: format!("r2_per_shape: dense curve {s}"),
+            });
+        }
+        check_finite(&format!("r2_per_shape: dense curve {s}"), c)?;
+    }
+    Ok(())
+}
+
+/// Leave-one-marker-out R² of shape `y` with marker parameters `ls`: each
+/// marker predicted by the fit to the other `q − 1`.
+fn holdout_r2(cfg: &FourierConfig, y: &[Point], ls: &[f64]) -> Result<f64> {
+    let q = y.len();
+    let mut pred = Vec::with_capacity(q);
+    let mut sub = Vec::with_capacity(q - 1);
+    let mut sub_l = Vec::with_capacity(q - 1);
+    let mut coeffs = vec![0.0; cfg.n_features()];
+    let (mut a, mut scratch) = (Vec::new(), Vec::new());
+    for j in 0..q {
+        sub.clear();
+        sub_l.clear();
+        for i in (0..q).filter(|&i| i != j) {
+            sub.push(y[i]);
+            sub_l.push(ls[i]);
+        }
+        cfg.fit_with_params(&sub, &sub_l, &mut coeffs, &mut a, &mut scratch)?;
+        pred.push(cfg.evaluate(&coeffs, ls[j]));
+    }
+    Ok(r2_unchecked(y, &pred))
+}
+
+/// R² of shape `s`'s fit on its dense reference curve `c`, parametrised by the
+/// curve's own chord length.
+fn dense_r2(
+    cfg: &FourierConfig,
+    batch: &FourierBatch,
+    s: usize,
+    c: &[Point],
+    closed: bool,
+) -> Result<f64> {
+    let dl = chord_length_params(c, closed).map_err(|e| match e {
+        FeatureError::DegenerateCurve { .. } => FeatureError::DegenerateCurve {
+            what: format!("r2_per_shape: dense curve {s}"),
+        },
+        other => other,
+    })?;
+    Ok(r2_unchecked(c, &cfg.reconstruct(batch.coeffs.row(s), &dl)?))
 }
 
 /// Mean R² of one class as a function of the number of harmonics.
@@ -216,7 +238,7 @@ fn nan_mean(v: impl Iterator<Item = f64>) -> f64 {
 /// `shapes`: `p` shapes of `q × 3`; `labels`: `p` class labels; `dense`: `p` curves.
 ///
 /// # Errors
-/// [`FeatureError::SizeMismatch`] when `labels` has another length; the errors of
+/// [`CoreError::Dim`](lasesom_core::CoreError::Dim) when `labels` has another length; the errors of
 /// [`r2_per_shape`].
 pub fn r2_curves(
     base: &FourierConfig,
@@ -226,11 +248,12 @@ pub fn r2_curves(
     dense: Option<&[Shape]>,
 ) -> Result<Vec<R2Curve>> {
     if labels.len() != shapes.len() {
-        return Err(FeatureError::SizeMismatch {
+        return Err(CoreError::Dim {
             what: "r2_curves: labels vs shapes".into(),
             expected: shapes.len(),
             got: labels.len(),
-        });
+        }
+        .into());
     }
     let mut classes: Vec<usize> = labels.to_vec();
     classes.sort_unstable();

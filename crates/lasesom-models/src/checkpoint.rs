@@ -6,7 +6,7 @@
 //! | `pca.json` | the fitted [`crate::Pca`] (PCA only) |
 //! | `weights.bpk` | burnpack weights incl. batch-norm running statistics (autoencoders) |
 //! | `optimizer.bpk` | Adam moments, keyed by parameter id (autoencoders, for resuming) |
-//! | `train_state.json` | [`crate::train::TrainState`]: epoch, position, loss history |
+//! | `train_state.json` | [`crate::epochs::TrainState`]: epoch, position, loss history |
 //! | `resume.bin` | weights, Adam state and training state of one epoch in one file (what `--resume` reads; written first, so that a kill between the files above never mixes epochs) |
 //! | `train_log.csv` | `epoch,train_loss,val_loss,seconds` |
 //! | `weights.safetensors` | the same weights for other tools (burn names, burn layouts) |
@@ -52,10 +52,20 @@ pub const CHECK_CODES: &str = "check_codes.npy";
 /// `decoded.npy`.
 pub const DECODED: &str = "decoded.npy";
 
+/// The checksum recorded in `report.json` for the file `dir/name`.
+pub(crate) fn file_checksum(dir: &Path, name: &str) -> Result<String, ModelError> {
+    Ok(checksum_hex(&read_bytes(dir, name)?))
+}
+
+/// The checksum of `bytes` as `report.json` records it (16 hex digits).
+pub(crate) fn checksum_hex(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv1a64(bytes))
+}
+
 /// Writes `bytes` to `dir/name` atomically.
 pub(crate) fn write_bytes(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ModelError> {
     let path = dir.join(name);
-    lasesom_data::write_atomic(&path, bytes).map_err(|e| ModelError::ckpt(&path, e.to_string()))
+    lasesom_data::write_atomic(&path, bytes).map_err(|e| ModelError::data(&path, e))
 }
 
 /// Writes pretty JSON atomically.
@@ -72,9 +82,21 @@ pub(crate) fn write_json<T: Serialize>(
 /// Reads and parses JSON, naming the file in every error.
 pub(crate) fn read_json<T: DeserializeOwned>(dir: &Path, name: &str) -> Result<T, ModelError> {
     let path = dir.join(name);
-    let s = std::fs::read_to_string(&path)
-        .map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))?;
+    let s = std::fs::read_to_string(&path).map_err(|e| read_failed(&path, e))?;
     parse_json(s.as_bytes(), &path)
+}
+
+/// A checkpoint file that cannot be read: [`ModelError::Io`] (the cause keeps
+/// its `io::ErrorKind`, so front ends can tell a missing file from a bad one),
+/// except for text that is not UTF-8, which is a malformed file.
+fn read_failed(path: &Path, e: std::io::Error) -> ModelError {
+    if e.kind() == std::io::ErrorKind::InvalidData {
+        return ModelError::ckpt(path, format!("cannot read: {e}"));
+    }
+    ModelError::io(
+        path,
+        std::io::Error::new(e.kind(), format!("cannot read: {e}")),
+    )
 }
 
 /// Parses JSON read from `path` (named in the error).
@@ -85,7 +107,7 @@ pub(crate) fn parse_json<T: DeserializeOwned>(bytes: &[u8], path: &Path) -> Resu
 /// Reads `dir/name`, naming the file in the error.
 pub(crate) fn read_bytes(dir: &Path, name: &str) -> Result<Vec<u8>, ModelError> {
     let path = dir.join(name);
-    std::fs::read(&path).map_err(|e| ModelError::ckpt(&path, format!("cannot read: {e}")))
+    std::fs::read(&path).map_err(|e| read_failed(&path, e))
 }
 
 /// Writes an `f64` `.npy` atomically.
@@ -96,8 +118,7 @@ pub(crate) fn write_npy(
     data: &[f64],
 ) -> Result<(), ModelError> {
     let path = dir.join(name);
-    lasesom_data::npy::write_f64(&path, shape, data)
-        .map_err(|e| ModelError::ckpt(&path, e.to_string()))
+    lasesom_data::npy::write_f64(&path, shape, data).map_err(|e| ModelError::data(&path, e))
 }
 
 /// Serialises a module's weights to burnpack bytes.
@@ -215,7 +236,7 @@ pub(crate) fn load_optimizer_bytes(
     bytes: Vec<u8>,
     path: &Path,
 ) -> Result<burn::optim::ModuleOptimizer, ModelError> {
-    crate::train::adam()
+    crate::epochs::adam()
         .from_bytes(Bytes::from_bytes_vec(bytes))
         .map_err(|e| ModelError::ckpt(path, format!("malformed optimiser state: {e}")))
 }
@@ -261,7 +282,7 @@ pub(crate) fn read_resume(dir: &Path) -> Result<Option<ResumeRecord>, ModelError
     let b = match std::fs::read(&path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(ModelError::ckpt(&path, format!("cannot read: {e}"))),
+        Err(e) => return Err(read_failed(&path, e)),
     };
     let bad = |what: &str| ModelError::ckpt(&path, format!("corrupt resume record: {what}"));
     if !b.starts_with(RESUME_MAGIC) {

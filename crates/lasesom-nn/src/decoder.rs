@@ -8,8 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::jacobian::JacobianPlan;
 use crate::packed::{MaxRows, PackedMlp, Real};
-use crate::simd::Isa;
 use crate::{ForwardCache, Mlp, NnError};
+use lasesom_kernels::simd::Isa;
 
 /// The arithmetic of an [`MlpDecoder`]'s value and pullback evaluations
 /// ([`Decoder::decode`], [`Decoder::pullback`], [`Decoder::decode_and_pullback`]).
@@ -80,7 +80,7 @@ impl std::fmt::Debug for Packs {
 /// # Fast path
 /// [`Decoder::decode`], [`Decoder::pullback`] and [`Decoder::decode_and_pullback`]
 /// run on a copy of the weights packed once (on first use, shared by clones) for
-/// register-tiled SIMD kernels ([`crate::simd`]) that suit small batches (10–50 codes: a
+/// register-tiled SIMD kernels ([`lasesom_kernels::simd`]) that suit small batches (10–50 codes: a
 /// geodesic), in the decoder's [`Precision`] (`f64` by default; see
 /// [`MlpDecoder::with_precision`]). Buffers are reused between calls. In `f64`,
 /// batches of ≥ 256 rows through a network with a big layer (≥ 65,536 weights)
@@ -174,9 +174,9 @@ impl MlpDecoder {
 
     /// `f64` batches of many rows through a wide network go through the general
     /// path ([`Mlp::forward`], [`Mlp::vjp`]: the `gemm` crate); smaller batches
-    /// and `f32` use the packed kernels. Measured on the PointNet decoder
-    /// (decode + pullback, 2 threads): 128 rows packed 5.0–5.8 ms vs general
-    /// 8.0–8.1 ms; 256 rows 10.6–13.0 vs 11.4–14.3 ms, a tie.
+    /// and `f32` use the packed kernels: on the PointNet decoder the packed path
+    /// measured faster at 128 rows and the two tie at 256 (`docs/benchmarks.md`,
+    /// "lasesom-nn: thresholds").
     fn general_path(&self, rows: usize) -> bool {
         self.precision == Precision::F64
             && rows >= GENERAL_MIN_ROWS

@@ -11,7 +11,7 @@
 //! `Wᵀ` (forward, `y = x Wᵀ`) and `W` (pullback, `g_in = g_out W`). One
 //! register-tiled micro-kernel source ([`tile`], written against
 //! [`pulp::Simd`]) is compiled for every instruction set and picked at run time
-//! ([`crate::simd`]): `R` rows × 2 vectors, `R ≤ 14` on the 32-register AVX-512
+//! ([`lasesom_kernels::simd`]): `R` rows × 2 vectors, `R ≤ 14` on the 32-register AVX-512
 //! and NEON files (28 accumulators), `R ≤ 6` on AVX2 and scalar (12 of 16
 //! registers), one broadcast per row and two vector loads per step of the
 //! contraction; it streams a panel while the batch rows stay in L1. The left-hand
@@ -28,24 +28,16 @@
 //! ([`Real::PREFETCH`]). Either way a row's value does not depend on the batch:
 //! every output is summed in the same order.
 //!
-//! # Choice of kernel (measured)
-//! Before, only an AVX-512 tile existed; on CPUs without it (AMD EPYC with
-//! AVX2+FMA, the project's CI box) a scalar tile that allocated a vector per call
-//! carried the hot path. On that AVX2 box (2 threads, load average 12–15 from
-//! other builds, old and new binaries alternated in the same window,
-//! `benches/eval.rs`, PointNet decoder decode + pullback, two rounds):
-//!
-//! | rows | f32 old → pulp | f64 old → pulp | f64 `gemm` crate (general path) |
-//! |---|---|---|---|
-//! | 12 | 7.9–8.2 → 1.9–2.7 ms | 14.8–17.4 → 5.9–8.4 ms | 8.1–9.5 ms |
-//! | 52 | 31.7–46.8 → 11.5–16.1 ms | 73.8–88.7 → 27.1–31.6 ms | 31.4–45.8 ms |
-//!
-//! The pulp tile is 3–4× the old fallback in f32, 2.5–3× in f64, and ahead of the
-//! `gemm` crate's AVX2 kernels on these small-batch shapes (which pack the weights
-//! on every call), so it replaces the AVX-512 tile too (on AVX-512 it is the same
-//! loop with the same tile shape, so no slower; not measurable here). Full
-//! Jacobians stay on the `gemm` crate: a Jacobian on the packed weights (the 64
-//! tangents as rows) measured 405 vs 320 ms for 32 codes on one thread.
+//! # Choice of kernel
+//! One portable tile replaces both an AVX-512-only tile and the scalar fallback
+//! that CPUs without AVX-512 (AMD EPYC with AVX2+FMA, the project's CI box) ran
+//! before. A `gemm` call packs the weights on every product, so on these
+//! small-batch shapes the tile, which packs them once, is ahead of the `gemm`
+//! crate's kernels; on AVX-512 it is the same loop with the same tile shape. Full
+//! Jacobians stay on the `gemm` crate, which was measured faster for them than a
+//! Jacobian on the packed weights (the tangents as rows). The measurements (old
+//! and new kernels alternated in one window, `benches/eval.rs`) are in
+//! `docs/benchmarks.md`, "lasesom-nn: the packed small-batch kernels".
 //!
 //! # Precision
 //! `f64` packs evaluate the same function as [`Mlp::forward`](crate::Mlp::forward)
@@ -62,7 +54,7 @@ use std::time::{Duration, Instant};
 use pulp::Simd;
 use rayon::prelude::*;
 
-use crate::simd::Isa;
+use lasesom_kernels::simd::Isa;
 
 mod panels;
 
@@ -409,9 +401,9 @@ impl<T: Real> PanelJob<'_, T> {
             for col in (0..nc).step_by(w) {
                 if lines > 0 {
                     for l in t * lines / tiles..(t + 1) * lines / tiles {
-                        lasesom_core::prefetch(
+                        lasesom_kernels::prefetch(
                             &data[ahead.start + l * line],
-                            lasesom_core::Prefetch::L2,
+                            lasesom_kernels::Prefetch::L2,
                         );
                     }
                 }
@@ -911,10 +903,9 @@ const ROW_SPLIT_MIN_WORK: usize = 1 << 16;
 
 /// Team sweeps of at most this many rows split each layer by columns
 /// ([`PackedMlp::sweep_panels`]); bigger ones by rows ([`PackedMlp::sweep_team`]).
-/// Measured on the AVX2 EPYC (2 threads, PointNet decoder, rows / panels
-/// alternated in one window, `benches/eval.rs`): 52 rows f64 5.3–5.8 vs
-/// 5.0–5.3 ms, 128 rows 11.0–11.5 vs 10.1–10.2 ms; at 256 rows neither wins
-/// (f64 31.0–33.7 vs 28.9–34.5 ms) and the packed left-hand sides outgrow L2.
+/// The panel split measured faster up to 128 rows; at 256 rows neither wins and
+/// the packed left-hand sides outgrow L2 (`docs/benchmarks.md`, "lasesom-nn:
+/// thresholds").
 const PANEL_TEAM_MAX_ROWS: usize = 128;
 
 /// Workspaces holding more values than this are not kept for reuse.
@@ -958,6 +949,140 @@ pub(crate) struct PackedMlp<T> {
     pool: Mutex<Vec<Work<T>>>,
     /// Workspaces of the panel team sweep ([`PackedMlp::sweep_panels`]).
     panel_pool: Mutex<Vec<panels::PanelWork<T>>>,
+}
+
+/// The shared state of one [`PackedMlp::sweep_team`]: the row blocks' workspaces
+/// and claims, the completion counts, the cotangent once the caller has it, and
+/// the wake-ups. `yp`, `gp` point at the outputs `y` (`m × d`) and `g` (`m × k`).
+struct Team<'a, T> {
+    net: &'a PackedMlp<T>,
+    x: &'a [f64],
+    m: usize,
+    /// Rows per block.
+    rows: usize,
+    /// Blocks.
+    nb: usize,
+    yp: SendPtr<f64>,
+    gp: SendPtr<f64>,
+    works: Vec<Mutex<Option<Work<T>>>>,
+    fwd_claim: Vec<AtomicBool>,
+    bwd_claim: Vec<AtomicBool>,
+    fwd_done: AtomicUsize,
+    bwd_done: AtomicUsize,
+    cot: OnceLock<Vec<f64>>,
+    failed: AtomicBool,
+    signal: Signal,
+}
+
+impl<T: Real> Team<'_, T> {
+    /// The rows `r0..r1` of block `b`.
+    #[inline]
+    fn range(&self, b: usize) -> (usize, usize) {
+        (b * self.rows, ((b + 1) * self.rows).min(self.m))
+    }
+
+    fn take(&self, b: usize) -> Work<T> {
+        self.works[b]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .take()
+            .expect("a claimed block has its workspace")
+    }
+
+    fn put(&self, b: usize, w: Work<T>) {
+        *self.works[b]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(w);
+    }
+
+    /// Takes block `b` forward, unless another thread has claimed it.
+    fn run_fwd(&self, b: usize) {
+        if self.fwd_claim[b].swap(true, Ordering::AcqRel) {
+            return;
+        }
+        let (k, d) = (self.net.input_dim, self.net.output_dim);
+        let armed = Alarm(&self.failed, &self.signal);
+        let (r0, r1) = self.range(b);
+        let mut w = self.take(b);
+        self.net
+            .forward_work(&self.x[r0 * k..r1 * k], r1 - r0, &mut w, true, false);
+        assert_eq!(w.cur.len(), (r1 - r0) * d);
+        for (i, &v) in w.cur.iter().enumerate() {
+            // SAFETY: rows r0..r1 of y (m × d) belong to the claimer of block
+            // b only; y outlives the scope; the Release below publishes the
+            // writes to the caller, which reads y after its Acquire.
+            unsafe { *self.yp.ptr().add(r0 * d + i) = v.to_f64() };
+        }
+        self.put(b, w);
+        armed.disarm();
+        self.fwd_done.fetch_add(1, Ordering::Release);
+        self.signal.notify();
+    }
+
+    /// Takes block `b` backward with cotangent `v`, unless another thread has
+    /// claimed it.
+    fn run_bwd(&self, b: usize, v: &[f64]) {
+        if self.bwd_claim[b].swap(true, Ordering::AcqRel) {
+            return;
+        }
+        let (k, d) = (self.net.input_dim, self.net.output_dim);
+        let armed = Alarm(&self.failed, &self.signal);
+        let (r0, r1) = self.range(b);
+        let mut w = self.take(b);
+        w.cur.clear();
+        w.cur
+            .extend(v[r0 * d..r1 * d].iter().map(|&x| T::from_f64(x)));
+        self.net.backward_work(r1 - r0, &mut w, false);
+        assert_eq!(w.cur.len(), (r1 - r0) * k);
+        for (i, &v) in w.cur.iter().enumerate() {
+            // SAFETY: as for y: rows r0..r1 of g are this block's.
+            unsafe { *self.gp.ptr().add(r0 * k + i) = v.to_f64() };
+        }
+        self.put(b, w);
+        armed.disarm();
+        self.bwd_done.fetch_add(1, Ordering::Release);
+        self.signal.notify();
+    }
+
+    /// Waits until every block has passed `done`, or one has failed (a panic).
+    fn wait(&self, done: &AtomicUsize) {
+        self.signal.wait_until(false, || {
+            done.load(Ordering::Acquire) >= self.nb || self.failed.load(Ordering::Acquire)
+        });
+        assert!(
+            !self.failed.load(Ordering::Acquire),
+            "lasesom-nn: a block of a packed sweep panicked"
+        );
+    }
+
+    /// Helper `h`'s job: block `h` forward, then (once the caller has the
+    /// cotangent) backward.
+    fn help(&self, h: usize) {
+        self.run_fwd(h);
+        // the caller computes the cotangent; help with its parallel
+        // work, if any, while waiting (bounded spin, then sleep)
+        self.signal.wait_until(true, || {
+            self.cot.get().is_some() || self.failed.load(Ordering::Acquire)
+        });
+        if let Some(v) = self.cot.get() {
+            self.run_bwd(h, v);
+        }
+    }
+
+    /// Returns the workspaces to the network's pool.
+    fn give_back(self) {
+        // back in reverse, so that the next sweep's block b (taken in order from
+        // the top of the pool) gets block b's workspace again: its buffers are
+        // in the cache of the core that runs block b
+        for wm in self.works.into_iter().rev() {
+            if let Some(w) = wm
+                .into_inner()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+            {
+                self.net.give_work(w);
+            }
+        }
+    }
 }
 
 impl<T: Real> PackedMlp<T> {
@@ -1087,10 +1212,10 @@ impl<T: Real> PackedMlp<T> {
     /// Row blocks of a sweep: one block (each big product split over the pool
     /// by panels) for small batches or small networks, else one block per
     /// thread running the whole network on its rows. On the anchors' PointNet
-    /// decoder (2 threads, `f32`, 50 rows) a decode + pullback took 1.65–1.86 ms
-    /// split by panels, 1.1–1.3 ms in row blocks with a fork-join per sweep and
-    /// 0.93–0.98 ms with one fork-join for both sweeps
-    /// ([`PackedMlp::sweep_team`]); with 10–12 rows the panel split stays faster.
+    /// decoder at 50 rows, row blocks measured faster than the panel split, and
+    /// one fork-join for both sweeps ([`PackedMlp::sweep_team`]) faster than one
+    /// per sweep; with 10–12 rows the panel split stays faster
+    /// (`docs/benchmarks.md`, "lasesom-nn: thresholds").
     /// Up to [`PANEL_TEAM_MAX_ROWS`] rows the one fork-join splits every layer
     /// by columns instead ([`PackedMlp::sweep_panels`]).
     fn sweep_blocks(&self, m: usize) -> usize {
@@ -1161,124 +1286,49 @@ impl<T: Real> PackedMlp<T> {
         let (k, d) = (self.input_dim, self.output_dim);
         let rows = m.div_ceil(blocks);
         let nb = m.div_ceil(rows);
-        let range = |b: usize| (b * rows, ((b + 1) * rows).min(m));
         let mut y = vec![0.0; m * d];
         let mut g = vec![0.0; m * k];
-        let (yp, gp) = (SendPtr(y.as_mut_ptr()), SendPtr(g.as_mut_ptr()));
-        let works: Vec<Mutex<Option<Work<T>>>> = (0..nb)
-            .map(|_| Mutex::new(Some(self.take_work())))
-            .collect();
-        let fwd_claim: Vec<AtomicBool> = (0..nb).map(|_| AtomicBool::new(false)).collect();
-        let bwd_claim: Vec<AtomicBool> = (0..nb).map(|_| AtomicBool::new(false)).collect();
-        let (fwd_done, bwd_done) = (AtomicUsize::new(0), AtomicUsize::new(0));
-        let cot: OnceLock<Vec<f64>> = OnceLock::new();
-        let failed = AtomicBool::new(false);
-        let signal = Signal::default();
-        let take = |b: usize| -> Work<T> {
-            works[b]
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner)
-                .take()
-                .expect("a claimed block has its workspace")
+        let team = Team {
+            net: self,
+            x,
+            m,
+            rows,
+            nb,
+            yp: SendPtr(y.as_mut_ptr()),
+            gp: SendPtr(g.as_mut_ptr()),
+            works: (0..nb)
+                .map(|_| Mutex::new(Some(self.take_work())))
+                .collect(),
+            fwd_claim: (0..nb).map(|_| AtomicBool::new(false)).collect(),
+            bwd_claim: (0..nb).map(|_| AtomicBool::new(false)).collect(),
+            fwd_done: AtomicUsize::new(0),
+            bwd_done: AtomicUsize::new(0),
+            cot: OnceLock::new(),
+            failed: AtomicBool::new(false),
+            signal: Signal::default(),
         };
-        let put = |b: usize, w: Work<T>| {
-            *works[b]
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(w);
-        };
-        let run_fwd = |b: usize| {
-            if fwd_claim[b].swap(true, Ordering::AcqRel) {
-                return;
-            }
-            let armed = Alarm(&failed, &signal);
-            let (r0, r1) = range(b);
-            let mut w = take(b);
-            self.forward_work(&x[r0 * k..r1 * k], r1 - r0, &mut w, true, false);
-            assert_eq!(w.cur.len(), (r1 - r0) * d);
-            for (i, &v) in w.cur.iter().enumerate() {
-                // SAFETY: rows r0..r1 of y (m × d) belong to the claimer of block
-                // b only; y outlives the scope; the Release below publishes the
-                // writes to the caller, which reads y after its Acquire.
-                unsafe { *yp.ptr().add(r0 * d + i) = v.to_f64() };
-            }
-            put(b, w);
-            armed.disarm();
-            fwd_done.fetch_add(1, Ordering::Release);
-            signal.notify();
-        };
-        let run_bwd = |b: usize, v: &[f64]| {
-            if bwd_claim[b].swap(true, Ordering::AcqRel) {
-                return;
-            }
-            let armed = Alarm(&failed, &signal);
-            let (r0, r1) = range(b);
-            let mut w = take(b);
-            w.cur.clear();
-            w.cur
-                .extend(v[r0 * d..r1 * d].iter().map(|&x| T::from_f64(x)));
-            self.backward_work(r1 - r0, &mut w, false);
-            assert_eq!(w.cur.len(), (r1 - r0) * k);
-            for (i, &v) in w.cur.iter().enumerate() {
-                // SAFETY: as for y: rows r0..r1 of g are this block's.
-                unsafe { *gp.ptr().add(r0 * k + i) = v.to_f64() };
-            }
-            put(b, w);
-            armed.disarm();
-            bwd_done.fetch_add(1, Ordering::Release);
-            signal.notify();
-        };
-        let wait = |done: &AtomicUsize| {
-            signal.wait_until(false, || {
-                done.load(Ordering::Acquire) >= nb || failed.load(Ordering::Acquire)
-            });
-            assert!(
-                !failed.load(Ordering::Acquire),
-                "lasesom-nn: a block of a packed sweep panicked"
-            );
-        };
-        let (run_fwd, run_bwd, cot_ref, failed_ref, signal_ref) =
-            (&run_fwd, &run_bwd, &cot, &failed, &signal);
+        let team_ref = &team;
         let mut out = None;
         rayon::in_place_scope(|s| {
             for h in 1..nb {
-                s.spawn(move |_| {
-                    run_fwd(h);
-                    // the caller computes the cotangent; help with its parallel
-                    // work, if any, while waiting (bounded spin, then sleep)
-                    signal_ref.wait_until(true, || {
-                        cot_ref.get().is_some() || failed_ref.load(Ordering::Acquire)
-                    });
-                    if let Some(v) = cot_ref.get() {
-                        run_bwd(h, v);
-                    }
-                });
+                s.spawn(move |_| team_ref.help(h));
             }
-            let armed = Alarm(failed_ref, signal_ref);
-            (0..nb).for_each(run_fwd);
-            wait(&fwd_done);
+            let armed = Alarm(&team.failed, &team.signal);
+            (0..nb).for_each(|b| team.run_fwd(b));
+            team.wait(&team.fwd_done);
             let (y2, v) = mid(std::mem::take(&mut y));
             assert!(
                 y2.len() == m * d && v.len() == m * d,
                 "lasesom-nn: cotangent must be n × output_dim"
             );
-            let v = cot_ref.get_or_init(|| v);
-            signal_ref.notify();
-            (0..nb).for_each(|b| run_bwd(b, v));
-            wait(&bwd_done);
+            let v = team.cot.get_or_init(|| v);
+            team.signal.notify();
+            (0..nb).for_each(|b| team.run_bwd(b, v));
+            team.wait(&team.bwd_done);
             armed.disarm();
             out = Some(y2);
         });
-        // back in reverse, so that the next sweep's block b (taken in order from
-        // the top of the pool) gets block b's workspace again: its buffers are
-        // in the cache of the core that runs block b
-        for wm in works.into_iter().rev() {
-            if let Some(w) = wm
-                .into_inner()
-                .unwrap_or_else(std::sync::PoisonError::into_inner)
-            {
-                self.give_work(w);
-            }
-        }
+        team.give_back();
         (out.expect("the scope ran"), g)
     }
 
@@ -1345,7 +1395,7 @@ mod tests {
             (27, 129, 100),
             (52, 130, 1536 / 8),
         ]);
-        for level in crate::simd::available_levels() {
+        for level in lasesom_kernels::simd::available_levels() {
             let isa = Isa::of(level);
             for &(m, p, n) in &shapes {
                 let a: Vec<f64> = (0..m * p).map(|_| r()).collect();
@@ -1394,18 +1444,18 @@ mod tests {
     fn sigmoid_is_the_same_at_every_level() {
         let xs: Vec<f64> = (0..4001).map(|i| (i as f64 - 2000.0) * 0.0173).collect();
         let run = |level| {
-            let _g = crate::simd::tests_lock();
-            crate::simd::set_level_cap(Some(level));
+            let _g = crate::tests_lock();
+            lasesom_kernels::simd::set_level_cap(Some(level));
             let (mut v, mut d) = (xs.clone(), vec![0.0; xs.len()]);
             sigmoid_slice_f64(&mut v, Some(&mut d));
             let mut v32: Vec<f32> = xs.iter().map(|&x| x as f32).collect();
             let mut d32 = vec![0f32; xs.len()];
             sigmoid_slice_f32(&mut v32, Some(&mut d32));
-            crate::simd::set_level_cap(None);
+            lasesom_kernels::simd::set_level_cap(None);
             (v, d, v32, d32)
         };
-        let want = run(crate::simd::SimdLevel::Scalar);
-        for level in crate::simd::available_levels() {
+        let want = run(lasesom_kernels::simd::SimdLevel::Scalar);
+        for level in lasesom_kernels::simd::available_levels() {
             let got = run(level);
             assert!(got.0 == want.0 && got.1 == want.1, "{level} f64");
             assert!(got.2 == want.2 && got.3 == want.3, "{level} f32");
@@ -1456,7 +1506,7 @@ mod tests {
 #[cfg(test)]
 mod timing {
     use super::*;
-    use crate::simd::{available_levels, SimdLevel};
+    use lasesom_kernels::simd::{available_levels, SimdLevel};
 
     /// Fastest wall seconds per call of `f` over 15 runs of `reps` calls (on a
     /// shared box the fastest run is the one other jobs disturbed least).
@@ -1481,42 +1531,23 @@ mod timing {
             .collect()
     }
 
-    /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64.
-    #[allow(clippy::too_many_arguments)]
-    fn gemm_crate<T: 'static + Copy>(
+    /// `C = A·B` by the `gemm` crate (packs B on every call), `T` = f32 or f64,
+    /// row-major `m×p`, `p×n` and `m×n`.
+    fn gemm_crate<T: lasesom_kernels::gemm::Element>(
         a: &[T],
         b: &[T],
         c: &mut [T],
         m: usize,
         p: usize,
         n: usize,
-        one: T,
-        zero: T,
     ) {
-        // SAFETY: row-major m×p, p×n and m×n slices of exactly those sizes.
-        unsafe {
-            gemm::gemm(
-                m,
-                n,
-                p,
-                c.as_mut_ptr(),
-                1,
-                n as isize,
-                false,
-                a.as_ptr(),
-                1,
-                p as isize,
-                b.as_ptr(),
-                1,
-                n as isize,
-                zero,
-                one,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            )
-        }
+        use lasesom_kernels::gemm::{gemm, View};
+        gemm(
+            View::row_major(a, m, p),
+            View::row_major(b, p, n),
+            T::ZERO,
+            c,
+        );
     }
 
     /// One GEMM of the PointNet decoder's layers (12 and 52 rows, forward
@@ -1548,8 +1579,8 @@ mod timing {
             let gf = |t: f64| 2.0 * (m * p * n) as f64 / t / 1e9;
             let mut c = vec![0.0; m * n];
             let mut c32 = vec![0f32; m * n];
-            let t64 = time(reps, || gemm_crate(&a, &b, &mut c, m, p, n, 1.0, 0.0));
-            let t32 = time(reps, || gemm_crate(&a32, &b32, &mut c32, m, p, n, 1.0, 0.0));
+            let t64 = time(reps, || gemm_crate(&a, &b, &mut c, m, p, n));
+            let t32 = time(reps, || gemm_crate(&a32, &b32, &mut c32, m, p, n));
             eprintln!(
                 "{m}x{p}x{n} gemm crate: f64 {:.1} us {:.1} GF/s, f32 {:.1} us {:.1} GF/s",
                 t64 * 1e6,
@@ -1569,8 +1600,8 @@ mod timing {
                     gemm_packed_at(isa, &a32, m, &pk32, &mut c32, false, false, &mut s32)
                 });
                 let (mut r, mut r32) = (vec![0.0; m * n], vec![0f32; m * n]);
-                gemm_crate(&a, &b, &mut r, m, p, n, 1.0, 0.0);
-                gemm_crate(&a32, &b32, &mut r32, m, p, n, 1.0, 0.0);
+                gemm_crate(&a, &b, &mut r, m, p, n);
+                gemm_crate(&a32, &b32, &mut r32, m, p, n);
                 for (x, y) in c.iter().zip(&r) {
                     assert!(
                         (x - y).abs() <= 1e-12 * y.abs().max(1.0),

@@ -7,26 +7,15 @@
 //!   unchanged). Self-queries run in leaf order, so consecutive queries share the
 //!   tree's cache lines. The `kiddo` immutable KD-tree stays available as
 //!   [`KnnBackend::Kiddo`] (an independent implementation with the same results);
-//!   the own tree is the default because it is measured faster (bench
-//!   `kdtree_vs_kiddo`, same window, the two alternating run by run, identical
-//!   neighbours checked first; 2026-12-17, 2-vCPU AMD EPYC (AVX2), 2 threads,
-//!   dev profile, load average ≈ 18 from other builds; medians of 5 build +
-//!   self-kNN runs, k = 12, uniform points; results in
-//!   `benches/results/kdtree_vs_kiddo_2026-12-17_*.jsonl`):
-//!
-//!   | points | ours | kiddo | kiddo / ours |
-//!   |---|---|---|---|
-//!   | 8,000 × 4 | 52 ms | 106 ms | 2.0× |
-//!   | 100,000 × 2 | 0.44 s | 0.84 s | 1.9× |
-//!   | 100,000 × 4 | 0.71 s | 1.00 s | 1.4× |
-//!   | 100,000 × 8 | 9.0 s | 13.5 s | 1.5× |
-//!
-//!   (builds: ours 43–95 ms, kiddo 67–204 ms at 100,000 points);
+//!   the own tree is the default because it measured faster in every case of the
+//!   bench `kdtree_vs_kiddo` (the two alternating run by run in one window,
+//!   identical neighbours checked first; the table is in `docs/benchmarks.md`,
+//!   results in `benches/results/kdtree_vs_kiddo.jsonl`);
 //! * brute force otherwise: a direct scan for small problems, and for large ones
 //!   single-precision candidate proposals — for self-queries on CPUs with SIMD
 //!   (AVX-512, AVX2+FMA, NEON: one portable `pulp` source) a kernel over the
 //!   symmetric half of the distance matrix (each pair computed once and offered to
-//!   both rows, `sym512.rs`), otherwise blocked `gemm` products — of `k + 8` candidates per query, re-ranked with exact `f64`
+//!   both rows, `self_knn.rs`), otherwise blocked `gemm` products — of `k + 8` candidates per query, re-ranked with exact `f64`
 //!   distances. A certificate (the `(k+8)`-th proposal minus a rigorous bound of the
 //!   `f32` error exceeds the exact k-th distance) proves the result exact; rows that
 //!   fail it are rescanned exactly, so every backend returns the same neighbours.
@@ -36,13 +25,14 @@
 
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
-use lasesom_core::Mat;
+use lasesom_core::{CoreError, Mat};
+use lasesom_kernels::gemm::{gemm, View};
 use rayon::prelude::*;
 use std::num::NonZero;
 
 use crate::error::{check_finite, param, PlanningError, Result};
 use crate::kdtree::{to_input_order, KdTree};
-use crate::sym512;
+use crate::self_knn;
 
 const BUCKET: usize = 32;
 
@@ -203,7 +193,7 @@ enum Backend {
 ///
 /// # Example
 /// ```
-/// use lasesom_core::Mat;
+/// use lasesom_core::{CoreError, Mat};
 /// use lasesom_planning::KnnIndex;
 /// let pts = Mat::from_rows(&[vec![0.0, 0.0], vec![1.0, 0.0], vec![3.0, 0.0]]);
 /// let index = KnnIndex::new(&pts).unwrap();
@@ -259,11 +249,12 @@ impl KnnIndex {
             return Err(PlanningError::Empty(format!("kNN points ({n} × {d})")));
         }
         if points.data.len() != n * d {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "kNN points data length".into(),
                 expected: n * d,
                 got: points.data.len(),
-            });
+            }
+            .into());
         }
         if n > u32::MAX as usize {
             return Err(param(
@@ -317,16 +308,17 @@ impl KnnIndex {
     /// `queries` is `m × d`; the result holds `m × k` neighbours.
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] when the query width differs from the index's,
+    /// [`CoreError::Dim`] when the query width differs from the index's,
     /// [`PlanningError::Param`] when `k` is 0 or exceeds the number of points,
     /// [`PlanningError::NonFinite`] for NaN/inf queries.
     pub fn query(&self, queries: &Mat, k: usize) -> Result<Neighbors> {
         if queries.cols != self.dim {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "kNN query width".into(),
                 expected: self.dim,
                 got: queries.cols,
-            });
+            }
+            .into());
         }
         if k == 0 || k > self.n {
             return Err(param(
@@ -587,14 +579,14 @@ enum Proposer {
     /// Blocked `gemm` products, query block × point block.
     Gemm,
     /// The symmetric-half kernel at this SIMD level (self queries only).
-    Symmetric(lasesom_nn::simd::SimdLevel),
+    Symmetric(lasesom_kernels::simd::SimdLevel),
 }
 
 /// The proposer for a search: the symmetric kernel for self queries on CPUs with
 /// AVX-512 when the per-thread lists fit in memory, `gemm` otherwise.
 fn proposer(n: usize, cap: usize, excl: bool) -> Proposer {
-    if excl && sym512::available() && sym512::lists_bytes(n, cap) <= 1 << 30 {
-        return Proposer::Symmetric(lasesom_nn::simd::active_level());
+    if excl && self_knn::available() && self_knn::lists_bytes(n, cap) <= 1 << 30 {
+        return Proposer::Symmetric(lasesom_kernels::simd::active_level());
     }
     Proposer::Gemm
 }
@@ -626,31 +618,8 @@ fn brute_with(
     how: Proposer,
 ) -> (Vec<u32>, Vec<f64>) {
     // centre (distances are translation invariant; smaller norms, smaller f32 error)
-    let mut mean = vec![0.0f64; d];
-    for row in points.chunks_exact(d) {
-        for (a, &x) in mean.iter_mut().zip(row) {
-            *a += x;
-        }
-    }
-    mean.iter_mut().for_each(|a| *a /= n as f64);
-    let to32 = |src: &[f64]| -> (Vec<f32>, Vec<f32>) {
-        let rows = src.len() / d;
-        let mut out = vec![0.0f32; src.len()];
-        let mut norms = vec![0.0f32; rows];
-        out.par_chunks_mut(d)
-            .zip(norms.par_iter_mut())
-            .zip(src.par_chunks(d))
-            .for_each(|((o, nn), s)| {
-                let mut acc = 0.0f64;
-                for ((o, &x), &mu) in o.iter_mut().zip(s).zip(&mean) {
-                    *o = (x - mu) as f32;
-                    acc += f64::from(*o) * f64::from(*o);
-                }
-                *nn = acc as f32;
-            });
-        (out, norms)
-    };
-    let (p32, pn) = to32(points);
+    let mean = centroid(points, n, d);
+    let (p32, pn) = centred_f32(points, d, &mean);
     let pmax = pn.iter().fold(0.0f32, |a, &b| a.max(b)).sqrt() as f64;
     if !pmax.is_finite() {
         // squared norms beyond the f32 range: exact f64 scan only
@@ -661,11 +630,11 @@ fn brute_with(
     let (cand_v, cand_i, qn) = match how {
         Proposer::Symmetric(level) => {
             debug_assert!(excl && m == n);
-            let (v, i) = sym512::self_candidates_at(level, &p32, &pn, n, d, cap);
+            let (v, i) = self_knn::self_candidates_at(level, &p32, &pn, n, d, cap);
             (v, i, None)
         }
         Proposer::Gemm => {
-            let (q32, qn) = to32(queries);
+            let (q32, qn) = centred_f32(queries, d, &mean);
             if qn.iter().any(|v| !v.is_finite()) {
                 return brute_direct(points, n, d, queries, m, k, excl);
             }
@@ -673,9 +642,22 @@ fn brute_with(
             (v, i, Some(qn))
         }
     };
-    // query norms: the points' own for self queries
-    let qn: &[f32] = qn.as_deref().unwrap_or(&pn);
-    let unit = (d as f64 + 8.0) * f64::from(f32::EPSILON) * 2.0;
+    let rerank = Rerank {
+        points,
+        n,
+        d,
+        queries,
+        k,
+        excl,
+        avail,
+        cap,
+        cand_v: &cand_v,
+        cand_i: &cand_i,
+        // query norms: the points' own for self queries
+        qn: qn.as_deref().unwrap_or(&pn),
+        pmax,
+        unit: (d as f64 + 8.0) * f64::from(f32::EPSILON) * 2.0,
+    };
     let mut idx = vec![0u32; m * k];
     let mut dist = vec![0.0f64; m * k];
     idx.par_chunks_mut(k)
@@ -684,41 +666,106 @@ fn brute_with(
         .with_min_len(256)
         .for_each_init(
             || Vec::with_capacity(cap),
-            |exact: &mut Vec<(f64, u32)>, (qi, (ir, dr))| {
-                let q = &queries[qi * d..(qi + 1) * d];
-                let (cv, ci) = (
-                    &cand_v[qi * cap..(qi + 1) * cap],
-                    &cand_i[qi * cap..(qi + 1) * cap],
-                );
-                exact.clear();
-                exact.extend(
-                    ci.iter()
-                        .map(|&j| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j)),
-                );
-                exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                // every point outside the candidates has an approximate distance >= the
-                // worst candidate's; it is provably farther than the exact k-th when that
-                // bound minus the f32 error bound still exceeds it
-                let certified = cap >= avail || {
-                    let worst_approx = f64::from(cv[cap - 1]);
-                    let qnorm = f64::from(qn[qi]).sqrt();
-                    let eps = unit * (qnorm + pmax) * (qnorm + pmax) + 1e-300;
-                    worst_approx - eps > exact[k - 1].0
-                };
-                let rescanned;
-                let chosen: &[(f64, u32)] = if certified {
-                    &exact[..k]
-                } else {
-                    rescanned = exact_scan(points, n, d, q, k, if excl { Some(qi) } else { None });
-                    &rescanned.items
-                };
-                for (j, &(dd, ii)) in chosen.iter().enumerate() {
-                    ir[j] = ii;
-                    dr[j] = dd;
-                }
-            },
+            |exact: &mut Vec<(f64, u32)>, (qi, (ir, dr))| rerank.query(exact, qi, ir, dr),
         );
     (idx, dist)
+}
+
+/// The mean of the `n` rows of `points` (`n × d`).
+fn centroid(points: &[f64], n: usize, d: usize) -> Vec<f64> {
+    let mut mean = vec![0.0f64; d];
+    for row in points.chunks_exact(d) {
+        for (a, &x) in mean.iter_mut().zip(row) {
+            *a += x;
+        }
+    }
+    mean.iter_mut().for_each(|a| *a /= n as f64);
+    mean
+}
+
+/// The rows of `src` (`· × d`) minus `mean`, in `f32`, and their squared norms
+/// (accumulated in `f64` from the `f32` values).
+fn centred_f32(src: &[f64], d: usize, mean: &[f64]) -> (Vec<f32>, Vec<f32>) {
+    let rows = src.len() / d;
+    let mut out = vec![0.0f32; src.len()];
+    let mut norms = vec![0.0f32; rows];
+    out.par_chunks_mut(d)
+        .zip(norms.par_iter_mut())
+        .zip(src.par_chunks(d))
+        .for_each(|((o, nn), s)| {
+            let mut acc = 0.0f64;
+            for ((o, &x), &mu) in o.iter_mut().zip(s).zip(mean) {
+                *o = (x - mu) as f32;
+                acc += f64::from(*o) * f64::from(*o);
+            }
+            *nn = acc as f32;
+        });
+    (out, norms)
+}
+
+/// The exact `f64` re-ranking of each query's `f32` candidates.
+struct Rerank<'a> {
+    points: &'a [f64],
+    n: usize,
+    d: usize,
+    queries: &'a [f64],
+    k: usize,
+    excl: bool,
+    /// Points a query may return (`n`, less itself for self queries).
+    avail: usize,
+    /// Candidates per query.
+    cap: usize,
+    cand_v: &'a [f32],
+    cand_i: &'a [u32],
+    /// Squared `f32` norms of the centred queries.
+    qn: &'a [f32],
+    /// Largest norm of the centred points.
+    pmax: f64,
+    /// The `f32` distance error per unit squared norm.
+    unit: f64,
+}
+
+impl Rerank<'_> {
+    /// Query `qi`'s `k` nearest (indices into `ir`, squared distances into `dr`):
+    /// its candidates re-ranked exactly, or an exact scan when the `f32` bound
+    /// cannot certify them. `exact` is per-thread scratch.
+    #[inline]
+    fn query(&self, exact: &mut Vec<(f64, u32)>, qi: usize, ir: &mut [u32], dr: &mut [f64]) {
+        let (d, cap, k) = (self.d, self.cap, self.k);
+        let points = self.points;
+        let q = &self.queries[qi * d..(qi + 1) * d];
+        let (cv, ci) = (
+            &self.cand_v[qi * cap..(qi + 1) * cap],
+            &self.cand_i[qi * cap..(qi + 1) * cap],
+        );
+        exact.clear();
+        exact.extend(
+            ci.iter()
+                .map(|&j| (sq_dist(q, &points[j as usize * d..(j as usize + 1) * d]), j)),
+        );
+        exact.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // every point outside the candidates has an approximate distance >= the
+        // worst candidate's; it is provably farther than the exact k-th when that
+        // bound minus the f32 error bound still exceeds it
+        let certified = cap >= self.avail || {
+            let worst_approx = f64::from(cv[cap - 1]);
+            let qnorm = f64::from(self.qn[qi]).sqrt();
+            let eps = self.unit * (qnorm + self.pmax) * (qnorm + self.pmax) + 1e-300;
+            worst_approx - eps > exact[k - 1].0
+        };
+        let rescanned;
+        let chosen: &[(f64, u32)] = if certified {
+            &exact[..k]
+        } else {
+            let skip = if self.excl { Some(qi) } else { None };
+            rescanned = exact_scan(points, self.n, d, q, k, skip);
+            &rescanned.items
+        };
+        for (j, &(dd, ii)) in chosen.iter().enumerate() {
+            ir[j] = ii;
+            dr[j] = dd;
+        }
+    }
 }
 
 /// For each query the `cap` smallest approximate squared distances (sorted) and
@@ -750,29 +797,12 @@ fn gemm_candidates(
             while p0 < n {
                 let bp = BLOCK_P.min(n - p0);
                 // dots[r][c] = q_r · p_c
-                unsafe {
-                    gemm::gemm(
-                        bq,
-                        bp,
-                        d,
-                        dots.as_mut_ptr(),
-                        1,
-                        bp as isize,
-                        false,
-                        q32.as_ptr().add(q0 * d),
-                        1,
-                        d as isize,
-                        p32.as_ptr().add(p0 * d),
-                        d as isize,
-                        1,
-                        0.0f32,
-                        1.0f32,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::None,
-                    );
-                }
+                gemm(
+                    View::row_major(&q32[q0 * d..], bq, d),
+                    View::transposed(&p32[p0 * d..], bp, d),
+                    0.0,
+                    &mut dots[..bq * bp],
+                );
                 for r in 0..bq {
                     let qi = q0 + r;
                     let row = &dots[r * bp..(r + 1) * bp];
@@ -908,7 +938,7 @@ mod tests {
         let mut hows = vec![Proposer::Gemm];
         // the symmetric kernel at every SIMD level this CPU has
         hows.extend(
-            lasesom_nn::simd::available_levels()
+            lasesom_kernels::simd::available_levels()
                 .into_iter()
                 .map(Proposer::Symmetric),
         );
@@ -1054,7 +1084,7 @@ mod tests {
         let index = KnnIndex::new(&p).unwrap();
         assert!(matches!(
             index.query(&random(1, 3, 2), 1),
-            Err(PlanningError::Dim { .. })
+            Err(PlanningError::Core(CoreError::Dim { .. }))
         ));
         assert!(matches!(
             index.query(&random(1, 2, 2), 11),

@@ -55,13 +55,13 @@ pub mod graph;
 mod kdtree;
 pub mod knn;
 pub mod planning;
+mod self_knn;
 pub mod semantic;
-mod sym512;
 
 pub use classify::{
     compare_on_folds, compare_spaces, cross_validate, cross_validate_distances,
     cross_validate_with, stratified_folds, stratified_group_folds, CvConfig, CvReport,
-    FeatureSpace, KnnClassifier, SpaceComparison,
+    FeatureSpace, KnnClassifier, SpaceComparison, Votes,
 };
 pub use error::{PlanningError, Result};
 pub use graph::{

@@ -13,7 +13,7 @@
 //!
 //! Every path is reported with the same measures ([`MethodReport`]).
 
-use lasesom_core::{Decoder, Mat, ShapeKind};
+use lasesom_core::{CoreError, Decoder, Mat, ShapeKind};
 use lasesom_geometry::{
     curve_measures, solve_geodesic, solve_geodesics, straight_line, GeodesicConfig,
     GeodesicProblem, Init, Termination,
@@ -345,125 +345,143 @@ fn rel(x: f64, x0: f64) -> f64 {
 /// `decoded` is `m × D` with `D = 3 × points`.
 ///
 /// # Errors
-/// [`PlanningError::Empty`] for no shapes, [`PlanningError::Dim`] when `D` is not a
+/// [`PlanningError::Empty`] for no shapes, [`CoreError::Dim`] when `D` is not a
 /// multiple of 3 or a bar has fewer than 2 markers (a cloud fewer than 1 point).
 pub fn feasibility(kind: ShapeKind, decoded: &Mat) -> Result<Feasibility> {
     if decoded.rows == 0 {
         return Err(PlanningError::Empty("decoded shapes".into()));
     }
     if !decoded.cols.is_multiple_of(3) || decoded.cols == 0 {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "decoded shape width (3 × points)".into(),
             expected: decoded.cols / 3 * 3 + 3,
             got: decoded.cols,
-        });
+        }
+        .into());
     }
-    let q = decoded.cols / 3;
-    let pt = |i: usize, j: usize| -> [f64; 3] {
-        let r = decoded.row(i);
-        [r[3 * j], r[3 * j + 1], r[3 * j + 2]]
-    };
-    let d3 = |a: [f64; 3], b: [f64; 3]| {
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-    };
-    let m = decoded.rows;
     match kind {
-        ShapeKind::Markers => {
-            if q < 2 {
-                return Err(PlanningError::Dim {
-                    what: "markers per bar".into(),
-                    expected: 2,
-                    got: q,
-                });
-            }
-            let spacings =
-                |i: usize| -> Vec<f64> { (0..q - 1).map(|j| d3(pt(i, j), pt(i, j + 1))).collect() };
-            let s0 = spacings(0);
-            let l0: f64 = s0.iter().sum();
-            let (mut lmax, mut lsum, mut smax, mut ssum) = (0.0f64, 0.0, 0.0f64, 0.0);
-            for i in 0..m {
-                let s = spacings(i);
-                let l: f64 = s.iter().sum();
-                let rl = rel(l, l0);
-                lmax = lmax.max(rl);
-                lsum += rl;
-                for (a, b) in s.iter().zip(&s0) {
-                    let r = rel(*a, *b);
-                    smax = smax.max(r);
-                    ssum += r;
-                }
-            }
-            Ok(Feasibility::Bar(BarFeasibility {
-                start_length: l0,
-                length_change_max: lmax,
-                length_change_mean: lsum / m as f64,
-                spacing_change_max: smax,
-                spacing_change_mean: ssum / (m * (q - 1)) as f64,
-            }))
+        ShapeKind::Markers => bar_feasibility(decoded).map(Feasibility::Bar),
+        ShapeKind::Cloud => Ok(Feasibility::Cloud(cloud_feasibility(decoded))),
+    }
+}
+
+/// Point `j` of decoded shape `i`.
+fn point(decoded: &Mat, i: usize, j: usize) -> [f64; 3] {
+    let r = decoded.row(i);
+    [r[3 * j], r[3 * j + 1], r[3 * j + 2]]
+}
+
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Length and marker spacings of every bar against the first.
+fn bar_feasibility(decoded: &Mat) -> Result<BarFeasibility> {
+    let (m, q) = (decoded.rows, decoded.cols / 3);
+    if q < 2 {
+        return Err(CoreError::Dim {
+            what: "markers per bar".into(),
+            expected: 2,
+            got: q,
         }
-        ShapeKind::Cloud => {
-            let stats = |i: usize| -> (f64, [f64; 3], f64) {
-                let (mut lo, mut hi, mut mean) =
-                    ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], [0.0; 3]);
-                for j in 0..q {
-                    let p = pt(i, j);
-                    for c in 0..3 {
-                        lo[c] = lo[c].min(p[c]);
-                        hi[c] = hi[c].max(p[c]);
-                        mean[c] += p[c] / q as f64;
-                    }
-                }
-                let mut cov = Matrix3::<f64>::zeros();
-                for j in 0..q {
-                    let p = pt(i, j);
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            cov[(a, b)] += (p[a] - mean[a]) * (p[b] - mean[b]) / q as f64;
-                        }
-                    }
-                }
-                let mut ev: Vec<f64> = SymmetricEigen::new(cov)
-                    .eigenvalues
-                    .iter()
-                    .map(|v| v.max(0.0).sqrt())
-                    .collect();
-                ev.sort_by(|a, b| b.total_cmp(a));
-                let s12 = 12f64.sqrt();
-                (
-                    d3(lo, hi),
-                    [s12 * ev[0], s12 * ev[1], s12 * ev[2]],
-                    12.0 * ev[0] * ev[1],
-                )
-            };
-            let (e0, p0, a0) = stats(0);
-            let (mut emax, mut esum, mut pmax, mut psum, mut amax, mut asum) =
-                (0.0f64, 0.0, 0.0f64, 0.0, 0.0f64, 0.0);
-            for i in 0..m {
-                let (e, p, a) = stats(i);
-                let re = rel(e, e0);
-                emax = emax.max(re);
-                esum += re;
-                for c in 0..3 {
-                    let r = rel(p[c], p0[c]);
-                    pmax = pmax.max(r);
-                    psum += r;
-                }
-                let ra = rel(a, a0);
-                amax = amax.max(ra);
-                asum += ra;
-            }
-            Ok(Feasibility::Cloud(CloudFeasibility {
-                start_extent: e0,
-                extent_change_max: emax,
-                extent_change_mean: esum / m as f64,
-                start_principal_extents: p0,
-                principal_change_max: pmax,
-                principal_change_mean: psum / (3 * m) as f64,
-                start_area: a0,
-                area_change_max: amax,
-                area_change_mean: asum / m as f64,
-            }))
+        .into());
+    }
+    let spacings = |i: usize| -> Vec<f64> {
+        (0..q - 1)
+            .map(|j| dist3(point(decoded, i, j), point(decoded, i, j + 1)))
+            .collect()
+    };
+    let s0 = spacings(0);
+    let l0: f64 = s0.iter().sum();
+    let (mut lmax, mut lsum, mut smax, mut ssum) = (0.0f64, 0.0, 0.0f64, 0.0);
+    for i in 0..m {
+        let s = spacings(i);
+        let l: f64 = s.iter().sum();
+        let rl = rel(l, l0);
+        lmax = lmax.max(rl);
+        lsum += rl;
+        for (a, b) in s.iter().zip(&s0) {
+            let r = rel(*a, *b);
+            smax = smax.max(r);
+            ssum += r;
         }
+    }
+    Ok(BarFeasibility {
+        start_length: l0,
+        length_change_max: lmax,
+        length_change_mean: lsum / m as f64,
+        spacing_change_max: smax,
+        spacing_change_mean: ssum / (m * (q - 1)) as f64,
+    })
+}
+
+/// Bounding-box diagonal, principal extents (`√12 ·` the standard deviations
+/// along the principal axes, the side lengths of a uniform box) and the area of
+/// the two largest of decoded cloud `i`.
+fn cloud_stats(decoded: &Mat, i: usize) -> (f64, [f64; 3], f64) {
+    let q = decoded.cols / 3;
+    let (mut lo, mut hi, mut mean) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], [0.0; 3]);
+    for j in 0..q {
+        let p = point(decoded, i, j);
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+            mean[c] += p[c] / q as f64;
+        }
+    }
+    let mut cov = Matrix3::<f64>::zeros();
+    for j in 0..q {
+        let p = point(decoded, i, j);
+        for a in 0..3 {
+            for b in 0..3 {
+                cov[(a, b)] += (p[a] - mean[a]) * (p[b] - mean[b]) / q as f64;
+            }
+        }
+    }
+    let mut ev: Vec<f64> = SymmetricEigen::new(cov)
+        .eigenvalues
+        .iter()
+        .map(|v| v.max(0.0).sqrt())
+        .collect();
+    ev.sort_by(|a, b| b.total_cmp(a));
+    let s12 = 12f64.sqrt();
+    (
+        dist3(lo, hi),
+        [s12 * ev[0], s12 * ev[1], s12 * ev[2]],
+        12.0 * ev[0] * ev[1],
+    )
+}
+
+/// Extent, principal extents and area of every cloud against the first.
+fn cloud_feasibility(decoded: &Mat) -> CloudFeasibility {
+    let m = decoded.rows;
+    let (e0, p0, a0) = cloud_stats(decoded, 0);
+    let (mut emax, mut esum, mut pmax, mut psum, mut amax, mut asum) =
+        (0.0f64, 0.0, 0.0f64, 0.0, 0.0f64, 0.0);
+    for i in 0..m {
+        let (e, p, a) = cloud_stats(decoded, i);
+        let re = rel(e, e0);
+        emax = emax.max(re);
+        esum += re;
+        for c in 0..3 {
+            let r = rel(p[c], p0[c]);
+            pmax = pmax.max(r);
+            psum += r;
+        }
+        let ra = rel(a, a0);
+        amax = amax.max(ra);
+        asum += ra;
+    }
+    CloudFeasibility {
+        start_extent: e0,
+        extent_change_max: emax,
+        extent_change_mean: esum / m as f64,
+        start_principal_extents: p0,
+        principal_change_max: pmax,
+        principal_change_mean: psum / (3 * m) as f64,
+        start_area: a0,
+        area_change_max: amax,
+        area_change_mean: asum / m as f64,
     }
 }
 
@@ -491,12 +509,6 @@ pub fn random_pairs(n: usize, count: usize, seed: u64) -> Result<Vec<(usize, usi
         .collect())
 }
 
-use lasesom_geometry::GeometryError;
-
-fn geo_err(e: GeometryError) -> PlanningError {
-    PlanningError::Geometry(e.to_string())
-}
-
 impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
     /// Builds the kNN graph over `codes` and, with labels, the kNN classifier.
     ///
@@ -504,7 +516,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
     /// `codes` is `n × k` (the data set's codes), `labels` has `n` entries.
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] when the decoder's latent width differs from the
+    /// [`CoreError::Dim`] when the decoder's latent width differs from the
     /// codes', [`PlanningError::Param`] for `steps < 1`, `k` out of range or
     /// `measure_substeps = 0`; the errors of [`KnnGraph::build`].
     pub fn new(
@@ -515,11 +527,12 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         cfg: &PlanConfig,
     ) -> Result<Self> {
         if dec.latent_dim() != codes.cols {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "decoder latent dimension vs data codes".into(),
                 expected: codes.cols,
                 got: dec.latent_dim(),
-            });
+            }
+            .into());
         }
         if cfg.steps < 1 {
             return Err(param("steps", "must be at least 1"));
@@ -578,11 +591,12 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
             }
             Endpoint::Code(z) => {
                 if z.len() != self.codes.cols {
-                    return Err(PlanningError::Dim {
+                    return Err(CoreError::Dim {
                         what: format!("{what} code width"),
                         expected: self.codes.cols,
                         got: z.len(),
-                    });
+                    }
+                    .into());
                 }
                 check_finite(what, z)?;
                 Ok((z.clone(), None))
@@ -644,7 +658,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         graph_nodes: Option<Vec<usize>>,
         optimiser: Option<OptimiserInfo>,
     ) -> Result<MethodReport> {
-        let cm = curve_measures(self.dec, &codes).map_err(geo_err)?;
+        let cm = curve_measures(self.dec, &codes)?;
         let decoded = self.dec.decode(&codes);
         let manifold_length = if self.cfg.measure_substeps == 1 {
             cm.length
@@ -681,14 +695,14 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
     fn geodesic(&self, a: &[f64], b: &[f64], init: Init) -> Result<(Mat, OptimiserInfo)> {
         let mut gc = self.cfg.geodesic.clone();
         gc.n_interior = self.cfg.steps.saturating_sub(1).max(1);
-        let g = solve_geodesic(self.dec, a, b, &init, &gc).map_err(geo_err)?;
+        let g = solve_geodesic(self.dec, a, b, &init, &gc)?;
         Ok(info_of(g))
     }
 
     /// Plans from `start` to `target` with all four methods.
     ///
     /// # Errors
-    /// [`PlanningError::Index`] / [`PlanningError::Dim`] for a bad endpoint,
+    /// [`PlanningError::Index`] / [`CoreError::Dim`] for a bad endpoint,
     /// [`PlanningError::Disconnected`] (with the smallest connecting k up to
     /// `max_connect_k`) when the graph does not join them,
     /// [`PlanningError::Geometry`] when the optimiser rejects its input.
@@ -743,7 +757,8 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                 })
                 .collect();
             let mut solved = solve_geodesics(self.dec, &problems, &gc).into_iter();
-            type Solved = std::result::Result<[(Mat, OptimiserInfo); 2], GeometryError>;
+            type Solved =
+                std::result::Result<[(Mat, OptimiserInfo); 2], lasesom_geometry::GeometryError>;
             let jobs: Vec<(Result<Prepared>, Option<Solved>)> = prepared
                 .into_iter()
                 .map(|p| {
@@ -765,7 +780,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                 .into_par_iter()
                 .map(|(p, geo)| {
                     let p = p?;
-                    let geo = geo.transpose().map_err(geo_err)?;
+                    let geo = geo.transpose()?;
                     self.finish(p, geo)
                 })
                 .collect();
@@ -790,44 +805,11 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
         let path = match self.graph.shortest_path_between(&srcs, &dsts) {
             Ok(p) => p,
             Err(PlanningError::Disconnected { components, .. }) => {
-                // the smallest k that joins them, on the codes with the free endpoints added
-                let mut rows: Vec<Vec<f64>> = (0..self.codes.rows)
-                    .map(|i| self.codes.row(i).to_vec())
-                    .collect();
-                let a = ia.unwrap_or_else(|| {
-                    rows.push(za.clone());
-                    rows.len() - 1
-                });
-                let b = ib.unwrap_or_else(|| {
-                    rows.push(zb.clone());
-                    rows.len() - 1
-                });
-                let aug = Mat::from_rows(&rows);
-                let connecting_k = smallest_connecting_k(&aug, a, b, self.cfg.max_connect_k)?;
-                return Err(PlanningError::Disconnected {
-                    start: a,
-                    target: b,
-                    k: self.cfg.k,
-                    components,
-                    connecting_k,
-                    max_k: self.cfg.max_connect_k.min(aug.rows - 1),
-                });
+                return Err(self.disconnected(&za, &zb, ia, ib, components));
             }
             Err(e) => return Err(e),
         };
-        // S_low: start code, graph nodes, target code (free endpoints added at the ends)
-        let mut rows = Vec::new();
-        if ia.is_none() {
-            rows.push(za.clone());
-        }
-        rows.extend(path.nodes.iter().map(|&v| self.codes.row(v).to_vec()));
-        if ib.is_none() {
-            rows.push(zb.clone());
-        }
-        if rows.len() == 1 {
-            rows.push(rows[0].clone()); // start = target
-        }
-        let s_low = Mat::from_rows(&rows);
+        let s_low = low_path(&za, &zb, ia, ib, &path.nodes, self.codes);
         let summary = GraphSummary {
             nodes: self.graph.num_nodes(),
             edges: self.graph.num_edges(),
@@ -837,7 +819,58 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
             path_cost: path.cost,
             settled: path.settled,
         };
-        let degenerate = za == zb;
+        let (refine, refine_note) = self.refine_choice(za == zb);
+        Ok(Prepared {
+            za,
+            zb,
+            ia,
+            ib,
+            s_low,
+            nodes: path.nodes,
+            summary,
+            refine,
+            refine_note,
+        })
+    }
+
+    /// The error for endpoints the graph does not join, with the smallest `k` that
+    /// joins them on the codes with the free endpoints added.
+    fn disconnected(
+        &self,
+        za: &[f64],
+        zb: &[f64],
+        ia: Option<usize>,
+        ib: Option<usize>,
+        components: usize,
+    ) -> PlanningError {
+        let mut rows: Vec<Vec<f64>> = (0..self.codes.rows)
+            .map(|i| self.codes.row(i).to_vec())
+            .collect();
+        let a = ia.unwrap_or_else(|| {
+            rows.push(za.to_vec());
+            rows.len() - 1
+        });
+        let b = ib.unwrap_or_else(|| {
+            rows.push(zb.to_vec());
+            rows.len() - 1
+        });
+        let aug = Mat::from_rows(&rows);
+        let connecting_k = match smallest_connecting_k(&aug, a, b, self.cfg.max_connect_k) {
+            Ok(c) => c,
+            Err(e) => return e,
+        };
+        PlanningError::Disconnected {
+            start: a,
+            target: b,
+            k: self.cfg.k,
+            components,
+            connecting_k,
+            max_k: self.cfg.max_connect_k.min(aug.rows - 1),
+        }
+    }
+
+    /// Whether the graph path is refined by the geodesic optimiser, and why.
+    fn refine_choice(&self, degenerate: bool) -> (bool, String) {
         let refine = !self.affine && !degenerate;
         let refine_note = if degenerate {
             "start equals target: nothing to optimise".to_string()
@@ -857,17 +890,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
                     .to_string(),
             }
         };
-        Ok(Prepared {
-            za,
-            zb,
-            ia,
-            ib,
-            s_low,
-            nodes: path.nodes,
-            summary,
-            refine,
-            refine_note,
-        })
+        (refine, refine_note)
     }
 
     /// Measures every method of a prepared plan; `geo` holds the two solved
@@ -885,8 +908,7 @@ impl<'a, D: Decoder + ?Sized> Planner<'a, D> {
             }
             None => {
                 methods.push(self.measure("geodesic", line, None, None)?);
-                let init = lasesom_geometry::resample_polyline(&p.s_low, self.cfg.steps + 1)
-                    .map_err(geo_err)?;
+                let init = lasesom_geometry::resample_polyline(&p.s_low, self.cfg.steps + 1)?;
                 methods.push(self.measure("geodesic-from-graph", init, None, None)?);
             }
         }
@@ -922,6 +944,30 @@ struct Prepared {
     summary: GraphSummary,
     refine: bool,
     refine_note: String,
+}
+
+/// `S_low`: start code, graph nodes' codes, target code (free endpoints, those
+/// without a node, added at the ends); a single point is doubled (start = target).
+fn low_path(
+    za: &[f64],
+    zb: &[f64],
+    ia: Option<usize>,
+    ib: Option<usize>,
+    nodes: &[usize],
+    codes: &Mat,
+) -> Mat {
+    let mut rows = Vec::new();
+    if ia.is_none() {
+        rows.push(za.to_vec());
+    }
+    rows.extend(nodes.iter().map(|&v| codes.row(v).to_vec()));
+    if ib.is_none() {
+        rows.push(zb.to_vec());
+    }
+    if rows.len() == 1 {
+        rows.push(rows[0].clone()); // start = target
+    }
+    Mat::from_rows(&rows)
 }
 
 /// The path and optimiser details of a solved geodesic.

@@ -6,7 +6,7 @@
 //! updated with the geodesic optimiser (Algorithm 1) between its fixed endpoints
 //! `z₀` and `z₀ ± δ·T·e_p`; then every point is decoded (G_high).
 
-use lasesom_core::{Decoder, Mat};
+use lasesom_core::{CoreError, Decoder, Mat};
 use lasesom_geometry::{solve_geodesic, straight_line, GeodesicConfig, Init, Termination};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -123,7 +123,7 @@ fn chord(x: &Mat) -> f64 {
 /// `z0` has `k = dec.latent_dim()` entries.
 ///
 /// # Errors
-/// [`PlanningError::Dim`] for a code of the wrong width,
+/// [`CoreError::Dim`] for a code of the wrong width,
 /// [`PlanningError::Param`] for `δ ≤ 0`, `T = 0` or a dimension ≥ `k`,
 /// [`PlanningError::Geometry`] when the optimiser rejects its input.
 pub fn semantic_traversal<D: Decoder + ?Sized>(
@@ -132,77 +132,19 @@ pub fn semantic_traversal<D: Decoder + ?Sized>(
     cfg: &SemanticConfig,
 ) -> Result<SemanticTraversal> {
     let k = dec.latent_dim();
-    if z0.len() != k {
-        return Err(PlanningError::Dim {
-            what: "z0 width (decoder latent dimension)".into(),
-            expected: k,
-            got: z0.len(),
-        });
-    }
-    check_finite("z0", z0)?;
-    if !(cfg.delta.is_finite() && cfg.delta > 0.0) {
-        return Err(param(
-            "delta",
-            format!("must be finite and > 0, got {}", cfg.delta),
-        ));
-    }
-    if cfg.steps == 0 {
-        return Err(param("steps", "must be at least 1"));
-    }
-    let dims: Vec<usize> = cfg.dims.clone().unwrap_or_else(|| (0..k).collect());
-    if let Some(&bad) = dims.iter().find(|&&p| p >= k) {
-        return Err(param(
-            "dims",
-            format!("dimension {bad} does not exist in a {k}-dimensional latent space"),
-        ));
-    }
+    let dims = checked_dims(k, z0, cfg)?;
     let t = cfg.steps;
     let refine = match cfg.refine {
         Refine::Always => true,
         Refine::Never => false,
-        Refine::Auto => {
-            // the affinity test on the box the traversals span
-            let span = cfg.delta * t as f64;
-            let rows: Vec<Vec<f64>> = (0..k)
-                .flat_map(|p| {
-                    [-1.0, 1.0].map(|s| {
-                        let mut z = z0.to_vec();
-                        z[p] += s * span;
-                        z
-                    })
-                })
-                .collect();
-            !decoder_is_affine(dec, &Mat::from_rows(&rows), cfg.seed)
-        }
+        Refine::Auto => !affine_around(dec, z0, cfg),
     };
     let dd = dec.output_dim();
     let mut codes = Vec::with_capacity(dims.len() * 2 * t * k);
     let mut info = Vec::new();
     for &p in &dims {
         for dir in [1i8, -1] {
-            let mut end = z0.to_vec();
-            end[p] += f64::from(dir) * cfg.delta * t as f64;
-            let line = straight_line(z0, &end, t);
-            let length_line = chord(&dec.decode(&line));
-            let (path, it) = if refine && t >= 2 {
-                let mut gc = cfg.geodesic.clone();
-                gc.n_interior = t - 1;
-                let g = solve_geodesic(dec, z0, &end, &Init::Linear, &gc)
-                    .map_err(|e| PlanningError::Geometry(e.to_string()))?;
-                let l = g.length;
-                (g.path, (l, g.iterations, Some(g.reason)))
-            } else {
-                (line, (length_line, 0, None))
-            };
-            codes.extend_from_slice(&path.data[k..(t + 1) * k]);
-            info.push(TraversalInfo {
-                dim: p,
-                direction: dir,
-                length_line,
-                length: it.0,
-                iterations: it.1,
-                reason: it.2,
-            });
+            info.push(traverse(dec, z0, cfg, p, dir, refine, &mut codes)?);
         }
     }
     let all = Mat::new(codes.len() / k, k, codes.clone()).expect("whole rows");
@@ -222,6 +164,88 @@ pub fn semantic_traversal<D: Decoder + ?Sized>(
         shapes,
         refined: refine,
         info,
+    })
+}
+
+/// Checks `z0` (width `k`, finite) and the configuration; returns the
+/// dimensions to traverse.
+fn checked_dims(k: usize, z0: &[f64], cfg: &SemanticConfig) -> Result<Vec<usize>> {
+    if z0.len() != k {
+        return Err(CoreError::Dim {
+            what: "z0 width (decoder latent dimension)".into(),
+            expected: k,
+            got: z0.len(),
+        }
+        .into());
+    }
+    check_finite("z0", z0)?;
+    if !(cfg.delta.is_finite() && cfg.delta > 0.0) {
+        return Err(param(
+            "delta",
+            format!("must be finite and > 0, got {}", cfg.delta),
+        ));
+    }
+    if cfg.steps == 0 {
+        return Err(param("steps", "must be at least 1"));
+    }
+    let dims: Vec<usize> = cfg.dims.clone().unwrap_or_else(|| (0..k).collect());
+    if let Some(&bad) = dims.iter().find(|&&p| p >= k) {
+        return Err(param(
+            "dims",
+            format!("dimension {bad} does not exist in a {k}-dimensional latent space"),
+        ));
+    }
+    Ok(dims)
+}
+
+/// The affinity test of the decoder on the box the traversals span.
+fn affine_around<D: Decoder + ?Sized>(dec: &D, z0: &[f64], cfg: &SemanticConfig) -> bool {
+    let span = cfg.delta * cfg.steps as f64;
+    let rows: Vec<Vec<f64>> = (0..dec.latent_dim())
+        .flat_map(|p| {
+            [-1.0, 1.0].map(|s| {
+                let mut z = z0.to_vec();
+                z[p] += s * span;
+                z
+            })
+        })
+        .collect();
+    decoder_is_affine(dec, &Mat::from_rows(&rows), cfg.seed)
+}
+
+/// One traversal from `z0` along dimension `p` in direction `dir`: its `T`
+/// codes after `z0` appended to `codes`, and its measures.
+fn traverse<D: Decoder + ?Sized>(
+    dec: &D,
+    z0: &[f64],
+    cfg: &SemanticConfig,
+    p: usize,
+    dir: i8,
+    refine: bool,
+    codes: &mut Vec<f64>,
+) -> Result<TraversalInfo> {
+    let (k, t) = (dec.latent_dim(), cfg.steps);
+    let mut end = z0.to_vec();
+    end[p] += f64::from(dir) * cfg.delta * t as f64;
+    let line = straight_line(z0, &end, t);
+    let length_line = chord(&dec.decode(&line));
+    let (path, it) = if refine && t >= 2 {
+        let mut gc = cfg.geodesic.clone();
+        gc.n_interior = t - 1;
+        let g = solve_geodesic(dec, z0, &end, &Init::Linear, &gc)?;
+        let l = g.length;
+        (g.path, (l, g.iterations, Some(g.reason)))
+    } else {
+        (line, (length_line, 0, None))
+    };
+    codes.extend_from_slice(&path.data[k..(t + 1) * k]);
+    Ok(TraversalInfo {
+        dim: p,
+        direction: dir,
+        length_line,
+        length: it.0,
+        iterations: it.1,
+        reason: it.2,
     })
 }
 
@@ -298,14 +322,15 @@ impl Pca3 {
     /// `codes` is `m × k`; the result `m × 3`.
     ///
     /// # Errors
-    /// [`PlanningError::Dim`] for a different `k`.
+    /// [`CoreError::Dim`] for a different `k`.
     pub fn transform(&self, codes: &Mat) -> Result<Mat> {
         if codes.cols != self.mean.len() {
-            return Err(PlanningError::Dim {
+            return Err(CoreError::Dim {
                 what: "code width for the PCA projection".into(),
                 expected: self.mean.len(),
                 got: codes.cols,
-            });
+            }
+            .into());
         }
         let mut out = Mat::zeros(codes.rows, 3);
         for i in 0..codes.rows {
@@ -387,7 +412,7 @@ pub fn segments(classes: &[usize]) -> Vec<Segment> {
 /// `trace_labels` (optional) `frames` entries.
 ///
 /// # Errors
-/// [`PlanningError::Dim`] for width or length mismatches, and the errors of
+/// [`CoreError::Dim`] for width or length mismatches, and the errors of
 /// [`KnnClassifier::fit`] and [`Pca3::fit`].
 pub fn semantic_trace(
     trace: &Mat,
@@ -397,11 +422,12 @@ pub fn semantic_trace(
     trace_labels: Option<&[usize]>,
 ) -> Result<TraceReport> {
     if trace.cols != data.cols {
-        return Err(PlanningError::Dim {
+        return Err(CoreError::Dim {
             what: "trajectory code width vs data codes".into(),
             expected: data.cols,
             got: trace.cols,
-        });
+        }
+        .into());
     }
     if trace.rows == 0 {
         return Err(PlanningError::Empty("trajectory frames".into()));
@@ -413,11 +439,12 @@ pub fn semantic_trace(
         None => None,
         Some(t) => {
             if t.len() != trace.rows {
-                return Err(PlanningError::Dim {
+                return Err(CoreError::Dim {
                     what: "trajectory labels (one per frame)".into(),
                     expected: trace.rows,
                     got: t.len(),
-                });
+                }
+                .into());
             }
             let nc = t
                 .iter()

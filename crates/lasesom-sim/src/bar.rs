@@ -4,6 +4,7 @@
 use crate::geom::{self, qaxis, qmul, Quat};
 use crate::newton::{minimize, NewtonOptions, NewtonResult};
 use crate::rod::{Pose, Rod, RodParams};
+use crate::walk;
 use crate::{seed_for, GenerationReport, SimError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -230,38 +231,17 @@ impl GripRegion {
         self.sample(rng)
     }
     fn sample(&self, rng: &mut ChaCha8Rng) -> GripState {
-        let (lo, hi) = (self.lo(), self.hi());
-        let v: [f64; GRIP_DIMS] = std::array::from_fn(|k| {
-            if hi[k] > lo[k] {
-                rng.random_range(lo[k]..=hi[k])
-            } else {
-                lo[k]
-            }
-        });
-        from_arr(v)
+        from_arr(walk::uniform(&self.lo(), &self.hi(), rng))
     }
     /// A reflected random-walk step of relative size `step` (fraction of each range).
     fn walk(&self, s: &GripState, step: f64, rng: &mut ChaCha8Rng) -> GripState {
-        let (lo, hi) = (self.lo(), self.hi());
-        let cur = to_arr(s);
-        let n = Normal::new(0.0, 1.0).expect("unit normal");
-        let v: [f64; GRIP_DIMS] = std::array::from_fn(|k| {
-            let w = hi[k] - lo[k];
-            if w <= 0.0 {
-                return lo[k];
-            }
-            let mut x = cur[k] + step * w * n.sample(rng);
-            for _ in 0..4 {
-                if x < lo[k] {
-                    x = 2.0 * lo[k] - x;
-                }
-                if x > hi[k] {
-                    x = 2.0 * hi[k] - x;
-                }
-            }
-            x.clamp(lo[k], hi[k])
-        });
-        from_arr(v)
+        from_arr(walk::reflected_step(
+            &to_arr(s),
+            &self.lo(),
+            &self.hi(),
+            step,
+            rng,
+        ))
     }
 }
 
@@ -825,6 +805,39 @@ pub(crate) fn chain_rod(cfg: &BarConfig, rng: &mut ChaCha8Rng) -> RodParams {
     p
 }
 
+/// The sample of an accepted equilibrium `trial` held in `target` (solved with
+/// result `r`): labelled by its gripper state, its markers observed with noise
+/// and dropout (`rngs`: the noise and the dropout streams).
+fn bar_sample(
+    cfg: &BarConfig,
+    trial: &Rod,
+    target: GripState,
+    r: &NewtonResult,
+    rep: &mut GenerationReport,
+    rngs: &mut (&mut ChaCha8Rng, &mut ChaCha8Rng),
+) -> BarSample {
+    let label = classify_grip(&target, &cfg.thresholds);
+    let ambiguous = !mode_matches(trial, label);
+    rep.ambiguous += u64::from(ambiguous);
+    let clean = trial.markers(cfg.markers);
+    let mut observed = observe(
+        &clean,
+        cfg.rig_rotation,
+        cfg.rig_translation,
+        cfg.noise_std,
+        rngs.0,
+    );
+    drop_markers(&mut observed, cfg.dropout, rngs.1);
+    BarSample {
+        observed,
+        clean,
+        grip: target,
+        label,
+        ambiguous,
+        residual: r.residual,
+    }
+}
+
 /// Runs one chain of `n` samples drawn from the gripper box of class `class`;
 /// each sample is labelled by its own gripper state.
 fn run_chain(
@@ -870,26 +883,8 @@ fn run_chain(
             Ok((clear, len_err)) => {
                 let (r, _) = res.expect("checked");
                 record(&mut rep, &r, clear, len_err);
-                let label = classify_grip(&target, &cfg.thresholds);
-                let ambiguous = !mode_matches(&trial, label);
-                rep.ambiguous += u64::from(ambiguous);
-                let clean = trial.markers(cfg.markers);
-                let mut observed = observe(
-                    &clean,
-                    cfg.rig_rotation,
-                    cfg.rig_translation,
-                    cfg.noise_std,
-                    &mut rng,
-                );
-                drop_markers(&mut observed, cfg.dropout, &mut drop_rng);
-                out.push(BarSample {
-                    observed,
-                    clean,
-                    grip: target,
-                    label,
-                    ambiguous,
-                    residual: r.residual,
-                });
+                let mut rngs = (&mut rng, &mut drop_rng);
+                out.push(bar_sample(cfg, &trial, target, &r, &mut rep, &mut rngs));
                 rod = trial;
                 state = target;
                 started = true;

@@ -2,15 +2,16 @@
 //! (`--rig sim`) or on an external rig over JSON Lines (`--rig stdio`), and the
 //! closed-loop benchmark ([`servo_bench`]).
 //!
-//! The model and data set are loaded as for `plan` ([`load_with`]); the waypoints
+//! The model and data set are loaded as for `plan` ([`crate::load()`]); the waypoints
 //! are a plan's linear or geodesic path from the first observed shape to the
 //! target, put into the world by the plan's pose interpolation ([`Placement`]),
 //! or the target alone (`--waypoints none`). The loop itself is
 //! [`lasesom_control`]'s.
 
+use crate::error::{bail, invalid, Context, Result};
+use crate::inputs::InputOptions;
+use crate::load::{endpoint, load, Loaded, Placement};
 use crate::output::{with_out_dir, write_json};
-use crate::plan::{endpoint, load_with, InputOptions, Loaded, Placement};
-use anyhow::{bail, Context, Result};
 use lasesom_control::{
     drive, rms_distance, Answer, ControlError, Feedback, LatentFeedback, MarkerFeedback, Missing,
     Observation, Outcome, Replanner, Rig, Servo, ServoConfig, SimRig, SimRigConfig, Status,
@@ -64,6 +65,8 @@ pub struct ServoJob {
     pub model: PathBuf,
     /// Data-set folder (the model's training set, or one simulated like it).
     pub data: PathBuf,
+    /// The input policy (missing markers in the data set and the target file).
+    pub inputs: InputOptions,
     /// Start (`--rig sim`): a data-set index.
     pub from: Option<String>,
     /// Target: data-set index or shape file.
@@ -386,18 +389,18 @@ pub fn servo_loop(
     let fill = l.model.input_stats().and_then(|s| s.marker_fill.as_ref());
     let planned = match &first {
         Ok(o) => complete_start(o, cfg.missing, fill).and_then(|s| wp.waypoints(&s)),
-        Err(e) => Err(anyhow::anyhow!("{e}")),
+        Err(e) => Err(invalid!("{e}")),
     };
     let (waypoints, plan_error) = match planned {
         Ok(w) => (w, None),
         // plan nothing; the servo answers the first observation with `fail`
-        Err(e) => (vec![flatten(&wp.target_shape)], Some(format!("{e:#}"))),
+        Err(e) => (vec![flatten(&wp.target_shape)], Some(chain(&e))),
     };
     let replanner: Option<Replanner<'_>> = match wp.mode {
         WaypointMode::None => None,
         _ => Some(Box::new(|s: &[f64]| {
             let shape = lasesom_core::unflatten(s).map_err(|e| e.to_string())?;
-            wp.waypoints(&shape).map_err(|e| format!("{e:#}"))
+            wp.waypoints(&shape).map_err(|e| chain(&e))
         })),
     };
     let mut cfg = cfg.clone();
@@ -480,7 +483,7 @@ fn complete_start(
 
 /// What `lasesom-plan servo` reports.
 #[derive(Clone, Debug, Serialize)]
-pub struct ServoSummary {
+pub struct ServoReport {
     /// How it ended.
     pub outcome: Outcome,
     /// Noise-free marker RMS to the noise-free target at the end (mm; `--rig
@@ -517,7 +520,7 @@ fn target_of(spec: &str, l: &Loaded) -> Result<(Endpoint, Shape)> {
         Err(_) => {
             let p = Path::new(spec);
             l.guard
-                .prepare_shape(crate::plan::read_shape_file(p)?, p)?
+                .prepare_shape(crate::load::read_shape_file(p)?, p)?
                 .0
         }
     };
@@ -536,9 +539,9 @@ fn rest_length(l: &Loaded) -> f64 {
 ///
 /// # Errors
 /// Bad inputs (model, data set, `--from`/`--to`), unwritable outputs.
-pub fn run_servo(job: &ServoJob, opts: &InputOptions) -> Result<ServoSummary> {
+pub fn run_servo(job: &ServoJob) -> Result<ServoReport> {
     with_out_dir(&job.out, |out| {
-        let l = load_with(&job.model, &job.data, opts)?;
+        let l = load(&job.model, &job.data, &job.inputs)?;
         let (target, target_shape) = target_of(&job.to, &l)?;
         let mut cfg = job.servo.clone();
         cfg.max_span = rest_length(&l);
@@ -590,7 +593,7 @@ pub fn run_servo(job: &ServoJob, opts: &InputOptions) -> Result<ServoSummary> {
             clean_error_mm,
             &target_shape,
         )?;
-        Ok(ServoSummary {
+        Ok(ServoReport {
             outcome: run.outcome.clone(),
             clean_error_mm,
             out: job.out.clone(),
@@ -1079,25 +1082,46 @@ pub fn bench_table(r: &BenchReport) -> String {
     s
 }
 
-/// Runs [`servo_bench`] on a model and data set and writes `bench.json` and
-/// `bench.md` to `out`.
+/// `lasesom-plan servo-bench`: the benchmark of a model on a data set's physics.
+#[derive(Clone, Debug, Serialize)]
+pub struct ServoBenchJob {
+    /// Checkpoint folder.
+    pub model: PathBuf,
+    /// The simulated data set whose samples and physics the pairs come from.
+    pub data: PathBuf,
+    /// The input policy.
+    pub inputs: InputOptions,
+    /// The benchmark's settings.
+    pub bench: BenchOptions,
+    /// Output folder (`bench.json`, `bench.md`).
+    pub out: PathBuf,
+}
+
+/// Runs [`servo_bench`] and writes `bench.json` and `bench.md` to `job.out`.
 ///
 /// # Errors
 /// As [`servo_bench`]; unwritable outputs.
-pub fn run_servo_bench(
-    model: &Path,
-    data: &Path,
-    opts: &BenchOptions,
-    out: &Path,
-) -> Result<BenchReport> {
-    with_out_dir(out, |out| {
-        let l = load_with(model, data, &InputOptions::default())?;
-        let n = (opts.pairs_per_tier * TIERS.len()) as u64;
+pub fn run_servo_bench(job: &ServoBenchJob) -> Result<BenchReport> {
+    with_out_dir(&job.out, |out| {
+        let l = load(&job.model, &job.data, &job.inputs)?;
+        let n = (job.bench.pairs_per_tier * TIERS.len()) as u64;
         let pb = crate::progress::bar(n, "servo bench");
-        let r = servo_bench(&l, opts, &|k| pb.inc(k as u64))?;
+        let r = servo_bench(&l, &job.bench, &|k| pb.inc(k as u64))?;
         pb.finish_and_clear();
         write_json(&out.join("bench.json"), &r)?;
         crate::output::write_atomic(&out.join("bench.md"), bench_table(&r).as_bytes())?;
         Ok(r)
     })
+}
+
+/// An error and its causes, one line (the servo's `fail` reason).
+fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        s += ": ";
+        s += &c.to_string();
+        cur = c.source();
+    }
+    s
 }

@@ -2,9 +2,10 @@
 //! trajectories, foam sheet seen by a depth camera, and an independent shifted
 //! bar set with other physics for checking) as data-set folders.
 
+use crate::error::bail;
+use crate::error::{Context, Result};
 use crate::output::write_json;
 use crate::progress;
-use anyhow::{bail, Context, Result};
 use lasesom_core::{Shape, ShapeKind};
 use lasesom_data::Dataset;
 use lasesom_sim::bar::{generate_bar, BarConfig, BarSet, ClassCount};
@@ -198,20 +199,11 @@ fn counter(label: &str, len: u64) -> (indicatif::ProgressBar, AtomicU64) {
     (progress::bar(len, label), AtomicU64::new(0))
 }
 
-/// Runs the simulation and writes the data-set folders, with default
-/// [`SimulateOptions`].
-///
-/// # Errors
-/// As [`run_with`].
-pub fn run(cfg: &SimulateConfig) -> Result<()> {
-    run_with(cfg, &SimulateOptions::default())
-}
-
 /// Runs the simulation and writes the data-set folders.
 ///
 /// # Errors
 /// Bad settings, a generator that fails, or an output folder that cannot be written.
-pub fn run_with(cfg: &SimulateConfig, opts: &SimulateOptions) -> Result<()> {
+pub fn run(cfg: &SimulateConfig, opts: &SimulateOptions) -> Result<()> {
     if !(cfg.bar_scale > 0.0 && cfg.bar_scale <= 10.0) {
         bail!("--bar-scale must be in (0, 10], got {}", cfg.bar_scale);
     }
@@ -420,6 +412,17 @@ fn simulate_bar(cfg: &SimulateConfig, opts: &SimulateOptions, preset: &BarPreset
             },
         },
     )?;
+    report_bar(preset, &bar, &traj, &counts, &dir)
+}
+
+/// Draws the bar set's contact sheet and prints what was simulated.
+fn report_bar(
+    preset: &BarPreset,
+    bar: &lasesom_sim::BarSet,
+    traj: &lasesom_sim::TrajectorySet,
+    counts: &SetCounts,
+    dir: &Path,
+) -> Result<()> {
     let sheet = samples_per_class(&bar.clean, &bar.labels, &bar.classes, 6);
     lasesom_viz::contact_sheet(
         dir.join("contact_sheet.png"),

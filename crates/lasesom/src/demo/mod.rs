@@ -27,9 +27,9 @@ mod summary;
 
 pub use summary::Summary;
 
+use crate::error::{Context, Result};
 use crate::output::{prepare_out_dir, write_atomic, write_json};
 use crate::simulate::{self, SimSet, SimulateConfig};
-use anyhow::{Context, Result};
 use lasesom_data::Dataset;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -178,7 +178,7 @@ fn load_or_simulate(cfg: &DemoConfig, name: &str) -> Result<Dataset> {
         sheet_per_class: cfg.sheet_per_class.unwrap_or(60),
         force: true,
     };
-    simulate::run(&sim)?;
+    simulate::run(&sim, &simulate::SimulateOptions::default())?;
     Dataset::load(&gen.join(name)).with_context(|| {
         format!(
             "cannot load simulated data set {}",
