@@ -205,10 +205,10 @@ fn nan_markers_follow_the_missing_policy() {
 }
 
 #[test]
-#[ignore = "not passing yet: this over-long target is refused as a bad input (exit 1) before the first answer; the test needs an unreachable target of an accepted extent"]
 fn an_unreachable_target_stops_with_a_reason() {
-    // a straight bar 30 % longer than any training bar: the servo may not
-    // stretch the bar, so it cannot get there
+    // a straight bar 30 % longer than the simulated one (within the model's
+    // accepted extents): the servo may not stretch the bar, so it cannot get
+    // there
     let dir = tempfile::tempdir().unwrap();
     let target = dir.path().join("long.npy");
     let pts: Vec<f64> = (0..8)
@@ -218,7 +218,7 @@ fn an_unreachable_target_stops_with_a_reason() {
     let mut rig = sim_rig(100);
     let mut s = spawn(
         target.to_str().unwrap(),
-        &["--waypoints", "none", "--max-steps", "60"],
+        &["--waypoints", "none"],
     );
     let (_, mut line) = obs_line(&mut rig);
     let last = loop {
@@ -239,11 +239,10 @@ fn an_unreachable_target_stops_with_a_reason() {
     );
     let (code, _, _) = s.finish();
     assert_eq!(code, 3);
-    // the bar was never stretched beyond the training bars' length
+    // the grippers never pulled the 0.5 m bar apart beyond the span limit
+    // (the observed bar length: at most the 1 % stretch of the bundled
+    // samples plus 2 mm of marker noise over the true 0.5 m)
     let g = rig.grippers();
-    assert!(
-        lasesom_control::pose::span(&g) <= 0.52,
-        "span {}",
-        lasesom_control::pose::span(&g)
-    );
+    let span = lasesom_control::pose::span(&g);
+    assert!(span <= 0.5 * 1.01 + 0.002, "span {span}");
 }

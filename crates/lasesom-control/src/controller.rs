@@ -16,10 +16,10 @@ use crate::protocol::{Answer, Observation, Status};
 use crate::ControlError;
 use lasesom_core::Point;
 use lasesom_features::MarkerFill;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What to do with lost (NaN) markers.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Missing {
     /// Stop with `fail`.
@@ -47,7 +47,10 @@ impl std::str::FromStr for Missing {
 }
 
 /// Settings of the servo (lengths in m, angles in rad unless named otherwise).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// As JSON (`--servo-config`), every field is optional and unknown fields are
+/// refused.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ServoConfig {
     /// Largest translation per gripper per step (mm).
     pub max_step_mm: f64,
@@ -94,6 +97,17 @@ pub struct ServoConfig {
     pub missing: Missing,
     /// Largest number of holds in a row under [`Missing::Hold`].
     pub max_holds: usize,
+    /// The last waypoint (the target) is tracked on the observed markers
+    /// themselves, not on the feature: the feature still drives the Jacobian
+    /// (its Broyden updates, the intermediate waypoints), but the final
+    /// approach and the `done` test compare the observed markers with the
+    /// target's, so the model's reconstruction error does not stay in the
+    /// reached shape. The target waypoint must then be the target's markers.
+    pub raw_final: bool,
+    /// On a stall, explore again before giving up on the current waypoint
+    /// (once per waypoint, within `max_explorations`); otherwise a stall at an
+    /// intermediate waypoint advances to the next one at once.
+    pub stall_explore: bool,
 }
 
 impl Default for ServoConfig {
@@ -101,24 +115,26 @@ impl Default for ServoConfig {
         Self {
             max_step_mm: 8.0,
             max_step_deg: 4.0,
-            explore_mm: 6.0,
-            explore_deg: 3.0,
+            explore_mm: 8.0,
+            explore_deg: 4.0,
             tol_mm: 5.0,
             waypoint_tol_mm: 10.0,
-            max_steps: 200,
+            max_steps: 300,
             max_span: 0.5,
-            damping: 0.05,
-            broyden_alpha: 0.3,
+            damping: 0.01,
+            broyden_alpha: 0.7,
             gain: 0.7,
             max_error_mm: 30.0,
             min_update: 0.5,
             stall_steps: 10,
-            max_explorations: 3,
+            max_explorations: 6,
             lost_ratio: 2.0,
             replan_mm: 40.0,
             max_replans: 2,
             missing: Missing::Error,
             max_holds: 10,
+            raw_final: true,
+            stall_explore: true,
         }
     }
 }
@@ -233,6 +249,11 @@ pub struct Servo<'a> {
     holds: usize,
     steps: usize,
     explored_last: bool,
+    /// The observed markers of the current step (flattened), for
+    /// [`ServoConfig::raw_final`].
+    raw: Vec<f64>,
+    /// The waypoint of the last exploration started on a stall.
+    stall_explored: Option<usize>,
     /// Every answered observation.
     pub history: Vec<StepRecord>,
 }
@@ -288,6 +309,8 @@ impl<'a> Servo<'a> {
             holds: 0,
             steps: 0,
             explored_last: false,
+            raw: Vec::new(),
+            stall_explored: None,
             history: Vec::new(),
         })
     }
@@ -410,8 +433,9 @@ impl<'a> Servo<'a> {
             ));
         }
         let pred = self.learn(&m, &obs.grippers);
+        self.raw = lasesom_core::flatten(&markers);
         let target = self.waypoints.len() - 1;
-        let et = 1e3 * rms_distance(&m.shape, &self.waypoints[target]);
+        let et = self.err_to(&m.shape, target);
         if self.wp == target && et < self.cfg.tol_mm {
             let r = format!("within {:.2} mm of the target", et);
             return Ok(self.finish(Status::Done, r, Some(et), Some(et)));
@@ -423,7 +447,7 @@ impl<'a> Servo<'a> {
             ));
         }
         self.track(&m.shape)?;
-        let e = 1e3 * rms_distance(&m.shape, &self.waypoints[self.wp]);
+        let e = self.err_to(&m.shape, self.wp);
         let (u, action) = self.next_move(&m.shape, &obs.grippers);
         let cmd = self.limit(&obs.grippers, &u);
         if !finite_poses(&cmd) {
@@ -488,8 +512,19 @@ fn check_waypoints(w: &[Vec<f64>], dim: usize) -> Result<(), String> {
 }
 
 impl Servo<'_> {
+    /// The shape compared with waypoint `k`: the observed markers for the
+    /// target under [`ServoConfig::raw_final`], else the feature.
+    fn compared<'s>(&'s self, shape: &'s [f64], k: usize) -> &'s [f64] {
+        let raw = self.cfg.raw_final && k + 1 == self.waypoints.len();
+        if raw && self.raw.len() == shape.len() {
+            &self.raw
+        } else {
+            shape
+        }
+    }
+
     fn err_to(&self, shape: &[f64], k: usize) -> f64 {
-        1e3 * rms_distance(shape, &self.waypoints[k])
+        1e3 * rms_distance(self.compared(shape, k), &self.waypoints[k])
     }
 
     /// Takes up waypoint `k`.
@@ -544,12 +579,15 @@ impl Servo<'_> {
         if self.since_best < self.cfg.stall_steps {
             return Ok(());
         }
-        if self.wp + 1 < self.waypoints.len() {
-            self.take_up(shape, self.wp + 1);
-        } else if self.explorations < self.cfg.max_explorations {
+        let can_explore = self.explorations < self.cfg.max_explorations;
+        let explore_here = self.cfg.stall_explore && self.stall_explored != Some(self.wp);
+        if can_explore && (explore_here || self.wp + 1 == self.waypoints.len()) {
             self.explorations += 1;
             self.phase = Phase::Explore(0);
             self.since_best = 0;
+            self.stall_explored = Some(self.wp);
+        } else if self.wp + 1 < self.waypoints.len() {
+            self.take_up(shape, self.wp + 1);
         } else {
             return Err(format!(
                 "stalled {e:.1} mm from the target after {} explorations",
@@ -587,6 +625,7 @@ impl Servo<'_> {
             }
             Phase::Servo => {
                 let goal = &self.waypoints[self.wp];
+                let shape = self.compared(shape, self.wp);
                 let rms = 1e3 * rms_distance(goal, shape);
                 let k = self.cfg.gain * (self.cfg.max_error_mm / rms.max(1e-12)).min(1.0);
                 let e: Vec<f64> = goal.iter().zip(shape).map(|(w, s)| k * (w - s)).collect();

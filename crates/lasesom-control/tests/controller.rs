@@ -291,7 +291,8 @@ impl Encoder for Linear {
     fn points_per_shape(&self) -> usize {
         Q
     }
-    fn encode(&self, shapes: &[Shape]) -> Result<Mat, String> {
+    type Error = lasesom_core::CoreError;
+    fn encode(&self, shapes: &[Shape]) -> Result<Mat, Self::Error> {
         let rows: Vec<Vec<f64>> = shapes
             .iter()
             .map(|s| {

@@ -63,7 +63,6 @@ fn observation_noise_has_the_configured_spread() {
 }
 
 #[test]
-#[ignore = "not passing yet (docs/servo.md): raw-marker feedback from the straight bar stalls at 14-60 mm depending on the settings"]
 fn servo_bends_a_straight_bar_into_an_arch_on_the_simulator() {
     let start = GripState::default();
     let goal = GripState {

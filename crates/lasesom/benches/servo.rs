@@ -42,7 +42,7 @@ fn main() {
         [-0.25, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
         [0.25, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
     ];
-    let mut obs = |rng: &mut ChaCha8Rng| -> Observation {
+    let obs = |rng: &mut ChaCha8Rng| -> Observation {
         let d: [f64; 3] = std::array::from_fn(|_| rng.random_range(-0.002..0.002));
         let markers: Shape = start
             .iter()

@@ -289,6 +289,11 @@ pub fn sim_sample(
     Ok(SimSample { rig, clean, length })
 }
 
+/// The gripper span limit over the observed bar length (the polyline through
+/// the first observation's markers). No margin: marker noise lengthens the
+/// polyline by about as much as a bent bar's chords shorten it.
+pub const SPAN_MARGIN: f64 = 1.0;
+
 /// A rig whose first observation was already taken (to plan from it).
 struct Primed<'r> {
     first: Option<Result<Observation, ControlError>>,
@@ -405,12 +410,13 @@ pub fn servo_loop(
     };
     let mut cfg = cfg.clone();
     if let Ok(o) = &first {
-        // the bar's rest length: the model's longest training bar, or the first
-        // observed polyline when that is longer (another bar)
-        cfg.max_span = cfg
-            .max_span
-            .max(lasesom_features::polyline_length(&o.markers))
-            .max(1e-3);
+        // the bar's rest length: the polyline through the first complete
+        // observation's markers (the bar held by the rig; another bar than the
+        // model's has its own length)
+        let seen = lasesom_features::polyline_length(&o.markers);
+        if seen.is_finite() && seen > 1e-3 {
+            cfg.max_span = SPAN_MARGIN * seen;
+        }
     }
     let mut servo = match Servo::new(cfg.clone(), feedback, waypoints.clone(), fill, replanner) {
         Ok(s) => s,
@@ -563,7 +569,7 @@ pub fn run_servo(job: &ServoJob) -> Result<ServoReport> {
                 .context("building the planner for the waypoints")?,
             ),
         };
-        let markers = job.feedback == FeedbackKind::Markers;
+        let markers = job.feedback == FeedbackKind::Markers || job.servo.raw_final;
         let wp = Waypointer::new(
             &l,
             planner.as_ref(),
@@ -1002,7 +1008,7 @@ fn bench_pair(
     let start = sim_sample(bar, &l.data, from, rig_cfg.clone())?;
     let target = sim_sample(bar, &l.data, to, rig_cfg)?.clean;
     let fb = feedback(l, opts.feedback)?;
-    let markers = opts.feedback == FeedbackKind::Markers;
+    let markers = opts.feedback == FeedbackKind::Markers || opts.servo.raw_final;
     let e0 = 1e3 * rms_distance(&flatten(&start.clean), &flatten(&target));
     let mut out = vec![];
     for &mode in &opts.modes {

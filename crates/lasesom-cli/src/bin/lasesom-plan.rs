@@ -176,7 +176,7 @@ struct ServoOpts {
     #[arg(long, value_enum, default_value = "decoded")]
     feedback: lasesom::FeedbackKind,
     /// Largest number of observations answered.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 300)]
     max_steps: usize,
     /// Done within this point RMS of the target (mm).
     #[arg(long, default_value_t = 5.0)]
@@ -200,6 +200,31 @@ struct ServoOpts {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// JSON object of further servo settings (fields of
+    /// lasesom_control::ServoConfig, e.g. {"explore_mm": 4, "gain": 0.5});
+    /// its fields override the flags above.
+    #[arg(long)]
+    servo_config: Option<PathBuf>,
+}
+
+/// `base` with the fields of the JSON object in `path` put over it.
+fn overlay(
+    base: lasesom_control::ServoConfig,
+    path: &std::path::Path,
+) -> Result<lasesom_control::ServoConfig> {
+    use anyhow::Context as _;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--servo-config {}", path.display()))?;
+    let over: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("--servo-config {}: not JSON", path.display()))?;
+    let serde_json::Value::Object(over) = over else {
+        anyhow::bail!("--servo-config {}: not a JSON object", path.display());
+    };
+    let mut v = serde_json::to_value(base)?;
+    for (k, x) in over {
+        v[k] = x;
+    }
+    serde_json::from_value(v).with_context(|| format!("--servo-config {}", path.display()))
 }
 
 fn parse_missing(s: &str) -> Result<lasesom_control::Missing, String> {
@@ -208,13 +233,21 @@ fn parse_missing(s: &str) -> Result<lasesom_control::Missing, String> {
 
 impl ServoOpts {
     fn servo_config(&self) -> Result<lasesom_control::ServoConfig> {
+        let d = lasesom_control::ServoConfig::default();
         let c = lasesom_control::ServoConfig {
             max_steps: self.max_steps,
             tol_mm: self.tol_mm,
             max_step_mm: self.max_step_mm,
             max_step_deg: self.max_step_deg,
             missing: self.missing,
-            ..lasesom_control::ServoConfig::default()
+            // exploratory moves as large as the step caps allow
+            explore_mm: self.max_step_mm.min(d.explore_mm),
+            explore_deg: self.max_step_deg.min(d.explore_deg),
+            ..d
+        };
+        let c = match &self.servo_config {
+            Some(p) => overlay(c, p)?,
+            None => c,
         };
         c.validate()?;
         if !(self.noise_mm >= 0.0 && self.noise_mm.is_finite()) {
