@@ -324,6 +324,16 @@ pub struct TrainConfig {
     pub pointnet_ae: PointNetAeConfig,
     /// Resume from this checkpoint folder (autoencoders).
     pub resume: Option<PathBuf>,
+    /// Fine-tune: start from the trained autoencoder in this folder, with its
+    /// pose normaliser, features, input normaliser and weights, on new data
+    /// (transfer learning). `model`, `features`, `latent` and the architecture
+    /// must be that model's (`lasesom::fine_tune_config` reads them from it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub init: Option<PathBuf>,
+    /// With `init`: keep the encoder's weights (and its batch-norm statistics)
+    /// fixed and train the decoder only.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub freeze_encoder: bool,
     /// Pose normalisation before the features; `None`: the default of the shape
     /// kind ([`TrainConfig::pose_for`]).
     #[serde(default)]
@@ -359,8 +369,9 @@ impl TrainConfig {
     /// [`ScaleMode::None`] otherwise. Length is the default because it is what
     /// measured best on data made differently (README, "Pose normalisation", and
     /// the demo's pose ablation): trained on the bundled bar, a 4-component PCA
-    /// classifies the shifted set (bar length ±15 %) better with it, and on the
-    /// bundled set, one bar length, it changes next to nothing.
+    /// classifies the development set `bar-dev` (bar length ±15 %) better with
+    /// it, and on the bundled set, one bar length, it changes next to nothing.
+    /// This default was chosen on the development set, never on the sealed one.
     pub fn scale_for(&self, kind: lasesom_core::ShapeKind) -> ScaleMode {
         self.pose_scale
             .unwrap_or(match (kind, self.pose_for(kind)) {
@@ -382,6 +393,8 @@ impl Default for TrainConfig {
             marker_ae: MarkerAeConfig::default(),
             pointnet_ae: PointNetAeConfig::default(),
             resume: None,
+            init: None,
+            freeze_encoder: false,
             pose: None,
             pose_up: None,
             pose_scale: None,
@@ -402,7 +415,7 @@ impl TrainConfig {
         let bytes = std::fs::read(path)
             .map_err(|e| ModelError::ckpt(path, format!("cannot read the configuration: {e}")))?;
         let cfg: Self = serde_json::from_slice(&bytes)
-            .map_err(|e| ModelError::ckpt(path, format!("not a training configuration: {e}")))?;
+            .map_err(|e| ModelError::json(path, "not a training configuration", e))?;
         cfg.optim
             .validate()
             .map_err(|e| ModelError::InvalidConfig(format!("{}: {e}", path.display())))?;
