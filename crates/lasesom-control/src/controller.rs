@@ -118,7 +118,7 @@ impl Default for ServoConfig {
             explore_mm: 8.0,
             explore_deg: 4.0,
             tol_mm: 5.0,
-            waypoint_tol_mm: 10.0,
+            waypoint_tol_mm: 15.0,
             max_steps: 300,
             max_span: 0.5,
             damping: 0.01,

@@ -234,6 +234,29 @@ pub struct SimSample {
     pub clean: Shape,
     /// The rod's rest length (m).
     pub length: f64,
+    /// The sample's gripper state (rig frame).
+    pub grip: lasesom_sim::bar::GripState,
+    /// The rig pose it was placed at (rotation, translation).
+    pub placed: (lasesom_sim::geom::Quat, [f64; 3]),
+}
+
+impl SimSample {
+    /// The shape `other`'s gripper state gives this sample's bar at `other`'s
+    /// rig pose (ramped up from straight): a target this bar can reach when
+    /// `other` is a bar of another length. Its rig draws noise from `cfg`.
+    ///
+    /// # Errors
+    /// When the bar does not settle in that state.
+    pub fn retarget(&self, other: &SimSample, cfg: SimRigConfig) -> Result<SimRig> {
+        let mut rod = lasesom_sim::bar::neutral_bar(&self.rig.rod.params);
+        lasesom_sim::bar::ramp_from_straight(
+            &mut rod,
+            &other.grip,
+            &lasesom_sim::newton::NewtonOptions::default(),
+        )
+        .with_context(|| "the bar does not settle in the target's gripper state".to_string())?;
+        Ok(SimRig::new(rod, other.placed.0, other.placed.1, cfg))
+    }
 }
 
 /// Replays sample `index` and places it in the world at the rig pose of the
@@ -276,6 +299,7 @@ pub fn sim_sample(
     let t: [f64; 3] = std::array::from_fn(|i| c1[i] - rc0[i]);
     let q = lasesom_features::Pose::rigid(rot, t).quaternion();
     let length = r.rod.params.length;
+    let grip = r.grip;
     let rig = SimRig::new(
         r.rod,
         q,
@@ -286,7 +310,13 @@ pub fn sim_sample(
         },
     );
     let clean = rig.clean_markers();
-    Ok(SimSample { rig, clean, length })
+    Ok(SimSample {
+        rig,
+        clean,
+        length,
+        grip,
+        placed: (q, t),
+    })
 }
 
 /// The gripper span limit over the observed bar length (the polyline through
@@ -1006,7 +1036,17 @@ fn bench_pair(
         ..SimRigConfig::default()
     };
     let start = sim_sample(bar, &l.data, from, rig_cfg.clone())?;
-    let target = sim_sample(bar, &l.data, to, rig_cfg)?.clean;
+    let t = sim_sample(bar, &l.data, to, rig_cfg.clone())?;
+    // bars of other lengths (a set with length jitter): the target is the
+    // shape the start's bar takes in the target's gripper state and pose
+    let (target, target_obs, target_end) = if (t.length - start.length).abs() > 1e-9 {
+        let mut r = start.retarget(&t, rig_cfg)?;
+        let obs = r.observe()?.markers;
+        let code = l.model.encode_shapes(std::slice::from_ref(&obs))?;
+        (r.clean_markers(), obs, Endpoint::Code(code.row(0).to_vec()))
+    } else {
+        (t.clean, l.data.shapes[to].clone(), Endpoint::Index(to))
+    };
     let fb = feedback(l, opts.feedback)?;
     let markers = opts.feedback == FeedbackKind::Markers || opts.servo.raw_final;
     let e0 = 1e3 * rms_distance(&flatten(&start.clean), &flatten(&target));
@@ -1017,8 +1057,8 @@ fn bench_pair(
             l,
             p,
             mode,
-            Endpoint::Index(to),
-            l.data.shapes[to].clone(),
+            target_end.clone(),
+            target_obs.clone(),
             markers,
         )?;
         let mut rig = start.rig.clone();
