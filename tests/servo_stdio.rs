@@ -216,10 +216,7 @@ fn an_unreachable_target_stops_with_a_reason() {
         .collect();
     lasesom_data::npy::write_f64(&target, &[8, 3], &pts).unwrap();
     let mut rig = sim_rig(100);
-    let mut s = spawn(
-        target.to_str().unwrap(),
-        &["--waypoints", "none"],
-    );
+    let mut s = spawn(target.to_str().unwrap(), &["--waypoints", "none"]);
     let (_, mut line) = obs_line(&mut rig);
     let last = loop {
         let a = s.send(&line);

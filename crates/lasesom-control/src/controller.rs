@@ -602,7 +602,7 @@ impl Servo<'_> {
         match self.phase {
             Phase::Explore(i) => {
                 let mut u = vec![0.0; DOFS];
-                let sign = if (i + self.explorations) % 2 == 0 {
+                let sign = if (i + self.explorations).is_multiple_of(2) {
                     1.0
                 } else {
                     -1.0
@@ -703,10 +703,10 @@ fn project_span(mut n: [GripperPose; 2], limit: f64) -> [GripperPose; 2] {
         return n;
     }
     let excess = d - limit * (1.0 - 1e-12);
-    for k in 0..3 {
-        let e = (n[1][k] - n[0][k]) / d;
-        n[0][k] += 0.5 * excess * e;
-        n[1][k] -= 0.5 * excess * e;
+    let e: [f64; 3] = std::array::from_fn(|k| (n[1][k] - n[0][k]) / d);
+    for (k, ek) in e.iter().enumerate() {
+        n[0][k] += 0.5 * excess * ek;
+        n[1][k] -= 0.5 * excess * ek;
     }
     n
 }

@@ -14,18 +14,28 @@
 //!   ([`LatentFeedback`]), or the raw markers ([`MarkerFeedback`]). A latent
 //!   code alone is pose-free (the models remove the rig pose and the bar's
 //!   length before encoding), so it cannot steer where the bar is; both
-//!   features are therefore world-frame shapes. The decoded feature is the
-//!   default of `lasesom-plan servo` because its code is checked against the
-//!   training codes (a bar driven off the learned manifold stops the servo as
-//!   *lost*) and because waypoints are decoded shapes: comparing decoded with
-//!   decoded cancels most of the model's reconstruction bias. The measured
-//!   comparison of the two is in `docs/servo.md`.
+//!   features are therefore world-frame shapes. Chosen by measurement on the
+//!   tier benchmark (`docs/servo.md`): the decoded feature drives the
+//!   Jacobian (exploration and Broyden updates; the decoder projects the
+//!   marker noise onto the model's few latent dimensions, so the finite
+//!   differences learn less noise) and the intermediate waypoints (decoded
+//!   shapes, compared with decoded shapes); the target itself is tracked on
+//!   the observed markers ([`ServoConfig::raw_final`]). Decoded all the way,
+//!   the servo stops within `tol_mm` of the *decoded* target and keeps the
+//!   model's reconstruction error (tier 1: median final noise-free error
+//!   7.1 mm, 87 %); with the markers on the last waypoint 4.0 mm, 90 %. The
+//!   decoded code is also checked against the training codes: a bar driven
+//!   off the learned manifold stops the servo as *lost*.
 //! * **Jacobian** ([`jacobian`]): twelve exploratory moves, one DoF each,
-//!   alternating signs, never going back; each move's Broyden update with
-//!   `α = 1` sets its column to the finite difference. Later moves update it
-//!   with `α = ServoConfig::broyden_alpha`; when the error stalls it is
-//!   explored again (up to `max_explorations`). DoFs are scaled by the
-//!   exploration step sizes (mm against radians) before any solve.
+//!   as large as the step caps (8 mm, 4°: smaller moves gave columns that
+//!   were mostly marker noise), alternating signs, never going back; each
+//!   move's Broyden update with `α = 1` sets its column to the finite
+//!   difference. Later moves update it with `α = ServoConfig::broyden_alpha`
+//!   (0.7; 0.1 and 0.3 learnt too slowly, measured). When the error stalls it
+//!   is explored again, once per waypoint and up to `max_explorations`: a
+//!   Jacobian learnt on a taut or differently bent bar is the usual cause.
+//!   DoFs are scaled by the exploration step sizes (mm against radians)
+//!   before any solve.
 //! * **Step**: damped least squares on the scaled DoFs, `u = (JᵀJ + λI)⁻¹ Jᵀ k e`
 //!   with `λ` relative to `tr(JᵀJ)`, then scaled as a whole into the
 //!   per-gripper translation and rotation caps and shortened by bisection until

@@ -54,8 +54,8 @@ pub use plan::{plan_config, run_plan, KChoice, KRaised, PlanJob, AUTO_K_FLOOR};
 pub use semantic::{run_semantic, semantic_loaded, SemanticJob};
 pub use servo::{
     bar_config_of, bench_table, run_servo, run_servo_bench, servo_bench, sim_sample, BenchOptions,
-    BenchReport, FeedbackKind, RigKind, ServoBenchJob, ServoJob, ServoReport, SimSample, SPAN_MARGIN,
-    WaypointMode,
+    BenchReport, FeedbackKind, RigKind, ServoBenchJob, ServoJob, ServoReport, SimSample,
+    WaypointMode, SPAN_MARGIN,
 };
 pub use simulate::{
     dirs as dataset_dirs, run as run_simulate, sheet_config, BarPreset, SimSet, SimulateConfig,

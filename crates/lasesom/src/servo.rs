@@ -1053,14 +1053,7 @@ fn bench_pair(
     let mut out = vec![];
     for &mode in &opts.modes {
         let p = (mode != WaypointMode::None).then_some(planner);
-        let wp = Waypointer::new(
-            l,
-            p,
-            mode,
-            target_end.clone(),
-            target_obs.clone(),
-            markers,
-        )?;
+        let wp = Waypointer::new(l, p, mode, target_end.clone(), target_obs.clone(), markers)?;
         let mut rig = start.rig.clone();
         let run = servo_loop(l, &wp, fb.as_ref(), cfg, &mut rig);
         let e = 1e3 * rms_distance(&flatten(&rig.clean_markers()), &flatten(&target));
