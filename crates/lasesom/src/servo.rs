@@ -1153,6 +1153,41 @@ pub fn run_servo_bench(job: &ServoBenchJob) -> Result<BenchReport> {
     })
 }
 
+/// The demo's closed-loop suite: the shipped marker AE (`models/marker-ae`
+/// beside `datasets`) on the bundled bar set's physics, 5 pairs per tier under
+/// every waypoint mode (`quick`: 1 pair per tier, `none` and `geodesic`).
+/// `None` (and a line on stderr) when the shipped model or the simulated set is
+/// not there.
+///
+/// # Errors
+/// As [`servo_bench`].
+pub fn demo_suite(datasets: &Path, quick: bool, seed: u64) -> Result<Option<BenchReport>> {
+    let model = datasets.join("../models/marker-ae");
+    let data = datasets.join(crate::simulate::dirs::BAR);
+    if !model.join("model.json").is_file() || !data.join("simulation.json").is_file() {
+        eprintln!(
+            "   servo: no shipped marker AE at {} or no simulated bar set at {}: skipped",
+            model.display(),
+            data.display()
+        );
+        return Ok(None);
+    }
+    let l = load(&model, &data, &InputOptions::default())?;
+    let opts = BenchOptions {
+        pairs_per_tier: if quick { 1 } else { 5 },
+        modes: if quick {
+            vec![WaypointMode::None, WaypointMode::Geodesic]
+        } else {
+            BenchOptions::default().modes
+        },
+        seed,
+        ..BenchOptions::default()
+    };
+    let r = servo_bench(&l, &opts, &|_| {})?;
+    eprint!("{}", bench_table(&r));
+    Ok(Some(r))
+}
+
 /// An error and its causes, one line (the servo's `fail` reason).
 fn chain(e: &(dyn std::error::Error + 'static)) -> String {
     let mut s = e.to_string();

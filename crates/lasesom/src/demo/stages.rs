@@ -107,6 +107,10 @@ impl Run<'_> {
         self.stage("explore", |r| {
             crate::explore::demo_page(&r.out, &m.mae, r.cfg.seed).map(drop)
         })?;
+        self.stage("servo", |r| {
+            r.s.servo = crate::servo::demo_suite(&r.cfg.datasets, r.cfg.quick, r.cfg.seed)?;
+            Ok(())
+        })?;
         self.stage("shifted", |r| r.shifted(&m))
     }
 

@@ -44,6 +44,8 @@ pub struct Summary {
     pub shifted: Option<ShiftedSummary>,
     /// Why there is no shifted check (when `shifted` is `None`).
     pub shifted_note: Option<String>,
+    /// The closed-loop shape-servo suite on the shipped marker AE.
+    pub servo: Option<crate::servo::BenchReport>,
     /// Stage wall times in seconds, `total` last.
     pub stages: Vec<(String, f64)>,
 }
