@@ -48,6 +48,9 @@ pub enum Error {
     /// Graphs, planning, classification.
     #[error(transparent)]
     Planning(#[from] lasesom_planning::PlanningError),
+    /// The shape servo and its rigs.
+    #[error(transparent)]
+    Control(#[from] lasesom_control::ControlError),
     /// Figures.
     #[error(transparent)]
     Viz(#[from] lasesom_viz::VizError),
@@ -132,6 +135,7 @@ impl Error {
             Self::Model(e) => Some(e),
             Self::Geometry(e) => Some(e),
             Self::Planning(e) => Some(e),
+            Self::Control(e) => Some(e),
             Self::Viz(e) => Some(e),
             Self::Io(e) => Some(e),
             Self::Json(e) => Some(e),

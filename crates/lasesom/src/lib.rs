@@ -26,6 +26,7 @@ mod output;
 mod plan;
 mod progress;
 mod semantic;
+mod servo;
 mod simulate;
 mod trace;
 mod train;
@@ -59,6 +60,11 @@ pub use nested::{
 pub use output::prepare_out_dir;
 pub use plan::{plan_config, run_plan, KChoice, KRaised, PlanJob, AUTO_K_FLOOR};
 pub use semantic::{run_semantic, semantic_loaded, SemanticJob};
+pub use servo::{
+    bar_config_of, bench_table, run_servo, run_servo_bench, servo_bench, sim_sample, BenchOptions,
+    BenchReport, FeedbackKind, RigKind, ServoBenchJob, ServoJob, ServoReport, SimSample,
+    WaypointMode, SPAN_MARGIN,
+};
 pub use simulate::{
     dirs as dataset_dirs, run as run_simulate, sheet_config, BarPreset, SimSet, SimulateConfig,
     SimulateOptions, DEV_ROLE, SEALED_ROLE,

@@ -160,6 +160,120 @@ enum RefineArg {
     Never,
 }
 
+/// `lasesom-plan servo` and `servo-bench` options shared by both.
+#[derive(Args, Debug)]
+struct ServoOpts {
+    /// Checkpoint folder written by lasesom-train.
+    #[arg(long)]
+    model: PathBuf,
+    /// The data set the model was trained on (default: the bundled bar set).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Waypoints: the geodesic plan, the linear latent path, or the target alone.
+    #[arg(long, value_enum, default_value = "geodesic")]
+    waypoints: lasesom::WaypointMode,
+    /// Feedback feature: the decoded shape of the observed code, or the markers.
+    #[arg(long, value_enum, default_value = "decoded")]
+    feedback: lasesom::FeedbackKind,
+    /// Largest number of observations answered.
+    #[arg(long, default_value_t = 300)]
+    max_steps: usize,
+    /// Done within this point RMS of the target (mm).
+    #[arg(long, default_value_t = 5.0)]
+    tol_mm: f64,
+    /// Largest translation per gripper per step (mm).
+    #[arg(long, default_value_t = 8.0)]
+    max_step_mm: f64,
+    /// Largest rotation per gripper per step (degrees).
+    #[arg(long, default_value_t = 4.0)]
+    max_step_deg: f64,
+    /// Lost (NaN) markers: stop (error), keep the grippers still until they
+    /// are back (hold), or reconstruct them (fill).
+    #[arg(long, default_value = "error", value_parser = parse_missing)]
+    missing: lasesom_control::Missing,
+    /// Marker noise of the simulated rig (mm, per coordinate).
+    #[arg(long, default_value_t = 1.5)]
+    noise_mm: f64,
+    /// Segments of the planned path.
+    #[arg(long, default_value_t = 10)]
+    plan_steps: usize,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// JSON object of further servo settings (fields of
+    /// lasesom_control::ServoConfig, e.g. {"explore_mm": 4, "gain": 0.5});
+    /// its fields override the flags above.
+    #[arg(long)]
+    servo_config: Option<PathBuf>,
+}
+
+/// `base` with the fields of the JSON object in `path` put over it.
+fn overlay(
+    base: lasesom_control::ServoConfig,
+    path: &std::path::Path,
+) -> Result<lasesom_control::ServoConfig> {
+    use anyhow::Context as _;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--servo-config {}", path.display()))?;
+    let over: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("--servo-config {}: not JSON", path.display()))?;
+    let serde_json::Value::Object(over) = over else {
+        anyhow::bail!("--servo-config {}: not a JSON object", path.display());
+    };
+    let mut v = serde_json::to_value(base)?;
+    for (k, x) in over {
+        v[k] = x;
+    }
+    serde_json::from_value(v).with_context(|| format!("--servo-config {}", path.display()))
+}
+
+fn parse_missing(s: &str) -> Result<lasesom_control::Missing, String> {
+    s.parse()
+}
+
+impl ServoOpts {
+    fn servo_config(&self) -> Result<lasesom_control::ServoConfig> {
+        let d = lasesom_control::ServoConfig::default();
+        let c = lasesom_control::ServoConfig {
+            max_steps: self.max_steps,
+            tol_mm: self.tol_mm,
+            max_step_mm: self.max_step_mm,
+            max_step_deg: self.max_step_deg,
+            missing: self.missing,
+            // exploratory moves as large as the step caps allow
+            explore_mm: self.max_step_mm.min(d.explore_mm),
+            explore_deg: self.max_step_deg.min(d.explore_deg),
+            ..d
+        };
+        let c = match &self.servo_config {
+            Some(p) => overlay(c, p)?,
+            None => c,
+        };
+        c.validate()?;
+        if !(self.noise_mm >= 0.0 && self.noise_mm.is_finite()) {
+            anyhow::bail!(
+                "--noise-mm must be a non-negative number, got {}",
+                self.noise_mm
+            );
+        }
+        Ok(c)
+    }
+    fn data(&self) -> Result<PathBuf> {
+        match &self.data {
+            Some(d) => Ok(d.clone()),
+            None => Ok(lasesom::default_data_for(&self.model)?),
+        }
+    }
+    fn inputs(&self) -> InputOptions {
+        InputOptions {
+            missing: match self.missing {
+                lasesom_control::Missing::Fill => MissingPolicy::Fill,
+                _ => MissingPolicy::Error,
+            },
+        }
+    }
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Algorithm 3: shortest path on the kNN graph, linear interpolation, geodesic
@@ -284,6 +398,49 @@ enum Command {
     /// shape), plans between class representatives, the semantic traversals, a
     /// player for the trajectory.
     Explore(ExploreArgs),
+    /// Shape servoing: drive the bar's two grippers until it has the target
+    /// shape, on our simulated rod (--rig sim, from the gripper state of the
+    /// sample --from) or on an external rig speaking JSON Lines on
+    /// stdin/stdout (--rig stdio; see the README's "Shape servoing"). Writes
+    /// servo.json, the arrays and figures. Exit 0 when done, 3 when the servo
+    /// stopped without reaching the target, 1 for bad inputs.
+    Servo {
+        #[command(flatten)]
+        opts: ServoOpts,
+        /// Target: data-set index or shape file (.npy markers).
+        #[arg(long)]
+        to: String,
+        /// Start (--rig sim): data-set index.
+        #[arg(long)]
+        from: Option<String>,
+        /// The rig.
+        #[arg(long, value_enum, default_value = "sim")]
+        rig: lasesom::RigKind,
+        /// Output folder.
+        #[arg(long, default_value = "runs/servo")]
+        out: PathBuf,
+    },
+    /// The closed-loop benchmark on the data set's simulated physics: seeded
+    /// start/target pairs per tier, each servoed under every waypoint mode;
+    /// writes bench.json and bench.md.
+    ServoBench {
+        #[command(flatten)]
+        opts: ServoOpts,
+        /// Pairs per tier.
+        #[arg(long, default_value_t = 30)]
+        pairs: usize,
+        /// Waypoint modes to compare (comma-separated).
+        #[arg(
+            long,
+            default_value = "none,linear,geodesic",
+            value_delimiter = ',',
+            value_enum
+        )]
+        modes: Vec<lasesom::WaypointMode>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/servo-bench")]
+        out: PathBuf,
+    },
 }
 
 #[derive(Args, Debug)]
@@ -359,6 +516,19 @@ fn print_confusion(classes: &[String], m: &[Vec<u64>]) {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Servo {
+            opts,
+            to,
+            from,
+            rig,
+            out,
+        } => servo(opts, to, from, rig, out),
+        Command::ServoBench {
+            opts,
+            pairs,
+            modes,
+            out,
+        } => servo_bench(opts, pairs, modes, out),
         Command::Batch {
             common,
             pairs,
@@ -653,6 +823,81 @@ fn explore(a: ExploreArgs) -> Result<()> {
         e.plans,
         e.semantic_dims,
         e.trace_frames
+    );
+    Ok(())
+}
+
+/// `lasesom-plan servo`: exit 0 when done; when the servo stopped without
+/// reaching the target, its outputs are written, the reason logged, and the
+/// process exits 3.
+fn servo(
+    opts: ServoOpts,
+    to: String,
+    from: Option<String>,
+    rig: lasesom::RigKind,
+    out: PathBuf,
+) -> Result<()> {
+    let job = lasesom::ServoJob {
+        model: opts.model.clone(),
+        data: opts.data()?,
+        inputs: opts.inputs(),
+        from,
+        to,
+        rig,
+        waypoints: opts.waypoints,
+        feedback: opts.feedback,
+        servo: opts.servo_config()?,
+        sim_noise: 1e-3 * opts.noise_mm,
+        plan_steps: opts.plan_steps,
+        seed: opts.seed,
+        out,
+    };
+    let r = lasesom::run_servo(&job)?;
+    if let Some(e) = r.clean_error_mm {
+        eprintln!("noise-free marker RMS to the target: {e:.2} mm");
+    }
+    eprintln!("wrote {}", r.out.join("servo.json").display());
+    if r.outcome.status != lasesom_control::Status::Done {
+        eprintln!(
+            "servo: stopped without reaching the target: {}",
+            r.outcome.reason
+        );
+        use std::io::Write;
+        let _ = std::io::stdout().flush();
+        std::process::exit(3);
+    }
+    Ok(())
+}
+
+/// `lasesom-plan servo-bench`.
+fn servo_bench(
+    opts: ServoOpts,
+    pairs: usize,
+    modes: Vec<lasesom::WaypointMode>,
+    out: PathBuf,
+) -> Result<()> {
+    let job = lasesom::ServoBenchJob {
+        model: opts.model.clone(),
+        data: opts.data()?,
+        inputs: opts.inputs(),
+        bench: lasesom::BenchOptions {
+            pairs_per_tier: pairs,
+            modes,
+            feedback: opts.feedback,
+            servo: opts.servo_config()?,
+            noise: 1e-3 * opts.noise_mm,
+            plan_steps: opts.plan_steps,
+            seed: opts.seed,
+            ..lasesom::BenchOptions::default()
+        },
+        out,
+    };
+    let r = lasesom::run_servo_bench(&job)?;
+    print!("{}", lasesom::bench_table(&r));
+    println!(
+        "wrote {} ({:.1} s)",
+        job.out.join("bench.json").display(),
+        r.wall_s
     );
     Ok(())
 }

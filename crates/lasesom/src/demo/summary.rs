@@ -58,6 +58,8 @@ pub struct Summary {
     pub transfer: Option<crate::transfer::TransferReport>,
     /// Why there is no transfer curve (when `transfer` is `None`).
     pub transfer_note: Option<String>,
+    /// The closed-loop shape-servo suite on the shipped marker AE.
+    pub servo: Option<crate::servo::BenchReport>,
     /// Stage wall times in seconds, `total` last.
     pub stages: Vec<(String, f64)>,
 }
