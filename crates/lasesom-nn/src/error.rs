@@ -60,9 +60,9 @@ pub enum NnError {
     Archive {
         /// The file.
         path: PathBuf,
-        /// The cause.
+        /// The cause (boxed: the reader's error is large, this enum stays small).
         #[source]
-        source: lasesom_data::DataError,
+        source: Box<lasesom_data::DataError>,
     },
     /// The weight file was read but its content does not fit (missing key, wrong shape or dtype).
     #[error("{}: {what}", path.display())]

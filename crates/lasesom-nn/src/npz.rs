@@ -46,7 +46,7 @@ impl Npz {
         let names = lasesom_data::npy::npz_names(path)
             .map_err(|source| NnError::Archive {
                 path: path.to_path_buf(),
-                source,
+                source: Box::new(source),
             })?
             .into_iter()
             .map(|n| n.strip_suffix(".npy").map_or(n.clone(), str::to_string))
