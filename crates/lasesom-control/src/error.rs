@@ -15,9 +15,10 @@ pub enum ControlError {
     /// The rig could not carry out a command (the simulated bar did not settle).
     #[error("rig: {0}")]
     Rig(String),
-    /// The feedback feature could not be computed from an observation.
+    /// The feedback feature could not be computed from an observation (the
+    /// encoder's own error, whatever model it is).
     #[error("feedback feature: {0}")]
-    Feature(String),
+    Feature(#[source] Box<dyn std::error::Error + Send + Sync>),
     /// Pose normalisation or missing-marker fill failed.
     #[error(transparent)]
     Features(#[from] lasesom_features::FeatureError),

@@ -91,7 +91,7 @@ impl<E: Encoder> Feedback for LatentFeedback<'_, E> {
         let z = self
             .encoder
             .encode(&[shape])
-            .map_err(|e| ControlError::Feature(e.to_string()))?;
+            .map_err(|e| ControlError::Feature(Box::new(e)))?;
         let code = z.row(0).to_vec();
         let mut x = self
             .decoder

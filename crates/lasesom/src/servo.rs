@@ -455,9 +455,9 @@ pub fn servo_loop(
     let mut primed = Primed {
         first: Some(match (first, plan_error) {
             (Err(e), _) => Err(e),
-            (Ok(_), Some(m)) => Err(ControlError::Feature(format!(
-                "cannot plan from the first observation: {m}"
-            ))),
+            (Ok(_), Some(m)) => Err(ControlError::Feature(
+                format!("cannot plan from the first observation: {m}").into(),
+            )),
             (Ok(o), None) => Ok(o),
         }),
         inner: rig,
