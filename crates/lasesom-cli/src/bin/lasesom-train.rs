@@ -145,7 +145,7 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "runs/demo")]
         out: PathBuf,
-        /// Fewer samples and epochs (about 30 s on 2 cores once built).
+        /// Fewer samples and epochs (about 90 s on 2 cores once built).
         #[arg(long)]
         quick: bool,
         /// Seed of every random choice.
